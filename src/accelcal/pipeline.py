@@ -70,10 +70,19 @@ def _frame_or_array(data: Any, fs: float | None, units: str | None, columns: Any
         raise InputError(f"`data` must be an (n, 3) array, got shape {acc.shape}")
     if fs is None or not fs > 0:
         raise InputError(f"`fs` must be a positive sample rate in Hz for an array, got {fs}")
-    if not np.all(np.isfinite(acc)):
-        bad = int(np.flatnonzero(~np.all(np.isfinite(acc), axis=1))[0])
-        raise InputError(f"`data` holds NaN or infinite values (first at row {bad})")
     return Recording(acc, float(fs), units or "unknown")
+
+
+def _refuse_non_finite(periods: StillPeriods) -> None:
+    """An array is refused when it holds NaN or inf (files are checked as they are read);
+    the detector finds them in its pass, so the check costs no pass of its own."""
+    bad = periods.info.get("first_non_finite")
+    if bad is not None:
+        raise InputError(f"`data` holds NaN or infinite values (first at row {bad})")
+
+
+def _is_array(data: Any) -> bool:
+    return not isinstance(data, (str, Path, Recording, RecordingStream, StillPeriods))
 
 
 def calibrate(
@@ -146,6 +155,8 @@ def calibrate(
         stream = to_stream(data, fs=fs, units=raw_units, columns=columns)
         periods = find_still(_units_override(stream, raw_units), window=window,
                              threshold=threshold, min_duration=min_duration, progress=progress)
+        if _is_array(data):
+            _refuse_non_finite(periods)
         provenance["samples"] = int(periods.info.get("samples", 0))
         provenance["fs"] = stream.fs
         provenance["metadata"] = _jsonable(stream.metadata)
@@ -294,6 +305,8 @@ def _calibrate_ggir(data, *, units, gravity, fs, raw_units, columns, progress):
                          "is in g): give --raw-units, or use the default method")
     periods = find_still(chunks, window=_GGIR_WINDOW, threshold=_GGIR_SD * scale,
                          min_duration=0.0, merge=False, progress=progress)
+    if _is_array(data):
+        _refuse_non_finite(periods)
     if len(periods) == 0:
         raise InsufficientDataError(_none_found(periods, _GGIR_WINDOW, hint=False))
     lo, hi = periods.mean.min(axis=0) / scale, periods.mean.max(axis=0) / scale

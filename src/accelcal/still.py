@@ -18,12 +18,15 @@ standard deviations, in raw units, so counts, g and m/s^2 all work without flags
 from __future__ import annotations
 
 import itertools
+import os
 from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from . import _kernels
 from ._errors import InputError, InsufficientDataError
 from .recording import Recording
 
@@ -176,52 +179,51 @@ class _Blocks:
     cap: float | None = None  # no window with a block above this spread can be still
     count: int = 0  # blocks seen, kept or not
     rails: _Rails = field(default_factory=lambda: _Rails())
+    first_non_finite: int | None = None  # sample number of the first NaN or inf
 
-    def add(self, acc, time, temp, pose) -> None:
-        """Add whole blocks of samples (len(acc) a multiple of size, except the last)."""
-        m = acc.shape[0]
-        nb = -(-m // self.size)
-        full = m // self.size
-        counts = np.full(nb, self.size, dtype=np.int32)
-        # one pass: transpose to one contiguous row per axis, about the chunk's first sample
-        finite = np.all(np.isfinite(acc), axis=1)
-        first = int(np.argmax(finite)) if finite.any() else 0
-        shift = np.nan_to_num(np.array(acc[first], dtype=np.float64))
-        axes = np.empty((3, m))
-        np.subtract(acc.T, shift[:, None], out=axes)
-        stats = [_block_stats(axes[:, : full * self.size], full, self.size)]
-        if nb > full:  # a short last block
-            counts[-1] = m - full * self.size
-            stats.append(_block_stats(axes[:, full * self.size:], 1, m - full * self.size))
-        mean, m2, lo, hi = (np.concatenate(parts) for parts in zip(*stats, strict=True))
-        lo, hi = lo + shift, hi + shift
+    def add(self, acc, time, offset: int, fs: float, temp, pose) -> None:
+        """Add the blocks of `acc` ((m, 3); all whole but perhaps the last).
+
+        `time` holds the samples' times in seconds, or is None for sample numbers from
+        `offset` over `fs`.
+        """
+        acc = np.ascontiguousarray(acc, dtype=np.float64)
+        m, size = acc.shape[0], self.size
+        nb = -(-m // size)
+        mean, m2, lo, hi = (np.empty((nb, 3)) for _ in range(4))
+        _block_stats(acc, size, mean, m2, lo, hi)
+        if self.first_non_finite is None:
+            nan = np.isnan(mean).any(axis=1)
+            if nan.any():
+                b = int(np.argmax(nan))
+                rows = ~np.isfinite(acc[b * size:(b + 1) * size]).all(axis=1)
+                self.first_non_finite = offset + b * size + int(np.argmax(rows))
+        counts = np.full(nb, size, dtype=np.int32)
+        counts[-1] = m - (nb - 1) * size
         flat = np.all(hi == lo, axis=1)
         self.rails.update(hi, lo, m2 > 0)
         keep = self._keep(m2, flat)
         self.idx.append(self.count + np.flatnonzero(keep))
         self.count += nb
-        if not keep.all():
-            mean, m2, lo, hi, flat, counts = (a[keep] for a in (mean, m2, lo, hi, flat, counts))
-            time_keep = keep
+        starts = np.arange(nb) * size
+        last = np.minimum(starts + size, m) - 1
+        if time is None:
+            t0, t1 = (offset + starts) / fs, (last - starts) / fs
         else:
-            time_keep = None
-        self.n.append(counts)
-        self.mean.append(mean + shift)
-        self.m2.append(m2.astype(np.float32))  # a variance: float32 is plenty
-        self.lo.append(lo.astype(np.float32))  # extremes serve the rail test only
-        self.hi.append(hi.astype(np.float32))
-        self.flat.append(flat)
-        starts = np.arange(nb) * self.size
-        t0 = time[starts]
-        t1 = (time[np.minimum(starts + self.size, m) - 1] - t0).astype(np.float32)
-        temp_b, pose_b = self._block_mean(temp, nb, m), self._block_pose(pose, nb, m)
-        if time_keep is not None:
-            t0, t1, temp_b, pose_b = t0[time_keep], t1[time_keep], temp_b[time_keep], \
-                pose_b[time_keep]
-        self.temp.append(temp_b.astype(np.float32))
-        self.pose.append(pose_b)
-        self.t0.append(t0)
-        self.t1.append(t1)
+            time = np.asarray(time, dtype=np.float64)
+            t0, t1 = time[starts], time[last] - time[starts]
+        columns = {"n": counts, "mean": mean, "m2": m2, "lo": lo, "hi": hi, "flat": flat,
+                   "t0": t0, "t1": t1, "temp": self._block_mean(temp, nb, m),
+                   "pose": self._block_pose(pose, nb, m)}
+        some = not keep.all()
+        for name, values in columns.items():
+            if some:
+                values = values[keep]
+            # variances, extremes (for the rail test only), durations and temperatures
+            # are plenty in float32; means and start times stay float64
+            if name in ("m2", "lo", "hi", "t1", "temp"):
+                values = values.astype(np.float32)
+            getattr(self, name).append(values)
 
     def _keep(self, m2: np.ndarray, flat: np.ndarray) -> np.ndarray:
         """Blocks that some window below `cap` could contain (all, without a cap).
@@ -241,13 +243,9 @@ class _Blocks:
         """Mean of the finite values of each block (NaN where a block has none)."""
         if x is None:
             return np.full(nb, np.nan)
-        x = np.asarray(x, dtype=float)
-        ok = np.isfinite(x)
-        idx = np.arange(nb) * self.size
-        total = np.add.reduceat(np.where(ok, x, 0.0), idx)
-        count = np.add.reduceat(ok.astype(np.float64), idx)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.where(count > 0, total / count, np.nan)
+        out = np.empty(nb)
+        _kernels.block_mean(np.ascontiguousarray(x, dtype=np.float64), m, self.size, out)
+        return out
 
     def _block_pose(self, p, nb, m):
         if p is None:
@@ -303,18 +301,40 @@ def _fold(ext, count, mov, k, v, moving, sign) -> None:
         mov[k] |= bool(np.any(moving[at]))
 
 
-def _block_stats(d: np.ndarray, nb: int, size: int) -> tuple[np.ndarray, ...]:
-    """Mean, squared deviations, min and max of `nb` blocks of `size` samples ((nb, 3) each).
+_PARALLEL_ROWS = 1 << 17  # chunks at least this long are split across threads
+_pool: ThreadPoolExecutor | None = None
 
-    `d` is (3, nb * size) with one row per axis (contiguous blocks, so every reduction runs
-    along contiguous memory), shifted by a constant near the data so that the squared sums
-    do not cancel for raw counts with large offsets.
-    """
-    a = d.reshape(3, nb, size)
-    s1 = a.sum(axis=2)
-    s2 = np.einsum("kbs,kbs->kb", a, a)
-    return ((s1 / size).T, np.maximum(s2 - s1 * s1 / size, 0.0).T,
-            a.min(axis=2).T, a.max(axis=2).T)
+
+def _threads() -> int:
+    """Threads for the block kernel: the CPUs this process may use, at most 4."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        n = os.cpu_count() or 1
+    return max(1, min(n, 4))
+
+
+def _block_stats(acc: np.ndarray, size: int, *out: np.ndarray) -> None:
+    """The compiled per-block statistics of `acc` ((m, 3) C-contiguous float64) into `out`
+    (mean, m2, lo, hi; (nb, 3) each), in block-aligned slices on several threads for long
+    chunks (the kernel releases the GIL)."""
+    global _pool
+    m = acc.shape[0]
+    nb = out[0].shape[0]
+    parts = _threads() if m >= _PARALLEL_ROWS else 1
+    if parts == 1:
+        _kernels.block_stats(acc, m, size, *out)
+        return
+    if _pool is None:
+        _pool = ThreadPoolExecutor(_threads(), thread_name_prefix="accelcal-blocks")
+    edges = np.linspace(0, nb, parts + 1).astype(int)
+    jobs = []
+    for b0, b1 in itertools.pairwise(edges.tolist()):
+        rows = acc[b0 * size:min(b1 * size, m)]
+        jobs.append(_pool.submit(_kernels.block_stats, rows, len(rows), size,
+                                 *(o[b0:b1] for o in out)))
+    for job in jobs:
+        job.result()
 
 
 def guess_units(acc: np.ndarray) -> str:
@@ -369,8 +389,7 @@ def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
         whole = (m // blocks.size) * blocks.size
         if whole:
             part = chunk.slice(0, whole)
-            blocks.add(np.asarray(part.acc, dtype=float), _times(part, total), part.temperature,
-                       part.pose)
+            blocks.add(part.acc, part.time, total, fs, part.temperature, part.pose)
             total += whole
         carry = chunk.slice(whole, m)
         if progress is not None:
@@ -378,8 +397,7 @@ def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
     if blocks is None:
         raise InputError("the recording holds no samples")
     if carry is not None and len(carry):
-        blocks.add(np.asarray(carry.acc, dtype=float), _times(carry, total), carry.temperature,
-                   carry.pose)
+        blocks.add(carry.acc, carry.time, total, fs, carry.temperature, carry.pose)
         total += len(carry)
     return blocks, fs, units, total, metadata
 
@@ -392,15 +410,6 @@ def _join(a: Recording, b: Recording) -> Recording:
                      cat(a.temperature, b.temperature), cat(a.pose, b.pose), b.metadata)
 
 
-def _times(rec: Recording, offset: int) -> np.ndarray:
-    if rec.time is not None:
-        return np.asarray(rec.time, dtype=float)
-    return (offset + np.arange(len(rec))) / rec.fs
-
-
-# ---------------------------------------------------------------------------------------
-# Deciding what is still (on the block table)
-# ---------------------------------------------------------------------------------------
 def _window_std(b: dict[str, np.ndarray], w: int, step: int = 1 << 19) -> np.ndarray:
     """Per-axis std of every window of `w` consecutive blocks ((nb - w + 1, 3), float32).
 
@@ -572,8 +581,10 @@ def find_still(
         raise InputError(f"`threshold` must be a positive number (raw units), got {threshold}")
     blocks, fs_, units, total, meta = _collect_blocks(
         chunks, window / _BLOCKS_PER_WINDOW, progress, threshold)
-    return _detect(blocks.arrays(), fs_, units, total, window, threshold, min_duration,
-                   range_limit, meta, blocks.size, merge, blocks.count, blocks.rails)
+    periods = _detect(blocks.arrays(), fs_, units, total, window, threshold, min_duration,
+                      range_limit, meta, blocks.size, merge, blocks.count, blocks.rails)
+    periods.info["first_non_finite"] = blocks.first_non_finite
+    return periods
 
 
 def _as_chunks(data: Any, fs: float | None) -> Iterable[Recording]:

@@ -1,0 +1,163 @@
+/* Per-block reductions for the still detector's streaming pass.
+ *
+ * The detector reduces every block of a few dozen samples to its mean, squared deviations,
+ * minimum and maximum per axis. In numpy that is one pass over the samples per statistic (and
+ * a transposed copy); here it is one pass in all, which is what makes the detector run near
+ * the speed of reading the samples at all.
+ *
+ * The buffers are C-contiguous float64 (the Python side in still.py makes them so); the GIL is
+ * released while the loops run, so threads (Dask workers) calibrate files side by side.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <math.h>
+
+/* Check that a buffer holds at least `count` doubles. */
+static int
+holds(Py_buffer *view, Py_ssize_t count, const char *name)
+{
+    if (view->len < count * (Py_ssize_t)sizeof(double)) {
+        PyErr_Format(PyExc_ValueError, "%s holds %zd bytes, %zd are needed", name,
+                     view->len, count * (Py_ssize_t)sizeof(double));
+        return 0;
+    }
+    return 1;
+}
+
+/* block_stats(acc, m, size, mean, m2, lo, hi)
+ *
+ * acc: m rows of 3 samples. Block b covers rows [b*size, min((b+1)*size, m)); the outputs are
+ * nb = ceil(m / size) rows of 3. Sums run about the block's first sample, so the squared
+ * deviations do not cancel for raw counts with large offsets. An axis with any non-finite
+ * sample in a block gets NaN for all four statistics.
+ */
+static PyObject *
+block_stats(PyObject *self, PyObject *args)
+{
+    Py_buffer acc_v, mean_v, m2_v, lo_v, hi_v;
+    Py_ssize_t m, size;
+    if (!PyArg_ParseTuple(args, "y*nnw*w*w*w*", &acc_v, &m, &size, &mean_v, &m2_v, &lo_v,
+                          &hi_v))
+        return NULL;
+    PyObject *result = NULL;
+    if (m < 0 || size < 1) {
+        PyErr_SetString(PyExc_ValueError, "need m >= 0 and size >= 1");
+        goto done;
+    }
+    Py_ssize_t nb = (m + size - 1) / size;
+    if (!holds(&acc_v, 3 * m, "acc") || !holds(&mean_v, 3 * nb, "mean") ||
+        !holds(&m2_v, 3 * nb, "m2") || !holds(&lo_v, 3 * nb, "lo") ||
+        !holds(&hi_v, 3 * nb, "hi"))
+        goto done;
+    const double *acc = (const double *)acc_v.buf;
+    double *mean = (double *)mean_v.buf, *m2 = (double *)m2_v.buf;
+    double *lo = (double *)lo_v.buf, *hi = (double *)hi_v.buf;
+
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t b = 0; b < nb; b++) {
+        Py_ssize_t start = b * size;
+        Py_ssize_t stop = start + size < m ? start + size : m;
+        double k = (double)(stop - start);
+        const double *row = acc + 3 * start;
+        double ref[3] = {row[0], row[1], row[2]};
+        double s1[3] = {0.0, 0.0, 0.0}, s2[3] = {0.0, 0.0, 0.0};
+        double mn[3] = {ref[0], ref[1], ref[2]}, mx[3] = {ref[0], ref[1], ref[2]};
+        double bad[3] = {0.0, 0.0, 0.0};  /* v - v is 0 for finite v, NaN otherwise */
+        for (Py_ssize_t i = start; i < stop; i++, row += 3) {
+            for (int j = 0; j < 3; j++) {
+                double v = row[j];
+                double d = v - ref[j];
+                s1[j] += d;
+                s2[j] += d * d;
+                bad[j] += v - v;
+                if (v < mn[j]) mn[j] = v;
+                if (v > mx[j]) mx[j] = v;
+            }
+        }
+        for (int j = 0; j < 3; j++) {
+            Py_ssize_t o = 3 * b + j;
+            if (isfinite(ref[j]) && bad[j] == 0.0) {
+                double var = s2[j] - s1[j] * s1[j] / k;
+                mean[o] = ref[j] + s1[j] / k;
+                m2[o] = var > 0.0 ? var : 0.0;
+                lo[o] = mn[j];
+                hi[o] = mx[j];
+            } else {
+                mean[o] = m2[o] = lo[o] = hi[o] = NAN;
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&acc_v);
+    PyBuffer_Release(&mean_v);
+    PyBuffer_Release(&m2_v);
+    PyBuffer_Release(&lo_v);
+    PyBuffer_Release(&hi_v);
+    return result;
+}
+
+/* block_mean(x, m, size, out): mean of the finite values of each block of x (NaN where a
+ * block has none); blocks as in block_stats. */
+static PyObject *
+block_mean(PyObject *self, PyObject *args)
+{
+    Py_buffer x_v, out_v;
+    Py_ssize_t m, size;
+    if (!PyArg_ParseTuple(args, "y*nnw*", &x_v, &m, &size, &out_v))
+        return NULL;
+    PyObject *result = NULL;
+    if (m < 0 || size < 1) {
+        PyErr_SetString(PyExc_ValueError, "need m >= 0 and size >= 1");
+        goto done;
+    }
+    Py_ssize_t nb = (m + size - 1) / size;
+    if (!holds(&x_v, m, "x") || !holds(&out_v, nb, "out"))
+        goto done;
+    const double *x = (const double *)x_v.buf;
+    double *out = (double *)out_v.buf;
+
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t b = 0; b < nb; b++) {
+        Py_ssize_t start = b * size;
+        Py_ssize_t stop = start + size < m ? start + size : m;
+        double total = 0.0;
+        Py_ssize_t count = 0;
+        for (Py_ssize_t i = start; i < stop; i++) {
+            if (isfinite(x[i])) {
+                total += x[i];
+                count++;
+            }
+        }
+        out[b] = count ? total / (double)count : NAN;
+    }
+    Py_END_ALLOW_THREADS
+
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&x_v);
+    PyBuffer_Release(&out_v);
+    return result;
+}
+
+static PyMethodDef methods[] = {
+    {"block_stats", block_stats, METH_VARARGS,
+     "block_stats(acc, m, size, mean, m2, lo, hi): per-block mean, squared deviations, "
+     "min and max of m rows of 3 float64 samples, written into the (nb, 3) outputs."},
+    {"block_mean", block_mean, METH_VARARGS,
+     "block_mean(x, m, size, out): per-block mean of the finite values of x."},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {
+    PyModuleDef_HEAD_INIT, "_kernels", "Compiled per-block reductions of the still detector.",
+    -1, methods,
+};
+
+PyMODINIT_FUNC
+PyInit__kernels(void)
+{
+    return PyModule_Create(&module);
+}

@@ -1,0 +1,102 @@
+"""The compiled per-block reductions against plain numpy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import accelcal
+from accelcal import InputError, Recording, _kernels, simulate, still
+from accelcal.still import find_still
+
+
+def _reference(acc: np.ndarray, size: int) -> tuple[np.ndarray, ...]:
+    """Mean, squared deviations, min and max per block, one block at a time."""
+    rows = []
+    for start in range(0, len(acc), size):
+        b = acc[start:start + size]
+        mean = b.mean(axis=0)
+        rows.append((mean, ((b - mean) ** 2).sum(axis=0), b.min(axis=0), b.max(axis=0)))
+    return tuple(np.array(r) for r in zip(*rows, strict=True))
+
+
+def _stats(acc: np.ndarray, size: int) -> tuple[np.ndarray, ...]:
+    nb = -(-len(acc) // size)
+    out = tuple(np.empty((nb, 3)) for _ in range(4))
+    _kernels.block_stats(np.ascontiguousarray(acc), len(acc), size, *out)
+    return out
+
+
+@settings(max_examples=60, deadline=None)
+@given(m=st.integers(1, 300), size=st.integers(1, 40), offset=st.sampled_from([0.0, 1.0, 3e4]),
+       seed=st.integers(0, 2**32 - 1), n_bad=st.integers(0, 3))
+def test_block_stats_match_numpy(m, size, offset, seed, n_bad):
+    rng = np.random.default_rng(seed)
+    acc = offset + rng.normal(0.0, 0.01, (m, 3))
+    bad = np.zeros((m, 3), dtype=bool)
+    for _ in range(n_bad):  # NaN and inf samples: their block's axis becomes NaN
+        i, j = rng.integers(m), rng.integers(3)
+        acc[i, j] = rng.choice([np.nan, np.inf, -np.inf])
+        bad[i, j] = True
+    mean, m2, lo, hi = _stats(acc, size)
+    ref = _reference(np.where(bad, 0.0, acc), size)
+    starts = np.arange(0, m, size)
+    hit = np.logical_or.reduceat(bad, starts, axis=0)
+    for got, want, tol in zip((mean, m2, lo, hi), ref, (1e-9 * (1 + offset), 1e-12, 0, 0),
+                              strict=True):
+        assert np.all(np.isnan(got[hit]))
+        np.testing.assert_allclose(got[~hit], want[~hit], rtol=1e-9, atol=tol)
+
+
+def test_squared_deviations_do_not_cancel_for_large_counts():
+    # 16-bit counts near 33000 with a spread of a few counts: the naive sum of squares
+    # about zero would lose every digit of the variance
+    rng = np.random.default_rng(0)
+    acc = 33123.0 + rng.integers(-3, 4, (1000, 3)).astype(float)
+    _, m2, _, _ = _stats(acc, 1000)
+    np.testing.assert_allclose(m2[0], ((acc - acc.mean(axis=0)) ** 2).sum(axis=0), rtol=1e-12)
+
+
+def test_block_mean_ignores_non_finite_values():
+    x = np.array([1.0, np.nan, 3.0, np.inf, np.nan, np.nan, 5.0])
+    out = np.empty(3)
+    _kernels.block_mean(x, len(x), 3, out)
+    np.testing.assert_array_equal(out, [2.0, np.nan, 5.0])
+
+
+def test_short_buffers_are_refused():
+    acc = np.zeros((10, 3))
+    small = np.empty((1, 3))
+    with pytest.raises(ValueError, match="mean holds 24 bytes, 48 are needed"):
+        _kernels.block_stats(acc, 10, 5, small, np.empty((2, 3)), np.empty((2, 3)),
+                             np.empty((2, 3)))
+    with pytest.raises(ValueError, match="acc holds 240 bytes, 264 are needed"):
+        _kernels.block_stats(acc, 11, 5, *(np.empty((3, 3)) for _ in range(4)))
+    with pytest.raises(ValueError, match="size >= 1"):
+        _kernels.block_mean(np.zeros(4), 4, 0, np.empty(4))
+
+
+@pytest.mark.parametrize("row", [0, 24, 25, 4999, 5000, 9999])
+def test_the_first_non_finite_sample_is_found_in_any_chunking(row):
+    rng = np.random.default_rng(row)
+    acc = rng.normal(0.0, 0.01, (10_000, 3)) + [0.0, 0.0, 1.0]
+    acc[row, 2] = np.nan
+    acc[min(row + 3000, 9999), 0] = np.inf  # a later one does not move the answer
+    rec = Recording(acc, 100.0, "g")
+    for chunk in (37, 1000, 1 << 20):
+        assert find_still(list(rec.chunks(chunk))).info["first_non_finite"] == row
+    with pytest.raises(InputError, match=f"first at row {row}\\)"):
+        accelcal.calibrate(acc, fs=100.0)
+
+
+def test_threaded_blocks_equal_one_thread(monkeypatch):
+    sim = simulate.free_living(hours=1.0, rng=4)
+    one = find_still(sim.recording)
+    monkeypatch.setattr(still, "_PARALLEL_ROWS", 1000)
+    monkeypatch.setattr(still, "_threads", lambda: 3)
+    many = find_still(sim.recording)
+    assert len(one) > 3
+    for name in ("start", "stop", "n", "mean", "std", "t_start", "t_stop"):
+        np.testing.assert_array_equal(getattr(many, name), getattr(one, name))
