@@ -81,7 +81,7 @@ def test_short_buffers_are_refused():
 @pytest.mark.parametrize("row", [0, 24, 25, 4999, 5000, 9999])
 def test_the_first_non_finite_sample_is_found_in_any_chunking(row):
     rng = np.random.default_rng(row)
-    acc = rng.normal(0.0, 0.01, (10_000, 3)) + [0.0, 0.0, 1.0]
+    acc = rng.normal(0.0, 0.01, (10_000, 3)) + np.array([0.0, 0.0, 1.0])
     acc[row, 2] = np.nan
     acc[min(row + 3000, 9999), 0] = np.inf  # a later one does not move the answer
     rec = Recording(acc, 100.0, "g")
