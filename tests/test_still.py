@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -179,3 +180,44 @@ def test_dropping_motion_blocks_changes_nothing(monkeypatch):
     assert np.array_equal(kept.start, full.start) and np.array_equal(kept.stop, full.stop)
     assert np.allclose(kept.mean, full.mean, rtol=1e-12)
     assert kept.threshold == pytest.approx(full.threshold, rel=0.02)
+
+
+def _rss_kb(field: str) -> int:
+    lines = Path("/proc/self/status").read_text().splitlines()
+    return next(int(line.split()[1]) for line in lines if line.startswith(field))
+
+
+def test_detector_memory_follows_the_chunk_and_the_rests_not_the_samples():
+    # 22 h at 100 Hz (192 MB as one float64 array), streamed in 2^18-row chunks: mostly
+    # motion with a 5-minute rest every hour, in a new orientation each time. Resident
+    # memory, not tracemalloc: the block table is reserved for every block the recording
+    # could keep, and only the pages that kept blocks fill become resident.
+    from accelcal import Recording, RecordingStream
+
+    try:
+        Path("/proc/self/clear_refs").write_text("5")  # resets VmHWM to the current RSS
+    except OSError:
+        pytest.skip("needs Linux /proc/self/clear_refs to measure peak resident memory")
+    fs, chunk, n = 100.0, 1 << 18, 8_000_000
+    hour = int(3600 * fs)
+    poses = simulate.random_directions(n // hour + 1, rng=7)
+
+    def chunks():
+        rng = np.random.default_rng(5)
+        for start in range(0, n, chunk):
+            i = start + np.arange(min(chunk, n - start))
+            rest = (i % hour) < 300 * fs
+            acc = poses[i // hour] + rng.normal(0.0, np.where(rest, 0.002, 0.3)[:, None],
+                                                (len(i), 3))
+            yield Recording(acc, fs, "g")
+
+    stream = RecordingStream(chunks, fs, "g", n_samples=n)
+    before = _rss_kb("VmRSS") * 1024
+    periods = find_still(stream)
+    grew = _rss_kb("VmHWM") * 1024 - before
+    assert len(periods) == len(poses)
+    kept = periods.info["blocks_kept"]
+    chunk_bytes = chunk * 3 * 8
+    # a few chunks of the generator's own temporaries, ~90 B per kept block
+    assert grew < 8 * chunk_bytes + 100 * kept, (grew, kept)
+    assert grew < 0.25 * n * 3 * 8

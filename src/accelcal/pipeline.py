@@ -37,21 +37,25 @@ def sha256_of(path: Path, block: int = 1 << 22) -> str:
     return h.hexdigest()
 
 
+_FILE_CHUNK = 1 << 18  # rows per chunk read from a file: ~10 MB of samples, and what the
+#                       reader buffers around them, whatever the file's length
+_MEMORY_CHUNK = 1 << 20  # rows per chunk of samples already in memory (views, not copies)
+
+
 def to_stream(data: Any, *, fs: float | None = None, units: str | None = None,
-              columns: Any = None, chunk_size: int = 1_000_000) -> RecordingStream:
-    """Normalise any supported input into a `RecordingStream`."""
+              columns: Any = None, chunk_size: int | None = None) -> RecordingStream:
+    """Normalise any supported input into a `RecordingStream` (chunks of `chunk_size` rows;
+    by default 2^18 from a file, 2^20 from memory)."""
     if isinstance(data, RecordingStream):
         return data
     if isinstance(data, (str, Path)):
         from .io import scan
 
-        return scan(data, columns=columns, fs=fs, units=units, chunk_size=chunk_size)
-    if isinstance(data, Recording):
-        return RecordingStream(lambda: data.chunks(chunk_size), data.fs, data.units,
-                               data.metadata, len(data))
-    rec = _frame_or_array(data, fs, units, columns)
-    return RecordingStream(lambda: rec.chunks(chunk_size), rec.fs, rec.units, rec.metadata,
-                           len(rec))
+        return scan(data, columns=columns, fs=fs, units=units,
+                    chunk_size=chunk_size or _FILE_CHUNK)
+    size = chunk_size or _MEMORY_CHUNK
+    rec = data if isinstance(data, Recording) else _frame_or_array(data, fs, units, columns)
+    return RecordingStream(lambda: rec.chunks(size), rec.fs, rec.units, rec.metadata, len(rec))
 
 
 def _frame_or_array(data: Any, fs: float | None, units: str | None, columns: Any) -> Recording:

@@ -160,26 +160,47 @@ def still_from_points(
 # ---------------------------------------------------------------------------------------
 # Block statistics (the streaming pass)
 # ---------------------------------------------------------------------------------------
+# the block table's columns: dtype and per-row shape. Variances, extremes (for the rail test
+# only), durations and temperatures are plenty in float32; means and start times stay float64.
+_BLOCK_COLUMNS: dict[str, tuple[Any, tuple[int, ...]]] = {
+    "n": (np.int32, ()), "mean": (np.float64, (3,)), "m2": (np.float32, (3,)),
+    "lo": (np.float32, (3,)), "hi": (np.float32, (3,)), "flat": (np.bool_, ()),
+    "temp": (np.float32, ()), "pose": (np.int8, ()), "t0": (np.float64, ()),
+    "t1": (np.float32, ()), "idx": (np.int64, ()),
+}
+
+
 @dataclass
 class _Blocks:
-    """Per-block sums collected chunk by chunk."""
+    """Per-block sums collected chunk by chunk, in a table of preallocated columns.
+
+    With the number of samples known in advance (`expect`), the columns are allocated once
+    for every block the recording could keep: pages that no kept block reaches are never
+    touched, so memory follows the kept blocks. Otherwise the columns double as they fill.
+    """
 
     size: int
-    n: list[np.ndarray] = field(default_factory=list)
-    mean: list[np.ndarray] = field(default_factory=list)
-    m2: list[np.ndarray] = field(default_factory=list)
-    lo: list[np.ndarray] = field(default_factory=list)
-    hi: list[np.ndarray] = field(default_factory=list)
-    temp: list[np.ndarray] = field(default_factory=list)
-    pose: list[np.ndarray] = field(default_factory=list)
-    t0: list[np.ndarray] = field(default_factory=list)
-    t1: list[np.ndarray] = field(default_factory=list)
-    flat: list[np.ndarray] = field(default_factory=list)
-    idx: list[np.ndarray] = field(default_factory=list)
     cap: float | None = None  # no window with a block above this spread can be still
+    expect: int | None = None  # blocks the recording will have, when known
     count: int = 0  # blocks seen, kept or not
+    used: int = 0  # blocks kept (rows filled)
     rails: _Rails = field(default_factory=lambda: _Rails())
     first_non_finite: int | None = None  # sample number of the first NaN or inf
+    table: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def _reserve(self, k: int) -> None:
+        capacity = len(self.table["n"]) if self.table else 0
+        if self.table and self.used + k <= capacity:
+            return
+        if not self.table and self.expect is not None and self.expect >= k:
+            grown = self.expect
+        else:
+            grown = max(self.used + k, 2 * capacity, 1 << 12)
+        for name, (dtype, shape) in _BLOCK_COLUMNS.items():
+            col = np.empty((grown, *shape), dtype=dtype)
+            if name in self.table:
+                col[:self.used] = self.table[name][:self.used]
+            self.table[name] = col
 
     def add(self, acc, time, offset: int, fs: float, temp, pose) -> None:
         """Add the blocks of `acc` ((m, 3); all whole but perhaps the last).
@@ -203,8 +224,7 @@ class _Blocks:
         flat = np.all(hi == lo, axis=1)
         self.rails.update(hi, lo, m2 > 0)
         keep = self._keep(m2, flat)
-        self.idx.append(self.count + np.flatnonzero(keep))
-        self.count += nb
+        first, self.count = self.count, self.count + nb
         starts = np.arange(nb) * size
         last = np.minimum(starts + size, m) - 1
         if time is None:
@@ -214,16 +234,13 @@ class _Blocks:
             t0, t1 = time[starts], time[last] - time[starts]
         columns = {"n": counts, "mean": mean, "m2": m2, "lo": lo, "hi": hi, "flat": flat,
                    "t0": t0, "t1": t1, "temp": self._block_mean(temp, nb, m),
-                   "pose": self._block_pose(pose, nb, m)}
-        some = not keep.all()
+                   "pose": self._block_pose(pose, nb, m), "idx": first + np.arange(nb)}
+        rows = np.flatnonzero(keep) if not keep.all() else slice(None)
+        k = nb if isinstance(rows, slice) else len(rows)
+        self._reserve(k)
         for name, values in columns.items():
-            if some:
-                values = values[keep]
-            # variances, extremes (for the rail test only), durations and temperatures
-            # are plenty in float32; means and start times stay float64
-            if name in ("m2", "lo", "hi", "t1", "temp"):
-                values = values.astype(np.float32)
-            getattr(self, name).append(values)
+            self.table[name][self.used:self.used + k] = values[rows]
+        self.used += k
 
     def _keep(self, m2: np.ndarray, flat: np.ndarray) -> np.ndarray:
         """Blocks that some window below `cap` could contain (all, without a cap).
@@ -256,13 +273,11 @@ class _Blocks:
         return np.where(lo == hi, lo, -1).astype(np.int8)
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The block table as arrays (each field's chunk list is released once joined)."""
-        cat = {}
-        for k in ("n", "mean", "m2", "lo", "hi", "flat", "temp", "pose", "t0", "t1", "idx"):
-            parts = getattr(self, k)
-            cat[k] = np.concatenate(parts)
-            parts.clear()
-        return cat
+        """The block table (views of the filled rows)."""
+        if not self.table:
+            return {name: np.empty((0, *shape), dtype=dtype)
+                    for name, (dtype, shape) in _BLOCK_COLUMNS.items()}
+        return {name: col[:self.used] for name, col in self.table.items()}
 
 
 @dataclass
@@ -366,10 +381,11 @@ def _cap(units: str, threshold: float | None) -> float | None:
 def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
                     threshold: float | None = None) -> tuple:
     blocks: _Blocks | None = None
-    carry: Recording | None = None
+    carry: Recording | None = None  # samples short of a whole block, from the last chunk
     fs = units = None
     total = 0
     metadata: dict[str, Any] = {}
+    n_samples = getattr(chunks, "n_samples", None)
     for chunk in chunks:
         if blocks is None:
             fs, units, metadata = chunk.fs, chunk.units, dict(chunk.metadata)
@@ -382,16 +398,25 @@ def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
                     f"a window of {block_seconds * _BLOCKS_PER_WINDOW:g} s holds "
                     f"{per_window:.1f} samples at {fs:g} Hz; give a window of at least "
                     f"{need:g} s (--window)")
-            blocks = _Blocks(size=round(block_seconds * fs), cap=_cap(units, threshold))
-        if carry is not None and len(carry):
-            chunk = _join(carry, chunk)
+            size = round(block_seconds * fs)
+            expect = None if n_samples is None else -(-int(n_samples) // size)
+            blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=expect)
         m = len(chunk)
-        whole = (m // blocks.size) * blocks.size
+        if carry is not None and len(carry):  # complete the carried block (a small copy)
+            fill = min(blocks.size - len(carry), m)
+            carry = _join(carry, chunk.slice(0, fill))
+            chunk = chunk.slice(fill, m)
+            if len(carry) == blocks.size:
+                blocks.add(carry.acc, carry.time, total, fs, carry.temperature, carry.pose)
+                total += blocks.size
+                carry = None
+        whole = (len(chunk) // blocks.size) * blocks.size
         if whole:
             part = chunk.slice(0, whole)
             blocks.add(part.acc, part.time, total, fs, part.temperature, part.pose)
             total += whole
-        carry = chunk.slice(whole, m)
+        if whole < len(chunk):
+            carry = chunk.slice(whole, len(chunk))
         if progress is not None:
             progress(m)
     if blocks is None:
