@@ -43,12 +43,14 @@ def test_threshold_follows_the_units():
     assert p2.threshold == pytest.approx(1000.0 * p1.threshold, rel=1e-6)
 
 
-@pytest.mark.parametrize("chunk", [37, 1000, 4096])
+@pytest.mark.parametrize("chunk", [7, 37, 1000, 4096])
 def test_tiny_chunks_give_the_whole_array_result(chunk):
     rec = simulate.lab_session(n_poses=10, rng=4).recording
     whole = find_still(rec)
     parts = find_still(list(rec.chunks(chunk)))
     assert np.array_equal(whole.start, parts.start)
+    assert np.array_equal(whole.stop, parts.stop)
+    assert np.allclose(whole.t_stop, parts.t_stop, rtol=1e-12)
     assert np.allclose(whole.mean, parts.mean, rtol=1e-12)
     assert np.allclose(whole.std, parts.std, rtol=1e-9)
 

@@ -225,10 +225,11 @@ def _raw_units(periods: StillPeriods, raw_units: str | None, provenance: dict) -
     return raw
 
 
-def _units_override(stream: RecordingStream, raw_units: str | None) -> Iterable[Recording]:
+def _units_override(stream: RecordingStream, raw_units: str | None) -> RecordingStream:
     if raw_units is None:
         return stream
-    return (replace(c, units=raw_units) for c in stream)
+    return replace(stream, units=raw_units,
+                   open_chunks=lambda: (replace(c, units=raw_units) for c in stream))
 
 
 def _none_found(periods: StillPeriods, min_duration: float = 2.0, hint: bool = True) -> str:

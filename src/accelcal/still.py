@@ -202,14 +202,33 @@ class _Blocks:
                 col[:self.used] = self.table[name][:self.used]
             self.table[name] = col
 
-    def add(self, acc, time, offset: int, fs: float, temp, pose) -> None:
-        """Add the blocks of `acc` ((m, 3); all whole but perhaps the last).
+    def add(self, rec: Recording, offset: int, head: Recording | None = None) -> None:
+        """Add the blocks of `rec` (all whole but perhaps the last), whose first sample is
+        number `offset`; `head`, one whole block carried from the chunk before, goes first
+        (so that a chunk needs no copy to complete it)."""
+        cols = self._columns(rec, offset)
+        if head is not None:
+            first = self._columns(head, offset - self.size)
+            cols = {k: np.concatenate([first[k], cols[k]]) for k in cols}
+        nb = len(cols["n"])
+        mean, m2, lo, hi = cols["mean"], cols["m2"], cols["lo"], cols["hi"]
+        flat = np.all(hi == lo, axis=1)
+        self.rails.update(hi, lo, m2 > 0)
+        keep = self._keep(m2, flat)
+        cols["flat"] = flat
+        cols["idx"] = self.count + np.arange(nb)
+        self.count += nb
+        rows = np.flatnonzero(keep) if not keep.all() else slice(None)
+        k = nb if isinstance(rows, slice) else len(rows)
+        self._reserve(k)
+        for name, values in cols.items():
+            self.table[name][self.used:self.used + k] = values[rows]
+        self.used += k
 
-        `time` holds the samples' times in seconds, or is None for sample numbers from
-        `offset` over `fs`.
-        """
-        acc = np.ascontiguousarray(acc, dtype=np.float64)
-        m, size = acc.shape[0], self.size
+    def _columns(self, rec: Recording, offset: int) -> dict[str, np.ndarray]:
+        """Per-block statistics of `rec` (samples `offset`...), but `flat` and `idx`."""
+        acc = np.ascontiguousarray(rec.acc, dtype=np.float64)
+        m, size, fs = acc.shape[0], self.size, rec.fs
         nb = -(-m // size)
         mean, m2, lo, hi = (np.empty((nb, 3)) for _ in range(4))
         _block_stats(acc, size, mean, m2, lo, hi)
@@ -217,30 +236,20 @@ class _Blocks:
             nan = np.isnan(mean).any(axis=1)
             if nan.any():
                 b = int(np.argmax(nan))
-                rows = ~np.isfinite(acc[b * size:(b + 1) * size]).all(axis=1)
-                self.first_non_finite = offset + b * size + int(np.argmax(rows))
+                bad = ~np.isfinite(acc[b * size:(b + 1) * size]).all(axis=1)
+                self.first_non_finite = offset + b * size + int(np.argmax(bad))
         counts = np.full(nb, size, dtype=np.int32)
         counts[-1] = m - (nb - 1) * size
-        flat = np.all(hi == lo, axis=1)
-        self.rails.update(hi, lo, m2 > 0)
-        keep = self._keep(m2, flat)
-        first, self.count = self.count, self.count + nb
         starts = np.arange(nb) * size
         last = np.minimum(starts + size, m) - 1
-        if time is None:
+        if rec.time is None:
             t0, t1 = (offset + starts) / fs, (last - starts) / fs
         else:
-            time = np.asarray(time, dtype=np.float64)
+            time = np.asarray(rec.time, dtype=np.float64)
             t0, t1 = time[starts], time[last] - time[starts]
-        columns = {"n": counts, "mean": mean, "m2": m2, "lo": lo, "hi": hi, "flat": flat,
-                   "t0": t0, "t1": t1, "temp": self._block_mean(temp, nb, m),
-                   "pose": self._block_pose(pose, nb, m), "idx": first + np.arange(nb)}
-        rows = np.flatnonzero(keep) if not keep.all() else slice(None)
-        k = nb if isinstance(rows, slice) else len(rows)
-        self._reserve(k)
-        for name, values in columns.items():
-            self.table[name][self.used:self.used + k] = values[rows]
-        self.used += k
+        return {"n": counts, "mean": mean, "m2": m2, "lo": lo, "hi": hi, "t0": t0, "t1": t1,
+                "temp": self._block_mean(rec.temperature, nb, m),
+                "pose": self._block_pose(rec.pose, nb, m)}
 
     def _keep(self, m2: np.ndarray, flat: np.ndarray) -> np.ndarray:
         """Blocks that some window below `cap` could contain (all, without a cap).
@@ -402,27 +411,28 @@ def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
             expect = None if n_samples is None else -(-int(n_samples) // size)
             blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=expect)
         m = len(chunk)
-        if carry is not None and len(carry):  # complete the carried block (a small copy)
+        head = None
+        if carry is not None:  # complete the carried block (a copy of one block)
             fill = min(blocks.size - len(carry), m)
             carry = _join(carry, chunk.slice(0, fill))
             chunk = chunk.slice(fill, m)
             if len(carry) == blocks.size:
-                blocks.add(carry.acc, carry.time, total, fs, carry.temperature, carry.pose)
+                head, carry = carry, None
                 total += blocks.size
-                carry = None
         whole = (len(chunk) // blocks.size) * blocks.size
         if whole:
-            part = chunk.slice(0, whole)
-            blocks.add(part.acc, part.time, total, fs, part.temperature, part.pose)
+            blocks.add(chunk.slice(0, whole), total, head)
             total += whole
+        elif head is not None:
+            blocks.add(head, total - blocks.size)
         if whole < len(chunk):
             carry = chunk.slice(whole, len(chunk))
         if progress is not None:
             progress(m)
     if blocks is None:
         raise InputError("the recording holds no samples")
-    if carry is not None and len(carry):
-        blocks.add(carry.acc, carry.time, total, fs, carry.temperature, carry.pose)
+    if carry is not None:
+        blocks.add(carry, total)
         total += len(carry)
     return blocks, fs, units, total, metadata
 
