@@ -100,3 +100,19 @@ def test_threaded_blocks_equal_one_thread(monkeypatch):
     assert len(one) > 3
     for name in ("start", "stop", "n", "mean", "std", "t_start", "t_stop"):
         np.testing.assert_array_equal(getattr(many, name), getattr(one, name))
+
+
+@settings(max_examples=40, deadline=None)
+@given(nb=st.integers(1, 30), size=st.integers(2, 12), w=st.integers(1, 6),
+       offset=st.sampled_from([0.0, 3e4]), seed=st.integers(0, 2**32 - 1))
+def test_window_std_pools_blocks_exactly(nb, size, w, offset, seed):
+    w = min(w, nb)
+    rng = np.random.default_rng(seed)
+    acc = offset + rng.normal(0.0, 1.0, (nb * size, 3)) * rng.uniform(0.001, 1.0, (nb, 1, 1)) \
+        .repeat(size, axis=1).reshape(-1, 1)
+    mean, m2, _, _ = _stats(acc, size)
+    out = np.empty((nb - w + 1, 3), dtype=np.float32)
+    n = np.full(nb, size, dtype=np.int32)
+    _kernels.window_std(n, mean, m2.astype(np.float32), nb, w, out)
+    want = [acc[a * size:(a + w) * size].std(axis=0, ddof=1) for a in range(nb - w + 1)]
+    np.testing.assert_allclose(out, np.array(want), rtol=1e-5, atol=1e-9)

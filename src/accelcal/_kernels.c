@@ -11,6 +11,7 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
+#include <stdint.h>
 
 /* Check that a buffer holds at least `count` doubles. */
 static int
@@ -142,7 +143,71 @@ done:
     return result;
 }
 
+/* window_std(n, mean, m2, nb, w, out)
+ *
+ * Per-axis standard deviation of the samples of every w consecutive blocks, pooled exactly
+ * from the blocks' counts (int32, nb), means (float64, nb x 3) and squared deviations
+ * (float32, nb x 3): the within-block squares plus the blocks' spread about the window's
+ * mean. out is float32, (nb - w + 1) x 3.
+ */
+static PyObject *
+window_std(PyObject *self, PyObject *args)
+{
+    Py_buffer n_v, mean_v, m2_v, out_v;
+    Py_ssize_t nb, w;
+    if (!PyArg_ParseTuple(args, "y*y*y*nnw*", &n_v, &mean_v, &m2_v, &nb, &w, &out_v))
+        return NULL;
+    PyObject *result = NULL;
+    if (nb < 0 || w < 1 || w > nb) {
+        PyErr_SetString(PyExc_ValueError, "need 1 <= w <= nb");
+        goto done;
+    }
+    Py_ssize_t nwin = nb - w + 1;
+    if (n_v.len < nb * (Py_ssize_t)sizeof(int32_t) ||
+        m2_v.len < 3 * nb * (Py_ssize_t)sizeof(float) ||
+        out_v.len < 3 * nwin * (Py_ssize_t)sizeof(float)) {
+        PyErr_SetString(PyExc_ValueError, "n, m2 or out is too short");
+        goto done;
+    }
+    if (!holds(&mean_v, 3 * nb, "mean"))
+        goto done;
+    const int32_t *n = (const int32_t *)n_v.buf;
+    const double *mean = (const double *)mean_v.buf;
+    const float *m2 = (const float *)m2_v.buf;
+    float *out = (float *)out_v.buf;
+
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t a = 0; a < nwin; a++) {
+        double total = 0.0;
+        for (Py_ssize_t b = a; b < a + w; b++)
+            total += (double)n[b];
+        for (int j = 0; j < 3; j++) {
+            double s1 = 0.0, ss = 0.0;
+            for (Py_ssize_t b = a; b < a + w; b++)
+                s1 += (double)n[b] * mean[3 * b + j];
+            double mu = s1 / total;
+            for (Py_ssize_t b = a; b < a + w; b++) {
+                double d = mean[3 * b + j] - mu;
+                ss += (double)m2[3 * b + j] + (double)n[b] * d * d;
+            }
+            double dof = total - 1.0 > 1.0 ? total - 1.0 : 1.0;
+            out[3 * a + j] = (float)sqrt((ss > 0.0 ? ss : 0.0) / dof);
+        }
+    }
+    Py_END_ALLOW_THREADS
+
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&n_v);
+    PyBuffer_Release(&mean_v);
+    PyBuffer_Release(&m2_v);
+    PyBuffer_Release(&out_v);
+    return result;
+}
+
 static PyMethodDef methods[] = {
+    {"window_std", window_std, METH_VARARGS,
+     "window_std(n, mean, m2, nb, w, out): per-axis std of every w consecutive blocks."},
     {"block_stats", block_stats, METH_VARARGS,
      "block_stats(acc, m, size, mean, m2, lo, hi): per-block mean, squared deviations, "
      "min and max of m rows of 3 float64 samples, written into the (nb, 3) outputs."},

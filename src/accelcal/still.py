@@ -445,41 +445,16 @@ def _join(a: Recording, b: Recording) -> Recording:
                      cat(a.temperature, b.temperature), cat(a.pose, b.pose), b.metadata)
 
 
-def _window_std(b: dict[str, np.ndarray], w: int, step: int = 1 << 19) -> np.ndarray:
-    """Per-axis std of every window of `w` consecutive blocks ((nb - w + 1, 3), float32).
-
-    Pooled from the blocks' counts, means and squared deviations (exact), computed one axis
-    and one slice of windows at a time so that temporaries stay small for week-long data.
-    """
-    nwin = len(b["n"]) - w + 1
-    out = np.empty((max(nwin, 0), 3), dtype=np.float32)
-    for a in range(0, nwin, step):
-        z = min(a + step, nwin)
-        out[a:z] = _window_std_slice(b, w, a, z + w - 1)
+def _window_std(b: dict[str, np.ndarray], w: int) -> np.ndarray:
+    """Per-axis std of every window of `w` consecutive blocks ((nb - w + 1, 3), float32),
+    pooled exactly from the blocks' counts, means and squared deviations (compiled)."""
+    nb = len(b["n"])
+    out = np.empty((max(nb - w + 1, 0), 3), dtype=np.float32)
+    if len(out):
+        _kernels.window_std(np.ascontiguousarray(b["n"], dtype=np.int32),
+                            np.ascontiguousarray(b["mean"], dtype=np.float64),
+                            np.ascontiguousarray(b["m2"], dtype=np.float32), nb, w, out)
     return out
-
-
-def _window_std_slice(b: dict[str, np.ndarray], w: int, lo: int, hi: int) -> np.ndarray:
-    n = b["n"][lo:hi].astype(np.float64)
-    nw = _rolling(n, w)
-    out = np.empty((len(nw), 3), dtype=np.float32)
-    for k in range(3):
-        mean = b["mean"][lo:hi, k]
-        ref = _rolling(mean * n, w) / nw  # window mean
-        # sum of squares about the window mean: within-block m2 + between-block spread
-        between = np.zeros(len(nw))
-        for j in range(w):
-            seg = slice(j, j + len(nw))
-            between += n[seg] * (mean[seg] - ref) ** 2
-        ss = _rolling(b["m2"][lo:hi, k].astype(np.float64), w) + between
-        out[:, k] = np.sqrt(np.maximum(ss, 0.0) / np.maximum(nw - 1.0, 1.0))
-    return out
-
-
-def _rolling(x: np.ndarray, w: int) -> np.ndarray:
-    """Sums of `w` consecutive values (len(x) - w + 1)."""
-    c = np.concatenate([[0.0], np.cumsum(x, dtype=np.float64)])
-    return c[w:] - c[:-w]
 
 
 def _noise_floor(wstd: np.ndarray, valid: np.ndarray, n_motion: int = 0) -> float:
