@@ -211,7 +211,7 @@ class _Blocks:
             first = self._columns(head, offset - self.size)
             cols = {k: np.concatenate([first[k], cols[k]]) for k in cols}
         nb = len(cols["n"])
-        mean, m2, lo, hi = cols["mean"], cols["m2"], cols["lo"], cols["hi"]
+        m2, lo, hi = cols["m2"], cols["lo"], cols["hi"]
         flat = np.all(hi == lo, axis=1)
         self.rails.update(hi, lo, m2 > 0)
         keep = self._keep(m2, flat)
