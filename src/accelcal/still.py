@@ -488,25 +488,37 @@ def _runs(mask: np.ndarray) -> np.ndarray:
 
 
 class _RunStats:
-    """Cumulative sums over blocks [lo, hi) for O(1) statistics of any range inside."""
+    """Cumulative sums over disjoint block ranges [lo_k, hi_k), each about its own reference
+    (its first block's mean), for O(1) statistics of any sub-range of one of them. Built once
+    for all the ranges: the sums stay at the scale of each range's own spread."""
 
-    def __init__(self, b: dict[str, np.ndarray], lo: int, hi: int):
-        self.lo = lo
-        n = b["n"][lo:hi].astype(np.float64)
-        mean = b["mean"][lo:hi]
-        self.ref = mean[0].copy()
-        c = mean - self.ref
+    def __init__(self, b: dict[str, np.ndarray], lo, hi):
+        lo = np.atleast_1d(np.asarray(lo, dtype=np.int64))
+        hi = np.atleast_1d(np.asarray(hi, dtype=np.int64))
+        lens = hi - lo
+        rows = int(lens.sum())
+        first = np.cumsum(lens) - lens  # compact row of each range's first block
+        sel = np.repeat(lo - first, lens) + np.arange(rows)  # the block of each compact row
+        self.row = np.full(len(b["n"]), -1, dtype=np.int64)  # compact row of each block
+        self.row[sel] = np.arange(rows)
+        self.owner = np.repeat(np.arange(len(lo)), lens)  # range of each compact row
+        self.ref = b["mean"][lo]
+        n = b["n"][sel].astype(np.float64)
         self.cn = np.concatenate([[0.0], np.cumsum(n)])
-        self.c1 = np.vstack([np.zeros(3), np.cumsum(c * n[:, None], axis=0)])
-        self.c2 = np.vstack([np.zeros(3), np.cumsum(b["m2"][lo:hi] + c**2 * n[:, None],
-                                                    axis=0)])
-        t = b["temp"][lo:hi].astype(np.float64)
+        self.c1 = np.zeros((rows + 1, 3))
+        self.c2 = np.zeros((rows + 1, 3))
+        for k in range(3):  # one axis at a time keeps the temporaries to (rows,)
+            c = b["mean"][sel, k] - np.repeat(self.ref[:, k], lens)
+            np.cumsum(c * n, out=self.c1[1:, k])
+            np.cumsum(b["m2"][sel, k] + c * c * n, out=self.c2[1:, k])
+        t = b["temp"][sel].astype(np.float64)
         ok = np.isfinite(t)
         self.ct = np.concatenate([[0.0], np.cumsum(np.where(ok, t, 0.0) * n)])
         self.ctn = np.concatenate([[0.0], np.cumsum(np.where(ok, n, 0.0))])
 
     def stats(self, i: int, j: int) -> tuple[float, np.ndarray, np.ndarray, float]:
-        i, j = i - self.lo, j - self.lo
+        """Count, mean, std and mean temperature of blocks [i, j) (inside one range)."""
+        i, j = self.row[i], self.row[j - 1] + 1
         n = self.cn[j] - self.cn[i]
         s1 = self.c1[j] - self.c1[i]
         s2 = self.c2[j] - self.c2[i]
@@ -514,7 +526,7 @@ class _RunStats:
         var = np.maximum(s2 - n * mean**2, 0.0) / max(n - 1.0, 1.0)
         nt = self.ctn[j] - self.ctn[i]  # samples of blocks with a temperature
         temp = (self.ct[j] - self.ct[i]) / nt if nt > 0 else float("nan")
-        return n, mean + self.ref, np.sqrt(var), temp
+        return n, mean + self.ref[self.owner[i]], np.sqrt(var), temp
 
 
 def _split_run(rs: _RunStats, i: int, j: int, thr: float, pose: np.ndarray) -> list[tuple]:
@@ -643,20 +655,20 @@ def _detect(b, fs, units, total, window, threshold, min_duration, range_limit, m
     wstill = np.all(wstd <= thr, axis=1) & ~wbad
     if not merge:  # every non-overlapping still window is a period of its own (GGIR)
         picked = np.flatnonzero(wstill & (idx[: len(wstill)] % w == 0))
-        rows = [_row(_RunStats(b, int(i), int(i) + w), b, int(i), int(i) + w, bsize, total)
-                for i in picked]
+        rs = _RunStats(b, picked, picked + w)
+        rows = [_row(rs, b, int(i), int(i) + w, bsize, total) for i in picked]
         return _table(rows, units, thr, info)
     still = np.zeros(nb, dtype=bool)
     for k in range(w):  # a block is still when any still window covers it
         still[k: k + len(wstill)] |= wstill
     still &= ~bad
+    ranges = [r for i, j in _runs(still) for r in _consecutive(idx, int(i), int(j))]
+    rs = _RunStats(b, *np.array(ranges, dtype=np.int64).reshape(-1, 2).T)
     rows = []
-    for i, j in _runs(still):
-        for a0, z0 in _consecutive(idx, int(i), int(j)):
-            rs = _RunStats(b, a0, z0)
-            pieces = [_trim(rs, b, a, z) for a, z in _split_run(rs, a0, z0, thr, b["pose"])]
-            pieces = [q for a, z in pieces for q in _split_temperature(b["temp"], a, z)]
-            rows += [_row(rs, b, a, z, bsize, total) for a, z in pieces]
+    for a0, z0 in ranges:
+        pieces = [_trim(rs, b, a, z) for a, z in _split_run(rs, a0, z0, thr, b["pose"])]
+        pieces = [q for a, z in pieces for q in _split_temperature(b["temp"], a, z)]
+        rows += [_row(rs, b, a, z, bsize, total) for a, z in pieces]
     rows = [r for r in rows if r["t_stop"] - r["t_start"] >= min_duration - 0.5 / fs]
     return _table(rows, units, thr, info)
 
