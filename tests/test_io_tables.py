@@ -446,3 +446,23 @@ def test_device_extension_dispatch(tmp_path: Path, monkeypatch: pytest.MonkeyPat
     assert read(tmp_path / "a.CWA", fs=50.0) == "R"
     assert scan(tmp_path / "a.gt3x") == "S"
     assert calls == [("read", {"fs": 50.0}), ("scan", {})]
+
+
+@pytest.mark.parametrize("preamble", ["", "# exported by a logger\n# units: g\n"])
+def test_long_csv_has_a_row_estimate_for_progress(tmp_path: Path, preamble: str) -> None:
+    # longer than the head the reader sniffs, so the exact count is unknown until the end
+    rng = np.random.default_rng(3)
+    n = 60_000
+    acc = rng.normal(0.0, 0.5, (n, 3))
+    body = "\n".join(f"{i / 100:.2f},{x:.6f},{y:.6f},{z:.6f}" for i, (x, y, z) in
+                     enumerate(acc))
+    p = tmp_path / "long.csv"
+    p.write_text(preamble + "t,x,y,z\n" + body + "\n")
+    stream = scan(p)
+    assert stream.n_samples is None
+    assert stream.n_estimate is not None
+    assert abs(stream.n_estimate - n) < 0.03 * n
+    assert sum(len(c) for c in stream) == n
+    short = tmp_path / "short.csv"
+    short.write_text("t,x,y,z\n0,1,2,3\n1,1,2,3\n")
+    assert scan(short).n_samples == 2

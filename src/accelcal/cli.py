@@ -178,7 +178,8 @@ def _columns(text: str | None) -> dict[str, str] | None:
 
 
 def _progress(total: int | None, label: str) -> Any:
-    """A tqdm bar on a terminal, nothing in pipes."""
+    """A tqdm bar on a terminal, nothing in pipes (`total`: exact or estimated samples; the
+    bar's rate and ETA follow from it)."""
     if not sys.stderr.isatty():
         return None, lambda: None
     from tqdm import tqdm
@@ -233,7 +234,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     update, close = None, (lambda: None)
     if not args.points:
         data = to_stream(args.input, fs=args.fs, units=args.raw_units, columns=columns)
-        update, close = _progress(data.n_samples, "still periods")
+        update, close = _progress(data.n_samples or data.n_estimate, "still periods")
     try:
         res = _calibrate_or_report_refusal(args, data, columns, update)
     finally:
@@ -312,7 +313,7 @@ def _cmd_apply(args: argparse.Namespace) -> int:
             f"{args.input}: holds {stream.units} but the calibration was fitted to "
             f"{cal.raw_units}; calibrate this sensor's {stream.units} data, or give "
             f"--raw-units if the file's units are wrong")
-    update, close = _progress(stream.n_samples, "apply")
+    update, close = _progress(stream.n_samples or stream.n_estimate, "apply")
     n = 0
     try:
         with TableWriter.open(out) as writer:
@@ -340,7 +341,7 @@ def _cmd_still(args: argparse.Namespace) -> int:
         output_format(args.output)
     stream = to_stream(args.input, fs=args.fs, units=args.raw_units,
                        columns=_columns(args.columns))
-    update, close = _progress(stream.n_samples, "still periods")
+    update, close = _progress(stream.n_samples or stream.n_estimate, "still periods")
     try:
         periods = find_still(stream, window=args.window, threshold=args.threshold,
                              min_duration=args.min_duration, progress=update)

@@ -92,6 +92,9 @@ class RecordingStream:
         As in `Recording`.
     n_samples : int, optional
         Total number of samples when the reader knows it (for progress bars).
+    n_estimate : int, optional
+        An estimate of the number of samples where it is not known exactly (a text file's
+        size over its first lines' length): for progress bars only.
     """
 
     open_chunks: Any
@@ -99,6 +102,7 @@ class RecordingStream:
     units: str = "unknown"
     metadata: Mapping[str, Any] = field(default_factory=dict)
     n_samples: int | None = None
+    n_estimate: int | None = None
 
     def __iter__(self) -> Iterator[Recording]:
         return iter(self.open_chunks())

@@ -102,6 +102,7 @@ class _Source:
     units: str = "unknown"
     line_offset: int | None = None  # file lines before data row 1 (text formats)
     n_rows: int | None = None
+    rows_estimate: int | None = None  # from the file size, where n_rows is unknown
     fs_hint: float | None = None
     time_divisor: float = 1.0
     metadata: Mapping[str, Any] = field(default_factory=dict)
@@ -187,6 +188,7 @@ def scan_table(
         units=src.units,
         metadata=src.metadata,
         n_samples=src.n_rows,
+        n_estimate=src.rows_estimate,
     )
 
 
@@ -312,9 +314,21 @@ def _open_text(p: Path, columns: Any, gz: bool) -> _Source:
         batches=partial(_csv_batches, layout, cols, types),
         line_offset=skip + int(header),
         n_rows=rows.num_rows if complete else None,
+        rows_estimate=None if complete or gz else _rows_estimate(p, head, skip + int(header)),
         fs_hint=fs_hint,
         metadata=_metadata(p, fmt, cols),
     )
+
+
+def _rows_estimate(p: Path, head: bytes, before: int) -> int | None:
+    """Data rows of a text file from its size and the mean length of the rows in `head`
+    (for progress bars; exact only when every row has the same length)."""
+    lines = head[: head.rfind(b"\n") + 1].split(b"\n")[before:-1]
+    if not lines:
+        return None
+    per_row = sum(len(line) + 1 for line in lines) / len(lines)
+    preamble = sum(len(line) + 1 for line in head.split(b"\n")[:before])
+    return max(int((p.stat().st_size - preamble) / per_row), 1)
 
 
 def _read_head(p: Path, gz: bool) -> bytes:
