@@ -59,30 +59,25 @@ block_stats(PyObject *self, PyObject *args)
         Py_ssize_t start = b * size;
         Py_ssize_t stop = start + size < m ? start + size : m;
         double k = (double)(stop - start);
-        const double *row = acc + 3 * start;
-        double ref[3] = {row[0], row[1], row[2]};
-        double s1[3] = {0.0, 0.0, 0.0}, s2[3] = {0.0, 0.0, 0.0};
-        double mn[3] = {ref[0], ref[1], ref[2]}, mx[3] = {ref[0], ref[1], ref[2]};
-        double bad[3] = {0.0, 0.0, 0.0};  /* v - v is 0 for finite v, NaN otherwise */
-        for (Py_ssize_t i = start; i < stop; i++, row += 3) {
-            for (int j = 0; j < 3; j++) {
-                double v = row[j];
-                double d = v - ref[j];
-                s1[j] += d;
-                s2[j] += d * d;
-                bad[j] += v - v;
-                if (v < mn[j]) mn[j] = v;
-                if (v > mx[j]) mx[j] = v;
+        for (int j = 0; j < 3; j++) {  /* one axis at a time: the block is in L1 cache */
+            const double *v = acc + 3 * start + j;
+            double ref = v[0], s1 = 0.0, s2 = 0.0, mn = ref, mx = ref;
+            for (Py_ssize_t i = 0; i < stop - start; i++) {
+                double x = v[3 * i], d = x - ref;
+                s1 += d;
+                s2 += d * d;
+                mn = x < mn ? x : mn;
+                mx = x > mx ? x : mx;
             }
-        }
-        for (int j = 0; j < 3; j++) {
+            /* a NaN makes s1 NaN (comparisons skip it in mn, mx); an inf makes mn or mx
+             * infinite: either way the axis of this block is not finite */
             Py_ssize_t o = 3 * b + j;
-            if (isfinite(ref[j]) && bad[j] == 0.0) {
-                double var = s2[j] - s1[j] * s1[j] / k;
-                mean[o] = ref[j] + s1[j] / k;
+            if (isfinite(s1) && isfinite(mn) && isfinite(mx)) {
+                double var = s2 - s1 * s1 / k;
+                mean[o] = ref + s1 / k;
                 m2[o] = var > 0.0 ? var : 0.0;
-                lo[o] = mn[j];
-                hi[o] = mx[j];
+                lo[o] = mn;
+                hi[o] = mx;
             } else {
                 mean[o] = m2[o] = lo[o] = hi[o] = NAN;
             }
