@@ -481,12 +481,6 @@ def _auto_threshold(floor: float, units: str) -> float:
     return thr
 
 
-def _runs(mask: np.ndarray) -> np.ndarray:
-    """(k, 2) [start, stop) of the runs of True in `mask`."""
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return np.column_stack([np.flatnonzero(d == 1), np.flatnonzero(d == -1)])
-
-
 class _RunStats:
     """Cumulative sums over disjoint block ranges [lo_k, hi_k), each about its own reference
     (its first block's mean), for O(1) statistics of any sub-range of one of them. Built once
@@ -515,6 +509,19 @@ class _RunStats:
         ok = np.isfinite(t)
         self.ct = np.concatenate([[0.0], np.cumsum(np.where(ok, t, 0.0) * n)])
         self.ctn = np.concatenate([[0.0], np.cumsum(np.where(ok, n, 0.0))])
+
+    def stats_many(self, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, ...]:
+        """`stats` of many sub-ranges [i_k, j_k) at once ((k,), (k, 3), (k, 3), (k,))."""
+        i, j = self.row[i], self.row[j - 1] + 1
+        n = self.cn[j] - self.cn[i]
+        s1 = self.c1[j] - self.c1[i]
+        s2 = self.c2[j] - self.c2[i]
+        mean = s1 / n[:, None]
+        var = np.maximum(s2 - n[:, None] * mean**2, 0.0) / np.maximum(n - 1.0, 1.0)[:, None]
+        nt = self.ctn[j] - self.ctn[i]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            temp = np.where(nt > 0, (self.ct[j] - self.ct[i]) / nt, np.nan)
+        return n, mean + self.ref[self.owner[i]], np.sqrt(var), temp
 
     def stats(self, i: int, j: int) -> tuple[float, np.ndarray, np.ndarray, float]:
         """Count, mean, std and mean temperature of blocks [i, j) (inside one range)."""
@@ -655,36 +662,100 @@ def _detect(b, fs, units, total, window, threshold, min_duration, range_limit, m
     wstill = np.all(wstd <= thr, axis=1) & ~wbad
     if not merge:  # every non-overlapping still window is a period of its own (GGIR)
         picked = np.flatnonzero(wstill & (idx[: len(wstill)] % w == 0))
-        rs = _RunStats(b, picked, picked + w)
-        rows = [_row(rs, b, int(i), int(i) + w, bsize, total) for i in picked]
-        return _table(rows, units, thr, info)
+        pieces = np.column_stack([picked, picked + w])
+        return _table(_rows(_RunStats(b, *pieces.T), b, pieces, bsize, total), units, thr,
+                      info)
     still = np.zeros(nb, dtype=bool)
     for k in range(w):  # a block is still when any still window covers it
         still[k: k + len(wstill)] |= wstill
     still &= ~bad
-    ranges = [r for i, j in _runs(still) for r in _consecutive(idx, int(i), int(j))]
-    rs = _RunStats(b, *np.array(ranges, dtype=np.int64).reshape(-1, 2).T)
-    rows = []
-    for a0, z0 in ranges:
-        pieces = [_trim(rs, b, a, z) for a, z in _split_run(rs, a0, z0, thr, b["pose"])]
-        pieces = [q for a, z in pieces for q in _split_temperature(b["temp"], a, z)]
-        rows += [_row(rs, b, a, z, bsize, total) for a, z in pieces]
-    rows = [r for r in rows if r["t_stop"] - r["t_start"] >= min_duration - 0.5 / fs]
-    return _table(rows, units, thr, info)
+    ranges = _ranges(still, idx)
+    rs = _RunStats(b, *ranges.T)
+    pieces = _split_temperature_all(b["temp"], _trim_all(rs, b, _split_all(rs, ranges, thr,
+                                                                          b["pose"])))
+    rows = _rows(rs, b, pieces, bsize, total)
+    long = rows["t_stop"] - rows["t_start"] >= min_duration - 0.5 / fs
+    return _table({k: v[long] for k, v in rows.items()}, units, thr, info)
 
 
-def _consecutive(idx: np.ndarray, i: int, j: int) -> list[tuple[int, int]]:
-    """Split the kept-block range [i, j) where the blocks' places jump (dropped motion)."""
-    cuts = np.flatnonzero(np.diff(idx[i:j]) != 1) + 1 + i
-    edges = [i, *cuts.tolist(), j]
-    return list(itertools.pairwise(edges))
+def _ranges(still: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """(k, 2) [start, stop) of the runs of still blocks, cut where the blocks' places jump
+    (dropped motion between them)."""
+    joined = np.zeros(len(still), dtype=bool)  # block i continues the range of block i - 1
+    joined[1:] = still[1:] & still[:-1] & (np.diff(idx) == 1)
+    starts = np.flatnonzero(still & ~joined)
+    ends = np.flatnonzero(still & ~np.append(joined[1:], False)) + 1
+    return np.column_stack([starts, ends]).astype(np.int64)
 
 
-def _table(rows: list[dict], units: str, thr: float, info: dict) -> StillPeriods:
-    if not rows:
+def _split_all(rs: _RunStats, ranges: np.ndarray, thr: float, pose: np.ndarray) -> np.ndarray:
+    """`_split_run` of every range: those within the threshold with one pose label stay
+    whole (decided at once); the others are split one by one."""
+    if not len(ranges):
+        return ranges
+    i, j = ranges.T
+    _, _, sd, _ = rs.stats_many(i, j)
+    changes = np.concatenate([[0], np.cumsum(pose[1:] != pose[:-1])])
+    whole = np.all(sd <= thr, axis=1) & (changes[j - 1] == changes[i])
+    if whole.all():
+        return ranges
+    out: list[tuple[int, int]] = []
+    for k in range(len(ranges)):
+        a, z = int(i[k]), int(j[k])
+        out += [(a, z)] if whole[k] else _split_run(rs, a, z, thr, pose)
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
+def _trim_all(rs: _RunStats, b, pieces: np.ndarray, z_max: float = 3.0) -> np.ndarray:
+    """`_trim` of every piece: the edge tests of all pieces at once; only pieces with an
+    edge to drop are trimmed one by one."""
+    long = np.flatnonzero(pieces[:, 1] - pieces[:, 0] > 2)
+    if not len(long):
+        return pieces
+    i, j = pieces[long].T
+    wvar = np.array([_within_var(b, a, z) for a, z in zip(i.tolist(), j.tolist(),
+                                                           strict=True)])
+
+    def z(edge, rest_i, rest_j):
+        n_r, m_r, _, _ = rs.stats_many(rest_i, rest_j)
+        n_e, m_e, _, _ = rs.stats_many(edge, edge + 1)
+        return np.abs(m_e - m_r) / np.sqrt(wvar / n_e[:, None] + wvar / n_r[:, None])
+
+    drop = np.any(z(i, i + 1, j) > z_max, axis=1) | np.any(z(j - 1, i, j - 1) > z_max, axis=1)
+    out = pieces.copy()
+    for k in np.flatnonzero(drop):
+        out[long[k]] = _trim(rs, b, int(i[k]), int(j[k]), z_max, wvar[k])
+    return out
+
+
+def _split_temperature_all(temp: np.ndarray, pieces: np.ndarray) -> np.ndarray:
+    """`_split_temperature` of every piece (pieces without a temperature, or spanning at
+    most the step, decided at once)."""
+    if not len(pieces):
+        return pieces
+    i, j = pieces.T
+    finite = np.isfinite(temp)
+    lacking = np.concatenate([[0], np.cumsum(~finite)])
+    full = lacking[j] == lacking[i]  # every block of the piece has a temperature
+    if not full.any():
+        return pieces
+    edges = np.column_stack([i, j]).ravel()
+    t = np.append(np.where(finite, temp, 0.0), 0.0)  # reduceat needs j < len
+    span = (np.maximum.reduceat(t, edges) - np.minimum.reduceat(t, edges))[::2]
+    split = full & (span > _TEMP_STEP)
+    if not split.any():
+        return pieces
+    out: list[tuple[int, int]] = []
+    for k in range(len(pieces)):
+        a, z = int(i[k]), int(j[k])
+        out += _split_temperature(temp, a, z) if split[k] else [(a, z)]
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
+
+
+def _table(rows: dict[str, np.ndarray], units: str, thr: float, info: dict) -> StillPeriods:
+    if not len(rows["n"]):
         return _empty(units, thr, info)
-    col = {k: np.array([r[k] for r in rows]) for k in rows[0]}
-    return StillPeriods(**col, units=units, threshold=thr, info=info)
+    return StillPeriods(**rows, units=units, threshold=thr, info=info)
 
 
 def _split_temperature(temp: np.ndarray, i: int, j: int, step: float = _TEMP_STEP) -> list:
@@ -703,15 +774,22 @@ def _split_temperature(temp: np.ndarray, i: int, j: int, step: float = _TEMP_STE
     return out
 
 
-def _trim(rs: _RunStats, b, i: int, j: int, z_max: float = 3.0) -> tuple[int, int]:
+def _within_var(b, i: int, j: int) -> np.ndarray:
+    """The median within-block variance of blocks [i, j), per axis."""
+    wvar = np.median(b["m2"][i:j] / np.maximum(b["n"][i:j, None] - 1, 1), axis=0)
+    return np.maximum(wvar, 1e-300)
+
+
+def _trim(rs: _RunStats, b, i: int, j: int, z_max: float = 3.0,
+          wvar: np.ndarray | None = None) -> tuple[int, int]:
     """Drop edge blocks whose mean departs from the rest of the period (motion onset).
 
     The test uses the within-block variance (immune to between-block shifts): an edge block
     goes when its mean differs from the mean of the remaining blocks by more than `z_max`
     standard errors on any axis.
     """
-    wvar = np.median(b["m2"][i:j] / np.maximum(b["n"][i:j, None] - 1, 1), axis=0)
-    wvar = np.maximum(wvar, 1e-300)
+    if wvar is None:
+        wvar = _within_var(b, i, j)
     while j - i > 2:
         changed = False
         for edge in (i, j - 1):
@@ -728,15 +806,18 @@ def _trim(rs: _RunStats, b, i: int, j: int, z_max: float = 3.0) -> tuple[int, in
     return i, j
 
 
-def _row(rs, b, i, j, bsize, total):
-    n, mean, sd, temp = rs.stats(i, j)
-    start = int(b["idx"][i]) * bsize
-    stop = min((int(b["idx"][j - 1]) + 1) * bsize, total)
-    t_last = b["t0"][j - 1] + float(b["t1"][j - 1])  # time of the period's last sample
-    per = (t_last - b["t0"][i]) / max(stop - start - 1, 1)
+def _rows(rs: _RunStats, b, pieces: np.ndarray, bsize: int, total: int
+          ) -> dict[str, np.ndarray]:
+    """The periods' columns from their block ranges."""
+    i, j = pieces[:, 0], pieces[:, 1]
+    n, mean, sd, temp = rs.stats_many(i, j) if len(pieces) else (
+        np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+    start = b["idx"][i] * bsize
+    stop = np.minimum((b["idx"][j - 1] + 1) * bsize, total)
+    t_last = b["t0"][j - 1] + b["t1"][j - 1].astype(np.float64)  # the last sample's time
+    per = (t_last - b["t0"][i]) / np.maximum(stop - start - 1, 1)
     return {"start": start, "stop": stop, "t_start": b["t0"][i], "t_stop": t_last + per,
-            "n": int(n), "mean": mean, "std": sd,
-            "temperature": temp,
+            "n": n.astype(np.int64), "mean": mean, "std": sd, "temperature": temp,
             "pose": b["pose"][i]}
 
 
