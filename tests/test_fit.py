@@ -51,6 +51,18 @@ def test_full_model_recovers_rotation_with_pose_labels():
     assert np.allclose(res.calibration.matrix, sim.truth.matrix, atol=1e-3)
 
 
+def test_full_model_reports_the_vector_error_before_calibration():
+    sensor = sensor_in_model("full", rng=3)
+    sim = simulate.tumble(sensor, tilt_deg=0.0, repeats=2, rng=4)
+    per = accelcal.find_still(sim.recording)
+    res = _quiet_fit(per, model="full")
+    faces = np.zeros((len(per), 3))  # the labelled faces, +x..-z up
+    faces[np.arange(len(per)), per.pose // 2] = np.where(per.pose % 2 == 0, 1.0, -1.0)
+    want = np.linalg.norm(per.mean - faces, axis=1) * 1000.0  # raw in g, so g = 1
+    np.testing.assert_allclose(res.diagnostics.residuals_before_mg, want, rtol=1e-9)
+    assert res.diagnostics.rms_before_mg > 10 * res.diagnostics.rms_after_mg
+
+
 def test_full_without_pose_labels_is_refused():
     sim = simulate.lab_session(rng=1)
     with pytest.raises(InsufficientDataError, match="pose"):

@@ -135,7 +135,7 @@ class Diagnostics:
     residuals_mg : (k,) array
         |f| - g of every period after calibration, mg (vector norm of the error for `full`).
     residuals_before_mg : (k,) array or None
-        The same before calibration, when the raw units are g or m/s^2.
+        The same before calibration, when the raw units are g or m/s^2 (None for counts).
     rms_before_mg, rms_after_mg : float
         Weighted RMS of the above (before is NaN for counts).
     scatter_mg : float
@@ -830,7 +830,7 @@ def _result(per, prob, theta, m0, b0, r, jgeom, w, tau2, var, dop, cond, cover, 
     resid = r.reshape(-1, 3) if prob.u_ref is not None else r
     resid_mg = (np.linalg.norm(resid, axis=1) if resid.ndim == 2 else resid) * mg
     pw = w.reshape(-1, 3).mean(axis=1) if prob.u_ref is not None else w
-    before = _before(per, raw_units, units, prob.g) if prob.u_ref is None else None
+    before = _before(per, raw_units, units, prob.g, prob.u_ref)
     inliers = np.abs(z.reshape(len(resid_mg), -1)).max(axis=1) < 3.0
     warn = _warnings(cover, dop, names, inliers, model, unc, prob.g)
     for text in warn:
@@ -891,12 +891,17 @@ def _wrms(x: np.ndarray, w: np.ndarray) -> float:
     return float(np.sqrt(np.sum(w * x * x) / np.sum(w)))
 
 
-def _before(per, raw_units, units, g) -> np.ndarray | None:
+def _before(per, raw_units, units, g, u_ref=None) -> np.ndarray | None:
+    """Residuals of the raw means, as the fit's (the norm error; for `full`, the length of
+    the vector error against the labelled direction); None for raw counts."""
     to_out = {("g", "g"): 1.0, ("m/s^2", "m/s^2"): 1.0, ("g", "m/s^2"): 9.80665,
               ("m/s^2", "g"): 1 / 9.80665}.get((raw_units, units))
     if to_out is None:
         return None
-    return np.linalg.norm(per.mean * to_out, axis=1) - g
+    f = per.mean * to_out
+    if u_ref is not None:
+        return np.linalg.norm(f - g * u_ref, axis=1)
+    return np.linalg.norm(f, axis=1) - g
 
 
 def _map_uncertainty(cov, prob, m0, b0) -> Uncertainty:
