@@ -170,6 +170,15 @@ _BLOCK_COLUMNS: dict[str, tuple[Any, tuple[int, ...]]] = {
 }
 
 
+# one chunk's columns before the kept rows go to the table (as the kernel writes them)
+_SCRATCH_COLUMNS: dict[str, tuple[Any, tuple[int, ...]]] = {
+    "n": (np.int32, ()), "mean": (np.float64, (3,)), "m2": (np.float64, (3,)),
+    "lo": (np.float64, (3,)), "hi": (np.float64, (3,)), "flat": (np.bool_, ()),
+    "temp": (np.float64, ()), "pose": (np.int8, ()), "t0": (np.float64, ()),
+    "t1": (np.float64, ()), "idx": (np.int64, ()), "b3": (np.bool_, (3,)),
+}
+
+
 @dataclass
 class _Blocks:
     """Per-block sums collected chunk by chunk, in a table of preallocated columns.
@@ -187,6 +196,7 @@ class _Blocks:
     rails: _Rails = field(default_factory=lambda: _Rails())
     first_non_finite: int | None = None  # sample number of the first NaN or inf
     table: dict[str, np.ndarray] = field(default_factory=dict)
+    spare: dict[str, np.ndarray] = field(default_factory=dict)  # per-chunk scratch
 
     def _reserve(self, k: int) -> None:
         capacity = len(self.table["n"]) if self.table else 0
@@ -206,72 +216,89 @@ class _Blocks:
         """Add the blocks of `rec` (all whole but perhaps the last), whose first sample is
         number `offset`; `head`, one whole block carried from the chunk before, goes first
         (so that a chunk needs no copy to complete it)."""
-        cols = self._columns(rec, offset)
+        first = 0 if head is None else 1
+        nb = first + -(-len(rec) // self.size)
+        cols = self._scratch(nb)
         if head is not None:
-            first = self._columns(head, offset - self.size)
-            cols = {k: np.concatenate([first[k], cols[k]]) for k in cols}
-        nb = len(cols["n"])
+            self._columns(head, offset - self.size, cols, 0)
+        self._columns(rec, offset, cols, first)
         m2, lo, hi = cols["m2"], cols["lo"], cols["hi"]
-        flat = np.all(hi == lo, axis=1)
-        self.rails.update(hi, lo, m2 > 0)
-        keep = self._keep(m2, flat)
-        cols["flat"] = flat
-        cols["idx"] = self.count + np.arange(nb)
+        np.all(np.equal(hi, lo, out=cols["b3"]), axis=1, out=cols["flat"])
+        self.rails.update(hi, lo, np.greater(m2, 0.0, out=cols["b3"]))
+        keep = self._keep(m2, cols["flat"], cols["b3"])
+        np.add(np.arange(nb), self.count, out=cols["idx"])
         self.count += nb
-        rows = np.flatnonzero(keep) if not keep.all() else slice(None)
-        k = nb if isinstance(rows, slice) else len(rows)
+        rows = np.flatnonzero(keep) if not keep.all() else None
+        k = nb if rows is None else len(rows)
         self._reserve(k)
-        for name, values in cols.items():
-            self.table[name][self.used:self.used + k] = values[rows]
+        for name in _BLOCK_COLUMNS:
+            dest = self.table[name][self.used:self.used + k]
+            if rows is None:
+                dest[...] = cols[name]
+            elif dest.dtype == cols[name].dtype:
+                np.take(cols[name], rows, axis=0, out=dest)
+            else:
+                dest[...] = cols[name][rows]
         self.used += k
 
-    def _columns(self, rec: Recording, offset: int) -> dict[str, np.ndarray]:
-        """Per-block statistics of `rec` (samples `offset`...), but `flat` and `idx`."""
+    def _scratch(self, nb: int) -> dict[str, np.ndarray]:
+        """Per-chunk columns of at least `nb` rows, reused chunk after chunk: no fresh
+        memory (and page faults) for every chunk."""
+        if "n" not in self.spare or len(self.spare["n"]) < nb:
+            self.spare = {name: np.empty((nb, *shape), dtype=dtype)
+                          for name, (dtype, shape) in _SCRATCH_COLUMNS.items()}
+        return {name: col[:nb] for name, col in self.spare.items()}
+
+    def _columns(self, rec: Recording, offset: int, cols: dict[str, np.ndarray],
+                 r0: int) -> None:
+        """Per-block statistics of `rec` (samples `offset`...) into rows r0... of `cols`
+        (all but `flat` and `idx`)."""
         acc = np.ascontiguousarray(rec.acc, dtype=np.float64)
         m, size, fs = acc.shape[0], self.size, rec.fs
         nb = -(-m // size)
-        mean, m2, lo, hi = (np.empty((nb, 3)) for _ in range(4))
-        _block_stats(acc, size, mean, m2, lo, hi)
+        rows = slice(r0, r0 + nb)
+        mean = cols["mean"][rows]
+        _block_stats(acc, size, mean, cols["m2"][rows], cols["lo"][rows], cols["hi"][rows])
         if self.first_non_finite is None:
             nan = np.isnan(mean).any(axis=1)
             if nan.any():
                 b = int(np.argmax(nan))
                 bad = ~np.isfinite(acc[b * size:(b + 1) * size]).all(axis=1)
                 self.first_non_finite = offset + b * size + int(np.argmax(bad))
-        counts = np.full(nb, size, dtype=np.int32)
-        counts[-1] = m - (nb - 1) * size
+        n = cols["n"][rows]
+        n[:] = size
+        n[-1] = m - (nb - 1) * size
         starts = np.arange(nb) * size
-        last = np.minimum(starts + size, m) - 1
         if rec.time is None:
-            t0, t1 = (offset + starts) / fs, (last - starts) / fs
+            np.divide(starts + offset, fs, out=cols["t0"][rows])
+            np.divide(n - 1, fs, out=cols["t1"][rows])
         else:
             time = np.asarray(rec.time, dtype=np.float64)
-            t0, t1 = time[starts], time[last] - time[starts]
-        return {"n": counts, "mean": mean, "m2": m2, "lo": lo, "hi": hi, "t0": t0, "t1": t1,
-                "temp": self._block_mean(rec.temperature, nb, m),
-                "pose": self._block_pose(rec.pose, nb, m)}
+            cols["t0"][rows] = time[starts]
+            cols["t1"][rows] = time[starts + n - 1] - time[starts]
+        self._block_mean(rec.temperature, nb, m, cols["temp"][rows])
+        cols["pose"][rows] = self._block_pose(rec.pose, nb, m)
 
-    def _keep(self, m2: np.ndarray, flat: np.ndarray) -> np.ndarray:
+    def _keep(self, m2: np.ndarray, flat: np.ndarray, work: np.ndarray) -> np.ndarray:
         """Blocks that some window below `cap` could contain (all, without a cap).
 
         A window's variance is at least a block's squared deviations over the window's
         samples minus one, so a block above that bound on any axis rules out every window
-        holding it; such blocks (motion) are counted, not stored.
+        holding it; such blocks (motion) are counted, not stored (NaN compares False, so a
+        block with non-finite samples stays). `work` is scratch of m2's shape.
         """
         if self.cap is None:
             return np.ones(len(m2), dtype=bool)
         bound = self.cap**2 * (_BLOCKS_PER_WINDOW * self.size - 1)
-        with np.errstate(invalid="ignore"):
-            moving = np.any(m2 > bound, axis=1)
-        return ~moving | flat | ~np.all(np.isfinite(m2), axis=1)
+        moving = np.any(np.greater(m2, bound, out=work), axis=1)
+        return ~moving | flat
 
-    def _block_mean(self, x, nb, m):
-        """Mean of the finite values of each block (NaN where a block has none)."""
+    def _block_mean(self, x, nb, m, out):
+        """Mean of the finite values of each block into `out` (NaN where a block has none)."""
         if x is None:
-            return np.full(nb, np.nan)
-        out = np.empty(nb)
+            out[:] = np.nan
+            return
         _kernels.block_mean(np.ascontiguousarray(x, dtype=np.float64), m, self.size, out)
-        return out
 
     def _block_pose(self, p, nb, m):
         if p is None:
