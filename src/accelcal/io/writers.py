@@ -294,7 +294,9 @@ def _open_sink(tmp: Path, fmt: str, schema: pa.Schema) -> _Sink:
     if fmt in ("csv", "tsv"):
         return _csv_sink(tmp, "\t" if fmt == "tsv" else ",", schema)
     if fmt == "parquet":
-        return _ParquetSink(pq.ParquetWriter(str(tmp), schema), schema)
+        # no dictionary encoding: samples rarely repeat, and trying it costs 5x the writing
+        # time (and a larger file) for the fallback to plain encoding
+        return _ParquetSink(pq.ParquetWriter(str(tmp), schema, use_dictionary=False), schema)
     file = tmp.open("wb")
     file.write(_npy_header(0, len(schema)))
     return _NpySink(file, schema)
