@@ -225,7 +225,7 @@ def _check_ggir(args: argparse.Namespace) -> None:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .pipeline import sha256_of, to_stream
+    from .pipeline import sha256_soon, to_stream
 
     _check_ggir(args)
     _check_outputs(args.output, args.report)
@@ -234,6 +234,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     update, close = None, (lambda: None)
     if not args.points:
         data = to_stream(args.input, fs=args.fs, units=args.raw_units, columns=columns)
+        digest = sha256_soon(args.input)
         update, close = _progress(data.n_samples or data.n_estimate, "still periods")
     try:
         res = _calibrate_or_report_refusal(args, data, columns, update)
@@ -241,7 +242,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         close()
     if not args.points:
         res.provenance["input"] = args.input
-        res.provenance["sha256"] = sha256_of(Path(args.input))
+        res.provenance["sha256"] = digest()
     if args.output:
         from .io.files import atomic_write_text
 

@@ -13,6 +13,7 @@ import hashlib
 import sys
 import warnings
 from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,16 @@ from .model import Calibration
 from .recording import Recording, RecordingStream
 from .still import StillPeriods, find_still, guess_units, still_from_points
 
-__all__ = ["calibrate", "iter_calibrated", "sha256_of", "to_stream"]
+__all__ = ["calibrate", "iter_calibrated", "sha256_of", "sha256_soon", "to_stream"]
+
+
+def sha256_soon(path: str | Path) -> Callable[[], str]:
+    """Start hashing `path` on a thread of its own and return a function that waits for the
+    digest: the hash reads the file beside the detector's pass (hashlib releases the GIL)."""
+    pool = ThreadPoolExecutor(1, thread_name_prefix="accelcal-sha256")
+    future = pool.submit(sha256_of, Path(path))
+    pool.shutdown(wait=False)
+    return future.result
 
 
 def sha256_of(path: Path, block: int = 1 << 22) -> str:
@@ -149,8 +159,10 @@ def calibrate(
         "accelcal": _version(),
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
+    digest = None
     if isinstance(data, (str, Path)):
         provenance["input"] = str(data)
+        digest = sha256_soon(data)
     if isinstance(data, StillPeriods):
         periods = data
     elif points:
@@ -164,8 +176,8 @@ def calibrate(
         provenance["samples"] = int(periods.info.get("samples", 0))
         provenance["fs"] = stream.fs
         provenance["metadata"] = _jsonable(stream.metadata)
-    if isinstance(data, (str, Path)):
-        provenance["sha256"] = sha256_of(Path(data))
+    if digest is not None:
+        provenance["sha256"] = digest()
     kw = {"model": model, "solver": solver, "units": units, "gravity": gravity, "loss": loss,
           "temperature": temperature}
     try:
