@@ -22,6 +22,7 @@ from accelcal._errors import AccelcalWarning, InputError
 from accelcal.io.cwa import BLOCK_DTYPE, BLOCK_SIZE, HEADER_SIZE, _epoch_seconds, scan_cwa
 from accelcal.io.devices import read_device, scan_device
 from accelcal.recording import concat
+from accelcal.simulate import _cwa_timestamps as pack_timestamps
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata"
 needs_real = pytest.mark.skipif(not REAL.is_dir(), reason="../shared/realdata is absent")
@@ -70,16 +71,6 @@ def assert_same_as_reference(rec, path: Path) -> None:
 
 # --------------------------------------------------------------------------------------
 # synthetic files: real blocks repeated, with sequence, timestamps and checksums fixed up
-
-
-def pack_timestamps(seconds: np.ndarray) -> np.ndarray:
-    dt = np.asarray(seconds, dtype=np.int64).astype("datetime64[s]")
-    year = dt.astype("datetime64[Y]").astype(np.int64) + 1970
-    month = dt.astype("datetime64[M]").astype(np.int64) % 12 + 1
-    day = (dt.astype("datetime64[D]") - dt.astype("datetime64[M]")).astype(np.int64) + 1
-    sod = (dt - dt.astype("datetime64[D]")).astype(np.int64)
-    h, mi, s = sod // 3600, sod // 60 % 60, sod % 60
-    return ((year - 2000) << 26 | month << 22 | day << 17 | h << 12 | mi << 6 | s).astype("<u4")
 
 
 def fix_checksums(blocks: np.ndarray) -> None:
@@ -317,3 +308,27 @@ def test_file_growing_after_the_stream_is_opened(tmp_path):
     parts = list(stream)
     assert [len(c) for c in parts] == [50_000, 50_000, 20_000]
     assert_same_as_reference(concat(parts), p)
+
+
+def test_simulated_cwa_reads_back_and_calibrates_to_the_truth(tmp_path):
+    # accelcal.simulate.write_cwa: a simulated day part as an AX3 file, read by this reader
+    # and by actfast alike, and calibrated from the file to the simulated truth
+    from accelcal import calibrate, simulate
+
+    sim = simulate.free_living(hours=3.0, fs=100.0, rng=3)
+    p = simulate.write_cwa(tmp_path / "sim.cwa", list(sim.recording.chunks(100_000)),
+                           t0=1_700_000_000.25)
+    rec, stream = whole(p, chunk_size=77_777)
+    n = len(sim.recording) // 80 * 80  # whole blocks
+    assert len(rec) == stream.n_samples == n
+    np.testing.assert_array_equal(rec.acc, np.round(sim.recording.acc[:n] * 256.0) / 256.0)
+    np.testing.assert_allclose(rec.time, 1_700_000_000.25 + np.arange(n) / 100.0, atol=1e-6)
+    assert_same_as_reference(rec, p)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        res = calibrate(p)
+    got, truth = res.calibration.canonical(), sim.sensor.truth.canonical()
+    z_offset = (got.offset - truth.offset) / res.uncertainty.offset
+    assert res.status.value == "ok"
+    assert np.all(np.abs(z_offset) < 5), z_offset
+    assert np.abs(got.offset - truth.offset).max() < 0.5e-3  # g: well under a milli-g
