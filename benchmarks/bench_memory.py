@@ -1,11 +1,12 @@
 """Peak memory of `accelcal calibrate` and `accelcal apply` on a long recording.
 
 Run on demand:  python benchmarks/bench_memory.py [--days 7] [--fs 100] [--dir DIR]
+                                                  [--format parquet|cwa] [--reuse]
 
-Writes a simulated free-living recording of DAYS days at FS Hz to DIR/week.parquet one day
-at a time, then runs the two commands in fresh processes and reports wall time and peak
-resident memory (VmHWM of the process), beside the size the samples would take in
-memory as one float64 (n, 3) array.
+Writes a simulated free-living recording of DAYS days at FS Hz to DIR/week.parquet (or an
+Axivity DIR/week.cwa) one day at a time, then runs the two commands in fresh processes and
+reports wall time and peak resident memory (VmHWM of the process), beside the size the
+samples would take in memory as one float64 (n, 3) array.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import argparse
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,25 +23,35 @@ import numpy as np
 from accelcal import simulate
 
 
-def write_week(path: Path, days: float, fs: float, seed: int = 7) -> int:
-    """A simulated free-living recording, written one day at a time (Parquet)."""
-    from accelcal import Recording
-    from accelcal.io.writers import TableWriter
-
+def _days(days: float, fs: float, seed: int = 7):
+    """A simulated free-living recording in g, one day (a `Recording`) at a time."""
     n_day = int(24 * 3600 * fs)
     n = int(days * n_day)
     sensor = simulate.random_sensor("g", rng=seed)
     rng = np.random.default_rng(seed)
     pos = 0
+    while pos < n:
+        k = min(n_day, n - pos)
+        sim = simulate.free_living(sensor, hours=k / fs / 3600, fs=fs, rng=rng)
+        rec = sim.recording
+        yield replace(rec, acc=rec.acc[:k], time=(pos + np.arange(k)) / fs, temperature=None)
+        pos += k
+        del sim, rec
+
+
+def write_week(path: Path, days: float, fs: float) -> int:
+    """Write the simulated recording to `path` (.parquet or .cwa); return its samples."""
+    from accelcal.io.writers import TableWriter
+
+    if path.suffix == ".cwa":
+        simulate.write_cwa(path, _days(days, fs))
+        return _samples(path)
+    n = 0
     with TableWriter.open(path) as w:
-        while pos < n:
-            k = min(n_day, n - pos)
-            sim = simulate.free_living(sensor, hours=k / fs / 3600, fs=fs, rng=rng)
-            acc = sim.recording.acc[:k]
-            w.write(Recording(acc, fs, "g", time=(pos + np.arange(len(acc))) / fs))
-            pos += len(acc)
-            del sim, acc
-    return pos
+        for day in _days(days, fs):
+            w.write(day)
+            n += len(day)
+    return n
 
 
 # VmHWM, not ru_maxrss: the latter keeps the forking parent's size across exec
@@ -62,10 +74,10 @@ def run(args: list[str]) -> tuple[float, float]:
     return wall, int(out.stderr.strip().splitlines()[-1]) / 1024.0
 
 
-def _rows(path: Path) -> int:
-    import pyarrow.parquet as pq
+def _samples(path: Path) -> int:
+    from accelcal.io import scan
 
-    return pq.ParquetFile(path).metadata.num_rows
+    return scan(path).n_samples
 
 
 def main() -> None:
@@ -73,12 +85,14 @@ def main() -> None:
     ap.add_argument("--days", type=float, default=7.0)
     ap.add_argument("--fs", type=float, default=100.0)
     ap.add_argument("--dir", default="benchmarks/out")
-    ap.add_argument("--reuse", action="store_true", help="reuse DIR/week.parquet")
+    ap.add_argument("--format", choices=["parquet", "cwa"], default="parquet",
+                    help="the recording's file format (cwa: Axivity AX3, 1/256 g)")
+    ap.add_argument("--reuse", action="store_true", help="reuse DIR/week.FORMAT")
     args = ap.parse_args()
     d = Path(args.dir)
     d.mkdir(parents=True, exist_ok=True)
-    week = d / "week.parquet"
-    n = write_week(week, args.days, args.fs) if not args.reuse else _rows(week)
+    week = d / f"week.{args.format}"
+    n = write_week(week, args.days, args.fs) if not args.reuse else _samples(week)
     print(f"{n:.2e} samples ({args.days:g} days at {args.fs:g} Hz); as one float64 (n, 3) "
           f"array: {n * 24 / 1e6:.0f} MB")
     print("| command | seconds | peak RSS (MB) |")
