@@ -169,19 +169,25 @@ def scan_device(
 ) -> RecordingStream:
     """Read a device file as a stream of `Recording` chunks of at most `chunk_size` samples.
 
-    Axivity .cwa files are decoded chunk by chunk (`accelcal.io.cwa.scan_cwa`, memory
-    bounded by the chunk). For the other formats the libraries decode whole files, so the
-    file is read once, here, and iteration slices it. Every pass (each call of
-    ``open_chunks``) starts again at the first sample. Each chunk's metadata adds
-    ``chunk_start`` and has ``imputed_ranges`` relative to the chunk.
+    Axivity .cwa and GENEActiv .bin files are decoded chunk by chunk
+    (`accelcal.io.cwa.scan_cwa`, `accelcal.io.geneactiv.scan_geneactiv`: memory bounded by
+    the chunk, samples identical to `read_device`'s). For the ActiGraph formats the
+    libraries decode whole files, so the file is read once, here, and iteration slices it.
+    Every pass (each call of ``open_chunks``) starts again at the first sample. Each chunk's
+    metadata adds ``chunk_start`` and has ``imputed_ranges`` relative to the chunk.
     """
     if chunk_size is None or int(chunk_size) < 1:
         raise InputError(f"chunk_size must be a positive integer, got {chunk_size!r}")
     size = int(chunk_size)
-    if detect_format(check_input_file(path)) == "cwa":
+    fmt = detect_format(check_input_file(path))
+    if fmt == "cwa":
         from .cwa import scan_cwa
 
         return scan_cwa(path, chunk_size=size, units=units)
+    if fmt == "geneactiv":
+        from .geneactiv import scan_geneactiv
+
+        return scan_geneactiv(path, chunk_size=size, units=units)
     rec = read_device(path, units=units, fs=fs, columns=columns)
 
     def open_chunks() -> Iterator[Recording]:
