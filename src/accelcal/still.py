@@ -509,21 +509,19 @@ def _auto_threshold(floor: float, units: str) -> float:
 
 
 class _RunStats:
-    """Cumulative sums over disjoint block ranges [lo_k, hi_k), each about its own reference
-    (its first block's mean), for O(1) statistics of any sub-range of one of them. Built once
-    for all the ranges: the sums stay at the scale of each range's own spread."""
+    """Cumulative sums over disjoint, sorted block ranges [lo_k, hi_k), each about its own
+    reference (its first block's mean), for O(1) statistics of any sub-range of one of them.
+    Built once for a batch of ranges: the sums stay at the scale of each range's own
+    spread."""
 
     def __init__(self, b: dict[str, np.ndarray], lo, hi):
-        lo = np.atleast_1d(np.asarray(lo, dtype=np.int64))
+        self.lo = np.atleast_1d(np.asarray(lo, dtype=np.int64))
         hi = np.atleast_1d(np.asarray(hi, dtype=np.int64))
-        lens = hi - lo
+        lens = hi - self.lo
         rows = int(lens.sum())
-        first = np.cumsum(lens) - lens  # compact row of each range's first block
-        sel = np.repeat(lo - first, lens) + np.arange(rows)  # the block of each compact row
-        self.row = np.full(len(b["n"]), -1, dtype=np.int64)  # compact row of each block
-        self.row[sel] = np.arange(rows)
-        self.owner = np.repeat(np.arange(len(lo)), lens)  # range of each compact row
-        self.ref = b["mean"][lo]
+        self.first = np.cumsum(lens) - lens  # compact row of each range's first block
+        sel = np.repeat(self.lo - self.first, lens) + np.arange(rows)  # block of each row
+        self.ref = b["mean"][self.lo]
         n = b["n"][sel].astype(np.float64)
         self.cn = np.concatenate([[0.0], np.cumsum(n)])
         self.c1 = np.zeros((rows + 1, 3))
@@ -534,33 +532,75 @@ class _RunStats:
             np.cumsum(b["m2"][sel, k] + c * c * n, out=self.c2[1:, k])
         t = b["temp"][sel].astype(np.float64)
         ok = np.isfinite(t)
-        self.ct = np.concatenate([[0.0], np.cumsum(np.where(ok, t, 0.0) * n)])
-        self.ctn = np.concatenate([[0.0], np.cumsum(np.where(ok, n, 0.0))])
+        self.ct = self.ctn = None  # no temperature at all: no sums of it
+        if ok.any():
+            self.ct = np.concatenate([[0.0], np.cumsum(np.where(ok, t, 0.0) * n)])
+            self.ctn = np.concatenate([[0.0], np.cumsum(np.where(ok, n, 0.0))])
+
+    def _compact(self, i, j):
+        """Compact rows of blocks i and j - 1 (+1), and the range that holds them."""
+        owner = np.searchsorted(self.lo, i, side="right") - 1
+        shift = self.first[owner] - self.lo[owner]
+        return i + shift, j + shift, owner
 
     def stats_many(self, i: np.ndarray, j: np.ndarray) -> tuple[np.ndarray, ...]:
         """`stats` of many sub-ranges [i_k, j_k) at once ((k,), (k, 3), (k, 3), (k,))."""
-        i, j = self.row[i], self.row[j - 1] + 1
+        i, j, owner = self._compact(i, j)
         n = self.cn[j] - self.cn[i]
         s1 = self.c1[j] - self.c1[i]
         s2 = self.c2[j] - self.c2[i]
         mean = s1 / n[:, None]
         var = np.maximum(s2 - n[:, None] * mean**2, 0.0) / np.maximum(n - 1.0, 1.0)[:, None]
-        nt = self.ctn[j] - self.ctn[i]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            temp = np.where(nt > 0, (self.ct[j] - self.ct[i]) / nt, np.nan)
-        return n, mean + self.ref[self.owner[i]], np.sqrt(var), temp
+        if self.ct is None:
+            temp = np.full(len(n), np.nan)
+        else:
+            nt = self.ctn[j] - self.ctn[i]
+            with np.errstate(invalid="ignore", divide="ignore"):
+                temp = np.where(nt > 0, (self.ct[j] - self.ct[i]) / nt, np.nan)
+        return n, mean + self.ref[owner], np.sqrt(var), temp
 
     def stats(self, i: int, j: int) -> tuple[float, np.ndarray, np.ndarray, float]:
         """Count, mean, std and mean temperature of blocks [i, j) (inside one range)."""
-        i, j = self.row[i], self.row[j - 1] + 1
+        i, j, owner = self._compact(i, j)
         n = self.cn[j] - self.cn[i]
         s1 = self.c1[j] - self.c1[i]
         s2 = self.c2[j] - self.c2[i]
         mean = s1 / n
         var = np.maximum(s2 - n * mean**2, 0.0) / max(n - 1.0, 1.0)
-        nt = self.ctn[j] - self.ctn[i]  # samples of blocks with a temperature
-        temp = (self.ct[j] - self.ct[i]) / nt if nt > 0 else float("nan")
-        return n, mean + self.ref[self.owner[i]], np.sqrt(var), temp
+        temp = float("nan")
+        if self.ct is not None:
+            nt = self.ctn[j] - self.ctn[i]  # samples of blocks with a temperature
+            temp = (self.ct[j] - self.ct[i]) / nt if nt > 0 else float("nan")
+        return n, mean + self.ref[owner], np.sqrt(var), temp
+
+
+def _batches(ranges: np.ndarray, rows: int = 1 << 17) -> Iterable[np.ndarray]:
+    """Consecutive groups of ranges holding about `rows` blocks (a longer range alone), so
+    that the cumulative sums of one group at a time bound the detector's memory."""
+    ends = np.cumsum(ranges[:, 1] - ranges[:, 0])
+    start = 0
+    while start < len(ranges):
+        before = ends[start - 1] if start else 0
+        stop = max(int(np.searchsorted(ends, before + rows, side="right")), start + 1)
+        yield ranges[start:stop]
+        start = stop
+
+
+def _periods_of(b, ranges: np.ndarray, thr: float, bsize: int, total: int,
+                split: bool = True) -> dict[str, np.ndarray]:
+    """The periods of still ranges, batch by batch: split, trimmed and cut at temperature
+    steps (with `split`; GGIR's windows are taken as they are)."""
+    out = []
+    for part in _batches(ranges):
+        rs = _RunStats(b, *part.T)
+        pieces = part
+        if split:
+            pieces = _split_temperature_all(b["temp"], _trim_all(rs, b, _split_all(
+                rs, part, thr, b["pose"])))
+        out.append(_rows(rs, b, pieces, bsize, total))
+    if not out:
+        return _rows(None, b, ranges, bsize, total)
+    return {k: np.concatenate([o[k] for o in out]) for k in out[0]}
 
 
 def _split_run(rs: _RunStats, i: int, j: int, thr: float, pose: np.ndarray) -> list[tuple]:
@@ -689,18 +729,14 @@ def _detect(b, fs, units, total, window, threshold, min_duration, range_limit, m
     wstill = np.all(wstd <= thr, axis=1) & ~wbad
     if not merge:  # every non-overlapping still window is a period of its own (GGIR)
         picked = np.flatnonzero(wstill & (idx[: len(wstill)] % w == 0))
-        pieces = np.column_stack([picked, picked + w])
-        return _table(_rows(_RunStats(b, *pieces.T), b, pieces, bsize, total), units, thr,
+        windows = np.column_stack([picked, picked + w]).astype(np.int64)
+        return _table(_periods_of(b, windows, thr, bsize, total, split=False), units, thr,
                       info)
     still = np.zeros(nb, dtype=bool)
     for k in range(w):  # a block is still when any still window covers it
         still[k: k + len(wstill)] |= wstill
     still &= ~bad
-    ranges = _ranges(still, idx)
-    rs = _RunStats(b, *ranges.T)
-    pieces = _split_temperature_all(b["temp"], _trim_all(rs, b, _split_all(rs, ranges, thr,
-                                                                          b["pose"])))
-    rows = _rows(rs, b, pieces, bsize, total)
+    rows = _periods_of(b, _ranges(still, idx), thr, bsize, total)
     long = rows["t_stop"] - rows["t_start"] >= min_duration - 0.5 / fs
     return _table({k: v[long] for k, v in rows.items()}, units, thr, info)
 
@@ -833,12 +869,12 @@ def _trim(rs: _RunStats, b, i: int, j: int, z_max: float = 3.0,
     return i, j
 
 
-def _rows(rs: _RunStats, b, pieces: np.ndarray, bsize: int, total: int
+def _rows(rs: _RunStats | None, b, pieces: np.ndarray, bsize: int, total: int
           ) -> dict[str, np.ndarray]:
     """The periods' columns from their block ranges."""
     i, j = pieces[:, 0], pieces[:, 1]
     n, mean, sd, temp = rs.stats_many(i, j) if len(pieces) else (
-        np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+        np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))  # rs may be None
     start = b["idx"][i] * bsize
     stop = np.minimum((b["idx"][j - 1] + 1) * bsize, total)
     t_last = b["t0"][j - 1] + b["t1"][j - 1].astype(np.float64)  # the last sample's time
