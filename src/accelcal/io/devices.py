@@ -171,8 +171,10 @@ def scan_device(
 
     Axivity .cwa and GENEActiv .bin files are decoded chunk by chunk
     (`accelcal.io.cwa.scan_cwa`, `accelcal.io.geneactiv.scan_geneactiv`: memory bounded by
-    the chunk, samples identical to `read_device`'s). For the ActiGraph formats the
-    libraries decode whole files, so the file is read once, here, and iteration slices it.
+    the chunk, samples identical to `read_device`'s), and so are ActiGraph .gt3x files with a
+    log.bin (`accelcal.io.gt3x.scan_gt3x`) when that reader reproduces `read_device` for
+    them. Other ActiGraph files (.agdc, the old NHANES layout, the variants `scan_gt3x`
+    refuses with `FallbackNeeded`) are read whole once, here, and iteration slices them.
     Every pass (each call of ``open_chunks``) starts again at the first sample. Each chunk's
     metadata adds ``chunk_start`` and has ``imputed_ranges`` relative to the chunk.
     """
@@ -188,6 +190,11 @@ def scan_device(
         from .geneactiv import scan_geneactiv
 
         return scan_geneactiv(path, chunk_size=size, units=units)
+    if fmt == "actigraph" and Path(path).suffix.lower() == ".gt3x":
+        from .gt3x import FallbackNeeded, scan_gt3x
+
+        with contextlib.suppress(FallbackNeeded):
+            return scan_gt3x(path, chunk_size=size, units=units)
     rec = read_device(path, units=units, fs=fs, columns=columns)
 
     def open_chunks() -> Iterator[Recording]:

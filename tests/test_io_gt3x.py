@@ -1,0 +1,306 @@
+"""The chunked ActiGraph .gt3x reader (accelcal.io.gt3x) against the whole-file path.
+
+`accelcal.io.devices.read_device` (actfast, or pygt3x for the files actfast leaves empty) is
+the reference: acceleration, time and the idle-sleep imputed ranges must be equal, sample by
+sample, at every chunk size; the metadata equal except ``reader``.
+"""
+
+from __future__ import annotations
+
+import tracemalloc
+import warnings
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from accelcal._errors import AccelcalWarning, InputError
+from accelcal.io.devices import read_device, scan_device
+from accelcal.io.gt3x import FallbackNeeded, scan_gt3x
+from accelcal.recording import concat
+
+REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata"
+needs_real = pytest.mark.skipif(not REAL.is_dir(), reason="../shared/realdata is absent")
+# (file, the library read_device uses)
+GT3X_FILES = [
+    ("GGIR/actigraph_testfile.gt3x", "actfast"),
+    ("pygt3x/ISM_Disabled.gt3x", "pygt3x"),
+    ("pygt3x/ISM_Enabled.gt3x", "pygt3x"),
+    ("read.gt3x/TAS1H30182785_2019-09-17.gt3x", "pygt3x"),
+    ("wristpy/example_actigraph.gt3x", "actfast"),
+    ("wristpy/example_actigraph_idle_sleep_mode.gt3x", "actfast"),
+]
+SMALL = "pygt3x/small.gt3x"  # 1.47 M samples, 24 h with idle sleep: whole-file only
+ACTFAST_FILE = "wristpy/example_actigraph.gt3x"
+PYGT3X_FILE = "pygt3x/ISM_Disabled.gt3x"
+
+
+def real(rel: str) -> Path:
+    p = REAL / rel
+    if not p.exists():
+        pytest.skip(f"{rel} is absent")
+    return p
+
+
+def quiet_read(path: Path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        return read_device(path)
+
+
+def imputed_mask(chunks, n: int) -> np.ndarray:
+    mask = np.zeros(n, bool)
+    for c in chunks:
+        s = c.metadata["chunk_start"]
+        for a, b in c.metadata["imputed_ranges"]:
+            assert 0 <= a < b <= len(c)
+            mask[s + a : s + b] = True
+    return mask
+
+
+def ranges_mask(ranges, n: int) -> np.ndarray:
+    mask = np.zeros(n, bool)
+    for a, b in ranges:
+        mask[a:b] = True
+    return mask
+
+
+def assert_same(stream, ref, size: int) -> None:
+    chunks = list(stream)
+    assert [len(c) for c in chunks[:-1]] == [size] * (len(chunks) - 1)
+    assert 0 < len(chunks[-1]) <= size
+    rec = concat(chunks)
+    assert stream.n_samples == len(rec) == len(ref)
+    np.testing.assert_array_equal(rec.acc, ref.acc)
+    np.testing.assert_array_equal(rec.time, ref.time)
+    np.testing.assert_array_equal(
+        imputed_mask(chunks, len(ref)), ranges_mask(ref.metadata["imputed_ranges"], len(ref))
+    )
+    assert [c.metadata["chunk_start"] for c in chunks] == list(range(0, len(ref), size))
+    drop = {"reader", "chunk_start", "imputed_ranges"}
+    ours = {k: v for k, v in chunks[0].metadata.items() if k not in drop}
+    theirs = {k: v for k, v in ref.metadata.items() if k not in drop}
+    assert ours == theirs
+    assert stream.metadata["imputed_ranges"] == ref.metadata["imputed_ranges"]
+
+
+# --------------------------------------------------------------------------------------
+# real files
+
+
+@needs_real
+@pytest.mark.parametrize(("rel", "library"), GT3X_FILES)
+@pytest.mark.parametrize("size", [7, 30, 1000, None])
+def test_real_files_equal_read_device(rel, library, size):
+    p = real(rel)
+    ref = quiet_read(p)
+    assert ref.metadata["reader"].startswith(library)
+    size = size or len(ref)
+    stream = scan_device(p, chunk_size=size)
+    assert library in stream.metadata["reader"] and "accelcal.io.gt3x" in stream.metadata["reader"]
+    assert_same(stream, ref, size)
+
+
+@needs_real
+def test_idle_sleep_fill_and_every_pass_starts_again():
+    p = real("pygt3x/ISM_Enabled.gt3x")
+    ref = quiet_read(p)
+    assert ref.metadata["n_imputed"] > 0
+    stream = scan_gt3x(p, chunk_size=1000, units="m/s^2")
+    first = concat(list(stream))
+    second = concat(list(stream))
+    np.testing.assert_array_equal(first.acc, second.acc)
+    np.testing.assert_allclose(first.acc, ref.acc * 9.80665, rtol=0, atol=0)
+    assert first.units == "m/s^2" and stream.metadata["n_imputed"] == ref.metadata["n_imputed"]
+
+
+@needs_real
+def test_longest_real_file_equals_read_device():
+    p = real(SMALL)
+    ref = quiet_read(p)
+    assert_same(scan_device(p, chunk_size=250_000), ref, 250_000)
+
+
+@needs_real
+def test_old_layout_falls_back_to_whole_file():
+    p = real("pygt3x/neo.gt3x")  # activity.bin, no log.bin
+    with pytest.raises(FallbackNeeded):
+        scan_gt3x(p, chunk_size=100)
+    ref = quiet_read(p)
+    stream = scan_device(p, chunk_size=1000)
+    assert stream.metadata["reader"] == "pygt3x"
+    np.testing.assert_array_equal(concat(list(stream)).acc, ref.acc)
+
+
+# --------------------------------------------------------------------------------------
+# synthetic files built from real records
+
+
+def records(log: bytes) -> list[tuple[int, int, int, int]]:
+    """(offset, type, timestamp, payload size) of every whole record."""
+    out, pos = [], 0
+    while pos + 8 <= len(log):
+        size = int.from_bytes(log[pos + 6 : pos + 8], "little")
+        if pos + 9 + size > len(log):
+            break
+        out.append((pos, log[pos + 1], int.from_bytes(log[pos + 2 : pos + 6], "little"), size))
+        pos += 9 + size
+    return out
+
+
+def checksum(record: bytes) -> int:
+    x = 0
+    for b in record:
+        x ^= b
+    return ~x & 0xFF
+
+
+def write_gt3x(src: Path, dst: Path, log: bytes) -> Path:
+    with zipfile.ZipFile(src) as z:
+        members = {n: z.read(n) for n in z.namelist() if n != "log.bin"}
+    with zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+        z.writestr("log.bin", log)
+    return dst
+
+
+def long_log(log: bytes, seconds: int) -> bytes:
+    """The non-activity records, then `seconds` copies of the activity records, renumbered."""
+    recs = records(log)
+    acts = [r for r in recs if r[1] in (0x00, 0x1A) and r[3] > 1]
+    head = b"".join(log[p : p + 9 + s] for p, t, _, s in recs if t == 0x15)
+    body = np.frombuffer(
+        b"".join(log[p : p + 9 + s] for p, _, _, s in acts), dtype=np.uint8
+    ).reshape(len(acts), -1)  # all of one size in these files
+    rows = body[np.arange(seconds) % len(acts)].copy()
+    ts = (acts[0][2] + np.arange(seconds)).astype("<u4")
+    rows[:, 2:6] = ts.view(np.uint8).reshape(-1, 4)
+    xor = np.bitwise_xor.reduce(rows[:, :-1], axis=1)
+    rows[:, -1] = ~xor & 0xFF
+    return head + rows.tobytes()
+
+
+@needs_real
+@pytest.mark.parametrize("rel", [ACTFAST_FILE, PYGT3X_FILE])
+def test_memory_is_bounded_by_the_chunk(tmp_path, rel):
+    src = real(rel)
+    with zipfile.ZipFile(src) as z:
+        log = z.read("log.bin")
+    seconds = 30_000
+    p = write_gt3x(src, tmp_path / "long.gt3x", long_log(log, seconds))
+    rate = int(quiet_read(src).fs)
+    n = seconds * rate  # 0.9-1.8 M samples: 29-58 MB as float64 time + acc
+    size = 5000
+    stream = scan_device(p, chunk_size=size)
+    assert stream.n_samples == n
+    tracemalloc.start()
+    try:
+        total, last = 0, -np.inf
+        for chunk in stream:
+            assert len(chunk) <= size
+            assert chunk.time[0] > last
+            last = chunk.time[-1]
+            total += len(chunk)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert total == n
+    whole_arrays = n * 4 * 8
+    assert peak < 8e6 < whole_arrays / 3, f"peak {peak / 1e6:.1f} MB"
+
+
+@needs_real
+@pytest.mark.parametrize("rel", [ACTFAST_FILE, PYGT3X_FILE])
+@pytest.mark.parametrize("cut", [100, 5])  # inside a record's payload; inside its header
+def test_truncated_log_is_read_as_read_device_reads_it(tmp_path, rel, cut):
+    src = real(rel)
+    with zipfile.ZipFile(src) as z:
+        log = z.read("log.bin")
+    acts = [r for r in records(log) if r[1] in (0x00, 0x1A) and r[3] > 1]
+    p = write_gt3x(src, tmp_path / "cut.gt3x", log[: acts[5][0] + cut])
+    ref = quiet_read(p)
+    assert len(ref) == 5 * int(ref.fs)
+    assert_same(scan_device(p, chunk_size=77), ref, 77)
+    if ref.metadata["reader"].startswith("actfast") and cut > 8:
+        assert "unexpected end of file" in ref.metadata["reader_warnings"][0]
+
+
+@needs_real
+def test_bad_checksum_is_skipped_counted_and_warned_as_pygt3x(tmp_path):
+    src = real(PYGT3X_FILE)
+    with zipfile.ZipFile(src) as z:
+        log = bytearray(z.read("log.bin"))
+    acts = [r for r in records(bytes(log)) if r[1] == 0x1A]
+    log[acts[3][0] + 20] ^= 0xFF  # one sample byte of the 4th second
+    p = write_gt3x(src, tmp_path / "bad.gt3x", bytes(log))
+    with pytest.warns(AccelcalWarning, match="1 corrupt log records skipped"):
+        ref = read_device(p)
+    with pytest.warns(AccelcalWarning, match="1 corrupt log records skipped"):
+        stream = scan_device(p, chunk_size=100)
+    assert stream.metadata["corrupt_blocks"] == 1
+    assert stream.n_samples == len(ref) == 299 * 30
+    assert_same(stream, ref, 100)
+
+
+@needs_real
+def test_bad_checksum_is_decoded_as_actfast_does(tmp_path):
+    src = real(ACTFAST_FILE)
+    with zipfile.ZipFile(src) as z:
+        log = bytearray(z.read("log.bin"))
+    acts = [r for r in records(bytes(log)) if r[1] == 0x00 and r[3] > 1]
+    log[acts[3][0] + 20] ^= 0xFF
+    p = write_gt3x(src, tmp_path / "bad.gt3x", bytes(log))
+    ref = quiet_read(p)  # actfast does not check the checksums
+    assert len(ref) == 4860
+    assert_same(scan_device(p, chunk_size=1000), ref, 1000)
+
+
+@needs_real
+def test_bad_separator_ends_the_data_as_actfast(tmp_path):
+    src = real(ACTFAST_FILE)
+    with zipfile.ZipFile(src) as z:
+        log = bytearray(z.read("log.bin"))
+    acts = [r for r in records(bytes(log)) if r[1] == 0x00 and r[3] > 1]
+    log[acts[10][0]] = 0x1F
+    p = write_gt3x(src, tmp_path / "sep.gt3x", bytes(log))
+    ref = quiet_read(p)
+    assert "invalid record separator 0x1f" in ref.metadata["reader_warnings"][0]
+    assert_same(scan_device(p, chunk_size=64), ref, 64)
+
+
+@needs_real
+def test_out_of_order_seconds_fall_back(tmp_path):
+    src = real(PYGT3X_FILE)
+    with zipfile.ZipFile(src) as z:
+        log = bytearray(z.read("log.bin"))
+    acts = [r for r in records(bytes(log)) if r[1] == 0x1A]
+    pos = acts[10][0]  # give the 11th second the 2nd's timestamp: pygt3x sorts the seconds
+    log[pos + 2 : pos + 6] = acts[1][2].to_bytes(4, "little")
+    log[pos + 8 + acts[10][3]] = checksum(log[pos : pos + 8 + acts[10][3]])
+    p = write_gt3x(src, tmp_path / "order.gt3x", bytes(log))
+    with pytest.raises(FallbackNeeded, match="out of order"):
+        scan_gt3x(p, chunk_size=100)
+    ref = quiet_read(p)
+    stream = scan_device(p, chunk_size=100)  # the whole-file path, sliced
+    assert stream.metadata["reader"] == "pygt3x"
+    np.testing.assert_array_equal(concat(list(stream)).time, ref.time)
+
+
+def test_no_samples_is_a_clear_error(tmp_path):
+    p = tmp_path / "empty.gt3x"
+    with zipfile.ZipFile(p, "w") as z:
+        z.writestr("info.txt", "Serial Number: MOS0\nSample Rate: 30\nAcceleration Scale: 256.0\n")
+        z.writestr("log.bin", b"\x1e\x00\x00\x00\x00\x60\x01\x00\x00\x9f")  # a USB event
+    for reader in (scan_gt3x, scan_device):
+        with pytest.raises(InputError, match="holds no accelerometer samples") as err:
+            reader(p, chunk_size=10)
+        assert "\n" not in str(err.value)
+
+
+def test_bad_arguments(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        scan_gt3x(tmp_path / "missing.gt3x", chunk_size=10)
+    with pytest.raises(InputError, match="chunk_size"):
+        scan_gt3x(tmp_path / "missing.gt3x", chunk_size=0)
