@@ -317,12 +317,12 @@ def test_simulated_cwa_reads_back_and_calibrates_to_the_truth(tmp_path):
 
     sim = simulate.free_living(hours=3.0, fs=100.0, rng=3)
     p = simulate.write_cwa(tmp_path / "sim.cwa", list(sim.recording.chunks(100_000)),
-                           t0=1_700_000_000.25)
+                           t0=1_700_000_001)
     rec, stream = whole(p, chunk_size=77_777)
     n = len(sim.recording) // 80 * 80  # whole blocks
     assert len(rec) == stream.n_samples == n
     np.testing.assert_array_equal(rec.acc, np.round(sim.recording.acc[:n] * 256.0) / 256.0)
-    np.testing.assert_allclose(rec.time, 1_700_000_000.25 + np.arange(n) / 100.0, atol=1e-6)
+    np.testing.assert_allclose(rec.time, 1_700_000_001 + np.arange(n) / 100.0, atol=1e-6)
     assert_same_as_reference(rec, p)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AccelcalWarning)
@@ -332,3 +332,25 @@ def test_simulated_cwa_reads_back_and_calibrates_to_the_truth(tmp_path):
     assert res.status.value == "ok"
     assert np.all(np.abs(z_offset) < 5), z_offset
     assert np.abs(got.offset - truth.offset).max() < 0.5e-3  # g: well under a milli-g
+
+
+@pytest.mark.parametrize("fs", [12.5, 25.0, 400.0])
+def test_simulated_cwa_times_are_exact_at_any_device_rate(tmp_path, fs):
+    from accelcal import Recording, simulate
+
+    n = 80 * 37 + 11  # 11 samples short of a block: left out
+    acc = np.zeros((n, 3))
+    acc[:, 2] = 1.0
+    acc[5] = [20.0, -50.0, 0.0]  # beyond +-8 g: clipped as the device would
+    p = simulate.write_cwa(tmp_path / "r.cwa", Recording(acc, fs, "g"), t0=1_600_000_007)
+    rec, _ = whole(p)
+    assert len(rec) == 80 * 37
+    np.testing.assert_allclose(rec.time, 1_600_000_007 + np.arange(len(rec)) / fs, atol=1e-6)
+    np.testing.assert_array_equal(rec.acc[5], [8.0 - 1 / 256, -8.0, 0.0])
+    assert_same_as_reference(rec, p)
+    with pytest.raises(InputError, match="whole seconds"):
+        simulate.write_cwa(tmp_path / "x.cwa", Recording(acc, fs, "g"), t0=1.5)
+    acc[3, 0] = np.nan
+    with pytest.raises(InputError, match="finite"):
+        simulate.write_cwa(tmp_path / "y.cwa", Recording(acc, fs, "g"))
+    assert not (tmp_path / "y.cwa").exists()

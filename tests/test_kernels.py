@@ -69,13 +69,18 @@ def test_block_mean_ignores_non_finite_values():
 def test_short_buffers_are_refused():
     acc = np.zeros((10, 3))
     small = np.empty((1, 3))
-    with pytest.raises(ValueError, match="mean holds 24 bytes, 48 are needed"):
+    with pytest.raises(ValueError, match="mean holds 24 bytes, 6 items of 8 are needed"):
         _kernels.block_stats(acc, 10, 5, small, np.empty((2, 3)), np.empty((2, 3)),
                              np.empty((2, 3)))
-    with pytest.raises(ValueError, match="acc holds 240 bytes, 264 are needed"):
+    with pytest.raises(ValueError, match="acc holds 240 bytes, 33 items of 8 are needed"):
         _kernels.block_stats(acc, 11, 5, *(np.empty((3, 3)) for _ in range(4)))
     with pytest.raises(ValueError, match="size >= 1"):
         _kernels.block_mean(np.zeros(4), 4, 0, np.empty(4))
+    with pytest.raises(ValueError, match="not huge"):  # no size product may overflow
+        _kernels.block_stats(acc, 2**62, 4, *(np.empty((3, 3)) for _ in range(4)))
+    with pytest.raises(ValueError, match="n holds 8 bytes, 3 items of 4 are needed"):
+        _kernels.window_std(np.zeros(2, np.int32), np.zeros((3, 3)),
+                            np.zeros((3, 3), np.float32), 3, 2, np.empty((2, 3), np.float32))
 
 
 @pytest.mark.parametrize("row", [0, 24, 25, 4999, 5000, 9999])

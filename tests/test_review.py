@@ -109,3 +109,45 @@ def test_cli_full_model_with_temperature_prints_its_summary(tmp_path, capsys):
                 str(tmp_path / "c.json")])
     assert code == 0, capsys.readouterr().err
     assert "temperature terms" in capsys.readouterr().out
+
+
+def test_input_hash_runs_beside_and_is_cancelled_on_failure(tmp_path, monkeypatch):
+    import hashlib
+
+    from accelcal import pipeline
+
+    p = tmp_path / "still.csv"
+    sim = simulate.lab_session(n_poses=12, rng=2)
+    accelcal.io.write_table(p, sim.recording)
+    res = accelcal.calibrate(p)
+    assert res.provenance["sha256"] == hashlib.sha256(p.read_bytes()).hexdigest()
+
+    started = []
+
+    class Spy(pipeline._Digest):
+        def __init__(self, path):
+            super().__init__(path)
+            self.cancelled = False
+            started.append(self)
+
+        def cancel(self):
+            self.cancelled = True
+            super().cancel()
+
+    def boom(*args, **kwargs):
+        raise accelcal.InputError("detector failed")
+
+    monkeypatch.setattr(pipeline, "_Digest", Spy)
+    monkeypatch.setattr(pipeline, "find_still", boom)
+    with pytest.raises(accelcal.InputError, match="detector failed"):
+        accelcal.calibrate(p)
+    assert len(started) == 1 and started[0].cancelled
+    # a cancelled hash stops reading and says so; the thread's errors reach result()
+    import threading
+
+    stop = threading.Event()
+    stop.set()
+    with pytest.raises(InterruptedError, match="cancelled"):
+        pipeline.sha256_of(p, stop=stop)
+    with pytest.raises(FileNotFoundError):
+        pipeline._Digest(tmp_path / "absent.csv").result()

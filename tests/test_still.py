@@ -220,6 +220,53 @@ def test_detector_memory_follows_the_chunk_and_the_rests_not_the_samples():
     assert len(periods) == len(poses)
     kept = periods.info["blocks_kept"]
     chunk_bytes = chunk * 3 * 8
-    # a few chunks of the generator's own temporaries, ~90 B per kept block
-    assert grew < 8 * chunk_bytes + 100 * kept, (grew, kept)
+    # a few chunks of the generator's own temporaries, ~90 B per kept block (a table whose
+    # every reserved page were touched would add ~28 MB and fail this)
+    assert grew < 6 * chunk_bytes + 100 * kept, (grew, kept)
     assert grew < 0.25 * n * 3 * 8
+
+
+def test_ggir_windows_are_whole_aligned_windows_with_numpy_statistics():
+    # merge=False: every period is one non-overlapping window, on the window grid, with
+    # the mean and std of exactly its samples
+    rec = simulate.free_living(hours=2.0, fs=50.0, rng=6).recording
+    p = find_still(rec, window=10.0, threshold=0.013, min_duration=0.0, merge=False)
+    size = 500  # samples per 10-s window at 50 Hz
+    assert len(p) > 20
+    assert np.all(p.stop - p.start == size)
+    assert np.all(p.start % size == 0)
+    for a, b, mean, std in zip(p.start, p.stop, p.mean, p.std, strict=True):
+        np.testing.assert_allclose(mean, rec.acc[a:b].mean(axis=0), rtol=1e-12)
+        np.testing.assert_allclose(std, rec.acc[a:b].std(axis=0, ddof=1), rtol=1e-6)
+    assert np.all(p.std.max(axis=1) <= 0.013)
+
+
+def test_all_nan_or_empty_input_is_a_clear_error():
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no RuntimeWarning on the way to the error
+        with pytest.raises(InputError, match=r"NaN or infinite values \(first at row 0\)"):
+            accelcal.calibrate(np.full((1000, 3), np.nan), fs=100.0)
+        with pytest.raises(InputError, match="holds no samples"):
+            find_still([accelcal.Recording(np.zeros((0, 3)), 100.0, "g")])
+
+
+def test_a_forked_child_can_still_use_the_threaded_kernel(monkeypatch):
+    import multiprocessing as mp
+
+    from accelcal import still
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("needs the fork start method")
+    monkeypatch.setattr(still, "_PARALLEL_ROWS", 1000)
+    rec = simulate.lab_session(n_poses=10, rng=4).recording
+    n = len(find_still(rec))  # the parent makes the worker pool
+    ctx = mp.get_context("fork")
+    with ctx.Pool(1) as pool:  # the child must not wait on the parent's (absent) threads
+        got = pool.apply_async(_count_still, (rec,)).get(timeout=60)
+    assert got == n == 10
+
+
+def _count_still(rec) -> int:
+    return len(find_still(rec))

@@ -13,16 +13,23 @@
 #include <math.h>
 #include <stdint.h>
 
-/* Check that a buffer holds at least `count` doubles. */
+/* Check that a buffer holds at least `count` items of `itemsize` bytes (by division, so
+ * that no product can overflow). */
 static int
-holds(Py_buffer *view, Py_ssize_t count, const char *name)
+holds_items(Py_buffer *view, Py_ssize_t count, Py_ssize_t itemsize, const char *name)
 {
-    if (view->len < count * (Py_ssize_t)sizeof(double)) {
-        PyErr_Format(PyExc_ValueError, "%s holds %zd bytes, %zd are needed", name,
-                     view->len, count * (Py_ssize_t)sizeof(double));
+    if (count < 0 || count > view->len / itemsize) {
+        PyErr_Format(PyExc_ValueError, "%s holds %zd bytes, %zd items of %zd are needed",
+                     name, view->len, count, itemsize);
         return 0;
     }
     return 1;
+}
+
+static int
+holds(Py_buffer *view, Py_ssize_t count, const char *name)
+{
+    return holds_items(view, count, (Py_ssize_t)sizeof(double), name);
 }
 
 /* block_stats(acc, m, size, mean, m2, lo, hi)
@@ -41,8 +48,8 @@ block_stats(PyObject *self, PyObject *args)
                           &hi_v))
         return NULL;
     PyObject *result = NULL;
-    if (m < 0 || size < 1) {
-        PyErr_SetString(PyExc_ValueError, "need m >= 0 and size >= 1");
+    if (m < 0 || size < 1 || m > PY_SSIZE_T_MAX / 3 - size) {
+        PyErr_SetString(PyExc_ValueError, "need 0 <= m (not huge) and size >= 1");
         goto done;
     }
     Py_ssize_t nb = (m + size - 1) / size;
@@ -105,8 +112,8 @@ block_mean(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "y*nnw*", &x_v, &m, &size, &out_v))
         return NULL;
     PyObject *result = NULL;
-    if (m < 0 || size < 1) {
-        PyErr_SetString(PyExc_ValueError, "need m >= 0 and size >= 1");
+    if (m < 0 || size < 1 || m > PY_SSIZE_T_MAX - size) {
+        PyErr_SetString(PyExc_ValueError, "need 0 <= m (not huge) and size >= 1");
         goto done;
     }
     Py_ssize_t nb = (m + size - 1) / size;
@@ -153,18 +160,15 @@ window_std(PyObject *self, PyObject *args)
     if (!PyArg_ParseTuple(args, "y*y*y*nnw*", &n_v, &mean_v, &m2_v, &nb, &w, &out_v))
         return NULL;
     PyObject *result = NULL;
-    if (nb < 0 || w < 1 || w > nb) {
-        PyErr_SetString(PyExc_ValueError, "need 1 <= w <= nb");
+    if (nb < 0 || w < 1 || w > nb || nb > PY_SSIZE_T_MAX / 3) {
+        PyErr_SetString(PyExc_ValueError, "need 1 <= w <= nb (not huge)");
         goto done;
     }
     Py_ssize_t nwin = nb - w + 1;
-    if (n_v.len < nb * (Py_ssize_t)sizeof(int32_t) ||
-        m2_v.len < 3 * nb * (Py_ssize_t)sizeof(float) ||
-        out_v.len < 3 * nwin * (Py_ssize_t)sizeof(float)) {
-        PyErr_SetString(PyExc_ValueError, "n, m2 or out is too short");
-        goto done;
-    }
-    if (!holds(&mean_v, 3 * nb, "mean"))
+    if (!holds_items(&n_v, nb, (Py_ssize_t)sizeof(int32_t), "n") ||
+        !holds_items(&m2_v, 3 * nb, (Py_ssize_t)sizeof(float), "m2") ||
+        !holds_items(&out_v, 3 * nwin, (Py_ssize_t)sizeof(float), "out") ||
+        !holds(&mean_v, 3 * nb, "mean"))
         goto done;
     const int32_t *n = (const int32_t *)n_v.buf;
     const double *mean = (const double *)mean_v.buf;

@@ -238,11 +238,15 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         update, close = _progress(data.n_samples or data.n_estimate, "still periods")
     try:
         res = _calibrate_or_report_refusal(args, data, columns, update)
+    except BaseException:
+        if not args.points:
+            digest.cancel()
+        raise
     finally:
         close()
     if not args.points:
         res.provenance["input"] = args.input
-        res.provenance["sha256"] = digest()
+        res.provenance["sha256"] = digest.result()
     if args.output:
         from .io.files import atomic_write_text
 

@@ -11,9 +11,9 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import sys
+import threading
 import warnings
 from collections.abc import Callable, Iterable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -29,20 +29,45 @@ from .still import StillPeriods, find_still, guess_units, still_from_points
 __all__ = ["calibrate", "iter_calibrated", "sha256_of", "sha256_soon", "to_stream"]
 
 
-def sha256_soon(path: str | Path) -> Callable[[], str]:
-    """Start hashing `path` on a thread of its own and return a function that waits for the
-    digest: the hash reads the file beside the detector's pass (hashlib releases the GIL)."""
-    pool = ThreadPoolExecutor(1, thread_name_prefix="accelcal-sha256")
-    future = pool.submit(sha256_of, Path(path))
-    pool.shutdown(wait=False)
-    return future.result
+class _Digest:
+    """A file's SHA-256 computed on a daemon thread; `result()` waits for it, `cancel()`
+    stops the reading (a failed run does not wait for, or keep the disk busy with, it)."""
+
+    def __init__(self, path: Path):
+        self._stop = threading.Event()
+        self._out: dict[str, Any] = {}
+        self._thread = threading.Thread(target=self._run, args=(path,), daemon=True,
+                                        name="accelcal-sha256")
+        self._thread.start()
+
+    def _run(self, path: Path) -> None:
+        try:
+            self._out["digest"] = sha256_of(path, stop=self._stop)
+        except BaseException as exc:  # handed to the caller by result()
+            self._out["error"] = exc
+
+    def result(self) -> str:
+        self._thread.join()
+        if "error" in self._out:
+            raise self._out["error"]
+        return self._out["digest"]
+
+    def cancel(self) -> None:
+        self._stop.set()
 
 
-def sha256_of(path: Path, block: int = 1 << 22) -> str:
-    """Hex SHA-256 of a file, read in blocks."""
+def sha256_soon(path: str | Path) -> _Digest:
+    """Start hashing `path` beside the detector's pass (hashlib releases the GIL)."""
+    return _Digest(Path(path))
+
+
+def sha256_of(path: Path, block: int = 1 << 22, stop: threading.Event | None = None) -> str:
+    """Hex SHA-256 of a file, read in blocks (`stop` set: give up, raising InterruptedError)."""
     h = hashlib.sha256()
     with Path(path).open("rb") as fh:
         while chunk := fh.read(block):
+            if stop is not None and stop.is_set():
+                raise InterruptedError(f"hashing {path} was cancelled")
             h.update(chunk)
     return h.hexdigest()
 
@@ -159,25 +184,32 @@ def calibrate(
         "accelcal": _version(),
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
-    digest = None
     if isinstance(data, (str, Path)):
         provenance["input"] = str(data)
-        digest = sha256_soon(data)
     if isinstance(data, StillPeriods):
         periods = data
     elif points:
         periods = _points(data, fs=fs, units=raw_units, columns=columns)
     else:
         stream = to_stream(data, fs=fs, units=raw_units, columns=columns)
-        periods = find_still(_units_override(stream, raw_units), window=window,
-                             threshold=threshold, min_duration=min_duration, progress=progress)
+        digest = sha256_soon(data) if isinstance(data, (str, Path)) else None
+        try:
+            periods = find_still(_units_override(stream, raw_units), window=window,
+                                 threshold=threshold, min_duration=min_duration,
+                                 progress=progress)
+        except BaseException:
+            if digest is not None:
+                digest.cancel()
+            raise
         if _is_array(data):
             _refuse_non_finite(periods)
         provenance["samples"] = int(periods.info.get("samples", 0))
         provenance["fs"] = stream.fs
         provenance["metadata"] = _jsonable(stream.metadata)
-    if digest is not None:
-        provenance["sha256"] = digest()
+        if digest is not None:
+            provenance["sha256"] = digest.result()
+    if points and isinstance(data, (str, Path)):
+        provenance["sha256"] = sha256_of(Path(data))
     kw = {"model": model, "solver": solver, "units": units, "gravity": gravity, "loss": loss,
           "temperature": temperature}
     try:

@@ -14,6 +14,7 @@ the truth, so tests can check what a fit recovers against what was put in.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -409,11 +410,15 @@ def write_cwa(path: Any, recordings: Recording | Iterable[Recording], *,
     Device-format data with a known truth, for testing a wearable pipeline end to end: a
     simulated week can be written day by day (`recordings` an iterable of chunks). The
     rate must be 3200 / 2^k Hz (100, 50, 25 ... as the device records); times run on from
-    `t0` (s since the epoch) at that rate; the temperature, when the chunks have one, is
-    kept once per block. Values are rounded to the device's 1/256 g and clipped to +-8 g.
+    `t0`, a whole number of seconds since the epoch, at exactly that rate; the temperature,
+    when the chunks have one, is kept once per block. Values are rounded to the device's
+    1/256 g and clipped to +-8 g. The file holds whole blocks of 80 samples: the last
+    ``len % 80`` samples are left out.
     """
     from .io.files import atomic_path
 
+    if not float(t0).is_integer():
+        raise InputError(f"write_cwa needs `t0` in whole seconds, got {t0}")
     chunks = [recordings] if isinstance(recordings, Recording) else recordings
     with atomic_path(path) as tmp, tmp.open("wb") as f:
         f.write(_cwa_header(device_id))
@@ -423,6 +428,8 @@ def write_cwa(path: Any, recordings: Recording | Iterable[Recording], *,
         for rec in chunks:
             if rec.units != "g":
                 raise InputError(f"write_cwa takes samples in g, got {rec.units}")
+            if not np.all(np.isfinite(rec.acc)):
+                raise InputError("write_cwa needs finite samples (NaN or inf in a chunk)")
             if rate is None:
                 rate = _cwa_rate_code(rec.fs)
             temp = np.full(len(rec), 25.0) if rec.temperature is None else \
@@ -464,9 +471,11 @@ def _cwa_blocks(acc, temp, first: int, rate: int, t0: float, device_id: int) -> 
     blocks = np.zeros(k, dtype=BLOCK_DTYPE)
     nps = 312_500 << (15 - (rate & 0x0F))  # nanoseconds per sample
     seq = first + np.arange(k)
-    whole_s = int(np.floor(t0))
-    start_ns = whole_s * 10**9 + round((t0 - whole_s) * 1e9) + seq * _CWA_SAMPLES * nps
-    ts = -(-start_ns // 10**9)  # the next whole second, reached at sample `offset`
+    # the block's timestamp is the first whole second that falls on one of its samples (or
+    # a later sample: the offset may pass the block's end), so every time is exact
+    period = 10**9 // math.gcd(nps, 10**9)  # samples between whole seconds on the grid
+    offset = (-seq * _CWA_SAMPLES) % period
+    ts = int(t0) + (seq * _CWA_SAMPLES + offset) * nps // 10**9
     blocks["magic"] = 0x5841
     blocks["length"] = 508
     blocks["fractional"] = 0x8000  # fractional-time format, fraction 0
@@ -477,9 +486,10 @@ def _cwa_blocks(acc, temp, first: int, rate: int, t0: float, device_id: int) -> 
     blocks["temperature"] = np.clip(raw_t, 0, 0x3FF).astype(np.uint16)
     blocks["rate"] = rate
     blocks["axes_bps"] = 0x32  # 3 axes, 2 bytes each
-    blocks["timestamp_offset"] = (ts * 10**9 - start_ns) // nps
+    blocks["timestamp_offset"] = offset
     blocks["sample_count"] = _CWA_SAMPLES
-    counts = np.clip(np.round(acc * _CWA_LSB_G), -32768, 32767).astype("<i2")
+    full_scale = 8 * _CWA_LSB_G  # +-8 g
+    counts = np.clip(np.round(acc * _CWA_LSB_G), -full_scale, full_scale - 1).astype("<i2")
     blocks["samples"] = counts.reshape(k, -1).view("V480").ravel()
     words = blocks.view("<u2").reshape(k, -1)
     words[:, -1] = (-words[:, :-1].sum(axis=1, dtype=np.uint32)) & 0xFFFF

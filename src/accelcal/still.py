@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import threading
 from collections.abc import Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -170,6 +171,7 @@ _BLOCK_COLUMNS: dict[str, tuple[Any, tuple[int, ...]]] = {
 }
 
 
+_RESERVE_ROWS = 1 << 22
 # one chunk's columns before the kept rows go to the table (as the kernel writes them)
 _SCRATCH_COLUMNS: dict[str, tuple[Any, tuple[int, ...]]] = {
     "n": (np.int32, ()), "mean": (np.float64, (3,)), "m2": (np.float64, (3,)),
@@ -203,7 +205,9 @@ class _Blocks:
         if self.table and self.used + k <= capacity:
             return
         if not self.table and self.expect is not None and self.expect >= k:
-            grown = self.expect
+            # at most 2^22 rows (~360 MB of address space, a fortnight at 100 Hz) up front,
+            # for systems that count reserved memory in full (strict overcommit)
+            grown = min(self.expect, max(k, _RESERVE_ROWS))
         else:
             grown = max(self.used + k, 2 * capacity, 1 << 12)
         for name, (dtype, shape) in _BLOCK_COLUMNS.items():
@@ -353,7 +357,18 @@ def _fold(ext, count, mov, k, v, moving, sign) -> None:
 
 
 _PARALLEL_ROWS = 1 << 17  # chunks at least this long are split across threads
-_pool: ThreadPoolExecutor | None = None
+_pool: ThreadPoolExecutor | None = None  # the kernel's worker threads, made on first use
+_pool_lock = threading.Lock()
+
+
+def _forget_pool() -> None:
+    """A forked child has the parent's pool object but none of its threads: start afresh."""
+    global _pool, _pool_lock
+    _pool, _pool_lock = None, threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
 
 
 def _threads() -> int:
@@ -376,8 +391,9 @@ def _block_stats(acc: np.ndarray, size: int, *out: np.ndarray) -> None:
     if parts == 1:
         _kernels.block_stats(acc, m, size, *out)
         return
-    if _pool is None:
-        _pool = ThreadPoolExecutor(_threads(), thread_name_prefix="accelcal-blocks")
+    with _pool_lock:
+        if _pool is None:
+            _pool = ThreadPoolExecutor(_threads(), thread_name_prefix="accelcal-blocks")
     edges = np.linspace(0, nb, parts + 1).astype(int)
     jobs = []
     for b0, b1 in itertools.pairwise(edges.tolist()):
@@ -397,8 +413,12 @@ def guess_units(acc: np.ndarray) -> str:
     """
     if len(acc) == 0:
         return "unknown"
-    with np.errstate(invalid="ignore"):
-        med = float(np.nanmedian(np.linalg.norm(np.asarray(acc[:100_000], float), axis=1)))
+    with np.errstate(invalid="ignore", over="ignore"):
+        norms = np.linalg.norm(np.asarray(acc[:100_000], float), axis=1)
+    norms = norms[np.isfinite(norms)]
+    if len(norms) == 0:
+        return "unknown"
+    med = float(np.median(norms))
     if 0.8 <= med <= 1.2:
         return "g"
     if 8.0 <= med <= 12.0:
@@ -456,7 +476,7 @@ def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
             carry = chunk.slice(whole, len(chunk))
         if progress is not None:
             progress(m)
-    if blocks is None:
+    if blocks is None or (total == 0 and carry is None):
         raise InputError("the recording holds no samples")
     if carry is not None:
         blocks.add(carry, total)
