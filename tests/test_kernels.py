@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import accelcal
-from accelcal import InputError, Recording, _kernels, simulate, still
+from accelcal import InputError, Recording, _blocks, _kernels, simulate
 from accelcal.still import find_still
 
 
@@ -99,8 +99,8 @@ def test_the_first_non_finite_sample_is_found_in_any_chunking(row):
 def test_threaded_blocks_equal_one_thread(monkeypatch):
     sim = simulate.free_living(hours=1.0, rng=4)
     one = find_still(sim.recording)
-    monkeypatch.setattr(still, "_PARALLEL_ROWS", 1000)
-    monkeypatch.setattr(still, "_threads", lambda: 3)
+    monkeypatch.setattr(_blocks, "_PARALLEL_ROWS", 1000)
+    monkeypatch.setattr(_blocks, "_threads", lambda: 3)
     many = find_still(sim.recording)
     assert len(one) > 3
     for name in ("start", "stop", "n", "mean", "std", "t_start", "t_stop"):

@@ -255,11 +255,11 @@ def test_all_nan_or_empty_input_is_a_clear_error():
 def test_a_forked_child_can_still_use_the_threaded_kernel(monkeypatch):
     import multiprocessing as mp
 
-    from accelcal import still
+    from accelcal import _blocks
 
     if "fork" not in mp.get_all_start_methods():
         pytest.skip("needs the fork start method")
-    monkeypatch.setattr(still, "_PARALLEL_ROWS", 1000)
+    monkeypatch.setattr(_blocks, "_PARALLEL_ROWS", 1000)
     rec = simulate.lab_session(n_poses=10, rng=4).recording
     n = len(find_still(rec))  # the parent makes the worker pool
     ctx = mp.get_context("fork")
