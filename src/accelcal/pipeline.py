@@ -87,8 +87,10 @@ def to_stream(data: Any, *, fs: float | None = None, units: str | None = None,
         from .io import scan
 
         return scan(data, columns=columns, fs=fs, units=units,
-                    chunk_size=chunk_size or _FILE_CHUNK)
-    size = chunk_size or _MEMORY_CHUNK
+                    chunk_size=_FILE_CHUNK if chunk_size is None else chunk_size)
+    size = _MEMORY_CHUNK if chunk_size is None else int(chunk_size)
+    if size < 1:
+        raise InputError(f"chunk_size must be a positive integer, got {chunk_size!r}")
     rec = data if isinstance(data, Recording) else _frame_or_array(data, fs, units, columns)
     return RecordingStream(lambda: rec.chunks(size), rec.fs, rec.units, rec.metadata, len(rec))
 
