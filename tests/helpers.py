@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import tracemalloc
 from dataclasses import replace
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+import pytest
 
 from accelcal import simulate
 from accelcal.model import Calibration
@@ -37,3 +41,34 @@ def params(cal: Calibration) -> np.ndarray:
 def sigmas(res) -> np.ndarray:
     """1-sigma of the same 12 numbers."""
     return np.concatenate([res.uncertainty.matrix.ravel(), res.uncertainty.offset])
+
+
+# -- real recordings beside the repository (../shared/realdata) and streamed memory ------
+REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata"
+needs_real = pytest.mark.skipif(not REAL.is_dir(), reason="../shared/realdata is absent")
+
+
+def real(rel: str) -> Path:
+    """A file of ../shared/realdata; skip the test when it is absent."""
+    p = REAL / rel
+    if not p.exists():
+        pytest.skip(f"{rel} is absent")
+    return p
+
+
+def traced_pass(open_stream) -> tuple[Any, int, Any, int, int]:
+    """Open a stream and read it through under tracemalloc: (stream, samples, last chunk,
+    peak while opening, peak while iterating), peaks in bytes."""
+    tracemalloc.start()
+    try:
+        stream = open_stream()
+        _, open_peak = tracemalloc.get_traced_memory()
+        tracemalloc.reset_peak()
+        n, last = 0, None
+        for chunk in stream:
+            n += len(chunk)
+            last = chunk
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return stream, n, last, open_peak, peak

@@ -11,7 +11,6 @@ hence 0.02 s there.
 
 from __future__ import annotations
 
-import tracemalloc
 import warnings
 from pathlib import Path
 
@@ -23,9 +22,8 @@ from accelcal.io.cwa import BLOCK_DTYPE, BLOCK_SIZE, HEADER_SIZE, _epoch_seconds
 from accelcal.io.devices import read_device, scan_device
 from accelcal.recording import concat
 from accelcal.simulate import _cwa_timestamps as pack_timestamps
+from helpers import needs_real, real, traced_pass
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata"
-needs_real = pytest.mark.skipif(not REAL.is_dir(), reason="../shared/realdata is absent")
 CWA_FILES = [
     "GGIRread/ax3_testfile.cwa",
     "GGIRread/ax3_testfile_corrupt_blocks_0_13_14_142_143_144.cwa",
@@ -35,13 +33,6 @@ CWA_FILES = [
     "scikit-digital-health/ax6_sample.cwa",
 ]
 CORRUPT = "GGIRread/ax3_testfile_corrupt_blocks_0_13_14_142_143_144.cwa"
-
-
-def real(rel: str) -> Path:
-    p = REAL / rel
-    if not p.exists():
-        pytest.skip(f"{rel} is absent")
-    return p
 
 
 def whole(path: Path, **kw) -> tuple:
@@ -280,18 +271,7 @@ def test_memory_is_bounded_by_the_chunk(tmp_path):
     size = 100_000
     chunk_bytes = size * 3 * 8  # the chunk's acceleration array
     decoded_bytes = 12_000_000 * (3 + 1 + 1) * 8  # acc, time, temperature of the file
-    tracemalloc.start()
-    try:
-        stream = scan_cwa(p, chunk_size=size)
-        tracemalloc.reset_peak()
-        n = 0
-        last = None
-        for c in stream:
-            n += len(c)
-            last = c
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
+    stream, n, last, _, peak = traced_pass(lambda: scan_cwa(p, chunk_size=size))
     assert n == stream.n_samples == 12_000_000
     assert last is not None and last.time[-1] > last.time[0]
     assert peak < 10 * chunk_bytes, peak

@@ -24,17 +24,9 @@ import pytest
 from accelcal._errors import AccelcalWarning, InputError
 from accelcal.io.devices import detect_format, read_device, scan_device
 from accelcal.recording import concat
+from helpers import needs_real, real
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata"
-needs_real = pytest.mark.skipif(not REAL.is_dir(), reason="../shared/realdata is absent")
 CSV_ATOL = 5e-4 + 1e-9
-
-
-def real(rel: str) -> Path:
-    p = REAL / rel
-    if not p.exists():
-        pytest.skip(f"{rel} is absent")
-    return p
 
 
 def load_csv(path: Path, skip: int) -> np.ndarray:

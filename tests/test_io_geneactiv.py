@@ -13,7 +13,6 @@ held per page where ours is interpolated, hence within one page step).
 
 from __future__ import annotations
 
-import tracemalloc
 import warnings
 from datetime import datetime
 from pathlib import Path
@@ -26,9 +25,8 @@ from accelcal.io import geneactiv
 from accelcal.io.devices import read_device, scan_device
 from accelcal.io.geneactiv import scan_geneactiv
 from accelcal.recording import concat
+from helpers import needs_real, real, traced_pass
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata"
-needs_real = pytest.mark.skipif(not REAL.is_dir(), reason="../shared/realdata is absent")
 GGIR = "GGIRread/GENEActiv_testfile.bin"  # truncated copy: 17 pages, the last one cut
 WRISTPY = "wristpy/example_geneactiv.bin"
 # (file, samples, rate): pages x 300 from the folders' README files; GGIRread's last page
@@ -41,13 +39,6 @@ FILES = [
 ]
 RELS = [f[0] for f in FILES]
 HEADER_LINES = 59
-
-
-def real(rel: str) -> Path:
-    p = REAL / rel
-    if not p.exists():
-        pytest.skip(f"{rel} is absent")
-    return p
 
 
 def quiet_scan(path: Path, **kw):
@@ -548,19 +539,7 @@ def test_memory_is_bounded_by_the_chunk(tmp_path):
     size = 50_000
     chunk_bytes = size * 3 * 8  # the chunk's acceleration array
     decoded_bytes = n_pages * 300 * (3 + 1 + 1) * 8  # acc, time, temperature of the file
-    tracemalloc.start()
-    try:
-        stream = scan_geneactiv(p, chunk_size=size)
-        _, survey_peak = tracemalloc.get_traced_memory()
-        tracemalloc.reset_peak()
-        n = 0
-        last = None
-        for c in stream:
-            n += len(c)
-            last = c
-        _, peak = tracemalloc.get_traced_memory()
-    finally:
-        tracemalloc.stop()
+    stream, n, last, survey_peak, peak = traced_pass(lambda: scan_geneactiv(p, chunk_size=size))
     assert n == stream.n_samples == n_pages * 300
     assert last is not None and last.time[-1] - last.time[0] == pytest.approx(size / 60, rel=1e-3)
     assert peak < 10 * chunk_bytes, peak

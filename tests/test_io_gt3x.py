@@ -19,9 +19,8 @@ from accelcal._errors import AccelcalWarning, InputError
 from accelcal.io.devices import read_device, scan_device
 from accelcal.io.gt3x import FallbackNeeded, scan_gt3x
 from accelcal.recording import concat
+from helpers import needs_real, real
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata"
-needs_real = pytest.mark.skipif(not REAL.is_dir(), reason="../shared/realdata is absent")
 # (file, the library read_device uses)
 GT3X_FILES = [
     ("GGIR/actigraph_testfile.gt3x", "actfast"),
@@ -34,13 +33,6 @@ GT3X_FILES = [
 SMALL = "pygt3x/small.gt3x"  # 1.47 M samples, 24 h with idle sleep: whole-file only
 ACTFAST_FILE = "wristpy/example_actigraph.gt3x"
 PYGT3X_FILE = "pygt3x/ISM_Disabled.gt3x"
-
-
-def real(rel: str) -> Path:
-    p = REAL / rel
-    if not p.exists():
-        pytest.skip(f"{rel} is absent")
-    return p
 
 
 def quiet_read(path: Path):
