@@ -332,17 +332,8 @@ class _RunStats:
 
     def stats(self, i: int, j: int) -> tuple[float, np.ndarray, np.ndarray, float]:
         """Count, mean, std and mean temperature of blocks [i, j) (inside one range)."""
-        i, j, owner = self._compact(i, j)
-        n = self.cn[j] - self.cn[i]
-        s1 = self.c1[j] - self.c1[i]
-        s2 = self.c2[j] - self.c2[i]
-        mean = s1 / n
-        var = np.maximum(s2 - n * mean**2, 0.0) / max(n - 1.0, 1.0)
-        temp = float("nan")
-        if self.ct is not None:
-            nt = self.ctn[j] - self.ctn[i]  # samples of blocks with a temperature
-            temp = (self.ct[j] - self.ct[i]) / nt if nt > 0 else float("nan")
-        return n, mean + self.ref[owner], np.sqrt(var), temp
+        n, mean, sd, temp = self.stats_many(np.array([i]), np.array([j]))
+        return float(n[0]), mean[0], sd[0], float(temp[0])
 
 
 def _batches(ranges: np.ndarray, rows: int = 1 << 17) -> Iterable[np.ndarray]:
@@ -469,11 +460,10 @@ def _as_chunks(data: Any, fs: float | None) -> Iterable[Recording]:
 
 
 def _detect(b, fs, units, total, window, threshold, min_duration, range_limit, meta, bsize,
-            merge=True, nb_all=None, rails=None):
+            merge, nb_all, rails):
     """Periods from the block table `b` (the kept blocks; `b["idx"]` their place among all
     `nb_all` blocks, the others being motion too strong for any window to be still)."""
     nb = len(b["n"])
-    nb_all = nb if nb_all is None else nb_all
     w = min(_BLOCKS_PER_WINDOW, nb_all)
     idx = b["idx"]
     finite = np.all(np.isfinite(b["mean"]), axis=1)
@@ -655,16 +645,13 @@ def _rows(rs: _RunStats | None, b, pieces: np.ndarray, bsize: int, total: int
             "pose": b["pose"][i]}
 
 
-def _saturated(b, range_limit, rails: _Rails | None = None) -> np.ndarray:
+def _saturated(b, range_limit, rails: _Rails) -> np.ndarray:
     """Blocks touching the sensor's range: `range_limit`, or else a rail, a level that
     several blocks reach, motion among them (motion clips there too); a lone peak is not a
     rail, nor the top of a pose of coarsely quantised data."""
     if range_limit is not None:
         lim = np.broadcast_to(np.asarray(range_limit, dtype=float), (3,))
         return np.any((b["hi"] >= lim) | (b["lo"] <= -lim), axis=1)
-    if rails is None:
-        rails = _Rails()
-        rails.update(b["hi"], b["lo"], b["m2"] > 0)
     rail_hi = (rails.n_hi > 1) & rails.moving_hi
     rail_lo = (rails.n_lo > 1) & rails.moving_lo
     on_hi = b["hi"] >= rails.hi.astype(np.float32)

@@ -442,6 +442,22 @@ def _actigraph_meta(info: Mapping[str, Any], p: Path) -> dict[str, Any]:
     return meta
 
 
+def _pygt3x_info_meta(info: Any, p: Path) -> dict[str, Any]:
+    """`_actigraph_meta` of a pygt3x `Info` (the fields info.txt gives)."""
+    return _actigraph_meta(
+        {
+            "Device Type": info.device_type,
+            "Serial Number": info.serial_number,
+            "Firmware": info.firmware,
+            "Acceleration Min": info.acceleration_min,
+            "Acceleration Max": info.acceleration_max,
+            "Acceleration Scale": info.acceleration_scale,
+            "TimeZone": info.timezone,
+        },
+        p,
+    )
+
+
 def _actigraph_from_actfast(
     p: Path, res: Mapping[str, Any], acc: np.ndarray, time: np.ndarray
 ) -> Recording:
@@ -530,18 +546,7 @@ def _read_pygt3x(p: Path) -> Recording:
     else:
         time = raw[:, 0].copy()
     fs = _nominal_fs(rate, time)
-    meta = _actigraph_meta(
-        {
-            "Device Type": info.device_type,
-            "Serial Number": info.serial_number,
-            "Firmware": info.firmware,
-            "Acceleration Min": info.acceleration_min,
-            "Acceleration Max": info.acceleration_max,
-            "Acceleration Scale": info.acceleration_scale,
-            "TimeZone": info.timezone,
-        },
-        p,
-    )
+    meta = _pygt3x_info_meta(info, p)
     if meta["range_g"] is None and nhanes:
         meta["range_g"] = 6.0  # NEO/CLE: +-6 g (341 LSB/g)
     imputed = raw[:, 4] == 1

@@ -243,22 +243,11 @@ def _pygt3x_info(p: Path, info_text: bytes, calibration: Any) -> Any:
 
 
 def _pygt3x_meta(p: Path, info: Any, survey: _Survey) -> tuple[dict[str, Any], float, int, float]:
-    from .devices import _actigraph_meta, _nominal_fs, _warn_skipped
+    from .devices import _nominal_fs, _pygt3x_info_meta, _warn_skipped
 
     rate = int(info.sample_rate)
     fs = _nominal_fs(rate, np.empty(0))
-    meta = _actigraph_meta(
-        {
-            "Device Type": info.device_type,
-            "Serial Number": info.serial_number,
-            "Firmware": info.firmware,
-            "Acceleration Min": info.acceleration_min,
-            "Acceleration Max": info.acceleration_max,
-            "Acceleration Scale": info.acceleration_scale,
-            "TimeZone": info.timezone,
-        },
-        p,
-    )
+    meta = _pygt3x_info_meta(info, p)
     corrupt = sum(1 for m in survey.messages if "checksum" in m.lower())
     meta.update(
         reader="accelcal.io.gt3x (numpy, as pygt3x)",
