@@ -121,3 +121,77 @@ def test_window_std_pools_blocks_exactly(nb, size, w, offset, seed):
     _kernels.window_std(n, mean, m2.astype(np.float32), nb, w, out)
     want = [acc[a * size:(a + w) * size].std(axis=0, ddof=1) for a in range(nb - w + 1)]
     np.testing.assert_allclose(out, np.array(want), rtol=1e-5, atol=1e-9)
+
+
+def _keep_reference(mean, m2, lo, hi, bound, level, count, moving):
+    """block_keep in plain numpy, the rails folded chunk by chunk as a whole."""
+    flat = np.all(hi == lo, axis=1)
+    keep = ~np.any(m2 > bound, axis=1) | flat
+    varies = m2 > 0
+    for k in range(6):
+        sign, v = (1.0, hi[:, k].astype(np.float32)) if k < 3 else \
+            (-1.0, lo[:, k - 3].astype(np.float32))
+        v = v.astype(np.float64)
+        ok = np.isfinite(v)
+        if not ok.any():
+            continue
+        best = (v[ok] * sign).max()
+        if best > level[k] * sign:
+            level[k], count[k], moving[k] = best * sign, 0, False
+        if best == level[k] * sign:
+            at = ok & (v * sign == best)
+            count[k] += int(at.sum())
+            moving[k] |= bool(np.any(varies[at, k % 3]))
+    bad = np.flatnonzero(~np.isfinite(mean).all(axis=1))
+    return np.flatnonzero(keep), flat, (int(bad[0]) if len(bad) else -1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(nb=st.integers(0, 60), seed=st.integers(0, 2**32 - 1), n_bad=st.integers(0, 3),
+       bound=st.sampled_from([0.0, 1e-4, 1e-2, np.inf]), chunks=st.integers(1, 3))
+def test_block_keep_matches_numpy(nb, seed, n_bad, bound, chunks):
+    rng = np.random.default_rng(seed)
+    # levels on a coarse grid so that extremes tie (rails), some blocks flat
+    mean = rng.integers(-3, 4, (nb, 3)) / 2.0
+    m2 = rng.choice([0.0, 1e-5, 1e-3, 0.1], (nb, 3))
+    half = np.where(m2 > 0, 0.5, 0.0)
+    lo, hi = mean - half, mean + half
+    for _ in range(n_bad):
+        if nb:
+            i, j = rng.integers(nb), rng.integers(3)
+            mean[i, j] = m2[i, j] = lo[i, j] = hi[i, j] = np.nan
+    level, count = np.repeat([-np.inf, np.inf], 3), np.zeros(6, np.int64)
+    moving = np.zeros(6, np.bool_)
+    ref_level, ref_count, ref_moving = level.copy(), count.copy(), moving.copy()
+    edges = np.linspace(0, nb, chunks + 1).astype(int)
+    for a, z in zip(edges[:-1], edges[1:], strict=True):
+        k_nb = z - a
+        t = {"mean": np.empty((k_nb, 3)), "m2": np.empty((k_nb, 3), np.float32),
+             "lo": np.empty((k_nb, 3), np.float32), "hi": np.empty((k_nb, 3), np.float32),
+             "flat": np.empty(k_nb, np.bool_)}
+        rows = np.empty(k_nb, np.int64)
+        parts = [np.ascontiguousarray(x[a:z]) for x in (mean, m2, lo, hi)]
+        kept, bad = _kernels.block_keep(*parts, k_nb, bound, level, count, moving, t["mean"],
+                                        t["m2"], t["lo"], t["hi"], t["flat"], rows)
+        want, flat, want_bad = _keep_reference(*parts, bound, ref_level, ref_count, ref_moving)
+        np.testing.assert_array_equal(rows[:kept], want)
+        assert bad == want_bad
+        np.testing.assert_array_equal(t["mean"][:kept], parts[0][want])
+        for name, col in zip(("m2", "lo", "hi"), parts[1:], strict=True):
+            np.testing.assert_array_equal(t[name][:kept], col[want].astype(np.float32))
+        np.testing.assert_array_equal(t["flat"][:kept], flat[want])
+    np.testing.assert_array_equal(level, ref_level)
+    np.testing.assert_array_equal(count, ref_count)
+    np.testing.assert_array_equal(moving, ref_moving)
+
+
+def test_block_keep_refuses_short_buffers():
+    z = np.zeros((4, 3))
+    f = np.zeros((4, 3), np.float32)
+    rails = (np.zeros(6), np.zeros(6, np.int64), np.zeros(6, np.bool_))
+    with pytest.raises(ValueError, match="t_m2 holds 36 bytes, 12 items of 4 are needed"):
+        _kernels.block_keep(z, z, z, z, 4, 1.0, *rails, z, f[:3], f, f,
+                            np.zeros(4, np.bool_), np.zeros(4, np.int64))
+    with pytest.raises(ValueError, match="rail_count holds 40 bytes"):
+        _kernels.block_keep(z, z, z, z, 4, 1.0, rails[0], np.zeros(5, np.int64), rails[2],
+                            z, f, f, f, np.zeros(4, np.bool_), np.zeros(4, np.int64))

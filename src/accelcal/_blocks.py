@@ -34,12 +34,10 @@ _BLOCK_COLUMNS: dict[str, tuple[Any, tuple[int, ...]]] = {
 
 
 _RESERVE_ROWS = 1 << 22
-# one chunk's columns before the kept rows go to the table (as the kernel writes them)
+# one chunk's statistics as the kernel writes them, before the kept rows go to the table
 _SCRATCH_COLUMNS: dict[str, tuple[Any, tuple[int, ...]]] = {
-    "n": (np.int32, ()), "mean": (np.float64, (3,)), "m2": (np.float64, (3,)),
-    "lo": (np.float64, (3,)), "hi": (np.float64, (3,)), "flat": (np.bool_, ()),
-    "temp": (np.float64, ()), "pose": (np.int8, ()), "t0": (np.float64, ()),
-    "t1": (np.float64, ()), "idx": (np.int64, ()), "b3": (np.bool_, (3,)),
+    "mean": (np.float64, (3,)), "m2": (np.float64, (3,)), "lo": (np.float64, (3,)),
+    "hi": (np.float64, (3,)), "rows": (np.int64, ()),
 }
 
 
@@ -82,97 +80,81 @@ class _Blocks:
         """Add the blocks of `rec` (all whole but perhaps the last), whose first sample is
         number `offset`; `head`, one whole block carried from the chunk before, goes first
         (so that a chunk needs no copy to complete it)."""
+        parts = [rec] if head is None else [head, rec]
         first = 0 if head is None else 1
         nb = first + -(-len(rec) // self.size)
         cols = self._scratch(nb)
-        if head is not None:
-            self._columns(head, offset - self.size, cols, 0)
-        self._columns(rec, offset, cols, first)
-        m2, lo, hi = cols["m2"], cols["lo"], cols["hi"]
-        np.all(np.equal(hi, lo, out=cols["b3"]), axis=1, out=cols["flat"])
-        self.rails.update(hi, lo, np.greater(m2, 0.0, out=cols["b3"]))
-        keep = self._keep(m2, cols["flat"], cols["b3"])
-        np.add(np.arange(nb), self.count, out=cols["idx"])
+        stats = (cols["mean"], cols["m2"], cols["lo"], cols["hi"])
+        r0 = 0
+        for part in parts:
+            acc = np.ascontiguousarray(part.acc, dtype=np.float64)
+            r1 = r0 + -(-len(acc) // self.size)
+            _block_stats(acc, self.size, *(c[r0:r1] for c in stats))
+            r0 = r1
+        # flat, motion and rail tests; the kept blocks' statistics go straight to the table
+        self._reserve(nb)
+        t, u = self.table, slice(self.used, self.used + nb)
+        bound = np.inf if self.cap is None else self.cap**2 * (BLOCKS_PER_WINDOW * self.size - 1)
+        k, bad = _kernels.block_keep(*stats, nb, float(bound), self.rails.level,
+                                     self.rails.count, self.rails.moving, t["mean"][u],
+                                     t["m2"][u], t["lo"][u], t["hi"][u], t["flat"][u],
+                                     cols["rows"])
+        rows = cols["rows"][:k]
+        base = offset - first * self.size  # sample number of block 0
+        m = first * self.size + len(rec)  # samples in the blocks
+        if bad >= 0 and self.first_non_finite is None:
+            acc = parts[0].acc if bad < first else rec.acc
+            b0 = bad * self.size if bad < first else (bad - first) * self.size
+            ok = np.isfinite(acc[b0:b0 + self.size]).all(axis=1)
+            self.first_non_finite = base + bad * self.size + int(np.argmin(ok))
+        kept = slice(self.used, self.used + k)
+        n = t["n"][kept]
+        n[:] = self.size
+        if k and rows[-1] == nb - 1:
+            n[-1] = m - (nb - 1) * self.size
+        np.add(rows, self.count, out=t["idx"][kept])
+        self._times(parts, first, rows, n, base, rec.fs, t["t0"][kept], t["t1"][kept])
+        t["temp"][kept] = self._block_values(parts, "temperature", nb, rows)
+        t["pose"][kept] = self._block_values(parts, "pose", nb, rows)
         self.count += nb
-        rows = np.flatnonzero(keep) if not keep.all() else None
-        k = nb if rows is None else len(rows)
-        self._reserve(k)
-        for name in _BLOCK_COLUMNS:
-            dest = self.table[name][self.used:self.used + k]
-            if rows is None:
-                dest[...] = cols[name]
-            elif dest.dtype == cols[name].dtype:
-                np.take(cols[name], rows, axis=0, out=dest)
-            else:
-                dest[...] = cols[name][rows]
         self.used += k
 
     def _scratch(self, nb: int) -> dict[str, np.ndarray]:
         """Per-chunk columns of at least `nb` rows, reused chunk after chunk: no fresh
         memory (and page faults) for every chunk."""
-        if "n" not in self.spare or len(self.spare["n"]) < nb:
+        if "mean" not in self.spare or len(self.spare["mean"]) < nb:
             self.spare = {name: np.empty((nb, *shape), dtype=dtype)
                           for name, (dtype, shape) in _SCRATCH_COLUMNS.items()}
         return {name: col[:nb] for name, col in self.spare.items()}
 
-    def _columns(self, rec: Recording, offset: int, cols: dict[str, np.ndarray],
-                 r0: int) -> None:
-        """Per-block statistics of `rec` (samples `offset`...) into rows r0... of `cols`
-        (all but `flat` and `idx`)."""
-        acc = np.ascontiguousarray(rec.acc, dtype=np.float64)
-        m, size, fs = acc.shape[0], self.size, rec.fs
-        nb = -(-m // size)
-        rows = slice(r0, r0 + nb)
-        mean = cols["mean"][rows]
-        _block_stats(acc, size, mean, cols["m2"][rows], cols["lo"][rows], cols["hi"][rows])
-        if self.first_non_finite is None:
-            nan = np.isnan(mean).any(axis=1)
-            if nan.any():
-                b = int(np.argmax(nan))
-                bad = ~np.isfinite(acc[b * size:(b + 1) * size]).all(axis=1)
-                self.first_non_finite = offset + b * size + int(np.argmax(bad))
-        n = cols["n"][rows]
-        n[:] = size
-        n[-1] = m - (nb - 1) * size
-        starts = np.arange(nb) * size
-        if rec.time is None:
-            np.divide(starts + offset, fs, out=cols["t0"][rows])
-            np.divide(n - 1, fs, out=cols["t1"][rows])
-        else:
-            time = np.asarray(rec.time, dtype=np.float64)
-            cols["t0"][rows] = time[starts]
-            cols["t1"][rows] = time[starts + n - 1] - time[starts]
-        self._block_mean(rec.temperature, nb, m, cols["temp"][rows])
-        cols["pose"][rows] = self._block_pose(rec.pose, nb, m)
-
-    def _keep(self, m2: np.ndarray, flat: np.ndarray, work: np.ndarray) -> np.ndarray:
-        """Blocks that some window below `cap` could contain (all, without a cap).
-
-        A window's variance is at least a block's squared deviations over the window's
-        samples minus one, so a block above that bound on any axis rules out every window
-        holding it; such blocks (motion) are counted, not stored (NaN compares False, so a
-        block with non-finite samples stays). `work` is scratch of m2's shape.
-        """
-        if self.cap is None:
-            return np.ones(len(m2), dtype=bool)
-        bound = self.cap**2 * (BLOCKS_PER_WINDOW * self.size - 1)
-        moving = np.any(np.greater(m2, bound, out=work), axis=1)
-        return ~moving | flat
-
-    def _block_mean(self, x, nb, m, out):
-        """Mean of the finite values of each block into `out` (NaN where a block has none)."""
-        if x is None:
-            out[:] = np.nan
+    def _times(self, parts, first, rows, n, base, fs, t0, t1) -> None:
+        """Time of the first sample of each kept block, and of its last after that."""
+        if parts[-1].time is None:
+            np.divide(rows * self.size + base, fs, out=t0)
+            np.divide(n - 1, fs, out=t1)
             return
-        _kernels.block_mean(np.ascontiguousarray(x, dtype=np.float64), m, self.size, out)
+        time = np.concatenate([np.asarray(p.time, dtype=np.float64) for p in parts]) \
+            if first else np.asarray(parts[0].time, dtype=np.float64)
+        starts = rows * self.size
+        t0[:] = time[starts]
+        t1[:] = time[starts + n - 1] - t0
 
-    def _block_pose(self, p, nb, m):
-        if p is None:
-            return np.full(nb, -1, dtype=np.int8)
+    def _block_values(self, parts, name, nb, rows) -> np.ndarray:
+        """Per-block temperature (mean of the finite values, NaN for none) or pose label
+        (-1 where the block holds several) of the kept blocks."""
+        if getattr(parts[-1], name) is None:
+            return np.nan if name == "temperature" else -1
+        x = np.concatenate([getattr(p, name) for p in parts]) if len(parts) > 1 \
+            else getattr(parts[0], name)
+        m = len(x)
+        if name == "temperature":
+            out = np.empty(nb)
+            _kernels.block_mean(np.ascontiguousarray(x, dtype=np.float64), m, self.size, out)
+            return out[rows]
         idx = np.arange(nb) * self.size
-        lo = np.minimum.reduceat(p, idx)
-        hi = np.maximum.reduceat(p, idx)
-        return np.where(lo == hi, lo, -1).astype(np.int8)
+        lo = np.minimum.reduceat(x, idx)
+        hi = np.maximum.reduceat(x, idx)
+        return np.where(lo == hi, lo, -1).astype(np.int8)[rows]
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The block table (views of the filled rows)."""
@@ -185,37 +167,36 @@ class _Blocks:
 @dataclass
 class _Rails:
     """Running extremes of every axis over all blocks, kept or not (for the rail test):
-    the level, how many blocks reach it, and whether a moving block is among them."""
+    the level, how many blocks reach it, and whether a varying block is among them; the
+    highest x, y, z first, then the lowest (folded in by the kernel, at float32)."""
 
-    hi: np.ndarray = field(default_factory=lambda: np.full(3, -np.inf))
-    lo: np.ndarray = field(default_factory=lambda: np.full(3, np.inf))
-    n_hi: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=np.int64))
-    n_lo: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=np.int64))
-    moving_hi: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
-    moving_lo: np.ndarray = field(default_factory=lambda: np.zeros(3, dtype=bool))
+    level: np.ndarray = field(default_factory=lambda: np.repeat([-np.inf, np.inf], 3))
+    count: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
+    moving: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.bool_))
 
-    def update(self, hi: np.ndarray, lo: np.ndarray, moving: np.ndarray) -> None:
-        """Fold in a chunk's block extremes ((nb, 3), compared at the stored float32)."""
-        hi = hi.astype(np.float32).astype(np.float64)
-        lo = lo.astype(np.float32).astype(np.float64)
-        for k in range(3):
-            _fold(self.hi, self.n_hi, self.moving_hi, k, hi[:, k], moving[:, k], 1.0)
-            _fold(self.lo, self.n_lo, self.moving_lo, k, lo[:, k], moving[:, k], -1.0)
+    @property
+    def hi(self) -> np.ndarray:
+        return self.level[:3]
 
+    @property
+    def lo(self) -> np.ndarray:
+        return self.level[3:]
 
-def _fold(ext, count, mov, k, v, moving, sign) -> None:
-    """Update the extreme ext[k] (max for sign +1, min for -1) with values v."""
-    ok = np.isfinite(v)
-    if not ok.any():
-        return
-    v, moving = v[ok] * sign, moving[ok]
-    best = v.max()
-    if best > ext[k] * sign:
-        ext[k], count[k], mov[k] = best * sign, 0, False
-    if best == ext[k] * sign:
-        at = v == best
-        count[k] += int(at.sum())
-        mov[k] |= bool(np.any(moving[at]))
+    @property
+    def n_hi(self) -> np.ndarray:
+        return self.count[:3]
+
+    @property
+    def n_lo(self) -> np.ndarray:
+        return self.count[3:]
+
+    @property
+    def moving_hi(self) -> np.ndarray:
+        return self.moving[:3]
+
+    @property
+    def moving_lo(self) -> np.ndarray:
+        return self.moving[3:]
 
 
 _PARALLEL_ROWS = 1 << 17  # chunks at least this long are split across threads

@@ -102,6 +102,114 @@ done:
     return result;
 }
 
+/* block_keep(mean, m2, lo, hi, nb, bound, rail_level, rail_count, rail_moving,
+ *            t_mean, t_m2, t_lo, t_hi, t_flat, rows) -> (kept, first_bad)
+ *
+ * The rest of a chunk's work on its nb blocks (statistics from block_stats), in one pass:
+ * - a block is flat when every axis' minimum equals its maximum (imputed or idle-sleep data);
+ * - a block is kept unless some axis' squared deviations exceed `bound` (motion no window
+ *   below the cap can hold; NaN compares false, so a block with non-finite samples stays)
+ *   or when it is flat;
+ * - the kept blocks' mean (float64), m2, lo, hi (float32) and flat flag are written to the
+ *   t_* rows 0.., and their block numbers to `rows`;
+ * - the rails fold in every block's extremes as float32: rail_level (6 float64: the highest
+ *   x, y, z, then the lowest), rail_count (6 int64: blocks at that level) and rail_moving
+ *   (6 bytes: whether one of those blocks varies on that axis), updated in place.
+ * Returns the number kept and the first block with a non-finite mean (-1 if none).
+ */
+static PyObject *
+block_keep(PyObject *self, PyObject *args)
+{
+    Py_buffer v[13];
+    Py_ssize_t nb;
+    double bound;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*ndw*w*w*w*w*w*w*w*w*", &v[0], &v[1], &v[2], &v[3],
+                          &nb, &bound, &v[4], &v[5], &v[6], &v[7], &v[8], &v[9], &v[10],
+                          &v[11], &v[12]))
+        return NULL;
+    int nv = 13;
+    PyObject *result = NULL;
+    if (nb < 0 || nb > PY_SSIZE_T_MAX / 3) {
+        PyErr_SetString(PyExc_ValueError, "need 0 <= nb (not huge)");
+        goto done;
+    }
+    if (!holds(&v[0], 3 * nb, "mean") || !holds(&v[1], 3 * nb, "m2") ||
+        !holds(&v[2], 3 * nb, "lo") || !holds(&v[3], 3 * nb, "hi") ||
+        !holds(&v[4], 6, "rail_level") ||
+        !holds_items(&v[5], 6, (Py_ssize_t)sizeof(int64_t), "rail_count") ||
+        !holds_items(&v[6], 6, 1, "rail_moving") || !holds(&v[7], 3 * nb, "t_mean") ||
+        !holds_items(&v[8], 3 * nb, (Py_ssize_t)sizeof(float), "t_m2") ||
+        !holds_items(&v[9], 3 * nb, (Py_ssize_t)sizeof(float), "t_lo") ||
+        !holds_items(&v[10], 3 * nb, (Py_ssize_t)sizeof(float), "t_hi") ||
+        !holds_items(&v[11], nb, 1, "t_flat") ||
+        !holds_items(&v[12], nb, (Py_ssize_t)sizeof(int64_t), "rows"))
+        goto done;
+    const double *mean = (const double *)v[0].buf, *m2 = (const double *)v[1].buf;
+    const double *lo = (const double *)v[2].buf, *hi = (const double *)v[3].buf;
+    double *level = (double *)v[4].buf;
+    int64_t *count = (int64_t *)v[5].buf;
+    unsigned char *moving = (unsigned char *)v[6].buf;
+    double *t_mean = (double *)v[7].buf;
+    float *t_m2 = (float *)v[8].buf, *t_lo = (float *)v[9].buf, *t_hi = (float *)v[10].buf;
+    unsigned char *t_flat = (unsigned char *)v[11].buf;
+    int64_t *rows = (int64_t *)v[12].buf;
+    Py_ssize_t kept = 0, first_bad = -1;
+
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t b = 0; b < nb; b++) {
+        const Py_ssize_t o = 3 * b;
+        int flat = 1, over = 0;
+        for (int j = 0; j < 3; j++) {
+            flat &= hi[o + j] == lo[o + j];
+            over |= m2[o + j] > bound;
+            if (first_bad < 0 && !isfinite(mean[o + j]))
+                first_bad = b;
+            int varies = m2[o + j] > 0.0;
+            double h = (double)(float)hi[o + j], l = (double)(float)lo[o + j];
+            if (isfinite(h)) {
+                if (h > level[j]) {
+                    level[j] = h;
+                    count[j] = 0;
+                    moving[j] = 0;
+                }
+                if (h == level[j]) {
+                    count[j]++;
+                    moving[j] |= varies;
+                }
+            }
+            if (isfinite(l)) {
+                if (l < level[3 + j]) {
+                    level[3 + j] = l;
+                    count[3 + j] = 0;
+                    moving[3 + j] = 0;
+                }
+                if (l == level[3 + j]) {
+                    count[3 + j]++;
+                    moving[3 + j] |= varies;
+                }
+            }
+        }
+        if (over && !flat)
+            continue;
+        const Py_ssize_t r = 3 * kept;
+        for (int j = 0; j < 3; j++) {
+            t_mean[r + j] = mean[o + j];
+            t_m2[r + j] = (float)m2[o + j];
+            t_lo[r + j] = (float)lo[o + j];
+            t_hi[r + j] = (float)hi[o + j];
+        }
+        t_flat[kept] = (unsigned char)flat;
+        rows[kept++] = b;
+    }
+    Py_END_ALLOW_THREADS
+
+    result = Py_BuildValue("nn", kept, first_bad);
+done:
+    for (int i = 0; i < nv; i++)
+        PyBuffer_Release(&v[i]);
+    return result;
+}
+
 /* block_mean(x, m, size, out): mean of the finite values of each block of x (NaN where a
  * block has none); blocks as in block_stats. */
 static PyObject *
@@ -210,6 +318,10 @@ static PyMethodDef methods[] = {
     {"block_stats", block_stats, METH_VARARGS,
      "block_stats(acc, m, size, mean, m2, lo, hi): per-block mean, squared deviations, "
      "min and max of m rows of 3 float64 samples, written into the (nb, 3) outputs."},
+    {"block_keep", block_keep, METH_VARARGS,
+     "block_keep(mean, m2, lo, hi, nb, bound, rail_level, rail_count, rail_moving, t_mean, "
+     "t_m2, t_lo, t_hi, t_flat, rows) -> (kept, first_bad): flat, motion and rail tests "
+     "of a chunk's blocks, the kept ones written to the table."},
     {"block_mean", block_mean, METH_VARARGS,
      "block_mean(x, m, size, out): per-block mean of the finite values of x."},
     {NULL, NULL, 0, NULL},
