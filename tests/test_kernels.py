@@ -195,3 +195,32 @@ def test_block_keep_refuses_short_buffers():
     with pytest.raises(ValueError, match="rail_count holds 40 bytes"):
         _kernels.block_keep(z, z, z, z, 4, 1.0, rails[0], np.zeros(5, np.int64), rails[2],
                             z, f, f, f, np.zeros(4, np.bool_), np.zeros(4, np.int64))
+
+
+@settings(max_examples=60, deadline=None)
+@given(nb=st.integers(1, 80), k=st.integers(1, 6), seed=st.integers(0, 2**32 - 1),
+       ties=st.booleans())
+def test_range_median_matches_numpy(nb, k, seed, ties):
+    rng = np.random.default_rng(seed)
+    m2 = rng.gamma(2.0, 1e-4, (nb, 3)).astype(np.float32)
+    if ties:  # repeated values (quantised data, flat blocks)
+        m2 = rng.choice([0.0, 1e-4, 2e-4], (nb, 3)).astype(np.float32)
+    n = rng.choice([1, 2, 24, 25], nb).astype(np.int32)
+    lo = rng.integers(0, nb, k)
+    hi = np.minimum(lo + rng.integers(1, 40, k), nb)
+    out = np.empty((k, 3))
+    _kernels.range_median(m2, n, lo, hi, k, out)
+    want = [np.median(m2[a:z] / np.maximum(n[a:z, None] - 1, 1), axis=0)
+            for a, z in zip(lo, hi, strict=True)]
+    np.testing.assert_array_equal(out, np.array(want))
+
+
+def test_range_median_is_nan_for_a_nan_and_refuses_bad_ranges():
+    m2 = np.ones((4, 3), np.float32)
+    m2[2, 1] = np.nan
+    out = np.empty((1, 3))
+    _kernels.range_median(m2, np.full(4, 5, np.int32), np.array([0]), np.array([4]), 1, out)
+    np.testing.assert_array_equal(out, [[0.25, np.nan, 0.25]])
+    with pytest.raises(ValueError, match=r"range 0 is \[3, 5\), outside \[0, 4\) or empty"):
+        _kernels.range_median(m2, np.full(4, 5, np.int32), np.array([3]), np.array([5]), 1,
+                              out)

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import accelcal
 from accelcal import InputError, simulate
@@ -270,3 +272,65 @@ def test_a_forked_child_can_still_use_the_threaded_kernel(monkeypatch):
 
 def _count_still(rec) -> int:
     return len(find_still(rec))
+
+
+def test_a_drift_at_the_end_of_a_rest_is_trimmed():
+    """A rest whose last half second has crept 3 mg (a motion onset, far below the
+    threshold) ends where the creep starts: its blocks' means depart from the rest's by
+    many standard errors."""
+    fs, rng = 100.0, np.random.default_rng(3)
+    acc = np.array([0.0, 0.0, 1.0]) + rng.normal(0.0, 0.001, (3000, 3))
+    acc[1950:2000, 0] += 0.003  # the last 2 blocks of the rest
+    acc[2000:] += rng.normal(0.0, 0.3, (1000, 3))  # then motion
+    periods = find_still(acc, fs=fs)
+    assert len(periods) == 1
+    assert acc[1900:2000].std(axis=0).max() < periods.threshold  # its windows pass as still
+    assert periods.start[0] == 0 and periods.stop[0] == 1950
+
+
+def test_trimming_many_pieces_at_once_equals_trimming_one_at_a_time():
+    """The pieces trimmed side by side end where the rule, one piece and one step at a
+    time, ends them."""
+    from accelcal import still
+
+    rng = np.random.default_rng(11)
+    sizes = rng.integers(1, 30, 200)
+    mean = rng.normal(0.0, 1.0, (sizes.sum(), 3)) * 1e-3
+    edges = np.concatenate([[0], np.cumsum(sizes)])
+    for a, z in zip(edges[:-1], edges[1:], strict=True):  # drifting edges on many pieces
+        k = rng.integers(0, 4)
+        mean[a:a + k] += rng.choice([0.0, 5e-3], (k, 3))
+        mean[z - k:z] += rng.choice([0.0, 5e-3], (k, 3))
+    nb = len(mean)
+    b = {"n": np.full(nb, 25, np.int32), "mean": mean,
+         "m2": rng.gamma(4.0, 24 * 1e-6 / 4, (nb, 3)).astype(np.float32),
+         "temp": np.full(nb, np.nan, np.float32)}
+    pieces = np.column_stack([edges[:-1], edges[1:]])
+    rs = still._RunStats(b, *pieces.T)
+    got = still._trim_all(rs, b, pieces)
+
+    def one(i, j):
+        var = np.maximum(np.median(b["m2"][i:j] / 24.0, axis=0), 1e-300)
+        while j - i > 2:
+            for edge, rest in ((i, (i + 1, j)), (j - 1, (i, j - 1))):
+                n_r, m_r, _, _ = rs.stats(*rest)
+                n_e, m_e, _, _ = rs.stats(edge, edge + 1)
+                if np.any(np.abs(m_e - m_r) / np.sqrt(var / n_e + var / n_r) > 3.0):
+                    i, j = rest
+                    break
+            else:
+                return i, j
+        return i, j
+
+    want = np.array([one(int(i), int(j)) for i, j in pieces])
+    assert (want != pieces).any(axis=1).sum() > 20  # many pieces lost edges
+    np.testing.assert_array_equal(got, want)
+
+
+@settings(max_examples=80, deadline=None)
+@given(n=st.integers(1, 60), q=st.floats(0.0, 1.0), seed=st.integers(0, 2**32 - 1))
+def test_the_noise_floor_quantile_is_numpys(n, q, seed):
+    from accelcal.still import _quantile
+
+    x = np.random.default_rng(seed).gamma(2.0, 0.002, n).astype(np.float32)
+    assert _quantile(x, q) == pytest.approx(float(np.quantile(x, q)), rel=2e-7)

@@ -210,6 +210,121 @@ done:
     return result;
 }
 
+/* The k-th smallest of x[0..n) (0-based), reordering x: the order statistic by Hoare's
+ * selection, expected O(n). */
+static double
+select_kth(double *x, Py_ssize_t n, Py_ssize_t k)
+{
+    Py_ssize_t lo = 0, hi = n - 1;
+    while (lo < hi) {
+        double pivot = x[lo + (hi - lo) / 2];
+        Py_ssize_t i = lo, j = hi;
+        while (i <= j) {
+            while (x[i] < pivot)
+                i++;
+            while (x[j] > pivot)
+                j--;
+            if (i <= j) {
+                double t = x[i];
+                x[i++] = x[j];
+                x[j--] = t;
+            }
+        }
+        if (k <= j)
+            hi = j;
+        else if (k >= i)
+            lo = i;
+        else
+            break;
+    }
+    return x[k];
+}
+
+/* range_median(m2, n, lo, hi, k, out)
+ *
+ * For each of k block ranges [lo, hi) and each axis, the median of the blocks' within-block
+ * variances m2 / max(n - 1, 1) (m2 float32, nb x 3; n int32), into out (float64, k x 3), as
+ * np.median computes it: the middle value, or the mean of the two middle values; NaN where
+ * a range holds a NaN.
+ */
+static PyObject *
+range_median(PyObject *self, PyObject *args)
+{
+    Py_buffer m2_v, n_v, lo_v, hi_v, out_v;
+    Py_ssize_t k;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*nw*", &m2_v, &n_v, &lo_v, &hi_v, &k, &out_v))
+        return NULL;
+    PyObject *result = NULL;
+    double *work = NULL;
+    Py_ssize_t nb = n_v.len / (Py_ssize_t)sizeof(int32_t);
+    if (k < 0 || k > PY_SSIZE_T_MAX / 3) {
+        PyErr_SetString(PyExc_ValueError, "need 0 <= k (not huge)");
+        goto done;
+    }
+    if (!holds_items(&m2_v, 3 * nb, (Py_ssize_t)sizeof(float), "m2") ||
+        !holds_items(&lo_v, k, (Py_ssize_t)sizeof(int64_t), "lo") ||
+        !holds_items(&hi_v, k, (Py_ssize_t)sizeof(int64_t), "hi") ||
+        !holds(&out_v, 3 * k, "out"))
+        goto done;
+    const float *m2 = (const float *)m2_v.buf;
+    const int32_t *n = (const int32_t *)n_v.buf;
+    const int64_t *lo = (const int64_t *)lo_v.buf, *hi = (const int64_t *)hi_v.buf;
+    double *out = (double *)out_v.buf;
+    Py_ssize_t longest = 0;
+    for (Py_ssize_t r = 0; r < k; r++) {
+        if (lo[r] < 0 || hi[r] <= lo[r] || hi[r] > nb) {
+            PyErr_Format(PyExc_ValueError, "range %zd is [%lld, %lld), outside [0, %zd) or "
+                         "empty", r, (long long)lo[r], (long long)hi[r], nb);
+            goto done;
+        }
+        if (hi[r] - lo[r] > longest)
+            longest = (Py_ssize_t)(hi[r] - lo[r]);
+    }
+    work = PyMem_RawMalloc((size_t)(longest > 0 ? longest : 1) * sizeof(double));
+    if (work == NULL) {
+        PyErr_NoMemory();
+        goto done;
+    }
+
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t r = 0; r < k; r++) {
+        Py_ssize_t len = (Py_ssize_t)(hi[r] - lo[r]);
+        for (int j = 0; j < 3; j++) {
+            int nan = 0;
+            for (Py_ssize_t i = 0; i < len; i++) {
+                Py_ssize_t b = (Py_ssize_t)lo[r] + i;
+                double dof = n[b] - 1 > 1 ? (double)(n[b] - 1) : 1.0;
+                work[i] = (double)m2[3 * b + j] / dof;
+                nan |= isnan(work[i]);
+            }
+            double med;
+            if (nan) {
+                med = NAN;
+            } else {
+                med = select_kth(work, len, len / 2);
+                if (len % 2 == 0) {  /* the largest below the upper middle */
+                    double below = work[0];
+                    for (Py_ssize_t i = 1; i < len / 2; i++)
+                        below = work[i] > below ? work[i] : below;
+                    med = (below + med) / 2.0;
+                }
+            }
+            out[3 * r + j] = med;
+        }
+    }
+    Py_END_ALLOW_THREADS
+
+    result = Py_NewRef(Py_None);
+done:
+    PyMem_RawFree(work);
+    PyBuffer_Release(&m2_v);
+    PyBuffer_Release(&n_v);
+    PyBuffer_Release(&lo_v);
+    PyBuffer_Release(&hi_v);
+    PyBuffer_Release(&out_v);
+    return result;
+}
+
 /* block_mean(x, m, size, out): mean of the finite values of each block of x (NaN where a
  * block has none); blocks as in block_stats. */
 static PyObject *
@@ -322,6 +437,9 @@ static PyMethodDef methods[] = {
      "block_keep(mean, m2, lo, hi, nb, bound, rail_level, rail_count, rail_moving, t_mean, "
      "t_m2, t_lo, t_hi, t_flat, rows) -> (kept, first_bad): flat, motion and rail tests "
      "of a chunk's blocks, the kept ones written to the table."},
+    {"range_median", range_median, METH_VARARGS,
+     "range_median(m2, n, lo, hi, k, out): per-axis median of m2 / max(n - 1, 1) over each "
+     "of k block ranges [lo, hi)."},
     {"block_mean", block_mean, METH_VARARGS,
      "block_mean(x, m, size, out): per-block mean of the finite values of x."},
     {NULL, NULL, 0, NULL},

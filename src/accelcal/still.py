@@ -258,14 +258,26 @@ def _window_std(b: dict[str, np.ndarray], w: int) -> np.ndarray:
 def _noise_floor(wstd: np.ndarray, valid: np.ndarray, n_motion: int = 0) -> float:
     """The 5 % quantile of the window standard deviations (median over the axes), counting
     `n_motion` windows of dropped blocks as larger than every kept one."""
-    s = wstd[valid]
-    s = s[np.all(s > 0, axis=1)]
-    if s.shape[0] == 0:
+    ok = valid & (wstd[:, 0] > 0) & (wstd[:, 1] > 0) & (wstd[:, 2] > 0)
+    count = int(np.count_nonzero(ok))
+    if count == 0:
         return float("inf") if n_motion else float("nan")
-    q = _FLOOR_QUANTILE * (s.shape[0] + n_motion) / s.shape[0]
+    q = _FLOOR_QUANTILE * (count + n_motion) / count
     if q > 1.0:
         return float("inf")  # the quiet windows are fewer than 5 %: the floor lies in motion
-    return float(np.median(np.quantile(s, q, axis=0)))
+    return float(np.median([_quantile(wstd[ok, k], q) for k in range(3)]))
+
+
+def _quantile(x: np.ndarray, q: float) -> float:
+    """The `q` quantile of `x`, interpolated linearly between order statistics as
+    `np.quantile` does (equal to its float32 result within rounding), from a partial sort
+    of just the two order statistics needed."""
+    at = q * (len(x) - 1)
+    k = min(int(at), len(x) - 1)
+    if k + 1 >= len(x):
+        return float(np.partition(x, k)[k])
+    a, b = np.partition(x, [k, k + 1])[k:k + 2].astype(np.float64)
+    return float(a + (at - k) * (b - a))
 
 
 def _auto_threshold(floor: float, units: str) -> float:
@@ -519,8 +531,10 @@ def _split_all(rs: _RunStats, ranges: np.ndarray, thr: float, pose: np.ndarray) 
         return ranges
     i, j = ranges.T
     _, _, sd, _ = rs.stats_many(i, j)
-    changes = np.concatenate([[0], np.cumsum(pose[1:] != pose[:-1])])
-    whole = np.all(sd <= thr, axis=1) & (changes[j - 1] == changes[i])
+    a = int(i[0])  # label changes over the blocks of these ranges only
+    p = pose[a:int(j[-1])]
+    changes = np.concatenate([[0], np.cumsum(p[1:] != p[:-1])])
+    whole = np.all(sd <= thr, axis=1) & (changes[j - 1 - a] == changes[i - a])
     if whole.all():
         return ranges
     out: list[tuple[int, int]] = []
@@ -531,24 +545,40 @@ def _split_all(rs: _RunStats, ranges: np.ndarray, thr: float, pose: np.ndarray) 
 
 
 def _trim_all(rs: _RunStats, b, pieces: np.ndarray, z_max: float = 3.0) -> np.ndarray:
-    """`_trim` of every piece: the edge tests of all pieces at once; only pieces with an
-    edge to drop are trimmed one by one."""
-    long = np.flatnonzero(pieces[:, 1] - pieces[:, 0] > 2)
-    if not len(long):
-        return pieces
-    i, j = pieces[long].T
-    wvar = np.array([_within_var(b, a, z) for a, z in zip(i.tolist(), j.tolist(),
-                                                           strict=True)])
+    """Drop edge blocks whose mean departs from the rest of their piece (motion onset).
 
-    def z(edge, rest_i, rest_j):
+    The test uses the within-block variance (the median over the piece's blocks, immune to
+    between-block shifts): an edge block goes when its mean differs from the mean of the
+    remaining blocks by more than `z_max` standard errors on any axis. Each step tests the
+    first block, and the last only when the first stays; pieces of more than two blocks
+    step together until none changes.
+    """
+    out = pieces.copy()
+    live = np.flatnonzero(pieces[:, 1] - pieces[:, 0] > 2)
+    if not len(live):
+        return out
+    wvar = np.empty((len(live), 3))
+    _kernels.range_median(b["m2"], b["n"], np.ascontiguousarray(pieces[live, 0]),
+                          np.ascontiguousarray(pieces[live, 1]), len(live), wvar)
+    wvar = np.maximum(wvar, 1e-300)
+
+    def departs(edge, rest_i, rest_j, var):
         n_r, m_r, _, _ = rs.stats_many(rest_i, rest_j)
         n_e, m_e, _, _ = rs.stats_many(edge, edge + 1)
-        return np.abs(m_e - m_r) / np.sqrt(wvar / n_e[:, None] + wvar / n_r[:, None])
+        z = np.abs(m_e - m_r) / np.sqrt(var / n_e[:, None] + var / n_r[:, None])
+        return np.any(z > z_max, axis=1)
 
-    drop = np.any(z(i, i + 1, j) > z_max, axis=1) | np.any(z(j - 1, i, j - 1) > z_max, axis=1)
-    out = pieces.copy()
-    for k in np.flatnonzero(drop):
-        out[long[k]] = _trim(rs, b, int(i[k]), int(j[k]), z_max, wvar[k])
+    while len(live):
+        i, j = out[live, 0], out[live, 1]
+        first = departs(i, i + 1, j, wvar)
+        last = np.zeros_like(first)
+        rest = ~first
+        if rest.any():
+            last[rest] = departs(j[rest] - 1, i[rest], j[rest] - 1, wvar[rest])
+        out[live[first], 0] += 1
+        out[live[last], 1] -= 1
+        keep = (first | last) & (out[live, 1] - out[live, 0] > 2)
+        live, wvar = live[keep], wvar[keep]
     return out
 
 
@@ -557,7 +587,9 @@ def _split_temperature_all(temp: np.ndarray, pieces: np.ndarray) -> np.ndarray:
     most the step, decided at once)."""
     if not len(pieces):
         return pieces
-    i, j = pieces.T
+    base = int(pieces[:, 0].min())  # the blocks of these pieces only
+    temp = temp[base:int(pieces[:, 1].max())]
+    i, j = pieces.T - base
     finite = np.isfinite(temp)
     lacking = np.concatenate([[0], np.cumsum(~finite)])
     full = lacking[j] == lacking[i]  # every block of the piece has a temperature
@@ -573,7 +605,7 @@ def _split_temperature_all(temp: np.ndarray, pieces: np.ndarray) -> np.ndarray:
     for k in range(len(pieces)):
         a, z = int(i[k]), int(j[k])
         out += _split_temperature(temp, a, z) if split[k] else [(a, z)]
-    return np.array(out, dtype=np.int64).reshape(-1, 2)
+    return base + np.array(out, dtype=np.int64).reshape(-1, 2)
 
 
 def _table(rows: dict[str, np.ndarray], units: str, thr: float, info: dict) -> StillPeriods:
@@ -596,38 +628,6 @@ def _split_temperature(temp: np.ndarray, i: int, j: int, step: float = _TEMP_STE
             a, ref = k, t[k]
     out.append((i + a, j))
     return out
-
-
-def _within_var(b, i: int, j: int) -> np.ndarray:
-    """The median within-block variance of blocks [i, j), per axis."""
-    wvar = np.median(b["m2"][i:j] / np.maximum(b["n"][i:j, None] - 1, 1), axis=0)
-    return np.maximum(wvar, 1e-300)
-
-
-def _trim(rs: _RunStats, b, i: int, j: int, z_max: float = 3.0,
-          wvar: np.ndarray | None = None) -> tuple[int, int]:
-    """Drop edge blocks whose mean departs from the rest of the period (motion onset).
-
-    The test uses the within-block variance (immune to between-block shifts): an edge block
-    goes when its mean differs from the mean of the remaining blocks by more than `z_max`
-    standard errors on any axis.
-    """
-    if wvar is None:
-        wvar = _within_var(b, i, j)
-    while j - i > 2:
-        changed = False
-        for edge in (i, j - 1):
-            rest = (i + 1, j) if edge == i else (i, j - 1)
-            n_r, m_r, _, _ = rs.stats(*rest)
-            n_e, m_e, _, _ = rs.stats(edge, edge + 1)
-            z = np.abs(m_e - m_r) / np.sqrt(wvar / n_e + wvar / n_r)
-            if np.any(z > z_max):
-                i, j = rest
-                changed = True
-                break
-        if not changed:
-            break
-    return i, j
 
 
 def _rows(rs: _RunStats | None, b, pieces: np.ndarray, bsize: int, total: int
@@ -654,6 +654,8 @@ def _saturated(b, range_limit, rails: _Rails) -> np.ndarray:
         return np.any((b["hi"] >= lim) | (b["lo"] <= -lim), axis=1)
     rail_hi = (rails.n_hi > 1) & rails.moving_hi
     rail_lo = (rails.n_lo > 1) & rails.moving_lo
+    if not (rail_hi.any() or rail_lo.any()):  # no rail (the usual case): nothing to compare
+        return np.zeros(len(b["hi"]), dtype=bool)
     on_hi = b["hi"] >= rails.hi.astype(np.float32)
     on_lo = b["lo"] <= rails.lo.astype(np.float32)
     return np.any((on_hi & rail_hi) | (on_lo & rail_lo), axis=1)
