@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -164,7 +166,7 @@ def test_block_keep_matches_numpy(nb, seed, n_bad, bound, chunks):
     moving = np.zeros(6, np.bool_)
     ref_level, ref_count, ref_moving = level.copy(), count.copy(), moving.copy()
     edges = np.linspace(0, nb, chunks + 1).astype(int)
-    for a, z in zip(edges[:-1], edges[1:], strict=True):
+    for a, z in itertools.pairwise(edges):
         k_nb = z - a
         t = {"mean": np.empty((k_nb, 3)), "m2": np.empty((k_nb, 3), np.float32),
              "lo": np.empty((k_nb, 3), np.float32), "hi": np.empty((k_nb, 3), np.float32),
@@ -224,3 +226,34 @@ def test_range_median_is_nan_for_a_nan_and_refuses_bad_ranges():
     with pytest.raises(ValueError, match=r"range 0 is \[3, 5\), outside \[0, 4\) or empty"):
         _kernels.range_median(m2, np.full(4, 5, np.int32), np.array([3]), np.array([5]), 1,
                               out)
+
+
+@settings(max_examples=60, deadline=None)
+@given(nb=st.integers(1, 60), k=st.integers(1, 5), seed=st.integers(0, 2**32 - 1),
+       temp=st.sampled_from(["none", "some", "all"]))
+def test_run_sums_are_numpys_cumulative_sums(nb, k, seed, temp):
+    rng = np.random.default_rng(seed)
+    n = rng.integers(1, 30, nb).astype(np.int32)
+    mean = 3e4 + rng.normal(0.0, 1.0, (nb, 3))
+    m2 = rng.gamma(2.0, 1.0, (nb, 3)).astype(np.float32)
+    t = (20.0 + rng.normal(0.0, 1.0, nb)).astype(np.float32)
+    t[rng.random(nb) < {"none": 1.0, "some": 0.4, "all": 0.0}[temp]] = np.nan
+    cuts = np.sort(rng.choice(np.arange(nb + 1), min(2 * k, nb + 1), replace=False))
+    lo = np.ascontiguousarray(cuts[0::2][:len(cuts) // 2])
+    hi = np.ascontiguousarray(cuts[1::2])
+    rows = int((hi - lo).sum())
+    out = [np.empty(rows + 1), np.empty((rows + 1, 3)), np.empty((rows + 1, 3)),
+           np.empty(rows + 1), np.empty(rows + 1)]
+    has = _kernels.run_sums(n, mean, m2, t, lo, hi, len(lo), *out)
+    sel = np.concatenate([np.arange(a, z) for a, z in zip(lo, hi, strict=True)]).astype(int)
+    ref = np.repeat(mean[lo], hi - lo, axis=0)
+    w = n[sel].astype(np.float64)
+    c = mean[sel] - ref
+    ok = np.isfinite(t[sel].astype(np.float64))
+    want = [np.cumsum(w), np.cumsum(c * w[:, None], axis=0),
+            np.cumsum(m2[sel] + c * c * w[:, None], axis=0),
+            np.cumsum(np.where(ok, t[sel], 0.0) * w), np.cumsum(np.where(ok, w, 0.0))]
+    assert has == bool(ok.any())
+    for got, exp in zip(out, want, strict=True):
+        assert not got[0].any()
+        np.testing.assert_array_equal(got[1:], exp)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import replace
 from pathlib import Path
 
@@ -297,7 +298,7 @@ def test_trimming_many_pieces_at_once_equals_trimming_one_at_a_time():
     sizes = rng.integers(1, 30, 200)
     mean = rng.normal(0.0, 1.0, (sizes.sum(), 3)) * 1e-3
     edges = np.concatenate([[0], np.cumsum(sizes)])
-    for a, z in zip(edges[:-1], edges[1:], strict=True):  # drifting edges on many pieces
+    for a, z in itertools.pairwise(edges):  # drifting edges on many pieces
         k = rng.integers(0, 4)
         mean[a:a + k] += rng.choice([0.0, 5e-3], (k, 3))
         mean[z - k:z] += rng.choice([0.0, 5e-3], (k, 3))

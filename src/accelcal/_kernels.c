@@ -210,6 +210,97 @@ done:
     return result;
 }
 
+/* run_sums(n, mean, m2, temp, lo, hi, k, cn, c1, c2, ct, ctn) -> has_temperature
+ *
+ * Cumulative sums over the blocks of k disjoint ranges [lo, hi) laid end to end (rows), each
+ * range about its own reference, its first block's mean: cn (rows + 1) of the counts, c1 and
+ * c2 (rows + 1 x 3) of the counts times the mean's departure and of the squared deviations
+ * about the reference, ct and ctn (rows + 1) of the finite temperatures times the counts and
+ * of those counts. Row 0 is zero. The sums run in the order of np.cumsum, with the same
+ * operations, so the results are numpy's to the bit. n int32, mean float64 x 3, m2 float32
+ * x 3, temp float32.
+ */
+static PyObject *
+run_sums(PyObject *self, PyObject *args)
+{
+    Py_buffer v[11];
+    Py_ssize_t k;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*nw*w*w*w*w*", &v[0], &v[1], &v[2], &v[3], &v[4],
+                          &v[5], &k, &v[6], &v[7], &v[8], &v[9], &v[10]))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t nb = v[0].len / (Py_ssize_t)sizeof(int32_t), rows = 0;
+    if (k < 0 || !holds(&v[1], 3 * nb, "mean") ||
+        !holds_items(&v[2], 3 * nb, (Py_ssize_t)sizeof(float), "m2") ||
+        !holds_items(&v[3], nb, (Py_ssize_t)sizeof(float), "temp") ||
+        !holds_items(&v[4], k, (Py_ssize_t)sizeof(int64_t), "lo") ||
+        !holds_items(&v[5], k, (Py_ssize_t)sizeof(int64_t), "hi")) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "need k >= 0");
+        goto done;
+    }
+    const int32_t *n = (const int32_t *)v[0].buf;
+    const double *mean = (const double *)v[1].buf;
+    const float *m2 = (const float *)v[2].buf, *temp = (const float *)v[3].buf;
+    const int64_t *lo = (const int64_t *)v[4].buf, *hi = (const int64_t *)v[5].buf;
+    for (Py_ssize_t r = 0; r < k; r++) {
+        if (lo[r] < 0 || hi[r] <= lo[r] || hi[r] > nb) {
+            PyErr_Format(PyExc_ValueError, "range %zd is [%lld, %lld), outside [0, %zd) or "
+                         "empty", r, (long long)lo[r], (long long)hi[r], nb);
+            goto done;
+        }
+        rows += (Py_ssize_t)(hi[r] - lo[r]);
+    }
+    if (!holds(&v[6], rows + 1, "cn") || !holds(&v[7], 3 * (rows + 1), "c1") ||
+        !holds(&v[8], 3 * (rows + 1), "c2") || !holds(&v[9], rows + 1, "ct") ||
+        !holds(&v[10], rows + 1, "ctn"))
+        goto done;
+    double *cn = (double *)v[6].buf, *c1 = (double *)v[7].buf, *c2 = (double *)v[8].buf;
+    double *ct = (double *)v[9].buf, *ctn = (double *)v[10].buf;
+    int any_temp = 0;
+
+    Py_BEGIN_ALLOW_THREADS
+    double sn = 0.0, st = 0.0, stn = 0.0, s1[3] = {0.0, 0.0, 0.0}, s2[3] = {0.0, 0.0, 0.0};
+    cn[0] = ct[0] = ctn[0] = 0.0;
+    for (int j = 0; j < 3; j++)
+        c1[j] = c2[j] = 0.0;
+    Py_ssize_t row = 0;
+    for (Py_ssize_t r = 0; r < k; r++) {
+        const double *ref = mean + 3 * lo[r];
+        for (Py_ssize_t b = (Py_ssize_t)lo[r]; b < (Py_ssize_t)hi[r]; b++) {
+            double w = (double)n[b], t = (double)temp[b];
+            row++;
+            sn += w;
+            cn[row] = sn;
+            for (int j = 0; j < 3; j++) {
+                double c = mean[3 * b + j] - ref[j];
+                double cw = c * w, cc = c * c, ccw = cc * w;
+                s1[j] += cw;
+                s2[j] += (double)m2[3 * b + j] + ccw;
+                c1[3 * row + j] = s1[j];
+                c2[3 * row + j] = s2[j];
+            }
+            if (isfinite(t)) {
+                any_temp = 1;
+                st += t * w;
+                stn += w;
+            } else {
+                st += 0.0 * w;
+                stn += 0.0;
+            }
+            ct[row] = st;
+            ctn[row] = stn;
+        }
+    }
+    Py_END_ALLOW_THREADS
+
+    result = PyBool_FromLong(any_temp);
+done:
+    for (int i = 0; i < 11; i++)
+        PyBuffer_Release(&v[i]);
+    return result;
+}
+
 /* The k-th smallest of x[0..n) (0-based), reordering x: the order statistic by Hoare's
  * selection, expected O(n). */
 static double
@@ -437,6 +528,9 @@ static PyMethodDef methods[] = {
      "block_keep(mean, m2, lo, hi, nb, bound, rail_level, rail_count, rail_moving, t_mean, "
      "t_m2, t_lo, t_hi, t_flat, rows) -> (kept, first_bad): flat, motion and rail tests "
      "of a chunk's blocks, the kept ones written to the table."},
+    {"run_sums", run_sums, METH_VARARGS,
+     "run_sums(n, mean, m2, temp, lo, hi, k, cn, c1, c2, ct, ctn) -> has_temperature: "
+     "cumulative sums over block ranges, each about its first block's mean."},
     {"range_median", range_median, METH_VARARGS,
      "range_median(m2, n, lo, hi, k, out): per-axis median of m2 / max(n - 1, 1) over each "
      "of k block ranges [lo, hi)."},

@@ -291,6 +291,9 @@ def _auto_threshold(floor: float, units: str) -> float:
     return thr
 
 
+_SUM_COLUMNS = (("n", np.int32), ("mean", np.float64), ("m2", np.float32), ("temp", np.float32))
+
+
 class _RunStats:
     """Cumulative sums over disjoint, sorted block ranges [lo_k, hi_k), each about its own
     reference (its first block's mean), for O(1) statistics of any sub-range of one of them.
@@ -298,27 +301,19 @@ class _RunStats:
     spread."""
 
     def __init__(self, b: dict[str, np.ndarray], lo, hi):
-        self.lo = np.atleast_1d(np.asarray(lo, dtype=np.int64))
-        hi = np.atleast_1d(np.asarray(hi, dtype=np.int64))
+        self.lo = np.ascontiguousarray(np.atleast_1d(lo), dtype=np.int64)
+        hi = np.ascontiguousarray(np.atleast_1d(hi), dtype=np.int64)
         lens = hi - self.lo
         rows = int(lens.sum())
         self.first = np.cumsum(lens) - lens  # compact row of each range's first block
-        sel = np.repeat(self.lo - self.first, lens) + np.arange(rows)  # block of each row
         self.ref = b["mean"][self.lo]
-        n = b["n"][sel].astype(np.float64)
-        self.cn = np.concatenate([[0.0], np.cumsum(n)])
-        self.c1 = np.zeros((rows + 1, 3))
-        self.c2 = np.zeros((rows + 1, 3))
-        for k in range(3):  # one axis at a time keeps the temporaries to (rows,)
-            c = b["mean"][sel, k] - np.repeat(self.ref[:, k], lens)
-            np.cumsum(c * n, out=self.c1[1:, k])
-            np.cumsum(b["m2"][sel, k] + c * c * n, out=self.c2[1:, k])
-        t = b["temp"][sel].astype(np.float64)
-        ok = np.isfinite(t)
-        self.ct = self.ctn = None  # no temperature at all: no sums of it
-        if ok.any():
-            self.ct = np.concatenate([[0.0], np.cumsum(np.where(ok, t, 0.0) * n)])
-            self.ctn = np.concatenate([[0.0], np.cumsum(np.where(ok, n, 0.0))])
+        self.cn, self.ct, self.ctn = np.empty(rows + 1), np.empty(rows + 1), np.empty(rows + 1)
+        self.c1, self.c2 = np.empty((rows + 1, 3)), np.empty((rows + 1, 3))
+        has_temp = _kernels.run_sums(
+            *(np.ascontiguousarray(b[k], dtype=t) for k, t in _SUM_COLUMNS), self.lo, hi,
+            len(self.lo), self.cn, self.c1, self.c2, self.ct, self.ctn)
+        if not has_temp:  # no temperature at all: no sums of it
+            self.ct = self.ctn = None
 
     def _compact(self, i, j):
         """Compact rows of blocks i and j - 1 (+1), and the range that holds them."""
