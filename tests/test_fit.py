@@ -296,3 +296,22 @@ def test_refusal_points_to_the_pose_labels_when_there_are_some():
     sim = simulate.tumble(tilt_deg=0.2, rng=5)
     with pytest.raises(InsufficientDataError, match="carry pose labels, so --model full"):
         fit(accelcal.find_still(sim.recording))
+
+
+@pytest.mark.parametrize("n, clustered", [(1, False), (40, False), (700, True), (3000, True)])
+def test_distinct_directions_are_the_greedy_count(n, clustered):
+    """Directions more than 10 degrees from every earlier kept one, counted a block at a
+    time, are those the one-by-one greedy rule keeps."""
+    from accelcal.fit import coverage_of
+
+    rng = np.random.default_rng(n)
+    u = rng.normal(size=(n, 3))
+    if clustered:  # most periods in a few poses, as in free-living data
+        u[: n // 2] = u[0] + rng.normal(0.0, 0.05, (n // 2, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    kept: list[np.ndarray] = []
+    for v in u:
+        if not any(k @ v >= np.cos(np.deg2rad(10.0)) for k in kept):
+            kept.append(v)
+    assert coverage_of(u).distinct == len(kept)
+    assert coverage_of(u[:0]).distinct == 0

@@ -554,12 +554,24 @@ def coverage_of(u: np.ndarray) -> Coverage:
     reach = np.column_stack([u.max(axis=0), -u.min(axis=0)]) if len(u) else np.zeros((3, 2))
     oct_idx = (u[:, 0] > 0) * 4 + (u[:, 1] > 0) * 2 + (u[:, 2] > 0)
     octants = np.bincount(oct_idx.astype(int), minlength=8)
+    return Coverage(reach=reach, octants=octants, distinct=_distinct(u))
+
+
+def _distinct(u: np.ndarray, block: int = 256) -> int:
+    """Directions, in order, more than 10 degrees from every direction kept before them
+    (greedy). Each block of directions is first tested against those kept already, all at
+    once; only the ones left are tested one by one."""
     cos10 = np.cos(np.deg2rad(10.0))
-    distinct = np.zeros((0, 3))
-    for v in u:  # greedy: a direction is new when it is 10 degrees from every one kept
-        if not np.any(distinct @ v >= cos10):
-            distinct = np.vstack([distinct, v])
-    return Coverage(reach=reach, octants=octants, distinct=len(distinct))
+    kept = np.empty_like(u)
+    m = 0
+    for a in range(0, len(u), block):
+        part = u[a:a + block]
+        new = ~np.any(part @ kept[:m].T >= cos10, axis=1) if m else np.ones(len(part), bool)
+        for v in part[new]:
+            if m == 0 or not np.any(kept[:m] @ v >= cos10):
+                kept[m] = v
+                m += 1
+    return m
 
 
 def _refusal(model: str, names, dop, cov: Coverage, n: int, p: int) -> InsufficientDataError:

@@ -27,7 +27,7 @@ from . import _kernels
 from ._blocks import BLOCKS_PER_WINDOW as _BLOCKS_PER_WINDOW
 from ._blocks import _Blocks, _Rails
 from ._errors import InputError, InsufficientDataError
-from .recording import Recording
+from .recording import Recording, RecordingStream
 
 __all__ = ["POSE_NAMES", "StillPeriods", "find_still", "still_from_points"]
 
@@ -265,16 +265,19 @@ def _noise_floor(wstd: np.ndarray, valid: np.ndarray, n_motion: int = 0) -> floa
     q = _FLOOR_QUANTILE * (count + n_motion) / count
     if q > 1.0:
         return float("inf")  # the quiet windows are fewer than 5 %: the floor lies in motion
-    return float(np.median([_quantile(wstd[ok, k], q) for k in range(3)]))
+    # the windows left out sort above every other (a gather of the rest costs more)
+    return float(np.median([_quantile(np.where(ok, wstd[:, k], np.inf), q, count)
+                            for k in range(3)]))
 
 
-def _quantile(x: np.ndarray, q: float) -> float:
-    """The `q` quantile of `x`, interpolated linearly between order statistics as
-    `np.quantile` does (equal to its float32 result within rounding), from a partial sort
-    of just the two order statistics needed."""
-    at = q * (len(x) - 1)
-    k = min(int(at), len(x) - 1)
-    if k + 1 >= len(x):
+def _quantile(x: np.ndarray, q: float, count: int | None = None) -> float:
+    """The `q` quantile of the `count` smallest values of `x` (all by default),
+    interpolated linearly between order statistics as `np.quantile` does (equal to its
+    float32 result within rounding), from a partial sort of just the two needed."""
+    count = len(x) if count is None else count
+    at = q * (count - 1)
+    k = min(int(at), count - 1)
+    if k + 1 >= count:
         return float(np.partition(x, k)[k])
     a, b = np.partition(x, [k, k + 1])[k:k + 2].astype(np.float64)
     return float(a + (at - k) * (b - a))
@@ -453,8 +456,9 @@ def find_still(
 
 
 def _as_chunks(data: Any, fs: float | None) -> Iterable[Recording]:
-    if isinstance(data, Recording):
-        return data.chunks(1 << 20)
+    if isinstance(data, Recording):  # a stream of known length: the table is sized once
+        return RecordingStream(lambda: data.chunks(1 << 20), data.fs, data.units,
+                               data.metadata, len(data))
     if isinstance(data, np.ndarray) or (isinstance(data, (list, tuple)) and data and not \
             isinstance(data[0], Recording)):
         if fs is None or not fs > 0:
@@ -473,7 +477,7 @@ def _detect(b, fs, units, total, window, threshold, min_duration, range_limit, m
     nb = len(b["n"])
     w = min(_BLOCKS_PER_WINDOW, nb_all)
     idx = b["idx"]
-    finite = np.all(np.isfinite(b["mean"]), axis=1)
+    finite = np.isfinite(b["mean"][:, 0] + b["mean"][:, 1] + b["mean"][:, 2])  # NaN spreads
     flat = b["flat"]
     sat = _saturated(b, range_limit, rails)
     bad = ~finite | flat | sat
@@ -494,7 +498,7 @@ def _detect(b, fs, units, total, window, threshold, min_duration, range_limit, m
             "noise_floor": floor, "samples": total, "fs": fs, "window": window}
     if not np.isfinite(thr):
         return _empty(units, thr, info)
-    wstill = np.all(wstd <= thr, axis=1) & ~wbad
+    wstill = (wstd[:, 0] <= thr) & (wstd[:, 1] <= thr) & (wstd[:, 2] <= thr) & ~wbad
     if not merge:  # every non-overlapping still window is a period of its own (GGIR)
         picked = np.flatnonzero(wstill & (idx[: len(wstill)] % w == 0))
         windows = np.column_stack([picked, picked + w]).astype(np.int64)
