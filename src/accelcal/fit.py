@@ -28,6 +28,7 @@ the optimal weights n_i / s_i^2 and real data are not dominated by their longest
 from __future__ import annotations
 
 import enum
+import functools
 import warnings
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -298,12 +299,11 @@ class _Problem:
         """
         na = self.n_a
         a = np.tensordot(theta[:na], self.basis, 1)
+        if self.dtemp is None:  # f is linear in theta: one Jacobian for every theta
+            return self.y @ a.T + theta[na: na + 3], self._linear_jac
         k = self.y.shape[0]
         jac = np.zeros((k, 3, self.n_params))
         jac[:, :, na: na + 3] = np.eye(3)
-        if self.dtemp is None:
-            jac[:, :, :na] = np.einsum("jab,kb->kaj", self.basis, self.y)
-            return self.y @ a.T + theta[na: na + 3], jac
         ym = self.y - self.b0
         lin = ym @ a.T
         bt, kt = theta[na + 3: na + 6], theta[na + 6: na + 9]
@@ -316,6 +316,16 @@ class _Problem:
         jac[:, idx, na + 3 + idx] = dt
         jac[:, idx, na + 6 + idx] = lin * dt
         return f, jac
+
+    @functools.cached_property
+    def _linear_jac(self) -> np.ndarray:
+        """df/dtheta without temperature terms ((k, 3, p), read-only)."""
+        na = self.n_a
+        jac = np.zeros((self.y.shape[0], 3, self.n_params))
+        jac[:, :, na: na + 3] = np.eye(3)
+        jac[:, :, :na] = np.einsum("jab,kb->kaj", self.basis, self.y)
+        jac.setflags(write=False)
+        return jac
 
     def residual(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Residuals r (k,) or (3k,), their Jacobian, and the gravity directions (k, 3)."""
@@ -436,11 +446,18 @@ def _degenerate(model: str) -> InsufficientDataError:
 # Solvers
 # ---------------------------------------------------------------------------------------
 def _solve_lm(prob: _Problem, theta: np.ndarray, sw: np.ndarray, loss: str):
+    last: dict[str, Any] = {}  # the solver asks for the Jacobian where it just evaluated
+
+    def residual(t):
+        if "t" not in last or not np.array_equal(last["t"], t):
+            last["t"], last["r"] = t.copy(), prob.residual(t)
+        return last["r"]
+
     def fun(t):
-        return prob.residual(t)[0] * sw
+        return residual(t)[0] * sw
 
     def jac(t):
-        return prob.residual(t)[1] * sw[:, None]
+        return residual(t)[1] * sw[:, None]
 
     res = optimize.least_squares(
         fun, theta, jac=jac, method="trf", loss=loss, f_scale=_HUBER_SCALE,
