@@ -200,6 +200,7 @@ class _Rails:
 
 
 _PARALLEL_ROWS = 1 << 17  # chunks at least this long are split across threads
+_PARALLEL_PARTS = 1 << 12  # and tables of at least this many rows
 _pool: ThreadPoolExecutor | None = None  # the kernel's worker threads, made on first use
 _pool_lock = threading.Lock()
 
@@ -227,21 +228,29 @@ def _block_stats(acc: np.ndarray, size: int, *out: np.ndarray) -> None:
     """The compiled per-block statistics of `acc` ((m, 3) C-contiguous float64) into `out`
     (mean, m2, lo, hi; (nb, 3) each), in block-aligned slices on several threads for long
     chunks (the kernel releases the GIL)."""
-    global _pool
     m = acc.shape[0]
-    nb = out[0].shape[0]
-    parts = _threads() if m >= _PARALLEL_ROWS else 1
-    if parts == 1:
-        _kernels.block_stats(acc, m, size, *out)
+
+    def part(b0: int, b1: int) -> None:
+        rows = acc[b0 * size:min(b1 * size, m)]
+        _kernels.block_stats(rows, len(rows), size, *(o[b0:b1] for o in out))
+
+    in_parts(out[0].shape[0], part, m >= _PARALLEL_ROWS)
+
+
+def in_parts(n: int, job, parallel: bool | None = None) -> None:
+    """Run `job(a, z)` over [0, n) in one slice per kernel thread or in one piece: in
+    slices when `parallel`, by default when n is at least `_PARALLEL_PARTS`. The jobs call
+    kernels that release the GIL."""
+    global _pool
+    if parallel is None:
+        parallel = n >= _PARALLEL_PARTS
+    parts = min(_threads(), n) if parallel else 1
+    if parts <= 1:
+        job(0, n)
         return
     with _pool_lock:
         if _pool is None:
             _pool = ThreadPoolExecutor(_threads(), thread_name_prefix="accelcal-blocks")
-    edges = np.linspace(0, nb, parts + 1).astype(int)
-    jobs = []
-    for b0, b1 in itertools.pairwise(edges.tolist()):
-        rows = acc[b0 * size:min(b1 * size, m)]
-        jobs.append(_pool.submit(_kernels.block_stats, rows, len(rows), size,
-                                 *(o[b0:b1] for o in out)))
-    for job in jobs:
-        job.result()
+    edges = np.linspace(0, n, parts + 1).astype(int).tolist()
+    for done in [_pool.submit(job, a, z) for a, z in itertools.pairwise(edges)]:
+        done.result()

@@ -24,8 +24,9 @@ from typing import Any
 import numpy as np
 
 from . import _kernels
+from ._blocks import _PARALLEL_PARTS as _PARALLEL_BLOCKS
 from ._blocks import BLOCKS_PER_WINDOW as _BLOCKS_PER_WINDOW
-from ._blocks import _Blocks, _Rails
+from ._blocks import _Blocks, _Rails, in_parts
 from ._errors import InputError, InsufficientDataError
 from .recording import Recording, RecordingStream
 
@@ -37,6 +38,8 @@ _THRESHOLD_FACTOR = 4.0
 _MIN_THRESHOLD_G = 0.005
 _MAX_THRESHOLD_G = 0.040
 _TEMP_STEP = 1.0  # degC: the widest temperature span of one period
+# the block table's columns the compiled kernels read, as they read them
+_SUM_COLUMNS = (("n", np.int32), ("mean", np.float64), ("m2", np.float32), ("temp", np.float32))
 
 
 @dataclass(frozen=True, eq=False)
@@ -248,10 +251,14 @@ def _window_std(b: dict[str, np.ndarray], w: int) -> np.ndarray:
     pooled exactly from the blocks' counts, means and squared deviations (compiled)."""
     nb = len(b["n"])
     out = np.empty((max(nb - w + 1, 0), 3), dtype=np.float32)
+    n, mean, m2 = (np.ascontiguousarray(b[k], dtype=t) for k, t in _SUM_COLUMNS[:3])
+
+    def part(a: int, z: int) -> None:  # windows a..z-1, from blocks a..z+w-2
+        _kernels.window_std(n[a:z + w - 1], mean[a:z + w - 1], m2[a:z + w - 1], z - a + w - 1,
+                            w, out[a:z])
+
     if len(out):
-        _kernels.window_std(np.ascontiguousarray(b["n"], dtype=np.int32),
-                            np.ascontiguousarray(b["mean"], dtype=np.float64),
-                            np.ascontiguousarray(b["m2"], dtype=np.float32), nb, w, out)
+        in_parts(len(out), part)
     return out
 
 
@@ -292,9 +299,6 @@ def _auto_threshold(floor: float, units: str) -> float:
     if scale is not None and not np.isnan(thr):  # a floor beyond the data clamps to the top
         thr = float(np.clip(thr, _MIN_THRESHOLD_G * scale, _MAX_THRESHOLD_G * scale))
     return thr
-
-
-_SUM_COLUMNS = (("n", np.int32), ("mean", np.float64), ("m2", np.float32), ("temp", np.float32))
 
 
 class _RunStats:
@@ -557,8 +561,12 @@ def _trim_all(rs: _RunStats, b, pieces: np.ndarray, z_max: float = 3.0) -> np.nd
     if not len(live):
         return out
     wvar = np.empty((len(live), 3))
-    _kernels.range_median(b["m2"], b["n"], np.ascontiguousarray(pieces[live, 0]),
-                          np.ascontiguousarray(pieces[live, 1]), len(live), wvar)
+    lo, hi = np.ascontiguousarray(pieces[live, 0]), np.ascontiguousarray(pieces[live, 1])
+
+    def medians(a: int, z: int) -> None:
+        _kernels.range_median(b["m2"], b["n"], lo[a:z], hi[a:z], z - a, wvar[a:z])
+
+    in_parts(len(live), medians, parallel=int(np.sum(hi - lo)) >= _PARALLEL_BLOCKS)
     wvar = np.maximum(wvar, 1e-300)
 
     def departs(edge, rest_i, rest_j, var):
