@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import accelcal
-from accelcal import InputError, Recording, _blocks, _kernels, simulate
+from accelcal import InputError, Recording, RecordingStream, _blocks, _kernels, simulate
 from accelcal.still import find_still
 
 
@@ -96,6 +96,12 @@ def test_the_first_non_finite_sample_is_found_in_any_chunking(row):
         assert find_still(list(rec.chunks(chunk))).info["first_non_finite"] == row
     with pytest.raises(InputError, match=f"first at row {row}\\)"):
         accelcal.calibrate(acc, fs=100.0)
+    stream = RecordingStream(lambda: rec.chunks(1000), rec.fs, rec.units)
+    for data in (rec, stream):  # one rule for arrays, recordings and streams
+        with pytest.raises(InputError, match=f"first at row {row}\\); remove or interpolate"):
+            accelcal.calibrate(data)
+    with pytest.raises(InputError, match=f"first at row {row}\\)"):
+        accelcal.calibrate(rec, method="ggir")
 
 
 def test_threaded_blocks_equal_one_thread(monkeypatch):

@@ -115,15 +115,13 @@ def _frame_or_array(data: Any, fs: float | None, units: str | None, columns: Any
 
 
 def _refuse_non_finite(periods: StillPeriods) -> None:
-    """An array is refused when it holds NaN or inf (files are checked as they are read);
-    the detector finds them in its pass, so the check costs no pass of its own."""
+    """Samples are refused when they hold NaN or inf, whatever brought them (the file
+    readers refuse such rows as they read, with the file's row number); the detector finds
+    them in its pass, so the check costs no pass of its own."""
     bad = periods.info.get("first_non_finite")
     if bad is not None:
-        raise InputError(f"`data` holds NaN or infinite values (first at row {bad})")
-
-
-def _is_array(data: Any) -> bool:
-    return not isinstance(data, (str, Path, Recording, RecordingStream, StillPeriods))
+        raise InputError(f"`data` holds NaN or infinite values (first at row {bad}); remove "
+                         "or interpolate those samples")
 
 
 def calibrate(
@@ -203,8 +201,7 @@ def calibrate(
             if digest is not None:
                 digest.cancel()
             raise
-        if _is_array(data):
-            _refuse_non_finite(periods)
+        _refuse_non_finite(periods)
         provenance["samples"] = int(periods.info.get("samples", 0))
         provenance["fs"] = stream.fs
         provenance["metadata"] = _jsonable(stream.metadata)
@@ -356,8 +353,7 @@ def _calibrate_ggir(data, *, units, gravity, fs, raw_units, columns, progress):
                          "is in g): give --raw-units, or use the default method")
     periods = find_still(chunks, window=_GGIR_WINDOW, threshold=_GGIR_SD * scale,
                          min_duration=0.0, merge=False, progress=progress)
-    if _is_array(data):
-        _refuse_non_finite(periods)
+    _refuse_non_finite(periods)
     if len(periods) == 0:
         raise InsufficientDataError(_none_found(periods, _GGIR_WINDOW, hint=False))
     lo, hi = periods.mean.min(axis=0) / scale, periods.mean.max(axis=0) / scale
