@@ -335,3 +335,15 @@ def test_the_noise_floor_quantile_is_numpys(n, q, seed):
 
     x = np.random.default_rng(seed).gamma(2.0, 0.002, n).astype(np.float32)
     assert _quantile(x, q) == pytest.approx(float(np.quantile(x, q)), rel=2e-7)
+
+
+@pytest.mark.parametrize("fs, size", [(10.0, 3), (30.0, 8), (50.0, 13), (100.0, 25),
+                                      (12.5, 3)])
+def test_blocks_round_to_the_nearest_sample_and_the_window_says_so(fs, size):
+    """A quarter window of 2.5 samples is 3 (halves go up, not to even), and the detector
+    reports the window it used."""
+    sim = simulate.lab_session(n_poses=6, fs=fs, rng=1)
+    periods = find_still(sim.recording, window=1.0)
+    assert periods.info["block_samples"] == size
+    assert periods.info["window"] == pytest.approx(4 * size / fs)
+    assert periods.info["window_requested"] == 1.0

@@ -208,7 +208,7 @@ def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
                     f"a window of {block_seconds * _BLOCKS_PER_WINDOW:g} s holds "
                     f"{per_window:.1f} samples at {fs:g} Hz; give a window of at least "
                     f"{need:g} s (--window)")
-            size = round(block_seconds * fs)
+            size = int(np.floor(block_seconds * fs + 0.5))  # nearest, halves up (not to even)
             expect = None if n_samples is None else -(-int(n_samples) // size)
             blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=expect)
         m = len(chunk)
@@ -499,7 +499,8 @@ def _detect(b, fs, units, total, window, threshold, min_duration, range_limit, m
     thr = float(threshold) if threshold is not None else _auto_threshold(floor, units)
     info = {"blocks": nb_all, "blocks_kept": nb, "block_samples": bsize,
             "flat_blocks": int(flat.sum()), "saturated_blocks": int(sat.sum()),
-            "noise_floor": floor, "samples": total, "fs": fs, "window": window}
+            "noise_floor": floor, "samples": total, "fs": fs,
+            "window": _BLOCKS_PER_WINDOW * bsize / fs, "window_requested": window}
     if not np.isfinite(thr):
         return _empty(units, thr, info)
     wstill = (wstd[:, 0] <= thr) & (wstd[:, 1] <= thr) & (wstd[:, 2] <= thr) & ~wbad
