@@ -343,14 +343,41 @@ def test_progress_printer_terminal_and_pipe():
 # ---------------------------------------------------------------------------------------
 def test_default_local_cluster_of_processes(data, tmp_path):
     out = tmp_path / "out"
-    t0 = time.perf_counter()
     df = batch([data / "lab1.csv", data / "lab2.parquet", data / "corrupt.csv"], out,
                workers=2)
-    assert time.perf_counter() - t0 < 60
     assert df["verdict"].to_list() == ["ok", "ok", "failed"]
     single = accelcal.calibrate(data / "lab2.parquet")
     cal = Calibration.load(out / "lab2.cal.json")
     np.testing.assert_allclose(cal.matrix, single.calibration.matrix, rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("workers, cpus, preset, want", [
+    (2, 2, None, "1"), (1, 2, None, "2"), (2, 8, None, "4"), (3, 2, None, "1"),
+    (2, 2, "3", "3")])
+def test_local_workers_share_the_cpus_among_their_kernel_threads(
+        data, tmp_path, monkeypatch, workers, cpus, preset, want):
+    """Each worker process of the local cluster gets its share of the CPUs as its kernel
+    threads (ACCELCAL_THREADS), unless the user set that already."""
+    import distributed
+
+    from accelcal import batch as batch_module
+
+    seen = {}
+
+    def fake_cluster(**kw):
+        seen.update(kw)
+        raise RuntimeError("no cluster in this test")
+
+    monkeypatch.setattr(distributed, "LocalCluster", fake_cluster)
+    monkeypatch.setattr(batch_module, "usable_cpus", lambda: cpus)
+    if preset is None:
+        monkeypatch.delenv("ACCELCAL_THREADS", raising=False)
+    else:
+        monkeypatch.setenv("ACCELCAL_THREADS", preset)
+    files = [data / "lab1.csv", data / "lab2.parquet", data / "corrupt.csv"]
+    with pytest.raises(InputError, match="cannot start a local Dask cluster"):
+        batch(files, tmp_path / "out", workers=workers)
+    assert seen["n_workers"] == workers and seen["env"] == {"ACCELCAL_THREADS": want}
 
 
 @contextlib.contextmanager

@@ -263,3 +263,27 @@ def test_run_sums_are_numpys_cumulative_sums(nb, k, seed, temp):
     for got, exp in zip(out, want, strict=True):
         assert not got[0].any()
         np.testing.assert_array_equal(got[1:], exp)
+
+
+def test_kernel_threads_follow_the_setting_and_the_cgroup_quota(monkeypatch, tmp_path):
+    monkeypatch.setenv("ACCELCAL_THREADS", "3")
+    assert _blocks._threads() == 3
+    for bad in ("0", "two", "-1"):
+        monkeypatch.setenv("ACCELCAL_THREADS", bad)
+        with pytest.raises(InputError, match="ACCELCAL_THREADS=.*positive whole number"):
+            _blocks._threads()
+    monkeypatch.delenv("ACCELCAL_THREADS")
+    v2 = tmp_path / "v2"
+    v2.mkdir()
+    for text, want in (("max 100000\n", None), ("150000 100000\n", 1.5), ("junk", None)):
+        (v2 / "cpu.max").write_text(text)
+        assert _blocks._cpu_quota(v2) == want
+    v1 = tmp_path / "v1" / "cpu"
+    v1.mkdir(parents=True)
+    (v1 / "cpu.cfs_period_us").write_text("100000\n")
+    for text, want in (("-1\n", None), ("200000\n", 2.0)):
+        (v1 / "cpu.cfs_quota_us").write_text(text)
+        assert _blocks._cpu_quota(v1.parent) == want
+    assert _blocks._cpu_quota(tmp_path / "none") is None
+    monkeypatch.setattr(_blocks, "_cpu_quota", lambda: 1.5)  # a container's quota caps them
+    assert _blocks.usable_cpus() == 1 and _blocks._threads() == 1

@@ -14,11 +14,13 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import _kernels
+from ._errors import InputError
 from .recording import Recording
 
 BLOCKS_PER_WINDOW = 4  # blocks in one still window
@@ -215,13 +217,47 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_forget_pool)
 
 
+THREADS_ENV = "ACCELCAL_THREADS"  # the kernel threads per process, when set
+
+
 def _threads() -> int:
-    """Threads for the block kernel: the CPUs this process may use, at most 4."""
+    """Threads for the kernels: `ACCELCAL_THREADS` when set (a positive integer), else
+    the CPUs this process may use, at most 4."""
+    text = os.environ.get(THREADS_ENV, "").strip()
+    if text:
+        if not text.isdigit() or int(text) < 1:
+            raise InputError(f"{THREADS_ENV}={text!r}: give a positive whole number of threads")
+        return int(text)
+    return min(usable_cpus(), 4)
+
+
+def usable_cpus() -> int:
+    """The CPUs this process may use: its affinity, and its cgroup's CPU quota (in a
+    container)."""
     try:
         n = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
         n = os.cpu_count() or 1
-    return max(1, min(n, 4))
+    quota = _cpu_quota()
+    if quota is not None:
+        n = min(n, int(quota))
+    return max(1, n)
+
+
+def _cpu_quota(root: Path = Path("/sys/fs/cgroup")) -> float | None:
+    """CPUs' worth of time this process's cgroup may use (cgroup v2 `cpu.max`, or v1's CFS
+    quota over its period); None where there is no limit or no cgroup file to say."""
+    try:
+        if (root / "cpu.max").exists():
+            quota, period = (root / "cpu.max").read_text().split()
+        else:
+            quota = (root / "cpu" / "cpu.cfs_quota_us").read_text().strip()
+            period = (root / "cpu" / "cpu.cfs_period_us").read_text().strip()
+        if quota in ("max", "-1"):
+            return None
+        return int(quota) / int(period)
+    except (OSError, ValueError):
+        return None
 
 
 def _block_stats(acc: np.ndarray, size: int, *out: np.ndarray) -> None:

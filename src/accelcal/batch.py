@@ -44,6 +44,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ._blocks import THREADS_ENV, usable_cpus
 from ._errors import AccelcalError, AccelcalWarning, InputError
 
 __all__ = ["BatchProgress", "Verdict", "batch", "exit_code", "expand_inputs", "register_cli"]
@@ -559,11 +560,14 @@ def _client(scheduler: Any, workers: int | None, n_jobs: int) -> Iterator[Any]:
         yield scheduler
         return
     if scheduler is None:
-        n = min(workers or os.cpu_count() or 1, n_jobs)
+        cpus = usable_cpus()
+        n = min(workers or cpus, n_jobs)
+        # the workers share the CPUs: each one's kernels get its share of them
+        env = {THREADS_ENV: os.environ.get(THREADS_ENV) or str(max(1, cpus // n))}
         try:
             cluster = distributed.LocalCluster(
                 n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                scheduler_kwargs=_NO_DASHBOARD)
+                scheduler_kwargs=_NO_DASHBOARD, env=env)
         except Exception as exc:
             raise InputError(
                 f"cannot start a local Dask cluster: {exc}; in a script, call batch() under "
