@@ -202,14 +202,14 @@ class Calibration:
         mt = self.matrix.T
         for start in range(0, raw.shape[0], _APPLY_CHUNK):
             sl = slice(start, start + _APPLY_CHUNK)
-            block = np.asarray(raw[sl], dtype=np.float64) @ mt
+            block = out[sl]  # written in place: no temporary (numpy buffers an overlap)
+            np.matmul(raw[sl], mt, out=block, dtype=np.float64)
             if self.temperature is not None:
                 assert temperature is not None
                 dt = np.asarray(temperature[sl], dtype=np.float64)[:, None] - self.temperature.t0
                 block *= 1.0 + dt * self.temperature.gain_tc
                 block += dt * self.temperature.offset_tc
             block += self.offset
-            out[sl] = block
         return out
 
     def invert(self, f: np.ndarray, temperature: np.ndarray | None = None) -> np.ndarray:
