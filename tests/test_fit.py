@@ -206,11 +206,34 @@ def test_temperature_terms_are_recovered():
     assert np.all(np.abs(t.offset_tc - tt.offset_tc) < 4.5 * u.offset_tc)
     assert np.all(np.abs(t.gain_tc - tt.gain_tc) < 4.5 * u.gain_tc)
     # without the terms the residual keeps what temperature did; with them it is gone
-    plain = _quiet_fit(p)
+    plain = _quiet_fit(p, temperature=False)
     assert plain.diagnostics.rms_after_mg > 5 * res.diagnostics.rms_after_mg
     cal_t = res.calibration
     f = cal_t.apply(p.mean, p.temperature)
     assert np.sqrt(np.mean((np.linalg.norm(f, axis=1) - 1) ** 2)) * 1000 < 0.5
+
+
+def test_temperature_terms_are_chosen_when_they_predict_left_out_periods_better():
+    """By default the terms are fitted where temperature moved the readings (and said so),
+    and left out where it did not or could not tell."""
+    sensor = sensor_in_model("triangular", rng=4, temperature=True)
+    drifting = accelcal.find_still(
+        simulate.lab_session(sensor, n_poses=60, temperature=(5, 45), rng=4).recording)
+    auto = _quiet_fit(drifting)
+    assert auto.calibration.temperature is not None
+    assert "temperature terms fitted (held-out error" in auto.message
+    forced = _quiet_fit(drifting, temperature=True)
+    np.testing.assert_array_equal(auto.calibration.matrix, forced.calibration.matrix)
+    # the same poses and temperatures from a sensor that does not drift
+    steady = accelcal.find_still(simulate.lab_session(
+        sensor_in_model("triangular", rng=4), n_poses=60, temperature=(5, 45),
+        rng=4).recording)
+    plain = _quiet_fit(steady)
+    assert plain.calibration.temperature is None
+    assert "no temperature terms (held-out error" in plain.message
+    narrow = accelcal.find_still(simulate.lab_session(temperature=(25.0, 26.0), rng=1).recording)
+    assert _quiet_fit(narrow).calibration.temperature is None  # 1 degC cannot tell
+    assert _quiet_fit(drifting, solver="newton").calibration.temperature is None
 
 
 def test_temperature_range_too_narrow_is_refused():

@@ -141,7 +141,7 @@ def batch(
     units: str = "g",
     gravity: float | None = None,
     loss: str = "huber",
-    temperature: bool = False,
+    temperature: bool | None = None,
     fs: float | None = None,
     raw_units: str | None = None,
     columns: Any = None,
@@ -246,7 +246,8 @@ def _calibrate_options(**opts: Any) -> dict[str, Any]:
         opts["columns"] = dict(cols)
     elif cols is not None and not isinstance(cols, str):
         opts["columns"] = list(cols)
-    opts["temperature"] = bool(opts["temperature"])
+    if opts["temperature"] is not None:
+        opts["temperature"] = bool(opts["temperature"])
     return opts
 
 

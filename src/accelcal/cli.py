@@ -146,7 +146,10 @@ def _fit_options(c: argparse.ArgumentParser) -> None:
     c.add_argument("--latitude", type=float,
                    help="latitude, degrees: local gravity from the WGS-84 normal gravity")
     c.add_argument("--height", type=float, default=0.0, help="height above the ellipsoid, m")
-    c.add_argument("--temperature", action="store_true", help="fit temperature drift terms")
+    c.add_argument("--temperature", action=argparse.BooleanOptionalAction, default=None,
+                   help="fit temperature drift terms, or not (--no-temperature); default: "
+                        "when the still periods span 3+ degC and the terms lower the "
+                        "held-out error by 15 %% or more")
 
 
 def _read_options(c: argparse.ArgumentParser) -> None:
@@ -210,7 +213,7 @@ def _check_outputs(*paths: str | None) -> None:
             check_output_path(p)
 
 
-_GGIR_FIXED = {"model": "triangular", "solver": "lm", "loss": "huber", "temperature": False,
+_GGIR_FIXED = {"model": "triangular", "solver": "lm", "loss": "huber", "temperature": None,
                "threshold": None, "window": 1.0, "min_duration": 2.0, "points": False}
 
 

@@ -643,7 +643,7 @@ def fit(
     units: str = "g",
     gravity: float | None = None,
     loss: str = "huber",
-    temperature: bool = False,
+    temperature: bool | None = None,
     raw_units: str | None = None,
 ) -> CalibrationResult:
     """Fit a calibration to still periods.
@@ -664,8 +664,11 @@ def fit(
         Local gravity in output units (default: standard gravity).
     loss : {"huber", "cauchy", "soft_l1", "linear"}
         Robust loss of the ``lm`` solver, on residuals in standard deviations.
-    temperature : bool
-        Also fit linear temperature drift of offsets and gains.
+    temperature : bool, optional
+        Also fit linear temperature drift of offsets and gains (True), or not (False).
+        Default: fit them when every period has a temperature, the periods span at least
+        3 degC and the terms lower the held-out error by 15 % or more (solver ``lm``);
+        the result's message says which was chosen and why.
 
     Returns
     -------
@@ -694,6 +697,43 @@ def fit(
     if solver == "newton" and (model == "full" or temperature):
         raise InputError("solver 'newton' fits the sphere, gain and triangular models without "
                          "temperature terms; use --solver lm")
+    raw_units = raw_units or periods.units
+    if temperature is None:
+        result = _fit_auto_temperature(periods, model, solver, units, g, loss, raw_units)
+    else:
+        result = _fit_checked(periods, model, solver, units, g, loss, temperature, raw_units)
+    for text in result.warnings:
+        warnings.warn(text, AccelcalWarning, stacklevel=2)
+    return result
+
+
+_AUTO_TEMP_GAIN = 0.85  # temperature terms must cut the held-out error by 15 % to be chosen
+
+
+def _fit_auto_temperature(periods, model, solver, units, g, loss, raw_units):
+    """The fit without temperature terms, or with them where the periods can tell (all with
+    a temperature, over 3 degC or more) and the terms predict left-out periods clearly
+    better (cross-validated, so extra parameters alone do not win)."""
+    plain = _fit_checked(periods, model, solver, units, g, loss, False, raw_units)
+    temp = plain.still.temperature
+    if solver != "lm" or not len(temp) or not np.all(np.isfinite(temp)) \
+            or not np.ptp(temp) >= _MIN_TEMP_RANGE:
+        return plain
+    try:
+        warm = _fit_checked(periods, model, solver, units, g, loss, True, raw_units)
+    except (InsufficientDataError, ConvergenceError):
+        return plain
+    h0, h1 = plain.diagnostics.held_out_mg, warm.diagnostics.held_out_mg
+    if not (np.isfinite(h0) and np.isfinite(h1)):
+        return plain
+    why = f"held-out error {h1:.3g} mg with temperature terms, {h0:.3g} mg without"
+    if h1 < _AUTO_TEMP_GAIN * h0:
+        return replace(warm, message=f"{warm.message}; temperature terms fitted ({why})")
+    return replace(plain, message=f"{plain.message}; no temperature terms ({why})")
+
+
+def _fit_checked(periods, model, solver, units, g, loss, temperature: bool, raw_units):
+    """`fit` with checked settings and `temperature` decided (warnings not yet issued)."""
     means = np.asarray(periods.mean, dtype=float)
     keep = np.all(np.isfinite(means), axis=1)
     if model == "full":
@@ -718,8 +758,7 @@ def fit(
     if temperature:
         _check_temperature(per.temperature)
     try:
-        return _fit_kernel(per, model, solver, units, g, loss, temperature,
-                           raw_units or periods.units)
+        return _fit_kernel(per, model, solver, units, g, loss, temperature, raw_units)
     except InsufficientDataError as exc:
         if model != "full" and np.sum(per.pose >= 0) >= 6 and "--model full" in str(exc):
             raise InsufficientDataError(
@@ -862,8 +901,6 @@ def _result(per, prob, theta, m0, b0, r, jgeom, w, tau2, var, dop, cond, cover, 
     before = _before(per, raw_units, units, prob.g, prob.u_ref)
     inliers = np.abs(z.reshape(len(resid_mg), -1)).max(axis=1) < 3.0
     warn = _warnings(cover, dop, names, inliers, model, unc, prob.g)
-    for text in warn:
-        warnings.warn(text, AccelcalWarning, stacklevel=4)
     diag = Diagnostics(
         n_periods=len(per), n_samples=int(np.sum(per.n)), residuals_mg=resid_mg,
         residuals_before_mg=None if before is None else before * mg,

@@ -132,7 +132,7 @@ def calibrate(
     units: str = "g",
     gravity: float | None = None,
     loss: str = "huber",
-    temperature: bool = False,
+    temperature: bool | None = None,
     fs: float | None = None,
     raw_units: str | None = None,
     columns: Any = None,
@@ -366,7 +366,7 @@ def _calibrate_ggir(data, *, units, gravity, fs, raw_units, columns, progress):
             "orientations (wear time), or use the default method")
     periods = replace(periods, std=np.full_like(periods.std, np.nan), units=first)
     res = fit(periods, model="gain", units=units, gravity=gravity, loss="linear",
-              raw_units=first)
+              temperature=False, raw_units=first)
     prov = {"method": "ggir", "accelcal": _version(), "samples": periods.info.get("samples"),
             "fs": stream.fs}
     if isinstance(data, (str, Path)):
