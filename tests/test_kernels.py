@@ -27,7 +27,7 @@ def _reference(acc: np.ndarray, size: int) -> tuple[np.ndarray, ...]:
 def _stats(acc: np.ndarray, size: int) -> tuple[np.ndarray, ...]:
     nb = -(-len(acc) // size)
     out = tuple(np.empty((nb, 3)) for _ in range(4))
-    _kernels.block_stats(np.ascontiguousarray(acc), len(acc), size, *out)
+    _kernels.block_stats(acc, len(acc), size, *out)
     return out
 
 
@@ -52,6 +52,20 @@ def test_block_stats_match_numpy(m, size, offset, seed, n_bad):
         np.testing.assert_allclose(got[~hit], want[~hit], rtol=1e-9, atol=tol)
 
 
+@pytest.mark.parametrize("layout", ["fortran", "fortran slice", "column slice", "reversed"])
+def test_block_stats_read_any_strides_without_a_copy(layout):
+    """A Fortran-ordered array (as a data frame gives), its slices and other strided views
+    give the statistics of their contiguous copy, to the bit."""
+    rng = np.random.default_rng(7)
+    c = 3e4 + rng.normal(0.0, 1.0, (1003, 3))
+    view = {"fortran": np.asfortranarray(c), "fortran slice": np.asfortranarray(c)[17:900],
+            "column slice": np.column_stack([c, c])[:, 1:4], "reversed": c[::-2]}[layout]
+    assert not view.flags.c_contiguous and _blocks._samples(view) is view
+    for got, want in zip(_stats(view, 25), _stats(np.ascontiguousarray(view), 25),
+                         strict=True):
+        np.testing.assert_array_equal(got, want)
+
+
 def test_squared_deviations_do_not_cancel_for_large_counts():
     # 16-bit counts near 33000 with a spread of a few counts: the naive sum of squares
     # about zero would lose every digit of the variance
@@ -74,8 +88,11 @@ def test_short_buffers_are_refused():
     with pytest.raises(ValueError, match="mean holds 24 bytes, 6 items of 8 are needed"):
         _kernels.block_stats(acc, 10, 5, small, np.empty((2, 3)), np.empty((2, 3)),
                              np.empty((2, 3)))
-    with pytest.raises(ValueError, match="acc holds 240 bytes, 33 items of 8 are needed"):
+    with pytest.raises(ValueError, match=r"acc must be an aligned \(>= 11, 3\) float64"):
         _kernels.block_stats(acc, 11, 5, *(np.empty((3, 3)) for _ in range(4)))
+    for wrong in (acc.astype(np.float32), acc[:, :2], acc.astype(">f8")):
+        with pytest.raises(ValueError, match="acc must be an aligned"):
+            _kernels.block_stats(wrong, 10, 5, *(np.empty((2, 3)) for _ in range(4)))
     with pytest.raises(ValueError, match="size >= 1"):
         _kernels.block_mean(np.zeros(4), 4, 0, np.empty(4))
     with pytest.raises(ValueError, match="not huge"):  # no size product may overflow
@@ -270,7 +287,7 @@ def test_kernel_threads_follow_the_setting_and_the_cgroup_quota(monkeypatch, tmp
     assert _blocks._threads() == 3
     for bad in ("0", "two", "-1"):
         monkeypatch.setenv("ACCELCAL_THREADS", bad)
-        with pytest.raises(InputError, match="ACCELCAL_THREADS=.*positive whole number"):
+        with pytest.raises(InputError, match=r"ACCELCAL_THREADS=.*positive whole number"):
             _blocks._threads()
     monkeypatch.delenv("ACCELCAL_THREADS")
     v2 = tmp_path / "v2"

@@ -89,7 +89,7 @@ class _Blocks:
         stats = (cols["mean"], cols["m2"], cols["lo"], cols["hi"])
         r0 = 0
         for part in parts:
-            acc = np.ascontiguousarray(part.acc, dtype=np.float64)
+            acc = _samples(part.acc)
             r1 = r0 + -(-len(acc) // self.size)
             _block_stats(acc, self.size, *(c[r0:r1] for c in stats))
             r0 = r1
@@ -135,9 +135,14 @@ class _Blocks:
             np.divide(rows * self.size + base, fs, out=t0)
             np.divide(n - 1, fs, out=t1)
             return
-        time = np.concatenate([np.asarray(p.time, dtype=np.float64) for p in parts]) \
-            if first else np.asarray(parts[0].time, dtype=np.float64)
         starts = rows * self.size
+        time = np.asarray(parts[-1].time, dtype=np.float64)
+        if first:  # block 0 is the carried head, the rest start a block later in `time`
+            starts -= self.size
+            if len(rows) and rows[0] == 0:
+                head = np.asarray(parts[0].time, dtype=np.float64)
+                t0[0], t1[0] = head[0], head[n[0] - 1] - head[0]
+                starts, n, t0, t1 = starts[1:], n[1:], t0[1:], t1[1:]
         t0[:] = time[starts]
         t1[:] = time[starts + n - 1] - t0
 
@@ -146,17 +151,20 @@ class _Blocks:
         (-1 where the block holds several) of the kept blocks."""
         if getattr(parts[-1], name) is None:
             return np.nan if name == "temperature" else -1
-        x = np.concatenate([getattr(p, name) for p in parts]) if len(parts) > 1 \
-            else getattr(parts[0], name)
-        m = len(x)
-        if name == "temperature":
-            out = np.empty(nb)
-            _kernels.block_mean(np.ascontiguousarray(x, dtype=np.float64), m, self.size, out)
-            return out[rows]
-        idx = np.arange(nb) * self.size
-        lo = np.minimum.reduceat(x, idx)
-        hi = np.maximum.reduceat(x, idx)
-        return np.where(lo == hi, lo, -1).astype(np.int8)[rows]
+        out = np.empty(nb) if name == "temperature" else np.empty(nb, dtype=np.int8)
+        r = 0
+        for part in parts:  # the carried head is whole blocks of its own
+            x = getattr(part, name)
+            k = -(-len(x) // self.size)
+            if name == "temperature":
+                x = np.ascontiguousarray(x, dtype=np.float64)
+                _kernels.block_mean(x, len(x), self.size, out[r:r + k])
+            else:
+                idx = np.arange(k) * self.size
+                lo, hi = np.minimum.reduceat(x, idx), np.maximum.reduceat(x, idx)
+                out[r:r + k] = np.where(lo == hi, lo, -1)
+            r += k
+        return out[rows]
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The block table (views of the filled rows)."""
@@ -260,8 +268,17 @@ def _cpu_quota(root: Path = Path("/sys/fs/cgroup")) -> float | None:
         return None
 
 
+def _samples(acc: np.ndarray) -> np.ndarray:
+    """`acc` as the block kernel reads it: float64 (n, 3) in any strides and byte order
+    native, as it is when it can be (a Fortran-ordered array from a data frame is not
+    copied), else converted."""
+    ok = acc.dtype == np.float64 and acc.dtype.isnative and acc.flags.aligned \
+        and acc.ndim == 2 and all(st % 8 == 0 for st in acc.strides)
+    return acc if ok else np.ascontiguousarray(acc, dtype=np.float64)
+
+
 def _block_stats(acc: np.ndarray, size: int, *out: np.ndarray) -> None:
-    """The compiled per-block statistics of `acc` ((m, 3) C-contiguous float64) into `out`
+    """The compiled per-block statistics of `acc` ((m, 3) float64, see `_samples`) into `out`
     (mean, m2, lo, hi; (nb, 3) each), in block-aligned slices on several threads for long
     chunks (the kernel releases the GIL)."""
     m = acc.shape[0]

@@ -5,13 +5,14 @@
  * a transposed copy); here it is one pass in all, which is what makes the detector run near
  * the speed of reading the samples at all.
  *
- * The buffers are C-contiguous float64 (the Python side in still.py makes them so); the GIL is
+ * The buffers are C-contiguous (the samples of block_stats may have any strides); the GIL is
  * released while the loops run, so threads (Dask workers) calibrate files side by side.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <math.h>
 #include <stdint.h>
+#include <string.h>
 
 /* Check that a buffer holds at least `count` items of `itemsize` bytes (by division, so
  * that no product can overflow). */
@@ -34,30 +35,45 @@ holds(Py_buffer *view, Py_ssize_t count, const char *name)
 
 /* block_stats(acc, m, size, mean, m2, lo, hi)
  *
- * acc: m rows of 3 samples. Block b covers rows [b*size, min((b+1)*size, m)); the outputs are
- * nb = ceil(m / size) rows of 3. Sums run about the block's first sample, so the squared
- * deviations do not cancel for raw counts with large offsets. An axis with any non-finite
- * sample in a block gets NaN for all four statistics.
+ * acc: m rows of 3 float64 samples, any strides (a C- or Fortran-ordered array or a slice of
+ * one: no copy to make it contiguous). Block b covers rows [b*size, min((b+1)*size, m));
+ * the outputs are nb = ceil(m / size) rows of 3. Sums run about the block's first sample, so
+ * the squared deviations do not cancel for raw counts with large offsets. An axis with any
+ * non-finite sample in a block gets NaN for all four statistics.
  */
 static PyObject *
 block_stats(PyObject *self, PyObject *args)
 {
-    Py_buffer acc_v, mean_v, m2_v, lo_v, hi_v;
+    PyObject *acc_o;
+    Py_buffer acc_v = {0}, mean_v, m2_v, lo_v, hi_v;
     Py_ssize_t m, size;
-    if (!PyArg_ParseTuple(args, "y*nnw*w*w*w*", &acc_v, &m, &size, &mean_v, &m2_v, &lo_v,
+    if (!PyArg_ParseTuple(args, "Onnw*w*w*w*", &acc_o, &m, &size, &mean_v, &m2_v, &lo_v,
                           &hi_v))
         return NULL;
     PyObject *result = NULL;
+    int have_acc = 0;
     if (m < 0 || size < 1 || m > PY_SSIZE_T_MAX / 3 - size) {
         PyErr_SetString(PyExc_ValueError, "need 0 <= m (not huge) and size >= 1");
         goto done;
     }
+    if (PyObject_GetBuffer(acc_o, &acc_v, PyBUF_RECORDS_RO) < 0)
+        goto done;
+    have_acc = 1;
+    if (acc_v.ndim != 2 || acc_v.shape[1] != 3 || acc_v.itemsize != (Py_ssize_t)sizeof(double)
+        || acc_v.format == NULL || strcmp(acc_v.format, "d") != 0 || acc_v.shape[0] < m ||
+        acc_v.strides[0] % (Py_ssize_t)sizeof(double) ||
+        acc_v.strides[1] % (Py_ssize_t)sizeof(double) ||
+        (uintptr_t)acc_v.buf % sizeof(double)) {
+        PyErr_Format(PyExc_ValueError, "acc must be an aligned (>= %zd, 3) float64 array", m);
+        goto done;
+    }
     Py_ssize_t nb = (m + size - 1) / size;
-    if (!holds(&acc_v, 3 * m, "acc") || !holds(&mean_v, 3 * nb, "mean") ||
-        !holds(&m2_v, 3 * nb, "m2") || !holds(&lo_v, 3 * nb, "lo") ||
-        !holds(&hi_v, 3 * nb, "hi"))
+    if (!holds(&mean_v, 3 * nb, "mean") || !holds(&m2_v, 3 * nb, "m2") ||
+        !holds(&lo_v, 3 * nb, "lo") || !holds(&hi_v, 3 * nb, "hi"))
         goto done;
     const double *acc = (const double *)acc_v.buf;
+    const Py_ssize_t rs = acc_v.strides[0] / (Py_ssize_t)sizeof(double);
+    const Py_ssize_t cs = acc_v.strides[1] / (Py_ssize_t)sizeof(double);
     double *mean = (double *)mean_v.buf, *m2 = (double *)m2_v.buf;
     double *lo = (double *)lo_v.buf, *hi = (double *)hi_v.buf;
 
@@ -67,10 +83,10 @@ block_stats(PyObject *self, PyObject *args)
         Py_ssize_t stop = start + size < m ? start + size : m;
         double k = (double)(stop - start);
         for (int j = 0; j < 3; j++) {  /* one axis at a time: the block is in L1 cache */
-            const double *v = acc + 3 * start + j;
+            const double *v = acc + rs * start + cs * j;
             double ref = v[0], s1 = 0.0, s2 = 0.0, mn = ref, mx = ref;
             for (Py_ssize_t i = 0; i < stop - start; i++) {
-                double x = v[3 * i], d = x - ref;
+                double x = v[rs * i], d = x - ref;
                 s1 += d;
                 s2 += d * d;
                 mn = x < mn ? x : mn;
@@ -94,7 +110,8 @@ block_stats(PyObject *self, PyObject *args)
 
     result = Py_NewRef(Py_None);
 done:
-    PyBuffer_Release(&acc_v);
+    if (have_acc)
+        PyBuffer_Release(&acc_v);
     PyBuffer_Release(&mean_v);
     PyBuffer_Release(&m2_v);
     PyBuffer_Release(&lo_v);
@@ -523,7 +540,8 @@ static PyMethodDef methods[] = {
      "window_std(n, mean, m2, nb, w, out): per-axis std of every w consecutive blocks."},
     {"block_stats", block_stats, METH_VARARGS,
      "block_stats(acc, m, size, mean, m2, lo, hi): per-block mean, squared deviations, "
-     "min and max of m rows of 3 float64 samples, written into the (nb, 3) outputs."},
+     "min and max of m rows of 3 float64 samples (any strides), written into the (nb, 3) "
+     "outputs."},
     {"block_keep", block_keep, METH_VARARGS,
      "block_keep(mean, m2, lo, hi, nb, bound, rail_level, rail_count, rail_moving, t_mean, "
      "t_m2, t_lo, t_hi, t_flat, rows) -> (kept, first_bad): flat, motion and rail tests "
