@@ -232,8 +232,22 @@ def test_temperature_terms_are_chosen_when_they_predict_left_out_periods_better(
     assert plain.calibration.temperature is None
     assert "no temperature terms (held-out error" in plain.message
     narrow = accelcal.find_still(simulate.lab_session(temperature=(25.0, 26.0), rng=1).recording)
-    assert _quiet_fit(narrow).calibration.temperature is None  # 1 degC cannot tell
-    assert _quiet_fit(drifting, solver="newton").calibration.temperature is None
+    res = _quiet_fit(narrow)  # 1 degC cannot tell
+    assert res.calibration.temperature is None and "span 1.0 degC, under 3 degC" in res.message
+    res = _quiet_fit(drifting, solver="newton")
+    assert res.calibration.temperature is None and "solver 'newton' fits none" in res.message
+    # a period without a temperature does not stop the choice: it is made on the others
+    gap = replace(drifting, temperature=np.where(np.arange(len(drifting)) == 3, np.nan,
+                                                 drifting.temperature))
+    res = _quiet_fit(gap)
+    assert res.calibration.temperature is not None and res.diagnostics.n_periods == 59
+    sparse = replace(drifting, temperature=np.where(np.arange(len(drifting)) % 2 == 0, np.nan,
+                                                    drifting.temperature))
+    res = _quiet_fit(sparse)
+    assert res.calibration.temperature is None
+    assert "only 30 of 60 still periods have a temperature" in res.message
+    lab = accelcal.find_still(simulate.lab_session(rng=2).recording)  # no temperature at all
+    assert _quiet_fit(lab).message == "calibration fitted"
 
 
 def test_temperature_range_too_narrow_is_refused():

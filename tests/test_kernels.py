@@ -285,10 +285,12 @@ def test_run_sums_are_numpys_cumulative_sums(nb, k, seed, temp):
 def test_kernel_threads_follow_the_setting_and_the_cgroup_quota(monkeypatch, tmp_path):
     monkeypatch.setenv("ACCELCAL_THREADS", "3")
     assert _blocks._threads() == 3
-    for bad in ("0", "two", "-1"):
+    for bad in ("0", "two", "-1", "\u00b2", "1000"):
         monkeypatch.setenv("ACCELCAL_THREADS", bad)
-        with pytest.raises(InputError, match=r"ACCELCAL_THREADS=.*positive whole number"):
+        with pytest.raises(InputError, match=r"ACCELCAL_THREADS=.*whole number of threads"):
             _blocks._threads()
+    with pytest.raises(InputError, match="ACCELCAL_THREADS"):  # also for short input
+        find_still(np.zeros((1000, 3)), fs=100.0)
     monkeypatch.delenv("ACCELCAL_THREADS")
     v2 = tmp_path / "v2"
     v2.mkdir()

@@ -488,3 +488,19 @@ def test_cramer_rao_bound_on_offsets_closed_form() -> None:
     np.testing.assert_allclose(bound[:6, 6:], 0.0, atol=1e-12 * expected.max())
     # near-uniform sphere: about 3 s^2 / (n k) per axis
     np.testing.assert_allclose(np.diag(bound)[6:], 3 * sigma**2 / (n * 40), rtol=0.05)
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_apply_into_any_float_output_and_in_place(dtype):
+    """The result is the float64 calibration, rounded once to the output's dtype, whether
+    written to a new array, to a given one, or over the samples themselves."""
+    rng = np.random.default_rng(5)
+    cal = Calibration(np.eye(3) + rng.normal(0.0, 0.01, (3, 3)), rng.normal(0.0, 0.05, 3))
+    raw = rng.normal(0.0, 1.0, (3000, 3))
+    want = (raw @ cal.matrix.T + cal.offset).astype(dtype)
+    out = np.empty((3000, 3), dtype=dtype)
+    np.testing.assert_array_equal(cal.apply(raw, out=out), want)
+    x = raw.astype(dtype)
+    want_in_place = (x.astype(np.float64) @ cal.matrix.T + cal.offset).astype(dtype)
+    assert cal.apply(x, out=x) is x
+    np.testing.assert_array_equal(x, want_in_place)

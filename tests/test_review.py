@@ -98,6 +98,12 @@ def test_cli_ggir_refuses_options_it_would_ignore(tmp_path, capsys):
     x = _csv(tmp_path, simulate.lab_session(n_poses=8, rng=1).recording)
     assert run(["calibrate", str(x), "--ggir", "--model", "full"]) == 2
     assert "drop --model" in capsys.readouterr().err
+    assert run(["calibrate", str(x), "--ggir", "--temperature"]) == 2
+    assert "drop --temperature" in capsys.readouterr().err
+    # what the method does anyway may be said: no temperature terms
+    long = _csv(tmp_path, simulate.lab_session(n_poses=16, pose_seconds=(15.0, 20.0),
+                                               rng=1).recording, "long.csv")
+    assert run(["calibrate", str(long), "--ggir", "--no-temperature"]) == 0
 
 
 def test_cli_full_model_with_temperature_prints_its_summary(tmp_path, capsys):

@@ -233,10 +233,14 @@ def _threads() -> int:
     the CPUs this process may use, at most 4."""
     text = os.environ.get(THREADS_ENV, "").strip()
     if text:
-        if not text.isdigit() or int(text) < 1:
-            raise InputError(f"{THREADS_ENV}={text!r}: give a positive whole number of threads")
+        if not (text.isascii() and text.isdigit() and 1 <= int(text) <= _MAX_THREADS):
+            raise InputError(f"{THREADS_ENV}={text!r}: give a whole number of threads from 1 "
+                             f"to {_MAX_THREADS}")
         return int(text)
     return min(usable_cpus(), 4)
+
+
+_MAX_THREADS = 256
 
 
 def usable_cpus() -> int:

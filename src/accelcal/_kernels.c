@@ -267,6 +267,10 @@ run_sums(PyObject *self, PyObject *args)
             goto done;
         }
         rows += (Py_ssize_t)(hi[r] - lo[r]);
+        if (rows > PY_SSIZE_T_MAX / 3 - 1) {  /* overlapping ranges could count past this */
+            PyErr_SetString(PyExc_ValueError, "the ranges hold too many rows");
+            goto done;
+        }
     }
     if (!holds(&v[6], rows + 1, "cn") || !holds(&v[7], 3 * (rows + 1), "c1") ||
         !holds(&v[8], 3 * (rows + 1), "c2") || !holds(&v[9], rows + 1, "ct") ||

@@ -221,7 +221,8 @@ def _check_ggir(args: argparse.Namespace) -> None:
     """--ggir fixes the method: refuse options it would silently ignore."""
     if not args.ggir:
         return
-    clash = [f"--{k.replace('_', '-')}" for k, v in _GGIR_FIXED.items() if getattr(args, k) != v]
+    clash = [f"--{k.replace('_', '-')}" for k, v in _GGIR_FIXED.items()
+             if getattr(args, k) != v and not (k == "temperature" and args.temperature is False)]
     if clash:
         raise InputError(f"--ggir fixes the method (10-s windows, 13 mg, offset + gain model); "
                          f"drop {', '.join(clash)}")

@@ -666,9 +666,10 @@ def fit(
         Robust loss of the ``lm`` solver, on residuals in standard deviations.
     temperature : bool, optional
         Also fit linear temperature drift of offsets and gains (True), or not (False).
-        Default: fit them when every period has a temperature, the periods span at least
-        3 degC and the terms lower the held-out error by 15 % or more (solver ``lm``);
-        the result's message says which was chosen and why.
+        Default: fit them when at least 3/4 of the periods have a temperature, those span
+        at least 3 degC and the terms lower their held-out error by 15 % or more (solver
+        ``lm``); the result's message says which was chosen and why, whenever the periods
+        carry temperatures.
 
     Returns
     -------
@@ -708,28 +709,45 @@ def fit(
 
 
 _AUTO_TEMP_GAIN = 0.85  # temperature terms must cut the held-out error by 15 % to be chosen
+_AUTO_TEMP_SHARE = 0.75  # and the periods with a temperature be this share of all
 
 
 def _fit_auto_temperature(periods, model, solver, units, g, loss, raw_units):
-    """The fit without temperature terms, or with them where the periods can tell (all with
-    a temperature, over 3 degC or more) and the terms predict left-out periods clearly
-    better (cross-validated, so extra parameters alone do not win)."""
+    """The fit without temperature terms, or with them where the periods can tell (most of
+    them with a temperature, over 3 degC or more) and the terms predict left-out periods
+    clearly better (cross-validated, so extra parameters alone do not win). Both fits are
+    compared on the periods with a temperature; the message says what was decided."""
     plain = _fit_checked(periods, model, solver, units, g, loss, False, raw_units)
     temp = plain.still.temperature
-    if solver != "lm" or not len(temp) or not np.all(np.isfinite(temp)) \
-            or not np.ptp(temp) >= _MIN_TEMP_RANGE:
+    known = np.isfinite(temp)
+    if not known.any():  # no temperature at all: nothing to decide, nothing to say
         return plain
+
+    def without(why: str) -> CalibrationResult:
+        return replace(plain, message=f"{plain.message}; no temperature terms ({why})")
+
+    span = float(np.ptp(temp[known]))
+    if solver != "lm":
+        return without(f"solver {solver!r} fits none")
+    if known.mean() < _AUTO_TEMP_SHARE:
+        return without(f"only {int(known.sum())} of {len(temp)} still periods have a "
+                       "temperature")
+    if not span >= _MIN_TEMP_RANGE:
+        return without(f"the still periods span {span:.1f} degC, under "
+                       f"{_MIN_TEMP_RANGE:.0f} degC")
     try:
         warm = _fit_checked(periods, model, solver, units, g, loss, True, raw_units)
+        same = plain if known.all() else _fit_checked(
+            plain.still.select(known), model, solver, units, g, loss, False, raw_units)
     except (InsufficientDataError, ConvergenceError):
-        return plain
-    h0, h1 = plain.diagnostics.held_out_mg, warm.diagnostics.held_out_mg
+        return without("these still periods cannot determine them")
+    h0, h1 = same.diagnostics.held_out_mg, warm.diagnostics.held_out_mg
     if not (np.isfinite(h0) and np.isfinite(h1)):
-        return plain
+        return without("too few still periods for a held-out error")
     why = f"held-out error {h1:.3g} mg with temperature terms, {h0:.3g} mg without"
     if h1 < _AUTO_TEMP_GAIN * h0:
         return replace(warm, message=f"{warm.message}; temperature terms fitted ({why})")
-    return replace(plain, message=f"{plain.message}; no temperature terms ({why})")
+    return without(why)
 
 
 def _fit_checked(periods, model, solver, units, g, loss, temperature: bool, raw_units):

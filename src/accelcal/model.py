@@ -200,16 +200,20 @@ class Calibration:
         elif out.shape != raw.shape:
             raise InputError(f"`out` must have shape {raw.shape}, got {out.shape}")
         mt = self.matrix.T
+        # into the output itself where it is float64 (numpy buffers an overlap with raw),
+        # else in float64 and then cast once
+        direct = out.dtype == np.float64
         for start in range(0, raw.shape[0], _APPLY_CHUNK):
             sl = slice(start, start + _APPLY_CHUNK)
-            block = out[sl]  # written in place: no temporary (numpy buffers an overlap)
-            np.matmul(raw[sl], mt, out=block, dtype=np.float64)
+            block = np.matmul(raw[sl], mt, out=out[sl] if direct else None, dtype=np.float64)
             if self.temperature is not None:
                 assert temperature is not None
                 dt = np.asarray(temperature[sl], dtype=np.float64)[:, None] - self.temperature.t0
                 block *= 1.0 + dt * self.temperature.gain_tc
                 block += dt * self.temperature.offset_tc
             block += self.offset
+            if not direct:
+                out[sl] = block
         return out
 
     def invert(self, f: np.ndarray, temperature: np.ndarray | None = None) -> np.ndarray:

@@ -26,7 +26,7 @@ import numpy as np
 from . import _kernels
 from ._blocks import _PARALLEL_PARTS as _PARALLEL_BLOCKS
 from ._blocks import BLOCKS_PER_WINDOW as _BLOCKS_PER_WINDOW
-from ._blocks import _Blocks, _Rails, in_parts
+from ._blocks import _Blocks, _Rails, _threads, in_parts
 from ._errors import InputError, InsufficientDataError
 from .recording import Recording, RecordingStream
 
@@ -190,6 +190,7 @@ def _cap(units: str, threshold: float | None) -> float | None:
 
 def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
                     threshold: float | None = None) -> tuple:
+    _threads()  # a bad ACCELCAL_THREADS is refused whatever the recording's length
     blocks: _Blocks | None = None
     carry: Recording | None = None  # samples short of a whole block, from the last chunk
     fs = units = None
@@ -481,7 +482,8 @@ def _detect(b, fs, units, total, window, threshold, min_duration, range_limit, m
     nb = len(b["n"])
     w = min(_BLOCKS_PER_WINDOW, nb_all)
     idx = b["idx"]
-    finite = np.isfinite(b["mean"][:, 0] + b["mean"][:, 1] + b["mean"][:, 2])  # NaN spreads
+    mean = b["mean"]
+    finite = np.isfinite(mean[:, 0]) & np.isfinite(mean[:, 1]) & np.isfinite(mean[:, 2])
     flat = b["flat"]
     sat = _saturated(b, range_limit, rails)
     bad = ~finite | flat | sat
@@ -564,8 +566,11 @@ def _trim_all(rs: _RunStats, b, pieces: np.ndarray, z_max: float = 3.0) -> np.nd
     wvar = np.empty((len(live), 3))
     lo, hi = np.ascontiguousarray(pieces[live, 0]), np.ascontiguousarray(pieces[live, 1])
 
+    n, m2 = (np.ascontiguousarray(b[k], dtype=t) for k, t in (("n", np.int32),
+                                                               ("m2", np.float32)))
+
     def medians(a: int, z: int) -> None:
-        _kernels.range_median(b["m2"], b["n"], lo[a:z], hi[a:z], z - a, wvar[a:z])
+        _kernels.range_median(m2, n, lo[a:z], hi[a:z], z - a, wvar[a:z])
 
     in_parts(len(live), medians, parallel=int(np.sum(hi - lo)) >= _PARALLEL_BLOCKS)
     wvar = np.maximum(wvar, 1e-300)
