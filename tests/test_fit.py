@@ -352,3 +352,60 @@ def test_distinct_directions_are_the_greedy_count(n, clustered):
             kept.append(v)
     assert coverage_of(u).distinct == len(kept)
     assert coverage_of(u[:0]).distinct == 0
+
+
+def _closest_point_fit(x, temp, iterations=20000):
+    """GGIR's calibration as its paper and code describe it: calibrated windows
+    (x + offset) * scale + temp * tempoffset, refined by per-axis weighted regressions on
+    their closest points on the unit sphere, each window weighted by 1 / its distance to
+    the sphere (at most 100), until nothing changes."""
+    k = len(x)
+    offset, scale, toff = np.zeros(3), np.ones(3), np.zeros(3)
+    w = np.ones(k)
+    for _ in range(iterations):
+        curr = (x + offset) * scale + temp[:, None] * toff
+        closest = curr / np.linalg.norm(curr, axis=1, keepdims=True)
+        before = np.concatenate([offset, scale, toff])
+        for a in range(3):
+            design = np.column_stack([np.ones(k), curr[:, a], temp])
+            c = np.linalg.lstsq(design * np.sqrt(w)[:, None], closest[:, a] * np.sqrt(w),
+                                rcond=None)[0]
+            offset[a] += c[0] / (scale[a] * c[1])
+            toff[a] = toff[a] * c[1] + c[2]
+            scale[a] *= c[1]
+            curr[:, a] = design @ c
+        w = np.minimum(1.0 / np.linalg.norm(curr - closest, axis=1), 100.0)
+        if np.max(np.abs(np.concatenate([offset, scale, toff]) - before)) < 1e-13:
+            break
+    return lambda xs, ts: (xs + offset) * scale + ts[:, None] * toff
+
+
+@pytest.mark.parametrize("drift", [False, True])
+def test_ggir_method_is_ggirs_closest_point_fit(drift):
+    """--ggir calibrates GGIR's windows as GGIR's own iterations do: its robust weights
+    matter for a misaligned sensor the gain model cannot fit (norm errors beyond 10 mg),
+    and with temperatures it fits GGIR's offset drift and recovers the sensor's."""
+    sensor = sensor_in_model("gain", rng=6, temperature=True) if drift else \
+        simulate.random_sensor("g", rng=6, misalignment_deg=4.0)
+    if drift:  # GGIR's model drifts offsets only
+        t = sensor.truth.temperature
+        sensor = replace(sensor, truth=replace(sensor.truth, temperature=replace(
+            t, gain_tc=np.zeros(3), offset_tc=np.array([1.5e-3, -1.0e-3, 0.8e-3]))))
+    sim = simulate.free_living(sensor, hours=12, fs=50, temperature=(20, 34) if drift
+                               else None, rng=6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", accelcal.AccelcalWarning)
+        res = accelcal.calibrate(sim.recording, method="ggir")
+    cal, windows = res.calibration, res.still
+    assert (cal.temperature is not None) == drift
+    temp = windows.temperature - windows.temperature.mean() if drift else np.zeros(len(windows))
+    ref = _closest_point_fit(windows.mean, temp)(windows.mean, temp)
+    ours = cal.apply(windows.mean, windows.temperature) if drift else cal.apply(windows.mean)
+    assert np.max(np.abs(ours - ref)) < 2e-6  # g, on every window
+    if not drift:  # many windows past the knee, so the weights decide the fit
+        assert np.mean(np.abs(np.linalg.norm(ref, axis=1) - 1.0) > 0.01) > 0.05
+    if drift:
+        assert "temperature offsets fitted" in res.message
+        np.testing.assert_array_equal(cal.temperature.gain_tc, 0.0)
+        np.testing.assert_allclose(cal.temperature.offset_tc,
+                                   sensor.truth.temperature.offset_tc, atol=5e-5)

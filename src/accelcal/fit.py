@@ -254,13 +254,13 @@ def _basis(model: str) -> np.ndarray:
     return e.reshape(9, 3, 3)
 
 
-def _names(model: str, temperature: bool) -> tuple[str, ...]:
+def _names(model: str, temperature: bool, gain_drift: bool = True) -> tuple[str, ...]:
     a = {"sphere": ["M_s"], "gain": ["M_xx", "M_yy", "M_zz"],
          "triangular": ["M_xx", "M_xy", "M_xz", "M_yy", "M_yz", "M_zz"],
          "full": [f"M_{i}{j}" for i in "xyz" for j in "xyz"]}[model]
     names = [*a, "B_x", "B_y", "B_z"]
     if temperature:
-        names += ["Bt_x", "Bt_y", "Bt_z", "kt_x", "kt_y", "kt_z"]
+        names += ["Bt_x", "Bt_y", "Bt_z"] + (["kt_x", "kt_y", "kt_z"] if gain_drift else [])
     return tuple(names)
 
 
@@ -276,6 +276,7 @@ class _Problem:
     g: float
     basis: np.ndarray
     model: str
+    gain_drift: bool = True  # with temperature terms: the gains drift too, not only offsets
 
     @property
     def n_a(self) -> int:
@@ -283,7 +284,7 @@ class _Problem:
 
     @property
     def n_params(self) -> int:
-        return self.n_a + 3 + (6 if self.dtemp is not None else 0)
+        return self.n_a + 3 + (0 if self.dtemp is None else 6 if self.gain_drift else 3)
 
     def theta0(self) -> np.ndarray:
         """The start in normalised coordinates: A = I, c = 0, no temperature drift."""
@@ -306,7 +307,8 @@ class _Problem:
         jac[:, :, na: na + 3] = np.eye(3)
         ym = self.y - self.b0
         lin = ym @ a.T
-        bt, kt = theta[na + 3: na + 6], theta[na + 6: na + 9]
+        bt = theta[na + 3: na + 6]
+        kt = theta[na + 6: na + 9] if self.gain_drift else np.zeros(3)
         dt = self.dtemp[:, None]
         s = 1.0 + kt * dt
         f = s * lin + a @ self.b0 + theta[na: na + 3] + bt * dt
@@ -314,7 +316,8 @@ class _Problem:
                           + np.einsum("jab,b->aj", self.basis, self.b0)[None])
         idx = np.arange(3)
         jac[:, idx, na + 3 + idx] = dt
-        jac[:, idx, na + 6 + idx] = lin * dt
+        if self.gain_drift:
+            jac[:, idx, na + 6 + idx] = lin * dt
         return f, jac
 
     @functools.cached_property
@@ -784,6 +787,38 @@ def _fit_checked(periods, model, solver, units, g, loss, temperature: bool, raw_
         raise
 
 
+_GGIR_KNEE_G = 0.01  # GGIR weighs a window 1 / (its distance to the sphere), at most 100/g
+
+
+def fit_ggir(periods: StillPeriods, *, units: str = "g", gravity: float | None = None,
+             temperature: bool = False, raw_units: str | None = None) -> CalibrationResult:
+    """GGIR's fit (van Hees et al. 2014, as in GGIR's g.calibrate) of still windows.
+
+    The offset + gain model, with an offset drift per axis linear in temperature when
+    `temperature` (GGIR's ``use.temp``; no gain drift). GGIR iterates closest points on the
+    sphere with per-axis weighted regressions, each window weighted by 1 / (its distance to
+    the sphere) capped at 100 per g; that is Huber's loss with its knee at 10 mg on the
+    windows' norm errors, which this fits directly (Levenberg-Marquardt; the windows weigh
+    the same otherwise). The result has the same diagnostics as `fit`.
+    """
+    from .model import gravity_for_units
+
+    g = gravity_for_units(units) if gravity is None else float(gravity)
+    keep = np.all(np.isfinite(periods.mean), axis=1)
+    if temperature:
+        keep &= np.isfinite(periods.temperature)
+    per = periods.select(keep)
+    if len(per) < 4:
+        raise InsufficientDataError(
+            f"{len(per)} still windows cannot determine the offset + gain model")
+    raw_units = raw_units or periods.units
+    result = _fit_kernel(per, "gain", "lm", units, g, "huber", temperature, raw_units,
+                         gain_drift=False, knee=_GGIR_KNEE_G * g)
+    for text in result.warnings:
+        warnings.warn(text, AccelcalWarning, stacklevel=2)
+    return result
+
+
 def _check_temperature(temp: np.ndarray) -> None:
     span = float(np.max(temp) - np.min(temp)) if temp.size else 0.0
     if not span >= _MIN_TEMP_RANGE:
@@ -794,8 +829,9 @@ def _check_temperature(temp: np.ndarray) -> None:
 
 
 def build_problem(per: StillPeriods, model: str, g: float, raw_units: str,
-                  temperature: bool = False):
-    """The normalised problem of `per` for `model`, with its start (M0, B0) and T0."""
+                  temperature: bool = False, gain_drift: bool = True):
+    """The normalised problem of `per` for `model`, with its start (M0, B0) and T0 (with
+    `temperature`, offsets drift, and gains too unless `gain_drift` is False)."""
     means = per.mean
     m0, b0 = _start(means, "triangular" if model == "full" else model, g, raw_units)
     u_ref = None
@@ -810,13 +846,17 @@ def build_problem(per: StillPeriods, model: str, g: float, raw_units: str,
     var_y = np.einsum("ab,kb,cb->kac", m0, var_raw, m0)
     t0 = float(np.mean(per.temperature)) if temperature else None
     dtemp = (per.temperature - t0) / _T_SCALE if temperature else None
-    prob = _Problem(y, var_y, dtemp, u_ref, b0, g, _basis(model), model)
+    prob = _Problem(y, var_y, dtemp, u_ref, b0, g, _basis(model), model, gain_drift)
     return prob, m0, b0, t0
 
 
-def _fit_kernel(per, model, solver, units, g, loss, temperature, raw_units):
-    prob, m0, b0, t0 = build_problem(per, model, g, raw_units, temperature)
-    names = _names(model, temperature)
+def _fit_kernel(per, model, solver, units, g, loss, temperature, raw_units, *,
+                gain_drift=True, knee=None):
+    """The fit of `per`; with `knee` (output units), every period weighs the same and the
+    loss is Huber's with its knee there, instead of weights from the periods' noise and the
+    extra scatter (`fit_ggir`)."""
+    prob, m0, b0, t0 = build_problem(per, model, g, raw_units, temperature, gain_drift)
+    names = _names(model, temperature, gain_drift)
     theta = prob.theta0()
 
     r, jgeom, u = prob.residual(theta)
@@ -825,7 +865,12 @@ def _fit_kernel(per, model, solver, units, g, loss, temperature, raw_units):
     if not np.all(dop <= _DOP_MAX):
         raise _refusal(model, names, dop, cov0, len(per), prob.n_params)
 
-    theta, iters, converged, tau2, var, w = _solve(prob, theta, solver, loss)
+    if knee is None:
+        theta, iters, converged, tau2, var, w = _solve(prob, theta, solver, loss)
+    else:
+        sw = np.full(len(per), _HUBER_SCALE / knee)  # residual knee / knee = the loss's knee
+        theta, iters, converged = _solve_lm(prob, theta, sw, "huber")
+        tau2, var, w = 0.0, np.zeros(len(per)), sw**2
     r, jgeom, u = prob.residual(theta)
     dop, cond = _dop(jgeom)
     cover = coverage_of(u)
@@ -901,8 +946,9 @@ def _result(per, prob, theta, m0, b0, r, jgeom, w, tau2, var, dop, cond, cover, 
     matrix, offset = a @ m0, a @ b0 + c
     temp = None
     if t0 is not None:
+        gain_tc = theta[na + 6: na + 9] / _T_SCALE if prob.gain_drift else np.zeros(3)
         temp = TemperatureTerms(t0=t0, offset_tc=theta[na + 3: na + 6] / _T_SCALE,
-                                gain_tc=theta[na + 6: na + 9] / _T_SCALE)
+                                gain_tc=gain_tc)
     cal = Calibration(matrix, offset, model=model, units=units, gravity=prob.g,
                       raw_units=raw_units, temperature=temp)
     sw = np.sqrt(w)
@@ -1002,10 +1048,10 @@ def _map_uncertainty(cov, prob, m0, b0) -> Uncertainty:
     otc = gtc = None
     if prob.dtemp is not None:
         sdt = np.sqrt(np.maximum(np.diag(cov)[na + 3:], 0.0)) / _T_SCALE
-        otc, gtc = sdt[:3], sdt[3:]
+        otc, gtc = sdt[:3], (sdt[3:] if prob.gain_drift else None)
     return Uncertainty(matrix=sd[:9].reshape(3, 3), offset=sd[9:], covariance=cov,
-                       names=_names(prob.model, prob.dtemp is not None), offset_tc=otc,
-                       gain_tc=gtc)
+                       names=_names(prob.model, prob.dtemp is not None, prob.gain_drift),
+                       offset_tc=otc, gain_tc=gtc)
 
 
 def _warnings(cover, dop, names, inliers, model, unc, g) -> list[str]:
@@ -1016,7 +1062,8 @@ def _warnings(cover, dop, names, inliers, model, unc, g) -> list[str]:
                    "the fit extrapolates there")
     # normalised parameters: gains and cross terms dimensionless, offsets in units of g
     sd = np.sqrt(np.maximum(np.diag(unc.covariance), 0.0))
-    sd[len(names) - 3 - (6 if unc.offset_tc is not None else 0):][:3] /= g
+    n_temp = sum(nm.startswith(("Bt", "kt")) for nm in names)
+    sd[len(names) - 3 - n_temp:][:3] /= g
     weak = [f"{nm} (+-{s:.2g})" for nm, d, s in zip(names, dop, sd, strict=True)
             if d > _DOP_MAX / 3 and s > _WEAK_SIGMA and not nm.startswith(("Bt", "kt"))]
     if weak:

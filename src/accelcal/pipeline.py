@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import AccelcalWarning, InputError, InsufficientDataError
-from .fit import CalibrationResult, Status, fit
+from .fit import CalibrationResult, Status, fit, fit_ggir
 from .model import Calibration
 from .recording import Recording, RecordingStream
 from .still import StillPeriods, find_still, guess_units, still_from_points
@@ -159,9 +159,11 @@ def calibrate(
         Still detector settings (`accelcal.find_still`).
     method : {"accelcal", "ggir"}
         "ggir" reproduces GGIR's auto-calibration (van Hees et al. 2014): non-overlapping
-        10-s windows with every axis' standard deviation below 13 mg, each window one
-        observation of equal weight, the sphere criterion (every axis' window means beyond
-        -0.3 g and +0.3 g) and the offset + gain model. Raw data must be in g or m/s^2.
+        10-s windows with every axis' standard deviation below 13 mg, the sphere criterion
+        (every axis' window means beyond -0.3 g and +0.3 g), the offset + gain model with
+        GGIR's window weights, and temperature offsets when every window has a temperature
+        reading 40 degC or less on average (`accelcal.fit.fit_ggir`). Raw data must be in g
+        or m/s^2.
 
     Returns
     -------
@@ -335,6 +337,7 @@ def iter_calibrated(cal: Calibration, stream: Iterable[Recording]) -> Iterable[R
 _GGIR_WINDOW = 10.0  # s
 _GGIR_SD = 0.013  # g
 _GGIR_SPHERE = 0.3  # g
+_GGIR_MAX_TEMP = 40.0  # degC
 
 
 def _calibrate_ggir(data, *, units, gravity, fs, raw_units, columns, progress):
@@ -365,8 +368,21 @@ def _calibrate_ggir(data, *, units, gravity, fs, raw_units, columns, progress):
             f"-0.3 g and +0.3 g on axis {', '.join(short)}; the recording needs more "
             "orientations (wear time), or use the default method")
     periods = replace(periods, std=np.full_like(periods.std, np.nan), units=first)
-    res = fit(periods, model="gain", units=units, gravity=gravity, loss="linear",
-              temperature=False, raw_units=first)
+    temp = periods.temperature
+    # GGIR fits temperature offsets when the file has temperatures, unless they read above
+    # 40 degC (not a skin temperature)
+    use_temp = bool(np.all(np.isfinite(temp)) and np.mean(temp) <= _GGIR_MAX_TEMP)
+    res = None
+    if use_temp:
+        try:
+            res = fit_ggir(periods, units=units, gravity=gravity, temperature=True,
+                           raw_units=first)
+            res = replace(res, message=f"{res.message}; temperature offsets fitted, as GGIR "
+                                       "does for recordings with a temperature")
+        except InsufficientDataError:  # the windows cannot separate drift from offsets
+            res = None
+    if res is None:
+        res = fit_ggir(periods, units=units, gravity=gravity, raw_units=first)
     prov = {"method": "ggir", "accelcal": _version(), "samples": periods.info.get("samples"),
             "fs": stream.fs}
     if isinstance(data, (str, Path)):
