@@ -409,3 +409,18 @@ def test_ggir_method_is_ggirs_closest_point_fit(drift):
         np.testing.assert_array_equal(cal.temperature.gain_tc, 0.0)
         np.testing.assert_allclose(cal.temperature.offset_tc,
                                    sensor.truth.temperature.offset_tc, atol=5e-5)
+
+
+@pytest.mark.parametrize("temp", [25.0, (45.0, 50.0)])
+def test_ggir_method_leaves_out_temperatures_it_cannot_use(temp):
+    """A constant temperature cannot separate drift from offsets, and one above 40 degC is
+    not worn on skin (GGIR ignores it): the plain offset + gain fit."""
+    sim = simulate.free_living(hours=6, fs=50, rng=2)
+    n = len(sim.recording)
+    t = np.full(n, temp) if np.isscalar(temp) else np.linspace(*temp, n)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", accelcal.AccelcalWarning)
+        res = accelcal.calibrate(replace(sim.recording, temperature=t), method="ggir")
+        plain = accelcal.calibrate(sim.recording, method="ggir")
+    assert res.calibration.temperature is None
+    np.testing.assert_array_equal(res.calibration.matrix, plain.calibration.matrix)
