@@ -58,9 +58,10 @@ def format_result(res: CalibrationResult) -> str:
     lines.append(f"B = [{b}]   +- [{be}] {unit}")
     if cal.temperature is not None:
         t = cal.temperature
+        gain = f"gain drift {np.round(t.gain_tc * 100, 5)} %/degC" \
+            if u.gain_tc is not None else "no gain drift fitted"
         lines.append(f"temperature terms about T0 = {t.t0:.2f} degC: offset drift "
-                     f"{np.round(t.offset_tc * _mg_per_unit(unit), 4)} mg/degC, gain drift "
-                     f"{np.round(t.gain_tc * 100, 5)} %/degC")
+                     f"{np.round(t.offset_tc * _mg_per_unit(unit), 4)} mg/degC, {gain}")
     ph = describe(cal)
     angles = f"non-orthogonality xy/xz/yz {np.round(ph['non_orthogonality_deg'], 3)} deg"
     if cal.raw_units in ("g", "m/s^2"):

@@ -268,8 +268,9 @@ def parameter_rows(result: CalibrationResult) -> list[tuple[str, list[str], str]
         gtc_sd = unc.gain_tc if unc.gain_tc is not None else np.zeros(3)
         rows.append((f"Offset drift (mg/°C, about {temp.t0:.1f} °C)",
                      _cells(temp.offset_tc * mg, otc_sd * mg), "change of the offset per degree"))
-        rows.append(("Gain drift (%/°C)", _cells(temp.gain_tc * 100, gtc_sd * 100),
-                     "change of the scale per degree"))
+        gain = _cells(temp.gain_tc * 100, gtc_sd * 100) if unc.gain_tc is not None \
+            else ["0 (not fitted)"] * 3
+        rows.append(("Gain drift (%/°C)", gain, "change of the scale per degree"))
     return rows
 
 
