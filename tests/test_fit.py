@@ -14,6 +14,7 @@ from accelcal import InputError, InsufficientDataError, simulate
 from accelcal.bounds import _IDX, cramer_rao_bound
 from accelcal.fit import build_problem, fit, newton_parts
 from accelcal.still import still_from_points
+from accelcal.summary import format_result
 from helpers import params, sensor_in_model, sigmas
 
 
@@ -406,6 +407,7 @@ def test_ggir_method_is_ggirs_closest_point_fit(drift):
         assert np.mean(np.abs(np.linalg.norm(ref, axis=1) - 1.0) > 0.01) > 0.05
     if drift:
         assert "temperature offsets fitted" in res.message
+        assert "no gain drift fitted" in format_result(res) and res.uncertainty.gain_tc is None
         np.testing.assert_array_equal(cal.temperature.gain_tc, 0.0)
         np.testing.assert_allclose(cal.temperature.offset_tc,
                                    sensor.truth.temperature.offset_tc, atol=5e-5)
