@@ -49,6 +49,7 @@ __all__ = [
     "Status",
     "Uncertainty",
     "fit",
+    "fit_ggir",
 ]
 
 FIT_MODELS: tuple[str, ...] = ("sphere", "gain", "triangular", "full")
