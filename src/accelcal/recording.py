@@ -122,7 +122,7 @@ def concat(chunks: Iterable[Recording]) -> Recording:
         return np.concatenate(arrays)
 
     return Recording(
-        acc=np.concatenate([p.acc for p in parts]),
+        acc=np.ascontiguousarray(np.concatenate([p.acc for p in parts])),  # C order
         fs=first.fs,
         units=first.units,
         time=join("time"),

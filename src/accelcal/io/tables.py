@@ -828,7 +828,9 @@ def _time_hint(name: str | None) -> float | None:
 def _to_recording(tbl: pa.Table, src: _Source, start: int, fs: float) -> Recording:
     """Turn a role-named table of `n` rows into a Recording (no checks of the values)."""
     names = set(tbl.column_names)
-    acc = np.empty((tbl.num_rows, 3), dtype=np.float64)
+    # column by column (Fortran order): each axis is one contiguous copy of its column,
+    # and the still detector's kernel reads either layout in place
+    acc = np.empty((tbl.num_rows, 3), dtype=np.float64, order="F")
     for i, axis in enumerate("xyz"):
         acc[:, i] = _floats(tbl, axis, src, start)
     return Recording(
@@ -932,19 +934,25 @@ def _check_samples(
     rec: Recording, src: _Source, start: int, last: float | None, *, whole: bool
 ) -> None:
     """Refuse rows with NaN/inf/empty cells and times that go back."""
-    bad = ~np.isfinite(rec.acc).all(axis=1)
-    if rec.time is not None:
+    # a finite sum means finite values (one pass, no temporary); otherwise (a non-finite
+    # value, or huge ones whose sum overflows) look row by row
+    with np.errstate(over="ignore", invalid="ignore"):
+        finite = np.isfinite(np.sum(rec.acc)) and (
+            rec.time is None or np.isfinite(np.sum(rec.time)))
+    bad = None if finite else ~np.isfinite(rec.acc).all(axis=1)
+    if bad is not None and rec.time is not None:
         bad |= ~np.isfinite(rec.time)
-    if bad.any():
+    if bad is not None and bad.any():
         scope = "" if whole else f" (in rows {start + 1}..{start + len(rec)})"
         raise InputError(
             f"{src.path}: {int(bad.sum())} rows{scope} hold empty, NaN or infinite values, "
             f"the first at {_where(src, start, int(np.argmax(bad)))}; remove or fill them"
         )
     if rec.time is not None and len(rec):
-        prev = rec.time[0] if last is None else last
-        back = np.diff(rec.time, prepend=prev) < 0
-        if back.any():
+        t = rec.time
+        prev = t[0] if last is None else last
+        if t[0] < prev or np.any(t[1:] < t[:-1]):
+            back = np.diff(t, prepend=prev) < 0
             raise InputError(
                 f"{src.path}: time goes back at {_where(src, start, int(np.argmax(back)))}; "
                 "sort the rows by time or remove the repeated block"
