@@ -504,3 +504,14 @@ def test_apply_into_any_float_output_and_in_place(dtype):
     want_in_place = (x.astype(np.float64) @ cal.matrix.T + cal.offset).astype(dtype)
     assert cal.apply(x, out=x) is x
     np.testing.assert_array_equal(x, want_in_place)
+
+
+def test_apply_keeps_the_samples_layout():
+    """Column-ordered samples (what a data frame gives) come back column-ordered, so that
+    writing the axes out needs no copies; the values do not depend on the layout."""
+    rng = np.random.default_rng(9)
+    cal = Calibration(np.eye(3) + rng.normal(0.0, 0.01, (3, 3)), rng.normal(0.0, 0.05, 3))
+    raw = rng.normal(0.0, 1.0, (2000, 3))
+    c, f = cal.apply(raw), cal.apply(np.asfortranarray(raw))
+    assert c.flags.c_contiguous and f.flags.f_contiguous
+    np.testing.assert_array_equal(c, f)

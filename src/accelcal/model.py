@@ -195,8 +195,9 @@ class Calibration:
                     f"{int(bad.sum())} temperatures are missing or not finite (first at sample "
                     f"{int(np.argmax(bad))}): this calibration has temperature terms and needs "
                     "every sample's temperature")
-        if out is None:
-            out = np.empty(raw.shape, dtype=np.float64)
+        if out is None:  # in the layout of the samples (a column-ordered input stays so)
+            fortran = raw.flags.f_contiguous and not raw.flags.c_contiguous
+            out = np.empty(raw.shape, dtype=np.float64, order="F" if fortran else "C")
         elif out.shape != raw.shape:
             raise InputError(f"`out` must have shape {raw.shape}, got {out.shape}")
         mt = self.matrix.T
