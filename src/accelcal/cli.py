@@ -148,8 +148,8 @@ def _fit_options(c: argparse.ArgumentParser) -> None:
     c.add_argument("--height", type=float, default=0.0, help="height above the ellipsoid, m")
     c.add_argument("--temperature", action=argparse.BooleanOptionalAction, default=None,
                    help="fit temperature drift terms, or not (--no-temperature); default: "
-                        "when the still periods span 3+ degC and the terms lower the "
-                        "held-out error by 15 %% or more")
+                        "when 3/4 of the still periods have a temperature, they span 3+ "
+                        "degC and the terms lower the held-out error by 15 %% or more")
 
 
 def _read_options(c: argparse.ArgumentParser) -> None:
