@@ -304,5 +304,16 @@ def test_kernel_threads_follow_the_setting_and_the_cgroup_quota(monkeypatch, tmp
         (v1 / "cpu.cfs_quota_us").write_text(text)
         assert _blocks._cpu_quota(v1.parent) == want
     assert _blocks._cpu_quota(tmp_path / "none") is None
-    monkeypatch.setattr(_blocks, "_cpu_quota", lambda: 1.5)  # a container's quota caps them
-    assert _blocks.usable_cpus() == 1 and _blocks._threads() == 1
+    # 8 CPUs in the affinity mask, a container's quota of 1.5 caps them at 1
+    monkeypatch.setattr(_blocks.os, "sched_getaffinity", lambda pid: set(range(8)),
+                        raising=False)
+    monkeypatch.setattr(_blocks, "_cpu_quota", lambda: 1.5)
+    _blocks.usable_cpus.cache_clear()
+    try:
+        assert _blocks.usable_cpus() == 1 and _blocks._threads() == 1
+        monkeypatch.setattr(_blocks, "_cpu_quota", lambda: None)
+        _blocks.usable_cpus.cache_clear()
+        assert _blocks.usable_cpus() == 8 and _blocks._threads() == 4  # at most 4
+    finally:
+        monkeypatch.undo()
+        _blocks.usable_cpus.cache_clear()

@@ -9,6 +9,7 @@ not stored; `_Rails` keeps the running extremes of all blocks for the saturation
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 import threading
@@ -216,9 +217,11 @@ _pool_lock = threading.Lock()
 
 
 def _forget_pool() -> None:
-    """A forked child has the parent's pool object but none of its threads: start afresh."""
+    """A forked child has the parent's pool object but none of its threads (and perhaps
+    other CPUs): start afresh."""
     global _pool, _pool_lock
     _pool, _pool_lock = None, threading.Lock()
+    usable_cpus.cache_clear()
 
 
 if hasattr(os, "register_at_fork"):
@@ -243,9 +246,10 @@ def _threads() -> int:
 _MAX_THREADS = 256
 
 
+@functools.cache
 def usable_cpus() -> int:
     """The CPUs this process may use: its affinity, and its cgroup's CPU quota (in a
-    container)."""
+    container). Found once per process: the kernels ask for every chunk."""
     try:
         n = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux

@@ -566,8 +566,7 @@ def _trim_all(rs: _RunStats, b, pieces: np.ndarray, z_max: float = 3.0) -> np.nd
     wvar = np.empty((len(live), 3))
     lo, hi = np.ascontiguousarray(pieces[live, 0]), np.ascontiguousarray(pieces[live, 1])
 
-    n, m2 = (np.ascontiguousarray(b[k], dtype=t) for k, t in (("n", np.int32),
-                                                               ("m2", np.float32)))
+    n, m2 = (np.ascontiguousarray(b[k], dtype=dict(_SUM_COLUMNS)[k]) for k in ("n", "m2"))
 
     def medians(a: int, z: int) -> None:
         _kernels.range_median(m2, n, lo[a:z], hi[a:z], z - a, wvar[a:z])
