@@ -182,7 +182,9 @@ def test_per_axis_formats_are_exact_for_diagonal_matrices(fmt: str, cal: Calibra
 def test_stated_loss_equals_measured_loss(fmt: str, cal: Calibration) -> None:
     means = still_means(cal)
     res = export(cal, fmt, still_means=means)
-    if np.max(np.abs(np.triu(cal.matrix, 1))) <= 1e-9 * np.min(np.abs(np.diag(cal.matrix))):
+    m = cal.matrix
+    off = np.abs(m - np.diag(np.diag(m)))
+    if np.all(off <= 1e-9 * np.linalg.norm(m, axis=0)):  # each term against its column
         assert not res.lossy and res.loss_mg is None  # cross terms below float32 resolution
         return
     assert res.lossy and res.loss_mg is not None
