@@ -16,6 +16,7 @@ __all__ = [
     "atomic_write_text",
     "check_input_file",
     "check_output_path",
+    "check_paths",
     "read_text",
 ]
 
@@ -55,6 +56,53 @@ def check_output_path(path: Any) -> Path:
     if not os.access(parent, os.W_OK):
         raise InputError(f"{target}: folder {parent} is not writable")
     return target
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """True when `a` and `b` name one file: the same resolved path, or the same inode
+    (symbolic and hard links)."""
+    try:
+        if a.resolve() == b.resolve():
+            return True
+        return a.exists() and b.exists() and os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_paths(inputs: dict[str, Any], outputs: dict[str, Any]) -> None:
+    """Refuse outputs that would destroy an input or each other, before any work starts.
+
+    `inputs` and `outputs` map a name for the message (an option such as ``"-o"``, or
+    ``"the input"``) to a path; None entries are skipped. An output given as an empty string,
+    an output that is one of the inputs (the same path after resolving symbolic links, or the
+    same file through a hard link), or two outputs on one path raise `InputError`. Each output
+    is then checked with `check_output_path`.
+
+    Examples
+    --------
+    >>> check_paths({"the input": "a.csv"}, {"-o": "a.csv"})
+    Traceback (most recent call last):
+    ...
+    accelcal._errors.InputError: a.csv: -o would overwrite the input; choose another name
+    """
+    ins = {k: Path(v) for k, v in inputs.items() if v is not None}
+    outs: dict[str, Path] = {}
+    for name, v in outputs.items():
+        if v is None:
+            continue
+        if str(v) == "":
+            raise InputError(f"{name} is empty: give a file name")
+        path = Path(v)
+        for iname, ipath in ins.items():
+            if _same_file(path, ipath):
+                raise InputError(f"{path}: {name} would overwrite {iname}; choose another name")
+        for oname, opath in outs.items():
+            if _same_file(path, opath):
+                raise InputError(f"{path}: {name} and {oname} name the same file; give each "
+                                 "its own name")
+        outs[name] = path
+    for path in outs.values():
+        check_output_path(path)
 
 
 @contextlib.contextmanager
