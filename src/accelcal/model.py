@@ -30,13 +30,29 @@ import numpy as np
 
 from ._errors import InputError
 
-__all__ = ["FORMAT_VERSION", "MODELS", "STANDARD_GRAVITY", "Calibration", "gravity_for_units"]
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "MODELS",
+    "RAW_UNITS",
+    "STANDARD_GRAVITY",
+    "UNITS",
+    "Calibration",
+    "TemperatureTerms",
+    "calibration_document",
+    "gravity_for_units",
+]
 
+FORMAT_NAME = "accelcal-calibration"  # the file's `format` field
 FORMAT_VERSION = 1
 STANDARD_GRAVITY = 9.80665  # m/s^2, by definition
 MODELS: tuple[str, ...] = ("sphere", "gain", "triangular", "full", "custom")
 OUTPUT_UNITS: tuple[str, ...] = ("g", "m/s^2")
+UNITS: tuple[str, ...] = (*OUTPUT_UNITS, "unknown")  # output units of a calibration
+RAW_UNITS: tuple[str, ...] = ("g", "m/s^2", "counts", "unknown")  # as `Recording.units`
 _APPLY_CHUNK = 1 << 20
+_MAX_CONDITION = 1e12  # largest over smallest singular value of an invertible calibration
+_GAIN_RANGE = (1e-12, 1e12)  # singular values, output units per raw unit, of any sensor
 
 
 def gravity_for_units(units: str) -> float:
@@ -48,28 +64,86 @@ def gravity_for_units(units: str) -> float:
     raise InputError(f"`units` must be 'g' or 'm/s^2', got {units!r}")
 
 
-def _as_matrix(value: Any, name: str) -> np.ndarray:
+def _is_number(x: Any) -> bool:
+    """A real number that is not a bool (JSON's true/false and numpy's bool_ are refused)."""
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+
+
+def _as_float(value: Any, name: str, rule: str = "a finite number") -> float:
+    """One number: refuses strings, booleans, NaN, infinity and ints too large for a float."""
+    if not _is_number(value):
+        raise InputError(f"`{name}` must be {rule}, got {value!r}")
     try:
-        a = np.array(value, dtype=float)
+        x = float(value)
+    except OverflowError:
+        raise InputError(f"`{name}` is too large for a float: must be {rule}") from None
+    if not np.isfinite(x):
+        raise InputError(f"`{name}` must be {rule}, got {x}")
+    return x
+
+
+def _as_array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
+    """A finite float64 array of `shape` (None: any length >= 1) holding numbers only."""
+    what = {(3, 3): "a 3x3 array of numbers (three rows of three)", (3,): "three numbers"}.get(
+        shape, "a (k, 3) array of numbers")
+    try:
+        a = value if isinstance(value, np.ndarray) else np.array(value, dtype=object)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"`{name}` must be a 3x3 array of numbers: {exc}") from None
-    if a.shape != (3, 3):
-        raise InputError(f"`{name}` must be 3x3 (three rows of three), got shape {a.shape}")
+        raise InputError(f"`{name}` must be {what}: {exc}") from None
+    if a.ndim != len(shape) or 0 in a.shape or any(
+            w not in (None, n) for w, n in zip(shape, a.shape, strict=False)):
+        got = (repr(value)[:40] if not isinstance(value, (list, tuple, np.ndarray))
+               else "arrays nested too deep" if a.ndim > len(shape) + 1
+               else "rows of unequal lengths" if any(isinstance(x, (list, tuple)) for x in a.flat)
+               else f"shape {a.shape}")
+        raise InputError(f"`{name}` must be {what}, got {got}")
+    if a.dtype == object:
+        bad = next((x for x in a.flat if not _is_number(x)), None)
+        if bad is not None:
+            raise InputError(f"`{name}` must hold numbers only, got {bad!r}")
+    elif a.dtype.kind not in "iuf":
+        raise InputError(f"`{name}` must hold numbers only, got an array of {a.dtype}")
+    try:
+        a = a.astype(np.float64)
+    except OverflowError:
+        raise InputError(f"`{name}` holds a number too large for a float") from None
     if not np.all(np.isfinite(a)):
         raise InputError(f"`{name}` holds a NaN or infinite value")
     return a
 
 
+def _as_matrix(value: Any, name: str) -> np.ndarray:
+    return _as_array(value, name, (3, 3))
+
+
 def _as_vector(value: Any, name: str) -> np.ndarray:
+    return _as_array(value, name, (3,))
+
+
+def _check_invertible(m: np.ndarray) -> None:
+    """Refuse a matrix whose inverse is lost to rounding (condition number) or to the
+    float range (a gain of 1e-320 per raw unit has a perfect condition number)."""
     try:
-        v = np.array(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"`{name}` must be three numbers: {exc}") from None
-    if v.shape != (3,):
-        raise InputError(f"`{name}` must hold three numbers, got shape {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise InputError(f"`{name}` holds a NaN or infinite value")
-    return v
+        s = np.linalg.svd(m, compute_uv=False)
+    except np.linalg.LinAlgError:
+        raise InputError("`matrix` is singular (its SVD fails); a calibration must be "
+                         "invertible") from None
+    if not s[0] < _MAX_CONDITION * s[-1]:
+        raise InputError(
+            f"`matrix` is singular (or nearly): condition number above {_MAX_CONDITION:.0e}; "
+            "a calibration must be invertible")
+    lo, hi = _GAIN_RANGE
+    if not (lo <= s[-1] and s[0] <= hi):
+        raise InputError(
+            f"`matrix` gains {s[-1]:.3g}..{s[0]:.3g} (output units per raw unit) lie outside "
+            f"{lo:.0e}..{hi:.0e}: no sensor's calibration; check the file's numbers")
+
+
+def _check_name(value: Any, name: str, allowed: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in allowed:
+        raise InputError(
+            f"`{name}` must be one of {', '.join(repr(a) for a in allowed)}, got {value!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -90,6 +164,12 @@ class TemperatureTerms:
     offset_tc: np.ndarray
     gain_tc: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "t0", _as_float(self.t0, "temperature.t0",
+                                                 "a finite number (degC)"))
+        object.__setattr__(self, "offset_tc", _as_vector(self.offset_tc, "temperature.offset_tc"))
+        object.__setattr__(self, "gain_tc", _as_vector(self.gain_tc, "temperature.gain_tc"))
+
     def to_dict(self) -> dict[str, Any]:
         return {
             "t0": float(self.t0),
@@ -98,16 +178,14 @@ class TemperatureTerms:
         }
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> TemperatureTerms:
-        try:
-            t0 = float(d["t0"])
-        except (KeyError, TypeError, ValueError):
-            raise InputError("`temperature.t0` must be a number (degC)") from None
-        return cls(
-            t0=t0,
-            offset_tc=_as_vector(d.get("offset_tc", [0, 0, 0]), "temperature.offset_tc"),
-            gain_tc=_as_vector(d.get("gain_tc", [0, 0, 0]), "temperature.gain_tc"),
-        )
+    def from_dict(cls, d: Any) -> TemperatureTerms:
+        if not isinstance(d, dict):
+            raise InputError("`temperature` must be null or an object with t0 (degC), "
+                             f"offset_tc and gain_tc, got {d!r:.40}")
+        if "t0" not in d:
+            raise InputError("`temperature.t0` is missing: it must be a number (degC)")
+        return cls(t0=d["t0"], offset_tc=d.get("offset_tc", [0, 0, 0]),
+                   gain_tc=d.get("gain_tc", [0, 0, 0]))
 
 
 @dataclass(frozen=True, eq=False)
@@ -152,8 +230,18 @@ class Calibration:
     def __post_init__(self) -> None:
         object.__setattr__(self, "matrix", _as_matrix(self.matrix, "matrix"))
         object.__setattr__(self, "offset", _as_vector(self.offset, "offset"))
-        if not np.linalg.cond(self.matrix) < 1e12:
-            raise InputError("`matrix` is singular (or nearly); a calibration must be invertible")
+        _check_invertible(self.matrix)
+        _check_name(self.model, "model", MODELS)
+        _check_name(self.units, "units", UNITS)
+        _check_name(self.raw_units, "raw_units", RAW_UNITS)
+        if self.gravity is not None:
+            g = _as_float(self.gravity, "gravity", "a positive number (output units)")
+            if not g > 0:
+                raise InputError(f"`gravity` must be a positive number (output units), got {g}")
+            object.__setattr__(self, "gravity", g)
+        if self.temperature is not None and not isinstance(self.temperature, TemperatureTerms):
+            raise InputError("`temperature` must be a TemperatureTerms or None, got "
+                             f"{type(self.temperature).__name__}")
 
     # -- applying -------------------------------------------------------------------------
     def apply(
@@ -274,7 +362,7 @@ class Calibration:
     def to_dict(self) -> dict[str, Any]:
         """The versioned file contents as a JSON-ready dictionary."""
         return {
-            "format": "accelcal-calibration",
+            "format": FORMAT_NAME,
             "version": FORMAT_VERSION,
             "model": self.model,
             "matrix": self.matrix.tolist(),
@@ -288,52 +376,37 @@ class Calibration:
 
     @classmethod
     def from_dict(cls, d: Any) -> Calibration:
-        """Build from a dictionary; only ``matrix`` and ``offset`` are required."""
-        if not isinstance(d, dict):
-            raise InputError("a calibration must be a JSON object with `matrix` and `offset`")
-        version = d.get("version", FORMAT_VERSION)
-        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
-            raise InputError(f"calibration `version` must be a whole number >= 1, got {version!r}")
-        if version > FORMAT_VERSION:
-            raise InputError(
-                f"calibration format version {version!r} is newer than this accelcal reads "
-                f"({FORMAT_VERSION}); upgrade accelcal"
-            )
-        missing = [k for k in ("matrix", "offset") if k not in d]
-        if missing:
-            raise InputError(f"calibration lacks {' and '.join(missing)}: both are required")
-        units = d.get("units", "unknown") or "unknown"
+        """Build from a calibration file's JSON object.
+
+        Only ``matrix`` and ``offset`` are required (a calibration brought from firmware);
+        a ``format`` field, when present, must be ``"accelcal-calibration"``, and
+        ``version`` one this accelcal reads. Every field present is checked: numbers are
+        numbers (not strings or booleans) and finite, names are among the known ones.
+        """
+        _check_document(d)
+        units = d.get("units") or "unknown"  # null: not known
         gravity = d.get("gravity")
         if gravity is None and units in OUTPUT_UNITS:
             gravity = gravity_for_units(units)
         temp = d.get("temperature")
-        if gravity is not None:
-            try:
-                gravity = float(gravity)
-            except (TypeError, ValueError):
-                raise InputError(f"`gravity` must be a number, got {gravity!r}") from None
         return cls(
             matrix=_as_matrix(d["matrix"], "matrix"),
             offset=_as_vector(d["offset"], "offset"),
-            model=str(d.get("model", "custom")),
-            units=str(units),
-            gravity=None if gravity is None else float(gravity),
-            raw_units=str(d.get("raw_units", "unknown")),
+            model=d.get("model") or "custom",
+            units=units,
+            gravity=gravity,
+            raw_units=d.get("raw_units") or "unknown",
             temperature=None if temp is None else TemperatureTerms.from_dict(temp),
         )
 
     def to_json(self) -> str:
-        """The calibration file's text."""
-        return json.dumps(self.to_dict(), indent=2) + "\n"
+        """The calibration file's text (never NaN or infinity: every value is checked)."""
+        return json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n"
 
     @classmethod
     def from_json(cls, text: str) -> Calibration:
-        """Parse a calibration file's text."""
-        try:
-            d = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise InputError(f"calibration is not valid JSON: {exc}") from None
-        return cls.from_dict(d)
+        """Parse a calibration file's text (see `calibration_document` and `from_dict`)."""
+        return cls.from_dict(calibration_document(text))
 
     def save(self, path: Any) -> None:
         """Write the calibration to `path` as JSON (atomically)."""
@@ -346,7 +419,11 @@ class Calibration:
         """Read a calibration JSON file."""
         from .io.files import read_text
 
-        return cls.from_json(read_text(path))
+        text = read_text(path)
+        try:
+            return cls.from_json(text)
+        except InputError as exc:
+            raise InputError(f"{path}: {exc}") from None
 
     def allclose(self, other: Calibration, *, rtol: float = 1e-9, atol: float = 1e-12) -> bool:
         """True when matrix and offset agree (no gauge removal)."""
@@ -354,3 +431,56 @@ class Calibration:
             np.allclose(self.matrix, other.matrix, rtol=rtol, atol=atol)
             and np.allclose(self.offset, other.offset, rtol=rtol, atol=atol)
         )
+
+
+def calibration_document(text: str) -> dict[str, Any]:
+    """The JSON object of a calibration file's text.
+
+    Refuses, as `InputError` "not a calibration file: ...", text that is not JSON, JSON
+    that Python cannot hold (an integer of more than 4300 digits, arrays nested thousands
+    deep) and JSON that is not an object. The fields are checked by `Calibration.from_dict`.
+
+    Examples
+    --------
+    >>> calibration_document('{"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}')["matrix"][0]
+    [1, 0, 0]
+    >>> calibration_document("[1, 2]")
+    Traceback (most recent call last):
+    ...
+    accelcal._errors.InputError: not a calibration file: a JSON object with `matrix` and \
+`offset` is needed, got a list
+    """
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not a calibration file: not valid JSON: {exc}") from None
+    except RecursionError:
+        raise InputError("not a calibration file: its JSON is nested too deeply") from None
+    except ValueError as exc:  # an integer beyond Python's digit limit
+        what = "a number with too many digits" if "digits" in str(exc) else str(exc)
+        raise InputError(f"not a calibration file: its JSON holds {what}") from None
+    if not isinstance(d, dict):
+        raise InputError("not a calibration file: a JSON object with `matrix` and `offset` "
+                         f"is needed, got a {type(d).__name__}")
+    return d
+
+
+def _check_document(d: Any) -> None:
+    """The object's identity: a known format and version, matrix and offset present."""
+    if not isinstance(d, dict):
+        raise InputError("not a calibration file: a JSON object with `matrix` and `offset` "
+                         f"is needed, got a {type(d).__name__}")
+    if "format" in d and d["format"] != FORMAT_NAME:
+        raise InputError(f"not a calibration file: its `format` is {d['format']!r:.60}, not "
+                         f"{FORMAT_NAME!r} (a file of another program?)")
+    version = d.get("version", FORMAT_VERSION)
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise InputError(f"calibration `version` must be a whole number >= 1, got {version!r:.40}")
+    if version > FORMAT_VERSION:
+        raise InputError(
+            f"calibration format version {version!r} is newer than this accelcal reads "
+            f"({FORMAT_VERSION}); upgrade accelcal")
+    missing = [k for k in ("matrix", "offset") if k not in d]
+    if missing:
+        raise InputError(
+            f"not a calibration file: lacks {' and '.join(missing)} (both are required)")
