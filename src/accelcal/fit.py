@@ -34,7 +34,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize
 
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
 from .model import Calibration, TemperatureTerms
@@ -56,7 +56,11 @@ FIT_MODELS: tuple[str, ...] = ("sphere", "gain", "triangular", "full")
 SOLVERS: tuple[str, ...] = ("lm", "newton")
 LOSSES: tuple[str, ...] = ("huber", "cauchy", "soft_l1", "linear")
 _N_BASE = {"sphere": 4, "gain": 6, "triangular": 9, "full": 12}
-_DOP_MAX = 30.0  # geometric dilution of precision beyond which a parameter is unobservable
+_DOP_MAX = 30.0  # dilution of precision up to which the geometry alone determines a parameter
+_DOP_HARD = 100.0  # beyond it a parameter is unobservable whatever the noise (faces ~1 deg
+#                    off the axes in a six-position test)
+_MIN_SPREAD = 10.0  # still means closer than this many detector thresholds show one pose
+_CHI2_1_MEDIAN = 0.454936423119572  # median of chi^2 with 1 degree of freedom
 _MIN_TEMP_RANGE = 3.0  # degC
 _HUBER_SCALE = 2.0  # robust loss knee, in standard deviations
 _WEAK_SIGMA = 2e-3  # a parameter known worse than 0.2 % (2 mg, 0.1 degree) deserves a warning
@@ -547,22 +551,40 @@ def _extra_scatter(r: np.ndarray, var: np.ndarray, n_params: int) -> float:
     if k <= n_params:
         return 0.0
     # residuals of a fit of p parameters have variance (1 - p/k) of the errors' on average
-    med = stats.chi2.ppf(0.5, 1) * (k - n_params) / k
+    med = _CHI2_1_MEDIAN * (k - n_params) / k
     r2 = r * r
     if not np.any(var > 0):  # points without their noise: the scatter is all there is
         return float(np.median(r2) / med)
-    with np.errstate(divide="ignore"):
-        if np.median(r2 / var) <= med:
-            return 0.0
-        hi = float(np.max(r2)) / med + 1e-30  # there every ratio is <= med
-        return float(optimize.brentq(lambda t2: np.median(r2 / (var + t2)) - med, 0.0, hi,
-                                     xtol=1e-30, rtol=1e-10))
+    if _median_ratio(r2, var) <= med:
+        return 0.0
+    hi = float(np.max(r2)) / med + 1e-30  # there every ratio is <= med
+    lo = 0.0 if np.isfinite(_median_ratio(r2, var)) else hi * 1e-15  # most periods noiseless
+    return float(optimize.brentq(lambda t2: _median_ratio(r2, var + t2) - med, lo, hi,
+                                 xtol=1e-30, rtol=1e-10))
 
 
-def _dop(jac_geom: np.ndarray) -> tuple[np.ndarray, float]:
-    """Per-parameter geometric dilution of precision and the condition number."""
+def _median_ratio(r2: np.ndarray, d: np.ndarray) -> float:
+    """Median of r2 / d, with 0 / 0 read as 0 (a noiseless period the fit meets exactly)
+    and x / 0 as infinity."""
+    out = np.where(r2 > 0, np.inf, 0.0)
+    np.divide(r2, d, out=out, where=d > 0)
+    return float(np.median(out))
+
+
+def _dop(jac_geom: np.ndarray, prob: _Problem) -> tuple[np.ndarray, float]:
+    """Per-parameter geometric dilution of precision and the condition number, free of units.
+
+    The Jacobian is taken of the residual in units of g with respect to dimensionless
+    parameters (matrix terms and gain drifts as they are, offsets and offset drifts in units
+    of g), so the verdict is the same whatever the output units and the raw units.
+    """
     k = jac_geom.shape[0]
-    normal = jac_geom.T @ jac_geom / k
+    scale = np.ones(jac_geom.shape[1])
+    scale[: prob.n_a] = 1.0 / prob.g  # d(r/g)/dA = (dr/dA) / g
+    if prob.dtemp is not None and prob.gain_drift:
+        scale[prob.n_a + 6: prob.n_a + 9] = 1.0 / prob.g
+    j = jac_geom * scale
+    normal = j.T @ j / k
     ev = np.linalg.eigvalsh(normal)
     cond = float(ev[-1] / ev[0]) if ev[0] > 0 else np.inf
     if not ev[0] > 1e-12 * ev[-1]:
@@ -595,36 +617,56 @@ def _distinct(u: np.ndarray, block: int = 256) -> int:
     return m
 
 
-def _refusal(model: str, names, dop, cov: Coverage, n: int, p: int) -> InsufficientDataError:
-    """The one-line reason a model cannot be fitted, with what to do about it."""
+def _refusal(model: str, names, dop, cov: Coverage, n: int, p: int,
+             labelled: bool = False) -> InsufficientDataError:
+    """The reason a model cannot be fitted, with the poses that would help. Another model
+    that fits these periods is added by the caller, after checking that it does."""
     bad = [nm for nm, d in zip(names, dop, strict=True) if not d <= _DOP_MAX]
     missing = cov.missing()
     fix = {
         "sphere": "add still poses in other orientations",
-        "gain": "add poses with every axis up and down, or use --model sphere",
-        "triangular": "add poses between the axes (at least 9 well-spread orientations), "
-                      "or use --model gain, or --model full with a pose column",
+        "gain": "add poses with every axis up and down",
+        "triangular": "add poses between the axes (at least 9 well-spread orientations)",
         "full": "add labelled poses with every axis up and down",
     }[model]
     axis = _single_axis(cov)
     if n < p:
-        why = f"{n} still periods cannot determine the {p} parameters of the {model} model"
+        reason = "too_few_periods"
+        why = f"{_periods(n)} cannot determine the {p} parameters of the {model} model"
     elif axis is not None:
+        reason = "one_axis"
         k = "XYZ".index(axis)
         others = [a for a in "XYZ" if a != axis]
         side = float(max(cov.reach[j].max() for j in range(3) if j != k))
         ang = np.rad2deg(np.arcsin(min(1.0, side)))
         why = f"all still periods lie within {ang:.0f} degrees of +{axis}/-{axis}"
-        fix = f"add poses with {others[0]} and {others[1]} up and down, or use --model sphere"
+        fix = f"add poses with {others[0]} and {others[1]} up and down"
         missing = []
     elif cov.distinct <= 6 and model in ("triangular", "full"):
-        why = (f"the still periods point in only {cov.distinct} distinct directions "
-               "(as in a six-position test): the cross-axis terms are not observable")
+        reason = "few_directions"
+        why = (f"the still periods point in only {cov.distinct} distinct "
+               f"direction{'s' if cov.distinct != 1 else ''} (as in a six-position test): the "
+               "cross-axis terms are not observable")
+        if model == "triangular" and not missing and not labelled:  # faces, as labels need
+            fix += ", or label each pose (a pose column) for --model full"
     else:
+        reason = "undetermined"
         why = f"the still periods leave {', '.join(bad) or 'some parameters'} undetermined"
     if missing:
         why += f" (no pose has {'/'.join(missing)} up)"
-    return InsufficientDataError(f"{why}: {fix}")
+    return _insufficient(f"{why}: {fix}", reason, n)
+
+
+def _insufficient(text: str, reason: str, n: int) -> InsufficientDataError:
+    """An InsufficientDataError with its machine-readable `reason` and the number of still
+    `periods` it judged."""
+    exc = InsufficientDataError(text)
+    exc.reason, exc.periods = reason, n
+    return exc
+
+
+def _periods(n: int) -> str:
+    return f"{n} still period{'' if n == 1 else 's'}"
 
 
 def _single_axis(cov: Coverage) -> str | None:
@@ -760,32 +802,92 @@ def _fit_checked(periods, model, solver, units, g, loss, temperature: bool, raw_
     keep = np.all(np.isfinite(means), axis=1)
     if model == "full":
         if not np.any(periods.pose >= 0):
-            raise InsufficientDataError(
+            exc = _insufficient(
                 "model 'full' needs the reference direction of every still period (a `pose` "
                 "column: +x/-x/+y/-y/+z/-z up, as in a tumble test); still data alone "
-                "cannot see a rotation: use the default triangular model")
+                "cannot see a rotation", "no_pose_labels", len(periods))
+            raise _with_alternative(exc, periods.select(keep), model, solver, units, g, loss,
+                                    False, raw_units) from None
         keep &= periods.pose >= 0
     if temperature:
         if not np.any(np.isfinite(periods.temperature)):
-            raise InsufficientDataError(
+            raise _insufficient(
                 "no still period has a temperature (the input has no temperature column, or "
-                "it is empty): drop --temperature, or give a recording with temperatures")
+                "it is empty): drop --temperature, or give a recording with temperatures",
+                "no_temperature", len(periods))
         keep &= np.isfinite(periods.temperature)
     per = periods.select(keep)
     p = _N_BASE[model] + (6 if temperature else 0)
     if len(per) < 4:
-        raise InsufficientDataError(
-            f"{len(per)} still periods cannot determine the {p} parameters of the {model} "
-            "model: hold the sensor still in more orientations")
+        raise _insufficient(
+            f"{_periods(len(per))} cannot determine the {p} parameters of the {model} "
+            "model: hold the sensor still in more orientations", "too_few_periods", len(per))
+    _check_spread(per)
     if temperature:
         _check_temperature(per.temperature)
     try:
         return _fit_kernel(per, model, solver, units, g, loss, temperature, raw_units)
     except InsufficientDataError as exc:
-        if model != "full" and np.sum(per.pose >= 0) >= 6 and "--model full" in str(exc):
-            raise InsufficientDataError(
-                f"{exc}; these periods carry pose labels, so --model full applies") from None
-        raise
+        raise _with_alternative(exc, per, model, solver, units, g, loss, temperature,
+                                raw_units) from None
+
+
+def _check_spread(per: StillPeriods) -> None:
+    """Refuse periods whose means all lie within a few detector thresholds of each other:
+    they show the sensor in one orientation, whatever the units (a gyroscope at rest, given
+    as an accelerometer, looks like this too)."""
+    spread = float(np.max(np.ptp(per.mean, axis=0)))
+    if np.isfinite(per.threshold) and spread < _MIN_SPREAD * per.threshold:
+        raise _insufficient(
+            f"the {len(per)} still periods read the same within {spread:.3g} "
+            f"{_raw_name(per.units)} (under {_MIN_SPREAD:g} times the detector's threshold, "
+            f"{per.threshold:.3g}): the sensor was not turned between them; hold the "
+            "accelerometer still in other orientations (a gyroscope at rest reads the same "
+            "in every pose: is this an accelerometer?)", "one_pose", len(per))
+
+
+def _raw_name(units: str) -> str:
+    return "raw units" if units in ("unknown", "counts") else units
+
+
+# Models to suggest instead of each, richest first: only one that fits the periods is named.
+_ALTERNATIVES = {"full": ("triangular", "gain", "sphere"),
+                 "triangular": ("full", "gain", "sphere"), "gain": ("sphere",), "sphere": ()}
+
+
+def _labelled(per: StillPeriods) -> bool:
+    return int(np.sum(per.pose >= 0)) >= 6
+
+
+def _with_alternative(exc: InsufficientDataError, per: StillPeriods, model, solver, units,
+                      g, loss, temperature, raw_units) -> InsufficientDataError:
+    """`exc` with the other models that these very periods support, checked by fitting them
+    (a hint that would be refused in turn is never given): `full` where the periods carry
+    pose labels, and the richest of the reduced models that fits."""
+    fits = []
+    for alt in _ALTERNATIVES[model]:
+        sub = per.select(per.pose >= 0) if alt == "full" else per
+        if alt == "full" and (not _labelled(sub) or solver == "newton"):
+            continue
+        if fits and alt != "full" and fits[-1] != "full":
+            break  # one reduced model is enough
+        try:
+            _fit_kernel(sub, alt, solver, units, g, loss, temperature, raw_units)
+        except (InsufficientDataError, ConvergenceError):
+            continue
+        fits.append(alt)
+    if not fits:
+        return exc
+    text = str(exc)
+    if "full" in fits:
+        text += "; these periods carry pose labels, so --model full applies"
+    reduced = [m for m in fits if m != "full"]
+    if reduced:
+        text += (f" (or --model {reduced[0]})" if "full" in fits
+                 else f", or use --model {reduced[0]} (it fits these periods)")
+    out = _insufficient(text, getattr(exc, "reason", "undetermined"), len(per))
+    out.alternatives = tuple(fits)
+    return out
 
 
 _GGIR_KNEE_G = 0.01  # GGIR weighs a window 1 / (its distance to the sphere), at most 100/g
@@ -861,10 +963,10 @@ def _fit_kernel(per, model, solver, units, g, loss, temperature, raw_units, *,
     theta = prob.theta0()
 
     r, jgeom, u = prob.residual(theta)
-    dop, cond = _dop(jgeom)
+    dop, cond = _dop(jgeom, prob)
     cov0 = coverage_of(u)
-    if not np.all(dop <= _DOP_MAX):
-        raise _refusal(model, names, dop, cov0, len(per), prob.n_params)
+    if not np.all(dop <= _DOP_HARD):
+        raise _refusal(model, names, dop, cov0, len(per), prob.n_params, _labelled(per))
 
     if knee is None:
         theta, iters, converged, tau2, var, w = _solve(prob, theta, solver, loss)
@@ -873,16 +975,27 @@ def _fit_kernel(per, model, solver, units, g, loss, temperature, raw_units, *,
         theta, iters, converged = _solve_lm(prob, theta, sw, "huber")
         tau2, var, w = 0.0, np.zeros(len(per)), sw**2
     r, jgeom, u = prob.residual(theta)
-    dop, cond = _dop(jgeom)
+    dop, cond = _dop(jgeom, prob)
     cover = coverage_of(u)
-    if not np.all(dop <= _DOP_MAX):
-        raise _refusal(model, names, dop, cover, len(per), prob.n_params)
+    if not np.all(dop <= _DOP_HARD):
+        raise _refusal(model, names, dop, cover, len(per), prob.n_params, _labelled(per))
     if not converged:
         raise ConvergenceError(
             f"the {solver} solver did not converge in {iters} iterations; try --solver lm "
             "or check the still periods (`accelcal still`)")
-    return _result(per, prob, theta, m0, b0, r, jgeom, w, tau2, var, dop, cond, cover,
-                   iters, converged, model, solver, loss, units, raw_units, names, t0)
+    res = _result(per, prob, theta, m0, b0, r, jgeom, w, tau2, var, dop, cond, cover,
+                  iters, converged, model, solver, loss, units, raw_units, names, t0)
+    weak = dop > _DOP_MAX
+    if not weak.any():
+        return res
+    if len(per) < 2 * prob.n_params or np.any(_unit_free_sigma(res.uncertainty, prob)[weak]
+                                              > _WEAK_SIGMA):
+        raise _refusal(model, names, dop, cover, len(per), prob.n_params, _labelled(per))
+    sd = _unit_free_sigma(res.uncertainty, prob)
+    note = ", ".join(f"{nm} (dilution of precision {d:.0f}, 1 sigma {s:.2g})"
+                     for nm, d, s, w_ in zip(names, dop, sd, weak, strict=True) if w_)
+    return replace(res, message=f"{res.message}; the poses leave {note} weakly constrained, "
+                                "and the periods' low scatter determines them all the same")
 
 
 def _solve(prob, theta, solver, loss):
@@ -1055,16 +1168,25 @@ def _map_uncertainty(cov, prob, m0, b0) -> Uncertainty:
                        offset_tc=otc, gain_tc=gtc)
 
 
+def _unit_free_sigma(unc: Uncertainty, prob: _Problem | None, g: float | None = None
+                     ) -> np.ndarray:
+    """1-sigma of the fitted parameters without units: matrix terms and gain drifts as they
+    are (normalised coordinates), offsets and offset drifts in units of g."""
+    g = prob.g if prob is not None else g
+    sd = np.sqrt(np.maximum(np.diag(unc.covariance), 0.0))
+    for k, nm in enumerate(unc.names):
+        if nm.startswith(("B_", "Bt_")):
+            sd[k] /= g
+    return sd
+
+
 def _warnings(cover, dop, names, inliers, model, unc, g) -> list[str]:
     out = []
     missing = cover.missing()
     if missing and model != "sphere":
         out.append(f"no still period has {'/'.join(missing)} within 45 degrees of up: "
                    "the fit extrapolates there")
-    # normalised parameters: gains and cross terms dimensionless, offsets in units of g
-    sd = np.sqrt(np.maximum(np.diag(unc.covariance), 0.0))
-    n_temp = sum(nm.startswith(("Bt", "kt")) for nm in names)
-    sd[len(names) - 3 - n_temp:][:3] /= g
+    sd = _unit_free_sigma(unc, None, g)
     weak = [f"{nm} (+-{s:.2g})" for nm, d, s in zip(names, dop, sd, strict=True)
             if d > _DOP_MAX / 3 and s > _WEAK_SIGMA and not nm.startswith(("Bt", "kt"))]
     if weak:
