@@ -6,18 +6,24 @@ chunk by chunk). The driver collects the results as they finish
 (`distributed.as_completed`) into one summary table, ``DIR/summary.parquet`` and
 ``DIR/summary.csv``, rewritten atomically as files finish.
 
-- **Resumable.** A rerun skips a file whose row says it was done with the same calibration
-  options, whose outputs exist and whose input is unchanged: same size and modification
-  time, or, when the time differs, the same SHA-256 (checked on a worker). Refused and
-  failed files are final too (their input would fail again) unless ``retry_failed``.
+- **Resumable.** Every file's outputs record its summary row: the calibration JSON in its
+  ``provenance.batch``, a refused or failed file in ``<name>.refused.json`` or
+  ``<name>.failed.json``. A rerun trusts those outputs, not the summary: a file is up to
+  date when its record parses, names this input with the same calibration options and an
+  unchanged input (same size and modification time, or, when the time differs, the same
+  SHA-256, checked on a worker), and, with ``apply``, its calibrated Parquet is whole (its
+  footer reads and holds the recorded number of samples). Anything else is computed
+  again. Refused and failed files are final too (their input would fail again) unless
+  ``retry_failed``. The summary is rebuilt from the records plus what this run computed.
 - **Robust.** A file that cannot be read or calibrated never stops the batch: it gets a
   row with verdict ``refused`` (the data cannot support the fit: exit code 3 of
   `accelcal calibrate`) or ``failed`` (anything else, a dead worker included) and its
-  message, and no JSON (a stale one from an earlier run is removed).
+  message, and no calibration JSON (a stale one from an earlier run is removed).
 - **Atomic.** Every file is written beside its target and renamed onto it (`accelcal.io`),
-  so an interrupted batch leaves complete files or none; the JSON is written last and is
-  the mark of a finished file. Temporary files left by killed workers are removed at the
-  next start. One batch at a time may write into a folder (a lock file enforces it).
+  so an interrupted batch leaves complete files or none; a file's record is written last
+  (after its stale outputs are removed) and is the mark of a finished file. Temporary
+  files left by killed workers are removed at the next start. One batch at a time may
+  write into a folder (a lock file enforces it).
 - **Anywhere.** Without a scheduler a `distributed.LocalCluster` sized to the machine runs
   (one single-threaded worker process per core); with a scheduler address the same call
   runs on any Dask cluster whose workers see the input and output paths.
@@ -53,8 +59,10 @@ SUMMARY_NAME = "summary"
 _LOCK_NAME = ".accelcal-batch.lock"
 _JSON_SUFFIX = ".cal.json"
 _CALIBRATED_SUFFIX = ".calibrated.parquet"
-_STALE_TMP = re.compile(
-    r"^\.(.+\.cal\.json|.+\.calibrated\.parquet|summary\.parquet|summary\.csv)\..+\.tmp$")
+_RECORD_FORMAT = "accelcal-batch-record"
+_CALIBRATION_FORMAT = "accelcal-calibration"
+_STALE_TMP = re.compile(r"^\.(.+\.(cal|refused|failed)\.json|.+\.calibrated\.parquet"
+                        r"|summary\.parquet|summary\.csv)\..+\.tmp$")
 _GLOB_CHARS = re.compile(r"[*?\[]")
 _WRITE_EVERY = 1.0  # s between summary rewrites while files finish
 # the scheduler serves HTTP (health, metrics) even without a dashboard, by default on
@@ -74,6 +82,8 @@ class Verdict(str, enum.Enum):
 
 
 _CALIBRATED = (Verdict.OK.value, Verdict.POOR.value)
+# the record of a file without a calibration, by verdict
+_RECORD_SUFFIXES = {Verdict.REFUSED.value: ".refused.json", Verdict.FAILED.value: ".failed.json"}
 _UNCHANGED = "unchanged"  # a worker's answer when the input's hash matched the row
 
 
@@ -86,9 +96,10 @@ class BatchProgress:
     total : int
         Input files of this run.
     skipped : int
-        Up to date from an earlier run (not computed again).
+        Up to date from an earlier run by its record and the input's size and time (not
+        computed again, nothing written).
     calibrated, refused, failed : int
-        Finished in this run, by verdict (``calibrated`` counts ok and poor).
+        Computed in this run, by verdict (``calibrated`` counts ok and poor).
     remaining : int
         Still queued or running.
     elapsed : float
@@ -97,6 +108,11 @@ class BatchProgress:
         Seconds to go, from this run's rate; None before the first file finishes.
     file, verdict, message : str or None
         The file that just finished, its verdict and message (None for the first event).
+    verified : int
+        Up to date after all: a worker found the input's SHA-256 unchanged (with
+        ``verify``, or a newer modification time); not computed again, nothing written.
+    rewritten : int
+        Of the files computed in this run, those whose earlier outputs were replaced.
     """
 
     total: int
@@ -110,6 +126,8 @@ class BatchProgress:
     file: str | None = None
     verdict: str | None = None
     message: str | None = None
+    verified: int = 0
+    rewritten: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,9 +231,8 @@ threshold, min_duration
     _make_dir(out)
     with _locked(out):
         _remove_stale_tmp(out)
-        rows = _read_summary(out)
-        jobs = _plan(files, rows, out, options, apply=apply, retry_failed=retry_failed,
-                     verify=verify)
+        jobs, rows = _plan(files, _read_summary(out), _read_records(out), out, options,
+                           apply=apply, retry_failed=retry_failed, verify=verify)
         _run(jobs, rows, out, files, scheduler=scheduler, workers=workers,
              progress=progress)
         return _frame([rows[f] for f in files])
@@ -286,54 +303,89 @@ def expand_inputs(paths: str | Path | Iterable[str | Path],
 
 
 def _is_own_output(name: str) -> bool:
-    return (name.endswith((_JSON_SUFFIX, _CALIBRATED_SUFFIX))
+    return (name.endswith((_JSON_SUFFIX, _CALIBRATED_SUFFIX, *_RECORD_SUFFIXES.values()))
             or name in (f"{SUMMARY_NAME}.parquet", f"{SUMMARY_NAME}.csv"))
 
 
 # ---------------------------------------------------------------------------------------
 # planning: which files to compute, under which names
-def _plan(files: Sequence[str], rows: dict[str, dict[str, Any]], out: Path,
-          options: dict[str, Any], *, apply: bool, retry_failed: bool,
-          verify: bool) -> list[_Job]:
+def _plan(files: Sequence[str], summary: dict[str, dict[str, Any]],
+          records: Mapping[str, dict[str, Any]], out: Path, options: dict[str, Any], *,
+          apply: bool, retry_failed: bool,
+          verify: bool) -> tuple[list[_Job], dict[str, dict[str, Any]]]:
+    """(The jobs of the files that are not up to date, the summary rows by file).
+
+    The rows are the earlier `summary`'s, overridden by the `records` on disk (by output
+    name); a file of this run keeps a row only when its outputs are valid for its input
+    (its record's, newly stamped) or may be (a worker checks the hash).
+    """
+    rows = {**summary, **{r["file"]: r for r in records.values()}}
     names = _assign_names(files, rows)
     opts_json = _options_json(options)
     jobs = []
     for f in files:
-        row = rows.get(f)
         job = _Job(f, names[f], str(out), options, apply)
-        if row is None:
+        rows.pop(f, None)
+        row = _resumable(records.get(names[f]), f, out, opts_json, apply=apply,
+                         retry_failed=retry_failed)
+        state, row = _input_state(f, row, summary.get(f))
+        if row is None or state == "changed":
             jobs.append(job)
             continue
-        need, expect = _needs_work(f, row, out, opts_json, apply, retry_failed, verify)
-        if need:
-            jobs.append(dataclasses.replace(job, expect_sha256=expect))
-    return jobs
+        rows[f] = row
+        if state == "same" and not verify:
+            continue
+        # a worker hashes the input and computes only if it changed
+        jobs.append(dataclasses.replace(job, expect_sha256=row["sha256"]))
+    return jobs, rows
 
 
-def _needs_work(f: str, row: dict[str, Any], out: Path, opts_json: str, apply: bool,
-                retry_failed: bool, verify: bool) -> tuple[bool, str | None]:
-    """(compute again?, hash to compare first) for a file that has a row."""
-    verdict = row.get("verdict")
-    if row.get("options") != opts_json or verdict not in {v.value for v in Verdict}:
-        return True, None
-    if verdict == Verdict.FAILED.value and retry_failed:
-        return True, None
-    if verdict == Verdict.REFUSED.value and retry_failed:
-        return True, None
-    if verdict in _CALIBRATED:
-        if not (out / f"{row['name']}{_JSON_SUFFIX}").is_file():
-            return True, None
-        if apply and not (out / f"{row['name']}{_CALIBRATED_SUFFIX}").is_file():
-            return True, None
+def _resumable(row: dict[str, Any] | None, f: str, out: Path, opts_json: str, *,
+               apply: bool, retry_failed: bool) -> dict[str, Any] | None:
+    """`row` when its outputs stand for input `f` under these options, else None."""
+    if row is None or row["file"] != f or row["options"] != opts_json:
+        return None
+    if row["verdict"] not in _CALIBRATED:
+        return None if retry_failed else row
+    calibrated = f"{row['name']}{_CALIBRATED_SUFFIX}"
+    if row["calibrated"] != calibrated or not _whole_parquet(out / calibrated,
+                                                            row["samples"]):
+        row = {**row, "calibrated": None}
+    return None if apply and row["calibrated"] is None else row
+
+
+def _whole_parquet(path: Path, rows: int | None) -> bool:
+    """True when the Parquet footer of `path` reads and it holds `rows` rows."""
+    import pyarrow.parquet as pq
+
+    try:
+        return rows is not None and pq.ParquetFile(path).metadata.num_rows == rows
+    except Exception:  # missing, truncated, not Parquet
+        return False
+
+
+def _input_state(f: str, row: dict[str, Any] | None,
+                 cached: dict[str, Any] | None) -> tuple[str, dict[str, Any] | None]:
+    """("same" | "unknown" | "changed", the row stamped with the input's size and time).
+
+    The input is the same when its size and time are those of the record, or of the
+    summary's row (`cached`: a worker confirmed its hash at that time) of the same hash.
+    """
+    if row is None or row["sha256"] is None or row["size"] is None:
+        return "changed", row
     try:
         st = Path(f).stat()
     except OSError:
-        return True, None
-    if row.get("size") != st.st_size or row.get("sha256") is None:
-        return True, None
-    if row.get("mtime_ns") == st.st_mtime_ns and not verify:
-        return False, None
-    return True, row["sha256"]  # a worker hashes it and computes only if it changed
+        return "changed", row
+    if st.st_size != row["size"]:
+        return "changed", row
+    stamps = {row["mtime_ns"]}
+    if cached is not None and cached.get("sha256") == row["sha256"] \
+            and cached.get("size") == row["size"]:
+        stamps.add(cached.get("mtime_ns"))
+    if st.st_mtime_ns in stamps:
+        return "same", {**row, "mtime_ns": st.st_mtime_ns}
+    return "unknown", row
 
 
 def _assign_names(files: Sequence[str], rows: dict[str, dict[str, Any]]) -> dict[str, str]:
@@ -383,18 +435,45 @@ def _run_job(job: _Job) -> dict[str, Any]:
             row["calibrated"] = cal_path.name
         else:
             cal_path.unlink(missing_ok=True)  # stale: from an earlier calibration
-        from .io.files import atomic_write_text
-
-        atomic_write_text(json_path, json.dumps(res.to_dict(), indent=2) + "\n")
-        row["calibration"] = json_path.name
+        row.update(calibration=json_path.name, seconds=time.perf_counter() - t0,
+                   finished=_now())
+        _write_calibration(json_path, res, row)
     except Exception as exc:  # one bad file must not stop the batch
-        row.update(_error_fields(exc))
-        for stale in (json_path, cal_path):
-            with contextlib.suppress(OSError):
-                stale.unlink(missing_ok=True)
-    row["seconds"] = time.perf_counter() - t0
-    row["finished"] = _now()
+        row.update(_error_fields(exc), calibration=None, calibrated=None,
+                   seconds=time.perf_counter() - t0, finished=_now())
+        _record_failure(out, row)
     return row
+
+
+def _write_calibration(path: Path, res: Any, row: dict[str, Any]) -> None:
+    """The calibration JSON, its summary row in ``provenance.batch``: the file's record."""
+    from .io.files import atomic_write_text
+
+    for suffix in _RECORD_SUFFIXES.values():  # stale: an earlier refusal or failure
+        (path.parent / f"{row['name']}{suffix}").unlink(missing_ok=True)
+    doc = res.to_dict()
+    doc["provenance"]["batch"] = _jsonable_row(row)
+    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+
+
+def _record_failure(out: Path, row: dict[str, Any]) -> None:
+    """Remove the file's stale outputs, then write its refused or failed record."""
+    from .io.files import atomic_write_text
+
+    name = row["name"]
+    stale = [f"{name}{_JSON_SUFFIX}", f"{name}{_CALIBRATED_SUFFIX}",
+             *(f"{name}{s}" for v, s in _RECORD_SUFFIXES.items() if v != row["verdict"])]
+    # a folder we cannot write: the row carries the message, the summary the row
+    with contextlib.suppress(OSError, AccelcalError):
+        for file in stale:
+            (out / file).unlink(missing_ok=True)
+        doc = {"format": _RECORD_FORMAT, "version": 1, "batch": _jsonable_row(row)}
+        atomic_write_text(out / f"{name}{_RECORD_SUFFIXES[row['verdict']]}",
+                          json.dumps(doc, indent=2) + "\n")
+
+
+def _jsonable_row(row: dict[str, Any]) -> dict[str, Any]:
+    return {k: row.get(k) for k in _schema()}
 
 
 def _calibrate_file(job: _Job, sha256: str) -> Any:
@@ -479,6 +558,7 @@ def _run(jobs: list[_Job], rows: dict[str, dict[str, Any]], out: Path, files: Se
         return
     from distributed import as_completed
 
+    replacing = {j.path for j in jobs if _has_outputs(out, j.name)}
     with _client(scheduler, workers, len(jobs)) as client:
         futures = {client.submit(_run_job, job, key=_key(job), pure=False, retries=0): job
                    for job in jobs}
@@ -487,10 +567,10 @@ def _run(jobs: list[_Job], rows: dict[str, dict[str, Any]], out: Path, files: Se
         try:
             for fut in as_completed(futures):
                 job = futures[fut]
-                row = _collect(fut, job, rows.get(job.path))
+                row, unchanged = _collect(fut, job, rows.get(job.path))
                 fut.release()
                 rows[job.path] = row
-                tally.count(row)
+                tally.count(row, unchanged=unchanged, replaced=job.path in replacing)
                 if time.perf_counter() - last_write >= _WRITE_EVERY or not tally.remaining:
                     _write_summary(out, rows)
                     last_write = time.perf_counter()
@@ -504,8 +584,12 @@ def _run(jobs: list[_Job], rows: dict[str, dict[str, Any]], out: Path, files: Se
             _write_summary(out, rows)
 
 
-def _collect(fut: Any, job: _Job, old: dict[str, Any] | None) -> dict[str, Any]:
-    """The row of a finished future; a task that died (worker lost) becomes a failed row."""
+def _collect(fut: Any, job: _Job,
+             old: dict[str, Any] | None) -> tuple[dict[str, Any], bool]:
+    """(The row of a finished future, True when its worker found the input unchanged).
+
+    A task that died (worker lost) becomes a failed row, recorded here.
+    """
     try:
         row = fut.result()
     except Exception as exc:
@@ -513,10 +597,17 @@ def _collect(fut: Any, job: _Job, old: dict[str, Any] | None) -> dict[str, Any]:
                **_error_fields(exc), "finished": _now()}
         if type(exc).__name__ == "KilledWorker":
             row["message"] = ("the worker died while calibrating this file (out of memory?); "
-                              f"rerun with --retry-failed: {row['message']}")
+                              f"a rerun computes it again: {row['message']}")
+        _record_failure(Path(job.out_dir), row)
+        return row, False
     if row.get("verdict") == _UNCHANGED and old is not None:
-        row = {**old, "size": row["size"], "mtime_ns": row["mtime_ns"]}
-    return row
+        return {**old, "size": row["size"], "mtime_ns": row["mtime_ns"]}, True
+    return row, False
+
+
+def _has_outputs(out: Path, name: str) -> bool:
+    suffixes = (_JSON_SUFFIX, _CALIBRATED_SUFFIX, *_RECORD_SUFFIXES.values())
+    return any((out / f"{name}{s}").exists() for s in suffixes)
 
 
 def _key(job: _Job) -> str:
@@ -531,10 +622,16 @@ class _Tally:
     calibrated: int = 0
     refused: int = 0
     failed: int = 0
+    verified: int = 0
+    rewritten: int = 0
     start: float = dataclasses.field(default_factory=time.perf_counter)
 
-    def count(self, row: dict[str, Any]) -> None:
+    def count(self, row: dict[str, Any], *, unchanged: bool, replaced: bool) -> None:
         self.remaining -= 1
+        if unchanged:
+            self.verified += 1
+            return
+        self.rewritten += replaced
         verdict = row.get("verdict")
         if verdict in _CALIBRATED:
             self.calibrated += 1
@@ -545,12 +642,13 @@ class _Tally:
 
     def snapshot(self, row: dict[str, Any] | None = None) -> BatchProgress:
         elapsed = time.perf_counter() - self.start
-        finished = self.calibrated + self.refused + self.failed
+        finished = self.calibrated + self.refused + self.failed + self.verified
         eta = elapsed / finished * self.remaining if finished else None
         row = row or {}
         return BatchProgress(self.total, self.skipped, self.calibrated, self.refused,
                              self.failed, self.remaining, elapsed, eta, row.get("file"),
-                             row.get("verdict"), row.get("message"))
+                             row.get("verdict"), row.get("message"), self.verified,
+                             self.rewritten)
 
 
 @contextlib.contextmanager
@@ -663,12 +761,76 @@ def _read_summary(out: Path) -> dict[str, dict[str, Any]]:
 
     try:
         df = pl.read_parquet(path)
-    except Exception as exc:
-        raise InputError(f"{path}: cannot read the summary of an earlier batch ({exc}); "
-                         "delete it to compute every file again") from None
+    except Exception:  # truncated or corrupt: rebuilt from the records
+        return {}
     if "file" not in df.columns:
         raise InputError(f"{path}: not an accelcal batch summary; choose another --out")
     return {r["file"]: r for r in df.to_dicts()}
+
+
+def _read_records(out: Path) -> dict[str, dict[str, Any]]:
+    """The rows recorded by the outputs in `out`, by output name; a calibration JSON wins
+    over a refused or failed record of the same name. Unreadable records are left out."""
+    found: dict[str, dict[str, Any]] = {}
+    suffixes = [*_RECORD_SUFFIXES.values(), _JSON_SUFFIX]  # the calibration last: it wins
+    for suffix in suffixes:
+        for path in sorted(out.glob(f"*{suffix}")):
+            row = _record_row(path, suffix)
+            if row is not None:
+                found[row["name"]] = row
+    return found
+
+
+def _record_row(path: Path, suffix: str) -> dict[str, Any] | None:
+    """The summary row recorded by output `path`, or None unless it is whole and ours."""
+    try:
+        doc = json.loads(path.read_bytes())
+    except (OSError, ValueError):  # unreadable, truncated, not JSON
+        return None
+    if not isinstance(doc, dict):
+        return None
+    if suffix == _JSON_SUFFIX:
+        row = _calibration_record(doc)
+        verdicts: Sequence[str] = _CALIBRATED
+    else:
+        row = doc.get("batch") if doc.get("format") == _RECORD_FORMAT else None
+        verdicts = [v for v, s in _RECORD_SUFFIXES.items() if s == suffix]
+    name = path.name.removesuffix(suffix)
+    if not (_is_row(row) and row["name"] == name and row["verdict"] in verdicts):
+        return None
+    return _jsonable_row(row)
+
+
+def _calibration_record(doc: dict[str, Any]) -> Any:
+    """``provenance.batch`` of a calibration JSON that loads and agrees with it."""
+    from .model import Calibration
+
+    prov = doc.get("provenance")
+    if doc.get("format") != _CALIBRATION_FORMAT or not isinstance(prov, dict):
+        return None
+    row = prov.get("batch")
+    if not isinstance(row, dict) or row.get("sha256") != prov.get("sha256"):
+        return None
+    try:
+        Calibration.from_dict(doc)
+    except AccelcalError:
+        return None
+    return row
+
+
+_REQUIRED = ("file", "name", "options", "verdict")
+
+
+def _is_row(row: Any) -> bool:
+    """True when every summary column of `row` has a value of its type (or None)."""
+    import polars as pl
+
+    if not isinstance(row, dict) or any(row.get(k) is None for k in _REQUIRED):
+        return False
+    types = {pl.String: (str,), pl.Int64: (int,), pl.Float64: (int, float)}
+    return all(row.get(k) is None or (isinstance(row[k], types[t])
+                                      and not isinstance(row[k], bool))
+               for k, t in _schema().items())
 
 
 def _write_summary(out: Path, rows: dict[str, dict[str, Any]]) -> None:
@@ -728,8 +890,18 @@ def _cmd_batch(args: Any) -> int:
     for v in df["verdict"].to_list():
         counts[v] = counts.get(v, 0) + 1
     text = ", ".join(f"{n} {v}" for v, n in counts.items() if n)
-    print(f"{len(df)} files: {text} -> {Path(args.out) / (SUMMARY_NAME + '.csv')}")
+    done = "" if printer.last is None else f"; {_done_text(printer.last)}"
+    print(f"{len(df)} files: {text}{done} -> {Path(args.out) / (SUMMARY_NAME + '.csv')}")
     return exit_code(df)
+
+
+def _done_text(p: BatchProgress) -> str:
+    """What this run did: computed, up to date (verified by hash), outputs replaced."""
+    up_to_date = f"{p.skipped + p.verified} up to date"
+    if p.verified:
+        up_to_date += f" ({p.verified} verified by SHA-256)"
+    return (f"{p.calibrated + p.refused + p.failed} computed, {up_to_date}, "
+            f"{p.rewritten} rewritten")
 
 
 class _ProgressPrinter:
@@ -741,8 +913,10 @@ class _ProgressPrinter:
         self._every = every
         self._last = 0.0
         self._width = 0
+        self.last: BatchProgress | None = None  # the latest state
 
     def __call__(self, p: BatchProgress) -> None:
+        self.last = p
         if p.verdict is not None and p.verdict not in _CALIBRATED:
             msg = str(p.message).removeprefix(f"{p.file}: ")  # reader errors name the file
             self._line(f"accelcal: {p.file}: {p.verdict}: {msg}", final=True)
@@ -772,13 +946,13 @@ class _ProgressPrinter:
 
 
 def _progress_text(p: BatchProgress) -> str:
-    done = p.calibrated + p.refused + p.failed
+    done = p.calibrated + p.refused + p.failed + p.verified
     parts = [f"{done + p.skipped}/{p.total} files", f"{p.calibrated} calibrated"]
     if p.refused:
         parts.append(f"{p.refused} refused")
     parts.append(f"{p.failed} failed")
-    if p.skipped:
-        parts.append(f"{p.skipped} up to date")
+    if p.skipped or p.verified:
+        parts.append(f"{p.skipped + p.verified} up to date")
     parts.append(f"{p.remaining} remaining")
     if p.remaining and p.eta is not None:
         parts.append(f"ETA {_duration(p.eta)}")
