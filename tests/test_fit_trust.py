@@ -46,11 +46,13 @@ def _verdict(means: np.ndarray, std: np.ndarray, raw_units: str, units: str, mod
 
 
 @pytest.mark.parametrize("model", ["sphere", "gain", "triangular"])
-@pytest.mark.parametrize("cap_deg", [25.0, 50.0, 70.0, 90.0])
-def test_verdict_and_dilution_do_not_depend_on_units(model, cap_deg):
+@pytest.mark.parametrize(("cap_deg", "noise"), [(8.0, 2e-3), (25.0, 2e-3), (25.0, 5e-2),
+                                                (50.0, 2e-3), (90.0, 2e-3)])
+def test_verdict_and_dilution_do_not_depend_on_units(model, cap_deg, noise):
     """The same poses give the same verdict and the same dilution of precision for every
-    pair of raw units (g, m/s^2, counts with a large offset) and output units (g, m/s^2)."""
-    means_g, std_g = _session(cap_deg, 24, 2e-3, rng=int(cap_deg))
+    pair of raw units (g, m/s^2, counts with a large offset) and output units (g, m/s^2);
+    the cases span refused, weak (poor) and clean fits."""
+    means_g, std_g = _session(cap_deg, 24, noise, rng=int(cap_deg))
     counts = 4096.0 * means_g + 32768.0
     inputs = [(means_g * _TO_RAW[r], std_g * _TO_RAW[r], r) for r in ("g", "m/s^2")]
     inputs.append((counts, 4096.0 * std_g, "counts"))
