@@ -99,9 +99,9 @@ from typing import Any
 import numpy as np
 
 from ._errors import InputError
-from .model import STANDARD_GRAVITY, Calibration, gravity_for_units
+from .model import STANDARD_GRAVITY, Calibration, _as_array, _as_float, gravity_for_units
 
-__all__ = ["FORMATS", "ExportResult", "export", "parse"]
+__all__ = ["FORMATS", "ExportResult", "export", "parse", "still_means"]
 
 FORMATS: tuple[str, ...] = ("c", "ardupilot", "px4", "kalibr", "imu_tk", "json")
 
@@ -231,6 +231,10 @@ def export(
         approx = parse(_assemble(fmt, draft.notes, draft.body), fmt)
         points, where = _evaluation_points(cal, means)
         loss_mg, worst_mg, angle = _norm_loss(cal, approx, points)
+        if not all(map(math.isfinite, (loss_mg, worst_mg, angle))):
+            raise InputError(
+                f"the loss of the {_name(fmt)} export cannot be measured: the calibrated still "
+                "means overflow; `still_means` must be raw readings of the calibrated sensor")
         draft.warnings.insert(
             0,
             (
@@ -273,44 +277,85 @@ def _check_format(fmt: Any) -> str:
     return fmt.lower()
 
 
-def _check_means(still_means: Any) -> np.ndarray:
-    try:
-        a = np.asarray(still_means, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError("`still_means` must be a (k, 3) array of numbers") from None
-    if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] == 0:
-        raise InputError(f"`still_means` must be a (k, 3) array with k >= 1, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise InputError("`still_means` holds a NaN or infinite value")
-    return a
+def _check_means(still_means: Any, name: str = "still_means") -> np.ndarray:
+    if isinstance(still_means, np.ndarray) and still_means.dtype.kind in "iuf":
+        still_means = still_means.astype(np.float64, copy=False)
+    return _as_array(still_means, name, (None, 3))
 
 
-def _check_noise(noise: dict[str, Any] | None, cal_units: str) -> tuple[float, float] | None:
-    """Noise density and random walk in m/s^2 units, or None."""
+def still_means(doc: Any) -> np.ndarray | None:
+    """The still-period means of a calibration file's JSON object, or None.
+
+    `calibrate` writes them as ``still.mean`` ((k, 3), raw units); `export` measures the
+    loss of a per-axis format on them. A file without a ``still`` block (a calibration
+    brought from firmware) gives None; a ``still`` block without a valid ``mean`` is
+    refused.
+
+    Parameters
+    ----------
+    doc : dict
+        The file's JSON object (`accelcal.model.calibration_document`).
+
+    Returns
+    -------
+    (k, 3) float64 array, raw units, or None
+
+    Examples
+    --------
+    >>> still_means({"matrix": [], "still": {"mean": [[0.0, 0.0, 1.0]]}})
+    array([[0., 0., 1.]])
+    >>> still_means({"matrix": []}) is None
+    True
+    """
+    if not isinstance(doc, dict) or doc.get("still") is None:
+        return None
+    still = doc["still"]
+    if not isinstance(still, dict) or "mean" not in still:
+        raise InputError(
+            "`still.mean` is missing: the `still` block must hold the (k, 3) still-period "
+            "means in raw units (as `accelcal calibrate` writes them); fix or remove the block")
+    return _check_means(still["mean"], "still.mean")
+
+
+_NOISE_FIELDS = {"noise_density": "accelerometer_noise_density",
+                 "random_walk": "accelerometer_random_walk"}
+
+
+def _check_noise(
+    noise: dict[str, Any] | None, cal_units: str
+) -> tuple[dict[str, float | None], dict[str, str]] | None:
+    """Noise density and random walk in m/s^2 units (None: not determined), and reasons."""
     if noise is None:
         return None
     if not isinstance(noise, dict):
         raise InputError("`noise` must be a dict with `noise_density` and `random_walk`")
-    unknown = sorted(set(noise) - {"noise_density", "random_walk", "units"})
+    unknown = sorted(set(noise) - {*_NOISE_FIELDS, "units", "reasons"})
     if unknown:
-        raise InputError(f"`noise` has unknown keys {unknown}: use noise_density, random_walk")
+        raise InputError(f"`noise` has unknown keys {unknown}: use noise_density, random_walk, "
+                         "units, reasons")
     units = noise.get("units", cal_units)
     if units not in ("g", "m/s^2"):
         raise InputError(
             f"noise units are {units!r}: give noise['units'] as 'g' or 'm/s^2' (kalibr needs m/s^2)"
         )
-    values = []
-    for key in ("noise_density", "random_walk"):
-        try:
-            x = float(noise[key])
-        except KeyError:
-            raise InputError(f"`noise` lacks {key!r}: run `accelcal noise` to get it") from None
-        except (TypeError, ValueError):
-            raise InputError(f"`noise[{key!r}]` must be a number, got {noise[key]!r}") from None
-        if not (math.isfinite(x) and x >= 0):
-            raise InputError(f"`noise[{key!r}]` must be finite and >= 0, got {x}")
-        values.append(x * _SI[units])
-    return values[0], values[1]
+    values: dict[str, float | None] = {}
+    for key in _NOISE_FIELDS:
+        if key not in noise:
+            raise InputError(f"`noise` lacks {key!r}: run `accelcal noise` to get it "
+                             "(None when it could not be determined)")
+        if noise[key] is None:
+            values[key] = None
+            continue
+        x = _as_float(noise[key], f"noise[{key!r}]", "a finite number >= 0, or None")
+        if x < 0:
+            raise InputError(f"`noise[{key!r}]` must be a finite number >= 0, or None, got {x}")
+        values[key] = x * _SI[units]
+    reasons = noise.get("reasons") or {}
+    if not isinstance(reasons, dict) or not all(
+            k in _NOISE_FIELDS and isinstance(v, str) for k, v in reasons.items()):
+        raise InputError("`noise['reasons']` must map noise_density or random_walk to a text "
+                         "saying why it was not determined")
+    return values, reasons
 
 
 # -- formatting helpers --------------------------------------------------------------------
@@ -352,7 +397,7 @@ def _meta_line(cal: Calibration, *, model: str | None = None) -> str:
         "raw_units": cal.raw_units,
         "gravity": cal.gravity,
     }
-    return f"{_META} {json.dumps(d)}"
+    return f"{_META} {json.dumps(d, allow_nan=False)}"
 
 
 def _read_meta(text: str) -> dict[str, Any]:
@@ -702,7 +747,9 @@ def _parse_px4(text: str, meta: dict[str, Any]) -> Calibration:
 
 
 # -- kalibr --------------------------------------------------------------------------------
-def _write_kalibr(cal: Calibration, noise: tuple[float, float] | None) -> _Draft:
+def _write_kalibr(
+    cal: Calibration, noise: tuple[dict[str, float | None], dict[str, str]] | None
+) -> _Draft:
     temp = None if cal.temperature is None else cal.temperature.to_dict()
     notes = [
         "accelcal export: kalibr imu.yaml, accelerometer fields (kalibr wiki: YAML formats,",
@@ -712,9 +759,9 @@ def _write_kalibr(cal: Calibration, noise: tuple[float, float] | None) -> _Draft
         "kalibr's imu.yaml has no calibration fields; accelcal's is kept here as comments:",
         "  convention: f = matrix @ raw + offset (offset AFTER the matrix, in output units)",
         "  " + _units_text(cal) + f"; model {cal.model}",
-        "  matrix: " + json.dumps(cal.matrix.tolist()),
-        "  offset: " + json.dumps(cal.offset.tolist()),
-        "  temperature: " + json.dumps(temp),
+        "  matrix: " + json.dumps(cal.matrix.tolist(), allow_nan=False),
+        "  offset: " + json.dumps(cal.offset.tolist(), allow_nan=False),
+        "  temperature: " + json.dumps(temp, allow_nan=False),
         _meta_line(cal),
     ]
     warnings = [
@@ -730,11 +777,20 @@ def _write_kalibr(cal: Calibration, noise: tuple[float, float] | None) -> _Draft
             "accelerometer_noise_density: null  # unknown: run `accelcal noise`\n"
             "accelerometer_random_walk: null  # unknown: run `accelcal noise`\n"
         )
-    else:
-        body = (
-            f"accelerometer_noise_density: {noise[0]!r}  # m/s^2/sqrt(Hz)\n"
-            f"accelerometer_random_walk: {noise[1]!r}  # m/s^3/sqrt(Hz)\n"
-        )
+        return _Draft(notes, body, warnings)
+    values, reasons = noise
+    units = {"noise_density": "m/s^2/sqrt(Hz)", "random_walk": "m/s^3/sqrt(Hz)"}
+    body = ""
+    for key, field_name in _NOISE_FIELDS.items():
+        x = values[key]
+        if x is not None:
+            body += f"{field_name}: {x!r}  # {units[key]}\n"
+            continue
+        why = reasons.get(key, "the recording is too short or its Allan curve has no such slope")
+        warnings.append(
+            f"{field_name} left out: the noise analysis could not determine it ({why}); "
+            "record a longer still recording, run `accelcal noise` and export again "
+            "(kalibr needs the field)")
     return _Draft(notes, body, warnings)
 
 
@@ -767,9 +823,14 @@ def _write_imu_tk(cal: Calibration) -> _Draft:
             f"imu_tk's T*K form needs a non-zero gain on every axis, but M[{axis}][{axis}] is 0 "
             "(the axes are permuted): export cal.canonical() instead"
         )
-    t = m / k  # column j divided by K_jj: M = T K with unit diagonal T
+    with np.errstate(over="ignore"):
+        t = m / k  # column j divided by K_jj: M = T K with unit diagonal T
     np.fill_diagonal(t, 1.0)
     b = cal.centre
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(b))):
+        raise InputError(
+            "imu_tk's T*K form overflows: a gain on the diagonal is tiny beside its column "
+            "(or the centre -M^-1 B is beyond the float range): export cal.canonical() instead")
 
     def rows(a: np.ndarray) -> str:
         return "".join(" ".join(repr(float(x)) for x in row) + "\n" for row in np.atleast_2d(a))
@@ -833,14 +894,15 @@ def _norm_loss(
     cal: Calibration, approx: Calibration, raw: np.ndarray
 ) -> tuple[float, float, float]:
     """RMS and max of ``|f_approx| - |f|`` in mg, and the max angle between them in deg."""
-    f = raw @ cal.matrix.T + cal.offset
-    fa = raw @ approx.matrix.T + approx.offset
-    mg = 1000.0 * _SI.get(cal.units, STANDARD_GRAVITY) / STANDARD_GRAVITY  # mg per unit
-    nf, na = np.linalg.norm(f, axis=1), np.linalg.norm(fa, axis=1)
-    d = (na - nf) * mg
-    cos = np.einsum("ij,ij->i", f, fa) / np.maximum(nf * na, np.finfo(float).tiny)
-    angle = float(np.degrees(np.max(np.arccos(np.clip(cos, -1.0, 1.0)))))
-    return float(np.sqrt(np.mean(d * d))), float(np.max(np.abs(d))), angle
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow: non-finite, refused
+        f = raw @ cal.matrix.T + cal.offset
+        fa = raw @ approx.matrix.T + approx.offset
+        mg = 1000.0 * _SI.get(cal.units, STANDARD_GRAVITY) / STANDARD_GRAVITY  # mg per unit
+        nf, na = np.linalg.norm(f, axis=1), np.linalg.norm(fa, axis=1)
+        d = (na - nf) * mg
+        cos = np.einsum("ij,ij->i", f, fa) / np.maximum(nf * na, np.finfo(float).tiny)
+        angle = float(np.degrees(np.max(np.arccos(np.clip(cos, -1.0, 1.0)))))
+        return float(np.sqrt(np.mean(d * d))), float(np.max(np.abs(d))), angle
 
 
 _WRITERS = {
