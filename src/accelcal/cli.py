@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import math
+import signal
 import sys
+import threading
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -32,9 +36,10 @@ def run(argv: Sequence[str] | None = None) -> int:
     if not hasattr(args, "func"):
         parser.print_help(sys.stderr)
         return 2
-    with warnings.catch_warnings(record=True) as caught:
+    with _sigterm_raises(), warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", AccelcalWarning)
         try:
+            _check_flags(args)
             code = int(args.func(args) or 0)
         except AccelcalError as exc:
             _say_warnings(caught)
@@ -43,11 +48,59 @@ def run(argv: Sequence[str] | None = None) -> int:
         except KeyboardInterrupt:
             print("accelcal: interrupted", file=sys.stderr)
             return 130
+        except _Terminated:  # the with blocks on the way out removed their temporaries
+            print("accelcal: terminated", file=sys.stderr)
+            return 128 + signal.SIGTERM
         except BrokenPipeError:  # `accelcal still x.csv | head`: the reader left, fine
             _silence_stdout()
             return 0
     _say_warnings(caught)
     return code
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised where the main thread is, so that cleanups run as for Ctrl-C."""
+
+
+@contextlib.contextmanager
+def _sigterm_raises() -> Iterator[None]:
+    """Turn SIGTERM into `_Terminated` while a command runs (main thread only), so that a
+    killed run leaves no temporary file; the previous handler comes back afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise _Terminated
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+# Ranges of the flags the library's front doors do not check themselves (they refuse NaN,
+# zero and negative values of --fs, --window, --threshold): dest -> (flag, low, high, unit).
+# Beyond these the arrays or the formulas behind the flags break down.
+_FLAG_RANGES: dict[str, tuple[str, float, float, str]] = {
+    "fs": ("--fs", -math.inf, 1e6, "Hz"),
+    "window": ("--window", -math.inf, 3600.0, "s"),
+    "threshold": ("--threshold", -math.inf, 1e6, "raw units"),
+    "height": ("--height", -1000.0, 20000.0, "m above the ellipsoid"),
+}
+
+
+def _check_flags(args: argparse.Namespace) -> None:
+    """Refuse a flag outside its range, naming the flag, before any work starts."""
+    for dest, (flag, low, high, unit) in _FLAG_RANGES.items():
+        value = getattr(args, dest, None)
+        if not isinstance(value, float):
+            continue
+        if low == -math.inf and value > high:  # NaN and <= 0: the library's own message
+            raise InputError(f"{flag} must be at most {high:g} {unit}, got {value:g}")
+        if low > -math.inf and not low <= value <= high:
+            raise InputError(f"{flag} must be within {low:g}..{high:g} {unit}, got {value:g}")
 
 
 def _silence_stdout() -> None:
@@ -101,6 +154,7 @@ def _parser() -> argparse.ArgumentParser:
     a.add_argument("calibration", help="calibration JSON (at least `matrix` and `offset`)")
     a.add_argument("input")
     a.add_argument("-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
+    a.add_argument("--json", action="store_true", help="print what was written as JSON")
     _read_options(a)
     a.set_defaults(func=_cmd_apply)
 
@@ -117,11 +171,12 @@ def _parser() -> argparse.ArgumentParser:
     m.add_argument("-o", "--output", required=True, help="recording to write (.csv, .parquet)")
     m.add_argument("--truth", help="write the true calibration here (JSON)")
     m.add_argument("--units", choices=["g", "m/s^2", "counts"], default="g")
-    m.add_argument("--fs", type=float, default=100.0, help="sample rate, Hz")
-    m.add_argument("--hours", type=float, default=24.0, help="free-living length, hours")
-    m.add_argument("--poses", type=int, default=24, help="lab poses")
-    m.add_argument("--noise-mg", type=float, default=4.0)
-    m.add_argument("--seed", type=int, default=None)
+    m.add_argument("--fs", type=float, help="sample rate, Hz (default 100)")
+    m.add_argument("--hours", type=float, help="free-living only: length, hours (default 24)")
+    m.add_argument("--poses", type=int, help="lab only: number of poses (default 24)")
+    m.add_argument("--noise-mg", type=float, default=4.0, help="white noise, mg (default 4)")
+    m.add_argument("--seed", type=int, default=None, help="random seed (default: fresh)")
+    m.add_argument("--json", action="store_true", help="print what was written as JSON")
     m.set_defaults(func=_cmd_simulate)
     _optional_commands(sub)
     return p
@@ -145,7 +200,8 @@ def _fit_options(c: argparse.ArgumentParser) -> None:
     c.add_argument("--gravity", type=float, help="local gravity in output units")
     c.add_argument("--latitude", type=float,
                    help="latitude, degrees: local gravity from the WGS-84 normal gravity")
-    c.add_argument("--height", type=float, default=0.0, help="height above the ellipsoid, m")
+    c.add_argument("--height", type=float,
+                   help="with --latitude: height above the ellipsoid, m (default 0)")
     c.add_argument("--temperature", action=argparse.BooleanOptionalAction, default=None,
                    help="fit temperature drift terms, or not (--no-temperature); default: "
                         "when 3/4 of the still periods have a temperature, they span 3+ "
@@ -196,21 +252,23 @@ def _progress(total: int | None, label: str) -> Any:
 def _gravity(args: argparse.Namespace) -> float | None:
     if args.gravity is not None and args.latitude is not None:
         raise InputError("give --gravity or --latitude, not both")
+    if args.height is not None and args.latitude is None:
+        raise InputError("--height only sets the height for --latitude's normal gravity; "
+                         "add --latitude, or drop --height")
     if args.latitude is not None:
         from .gravity import normal_gravity
 
-        g = normal_gravity(args.latitude, args.height)
+        g = normal_gravity(args.latitude, 0.0 if args.height is None else args.height)
         return g if args.units == "m/s^2" else g / 9.80665
     return args.gravity
 
 
-def _check_outputs(*paths: str | None) -> None:
-    """Refuse unwritable outputs before any long work starts."""
-    from .io.files import check_output_path
+def _check_paths(inputs: dict[str, Any], outputs: dict[str, Any]) -> None:
+    """Refuse, before any long work starts, outputs that are unwritable, empty names, one of
+    the inputs (links included) or one another."""
+    from .io.files import check_paths
 
-    for p in paths:
-        if p:
-            check_output_path(p)
+    check_paths(inputs, outputs)
 
 
 _GGIR_FIXED = {"model": "triangular", "solver": "lm", "loss": "huber", "temperature": None,
@@ -232,7 +290,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from .pipeline import sha256_soon, to_stream
 
     _check_ggir(args)
-    _check_outputs(args.output, args.report)
+    _check_paths({"the input": args.input}, {"-o": args.output, "--report": args.report})
     columns = _columns(args.columns)
     data: Any = args.input
     update, close = None, (lambda: None)
@@ -251,7 +309,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if not args.points:
         res.provenance["input"] = args.input
         res.provenance["sha256"] = digest.result()
-    if args.output:
+    if args.output is not None:
         from .io.files import atomic_write_text
 
         atomic_write_text(args.output, json.dumps(res.to_dict(), indent=2) + "\n")
@@ -267,8 +325,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 def _calibrate_or_report_refusal(args: argparse.Namespace, data: Any, columns: Any,
                                  update: Any) -> Any:
-    """Calibrate; with --report, a refusal still leaves a report saying why."""
-    from ._errors import InsufficientDataError
+    """Calibrate; a refusal still leaves a report saying why (--report) and prints a JSON
+    object (--json) before the error line."""
+    from ._errors import ConvergenceError, InsufficientDataError
     from .pipeline import calibrate
 
     try:
@@ -279,15 +338,39 @@ def _calibrate_or_report_refusal(args: argparse.Namespace, data: Any, columns: A
             threshold=args.threshold, min_duration=args.min_duration, progress=update,
             method="ggir" if args.ggir else "accelcal",
         )
-    except InsufficientDataError as exc:
-        if getattr(args, "report", None) and not args.points:
-            from .report import write_refusal_report
+    except (InsufficientDataError, ConvergenceError) as exc:
+        still = None
+        if not args.points and (args.report or args.json):
             from .still import find_still
 
             still = find_still(data, window=args.window, threshold=args.threshold,
                                min_duration=args.min_duration)
+        if args.report and not args.points:
+            from .report import write_refusal_report
+
             write_refusal_report(args.report, str(exc), still, recording=data)
+        if args.json:
+            print(json.dumps(_refusal(args, exc, still), indent=2))
         raise
+
+
+def _refusal(args: argparse.Namespace, exc: Exception, still: Any) -> dict[str, Any]:
+    """The JSON of a refused calibration: the reason, and what the search found."""
+    from ._errors import InsufficientDataError
+
+    periods = getattr(exc, "periods", None)
+    if periods is None and still is not None:
+        periods = len(still)
+    return {
+        "status": "refused" if isinstance(exc, InsufficientDataError) else "not converged",
+        "reason": str(exc),
+        "exit_code": getattr(exc, "exit_code", 3),
+        "input": args.input,
+        "model": "ggir" if args.ggir else args.model,
+        "periods": periods,
+        "threshold": None if still is None else _plain(still.threshold),
+        "raw_units": None if still is None else still.units,
+    }
 
 
 def _after_calibrate(args: argparse.Namespace, res: Any) -> None:
@@ -299,34 +382,33 @@ def _after_calibrate(args: argparse.Namespace, res: Any) -> None:
         write_report(report, res)
 
 
+# a rate for reading a table without time in `apply`, which uses none: the output has no
+# time column then, and nothing reads the stream's `fs`
+_RATE_UNUSED = 1.0
+_KNOWN_UNITS = ("g", "m/s^2", "counts")
+
+
 def _cmd_apply(args: argparse.Namespace) -> int:
     from .io.files import check_input_file
-    from .io.writers import TableWriter
+    from .io.writers import TableWriter, output_format
     from .model import Calibration
-    from .pipeline import iter_calibrated, to_stream
+    from .pipeline import iter_calibrated
 
     cal = Calibration.load(args.calibration)
-    src = check_input_file(args.input)
+    check_input_file(args.input)
+    _check_paths({"the calibration": args.calibration, "the input": args.input},
+                 {"-o": args.output})
     out = Path(args.output)
-    _check_outputs(args.output)
-    from .io.writers import output_format
-
     output_format(out)
-    if out.resolve() == src.resolve():
-        raise InputError(f"{out}: output would overwrite the input; choose another name")
-    stream = to_stream(args.input, fs=args.fs, units=args.raw_units,
-                       columns=_columns(args.columns))
-    known = ("g", "m/s^2", "counts")
-    if cal.raw_units in known and stream.units in known and cal.raw_units != stream.units:
-        raise InputError(
-            f"{args.input}: holds {stream.units} but the calibration was fitted to "
-            f"{cal.raw_units}; calibrate this sensor's {stream.units} data, or give "
-            f"--raw-units if the file's units are wrong")
+    stream = _apply_stream(args)
     update, close = _progress(stream.n_samples or stream.n_estimate, "apply")
-    n = 0
+    n, facts = 0, {}
     try:
         with TableWriter.open(out) as writer:
-            for chunk in iter_calibrated(cal, stream):
+            for chunk in iter_calibrated(cal, _units_checked(args, cal, stream, facts)):
+                if n == 0:
+                    facts["units"] = _calibrated_units(cal, chunk)
+                    facts["time"] = chunk.time is not None
                 writer.write(chunk)
                 n += len(chunk)
                 if update:
@@ -335,16 +417,91 @@ def _cmd_apply(args: argparse.Namespace) -> int:
         close()
     if n == 0:
         raise InputError(f"{args.input}: no samples to calibrate")
-    print(f"calibrated {n} samples -> {out} ({cal.units})")
+    units = facts["units"] or "units unknown: the calibration does not record them"
+    if args.json:
+        print(json.dumps({"output": str(out), "samples": n, "units": facts["units"],
+                          "raw_units": facts["raw_units"], "time": facts["time"]}, indent=2))
+    else:
+        print(f"calibrated {n} samples -> {out} ({units})")
     return 0
+
+
+def _apply_stream(args: argparse.Namespace) -> Any:
+    """The input as a stream; a table without time is read without --fs (`apply` needs no
+    rate: time passes through when present, and is absent from the output otherwise)."""
+    from .pipeline import to_stream
+
+    columns = _columns(args.columns)
+    try:
+        return to_stream(args.input, fs=args.fs, units=args.raw_units, columns=columns)
+    except InputError as exc:
+        if args.fs is not None:
+            raise
+        first = exc
+    try:  # only a rate could fail that a given rate fixes
+        return to_stream(args.input, fs=_RATE_UNUSED, units=args.raw_units, columns=columns)
+    except InputError:
+        raise first from None
+
+
+def _units_checked(args: argparse.Namespace, cal: Any, stream: Any,
+                   facts: dict[str, Any]) -> Iterator[Any]:
+    """The chunks of `stream`, after the first was checked to be in the calibration's raw
+    units (the file's units when it tells, else as judged from the norms); the data's raw
+    units go into `facts`."""
+    from .still import guess_units
+
+    for k, chunk in enumerate(stream):
+        if k == 0:
+            told = stream.units in _KNOWN_UNITS
+            raw = stream.units if told else guess_units(chunk.acc)
+            facts["raw_units"] = raw if raw in _KNOWN_UNITS else _cal_raw(cal)
+            _refuse_other_units(args, cal, raw, told, chunk.acc)
+        yield chunk
+
+
+def _cal_raw(cal: Any) -> str | None:
+    return cal.raw_units if cal.raw_units in _KNOWN_UNITS else None
+
+
+def _refuse_other_units(args: argparse.Namespace, cal: Any, raw: str, told: bool,
+                        acc: np.ndarray) -> None:
+    fitted = cal.raw_units
+    if fitted not in _KNOWN_UNITS or raw == fitted:
+        return
+    fix = f"calibrate this sensor's {raw if raw in _KNOWN_UNITS else 'raw'} data instead"
+    if args.raw_units:
+        raise InputError(f"{args.input}: --raw-units says {raw} but the calibration was "
+                         f"fitted to {fitted}; {fix}, or drop --raw-units")
+    if told:
+        raise InputError(f"{args.input}: holds {raw} but the calibration was fitted to "
+                         f"{fitted}; {fix}, or give --raw-units if the file's units are wrong")
+    if raw == "unknown" and fitted == "counts":
+        return  # counts have no typical norm: nothing to judge by
+    med = float(np.median(np.linalg.norm(acc[:100_000], axis=1)))
+    looks = f"look like {raw}" if raw in _KNOWN_UNITS else "are in neither g nor m/s^2"
+    raise InputError(
+        f"{args.input}: the readings {looks} (median norm {med:.4g}) but the calibration "
+        f"was fitted to {fitted}; {fix}, or give --raw-units {fitted} if the file holds "
+        f"{fitted}")
+
+
+def _calibrated_units(cal: Any, chunk: Any) -> str | None:
+    """The output's units: the calibration's, else judged from the calibrated norms."""
+    if cal.units in ("g", "m/s^2"):
+        return str(cal.units)
+    from .still import guess_units
+
+    guess = guess_units(chunk.acc)
+    return f"{guess}, judged from the norms" if guess != "unknown" else None
 
 
 def _cmd_still(args: argparse.Namespace) -> int:
     from .pipeline import to_stream
     from .still import find_still
 
-    _check_outputs(args.output)
-    if args.output:
+    _check_paths({"the input": args.input}, {"-o": args.output})
+    if args.output is not None:
         from .io.writers import output_format
 
         output_format(args.output)
@@ -357,7 +514,7 @@ def _cmd_still(args: argparse.Namespace) -> int:
     finally:
         close()
     cols = periods.to_columns()
-    if args.output:
+    if args.output is not None:
         from .io.writers import write_columns
 
         write_columns(args.output, cols)
@@ -380,30 +537,77 @@ def _plain(v: Any) -> Any:
     return v
 
 
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+# simulate: defaults, the scenarios each option applies to, and the ranges of its numbers
+_SIM_DEFAULTS = {"fs": 100.0, "hours": 24.0, "poses": 24}
+_SIM_ONLY = {"hours": ("--hours", "free-living"), "poses": ("--poses", "lab")}
+_SIM_RANGES: dict[str, tuple[str, float, float, str]] = {
+    "fs": ("--fs", 1.0, 10_000.0, "Hz"),
+    "hours": ("--hours", 0.01, 168.0, "hours"),
+    "poses": ("--poses", 1, 10_000, "poses"),
+    "noise_mg": ("--noise-mg", 0.0, 1000.0, "mg"),
+}
+
+
+def _simulate_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The simulation's settings: options for another scenario refused, defaults filled in,
+    every number checked against its range."""
+    for dest, (flag, scenario) in _SIM_ONLY.items():
+        if getattr(args, dest) is not None and args.scenario != scenario:
+            raise InputError(f"{flag} applies to the {scenario} scenario only, not "
+                             f"{args.scenario}; drop it")
+    got = {k: getattr(args, k) for k in _SIM_RANGES}
+    got.update({k: v for k, v in _SIM_DEFAULTS.items() if got[k] is None})
+    for dest, (flag, low, high, unit) in _SIM_RANGES.items():
+        if not low <= got[dest] <= high:
+            raise InputError(f"{flag} must be within {low:g}..{high:g} {unit}, "
+                             f"got {got[dest]:g}")
+    _check_seed(args.seed)
+    return got
+
+
+def _check_seed(seed: int | None) -> None:
+    if seed is not None and seed < 0:
+        raise InputError(f"--seed must be a whole number >= 0, got {seed}")
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from . import simulate as sim
     from .io.files import atomic_write_text
-    from .io.writers import write_table
+    from .io.writers import output_format, write_table
 
+    _check_paths({}, {"-o": args.output, "--truth": args.truth})
+    output_format(args.output)
+    got = _simulate_settings(args)
     rng = np.random.default_rng(args.seed)
-    sensor = sim.random_sensor(args.units, rng=rng, noise_mg=args.noise_mg)
+    sensor = sim.random_sensor(args.units, rng=rng, noise_mg=got["noise_mg"])
     if args.scenario == "lab":
-        s = sim.lab_session(sensor, n_poses=args.poses, fs=args.fs, rng=rng)
+        s = sim.lab_session(sensor, n_poses=got["poses"], fs=got["fs"], rng=rng)
     elif args.scenario == "tumble":
-        s = sim.tumble(sensor, fs=args.fs, rng=rng)
+        s = sim.tumble(sensor, fs=got["fs"], rng=rng)
     else:
-        s = sim.free_living(sensor, hours=args.hours, fs=args.fs, rng=rng)
+        s = sim.free_living(sensor, hours=got["hours"], fs=got["fs"], rng=rng)
     # unit-suffixed names ("x (g)") keep the raw units through CSV
     write_table(args.output, s.recording, names=tuple(f"{a} ({args.units})" for a in "xyz"))
-    if args.truth:
+    if args.truth is not None:
         atomic_write_text(args.truth, s.truth.to_json())
-    print(f"wrote {len(s.recording)} samples ({s.recording.duration:.0f} s, "
-          f"{len(s.still)} still intervals) -> {args.output}")
+    rec = s.recording
+    if args.json:
+        print(json.dumps({"output": args.output, "samples": len(rec), "units": args.units,
+                          "fs": rec.fs, "duration_s": rec.duration,
+                          "still_intervals": len(s.still), "truth": args.truth}, indent=2))
+    else:
+        print(f"wrote {len(rec)} samples ({rec.duration:.0f} s, "
+              f"{_plural(len(s.still), 'still interval')}) -> {args.output}")
     return 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .summary import demo_text
 
+    _check_seed(args.seed)
     print(demo_text(args.units, args.seed))
     return 0

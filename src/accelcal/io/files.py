@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
+import re
+import stat
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -18,6 +21,7 @@ __all__ = [
     "check_output_path",
     "check_paths",
     "read_text",
+    "remove_stale_temporaries",
 ]
 
 
@@ -28,9 +32,29 @@ def check_input_file(path: Any) -> Path:
         raise InputError(f"{p}: no such file")
     if p.is_dir():
         raise InputError(f"{p}: is a directory, expected a file")
+    kind = _not_regular(p)
+    if kind:
+        raise InputError(f"{p}: is {kind}, not a regular file; give a file (reading from "
+                         "pipes and devices is not supported)")
     if not os.access(p, os.R_OK):
         raise InputError(f"{p}: permission denied")
     return p
+
+
+_SPECIAL = ((stat.S_ISFIFO, "a named pipe (FIFO)"), (stat.S_ISCHR, "a character device"),
+            (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"))
+
+
+def _not_regular(p: Path) -> str | None:
+    """What `p` is when it is not a regular file (None for a regular file); opening a FIFO
+    without a writer would block forever, so this looks at the file's mode only."""
+    try:
+        mode = p.stat().st_mode
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read: {exc.strerror}") from None
+    if stat.S_ISREG(mode):
+        return None
+    return next((name for test, name in _SPECIAL if test(mode)), "a special file")
 
 
 def read_text(path: Any) -> str:
@@ -49,8 +73,15 @@ def check_output_path(path: Any) -> Path:
     or unwritable parent folder."""
     target = Path(path)
     parent = target.parent if str(target.parent) else Path()
-    if target.is_dir():
+    try:
+        is_dir = target.is_dir()
+    except OSError as exc:  # a name too long, say
+        raise InputError(f"{target}: cannot write here: {exc.strerror}") from None
+    if is_dir:
         raise InputError(f"{target}: is a directory; give a file name for the output")
+    kind = _not_regular(target) if target.exists() else None
+    if kind:  # renaming onto it would replace the device or pipe itself
+        raise InputError(f"{target}: is {kind}; give a regular file name for the output")
     if not parent.is_dir():
         raise InputError(f"{target}: folder {parent} does not exist")
     if not os.access(parent, os.W_OK):
@@ -105,16 +136,60 @@ def check_paths(inputs: dict[str, Any], outputs: dict[str, Any]) -> None:
         check_output_path(path)
 
 
+_NAME_KEEP = 120  # characters of the target's name kept in its temporary file's name
+
+
+def _temp_prefix(target: Path, pid: int | str) -> str:
+    """``.NAME.PID.``: the writer's pid in the name tells a stale temporary (its writer is
+    gone) from a live one; long names are cut so that the temporary's name stays legal."""
+    return f".{target.name[:_NAME_KEEP]}.{pid}."
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # another user's process (EPERM): alive
+        return True
+    return True
+
+
+def remove_stale_temporaries(path: Any) -> list[Path]:
+    """Remove the temporary files that writers of `path` left when they were killed
+    (SIGKILL, a power cut); those of live processes are kept. Returns what was removed."""
+    target = Path(path)
+    parent = target.parent if str(target.parent) else Path()
+    head = f".{target.name[:_NAME_KEEP]}."
+    pattern = re.compile(re.escape(head) + r"(\d+)\.[a-z0-9_]{8}\.tmp")
+    removed = []
+    with contextlib.suppress(OSError):
+        for entry in parent.glob(glob.escape(head) + "*.tmp"):
+            m = pattern.fullmatch(entry.name)
+            if m and not _alive(int(m.group(1))):
+                with contextlib.suppress(OSError):
+                    entry.unlink()
+                    removed.append(entry)
+    return removed
+
+
 @contextlib.contextmanager
 def atomic_path(path: Any) -> Iterator[Path]:
     """Yield a temporary path beside `path`; rename it onto `path` only on success.
 
-    Nothing is left behind when the body raises (or is interrupted).
+    Nothing is left behind when the body raises (or is interrupted, SIGTERM included when
+    `accelcal.cli.run` runs it); temporaries of this target left by killed writers are
+    removed first. An `OSError` while writing (a full disk, a name too long) becomes an
+    `InputError` naming the path and the reason.
     """
     target = check_output_path(path)
     parent = target.parent if str(target.parent) else Path()
+    remove_stale_temporaries(target)
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=parent)
+        fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(target, os.getpid()), suffix=".tmp",
+                                   dir=parent)
     except OSError as exc:
         raise InputError(f"{target}: cannot write here: {exc.strerror}") from None
     os.close(fd)
@@ -125,6 +200,12 @@ def atomic_path(path: Any) -> Iterator[Path]:
     try:
         yield tmp_path
         tmp_path.replace(target)
+    except OSError as exc:
+        tmp_path.unlink(missing_ok=True)
+        if isinstance(exc, BrokenPipeError):  # stdout closed, not this file
+            raise
+        name = exc.filename if exc.filename and Path(exc.filename) != tmp_path else target
+        raise InputError(f"{name}: cannot write: {exc.strerror or exc}") from None
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
