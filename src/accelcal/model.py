@@ -98,9 +98,9 @@ def _as_array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarra
                else f"shape {a.shape}")
         raise InputError(f"`{name}` must be {what}, got {got}")
     if a.dtype == object:
-        bad = next((x for x in a.flat if not _is_number(x)), None)
-        if bad is not None:
-            raise InputError(f"`{name}` must hold numbers only, got {bad!r}")
+        bad = [x for x in a.flat if not _is_number(x)]
+        if bad:
+            raise InputError(f"`{name}` must hold numbers only, got {bad[0]!r:.40}")
     elif a.dtype.kind not in "iuf":
         raise InputError(f"`{name}` must hold numbers only, got an array of {a.dtype}")
     try:
@@ -128,7 +128,7 @@ def _check_invertible(m: np.ndarray) -> None:
     except np.linalg.LinAlgError:
         raise InputError("`matrix` is singular (its SVD fails); a calibration must be "
                          "invertible") from None
-    if not s[0] < _MAX_CONDITION * s[-1]:
+    if not s[0] / _MAX_CONDITION < s[-1]:
         raise InputError(
             f"`matrix` is singular (or nearly): condition number above {_MAX_CONDITION:.0e}; "
             "a calibration must be invertible")
