@@ -52,7 +52,10 @@ import numpy as np
 import scipy.fft
 from scipy import stats
 
-from ._errors import AccelcalWarning, InputError
+from ._errors import AccelcalWarning, InputError, InsufficientDataError
+from .model import STANDARD_GRAVITY
+from .recording import Recording
+from .still import StillPeriods, find_still
 
 __all__ = [
     "BIAS_INSTABILITY_FACTOR",
@@ -62,8 +65,10 @@ __all__ = [
     "Reading",
     "allan",
     "characterise",
+    "check_still",
     "noise_readings",
     "simulate_noise",
+    "simulate_rest",
 ]
 
 BIAS_INSTABILITY_FACTOR = math.sqrt(2.0 * math.log(2.0) / math.pi)  # 0.6643, IEEE 952 C.1
@@ -78,6 +83,8 @@ _NOISE_SLOPES = np.array([-1.0, -0.5, 0.0, 0.5])  # white PM, white FM, flicker 
 # walk; white PM is taken like white FM); it decays as rho^|log2(m'/m)|
 _NEIGHBOUR_CORRELATION = np.array([0.5, 0.5, 0.7, 0.9])
 _CHUNK = 1 << 16
+_MAX_MOVING = 0.10  # check_still: refuse a span more than 10 % of which is not still
+_TURN = 10.0  # check_still: a new pose when neighbouring still means differ by 10 thresholds
 
 TauSpec = Literal["octave", "decade"]
 
@@ -391,7 +398,7 @@ def allan(
 def noise_readings(
     curve: AllanDeviation,
     *,
-    units: str = "unknown",
+    units: str = "raw units",
     axes: Any = None,
 ) -> NoiseReport:
     r"""Read velocity random walk, bias instability and rate random walk off a curve.
@@ -465,7 +472,7 @@ def characterise(
     x: Any,
     fs: float,
     *,
-    units: str = "unknown",
+    units: str = "raw units",
     taus: TauSpec | Any = "octave",
     confidence: float = 0.683,
     axes: Any = None,
@@ -505,6 +512,138 @@ def characterise(
     """
     curve = allan(x, fs, taus=taus, confidence=confidence)
     return noise_readings(curve, units=units, axes=axes)
+
+
+def check_still(
+    rec: Recording,
+    *,
+    window: float = 1.0,
+    threshold: float | None = None,
+    min_duration: float = 2.0,
+    times: Any = None,
+) -> StillPeriods:
+    """Refuse a recording that is not one still stretch; warn when a small part moves.
+
+    The Allan deviation reads noise only when nothing else moves the signal: a pose change
+    is a step of up to 1 g and a few seconds of handling outweigh hours of noise at long
+    cluster times. The still periods of `rec` are found as `accelcal.still.find_still`
+    finds them (with `window`, `threshold`, `min_duration`; without its saturation test,
+    which a sensor at rest cannot meet); the samples outside every period are *moving*. The recording is refused when
+
+    * it is shorter than `window` or `min_duration` (nothing to check it with),
+    * no still period is found,
+    * more than 10 % of its samples are moving, or
+    * two consecutive still periods differ in mean by more than 10 thresholds on an axis
+      (the sensor was turned: a new pose; a slow drift splits a period into pieces that
+      differ by about 2-4 thresholds).
+
+    Otherwise, when more than `window` seconds are moving, an `AccelcalWarning` says how
+    much and where. The messages name the still periods and suggest ``--start``/``--stop``.
+
+    Parameters
+    ----------
+    rec : Recording
+        The samples to analyse, raw units.
+    window, threshold, min_duration
+        As in `accelcal.still.find_still` (s, raw units, s).
+    times : (n,) array_like of float, s, optional
+        Time of each sample for the messages, s from the start of the whole recording;
+        default ``arange(n) / fs``.
+
+    Returns
+    -------
+    StillPeriods
+        The still periods found.
+
+    Raises
+    ------
+    InsufficientDataError
+        When the recording is refused (the message says why and which stretch to take).
+
+    Examples
+    --------
+    >>> from accelcal.noise import check_still, simulate_rest
+    >>> rec = simulate_rest(0.1, 100.0, rng=2)
+    >>> len(check_still(rec))
+    1
+    """
+    n = len(rec)
+    t = np.arange(n) / rec.fs if times is None else np.asarray(times, dtype=float)
+    span = _Span(t, rec.fs)
+    if n / rec.fs < max(window, min_duration):
+        raise InsufficientDataError(
+            f"the span {span.text(0, n)} lasts {n / rec.fs:.3g} s: too short to check that the "
+            f"sensor is still ({window:g}-s windows, still periods of {min_duration:g} s or "
+            "more); give a longer span")
+    # no saturation test: at rest nothing nears the range, and on quantised rest data the
+    # extremes that many blocks reach are the top of the noise, not a rail
+    periods = find_still(rec, window=window, threshold=threshold, min_duration=min_duration,
+                         range_limit=math.inf)
+    if len(periods) == 0:
+        units = "raw units" if periods.units == "unknown" else periods.units
+        raise InsufficientDataError(
+            f"the span {span.text(0, n)} holds no still period (threshold "
+            f"{periods.threshold:.3g} {units}): the sensor moves throughout, and the Allan "
+            "deviation needs it at rest; record it lying still, or give --threshold (raw "
+            "units) if it is this noisy at rest")
+    moving = n - int(periods.n.sum())
+    step = np.abs(np.diff(periods.mean, axis=0)).max(axis=1, initial=0.0)
+    turned = np.flatnonzero(step > _TURN * periods.threshold)
+    if moving > _MAX_MOVING * n or turned.size:
+        why = [f"{len(periods)} still periods cover only {100 * (1 - moving / n):.0f} % of it"
+               ] if moving > _MAX_MOVING * n else []
+        if turned.size:
+            why.append(f"the sensor turns between the still periods ending at "
+                       f"{span.at(periods.stop[turned[0]]):.2f} s and starting at "
+                       f"{span.at(periods.start[turned[0] + 1]):.2f} s")
+        raise InsufficientDataError(
+            f"the span {span.text(0, n)} is not one still stretch: "
+            f"{' and '.join(why)}; the Allan deviation needs the sensor at rest throughout: "
+            f"analyse one still stretch, {span.hint(periods)}")
+    if moving / rec.fs > window:
+        warnings.warn(
+            f"{moving / rec.fs:.3g} s of the span {span.text(0, n)} ({100 * moving / n:.2g} %) "
+            f"is not still ({span.gaps(periods)}): the readings include that motion; to leave "
+            f"it out analyse one still stretch, {span.hint(periods)}",
+            AccelcalWarning, stacklevel=2)
+    return periods
+
+
+@dataclass(frozen=True, eq=False)
+class _Span:
+    """Sample indices to times (s from the start of the recording) for `check_still`."""
+
+    t: np.ndarray
+    fs: float
+
+    def at(self, i: Any) -> float:
+        """Time of sample `i`; one past the last sample for ``i == n``."""
+        i = int(i)
+        return float(self.t[i]) if i < len(self.t) else float(self.t[-1]) + 1.0 / self.fs
+
+    def text(self, i: Any, j: Any) -> str:
+        return f"{self.at(i):.2f}-{self.at(j):.2f} s"
+
+    def hint(self, p: StillPeriods) -> str:
+        """--start/--stop around the longest still period, and the next longest two."""
+        order = np.argsort(-p.n, kind="stable")
+        k = int(order[0])
+        a = math.floor(self.at(p.start[k]) * 100) / 100
+        b = math.ceil(self.at(p.stop[k]) * 100) / 100
+        text = f"e.g. --start {a:.2f} --stop {b:.2f}"
+        if len(p) == 1:
+            return text + " (the still period found)"
+        others = ", ".join(self.text(p.start[o], p.stop[o]) for o in order[1:3])
+        return text + f" (the longest of {len(p)} still periods; others: {others})"
+
+    def gaps(self, p: StillPeriods) -> str:
+        """The longest three moving stretches between and around the periods, in time order."""
+        a = np.r_[0, p.stop]
+        b = np.r_[p.start, len(self.t)]
+        keep = np.flatnonzero(b > a)
+        keep = np.sort(keep[np.argsort(a[keep] - b[keep], kind="stable")[:3]])
+        more = "" if len(np.flatnonzero(b > a)) <= 3 else ", ..."
+        return "at " + ", ".join(self.text(a[g], b[g]) for g in keep) + more
 
 
 def simulate_noise(
@@ -574,6 +713,80 @@ def simulate_noise(
     if random_walk > 0.0:
         y += _random_walk(n, p, fs, random_walk, np.random.default_rng(seeds[2]))
     return y[:, 0] if n_axes is None else y
+
+
+def simulate_rest(
+    hours: float,
+    fs: float = 100.0,
+    *,
+    white: float = 100e-6,
+    flicker: float = 50e-6,
+    random_walk: float = 0.0,
+    units: str = "g",
+    up: str = "+z",
+    rng: np.random.Generator | int | None = None,
+) -> Recording:
+    r"""A recording of an accelerometer lying at rest, with noise of known N, B and K.
+
+    Gravity along one axis plus the three-axis noise of `simulate_noise`: what
+    ``accelcal noise`` reads its coefficients back from.
+
+    Parameters
+    ----------
+    hours : float
+        Length, hours.
+    fs : float, optional
+        Sample rate, Hz.
+    white, flicker, random_walk : float, optional
+        Velocity random walk :math:`N` in g/sqrt(Hz), bias instability :math:`B` in g and
+        rate random walk :math:`K` in g/sqrt(s), on every axis (see `simulate_noise`);
+        always in g, converted when `units` is m/s^2. The defaults, 100 ug/sqrt(Hz) and
+        50 ug, are a good consumer MEMS accelerometer.
+    units : {"g", "m/s^2"}, optional
+        Units of the samples.
+    up : {"+x", "-x", "+y", "-y", "+z", "-z"}, optional
+        The axis that points up (reads +1 g).
+    rng : numpy.random.Generator, int or None
+        Random source or seed.
+
+    Returns
+    -------
+    Recording
+        (n, 3) samples in `units`, n = round(hours * 3600 * fs), no time column; its
+        `metadata` holds the truth in the samples' units: ``noise_density``,
+        ``bias_instability``, ``random_walk`` and ``up``.
+
+    Examples
+    --------
+    >>> from accelcal.noise import characterise, simulate_rest
+    >>> rec = simulate_rest(0.5, 100.0, flicker=0.0, rng=4)
+    >>> rec.acc.shape, rec.units, rec.metadata["noise_density"]
+    ((180000, 3), 'g', 0.0001)
+    >>> round(characterise(rec.acc, rec.fs).axes["z"].noise_density.value, 5)
+    0.0001
+    """
+    hours = _as_positive(hours, "hours")
+    fs = _as_positive(fs, "fs")
+    scale = {"g": 1.0, "m/s^2": STANDARD_GRAVITY}.get(units) if isinstance(units, str) else None
+    if scale is None:
+        raise InputError(f"`units` must be 'g' or 'm/s^2', got {units!r}")
+    axis = _POSE_AXES.get(up) if isinstance(up, str) else None
+    if axis is None:
+        raise InputError(f"`up` must be one of {', '.join(_POSE_AXES)}, got {up!r}")
+    n = int(round(hours * 3600.0 * fs))
+    if n < 3:
+        raise InputError(f"`hours` * 3600 * `fs` must give at least 3 samples, got {n}")
+    truth = {"noise_density": _as_nonnegative(white, "white") * scale,
+             "bias_instability": _as_nonnegative(flicker, "flicker") * scale,
+             "random_walk": _as_nonnegative(random_walk, "random_walk") * scale}
+    acc = simulate_noise(n, fs, white=truth["noise_density"], flicker=truth["bias_instability"],
+                         random_walk=truth["random_walk"], n_axes=3, rng=rng)
+    acc[:, axis[0]] += axis[1] * scale
+    return Recording(acc, fs, units, metadata={**truth, "up": up, "source": "simulate_rest"})
+
+
+_POSE_AXES = {"+x": (0, 1.0), "-x": (0, -1.0), "+y": (1, 1.0), "-y": (1, -1.0),
+              "+z": (2, 1.0), "-z": (2, -1.0)}
 
 
 # --------------------------------------------------------------------------------------
