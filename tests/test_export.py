@@ -473,3 +473,102 @@ def test_c_header_with_temperature_compiles_and_matches_apply(tmp_path: Path) ->
     scale = np.linalg.norm(expected, axis=1, keepdims=True)
     assert np.all(np.abs(out[:, :3] - expected) <= 1e-6 * scale)
     np.testing.assert_array_equal(out[:, 3:], out[:, :3])
+
+
+# -- exports never invent a value ----------------------------------------------------------
+def test_kalibr_leaves_out_an_undetermined_noise_field_with_a_warning() -> None:
+    yaml = pytest.importorskip("yaml")
+    cal = make_cal(units="g")
+    why = "no range of at least two cluster times where the slope is +0.5"
+    res = export(cal, "kalibr", noise={"noise_density": 100e-6, "random_walk": None,
+                                       "reasons": {"random_walk": why}})
+    d = yaml.safe_load(res.text)
+    assert d == {"accelerometer_noise_density": pytest.approx(100e-6 * STANDARD_GRAVITY)}
+    body = [line for line in res.text.splitlines() if line and not line.startswith("#")]
+    assert body == [f"accelerometer_noise_density: {100e-6 * STANDARD_GRAVITY!r}  # m/s^2/sqrt(Hz)"]
+    (warning,) = [w for w in res.warnings if "left out" in w]
+    assert warning.startswith("accelerometer_random_walk left out: the noise analysis could "
+                              f"not determine it ({why}); record a longer still recording")
+    assert parse(res.text, "kalibr").allclose(cal)  # the calibration comments still read back
+
+
+def test_kalibr_with_no_noise_field_determined_writes_none_of_them() -> None:
+    yaml = pytest.importorskip("yaml")
+    res = export(make_cal(), "kalibr", noise={"noise_density": None, "random_walk": None})
+    assert yaml.safe_load(res.text) is None  # comments only: no 0, no null
+    left = [w.split(" ")[0] for w in res.warnings if "left out" in w]
+    assert left == ["accelerometer_noise_density", "accelerometer_random_walk"]
+    assert all("record a longer still recording" in w for w in res.warnings if "left out" in w)
+    body = [line for line in res.text.splitlines() if not line.startswith("#")]
+    assert body == []
+
+
+def test_kalibr_refuses_bad_noise_values_and_reasons() -> None:
+    cal = make_cal()
+    for bad in (float("nan"), float("inf"), "1e-4", True):
+        one_line_error(lambda bad=bad: export(cal, "kalibr", noise={"noise_density": bad,
+                                                                   "random_walk": None}),
+                       "`noise['noise_density']` must be a finite number >= 0, or None")
+    one_line_error(lambda: export(cal, "kalibr", noise={"noise_density": None,
+                                                        "random_walk": None,
+                                                        "reasons": {"random_walk": 3}}),
+                   "`noise['reasons']` must map")
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_no_export_holds_nan_or_infinity(fmt: str) -> None:
+    temp = TemperatureTerms(21.0, np.array([1e-3, -2e-3, 0.0]), np.array([1e-4, 0.0, 0.0]))
+    cal = make_cal(gains=(1.01, 0.99, 1.02), cross=(0.01, 0.0, 0.0, 0.0, 0.0, 0.0),
+                   offset=(0.01, -0.02, 0.03), temperature=temp)
+    noise = {"noise_density": 1e-4, "random_walk": None} if fmt == "kalibr" else None
+    res = export(cal, fmt, noise=noise, still_means=still_means(cal))
+    assert not re.search(r"\b(nan|inf|infinity)\b", res.text, re.I), res.text
+    assert res.loss_mg is None or np.isfinite(res.loss_mg)
+
+
+def test_imu_tk_refuses_a_diagonal_gain_that_overflows_t() -> None:
+    m = np.array([[1e-310, 1.0, 0.0], [1.0, 1e-310, 0.0], [0.0, 0.0, 1.0]])  # 1/M_xx = inf
+    one_line_error(lambda: export(Calibration(m, np.zeros(3)), "imu_tk"), "overflows",
+                   "cal.canonical()")
+
+
+def test_per_axis_loss_refuses_means_that_overflow() -> None:
+    cal = make_cal(cross=(0.01, 0.0, 0.0, 0.0, 0.0, 0.0))
+    one_line_error(lambda: export(cal, "px4", still_means=[[1e300, 1e300, 1e300]]),
+                   "cannot be measured", "overflow")
+
+
+def test_still_means_must_be_numbers() -> None:
+    cal = make_cal(cross=(0.01, 0.0, 0.0, 0.0, 0.0, 0.0))
+    one_line_error(lambda: export(cal, "px4", still_means=[["0", 0, 1]]),
+                   "`still_means` must hold numbers only, got '0'")
+    one_line_error(lambda: export(cal, "px4", still_means=[[True, 0, 1]]),
+                   "`still_means` must hold numbers only, got True")
+
+
+# -- still.mean of a calibration file ------------------------------------------------------
+def test_still_means_of_a_calibration_file() -> None:
+    from accelcal.export import still_means as file_means
+
+    means = [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]
+    np.testing.assert_array_equal(file_means({"still": {"mean": means, "n": [1, 2, 3]}}),
+                                  np.array(means))
+    assert file_means({"matrix": [], "offset": []}) is None
+    assert file_means({"still": None}) is None
+    for still, got in [({"n": [3]}, ""), ([1, 2], ""), ({"mean": None}, "None"),
+                       ({"mean": [[0, 0]]}, "shape (1, 2)"), ({"mean": []}, "shape (0,)"),
+                       ({"mean": [[0, 0, "1"]]}, "'1'"), ({"mean": [[0, 0, None]]}, "None")]:
+        with pytest.raises(InputError) as info:
+            file_means({"still": still})
+        assert str(info.value).startswith("`still.mean`"), str(info.value)
+        assert got in str(info.value)
+    np.testing.assert_array_equal(file_means(json_doc_with_still()), [[0.0, 0.0, 1.0]])
+
+
+def json_doc_with_still() -> dict:
+    """The JSON object `calibrate` writes, reduced to the calibration and its still block."""
+    import json
+
+    d = json.loads(make_cal().to_json())
+    d["still"] = {"units": "g", "n": [100], "mean": [[0.0, 0.0, 1.0]], "temperature": [None]}
+    return d
