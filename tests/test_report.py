@@ -119,9 +119,20 @@ def test_counts_report_gives_zero_g_and_sensitivity():
     sim = lab_session(random_sensor("counts", rng=4), rng=4)
     res = accelcal.calibrate(sim.recording)
     page = render_report(res, recording=sim.recording)
-    assert "Zero-g reading (counts)" in page and "Sensitivity (counts/g)" in page
+    assert "Zero-g reading (counts)" in page and "Sensitivity (counts per g)" in page
     assert "before calibration is not defined" in page
     _check_images(page, 3)
+
+
+def test_report_speaks_the_output_units():
+    """In m/s^2 the sensitivity is per m/s^2 and the errors are in mm/s^2, never mg."""
+    sim = lab_session(random_sensor("counts", rng=4), rng=4)
+    res = accelcal.calibrate(sim.recording, units="m/s^2")
+    page = render_report(res, recording=sim.recording)
+    assert "Sensitivity (counts per m/s^2)" in page
+    assert " mm/s^2 after" in page and " mg after" not in page
+    sens = 1 / np.linalg.norm(res.calibration.canonical().matrix, axis=0)
+    assert f"{sens[0]:.1f}"[:-2] in page  # the raw reading per m/s^2, not per g
 
 
 def test_text_is_escaped(session):

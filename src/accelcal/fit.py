@@ -37,6 +37,7 @@ import numpy as np
 from scipy import optimize
 
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
+from ._format import details, short
 from .model import Calibration, TemperatureTerms
 from .still import POSE_NAMES, StillPeriods
 
@@ -197,6 +198,15 @@ class CalibrationResult:
     warnings: tuple[str, ...]
     still: StillPeriods
     provenance: dict[str, Any] = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        """A short summary: the verdict, the error after, M and B (`details` has the rest)."""
+        return short(self)
+
+    def details(self) -> str:
+        """Every figure of the fit as aligned lines, 1-sigma beside each parameter (what
+        `accelcal calibrate` prints)."""
+        return details(self)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (the calibration file's contents plus the fit's facts)."""

@@ -2,95 +2,30 @@
 
 from __future__ import annotations
 
-from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .fit import CalibrationResult
-from .model import Calibration
+from ._format import describe, details, raw_name
 from .still import POSE_NAMES, StillPeriods
+
+if TYPE_CHECKING:
+    from .fit import CalibrationResult
 
 __all__ = ["demo_text", "describe", "format_result", "format_still"]
 
 
-def _mg_per_unit(units: str) -> float:
-    return 1000.0 if units == "g" else 1000.0 / 9.80665
-
-
-def describe(cal: Calibration) -> dict[str, np.ndarray]:
-    """Physical reading of a calibration (canonical form): offsets in mg, scale errors in
-    %, non-orthogonality in degrees (angle between the calibrated axes and the sensor's)."""
-    c = replace(cal, temperature=None).canonical()  # the matrix and offset at T0
-    r = c.matrix
-    mg = _mg_per_unit(cal.units)
-    cols = r / np.linalg.norm(r, axis=0)  # sensor axes in the calibrated frame
-    ang = lambda i, j: np.rad2deg(np.arccos(np.clip(cols[:, i] @ cols[:, j], -1, 1)))  # noqa: E731
-    unit_len = np.linalg.norm(r, axis=0)  # output units per raw unit along each sensor axis
-    return {
-        "offset_mg": c.offset * mg,
-        "centre_raw": cal.centre,
-        "sensitivity": unit_len,
-        "non_orthogonality_deg": np.array([90 - ang(0, 1), 90 - ang(0, 2), 90 - ang(1, 2)]),
-    }
-
-
 def format_result(res: CalibrationResult) -> str:
-    """The result of a fit as a few aligned lines."""
-    cal, u, d = res.calibration, res.uncertainty, res.diagnostics
-    unit = cal.units
-    lines = [
-        f"model {cal.model} ({d.solver}, loss {d.loss}): {res.status.value} - {res.message}",
-        f"still periods used: {d.n_periods} ({d.n_samples} samples), "
-        f"distinct orientations: {d.coverage.distinct}",
-        f"norm error RMS: before {_fmt(d.rms_before_mg)} mg, after {_fmt(d.rms_after_mg)} mg "
-        f"(extra scatter {_fmt(d.scatter_mg)} mg); held-out {_fmt(d.held_out_mg)} mg",
-        f"GGIR's error (mean | |f| - g |): before {_fmt(d.mean_abs_before_mg)} mg, after "
-        f"{_fmt(d.mean_abs_after_mg)} mg, over {d.hours_still:.2f} h of still data",
-        f"f = M @ raw + B   ({cal.raw_units} -> {unit}, gravity {cal.gravity:.6g} {unit})",
-        "M =                                          +- 1 sigma",
-    ]
-    for i in range(3):
-        row = "  ".join(f"{v: .7g}" for v in cal.matrix[i])
-        err = "  ".join(f"{v:.2g}" for v in u.matrix[i])
-        lines.append(f"  [{row}]   [{err}]")
-    b = "  ".join(f"{v: .7g}" for v in cal.offset)
-    be = "  ".join(f"{v:.2g}" for v in u.offset)
-    lines.append(f"B = [{b}]   +- [{be}] {unit}")
-    if cal.temperature is not None:
-        t = cal.temperature
-        gain = f"gain drift {np.round(t.gain_tc * 100, 5)} %/degC" \
-            if u.gain_tc is not None else "no gain drift fitted"
-        lines.append(f"temperature terms about T0 = {t.t0:.2f} degC: offset drift "
-                     f"{np.round(t.offset_tc * _mg_per_unit(unit), 4)} mg/degC, {gain}")
-    ph = describe(cal)
-    angles = f"non-orthogonality xy/xz/yz {np.round(ph['non_orthogonality_deg'], 3)} deg"
-    if cal.raw_units in ("g", "m/s^2"):
-        lines.append(f"offsets (canonical) {np.round(ph['offset_mg'], 2)} mg; scale errors "
-                     f"{np.round((ph['sensitivity'] * _raw_per_out(cal) - 1) * 100, 3)} %; "
-                     + angles)
-    else:
-        lines.append(f"zero-g reading {np.round(ph['centre_raw'], 2)} {cal.raw_units}; "
-                     f"sensitivity {np.round(1 / ph['sensitivity'], 2)} {cal.raw_units}/{unit}; "
-                     + angles)
-    for w in res.warnings:
-        lines.append(f"warning: {w}")
-    return "\n".join(lines)
-
-
-def _raw_per_out(cal: Calibration) -> float:
-    """Raw units per output unit of an ideal sensor (1 for g -> g)."""
-    table = {("g", "m/s^2"): 1 / 9.80665, ("m/s^2", "g"): 9.80665}
-    return table.get((cal.raw_units, cal.units), 1.0)
-
-
-def _fmt(x: float) -> str:
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:.3f}"
+    """The result of a fit as a few aligned lines (`CalibrationResult.details`)."""
+    return details(res)
 
 
 def format_still(p: StillPeriods) -> str:
     """The still periods as a table."""
-    head = (f"{len(p)} still periods (threshold {p.threshold:.4g} {p.units}, noise floor "
-            f"{p.info.get('noise_floor', float('nan')):.4g})")
+    unit = raw_name(p.units)
+    floor = p.info.get("noise_floor", float("nan"))
+    head = (f"{len(p)} still period{'' if len(p) == 1 else 's'} (threshold "
+            f"{p.threshold:.4g} {unit}, noise floor {floor:.4g} {unit})")
     rows = [head, "   #    t_start     t_stop      n       mean_x       mean_y       mean_z"
                   "     std_max  pose"]
     for i in range(len(p)):

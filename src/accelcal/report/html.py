@@ -28,7 +28,7 @@ from ..fit import CalibrationResult, Status
 from ..model import Calibration
 from ..recording import Recording, RecordingStream
 from ..still import POSE_NAMES, StillPeriods
-from ..summary import describe
+from .._format import describe, error_unit, raw_name
 from . import figures
 
 __all__ = [
@@ -199,8 +199,10 @@ class Verdict:
 def verdict_of(result: CalibrationResult) -> Verdict:
     """The verdict of a fit: ok, poor coverage (or poor, for other warnings), with a fix."""
     d = result.diagnostics
-    rms = (f"norm error RMS {_fmt(d.rms_before_mg)} mg before, {_fmt(d.rms_after_mg)} mg after"
-           if np.isfinite(d.rms_before_mg) else f"norm error RMS {_fmt(d.rms_after_mg)} mg")
+    eu, f = error_unit(result.calibration.units)
+    rms = (f"norm error RMS {_fmt(d.rms_before_mg * f)} {eu} before, "
+           f"{_fmt(d.rms_after_mg * f)} {eu} after" if np.isfinite(d.rms_before_mg)
+           else f"norm error RMS {_fmt(d.rms_after_mg * f)} {eu}")
     if result.status is Status.OK and not result.warnings:
         return Verdict("ok", f"{result.message}: {rms}.", None)
     missing = d.coverage.missing() if result.calibration.model != "sphere" else []
@@ -241,21 +243,23 @@ def parameter_rows(result: CalibrationResult) -> list[tuple[str, list[str], str]
     val, sig = _physical(cal, unc.matrix, unc.offset)
     rpo = _raw_per_out(cal)
     rows: list[tuple[str, list[str], str]] = []
+    eu, to_eu = error_unit(cal.units)  # mg for g, mm/s^2 for m/s^2
     if cal.raw_units in ("g", "m/s^2"):
-        rows.append(("Offset (mg)", _cells(val["offset_mg"], sig["offset_mg"]),
+        rows.append((f"Offset ({eu})", _cells(val["offset_mg"] * to_eu,
+                                              sig["offset_mg"] * to_eu),
                      "reading of each axis at zero acceleration; subtract it"))
         rows.append(("Scale error (%)", _cells((val["sensitivity"] * rpo - 1) * 100,
                                                sig["sensitivity"] * rpo * 100),
                      "how much each axis over-reads (+) or under-reads (-)"))
     else:
-        per_g = _G0 if cal.units == "m/s^2" else 1.0
-        sens = 1.0 / val["sensitivity"]
-        rows.append((f"Zero-g reading ({cal.raw_units})",
+        raw = raw_name(cal.raw_units)
+        sens = 1.0 / val["sensitivity"]  # raw units per output unit
+        rows.append((f"Zero-g reading ({raw})",
                      _cells(val["centre_raw"], sig["centre_raw"], signed=False),
                      "raw reading of each axis at zero acceleration"))
-        rows.append((f"Sensitivity ({cal.raw_units}/g)",
-                     _cells(sens * per_g, sig["sensitivity"] * sens**2 * per_g, signed=False),
-                     "raw units per g along each axis"))
+        rows.append((f"Sensitivity ({raw} per {cal.units})",
+                     _cells(sens, sig["sensitivity"] * sens**2, signed=False),
+                     f"raw reading per {cal.units} along each axis"))
     fixed = cal.model in ("sphere", "gain")
     mis = ["0 (not fitted)"] * 3 if fixed else _cells(val["non_orthogonality_deg"],
                                                       sig["non_orthogonality_deg"])
@@ -263,10 +267,10 @@ def parameter_rows(result: CalibrationResult) -> list[tuple[str, list[str], str]
                  "how far each pair of sensor axes is from 90 degrees"))
     temp = cal.temperature
     if temp is not None:
-        mg = _mg_per_unit(cal.units)
+        mg = _mg_per_unit(cal.units) * to_eu
         otc_sd = unc.offset_tc if unc.offset_tc is not None else np.zeros(3)
         gtc_sd = unc.gain_tc if unc.gain_tc is not None else np.zeros(3)
-        rows.append((f"Offset drift (mg/°C, about {temp.t0:.1f} °C)",
+        rows.append((f"Offset drift ({eu}/°C, about {temp.t0:.1f} °C)",
                      _cells(temp.offset_tc * mg, otc_sd * mg), "change of the offset per degree"))
         gain = _cells(temp.gain_tc * 100, gtc_sd * 100) if unc.gain_tc is not None \
             else ["0 (not fitted)"] * 3
@@ -388,7 +392,7 @@ def _calibrated_norm(cal: Calibration):
 
 
 def _raw_norm_label(units: str) -> str:
-    return f"|raw| ({units})"
+    return f"|raw| ({raw_name(units)})"
 
 
 def _time_zero(per: StillPeriods, env: figures.SignalEnvelope | None) -> float:
@@ -468,7 +472,7 @@ def _input_rows(prov: Mapping[str, Any], rec: Recording | RecordingStream | None
         rows.append(("Duration", _duration(int(n) / float(fs))))
     rows.append(("Sample rate", f"{float(fs):g} Hz" if fs else "unknown"))
     raw_units = cal.raw_units if cal is not None else per.units
-    units = f"raw {raw_units}"
+    units = f"raw: {raw_name(raw_units)}"
     if cal is not None:
         units += f" → calibrated {cal.units} (gravity {cal.gravity:.6g} {cal.units})"
     rows.append(("Units", units))
@@ -476,7 +480,7 @@ def _input_rows(prov: Mapping[str, Any], rec: Recording | RecordingStream | None
     if start:
         rows.append(("Start", start))
     rows.append(("Still periods", f"{len(per)} ({int(np.sum(per.n)):,} samples)"
-                 + (f", threshold {per.threshold:.4g} {per.units}"
+                 + (f", threshold {per.threshold:.4g} {raw_name(per.units)}"
                     if np.isfinite(per.threshold) else "")))
     temp = np.asarray(per.temperature, dtype=float)
     if temp.size and np.any(np.isfinite(temp)):
@@ -518,6 +522,7 @@ def _input_html(rows: list[tuple[str, str]]) -> str:
 
 def _parameters_html(result: CalibrationResult) -> str:
     cal, d = result.calibration, result.diagnostics
+    eu, f = error_unit(cal.units)
     rows = parameter_rows(result)
     body = ['<table class="params"><thead><tr><th>quantity (± 1 σ)</th><th>x</th><th>y</th>'
             '<th>z</th><th>meaning</th></tr></thead><tbody>']
@@ -536,8 +541,10 @@ def _parameters_html(result: CalibrationResult) -> str:
         ("Solver", f"{d.solver}, loss {d.loss}, {d.iterations} iterations, "
                    + ("converged" if d.converged else "NOT converged")),
         ("Norm error RMS (weighted)",
-         (f"{_fmt(d.rms_before_mg)} mg before → " if np.isfinite(d.rms_before_mg) else "")
-         + f"{_fmt(d.rms_after_mg)} mg after (extra scatter {_fmt(d.scatter_mg)} mg)"),
+         (f"{_fmt(d.rms_before_mg * f)} {eu} before → " if np.isfinite(d.rms_before_mg)
+          else "")
+         + f"{_fmt(d.rms_after_mg * f)} {eu} after (extra scatter {_fmt(d.scatter_mg * f)} "
+           f"{eu})"),
         ("Still periods used", f"{d.n_periods} ({d.n_samples:,} samples), "
                                f"{int(np.sum(~d.inliers))} outside 3 σ"),
         ("Worst dilution of precision",

@@ -1,0 +1,159 @@
+"""Numbers as people read them: the text of a fit's result, below the fit and the CLI.
+
+One format per matrix (entries right-aligned in columns), units always named ("raw units"
+where the file does not say), errors in the output units' natural unit (mg for g, mm/s^2 for
+m/s^2). `accelcal.fit.CalibrationResult` prints `short` and `details` from here; the
+command line prints `details`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from .model import Calibration
+
+__all__ = ["describe", "details", "error_unit", "matrix_lines", "raw_name", "short"]
+
+_G = 9.80665
+
+
+def raw_name(units: str) -> str:
+    """A raw unit as a person reads it ("raw units" where the file does not say)."""
+    return "raw units" if units in ("unknown", "", None) else units
+
+
+def error_unit(units: str) -> tuple[str, float]:
+    """The natural unit of small errors in output `units` and its factor from mg."""
+    return ("mg", 1.0) if units == "g" else ("mm/s^2", _G)
+
+
+def _mg_per_unit(units: str) -> float:
+    return 1000.0 if units == "g" else 1000.0 / _G
+
+
+def describe(cal: Calibration) -> dict[str, np.ndarray]:
+    """Physical reading of a calibration (canonical form): offsets in mg, scale errors in
+    %, non-orthogonality in degrees (angle between the calibrated axes and the sensor's)."""
+    c = replace(cal, temperature=None).canonical()  # the matrix and offset at T0
+    r = c.matrix
+    mg = _mg_per_unit(cal.units)
+    cols = r / np.linalg.norm(r, axis=0)  # sensor axes in the calibrated frame
+    ang = lambda i, j: np.rad2deg(np.arccos(np.clip(cols[:, i] @ cols[:, j], -1, 1)))  # noqa: E731
+    unit_len = np.linalg.norm(r, axis=0)  # output units per raw unit along each sensor axis
+    return {
+        "offset_mg": c.offset * mg,
+        "centre_raw": cal.centre,
+        "sensitivity": unit_len,
+        "non_orthogonality_deg": np.array([90 - ang(0, 1), 90 - ang(0, 2), 90 - ang(1, 2)]),
+    }
+
+
+def _cells(values: np.ndarray, spec: str, fixed: np.ndarray | None = None) -> list[str]:
+    out = [format(float(v), spec) for v in np.ravel(values)]
+    if fixed is not None:
+        out = ["-" if f else s for s, f in zip(out, np.ravel(fixed), strict=True)]
+    return out
+
+
+def _spec(values: np.ndarray, digits: int = 7) -> str:
+    """One format for all of `values`: fixed point when their size allows, else scientific."""
+    big = float(np.max(np.abs(values))) if np.size(values) else 0.0
+    if big == 0.0 or 1e-2 <= big < 1e4:
+        decimals = max(digits - 1 - int(np.floor(np.log10(big))) if big else digits - 1, 1)
+        return f".{decimals}f"
+    return f".{digits - 1}e"
+
+
+def matrix_lines(value: np.ndarray, sigma: np.ndarray | None = None,
+                 fixed: np.ndarray | None = None) -> list[str]:
+    """Rows of a (3, 3) matrix (and its 1-sigma beside it), each column right-aligned, one
+    format per matrix; entries the model does not fit (`fixed`) read "-" in the sigma."""
+    v = _cells(value, _spec(value))
+    s = _cells(sigma, ".1e", fixed) if sigma is not None else None
+    wv = max(map(len, v))
+    lines = []
+    for i in range(3):
+        row = "  ".join(c.rjust(wv) for c in v[3 * i: 3 * i + 3])
+        if s is not None:
+            ws = max(map(len, s))
+            row += "   +- " + "  ".join(c.rjust(ws) for c in s[3 * i: 3 * i + 3])
+        lines.append(row)
+    return lines
+
+
+def _vector(value: np.ndarray, spec: str | None = None) -> str:
+    cells = _cells(value, spec or _spec(value))
+    w = max(map(len, cells))
+    return "[" + "  ".join(c.rjust(w) for c in cells) + "]"
+
+
+def _fmt(x: float | None, factor: float = 1.0) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{x * factor:.3f}"
+
+
+def _periods(n: int) -> str:
+    return f"{n} still period{'' if n == 1 else 's'}"
+
+
+def short(res: Any) -> str:
+    """A few lines: the verdict, the error after, the matrix and the offsets."""
+    cal, d = res.calibration, res.diagnostics
+    eu, f = error_unit(cal.units)
+    m = matrix_lines(cal.matrix)
+    return "\n".join([
+        f"CalibrationResult: {res.status.value} - {cal.model} model, {_periods(d.n_periods)}, "
+        f"norm error {_fmt(d.rms_after_mg, f)} {eu} RMS after",
+        f"f = M @ raw + B  ({raw_name(cal.raw_units)} -> {cal.units})",
+        "M = " + m[0], *("    " + r for r in m[1:]),
+        f"B = {_vector(cal.offset)} {cal.units}",
+        "(.details() for the uncertainties and diagnostics)",
+    ])
+
+
+def details(res: Any) -> str:
+    """The result of a fit as a few aligned lines (what `accelcal calibrate` prints)."""
+    cal, u, d = res.calibration, res.uncertainty, res.diagnostics
+    unit = cal.units
+    eu, f = error_unit(unit)
+    fixed = (u.matrix == 0) & (cal.matrix == 0)
+    lines = [
+        f"model {cal.model} ({d.solver}, loss {d.loss}): {res.status.value} - {res.message}",
+        f"still periods used: {d.n_periods} ({d.n_samples} samples), "
+        f"distinct orientations: {d.coverage.distinct}",
+        f"norm error RMS: before {_fmt(d.rms_before_mg, f)} {eu}, after "
+        f"{_fmt(d.rms_after_mg, f)} {eu} (extra scatter {_fmt(d.scatter_mg, f)} {eu}); "
+        f"held-out {_fmt(d.held_out_mg, f)} {eu}",
+        f"GGIR's error (mean | |f| - g |): before {_fmt(d.mean_abs_before_mg, f)} {eu}, after "
+        f"{_fmt(d.mean_abs_after_mg, f)} {eu}, over {d.hours_still:.2f} h of still data",
+        f"f = M @ raw + B   ({raw_name(cal.raw_units)} -> {unit}, gravity {cal.gravity:.6g} "
+        f"{unit})",
+    ]
+    m = matrix_lines(cal.matrix, u.matrix, fixed)
+    lines += ["M = " + m[0], *("    " + r for r in m[1:])]
+    spec = ".1e"
+    lines.append(f"B = {_vector(cal.offset)}   +- {_vector(u.offset, spec)} {unit}")
+    if cal.temperature is not None:
+        t = cal.temperature
+        gain = (f"gain drift {_vector(t.gain_tc * 100, '.5f')} %/degC"
+                if u.gain_tc is not None else "no gain drift fitted")
+        lines.append(f"temperature terms about T0 = {t.t0:.2f} degC: offset drift "
+                     f"{_vector(t.offset_tc * _mg_per_unit(unit) * f, '.4f')} {eu}/degC, {gain}")
+    lines.append(_physical(cal))
+    lines += [f"warning: {w}" for w in res.warnings]
+    return "\n".join(lines)
+
+
+def _physical(cal: Calibration) -> str:
+    ph = describe(cal)
+    angles = f"non-orthogonality xy/xz/yz {_vector(ph['non_orthogonality_deg'], '.3f')} deg"
+    eu, f = error_unit(cal.units)
+    if cal.raw_units in ("g", "m/s^2"):
+        per = {("g", "m/s^2"): 1 / _G, ("m/s^2", "g"): _G}.get((cal.raw_units, cal.units), 1.0)
+        return (f"offsets (canonical) {_vector(ph['offset_mg'] * f, '.2f')} {eu}; scale errors "
+                f"{_vector((ph['sensitivity'] * per - 1) * 100, '.3f')} %; " + angles)
+    raw = raw_name(cal.raw_units)
+    return (f"zero-g reading {_vector(ph['centre_raw'], '.2f')} {raw}; sensitivity "
+            f"{_vector(1 / ph['sensitivity'], '.2f')} {raw} per {cal.units}; " + angles)

@@ -1,0 +1,62 @@
+"""Numbers as people read them: aligned matrices, named units, a short print(result)."""
+
+from __future__ import annotations
+
+import re
+import warnings
+
+import numpy as np
+import pytest
+
+import accelcal
+from accelcal import simulate
+from accelcal._format import matrix_lines
+from accelcal.summary import format_still
+
+
+def _fit(units_raw: str, units: str, rng: int = 3):
+    sim = simulate.lab_session(simulate.random_sensor(units_raw, rng=rng), rng=rng)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", accelcal.AccelcalWarning)
+        return accelcal.calibrate(sim.recording, units=units), sim
+
+
+@pytest.mark.parametrize("scale", [1.0, 2.4e-4, 9.80665, 3e4])
+def test_matrix_rows_align_in_one_format(scale):
+    m = np.array([[1.0217, 0.0039, 0.0233], [0.0, 0.9888, 0.0011], [0.0, 0.0, 1.0118]]) * scale
+    s = np.array([[8e-5, 1.2e-4, 1.3e-4], [0, 8e-5, 1.2e-4], [0, 0, 7e-5]]) * scale
+    lines = matrix_lines(m, s, fixed=(m == 0))
+    assert len({len(row) for row in lines}) == 1, lines  # columns line up
+    cells = [c for row in lines for c in row.split("+-")[0].split()]
+    assert len({("e" in c, len(c.split(".")[-1].split("e")[0])) for c in cells}) == 1, cells
+    assert lines[2].split("+-")[1].split()[:2] == ["-", "-"]  # not fitted
+    back = np.array([float(c) for c in cells]).reshape(3, 3)
+    np.testing.assert_allclose(back, m, rtol=1e-5, atol=1e-6 * scale)
+
+
+@pytest.mark.parametrize(("raw", "units", "err"), [("g", "g", "mg"), ("counts", "m/s^2", "mm/s^2"),
+                                                   ("m/s^2", "m/s^2", "mm/s^2")])
+def test_details_name_units_and_use_the_natural_error_unit(raw, units, err):
+    res, _ = _fit(raw, units)
+    text = res.details()
+    assert "unknown" not in text and "counts/" not in text
+    assert f"after {res.diagnostics.rms_after_mg * (1 if err == 'mg' else 9.80665):.3f} {err}" \
+        in text
+    if err != "mg":
+        assert " mg" not in text
+
+
+def test_print_of_a_result_is_short_and_details_has_the_rest():
+    res, _ = _fit("g", "g")
+    short = str(res)
+    assert len(short.splitlines()) <= 8 and "array(" not in short
+    assert "ok" in short and f"{res.diagnostics.rms_after_mg:.3f} mg" in short
+    assert len(res.details().splitlines()) > len(short.splitlines())
+    assert "+-" in res.details() and "+-" not in short
+
+
+def test_still_table_names_raw_units():
+    rec = simulate.lab_session(simulate.random_sensor("counts", rng=2), rng=2).recording
+    rec = type(rec)(**{**rec.__dict__, "units": "unknown"})
+    text = format_still(accelcal.find_still(rec))
+    assert "unknown" not in text and re.search(r"threshold \S+ raw units", text)
