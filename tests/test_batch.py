@@ -422,3 +422,201 @@ def test_separately_started_scheduler_and_worker(data, tmp_path):
         single = accelcal.calibrate(data / "lab1.csv")
         cal = Calibration.load(out / "lab1.cal.json")
         np.testing.assert_allclose(cal.offset, single.calibration.offset, rtol=0, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------
+# resuming from the outputs themselves (what a kill leaves behind, simulated)
+def _stamps(out: Path) -> dict[str, int]:
+    """Modification times of the per-file outputs (not the summary, not hidden files)."""
+    return {p.name: p.stat().st_mtime_ns for p in out.iterdir()
+            if not p.name.startswith((".", "summary."))}
+
+
+def _cut(path: Path) -> None:
+    """Truncate `path` to half its bytes, as a write cut short would."""
+    data = path.read_bytes()
+    path.write_bytes(data[: len(data) // 2])
+
+
+@pytest.mark.parametrize("damage", ["deleted", "one row", "corrupt"])
+def test_lost_summary_is_rebuilt_from_the_outputs_without_computing(
+        data, tmp_path, client, damage):
+    """Killed after the workers wrote their outputs but before the driver wrote their rows:
+    the rerun trusts the outputs (calibrations and the refused and failed records)."""
+    out = tmp_path / "out"
+    pattern = str(data / "*")
+    first = batch(pattern, out, scheduler=client, apply=True)
+    assert sorted(p.name for p in out.glob("*.json")) == [
+        "corrupt.failed.json", "empty.failed.json", "few.refused.json",
+        "lab1.cal.json", "lab2.cal.json", "lab3.cal.json"]
+    before = _stamps(out)
+    summary = out / "summary.parquet"
+    if damage == "deleted":
+        summary.unlink()
+        (out / "summary.csv").unlink()
+    elif damage == "one row":
+        first.head(1).write_parquet(summary)
+    else:
+        _cut(summary)
+    events: list[BatchProgress] = []
+    df = batch(pattern, out, scheduler=client, apply=True, progress=_events(events))
+    assert _computed(events) == []
+    assert events[-1].skipped == len(GOOD) + len(BAD)
+    assert _stamps(out) == before  # nothing written again
+    assert df.equals(first)
+    assert pl.read_parquet(summary).sort("file").equals(first.sort("file"))
+    assert pl.read_csv(out / "summary.csv").height == len(first)
+
+
+def test_damaged_or_foreign_outputs_are_computed_again(data, tmp_path, client):
+    out = tmp_path / "out"
+    files = [data / "lab1.csv", data / "lab2.parquet", data / "lab3.csv", data / "few.csv"]
+    batch(files, out, scheduler=client, apply=True)
+    _cut(out / "lab1.calibrated.parquet")        # a hand-truncated calibrated recording
+    _cut(out / "lab2.cal.json")                  # a calibration cut short
+    shutil.copy(out / "lab1.cal.json", out / "lab3.cal.json")  # another input's
+    _cut(out / "few.refused.json")               # a refusal cut short
+    events: list[BatchProgress] = []
+    df = batch(files, out, scheduler=client, apply=True, progress=_events(events))
+    assert sorted(_computed(events)) == sorted(str(f.resolve()) for f in files)
+    assert events[-1].rewritten == len(files)
+    assert df["verdict"].to_list() == ["ok", "ok", "ok", "refused"]
+    import pyarrow.parquet as pq
+
+    for f in files[:3]:
+        single = accelcal.calibrate(f)
+        cal = Calibration.load(out / f"{f.stem}.cal.json")
+        np.testing.assert_allclose(cal.matrix, single.calibration.matrix, rtol=0, atol=1e-12)
+        rows = pq.ParquetFile(out / f"{f.stem}.calibrated.parquet").metadata.num_rows
+        assert rows == single.provenance["samples"]
+    doc = json.loads((out / "few.refused.json").read_text())
+    assert doc["batch"]["verdict"] == "refused"
+    assert doc["batch"]["sha256"] == df["sha256"][3]
+    events.clear()
+    batch(files, out, scheduler=client, apply=True, progress=_events(events))
+    assert _computed(events) == []
+
+
+def test_a_truncated_calibrated_recording_is_not_listed_without_apply(data, tmp_path, client):
+    out = tmp_path / "out"
+    batch(data / "lab1.csv", out, scheduler=client, apply=True)
+    _cut(out / "lab1.calibrated.parquet")
+    events: list[BatchProgress] = []
+    df = batch(data / "lab1.csv", out, scheduler=client, progress=_events(events))
+    assert _computed(events) == []  # the calibration itself is whole
+    assert df["calibration"].to_list() == ["lab1.cal.json"]
+    assert df["calibrated"].to_list() == [None]
+
+
+def test_outcome_records_follow_the_verdict(data, tmp_path, client):
+    """A file that turns from refused to calibrated and back keeps exactly one record."""
+    out = tmp_path / "out"
+    rec = data / "rec.csv"
+    shutil.copy(data / "few.csv", rec)
+    assert batch(rec, out, scheduler=client)["verdict"].to_list() == ["refused"]
+    shutil.copy(data / "lab1.csv", rec)
+    assert batch(rec, out, scheduler=client)["verdict"].to_list() == ["ok"]
+    assert sorted(p.name for p in out.glob("rec.*")) == ["rec.cal.json"]
+    shutil.copy(data / "corrupt.csv", rec)
+    assert batch(rec, out, scheduler=client)["verdict"].to_list() == ["failed"]
+    assert sorted(p.name for p in out.glob("rec.*")) == ["rec.failed.json"]
+    doc = json.loads((out / "rec.failed.json").read_text())["batch"]  # names its input
+    assert doc["file"] == str(rec.resolve()) and "binary" in doc["message"]
+
+
+def _same_size_new_bytes(path: Path) -> None:
+    """Change one digit of a CSV, keeping its size and modification time."""
+    st = path.stat()
+    text = bytearray(path.read_bytes())
+    i = text.rindex(b"\n", 0, len(text) // 2) - 1  # the last digit of a line mid-file
+    assert chr(text[i]).isdigit()
+    text[i] = ord("1") if text[i] != ord("1") else ord("2")
+    path.write_bytes(bytes(text))
+    os.utime(path, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert path.stat().st_size == st.st_size
+
+
+def test_cli_verify_says_what_was_computed_verified_and_rewritten(data, tmp_path, client,
+                                                                  capsys):
+    out = tmp_path / "out"
+    argv = ["batch", str(data / "lab1.csv"), str(data / "lab2.parquet"), str(data / "few.csv"),
+            "--out", str(out), "--scheduler", client.scheduler.address, "--apply"]
+    summary = out / "summary.csv"
+    args = _cli(argv)
+    assert args.func(args) == 4
+    assert (f"3 files: 2 ok, 1 refused; 3 computed, 0 up to date, 0 rewritten -> {summary}"
+            in capsys.readouterr().out)
+    before = _stamps(out)
+    args = _cli([*argv, "--verify"])
+    assert args.func(args) == 4
+    shown = capsys.readouterr()
+    assert (f"3 files: 2 ok, 1 refused; 0 computed, 3 up to date (3 verified by SHA-256), "
+            f"0 rewritten -> {summary}") in shown.out
+    assert "3/3 files, 0 calibrated, 0 failed, 3 up to date, 0 remaining" in shown.err
+    assert "refused:" not in shown.err  # not computed again: nothing new to announce
+    assert _stamps(out) == before
+
+    _same_size_new_bytes(data / "lab1.csv")
+    args = _cli(argv)  # size and time unchanged: up to date without --verify
+    assert args.func(args) == 4
+    assert "0 computed, 3 up to date, 0 rewritten" in capsys.readouterr().out
+    args = _cli([*argv, "--verify"])
+    assert args.func(args) == 4
+    assert ("1 computed, 2 up to date (2 verified by SHA-256), 1 rewritten"
+            in capsys.readouterr().out)
+    after = _stamps(out)
+    assert {n for n in before if after[n] != before[n]} == {
+        "lab1.cal.json", "lab1.calibrated.parquet"}
+    single = accelcal.calibrate(data / "lab1.csv")
+    cal = Calibration.load(out / "lab1.cal.json")
+    np.testing.assert_allclose(cal.offset, single.calibration.offset, rtol=0, atol=1e-12)
+
+
+def _whole(path: Path) -> bool:
+    """True when an output of ours reads completely."""
+    import pyarrow.parquet as pq
+
+    if path.name.endswith(".parquet"):
+        pq.read_table(path)
+    elif path.name.endswith(".cal.json"):
+        Calibration.load(path)
+    else:
+        json.loads(path.read_text())
+    return True
+
+
+@pytest.mark.skipif(not hasattr(os, "killpg"), reason="needs POSIX process groups")
+def test_sigkill_mid_batch_leaves_whole_files_and_the_rerun_computes_only_the_rest(
+        data, tmp_path, client):
+    inputs = tmp_path / "many"
+    inputs.mkdir()
+    for i in range(8):
+        shutil.copy(data / GOOD[i % 3], inputs / f"r{i}{Path(GOOD[i % 3]).suffix}")
+    shutil.copy(data / "few.csv", inputs / "few.csv")
+    out = tmp_path / "out"
+    code = "import sys; from accelcal.cli import main; main(sys.argv[1:])"
+    argv = ["batch", str(inputs / "*"), "--out", str(out), "--workers", "1", "--apply"]
+    with (tmp_path / "batch.log").open("w") as log:
+        proc = subprocess.Popen([sys.executable, "-c", code, *argv], stdout=log,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(out.glob("*.cal.json")) and proc.poll() is None \
+                and time.monotonic() < deadline:
+            time.sleep(0.005)
+    finally:  # the driver, its cluster and its workers at once
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, 9)
+        proc.wait(timeout=30)
+    assert list(out.glob("*.cal.json")), (tmp_path / "batch.log").read_text()
+    names = [p for p in out.iterdir() if not p.name.startswith(".")]
+    assert all(_whole(p) for p in names if p.name != "summary.csv")
+    done = {p.name.split(".")[0] for p in out.glob("*.json")}
+    events: list[BatchProgress] = []
+    df = batch(str(inputs / "*"), out, scheduler=client, apply=True,
+               progress=_events(events))
+    computed = {Path(f).stem for f in _computed(events)}
+    assert computed == {Path(f).stem for f in df["file"]} - done
+    assert df["verdict"].to_list() == ["refused"] + ["ok"] * 8
+    assert not list(out.glob(".*.tmp"))
+    assert pl.read_parquet(out / "summary.parquet").height == 9

@@ -319,7 +319,10 @@ def _plan(files: Sequence[str], summary: dict[str, dict[str, Any]],
     name); a file of this run keeps a row only when its outputs are valid for its input
     (its record's, newly stamped) or may be (a worker checks the hash).
     """
-    rows = {**summary, **{r["file"]: r for r in records.values()}}
+    owner = {name.lower(): r["file"] for name, r in records.items()}  # names on disk
+    rows = {f: r for f, r in summary.items()  # a row whose name's outputs are another's
+            if owner.get(str(r.get("name")).lower(), f) == f}  # is out of date
+    rows.update({r["file"]: r for r in records.values()})
     names = _assign_names(files, rows)
     opts_json = _options_json(options)
     jobs = []
@@ -389,7 +392,8 @@ def _input_state(f: str, row: dict[str, Any] | None,
 
 
 def _assign_names(files: Sequence[str], rows: dict[str, dict[str, Any]]) -> dict[str, str]:
-    """Output names: kept from the summary, else the stem, made unique with a path hash."""
+    """Output names: kept from `rows` (records, summary), else the stem, made unique with a
+    path hash."""
     names = {f: r["name"] for f, r in rows.items() if r.get("name")}
     taken = {n.lower() for n in names.values()}
     for f in sorted(files):
@@ -916,8 +920,10 @@ class _ProgressPrinter:
         self.last: BatchProgress | None = None  # the latest state
 
     def __call__(self, p: BatchProgress) -> None:
+        # a file found unchanged keeps its earlier verdict: nothing new to announce
+        verified = self.last is not None and p.verified > self.last.verified
         self.last = p
-        if p.verdict is not None and p.verdict not in _CALIBRATED:
+        if p.verdict is not None and p.verdict not in _CALIBRATED and not verified:
             msg = str(p.message).removeprefix(f"{p.file}: ")  # reader errors name the file
             self._line(f"accelcal: {p.file}: {p.verdict}: {msg}", final=True)
         now = time.monotonic()
