@@ -214,7 +214,12 @@ def test_truncated_log_is_read_as_read_device_reads_it(tmp_path, rel, cut):
     p = write_gt3x(src, tmp_path / "cut.gt3x", log[: acts[5][0] + cut])
     ref = quiet_read(p)
     assert len(ref) == 5 * int(ref.fs)
-    assert_same(scan_device(p, chunk_size=77), ref, 77)
+    if cut > 8:  # a record cut short: its samples are lost, and a warning says how much
+        with pytest.warns(AccelcalWarning, match=rf"log.bin is damaged at byte {acts[5][0]} "):
+            stream = scan_device(p, chunk_size=77)
+    else:  # inside a header: no sample is lost
+        stream = scan_device(p, chunk_size=77)
+    assert_same(stream, ref, 77)
     if ref.metadata["reader"].startswith("actfast") and cut > 8:
         assert "unexpected end of file" in ref.metadata["reader_warnings"][0]
 
@@ -259,7 +264,9 @@ def test_bad_separator_ends_the_data_as_actfast(tmp_path):
     p = write_gt3x(src, tmp_path / "sep.gt3x", bytes(log))
     ref = quiet_read(p)
     assert "invalid record separator 0x1f" in ref.metadata["reader_warnings"][0]
-    assert_same(scan_device(p, chunk_size=64), ref, 64)
+    with pytest.warns(AccelcalWarning, match=rf"damaged at byte {acts[10][0]} .*are lost"):
+        stream = scan_device(p, chunk_size=64)
+    assert_same(stream, ref, 64)
 
 
 @needs_real
@@ -275,8 +282,13 @@ def test_out_of_order_seconds_fall_back(tmp_path):
     with pytest.raises(FallbackNeeded, match="out of order"):
         scan_gt3x(p, chunk_size=100)
     ref = quiet_read(p)
-    stream = scan_device(p, chunk_size=100)  # the whole-file path, sliced
+    # pygt3x puts that second's samples beside the 2nd's, at the same times: the repeated
+    # second is dropped, with a warning
+    with pytest.warns(AccelcalWarning, match=r"30 samples \(1.0 s\) repeat times"):
+        stream = scan_device(p, chunk_size=100)  # the whole-file path, sliced
     assert stream.metadata["reader"] == "pygt3x"
+    assert len(ref) == 299 * 30 and ref.metadata["repeated_samples_dropped"] == 30
+    assert np.all(np.diff(ref.time) > 0)
     np.testing.assert_array_equal(concat(list(stream)).time, ref.time)
 
 

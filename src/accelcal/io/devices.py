@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import re
 import warnings
 import zipfile
@@ -94,6 +95,9 @@ def detect_format(path: Any) -> str:
         return "parmay-matrix"
     return "unknown"
 
+
+#: What a device file is a sequence of, self-timed (for the messages of `TimeOrder`).
+_RECORD_UNIT = {"cwa": "data block", "geneactiv": "page", "actigraph": "log record"}
 
 _UNSUPPORTED = {
     "genea": "the original GENEA (2010) .bin format",
@@ -146,6 +150,7 @@ def read_device(
             f"{p}: not a recognised device file; supported device files: {SUPPORTED_FORMATS}"
         )
     rec = _read_actigraph(p) if fmt == "actigraph" else _read_actfast(p, fmt)
+    rec = _in_time_order(rec, _RECORD_UNIT[fmt])
     if scale != 1.0:
         rec = Recording(
             acc=rec.acc * scale,
@@ -253,12 +258,40 @@ def _ranges_of(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
+MAX_RATE_HZ = 100_000.0  # no wearable or IMU samples faster; a larger header rate is damage
+
+
+def header_number(
+    p: Path, field: str, value: Any, *, low: float, high: float, unit: str = ""
+) -> float | None:
+    """A numeric header field, checked: None when absent, else a finite number in [low, high].
+
+    `field` names it for the message ("the header's Measurement Frequency").
+    Header values are taken from the file as text ("100 Hz", "12,5"); a value that is not a
+    number, not finite or out of range is an `InputError` naming the field and the value, so
+    that a damaged header never reaches the arithmetic (a rate of 0 or 1e308, a scale of 0).
+    """
+    if value is None or (isinstance(value, str) and not value.strip()):
+        return None
+    text = str(value).strip()
+    try:
+        number = float(text.removesuffix(unit).strip().replace(",", ".") if unit else text)
+    except ValueError:
+        number = float("nan")
+    if not (math.isfinite(number) and low <= number <= high):
+        raise InputError(
+            f"{p}: {field} is {text!r}, not a number from {low:g} to {high:g}"
+            f"{' ' + unit if unit else ''}; the file is damaged: re-export it from the device"
+        )
+    return number
+
+
 def _nominal_fs(header_rate: Any, time: np.ndarray) -> float:
     try:
         rate = float(str(header_rate).replace("Hz", "").replace(",", ".").strip())
     except (TypeError, ValueError):
         rate = float("nan")
-    if np.isfinite(rate) and rate > 0:
+    if np.isfinite(rate) and 0 < rate <= MAX_RATE_HZ:
         return rate
     if time.size > 1:
         dt = float(np.median(np.diff(time)))
@@ -289,6 +322,120 @@ def _to_float(value: Any) -> float | None:
 
 def _time_s(datetime_ns: np.ndarray) -> np.ndarray:
     return np.asarray(datetime_ns, dtype=np.int64).astype(np.float64) / 1e9
+
+
+# --------------------------------------------------------------------------------------
+# time order
+
+
+def later_than_before(time: np.ndarray, last: float) -> np.ndarray:
+    """(n,) bool: each time is later than `last` and than every time before it in `time`."""
+    before = np.empty(time.size)
+    before[0] = last
+    np.maximum.accumulate(time[:-1], out=before[1:])
+    np.maximum(before, last, out=before)
+    return time > before
+
+
+class TimeOrder:
+    """Samples whose time repeats a stretch already read, found chunk by chunk (O(1) memory).
+
+    Device files are sequences of self-timed blocks (.cwa blocks, GENEActiv pages, ActiGraph
+    log records), each stamped with its own time by the device. A sample is kept when its
+    time is later than every time before it. A stretch whose times were read already (a
+    file appended to itself, blocks written twice) is a copy: it is dropped and `warn` says
+    how much, since what it holds is already in the recording. A time before the
+    recording's first sample cannot be a copy: the blocks are out of order (reversed,
+    shuffled) and putting them back in order would be guessing, so `keep` refuses the file.
+    Times that run forward are untouched: `keep` of a file in time order keeps every sample
+    (the real recordings have strictly increasing times).
+
+    The same instance is fed every chunk of one pass, in order; a pass over the same file
+    gives the same decisions, so a survey pass can count what the decoding pass keeps.
+    """
+
+    def __init__(self, p: Path, unit: str) -> None:
+        self.p, self.unit = p, unit
+        self.first: float | None = None
+        self.last = -math.inf
+        self.seen = self.dropped = self.stretches = 0
+        self.first_dropped: int | None = None
+        self._dropping = False
+
+    def keep(self, time: np.ndarray) -> np.ndarray | None:
+        """Mask of the samples of this chunk to keep; None when all are kept."""
+        n = int(time.size)
+        if n == 0:
+            return None
+        if self.first is None:
+            self.first = float(time[0])
+        keep = later_than_before(time, self.last)
+        early = time < self.first
+        if early.any():
+            i = int(np.argmax(early))
+            raise InputError(
+                f"{self.p}: time runs back at sample {self.seen + i} to {float(time[i]):.3f} s, "
+                f"before the first sample ({self.first:.3f} s): the {self.unit}s are out of "
+                "order (the file is damaged); re-export it from the device"
+            )
+        self.last = max(self.last, float(np.max(time)))
+        if keep.all():
+            self.seen += n
+            self._dropping = False
+            return None
+        drop = ~keep
+        starts = drop.copy()
+        starts[0] &= not self._dropping
+        starts[1:] &= keep[:-1]
+        if self.first_dropped is None:
+            self.first_dropped = self.seen + int(np.argmax(drop))
+        self.stretches += int(starts.sum())
+        self.dropped += int(drop.sum())
+        self.seen += n
+        self._dropping = bool(drop[-1])
+        return keep
+
+    def warn(self, fs: float) -> None:
+        """One `AccelcalWarning` with how much was dropped (nothing when nothing was)."""
+        if not self.dropped:
+            return
+        stretches = f"{self.stretches} stretch{'es' if self.stretches > 1 else ''}"
+        warnings.warn(
+            f"{self.p}: {self.dropped} samples ({self.dropped / fs:.1f} s) repeat times already "
+            f"read ({stretches}, the first at sample {self.first_dropped}) and were dropped: "
+            f"the file holds {self.unit}s written twice or with a damaged time",
+            AccelcalWarning,
+            stacklevel=3,
+        )
+
+
+def _in_time_order(rec: Recording, unit: str) -> Recording:
+    """`rec` without the samples whose time repeats (`TimeOrder`), with a warning."""
+    order = TimeOrder(Path(rec.metadata["path"]), unit)
+    keep = order.keep(rec.time)
+    if keep is None:
+        return rec
+    order.warn(rec.fs)
+    meta = dict(rec.metadata)
+    if meta.get("imputed_ranges"):
+        imputed = np.zeros(len(rec), dtype=bool)
+        for a, b in meta["imputed_ranges"]:
+            imputed[a:b] = True
+        meta["imputed_ranges"] = _ranges_of(imputed[keep])
+        meta["n_imputed"] = int(imputed[keep].sum())
+    meta["repeated_samples_dropped"] = order.dropped
+
+    def cut(a: np.ndarray | None) -> np.ndarray | None:
+        return None if a is None else a[keep]
+
+    return Recording(
+        acc=np.ascontiguousarray(rec.acc[keep]),
+        fs=rec.fs,
+        units=rec.units,
+        time=cut(rec.time),
+        temperature=cut(rec.temperature),
+        metadata=meta,
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -406,13 +553,16 @@ def _range_from_text(text: Any) -> float | None:
 
 
 def _read_actigraph(p: Path) -> Recording:
+    from .gt3x import ZIP_ERRORS, actfast_info, zip_damage
+
     try:
         with zipfile.ZipFile(p) as z:
             names = set(z.namelist())
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise InputError(f"{p}: not a readable ActiGraph file (bad zip: {exc})") from None
-    if "info.txt" not in names:
-        raise InputError(f"{p}: a zip file without info.txt is not an ActiGraph file")
+            if "info.txt" not in names:
+                raise InputError(f"{p}: a zip file without info.txt is not an ActiGraph file")
+            check_actigraph_info(p, actfast_info(p, z.read("info.txt"), strict=False))
+    except ZIP_ERRORS as exc:
+        raise zip_damage(p, exc) from None
     if "log.bin" in names:
         res = _actfast_read(p)
         acc_ts = res.get("timeseries", {}).get("acceleration", {})
@@ -420,6 +570,16 @@ def _read_actigraph(p: Path) -> Recording:
         if acc.ndim == 2 and acc.shape[0] > 0:
             return _actigraph_from_actfast(p, res, acc, _time_s(acc_ts["datetime"]))
     return _read_pygt3x(p)
+
+
+def check_actigraph_info(p: Path, info: Mapping[str, str]) -> None:
+    """Refuse an info.txt whose rate, scale or range is not a plausible number."""
+    header_number(p, "info.txt's Sample Rate", info.get("Sample Rate"), low=1, high=MAX_RATE_HZ)
+    header_number(
+        p, "info.txt's Acceleration Scale", info.get("Acceleration Scale"), low=1e-6, high=1e9
+    )
+    for key in ("Acceleration Min", "Acceleration Max"):
+        header_number(p, f"info.txt's {key}", info.get(key), low=-1000, high=1000)
 
 
 def _actigraph_meta(info: Mapping[str, Any], p: Path) -> dict[str, Any]:

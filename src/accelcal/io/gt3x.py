@@ -47,7 +47,10 @@ from __future__ import annotations
 
 import json
 import math
+import struct
+import warnings
 import zipfile
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -55,24 +58,33 @@ from typing import IO, Any
 
 import numpy as np
 
-from .._errors import InputError
+from .._errors import AccelcalWarning, InputError
 from ..recording import Recording, RecordingStream
 from .cwa import _unit_scale
 from .files import check_input_file
 
-__all__ = ["FallbackNeeded", "scan_gt3x"]
+__all__ = ["ZIP_ERRORS", "FallbackNeeded", "scan_gt3x", "zip_damage"]
 
 _SEPARATOR = 0x1E
 _ACTIVITY, _EVENT, _PARAMETERS, _ACTIVITY2 = 0x00, 0x03, 0x15, 0x1A
 _ACTIVITY3, _TEMPERATURE = 0x1B, 0x1E
 _PYGT3X_TYPES = 31  # pygt3x's `Types` enum: 0..30
-_READ_BLOCK = 1 << 20  # bytes of log.bin per read
+_READ_BLOCK = 1 << 20  # bytes of log.bin per block of records
+_READ_PIECE = 1 << 16  # bytes per read call: decompressing damage loses at most one piece
+#: What `zipfile` raises on a damaged archive: a bad header, directory or CRC, a deflate
+#: stream that does not decompress, a member cut short.
+ZIP_ERRORS = (
+    zipfile.BadZipFile,
+    zlib.error,
+    EOFError,
+    OSError,
+    ValueError,
+    NotImplementedError,
+    RuntimeError,
+    struct.error,
+)
 _FILL_SECONDS = 4096  # idle-sleep seconds per decoded piece
 _MIN_RUN, _MAX_RUN = 8, 4096  # activity records per decoded piece
-
-
-class FallbackNeeded(InputError):
-    """This .gt3x file is a variant the chunked reader does not reproduce; read it whole."""
 
 
 @dataclass
@@ -84,6 +96,22 @@ class _Survey:
     imputed: list[tuple[int, int]] = field(default_factory=list)
     messages: list[str] = field(default_factory=list)
     sleep_mode: bool = False
+    damage: tuple[int, str] | None = None  # (byte of log.bin, what) where the data end early
+    repeated: int = 0  # samples dropped because their time repeats (`TimeOrder`)
+    order: Any = None  # the `TimeOrder` of the pass, for its warning
+
+
+class FallbackNeeded(InputError):
+    """This .gt3x file is a variant the chunked reader does not reproduce; read it whole."""
+
+
+def zip_damage(p: Path, exc: BaseException) -> InputError:
+    """The one-line error of a .gt3x/.agdc file whose zip archive cannot be read."""
+    what = " ".join(str(exc).split()) or type(exc).__name__
+    return InputError(
+        f"{p}: the ActiGraph file's zip archive is damaged ({what}); copy the file again "
+        "from the device or its original"
+    )
 
 
 # --------------------------------------------------------------------------------------
@@ -129,7 +157,7 @@ def scan_gt3x(
     size = int(chunk_size)
     scale = _unit_scale(units)
     p = check_input_file(path)
-    info_text, calibration, temp_cal = _read_zip_texts(p)
+    info_text, calibration, temp_cal, log_size = _read_zip_texts(p)
     survey = _survey(p, "actfast", None)
     if survey.n_samples == 0:
         if temp_cal:
@@ -137,17 +165,21 @@ def scan_gt3x(
         info = _pygt3x_info(p, info_text, calibration)
         survey = _survey(p, "pygt3x", info)
         if survey.n_samples == 0:
-            raise InputError(f"{p}: the ActiGraph file holds no accelerometer samples")
+            damage = "" if survey.damage is None else f" before the damage ({survey.damage[1]})"
+            raise InputError(f"{p}: the ActiGraph file holds no accelerometer samples{damage}")
         meta, fs, rate, acc_scale = _pygt3x_meta(p, info, survey)
     else:
         meta, fs, rate, acc_scale = _actfast_meta(p, info_text, survey)
+    _warn_damage(p, survey, log_size, fs)
+    if survey.repeated:
+        meta["repeated_samples_dropped"] = survey.repeated
     out_units = "g" if scale == 1.0 else "m/s^2"
     per_record = max(int(rate or fs), 1)
     run = int(min(_MAX_RUN, max(_MIN_RUN, -(-size // (4 * per_record)))))
 
     def open_chunks() -> Iterator[Recording]:
         ops = _walk(p, survey.mode, rate)
-        pieces = _pieces(ops, survey.mode, rate, acc_scale, run)
+        pieces = _in_time_order(p, _pieces(ops, survey.mode, rate, acc_scale, run))
         return _rechunk(pieces, size, fs, out_units, scale, meta)
 
     return RecordingStream(
@@ -159,28 +191,41 @@ def scan_gt3x(
 # zip members and metadata
 
 
-def _read_zip_texts(p: Path) -> tuple[bytes, Any, bool]:
+def _read_zip_texts(p: Path) -> tuple[bytes, Any, bool, int]:
+    """info.txt (checked), calibration.json, whether there is a temperature calibration,
+    and the size of log.bin; a damaged zip is an `InputError`."""
+    from .devices import check_actigraph_info
+
     try:
         with zipfile.ZipFile(p) as z:
             names = set(z.namelist())
             if "info.txt" not in names or "log.bin" not in names:
                 raise FallbackNeeded(f"{p}: no info.txt and log.bin: not the log.bin layout")
             info = z.read("info.txt")
+            check_actigraph_info(p, actfast_info(p, info, strict=False))
             calibration = None
             if "calibration.json" in names:
+                text = z.read("calibration.json")
                 try:
-                    calibration = json.loads(z.read("calibration.json"))
+                    calibration = json.loads(text)
                 except ValueError:
                     raise FallbackNeeded(f"{p}: calibration.json does not parse") from None
-    except (zipfile.BadZipFile, OSError) as exc:
-        raise FallbackNeeded(f"{p}: not a readable zip file ({exc})") from None
-    return info, calibration, "temperature_calibration.json" in names
+            log_size = z.getinfo("log.bin").file_size
+    except InputError:
+        raise
+    except ZIP_ERRORS as exc:
+        raise zip_damage(p, exc) from None
+    return info, calibration, "temperature_calibration.json" in names, log_size
 
 
-def _actfast_info(p: Path, text: bytes) -> dict[str, str]:
-    """info.txt as actfast reads it: ``key: value`` lines, split at the first ': '."""
+def actfast_info(p: Path, text: bytes, *, strict: bool = True) -> dict[str, str]:
+    """info.txt as actfast reads it: ``key: value`` lines, split at the first ': '.
+
+    Text that is not UTF-8 is `FallbackNeeded` when `strict`, else decoded with
+    replacement characters (for the checks of the header's numbers).
+    """
     try:
-        lines = text.decode("utf-8").split("\n")
+        lines = text.decode("utf-8", errors="strict" if strict else "replace").split("\n")
     except UnicodeDecodeError:
         raise FallbackNeeded(f"{p}: info.txt is not UTF-8") from None
     out: dict[str, str] = {}
@@ -196,7 +241,7 @@ def _actfast_meta(
 ) -> tuple[dict[str, Any], float, int, float]:
     from .devices import _actfast_version, _actigraph_meta, _nominal_fs
 
-    info = _actfast_info(p, info_text)
+    info = actfast_info(p, info_text)
     try:
         fs = _nominal_fs(info.get("Sample Rate"), np.empty(0))
     except InputError:
@@ -285,15 +330,53 @@ class _Block:
 
 
 def _open_log(p: Path) -> tuple[zipfile.ZipFile, IO[bytes]]:
-    z = zipfile.ZipFile(p)
-    return z, z.open("log.bin")
+    try:
+        z = zipfile.ZipFile(p)
+        try:
+            return z, z.open("log.bin")
+        except BaseException:
+            z.close()
+            raise
+    except ZIP_ERRORS as exc:
+        raise zip_damage(p, exc) from None
 
 
-def _blocks(p: Path) -> Iterator[_Block | tuple[str, int, int]]:
+def _read_log(p: Path, f: IO[bytes], offset: int) -> tuple[bytes, str | None]:
+    """About `_READ_BLOCK` bytes of log.bin, and what stopped the reading early.
+
+    A deflate stream that stops decompressing (damage in the compressed bytes) ends the
+    data: the bytes before the damage are returned with the error's text, all but the last
+    `_READ_PIECE` of them. A CRC-32 that does not match is found only at the end of the
+    member, when every byte is read and any of them may be wrong: the file is refused.
+    """
+    parts: list[bytes] = []
+    got = 0
+    while got < _READ_BLOCK:
+        try:
+            piece = f.read(_READ_PIECE)
+        except ZIP_ERRORS as exc:
+            if "CRC" in str(exc):
+                raise InputError(
+                    f"{p}: log.bin fails its CRC-32 check: the file is damaged somewhere "
+                    "inside and its samples cannot be trusted; copy it again from the device "
+                    "or its original"
+                ) from None
+            what = " ".join(str(exc).split()) or type(exc).__name__
+            return b"".join(parts), f"log.bin does not decompress after byte {offset + got} ({what})"
+        if not piece:
+            break
+        parts.append(piece)
+        got += len(piece)
+    return b"".join(parts), None
+
+
+def _blocks(p: Path) -> Iterator[_Block | tuple[Any, ...]]:
     """The records of log.bin in blocks; last, ``("short", record, offset, separator)``.
 
     ``offset`` is that of the cut record (its header); a file that ends inside a header
     (fewer than 8 bytes) ends without the marker, as both libraries end silently there.
+    A log.bin that stops decompressing ends with ``("damaged", record, offset, what)``
+    after the whole records before the damage.
     """
     z, f = _open_log(p)
     with z, f:
@@ -301,7 +384,7 @@ def _blocks(p: Path) -> Iterator[_Block | tuple[str, int, int]]:
         offset = 0  # of `tail` in log.bin
         first = 0
         while True:
-            chunk = f.read(_READ_BLOCK)
+            chunk, damaged = _read_log(p, f, offset + len(tail))
             buf = tail + chunk if tail else chunk
             pos = _record_starts(buf)
             end = int(pos[-1]) if pos.size else 0  # start of the first incomplete record
@@ -310,6 +393,9 @@ def _blocks(p: Path) -> Iterator[_Block | tuple[str, int, int]]:
                 first += pos.size - 1
             tail = buf[end:]
             offset += end
+            if damaged is not None:
+                yield ("damaged", first, offset, damaged)
+                return
             if not chunk:
                 if len(tail) >= 8:
                     yield ("short", first, offset, tail[0])
@@ -384,11 +470,15 @@ def _walk_actfast(p: Path) -> Iterator[Any]:
     sleep = False
     for blk in _blocks(p):
         if isinstance(blk, tuple):
-            _, rec, off, sep = blk
+            kind, rec, off, sep = blk
+            if kind == "damaged":
+                yield ("damage", off, sep)
+                return
             what = "unexpected end of file while reading record data"
             if sep != _SEPARATOR:
                 what = f"invalid record separator 0x{sep:02x} at byte offset {off}"
             yield ("message", _actfast_error(rec, off + 8, what))
+            yield ("damage", off, f"record {rec}: {what}")
             return
         bad = np.flatnonzero(blk.sep != _SEPARATOR)
         stop = int(bad[0]) if bad.size else len(blk.pos)
@@ -405,15 +495,35 @@ def _walk_actfast(p: Path) -> Iterator[Any]:
         n = (blk.size[:stop] * 8) // 36
         act = np.flatnonzero((blk.type[:stop] == _ACTIVITY) & (n > 0))
         if act.size:
-            if np.any(rates[act] == 0):
-                raise FallbackNeeded(f"{p}: a PARAMETERS record gives a sample rate of 0")
+            _check_parameters(p, rates[act], scales[act])
             yield _Act(blk, act, rates[act], scales[act], n[act])
         if bad.size:
             i = int(bad[0])
             off = blk.offset + int(blk.pos[i])
             msg = f"invalid record separator 0x{int(blk.sep[i]):02x} at byte offset {off}"
             yield ("message", _actfast_error(blk.first + i, off + 8, msg))
+            yield ("damage", off, f"record {blk.first + i}: {msg}")
             return
+
+
+def _check_parameters(p: Path, rates: np.ndarray, scales: np.ndarray) -> None:
+    """Refuse a sample rate or acceleration scale (PARAMETERS records) that is damage."""
+    from .devices import MAX_RATE_HZ
+
+    bad_rate = (rates < 1) | (rates > MAX_RATE_HZ)
+    if bad_rate.any():
+        raise InputError(
+            f"{p}: log.bin's PARAMETERS record gives a sample rate of "
+            f"{int(rates[np.argmax(bad_rate)])} Hz, not 1 to {MAX_RATE_HZ:g}; the file is "
+            "damaged: re-export it from the device"
+        )
+    bad_scale = ~(np.isfinite(scales) & (scales > 0))
+    if bad_scale.any():
+        raise InputError(
+            f"{p}: log.bin's PARAMETERS record gives an acceleration scale of "
+            f"{float(scales[np.argmax(bad_scale)])!r}, not a positive number; the file is "
+            "damaged: re-export it from the device"
+        )
 
 
 def _actfast_error(record: int, offset: int, what: str) -> str:
@@ -464,6 +574,9 @@ def _walk_pygt3x(p: Path, rate: int) -> Iterator[Any]:
     last_sleep_ts = 0
     for blk in _blocks(p):
         if isinstance(blk, tuple):
+            kind, rec, off, sep = blk
+            what = "a record cut short" if kind == "short" else sep
+            yield ("damage", off, what if kind == "damaged" else f"record {rec}: {what}")
             break
         types, ts, size, ok = blk.type, blk.ts, blk.size, blk.ok
         last_event_ts = int(ts[-1])
@@ -563,27 +676,88 @@ def _act_run(blk: _Block, run: list[int], rate: int) -> _Act:
 
 
 def _survey(p: Path, mode: str, info: Any) -> _Survey:
+    """The header pass: samples (those `_in_time_order` keeps), imputed ranges, messages."""
+    from .devices import TimeOrder
+
     rate = 0 if info is None else int(info.sample_rate)
     out = _Survey(mode)
+    order = TimeOrder(p, "log record")
     for op in _walk(p, mode, rate):
-        if isinstance(op, _Act):
-            out.n_samples += int(op.n.sum())
-        elif isinstance(op, _Fill):
-            n = op.seconds * rate
-            if out.imputed and out.imputed[-1][1] == out.n_samples:  # runs merge, as pygt3x
-                out.imputed[-1] = (out.imputed[-1][0], out.n_samples + n)
-            else:
-                out.imputed.append((out.n_samples, out.n_samples + n))
+        if isinstance(op, _Act | _Fill):
+            n = sum(_kept(order, t) for t in _op_times(op, mode, rate, _MAX_RUN))
+            if isinstance(op, _Fill) and n:
+                if out.imputed and out.imputed[-1][1] == out.n_samples:  # merge, as pygt3x
+                    out.imputed[-1] = (out.imputed[-1][0], out.n_samples + n)
+                else:
+                    out.imputed.append((out.n_samples, out.n_samples + n))
             out.n_samples += n
         elif op[0] == "message":
             out.messages.append(op[1])
+        elif op[0] == "damage":
+            out.damage = (op[1], op[2])
         else:
             out.sleep_mode = op[1]
+    out.repeated = order.dropped
+    out.order = order
     return out
+
+
+def _kept(order: Any, time: np.ndarray) -> int:
+    keep = order.keep(time)
+    return int(time.size if keep is None else np.count_nonzero(keep))
+
+
+def _warn_damage(p: Path, survey: _Survey, log_size: int, fs: float) -> None:
+    """The warnings of a log.bin whose data end early, or with repeated times."""
+    survey.order.warn(fs)
+    if survey.damage is None:
+        return
+    at, what = survey.damage
+    lost = max(log_size - at, 0)
+    share = f", {100 * lost / log_size:.0f}% of the log" if log_size else ""
+    warnings.warn(
+        f"{p}: log.bin is damaged at byte {at} ({what}); the records after it "
+        f"({lost} bytes{share}) are lost",
+        AccelcalWarning,
+        stacklevel=3,
+    )
+
+
+def _in_time_order(
+    p: Path, pieces: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The pieces without the samples whose time repeats (as `_survey` counted them)."""
+    from .devices import TimeOrder
+
+    order = TimeOrder(p, "log record")
+    for time, acc, imputed in pieces:
+        keep = order.keep(time)
+        yield (time, acc, imputed) if keep is None else (time[keep], acc[keep], imputed[keep])
 
 
 # --------------------------------------------------------------------------------------
 # decoding
+
+
+def _parts(op: _Act | _Fill, rate: int, run: int) -> Iterator[slice]:
+    """The records (of an `_Act`) or seconds (of a `_Fill`) decoded together."""
+    if isinstance(op, _Act):
+        total, step = len(op.idx), run
+    else:
+        total, step = op.seconds, max(1, _FILL_SECONDS * 30 // max(rate, 1))
+    for a in range(0, total, step):
+        yield slice(a, min(a + step, total))
+
+
+def _op_times(op: _Act | _Fill, mode: str, rate: int, run: int) -> Iterator[np.ndarray]:
+    """The sample times (s) of each part of `op`, as `_pieces` gives them."""
+    for part in _parts(op, rate, run):
+        if isinstance(op, _Fill):
+            yield _fill_time(op, part, rate)
+        elif mode == "actfast":
+            yield _activity_time(op, part)
+        else:
+            yield _activity2_time(op, part, rate)
 
 
 def _pieces(
@@ -592,20 +766,48 @@ def _pieces(
     """(time (m,) s, acc (m, 3) g, imputed (m,) bool) per run of records or fill."""
     for op in ops:
         if isinstance(op, _Act):
-            for a in range(0, len(op.idx), run):
-                part = slice(a, a + run)
+            for part in _parts(op, rate, run):
                 if mode == "actfast":
-                    yield _decode_activity(op, part)
+                    yield _activity_time(op, part), _decode_activity(op, part), _none(op, part)
                 else:
-                    yield _decode_activity2(op, part, rate, acc_scale)
+                    time = _activity2_time(op, part, rate)
+                    yield time, _decode_activity2(op, part, rate, acc_scale), _none(op, part)
         elif isinstance(op, _Fill):
-            step = max(1, _FILL_SECONDS * 30 // max(rate, 1))
-            for s in range(0, op.seconds, step):
-                n = min(step, op.seconds - s)
-                sec = op.start + np.arange(s, s + n, dtype=np.float64)
-                time = (sec[:, None] + np.arange(rate) / rate).reshape(-1)
+            for part in _parts(op, rate, run):
+                time = _fill_time(op, part, rate)
                 acc = np.broadcast_to(op.values / acc_scale, (time.size, 3))
                 yield time, acc, np.ones(time.size, dtype=bool)
+
+
+def _none(op: _Act, part: slice) -> np.ndarray:
+    return np.zeros(int(op.n[part].sum()), dtype=bool)
+
+
+def _fill_time(op: _Fill, part: slice, rate: int) -> np.ndarray:
+    sec = op.start + np.arange(part.start, part.stop, dtype=np.float64)
+    return (sec[:, None] + np.arange(rate) / rate).reshape(-1)
+
+
+def _activity_time(op: _Act, part: slice) -> np.ndarray:
+    """actfast's times: sample i of a record at ``t * 1e9 + (1e9 // rate) * i`` ns (u32)."""
+    idx, n, rate = op.idx[part], op.n[part], op.rate[part]
+    step = (1_000_000_000 // rate).astype(np.uint32)
+    start = op.block.ts[idx] * 1_000_000_000
+    if np.all(n == n[0]):
+        offs = step[:, None] * np.arange(int(n[0]), dtype=np.uint32)[None, :]
+        t_ns = (start[:, None] + offs.astype(np.int64)).reshape(-1)
+    else:
+        rec = np.repeat(np.arange(idx.size), n)
+        i = (np.arange(rec.size) - np.repeat(np.cumsum(n) - n, n)).astype(np.uint32)
+        t_ns = start[rec] + (step[rec] * i).astype(np.int64)
+    time = t_ns.astype(np.float64)
+    time /= 1e9
+    return time
+
+
+def _activity2_time(op: _Act, part: slice, rate: int) -> np.ndarray:
+    sec = op.block.ts[op.idx[part]].astype(np.float64)
+    return (sec[:, None] + np.arange(rate) / rate).reshape(-1)
 
 
 def _gather(blk: _Block, idx: np.ndarray, nbytes: int) -> np.ndarray:
@@ -614,9 +816,10 @@ def _gather(blk: _Block, idx: np.ndarray, nbytes: int) -> np.ndarray:
     return blk.data[np.minimum(at, blk.data.size - 1)]
 
 
-def _decode_activity(op: _Act, part: slice) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    idx, n, rate, scale = op.idx[part], op.n[part], op.rate[part], op.scale[part]
-    times: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+def _decode_activity(op: _Act, part: slice) -> np.ndarray:
+    """(m, 3) g of the records `part` of `op`, in file order."""
+    idx, n, scale = op.idx[part], op.n[part], op.scale[part]
+    accs: list[tuple[np.ndarray, np.ndarray]] = []
     for m in np.unique(n).tolist():  # records of one length decode together
         sel = n == m
         nbytes = -(-m * 9 // 2)  # 36 bits per sample
@@ -633,35 +836,22 @@ def _decode_activity(op: _Act, part: slice) -> tuple[np.ndarray, np.ndarray, np.
         np.divide(yxz[:, :, 1], s, out=acc[:, :, 0])
         np.divide(yxz[:, :, 0], s, out=acc[:, :, 1])
         np.divide(yxz[:, :, 2], s, out=acc[:, :, 2])
-        step = (1_000_000_000 // rate[sel]).astype(np.uint32)
-        offs = (step[:, None] * np.arange(m, dtype=np.uint32)[None, :]).astype(np.int64)
-        t_ns = op.block.ts[idx[sel]][:, None] * 1_000_000_000 + offs
-        times.append((np.flatnonzero(sel), t_ns, acc))
-    if len(times) == 1:
-        _, t_ns, acc = times[0]
-        t_ns, acc = t_ns.reshape(-1), acc.reshape(-1, 3)
+        accs.append((np.flatnonzero(sel), acc))
+    if len(accs) == 1:
+        acc = accs[0][1].reshape(-1, 3)
     else:  # back to file order
         starts = np.concatenate([[0], np.cumsum(n)[:-1]])
-        t_ns = np.empty(int(n.sum()), dtype=np.int64)
         acc = np.empty((int(n.sum()), 3), dtype=np.float32)
-        for rows, t, a in times:
-            dest = (starts[rows][:, None] + np.arange(t.shape[1])[None, :]).reshape(-1)
-            t_ns[dest] = t.reshape(-1)
+        for rows, a in accs:
+            dest = (starts[rows][:, None] + np.arange(a.shape[1])[None, :]).reshape(-1)
             acc[dest] = a.reshape(-1, 3)
-    time = t_ns.astype(np.float64)
-    time /= 1e9
-    return time, acc.astype(np.float64), np.zeros(time.size, dtype=bool)
+    return acc.astype(np.float64)
 
 
-def _decode_activity2(
-    op: _Act, part: slice, rate: int, acc_scale: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    idx = op.idx[part]
-    raw = _gather(op.block, idx, 6 * rate)
-    acc = raw.view("<i2").reshape(-1, 3).astype(np.float64) / acc_scale
-    sec = op.block.ts[idx].astype(np.float64)
-    time = (sec[:, None] + np.arange(rate) / rate).reshape(-1)
-    return time, acc, np.zeros(time.size, dtype=bool)
+def _decode_activity2(op: _Act, part: slice, rate: int, acc_scale: float) -> np.ndarray:
+    """(m, 3) g of the ACTIVITY2 records `part` of `op`."""
+    raw = _gather(op.block, op.idx[part], 6 * rate)
+    return raw.view("<i2").reshape(-1, 3).astype(np.float64) / acc_scale
 
 
 def _rechunk(
