@@ -620,3 +620,56 @@ def test_sigkill_mid_batch_leaves_whole_files_and_the_rerun_computes_only_the_re
     assert df["verdict"].to_list() == ["refused"] + ["ok"] * 8
     assert not list(out.glob(".*.tmp"))
     assert pl.read_parquet(out / "summary.parquet").height == 9
+
+
+def test_a_summary_row_does_not_take_a_name_whose_outputs_are_another_files(tmp_path,
+                                                                            client):
+    """The outputs on disk own their names: an older summary row naming the same output
+    (here: copied in from another folder) gives its file a new name, not those outputs."""
+    for sub, seed in (("a", 1), ("b", 2)):
+        (tmp_path / sub).mkdir()
+        _write_lab(tmp_path / sub / "rec.csv", seed)
+    a, b = tmp_path / "a" / "rec.csv", tmp_path / "b" / "rec.csv"
+    batch(a, tmp_path / "other", scheduler=client)
+    out = tmp_path / "out"
+    batch(b, out, scheduler=client)
+    shutil.copy(tmp_path / "other" / "summary.parquet", out / "summary.parquet")
+    before = _stamps(out)
+    events: list[BatchProgress] = []
+    df = batch([a, b], out, scheduler=client, progress=_events(events))
+    assert _computed(events) == [str(a.resolve())]
+    names = df["name"].to_list()
+    assert names[1] == "rec" and names[0].startswith("rec-")
+    assert all(_stamps(out)[n] == t for n, t in before.items())
+    for f, name in zip((a, b), names, strict=True):
+        single = accelcal.calibrate(f)
+        cal = Calibration.load(out / f"{name}.cal.json")
+        np.testing.assert_allclose(cal.offset, single.calibration.offset, rtol=0, atol=1e-12)
+
+
+def test_a_task_whose_worker_died_is_recorded_as_failed(tmp_path):
+    """The driver records a lost task itself (its worker wrote nothing) and removes the
+    stale calibration of an earlier run."""
+    from distributed.scheduler import KilledWorker
+
+    from accelcal.batch import _collect, _Job
+
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "rec.cal.json").write_text("{}")
+
+    class Worker:
+        address = "tcp://127.0.0.1:1"
+
+    class Lost:
+        def result(self):
+            raise KilledWorker("accelcal-rec-1", Worker(), 0)
+
+    job = _Job(str(tmp_path / "rec.csv"), "rec", str(out), {"model": "gain"}, False)
+    row, unchanged = _collect(Lost(), job, None)
+    assert not unchanged and row["verdict"] == "failed"
+    assert row["message"].startswith("the worker died while calibrating this file")
+    assert sorted(p.name for p in out.iterdir()) == ["rec.failed.json"]
+    doc = json.loads((out / "rec.failed.json").read_text())
+    assert doc["format"] == "accelcal-batch-record"
+    assert doc["batch"]["file"] == job.path and doc["batch"]["message"] == row["message"]
