@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import AccelcalWarning, InputError, InsufficientDataError
+from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
 
 __all__ = ["register"]
 
@@ -280,7 +280,7 @@ def _kalibr_text(d: dict[str, Any]) -> str:
     for key, name, unit in _KALIBR_FIELDS:
         value, missing = _worst(d, key)
         if value is None:
-            why = next(iter(d["axes"].values()))["readings"][key]["reason"]
+            why = _reason(d, key)
             warnings.warn(f"--kalibr: {name} left out: not determined on any axis ({why}); "
                           "kalibr needs it: add it by hand", AccelcalWarning, stacklevel=2)
             continue
@@ -296,48 +296,105 @@ def _kalibr_text(d: dict[str, Any]) -> str:
 
 
 def _cmd_export(args: argparse.Namespace) -> int:
-    from .export import export
-    from .io.files import atomic_write_text, read_text
+    from .export import export, still_means
+    from .io.files import atomic_write_text, check_paths, read_text
     from .model import Calibration
 
+    check_paths({"the calibration": args.calibration, "--noise": args.noise},
+                {"-o": args.output})
     text = read_text(args.calibration)
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"{args.calibration}: not valid JSON: {exc}") from None
     cal = Calibration.from_dict(doc)
-    means = None
-    if isinstance(doc, dict) and isinstance(doc.get("still"), dict):
-        means = np.asarray(doc["still"].get("mean"), dtype=float)
+    try:
+        means = still_means(doc)
+    except InputError as exc:
+        raise InputError(f"{args.calibration}: {exc}") from None
     noise = _noise_arg(args.noise) if args.noise else None
     res = export(cal, args.format, noise=noise, still_means=means)
     for w in res.warnings:
         print(f"accelcal: warning: {w}", file=sys.stderr)
     if args.output:
         atomic_write_text(args.output, res.text)
-        print(f"wrote {args.format} export -> {args.output}", file=sys.stderr)
-    else:
+        if not args.json:
+            print(f"wrote {args.format} export -> {args.output}", file=sys.stderr)
+    elif not args.json:
         sys.stdout.write(res.text if res.text.endswith("\n") else res.text + "\n")
+    if args.json:
+        out = {"output": args.output, "format": res.format, "lossy": res.lossy,
+               "loss_mg": res.loss_mg, "warnings": list(res.warnings)}
+        if not args.output:
+            out["text"] = res.text
+        print(json.dumps(out, indent=2))
     return 0
 
 
 def _noise_arg(path: str) -> dict[str, Any]:
+    """The kalibr fields of a noise file: the worst axis of each reading, None (with the
+    reason) where no axis determined it."""
     from .io.files import read_text
 
     try:
         d = json.loads(read_text(path))
     except json.JSONDecodeError as exc:
         raise InputError(f"{path}: not valid JSON: {exc}") from None
-    if not isinstance(d, dict) or "axes" not in d:
+    if not isinstance(d, dict) or not isinstance(d.get("axes"), dict) or not d["axes"]:
         raise InputError(f"{path}: not a noise file; make one with `accelcal noise --json`")
-    return {"noise_density": _worst(d, "noise_density") or 0.0,
-            "random_walk": _worst(d, "random_walk") or 0.0, "units": d.get("units")}
+    units = d.get("units")
+    if units not in ("g", "m/s^2"):
+        raise InputError(f"{path}: the noise readings are in {_label(str(units))}; kalibr needs "
+                         "g or m/s^2: run `accelcal noise --calibration CAL.json --json` on the "
+                         "still recording")
+    out: dict[str, Any] = {"units": units, "reasons": {}}
+    for key in ("noise_density", "random_walk"):
+        try:
+            out[key], _ = _worst(d, key)
+        except (TypeError, AttributeError):
+            raise InputError(f"{path}: `{key}` of an axis is not a number; make the file with "
+                             "`accelcal noise --json`") from None
+        if out[key] is None:
+            out["reasons"][key] = _reason(d, key)
+    return out
+
+
+def _reason(d: dict[str, Any], key: str) -> str:
+    """Why reading `key` is not determined, from the first axis that says."""
+    for ax in d["axes"].values():
+        why = ((ax.get("readings") or {}).get(key) or {}).get("reason")
+        if isinstance(why, str) and why:
+            return why
+    return "not determined on any axis"
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
+    from .io.files import check_paths
+
+    check_paths({"the input": args.input},
+                {"-o": args.output, "--calibration-out": args.calibration_out})
+    with _warnings_seen() as seen:
+        try:
+            res, rec = _report(args)
+        except (InsufficientDataError, ConvergenceError) as exc:
+            if args.json:
+                print(json.dumps({"status": "refused", "reason": str(exc), "output": args.output,
+                                  "format": "html", "warnings": seen()}, indent=2))
+            raise
+        if args.json:
+            print(json.dumps({"status": res.status.value, "output": args.output,
+                              "format": "html", "calibration_out": args.calibration_out,
+                              "warnings": seen()}, indent=2))
+    if not args.json:
+        print(f"report -> {args.output} ({res.status.value})")
+    return 0
+
+
+def _report(args: argparse.Namespace) -> tuple[Any, Any]:
+    """Calibrate and write the report (a refusal report when the data cannot support a fit)."""
     from .cli import _columns, _gravity
     from .io import read
-    from .pipeline import calibrate
+    from .pipeline import calibrate, sha256_of
     from .report import write_refusal_report, write_report
     from .still import find_still
 
@@ -347,14 +404,12 @@ def _cmd_report(args: argparse.Namespace) -> int:
                         gravity=_gravity(args), loss=args.loss, temperature=args.temperature,
                         raw_units=args.raw_units, window=args.window,
                         threshold=args.threshold, min_duration=args.min_duration)
-    except InsufficientDataError as exc:
+    except (InsufficientDataError, ConvergenceError) as exc:
         still = find_still(rec, window=args.window, threshold=args.threshold,
                            min_duration=args.min_duration)
         write_refusal_report(args.output, str(exc), still, recording=rec)
         raise
     res.provenance["input"] = args.input
-    from .pipeline import sha256_of
-
     res.provenance["sha256"] = sha256_of(Path(args.input))
     noise = _longest_still_noise(rec, res) if args.noise else None
     write_report(args.output, res, recording=rec, noise=noise)
@@ -362,8 +417,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
         from .io.files import atomic_write_text
 
         atomic_write_text(args.calibration_out, json.dumps(res.to_dict(), indent=2) + "\n")
-    print(f"report -> {args.output} ({res.status.value})")
-    return 0
+    return res, rec
 
 
 def _longest_still_noise(rec: Any, res: Any) -> Any:

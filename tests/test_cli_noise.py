@@ -1,0 +1,435 @@
+"""`accelcal noise`, `export` and `report` on the command line: stillness, spans, units,
+kalibr fields never invented, outputs that would destroy an input, --json.
+
+Truth comes from `accelcal.noise.simulate_rest` (known N, B, K) and from recordings built
+here with a known still layout. Every refusal: its exit code, ONE stderr line (exact, or
+exact up to the detector's edge blocks), no output file, the input unchanged.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from helpers import real
+
+from accelcal import Recording
+from accelcal.cli import run
+from accelcal.io import write_table
+from accelcal.noise import simulate_rest
+
+FS = 100.0
+N_TRUE = 100e-6  # g/sqrt(Hz), simulate_rest's default
+
+
+# ---------------------------------------------------------------------------- helpers
+def _call(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
+    code = run([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def _one_line(err: str, prefix: str = "accelcal: error: ") -> str:
+    assert "Traceback" not in err, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(prefix), err
+    return lines[0][len(prefix):]
+
+
+def _sha(path: Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _files(folder: Path) -> set[str]:
+    return {p.name for p in folder.iterdir()}
+
+
+def _write(path: Path, acc: np.ndarray, names: tuple[str, ...] = ("x", "y", "z")) -> Path:
+    write_table(path, Recording(np.asarray(acc, float), FS), names=names)
+    return path
+
+
+@pytest.fixture(scope="module")
+def rest(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """10 minutes at rest, in g (columns without units: the norms must tell)."""
+    rec = simulate_rest(1 / 6, FS, flicker=0.0, rng=5)
+    return _write(tmp_path_factory.mktemp("rest") / "rest.parquet", rec.acc)
+
+
+def _turned(seed: int = 1) -> np.ndarray:
+    """60 s with +z up, a 2-s turn, 30 s with +x up (g)."""
+    rng = np.random.default_rng(seed)
+    a = np.zeros((6000, 3))
+    a[:, 2] = 1.0
+    s = np.linspace(0.0, np.pi / 2, 200)
+    turn = np.column_stack([np.sin(s), np.zeros_like(s), np.cos(s)])
+    b = np.zeros((3000, 3))
+    b[:, 0] = 1.0
+    return np.vstack([a, turn, b]) + rng.normal(0.0, 1e-3, (9200, 3))
+
+
+# ---------------------------------------------------------------------------- stillness
+def test_a_turned_sensor_is_refused_with_the_stretches_to_take(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    src = _write(tmp_path / "poses.csv", _turned())
+    before = _sha(src)
+    code, out, err = _call(capsys, "noise", src, "--fs", FS, "--plot", tmp_path / "a.png",
+                           "--kalibr", tmp_path / "imu.yaml")
+    assert code == 3 and out == ""
+    msg = _one_line(err)
+    pattern = (
+        rf"{re.escape(str(src))}: the span 0\.00-92\.00 s is not one still stretch: the sensor "
+        r"turns between the still periods ending at (59\.\d\d|60\.00) s and starting at "
+        r"(6[12]\.\d\d) s; the Allan deviation needs the sensor at rest throughout: analyse "
+        r"one still stretch, e\.g\. --start (0\.00) --stop (59\.\d\d|60\.00) \(the longest of "
+        r"2 still periods; others: 6[12]\.\d\d-92\.00 s\)")
+    m = re.fullmatch(pattern, msg)
+    assert m, msg
+    assert _files(tmp_path) == {"poses.csv"} and _sha(src) == before
+    # the suggested span is still: no warning, and the white noise of the simulation (1 mg)
+    code, out, err = _call(capsys, "noise", src, "--fs", FS, "--start", m[3], "--stop", m[4],
+                           "--json")
+    assert code == 0 and err == ""
+    d = json.loads(out)
+    assert d["span"]["start"] == 0 and d["warnings"] == []
+    for ax in d["axes"].values():
+        assert ax["white_sigma"] == pytest.approx(1e-3, rel=0.05)
+
+
+def test_motion_over_a_tenth_of_the_span_is_refused(capsys: pytest.CaptureFixture[str],
+                                                    tmp_path: Path) -> None:
+    acc = simulate_rest(0.05, FS, rng=2).acc  # 180 s
+    rng = np.random.default_rng(3)
+    acc[6000:9000] += rng.normal(0.0, 0.2, (3000, 3))  # 30 s shaken, same pose on average
+    src = _write(tmp_path / "shaken.npy", acc)
+    code, out, err = _call(capsys, "noise", src, "--fs", FS)
+    assert code == 3 and out == ""
+    msg = _one_line(err)
+    assert re.fullmatch(
+        rf"{re.escape(str(src))}: the span 0\.00-180\.00 s is not one still stretch: 2 still "
+        r"periods cover only (8\d) % of it; the Allan deviation needs the sensor at rest "
+        r"throughout: analyse one still stretch, e\.g\. --start 9\d\.\d\d --stop 180\.00 "
+        r"\(the longest of 2 still periods; others: 0\.00-60\.\d\d s\)", msg), msg
+
+
+def test_a_short_bump_is_a_warning_naming_it(capsys: pytest.CaptureFixture[str],
+                                             tmp_path: Path) -> None:
+    acc = simulate_rest(0.1, FS, flicker=0.0, rng=4).acc  # 360 s
+    acc[20000:20300] += 0.05 * np.sin(np.arange(300) / 10.0)[:, None]  # 3 s, back to rest
+    src = _write(tmp_path / "bump.npy", acc)
+    code, out, err = _call(capsys, "noise", src, "--fs", FS, "--json")
+    assert code == 0
+    warning = _one_line(err, "accelcal: warning: ")
+    assert re.fullmatch(
+        r"3(\.\d+)? s of the span 0\.00-360\.00 s \(0\.8\d? %\) is not still \(at "
+        r"(199\.\d\d|200\.00)-(203\.\d\d|203\.00) s\): the readings include that motion; to "
+        r"leave it out analyse one still stretch, e\.g\. --start 0\.00 --stop "
+        r"(199\.\d\d|200\.00) \(the longest of 2 still periods; others: "
+        r"20[0-3]\.\d\d-360\.00 s\)",
+        warning), warning
+    assert json.loads(out)["warnings"] == [warning]
+
+
+def test_no_still_period_at_all(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    rng = np.random.default_rng(7)
+    acc = np.array([0.0, 0.0, 1.0]) + rng.normal(0.0, 0.3, (3000, 3))  # shaken throughout
+    src = _write(tmp_path / "moving.npy", acc)
+    code, _, err = _call(capsys, "noise", src, "--fs", FS, "--raw-units", "g")
+    assert code == 3
+    assert _one_line(err) == (
+        f"{src}: the span 0.00-30.00 s holds no still period (threshold 0.04 g): the sensor "
+        "moves throughout, and the Allan deviation needs it at rest; record it lying still, or "
+        "give --threshold (raw units) if it is this noisy at rest")
+
+
+# ---------------------------------------------------------------------------- spans
+def test_rest_reads_the_simulated_noise_in_guessed_g(capsys: pytest.CaptureFixture[str],
+                                                     rest: Path) -> None:
+    code, out, err = _call(capsys, "noise", rest, "--fs", FS)
+    assert code == 0 and err == ""
+    head = out.splitlines()[0]
+    assert head == ("noise of 60000 samples (0.00-600.00 s) at 100 Hz (g, guessed from the "
+                    "norms; --raw-units to override)")
+    code, out, _ = _call(capsys, "noise", rest, "--fs", FS, "--json")
+    d = json.loads(out)
+    assert d["units"] == "g" and d["units_guessed"] is True
+    for ax in d["axes"].values():
+        assert ax["noise_density"] == pytest.approx(N_TRUE, rel=0.03)
+
+
+def test_seconds_and_sample_indices_select_the_same_span(
+        capsys: pytest.CaptureFixture[str], rest: Path) -> None:
+    spans = []
+    for start, stop in (("10", "250.5"), ("10s", "250.5s"), ("1000samples", "25050samples")):
+        code, out, err = _call(capsys, "noise", rest, "--fs", FS, "--start", start, "--stop",
+                               stop, "--json")
+        assert code == 0 and err == "", err
+        d = json.loads(out)
+        spans.append(d["span"])
+        assert d["n_samples"] == 24050
+    assert spans[0] == spans[1] == spans[2] == {"start": 1000, "stop": 25050, "t_start": 10.0,
+                                                "t_stop": 250.5}
+
+
+@pytest.mark.parametrize(("argv", "code", "message"), [
+    (["--start", "abc"], 2, "--start takes seconds from the first sample (45, 45.5s) or a "
+     "sample index (4500samples); got 'abc'"),
+    (["--start", "-5"], 2, "--start takes seconds from the first sample (45, 45.5s) or a "
+     "sample index (4500samples) (0 is the first sample); got '-5'"),
+    (["--stop", "700"], 2, "--stop 700 lies beyond the end of the recording (600.00 s, 60000 "
+     "samples)"),
+    (["--stop", "60001samples"], 2, "--stop 60001samples lies beyond the end of the recording "
+     "(60000 samples, 600.00 s)"),
+    (["--start", "600"], 2, "--start 600 lies at the end of the recording (60000 samples, "
+     "600.00 s): give an earlier start"),
+    (["--start", "50", "--stop", "40"], 2, "--stop 40 must come after --start 50 (samples "
+     "4000 and 5000): give a later --stop"),
+    (["--start", "10", "--stop", "11"], 3, "the span 10.00-11.00 s lasts 1 s: too short to "
+     "check that the sensor is still (1-s windows, still periods of 2 s or more); give a "
+     "longer span"),
+])
+def test_bad_spans(capsys: pytest.CaptureFixture[str], rest: Path, tmp_path: Path,
+                   argv: list[str], code: int, message: str) -> None:
+    got, out, err = _call(capsys, "noise", rest, "--fs", FS, *argv, "--kalibr",
+                          tmp_path / "imu.yaml")
+    assert got == code and out == ""
+    prefix = f"{rest}: " if code == 3 else ""
+    assert _one_line(err) == prefix + message
+    assert not (tmp_path / "imu.yaml").exists()
+
+
+# ---------------------------------------------------------------------------- units
+def test_counts_stay_raw_units(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    acc = simulate_rest(0.05, FS, flicker=0.0, rng=8).acc * 4096.0 + [120.0, -80.0, 40.0]
+    src = _write(tmp_path / "counts.npy", acc)
+    code, out, err = _call(capsys, "noise", src, "--fs", FS)
+    assert code == 0 and err == ""
+    assert out.splitlines()[0] == ("noise of 18000 samples (0.00-180.00 s) at 100 Hz (raw "
+                                   "units; give --calibration for g or m/s^2)")
+    code, out, _ = _call(capsys, "noise", src, "--fs", FS, "--json")
+    d = json.loads(out)
+    assert d["units"] == "raw units" and "unknown" not in out
+    assert d["axes"]["x"]["noise_density"] == pytest.approx(4096 * N_TRUE, rel=0.1)
+    code, out, _ = _call(capsys, "noise", src, "--fs", FS, "--raw-units", "counts", "--json")
+    assert json.loads(out)["units"] == "counts"
+    code, out, err = _call(capsys, "noise", src, "--fs", FS, "--units", "m/s^2")
+    assert code == 2 and out == ""
+    assert _one_line(err) == ("cannot convert raw units to m/s^2: give --calibration (a fit of "
+                              "this sensor) to calibrate them first")
+    code, _, err = _call(capsys, "noise", src, "--fs", FS, "--kalibr", tmp_path / "imu.yaml")
+    assert code == 2
+    assert _one_line(err) == ("--kalibr needs readings in g or m/s^2, these are in raw units: "
+                              "give --calibration (a fit of this sensor) or --raw-units")
+    assert _files(tmp_path) == {"counts.npy"}
+
+
+# ---------------------------------------------------------------------------- kalibr
+def test_kalibr_leaves_out_what_was_not_read(capsys: pytest.CaptureFixture[str], rest: Path,
+                                             tmp_path: Path) -> None:
+    yaml = pytest.importorskip("yaml")
+    out_path = tmp_path / "imu.yaml"
+    code, out, err = _call(capsys, "noise", rest, "--fs", FS, "--units", "m/s^2", "--json",
+                           "--kalibr", out_path)
+    assert code == 0
+    d = json.loads(out)
+    assert all(ax["random_walk"] is None for ax in d["axes"].values())  # 10 min: too short
+    why = d["axes"]["x"]["readings"]["random_walk"]["reason"]
+    assert _one_line(err, "accelcal: warning: ") == (
+        f"--kalibr: accelerometer_random_walk left out: not determined on any axis ({why}); "
+        "kalibr needs it: add it by hand")
+    assert d["warnings"] == [err.strip()[len("accelcal: warning: "):]]
+    doc = yaml.safe_load(out_path.read_text())
+    worst = max(ax["noise_density"] for ax in d["axes"].values())
+    assert doc == {"accelerometer_noise_density": pytest.approx(worst, rel=1e-15)}
+    assert worst == pytest.approx(N_TRUE * 9.80665, rel=0.05)
+    assert "null" not in out_path.read_text()
+
+
+def test_export_kalibr_passes_none_not_zero(capsys: pytest.CaptureFixture[str], rest: Path,
+                                            tmp_path: Path) -> None:
+    yaml = pytest.importorskip("yaml")
+    noise = tmp_path / "noise.json"
+    code, out, _ = _call(capsys, "noise", rest, "--fs", FS, "--json")
+    noise.write_text(out)
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0],
+                               "units": "g", "raw_units": "g"}))
+    code, out, err = _call(capsys, "export", cal, "--format", "kalibr", "--noise", noise)
+    assert code == 0
+    doc = yaml.safe_load(out)
+    assert set(doc) == {"accelerometer_noise_density"}  # no invented random walk
+    worst = max(ax["noise_density"] for ax in json.loads(noise.read_text())["axes"].values())
+    assert doc["accelerometer_noise_density"] == pytest.approx(worst * 9.80665, rel=1e-12)
+    assert "accelerometer_random_walk left out" in err
+
+
+def test_export_refuses_raw_unit_noise(capsys: pytest.CaptureFixture[str],
+                                       tmp_path: Path) -> None:
+    noise = tmp_path / "noise.json"
+    noise.write_text(json.dumps({"units": "raw units", "axes": {"x": {"noise_density": 1.0,
+                                                                      "random_walk": None}}}))
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0],
+                               "units": "g"}))
+    code, out, err = _call(capsys, "export", cal, "--format", "kalibr", "--noise", noise,
+                           "-o", tmp_path / "imu.yaml")
+    assert code == 2 and out == ""
+    assert _one_line(err) == (f"{noise}: the noise readings are in raw units; kalibr needs g or "
+                              "m/s^2: run `accelcal noise --calibration CAL.json --json` on the "
+                              "still recording")
+    assert not (tmp_path / "imu.yaml").exists()
+
+
+# ---------------------------------------------------------------------------- paths
+@pytest.mark.parametrize(("flags", "message"), [
+    (["--plot", "{src}"], "{src}: --plot would overwrite the input; choose another name"),
+    (["--kalibr", "{src}"], "{src}: --kalibr would overwrite the input; choose another name"),
+    (["--plot", "{d}/x.png", "--kalibr", "{d}/x.png"],
+     "{d}/x.png: --kalibr and --plot name the same file; give each its own name"),
+    (["--plot", "{d}/x.txt"], "{d}/x.txt: --plot is written as .png, .svg or .pdf; give such "
+     "a name"),
+])
+def test_noise_outputs_never_destroy_inputs(capsys: pytest.CaptureFixture[str],
+                                            tmp_path: Path, flags: list[str],
+                                            message: str) -> None:
+    src = _write(tmp_path / "rest.npy", simulate_rest(0.01, FS, rng=1).acc)
+    before = _sha(src)
+    fill = {"src": src, "d": tmp_path}
+    code, out, err = _call(capsys, "noise", src, "--fs", FS,
+                           *[f.format(**fill) for f in flags])
+    assert code == 2 and out == ""
+    assert _one_line(err) == message.format(**fill)
+    assert _sha(src) == before and _files(tmp_path) == {"rest.npy"}
+
+
+def test_noise_calibration_is_an_input(capsys: pytest.CaptureFixture[str],
+                                       tmp_path: Path) -> None:
+    src = _write(tmp_path / "rest.npy", simulate_rest(0.01, FS, rng=1).acc)
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0]}))
+    before = _sha(cal)
+    code, _, err = _call(capsys, "noise", src, "--fs", FS, "--calibration", cal, "--kalibr",
+                         cal)
+    assert code == 2
+    assert _one_line(err) == f"{cal}: --kalibr would overwrite --calibration; choose another name"
+    assert _sha(cal) == before
+
+
+def test_export_output_equal_to_its_input(capsys: pytest.CaptureFixture[str],
+                                          tmp_path: Path) -> None:
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0],
+                               "units": "g", "raw_units": "g"}))
+    before = _sha(cal)
+    (tmp_path / "link.json").symlink_to(cal)
+    for target, name in ((cal, cal), (tmp_path / "link.json", tmp_path / "link.json")):
+        code, out, err = _call(capsys, "export", cal, "--format", "json", "-o", target)
+        assert code == 2 and out == ""
+        assert _one_line(err) == f"{name}: -o would overwrite the calibration; choose another name"
+    assert _sha(cal) == before and _files(tmp_path) == {"cal.json", "link.json"}
+
+
+def test_export_still_block_without_mean(capsys: pytest.CaptureFixture[str],
+                                         tmp_path: Path) -> None:
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0],
+                               "units": "g", "raw_units": "g", "still": {"n": [10]}}))
+    code, out, err = _call(capsys, "export", cal, "--format", "px4", "-o", tmp_path / "p.txt")
+    assert code == 2 and out == ""
+    msg = _one_line(err)
+    assert msg.startswith(f"{cal}: `still.mean`") and "still_means" not in msg
+    assert not (tmp_path / "p.txt").exists()
+
+
+def test_export_json_says_what_it_wrote(capsys: pytest.CaptureFixture[str],
+                                        tmp_path: Path) -> None:
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"matrix": [[1.02, 0.01, 0.0], [0.0, 0.98, 0.0], [0.0, 0.0, 1.0]],
+                               "offset": [0.01, 0.0, 0.0], "units": "g", "raw_units": "g"}))
+    target = tmp_path / "ardupilot.parm"
+    code, out, err = _call(capsys, "export", cal, "--format", "ardupilot", "-o", target, "--json")
+    assert code == 0
+    d = json.loads(out)
+    assert d["output"] == str(target) and d["format"] == "ardupilot" and d["lossy"] is True
+    assert d["warnings"] and all(f"accelcal: warning: {w}" in err for w in d["warnings"])
+    assert len(re.findall(r"^INS_ACCOFFS_[XYZ],", target.read_text(), re.M)) == 3
+    code, out, _ = _call(capsys, "export", cal, "--format", "json", "--json")
+    d = json.loads(out)
+    assert d["output"] is None and json.loads(d["text"])["offset"] == [0.01, 0.0, 0.0]
+
+
+# ---------------------------------------------------------------------------- report
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from accelcal import simulate
+
+    s = simulate.lab_session(simulate.random_sensor("g", rng=3), n_poses=12, fs=FS, rng=3)
+    path = tmp_path_factory.mktemp("lab") / "lab.csv"
+    write_table(path, s.recording, names=("x (g)", "y (g)", "z (g)"))
+    return path
+
+
+def test_report_outputs_never_destroy_inputs(capsys: pytest.CaptureFixture[str], lab: Path,
+                                             tmp_path: Path) -> None:
+    before = _sha(lab)
+    code, out, err = _call(capsys, "report", lab, "-o", lab)
+    assert code == 2 and out == ""
+    assert _one_line(err) == f"{lab}: -o would overwrite the input; choose another name"
+    r = tmp_path / "r.html"
+    code, out, err = _call(capsys, "report", lab, "-o", r, "--calibration-out", r)
+    assert code == 2 and out == ""
+    assert _one_line(err) == f"{r}: --calibration-out and -o name the same file; give each its " \
+                             "own name"
+    assert _sha(lab) == before and not r.exists()
+
+
+def test_report_json(capsys: pytest.CaptureFixture[str], lab: Path, tmp_path: Path) -> None:
+    r, c = tmp_path / "r.html", tmp_path / "c.json"
+    code, out, _ = _call(capsys, "report", lab, "-o", r, "--calibration-out", c, "--json")
+    assert code == 0
+    assert json.loads(out) == {"status": "ok", "output": str(r), "format": "html",
+                               "calibration_out": str(c), "warnings": []}
+    assert r.read_text().startswith("<!DOCTYPE html") or "<html" in r.read_text()
+    assert json.loads(c.read_text())["fit"]["status"] == "ok"
+
+
+def test_refused_report_json(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    src = _write(tmp_path / "one.npy", simulate_rest(0.02, FS, rng=6).acc)  # one pose
+    r = tmp_path / "r.html"
+    code, out, err = _call(capsys, "report", src, "--fs", FS, "--raw-units", "g", "-o", r,
+                           "--json")
+    assert code == 3
+    reason = _one_line(err)
+    assert json.loads(out) == {"status": "refused", "reason": reason, "output": str(r),
+                               "format": "html", "warnings": []}
+    assert "1 still period cannot determine" in reason
+    assert r.exists()  # a refusal still leaves a report saying why
+
+
+# ---------------------------------------------------------------------------- real data
+def test_xsens_session_is_refused_and_its_rest_read(capsys: pytest.CaptureFixture[str],
+                                                    tmp_path: Path) -> None:
+    src = real("imu_tk/xsens_acc.mat")
+    code, out, err = _call(capsys, "noise", src)
+    assert code == 3 and out == ""
+    assert _one_line(err) == (
+        f"{src}: the span 0.00-511.70 s is not one still stretch: 37 still periods cover only "
+        "66 % of it and the sensor turns between the still periods ending at 52.24 s and "
+        "starting at 55.74 s; the Allan deviation needs the sensor at rest throughout: analyse "
+        "one still stretch, e.g. --start 0.00 --stop 52.25 (the longest of 37 still periods; "
+        "others: 374.96-386.96 s, 176.48-188.23 s)")
+    cal = tmp_path / "cal.json"
+    code, _, _ = _call(capsys, "calibrate", src, "--units", "m/s^2", "-o", cal)
+    assert code == 0
+    code, out, err = _call(capsys, "noise", src, "--start", "0", "--stop", "45",
+                           "--calibration", cal, "--json")
+    assert code == 0 and err == ""
+    d = json.loads(out)
+    assert d["units"] == "m/s^2" and d["span"]["stop"] == 4500
+    for ax in d["axes"].values():  # 0.0008 m/s^2/sqrt(Hz) on every axis at rest
+        assert 0.00075 < ax["noise_density"] < 0.0009
