@@ -144,7 +144,7 @@ def scan_cwa(
     scale = _unit_scale(units)
     p = check_input_file(path)
     header = _read_header(p)
-    params, n_samples, corrupt = _survey(p)
+    params, n_samples, corrupt, order = _survey(p)
     if params is None or n_samples == 0:
         raise InputError(f"{p}: the Axivity file holds no accelerometer samples")
 
@@ -174,13 +174,16 @@ def scan_cwa(
             AccelcalWarning,
             stacklevel=2,
         )
+    order.warn(fs)
+    if order.dropped:
+        meta["repeated_samples_dropped"] = order.dropped
     out_units = "g" if scale == 1.0 else "m/s^2"
     # about a quarter of a chunk per batch: bounded memory, few numpy calls per sample
     per_batch = -(-size // (4 * params.max_samples))
     batch = int(min(_MAX_BATCH_BLOCKS, max(_MIN_BATCH_BLOCKS, per_batch)))
 
     def open_chunks() -> Iterator[Recording]:
-        pieces = _with_temperature(_decode(p, params, batch))
+        pieces = _with_temperature(in_time_order(p, "data block", _decode(p, params, batch)))
         return _rechunk(pieces, size, fs, out_units, scale, meta, n_samples)
 
     return RecordingStream(
@@ -323,11 +326,15 @@ def _readinto(f: BinaryIO, buf: np.ndarray) -> int:
     return got
 
 
-def _survey(p: Path) -> tuple[_Params | None, int, int]:
-    """One pass over the block headers: format parameters, sample count, corrupt blocks."""
+def _survey(p: Path) -> tuple[_Params | None, int, int, Any]:
+    """One pass over the block headers: format parameters, the samples `in_time_order`
+    keeps, corrupt blocks, and the `TimeOrder` of the pass (for its warning)."""
+    from .devices import TimeOrder
+
     params: _Params | None = None
     n_samples = 0
     corrupt = 0
+    order = TimeOrder(p, "data block")
     for raw, blocks in _batches(p, _MAX_BATCH_BLOCKS):
         ok = _valid(raw, blocks)
         corrupt += int(np.count_nonzero(~ok))
@@ -336,10 +343,22 @@ def _survey(p: Path) -> tuple[_Params | None, int, int]:
                 params = _params_of(blocks[int(np.argmax(ok))])
             except InputError as exc:
                 raise InputError(f"{p}: {exc}") from None
-        if params is not None:
-            counts = np.minimum(blocks["sample_count"][ok], params.max_samples)
-            n_samples += int(counts.sum(dtype=np.int64))
-    return params, n_samples, corrupt
+        if params is not None and ok.any():
+            n_samples += _kept(order, blocks[ok], params)
+    return params, n_samples, corrupt, order
+
+
+def _kept(order: Any, blocks: np.ndarray, params: _Params) -> int:
+    """The samples of `blocks` that `in_time_order` keeps (blocks in order: all of them)."""
+    counts = np.minimum(blocks["sample_count"].astype(np.int64), params.max_samples)
+    first = _first_ns(blocks, params)
+    has = counts > 0
+    last = first[has] + (counts[has] - 1) * params.nanos_per_sample
+    if order.advance(_seconds(first[has]), _seconds(last)):
+        return int(counts.sum())
+    time = _seconds(_flat(_slots_ns(first, params), _present(blocks, params)))
+    keep = order.keep(time)
+    return time.size if keep is None else int(np.count_nonzero(keep))
 
 
 # --------------------------------------------------------------------------------------
@@ -357,8 +376,70 @@ class _Piece:
     temperature: np.ndarray | None = None
 
 
-def _decode(p: Path, params: _Params, batch_blocks: int) -> Iterator[_Piece]:
+def _first_ns(blocks: np.ndarray, params: _Params) -> np.ndarray:
+    """(k,) int64 ns of each block's sample 0."""
     nps = params.nanos_per_sample
+    sec, _ = _epoch_seconds(blocks["timestamp"])
+    shift = blocks["timestamp_offset"].astype(np.int64)
+    origin = sec * 1_000_000_000
+    if params.fractional_format:
+        frac = (blocks["fractional"].astype(np.int64) & 0x7FFF) << 1
+        shift = shift + ((frac * params.freq) >> 16)
+        origin = origin + ((frac * 1_000_000_000) >> 16)
+    return origin - shift * nps
+
+
+def _slots_ns(first: np.ndarray, params: _Params) -> np.ndarray:
+    """(k, max_samples) int64 ns of every sample slot of blocks starting at `first`."""
+    steps = np.arange(params.max_samples, dtype=np.int64) * params.nanos_per_sample
+    return first[:, None] + steps[None, :]
+
+
+def _present(blocks: np.ndarray, params: _Params) -> np.ndarray | None:
+    """(k, max_samples) bool: the slots each block fills (None: all of them)."""
+    maxs = params.max_samples
+    counts = np.minimum(blocks["sample_count"].astype(np.int64), maxs)
+    if np.all(counts == maxs):
+        return None
+    return np.arange(maxs)[None, :] < counts[:, None]
+
+
+def _flat(a: np.ndarray, present: np.ndarray | None) -> np.ndarray:
+    """The samples of per-slot array `a` (k, max_samples, ...) that blocks hold, in order."""
+    return a.reshape(-1, *a.shape[2:]) if present is None else a[present]
+
+
+def _seconds(t_ns: np.ndarray) -> np.ndarray:
+    """float seconds as actfast's int64 ns become in accelcal.io.devices."""
+    time = t_ns.astype(np.float64)
+    time /= 1e9
+    return time
+
+
+def in_time_order(p: Path, unit: str, pieces: Iterator[_Piece]) -> Iterator[_Piece]:
+    """The pieces without the samples whose time repeats (`accelcal.io.devices.TimeOrder`),
+    as the survey counted them; temperature anchors that do not advance are dropped too."""
+    from .devices import TimeOrder, later_than_before
+
+    order = TimeOrder(p, unit)
+    last_anchor = -math.inf
+    for piece in pieces:
+        keep = order.keep(piece.time)
+        if keep is not None:
+            piece.time, piece.acc = piece.time[keep], piece.acc[keep]
+        if piece.anchor_time.size:
+            later = later_than_before(piece.anchor_time, last_anchor)
+            last_anchor = max(last_anchor, float(piece.anchor_time.max()))
+            if not later.all():
+                piece.anchor_time, piece.anchor_temp = (
+                    piece.anchor_time[later],
+                    piece.anchor_temp[later],
+                )
+        if piece.time.size:
+            yield piece
+
+
+def _decode(p: Path, params: _Params, batch_blocks: int) -> Iterator[_Piece]:
     maxs = params.max_samples
     for raw, blocks in _batches(p, batch_blocks):
         ok = _valid(raw, blocks)
@@ -367,15 +448,8 @@ def _decode(p: Path, params: _Params, batch_blocks: int) -> Iterator[_Piece]:
         if not ok.all():
             raw, blocks = raw[ok], blocks[ok]
         k = raw.shape[0]
-        sec, _ = _epoch_seconds(blocks["timestamp"])
-        shift = blocks["timestamp_offset"].astype(np.int64)
-        origin = sec * 1_000_000_000
-        if params.fractional_format:
-            frac = (blocks["fractional"].astype(np.int64) & 0x7FFF) << 1
-            shift = shift + ((frac * params.freq) >> 16)
-            origin = origin + ((frac * 1_000_000_000) >> 16)
-        first = origin - shift * nps  # int64 ns of each block's sample 0
-        t_ns = first[:, None] + np.arange(maxs, dtype=np.int64)[None, :] * nps
+        first = _first_ns(blocks, params)
+        t_ns = _slots_ns(first, params)
 
         data = np.ascontiguousarray(raw[:, 30 : 30 + maxs * params.bytes_per_sample])
         if params.packed:
@@ -394,16 +468,9 @@ def _decode(p: Path, params: _Params, batch_blocks: int) -> Iterator[_Piece]:
             acc *= params.accel_scale
         del data
 
-        counts = np.minimum(blocks["sample_count"].astype(np.int64), maxs)
-        if np.all(counts == maxs):
-            t_ns, acc = t_ns.reshape(-1), acc.reshape(-1, 3)
-        else:
-            keep = np.arange(maxs)[None, :] < counts[:, None]
-            t_ns, acc = t_ns[keep], acc[keep]
-        # float seconds as actfast's int64 ns become in accelcal.io.devices
-        time = t_ns.astype(np.float64)
+        present = _present(blocks, params)
+        time, acc = _seconds(_flat(t_ns, present)), _flat(acc, present)
         del t_ns
-        time /= 1e9
         temp = (blocks["temperature"] & 0x3FF).astype(np.float64) * 75.0 / 256.0 - 50.0
         yield _Piece(
             time=time, acc=acc, anchor_time=first.astype(np.float64) / 1e9, anchor_temp=temp
@@ -443,6 +510,9 @@ def _interp(
             values.append(side[1])
     t = np.concatenate(t_low)
     v = np.concatenate(values)
+    if t.size == 0:  # every anchor dropped (`in_time_order` of a damaged file)
+        piece.temperature = np.full(piece.time.size, np.nan)
+        return
     order = np.argsort(t, kind="stable")
     piece.temperature = np.interp(piece.time, t[order], v[order])
 

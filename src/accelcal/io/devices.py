@@ -374,8 +374,8 @@ class TimeOrder:
         if early.any():
             i = int(np.argmax(early))
             raise InputError(
-                f"{self.p}: time runs back at sample {self.seen + i} to {float(time[i]):.3f} s, "
-                f"before the first sample ({self.first:.3f} s): the {self.unit}s are out of "
+                f"{self.p}: time runs back at sample {self.seen + i} to {_when(time[i])}, "
+                f"before the first sample ({_when(self.first)}): the {self.unit}s are out of "
                 "order (the file is damaged); re-export it from the device"
             )
         self.last = max(self.last, float(np.max(time)))
@@ -395,6 +395,20 @@ class TimeOrder:
         self._dropping = bool(drop[-1])
         return keep
 
+    def advance(self, first: np.ndarray, last: np.ndarray) -> bool:
+        """Blocks of samples in increasing time from `first` to `last` (each (k,) s): when
+        every block starts after all before it, take them as `keep` would (all kept) and
+        return True; else False (then give `keep` the samples). A survey's fast path."""
+        if first.size == 0:
+            return True
+        if not (first[0] > self.last and np.all(first[1:] > last[:-1])):
+            return False
+        if self.first is None:
+            self.first = float(first[0])
+        self.last = float(last[-1])
+        self._dropping = False
+        return True
+
     def warn(self, fs: float) -> None:
         """One `AccelcalWarning` with how much was dropped (nothing when nothing was)."""
         if not self.dropped:
@@ -407,6 +421,17 @@ class TimeOrder:
             AccelcalWarning,
             stacklevel=3,
         )
+
+
+def _when(t: float) -> str:
+    """A device time (s since 1970, the device clock read as UTC) for a message."""
+    import datetime as dt
+
+    try:
+        when = dt.datetime.fromtimestamp(float(t), dt.timezone.utc)
+    except (OverflowError, OSError, ValueError):
+        return f"{float(t):.3f} s"
+    return when.strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
 
 
 def _in_time_order(rec: Recording, unit: str) -> Recording:
