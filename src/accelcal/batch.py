@@ -177,8 +177,10 @@ def batch(
     out_dir : path
         Folder of the results (created): ``<name>.cal.json`` per calibrated file (``name``
         is the input's stem, with a short hash of its path added when two inputs share a
-        stem), ``<name>.calibrated.parquet`` with `apply`, and ``summary.parquet`` /
-        ``summary.csv`` (one row per file ever processed into this folder).
+        stem), ``<name>.calibrated.parquet`` with `apply`, ``<name>.refused.json`` or
+        ``<name>.failed.json`` for a file without a calibration, and ``summary.parquet`` /
+        ``summary.csv`` (one row per file ever processed into this folder, rebuilt from
+        the per-file outputs when it is lost or damaged).
     scheduler : str, distributed.Client, or cluster, optional
         A Dask scheduler address (``tcp://host:8786``), a connected client, or a cluster
         object. Default: a `distributed.LocalCluster` of `workers` single-threaded
@@ -191,7 +193,9 @@ def batch(
     retry_failed : bool
         Compute refused and failed files again even when their input is unchanged.
     verify : bool
-        Check the SHA-256 of inputs whose size and time match too (reads every file).
+        Check the SHA-256 of inputs whose size and time match too (reads every file); a
+        file found unchanged is counted as verified (`BatchProgress.verified`), not
+        computed or written again.
     progress : callable, optional
         Called with a `BatchProgress` once after planning and after every finished file.
     model, solver, units, gravity, loss, temperature, fs, raw_units, columns, window, \
