@@ -24,11 +24,12 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 
 from ._errors import InputError
+from .recording import RAW_UNITS  # a calibration's raw units are a recording's units
 
 __all__ = [
     "FORMAT_NAME",
@@ -49,7 +50,6 @@ STANDARD_GRAVITY = 9.80665  # m/s^2, by definition
 MODELS: tuple[str, ...] = ("sphere", "gain", "triangular", "full", "custom")
 OUTPUT_UNITS: tuple[str, ...] = ("g", "m/s^2")
 UNITS: tuple[str, ...] = (*OUTPUT_UNITS, "unknown")  # output units of a calibration
-RAW_UNITS: tuple[str, ...] = ("g", "m/s^2", "counts", "unknown")  # as `Recording.units`
 _APPLY_CHUNK = 1 << 20
 _MAX_CONDITION = 1e12  # largest over smallest singular value of an invertible calibration
 _GAIN_RANGE = (1e-12, 1e12)  # singular values, output units per raw unit, of any sensor
@@ -244,45 +244,75 @@ class Calibration:
                              f"{type(self.temperature).__name__}")
 
     # -- applying -------------------------------------------------------------------------
+    @overload
+    def apply(self, raw: np.ndarray, temperature: np.ndarray | None = None, *,
+              out: np.ndarray | None = None, columns: Any = None) -> np.ndarray: ...
+
+    @overload
+    def apply(self, raw: Any, temperature: Any = None, *, out: np.ndarray | None = None,
+              columns: Any = None) -> Any: ...
+
     def apply(
         self,
-        raw: np.ndarray,
-        temperature: np.ndarray | None = None,
+        raw: Any,
+        temperature: Any = None,
         *,
         out: np.ndarray | None = None,
-    ) -> np.ndarray:
-        """Calibrate samples.
+        columns: Any = None,
+    ) -> Any:
+        """Calibrate samples: an array, or the axis columns of a data frame.
 
         Parameters
         ----------
-        raw : (n, 3) array, raw units
+        raw : (n, 3) array, raw units, or a data frame
+            A pandas DataFrame, a polars DataFrame or a polars LazyFrame: the x, y, z
+            columns are found by name as in files (``x``, ``ax``, ``acc_x``, ``x (g)``, ...;
+            `accelcal.io.tables`), and the temperature column (``temperature``, ``temp``,
+            ...) when the calibration has temperature terms.
         temperature : (n,) array, degC, optional
-            Needed when the calibration has temperature terms; ignored otherwise.
+            For an array: needed when the calibration has temperature terms; ignored
+            otherwise. A frame's temperature is its column.
         out : (n, 3) float64 array, optional
-            Where to write the result (may be `raw` itself to calibrate in place).
+            For an array: where to write the result (may be `raw` itself to calibrate in
+            place).
+        columns : sequence of 3 str, "x,y,z" or mapping, optional
+            For a frame: the columns by name, as `accelcal.io.read_table` takes them
+            (``{"x": .., "y": .., "z": .., "temperature": ..}``).
 
         Returns
         -------
-        (n, 3) float64 array, output units
+        (n, 3) float64 array, output units; or a frame of the type given
+            A frame keeps its index (pandas), its column order and its other columns (time,
+            temperature, ...); the axis columns keep their names and hold float64 in output
+            units. A LazyFrame stays lazy (the calibration is expressions, computed when it
+            is collected); there, rows without a finite temperature calibrate to null, where
+            arrays and eager frames refuse them.
+
+        Examples
+        --------
+        >>> import polars as pl
+        >>> cal = Calibration(np.diag([2.0, 2.0, 2.0]), np.array([0.0, 0.0, -1.0]))
+        >>> frame = pl.DataFrame({"time": [0.0, 0.02], "ax": [0, 1], "ay": [0, 0], "az": [1, 0]})
+        >>> cal.apply(frame).rows()
+        [(0.0, 0.0, 0.0, 1.0), (0.02, 2.0, 0.0, -1.0)]
         """
+        kind = _frame_kind(raw)
+        if kind is not None:
+            return _apply_frame(self, raw, kind, temperature, out, columns)
+        if columns is not None:
+            raise InputError("`columns` names the columns of a data frame; an array's columns "
+                             "are x, y, z")
+        return self._apply_array(raw, temperature, out)
+
+    def _apply_array(
+        self, raw: Any, temperature: Any, out: np.ndarray | None
+    ) -> np.ndarray:
+        """`apply` on an (n, 3) array, in chunks of 2^20 rows (bounded memory)."""
         raw = np.asarray(raw)
         if raw.ndim != 2 or raw.shape[1] != 3:
             raise InputError(f"`raw` must be an (n, 3) array, got shape {raw.shape}")
-        if self.temperature is not None and temperature is None:
-            raise InputError(
-                "this calibration has temperature terms: pass the temperature of every sample"
-            )
-        if temperature is not None and self.temperature is not None:
-            temperature = np.asarray(temperature)
-            if temperature.shape != (raw.shape[0],):
-                raise InputError(f"`temperature` must have one value per sample ({raw.shape[0]}),"
-                                 f" got shape {temperature.shape}")
-            bad = ~np.isfinite(temperature)
-            if bad.any():
-                raise InputError(
-                    f"{int(bad.sum())} temperatures are missing or not finite (first at sample "
-                    f"{int(np.argmax(bad))}): this calibration has temperature terms and needs "
-                    "every sample's temperature")
+        if self.temperature is not None:
+            temperature = self._check_temperature(temperature, raw.shape[0])
         if out is None:  # in the layout of the samples (a column-ordered input stays so)
             fortran = raw.flags.f_contiguous and not raw.flags.c_contiguous
             out = np.empty(raw.shape, dtype=np.float64, order="F" if fortran else "C")
@@ -304,6 +334,26 @@ class Calibration:
             if not direct:
                 out[sl] = block
         return out
+
+    def _check_temperature(self, temperature: Any, n: int) -> np.ndarray:
+        """The temperatures (n,), degC, that a calibration with temperature terms needs."""
+        if temperature is None:
+            raise InputError(
+                "this calibration has temperature terms: pass the temperature of every sample"
+            )
+        temperature = np.asarray(temperature)
+        if temperature.shape != (n,):
+            raise InputError(f"`temperature` must have one value per sample ({n}),"
+                             f" got shape {temperature.shape}")
+        if temperature.dtype.kind not in "iuf":
+            raise InputError(f"`temperature` must hold numbers (degC), got {temperature.dtype}")
+        bad = ~np.isfinite(temperature)
+        if bad.any():
+            raise InputError(
+                f"{int(bad.sum())} temperatures are missing or not finite (first at sample "
+                f"{int(np.argmax(bad))}): this calibration has temperature terms and needs "
+                "every sample's temperature")
+        return temperature
 
     def invert(self, f: np.ndarray, temperature: np.ndarray | None = None) -> np.ndarray:
         """Raw values that `apply` maps to `f` ((n, 3), output units -> raw units)."""
@@ -484,3 +534,99 @@ def _check_document(d: Any) -> None:
     if missing:
         raise InputError(
             f"not a calibration file: lacks {' and '.join(missing)} (both are required)")
+
+
+# -- data frames ---------------------------------------------------------------------------
+
+
+def _frame_kind(x: Any) -> str | None:
+    """"pandas", "polars" or "lazy" for a data frame, None otherwise (pandas is imported
+    only when `x` comes from it)."""
+    module = type(x).__module__.split(".")[0]
+    if module == "polars":
+        import polars as pl
+
+        if isinstance(x, pl.LazyFrame):
+            return "lazy"
+        return "polars" if isinstance(x, pl.DataFrame) else None
+    if module == "pandas":
+        import pandas as pd
+
+        return "pandas" if isinstance(x, pd.DataFrame) else None
+    return None
+
+
+def _apply_frame(cal: Calibration, frame: Any, kind: str, temperature: Any,
+                 out: np.ndarray | None, columns: Any) -> Any:
+    """`Calibration.apply` on a data frame: the same frame type, the axis columns replaced."""
+    if out is not None:
+        raise InputError("`out` applies to arrays; a data frame is calibrated into a new frame")
+    if temperature is not None:
+        raise InputError("a data frame's temperature is its column: name it with "
+                         "columns={'x': .., 'y': .., 'z': .., 'temperature': ..}")
+    if kind == "pandas":
+        names = {str(c): c for c in frame.columns}
+        dtypes = {str(c): frame[c].dtype.kind for c in frame.columns}
+    else:
+        schema = frame.collect_schema() if kind == "lazy" else frame.schema
+        names = {n: n for n in schema.names()}
+        dtypes = {n: "f" if d.is_numeric() else str(d) for n, d in schema.items()}
+    roles = _frame_roles(list(names), columns, cal.temperature is not None)
+    for role, name in roles.items():
+        if dtypes[name] not in ("i", "u", "f"):
+            raise InputError(f"data frame column {name!r} ({role}) holds non-numbers "
+                             f"({dtypes[name]}); give numbers, or other columns with `columns`")
+    if kind == "pandas":
+        return _apply_pandas(cal, frame, {r: names[n] for r, n in roles.items()})
+    if kind == "polars" and "temperature" in roles:  # refused as for arrays
+        import polars as pl
+
+        temp = frame.get_column(roles["temperature"]).cast(pl.Float64).to_numpy()
+        cal._check_temperature(temp, len(temp))
+    return frame.with_columns(_polars_expressions(cal, roles))
+
+
+def _frame_roles(names: list[str], columns: Any, needs_temperature: bool) -> dict[str, str]:
+    """Axis columns (and the temperature column if needed) by the readers' naming rules."""
+    from pathlib import Path
+
+    from .io.tables import _resolve_columns
+
+    roles = _resolve_columns(Path("<data frame>"), names, columns, headerless=False).roles
+    if needs_temperature and "temperature" not in roles:
+        raise InputError(
+            "this calibration has temperature terms, but the data frame has no temperature "
+            "column: name one `temperature` (or `temp`, `temperature_c`), or give "
+            "columns={'x': .., 'y': .., 'z': .., 'temperature': ..}")
+    wanted = ("x", "y", "z", "temperature") if needs_temperature else ("x", "y", "z")
+    return {r: roles[r] for r in wanted}
+
+
+def _apply_pandas(cal: Calibration, frame: Any, keys: dict[str, Any]) -> Any:
+    axes = [keys[a] for a in "xyz"]
+    acc = frame[axes].to_numpy(dtype=np.float64, na_value=np.nan)
+    temp = None
+    if "temperature" in keys:
+        temp = frame[keys["temperature"]].to_numpy(dtype=np.float64, na_value=np.nan)
+    f = cal._apply_array(acc, temp, None)
+    result = frame.copy(deep=False)  # the caller's frame is left as it is
+    for i, name in enumerate(axes):
+        result[name] = f[:, i]
+    return result
+
+
+def _polars_expressions(cal: Calibration, roles: dict[str, str]) -> list[Any]:
+    """One expression per axis column: ``f = M r + B`` (with the temperature terms)."""
+    import polars as pl
+
+    r = [pl.col(roles[a]).cast(pl.Float64) for a in "xyz"]
+    m, b, temp = cal.matrix, cal.offset, cal.temperature
+    exprs = []
+    for i, axis in enumerate("xyz"):
+        f = r[0] * float(m[i, 0]) + r[1] * float(m[i, 1]) + r[2] * float(m[i, 2])
+        if temp is not None:
+            dt = pl.col(roles["temperature"]).cast(pl.Float64) - temp.t0
+            f = f * (1.0 + dt * float(temp.gain_tc[i])) + dt * float(temp.offset_tc[i])
+            f = pl.when(dt.is_finite()).then(f)  # no temperature: null, never a guess
+        exprs.append((f + float(b[i])).alias(roles[axis]))
+    return exprs
