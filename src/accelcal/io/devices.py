@@ -280,10 +280,15 @@ def header_number(
         number = float("nan")
     if not (math.isfinite(number) and low <= number <= high):
         raise InputError(
-            f"{p}: {field} is {text!r}, not a number from {low:g} to {high:g}"
+            f"{p}: {field} is {shown(text)!r}, not a number from {low:g} to {high:g}"
             f"{' ' + unit if unit else ''}; the file is damaged: re-export it from the device"
         )
     return number
+
+
+def shown(text: str, width: int = 40) -> str:
+    """`text` for a message: cut to `width` characters (a damaged field can be long)."""
+    return text if len(text) <= width else text[: width - 3] + "..."
 
 
 def _nominal_fs(header_rate: Any, time: np.ndarray) -> float:
@@ -428,7 +433,7 @@ def _when(t: float) -> str:
     import datetime as dt
 
     try:
-        when = dt.datetime.fromtimestamp(float(t), dt.timezone.utc)
+        when = dt.datetime.fromtimestamp(round(float(t), 3), dt.timezone.utc)
     except (OverflowError, OSError, ValueError):
         return f"{float(t):.3f} s"
     return when.strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
@@ -491,6 +496,10 @@ def _actfast_version() -> str:
 
 
 def _read_actfast(p: Path, fmt: str) -> Recording:
+    if fmt == "geneactiv":  # the header's values, checked as the chunked reader checks them
+        from .geneactiv import _read_header
+
+        _read_header(p)
     res = _actfast_read(p)
     ts = res.get("timeseries", {})
     meta_in = res.get("metadata", {})

@@ -62,7 +62,7 @@ import numpy as np
 
 from .._errors import AccelcalWarning, InputError
 from ..recording import RecordingStream
-from .cwa import _Piece, _rechunk, _unit_scale, _with_temperature
+from .cwa import _Piece, _rechunk, _seconds, _unit_scale, _with_temperature, in_time_order
 from .files import check_input_file
 
 __all__ = ["SAMPLES_PER_PAGE", "scan_geneactiv"]
@@ -156,7 +156,7 @@ def scan_geneactiv(
     scale = _unit_scale(units)
     p = check_input_file(path)
     header = _read_header(p)
-    n_samples, pages, corrupt, truncated, first_rate = _survey(p, header)
+    n_samples, pages, corrupt, truncated, first_rate, order = _survey(p, header)
     if n_samples == 0:
         what = f"{_plural(pages, 'page')}, none readable" if pages else "no data pages"
         raise InputError(f"{p}: the GENEActiv file holds no accelerometer samples ({what})")
@@ -184,13 +184,16 @@ def scan_geneactiv(
             stacklevel=2,
         )
     fs = meta["sample_rate"]
+    order.warn(fs)
+    if order.dropped:
+        meta["repeated_samples_dropped"] = order.dropped
     out_units = "g" if scale == 1.0 else "m/s^2"
     # about a quarter of a chunk per batch: bounded memory, few numpy calls per sample
     per_batch = -(-size // (4 * SAMPLES_PER_PAGE))
     batch = int(min(_MAX_BATCH_PAGES, max(_MIN_BATCH_PAGES, per_batch)))
 
     def open_chunks() -> Iterator[Any]:
-        pieces = _with_temperature(_decode(p, header, batch))
+        pieces = _with_temperature(in_time_order(p, "page", _decode(p, header, batch)))
         return _rechunk(pieces, size, fs, out_units, scale, meta, n_samples)
 
     return RecordingStream(
@@ -208,6 +211,8 @@ def _plural(n: int, what: str) -> str:
 
 def _read_header(p: Path) -> _Header:
     """The header's lines up to the first ``Recorded Data`` line, as actfast reads them."""
+    from .devices import shown  # (devices imports us)
+
     sections: dict[str, dict[str, str]] = {}
     category = ""
     try:
@@ -243,13 +248,39 @@ def _read_header(p: Path) -> _Header:
         except ValueError:
             raise InputError(
                 f"{p}: the header's Calibration Data has no valid '{key}' "
-                f"(got {cal.get(key)!r}); the samples cannot be converted to g"
+                f"(got {shown(str(cal.get(key)))!r}); the samples cannot be converted to g"
             ) from None
+        if abs(values[key]) >= 2**31:
+            raise InputError(
+                f"{p}: the header's Calibration Data '{key}' is {shown(str(values[key]))}, "
+                "not a 32-bit integer; the file is damaged: re-export it from the device"
+            )
     gain = np.array([values[f"{a} gain"] for a in "xyz"], dtype=np.float32)
     if np.any(gain == 0):
         raise InputError(f"{p}: the header's Calibration Data has a zero gain")
     offset = np.array([values[f"{a} offset"] for a in "xyz"], dtype=np.float32)
+    _check_header(p, sections)
     return _Header(sections=sections, gain=gain, offset=offset, data_offset=data_offset)
+
+
+def _check_header(p: Path, sections: dict[str, dict[str, str]]) -> None:
+    """Refuse a header whose rate, page count or range is not a plausible number."""
+    from .devices import MAX_RATE_HZ, _range_from_text, header_number, shown
+
+    rate = sections.get("Configuration Info", {}).get("Measurement Frequency")
+    header_number(
+        p, "the header's Measurement Frequency", rate, low=1e-3, high=MAX_RATE_HZ, unit="Hz"
+    )
+    pages = sections.get("Memory Status", {}).get("Number of Pages")
+    header_number(p, "the header's Number of Pages", pages, low=0, high=1e12)
+    text = sections.get("Device Capabilities", {}).get("Accelerometer Range")
+    range_g = _range_from_text(text)
+    if range_g is not None and not (math.isfinite(range_g) and 0 < range_g <= 1000):
+        raise InputError(
+            f"{p}: the header's Accelerometer Range is {shown(str(text))!r}, not a range of "
+            "0 to 1000 g; "
+            "the file is damaged: re-export it from the device"
+        )
 
 
 def _metadata(p: Path, header: _Header, first_rate: float | None) -> dict[str, Any]:
@@ -354,10 +385,13 @@ def _page_fields(lines: list[bytes]) -> tuple[int | None, float | None, float | 
 
 
 def _periods_ns(freq: np.ndarray) -> np.ndarray:
-    """actfast's sample spacing, ``(1e9 / f) as i64`` in float32; 0 where unusable."""
+    """actfast's sample spacing, ``(1e9 / f) as i64`` in float32; 0 where unusable (a
+    rate above `MAX_RATE_HZ`, whose samples would not be apart in float seconds)."""
+    from .devices import MAX_RATE_HZ
+
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         period = np.float32(1e9) / np.asarray(freq, dtype=np.float64).astype(np.float32)
-        ok = np.isfinite(period) & (period >= 1) & (period < 1e12)
+        ok = np.isfinite(period) & (period >= 1e9 / MAX_RATE_HZ) & (period < 1e12)
     return np.where(ok, period, 0).astype(np.int64)
 
 
@@ -578,14 +612,20 @@ def _batches(p: Path, header: _Header, batch_pages: int) -> Iterator[_Batch]:
         yield batch
 
 
-def _survey(p: Path, header: _Header) -> tuple[int, int, int, list[tuple[int, int]], float | None]:
-    """One pass over the pages: samples, pages, corrupt pages, truncated pages, first rate."""
+def _survey(
+    p: Path, header: _Header
+) -> tuple[int, int, int, list[tuple[int, int]], float | None, Any]:
+    """One pass over the pages: the samples `in_time_order` keeps, pages, corrupt pages,
+    truncated pages, first rate, and the `TimeOrder` of the pass (for its warning)."""
+    from .devices import TimeOrder
+
     n_samples = pages = corrupt = 0
     truncated: list[tuple[int, int]] = []
     first_rate = None
+    order = TimeOrder(p, "page")
     try:
         for batch in _batches(p, header, _SURVEY_BATCH_PAGES):
-            n_samples += int(batch.counts.sum())
+            n_samples += _kept(order, batch)
             pages += batch.pages
             corrupt += batch.corrupt
             truncated += batch.truncated
@@ -593,7 +633,28 @@ def _survey(p: Path, header: _Header) -> tuple[int, int, int, list[tuple[int, in
                 first_rate = batch.first_rate
     except OSError as exc:
         raise InputError(f"{p}: cannot read: {exc.strerror}") from None
-    return n_samples, pages, corrupt, truncated, first_rate
+    return n_samples, pages, corrupt, truncated, first_rate, order
+
+
+def _kept(order: Any, batch: _Batch) -> int:
+    """The samples of `batch` that `in_time_order` keeps (pages in order: all of them)."""
+    has = batch.counts > 0
+    first = batch.page_ns[has]
+    last = first + (batch.counts[has] - 1) * batch.period_ns[has]
+    if order.advance(_seconds(first), _seconds(last)):
+        return int(batch.counts.sum())
+    time = _seconds(_times_ns(batch))
+    keep = order.keep(time)
+    return time.size if keep is None else int(np.count_nonzero(keep))
+
+
+def _times_ns(batch: _Batch) -> np.ndarray:
+    """(m,) int64 ns of the samples of `batch`, page by page."""
+    steps = np.arange(SAMPLES_PER_PAGE, dtype=np.int64)
+    t_ns = batch.page_ns[:, None] + batch.period_ns[:, None] * steps[None, :]
+    if np.all(batch.counts == SAMPLES_PER_PAGE):
+        return t_ns.reshape(-1)
+    return t_ns[steps[None, :] < batch.counts[:, None]]
 
 
 # --------------------------------------------------------------------------------------
@@ -622,18 +683,13 @@ def _decode(p: Path, header: _Header, batch_pages: int) -> Iterator[_Piece]:
         acc32 *= np.float32(100.0)
         acc32 -= header.offset
         acc32 /= header.gain  # float32 throughout, as actfast
-        t_ns = batch.page_ns[:, None] + batch.period_ns[:, None] * steps[None, :]
         if np.all(batch.counts == SAMPLES_PER_PAGE):
-            t_ns, acc32 = t_ns.reshape(-1), acc32.reshape(-1, 3)
+            acc32 = acc32.reshape(-1, 3)
         else:
-            keep = steps[None, :] < batch.counts[:, None]
-            t_ns, acc32 = t_ns[keep], acc32[keep]
+            acc32 = acc32[steps[None, :] < batch.counts[:, None]]
         acc = acc32.astype(np.float64)
         del acc32
-        # float seconds as actfast's int64 ns become in accelcal.io.devices
-        time = t_ns.astype(np.float64)
-        del t_ns
-        time /= 1e9
+        time = _seconds(_times_ns(batch))
         yield _Piece(
             time=time,
             acc=acc,
