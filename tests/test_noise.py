@@ -11,14 +11,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from accelcal import AccelcalWarning, InputError
+from accelcal import AccelcalWarning, InputError, InsufficientDataError, Recording
 from accelcal.noise import (
     BIAS_INSTABILITY_FACTOR,
     AllanDeviation,
     allan,
     characterise,
+    check_still,
     noise_readings,
     simulate_noise,
+    simulate_rest,
 )
 
 FS = 100.0
@@ -263,3 +265,57 @@ def test_other_front_door_errors():
         simulate_noise(10, FS, white=-1.0)
     with pytest.raises(InputError, match="`rng` must be a numpy Generator"):
         simulate_noise(10, FS, rng="seed")
+
+
+# ---------------------------------------------------------------- rest recordings, stillness
+
+
+def test_simulate_rest_is_gravity_plus_the_noise_it_claims():
+    rec = simulate_rest(1.0, FS, white=100e-6, flicker=300e-6, units="m/s^2", up="-y", rng=9)
+    g = 9.80665
+    assert rec.acc.shape == (360_000, 3) and rec.units == "m/s^2" and rec.fs == FS
+    assert rec.metadata["noise_density"] == pytest.approx(100e-6 * g, rel=1e-15)
+    assert rec.metadata["bias_instability"] == pytest.approx(300e-6 * g, rel=1e-15)
+    np.testing.assert_allclose(rec.acc.mean(axis=0), [0.0, -g, 0.0], atol=1e-3)
+    curve = allan(rec.acc, FS, taus=[0.01, 20.48])
+    n, b = 100e-6 * g, 300e-6 * g
+    expect = np.sqrt(n**2 / curve.tau + (BIAS_INSTABILITY_FACTOR * b) ** 2)  # IEEE 952 C.1
+    for j in range(3):  # white-dominated at 10 ms, flicker-dominated (flat) at 20 s
+        np.testing.assert_allclose(curve.adev[:, j], expect, rtol=0.12)
+    same = simulate_rest(1.0, FS, white=100e-6, flicker=300e-6, up="-y", rng=9)
+    np.testing.assert_allclose(rec.acc, same.acc * g, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"hours": 0}, r"`hours` must be positive, got 0"),
+        ({"units": "counts"}, r"`units` must be 'g' or 'm/s\^2', got 'counts'"),
+        ({"up": "z"}, r"`up` must be one of \+x, -x, \+y, -y, \+z, -z, got 'z'"),
+        ({"white": -1.0}, r"`white` must be non-negative"),
+        ({"hours": 1e-6}, r"at least 3 samples, got 0"),
+    ],
+)
+def test_simulate_rest_argument_errors(kwargs, match):
+    args = {"hours": 0.01} | kwargs
+    with pytest.raises(InputError, match=match):
+        simulate_rest(args.pop("hours"), FS, **args)
+
+
+def test_check_still_takes_quantised_counts_at_rest_as_one_period():
+    # integer counts at rest reach their extremes in many blocks: not a rail (saturation)
+    acc = np.round(simulate_rest(0.02, FS, rng=3).acc * 300.0 + [33000.0, 33300.0, 32400.0])
+    periods = check_still(Recording(acc, FS, "counts"))
+    assert len(periods) == 1 and periods.start[0] == 0 and periods.stop[0] == len(acc)
+
+
+def test_check_still_refuses_a_turn_and_names_the_times():
+    a = simulate_rest(0.01, FS, rng=1).acc  # 36 s +z up
+    b = simulate_rest(0.01, FS, up="+x", rng=2).acc
+    rec = Recording(np.vstack([a, b]), FS, "g")
+    with pytest.raises(InsufficientDataError) as err:
+        check_still(rec, times=np.arange(len(rec)) / FS + 100.0)
+    msg = str(err.value)
+    assert msg.startswith("the span 100.00-172.00 s is not one still stretch: the sensor turns "
+                          "between the still periods ending at 1")
+    assert "e.g. --start 1" in msg and "\n" not in msg
