@@ -60,7 +60,7 @@ _N_BASE = {"sphere": 4, "gain": 6, "triangular": 9, "full": 12}
 _DOP_MAX = 30.0  # dilution of precision up to which the geometry alone determines a parameter
 _DOP_HARD = 100.0  # beyond it a parameter is unobservable whatever the noise (faces ~1 deg
 #                    off the axes in a six-position test)
-_MIN_SPREAD = 10.0  # still means closer than this many detector thresholds show one pose
+_MIN_SPREAD = 3.0  # still means closer than this many detector thresholds show one pose
 _CHI2_1_MEDIAN = 0.454936423119572  # median of chi^2 with 1 degree of freedom
 _MIN_TEMP_RANGE = 3.0  # degC
 _HUBER_SCALE = 2.0  # robust loss knee, in standard deviations
