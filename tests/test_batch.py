@@ -673,3 +673,39 @@ def test_a_task_whose_worker_died_is_recorded_as_failed(tmp_path):
     doc = json.loads((out / "rec.failed.json").read_text())
     assert doc["format"] == "accelcal-batch-record"
     assert doc["batch"]["file"] == job.path and doc["batch"]["message"] == row["message"]
+
+
+def _edit_record(key: str, value):
+    def edit(doc: dict) -> dict:
+        row = doc["provenance"]["batch"] if "provenance" in doc else doc["batch"]
+        row[key] = value
+        return doc
+    return edit
+
+
+@pytest.mark.parametrize("target, damage", [
+    ("lab1.cal.json", b"\x00\xff not JSON"),
+    ("lab1.cal.json", b"[" * 100_000 + b"]" * 100_000),  # nested past the parser's depth
+    ("lab1.cal.json", _edit_record("sha256", "0" * 64)),  # disagrees with its provenance
+    ("lab1.cal.json", _edit_record("samples", "many")),
+    ("lab1.cal.json", _edit_record("mtime_ns", 2**70)),
+    ("lab1.cal.json", _edit_record("verdict", "refused")),  # a refusal is not a calibration
+    ("lab1.cal.json", lambda doc: {**doc, "matrix": [[1, 0], [0, 1]]}),
+    ("few.refused.json", lambda doc: {**doc, "format": "someone-else"}),
+    ("few.refused.json", _edit_record("verdict", "failed")),
+    ("few.refused.json", _edit_record("name", "lab1")),
+    ("few.refused.json", _edit_record("size", True)),
+])
+def test_a_hand_edited_record_is_not_trusted(data, tmp_path, client, target, damage):
+    out = tmp_path / "out"
+    files = [data / "lab1.csv", data / "few.csv"]
+    first = batch(files, out, scheduler=client)
+    path = out / target
+    if isinstance(damage, bytes):
+        path.write_bytes(damage)
+    else:
+        path.write_text(json.dumps(damage(json.loads(path.read_text()))))
+    events: list[BatchProgress] = []
+    df = batch(files, out, scheduler=client, progress=_events(events))
+    assert [Path(f).name for f in _computed(events)] == [f"{target.split('.')[0]}.csv"]
+    assert df.drop("seconds", "finished").equals(first.drop("seconds", "finished"))

@@ -793,7 +793,7 @@ def _record_row(path: Path, suffix: str) -> dict[str, Any] | None:
     """The summary row recorded by output `path`, or None unless it is whole and ours."""
     try:
         doc = json.loads(path.read_bytes())
-    except (OSError, ValueError):  # unreadable, truncated, not JSON
+    except (OSError, ValueError, RecursionError):  # unreadable, truncated, not JSON
         return None
     if not isinstance(doc, dict):
         return None
@@ -821,7 +821,7 @@ def _calibration_record(doc: dict[str, Any]) -> Any:
         return None
     try:
         Calibration.from_dict(doc)
-    except AccelcalError:
+    except (AccelcalError, ValueError, TypeError):
         return None
     return row
 
@@ -836,9 +836,15 @@ def _is_row(row: Any) -> bool:
     if not isinstance(row, dict) or any(row.get(k) is None for k in _REQUIRED):
         return False
     types = {pl.String: (str,), pl.Int64: (int,), pl.Float64: (int, float)}
-    return all(row.get(k) is None or (isinstance(row[k], types[t])
-                                      and not isinstance(row[k], bool))
-               for k, t in _schema().items())
+    for k, t in _schema().items():
+        v = row.get(k)
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, types[t]):
+            return False
+        if t == pl.Int64 and not -(2**63) <= v < 2**63:
+            return False
+    return True
 
 
 def _write_summary(out: Path, rows: dict[str, dict[str, Any]]) -> None:
