@@ -333,7 +333,10 @@ def _rows_estimate(p: Path, head: bytes, before: int) -> int | None:
 
 def _read_head(p: Path, gz: bool) -> bytes:
     with _open_raw(p, gz) as f:
-        head = f.read(_HEAD_BYTES)
+        try:
+            head = f.read(_HEAD_BYTES)
+        except OSError as exc:
+            raise _read_error(p, gz, exc) from None
     if head.startswith(b"MATLAB") or head.startswith(b"\x89HDF"):
         raise InputError(
             f"{p}: is a binary MATLAB .mat file, which accelcal does not read (only ASCII "
@@ -346,6 +349,17 @@ def _read_head(p: Path, gz: bool) -> bytes:
             "(device files .cwa/.gt3x/.bin/.agdc are read by accelcal.io.read)"
         )
     return head
+
+
+def _read_error(p: Path, gz: bool, exc: OSError) -> InputError:
+    """A read that failed: for a .gz, a damaged or cut-short compressed stream."""
+    msg = " ".join(str(exc).split()) or type(exc).__name__
+    if gz:
+        return InputError(
+            f"{p}: the gzip stream is damaged or cut short ({msg}); copy the file again, or "
+            "compress the table again from its source"
+        )
+    return InputError(f"{p}: cannot read: {msg}")
 
 
 def _open_raw(p: Path, gz: bool) -> pa.NativeFile:
@@ -497,6 +511,8 @@ def _csv_batches(
 
 
 def _csv_error(exc: Exception, layout: _TextLayout) -> InputError:
+    if isinstance(exc, OSError) and not isinstance(exc, pa.ArrowInvalid):
+        return _read_error(layout.path, layout.gz, exc)
     msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     m = _CONV_RE.search(msg)
     if m and int(m[1]) < len(layout.names):
