@@ -528,7 +528,8 @@ def check_still(
     is a step of up to 1 g and a few seconds of handling outweigh hours of noise at long
     cluster times. The still periods of `rec` are found as `accelcal.still.find_still`
     finds them (with `window`, `threshold`, `min_duration`; without its saturation test,
-    which a sensor at rest cannot meet); the samples outside every period are *moving*. The recording is refused when
+    which a sensor at rest cannot meet); the samples outside every period are *moving*.
+    The recording is refused when
 
     * it is shorter than `window` or `min_duration` (nothing to check it with),
     * no still period is found,
@@ -590,16 +591,7 @@ def check_still(
     step = np.abs(np.diff(periods.mean, axis=0)).max(axis=1, initial=0.0)
     turned = np.flatnonzero(step > _TURN * periods.threshold)
     if moving > _MAX_MOVING * n or turned.size:
-        why = [f"{len(periods)} still periods cover only {100 * (1 - moving / n):.0f} % of it"
-               ] if moving > _MAX_MOVING * n else []
-        if turned.size:
-            why.append(f"the sensor turns between the still periods ending at "
-                       f"{span.at(periods.stop[turned[0]]):.2f} s and starting at "
-                       f"{span.at(periods.start[turned[0] + 1]):.2f} s")
-        raise InsufficientDataError(
-            f"the span {span.text(0, n)} is not one still stretch: "
-            f"{' and '.join(why)}; the Allan deviation needs the sensor at rest throughout: "
-            f"analyse one still stretch, {span.hint(periods)}")
+        raise InsufficientDataError(span.refusal(periods, moving / n, turned))
     if moving / rec.fs > window:
         warnings.warn(
             f"{moving / rec.fs:.3g} s of the span {span.text(0, n)} ({100 * moving / n:.2g} %) "
@@ -623,6 +615,19 @@ class _Span:
 
     def text(self, i: Any, j: Any) -> str:
         return f"{self.at(i):.2f}-{self.at(j):.2f} s"
+
+    def refusal(self, p: StillPeriods, moving: float, turned: np.ndarray) -> str:
+        """Why the span is not one still stretch (`moving`: the fraction not still;
+        `turned`: the periods after which the sensor turns)."""
+        why = [f"{len(p)} still periods cover only {100 * (1 - moving):.0f} % of it"
+               ] if moving > _MAX_MOVING else []
+        if turned.size:
+            why.append(f"the sensor turns between the still periods ending at "
+                       f"{self.at(p.stop[turned[0]]):.2f} s and starting at "
+                       f"{self.at(p.start[turned[0] + 1]):.2f} s")
+        return (f"the span {self.text(0, len(self.t))} is not one still stretch: "
+                f"{' and '.join(why)}; the Allan deviation needs the sensor at rest throughout: "
+                f"analyse one still stretch, {self.hint(p)}")
 
     def hint(self, p: StillPeriods) -> str:
         """--start/--stop around the longest still period, and the next longest two."""
