@@ -374,10 +374,12 @@ def test_a_device_is_refused_as_input_and_as_output(capsys: pytest.CaptureFixtur
 
 
 # ----------------------------------------------------------------- 7. killed runs
-def _big_input(folder: Path) -> Path:
-    """2 million samples in g: apply takes a few seconds to write them as CSV."""
+@pytest.fixture(scope="module")
+def big(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A million samples in g: apply takes a second or two to write them as CSV."""
+    folder = tmp_path_factory.mktemp("big")
     gen = np.random.default_rng(7)
-    acc = gen.normal(0.0, 0.01, (2_000_000, 3)) + np.array([0.0, 0.0, 1.0])
+    acc = gen.normal(0.0, 0.01, (1_000_000, 3)) + np.array([0.0, 0.0, 1.0])
     src = folder / "big.parquet"
     write_table(src, Recording(acc=acc, fs=100.0, time=np.arange(len(acc)) / 100.0))
     return src
@@ -401,8 +403,9 @@ def _start_apply(cal: Path, src: Path, out: Path) -> tuple[subprocess.Popen, Pat
     raise AssertionError("apply wrote no temporary file")
 
 
-def test_sigterm_and_sigkill_leave_no_temporary_for_long(work: dict[str, Path]) -> None:
-    src = _big_input(work["dir"])
+def test_sigterm_and_sigkill_leave_no_temporary_for_long(work: dict[str, Path],
+                                                         big: Path) -> None:
+    src = big
     out = work["dir"] / "out.csv"
     proc, tmp = _start_apply(work["cal"], src, out)
     proc.send_signal(signal.SIGTERM)
@@ -415,12 +418,29 @@ def test_sigterm_and_sigkill_leave_no_temporary_for_long(work: dict[str, Path]) 
     proc.kill()
     proc.communicate(timeout=60)
     assert tmp.exists() and not out.exists()  # SIGKILL cannot be caught ...
-    done = subprocess.run([*ACCELCAL, "apply", str(work["cal"]),
-                           str(src), "-o", str(out)], capture_output=True, text=True,
-                          timeout=120)
+    done = subprocess.run([*ACCELCAL, "apply", str(work["cal"]), str(work["x"]), "-o",
+                           str(out)], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert not tmp.exists()  # ... the next run of the same output removes what it left
-    assert _listing(work["dir"]) == ["big.parquet", "cal.json", "out.csv", "x.csv"]
+    assert _listing(work["dir"]) == ["cal.json", "out.csv", "x.csv"]
+
+
+LIMITED = [sys.executable, "-c",  # at most 1 MB per file written: writes beyond fail (EFBIG)
+           "import resource, signal, sys; signal.signal(signal.SIGXFSZ, signal.SIG_IGN); "
+           "resource.setrlimit(resource.RLIMIT_FSIZE, (1_000_000, 1_000_000)); "
+           "from accelcal.cli import main; main(sys.argv[1:])"]
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet", ".npy"])
+def test_a_write_that_fails_midway_is_one_line(work: dict[str, Path], big: Path,
+                                               suffix: str) -> None:
+    src = big
+    out = work["dir"] / f"out{suffix}"
+    done = subprocess.run([*LIMITED, "apply", str(work["cal"]), str(src), "-o", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr == f"accelcal: error: {out}: cannot write: File too large\n"
+    assert _listing(work["dir"]) == ["cal.json", "x.csv"]
 
 
 def test_only_dead_writers_temporaries_are_removed(tmp_path: Path) -> None:

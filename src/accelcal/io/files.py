@@ -22,6 +22,7 @@ __all__ = [
     "check_paths",
     "read_text",
     "remove_stale_temporaries",
+    "write_error",
 ]
 
 
@@ -175,6 +176,15 @@ def remove_stale_temporaries(path: Any) -> list[Path]:
     return removed
 
 
+def write_error(target: Path, tmp: Path, exc: OSError) -> InputError:
+    """The one-line error for an `OSError` while writing `target` through `tmp` (a full disk,
+    a file size limit): the file it concerns and the system's reason."""
+    name = exc.filename if exc.filename and Path(exc.filename) != tmp else target
+    # the system's words for the errno (pyarrow's strerror wraps them in its own text)
+    reason = os.strerror(exc.errno) if exc.errno else (exc.strerror or str(exc))
+    return InputError(f"{name}: cannot write: {reason}")
+
+
 @contextlib.contextmanager
 def atomic_path(path: Any) -> Iterator[Path]:
     """Yield a temporary path beside `path`; rename it onto `path` only on success.
@@ -204,8 +214,7 @@ def atomic_path(path: Any) -> Iterator[Path]:
         tmp_path.unlink(missing_ok=True)
         if isinstance(exc, BrokenPipeError):  # stdout closed, not this file
             raise
-        name = exc.filename if exc.filename and Path(exc.filename) != tmp_path else target
-        raise InputError(f"{name}: cannot write: {exc.strerror or exc}") from None
+        raise write_error(target, tmp_path, exc) from None
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise

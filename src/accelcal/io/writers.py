@@ -28,7 +28,7 @@ import pyarrow.parquet as pq
 
 from .._errors import InputError
 from ..recording import Recording
-from .files import atomic_path
+from .files import atomic_path, write_error
 from .tables import POSE_NAMES
 
 __all__ = ["OUTPUT_FORMATS", "TableWriter", "output_format", "write_columns", "write_table"]
@@ -115,8 +115,10 @@ class TableWriter:
     """
 
     def __init__(
-        self, stack: contextlib.ExitStack, tmp: Path, fmt: str, names: tuple[str, str, str]
+        self, stack: contextlib.ExitStack, tmp: Path, fmt: str, names: tuple[str, str, str],
+        target: Path | None = None,
     ) -> None:
+        self._target = tmp if target is None else target
         self._stack = stack
         self._tmp = tmp
         self._format = fmt
@@ -138,7 +140,7 @@ class TableWriter:
         stack = contextlib.ExitStack()
         tmp = stack.enter_context(atomic_path(path))
         _usual_mode(tmp)
-        return cls(stack, tmp, fmt, cols)
+        return cls(stack, tmp, fmt, cols, Path(path))
 
     def write(self, chunk: Recording) -> None:
         """Append the samples of `chunk` ((n, 3) ``acc`` plus its optional columns)."""
@@ -191,8 +193,11 @@ class TableWriter:
     ) -> None:
         if exc_type is None:
             self.close()
-        else:
-            self.abort()
+            return
+        self.abort()
+        if isinstance(exc, OSError) and not isinstance(exc, BrokenPipeError):
+            # a full disk, a file size limit: one line naming the file, not a traceback
+            raise write_error(self._target, self._tmp, exc) from None
 
 
 _EMPTY = Recording(acc=np.zeros((0, 3)), fs=1.0)
