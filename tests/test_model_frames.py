@@ -33,10 +33,19 @@ def _samples(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return rng.normal(0.0, 1.0, (n, 3)), rng.uniform(10.0, 35.0, n)
 
 
-def _close(got: np.ndarray, want: np.ndarray) -> None:
-    """Equal to rounding: polars sums the three products without a fused multiply-add."""
-    scale = np.abs(want).max(initial=1.0)
-    np.testing.assert_allclose(got, want, rtol=0, atol=8 * np.finfo(float).eps * scale)
+def _close(got: np.ndarray, cal: Calibration, acc: np.ndarray,
+           temp: np.ndarray | None = None) -> None:
+    """Equal to the array path to rounding: polars sums the three products without a fused
+    multiply-add, so each value may differ by a few units in the last place of the sizes
+    summed (the terms' magnitudes, not the result's, which may cancel)."""
+    want = cal.apply(acc, temp)
+    size = np.abs(acc) @ np.abs(cal.matrix).T
+    if temp is not None and cal.temperature is not None:
+        dt = np.abs(temp - cal.temperature.t0)[:, None]
+        t = cal.temperature
+        size = size * (1 + dt * np.abs(t.gain_tc)) + dt * np.abs(t.offset_tc)
+    size = size + np.abs(cal.offset)
+    np.testing.assert_array_less(np.abs(got - want), 8 * np.finfo(float).eps * size + 1e-300)
 
 
 # -- pandas --------------------------------------------------------------------------------
@@ -98,8 +107,7 @@ def test_polars_with_a_time_column_keeps_its_columns(temperature: bool) -> None:
     assert type(out) is pl.DataFrame
     assert out.columns == frame.columns
     assert out.schema["ax"] == out.schema["ay"] == out.schema["az"] == pl.Float64
-    _close(out.select("ax", "ay", "az").to_numpy(),
-           cal.apply(acc, temp if temperature else None))
+    _close(out.select("ax", "ay", "az").to_numpy(), cal, acc, temp if temperature else None)
     assert out.drop("ax", "ay", "az").equals(frame.drop("ax", "ay", "az"))
 
 
@@ -112,8 +120,8 @@ def test_lazy_frame_stays_lazy_and_collects_to_the_eager_result(temperature: boo
     assert lazy.collect_schema().names() == frame.columns
     collected = lazy.collect()
     assert collected.equals(cal.apply(frame))  # one set of expressions for both
-    _close(collected.select("ax", "ay", "az").to_numpy(),
-           cal.apply(acc, temp if temperature else None))
+    _close(collected.select("ax", "ay", "az").to_numpy(), cal, acc,
+           temp if temperature else None)
 
 
 def test_lazy_frame_is_not_computed_before_collect() -> None:
@@ -177,7 +185,7 @@ def test_frames_round_trip_against_the_array_path(
         frame = pl.DataFrame(data)
         out = cal.apply(frame.lazy() if kind == "lazy" else frame)
         out = out.collect() if kind == "lazy" else out
-        _close(out.select(axes).to_numpy(), want)
+        _close(out.select(axes).to_numpy(), cal, acc)
         back = cal.invert(out.select(axes).to_numpy())
         assert out["t"].to_list() == data["t"].tolist()
     np.testing.assert_allclose(back, acc, rtol=1e-9, atol=1e-9)
@@ -197,7 +205,7 @@ def test_columns_by_name_when_the_rules_do_not_find_them() -> None:
     frame = pl.DataFrame({"a": [1.0], "b": [0.0], "c": [0.0], "deg": [21.5]})
     cal = _cal(temperature=True)
     out = cal.apply(frame, columns={"x": "a", "y": "b", "z": "c", "temperature": "deg"})
-    _close(out.select("a", "b", "c").to_numpy(), cal.apply(np.array([[1.0, 0, 0]]), [21.5]))
+    _close(out.select("a", "b", "c").to_numpy(), cal, np.array([[1.0, 0, 0]]), np.array([21.5]))
     with pytest.raises(InputError, match="cannot find acceleration column"):
         cal.apply(frame)
 
