@@ -79,7 +79,8 @@ kalibr
 ------
 kalibr's imu.yaml holds continuous-time noise: ``accelerometer_noise_density``
 (m/s^2/sqrt(Hz), the Allan velocity random walk N) and ``accelerometer_random_walk``
-(m/s^3/sqrt(Hz), the rate random walk K). It has no calibration fields: kalibr expects
+(m/s^3/sqrt(Hz), the rate random walk K); a reading the noise analysis could not determine
+is left out, with a warning, never written as 0. It has no calibration fields: kalibr expects
 calibrated data, so the calibration is written as comments (read back by `parse`) and a
 warning says to apply it before kalibr sees the data.
 
@@ -184,8 +185,10 @@ def export(
         For ``kalibr``: ``{"noise_density": N, "random_walk": K}`` in the calibration's output
         units per sqrt(Hz) (and per s for `K`), or in ``noise["units"]`` ("g" or "m/s^2")
         when given; `N` and `K` are the Allan readings of `accelcal.noise`. kalibr takes one
-        value for all three axes: pass the largest axis' readings. Other formats ignore it
-        (with a warning).
+        value for all three axes: pass the largest axis' readings. A reading the analysis
+        could not determine is None: its field is left out of the file (never 0 or null),
+        with a warning that gives ``noise["reasons"][key]`` (why it was not determined)
+        when given. Other formats ignore `noise` (with a warning).
     still_means : (k, 3) array, raw units, optional
         Still-period means on which the loss of a per-axis export is measured; without
         them it is measured on 256 orientations spread over the sphere at gravity.
@@ -226,27 +229,30 @@ def export(
         draft = _write_kalibr(cal, _check_noise(noise, cal.units))
     else:
         draft = _WRITERS[fmt](cal)
-    loss_mg = None
-    if draft.dropped_cross_terms:
-        approx = parse(_assemble(fmt, draft.notes, draft.body), fmt)
-        points, where = _evaluation_points(cal, means)
-        loss_mg, worst_mg, angle = _norm_loss(cal, approx, points)
-        if not all(map(math.isfinite, (loss_mg, worst_mg, angle))):
-            raise InputError(
-                f"the loss of the {_name(fmt)} export cannot be measured: the calibrated still "
-                "means overflow; `still_means` must be raw readings of the calibrated sensor")
-        draft.warnings.insert(
-            0,
-            (
-                f"{_name(fmt)} holds one offset and one scale per axis: the cross-axis terms of "
-                f"the matrix are dropped; norm error {loss_mg:.3g} mg RMS, {worst_mg:.3g} mg max, "
-                f"direction error up to {angle:.3g} deg over {where}"
-            ),
-        )
+    loss_mg = _cross_term_loss(cal, fmt, draft, means) if draft.dropped_cross_terms else None
     warnings = [*draft.warnings, *extra]
     text = _assemble(fmt, [*draft.notes, *(f"WARNING: {w}" for w in warnings)], draft.body)
     lossy = draft.dropped_cross_terms or draft.dropped_temperature
     return ExportResult(text, fmt, lossy, loss_mg, tuple(warnings))
+
+
+def _cross_term_loss(cal: Calibration, fmt: str, draft: _Draft, means: np.ndarray | None
+                     ) -> float:
+    """The RMS norm error (mg) of a per-axis draft; its warning goes first in the draft."""
+    approx = parse(_assemble(fmt, draft.notes, draft.body), fmt)
+    points, where = _evaluation_points(cal, means)
+    loss_mg, worst_mg, angle = _norm_loss(cal, approx, points)
+    if not all(map(math.isfinite, (loss_mg, worst_mg, angle))):
+        raise InputError(
+            f"the loss of the {_name(fmt)} export cannot be measured: the calibrated still "
+            "means overflow; `still_means` must be raw readings of the calibrated sensor")
+    draft.warnings.insert(
+        0,
+        f"{_name(fmt)} holds one offset and one scale per axis: the cross-axis terms of "
+        f"the matrix are dropped; norm error {loss_mg:.3g} mg RMS, {worst_mg:.3g} mg max, "
+        f"direction error up to {angle:.3g} deg over {where}",
+    )
+    return loss_mg
 
 
 def parse(text: str, fmt: str) -> Calibration:
