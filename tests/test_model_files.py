@@ -278,3 +278,9 @@ def test_calibration_document_is_the_json_object() -> None:
     assert d["still"] == {"mean": [[0, 0, 1]]}
     with pytest.raises(InputError, match="^not a calibration file: not valid JSON"):
         calibration_document("{matrix")
+
+
+@pytest.mark.parametrize(("field", "value"), [("units", ""), ("raw_units", ""), ("model", ""),
+                                              ("model", 0), ("units", [])])
+def test_empty_names_are_refused_not_taken_for_the_default(field: str, value: object) -> None:
+    _refused(_doc(**{field: value}), f"`{field}` must be one of", f"got {value!r}")

@@ -434,7 +434,7 @@ class Calibration:
         numbers (not strings or booleans) and finite, names are among the known ones.
         """
         _check_document(d)
-        units = d.get("units") or "unknown"  # null: not known
+        units = _field(d, "units", "unknown")
         gravity = d.get("gravity")
         if gravity is None and units in OUTPUT_UNITS:
             gravity = gravity_for_units(units)
@@ -442,10 +442,10 @@ class Calibration:
         return cls(
             matrix=_as_matrix(d["matrix"], "matrix"),
             offset=_as_vector(d["offset"], "offset"),
-            model=d.get("model") or "custom",
+            model=_field(d, "model", "custom"),
             units=units,
             gravity=gravity,
-            raw_units=d.get("raw_units") or "unknown",
+            raw_units=_field(d, "raw_units", "unknown"),
             temperature=None if temp is None else TemperatureTerms.from_dict(temp),
         )
 
@@ -513,6 +513,12 @@ def calibration_document(text: str) -> dict[str, Any]:
         raise InputError("not a calibration file: a JSON object with `matrix` and `offset` "
                          f"is needed, got a {type(d).__name__}")
     return d
+
+
+def _field(d: dict[str, Any], key: str, default: str) -> Any:
+    """A name field of a file; missing or null means `default` ("unknown", "custom")."""
+    value = d.get(key)
+    return default if value is None else value
 
 
 def _check_document(d: Any) -> None:
