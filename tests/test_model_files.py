@@ -284,3 +284,8 @@ def test_calibration_document_is_the_json_object() -> None:
                                               ("model", 0), ("units", [])])
 def test_empty_names_are_refused_not_taken_for_the_default(field: str, value: object) -> None:
     _refused(_doc(**{field: value}), f"`{field}` must be one of", f"got {value!r}")
+
+
+def test_text_must_be_a_str() -> None:
+    with pytest.raises(InputError, match="text must be a str, got NoneType"):
+        Calibration.from_json(None)  # type: ignore[arg-type]

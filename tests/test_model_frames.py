@@ -241,3 +241,11 @@ def test_pandas_is_imported_only_for_a_pandas_frame() -> None:
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                             check=True)
     assert result.stdout.strip() == "False"
+
+
+def test_pandas_with_repeated_labels_of_other_columns() -> None:
+    frame = pd.DataFrame([[1.0, 0.0, 0.0, "a", "b"]], columns=["x", "y", "z", "n", "n"])
+    out = _cal().apply(frame)
+    assert list(out.columns) == ["x", "y", "z", "n", "n"]
+    np.testing.assert_array_equal(out[["x", "y", "z"]].to_numpy(),
+                                  _cal().apply(np.array([[1.0, 0.0, 0.0]])))

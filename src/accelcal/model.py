@@ -500,6 +500,8 @@ def calibration_document(text: str) -> dict[str, Any]:
     accelcal._errors.InputError: not a calibration file: a JSON object with `matrix` and \
 `offset` is needed, got a list
     """
+    if not isinstance(text, str):
+        raise InputError(f"a calibration file's text must be a str, got {type(text).__name__}")
     try:
         d = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -572,7 +574,7 @@ def _apply_frame(cal: Calibration, frame: Any, kind: str, temperature: Any,
                          "columns={'x': .., 'y': .., 'z': .., 'temperature': ..}")
     if kind == "pandas":
         names = {str(c): c for c in frame.columns}
-        dtypes = {str(c): frame[c].dtype.kind for c in frame.columns}
+        dtypes = {str(c): d.kind for c, d in zip(frame.columns, frame.dtypes, strict=True)}
     else:
         schema = frame.collect_schema() if kind == "lazy" else frame.schema
         names = {n: n for n in schema.names()}
