@@ -335,6 +335,13 @@ def test_calibrate_flag_ranges(capsys: pytest.CaptureFixture[str], work: dict[st
     (["lab", "--fs", "-5"], "--fs must be within 1..10000 Hz, got -5"),
     (["tumble", "--fs", "0.001"], "--fs must be within 1..10000 Hz, got 0.001"),
     (["lab", "--poses", "0"], "--poses must be within 1..10000 poses, got 0"),
+    (["lab", "--fs", "1e300"], "--fs must be within 1..10000 Hz, got 1e+300"),
+    (["free-living", "--hours", "168", "--fs", "100"],
+     "--hours 168 at --fs 100 Hz makes up to 6.05e+07 samples, more than 3.2e+07 (about a "
+     "week at 50 Hz); lower either"),
+    (["lab", "--poses", "10000", "--fs", "1000"],
+     "--poses 10000 at --fs 1000 Hz makes up to 1.1e+08 samples, more than 3.2e+07 (about a "
+     "week at 50 Hz); lower either"),
 ])
 def test_simulate_flag_ranges(capsys: pytest.CaptureFixture[str], tmp_path: Path,
                               argv: list[str], message: str) -> None:

@@ -93,6 +93,8 @@ _FLAG_RANGES: dict[str, tuple[str, float, float, str]] = {
 
 def _check_flags(args: argparse.Namespace) -> None:
     """Refuse a flag outside its range, naming the flag, before any work starts."""
+    if args.func is _cmd_simulate:  # its numbers have ranges of their own
+        return
     for dest, (flag, low, high, unit) in _FLAG_RANGES.items():
         value = getattr(args, dest, None)
         if not isinstance(value, float):
@@ -566,7 +568,23 @@ def _simulate_settings(args: argparse.Namespace) -> dict[str, Any]:
             raise InputError(f"{flag} must be within {low:g}..{high:g} {unit}, "
                              f"got {got[dest]:g}")
     _check_seed(args.seed)
+    _check_sim_size(args.scenario, got)
     return got
+
+
+_SIM_MAX_SAMPLES = 32_000_000  # about a week at 50 Hz: some 5 GB while simulating
+
+
+def _check_sim_size(scenario: str, got: dict[str, Any]) -> None:
+    """Refuse a simulation too large for memory (the most samples it can have)."""
+    seconds = {"lab": got["poses"] * 11.0, "tumble": 6 * 13.0,  # longest poses and moves
+               "free-living": got["hours"] * 3600.0}[scenario]
+    n = seconds * got["fs"]
+    if n > _SIM_MAX_SAMPLES:
+        what = "--hours" if scenario == "free-living" else "--poses"
+        raise InputError(f"{what} {got[what[2:]]:g} at --fs {got['fs']:g} Hz makes up to "
+                         f"{n:.3g} samples, more than {_SIM_MAX_SAMPLES:.3g} (about a week at "
+                         "50 Hz); lower either")
 
 
 def _check_seed(seed: int | None) -> None:

@@ -96,7 +96,7 @@ def _same_file(a: Path, b: Path) -> bool:
     try:
         if a.resolve() == b.resolve():
             return True
-        return a.exists() and b.exists() and os.path.samefile(a, b)
+        return a.exists() and b.exists() and a.samefile(b)
     except OSError:
         return False
 
