@@ -71,6 +71,7 @@ def _sigterm_raises() -> Iterator[None]:
         return
 
     def handler(signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # a second one must not cut the cleanup
         raise _Terminated
 
     previous = signal.signal(signal.SIGTERM, handler)
@@ -457,13 +458,10 @@ def _units_checked(args: argparse.Namespace, cal: Any, stream: Any,
         if k == 0:
             told = stream.units in _KNOWN_UNITS
             raw = stream.units if told else guess_units(chunk.acc)
-            facts["raw_units"] = raw if raw in _KNOWN_UNITS else _cal_raw(cal)
+            known = [u for u in (raw, cal.raw_units) if u in _KNOWN_UNITS]
+            facts["raw_units"] = known[0] if known else None
             _refuse_other_units(args, cal, raw, told, chunk.acc)
         yield chunk
-
-
-def _cal_raw(cal: Any) -> str | None:
-    return cal.raw_units if cal.raw_units in _KNOWN_UNITS else None
 
 
 def _refuse_other_units(args: argparse.Namespace, cal: Any, raw: str, told: bool,
