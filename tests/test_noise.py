@@ -319,3 +319,18 @@ def test_check_still_refuses_a_turn_and_names_the_times():
     assert msg.startswith("the span 100.00-172.00 s is not one still stretch: the sensor turns "
                           "between the still periods ending at 1")
     assert "e.g. --start 1" in msg and "\n" not in msg
+
+
+def test_bias_instability_read_where_the_flat_region_reaches_the_last_precise_point():
+    # 4 h of flicker under white noise: the flat region runs to the last well-determined
+    # cluster time, where the minimum often falls; it is read there, and never for white noise
+    flicker, white = [], []
+    for seed in range(4):
+        y = simulate_noise(144_000, 10.0, white=1e-4, flicker=50e-6, n_axes=3, rng=seed)
+        flicker += [a.bias_instability.value for a in characterise(y, 10.0).axes.values()]
+        w = simulate_noise(144_000, 10.0, white=1e-4, n_axes=3, rng=seed)
+        white += [a.bias_instability.value for a in characterise(w, 10.0).axes.values()]
+    read = [v for v in flicker if v is not None]
+    assert len(read) >= 11
+    np.testing.assert_allclose(read, 50e-6, rtol=0.2)
+    assert white == [None] * 12

@@ -436,7 +436,9 @@ def noise_readings(
       points are too noisy, and biased low for flicker noise, to place it) divided by
       :math:`\sqrt{2\ln2/\pi} = 0.664`, provided the curve has stopped falling: some later
       point lies :math:`2\sigma` above the -1/2 line through the minimum (or the minimum is
-      the first point and the curve starts flat). Picking a minimum of noisy points biases
+      the first point and the curve starts flat, or it is the last of those points, the two
+      before lie within :math:`2\sigma` of it and it lies :math:`2\sigma` above the -1/2
+      line of N: a flat region that runs to the end of the well-determined points). Picking a minimum of noisy points biases
       the reading slightly low.
     * **K**: as N with slope +1/2 on the points from the minimum on, read at
       :math:`\tau = 3` s (:math:`K = \hat\sigma \sqrt{3/\tau}`), provided the curve rises
@@ -1159,7 +1161,7 @@ def _bias_instability(c: _Curve, i: int, last: int, nd: Reading) -> tuple[Readin
     """
     tau_i = float(c.tau[i])
     sl = c.sl
-    if i == last:
+    if i == last and not _ends_flat(c, i, nd):
         why = (
             f"the curve is still falling at the longest cluster time with a well-determined "
             f"ADEV ({tau_i:g} s): no flat region within the recording (record longer)"
@@ -1180,6 +1182,16 @@ def _bias_instability(c: _Curve, i: int, last: int, nd: Reading) -> tuple[Readin
     point = c.reading(value, slice(i, i + 1), np.ones(1))
     tau_min, tau_max = float(c.tau[run.start]), float(c.tau[run.stop - 1])
     return replace(point, tau_min=tau_min, tau_max=tau_max), tau_i
+
+
+def _ends_flat(c: _Curve, i: int, nd: Reading) -> bool:
+    """Whether a minimum `i` at the last well-determined point closes a flat region: the
+    two points before lie within 2 sigma of its level, and it lies significantly above the
+    -1/2 line (a still-falling white curve is an octave's factor sqrt(2) higher per point)."""
+    if i < 2:
+        return False
+    near = np.abs(c.la[i - 2 : i] - c.la[i]) <= _SIGNIFICANCE * np.hypot(c.sl[i - 2 : i], c.sl[i])
+    return bool(np.all(near)) and _left_white_line(c, i, nd)
 
 
 def _left_white_line(c: _Curve, i: int, nd: Reading) -> bool:
