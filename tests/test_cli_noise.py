@@ -433,3 +433,22 @@ def test_xsens_session_is_refused_and_its_rest_read(capsys: pytest.CaptureFixtur
     assert d["units"] == "m/s^2" and d["span"]["stop"] == 4500
     for ax in d["axes"].values():  # 0.0008 m/s^2/sqrt(Hz) on every axis at rest
         assert 0.00075 < ax["noise_density"] < 0.0009
+
+
+def test_noise_through_a_calibration(capsys: pytest.CaptureFixture[str], rest: Path,
+                                     tmp_path: Path) -> None:
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"matrix": (2.0 * np.eye(3)).tolist(), "offset": [0.0, 0.0, 0.0],
+                               "units": "g", "raw_units": "g"}))
+    code, out, err = _call(capsys, "noise", rest, "--fs", FS, "--calibration", cal, "--json")
+    assert code == 0 and err == ""
+    d = json.loads(out)
+    assert d["units"] == "g" and d["units_guessed"] is False
+    assert d["axes"]["z"]["noise_density"] == pytest.approx(2 * N_TRUE, rel=0.03)
+    cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0],
+                               "units": "g", "raw_units": "counts"}))
+    code, out, err = _call(capsys, "noise", rest, "--fs", FS, "--calibration", cal)
+    assert code == 2 and out == ""
+    assert _one_line(err) == (f"{rest}: holds g (from the norms) but {cal} was fitted to "
+                              "counts; give the calibration of this sensor, or --raw-units if "
+                              "the file's units are wrong")
