@@ -264,6 +264,27 @@ def test_units_of_a_bare_calibration_come_from_the_norms(capsys: pytest.CaptureF
     assert "(unknown)" not in stdout
 
 
+def test_a_calibration_without_raw_units_is_judged_by_its_result(
+        capsys: pytest.CaptureFixture[str], work: dict[str, Path]) -> None:
+    d = json.loads(work["cal"].read_text(encoding="utf-8"))
+    d["raw_units"] = "unknown"
+    cal = work["dir"] / "unlabelled.json"
+    cal.write_text(json.dumps(d), encoding="utf-8")
+    out = work["dir"] / "o.csv"
+    code, _, err = _call(capsys, "apply", cal, work["x"], "-o", out)
+    assert code == 0, err  # its own data: norms near 1 g
+    out.unlink()
+    src = work["dir"] / "counts.csv"
+    _counts_table(src, unit_names=False)
+    msg = _refusal(capsys, 2, "apply", cal, src, "-o", out)
+    acc = np.loadtxt(src, delimiter=",", skiprows=1)[:, 1:]
+    med = np.median(np.linalg.norm(Calibration.from_dict(d).apply(acc), axis=1))
+    assert msg == (f"{src}: calibrated, the readings' median norm is {med:.4g} g, far from "
+                   "gravity (1 g): this is not the data the calibration was fitted to; apply "
+                   "it to that sensor's raw data, or give --raw-units to apply it all the same")
+    assert not out.exists()
+
+
 def test_xsens_counts_refused_with_a_g_calibration(capsys: pytest.CaptureFixture[str],
                                                    work: dict[str, Path]) -> None:
     src = real("imu_tk/xsens_acc.mat")

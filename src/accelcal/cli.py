@@ -410,6 +410,7 @@ def _cmd_apply(args: argparse.Namespace) -> int:
         with TableWriter.open(out) as writer:
             for chunk in iter_calibrated(cal, _units_checked(args, cal, stream, facts)):
                 if n == 0:
+                    _refuse_implausible(args, cal, chunk)
                     facts["units"] = _calibrated_units(cal, chunk)
                     facts["time"] = chunk.time is not None
                 writer.write(chunk)
@@ -484,6 +485,24 @@ def _refuse_other_units(args: argparse.Namespace, cal: Any, raw: str, told: bool
         f"{args.input}: the readings {looks} (median norm {med:.4g}) but the calibration "
         f"was fitted to {fitted}; {fix}, or give --raw-units {fitted} if the file holds "
         f"{fitted}")
+
+
+def _refuse_implausible(args: argparse.Namespace, cal: Any, chunk: Any) -> None:
+    """A calibration that does not record its raw units (fitted to unlabelled counts, or a
+    bare matrix) is judged by its result: calibrated readings have a median norm near the
+    calibration's gravity, in any recording where gravity dominates."""
+    from .still import guess_units
+
+    if cal.raw_units in _KNOWN_UNITS or cal.units not in ("g", "m/s^2") or args.raw_units:
+        return
+    if guess_units(chunk.acc) == cal.units:
+        return
+    med = float(np.median(np.linalg.norm(chunk.acc[:100_000], axis=1)))
+    raise InputError(
+        f"{args.input}: calibrated, the readings' median norm is {med:.4g} {cal.units}, far "
+        f"from gravity ({cal.gravity:g} {cal.units}): this is not the data the calibration "
+        f"was fitted to; apply it to that sensor's raw data, or give --raw-units to apply "
+        "it all the same")
 
 
 def _calibrated_units(cal: Any, chunk: Any) -> str | None:
