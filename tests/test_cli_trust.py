@@ -300,10 +300,13 @@ def test_xsens_counts_refused_with_a_g_calibration(capsys: pytest.CaptureFixture
                                   "drop it"),
     (["free-living", "--poses", "4"], "--poses applies to the lab scenario only, not "
                                       "free-living; drop it"),
-    (["lab", "--hours", "5"], "--hours applies to the free-living scenario only, not lab; "
-                              "drop it"),
-    (["tumble", "--hours", "24"], "--hours applies to the free-living scenario only, not "
-                                  "tumble; drop it"),
+    (["lab", "--hours", "5"], "--hours applies to the free-living and rest scenarios only, "
+                              "not lab; drop it"),
+    (["tumble", "--hours", "24"], "--hours applies to the free-living and rest scenarios "
+                                  "only, not tumble; drop it"),
+    (["rest", "--poses", "4"], "--poses applies to the lab scenario only, not rest; drop it"),
+    (["rest", "--units", "counts"], "the rest scenario simulates g or m/s^2; give --units g "
+                                    "or m/s^2"),
 ])
 def test_simulate_refuses_options_of_other_scenarios(capsys: pytest.CaptureFixture[str],
                                                      tmp_path: Path, argv: list[str],
@@ -506,6 +509,28 @@ def test_a_refused_calibrate_json_still_prints_json(capsys: pytest.CaptureFixtur
     assert got["periods"] == 6  # the six faces of the tumble
     assert got["model"] == "triangular" and got["input"] == str(src)
     assert got["exit_code"] == 3 and got["raw_units"] == "g" and got["threshold"] > 0
+
+
+def test_simulate_rest_writes_known_noise(capsys: pytest.CaptureFixture[str],
+                                         tmp_path: Path) -> None:
+    out, truth = tmp_path / "rest.csv", tmp_path / "noise.json"
+    code, stdout, err = _call(capsys, "simulate", "rest", "--hours", "0.05", "--fs", "50",
+                              "--noise-mg", "2", "--seed", "1", "-o", out, "--truth", truth,
+                              "--json")
+    assert code == 0, err
+    n = round(0.05 * 3600 * 50)
+    assert json.loads(stdout) == {"output": str(out), "samples": n, "units": "g", "fs": 50.0,
+                                  "duration_s": pytest.approx(n / 50), "still_intervals": 1,
+                                  "truth": str(truth)}
+    assert json.loads(truth.read_text(encoding="utf-8")) == {
+        "units": "g", "fs": 50.0, "noise_density": pytest.approx(0.002 / np.sqrt(50)),
+        "bias_instability": 5e-05, "random_walk": 0.0, "up": "+z"}
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert out.read_text(encoding="utf-8").split("\n", 1)[0] == "time,x (g),y (g),z (g)"
+    np.testing.assert_allclose(rows[:, 0], np.arange(n) / 50.0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rows[:, 1:].mean(axis=0), [0, 0, 1], rtol=0, atol=5e-4)
+    np.testing.assert_allclose(np.diff(rows[:, 1:], axis=0).std(axis=0) / np.sqrt(2), 0.002,
+                               rtol=0.05)  # white noise per sample; the flicker is slow
 
 
 def test_simulate_and_apply_json(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
