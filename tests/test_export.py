@@ -273,10 +273,10 @@ def test_kalibr_noise_is_converted_to_si_and_is_valid_yaml() -> None:
     assert d["accelerometer_random_walk"] == pytest.approx(2e-6 * STANDARD_GRAVITY)
     res = export(cal, "kalibr", noise={"noise_density": 1e-3, "random_walk": 0, "units": "m/s^2"})
     assert yaml.safe_load(res.text)["accelerometer_noise_density"] == pytest.approx(1e-3)
-    res = export(cal, "kalibr")
-    d = yaml.safe_load(res.text)
-    assert d == {"accelerometer_noise_density": None, "accelerometer_random_walk": None}
-    assert any("accelcal noise" in w for w in res.warnings)
+    res = export(cal, "kalibr")  # no noise: the fields are left out, never null or 0
+    assert yaml.safe_load(res.text) is None
+    assert not [ln for ln in res.text.splitlines() if ln.strip() and not ln.startswith("#")]
+    assert any("accelcal noise" in w and "left out" in w for w in res.warnings)
     assert "accelcal noise" in res.text
 
 

@@ -298,17 +298,13 @@ def _kalibr_text(d: dict[str, Any]) -> str:
 def _cmd_export(args: argparse.Namespace) -> int:
     from .export import export, still_means
     from .io.files import atomic_write_text, check_paths, read_text
-    from .model import Calibration
+    from .model import Calibration, calibration_document
 
     check_paths({"the calibration": args.calibration, "--noise": args.noise},
                 {"-o": args.output})
-    text = read_text(args.calibration)
     try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{args.calibration}: not valid JSON: {exc}") from None
-    cal = Calibration.from_dict(doc)
-    try:
+        doc = calibration_document(read_text(args.calibration))
+        cal = Calibration.from_dict(doc)
         means = still_means(doc)
     except InputError as exc:
         raise InputError(f"{args.calibration}: {exc}") from None

@@ -774,16 +774,15 @@ def _write_kalibr(
         "kalibr applies no accelerometer calibration from imu.yaml: calibrate the data "
         "(accelcal apply) before kalibr sees them"
     ]
-    if noise is None:
+    if noise is None:  # kalibr parses neither 0 nor null: the fields are left out
         warnings.append(
-            "noise fields are null: run `accelcal noise` on a long still recording "
-            "and export again with its result"
+            "accelerometer_noise_density and accelerometer_random_walk left out (no noise "
+            "given): run `accelcal noise --json` on a long still recording and export again "
+            "with --noise (kalibr needs both fields)"
         )
-        body = (
-            "accelerometer_noise_density: null  # unknown: run `accelcal noise`\n"
-            "accelerometer_random_walk: null  # unknown: run `accelcal noise`\n"
-        )
-        return _Draft(notes, body, warnings)
+        notes.append("accelerometer_noise_density, accelerometer_random_walk: not known; "
+                     "run `accelcal noise`")
+        return _Draft(notes, "", warnings)
     values, reasons = noise
     units = {"noise_density": "m/s^2/sqrt(Hz)", "random_walk": "m/s^3/sqrt(Hz)"}
     body = ""
