@@ -414,7 +414,10 @@ def test_refuses_the_seeds_four_rows(capsys: pytest.CaptureFixture[str], tmp_pat
     src.write_text("x,y,z\n" + "".join(",".join(map(str, r)) + "\n" for r in SEED_ROWS),
                    encoding="utf-8")
     msg = _refused(capsys, src, "--points", "--units", "m/s^2")
-    assert "4" in msg and "--model" in msg
+    # no other model is named: none fits four poses without a +z/-z one (README, exit codes)
+    assert msg == ("accelcal: error: 4 still periods cannot determine the 9 parameters of the "
+                   "triangular model (no pose has +z/-z up): add poses between the axes (at "
+                   "least 9 well-spread orientations)")
 
 
 def test_refuses_poses_all_near_z(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
