@@ -340,11 +340,33 @@ def test_height_without_latitude_is_refused(capsys: pytest.CaptureFixture[str],
     (["--fs", "nan"], "`fs` must be positive, got nan"),
     (["--gravity", "-1"], "`gravity` must be positive, got -1.0"),
     (["--latitude", "100"], "`latitude` must be within -90..90 degrees, got 100.0"),
+    (["--latitude", "nan"], "`latitude` must be within -90..90 degrees, got nan"),
+    (["--min-duration", "nan"], "`min_duration` must be >= 0 s, got nan"),
+    (["--min-duration", "inf"], "`min_duration` must be >= 0 s, got inf"),
+    (["--fs", "-1"], "`fs` must be positive, got -1.0"),
+    (["--fs", "inf"], "--fs must be at most 1e+06 Hz, got inf"),
+    (["--gravity", "nan"], "`gravity` must be positive, got nan"),
+    (["--gravity", "0"], "`gravity` must be positive, got 0.0"),
 ])
 def test_calibrate_flag_ranges(capsys: pytest.CaptureFixture[str], work: dict[str, Path],
                                argv: list[str], message: str) -> None:
     out = work["dir"] / "o.json"
     assert _refusal(capsys, 2, "calibrate", work["x"], "-o", out, *argv) == message
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(("command", "argv", "message"), [
+    ("still", ["--window", "1e9"], "--window must be at most 3600 s, got 1e+09"),
+    ("still", ["--threshold", "-1"], "`threshold` must be a positive number (raw units), "
+                                     "got -1.0"),
+    ("apply", ["--fs", "nan"], "`fs` must be positive, got nan"),
+    ("apply", ["--fs", "1e300"], "--fs must be at most 1e+06 Hz, got 1e+300"),
+])
+def test_still_and_apply_flag_ranges(capsys: pytest.CaptureFixture[str], work: dict[str, Path],
+                                     command: str, argv: list[str], message: str) -> None:
+    out = work["dir"] / "o.csv"
+    head = ["apply", work["cal"]] if command == "apply" else [command]
+    assert _refusal(capsys, 2, *head, work["x"], "-o", out, *argv) == message
     assert not out.exists()
 
 

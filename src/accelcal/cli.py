@@ -421,10 +421,10 @@ def _cmd_apply(args: argparse.Namespace) -> int:
                 n += len(chunk)
                 if update:
                     update(len(chunk))
+            if n == 0:  # inside the with block: no empty output is left
+                raise InputError(f"{args.input}: no samples to calibrate")
     finally:
         close()
-    if n == 0:
-        raise InputError(f"{args.input}: no samples to calibrate")
     units = facts["units"] or "units unknown: the calibration does not record them"
     if args.json:
         print(json.dumps({"output": str(out), "samples": n, "units": facts["units"],
