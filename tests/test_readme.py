@@ -1,0 +1,118 @@
+"""The README's examples, run as they are written: its commands succeed, its printed output
+is what accelcal prints, its Python runs."""
+
+from __future__ import annotations
+
+import re
+import shlex
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import accelcal
+from accelcal import simulate
+from accelcal.cli import run
+from helpers import real
+
+README = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+
+
+def _block_after(marker: str, lang: str = "") -> str:
+    """The first fenced code block after the text `marker`."""
+    at = README.index(marker)
+    m = re.compile(r"^```" + lang + r"\n(.*?)^```", re.S | re.M).search(README, at)
+    assert m, f"no code block after {marker!r}"
+    return m.group(1)
+
+
+def _argv(line: str) -> list[str]:
+    words = shlex.split(line.split("  #")[0])
+    assert words[0] == "accelcal", line
+    return words[1:]
+
+
+@pytest.fixture
+def workdir(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def test_what_it_does_runs_line_by_line(workdir, capsys):
+    """Every command of 'What it does', in order, in one folder, succeeds."""
+    free = simulate.free_living(simulate.random_sensor("g", rng=4), hours=1.0, fs=50.0, rng=4)
+    simulate.write_cwa(workdir / "week.cwa", free.recording)
+    lines = [ln for ln in _block_after("## What it does").splitlines() if ln.strip()]
+    assert len(lines) >= 8
+    for line in lines:
+        code = run(_argv(line))
+        out = capsys.readouterr()
+        assert code == 0, (line, out.err)
+        assert "Traceback" not in out.err
+    for name in ("session.csv", "truth.json", "cal.json", "week.parquet", "rest.csv",
+                 "report.html"):
+        assert (workdir / name).stat().st_size > 0, name
+
+
+def test_the_refusal_example_prints_what_the_readme_shows(workdir, capsys):
+    block = _block_after("Exit codes:").splitlines()
+    command, expected = block[0].removeprefix("$ "), block[1]
+    rows = np.array([[0.686143985, 9.693013241, 0.146230973],  # the seed document's rows
+                     [0.307313184, -9.555131822, 0.121707371],
+                     [10.20588166, 0.146627372, 0.293913142],
+                     [-9.235730337, 0.149835656, -0.153514714]])
+    (workdir / "seed_rows.csv").write_text(
+        "x,y,z\n" + "".join(",".join(map(str, r.tolist())) + "\n" for r in rows),
+        encoding="utf-8")
+    assert run(_argv(command)) == 3
+    assert capsys.readouterr().err.strip() == expected
+
+
+def test_python_example_runs(workdir, capsys):
+    assert run(["simulate", "lab", "-o", "session.csv"]) == 0
+    capsys.readouterr()
+    code = _block_after("Python:", "python")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", accelcal.AccelcalWarning)
+        exec(compile(code, "README.md", "exec"), {})
+    assert accelcal.Calibration.load(workdir / "cal.json").model == "triangular"
+
+
+def test_noise_example_prints_the_readme_table(workdir, capsys):
+    """The simulated rest recording and the noise table of 'Noise and temperature'."""
+    block = [ln for ln in _block_after("## Noise and temperature").splitlines() if ln.strip()]
+    commands = [ln for ln in block if ln.startswith("accelcal ")]
+    table = [ln for ln in block if not ln.startswith("accelcal ")]
+    (workdir / "docs").mkdir()
+    for line in commands:
+        code = run(_argv(line))
+        out = capsys.readouterr().out
+        assert code == 0, line
+    printed = [ln for ln in out.splitlines() if ln.strip()]
+    want = {ln.split()[0]: ln.split()[1:] for ln in table[1:]}
+    rows = [ln.split() for ln in printed]
+    got = {r[0]: r[1:] for r in rows if r[0] in want and len(r) == len(table[1].split())}
+    assert got.keys() == want.keys()
+    for axis, cells in want.items():
+        for w, g in zip(cells, got[axis], strict=True):
+            if w == "-":
+                assert g == "-", (axis, got[axis])
+            else:
+                assert float(g) == pytest.approx(float(w), rel=1e-3), (axis, got[axis])
+    assert (workdir / "docs" / "allan.png").stat().st_size > 0
+
+
+def test_xsens_figures_are_the_ones_printed(capsys):
+    path = real("imu_tk/xsens_acc.mat")
+    text = README[README.index("Real data: imu_tk's Xsens"):]
+    text = " ".join(text[: text.index("## ")].split())
+    assert run(["calibrate", str(path), "--units", "m/s^2"]) == 0
+    out = capsys.readouterr().out
+    rms = re.search(r"after ([\d.]+) mm/s\^2", out).group(1)
+    assert f"{float(rms) / 9.80665:.3f} mg RMS" in text
+    zero = re.search(r"zero-g reading \[([^\]]+)\]", out).group(1).split()
+    sens = re.search(r"sensitivity \[([^\]]+)\]", out).group(1).split()
+    assert f"({', '.join(zero)}) counts" in text
+    assert f"({', '.join(sens)}) counts per m/s^2" in text
+    assert re.search(r"(\d+) still periods used|still periods used: (\d+)", out).group(2) in text
