@@ -23,7 +23,7 @@ import pytest
 from accelcal import Calibration, Recording
 from accelcal.cli import run
 from accelcal.io import write_table
-from accelcal.io.files import remove_stale_temporaries
+from accelcal.io.files import _host, remove_stale_temporaries
 from helpers import real
 
 
@@ -448,7 +448,7 @@ def _start_apply(cal: Path, src: Path, out: Path) -> tuple[subprocess.Popen, Pat
                             text=True)
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline:
-        tmp = list(out.parent.glob(f".{out.name}.{proc.pid}.*.tmp"))
+        tmp = list(out.parent.glob(f".{out.name}.{proc.pid}-*.tmp"))
         if tmp and tmp[0].stat().st_size > 0:
             return proc, tmp[0]
         assert proc.poll() is None, proc.communicate()
@@ -502,9 +502,12 @@ def test_only_dead_writers_temporaries_are_removed(tmp_path: Path) -> None:
     dead = int(gone.stdout)
     live = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
-        names = [f".o.csv.{dead}.abcd_123.tmp", f".o.csv.{live.pid}.abcd_123.tmp",
-                 f".o.csv.{os.getpid()}.abcd_123.tmp", f".o.csv.1.csv.{dead}.abcd_123.tmp",
-                 f".o.csv.{dead}.tmp", "o.csv"]
+        host = _host()
+        names = [f".o.csv.{dead}-{host}.abcd_123.tmp",  # the only stale one of o.csv
+                 f".o.csv.{live.pid}-{host}.abcd_123.tmp", f".o.csv.{os.getpid()}-{host}."
+                 "abcd_123.tmp", f".o.csv.{dead}-another-machine.abcd_123.tmp",
+                 f".o.csv.1.csv.{dead}-{host}.abcd_123.tmp", f".o.csv.{dead}.abcd_123.tmp",
+                 "o.csv"]
         for n in names:
             (tmp_path / n).write_text("x", encoding="utf-8")
         removed = remove_stale_temporaries(tmp_path / "o.csv")

@@ -6,6 +6,7 @@ import contextlib
 import glob
 import os
 import re
+import socket
 import stat
 import tempfile
 from collections.abc import Callable, Iterator
@@ -141,9 +142,14 @@ _NAME_KEEP = 120  # characters of the target's name kept in its temporary file's
 
 
 def _temp_prefix(target: Path, pid: int | str) -> str:
-    """``.NAME.PID.``: the writer's pid in the name tells a stale temporary (its writer is
-    gone) from a live one; long names are cut so that the temporary's name stays legal."""
-    return f".{target.name[:_NAME_KEEP]}.{pid}."
+    """``.NAME.PID-HOST.``: the writer's pid and host in the name tell a stale temporary (its
+    writer is gone) from a live one, and keep this machine's hands off another machine's
+    temporaries in a shared folder; long names are cut so that the temporary's stays legal."""
+    return f".{target.name[:_NAME_KEEP]}.{pid}-{_host()}."
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:32] or "host"
 
 
 def _alive(pid: int) -> bool:
@@ -164,7 +170,7 @@ def remove_stale_temporaries(path: Any) -> list[Path]:
     target = Path(path)
     parent = target.parent if str(target.parent) else Path()
     head = f".{target.name[:_NAME_KEEP]}."
-    pattern = re.compile(re.escape(head) + r"(\d+)\.[a-z0-9_]{8}\.tmp")
+    pattern = re.compile(re.escape(head) + r"(\d+)-" + re.escape(_host()) + r"\.[a-z0-9_]{8}\.tmp")
     removed = []
     with contextlib.suppress(OSError):
         for entry in parent.glob(glob.escape(head) + "*.tmp"):
