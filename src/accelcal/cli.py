@@ -174,8 +174,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="lab (poses), tumble (six faces, pose labels), free-living (a day of "
                         "wrist wear), rest (a sensor lying still: known noise, for `noise`)")
     m.add_argument("-o", "--output", required=True, help="recording to write (.csv, .parquet)")
-    m.add_argument("--truth", help="write the true calibration here (JSON)")
-    m.add_argument("--units", choices=["g", "m/s^2", "counts"], default="g")
+    m.add_argument("--truth", help="write the truth here (JSON): the true calibration; for "
+                                   "rest, the true noise")
+    m.add_argument("--units", choices=["g", "m/s^2", "counts"], default="g",
+                   help="raw units of the simulated sensor (default g; rest: g or m/s^2)")
     m.add_argument("--fs", type=float, help="sample rate, Hz (default 100)")
     m.add_argument("--hours", type=float,
                    help="free-living and rest only: length, hours (default 24 and 1)")
