@@ -148,11 +148,10 @@ def test_window_std_pools_blocks_exactly(nb, size, w, offset, seed):
     np.testing.assert_allclose(out, np.array(want), rtol=1e-5, atol=1e-9)
 
 
-def _keep_reference(mean, m2, lo, hi, bound, level, count, moving):
+def _keep_reference(mean, m2, lo, hi, bound, level, count, rail_m2):
     """block_keep in plain numpy, the rails folded chunk by chunk as a whole."""
     flat = np.all(hi == lo, axis=1)
     keep = ~np.any(m2 > bound, axis=1) | flat
-    varies = m2 > 0
     for k in range(6):
         sign, v = (1.0, hi[:, k].astype(np.float32)) if k < 3 else \
             (-1.0, lo[:, k - 3].astype(np.float32))
@@ -162,11 +161,11 @@ def _keep_reference(mean, m2, lo, hi, bound, level, count, moving):
             continue
         best = (v[ok] * sign).max()
         if best > level[k] * sign:
-            level[k], count[k], moving[k] = best * sign, 0, False
+            level[k], count[k], rail_m2[k] = best * sign, 0, 0.0
         if best == level[k] * sign:
             at = ok & (v * sign == best)
             count[k] += int(at.sum())
-            moving[k] |= bool(np.any(varies[at, k % 3]))
+            rail_m2[k] = max(rail_m2[k], float(np.max(m2[at, k % 3])))
     bad = np.flatnonzero(~np.isfinite(mean).all(axis=1))
     return np.flatnonzero(keep), flat, (int(bad[0]) if len(bad) else -1)
 
@@ -186,8 +185,8 @@ def test_block_keep_matches_numpy(nb, seed, n_bad, bound, chunks):
             i, j = rng.integers(nb), rng.integers(3)
             mean[i, j] = m2[i, j] = lo[i, j] = hi[i, j] = np.nan
     level, count = np.repeat([-np.inf, np.inf], 3), np.zeros(6, np.int64)
-    moving = np.zeros(6, np.bool_)
-    ref_level, ref_count, ref_moving = level.copy(), count.copy(), moving.copy()
+    rail_m2 = np.zeros(6)
+    ref_level, ref_count, ref_m2 = level.copy(), count.copy(), rail_m2.copy()
     edges = np.linspace(0, nb, chunks + 1).astype(int)
     for a, z in itertools.pairwise(edges):
         k_nb = z - a
@@ -196,9 +195,9 @@ def test_block_keep_matches_numpy(nb, seed, n_bad, bound, chunks):
              "flat": np.empty(k_nb, np.bool_)}
         rows = np.empty(k_nb, np.int64)
         parts = [np.ascontiguousarray(x[a:z]) for x in (mean, m2, lo, hi)]
-        kept, bad = _kernels.block_keep(*parts, k_nb, bound, level, count, moving, t["mean"],
+        kept, bad = _kernels.block_keep(*parts, k_nb, bound, level, count, rail_m2, t["mean"],
                                         t["m2"], t["lo"], t["hi"], t["flat"], rows)
-        want, flat, want_bad = _keep_reference(*parts, bound, ref_level, ref_count, ref_moving)
+        want, flat, want_bad = _keep_reference(*parts, bound, ref_level, ref_count, ref_m2)
         np.testing.assert_array_equal(rows[:kept], want)
         assert bad == want_bad
         np.testing.assert_array_equal(t["mean"][:kept], parts[0][want])
@@ -207,13 +206,13 @@ def test_block_keep_matches_numpy(nb, seed, n_bad, bound, chunks):
         np.testing.assert_array_equal(t["flat"][:kept], flat[want])
     np.testing.assert_array_equal(level, ref_level)
     np.testing.assert_array_equal(count, ref_count)
-    np.testing.assert_array_equal(moving, ref_moving)
+    np.testing.assert_array_equal(rail_m2, ref_m2)
 
 
 def test_block_keep_refuses_short_buffers():
     z = np.zeros((4, 3))
     f = np.zeros((4, 3), np.float32)
-    rails = (np.zeros(6), np.zeros(6, np.int64), np.zeros(6, np.bool_))
+    rails = (np.zeros(6), np.zeros(6, np.int64), np.zeros(6))
     with pytest.raises(ValueError, match="t_m2 holds 36 bytes, 12 items of 4 are needed"):
         _kernels.block_keep(z, z, z, z, 4, 1.0, *rails, z, f[:3], f, f,
                             np.zeros(4, np.bool_), np.zeros(4, np.int64))

@@ -347,3 +347,16 @@ def test_blocks_round_to_the_nearest_sample_and_the_window_says_so(fs, size):
     assert periods.info["block_samples"] == size
     assert periods.info["window"] == pytest.approx(4 * size / fs)
     assert periods.info["window_requested"] == 1.0
+
+
+@pytest.mark.parametrize("lsb", [1 / 300, 1 / 1000, 1 / 4096])
+def test_quantised_noise_at_rest_is_not_a_rail(lsb):
+    """A sensor at rest reaches the top of its own noise in many quiet blocks: that level
+    is no sensor limit (it marked every block saturated, and found no still period)."""
+    from accelcal.noise import simulate_rest
+
+    rec = simulate_rest(5 / 60, 100.0, rng=2)  # 1 mg per sample: 0.25-3 counts of noise
+    rec = replace(rec, acc=np.round(rec.acc / lsb), units="counts")
+    p = find_still(rec)
+    assert p.info["saturated_blocks"] == 0
+    assert len(p) == 1 and p.n.sum() == len(rec)

@@ -99,7 +99,7 @@ class _Blocks:
         t, u = self.table, slice(self.used, self.used + nb)
         bound = np.inf if self.cap is None else self.cap**2 * (BLOCKS_PER_WINDOW * self.size - 1)
         k, bad = _kernels.block_keep(*stats, nb, float(bound), self.rails.level,
-                                     self.rails.count, self.rails.moving, t["mean"][u],
+                                     self.rails.count, self.rails.m2, t["mean"][u],
                                      t["m2"][u], t["lo"][u], t["hi"][u], t["flat"][u],
                                      cols["rows"])
         rows = cols["rows"][:k]
@@ -178,12 +178,13 @@ class _Blocks:
 @dataclass
 class _Rails:
     """Running extremes of every axis over all blocks, kept or not (for the rail test):
-    the level, how many blocks reach it, and whether a varying block is among them; the
-    highest x, y, z first, then the lowest (folded in by the kernel, at float32)."""
+    the level, how many blocks reach it, and the largest squared deviations on that axis
+    among them; the highest x, y, z first, then the lowest (folded in by the kernel, the
+    levels at float32)."""
 
     level: np.ndarray = field(default_factory=lambda: np.repeat([-np.inf, np.inf], 3))
     count: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.int64))
-    moving: np.ndarray = field(default_factory=lambda: np.zeros(6, dtype=np.bool_))
+    m2: np.ndarray = field(default_factory=lambda: np.zeros(6))
 
     @property
     def hi(self) -> np.ndarray:
@@ -202,12 +203,12 @@ class _Rails:
         return self.count[3:]
 
     @property
-    def moving_hi(self) -> np.ndarray:
-        return self.moving[:3]
+    def m2_hi(self) -> np.ndarray:
+        return self.m2[:3]
 
     @property
-    def moving_lo(self) -> np.ndarray:
-        return self.moving[3:]
+    def m2_lo(self) -> np.ndarray:
+        return self.m2[3:]
 
 
 _PARALLEL_ROWS = 1 << 17  # chunks at least this long are split across threads

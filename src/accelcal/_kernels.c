@@ -119,7 +119,7 @@ done:
     return result;
 }
 
-/* block_keep(mean, m2, lo, hi, nb, bound, rail_level, rail_count, rail_moving,
+/* block_keep(mean, m2, lo, hi, nb, bound, rail_level, rail_count, rail_m2,
  *            t_mean, t_m2, t_lo, t_hi, t_flat, rows) -> (kept, first_bad)
  *
  * The rest of a chunk's work on its nb blocks (statistics from block_stats), in one pass:
@@ -130,8 +130,9 @@ done:
  * - the kept blocks' mean (float64), m2, lo, hi (float32) and flat flag are written to the
  *   t_* rows 0.., and their block numbers to `rows`;
  * - the rails fold in every block's extremes as float32: rail_level (6 float64: the highest
- *   x, y, z, then the lowest), rail_count (6 int64: blocks at that level) and rail_moving
- *   (6 bytes: whether one of those blocks varies on that axis), updated in place.
+ *   x, y, z, then the lowest), rail_count (6 int64: blocks at that level) and rail_m2
+ *   (6 float64: the largest squared deviations on that axis among those blocks), updated in
+ *   place.
  * Returns the number kept and the first block with a non-finite mean (-1 if none).
  */
 static PyObject *
@@ -154,7 +155,7 @@ block_keep(PyObject *self, PyObject *args)
         !holds(&v[2], 3 * nb, "lo") || !holds(&v[3], 3 * nb, "hi") ||
         !holds(&v[4], 6, "rail_level") ||
         !holds_items(&v[5], 6, (Py_ssize_t)sizeof(int64_t), "rail_count") ||
-        !holds_items(&v[6], 6, 1, "rail_moving") || !holds(&v[7], 3 * nb, "t_mean") ||
+        !holds(&v[6], 6, "rail_m2") || !holds(&v[7], 3 * nb, "t_mean") ||
         !holds_items(&v[8], 3 * nb, (Py_ssize_t)sizeof(float), "t_m2") ||
         !holds_items(&v[9], 3 * nb, (Py_ssize_t)sizeof(float), "t_lo") ||
         !holds_items(&v[10], 3 * nb, (Py_ssize_t)sizeof(float), "t_hi") ||
@@ -165,7 +166,7 @@ block_keep(PyObject *self, PyObject *args)
     const double *lo = (const double *)v[2].buf, *hi = (const double *)v[3].buf;
     double *level = (double *)v[4].buf;
     int64_t *count = (int64_t *)v[5].buf;
-    unsigned char *moving = (unsigned char *)v[6].buf;
+    double *rail_m2 = (double *)v[6].buf;
     double *t_mean = (double *)v[7].buf;
     float *t_m2 = (float *)v[8].buf, *t_lo = (float *)v[9].buf, *t_hi = (float *)v[10].buf;
     unsigned char *t_flat = (unsigned char *)v[11].buf;
@@ -181,28 +182,28 @@ block_keep(PyObject *self, PyObject *args)
             over |= m2[o + j] > bound;
             if (first_bad < 0 && !isfinite(mean[o + j]))
                 first_bad = b;
-            int varies = m2[o + j] > 0.0;
+            double q = m2[o + j];
             double h = (double)(float)hi[o + j], l = (double)(float)lo[o + j];
             if (isfinite(h)) {
                 if (h > level[j]) {
                     level[j] = h;
                     count[j] = 0;
-                    moving[j] = 0;
+                    rail_m2[j] = 0.0;
                 }
                 if (h == level[j]) {
                     count[j]++;
-                    moving[j] |= varies;
+                    rail_m2[j] = q > rail_m2[j] ? q : rail_m2[j];
                 }
             }
             if (isfinite(l)) {
                 if (l < level[3 + j]) {
                     level[3 + j] = l;
                     count[3 + j] = 0;
-                    moving[3 + j] = 0;
+                    rail_m2[3 + j] = 0.0;
                 }
                 if (l == level[3 + j]) {
                     count[3 + j]++;
-                    moving[3 + j] |= varies;
+                    rail_m2[3 + j] = q > rail_m2[3 + j] ? q : rail_m2[3 + j];
                 }
             }
         }
@@ -547,7 +548,7 @@ static PyMethodDef methods[] = {
      "min and max of m rows of 3 float64 samples (any strides), written into the (nb, 3) "
      "outputs."},
     {"block_keep", block_keep, METH_VARARGS,
-     "block_keep(mean, m2, lo, hi, nb, bound, rail_level, rail_count, rail_moving, t_mean, "
+     "block_keep(mean, m2, lo, hi, nb, bound, rail_level, rail_count, rail_m2, t_mean, "
      "t_m2, t_lo, t_hi, t_flat, rows) -> (kept, first_bad): flat, motion and rail tests "
      "of a chunk's blocks, the kept ones written to the table."},
     {"run_sums", run_sums, METH_VARARGS,

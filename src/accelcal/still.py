@@ -657,20 +657,29 @@ def _rows(rs: _RunStats | None, b, pieces: np.ndarray, bsize: int, total: int
             "pose": b["pose"][i]}
 
 
+_RAIL_MOTION = 16.0  # a block at a rail moves: its variance 16x (std 4x) the still blocks'
+
+
 def _saturated(b, range_limit, rails: _Rails) -> np.ndarray:
     """Blocks touching the sensor's range: `range_limit`, or else a rail, a level that
-    several blocks reach, motion among them (motion clips there too); a lone peak is not a
-    rail, nor the top of a pose of coarsely quantised data."""
+    several blocks reach with motion among them (motion clips there too: a block at that
+    level varies 16 times more than the kept blocks' median). A lone peak is not a rail, nor
+    the top of a pose of coarsely quantised data, nor the top of the noise of a sensor at
+    rest."""
     if range_limit is not None:
         lim = np.broadcast_to(np.asarray(range_limit, dtype=float), (3,))
         return np.any((b["hi"] >= lim) | (b["lo"] <= -lim), axis=1)
-    rail_hi = (rails.n_hi > 1) & rails.moving_hi
-    rail_lo = (rails.n_lo > 1) & rails.moving_lo
-    if not (rail_hi.any() or rail_lo.any()):  # no rail (the usual case): nothing to compare
+    several = np.concatenate([rails.n_hi, rails.n_lo]) > 1
+    finite = np.all(np.isfinite(b["m2"]), axis=1)
+    if not several.any() or not finite.any():
         return np.zeros(len(b["hi"]), dtype=bool)
-    on_hi = b["hi"] >= rails.hi.astype(np.float32)
-    on_lo = b["lo"] <= rails.lo.astype(np.float32)
-    return np.any((on_hi & rail_hi) | (on_lo & rail_lo), axis=1)
+    quiet = np.tile(np.median(b["m2"][finite], axis=0), 2)  # per axis, of the kept blocks
+    rail = several & (rails.m2 > _RAIL_MOTION * quiet)
+    if not rail.any():  # no rail (the usual case): nothing to compare
+        return np.zeros(len(b["hi"]), dtype=bool)
+    on_hi = (b["hi"] >= rails.hi.astype(np.float32)) & rail[:3]
+    on_lo = (b["lo"] <= rails.lo.astype(np.float32)) & rail[3:]
+    return np.any(on_hi | on_lo, axis=1)
 
 
 def _empty(units, thr, info) -> StillPeriods:
