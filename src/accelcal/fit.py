@@ -34,7 +34,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from scipy import optimize
 
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
 from ._format import details, short
@@ -477,6 +476,8 @@ def _solve_lm(prob: _Problem, theta: np.ndarray, sw: np.ndarray, loss: str):
     def jac(t):
         return residual(t)[1] * sw[:, None]
 
+    from scipy import optimize  # here, not at import: `accelcal --help` stays fast
+
     res = optimize.least_squares(
         fun, theta, jac=jac, method="trf", loss=loss, f_scale=_HUBER_SCALE,
         x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200,
@@ -569,6 +570,8 @@ def _extra_scatter(r: np.ndarray, var: np.ndarray, n_params: int) -> float:
         return 0.0
     hi = float(np.max(r2)) / med + 1e-30  # there every ratio is <= med
     lo = 0.0 if np.isfinite(_median_ratio(r2, var)) else hi * 1e-15  # most periods noiseless
+    from scipy import optimize
+
     return float(optimize.brentq(lambda t2: _median_ratio(r2, var + t2) - med, lo, hi,
                                  xtol=1e-30, rtol=1e-10))
 
