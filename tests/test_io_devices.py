@@ -20,9 +20,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from accelcal._errors import AccelcalWarning, InputError
-from accelcal.io.devices import detect_format, read_device, scan_device
+from accelcal.io.devices import TimeOrder, detect_format, read_device, scan_device
 from accelcal.recording import concat
 from helpers import needs_real, real
 
@@ -346,3 +348,56 @@ def test_scan_device_chunks():
     np.testing.assert_array_equal(mask, ref)
     with pytest.raises(InputError, match="chunk_size"):
         scan_device(p, chunk_size=0)
+
+
+# --------------------------------------------------------------------------------------
+# time that repeats or runs back (TimeOrder), whatever the chunking
+
+
+def naive_keep(time: np.ndarray) -> np.ndarray:
+    """Keep a sample when its time is later than every one before it (a plain loop)."""
+    keep, last = np.zeros(time.size, bool), -np.inf
+    for i, t in enumerate(time):
+        keep[i] = t > last
+        last = max(last, t)
+    return keep
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    steps=st.lists(st.integers(-3, 4), min_size=1, max_size=60),
+    cuts=st.lists(st.integers(1, 60), max_size=5),
+)
+def test_time_order_is_the_plain_rule_at_any_chunking(steps, cuts):
+    time = 100.0 + np.cumsum(np.asarray(steps, float))
+    time[0] = 100.0
+    ref = naive_keep(time)
+    bounds = [0, *sorted(c for c in cuts if c < time.size), time.size]
+    order = TimeOrder(Path("x.cwa"), "data block")
+    if np.any(time < time[0]):  # back before the first sample: refused, in whichever chunk
+        with pytest.raises(InputError, match=r"time runs back at sample \d+ .*out of order"):
+            for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+                order.keep(time[a:b])
+        return
+    masks = [order.keep(time[a:b]) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    keep = np.concatenate(
+        [np.ones(b - a, bool) if m is None else m for m, a, b in zip(masks, bounds, bounds[1:])]
+    )
+    np.testing.assert_array_equal(keep, ref)
+    assert order.dropped == int((~ref).sum())
+    runs = int(np.sum(~ref & np.concatenate([[True], ref[:-1]])))
+    assert order.stretches == runs
+    assert np.all(np.diff(time[keep]) > 0)
+
+
+def test_time_order_fast_path_takes_blocks_in_order():
+    order = TimeOrder(Path("x.cwa"), "data block")
+    assert order.advance(np.array([0.0, 1.0]), np.array([0.9, 1.9]), 20)  # 2 blocks of 10
+    assert not order.advance(np.array([1.5]), np.array([2.5]), 3)  # overlaps: the samples
+    np.testing.assert_array_equal(order.keep(np.array([1.5, 2.0, 2.5])), [False, True, True])
+    with pytest.warns(AccelcalWarning, match=r"1 samples \(0.1 s\) repeat times already read "
+                      r"\(1 stretch, the first at sample 20\)"):
+        order.warn(10.0)
+    with pytest.raises(InputError, match=r"time runs back at sample 24 to 1969-12-31 "
+                       r"23:59:55.000, before the first sample \(1970-01-01 00:00:00.000\)"):
+        order.keep(np.array([3.0, -5.0]))

@@ -354,7 +354,7 @@ def _kept(order: Any, blocks: np.ndarray, params: _Params) -> int:
     first = _first_ns(blocks, params)
     has = counts > 0
     last = first[has] + (counts[has] - 1) * params.nanos_per_sample
-    if order.advance(_seconds(first[has]), _seconds(last)):
+    if order.advance(_seconds(first[has]), _seconds(last), int(counts.sum())):
         return int(counts.sum())
     time = _seconds(_flat(_slots_ns(first, params), _present(blocks, params)))
     keep = order.keep(time)

@@ -400,10 +400,11 @@ class TimeOrder:
         self._dropping = bool(drop[-1])
         return keep
 
-    def advance(self, first: np.ndarray, last: np.ndarray) -> bool:
-        """Blocks of samples in increasing time from `first` to `last` (each (k,) s): when
-        every block starts after all before it, take them as `keep` would (all kept) and
-        return True; else False (then give `keep` the samples). A survey's fast path."""
+    def advance(self, first: np.ndarray, last: np.ndarray, n: int) -> bool:
+        """Blocks of `n` samples in all, in increasing time from `first` to `last` (each (k,)
+        s): when every block starts after all before it, take them as `keep` would (all
+        kept) and return True; else False (then give `keep` the samples). A survey's fast
+        path."""
         if first.size == 0:
             return True
         if not (first[0] > self.last and np.all(first[1:] > last[:-1])):
@@ -411,6 +412,7 @@ class TimeOrder:
         if self.first is None:
             self.first = float(first[0])
         self.last = float(last[-1])
+        self.seen += n
         self._dropping = False
         return True
 

@@ -641,7 +641,7 @@ def _kept(order: Any, batch: _Batch) -> int:
     has = batch.counts > 0
     first = batch.page_ns[has]
     last = first + (batch.counts[has] - 1) * batch.period_ns[has]
-    if order.advance(_seconds(first), _seconds(last)):
+    if order.advance(_seconds(first), _seconds(last), int(batch.counts.sum())):
         return int(batch.counts.sum())
     time = _seconds(_times_ns(batch))
     keep = order.keep(time)
