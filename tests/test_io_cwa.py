@@ -334,3 +334,91 @@ def test_simulated_cwa_times_are_exact_at_any_device_rate(tmp_path, fs):
     with pytest.raises(InputError, match="finite"):
         simulate.write_cwa(tmp_path / "y.cwa", Recording(acc, fs, "g"))
     assert not (tmp_path / "y.cwa").exists()
+
+
+# --------------------------------------------------------------------------------------
+# time that repeats or runs back: a stretch read twice is dropped, blocks out of order refused
+
+
+def lab_cwa(path: Path) -> Path:
+    """A simulated lab session (24 poses at 100 Hz) as an AX3 file."""
+    from accelcal import simulate
+
+    sim = simulate.lab_session(simulate.random_sensor("g", rng=5), rng=5)
+    return simulate.write_cwa(path, sim.recording, t0=1_650_000_000)
+
+
+def still_count(capsys, path: Path) -> tuple[int, str]:
+    from accelcal.cli import run
+
+    assert run(["still", str(path)]) == 0
+    out, err = capsys.readouterr()
+    return int(out.split()[0]), err
+
+
+def warned(fn, *args, **kw):
+    """(result, messages of the AccelcalWarnings `fn` gave)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", AccelcalWarning)
+        out = fn(*args, **kw)
+    return out, [str(w.message) for w in caught]
+
+
+@pytest.mark.parametrize("how", ["data twice", "whole file twice", "a stretch twice"])
+def test_repeated_blocks_are_dropped_with_a_warning(tmp_path, capsys, how):
+    src = lab_cwa(tmp_path / "lab.cwa")
+    data = src.read_bytes()
+    blocks = data[HEADER_SIZE:]
+    n_blocks = len(blocks) // BLOCK_SIZE
+    if how == "data twice":
+        bad, again = data + blocks, n_blocks * 80
+    elif how == "whole file twice":  # the second header: two blocks without the AX magic
+        bad, again = data + data, n_blocks * 80
+    else:  # blocks 40..59 written again after block 59
+        cut = HEADER_SIZE + 60 * BLOCK_SIZE
+        bad, again = data[:cut] + data[HEADER_SIZE + 40 * BLOCK_SIZE : cut] + data[cut:], 20 * 80
+    p = tmp_path / "bad.cwa"
+    p.write_bytes(bad)
+    ref, _ = whole(src)
+    first = 60 * 80 if how == "a stretch twice" else len(ref)
+    expected = [
+        f"{p}: {again} samples ({again / 100:.1f} s) repeat times already read (1 stretch, "
+        f"the first at sample {first}) and were dropped: the file holds data blocks written "
+        "twice or with a damaged time"
+    ]
+    if how == "whole file twice":
+        expected.insert(0, f"{p}: 2 corrupt blocks skipped (bad checksum or header); their "
+                        "samples are missing")
+    for size in (7, 1000, 10**6):
+        stream, said = warned(scan_cwa, p, chunk_size=size)
+        rec, more = warned(lambda s=stream: concat(list(s)))
+        assert said == expected and more == []  # warned once, when the stream is opened
+        assert stream.n_samples == len(rec) == len(ref)
+        assert stream.metadata["repeated_samples_dropped"] == again
+        np.testing.assert_array_equal(rec.acc, ref.acc)
+        np.testing.assert_array_equal(rec.time, ref.time)
+        np.testing.assert_allclose(rec.temperature, ref.temperature, atol=1e-9)
+    full, said = warned(read_device, p)  # the whole-file path (actfast) drops the same samples
+    assert said[-1] == expected[-1]
+    np.testing.assert_array_equal(full.acc, ref.acc)
+    np.testing.assert_array_equal(full.time, ref.time)
+    n_ref, _ = still_count(capsys, src)
+    n_bad, err = still_count(capsys, p)
+    assert n_bad == n_ref > 10 and "repeat times already read" in err
+
+
+def test_blocks_out_of_order_are_refused(tmp_path, capsys):
+    from accelcal.cli import run
+
+    data = lab_cwa(tmp_path / "lab.cwa").read_bytes()
+    blocks = [data[i : i + BLOCK_SIZE] for i in range(HEADER_SIZE, len(data), BLOCK_SIZE)]
+    p = tmp_path / "reversed.cwa"
+    p.write_bytes(data[:HEADER_SIZE] + b"".join(blocks[::-1]))
+    msg = r"time runs back at sample 80 to .* before the first sample .* data blocks are out of"
+    with pytest.raises(InputError, match=msg):
+        scan_cwa(p, chunk_size=1000)
+    with pytest.raises(InputError, match=msg):
+        read_device(p)
+    assert run(["still", str(p)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.startswith("accelcal: error: ") and err.count("\n") == 1
