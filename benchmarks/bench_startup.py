@@ -45,7 +45,7 @@ def heaviest_imports(n: int = 12) -> list[tuple[int, str]]:
                          check=True, capture_output=True, text=True).stderr
     rows = []
     for line in err.splitlines()[1:]:
-        _, self_us, cum_us, name = (part.strip() for part in line.replace("|", ":", 2)
+        _, _self_us, cum_us, name = (part.strip() for part in line.replace("|", ":", 2)
                                     .split(":", 3))
         rows.append((int(cum_us), name))
     return sorted((r for r in rows if r[1] != "accelcal"), reverse=True)[:n]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import tracemalloc
 from dataclasses import replace
 from pathlib import Path
@@ -72,3 +73,18 @@ def traced_pass(open_stream) -> tuple[Any, int, Any, int, int]:
     finally:
         tracemalloc.stop()
     return stream, n, last, open_peak, peak
+
+
+# -- the command line in tests ------------------------------------------------------------
+def cli_call(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
+    """Run `accelcal` with `argv`: (exit code, stdout, stderr)."""
+    from accelcal.cli import run
+
+    code = run([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def sha256(path: Path) -> str:
+    """The SHA-256 of a file (to show an input unchanged)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

@@ -11,7 +11,6 @@ input file.
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
 import os
 import re
@@ -28,6 +27,7 @@ from accelcal import simulate
 from accelcal.cli import run
 from accelcal.gravity import normal_gravity
 from accelcal.io import write_table
+from helpers import cli_call, sha256
 
 K_SIGMA = 4.5
 SEED_ROWS = [  # the seed document's four uncalibrated rows (m/s^2)
@@ -39,16 +39,6 @@ SEED_ROWS = [  # the seed document's four uncalibrated rows (m/s^2)
 
 
 # ---------------------------------------------------------------------------- helpers
-def _call(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
-    code = run([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def _sha(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def _one_error_line(err: str) -> str:
     """The single stderr line of a refusal; fails on tracebacks, warnings or extra lines."""
     assert "Traceback" not in err, err
@@ -114,7 +104,7 @@ def work(tmp_path: Path, lab: dict[str, Path]) -> dict[str, Path]:
 
 
 def _calibrate_json(capsys: pytest.CaptureFixture[str], path: Path, *opts: str) -> dict:
-    code, out, err = _call(capsys, "calibrate", path, "--json", *opts)
+    code, out, err = cli_call(capsys, "calibrate", path, "--json", *opts)
     assert code == 0, err
     return json.loads(out)
 
@@ -123,7 +113,7 @@ def _calibrate_json(capsys: pytest.CaptureFixture[str], path: Path, *opts: str) 
 @pytest.mark.parametrize("units", ["g", "counts"])
 def test_demo_prints_truth_vs_estimate(capsys: pytest.CaptureFixture[str], units: str) -> None:
     argv = ["demo"] if units == "g" else ["demo", "--units", "counts"]
-    code, out, err = _call(capsys, *argv)
+    code, out, err = cli_call(capsys, *argv)
     assert code == 0, err
     assert "true vs estimated" in out
     assert f"raw units {units}" in out
@@ -144,14 +134,14 @@ def test_calibrate_recovers_the_simulated_truth(lab: dict[str, Path]) -> None:
     assert result["fit"]["status"] == "ok"
     _check_recovers(result, truth)
     prov = result["provenance"]
-    assert prov["sha256"] == _sha(lab["x"])
+    assert prov["sha256"] == sha256(lab["x"])
     assert prov["input"] == str(lab["x"])
 
 
 def test_calibrate_json_prints_one_object(capsys: pytest.CaptureFixture[str],
                                           work: dict[str, Path]) -> None:
     out_file = work["out"] / "c.json"
-    code, out, err = _call(capsys, "calibrate", work["x"], "--json", "-o", out_file)
+    code, out, err = cli_call(capsys, "calibrate", work["x"], "--json", "-o", out_file)
     assert code == 0, err
     printed = json.loads(out)  # the whole of stdout is one JSON object
     assert isinstance(printed, dict)
@@ -162,7 +152,7 @@ def test_calibrate_json_prints_one_object(capsys: pytest.CaptureFixture[str],
 
 
 def test_calibrate_text_summary(capsys: pytest.CaptureFixture[str], lab: dict[str, Path]) -> None:
-    code, out, err = _call(capsys, "calibrate", lab["x"])
+    code, out, err = cli_call(capsys, "calibrate", lab["x"])
     assert code == 0, err
     assert "triangular" in out
     assert "ok" in out
@@ -235,7 +225,7 @@ def test_latitude_45_is_the_wgs84_value(capsys: pytest.CaptureFixture[str],
 def test_gravity_and_latitude_together_are_refused(capsys: pytest.CaptureFixture[str],
                                                    work: dict[str, Path]) -> None:
     out = work["out"] / "c.json"
-    code, _, err = _call(capsys, "calibrate", work["x"], "--gravity", "9.8", "--latitude", "3",
+    code, _, err = cli_call(capsys, "calibrate", work["x"], "--gravity", "9.8", "--latitude", "3",
                          "-o", out)
     assert code == 2
     assert "--latitude" in _one_error_line(err)
@@ -257,7 +247,7 @@ def test_calibrate_points_from_period_means(capsys: pytest.CaptureFixture[str],
 # ---------------------------------------------------------------------------- counts
 def test_counts_session_calibrates(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     x, truth = tmp_path / "c.csv", tmp_path / "t.json"
-    code, _, err = _call(capsys, "simulate", "lab", "--units", "counts", "-o", x, "--truth",
+    code, _, err = cli_call(capsys, "simulate", "lab", "--units", "counts", "-o", x, "--truth",
                          truth, "--seed", "2", "--poses", "16")
     assert code == 0, err
     _, rows = _read_csv_rows(x)
@@ -280,11 +270,11 @@ def test_counts_session_calibrates(capsys: pytest.CaptureFixture[str], tmp_path:
 @pytest.mark.parametrize("suffix", [".csv", ".parquet"])
 def test_apply_calibrates_every_row(capsys: pytest.CaptureFixture[str], work: dict[str, Path],
                                     lab: dict[str, Path], suffix: str) -> None:
-    before = _sha(work["x"])
+    before = sha256(work["x"])
     out = work["out"] / f"out{suffix}"
-    code, stdout, err = _call(capsys, "apply", work["cal"], work["x"], "-o", out)
+    code, stdout, err = cli_call(capsys, "apply", work["cal"], work["x"], "-o", out)
     assert code == 0, err
-    assert _sha(work["x"]) == before
+    assert sha256(work["x"]) == before
     assert _listing(work["out"]) == [out.name]
     _, rows = _read_csv_rows(work["x"])
     if suffix == ".csv":
@@ -316,8 +306,8 @@ def test_apply_with_a_bare_matrix_and_offset(capsys: pytest.CaptureFixture[str],
     bare.write_text(json.dumps({"matrix": full["matrix"], "offset": full["offset"]}),
                     encoding="utf-8")
     a, b = work["out"] / "a.csv", work["out"] / "b.csv"
-    assert _call(capsys, "apply", work["cal"], work["x"], "-o", a)[0] == 0
-    code, _, err = _call(capsys, "apply", bare, work["x"], "-o", b)
+    assert cli_call(capsys, "apply", work["cal"], work["x"], "-o", a)[0] == 0
+    code, _, err = cli_call(capsys, "apply", bare, work["x"], "-o", b)
     assert code == 0, err
     np.testing.assert_array_equal(_read_csv_rows(a)[1], _read_csv_rows(b)[1])
 
@@ -326,15 +316,15 @@ def test_apply_with_a_bare_matrix_and_offset(capsys: pytest.CaptureFixture[str],
 def test_apply_refuses_to_overwrite_its_input(capsys: pytest.CaptureFixture[str],
                                               work: dict[str, Path], spelling: str) -> None:
     x = work["x"]
-    before = _sha(x)
+    before = sha256(x)
     target = {"same": x, "dotted": x.parent / "out" / ".." / x.name}.get(spelling)
     if target is None:
         target = x.parent / "link.csv"
         target.symlink_to(x)
-    code, _, err = _call(capsys, "apply", work["cal"], x, "-o", target)
+    code, _, err = cli_call(capsys, "apply", work["cal"], x, "-o", target)
     assert code == 2
     assert "overwrite" in _one_error_line(err)
-    assert _sha(x) == before
+    assert sha256(x) == before
     assert not [p for p in x.parent.rglob(".*.tmp")]
 
 
@@ -346,21 +336,21 @@ def test_apply_failure_midway_leaves_nothing(capsys: pytest.CaptureFixture[str],
     lines = [",".join(names)] + [",".join(repr(float(v)) for v in r) for r in rows[:3000]]
     lines[2500] = "25.0,abc,0,0"
     bad.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    before = _sha(bad)
+    before = sha256(bad)
     keep = work["out"] / "out.csv"
     keep.write_text("keep me\n", encoding="utf-8")
-    code, _, err = _call(capsys, "apply", work["cal"], bad, "-o", keep)
+    code, _, err = cli_call(capsys, "apply", work["cal"], bad, "-o", keep)
     assert code == 2
     assert "'abc'" in _one_error_line(err)
     assert keep.read_text(encoding="utf-8") == "keep me\n"  # the old target is untouched
     assert _listing(work["out"]) == ["out.csv"]
-    assert _sha(bad) == before
+    assert sha256(bad) == before
 
 
 # ---------------------------------------------------------------------------- still
 def test_still_prints_the_periods(capsys: pytest.CaptureFixture[str],
                                   lab: dict[str, Path]) -> None:
-    code, out, err = _call(capsys, "still", lab["x"])
+    code, out, err = cli_call(capsys, "still", lab["x"])
     assert code == 0, err
     assert "16 still periods" in out
     assert len(out.strip().splitlines()) >= 16
@@ -368,7 +358,7 @@ def test_still_prints_the_periods(capsys: pytest.CaptureFixture[str],
 
 def test_still_json_and_table_agree(capsys: pytest.CaptureFixture[str], lab: dict[str, Path],
                                     tmp_path: Path) -> None:
-    code, out, err = _call(capsys, "still", lab["x"], "--json")
+    code, out, err = cli_call(capsys, "still", lab["x"], "--json")
     assert code == 0, err
     d = json.loads(out)
     assert d["threshold"] > 0
@@ -378,7 +368,7 @@ def test_still_json_and_table_agree(capsys: pytest.CaptureFixture[str], lab: dic
     means = np.array([[p["mean_x"], p["mean_y"], p["mean_z"]] for p in periods])
     assert np.all(np.abs(np.linalg.norm(means, axis=1) - 1.0) < 0.15)  # raw, about 1 g
     table = tmp_path / "periods.csv"
-    assert _call(capsys, "still", lab["x"], "-o", table)[0] == 0
+    assert cli_call(capsys, "still", lab["x"], "-o", table)[0] == 0
     with table.open(newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     assert [int(r["start"]) for r in rows] == [p["start"] for p in periods]
@@ -387,10 +377,10 @@ def test_still_json_and_table_agree(capsys: pytest.CaptureFixture[str], lab: dic
 
 def test_still_on_free_living_data(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     x = tmp_path / "fl.csv"
-    code, out, err = _call(capsys, "simulate", "free-living", "--hours", "0.5", "-o", x,
+    code, out, err = cli_call(capsys, "simulate", "free-living", "--hours", "0.5", "-o", x,
                            "--seed", "4", "--fs", "25")
     assert code == 0, err
-    code, out, err = _call(capsys, "still", x, "--json", "--window", "10")
+    code, out, err = cli_call(capsys, "still", x, "--json", "--window", "10")
     assert code == 0, err
     periods = json.loads(out)["periods"]
     assert periods
@@ -399,13 +389,13 @@ def test_still_on_free_living_data(capsys: pytest.CaptureFixture[str], tmp_path:
 
 # ---------------------------------------------------------------------------- refusals (3)
 def _refused(capsys: pytest.CaptureFixture[str], src: Path, *opts: object) -> str:
-    before = _sha(src)
+    before = sha256(src)
     out = src.parent / "refused.json"
-    code, _, err = _call(capsys, "calibrate", src, "-o", out, *opts)
+    code, _, err = cli_call(capsys, "calibrate", src, "-o", out, *opts)
     assert code == 3, err
     assert not out.exists()
     assert not list(src.parent.glob(".*.tmp"))
-    assert _sha(src) == before
+    assert sha256(src) == before
     return _one_error_line(err)
 
 
@@ -435,7 +425,7 @@ def test_refuses_poses_all_near_z(capsys: pytest.CaptureFixture[str], tmp_path: 
 def test_refuses_triangular_on_a_tumble(capsys: pytest.CaptureFixture[str],
                                         tmp_path: Path) -> None:
     src = tmp_path / "tumble.csv"
-    assert _call(capsys, "simulate", "tumble", "-o", src, "--seed", "3")[0] == 0
+    assert cli_call(capsys, "simulate", "tumble", "-o", src, "--seed", "3")[0] == 0
     assert "--model gain" in _refused(capsys, src)
 
 
@@ -480,14 +470,14 @@ def test_bad_tables(capsys: pytest.CaptureFixture[str], work: dict[str, Path], c
     text, needle = BAD_TABLES[case]
     src = work["x"].parent / f"{case}.csv"
     src.write_text(text, encoding="utf-8")
-    before = _sha(src)
-    code, _, err = _call(capsys, *_argv(command, work["cal"], src, work["out"]))
+    before = sha256(src)
+    code, _, err = cli_call(capsys, *_argv(command, work["cal"], src, work["out"]))
     assert code == 2, err
     msg = _one_error_line(err)
     assert needle in msg
     assert src.name in msg  # names the file
     assert _listing(work["out"]) == []
-    assert _sha(src) == before
+    assert sha256(src) == before
 
 
 @pytest.mark.parametrize("command", COMMANDS)
@@ -498,7 +488,7 @@ def test_input_that_is_not_a_file(capsys: pytest.CaptureFixture[str], work: dict
     src = work["x"].parent / case
     if case == "directory":
         src.mkdir()
-    code, _, err = _call(capsys, *_argv(command, work["cal"], src, work["out"]))
+    code, _, err = cli_call(capsys, *_argv(command, work["cal"], src, work["out"]))
     assert code == 2
     assert needle in _one_error_line(err)
     assert _listing(work["out"]) == []
@@ -509,18 +499,18 @@ def test_input_that_is_not_a_file(capsys: pytest.CaptureFixture[str], work: dict
 def test_unwritable_output(capsys: pytest.CaptureFixture[str], work: dict[str, Path],
                            command: str, where: str) -> None:
     folder = work["out"] / "nowhere" if where == "missing_folder" else work["cal"]
-    before = {p: _sha(p) for p in (work["x"], work["cal"])}
+    before = {p: sha256(p) for p in (work["x"], work["cal"])}
     if command == "simulate":
         argv: list[object] = ["simulate", "lab", "--poses", "4", "-o", folder / "s.csv"]
     else:
         argv = _argv(command, work["cal"], work["x"], folder)
-    code, _, err = _call(capsys, *argv)
+    code, _, err = cli_call(capsys, *argv)
     assert code == 2
     msg = _one_error_line(err)
     assert "does not exist" in msg or "cannot write" in msg
     assert _listing(work["out"]) == []
     assert not list(work["x"].parent.glob(".*.tmp"))
-    assert {p: _sha(p) for p in before} == before
+    assert {p: sha256(p) for p in before} == before
 
 
 @pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0,
@@ -531,7 +521,7 @@ def test_read_only_output_folder(capsys: pytest.CaptureFixture[str],
     ro.mkdir()
     ro.chmod(0o555)
     try:
-        code, _, err = _call(capsys, "apply", work["cal"], work["x"], "-o", ro / "o.csv")
+        code, _, err = cli_call(capsys, "apply", work["cal"], work["x"], "-o", ro / "o.csv")
         assert code == 2
         assert "cannot write" in _one_error_line(err)
         assert _listing(ro) == []
@@ -540,7 +530,7 @@ def test_read_only_output_folder(capsys: pytest.CaptureFixture[str],
 
 
 def test_unknown_output_format(capsys: pytest.CaptureFixture[str], work: dict[str, Path]) -> None:
-    code, _, err = _call(capsys, "apply", work["cal"], work["x"], "-o", work["out"] / "o.xlsx")
+    code, _, err = cli_call(capsys, "apply", work["cal"], work["x"], "-o", work["out"] / "o.xlsx")
     assert code == 2
     assert ".parquet" in _one_error_line(err)
     assert _listing(work["out"]) == []
@@ -560,13 +550,13 @@ def test_bad_columns(capsys: pytest.CaptureFixture[str], work: dict[str, Path], 
                      columns: str, needle: str) -> None:
     text = work["x"].read_text()  # plain x,y,z names, so that the cases below mean what they say
     work["x"].write_text(text.replace("x (g),y (g),z (g)", "x,y,z", 1))
-    before = _sha(work["x"])
+    before = sha256(work["x"])
     argv = _argv(command, work["cal"], work["x"], work["out"])
-    code, _, err = _call(capsys, *argv, "--columns", columns)
+    code, _, err = cli_call(capsys, *argv, "--columns", columns)
     assert code == 2
     assert needle in _one_error_line(err)
     assert _listing(work["out"]) == []
-    assert _sha(work["x"]) == before
+    assert sha256(work["x"]) == before
 
 
 @pytest.mark.parametrize(("content", "needle"), [
@@ -583,12 +573,12 @@ def test_bad_calibration_file(capsys: pytest.CaptureFixture[str], work: dict[str
     cal = work["x"].parent / "bad.json"
     if content is not None:
         cal.write_text(content, encoding="utf-8")
-    before = _sha(work["x"])
-    code, _, err = _call(capsys, "apply", cal, work["x"], "-o", work["out"] / "o.csv")
+    before = sha256(work["x"])
+    code, _, err = cli_call(capsys, "apply", cal, work["x"], "-o", work["out"] / "o.csv")
     assert code == 2
     assert needle in _one_error_line(err)
     assert _listing(work["out"]) == []
-    assert _sha(work["x"]) == before
+    assert sha256(work["x"]) == before
 
 
 @pytest.mark.parametrize("argv", [
@@ -599,7 +589,7 @@ def test_bad_calibration_file(capsys: pytest.CaptureFixture[str], work: dict[str
     ["simulate", "moon", "-o", "x.csv"],
 ])
 def test_usage_errors_exit_2(capsys: pytest.CaptureFixture[str], argv: list[str]) -> None:
-    code, _, err = _call(capsys, *argv)
+    code, _, err = cli_call(capsys, *argv)
     assert code == 2
     assert "Traceback" not in err
     assert "usage" in err

@@ -8,41 +8,29 @@ exact up to the detector's edge blocks), no output file, the input unchanged.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import re
 from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import real
 
 from accelcal import Recording
-from accelcal.cli import run
 from accelcal.io import write_table
 from accelcal.noise import simulate_rest
+from helpers import cli_call, real, sha256
 
 FS = 100.0
 N_TRUE = 100e-6  # g/sqrt(Hz), simulate_rest's default
 
 
 # ---------------------------------------------------------------------------- helpers
-def _call(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
-    code = run([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
 def _one_line(err: str, prefix: str = "accelcal: error: ") -> str:
     assert "Traceback" not in err, err
     lines = err.strip().splitlines()
     assert len(lines) == 1, err
     assert lines[0].startswith(prefix), err
     return lines[0][len(prefix):]
-
-
-def _sha(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _files(folder: Path) -> set[str]:
@@ -77,8 +65,8 @@ def _turned(seed: int = 1) -> np.ndarray:
 def test_a_turned_sensor_is_refused_with_the_stretches_to_take(
         capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     src = _write(tmp_path / "poses.csv", _turned())
-    before = _sha(src)
-    code, out, err = _call(capsys, "noise", src, "--fs", FS, "--plot", tmp_path / "a.png",
+    before = sha256(src)
+    code, out, err = cli_call(capsys, "noise", src, "--fs", FS, "--plot", tmp_path / "a.png",
                            "--kalibr", tmp_path / "imu.yaml")
     assert code == 3 and out == ""
     msg = _one_line(err)
@@ -90,9 +78,9 @@ def test_a_turned_sensor_is_refused_with_the_stretches_to_take(
         r"2 still periods; others: 6[12]\.\d\d-92\.00 s\)")
     m = re.fullmatch(pattern, msg)
     assert m, msg
-    assert _files(tmp_path) == {"poses.csv"} and _sha(src) == before
+    assert _files(tmp_path) == {"poses.csv"} and sha256(src) == before
     # the suggested span is still: no warning, and the white noise of the simulation (1 mg)
-    code, out, err = _call(capsys, "noise", src, "--fs", FS, "--start", m[3], "--stop", m[4],
+    code, out, err = cli_call(capsys, "noise", src, "--fs", FS, "--start", m[3], "--stop", m[4],
                            "--json")
     assert code == 0 and err == ""
     d = json.loads(out)
@@ -107,7 +95,7 @@ def test_motion_over_a_tenth_of_the_span_is_refused(capsys: pytest.CaptureFixtur
     rng = np.random.default_rng(3)
     acc[6000:9000] += rng.normal(0.0, 0.2, (3000, 3))  # 30 s shaken, same pose on average
     src = _write(tmp_path / "shaken.npy", acc)
-    code, out, err = _call(capsys, "noise", src, "--fs", FS)
+    code, out, err = cli_call(capsys, "noise", src, "--fs", FS)
     assert code == 3 and out == ""
     msg = _one_line(err)
     assert re.fullmatch(
@@ -122,7 +110,7 @@ def test_a_short_bump_is_a_warning_naming_it(capsys: pytest.CaptureFixture[str],
     acc = simulate_rest(0.1, FS, flicker=0.0, rng=4).acc  # 360 s
     acc[20000:20300] += 0.05 * np.sin(np.arange(300) / 10.0)[:, None]  # 3 s, back to rest
     src = _write(tmp_path / "bump.npy", acc)
-    code, out, err = _call(capsys, "noise", src, "--fs", FS, "--json")
+    code, out, err = cli_call(capsys, "noise", src, "--fs", FS, "--json")
     assert code == 0
     warning = _one_line(err, "accelcal: warning: ")
     assert re.fullmatch(
@@ -139,7 +127,7 @@ def test_no_still_period_at_all(capsys: pytest.CaptureFixture[str], tmp_path: Pa
     rng = np.random.default_rng(7)
     acc = np.array([0.0, 0.0, 1.0]) + rng.normal(0.0, 0.3, (3000, 3))  # shaken throughout
     src = _write(tmp_path / "moving.npy", acc)
-    code, _, err = _call(capsys, "noise", src, "--fs", FS, "--raw-units", "g")
+    code, _, err = cli_call(capsys, "noise", src, "--fs", FS, "--raw-units", "g")
     assert code == 3
     assert _one_line(err) == (
         f"{src}: the span 0.00-30.00 s holds no still period (threshold 0.04 g): the sensor "
@@ -150,12 +138,12 @@ def test_no_still_period_at_all(capsys: pytest.CaptureFixture[str], tmp_path: Pa
 # ---------------------------------------------------------------------------- spans
 def test_rest_reads_the_simulated_noise_in_guessed_g(capsys: pytest.CaptureFixture[str],
                                                      rest: Path) -> None:
-    code, out, err = _call(capsys, "noise", rest, "--fs", FS)
+    code, out, err = cli_call(capsys, "noise", rest, "--fs", FS)
     assert code == 0 and err == ""
     head = out.splitlines()[0]
     assert head == ("noise of 60000 samples (0.00-600.00 s) at 100 Hz (g, guessed from the "
                     "norms; --raw-units to override)")
-    code, out, _ = _call(capsys, "noise", rest, "--fs", FS, "--json")
+    code, out, _ = cli_call(capsys, "noise", rest, "--fs", FS, "--json")
     d = json.loads(out)
     assert d["units"] == "g" and d["units_guessed"] is True
     for ax in d["axes"].values():
@@ -166,7 +154,7 @@ def test_seconds_and_sample_indices_select_the_same_span(
         capsys: pytest.CaptureFixture[str], rest: Path) -> None:
     spans = []
     for start, stop in (("10", "250.5"), ("10s", "250.5s"), ("1000samples", "25050samples")):
-        code, out, err = _call(capsys, "noise", rest, "--fs", FS, "--start", start, "--stop",
+        code, out, err = cli_call(capsys, "noise", rest, "--fs", FS, "--start", start, "--stop",
                                stop, "--json")
         assert code == 0 and err == "", err
         d = json.loads(out)
@@ -195,7 +183,7 @@ def test_seconds_and_sample_indices_select_the_same_span(
 ])
 def test_bad_spans(capsys: pytest.CaptureFixture[str], rest: Path, tmp_path: Path,
                    argv: list[str], code: int, message: str) -> None:
-    got, out, err = _call(capsys, "noise", rest, "--fs", FS, *argv, "--kalibr",
+    got, out, err = cli_call(capsys, "noise", rest, "--fs", FS, *argv, "--kalibr",
                           tmp_path / "imu.yaml")
     assert got == code and out == ""
     prefix = f"{rest}: " if code == 3 else ""
@@ -207,21 +195,21 @@ def test_bad_spans(capsys: pytest.CaptureFixture[str], rest: Path, tmp_path: Pat
 def test_counts_stay_raw_units(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     acc = simulate_rest(0.05, FS, flicker=0.0, rng=8).acc * 4096.0 + [120.0, -80.0, 40.0]
     src = _write(tmp_path / "counts.npy", acc)
-    code, out, err = _call(capsys, "noise", src, "--fs", FS)
+    code, out, err = cli_call(capsys, "noise", src, "--fs", FS)
     assert code == 0 and err == ""
     assert out.splitlines()[0] == ("noise of 18000 samples (0.00-180.00 s) at 100 Hz (raw "
                                    "units; give --calibration for g or m/s^2)")
-    code, out, _ = _call(capsys, "noise", src, "--fs", FS, "--json")
+    code, out, _ = cli_call(capsys, "noise", src, "--fs", FS, "--json")
     d = json.loads(out)
     assert d["units"] == "raw units" and "unknown" not in out
     assert d["axes"]["x"]["noise_density"] == pytest.approx(4096 * N_TRUE, rel=0.1)
-    code, out, _ = _call(capsys, "noise", src, "--fs", FS, "--raw-units", "counts", "--json")
+    code, out, _ = cli_call(capsys, "noise", src, "--fs", FS, "--raw-units", "counts", "--json")
     assert json.loads(out)["units"] == "counts"
-    code, out, err = _call(capsys, "noise", src, "--fs", FS, "--units", "m/s^2")
+    code, out, err = cli_call(capsys, "noise", src, "--fs", FS, "--units", "m/s^2")
     assert code == 2 and out == ""
     assert _one_line(err) == ("cannot convert raw units to m/s^2: give --calibration (a fit of "
                               "this sensor) to calibrate them first")
-    code, _, err = _call(capsys, "noise", src, "--fs", FS, "--kalibr", tmp_path / "imu.yaml")
+    code, _, err = cli_call(capsys, "noise", src, "--fs", FS, "--kalibr", tmp_path / "imu.yaml")
     assert code == 2
     assert _one_line(err) == ("--kalibr needs readings in g or m/s^2, these are in raw units: "
                               "give --calibration (a fit of this sensor) or --raw-units")
@@ -233,7 +221,7 @@ def test_kalibr_leaves_out_what_was_not_read(capsys: pytest.CaptureFixture[str],
                                              tmp_path: Path) -> None:
     yaml = pytest.importorskip("yaml")
     out_path = tmp_path / "imu.yaml"
-    code, out, err = _call(capsys, "noise", rest, "--fs", FS, "--units", "m/s^2", "--json",
+    code, out, err = cli_call(capsys, "noise", rest, "--fs", FS, "--units", "m/s^2", "--json",
                            "--kalibr", out_path)
     assert code == 0
     d = json.loads(out)
@@ -254,12 +242,12 @@ def test_export_kalibr_passes_none_not_zero(capsys: pytest.CaptureFixture[str], 
                                             tmp_path: Path) -> None:
     yaml = pytest.importorskip("yaml")
     noise = tmp_path / "noise.json"
-    code, out, _ = _call(capsys, "noise", rest, "--fs", FS, "--json")
+    code, out, _ = cli_call(capsys, "noise", rest, "--fs", FS, "--json")
     noise.write_text(out)
     cal = tmp_path / "cal.json"
     cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0],
                                "units": "g", "raw_units": "g"}))
-    code, out, err = _call(capsys, "export", cal, "--format", "kalibr", "--noise", noise)
+    code, out, err = cli_call(capsys, "export", cal, "--format", "kalibr", "--noise", noise)
     assert code == 0
     doc = yaml.safe_load(out)
     assert set(doc) == {"accelerometer_noise_density"}  # no invented random walk
@@ -276,7 +264,7 @@ def test_export_refuses_raw_unit_noise(capsys: pytest.CaptureFixture[str],
     cal = tmp_path / "cal.json"
     cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0],
                                "units": "g"}))
-    code, out, err = _call(capsys, "export", cal, "--format", "kalibr", "--noise", noise,
+    code, out, err = cli_call(capsys, "export", cal, "--format", "kalibr", "--noise", noise,
                            "-o", tmp_path / "imu.yaml")
     assert code == 2 and out == ""
     assert _one_line(err) == (f"{noise}: the noise readings are in raw units; kalibr needs g or "
@@ -298,13 +286,13 @@ def test_noise_outputs_never_destroy_inputs(capsys: pytest.CaptureFixture[str],
                                             tmp_path: Path, flags: list[str],
                                             message: str) -> None:
     src = _write(tmp_path / "rest.npy", simulate_rest(0.01, FS, rng=1).acc)
-    before = _sha(src)
+    before = sha256(src)
     fill = {"src": src, "d": tmp_path}
-    code, out, err = _call(capsys, "noise", src, "--fs", FS,
+    code, out, err = cli_call(capsys, "noise", src, "--fs", FS,
                            *[f.format(**fill) for f in flags])
     assert code == 2 and out == ""
     assert _one_line(err) == message.format(**fill)
-    assert _sha(src) == before and _files(tmp_path) == {"rest.npy"}
+    assert sha256(src) == before and _files(tmp_path) == {"rest.npy"}
 
 
 def test_noise_calibration_is_an_input(capsys: pytest.CaptureFixture[str],
@@ -312,12 +300,12 @@ def test_noise_calibration_is_an_input(capsys: pytest.CaptureFixture[str],
     src = _write(tmp_path / "rest.npy", simulate_rest(0.01, FS, rng=1).acc)
     cal = tmp_path / "cal.json"
     cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0]}))
-    before = _sha(cal)
-    code, _, err = _call(capsys, "noise", src, "--fs", FS, "--calibration", cal, "--kalibr",
+    before = sha256(cal)
+    code, _, err = cli_call(capsys, "noise", src, "--fs", FS, "--calibration", cal, "--kalibr",
                          cal)
     assert code == 2
     assert _one_line(err) == f"{cal}: --kalibr would overwrite --calibration; choose another name"
-    assert _sha(cal) == before
+    assert sha256(cal) == before
 
 
 def test_export_output_equal_to_its_input(capsys: pytest.CaptureFixture[str],
@@ -325,13 +313,13 @@ def test_export_output_equal_to_its_input(capsys: pytest.CaptureFixture[str],
     cal = tmp_path / "cal.json"
     cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0],
                                "units": "g", "raw_units": "g"}))
-    before = _sha(cal)
+    before = sha256(cal)
     (tmp_path / "link.json").symlink_to(cal)
     for target, name in ((cal, cal), (tmp_path / "link.json", tmp_path / "link.json")):
-        code, out, err = _call(capsys, "export", cal, "--format", "json", "-o", target)
+        code, out, err = cli_call(capsys, "export", cal, "--format", "json", "-o", target)
         assert code == 2 and out == ""
         assert _one_line(err) == f"{name}: -o would overwrite the calibration; choose another name"
-    assert _sha(cal) == before and _files(tmp_path) == {"cal.json", "link.json"}
+    assert sha256(cal) == before and _files(tmp_path) == {"cal.json", "link.json"}
 
 
 def test_export_still_block_without_mean(capsys: pytest.CaptureFixture[str],
@@ -339,7 +327,7 @@ def test_export_still_block_without_mean(capsys: pytest.CaptureFixture[str],
     cal = tmp_path / "cal.json"
     cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0],
                                "units": "g", "raw_units": "g", "still": {"n": [10]}}))
-    code, out, err = _call(capsys, "export", cal, "--format", "px4", "-o", tmp_path / "p.txt")
+    code, out, err = cli_call(capsys, "export", cal, "--format", "px4", "-o", tmp_path / "p.txt")
     assert code == 2 and out == ""
     msg = _one_line(err)
     assert msg.startswith(f"{cal}: `still.mean`") and "still_means" not in msg
@@ -352,13 +340,14 @@ def test_export_json_says_what_it_wrote(capsys: pytest.CaptureFixture[str],
     cal.write_text(json.dumps({"matrix": [[1.02, 0.01, 0.0], [0.0, 0.98, 0.0], [0.0, 0.0, 1.0]],
                                "offset": [0.01, 0.0, 0.0], "units": "g", "raw_units": "g"}))
     target = tmp_path / "ardupilot.parm"
-    code, out, err = _call(capsys, "export", cal, "--format", "ardupilot", "-o", target, "--json")
+    code, out, err = cli_call(capsys, "export", cal, "--format", "ardupilot", "-o", target,
+                              "--json")
     assert code == 0
     d = json.loads(out)
     assert d["output"] == str(target) and d["format"] == "ardupilot" and d["lossy"] is True
     assert d["warnings"] and all(f"accelcal: warning: {w}" in err for w in d["warnings"])
     assert len(re.findall(r"^INS_ACCOFFS_[XYZ],", target.read_text(), re.M)) == 3
-    code, out, _ = _call(capsys, "export", cal, "--format", "json", "--json")
+    code, out, _ = cli_call(capsys, "export", cal, "--format", "json", "--json")
     d = json.loads(out)
     assert d["output"] is None and json.loads(d["text"])["offset"] == [0.01, 0.0, 0.0]
 
@@ -376,21 +365,21 @@ def lab(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_report_outputs_never_destroy_inputs(capsys: pytest.CaptureFixture[str], lab: Path,
                                              tmp_path: Path) -> None:
-    before = _sha(lab)
-    code, out, err = _call(capsys, "report", lab, "-o", lab)
+    before = sha256(lab)
+    code, out, err = cli_call(capsys, "report", lab, "-o", lab)
     assert code == 2 and out == ""
     assert _one_line(err) == f"{lab}: -o would overwrite the input; choose another name"
     r = tmp_path / "r.html"
-    code, out, err = _call(capsys, "report", lab, "-o", r, "--calibration-out", r)
+    code, out, err = cli_call(capsys, "report", lab, "-o", r, "--calibration-out", r)
     assert code == 2 and out == ""
     assert _one_line(err) == f"{r}: --calibration-out and -o name the same file; give each its " \
                              "own name"
-    assert _sha(lab) == before and not r.exists()
+    assert sha256(lab) == before and not r.exists()
 
 
 def test_report_json(capsys: pytest.CaptureFixture[str], lab: Path, tmp_path: Path) -> None:
     r, c = tmp_path / "r.html", tmp_path / "c.json"
-    code, out, _ = _call(capsys, "report", lab, "-o", r, "--calibration-out", c, "--json")
+    code, out, _ = cli_call(capsys, "report", lab, "-o", r, "--calibration-out", c, "--json")
     assert code == 0
     assert json.loads(out) == {"status": "ok", "output": str(r), "format": "html",
                                "calibration_out": str(c), "warnings": []}
@@ -401,7 +390,7 @@ def test_report_json(capsys: pytest.CaptureFixture[str], lab: Path, tmp_path: Pa
 def test_refused_report_json(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     src = _write(tmp_path / "one.npy", simulate_rest(0.02, FS, rng=6).acc)  # one pose
     r = tmp_path / "r.html"
-    code, out, err = _call(capsys, "report", src, "--fs", FS, "--raw-units", "g", "-o", r,
+    code, out, err = cli_call(capsys, "report", src, "--fs", FS, "--raw-units", "g", "-o", r,
                            "--json")
     assert code == 3
     reason = _one_line(err)
@@ -415,7 +404,7 @@ def test_refused_report_json(capsys: pytest.CaptureFixture[str], tmp_path: Path)
 def test_xsens_session_is_refused_and_its_rest_read(capsys: pytest.CaptureFixture[str],
                                                     tmp_path: Path) -> None:
     src = real("imu_tk/xsens_acc.mat")
-    code, out, err = _call(capsys, "noise", src)
+    code, out, err = cli_call(capsys, "noise", src)
     assert code == 3 and out == ""
     assert _one_line(err) == (
         f"{src}: the span 0.00-511.70 s is not one still stretch: 37 still periods cover only "
@@ -424,9 +413,9 @@ def test_xsens_session_is_refused_and_its_rest_read(capsys: pytest.CaptureFixtur
         "one still stretch, e.g. --start 0.00 --stop 52.25 (the longest of 37 still periods; "
         "others: 374.96-386.96 s, 176.48-188.23 s)")
     cal = tmp_path / "cal.json"
-    code, _, _ = _call(capsys, "calibrate", src, "--units", "m/s^2", "-o", cal)
+    code, _, _ = cli_call(capsys, "calibrate", src, "--units", "m/s^2", "-o", cal)
     assert code == 0
-    code, out, err = _call(capsys, "noise", src, "--start", "0", "--stop", "45",
+    code, out, err = cli_call(capsys, "noise", src, "--start", "0", "--stop", "45",
                            "--calibration", cal, "--json")
     assert code == 0 and err == ""
     d = json.loads(out)
@@ -440,14 +429,14 @@ def test_noise_through_a_calibration(capsys: pytest.CaptureFixture[str], rest: P
     cal = tmp_path / "cal.json"
     cal.write_text(json.dumps({"matrix": (2.0 * np.eye(3)).tolist(), "offset": [0.0, 0.0, 0.0],
                                "units": "g", "raw_units": "g"}))
-    code, out, err = _call(capsys, "noise", rest, "--fs", FS, "--calibration", cal, "--json")
+    code, out, err = cli_call(capsys, "noise", rest, "--fs", FS, "--calibration", cal, "--json")
     assert code == 0 and err == ""
     d = json.loads(out)
     assert d["units"] == "g" and d["units_guessed"] is False
     assert d["axes"]["z"]["noise_density"] == pytest.approx(2 * N_TRUE, rel=0.03)
     cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0],
                                "units": "g", "raw_units": "counts"}))
-    code, out, err = _call(capsys, "noise", rest, "--fs", FS, "--calibration", cal)
+    code, out, err = cli_call(capsys, "noise", rest, "--fs", FS, "--calibration", cal)
     assert code == 2 and out == ""
     assert _one_line(err) == (f"{rest}: holds g (from the norms) but {cal} was fitted to "
                               "counts; give the calibration of this sensor, or --raw-units if "

@@ -6,7 +6,6 @@ exact one-line message, no traceback, no output file (nor temporary) left, input
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import re
@@ -24,22 +23,12 @@ from accelcal import Calibration, Recording
 from accelcal.cli import run
 from accelcal.io import write_table
 from accelcal.io.files import _host, remove_stale_temporaries
-from helpers import real
-
-
-def _call(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
-    code = run([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return code, out, err
-
-
-def _sha(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+from helpers import cli_call, real, sha256
 
 
 def _refusal(capsys: pytest.CaptureFixture[str], code: int, *argv: object) -> str:
     """Run a command that must be refused; return its one message (without the prefix)."""
-    got, _, err = _call(capsys, *argv)
+    got, _, err = cli_call(capsys, *argv)
     assert "Traceback" not in err, err
     lines = err.strip().splitlines()
     assert got == code, err
@@ -91,22 +80,22 @@ def test_an_output_on_an_input_is_refused(capsys: pytest.CaptureFixture[str],
                                           work: dict[str, Path], command: str, flag: str,
                                           spelling: str) -> None:
     x = work["x"]
-    before = _sha(x)
+    before = sha256(x)
     target = _spelled(x, spelling)
     head = ["apply", work["cal"], x] if command == "apply" else [command, x]
     listing = _listing(work["dir"])
     msg = _refusal(capsys, 2, *head, flag, target)
     assert msg == f"{target}: {flag} would overwrite the input; choose another name"
-    assert _sha(x) == before
+    assert sha256(x) == before
     assert _listing(work["dir"]) == listing
 
 
 def test_apply_output_on_the_calibration_is_refused(capsys: pytest.CaptureFixture[str],
                                                     work: dict[str, Path]) -> None:
-    before = _sha(work["cal"])
+    before = sha256(work["cal"])
     msg = _refusal(capsys, 2, "apply", work["cal"], work["x"], "-o", work["cal"])
     assert msg == f"{work['cal']}: -o would overwrite the calibration; choose another name"
-    assert _sha(work["cal"]) == before
+    assert sha256(work["cal"]) == before
 
 
 @pytest.mark.parametrize("argv", [
@@ -149,7 +138,7 @@ def test_a_name_just_short_enough_is_written(capsys: pytest.CaptureFixture[str],
                                              work: dict[str, Path]) -> None:
     """The temporary beside a 250-character name keeps a legal name of its own."""
     out = work["dir"] / ("b" * 246 + ".csv")
-    code, _, err = _call(capsys, "apply", work["cal"], work["x"], "-o", out)
+    code, _, err = cli_call(capsys, "apply", work["cal"], work["x"], "-o", out)
     assert code == 0, err
     assert _listing(work["dir"]) == sorted(["cal.json", "x.csv", out.name])
 
@@ -162,7 +151,7 @@ def test_apply_without_time_and_without_fs(capsys: pytest.CaptureFixture[str],
     src.write_text("x,y,z\n" + "".join(",".join(str(float(v)) for v in r) + "\n" for r in rows),
                    encoding="utf-8")
     out = work["dir"] / "out.parquet"
-    code, stdout, err = _call(capsys, "apply", work["cal"], src, "-o", out)
+    code, stdout, err = cli_call(capsys, "apply", work["cal"], src, "-o", out)
     assert code == 0, err
     assert stdout == f"calibrated 4 samples -> {out} (g)\n"
     table = pq.read_table(out)
@@ -178,7 +167,7 @@ def test_apply_keeps_a_time_column_that_gives_no_rate(capsys: pytest.CaptureFixt
     src = work["dir"] / "stamps.csv"
     src.write_text("time,x,y,z\n0,1,0,0\n0,0,1,0\n1,0,0,1\n", encoding="utf-8")
     out = work["dir"] / "out.csv"
-    code, _, err = _call(capsys, "apply", work["cal"], src, "-o", out)
+    code, _, err = cli_call(capsys, "apply", work["cal"], src, "-o", out)
     assert code == 0, err
     lines = out.read_text(encoding="utf-8").splitlines()
     assert lines[0] == "time,x,y,z"
@@ -211,7 +200,7 @@ def test_a_g_calibration_on_counts_is_refused(capsys: pytest.CaptureFixture[str]
                                               work: dict[str, Path], unit_names: bool) -> None:
     src = work["dir"] / "counts.csv"
     _counts_table(src, unit_names)
-    before = _sha(src)
+    before = sha256(src)
     out = work["dir"] / "o.csv"
     msg = _refusal(capsys, 2, "apply", work["cal"], src, "-o", out)
     if unit_names:
@@ -224,10 +213,10 @@ def test_a_g_calibration_on_counts_is_refused(capsys: pytest.CaptureFixture[str]
         assert msg == (f"{src}: the readings are in neither g nor m/s^2 (median norm "
                        f"{norm:.4g}) but the calibration was fitted to g; calibrate this "
                        "sensor's raw data instead, or give --raw-units g if the file holds g")
-        code, _, err = _call(capsys, "apply", work["cal"], src, "-o", out, "--raw-units", "g")
+        code, _, err = cli_call(capsys, "apply", work["cal"], src, "-o", out, "--raw-units", "g")
         assert code == 0, err  # the user says so: applied
         out.unlink()
-    assert not out.exists() and _sha(src) == before
+    assert not out.exists() and sha256(src) == before
     assert not list(work["dir"].glob(".*.tmp"))
 
 
@@ -246,7 +235,7 @@ def test_units_of_a_bare_calibration_come_from_the_norms(capsys: pytest.CaptureF
     bare.write_text(json.dumps({"matrix": full["matrix"], "offset": full["offset"]}),
                     encoding="utf-8")
     out = work["dir"] / "o.csv"
-    code, stdout, err = _call(capsys, "apply", bare, work["x"], "-o", out)
+    code, stdout, err = cli_call(capsys, "apply", bare, work["x"], "-o", out)
     assert code == 0, err
     assert stdout.endswith(f"-> {out} (g, judged from the norms)\n")
     eye = work["dir"] / "eye.json"  # raw counts through an identity: no units to tell
@@ -254,11 +243,11 @@ def test_units_of_a_bare_calibration_come_from_the_norms(capsys: pytest.CaptureF
                    encoding="utf-8")
     src = work["dir"] / "counts.csv"
     _counts_table(src, unit_names=False)
-    code, stdout, err = _call(capsys, "apply", eye, src, "-o", out, "--json")
+    code, stdout, err = cli_call(capsys, "apply", eye, src, "-o", out, "--json")
     assert code == 0, err
     assert json.loads(stdout) == {"output": str(out), "samples": 400, "units": None,
                                   "raw_units": None, "time": True}
-    code, stdout, err = _call(capsys, "apply", eye, src, "-o", out)
+    code, stdout, err = cli_call(capsys, "apply", eye, src, "-o", out)
     assert stdout == f"calibrated 400 samples -> {out} (units unknown: the calibration does " \
                      "not record them)\n"
     assert "(unknown)" not in stdout
@@ -271,7 +260,7 @@ def test_a_calibration_without_raw_units_is_judged_by_its_result(
     cal = work["dir"] / "unlabelled.json"
     cal.write_text(json.dumps(d), encoding="utf-8")
     out = work["dir"] / "o.csv"
-    code, _, err = _call(capsys, "apply", cal, work["x"], "-o", out)
+    code, _, err = cli_call(capsys, "apply", cal, work["x"], "-o", out)
     assert code == 0, err  # its own data: norms near 1 g
     out.unlink()
     src = work["dir"] / "counts.csv"
@@ -524,7 +513,7 @@ def test_a_refused_calibrate_json_still_prints_json(capsys: pytest.CaptureFixtur
     src = tmp_path / "tumble.csv"
     assert run(["simulate", "tumble", "--seed", "3", "-o", str(src)]) == 0
     capsys.readouterr()
-    code, out, err = _call(capsys, "calibrate", src, "--json")
+    code, out, err = cli_call(capsys, "calibrate", src, "--json")
     assert code == 3
     line = err.strip()
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1
@@ -539,7 +528,7 @@ def test_a_refused_calibrate_json_still_prints_json(capsys: pytest.CaptureFixtur
 def test_simulate_rest_writes_known_noise(capsys: pytest.CaptureFixture[str],
                                          tmp_path: Path) -> None:
     out, truth = tmp_path / "rest.csv", tmp_path / "noise.json"
-    code, stdout, err = _call(capsys, "simulate", "rest", "--hours", "0.05", "--fs", "50",
+    code, stdout, err = cli_call(capsys, "simulate", "rest", "--hours", "0.05", "--fs", "50",
                               "--noise-mg", "2", "--seed", "1", "-o", out, "--truth", truth,
                               "--json")
     assert code == 0, err
@@ -560,7 +549,7 @@ def test_simulate_rest_writes_known_noise(capsys: pytest.CaptureFixture[str],
 
 def test_simulate_and_apply_json(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     sim, truth, out = tmp_path / "s.csv", tmp_path / "t.json", tmp_path / "o.parquet"
-    code, stdout, err = _call(capsys, "simulate", "lab", "--poses", "1", "--seed", "2", "-o",
+    code, stdout, err = cli_call(capsys, "simulate", "lab", "--poses", "1", "--seed", "2", "-o",
                               sim, "--truth", truth, "--json")
     assert code == 0, err
     got = json.loads(stdout)
@@ -568,10 +557,10 @@ def test_simulate_and_apply_json(capsys: pytest.CaptureFixture[str], tmp_path: P
     assert got == {"output": str(sim), "samples": n, "units": "g", "fs": 100.0,
                    "duration_s": pytest.approx(n / 100.0), "still_intervals": 1,
                    "truth": str(truth)}
-    code, stdout, _ = _call(capsys, "simulate", "lab", "--poses", "1", "--seed", "2", "-o",
+    code, stdout, _ = cli_call(capsys, "simulate", "lab", "--poses", "1", "--seed", "2", "-o",
                             sim)
     assert re.fullmatch(rf"wrote {n} samples \(\d+ s, 1 still interval\) -> {sim}\n", stdout)
-    code, stdout, err = _call(capsys, "apply", truth, sim, "-o", out, "--json")
+    code, stdout, err = cli_call(capsys, "apply", truth, sim, "-o", out, "--json")
     assert code == 0, err
     assert json.loads(stdout) == {"output": str(out), "samples": n, "units": "g",
                                   "raw_units": "g", "time": True}

@@ -207,7 +207,7 @@ def test_gains_of_real_sensors_pass() -> None:
 
 
 def test_ill_conditioned_matrix_is_singular() -> None:
-    with pytest.raises(InputError, match="singular .*condition number above 1e\\+12"):
+    with pytest.raises(InputError, match=r"singular .*condition number above 1e\+12"):
         Calibration(np.diag([1.0, 1.0, 1e-13 * 1.0]) + 0.0, np.zeros(3))
 
 
@@ -276,7 +276,7 @@ def test_every_valid_calibration_round_trips_as_strict_json(
 def test_calibration_document_is_the_json_object() -> None:
     d = calibration_document(_doc(still={"mean": [[0, 0, 1]]}))
     assert d["still"] == {"mean": [[0, 0, 1]]}
-    with pytest.raises(InputError, match="^not a calibration file: not valid JSON"):
+    with pytest.raises(InputError, match=r"^not a calibration file: not valid JSON"):
         calibration_document("{matrix")
 
 

@@ -371,7 +371,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
                 {"-o": args.output, "--calibration-out": args.calibration_out})
     with _warnings_seen() as seen:
         try:
-            res, rec = _report(args)
+            res, _rec = _report(args)
         except (InsufficientDataError, ConvergenceError) as exc:
             if args.json:
                 print(json.dumps({"status": "refused", "reason": str(exc), "output": args.output,

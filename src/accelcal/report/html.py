@@ -24,11 +24,11 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
+from .._format import describe, error_unit, raw_name
 from ..fit import CalibrationResult, Status
 from ..model import Calibration
 from ..recording import Recording, RecordingStream
 from ..still import POSE_NAMES, StillPeriods
-from .._format import describe, error_unit, raw_name
 from . import figures
 
 __all__ = [
