@@ -308,3 +308,197 @@ def test_bad_arguments(tmp_path):
         scan_gt3x(tmp_path / "missing.gt3x", chunk_size=10)
     with pytest.raises(InputError, match="chunk_size"):
         scan_gt3x(tmp_path / "missing.gt3x", chunk_size=0)
+
+
+# --------------------------------------------------------------------------------------
+# damaged files, header values, repeated time: synthetic ActiGraph files (actfast layout)
+
+
+def record(kind: int, t: int, payload: bytes) -> bytes:
+    head = bytes([0x1E, kind]) + t.to_bytes(4, "little") + len(payload).to_bytes(2, "little")
+    return head + payload + bytes([checksum(head + payload)])
+
+
+def activity_payload(counts: np.ndarray) -> bytes:
+    """(n, 3) x, y, z counts as ACTIVITY packs them: 12-bit, Y X Z, most significant first."""
+    v = (np.asarray(counts)[:, [1, 0, 2]].reshape(-1) & 0xFFF).tolist()
+    v += [0] * (len(v) % 2)
+    out = bytearray()
+    for a, b in zip(v[0::2], v[1::2], strict=True):
+        out += bytes([a >> 4, ((a & 0xF) << 4) | (b >> 8), b & 0xFF])
+    return bytes(out[: -(-len(counts) * 9 // 2)])
+
+
+def synth_log(seconds: int = 600, rate: int = 30, t0: int = 1_600_000_000) -> bytes:
+    """PARAMETERS (rate, 256 counts/g), then one ACTIVITY record per second: six poses."""
+    scale = (9 << 24) | 0x400000  # 256.0 in ActiGraph's float encoding
+    params = (1).to_bytes(2, "little") + (10).to_bytes(2, "little") + rate.to_bytes(4, "little")
+    params += (0).to_bytes(2, "little") + (55).to_bytes(2, "little") + scale.to_bytes(4, "little")
+    rng = np.random.default_rng(0)
+    poses = 256 * np.vstack([np.eye(3), -np.eye(3)])
+    log = record(0x15, t0, params)
+    for s in range(seconds):
+        counts = np.round(poses[s * 6 // seconds] + rng.normal(0, 1.0, (rate, 3))).astype(int)
+        log += record(0x00, t0 + s, activity_payload(counts))
+    return log
+
+
+INFO = "Serial Number: MOS2E00000000\r\nDevice Type: wGT3XBT\r\nSample Rate: 30\r\n" \
+       "Acceleration Scale: 256.0\r\nAcceleration Min: -8.0\r\nAcceleration Max: 8.0\r\n"
+
+
+def synth_gt3x(dst: Path, log: bytes, info: str = INFO, method: int = zipfile.ZIP_DEFLATED):
+    with zipfile.ZipFile(dst, "w", method) as z:
+        z.writestr("info.txt", info)
+        z.writestr("log.bin", log)
+    return dst
+
+
+def test_synthetic_file_reads_as_actfast_reads_it(tmp_path):
+    p = synth_gt3x(tmp_path / "s.gt3x", synth_log())
+    ref = read_device(p)
+    assert ref.metadata["reader"].startswith("actfast") and len(ref) == 600 * 30
+    assert_same(scan_device(p, chunk_size=1000), ref, 1000)
+    np.testing.assert_allclose(ref.acc[:30].mean(axis=0), [1, 0, 0], atol=0.01)
+
+
+def compressed_member(p: Path) -> tuple[int, int]:
+    """(offset, size) of log.bin's compressed bytes in the zip file."""
+    with zipfile.ZipFile(p) as z:
+        info = z.getinfo("log.bin")
+    with p.open("rb") as f:
+        f.seek(info.header_offset + 26)
+        name, extra = (int.from_bytes(f.read(2), "little") for _ in range(2))
+    return info.header_offset + 30 + name + extra, info.compress_size
+
+
+def one_line_error(reader, p: Path, match: str) -> str:
+    with pytest.raises(InputError, match=match) as err:
+        reader(p, chunk_size=1000)
+    assert "\n" not in str(err.value) and str(p) in str(err.value)
+    return str(err.value)
+
+
+@pytest.mark.parametrize(
+    ("damage", "match"),
+    [
+        ("duplicated", r"zip archive is damaged \((Bad magic number|File name in directory)"),
+        ("zeroed end", r"zip archive is damaged \(File is not a zip file\)"),
+        ("0xFF end", r"zip archive is damaged \(File is not a zip file\)"),
+        ("flipped, stored", r"log.bin fails its CRC-32 check"),
+    ],
+)
+def test_damaged_zip_is_one_input_error(tmp_path, damage, match):
+    method = zipfile.ZIP_STORED if "stored" in damage else zipfile.ZIP_DEFLATED
+    data = bytearray(synth_gt3x(tmp_path / "s.gt3x", synth_log(), method=method).read_bytes())
+    start, size = compressed_member(tmp_path / "s.gt3x")
+    if damage == "duplicated":  # bytes inside log.bin twice: the directory points wrong
+        data[start + 100 : start + 100] = data[start + 100 : start + 200]
+    elif damage.endswith("end"):  # the central directory overwritten
+        data[-60:] = (b"\0" if damage.startswith("zeroed") else b"\xff") * 60
+    else:
+        data[start + size // 2] ^= 0x10
+    p = tmp_path / "bad.gt3x"
+    p.write_bytes(bytes(data))
+    one_line_error(scan_device, p, match)
+    one_line_error(scan_gt3x, p, match)
+    with pytest.raises(InputError, match="zip archive is damaged") as err:  # read whole
+        read_device(p)
+    assert "\n" not in str(err.value) and str(p) in str(err.value)
+
+
+def test_deflate_damage_keeps_the_records_before_it_with_a_warning(tmp_path):
+    import zlib
+
+    src = synth_gt3x(tmp_path / "s.gt3x", synth_log(seconds=3000))  # 0.4 MB of log.bin
+    start, size = compressed_member(src)
+    data = src.read_bytes()
+    for at in range(start + size * 3 // 4, start + size):  # the first flip deflate notices
+        bad = bytearray(data)
+        bad[at] ^= 0xFF
+        try:
+            zlib.decompressobj(-15).decompress(bytes(bad[start : start + size]))
+        except zlib.error:
+            break
+    p = tmp_path / "bad.gt3x"
+    p.write_bytes(bytes(bad))
+    ref = read_device(src)
+    with pytest.warns(AccelcalWarning, match=r"log.bin is damaged at byte \d+ \(log.bin does not "
+                      r"decompress after byte \d+ \(Error -3 .*\)\); the records after it \(\d+ "
+                      r"bytes, \d+% of the log\) are lost"):
+        stream = scan_device(p, chunk_size=1000)
+    rec = concat(list(stream))
+    assert 0 < len(rec) == stream.n_samples < len(ref)
+    np.testing.assert_array_equal(rec.acc, ref.acc[: len(rec)])  # a prefix, intact
+    np.testing.assert_array_equal(rec.time, ref.time[: len(rec)])
+    with pytest.raises(InputError, match=r"zip archive is damaged \(Error -3 while "):
+        read_device(p)  # the whole-file path refuses it: actfast would read it silently
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("Acceleration Scale", "0"), ("Sample Rate", "0"), ("Sample Rate", "-30"),
+     ("Sample Rate", "abc"), ("Acceleration Scale", "nan"), ("Acceleration Max", "1e308")],
+)
+def test_header_values_are_checked(tmp_path, capsys, field, value):
+    from accelcal.cli import run
+
+    info = "".join(
+        f"{field}: {value}\r\n" if line.startswith(field + ":") else line + "\r\n"
+        for line in INFO.splitlines()
+    )
+    p = synth_gt3x(tmp_path / "h.gt3x", synth_log(), info=info)
+    match = rf"info.txt's {field} is '{value}', not a number from "
+    one_line_error(scan_device, p, match)
+    with pytest.raises(InputError, match=match):
+        read_device(p)
+    assert run(["still", str(p)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.startswith(f"accelcal: error: {p}: info.txt's {field}")
+    assert err.count("\n") == 1
+
+
+def test_parameters_rate_of_zero_is_refused(tmp_path):
+    log = bytearray(synth_log(seconds=20))
+    log[12:16] = (0).to_bytes(4, "little")  # the SAMPLE_RATE value of the PARAMETERS record
+    log[8 + 16] = checksum(log[:24])
+    p = synth_gt3x(tmp_path / "r.gt3x", bytes(log))
+    one_line_error(scan_gt3x, p, r"PARAMETERS record gives a sample rate of 0 Hz")
+
+
+@pytest.mark.parametrize("how", ["log twice", "a stretch twice"])
+def test_repeated_log_records_are_dropped_with_a_warning(tmp_path, how):
+    log = synth_log()
+    rec_size = len(record(0x00, 0, activity_payload(np.zeros((30, 3), int))))
+    params = len(log) - 600 * rec_size
+    if how == "log twice":
+        bad, again, first = log + log, 600 * 30, 600 * 30
+    else:  # seconds 100..149 again after second 149
+        a, b = params + 100 * rec_size, params + 150 * rec_size
+        bad, again, first = log[:b] + log[a:b] + log[b:], 50 * 30, 150 * 30
+    src = synth_gt3x(tmp_path / "s.gt3x", log)
+    p = synth_gt3x(tmp_path / "twice.gt3x", bad)
+    ref = read_device(src)
+    msg = rf"{again} samples \({again / 30:.1f} s\) repeat times already read \(1 stretch, " \
+          rf"the first at sample {first}\) and were dropped"
+    with pytest.warns(AccelcalWarning, match=msg):
+        whole_file = read_device(p)
+    with pytest.warns(AccelcalWarning, match=msg):
+        stream = scan_device(p, chunk_size=777)
+    assert stream.metadata["repeated_samples_dropped"] == again
+    for rec in (whole_file, concat(list(stream))):
+        assert len(rec) == len(ref)
+        np.testing.assert_array_equal(rec.acc, ref.acc)
+        np.testing.assert_array_equal(rec.time, ref.time)
+
+
+def test_log_records_out_of_order_are_refused(tmp_path):
+    log = synth_log(seconds=60)
+    rec_size = len(record(0x00, 0, activity_payload(np.zeros((30, 3), int))))
+    params = len(log) - 60 * rec_size
+    seconds = [log[params + i * rec_size : params + (i + 1) * rec_size] for i in range(60)]
+    p = synth_gt3x(tmp_path / "rev.gt3x", log[:params] + b"".join(seconds[::-1]))
+    msg = r"time runs back at sample 30 to .* log records are out of order"
+    one_line_error(scan_device, p, msg)
+    with pytest.raises(InputError, match=msg):
+        read_device(p)

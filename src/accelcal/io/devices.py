@@ -597,6 +597,12 @@ def _read_actigraph(p: Path) -> Recording:
             if "info.txt" not in names:
                 raise InputError(f"{p}: a zip file without info.txt is not an ActiGraph file")
             check_actigraph_info(p, actfast_info(p, z.read("info.txt"), strict=False))
+            if "log.bin" in names:  # actfast reads damaged deflate data without a word
+                with z.open("log.bin") as f:
+                    while f.read(1 << 22):
+                        pass
+    except InputError:
+        raise
     except ZIP_ERRORS as exc:
         raise zip_damage(p, exc) from None
     if "log.bin" in names:

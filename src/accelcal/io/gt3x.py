@@ -159,6 +159,11 @@ def scan_gt3x(
     p = check_input_file(path)
     info_text, calibration, temp_cal, log_size = _read_zip_texts(p)
     survey = _survey(p, "actfast", None)
+    if survey.n_samples == 0 and survey.damage is not None:
+        raise InputError(
+            f"{p}: the ActiGraph file holds no accelerometer samples before the damage "
+            f"({survey.damage[1]}); copy the file again from the device or its original"
+        )
     if survey.n_samples == 0:
         if temp_cal:
             raise FallbackNeeded(f"{p}: temperature calibration is read whole")
