@@ -90,7 +90,10 @@ def test_short_buffers_are_refused():
                              np.empty((2, 3)))
     with pytest.raises(ValueError, match=r"acc must be an aligned \(>= 11, 3\) float64"):
         _kernels.block_stats(acc, 11, 5, *(np.empty((3, 3)) for _ in range(4)))
-    for wrong in (acc.astype(np.float32), acc[:, :2], acc.astype(">f8")):
+    # other types, byte orders and shapes; float32 samples one byte off their alignment
+    unaligned = np.frombuffer(np.zeros(121, np.uint8).data, np.float32, 30, 1).reshape(10, 3)
+    for wrong in (acc.astype(np.float16), acc.astype(np.uint16), acc.astype(np.int64),
+                  acc[:, :2], acc.astype(">f8"), acc.astype(">i2"), unaligned):
         with pytest.raises(ValueError, match="acc must be an aligned"):
             _kernels.block_stats(wrong, 10, 5, *(np.empty((2, 3)) for _ in range(4)))
     with pytest.raises(ValueError, match="size >= 1"):

@@ -277,17 +277,29 @@ def _cpu_quota(root: Path = Path("/sys/fs/cgroup")) -> float | None:
         return None
 
 
+# the sample types the block kernel reads in place (device files decode to int16 or float32)
+SAMPLE_TYPES = tuple(np.dtype(t) for t in (np.float64, np.float32, np.int16, np.int32))
+
+
 def _samples(acc: np.ndarray) -> np.ndarray:
-    """`acc` as the block kernel reads it: float64 (n, 3) in any strides and byte order
-    native, as it is when it can be (a Fortran-ordered array from a data frame is not
-    copied), else converted."""
-    ok = acc.dtype == np.float64 and acc.dtype.isnative and acc.flags.aligned \
-        and acc.ndim == 2 and all(st % 8 == 0 for st in acc.strides)
+    """`acc` as the block kernel reads it: (n, 3) float64, float32, int16 or int32 in any
+    strides, native byte order and aligned, as it is when it can be (a Fortran-ordered array
+    from a data frame, a reader's float32 or int16 samples are not copied), else converted
+    to float64."""
+    ok = acc.dtype in SAMPLE_TYPES and acc.dtype.isnative and acc.flags.aligned \
+        and acc.ndim == 2 and all(st % acc.itemsize == 0 for st in acc.strides)
     return acc if ok else np.ascontiguousarray(acc, dtype=np.float64)
 
 
+def as_samples(data: Any) -> np.ndarray:
+    """An array of samples given by the user (any array-like) as the detector keeps it: its
+    own type where the block kernel reads that in place (`SAMPLE_TYPES`), else float64."""
+    acc = np.asarray(data)
+    return acc if acc.dtype in SAMPLE_TYPES else np.asarray(acc, dtype=np.float64)
+
+
 def _block_stats(acc: np.ndarray, size: int, *out: np.ndarray) -> None:
-    """The compiled per-block statistics of `acc` ((m, 3) float64, see `_samples`) into `out`
+    """The compiled per-block statistics of `acc` ((m, 3), see `_samples`) into `out`
     (mean, m2, lo, hi; (nb, 3) each), in block-aligned slices on several threads for long
     chunks (the kernel releases the GIL)."""
     m = acc.shape[0]

@@ -5,8 +5,9 @@
  * a transposed copy); here it is one pass in all, which is what makes the detector run near
  * the speed of reading the samples at all.
  *
- * The buffers are C-contiguous (the samples of block_stats may have any strides); the GIL is
- * released while the loops run, so threads (Dask workers) calibrate files side by side.
+ * The buffers are C-contiguous (the samples of block_stats may have any strides and one of
+ * four types); the GIL is released while the loops run, so threads (Dask workers)
+ * calibrate files side by side.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -33,13 +34,97 @@ holds(Py_buffer *view, Py_ssize_t count, const char *name)
     return holds_items(view, count, (Py_ssize_t)sizeof(double), name);
 }
 
+/* The four statistics of one axis of one block from its sums (see block_stats). */
+static inline void
+put_stats(double *const out[4], Py_ssize_t o, double k, double ref, double s1, double s2,
+          double mn, double mx)
+{
+    /* a NaN makes s1 NaN (comparisons skip it in mn, mx); an inf makes mn or mx infinite:
+     * either way the axis of this block is not finite */
+    if (isfinite(s1) && isfinite(mn) && isfinite(mx)) {
+        double var = s2 - s1 * s1 / k;
+        out[0][o] = ref + s1 / k;
+        out[1][o] = var > 0.0 ? var : 0.0;
+        out[2][o] = mn;
+        out[3][o] = mx;
+    } else {
+        out[0][o] = out[1][o] = out[2][o] = out[3][o] = NAN;
+    }
+}
+
+/* The block loop for samples of C type T, rs and cs bytes apart (rows, columns). Each sample
+ * is converted to double as it is read, then the same operations follow in the same order
+ * for every T: the statistics are those of the samples' float64 copy, to the bit. */
+#define DEFINE_BLOCK_LOOP(NAME, T)                                                          \
+    static void NAME(const char *acc, Py_ssize_t rs, Py_ssize_t cs, Py_ssize_t m,          \
+                     Py_ssize_t size, double *const out[4])                                \
+    {                                                                                      \
+        for (Py_ssize_t start = 0, b = 0; start < m; start += size, b++) {                \
+            Py_ssize_t len = size < m - start ? size : m - start;                          \
+            double k = (double)len;                                                        \
+            for (int j = 0; j < 3; j++) { /* one axis at a time: the block is in L1 */    \
+                const char *v = acc + rs * start + cs * j;                                 \
+                double ref = (double)*(const T *)v, s1 = 0.0, s2 = 0.0;                    \
+                double mn = ref, mx = ref;                                                 \
+                for (Py_ssize_t i = 0; i < len; i++) {                                     \
+                    double x = (double)*(const T *)(v + rs * i), d = x - ref;              \
+                    s1 += d;                                                               \
+                    s2 += d * d;                                                           \
+                    mn = x < mn ? x : mn;                                                  \
+                    mx = x > mx ? x : mx;                                                  \
+                }                                                                          \
+                put_stats(out, 3 * b + j, k, ref, s1, s2, mn, mx);                         \
+            }                                                                              \
+        }                                                                                  \
+    }
+
+DEFINE_BLOCK_LOOP(block_loop_f64, double)
+DEFINE_BLOCK_LOOP(block_loop_f32, float)
+DEFINE_BLOCK_LOOP(block_loop_i16, int16_t)
+DEFINE_BLOCK_LOOP(block_loop_i32, int32_t)
+
+typedef void (*block_loop)(const char *, Py_ssize_t, Py_ssize_t, Py_ssize_t, Py_ssize_t,
+                           double *const[4]);
+
+/* The loop for a buffer's samples: native float64 ('d'), float32 ('f'), int16 ('h') or
+ * int32 ('i', or 'l' where a long has 4 bytes), by format code and item size; NULL for any
+ * other (another byte order, another type). */
+static block_loop
+loop_for(const Py_buffer *view)
+{
+    const char *f = view->format;
+    if (f == NULL)
+        return NULL;
+    if (f[0] == '@' || f[0] == '=')  /* native byte order */
+        f++;
+    if (f[0] == '\0' || f[1] != '\0')
+        return NULL;
+    Py_ssize_t size = view->itemsize;
+    switch (f[0]) {
+    case 'd':
+        return size == (Py_ssize_t)sizeof(double) ? block_loop_f64 : NULL;
+    case 'f':
+        return size == (Py_ssize_t)sizeof(float) ? block_loop_f32 : NULL;
+    case 'h':
+        return size == (Py_ssize_t)sizeof(int16_t) ? block_loop_i16 : NULL;
+    case 'i':
+    case 'l':
+        return size == (Py_ssize_t)sizeof(int32_t) ? block_loop_i32 : NULL;
+    default:
+        return NULL;
+    }
+}
+
 /* block_stats(acc, m, size, mean, m2, lo, hi)
  *
- * acc: m rows of 3 float64 samples, any strides (a C- or Fortran-ordered array or a slice of
- * one: no copy to make it contiguous). Block b covers rows [b*size, min((b+1)*size, m));
- * the outputs are nb = ceil(m / size) rows of 3. Sums run about the block's first sample, so
- * the squared deviations do not cancel for raw counts with large offsets. An axis with any
- * non-finite sample in a block gets NaN for all four statistics.
+ * acc: m rows of 3 samples, float64, float32, int16 or int32 (native byte order, aligned),
+ * any strides (a C- or Fortran-ordered array or a slice of one, a reader's counts: no copy
+ * to make it contiguous or float64). Block b covers rows [b*size, min((b+1)*size, m)); the
+ * outputs (float64) are nb = ceil(m / size) rows of 3. Every sample is converted to double
+ * and summed in double: the results are those of acc.astype(float64), to the bit. Sums run
+ * about the block's first sample, so the squared deviations do not cancel for raw counts
+ * with large offsets. An axis with any non-finite sample in a block gets NaN for all four
+ * statistics.
  */
 static PyObject *
 block_stats(PyObject *self, PyObject *args)
@@ -59,53 +144,24 @@ block_stats(PyObject *self, PyObject *args)
     if (PyObject_GetBuffer(acc_o, &acc_v, PyBUF_RECORDS_RO) < 0)
         goto done;
     have_acc = 1;
-    if (acc_v.ndim != 2 || acc_v.shape[1] != 3 || acc_v.itemsize != (Py_ssize_t)sizeof(double)
-        || acc_v.format == NULL || strcmp(acc_v.format, "d") != 0 || acc_v.shape[0] < m ||
-        acc_v.strides[0] % (Py_ssize_t)sizeof(double) ||
-        acc_v.strides[1] % (Py_ssize_t)sizeof(double) ||
-        (uintptr_t)acc_v.buf % sizeof(double)) {
-        PyErr_Format(PyExc_ValueError, "acc must be an aligned (>= %zd, 3) float64 array", m);
+    block_loop loop = loop_for(&acc_v);
+    Py_ssize_t item = acc_v.itemsize;
+    if (loop == NULL || acc_v.ndim != 2 || acc_v.shape[1] != 3 || acc_v.shape[0] < m ||
+        acc_v.strides[0] % item || acc_v.strides[1] % item ||
+        (uintptr_t)acc_v.buf % (uintptr_t)item) {
+        PyErr_Format(PyExc_ValueError, "acc must be an aligned (>= %zd, 3) float64, float32, "
+                     "int16 or int32 array in native byte order", m);
         goto done;
     }
     Py_ssize_t nb = (m + size - 1) / size;
     if (!holds(&mean_v, 3 * nb, "mean") || !holds(&m2_v, 3 * nb, "m2") ||
         !holds(&lo_v, 3 * nb, "lo") || !holds(&hi_v, 3 * nb, "hi"))
         goto done;
-    const double *acc = (const double *)acc_v.buf;
-    const Py_ssize_t rs = acc_v.strides[0] / (Py_ssize_t)sizeof(double);
-    const Py_ssize_t cs = acc_v.strides[1] / (Py_ssize_t)sizeof(double);
-    double *mean = (double *)mean_v.buf, *m2 = (double *)m2_v.buf;
-    double *lo = (double *)lo_v.buf, *hi = (double *)hi_v.buf;
+    double *const out[4] = {(double *)mean_v.buf, (double *)m2_v.buf, (double *)lo_v.buf,
+                            (double *)hi_v.buf};
 
     Py_BEGIN_ALLOW_THREADS
-    for (Py_ssize_t b = 0; b < nb; b++) {
-        Py_ssize_t start = b * size;
-        Py_ssize_t stop = start + size < m ? start + size : m;
-        double k = (double)(stop - start);
-        for (int j = 0; j < 3; j++) {  /* one axis at a time: the block is in L1 cache */
-            const double *v = acc + rs * start + cs * j;
-            double ref = v[0], s1 = 0.0, s2 = 0.0, mn = ref, mx = ref;
-            for (Py_ssize_t i = 0; i < stop - start; i++) {
-                double x = v[rs * i], d = x - ref;
-                s1 += d;
-                s2 += d * d;
-                mn = x < mn ? x : mn;
-                mx = x > mx ? x : mx;
-            }
-            /* a NaN makes s1 NaN (comparisons skip it in mn, mx); an inf makes mn or mx
-             * infinite: either way the axis of this block is not finite */
-            Py_ssize_t o = 3 * b + j;
-            if (isfinite(s1) && isfinite(mn) && isfinite(mx)) {
-                double var = s2 - s1 * s1 / k;
-                mean[o] = ref + s1 / k;
-                m2[o] = var > 0.0 ? var : 0.0;
-                lo[o] = mn;
-                hi[o] = mx;
-            } else {
-                mean[o] = m2[o] = lo[o] = hi[o] = NAN;
-            }
-        }
-    }
+    loop((const char *)acc_v.buf, acc_v.strides[0], acc_v.strides[1], m, size, out);
     Py_END_ALLOW_THREADS
 
     result = Py_NewRef(Py_None);
@@ -545,8 +601,8 @@ static PyMethodDef methods[] = {
      "window_std(n, mean, m2, nb, w, out): per-axis std of every w consecutive blocks."},
     {"block_stats", block_stats, METH_VARARGS,
      "block_stats(acc, m, size, mean, m2, lo, hi): per-block mean, squared deviations, "
-     "min and max of m rows of 3 float64 samples (any strides), written into the (nb, 3) "
-     "outputs."},
+     "min and max of m rows of 3 float64, float32, int16 or int32 samples (any strides), "
+     "summed in float64 into the (nb, 3) outputs."},
     {"block_keep", block_keep, METH_VARARGS,
      "block_keep(mean, m2, lo, hi, nb, bound, rail_level, rail_count, rail_m2, t_mean, "
      "t_m2, t_lo, t_hi, t_flat, rows) -> (kept, first_bad): flat, motion and rail tests "
