@@ -99,6 +99,7 @@ class _Survey:
     damage: tuple[int, str] | None = None  # (byte of log.bin, what) where the data end early
     repeated: int = 0  # samples dropped because their time repeats (`TimeOrder`)
     order: Any = None  # the `TimeOrder` of the pass, for its warning
+    undecodable: bool = False  # the damage is in the zip (deflate), not in the records
 
 
 class FallbackNeeded(InputError):
@@ -159,7 +160,7 @@ def scan_gt3x(
     p = check_input_file(path)
     info_text, calibration, temp_cal, log_size = _read_zip_texts(p)
     survey = _survey(p, "actfast", None)
-    if survey.n_samples == 0 and survey.damage is not None:
+    if survey.n_samples == 0 and survey.damage is not None and survey.undecodable:
         raise InputError(
             f"{p}: the ActiGraph file holds no accelerometer samples before the damage "
             f"({survey.damage[1]}); copy the file again from the device or its original"
@@ -477,13 +478,13 @@ def _walk_actfast(p: Path) -> Iterator[Any]:
         if isinstance(blk, tuple):
             kind, rec, off, sep = blk
             if kind == "damaged":
-                yield ("damage", off, sep)
+                yield ("damage", off, sep, True)
                 return
             what = "unexpected end of file while reading record data"
             if sep != _SEPARATOR:
                 what = f"invalid record separator 0x{sep:02x} at byte offset {off}"
             yield ("message", _actfast_error(rec, off + 8, what))
-            yield ("damage", off, f"record {rec}: {what}")
+            yield ("damage", off, f"record {rec}: {what}", False)
             return
         bad = np.flatnonzero(blk.sep != _SEPARATOR)
         stop = int(bad[0]) if bad.size else len(blk.pos)
@@ -507,7 +508,7 @@ def _walk_actfast(p: Path) -> Iterator[Any]:
             off = blk.offset + int(blk.pos[i])
             msg = f"invalid record separator 0x{int(blk.sep[i]):02x} at byte offset {off}"
             yield ("message", _actfast_error(blk.first + i, off + 8, msg))
-            yield ("damage", off, f"record {blk.first + i}: {msg}")
+            yield ("damage", off, f"record {blk.first + i}: {msg}", False)
             return
 
 
@@ -581,7 +582,8 @@ def _walk_pygt3x(p: Path, rate: int) -> Iterator[Any]:
         if isinstance(blk, tuple):
             kind, rec, off, sep = blk
             what = "a record cut short" if kind == "short" else sep
-            yield ("damage", off, what if kind == "damaged" else f"record {rec}: {what}")
+            damaged = kind == "damaged"
+            yield ("damage", off, what if damaged else f"record {rec}: {what}", damaged)
             break
         types, ts, size, ok = blk.type, blk.ts, blk.size, blk.ok
         last_event_ts = int(ts[-1])
@@ -699,7 +701,7 @@ def _survey(p: Path, mode: str, info: Any) -> _Survey:
         elif op[0] == "message":
             out.messages.append(op[1])
         elif op[0] == "damage":
-            out.damage = (op[1], op[2])
+            out.damage, out.undecodable = (op[1], op[2]), op[3]
         else:
             out.sleep_mode = op[1]
     out.repeated = order.dropped
