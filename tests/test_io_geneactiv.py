@@ -252,6 +252,67 @@ def test_empty_and_bad_files_are_refused(tmp_path):
         scan_geneactiv(q, units="counts")
 
 
+@pytest.mark.parametrize(
+    ("line", "value", "match"),
+    [
+        ("Measurement Frequency", "1e308 Hz",
+         r"the header's Measurement Frequency is '1e308 Hz', not a number from 0.001 to 100000"),
+        ("Measurement Frequency", "0 Hz", r"Measurement Frequency is '0 Hz'"),
+        ("Measurement Frequency", "nan Hz", r"Measurement Frequency is 'nan Hz'"),
+        ("Number of Pages", "inf", r"the header's Number of Pages is 'inf', not a number"),
+        ("Accelerometer Range", "-8 to 1" + "0" * 400,
+         r"the header's Accelerometer Range is '-8 to 1" + "0" * 30 + r"\.\.\.', not a range "),
+        ("x gain", "9" * 50, r"Calibration Data 'x gain' is " + "9" * 37 + r"\.\.\., not a 32"),
+    ],
+)
+def test_header_values_are_checked(tmp_path, capsys, line, value, match):
+    from accelcal.cli import run
+
+    _, raw = known_file(tmp_path / "k.bin")
+    pages = [page_lines(i, f"2024-01-01 00:00:0{3 * i}:000", 20, 100, raw[i]) for i in range(3)]
+    head = [f"{line}:{value}".encode() if h.startswith(line.encode()) else h
+            for h in header_lines(3)]
+    p = write_file(tmp_path / "h.bin", head, pages)
+    for reader in (scan_geneactiv, scan_device, read_device):
+        with pytest.raises(InputError, match=match) as err:
+            reader(p)
+        assert "\n" not in str(err.value) and str(err.value).startswith(f"{p}: ")
+    assert run(["still", str(p)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.startswith(f"accelcal: error: {p}: the header's ")
+    assert err.count("\n") == 1
+
+
+def test_pages_read_twice_are_dropped_and_pages_out_of_order_refused(tmp_path):
+    p, _ = known_file(tmp_path / "k.bin", n_pages=6)
+    head, pages, nl = split_file(p)
+    ref, _ = whole(p)
+    twice = write_file(tmp_path / "twice.bin", head, pages + pages[2:5], nl)
+    msg = (f"{twice}: 900 samples (9.0 s) repeat times already read (1 stretch, the first at "
+           "sample 1800) and were dropped: the file holds pages written twice or with a "
+           "damaged time")
+    for size in (7, 1000):
+        with pytest.warns(AccelcalWarning) as caught:
+            stream = scan_geneactiv(twice, chunk_size=size)
+        assert [str(w.message) for w in caught] == [msg]
+        rec = concat(list(stream))
+        assert stream.n_samples == len(rec) == len(ref) == 1800
+        assert stream.metadata["repeated_samples_dropped"] == 900
+        for name in ("acc", "time", "temperature"):
+            np.testing.assert_array_equal(getattr(rec, name), getattr(ref, name))
+    with pytest.warns(AccelcalWarning) as caught:
+        full = read_device(twice)
+    assert [str(w.message) for w in caught] == [msg]
+    np.testing.assert_array_equal(full.acc, ref.acc)
+    np.testing.assert_array_equal(full.time, ref.time)
+    backwards = write_file(tmp_path / "back.bin", head, pages[::-1], nl)
+    for reader in (scan_geneactiv, read_device):
+        with pytest.raises(InputError, match=r"time runs back at sample 300 to 2024-01-01 "
+                           r"00:00:12.250, before the first sample \(2024-01-01 00:00:15.250\)"
+                           r": the pages are out of order"):
+            reader(backwards)
+
+
 # --------------------------------------------------------------------------------------
 # real files
 
