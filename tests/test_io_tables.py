@@ -274,6 +274,25 @@ def test_gzip_csv(tmp_path: Path) -> None:
     assert read_table(f).fs == pytest.approx(10.0)
 
 
+@pytest.mark.parametrize("keep", [0.5, 0.99, 30, 11])  # of the compressed bytes: share, count
+def test_truncated_gzip_is_one_input_error(tmp_path: Path, keep: float) -> None:
+    rng = np.random.default_rng(0)
+    rows = "".join(f"{i / 50:.2f},{a:.6f},{b:.6f},{c:.6f}\n" for i, (a, b, c) in
+                   enumerate(rng.normal(0, 1, (20_000, 3))))
+    data = gzip.compress(("t,x,y,z\n" + rows).encode())
+    f = tmp_path / "cut.csv.gz"
+    f.write_bytes(data[: int(keep * len(data)) if keep < 1 else int(keep)])
+    msg = (f"{f}: the gzip stream is damaged or cut short (Truncated compressed stream); "
+           "copy the file again, or compress the table again from its source")
+    with pytest.raises(InputError) as err:
+        read_table(f)
+    assert str(err.value) == msg
+    with pytest.raises(InputError) as err:  # found when the stream is opened or while read
+        for _ in scan_table(f, chunk_size=1000):
+            pass
+    assert str(err.value) == msg
+
+
 def test_parquet_timestamp_and_pose_columns(tmp_path: Path) -> None:
     out = tmp_path / "ts.parquet"
     table = pa.table(
