@@ -319,3 +319,68 @@ def test_kernel_threads_follow_the_setting_and_the_cgroup_quota(monkeypatch, tmp
     finally:
         monkeypatch.undo()
         _blocks.usable_cpus.cache_clear()
+
+
+_KERNEL_TYPES = (np.float64, np.float32, np.int16, np.int32)
+
+
+def _elements(dtype) -> st.SearchStrategy:
+    """Any value of the type: NaN, inf and the extremes of floats, the full range of ints."""
+    if np.dtype(dtype).kind == "f":
+        return st.floats(width=np.dtype(dtype).itemsize * 8)
+    info = np.iinfo(dtype)
+    return st.integers(int(info.min), int(info.max))
+
+
+def _layout(base: np.ndarray, layout: str) -> np.ndarray:
+    """A view of `base` ((m + 7, 3)) in the given memory layout, of m rows."""
+    m = len(base) - 7
+    return {"C": lambda: base[:m], "Fortran": lambda: np.asfortranarray(base)[3:m + 3],
+            "row slice": lambda: base[::-1][:m], "column slice":
+            lambda: np.column_stack([base, base])[:m, 2:5],
+            "every other row": lambda: np.repeat(base, 2, axis=0)[:2 * m:2]}[layout]()
+
+
+def _sequential_reference(acc: np.ndarray, size: int) -> tuple[np.ndarray, ...]:
+    """The kernel's operations in numpy (np.cumsum sums in order): per block, the sums of
+    the departures from the first sample and of their squares, then mean and m2 from them;
+    NaN where those sums or the extremes are not finite."""
+    out = []
+    for start in range(0, len(acc), size):
+        b = acc[start:start + size]
+        k, ref = float(len(b)), b[0]
+        with np.errstate(invalid="ignore", over="ignore"):
+            d = b - ref
+            s1, s2 = np.cumsum(d, axis=0)[-1], np.cumsum(d * d, axis=0)[-1]
+            lo, hi = b.min(axis=0), b.max(axis=0)
+            ok = np.isfinite(s1) & np.isfinite(lo) & np.isfinite(hi)  # NaN or inf in b
+            var = s2 - s1 * s1 / k
+            stats = (ref + s1 / k, np.where(var > 0.0, var, 0.0), lo, hi)  # inf - inf: 0
+        out.append([np.where(ok, s, np.nan) for s in stats])
+    return tuple(np.array(c).reshape(-1, 3) for c in zip(*out, strict=True))
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data(), dtype=st.sampled_from(_KERNEL_TYPES), m=st.integers(1, 120),
+       size=st.integers(1, 30), layout=st.sampled_from(["C", "Fortran", "row slice",
+                                                         "column slice", "every other row"]))
+def test_block_stats_of_any_type_are_those_of_its_float64_copy(data, dtype, m, size, layout):
+    """float32, int16 and int32 samples, read in place in any strides and in two chunks
+    split at a block edge, give the statistics of the samples' float64 copy bit for bit
+    (NaN and inf included), which are those of the kernel's sums done in numpy."""
+    from hypothesis.extra.numpy import arrays
+
+    base = data.draw(arrays(dtype, (m + 7, 3), elements=_elements(dtype)))
+    view = _layout(base, layout)
+    assert _blocks._samples(view) is view  # read in place, no copy
+    cut = data.draw(st.integers(0, -(-m // size))) * size
+    nb = -(-m // size)
+    got = tuple(np.empty((nb, 3)) for _ in range(4))
+    for rows, r0 in ((view[:cut], 0), (view[cut:], cut // size)):
+        if len(rows):
+            _kernels.block_stats(rows, len(rows), size, *(g[r0:] for g in got))
+    copy = view.astype(np.float64)
+    for g, want in zip(got, _stats(copy, size), strict=True):
+        np.testing.assert_array_equal(g.view(np.uint64), want.view(np.uint64))
+    for g, want in zip(got, _sequential_reference(copy, size), strict=True):
+        np.testing.assert_array_equal(g, want)
