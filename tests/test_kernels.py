@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,6 +12,7 @@ from hypothesis import strategies as st
 
 import accelcal
 from accelcal import InputError, Recording, RecordingStream, _blocks, _kernels, simulate
+from accelcal.pipeline import to_stream
 from accelcal.still import find_still
 
 
@@ -384,3 +386,42 @@ def test_block_stats_of_any_type_are_those_of_its_float64_copy(data, dtype, m, s
         np.testing.assert_array_equal(g.view(np.uint64), want.view(np.uint64))
     for g, want in zip(got, _sequential_reference(copy, size), strict=True):
         np.testing.assert_array_equal(g, want)
+
+
+def _assert_same_periods(got, want) -> None:
+    """Every column of two detections, bit for bit, and the detector's facts."""
+    assert len(got) == len(want) and got.units == want.units
+    for name in ("start", "stop", "t_start", "t_stop", "n", "mean", "std", "temperature",
+                 "pose"):
+        a, b = getattr(got, name), getattr(want, name)
+        assert a.dtype == b.dtype and a.shape == b.shape, name
+        assert a.tobytes() == b.tobytes(), name
+    assert np.float64(got.threshold).tobytes() == np.float64(want.threshold).tobytes()
+    assert got.info == want.info
+
+
+@pytest.mark.parametrize("session", ["lab", "free-living"])
+def test_still_periods_of_float32_and_int16_samples_equal_their_float64_copy(session):
+    """A reader's float32 or int16 samples, read in place, give the still periods of the
+    same values in float64, at any chunk size (a block split across chunks included)."""
+    sim = simulate.lab_session(temperature=(20.0, 30.0), rng=5) if session == "lab" else \
+        simulate.free_living(hours=0.5, rng=6)
+    rec = sim.recording
+    counts = np.clip(np.round(rec.acc * 4096), -32768, 32767).astype(np.int16)
+    cases = [(rec, rec),
+             (replace(rec, acc=rec.acc.astype(np.float32)),
+              replace(rec, acc=rec.acc.astype(np.float32).astype(np.float64))),
+             (replace(rec, acc=counts, units="counts"),
+              replace(rec, acc=counts.astype(np.float64), units="counts"))]
+    for given_, copy in cases:
+        assert _blocks._samples(given_.acc) is given_.acc  # no float64 copy of the samples
+        whole = find_still(copy)
+        assert len(whole) >= (10 if session == "lab" else 3)
+        for chunk in (997, 1 << 14, len(rec)):
+            _assert_same_periods(find_still(list(given_.chunks(chunk))), whole)
+            _assert_same_periods(find_still(list(copy.chunks(chunk))), whole)
+    # an array of float32 or int16 reaches the kernel as it is, through either front door
+    for acc in (rec.acc.astype(np.float32), counts):
+        _assert_same_periods(find_still(acc, fs=rec.fs),
+                             find_still(acc.astype(np.float64), fs=rec.fs))
+        assert next(iter(to_stream(acc, fs=rec.fs))).acc.dtype == acc.dtype

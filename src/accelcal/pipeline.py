@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from ._blocks import as_samples
 from ._errors import AccelcalWarning, InputError, InsufficientDataError
 from .fit import CalibrationResult, Status, fit, fit_ggir
 from .model import Calibration
@@ -102,7 +103,7 @@ def _frame_or_array(data: Any, fs: float | None, units: str | None, columns: Any
 
         return recording_from_frame(data, columns=columns, fs=fs, units=units)
     try:
-        acc = np.asarray(data, dtype=float)
+        acc = as_samples(data)  # float32 and int16 samples stay as they are (no copy)
     except (TypeError, ValueError):
         raise InputError(
             f"cannot calibrate a {type(data).__name__}: give a path, a Recording, an (n, 3) "

@@ -26,7 +26,7 @@ import numpy as np
 from . import _kernels
 from ._blocks import _PARALLEL_PARTS as _PARALLEL_BLOCKS
 from ._blocks import BLOCKS_PER_WINDOW as _BLOCKS_PER_WINDOW
-from ._blocks import _Blocks, _Rails, _threads, in_parts
+from ._blocks import _Blocks, _Rails, _threads, as_samples, in_parts
 from ._errors import InputError, InsufficientDataError
 from .recording import Recording, RecordingStream
 
@@ -468,7 +468,7 @@ def _as_chunks(data: Any, fs: float | None) -> Iterable[Recording]:
             isinstance(data[0], Recording)):
         if fs is None or not fs > 0:
             raise InputError(f"`fs` must be a positive sample rate in Hz for an array, got {fs}")
-        acc = np.asarray(data, dtype=float)
+        acc = as_samples(data)
         if acc.ndim != 2 or acc.shape[1] != 3:
             raise InputError(f"`data` must be an (n, 3) array, got shape {acc.shape}")
         return Recording(acc, float(fs)).chunks(1 << 20)
