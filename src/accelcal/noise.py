@@ -52,6 +52,7 @@ import numpy as np
 import scipy.fft
 from scipy import stats
 
+from ._blocks import _threads, in_parts
 from ._errors import AccelcalWarning, InputError, InsufficientDataError
 from .model import STANDARD_GRAVITY
 from .recording import Recording
@@ -82,7 +83,8 @@ _NOISE_SLOPES = np.array([-1.0, -0.5, 0.0, 0.5])  # white PM, white FM, flicker 
 # (measured on simulated octave curves: 0.4-0.5 white, 0.6-0.7 flicker, 0.88-0.9 random
 # walk; white PM is taken like white FM); it decays as rho^|log2(m'/m)|
 _NEIGHBOUR_CORRELATION = np.array([0.5, 0.5, 0.7, 0.9])
-_CHUNK = 1 << 16
+_CHUNK = 1 << 15  # second differences per block (256 kB, in cache)
+_PARALLEL_SAMPLES = 1 << 16  # samples per axis from which the kernel threads share the work
 _MAX_MOVING = 0.10  # check_still: refuse a span more than 10 % of which is not still
 _TURN = 10.0  # check_still: a new pose when neighbouring still means differ by 10 thresholds
 
@@ -365,7 +367,7 @@ def allan(
     confidence = _as_confidence(confidence)
     n = arr.shape[0]
     m = _cluster_sizes(taus, n, fs)
-    avar = _oavar(arr, m, fs)
+    avar = _oavar(arr, m)
     adev = np.sqrt(avar)
     slope = _noise_slopes(adev, m)
     edf = _edf(n + 1, m[:, None], slope)
@@ -438,8 +440,8 @@ def noise_readings(
       point lies :math:`2\sigma` above the -1/2 line through the minimum (or the minimum is
       the first point and the curve starts flat, or it is the last of those points, the two
       before lie within :math:`2\sigma` of it and it lies :math:`2\sigma` above the -1/2
-      line of N: a flat region that runs to the end of the well-determined points). Picking a minimum of noisy points biases
-      the reading slightly low.
+      line of N: a flat region that runs to the end of the well-determined points). Picking
+      a minimum of noisy points biases the reading slightly low.
     * **K**: as N with slope +1/2 on the points from the minimum on, read at
       :math:`\tau = 3` s (:math:`K = \hat\sigma \sqrt{3/\tau}`), provided the curve rises
       :math:`2\sigma` above its minimum there.
@@ -780,7 +782,7 @@ def simulate_rest(
     axis = _POSE_AXES.get(up) if isinstance(up, str) else None
     if axis is None:
         raise InputError(f"`up` must be one of {', '.join(_POSE_AXES)}, got {up!r}")
-    n = int(round(hours * 3600.0 * fs))
+    n = round(hours * 3600.0 * fs)
     if n < 3:
         raise InputError(f"`hours` * 3600 * `fs` must give at least 3 samples, got {n}")
     truth = {"noise_density": _as_nonnegative(white, "white") * scale,
@@ -926,33 +928,68 @@ def _cluster_sizes(taus: Any, n: int, fs: float) -> np.ndarray:
 # --------------------------------------------------------------------------------------
 
 
-def _oavar(y: np.ndarray, m: np.ndarray, fs: float) -> np.ndarray:
-    """Overlapping Allan variance, (k, p), of clean (n, p) samples, Eq. (11) of SP1065."""
+def _oavar(y: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """Overlapping Allan variance, (k, p), of clean (n, p) samples, Eq. (11) of SP1065.
+
+    One phase per axis (`_phase`), computed once and shared by every cluster size; as many
+    axes at a time as there are kernel threads (that many phases held), and their
+    (cluster size, axis) sums spread over the threads (numpy releases the GIL in its loops).
+    Each sum is one sequential call, so the result does not depend on the thread count.
+    """
     n, p = y.shape
-    out = np.empty((m.size, p))
-    buf = np.empty(_CHUNK)
-    for j in range(p):
-        phase = np.empty(n + 1)
-        phase[0] = 0.0
-        np.cumsum(y[:, j] - y[:, j].mean(), out=phase[1:])
-        for i, mi in enumerate(m):
-            out[i, j] = _sum_second_diff_sq(phase, int(mi), buf)
-    tau = m / fs
-    return out / (2.0 * (tau[:, None] * fs) ** 2 * (n + 1 - 2 * m)[:, None])
+    threads = _threads()
+    sums = np.empty((m.size, p))
+    phases = np.empty((min(threads, p), n + 1))
+    for a in range(0, p, threads):
+        _group_sums(y, range(a, min(a + threads, p)), m, phases, sums, threads)
+    mf = m.astype(float)[:, None]
+    return sums / (2.0 * mf**2 * (n + 1 - 2 * mf))
+
+
+def _group_sums(y: np.ndarray, cols: range, m: np.ndarray, phases: np.ndarray,
+                sums: np.ndarray, threads: int) -> None:
+    """The sums of squared second differences of the axes `cols` into `sums[:, cols]`:
+    their phases into `phases` (one thread per axis), then the (cluster size, axis) pairs
+    dealt round the threads."""
+    parallel = y.shape[0] >= _PARALLEL_SAMPLES
+    in_parts(len(cols), lambda s, e: [_phase(y[:, cols[c]], phases[c]) for c in range(s, e)],
+             parallel)
+    jobs = [(i, c) for i in range(m.size) for c in range(len(cols))]
+
+    def part(s: int, e: int) -> None:
+        buf = np.empty(_CHUNK)
+        for w in range(s, e):
+            for i, c in jobs[w::threads]:
+                sums[i, cols[c]] = _sum_second_diff_sq(phases[c], int(m[i]), buf)
+
+    in_parts(threads, part, parallel)
+
+
+def _phase(col: np.ndarray, out: np.ndarray) -> None:
+    """The phase of `col` ((n,), any strides) into `out` ((n + 1,)), in units of
+    :math:`\\tau_0`: :math:`x_0 = 0,\\ x_j = \\sum_{i<j} (y_i - \\bar y)`. Removing the mean
+    first keeps the float64 sums small: with a 1 g or 33,000-count offset they would grow
+    to :math:`n \\bar y` and round off the second differences."""
+    out[0] = 0.0
+    np.subtract(col, col.mean(), out=out[1:])
+    np.cumsum(out[1:], out=out[1:])
 
 
 def _sum_second_diff_sq(phase: np.ndarray, m: int, buf: np.ndarray) -> float:
-    """Sum of (x[j+2m] - 2 x[j+m] + x[j])^2 over j, in cache-sized chunks."""
-    total = 0.0
+    """Sum of (x[j+2m] - 2 x[j+m] + x[j])^2 over j, block by block in `buf` (no other
+    temporaries). The squares are summed by einsum's own loop, not a BLAS dot: on long
+    blocks OpenBLAS starts threads of its own, which spin against the kernel threads and a
+    busy machine (10x slower measured on 2 shared cores)."""
     length = phase.size - 2 * m
+    parts = []
     for start in range(0, length, buf.size):
         stop = min(start + buf.size, length)
         b = buf[: stop - start]
         np.subtract(phase[start + 2 * m : stop + 2 * m], phase[start + m : stop + m], out=b)
         b -= phase[start + m : stop + m]
         b += phase[start:stop]
-        total += float(np.dot(b, b))
-    return total
+        parts.append(float(np.einsum("i,i->", b, b)))
+    return math.fsum(parts)
 
 
 def _noise_slopes(adev: np.ndarray, m: np.ndarray) -> np.ndarray:
