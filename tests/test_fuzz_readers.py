@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import gzip
 import hashlib
+import random
 from pathlib import Path
 
 import numpy as np
@@ -66,11 +67,11 @@ def corpus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
 def mutations(draw: st.DrawFn) -> list[tuple[str, float, int, int]]:
     """One to three (kind, where as a share of the file, block length, byte value).
 
-    Places, lengths and values come from a `random.Random` that hypothesis seeds (and
-    shrinks): spread over the whole file, where hypothesis' own numbers would favour the
-    edges (the header, which most readers refuse at once).
+    Places, lengths and values come from a `random.Random` seeded by hypothesis: spread
+    over the whole file, where hypothesis' own numbers would favour the edges (the header,
+    which most readers refuse at once).
     """
-    rnd = draw(st.randoms(use_true_random=False))
+    rnd = random.Random(draw(st.integers(0, 2**32 - 1)))
     kinds = draw(st.lists(st.sampled_from(KINDS), min_size=1, max_size=3))
     return [(k, rnd.random(), rnd.randint(1, 4096), rnd.randint(0, 255)) for k in kinds]
 
