@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from accelcal import AccelcalWarning, InputError, InsufficientDataError, Recording
+from accelcal import AccelcalWarning, InputError, InsufficientDataError, Recording, noise
 from accelcal.noise import (
     BIAS_INSTABILITY_FACTOR,
     AllanDeviation,
@@ -101,6 +101,80 @@ def test_simulated_coefficients_have_the_standard_adev():
     np.testing.assert_allclose(white.adev[:6], 2e-3 / np.sqrt(white.tau[:6]), rtol=0.01)
     rw = allan(simulate_noise(n, FS, random_walk=1e-4, rng=6), FS)
     np.testing.assert_allclose(rw.adev[:6], 1e-4 * np.sqrt(rw.tau[:6] / 3), rtol=0.015)
+
+
+def _allantools_oavar(y, m):
+    """The overlapping Allan variance of every column by allantools (the reference kernel)."""
+    cols = [allantools.oadev(y[:, j], rate=1.0, data_type="freq", taus=m.astype(float))
+            for j in range(y.shape[1])]
+    for t_ref, *_ in cols:
+        np.testing.assert_array_equal(t_ref, m)
+    return np.column_stack([c[1] for c in cols]) ** 2
+
+
+@pytest.mark.parametrize("case", ["rest", "rest_rw_decade", "counts", "one_axis"])
+def test_readings_from_the_kernel_equal_those_from_allantools(case, monkeypatch):
+    """Every reading (N, B, K, their intervals, the reasons) is what the allantools variances
+    give: the fast kernel changes nothing a user reads."""
+    taus = "decade" if case.endswith("decade") else "octave"
+    if case == "rest":
+        y, fs = simulate_rest(0.4, FS, rng=31).acc, FS
+    elif case == "rest_rw_decade":
+        y, fs = simulate_rest(0.5, 50.0, random_walk=3e-5, up="-x", rng=32).acc, 50.0
+    elif case == "counts":
+        y = simulate_noise(150_000, FS, white=0.03, flicker=0.01, n_axes=3, rng=33)
+        y = np.round(y * 100.0) + np.array([33000.0, -120.0, 16000.0])
+        fs = FS
+    else:
+        y, fs = simulate_noise(200_000, FS, white=1e-3, flicker=1e-4, rng=34), FS
+    fast = characterise(y, fs, taus=taus).to_dict()
+    monkeypatch.setattr(noise, "_oavar", _allantools_oavar)
+    ref = characterise(y, fs, taus=taus).to_dict()
+    assert sum(r["value"] is not None for a in ref["axes"].values()
+               for r in a["readings"].values()) >= 2  # something is read, not all undetermined
+    for name, a in ref["axes"].items():
+        for key, r in a["readings"].items():
+            got = fast["axes"][name]["readings"][key]
+            assert got["reason"] == r["reason"], (name, key)
+            for field in ("value", "sigma", "low", "high", "tau_min", "tau_max"):
+                assert (got[field] is None) == (r[field] is None), (name, key, field)
+                if r[field] is not None:
+                    assert got[field] == pytest.approx(r[field], rel=1e-9), (name, key, field)
+        np.testing.assert_allclose(fast["axes"][name]["adev"], a["adev"], rtol=1e-9)
+
+
+@pytest.mark.parametrize(("offset", "white", "bits"), [(33_000.0, 0.01, 20), (1.0, 1e-5, 36)])
+def test_a_large_offset_changes_nothing(offset, white, bits):
+    """Raw counts of 33,000 (noise 0.1 count) or 1 g (noise 1e-4 g): the phase is summed from
+    the samples less their mean, so the offset costs no precision. The samples are multiples
+    of 2^-bits, so adding the offset is exact and any change comes from the kernel."""
+    y = simulate_noise(1_000_000, FS, white=white, random_walk=white / 10, n_axes=2, rng=35)
+    y = np.round(y * 2.0**bits) / 2.0**bits
+    assert np.array_equal((y + offset) - offset, y)
+    base = allan(y, FS)
+    shifted = allan(y + offset, FS)
+    np.testing.assert_allclose(shifted.adev, base.adev, rtol=1e-9, atol=0.0)
+    np.testing.assert_array_equal(shifted.noise_slope, base.noise_slope)
+    # the float64 sums of the samples as they are lose more than 1e-8 somewhere here
+    raw = np.concatenate([[0.0], np.cumsum(y[:, 0] + offset)])
+    naive = [np.mean((raw[2 * m:] - 2 * raw[m:-m] + raw[:-2 * m]) ** 2) / (2 * m**2)
+             for m in base.m.tolist()]
+    assert np.abs(np.sqrt(naive) / base.adev[:, 0] - 1.0).max() > 1e-8
+
+
+def test_axes_and_thread_counts_do_not_change_a_bit(monkeypatch):
+    """Each (cluster size, axis) sum is one sequential pass: the result is the same, bit for
+    bit, on one thread or several, and for an axis alone or beside others."""
+    y = simulate_noise(70_000, FS, white=1e-3, random_walk=1e-5, n_axes=3, rng=36)
+    y[:, 2] += 1.0
+    monkeypatch.setenv("ACCELCAL_THREADS", "1")
+    one = allan(y, FS).adev
+    for threads in ("2", "3", "4"):
+        monkeypatch.setenv("ACCELCAL_THREADS", threads)
+        np.testing.assert_array_equal(allan(y, FS).adev, one)
+    for j in range(3):
+        np.testing.assert_array_equal(allan(y[:, j], FS).adev, one[:, j])
+        np.testing.assert_array_equal(allan(np.asfortranarray(y), FS).adev[:, j], one[:, j])
 
 
 # ---------------------------------------------------------------- readings vs truth
