@@ -325,8 +325,11 @@ def allan(
 
     Notes
     -----
-    Every cluster size costs one pass over the cumulative sum, so the work is
-    :math:`O(n \log n)` for the octave grid.
+    The phase of each axis is summed once (float64, from the samples less their mean, so
+    that an offset of 1 g or 33,000 counts costs no precision) and shared by every cluster
+    size; each cluster size then costs one pass over it, in cache-sized blocks, so the work
+    is :math:`O(n \log n)` for the octave grid. The axes and cluster sizes are shared among
+    the kernel threads (``ACCELCAL_THREADS``); the result does not depend on their number.
 
     The interval is the chi-square interval ([SP1065]_ Sec. 5.3.3)
 
