@@ -12,8 +12,10 @@ from hypothesis import strategies as st
 
 import accelcal
 from accelcal import InputError, Recording, RecordingStream, _blocks, _kernels, simulate
+from accelcal.io import read
 from accelcal.pipeline import to_stream
 from accelcal.still import find_still
+from helpers import needs_real, real
 
 
 def _reference(acc: np.ndarray, size: int) -> tuple[np.ndarray, ...]:
@@ -425,3 +427,21 @@ def test_still_periods_of_float32_and_int16_samples_equal_their_float64_copy(ses
         _assert_same_periods(find_still(acc, fs=rec.fs),
                              find_still(acc.astype(np.float64), fs=rec.fs))
         assert next(iter(to_stream(acc, fs=rec.fs))).acc.dtype == acc.dtype
+
+
+@needs_real
+@pytest.mark.parametrize("rel, per_unit", [("imu_tk/xsens_acc.mat", 1),  # uint16 counts
+                                           ("openmovement/example-610-steps.cwa", 256)])
+def test_real_counts_and_float32_give_the_periods_of_their_float64_copy(rel, per_unit):
+    """A real file's own counts (int16, or int32 above 2^15) and its samples in float32,
+    read in place in chunks, give the still periods of the same values in float64."""
+    rec = read(real(rel))
+    acc = rec.acc.astype(np.float64)
+    counts = np.round(acc * per_unit)
+    assert np.array_equal(counts, acc * per_unit)  # the file holds whole counts
+    itype = np.int16 if np.abs(counts).max() < 2**15 else np.int32
+    for given_, units in ((counts.astype(itype), "counts"), (acc.astype(np.float32), rec.units)):
+        got = find_still(list(replace(rec, acc=given_, units=units).chunks(4099)))
+        want = find_still(replace(rec, acc=given_.astype(np.float64), units=units))
+        assert len(want) >= 10
+        _assert_same_periods(got, want)
