@@ -375,6 +375,11 @@ def test_block_stats_of_any_type_are_those_of_its_float64_copy(data, dtype, m, s
     from hypothesis.extra.numpy import arrays
 
     base = data.draw(arrays(dtype, (m + 7, 3), elements=_elements(dtype)))
+    if base.dtype.kind == "f":  # a few NaN and inf samples in most examples
+        for i, j, x in data.draw(st.lists(st.tuples(st.integers(0, m + 6), st.integers(0, 2),
+                                                     st.sampled_from([np.nan, np.inf, -np.inf])),
+                                           max_size=3)):
+            base[i, j] = x
     view = _layout(base, layout)
     assert _blocks._samples(view) is view  # read in place, no copy
     cut = data.draw(st.integers(0, -(-m // size))) * size
