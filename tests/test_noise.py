@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import subprocess
+import sys
 
 import allantools
 import numpy as np
@@ -175,6 +177,15 @@ def test_axes_and_thread_counts_do_not_change_a_bit(monkeypatch):
     for j in range(3):
         np.testing.assert_array_equal(allan(y[:, j], FS).adev, one[:, j])
         np.testing.assert_array_equal(allan(np.asfortranarray(y), FS).adev[:, j], one[:, j])
+
+
+def test_noise_imports_no_scipy_stats():
+    """The quantiles come from scipy.special: scipy.stats alone takes longer to import than
+    the Allan deviation of an hour at 100 Hz takes to compute."""
+    probe = "import sys, accelcal.noise; print('scipy.stats' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", probe], check=True, capture_output=True,
+                         text=True).stdout.strip()
+    assert out == "False"
 
 
 # ---------------------------------------------------------------- readings vs truth

@@ -50,7 +50,7 @@ from typing import Any, Literal
 
 import numpy as np
 import scipy.fft
-from scipy import stats
+from scipy import special  # not scipy.stats: its import alone outlasts an hour's analysis
 
 from ._blocks import _threads, in_parts
 from ._errors import AccelcalWarning, InputError, InsufficientDataError
@@ -466,7 +466,7 @@ def noise_readings(
             f"{type(curve).__name__}"
         )
     names = _axis_names(axes, curve.n_axes)
-    z = float(stats.norm.ppf(0.5 + curve.confidence / 2.0))
+    z = float(special.ndtri(0.5 + curve.confidence / 2.0))  # the normal quantile
     result: dict[str, AxisNoise] = {}
     for j, name in enumerate(names):
         adev, low, high, _ = curve.axis(j)
@@ -1026,9 +1026,11 @@ def _edf(N: int, m: np.ndarray, slope: np.ndarray) -> np.ndarray:
 def _chi2_interval(
     avar: np.ndarray, edf: np.ndarray, confidence: float
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Chi-square interval of the deviation (SP1065 Sec. 5.3.3)."""
-    lo_q = stats.chi2.ppf(0.5 + confidence / 2.0, edf)
-    hi_q = stats.chi2.ppf(0.5 - confidence / 2.0, edf)
+    """Chi-square interval of the deviation (SP1065 Sec. 5.3.3), with the chi-square
+    quantile :math:`\\chi^2_q(\\nu) = 2 P^{-1}(\\nu/2, q)` (the inverse regularised lower
+    incomplete gamma function, as `scipy.stats.chi2.ppf` computes it)."""
+    lo_q = 2.0 * special.gammaincinv(edf / 2.0, 0.5 + confidence / 2.0)
+    hi_q = 2.0 * special.gammaincinv(edf / 2.0, 0.5 - confidence / 2.0)
     return np.sqrt(avar * edf / lo_q), np.sqrt(avar * edf / hi_q)
 
 
