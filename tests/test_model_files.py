@@ -251,7 +251,7 @@ _finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
 
 
 @settings(max_examples=40, deadline=None)
-@given(diag=st.lists(st.floats(1e-6, 1e6), min_size=3, max_size=3),
+@given(diag=st.lists(st.floats(1e-5, 1e5), min_size=3, max_size=3),  # condition < 1e12
        off=st.lists(_finite, min_size=3, max_size=3),
        t0=st.one_of(st.none(), _finite),
        units=st.sampled_from(UNITS), raw_units=st.sampled_from(RAW_UNITS),
