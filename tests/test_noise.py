@@ -167,16 +167,17 @@ def test_a_large_offset_changes_nothing(offset, white, bits):
 def test_axes_and_thread_counts_do_not_change_a_bit(monkeypatch):
     """Each (cluster size, axis) sum is one sequential pass: the result is the same, bit for
     bit, on one thread or several, and for an axis alone or beside others."""
-    y = simulate_noise(70_000, FS, white=1e-3, random_walk=1e-5, n_axes=3, rng=36)
+    n = noise._PARALLEL_SAMPLES + 5000  # long enough for the threads to share the work
+    y = simulate_noise(n, FS, white=1e-3, random_walk=1e-5, n_axes=3, rng=36)
     y[:, 2] += 1.0
     monkeypatch.setenv("ACCELCAL_THREADS", "1")
     one = allan(y, FS).adev
-    for threads in ("2", "3", "4"):
+    for threads in ("2", "3", "4"):  # 2: the third axis alone, its cluster sizes shared
         monkeypatch.setenv("ACCELCAL_THREADS", threads)
         np.testing.assert_array_equal(allan(y, FS).adev, one)
+    np.testing.assert_array_equal(allan(np.asfortranarray(y), FS).adev, one)
     for j in range(3):
         np.testing.assert_array_equal(allan(y[:, j], FS).adev, one[:, j])
-        np.testing.assert_array_equal(allan(np.asfortranarray(y), FS).adev[:, j], one[:, j])
 
 
 def test_noise_imports_no_scipy_stats():
