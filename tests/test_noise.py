@@ -180,6 +180,23 @@ def test_axes_and_thread_counts_do_not_change_a_bit(monkeypatch):
         np.testing.assert_array_equal(allan(y[:, j], FS).adev, one[:, j])
 
 
+@pytest.mark.parametrize("taus", ["octave", "decade", [0.01, 0.07, 20.0, 50.0], [20.0, 50.0]])
+def test_tiny_blocks_give_the_same_curve(taus, monkeypatch):
+    """Blocks of 1000 second differences: most cluster sizes longer than a block (summed one
+    by one), the rest a block range at a time on several threads; the same curve to
+    rounding, and bit for bit on any number of threads."""
+    y = simulate_noise(noise._PARALLEL_SAMPLES + 5000, FS, white=1e-3, random_walk=1e-5,
+                       n_axes=3, rng=37)
+    ref = allan(y, FS, taus=taus).adev
+    monkeypatch.setattr(noise, "_CHUNK", 1000)
+    monkeypatch.setenv("ACCELCAL_THREADS", "1")
+    one = allan(y, FS, taus=taus).adev
+    np.testing.assert_allclose(one, ref, rtol=1e-12)
+    for threads in ("2", "3"):
+        monkeypatch.setenv("ACCELCAL_THREADS", threads)
+        np.testing.assert_array_equal(allan(y, FS, taus=taus).adev, one)
+
+
 def test_noise_imports_no_scipy_stats():
     """The quantiles come from scipy.special: scipy.stats alone takes longer to import than
     the Allan deviation of an hour at 100 Hz takes to compute."""

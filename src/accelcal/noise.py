@@ -43,6 +43,7 @@ References
 
 from __future__ import annotations
 
+import itertools
 import math
 import warnings
 from dataclasses import dataclass, replace
@@ -951,21 +952,35 @@ def _oavar(y: np.ndarray, m: np.ndarray) -> np.ndarray:
 
 def _group_sums(y: np.ndarray, cols: range, m: np.ndarray, phases: np.ndarray,
                 sums: np.ndarray, threads: int) -> None:
-    """The sums of squared second differences of the axes `cols` into `sums[:, cols]`:
-    their phases into `phases` (one thread per axis), then the (cluster size, axis) pairs
-    dealt round the threads."""
+    """The sums of squared second differences of the axes `cols` into `sums[:, cols]`.
+
+    Their phases first (one thread per axis), then the work dealt round the threads: the
+    cluster sizes up to a block long (`_near_sums`) a range of blocks at a time, each block
+    read from memory once for all of them, and the longer ones one by one. Every sum is
+    the correctly rounded sum (`math.fsum`) of the same per-block terms either way.
+    """
     parallel = y.shape[0] >= _PARALLEL_SAMPLES
     in_parts(len(cols), lambda s, e: [_phase(y[:, cols[c]], phases[c]) for c in range(s, e)],
              parallel)
-    jobs = [(i, c) for i in range(m.size) for c in range(len(cols))]
+    near = int(np.searchsorted(m, _CHUNK, side="right"))  # m ascending
+    blocks = -(-(phases.shape[1] - 2 * int(m[0])) // _CHUNK)
+    terms = np.zeros((len(cols), near, blocks))
+    edges = np.linspace(0, blocks, threads + 1).astype(int).tolist() if near else []
+    jobs = [(c, -1, a, z) for c in range(len(cols)) for a, z in itertools.pairwise(edges)]
+    jobs += [(c, i, 0, 0) for i in range(near, m.size) for c in range(len(cols))]
 
     def part(s: int, e: int) -> None:
         buf = np.empty(_CHUNK)
         for w in range(s, e):
-            for i, c in jobs[w::threads]:
-                sums[i, cols[c]] = _sum_second_diff_sq(phases[c], int(m[i]), buf)
+            for c, i, a, z in jobs[w::threads]:
+                if i < 0:
+                    _near_sums(phases[c], m[:near].tolist(), terms[c], a, z, buf)
+                else:
+                    sums[i, cols[c]] = _sum_second_diff_sq(phases[c], int(m[i]), buf)
 
     in_parts(threads, part, parallel)
+    for c, col in enumerate(cols):
+        sums[:near, col] = [math.fsum(row) for row in terms[c]]
 
 
 def _phase(col: np.ndarray, out: np.ndarray) -> None:
@@ -978,21 +993,37 @@ def _phase(col: np.ndarray, out: np.ndarray) -> None:
     np.cumsum(out[1:], out=out[1:])
 
 
+def _near_sums(phase: np.ndarray, m: list[int], out: np.ndarray, b0: int, b1: int,
+               buf: np.ndarray) -> None:
+    """Blocks `b0` to `b1` of the sums of every cluster size in `m` (ascending, none longer
+    than a block) into `out[i, block]`: the block and the two after it stay in cache."""
+    size = buf.size
+    for b in range(b0, b1):
+        start = b * size
+        for i, mi in enumerate(m):
+            length = phase.size - 2 * mi
+            if start >= length:
+                break
+            out[i, b] = _block_sum(phase, mi, start, min(start + size, length), buf)
+
+
 def _sum_second_diff_sq(phase: np.ndarray, m: int, buf: np.ndarray) -> float:
-    """Sum of (x[j+2m] - 2 x[j+m] + x[j])^2 over j, block by block in `buf` (no other
+    """Sum of (x[j+2m] - 2 x[j+m] + x[j])^2 over j, block by block (`_block_sum`)."""
+    length = phase.size - 2 * m
+    return math.fsum(_block_sum(phase, m, start, min(start + buf.size, length), buf)
+                     for start in range(0, length, buf.size))
+
+
+def _block_sum(phase: np.ndarray, m: int, start: int, stop: int, buf: np.ndarray) -> float:
+    """Sum of (x[j+2m] - 2 x[j+m] + x[j])^2 for j in [start, stop), in `buf` (no other
     temporaries). The squares are summed by einsum's own loop, not a BLAS dot: on long
     blocks OpenBLAS starts threads of its own, which spin against the kernel threads and a
     busy machine (10x slower measured on 2 shared cores)."""
-    length = phase.size - 2 * m
-    parts = []
-    for start in range(0, length, buf.size):
-        stop = min(start + buf.size, length)
-        b = buf[: stop - start]
-        np.subtract(phase[start + 2 * m : stop + 2 * m], phase[start + m : stop + m], out=b)
-        b -= phase[start + m : stop + m]
-        b += phase[start:stop]
-        parts.append(float(np.einsum("i,i->", b, b)))
-    return math.fsum(parts)
+    b = buf[: stop - start]
+    np.subtract(phase[start + 2 * m : stop + 2 * m], phase[start + m : stop + m], out=b)
+    b -= phase[start + m : stop + m]
+    b += phase[start:stop]
+    return float(np.einsum("i,i->", b, b))
 
 
 def _noise_slopes(adev: np.ndarray, m: np.ndarray) -> np.ndarray:
