@@ -50,7 +50,7 @@ def corpus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
     folder = tmp_path_factory.mktemp("corpus")
     sim = simulate.lab_session(simulate.random_sensor("g", rng=11), n_poses=12, fs=25.0,
                                rng=11)
-    out = {"sim.cwa": simulate.write_cwa(folder / "sim.cwa", sim.recording).read_bytes()}
+    out = {SIMULATED[0]: simulate.write_cwa(folder / "sim.cwa", sim.recording).read_bytes()}
     rec = sim.recording
     rows = "".join(f"{t:.2f},{x:.5f},{y:.5f},{z:.5f}\n"
                    for t, (x, y, z) in zip(np.arange(len(rec)) / rec.fs, rec.acc, strict=True))
@@ -139,19 +139,21 @@ def fuzz(examples: int) -> settings:
     )
 
 
+SIMULATED = ["sim.cwa", "sim.csv", "sim.tsv", "sim.csv.gz"]
+PRESENT = [Path(rel).name for rel in REAL_FILES if (REAL / rel).is_file()]
+DEVICE_FILES = [n for n in SIMULATED + PRESENT if n.endswith((".cwa", ".bin", ".gt3x"))]
+TABLES = [n for n in SIMULATED if n not in DEVICE_FILES]
+
+
 @fuzz(110)
-@given(data=st.data(), ops=mutations())
-def test_mutated_device_files(corpus, tmp_path_factory, capfd, data, ops):
-    names = sorted(n for n in corpus if n.endswith((".cwa", ".bin", ".gt3x")))
-    name = data.draw(st.sampled_from(names), label="file")
+@given(name=st.sampled_from(DEVICE_FILES), ops=mutations())
+def test_mutated_device_files(corpus, tmp_path_factory, capfd, name, ops):
     event(check_file(capfd, tmp_path_factory.mktemp("fuzz"), name, mutate(corpus[name], ops)))
 
 
 @fuzz(40)
-@given(data=st.data(), ops=mutations())
-def test_mutated_tables(corpus, tmp_path_factory, capfd, data, ops):
-    names = sorted(n for n in corpus if ".csv" in n or n.endswith(".tsv"))
-    name = data.draw(st.sampled_from(names), label="file")
+@given(name=st.sampled_from(TABLES), ops=mutations())
+def test_mutated_tables(corpus, tmp_path_factory, capfd, name, ops):
     event(check_file(capfd, tmp_path_factory.mktemp("fuzz"), name, mutate(corpus[name], ops)))
 
 
