@@ -402,7 +402,7 @@ def test_damaged_zip_is_one_input_error(tmp_path, damage, match):
     p.write_bytes(bytes(data))
     one_line_error(scan_device, p, match)
     one_line_error(scan_gt3x, p, match)
-    with pytest.raises(InputError, match="zip archive is damaged") as err:  # read whole
+    with pytest.raises(InputError, match=match) as err:  # read whole: the same
         read_device(p)
     assert "\n" not in str(err.value) and str(p) in str(err.value)
 
@@ -431,7 +431,8 @@ def test_deflate_damage_keeps_the_records_before_it_with_a_warning(tmp_path):
     assert 0 < len(rec) == stream.n_samples < len(ref)
     np.testing.assert_array_equal(rec.acc, ref.acc[: len(rec)])  # a prefix, intact
     np.testing.assert_array_equal(rec.time, ref.time[: len(rec)])
-    with pytest.raises(InputError, match=r"zip archive is damaged \(Error -3 while "):
+    with pytest.raises(InputError, match=r"zip archive is damaged \(log.bin does not "
+                       r"decompress after byte \d+ \(Error -3 while "):
         read_device(p)  # the whole-file path refuses it: actfast would read it silently
 
 
@@ -464,6 +465,8 @@ def test_parameters_rate_of_zero_is_refused(tmp_path):
     log[8 + 16] = checksum(log[:24])
     p = synth_gt3x(tmp_path / "r.gt3x", bytes(log))
     one_line_error(scan_gt3x, p, r"PARAMETERS record gives a sample rate of 0 Hz")
+    with pytest.raises(InputError, match=r"PARAMETERS record gives a sample rate of 0 Hz"):
+        read_device(p)  # before actfast, which would panic (divide by zero)
 
 
 @pytest.mark.parametrize("how", ["log twice", "a stretch twice"])

@@ -486,6 +486,11 @@ def _actfast_read(p: Path) -> dict[str, Any]:
     except (ValueError, OSError, RuntimeError) as exc:
         msg = " ".join(str(exc).split())
         raise InputError(f"{p}: cannot read the device file: {msg}") from None
+    except BaseException as exc:  # a Rust panic in actfast (pyo3's PanicException)
+        if type(exc).__name__ != "PanicException":
+            raise
+        msg = " ".join(str(exc).split())
+        raise InputError(f"{p}: the device file is damaged: its reader failed ({msg})") from None
 
 
 def _actfast_version() -> str:
@@ -589,7 +594,7 @@ def _range_from_text(text: Any) -> float | None:
 
 
 def _read_actigraph(p: Path) -> Recording:
-    from .gt3x import ZIP_ERRORS, actfast_info, zip_damage
+    from .gt3x import ZIP_ERRORS, actfast_info, check_log, zip_damage
 
     try:
         with zipfile.ZipFile(p) as z:
@@ -597,15 +602,12 @@ def _read_actigraph(p: Path) -> Recording:
             if "info.txt" not in names:
                 raise InputError(f"{p}: a zip file without info.txt is not an ActiGraph file")
             check_actigraph_info(p, actfast_info(p, z.read("info.txt"), strict=False))
-            if "log.bin" in names:  # actfast reads damaged deflate data without a word
-                with z.open("log.bin") as f:
-                    while f.read(1 << 22):
-                        pass
     except InputError:
         raise
     except ZIP_ERRORS as exc:
         raise zip_damage(p, exc) from None
     if "log.bin" in names:
+        check_log(p)
         res = _actfast_read(p)
         acc_ts = res.get("timeseries", {}).get("acceleration", {})
         acc = np.asarray(acc_ts.get("acceleration", np.empty((0, 3))), dtype=np.float64)

@@ -709,6 +709,16 @@ def _survey(p: Path, mode: str, info: Any) -> _Survey:
     return out
 
 
+def check_log(p: Path) -> None:
+    """Refuse a log.bin that the whole-file readers must not be given: a zip stream that
+    does not decompress or fails its CRC-32 (actfast reads either without a word), a
+    PARAMETERS record with a rate of 0 (actfast panics) or out-of-range values, records
+    out of time order. One pass over the record headers, as `scan_gt3x` makes."""
+    survey = _survey(p, "actfast", None)
+    if survey.undecodable and survey.damage is not None:
+        raise zip_damage(p, RuntimeError(survey.damage[1]))
+
+
 def _kept(order: Any, time: np.ndarray) -> int:
     keep = order.keep(time)
     return int(time.size if keep is None else np.count_nonzero(keep))
