@@ -459,14 +459,24 @@ def test_header_values_are_checked(tmp_path, capsys, field, value):
     assert err.count("\n") == 1
 
 
-def test_parameters_rate_of_zero_is_refused(tmp_path):
+@pytest.mark.parametrize(
+    ("at", "value", "match"),
+    [
+        (12, 0, r"gives a sample rate of 0 Hz, not 1 to 100000"),  # actfast: divide by zero
+        (12, 10**6, r"gives a sample rate of 1000000 Hz"),
+        (20, 0x007FFFFF, r"gives an acceleration scale of inf, not a positive number"),
+        (20, 0, r"gives an acceleration scale of 0.0, not a positive number"),
+    ],
+)
+def test_parameters_values_are_checked(tmp_path, at, value, match):
     log = bytearray(synth_log(seconds=20))
-    log[12:16] = (0).to_bytes(4, "little")  # the SAMPLE_RATE value of the PARAMETERS record
+    log[at : at + 4] = value.to_bytes(4, "little")  # SAMPLE_RATE or ACCEL_SCALE's value
     log[8 + 16] = checksum(log[:24])
     p = synth_gt3x(tmp_path / "r.gt3x", bytes(log))
-    one_line_error(scan_gt3x, p, r"PARAMETERS record gives a sample rate of 0 Hz")
-    with pytest.raises(InputError, match=r"PARAMETERS record gives a sample rate of 0 Hz"):
-        read_device(p)  # before actfast, which would panic (divide by zero)
+    one_line_error(scan_gt3x, p, match)
+    one_line_error(scan_device, p, match)
+    with pytest.raises(InputError, match=match):
+        read_device(p)  # checked before actfast
 
 
 @pytest.mark.parametrize("how", ["log twice", "a stretch twice"])

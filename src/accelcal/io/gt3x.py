@@ -563,7 +563,8 @@ def _parse_parameters(blk: _Block, i: int) -> tuple[int, np.float32, bool]:
         if (space, ident) == (1, 10):
             rate = value
         elif (space, ident) == (0, 55):
-            scale = np.float32(_ssp_decode(value))
+            with np.errstate(over="ignore"):  # beyond float32: inf, refused later
+                scale = np.float32(_ssp_decode(value))
         elif (space, ident) == (1, 2):
             sleep = bool(value & 4)
     return rate, scale, sleep
