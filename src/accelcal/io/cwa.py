@@ -28,6 +28,13 @@ sample, so that `accelcal.io.devices.scan_device` (this reader) and
   timestamp that is not a date) are skipped; their number is
   ``metadata["corrupt_blocks"]`` and one `AccelcalWarning` says how many, when the stream
   is opened.
+- time that repeats (`accelcal.io.devices.TimeOrder`): each block carries its own
+  timestamp, so a block whose samples lie in time already read is a copy (a file appended
+  to itself, blocks written twice) and its samples are dropped, counted in
+  ``metadata["repeated_samples_dropped"]`` with one warning; the copy holds nothing the
+  recording lacks, so dropping it loses nothing. A block before the first sample means the
+  blocks are out of order (reversed, shuffled), not copied: the file is refused, since
+  sorting them would be guessing. `read_device` applies the same rule to actfast's samples.
 
 Opening the stream makes one quick pass over the file (block headers and checksums only,
 in batches) to count the samples exactly (`RecordingStream.n_samples`) and the corrupt

@@ -32,6 +32,15 @@ Conventions of the returned `Recording`
     reader; a warning says how many), ``imputed_ranges`` and format-specific extras
     (``gyro`` is not kept).
 
+Damaged files
+-------------
+A damaged file is an `InputError` of one line naming the file and the damage, or, where the
+records before the damage can be kept, a warning saying how much is lost. Header values are
+checked (finite, in range) before any arithmetic uses them. Time that repeats a stretch
+already read is dropped with a warning and time before the first sample refused
+(`TimeOrder`), in `read_device` and in the chunked readers alike
+(``metadata["repeated_samples_dropped"]`` when any was).
+
 Idle-sleep mode (ActiGraph)
 ---------------------------
 With idle-sleep mode on, an ActiGraph device stops sampling while still and the readers fill

@@ -35,6 +35,14 @@ button). The decoding reproduces actfast's whole-file reader sample by sample, s
   than its header announces. The temperature of a page whose header is intact is used
   even when its data line is corrupt (as actfast does).
 
+Time that repeats is dropped, and time before the first sample refused, as for .cwa blocks
+(`accelcal.io.devices.TimeOrder`): each page carries its own ``Page Time``, so a page in time
+already read is a copy of data the recording holds (``metadata["repeated_samples_dropped"]``,
+one warning), while a page before the first one means the pages are out of order. Header
+values the samples depend on (``Measurement Frequency``, ``Number of Pages``, ``Accelerometer
+Range``, the calibration) must be finite numbers in range, or the file is refused naming the
+field.
+
 Pages are found by their ``Recorded Data`` line rather than counted in tens from the header,
 so a page with a missing or extra line costs that page only (actfast loses every page
 after it). actfast's other departures from this reader, on damaged pages only: a data line

@@ -31,6 +31,17 @@ this reader reproduces whichever of them `read_device` would use, sample by samp
   ``metadata["imputed_ranges"]`` (per chunk, relative to the chunk) and counted in
   ``n_imputed``.
 
+Damage and repeated time. A zip archive that does not open (a bad directory or header) or a
+log.bin whose CRC-32 fails (the damage may be anywhere, so no sample can be trusted) is an
+`InputError`; a deflate stream that stops decompressing keeps the whole records before the
+damage, and a warning says how many bytes of the log are lost (as does a record cut short or
+a bad separator). info.txt's Sample Rate, Acceleration Scale, Min and Max and the PARAMETERS
+records' rate and scale must be plausible numbers, or the file is refused naming the field.
+Log records are one second each, stamped by the device: records in time already read are a
+copy and are dropped with a warning (``metadata["repeated_samples_dropped"]``), as pygt3x
+itself drops repeated seconds; records before the first one mean the log is out of order
+and the file is refused (`accelcal.io.devices.TimeOrder`).
+
 What this reader cannot reproduce exactly raises `FallbackNeeded` (an `InputError`), and
 `accelcal.io.devices.scan_device` then reads the file whole as before: the old NHANES layout
 (no log.bin), .agdc files, factory calibration (calibration.json method 2), temperature or
