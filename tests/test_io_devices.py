@@ -15,6 +15,7 @@ Reference decodes and their tolerances:
 from __future__ import annotations
 
 import gzip
+import itertools
 import zipfile
 from pathlib import Path
 
@@ -376,12 +377,13 @@ def test_time_order_is_the_plain_rule_at_any_chunking(steps, cuts):
     order = TimeOrder(Path("x.cwa"), "data block")
     if np.any(time < time[0]):  # back before the first sample: refused, in whichever chunk
         with pytest.raises(InputError, match=r"time runs back at sample \d+ .*out of order"):
-            for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            for a, b in itertools.pairwise(bounds):
                 order.keep(time[a:b])
         return
-    masks = [order.keep(time[a:b]) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    pairs = list(itertools.pairwise(bounds))
+    masks = [order.keep(time[a:b]) for a, b in pairs]
     keep = np.concatenate(
-        [np.ones(b - a, bool) if m is None else m for m, a, b in zip(masks, bounds, bounds[1:])]
+        [np.ones(b - a, bool) if m is None else m for m, (a, b) in zip(masks, pairs, strict=True)]
     )
     np.testing.assert_array_equal(keep, ref)
     assert order.dropped == int((~ref).sum())

@@ -379,7 +379,8 @@ def _read_log(p: Path, f: IO[bytes], offset: int) -> tuple[bytes, str | None]:
                     "or its original"
                 ) from None
             what = " ".join(str(exc).split()) or type(exc).__name__
-            return b"".join(parts), f"log.bin does not decompress after byte {offset + got} ({what})"
+            stop = f"log.bin does not decompress after byte {offset + got} ({what})"
+            return b"".join(parts), stop
         if not piece:
             break
         parts.append(piece)
@@ -592,10 +593,7 @@ def _walk_pygt3x(p: Path, rate: int) -> Iterator[Any]:
     last_sleep_ts = 0
     for blk in _blocks(p):
         if isinstance(blk, tuple):
-            kind, rec, off, sep = blk
-            what = "a record cut short" if kind == "short" else sep
-            damaged = kind == "damaged"
-            yield ("damage", off, what if damaged else f"record {rec}: {what}", damaged)
+            yield _damage_op(blk)
             break
         types, ts, size, ok = blk.type, blk.ts, blk.size, blk.ok
         last_event_ts = int(ts[-1])
@@ -665,6 +663,14 @@ def _walk_pygt3x(p: Path, rate: int) -> Iterator[Any]:
         fill = _fill(p, asleep - (dt_sleep - 1), last_event_ts, last_values, last_second)
         if fill is not None:
             yield fill
+
+
+def _damage_op(marker: tuple[Any, ...]) -> tuple[str, int, str, bool]:
+    """The ``("damage", offset, what, in the zip stream)`` op of `_blocks`' end marker."""
+    kind, record, offset, detail = marker
+    if kind == "damaged":
+        return ("damage", offset, detail, True)
+    return ("damage", offset, f"record {record}: a record cut short", False)
 
 
 def _fill(
