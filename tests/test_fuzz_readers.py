@@ -4,7 +4,7 @@ A small corpus (a simulated .cwa written by `accelcal.simulate.write_cwa`, the s
 as CSV, TSV and .csv.gz tables, and, when ../shared/realdata is present, its small .cwa,
 GENEActiv .bin and ActiGraph .gt3x files) is mutated at random: bytes flipped or set, a
 block duplicated, zeroed or set to 0xFF, the file cut short or followed by a copy of itself
-or of a part. Each mutant goes through ``accelcal still`` and ``accelcal calibrate -o``, as a
+or of a part (for .gt3x files, also inside log.bin, zipped again). Each mutant goes through ``accelcal still`` and ``accelcal calibrate -o``, as a
 user would run them, and whatever it holds the rules of the command line must hold:
 
 - the exit code is 0 (read, maybe with warnings), 2 (bad input) or 3 (the data cannot
@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import gzip
 import hashlib
+import io
 import random
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -145,10 +147,24 @@ DEVICE_FILES = [n for n in SIMULATED + PRESENT if n.endswith((".cwa", ".bin", ".
 TABLES = [n for n in SIMULATED if n not in DEVICE_FILES]
 
 
+def mutate_log(data: bytes, ops: list[tuple[str, float, int, int]]) -> bytes:
+    """A .gt3x whose log.bin (uncompressed) is mutated, in a sound zip: the records reach
+    the decoder, where damage to the zip itself is refused before them."""
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        members = [(i, z.read(i.filename)) for i in z.infolist()]
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as z:
+        for info, body in members:
+            z.writestr(info, mutate(body, ops) if info.filename == "log.bin" else body)
+    return out.getvalue()
+
+
 @fuzz(110)
-@given(name=st.sampled_from(DEVICE_FILES), ops=mutations())
-def test_mutated_device_files(corpus, tmp_path_factory, capfd, name, ops):
-    event(check_file(capfd, tmp_path_factory.mktemp("fuzz"), name, mutate(corpus[name], ops)))
+@given(name=st.sampled_from(DEVICE_FILES), ops=mutations(), inside=st.booleans())
+def test_mutated_device_files(corpus, tmp_path_factory, capfd, name, ops, inside):
+    data = corpus[name]
+    data = mutate_log(data, ops) if inside and name.endswith(".gt3x") else mutate(data, ops)
+    event(check_file(capfd, tmp_path_factory.mktemp("fuzz"), name, data))
 
 
 @fuzz(40)
