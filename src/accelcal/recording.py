@@ -25,8 +25,9 @@ class Recording:
 
     Parameters
     ----------
-    acc : (n, 3) float64 array, raw units
-        The samples as the sensor reports them.
+    acc : (n, 3) array of float64, float32, int16 or int32, raw units
+        The samples as the sensor reports them; the still detector reads these four types in
+        place (any memory layout), other types are converted to float64 as they are read.
     fs : float
         Sample rate in Hz.
     units : {"g", "m/s^2", "counts", "unknown"}
