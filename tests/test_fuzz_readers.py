@@ -4,8 +4,9 @@ A small corpus (a simulated .cwa written by `accelcal.simulate.write_cwa`, the s
 as CSV, TSV and .csv.gz tables, and, when ../shared/realdata is present, its small .cwa,
 GENEActiv .bin and ActiGraph .gt3x files) is mutated at random: bytes flipped or set, a
 block duplicated, zeroed or set to 0xFF, the file cut short or followed by a copy of itself
-or of a part (for .gt3x files, also inside log.bin, zipped again). Each mutant goes through ``accelcal still`` and ``accelcal calibrate -o``, as a
-user would run them, and whatever it holds the rules of the command line must hold:
+or of a part (for .gt3x files, also inside log.bin, zipped again). Each mutant goes
+through ``accelcal still`` and ``accelcal calibrate -o``, as a user would run them, and
+whatever it holds the rules of the command line must hold:
 
 - the exit code is 0 (read, maybe with warnings), 2 (bad input) or 3 (the data cannot
   support the request);
@@ -17,10 +18,12 @@ user would run them, and whatever it holds the rules of the command line must ho
 
 from __future__ import annotations
 
+import functools
 import gzip
 import hashlib
 import io
 import random
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -46,13 +49,15 @@ REAL_FILES = [
 KINDS = ("flip", "set", "duplicate", "zero", "0xff", "truncate", "append copy", "append part")
 
 
-@pytest.fixture(scope="module")
-def corpus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
-    """File name -> bytes of every file to mutate."""
-    folder = tmp_path_factory.mktemp("corpus")
+@functools.cache
+def corpus_bytes() -> dict[str, bytes]:
+    """File name -> bytes of every file to mutate (built once; not a fixture, so that
+    hypothesis does not print 1 MB of bytes with a failing example)."""
     sim = simulate.lab_session(simulate.random_sensor("g", rng=11), n_poses=12, fs=25.0,
                                rng=11)
-    out = {SIMULATED[0]: simulate.write_cwa(folder / "sim.cwa", sim.recording).read_bytes()}
+    with tempfile.TemporaryDirectory() as folder:
+        cwa = simulate.write_cwa(Path(folder) / "sim.cwa", sim.recording).read_bytes()
+    out = {SIMULATED[0]: cwa}
     rec = sim.recording
     rows = "".join(f"{t:.2f},{x:.5f},{y:.5f},{z:.5f}\n"
                    for t, (x, y, z) in zip(np.arange(len(rec)) / rec.fs, rec.acc, strict=True))
@@ -63,6 +68,11 @@ def corpus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
         if (REAL / rel).is_file():
             out[Path(rel).name] = (REAL / rel).read_bytes()
     return out
+
+
+@pytest.fixture
+def corpus() -> dict[str, bytes]:
+    return corpus_bytes()
 
 
 @st.composite
@@ -161,16 +171,17 @@ def mutate_log(data: bytes, ops: list[tuple[str, float, int, int]]) -> bytes:
 
 @fuzz(110)
 @given(name=st.sampled_from(DEVICE_FILES), ops=mutations(), inside=st.booleans())
-def test_mutated_device_files(corpus, tmp_path_factory, capfd, name, ops, inside):
-    data = corpus[name]
+def test_mutated_device_files(tmp_path_factory, capfd, name, ops, inside):
+    data = corpus_bytes()[name]
     data = mutate_log(data, ops) if inside and name.endswith(".gt3x") else mutate(data, ops)
     event(check_file(capfd, tmp_path_factory.mktemp("fuzz"), name, data))
 
 
 @fuzz(40)
 @given(name=st.sampled_from(TABLES), ops=mutations())
-def test_mutated_tables(corpus, tmp_path_factory, capfd, name, ops):
-    event(check_file(capfd, tmp_path_factory.mktemp("fuzz"), name, mutate(corpus[name], ops)))
+def test_mutated_tables(tmp_path_factory, capfd, name, ops):
+    data = mutate(corpus_bytes()[name], ops)
+    event(check_file(capfd, tmp_path_factory.mktemp("fuzz"), name, data))
 
 
 @pytest.mark.parametrize("kind", ["append copy", "truncate", "duplicate", "zero"])

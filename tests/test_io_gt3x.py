@@ -515,3 +515,21 @@ def test_log_records_out_of_order_are_refused(tmp_path):
     one_line_error(scan_device, p, msg)
     with pytest.raises(InputError, match=msg):
         read_device(p)
+
+
+@needs_real
+def test_idle_sleep_to_a_damaged_time_is_refused(tmp_path):
+    # the file ends asleep: pygt3x fills the sleep up to the last record's time, which a
+    # damaged record puts 80 years on; refused in bounded time, as pygt3x would fill forever
+    src = real("pygt3x/ISM_Enabled.gt3x")
+    with zipfile.ZipFile(src) as z:
+        log = bytearray(z.read("log.bin"))
+    last = records(bytes(log))[-1][0]
+    log[last + 2 : last + 6] = (0xFF000000).to_bytes(4, "little")  # its checksum now fails
+    p = write_gt3x(src, tmp_path / "late.gt3x", bytes(log))
+    msg = r"the log has an idle-sleep gap of 3\d{4} days from 2021-03-19 .*times are damaged"
+    for reader in (scan_device, read_device):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", AccelcalWarning)  # the record's checksum
+            with pytest.raises(InputError, match=msg):
+                reader(p)

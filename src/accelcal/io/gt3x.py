@@ -96,6 +96,7 @@ ZIP_ERRORS = (
 )
 _FILL_SECONDS = 4096  # idle-sleep seconds per decoded piece
 _MIN_RUN, _MAX_RUN = 8, 4096  # activity records per decoded piece
+_MAX_FILL_SECONDS = 100 * 86400  # a longer idle sleep is a damaged time, not a device asleep
 
 
 @dataclass
@@ -679,6 +680,14 @@ def _fill(
     seconds = max(0, math.ceil(end - start))
     if seconds <= 0:
         return None
+    if seconds > _MAX_FILL_SECONDS:
+        from .devices import _when
+
+        raise InputError(
+            f"{p}: the log has an idle-sleep gap of {seconds / 86400:.0f} days from "
+            f"{_when(start)}, to be filled with copies of the last sample: its times are "
+            "damaged; copy the file again from the device or its original"
+        )
     if last_second is not None and start <= last_second:
         raise FallbackNeeded(f"{p}: idle-sleep fill overlaps samples at {start}")
     return _Fill(float(start), seconds, values)
@@ -735,6 +744,12 @@ def check_log(p: Path) -> None:
     survey = _survey(p, "actfast", None)
     if survey.undecodable and survey.damage is not None:
         raise zip_damage(p, RuntimeError(survey.damage[1]))
+    if survey.n_samples == 0:  # as pygt3x reads it: an idle-sleep fill of damaged length
+        try:
+            info_text, calibration, _, _ = _read_zip_texts(p)
+            _survey(p, "pygt3x", _pygt3x_info(p, info_text, calibration))
+        except FallbackNeeded:
+            pass
 
 
 def _kept(order: Any, time: np.ndarray) -> int:
