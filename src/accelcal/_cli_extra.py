@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ._cli_options import _columns, _fit_options, _gravity, _read_options, _still_options
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
 
 __all__ = ["register"]
@@ -43,8 +44,6 @@ units: give --calibration (a fit of this sensor) for readings in g or m/s^2.
 
 def register(sub: Any) -> None:
     """Add the optional commands to the `accelcal` sub-parser `sub`."""
-    from .cli import _fit_options, _read_options, _still_options
-
     n = sub.add_parser("noise", help="Allan deviation and noise readings of a still recording",
                        epilog=_NOISE_EPILOG,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -87,10 +86,6 @@ def register(sub: Any) -> None:
                    help="print what was written as JSON (output, format, status, warnings)")
     r.set_defaults(func=_cmd_report)
 
-    from .batch import register_cli
-
-    register_cli(sub)
-
 
 @contextlib.contextmanager
 def _warnings_seen() -> Iterator[Callable[[], list[str]]]:
@@ -124,7 +119,6 @@ def _noise_units(args: argparse.Namespace, rec_units: str) -> tuple[float, str]:
 
 
 def _cmd_noise(args: argparse.Namespace) -> int:
-    from .cli import _columns
     from .io import read
     from .io.files import check_paths
     from .noise import characterise, check_still
@@ -388,7 +382,6 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     """Calibrate and write the report (a refusal report when the data cannot support a fit)."""
-    from .cli import _columns, _gravity
     from .io import read
     from .pipeline import calibrate, sha256_of
     from .report import write_refusal_report, write_report

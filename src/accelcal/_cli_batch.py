@@ -1,0 +1,137 @@
+"""The `accelcal batch` command: its options, the call of `accelcal.batch.batch` and the
+progress it prints."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from ._cli_options import _columns, _fit_options, _gravity, _read_options, _still_options
+from .batch import _CALIBRATED, SUMMARY_NAME, BatchProgress, Verdict, batch, exit_code
+
+__all__ = ["register"]
+
+
+def register(sub: Any) -> None:
+    """Add the `batch` command to the `accelcal` sub-parsers `sub`."""
+    b = sub.add_parser(
+        "batch", help="calibrate many files in parallel (Dask)",
+        description="Calibrate every input in its own Dask task; write DIR/<name>.cal.json "
+                    "per file and DIR/summary.parquet and .csv. A rerun skips files already "
+                    "done. Exit code 0 when every file was calibrated, 4 when any was "
+                    "refused or failed (see the summary), 2 for bad usage.")
+    b.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="files or glob patterns (quote them to let accelcal expand '**')")
+    b.add_argument("--out", required=True, metavar="DIR", help="folder of the results")
+    b.add_argument("--scheduler", metavar="ADDRESS",
+                   help="Dask scheduler (tcp://host:8786); default: a local cluster")
+    b.add_argument("--workers", type=int, metavar="N",
+                   help="local worker processes (default: one per core)")
+    b.add_argument("--apply", action="store_true",
+                   help="also write each calibrated recording, DIR/<name>.calibrated.parquet")
+    b.add_argument("--retry-failed", action="store_true",
+                   help="compute refused and failed files again")
+    b.add_argument("--verify", action="store_true",
+                   help="check the SHA-256 of every input before skipping it")
+    _fit_options(b)
+    _read_options(b)
+    _still_options(b)
+    b.set_defaults(func=_cmd_batch)
+
+
+def _cmd_batch(args: Any) -> int:
+    printer = _ProgressPrinter(sys.stderr)
+    try:
+        df = batch(args.inputs, args.out, scheduler=args.scheduler, workers=args.workers,
+                   apply=args.apply, retry_failed=args.retry_failed, verify=args.verify,
+                   progress=printer, model=args.model, solver=args.solver, units=args.units,
+                   gravity=_gravity(args), loss=args.loss, temperature=args.temperature,
+                   fs=args.fs, raw_units=args.raw_units, columns=_columns(args.columns),
+                   window=args.window, threshold=args.threshold,
+                   min_duration=args.min_duration)
+    finally:
+        printer.close()
+    counts = {v.value: 0 for v in Verdict}
+    for v in df["verdict"].to_list():
+        counts[v] = counts.get(v, 0) + 1
+    text = ", ".join(f"{n} {v}" for v, n in counts.items() if n)
+    done = "" if printer.last is None else f"; {_done_text(printer.last)}"
+    print(f"{len(df)} files: {text}{done} -> {Path(args.out) / (SUMMARY_NAME + '.csv')}")
+    return exit_code(df)
+
+
+def _done_text(p: BatchProgress) -> str:
+    """What this run did: computed, up to date (verified by hash), outputs replaced."""
+    up_to_date = f"{p.skipped + p.verified} up to date"
+    if p.verified:
+        up_to_date += f" ({p.verified} verified by SHA-256)"
+    return (f"{p.calibrated + p.refused + p.failed} computed, {up_to_date}, "
+            f"{p.rewritten} rewritten")
+
+
+class _ProgressPrinter:
+    """One line rewritten in place on a terminal; a line every `every` s in pipes."""
+
+    def __init__(self, stream: Any, every: float = 10.0) -> None:
+        self._stream = stream
+        self._tty = bool(getattr(stream, "isatty", lambda: False)())
+        self._every = every
+        self._last = 0.0
+        self._width = 0
+        self.last: BatchProgress | None = None  # the latest state
+
+    def __call__(self, p: BatchProgress) -> None:
+        # a file found unchanged keeps its earlier verdict: nothing new to announce
+        verified = self.last is not None and p.verified > self.last.verified
+        self.last = p
+        if p.verdict is not None and p.verdict not in _CALIBRATED and not verified:
+            msg = str(p.message).removeprefix(f"{p.file}: ")  # reader errors name the file
+            self._line(f"accelcal: {p.file}: {p.verdict}: {msg}", final=True)
+        now = time.monotonic()
+        if self._tty:
+            if now - self._last >= 0.2 or not p.remaining:
+                self._line(_progress_text(p), final=False)
+                self._last = now
+        elif now - self._last >= self._every or not p.remaining:
+            self._line(_progress_text(p), final=True)
+            self._last = now
+
+    def _line(self, text: str, *, final: bool) -> None:
+        if self._tty:
+            pad = " " * max(self._width - len(text), 0)
+            self._stream.write("\r" + text + pad + ("\n" if final else ""))
+            self._width = 0 if final else len(text)
+        else:
+            self._stream.write(text + "\n")
+        self._stream.flush()
+
+    def close(self) -> None:
+        if self._tty and self._width:
+            self._stream.write("\n")
+            self._stream.flush()
+            self._width = 0
+
+
+def _progress_text(p: BatchProgress) -> str:
+    done = p.calibrated + p.refused + p.failed + p.verified
+    parts = [f"{done + p.skipped}/{p.total} files", f"{p.calibrated} calibrated"]
+    if p.refused:
+        parts.append(f"{p.refused} refused")
+    parts.append(f"{p.failed} failed")
+    if p.skipped or p.verified:
+        parts.append(f"{p.skipped + p.verified} up to date")
+    parts.append(f"{p.remaining} remaining")
+    if p.remaining and p.eta is not None:
+        parts.append(f"ETA {_duration(p.eta)}")
+    return ", ".join(parts)
+
+
+def _duration(s: float) -> str:
+    s = round(s)
+    if s < 60:
+        return f"{s}s"
+    if s < 3600:
+        return f"{s // 60}m{s % 60:02d}s"
+    return f"{s // 3600}h{s % 3600 // 60:02d}m"
