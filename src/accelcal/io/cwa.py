@@ -28,7 +28,7 @@ sample, so that `accelcal.io.devices.scan_device` (this reader) and
   timestamp that is not a date) are skipped; their number is
   ``metadata["corrupt_blocks"]`` and one `AccelcalWarning` says how many, when the stream
   is opened.
-- time that repeats (`accelcal.io.devices.TimeOrder`): each block carries its own
+- time that repeats (`accelcal.io._readers.TimeOrder`): each block carries its own
   timestamp, so a block whose samples lie in time already read is a copy (a file appended
   to itself, blocks written twice) and its samples are dropped, counted in
   ``metadata["repeated_samples_dropped"]`` with one warning; the copy holds nothing the
@@ -54,13 +54,22 @@ import numpy as np
 
 from .._errors import AccelcalWarning, InputError
 from ..recording import Recording, RecordingStream
+from ._readers import STANDARD_GRAVITY as STANDARD_GRAVITY
+from ._readers import (
+    TimeOrder,
+    _Piece,
+    _rechunk,
+    _seconds,
+    _unit_scale,
+    _with_temperature,
+    in_time_order,
+)
 from .files import check_input_file
 
 __all__ = ["BLOCK_DTYPE", "scan_cwa"]
 
 HEADER_SIZE = 1024
 BLOCK_SIZE = 512
-STANDARD_GRAVITY = 9.80665
 _DATA_MAGIC = 0x5841  # "AX"
 _MAX_BATCH_BLOCKS = 2000
 _MIN_BATCH_BLOCKS = 8
@@ -202,17 +211,6 @@ def scan_cwa(
 # header and block validity
 
 
-def _unit_scale(units: str | None) -> float:
-    if units is None or units == "g":
-        return 1.0
-    if units == "m/s^2":
-        return STANDARD_GRAVITY
-    raise InputError(
-        f"units={units!r} is not available for device files; they are read in 'g' "
-        "(or converted to 'm/s^2')"
-    )
-
-
 def _rate_hz(code: int) -> float:
     return 3200.0 / 2.0 ** (15 - (code & 0x0F))
 
@@ -336,8 +334,6 @@ def _readinto(f: BinaryIO, buf: np.ndarray) -> int:
 def _survey(p: Path) -> tuple[_Params | None, int, int, Any]:
     """One pass over the block headers: format parameters, the samples `in_time_order`
     keeps, corrupt blocks, and the `TimeOrder` of the pass (for its warning)."""
-    from .devices import TimeOrder
-
     params: _Params | None = None
     n_samples = 0
     corrupt = 0
@@ -372,17 +368,6 @@ def _kept(order: Any, blocks: np.ndarray, params: _Params) -> int:
 # decoding
 
 
-@dataclass
-class _Piece:
-    """Decoded samples of one batch of blocks and the batch's per-block anchors."""
-
-    time: np.ndarray  # (m,) float64 s
-    acc: np.ndarray  # (m, 3) float64, g
-    anchor_time: np.ndarray  # (k,) float64 s, time of each block's first sample
-    anchor_temp: np.ndarray  # (k,) float64, degC
-    temperature: np.ndarray | None = None
-
-
 def _first_ns(blocks: np.ndarray, params: _Params) -> np.ndarray:
     """(k,) int64 ns of each block's sample 0."""
     nps = params.nanos_per_sample
@@ -414,36 +399,6 @@ def _present(blocks: np.ndarray, params: _Params) -> np.ndarray | None:
 def _flat(a: np.ndarray, present: np.ndarray | None) -> np.ndarray:
     """The samples of per-slot array `a` (k, max_samples, ...) that blocks hold, in order."""
     return a.reshape(-1, *a.shape[2:]) if present is None else a[present]
-
-
-def _seconds(t_ns: np.ndarray) -> np.ndarray:
-    """float seconds as actfast's int64 ns become in accelcal.io.devices."""
-    time = t_ns.astype(np.float64)
-    time /= 1e9
-    return time
-
-
-def in_time_order(p: Path, unit: str, pieces: Iterator[_Piece]) -> Iterator[_Piece]:
-    """The pieces without the samples whose time repeats (`accelcal.io.devices.TimeOrder`),
-    as the survey counted them; temperature anchors that do not advance are dropped too."""
-    from .devices import TimeOrder, later_than_before
-
-    order = TimeOrder(p, unit)
-    last_anchor = -math.inf
-    for piece in pieces:
-        keep = order.keep(piece.time)
-        if keep is not None:
-            piece.time, piece.acc = piece.time[keep], piece.acc[keep]
-        if piece.anchor_time.size:
-            later = later_than_before(piece.anchor_time, last_anchor)
-            last_anchor = max(last_anchor, float(piece.anchor_time.max()))
-            if not later.all():
-                piece.anchor_time, piece.anchor_temp = (
-                    piece.anchor_time[later],
-                    piece.anchor_temp[later],
-                )
-        if piece.time.size:
-            yield piece
 
 
 def _decode(p: Path, params: _Params, batch_blocks: int) -> Iterator[_Piece]:
@@ -482,108 +437,3 @@ def _decode(p: Path, params: _Params, batch_blocks: int) -> Iterator[_Piece]:
         yield _Piece(
             time=time, acc=acc, anchor_time=first.astype(np.float64) / 1e9, anchor_temp=temp
         )
-
-
-def _with_temperature(pieces: Iterator[_Piece]) -> Iterator[_Piece]:
-    """Interpolate the block temperatures onto the samples, one batch behind.
-
-    A batch's samples need the last anchor of the batch before and the first of the batch
-    after, so each batch is held until the next one is decoded. With anchors in time order
-    this equals interpolating over the whole file at once.
-    """
-    prev: tuple[np.ndarray, np.ndarray] | None = None  # last anchor before `pending`
-    pending: _Piece | None = None
-    for piece in pieces:
-        if pending is not None:
-            _interp(pending, prev, (piece.anchor_time[:1], piece.anchor_temp[:1]))
-            prev = (pending.anchor_time[-1:], pending.anchor_temp[-1:])
-            yield pending
-        pending = piece
-    if pending is not None:
-        _interp(pending, prev, None)
-        yield pending
-
-
-def _interp(
-    piece: _Piece,
-    before: tuple[np.ndarray, np.ndarray] | None,
-    after: tuple[np.ndarray, np.ndarray] | None,
-) -> None:
-    t_low = [piece.anchor_time]
-    values = [piece.anchor_temp]
-    for side in (before, after):
-        if side is not None:
-            t_low.append(side[0])
-            values.append(side[1])
-    t = np.concatenate(t_low)
-    v = np.concatenate(values)
-    if t.size == 0:  # every anchor dropped (`in_time_order` of a damaged file)
-        piece.temperature = np.full(piece.time.size, np.nan)
-        return
-    order = np.argsort(t, kind="stable")
-    piece.temperature = np.interp(piece.time, t[order], v[order])
-
-
-def _rechunk(
-    pieces: Iterator[_Piece],
-    size: int,
-    fs: float,
-    units: str,
-    scale: float,
-    meta: dict[str, Any],
-    expected: int,
-) -> Iterator[Recording]:
-    """Cut the decoded batches into chunks of exactly `size` samples (the last: fewer).
-
-    A chunk that lies inside one batch is a view of it; the others are filled into arrays
-    allocated once per chunk (no list of pieces, no concatenation), sized by the samples
-    still `expected` so that a short file does not allocate a whole chunk.
-    """
-    start = 0
-    out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-    filled = 0
-
-    def emit(time: np.ndarray, acc: np.ndarray, temp: np.ndarray) -> Recording:
-        nonlocal start
-        if scale != 1.0:
-            acc = acc * scale
-        rec = Recording(
-            acc=acc,
-            fs=fs,
-            units=units,
-            time=time,
-            temperature=temp,
-            metadata={**meta, "chunk_start": start},
-        )
-        start += len(time)
-        return rec
-
-    for piece in pieces:
-        assert piece.temperature is not None
-        m = len(piece.time)
-        pos = 0
-        while pos < m:
-            if out is None and m - pos >= size:
-                stop = pos + size
-                yield emit(piece.time[pos:stop], piece.acc[pos:stop], piece.temperature[pos:stop])
-                pos = stop
-                continue
-            if out is None:
-                n = min(size, max(expected - start, m - pos))
-                out = (np.empty(n), np.empty((n, 3)), np.empty(n))
-                filled = 0
-            elif filled == len(out[0]):  # more samples than the survey counted
-                n = min(size, 2 * filled)
-                out = tuple(np.concatenate([a, np.empty((n - filled, *a.shape[1:]))]) for a in out)
-            take = min(len(out[0]) - filled, m - pos)
-            out[0][filled : filled + take] = piece.time[pos : pos + take]
-            out[1][filled : filled + take] = piece.acc[pos : pos + take]
-            out[2][filled : filled + take] = piece.temperature[pos : pos + take]
-            filled += take
-            pos += take
-            if filled == size:
-                yield emit(*out)
-                out = None
-        del piece
-    if out is not None and filled:
-        yield emit(out[0][:filled], out[1][:filled], out[2][:filled])

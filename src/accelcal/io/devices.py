@@ -56,8 +56,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import math
-import re
 import warnings
 import zipfile
 from collections.abc import Iterator, Mapping
@@ -68,13 +66,33 @@ import numpy as np
 
 from .._errors import AccelcalWarning, InputError
 from ..recording import Recording, RecordingStream
-from .cwa import _unit_scale
+from ._readers import MAX_RATE_HZ as MAX_RATE_HZ
+from ._readers import STANDARD_GRAVITY as STANDARD_GRAVITY
+from ._readers import (
+    TimeOrder,
+    _actfast_version,
+    _actigraph_meta,
+    _nominal_fs,
+    _pygt3x_info_meta,
+    _range_from_text,
+    _ranges_of,
+    _to_float,
+    _unit_scale,
+    _warn_skipped,
+    check_actigraph_info,
+)
+from ._readers import header_number as header_number
+from ._readers import later_than_before as later_than_before
+from ._readers import shown as shown
+from .cwa import scan_cwa
 from .files import check_input_file
+from .geneactiv import _read_header as _read_geneactiv_header
+from .geneactiv import scan_geneactiv
+from .gt3x import ZIP_ERRORS, FallbackNeeded, actfast_info, check_log, scan_gt3x, zip_damage
 
 __all__ = ["SUPPORTED_FORMATS", "detect_format", "read_device", "scan_device"]
 
 SUPPORTED_FORMATS = "Axivity .cwa, GENEActiv .bin, ActiGraph .gt3x/.agdc"
-STANDARD_GRAVITY = 9.80665
 # .NET ticks (100 ns since 0001-01-01) at the Unix epoch.
 _DOTNET_EPOCH_TICKS = 621_355_968_000_000_000
 
@@ -197,16 +215,10 @@ def scan_device(
     size = int(chunk_size)
     fmt = detect_format(check_input_file(path))
     if fmt == "cwa":
-        from .cwa import scan_cwa
-
         return scan_cwa(path, chunk_size=size, units=units)
     if fmt == "geneactiv":
-        from .geneactiv import scan_geneactiv
-
         return scan_geneactiv(path, chunk_size=size, units=units)
     if fmt == "actigraph" and Path(path).suffix.lower() == ".gt3x":
-        from .gt3x import FallbackNeeded, scan_gt3x
-
         with contextlib.suppress(FallbackNeeded):
             return scan_gt3x(path, chunk_size=size, units=units)
     rec = read_device(path, units=units, fs=fs, columns=columns)
@@ -224,7 +236,7 @@ def scan_device(
 
 
 # --------------------------------------------------------------------------------------
-# helpers shared by the readers
+# helpers of read_device and scan_device
 
 
 def _chunks(rec: Recording, size: int) -> Iterator[Recording]:
@@ -260,78 +272,8 @@ def _interp_onto(t_samples: np.ndarray, t_low: np.ndarray, values: np.ndarray) -
     return np.interp(t_samples, t_low[order], values[order])
 
 
-def _ranges_of(mask: np.ndarray) -> list[tuple[int, int]]:
-    """Half-open (start, stop) index pairs of the runs of True in `mask`."""
-    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
-    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
-    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
-
-
-MAX_RATE_HZ = 100_000.0  # no wearable or IMU samples faster; a larger header rate is damage
-
-
-def header_number(
-    p: Path, field: str, value: Any, *, low: float, high: float, unit: str = ""
-) -> float | None:
-    """A numeric header field, checked: None when absent, else a finite number in [low, high].
-
-    `field` names it for the message ("the header's Measurement Frequency").
-    Header values are taken from the file as text ("100 Hz", "12,5"); a value that is not a
-    number, not finite or out of range is an `InputError` naming the field and the value, so
-    that a damaged header never reaches the arithmetic (a rate of 0 or 1e308, a scale of 0).
-    """
-    if value is None or (isinstance(value, str) and not value.strip()):
-        return None
-    text = str(value).strip()
-    try:
-        number = float(text.removesuffix(unit).strip().replace(",", ".") if unit else text)
-    except ValueError:
-        number = float("nan")
-    if not (math.isfinite(number) and low <= number <= high):
-        raise InputError(
-            f"{p}: {field} is {shown(text)!r}, not a number from {low:g} to {high:g}"
-            f"{' ' + unit if unit else ''}; the file is damaged: re-export it from the device"
-        )
-    return number
-
-
-def shown(text: str, width: int = 40) -> str:
-    """`text` for a message: cut to `width` characters (a damaged field can be long)."""
-    return text if len(text) <= width else text[: width - 3] + "..."
-
-
-def _nominal_fs(header_rate: Any, time: np.ndarray) -> float:
-    try:
-        rate = float(str(header_rate).replace("Hz", "").replace(",", ".").strip())
-    except (TypeError, ValueError):
-        rate = float("nan")
-    if np.isfinite(rate) and 0 < rate <= MAX_RATE_HZ:
-        return rate
-    if time.size > 1:
-        dt = float(np.median(np.diff(time)))
-        if dt > 0:
-            return 1.0 / dt
-    raise InputError("cannot tell the sample rate: the header has none and too few samples")
-
-
 def _no_samples(p: Path, fmt: str) -> InputError:
     return InputError(f"{p}: the {fmt} file holds no accelerometer samples")
-
-
-def _warn_skipped(p: Path, n: int, what: str) -> None:
-    if n:
-        warnings.warn(
-            f"{p}: {n} corrupt {what} skipped (checksum failed); their samples are missing",
-            AccelcalWarning,
-            stacklevel=3,
-        )
-
-
-def _to_float(value: Any) -> float | None:
-    try:
-        return float(str(value).replace(",", "."))
-    except (TypeError, ValueError):
-        return None
 
 
 def _time_s(datetime_ns: np.ndarray) -> np.ndarray:
@@ -340,114 +282,6 @@ def _time_s(datetime_ns: np.ndarray) -> np.ndarray:
 
 # --------------------------------------------------------------------------------------
 # time order
-
-
-def later_than_before(time: np.ndarray, last: float) -> np.ndarray:
-    """(n,) bool: each time is later than `last` and than every time before it in `time`."""
-    before = np.empty(time.size)
-    before[0] = last
-    np.maximum.accumulate(time[:-1], out=before[1:])
-    np.maximum(before, last, out=before)
-    return time > before
-
-
-class TimeOrder:
-    """Samples whose time repeats a stretch already read, found chunk by chunk (O(1) memory).
-
-    Device files are sequences of self-timed blocks (.cwa blocks, GENEActiv pages, ActiGraph
-    log records), each stamped with its own time by the device. A sample is kept when its
-    time is later than every time before it. A stretch whose times were read already (a
-    file appended to itself, blocks written twice) is a copy: it is dropped and `warn` says
-    how much, since what it holds is already in the recording. A time before the
-    recording's first sample cannot be a copy: the blocks are out of order (reversed,
-    shuffled) and putting them back in order would be guessing, so `keep` refuses the file.
-    Times that run forward are untouched: `keep` of a file in time order keeps every sample
-    (the real recordings have strictly increasing times).
-
-    The same instance is fed every chunk of one pass, in order; a pass over the same file
-    gives the same decisions, so a survey pass can count what the decoding pass keeps.
-    """
-
-    def __init__(self, p: Path, unit: str) -> None:
-        self.p, self.unit = p, unit
-        self.first: float | None = None
-        self.last = -math.inf
-        self.seen = self.dropped = self.stretches = 0
-        self.first_dropped: int | None = None
-        self._dropping = False
-
-    def keep(self, time: np.ndarray) -> np.ndarray | None:
-        """Mask of the samples of this chunk to keep; None when all are kept."""
-        n = int(time.size)
-        if n == 0:
-            return None
-        if self.first is None:
-            self.first = float(time[0])
-        keep = later_than_before(time, self.last)
-        early = time < self.first
-        if early.any():
-            i = int(np.argmax(early))
-            raise InputError(
-                f"{self.p}: time runs back at sample {self.seen + i} to {_when(time[i])}, "
-                f"before the first sample ({_when(self.first)}): the {self.unit}s are out of "
-                "order (the file is damaged); re-export it from the device"
-            )
-        self.last = max(self.last, float(np.max(time)))
-        if keep.all():
-            self.seen += n
-            self._dropping = False
-            return None
-        drop = ~keep
-        starts = drop.copy()
-        starts[0] &= not self._dropping
-        starts[1:] &= keep[:-1]
-        if self.first_dropped is None:
-            self.first_dropped = self.seen + int(np.argmax(drop))
-        self.stretches += int(starts.sum())
-        self.dropped += int(drop.sum())
-        self.seen += n
-        self._dropping = bool(drop[-1])
-        return keep
-
-    def advance(self, first: np.ndarray, last: np.ndarray, n: int) -> bool:
-        """Blocks of `n` samples in all, in increasing time from `first` to `last` (each (k,)
-        s): when every block starts after all before it, take them as `keep` would (all
-        kept) and return True; else False (then give `keep` the samples). A survey's fast
-        path."""
-        if first.size == 0:
-            return True
-        if not (first[0] > self.last and np.all(first[1:] > last[:-1])):
-            return False
-        if self.first is None:
-            self.first = float(first[0])
-        self.last = float(last[-1])
-        self.seen += n
-        self._dropping = False
-        return True
-
-    def warn(self, fs: float) -> None:
-        """One `AccelcalWarning` with how much was dropped (nothing when nothing was)."""
-        if not self.dropped:
-            return
-        stretches = f"{self.stretches} stretch{'es' if self.stretches > 1 else ''}"
-        warnings.warn(
-            f"{self.p}: {self.dropped} samples ({self.dropped / fs:.1f} s) repeat times already "
-            f"read ({stretches}, the first at sample {self.first_dropped}) and were dropped: "
-            f"the file holds {self.unit}s written twice or with a damaged time",
-            AccelcalWarning,
-            stacklevel=3,
-        )
-
-
-def _when(t: float) -> str:
-    """A device time (s since 1970, the device clock read as UTC) for a message."""
-    import datetime as dt
-
-    try:
-        when = dt.datetime.fromtimestamp(round(float(t), 3), dt.timezone.utc)
-    except (OverflowError, OSError, ValueError):
-        return f"{float(t):.3f} s"
-    return when.strftime("%Y-%m-%d %H:%M:%S.%f")[:-3]
 
 
 def _in_time_order(rec: Recording, unit: str) -> Recording:
@@ -502,20 +336,9 @@ def _actfast_read(p: Path) -> dict[str, Any]:
         raise InputError(f"{p}: the device file is damaged: its reader failed ({msg})") from None
 
 
-def _actfast_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return f"actfast {version('actfast')}"
-    except Exception:  # pragma: no cover
-        return "actfast"
-
-
 def _read_actfast(p: Path, fmt: str) -> Recording:
     if fmt == "geneactiv":  # the header's values, checked as the chunked reader checks them
-        from .geneactiv import _read_header
-
-        _read_header(p)
+        _read_geneactiv_header(p)
     res = _actfast_read(p)
     ts = res.get("timeseries", {})
     meta_in = res.get("metadata", {})
@@ -590,21 +413,11 @@ def _read_actfast(p: Path, fmt: str) -> Recording:
     return Recording(acc=acc, fs=fs, units="g", time=time, temperature=temperature, metadata=meta)
 
 
-def _range_from_text(text: Any) -> float | None:
-    """'-8 to 8' -> 8.0."""
-    if not text:
-        return None
-    nums = [abs(float(x)) for x in re.findall(r"-?\d+(?:\.\d+)?", str(text))]
-    return max(nums) if nums else None
-
-
 # --------------------------------------------------------------------------------------
 # ActiGraph: actfast first, pygt3x when actfast finds no samples
 
 
 def _read_actigraph(p: Path) -> Recording:
-    from .gt3x import ZIP_ERRORS, actfast_info, check_log, zip_damage
-
     try:
         with zipfile.ZipFile(p) as z:
             names = set(z.namelist())
@@ -623,52 +436,6 @@ def _read_actigraph(p: Path) -> Recording:
         if acc.ndim == 2 and acc.shape[0] > 0:
             return _actigraph_from_actfast(p, res, acc, _time_s(acc_ts["datetime"]))
     return _read_pygt3x(p)
-
-
-def check_actigraph_info(p: Path, info: Mapping[str, str]) -> None:
-    """Refuse an info.txt whose rate, scale or range is not a plausible number."""
-    header_number(p, "info.txt's Sample Rate", info.get("Sample Rate"), low=1, high=MAX_RATE_HZ)
-    header_number(
-        p, "info.txt's Acceleration Scale", info.get("Acceleration Scale"), low=1e-6, high=1e9
-    )
-    for key in ("Acceleration Min", "Acceleration Max"):
-        header_number(p, f"info.txt's {key}", info.get(key), low=-1000, high=1000)
-
-
-def _actigraph_meta(info: Mapping[str, Any], p: Path) -> dict[str, Any]:
-    lo, hi = _to_float(info.get("Acceleration Min")), _to_float(info.get("Acceleration Max"))
-    range_g = max(abs(lo), abs(hi)) if lo is not None and hi is not None and hi > 0 else None
-    scale = _to_float(info.get("Acceleration Scale"))
-    meta: dict[str, Any] = {
-        "path": str(p),
-        "format": "ActiGraph AGDC" if p.suffix.lower() == ".agdc" else "ActiGraph GT3X",
-        "device": f"ActiGraph {info.get('Device Type') or ''}".strip(),
-        "serial": info.get("Serial Number"),
-        "firmware": info.get("Firmware"),
-        "range_g": range_g,
-        "timezone": info.get("TimeZone"),
-        "corrupt_blocks": 0,
-        "imputed_ranges": [],
-    }
-    if scale:
-        meta["acceleration_scale"] = scale
-    return meta
-
-
-def _pygt3x_info_meta(info: Any, p: Path) -> dict[str, Any]:
-    """`_actigraph_meta` of a pygt3x `Info` (the fields info.txt gives)."""
-    return _actigraph_meta(
-        {
-            "Device Type": info.device_type,
-            "Serial Number": info.serial_number,
-            "Firmware": info.firmware,
-            "Acceleration Min": info.acceleration_min,
-            "Acceleration Max": info.acceleration_max,
-            "Acceleration Scale": info.acceleration_scale,
-            "TimeZone": info.timezone,
-        },
-        p,
-    )
 
 
 def _actigraph_from_actfast(

@@ -36,7 +36,7 @@ button). The decoding reproduces actfast's whole-file reader sample by sample, s
   even when its data line is corrupt (as actfast does).
 
 Time that repeats is dropped, and time before the first sample refused, as for .cwa blocks
-(`accelcal.io.devices.TimeOrder`): each page carries its own ``Page Time``, so a page in time
+(`accelcal.io._readers.TimeOrder`): each page carries its own ``Page Time``, so a page in time
 already read is a copy of data the recording holds (``metadata["repeated_samples_dropped"]``,
 one warning), while a page before the first one means the pages are out of order. Header
 values the samples depend on (``Measurement Frequency``, ``Number of Pages``, ``Accelerometer
@@ -70,7 +70,21 @@ import numpy as np
 
 from .._errors import AccelcalWarning, InputError
 from ..recording import RecordingStream
-from .cwa import _Piece, _rechunk, _seconds, _unit_scale, _with_temperature, in_time_order
+from ._readers import (
+    MAX_RATE_HZ,
+    TimeOrder,
+    _nominal_fs,
+    _Piece,
+    _range_from_text,
+    _rechunk,
+    _seconds,
+    _to_float,
+    _unit_scale,
+    _with_temperature,
+    header_number,
+    in_time_order,
+    shown,
+)
 from .files import check_input_file
 
 __all__ = ["SAMPLES_PER_PAGE", "scan_geneactiv"]
@@ -219,8 +233,6 @@ def _plural(n: int, what: str) -> str:
 
 def _read_header(p: Path) -> _Header:
     """The header's lines up to the first ``Recorded Data`` line, as actfast reads them."""
-    from .devices import shown  # (devices imports us)
-
     sections: dict[str, dict[str, str]] = {}
     category = ""
     try:
@@ -273,8 +285,6 @@ def _read_header(p: Path) -> _Header:
 
 def _check_header(p: Path, sections: dict[str, dict[str, str]]) -> None:
     """Refuse a header whose rate, page count or range is not a plausible number."""
-    from .devices import MAX_RATE_HZ, _range_from_text, header_number, shown
-
     rate = sections.get("Configuration Info", {}).get("Measurement Frequency")
     header_number(
         p, "the header's Measurement Frequency", rate, low=1e-3, high=MAX_RATE_HZ, unit="Hz"
@@ -293,8 +303,6 @@ def _check_header(p: Path, sections: dict[str, dict[str, str]]) -> None:
 
 def _metadata(p: Path, header: _Header, first_rate: float | None) -> dict[str, Any]:
     """The metadata keys and values of `accelcal.io.devices`'s actfast GENEActiv path."""
-    from .devices import _nominal_fs, _range_from_text, _to_float  # (devices imports us)
-
     ident = header.sections.get("Device Identity", {})
     conf = header.sections.get("Configuration Info", {})
     caps = header.sections.get("Device Capabilities", {})
@@ -395,8 +403,6 @@ def _page_fields(lines: list[bytes]) -> tuple[int | None, float | None, float | 
 def _periods_ns(freq: np.ndarray) -> np.ndarray:
     """actfast's sample spacing, ``(1e9 / f) as i64`` in float32; 0 where unusable (a
     rate above `MAX_RATE_HZ`, whose samples would not be apart in float seconds)."""
-    from .devices import MAX_RATE_HZ
-
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         period = np.float32(1e9) / np.asarray(freq, dtype=np.float64).astype(np.float32)
         ok = np.isfinite(period) & (period >= 1e9 / MAX_RATE_HZ) & (period < 1e12)
@@ -625,8 +631,6 @@ def _survey(
 ) -> tuple[int, int, int, list[tuple[int, int]], float | None, Any]:
     """One pass over the pages: the samples `in_time_order` keeps, pages, corrupt pages,
     truncated pages, first rate, and the `TimeOrder` of the pass (for its warning)."""
-    from .devices import TimeOrder
-
     n_samples = pages = corrupt = 0
     truncated: list[tuple[int, int]] = []
     first_rate = None

@@ -40,7 +40,7 @@ records' rate and scale must be plausible numbers, or the file is refused naming
 Log records are one second each, stamped by the device: records in time already read are a
 copy and are dropped with a warning (``metadata["repeated_samples_dropped"]``), as pygt3x
 itself drops repeated seconds; records before the first one mean the log is out of order
-and the file is refused (`accelcal.io.devices.TimeOrder`).
+and the file is refused (`accelcal.io._readers.TimeOrder`).
 
 What this reader cannot reproduce exactly raises `FallbackNeeded` (an `InputError`), and
 `accelcal.io.devices.scan_device` then reads the file whole as before: the old NHANES layout
@@ -71,7 +71,19 @@ import numpy as np
 
 from .._errors import AccelcalWarning, InputError
 from ..recording import Recording, RecordingStream
-from .cwa import _unit_scale
+from ._readers import (
+    MAX_RATE_HZ,
+    TimeOrder,
+    _actfast_version,
+    _actigraph_meta,
+    _nominal_fs,
+    _pygt3x_info_meta,
+    _ranges_of,
+    _unit_scale,
+    _warn_skipped,
+    _when,
+    check_actigraph_info,
+)
 from .files import check_input_file
 
 __all__ = ["ZIP_ERRORS", "FallbackNeeded", "scan_gt3x", "zip_damage"]
@@ -212,8 +224,6 @@ def scan_gt3x(
 def _read_zip_texts(p: Path) -> tuple[bytes, Any, bool, int]:
     """info.txt (checked), calibration.json, whether there is a temperature calibration,
     and the size of log.bin; a damaged zip is an `InputError`."""
-    from .devices import check_actigraph_info
-
     try:
         with zipfile.ZipFile(p) as z:
             names = set(z.namelist())
@@ -257,8 +267,6 @@ def actfast_info(p: Path, text: bytes, *, strict: bool = True) -> dict[str, str]
 def _actfast_meta(
     p: Path, info_text: bytes, survey: _Survey
 ) -> tuple[dict[str, Any], float, int, float]:
-    from .devices import _actfast_version, _actigraph_meta, _nominal_fs
-
     info = actfast_info(p, info_text)
     try:
         fs = _nominal_fs(info.get("Sample Rate"), np.empty(0))
@@ -306,8 +314,6 @@ def _pygt3x_info(p: Path, info_text: bytes, calibration: Any) -> Any:
 
 
 def _pygt3x_meta(p: Path, info: Any, survey: _Survey) -> tuple[dict[str, Any], float, int, float]:
-    from .devices import _nominal_fs, _pygt3x_info_meta, _warn_skipped
-
     rate = int(info.sample_rate)
     fs = _nominal_fs(rate, np.empty(0))
     meta = _pygt3x_info_meta(info, p)
@@ -527,8 +533,6 @@ def _walk_actfast(p: Path) -> Iterator[Any]:
 
 def _check_parameters(p: Path, rates: np.ndarray, scales: np.ndarray) -> None:
     """Refuse a sample rate or acceleration scale (PARAMETERS records) that is damage."""
-    from .devices import MAX_RATE_HZ
-
     bad_rate = (rates < 1) | (rates > MAX_RATE_HZ)
     if bad_rate.any():
         raise InputError(
@@ -681,8 +685,6 @@ def _fill(
     if seconds <= 0:
         return None
     if seconds > _MAX_FILL_SECONDS:
-        from .devices import _when
-
         raise InputError(
             f"{p}: the log has an idle-sleep gap of {seconds / 86400:.0f} days from "
             f"{_when(start)}, to be filled with copies of the last sample: its times are "
@@ -711,8 +713,6 @@ def _act_run(blk: _Block, run: list[int], rate: int) -> _Act:
 
 def _survey(p: Path, mode: str, info: Any) -> _Survey:
     """The header pass: samples (those `_in_time_order` keeps), imputed ranges, messages."""
-    from .devices import TimeOrder
-
     rate = 0 if info is None else int(info.sample_rate)
     out = _Survey(mode)
     order = TimeOrder(p, "log record")
@@ -777,8 +777,6 @@ def _in_time_order(
     p: Path, pieces: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]
 ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """The pieces without the samples whose time repeats (as `_survey` counted them)."""
-    from .devices import TimeOrder
-
     order = TimeOrder(p, "log record")
     for time, acc, imputed in pieces:
         keep = order.keep(time)
@@ -913,8 +911,6 @@ def _rechunk(
     meta: dict[str, Any],
 ) -> Iterator[Recording]:
     """Cut the decoded pieces into chunks of exactly `size` samples (the last: fewer)."""
-    from .devices import _ranges_of
-
     start = 0
     parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     have = 0
