@@ -16,6 +16,7 @@ import numpy as np
 
 from ._cli_options import _columns, _fit_options, _gravity, _read_options, _still_options
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
+from ._format import raw_name
 
 __all__ = ["register"]
 
@@ -102,18 +103,13 @@ def _warnings_seen() -> Iterator[Callable[[], list[str]]]:
             warnings.warn(w.message, stacklevel=2)
 
 
-def _label(units: str) -> str:
-    """How units are named in outputs: data of unknown units are in raw units."""
-    return "raw units" if units == "unknown" else units
-
-
 def _noise_units(args: argparse.Namespace, rec_units: str) -> tuple[float, str]:
     """Factor from the data's units to the requested ones."""
     table = {("g", "m/s^2"): 9.80665, ("m/s^2", "g"): 1 / 9.80665}
     if args.units is None or args.units == rec_units:
         return 1.0, rec_units
     if (rec_units, args.units) not in table:
-        raise InputError(f"cannot convert {_label(rec_units)} to {args.units}: give "
+        raise InputError(f"cannot convert {raw_name(rec_units)} to {args.units}: give "
                          "--calibration (a fit of this sensor) to calibrate them first")
     return table[(rec_units, args.units)], args.units
 
@@ -137,7 +133,7 @@ def _cmd_noise(args: argparse.Namespace) -> int:
             raise InsufficientDataError(f"{args.input}: {exc}") from None
         acc, units, guessed = _noise_samples(args, span)
         factor, units = _noise_units(args, units)
-        d = characterise(acc * factor, rec.fs, units=_label(units)).to_dict()
+        d = characterise(acc * factor, rec.fs, units=raw_name(units)).to_dict()
         d["span"] = {"start": i, "stop": j, "t_start": float(times[0]),
                      "t_stop": float(times[-1] + 1.0 / rec.fs)}
         d["units_guessed"] = guessed
@@ -334,7 +330,7 @@ def _noise_arg(path: str) -> dict[str, Any]:
         raise InputError(f"{path}: not a noise file; make one with `accelcal noise --json`")
     units = d.get("units")
     if units not in ("g", "m/s^2"):
-        raise InputError(f"{path}: the noise readings are in {_label(str(units))}; kalibr needs "
+        raise InputError(f"{path}: the noise readings are in {raw_name(str(units))}; kalibr needs "
                          "g or m/s^2: run `accelcal noise --calibration CAL.json --json` on the "
                          "still recording")
     out: dict[str, Any] = {"units": units, "reasons": {}}

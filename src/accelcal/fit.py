@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
-from ._format import details, short
+from ._format import details, raw_name, short
 from .model import Calibration, TemperatureTerms
 from .still import POSE_NAMES, StillPeriods
 
@@ -853,14 +853,10 @@ def _check_spread(per: StillPeriods) -> None:
     if np.isfinite(per.threshold) and spread < _MIN_SPREAD * per.threshold:
         raise _insufficient(
             f"the {len(per)} still periods read the same within {spread:.3g} "
-            f"{_raw_name(per.units)} (under {_MIN_SPREAD:g} times the detector's threshold, "
+            f"{raw_name(per.units)} (under {_MIN_SPREAD:g} times the detector's threshold, "
             f"{per.threshold:.3g}): the sensor was not turned between them; hold the "
             "accelerometer still in other orientations (a gyroscope at rest reads the same "
             "in every pose: is this an accelerometer?)", "one_pose", len(per))
-
-
-def _raw_name(units: str) -> str:
-    return "raw units" if units in ("unknown", "counts") else units
 
 
 # Models to suggest instead of each, richest first: only one that fits the periods is named.
@@ -877,13 +873,13 @@ def _with_alternative(exc: InsufficientDataError, per: StillPeriods, model, solv
     """`exc` with the other models that these very periods support, checked by fitting them
     (a hint that would be refused in turn is never given): `full` where the periods carry
     pose labels, and the richest of the reduced models that fits."""
-    fits = []
+    fits: list[str] = []
     for alt in _ALTERNATIVES[model]:
+        if alt != "full" and any(m != "full" for m in fits):
+            break  # the richest reduced model that fits is named, no other
         sub = per.select(per.pose >= 0) if alt == "full" else per
         if alt == "full" and (not _labelled(sub) or solver == "newton"):
             continue
-        if fits and alt != "full" and fits[-1] != "full":
-            break  # one reduced model is enough
         try:
             _fit_kernel(sub, alt, solver, units, g, loss, temperature, raw_units)
         except (InsufficientDataError, ConvergenceError):
@@ -1001,10 +997,9 @@ def _fit_kernel(per, model, solver, units, g, loss, temperature, raw_units, *,
     weak = dop > _DOP_MAX
     if not weak.any():
         return res
-    if len(per) < 2 * prob.n_params or np.any(_unit_free_sigma(res.uncertainty, prob)[weak]
-                                              > _WEAK_SIGMA):
+    sd = _unit_free_sigma(res.uncertainty, prob.g)
+    if len(per) < 2 * prob.n_params or np.any(sd[weak] > _WEAK_SIGMA):
         raise _refusal(model, names, dop, cover, len(per), prob.n_params, _labelled(per))
-    sd = _unit_free_sigma(res.uncertainty, prob)
     note = ", ".join(f"{nm} (dilution of precision {d:.0f}, 1 sigma {s:.2g})"
                      for nm, d, s, w_ in zip(names, dop, sd, weak, strict=True) if w_)
     return replace(res, message=f"{res.message}; the poses leave {note} weakly constrained, "
@@ -1181,11 +1176,9 @@ def _map_uncertainty(cov, prob, m0, b0) -> Uncertainty:
                        offset_tc=otc, gain_tc=gtc)
 
 
-def _unit_free_sigma(unc: Uncertainty, prob: _Problem | None, g: float | None = None
-                     ) -> np.ndarray:
+def _unit_free_sigma(unc: Uncertainty, g: float) -> np.ndarray:
     """1-sigma of the fitted parameters without units: matrix terms and gain drifts as they
     are (normalised coordinates), offsets and offset drifts in units of g."""
-    g = prob.g if prob is not None else g
     sd = np.sqrt(np.maximum(np.diag(unc.covariance), 0.0))
     for k, nm in enumerate(unc.names):
         if nm.startswith(("B_", "Bt_")):
@@ -1199,7 +1192,7 @@ def _warnings(cover, dop, names, inliers, model, unc, g) -> list[str]:
     if missing and model != "sphere":
         out.append(f"no still period has {'/'.join(missing)} within 45 degrees of up: "
                    "the fit extrapolates there")
-    sd = _unit_free_sigma(unc, None, g)
+    sd = _unit_free_sigma(unc, g)
     weak = [f"{nm} (+-{s:.2g})" for nm, d, s in zip(names, dop, sd, strict=True)
             if d > _DOP_MAX / 3 and s > _WEAK_SIGMA and not nm.startswith(("Bt", "kt"))]
     if weak:

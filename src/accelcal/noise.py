@@ -55,6 +55,7 @@ from scipy import special  # not scipy.stats: its import alone outlasts an hour'
 
 from ._blocks import _threads, in_parts
 from ._errors import AccelcalWarning, InputError, InsufficientDataError
+from ._format import raw_name
 from .model import STANDARD_GRAVITY
 from .recording import Recording
 from .still import StillPeriods, find_still
@@ -589,7 +590,7 @@ def check_still(
     periods = find_still(rec, window=window, threshold=threshold, min_duration=min_duration,
                          range_limit=math.inf)
     if len(periods) == 0:
-        units = "raw units" if periods.units == "unknown" else periods.units
+        units = raw_name(periods.units)
         raise InsufficientDataError(
             f"the span {span.text(0, n)} holds no still period (threshold "
             f"{periods.threshold:.3g} {units}): the sensor moves throughout, and the Allan "
