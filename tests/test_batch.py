@@ -224,9 +224,17 @@ def test_names_unique_and_stable_and_own_outputs_excluded(tmp_path, client):
     # globbing the output folder too does not feed the outputs back in
     df2 = batch([str(tmp_path / "*" / "rec.csv"), str(out / "*")], out, scheduler=client)
     assert df2["name"].to_list() == names
-    (out / ".rec.cal.json.x1y2.tmp").write_text("half")  # left by a killed worker
+    from accelcal.io.files import _temp_prefix
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    stale = out / f"{_temp_prefix(out / 'rec.cal.json', gone)}x1y2z3w4.tmp"  # a killed worker's
+    live = out / f"{_temp_prefix(out / 'rec.cal.json', os.getpid())}a1b2c3d4.tmp"  # still writing
+    other = out / ".notes.cal.json.backup.tmp"  # not accelcal's
+    for f in (stale, live, other):
+        f.write_text("half")
     batch(str(tmp_path / "*" / "rec.csv"), out, scheduler=client)
-    assert not (out / ".rec.cal.json.x1y2.tmp").exists()
+    assert not stale.exists() and live.exists() and other.exists()
 
 
 def test_input_and_option_errors(tmp_path):

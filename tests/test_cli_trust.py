@@ -565,3 +565,21 @@ def test_simulate_and_apply_json(capsys: pytest.CaptureFixture[str], tmp_path: P
     assert json.loads(stdout) == {"output": str(out), "samples": n, "units": "g",
                                   "raw_units": "g", "time": True}
     assert pq.ParquetFile(out).metadata.num_rows == n
+
+
+def test_hosts_with_a_long_common_name_keep_apart(tmp_path, monkeypatch):
+    """Pods of one deployment share a long hostname start: one must not take the other's
+    live temporary for a stale one of its own."""
+    import socket
+
+    from accelcal.io import files
+
+    target = tmp_path / "out.json"
+    pod = "calibration-worker-deployment-7d9f8c6b5-"
+    monkeypatch.setattr(socket, "gethostname", lambda: pod + "xyz12")
+    theirs = tmp_path / f"{files._temp_prefix(target, 999_999_999)}abcd1234.tmp"
+    theirs.write_text("half")
+    monkeypatch.setattr(socket, "gethostname", lambda: pod + "abcde")
+    assert remove_stale_temporaries(target) == [] and theirs.exists()
+    monkeypatch.setattr(socket, "gethostname", lambda: pod + "xyz12")
+    assert remove_stale_temporaries(target) == [theirs] and not theirs.exists()

@@ -60,8 +60,6 @@ _JSON_SUFFIX = ".cal.json"
 _CALIBRATED_SUFFIX = ".calibrated.parquet"
 _RECORD_FORMAT = "accelcal-batch-record"
 _CALIBRATION_FORMAT = "accelcal-calibration"
-_STALE_TMP = re.compile(r"^\.(.+\.(cal|refused|failed)\.json|.+\.calibrated\.parquet"
-                        r"|summary\.parquet|summary\.csv)\..+\.tmp$")
 _GLOB_CHARS = re.compile(r"[*?\[]")
 _WRITE_EVERY = 1.0  # s between summary rewrites while files finish
 # the scheduler serves HTTP (health, metrics) even without a dashboard, by default on
@@ -736,11 +734,11 @@ def _locked(out: Path) -> Iterator[None]:
 
 
 def _remove_stale_tmp(out: Path) -> None:
-    """Temporary files of writes that a killed worker never finished."""
-    for p in out.iterdir():
-        if _STALE_TMP.match(p.name):
-            with contextlib.suppress(OSError):
-                p.unlink()
+    """Temporary files of writes that a killed worker never finished (those of live writers,
+    of other hosts and anything else are kept)."""
+    from .io.files import remove_stale_temporaries_in
+
+    remove_stale_temporaries_in(out)
 
 
 def _schema() -> dict[str, Any]:

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import glob
+import hashlib
 import os
 import re
 import socket
 import stat
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -149,7 +150,11 @@ def _temp_prefix(target: Path, pid: int | str) -> str:
 
 
 def _host() -> str:
-    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname())[:32] or "host"
+    """This machine in a file name: the start of its hostname and a hash of all of it, so that
+    two hosts whose names share a long start (pods of one deployment) stay apart."""
+    name = socket.gethostname()
+    digest = hashlib.sha1(name.encode("utf-8", "surrogatepass")).hexdigest()[:10]
+    return f"{re.sub(r'[^A-Za-z0-9]', '', name)[:20]}{digest}"
 
 
 def _alive(pid: int) -> bool:
@@ -170,10 +175,21 @@ def remove_stale_temporaries(path: Any) -> list[Path]:
     target = Path(path)
     parent = target.parent if str(target.parent) else Path()
     head = f".{target.name[:_NAME_KEEP]}."
-    pattern = re.compile(re.escape(head) + r"(\d+)-" + re.escape(_host()) + r"\.[a-z0-9_]{8}\.tmp")
+    return _remove_stale(parent.glob(glob.escape(head) + "*.tmp"), re.escape(head))
+
+
+def remove_stale_temporaries_in(folder: Any) -> list[Path]:
+    """`remove_stale_temporaries` for every output in `folder` (a batch's output folder)."""
+    return _remove_stale(Path(folder).glob(".*.tmp"), r"\..+\.")
+
+
+def _remove_stale(entries: Iterable[Path], head: str) -> list[Path]:
+    """Of `entries`, remove the temporaries (``HEAD PID-HOST.XXXXXXXX.tmp``) that a writer on
+    this host left and that is no longer alive."""
+    pattern = re.compile(head + r"(\d+)-" + re.escape(_host()) + r"\.[a-z0-9_]{8}\.tmp")
     removed = []
     with contextlib.suppress(OSError):
-        for entry in parent.glob(glob.escape(head) + "*.tmp"):
+        for entry in entries:
             m = pattern.fullmatch(entry.name)
             if m and not _alive(int(m.group(1))):
                 with contextlib.suppress(OSError):
