@@ -98,7 +98,8 @@ def test_a_foreign_format_field_is_refused(fmt: object, tmp_path: Path) -> None:
 @pytest.mark.parametrize(("version", "fragment"), [
     (FORMAT_VERSION + 1, f"version {FORMAT_VERSION + 1} is newer than this accelcal reads"),
     (0, "`version` must be a whole number >= 1, got 0"),
-    (1.0, "`version` must be a whole number >= 1, got 1.0"),
+    (1.5, "`version` must be a whole number >= 1, got 1.5"),
+    (0.0, "`version` must be a whole number >= 1, got 0"),
     (True, "`version` must be a whole number >= 1, got True"),
     ("1", "`version` must be a whole number >= 1, got '1'"),
 ])
@@ -289,3 +290,10 @@ def test_empty_names_are_refused_not_taken_for_the_default(field: str, value: ob
 def test_text_must_be_a_str() -> None:
     with pytest.raises(InputError, match="text must be a str, got NoneType"):
         Calibration.from_json(None)  # type: ignore[arg-type]
+
+
+def test_a_whole_float_version_reads_as_that_version() -> None:
+    doc = '{"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "offset": [0, 0, 0], "version": 1.0}'
+    assert Calibration.from_json(doc).allclose(Calibration(np.eye(3), np.zeros(3)))
+    with pytest.raises(InputError, match="whole number >= 1, got 1.5"):
+        Calibration.from_json(doc.replace("1.0}", "1.5}"))

@@ -292,8 +292,9 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
     check_paths({"the calibration": args.calibration, "--noise": args.noise},
                 {"-o": args.output})
+    text = read_text(args.calibration)  # its errors name the file already
     try:
-        doc = calibration_document(read_text(args.calibration))
+        doc = calibration_document(text)
         cal = Calibration.from_dict(doc)
         means = still_means(doc)
     except InputError as exc:

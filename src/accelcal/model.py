@@ -532,6 +532,8 @@ def _check_document(d: Any) -> None:
         raise InputError(f"not a calibration file: its `format` is {d['format']!r:.60}, not "
                          f"{FORMAT_NAME!r} (a file of another program?)")
     version = d.get("version", FORMAT_VERSION)
+    if isinstance(version, float) and version.is_integer():  # 1.0, as some writers put it
+        version = int(version)
     if isinstance(version, bool) or not isinstance(version, int) or version < 1:
         raise InputError(f"calibration `version` must be a whole number >= 1, got {version!r:.40}")
     if version > FORMAT_VERSION:
