@@ -141,3 +141,26 @@ def test_extra_scatter_is_finite_with_noiseless_periods(k, share_zero_var, share
     r[gen.uniform(size=k) < share_exact] = 0.0
     tau2 = _extra_scatter(r, var, 4)
     assert np.isfinite(tau2) and tau2 >= 0.0
+
+
+def test_a_fit_that_collapses_is_a_refusal_not_an_input_error():
+    """Four labelled periods can drive the full model to a singular matrix: that is what the
+    data cannot support (exit 3), not a malformed input (exit 2)."""
+    m = np.array([[-0.752112, 0.634581, -0.39834], [0.335051, -0.564794, -0.748147],
+                  [-0.206283, -0.7915, 0.630222], [0.216445, -0.410169, -0.908114]])
+    per = still_from_points(m, units="g", n=np.full(4, 500), std=np.full((4, 3), 2e-3),
+                            pose=np.array([1, 5, 3, 5]))
+    with pytest.raises(InsufficientDataError, match="singular") as err:
+        fit(per, model="full")
+    assert err.value.reason == "singular"
+
+
+def test_no_labels_hint_is_checked_with_the_temperature_terms_asked_for():
+    sim = simulate.lab_session(rng=3)  # no temperature column
+    per = accelcal.find_still(sim.recording)
+    with pytest.raises(InsufficientDataError) as plain:
+        fit(per, model="full")
+    assert "or use --model triangular" in str(plain.value)
+    with pytest.raises(InsufficientDataError) as warm:
+        fit(per, model="full", temperature=True)
+    assert "--model triangular" not in str(warm.value)  # it would be refused in turn

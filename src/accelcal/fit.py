@@ -816,11 +816,13 @@ def _fit_checked(periods, model, solver, units, g, loss, temperature: bool, raw_
     if model == "full":
         if not np.any(periods.pose >= 0):
             exc = _insufficient(
-                "model 'full' needs the reference direction of every still period (a `pose` "
-                "column: +x/-x/+y/-y/+z/-z up, as in a tumble test); still data alone "
-                "cannot see a rotation", "no_pose_labels", len(periods))
+                "model 'full' needs the reference direction of every still period (still "
+                "data alone cannot see a rotation): give a `pose` column (+x/-x/+y/-y/+z/-z "
+                "up, as in a tumble test)", "no_pose_labels", len(periods))
+            if temperature:  # the alternatives are checked as asked, on what they could use
+                keep &= np.isfinite(periods.temperature)
             raise _with_alternative(exc, periods.select(keep), model, solver, units, g, loss,
-                                    False, raw_units) from None
+                                    temperature, raw_units) from None
         keep &= periods.pose >= 0
     if temperature:
         if not np.any(np.isfinite(periods.temperature)):
@@ -879,6 +881,8 @@ def _with_alternative(exc: InsufficientDataError, per: StillPeriods, model, solv
             break  # the richest reduced model that fits is named, no other
         sub = per.select(per.pose >= 0) if alt == "full" else per
         if alt == "full" and (not _labelled(sub) or solver == "newton"):
+            continue
+        if len(sub) < 4:
             continue
         try:
             _fit_kernel(sub, alt, solver, units, g, loss, temperature, raw_units)
@@ -1071,8 +1075,14 @@ def _result(per, prob, theta, m0, b0, r, jgeom, w, tau2, var, dop, cond, cover, 
         gain_tc = theta[na + 6: na + 9] / _T_SCALE if prob.gain_drift else np.zeros(3)
         temp = TemperatureTerms(t0=t0, offset_tc=theta[na + 3: na + 6] / _T_SCALE,
                                 gain_tc=gain_tc)
-    cal = Calibration(matrix, offset, model=model, units=units, gravity=prob.g,
-                      raw_units=raw_units, temperature=temp)
+    try:
+        cal = Calibration(matrix, offset, model=model, units=units, gravity=prob.g,
+                          raw_units=raw_units, temperature=temp)
+    except InputError:  # the fit collapsed (a singular matrix): the data's fault, not the input's
+        raise _insufficient(
+            f"the {model} fit of these {_periods(len(per))} collapses to a singular matrix: "
+            "the poses cannot determine it; hold the sensor still in more, well-spread "
+            "orientations", "singular", len(per)) from None
     sw = np.sqrt(w)
     jw = jgeom * sw[:, None]
     z = r * sw
