@@ -164,3 +164,25 @@ def test_no_labels_hint_is_checked_with_the_temperature_terms_asked_for():
     with pytest.raises(InsufficientDataError) as warm:
         fit(per, model="full", temperature=True)
     assert "--model triangular" not in str(warm.value)  # it would be refused in turn
+
+
+@pytest.mark.parametrize("model", ["gain", "triangular"])
+def test_temperature_verdict_does_not_depend_on_the_raw_offset(model):
+    """With gain drift, a raw offset of 32768 counts made gain and offset drift look alike
+    (the gain drift scales the raw reading): identifiability is judged at the zero-g point,
+    so g, m/s^2 and counts with any offset give one verdict and one dilution."""
+    sim = simulate.lab_session(rng=8, n_poses=20, temperature=(10, 40))
+    p = accelcal.find_still(sim.recording)
+    seen = []
+    for scale, offset, raw in [(1.0, 0.0, "g"), (9.80665, 0.0, "m/s^2"), (4096.0, 0.0, "counts"),
+                               (4096.0, 32768.0, "counts")]:
+        q = still_from_points(p.mean * scale + offset, units=raw, n=p.n, std=p.std * scale,
+                              temperature=p.temperature)
+        for units in ("g", "m/s^2"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", accelcal.AccelcalWarning)
+                res = fit(q, model=model, units=units, temperature=True)
+            seen.append((res.status.value, np.array(list(res.diagnostics.dop.values()))))
+    for status, dop in seen[1:]:
+        assert status == seen[0][0]
+        np.testing.assert_allclose(dop, seen[0][1], rtol=1e-4)

@@ -584,25 +584,50 @@ def _median_ratio(r2: np.ndarray, d: np.ndarray) -> float:
     return float(np.median(out))
 
 
-def _dop(jac_geom: np.ndarray, prob: _Problem) -> tuple[np.ndarray, float]:
+def _dop(jac_geom: np.ndarray, prob: _Problem, theta: np.ndarray) -> tuple[np.ndarray, float]:
     """Per-parameter geometric dilution of precision and the condition number, free of units.
 
     The Jacobian is taken of the residual in units of g with respect to dimensionless
     parameters (matrix terms and gain drifts as they are, offsets and offset drifts in units
-    of g), so the verdict is the same whatever the output units and the raw units.
+    of g; the offset drift at the sensor's zero-g point, `_drift_map`), so the verdict is the
+    same whatever the output units and the raw units.
     """
     k = jac_geom.shape[0]
-    scale = np.ones(jac_geom.shape[1])
+    j = jac_geom @ _drift_map(prob, theta)
+    scale = np.ones(j.shape[1])
     scale[: prob.n_a] = 1.0 / prob.g  # d(r/g)/dA = (dr/dA) / g
     if prob.dtemp is not None and prob.gain_drift:
         scale[prob.n_a + 6: prob.n_a + 9] = 1.0 / prob.g
-    j = jac_geom * scale
+    j = j * scale
     normal = j.T @ j / k
     ev = np.linalg.eigvalsh(normal)
     cond = float(ev[-1] / ev[0]) if ev[0] > 0 else np.inf
     if not ev[0] > 1e-12 * ev[-1]:
         return np.full(normal.shape[0], np.inf), cond
     return np.sqrt(np.diag(np.linalg.inv(normal))), cond
+
+
+def _drift_map(prob: _Problem, theta: np.ndarray) -> np.ndarray:
+    r"""d(parameters)/d(judged parameters): the identity, except with gain drift.
+
+    The gain drift scales the matrix part of the reading, :math:`A (y - b_0)`, and for raw
+    counts with a large zero-g offset that part holds the offset too, so gain and offset
+    drift move nearly alike and their dilution would follow the raw offset. Identifiability
+    is judged in :math:`b_t' = b_t - k_t \odot A b_0`, the offset drift at the zero-g point
+    (then the gain drift's column is :math:`(A y)\, dT`): the same model, parametrised free
+    of the raw units.
+    """
+    p = prob.n_params
+    t = np.eye(p)
+    if prob.dtemp is None or not prob.gain_drift:
+        return t
+    na = prob.n_a
+    a_b0 = np.tensordot(theta[:na], prob.basis, 1) @ prob.b0
+    kt = theta[na + 6: na + 9]
+    idx = np.arange(3)
+    t[na + 3 + idx, na + 6 + idx] = a_b0  # b_t = b_t' + k_t * (A b0)
+    t[na + 3: na + 6, :na] = kt[:, None] * np.einsum("jab,b->aj", prob.basis, prob.b0)
+    return t
 
 
 def coverage_of(u: np.ndarray) -> Coverage:
@@ -976,7 +1001,7 @@ def _fit_kernel(per, model, solver, units, g, loss, temperature, raw_units, *,
     theta = prob.theta0()
 
     r, jgeom, u = prob.residual(theta)
-    dop, cond = _dop(jgeom, prob)
+    dop, cond = _dop(jgeom, prob, theta)
     cov0 = coverage_of(u)
     if not np.all(dop <= _DOP_HARD):
         raise _refusal(model, names, dop, cov0, len(per), prob.n_params, _labelled(per))
@@ -988,7 +1013,7 @@ def _fit_kernel(per, model, solver, units, g, loss, temperature, raw_units, *,
         theta, iters, converged = _solve_lm(prob, theta, sw, "huber")
         tau2, var, w = 0.0, np.zeros(len(per)), sw**2
     r, jgeom, u = prob.residual(theta)
-    dop, cond = _dop(jgeom, prob)
+    dop, cond = _dop(jgeom, prob, theta)
     cover = coverage_of(u)
     if not np.all(dop <= _DOP_HARD):
         raise _refusal(model, names, dop, cover, len(per), prob.n_params, _labelled(per))
@@ -1001,7 +1026,7 @@ def _fit_kernel(per, model, solver, units, g, loss, temperature, raw_units, *,
     weak = dop > _DOP_MAX
     if not weak.any():
         return res
-    sd = _unit_free_sigma(res.uncertainty, prob.g)
+    sd = _unit_free_sigma(res.uncertainty, prob, theta)
     if len(per) < 2 * prob.n_params or np.any(sd[weak] > _WEAK_SIGMA):
         raise _refusal(model, names, dop, cover, len(per), prob.n_params, _labelled(per))
     note = ", ".join(f"{nm} (dilution of precision {d:.0f}, 1 sigma {s:.2g})"
@@ -1096,7 +1121,7 @@ def _result(per, prob, theta, m0, b0, r, jgeom, w, tau2, var, dop, cond, cover, 
     pw = w.reshape(-1, 3).mean(axis=1) if prob.u_ref is not None else w
     before = _before(per, raw_units, units, prob.g, prob.u_ref)
     inliers = np.abs(z.reshape(len(resid_mg), -1)).max(axis=1) < 3.0
-    warn = _warnings(cover, dop, names, inliers, model, unc, prob.g)
+    warn = _warnings(cover, dop, names, inliers, model, _unit_free_sigma(unc, prob, theta))
     diag = Diagnostics(
         n_periods=len(per), n_samples=int(np.sum(per.n)), residuals_mg=resid_mg,
         residuals_before_mg=None if before is None else before * mg,
@@ -1186,23 +1211,24 @@ def _map_uncertainty(cov, prob, m0, b0) -> Uncertainty:
                        offset_tc=otc, gain_tc=gtc)
 
 
-def _unit_free_sigma(unc: Uncertainty, g: float) -> np.ndarray:
+def _unit_free_sigma(unc: Uncertainty, prob: _Problem, theta: np.ndarray) -> np.ndarray:
     """1-sigma of the fitted parameters without units: matrix terms and gain drifts as they
-    are (normalised coordinates), offsets and offset drifts in units of g."""
-    sd = np.sqrt(np.maximum(np.diag(unc.covariance), 0.0))
+    are (normalised coordinates), offsets and offset drifts in units of g, the offset drift
+    at the zero-g point (`_drift_map`)."""
+    inv = np.linalg.inv(_drift_map(prob, theta))
+    sd = np.sqrt(np.maximum(np.diag(inv @ unc.covariance @ inv.T), 0.0))
     for k, nm in enumerate(unc.names):
         if nm.startswith(("B_", "Bt_")):
-            sd[k] /= g
+            sd[k] /= prob.g
     return sd
 
 
-def _warnings(cover, dop, names, inliers, model, unc, g) -> list[str]:
+def _warnings(cover, dop, names, inliers, model, sd) -> list[str]:
     out = []
     missing = cover.missing()
     if missing and model != "sphere":
         out.append(f"no still period has {'/'.join(missing)} within 45 degrees of up: "
                    "the fit extrapolates there")
-    sd = _unit_free_sigma(unc, g)
     weak = [f"{nm} (+-{s:.2g})" for nm, d, s in zip(names, dop, sd, strict=True)
             if d > _DOP_MAX / 3 and s > _WEAK_SIGMA and not nm.startswith(("Bt", "kt"))]
     if weak:
