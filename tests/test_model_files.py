@@ -295,5 +295,5 @@ def test_text_must_be_a_str() -> None:
 def test_a_whole_float_version_reads_as_that_version() -> None:
     doc = '{"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "offset": [0, 0, 0], "version": 1.0}'
     assert Calibration.from_json(doc).allclose(Calibration(np.eye(3), np.zeros(3)))
-    with pytest.raises(InputError, match="whole number >= 1, got 1.5"):
+    with pytest.raises(InputError, match=r"whole number >= 1, got 1\.5"):
         Calibration.from_json(doc.replace("1.0}", "1.5}"))
