@@ -536,8 +536,8 @@ def check_still(
     The Allan deviation reads noise only when nothing else moves the signal: a pose change
     is a step of up to 1 g and a few seconds of handling outweigh hours of noise at long
     cluster times. The still periods of `rec` are found as `accelcal.still.find_still`
-    finds them (with `window`, `threshold`, `min_duration`; without its saturation test,
-    which a sensor at rest cannot meet); the samples outside every period are *moving*.
+    finds them (with `window`, `threshold`, `min_duration`); the samples outside every
+    period are *moving*.
     The recording is refused when
 
     * it is shorter than `window` or `min_duration` (nothing to check it with),
@@ -585,10 +585,7 @@ def check_still(
             f"the span {span.text(0, n)} lasts {n / rec.fs:.3g} s: too short to check that the "
             f"sensor is still ({window:g}-s windows, still periods of {min_duration:g} s or "
             "more); give a longer span")
-    # no saturation test: at rest nothing nears the range, and on quantised rest data the
-    # extremes that many blocks reach are the top of the noise, not a rail
-    periods = find_still(rec, window=window, threshold=threshold, min_duration=min_duration,
-                         range_limit=math.inf)
+    periods = find_still(rec, window=window, threshold=threshold, min_duration=min_duration)
     if len(periods) == 0:
         units = raw_name(periods.units)
         raise InsufficientDataError(
