@@ -16,13 +16,12 @@ from ._errors import (
     InputError,
     InsufficientDataError,
 )
+from ._version import __version__
 from .fit import CalibrationResult, Status
 from .model import Calibration, TemperatureTerms
 from .pipeline import calibrate
 from .recording import Recording, RecordingStream
 from .still import StillPeriods, find_still
-
-__version__ = "0.1.0"
 
 __all__ = [
     "AccelcalError",

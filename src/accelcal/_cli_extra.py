@@ -17,6 +17,7 @@ import numpy as np
 from ._cli_options import _columns, _fit_options, _gravity, _read_options, _still_options
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
 from ._format import raw_name
+from ._units import STANDARD_GRAVITY, convert
 
 __all__ = ["register"]
 
@@ -105,7 +106,7 @@ def _warnings_seen() -> Iterator[Callable[[], list[str]]]:
 
 def _noise_units(args: argparse.Namespace, rec_units: str) -> tuple[float, str]:
     """Factor from the data's units to the requested ones."""
-    table = {("g", "m/s^2"): 9.80665, ("m/s^2", "g"): 1 / 9.80665}
+    table = {("g", "m/s^2"): STANDARD_GRAVITY, ("m/s^2", "g"): 1 / STANDARD_GRAVITY}
     if args.units is None or args.units == rec_units:
         return 1.0, rec_units
     if (rec_units, args.units) not in table:
@@ -262,7 +263,7 @@ _KALIBR_FIELDS = (("noise_density", "accelerometer_noise_density", "m/s^2/sqrt(H
 def _kalibr_text(d: dict[str, Any]) -> str:
     """The imu.yaml accelerometer block; a reading no axis determines is left out with a
     warning (kalibr reads neither null nor a guess)."""
-    si = {"g": 9.80665, "m/s^2": 1.0}.get(d["units"])
+    si = convert(d["units"], "m/s^2")
     if si is None:
         raise InputError(f"--kalibr needs readings in g or m/s^2, these are in {d['units']}: "
                          "give --calibration (a fit of this sensor) or --raw-units")

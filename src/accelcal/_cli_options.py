@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from ._errors import InputError
+from ._units import STANDARD_GRAVITY
 
 
 def _fit_options(c: argparse.ArgumentParser) -> None:
@@ -79,7 +80,7 @@ def _gravity(args: argparse.Namespace) -> float | None:
         from .gravity import normal_gravity
 
         g = normal_gravity(args.latitude, 0.0 if args.height is None else args.height)
-        return g if args.units == "m/s^2" else g / 9.80665
+        return g if args.units == "m/s^2" else g / STANDARD_GRAVITY
     return args.gravity
 
 

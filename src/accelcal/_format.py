@@ -13,11 +13,11 @@ from typing import Any
 
 import numpy as np
 
+from ._units import STANDARD_GRAVITY, convert, to_mg
 from .model import Calibration
 
 __all__ = ["describe", "details", "error_unit", "matrix_lines", "raw_name", "short"]
 
-_G = 9.80665
 
 
 def raw_name(units: str) -> str:
@@ -27,11 +27,9 @@ def raw_name(units: str) -> str:
 
 def error_unit(units: str) -> tuple[str, float]:
     """The natural unit of small errors in output `units` and its factor from mg."""
-    return ("mg", 1.0) if units == "g" else ("mm/s^2", _G)
+    return ("mg", 1.0) if units == "g" else ("mm/s^2", STANDARD_GRAVITY)
 
 
-def _mg_per_unit(units: str) -> float:
-    return 1000.0 if units == "g" else 1000.0 / _G
 
 
 def describe(cal: Calibration) -> dict[str, np.ndarray]:
@@ -39,7 +37,7 @@ def describe(cal: Calibration) -> dict[str, np.ndarray]:
     %, non-orthogonality in degrees (angle between the calibrated axes and the sensor's)."""
     c = replace(cal, temperature=None).canonical()  # the matrix and offset at T0
     r = c.matrix
-    mg = _mg_per_unit(cal.units)
+    mg = to_mg(cal.units)
     cols = r / np.linalg.norm(r, axis=0)  # sensor axes in the calibrated frame
     ang = lambda i, j: np.rad2deg(np.arccos(np.clip(cols[:, i] @ cols[:, j], -1, 1)))  # noqa: E731
     unit_len = np.linalg.norm(r, axis=0)  # output units per raw unit along each sensor axis
@@ -140,7 +138,7 @@ def details(res: Any) -> str:
         gain = (f"gain drift {_vector(t.gain_tc * 100, '.5f')} %/degC"
                 if u.gain_tc is not None else "no gain drift fitted")
         lines.append(f"temperature terms about T0 = {t.t0:.2f} degC: offset drift "
-                     f"{_vector(t.offset_tc * _mg_per_unit(unit) * f, '.4f')} {eu}/degC, {gain}")
+                     f"{_vector(t.offset_tc * to_mg(unit) * f, '.4f')} {eu}/degC, {gain}")
     lines.append(_physical(cal))
     lines += [f"warning: {w}" for w in res.warnings]
     return "\n".join(lines)
@@ -151,7 +149,7 @@ def _physical(cal: Calibration) -> str:
     angles = f"non-orthogonality xy/xz/yz {_vector(ph['non_orthogonality_deg'], '.3f')} deg"
     eu, f = error_unit(cal.units)
     if cal.raw_units in ("g", "m/s^2"):
-        per = {("g", "m/s^2"): 1 / _G, ("m/s^2", "g"): _G}.get((cal.raw_units, cal.units), 1.0)
+        per = (convert(cal.units, cal.raw_units) or 1.0)
         return (f"offsets (canonical) {_vector(ph['offset_mg'] * f, '.2f')} {eu}; scale errors "
                 f"{_vector((ph['sensitivity'] * per - 1) * 100, '.3f')} %; " + angles)
     raw = raw_name(cal.raw_units)

@@ -51,6 +51,7 @@ from typing import Any
 
 from ._blocks import THREADS_ENV, usable_cpus
 from ._errors import AccelcalError, AccelcalWarning, InputError
+from ._units import to_mg
 
 __all__ = ["BatchProgress", "Verdict", "batch", "exit_code", "expand_inputs"]
 
@@ -516,7 +517,7 @@ def _result_fields(res: Any) -> dict[str, Any]:
     prov, diag = res.provenance, res.diagnostics
     samples = prov.get("samples")
     fs = prov.get("fs")
-    mg = 1000.0 if res.calibration.units == "g" else 1000.0 / 9.80665
+    mg = to_mg(res.calibration.units)
     serial = (prov.get("metadata") or {}).get("serial")
     return {
         "verdict": res.status.value,

@@ -133,7 +133,7 @@ def _say_warnings(caught: list[warnings.WarningMessage]) -> None:
 
 # ---------------------------------------------------------------------------------------
 def _parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from ._version import __version__
 
     p = argparse.ArgumentParser(
         prog="accelcal",

@@ -37,8 +37,10 @@ import numpy as np
 
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
 from ._format import details, raw_name, short
+from ._units import POSE_NAMES, POSE_VECTORS, STANDARD_GRAVITY, convert, gravity_for_units, to_mg
+from ._units import pose_name as pose_name
 from .model import Calibration, TemperatureTerms
-from .still import POSE_NAMES, StillPeriods
+from .still import StillPeriods
 
 __all__ = [
     "FIT_MODELS",
@@ -64,9 +66,6 @@ _CHI2_1_MEDIAN = 0.454936423119572  # median of chi^2 with 1 degree of freedom
 _MIN_TEMP_RANGE = 3.0  # degC
 _HUBER_SCALE = 2.0  # robust loss knee, in standard deviations
 _WEAK_SIGMA = 2e-3  # a parameter known worse than 0.2 % (2 mg, 0.1 degree) deserves a warning
-POSE_VECTORS = np.array(
-    [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float
-)
 
 
 class Status(enum.Enum):
@@ -431,7 +430,7 @@ def _start(means: np.ndarray, model: str, g: float, raw_units: str):
             continue
         if np.all(np.isfinite(m0)) and np.all(np.isfinite(b0)) and _plausible(means, m0, b0):
             return m0, b0
-    nominal = {"g": 1.0, "m/s^2": 9.80665}.get(raw_units)
+    nominal = {"g": 1.0, "m/s^2": STANDARD_GRAVITY}.get(raw_units)
     if nominal is not None:
         return np.eye(3) * (g / nominal), np.zeros(3)
     centre = means.mean(axis=0)
@@ -764,8 +763,6 @@ def fit(
     InsufficientDataError
         When the periods cannot determine the model (too few or badly spread poses).
     """
-    from .model import gravity_for_units
-
     if model not in FIT_MODELS:
         raise InputError(f"`model` must be one of {', '.join(FIT_MODELS)}, got {model!r}")
     if solver not in SOLVERS:
@@ -942,8 +939,6 @@ def fit_ggir(periods: StillPeriods, *, units: str = "g", gravity: float | None =
     windows' norm errors, which this fits directly (Levenberg-Marquardt; the windows weigh
     the same otherwise). The result has the same diagnostics as `fit`.
     """
-    from .model import gravity_for_units
-
     g = gravity_for_units(units) if gravity is None else float(gravity)
     keep = np.all(np.isfinite(periods.mean), axis=1)
     if temperature:
@@ -1115,7 +1110,7 @@ def _result(per, prob, theta, m0, b0, r, jgeom, w, tau2, var, dop, cond, cover, 
     s2 = float(np.sum(np.minimum(z * z, 9.0)) / dof) if len(z) > prob.n_params else 1.0
     cov = np.linalg.pinv(jw.T @ jw) * max(s2, 1e-300)
     unc = _map_uncertainty(cov, prob, m0, b0)
-    mg = 1000.0 / (1.0 if units == "g" else 9.80665)
+    mg = to_mg(units)
     resid = r.reshape(-1, 3) if prob.u_ref is not None else r
     resid_mg = (np.linalg.norm(resid, axis=1) if resid.ndim == 2 else resid) * mg
     pw = w.reshape(-1, 3).mean(axis=1) if prob.u_ref is not None else w
@@ -1181,8 +1176,7 @@ def _wrms(x: np.ndarray, w: np.ndarray) -> float:
 def _before(per, raw_units, units, g, u_ref=None) -> np.ndarray | None:
     """Residuals of the raw means, as the fit's (the norm error; for `full`, the length of
     the vector error against the labelled direction); None for raw counts."""
-    to_out = {("g", "g"): 1.0, ("m/s^2", "m/s^2"): 1.0, ("g", "m/s^2"): 9.80665,
-              ("m/s^2", "g"): 1 / 9.80665}.get((raw_units, units))
+    to_out = convert(raw_units, units)
     if to_out is None:
         return None
     f = per.mean * to_out
@@ -1244,6 +1238,3 @@ def _warnings(cover, dop, names, inliers, model, sd) -> list[str]:
     return out
 
 
-def pose_name(code: int) -> str:
-    """Label of a pose code ("+x" ... "-z", "" for unknown)."""
-    return POSE_NAMES[code] if code >= 0 else ""

@@ -29,6 +29,7 @@ from typing import Any, overload
 import numpy as np
 
 from ._errors import InputError
+from ._units import STANDARD_GRAVITY, gravity_for_units
 from .recording import RAW_UNITS  # a calibration's raw units are a recording's units
 
 __all__ = [
@@ -46,7 +47,6 @@ __all__ = [
 
 FORMAT_NAME = "accelcal-calibration"  # the file's `format` field
 FORMAT_VERSION = 1
-STANDARD_GRAVITY = 9.80665  # m/s^2, by definition
 MODELS: tuple[str, ...] = ("sphere", "gain", "triangular", "full", "custom")
 OUTPUT_UNITS: tuple[str, ...] = ("g", "m/s^2")
 UNITS: tuple[str, ...] = (*OUTPUT_UNITS, "unknown")  # output units of a calibration
@@ -54,14 +54,6 @@ _APPLY_CHUNK = 1 << 20
 _MAX_CONDITION = 1e12  # largest over smallest singular value of an invertible calibration
 _GAIN_RANGE = (1e-12, 1e12)  # singular values, output units per raw unit, of any sensor
 
-
-def gravity_for_units(units: str) -> float:
-    """Standard gravity in `units` ("g" gives 1, "m/s^2" gives 9.80665)."""
-    if units == "g":
-        return 1.0
-    if units == "m/s^2":
-        return STANDARD_GRAVITY
-    raise InputError(f"`units` must be 'g' or 'm/s^2', got {units!r}")
 
 
 def _is_number(x: Any) -> bool:

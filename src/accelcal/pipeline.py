@@ -22,6 +22,7 @@ import numpy as np
 
 from ._blocks import as_samples
 from ._errors import AccelcalWarning, InputError, InsufficientDataError
+from ._units import convert
 from .fit import CalibrationResult, Status, fit, fit_ggir
 from .model import Calibration
 from .recording import Recording, RecordingStream
@@ -237,7 +238,7 @@ def _retry_higher_threshold(stream, periods, raw_units, window, min_duration, kw
     the first fit that is clean (status ok, 90 % of the periods within 3 sigma). Otherwise
     the first refusal stands."""
     thr0 = periods.threshold
-    scale = {"g": 1.0, "m/s^2": 9.80665}.get(periods.units)
+    scale = convert("g", periods.units)
     for factor in _RETRY_FACTORS:
         thr = thr0 * factor
         if not np.isfinite(thr) or (scale is not None and thr > 0.040 * scale * 1.0001):
@@ -321,7 +322,7 @@ def _jsonable(meta: Any) -> dict[str, Any]:
 
 
 def _version() -> str:
-    from . import __version__
+    from ._version import __version__
 
     return __version__
 
@@ -351,7 +352,7 @@ def _calibrate_ggir(data, *, units, gravity, fs, raw_units, columns, progress):
     if first == "unknown":  # the first chunk tells, as in the detector
         head = next(iter(stream), None)
         first = "unknown" if head is None else guess_units(head.acc)
-    scale = {"g": 1.0, "m/s^2": 9.80665}.get(first)
+    scale = convert("g", first)
     if scale is None:
         raise InputError("method 'ggir' needs raw data in g or m/s^2 (GGIR's 13 mg threshold "
                          "is in g): give --raw-units, or use the default method")

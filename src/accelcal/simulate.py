@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from ._errors import InputError
-from .model import Calibration, TemperatureTerms, gravity_for_units
+from ._units import STANDARD_GRAVITY, gravity_for_units
+from .model import Calibration, TemperatureTerms
 from .recording import Recording
 
 __all__ = [
@@ -37,7 +38,7 @@ __all__ = [
     "write_cwa",
 ]
 
-_RAW_SCALE = {"g": 1.0, "m/s^2": 9.80665, "counts": 4096.0}  # raw units per g
+_RAW_SCALE = {"g": 1.0, "m/s^2": STANDARD_GRAVITY, "counts": 4096.0}  # raw units per g
 _COUNTS_CENTRE = 32768.0
 POSE_DIRECTIONS = np.array(
     [[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=float

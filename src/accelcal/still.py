@@ -28,11 +28,11 @@ from ._blocks import _PARALLEL_PARTS as _PARALLEL_BLOCKS
 from ._blocks import BLOCKS_PER_WINDOW as _BLOCKS_PER_WINDOW
 from ._blocks import _Blocks, _Rails, _threads, as_samples, in_parts
 from ._errors import InputError, InsufficientDataError
+from ._units import POSE_NAMES, convert
 from .recording import Recording, RecordingStream
 
 __all__ = ["POSE_NAMES", "StillPeriods", "find_still", "still_from_points"]
 
-POSE_NAMES: tuple[str, ...] = ("+x", "-x", "+y", "-y", "+z", "-z")
 _FLOOR_QUANTILE = 0.05
 _THRESHOLD_FACTOR = 4.0
 _MIN_THRESHOLD_G = 0.005
@@ -184,7 +184,7 @@ def _cap(units: str, threshold: float | None) -> float | None:
     """The largest threshold this detection could use, when it is known in advance."""
     if threshold is not None:
         return float(threshold)
-    scale = {"g": 1.0, "m/s^2": 9.80665}.get(units)
+    scale = convert("g", units)
     return None if scale is None else _MAX_THRESHOLD_G * scale
 
 
@@ -296,7 +296,7 @@ def _auto_threshold(floor: float, units: str) -> float:
     tremor on a quiet sensor still counts as still and a recording that never rests does
     not."""
     thr = _THRESHOLD_FACTOR * floor
-    scale = {"g": 1.0, "m/s^2": 9.80665}.get(units)
+    scale = convert("g", units)
     if scale is not None and not np.isnan(thr):  # a floor beyond the data clamps to the top
         thr = float(np.clip(thr, _MIN_THRESHOLD_G * scale, _MAX_THRESHOLD_G * scale))
     return thr

@@ -7,7 +7,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ._format import describe, details, raw_name
-from .still import POSE_NAMES, StillPeriods
+from ._units import POSE_NAMES
+from .still import StillPeriods
 
 if TYPE_CHECKING:
     from .fit import CalibrationResult

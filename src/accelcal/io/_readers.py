@@ -20,13 +20,13 @@ from typing import Any
 import numpy as np
 
 from .._errors import AccelcalWarning, InputError
+from .._units import STANDARD_GRAVITY as STANDARD_GRAVITY
 from ..recording import Recording
 
 # --------------------------------------------------------------------------------------
 # header values
 
 MAX_RATE_HZ = 100_000.0  # no wearable or IMU samples faster; a larger header rate is damage
-STANDARD_GRAVITY = 9.80665
 
 
 def _unit_scale(units: str | None) -> float:

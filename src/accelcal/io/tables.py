@@ -48,12 +48,12 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from .._errors import InputError
+from .._units import POSE_NAMES
 from ..recording import RAW_UNITS, Recording, RecordingStream, concat
 from .files import check_input_file
 
 __all__ = ["POSE_NAMES", "read_table", "scan_table"]
 
-POSE_NAMES: tuple[str, ...] = ("+x", "-x", "+y", "-y", "+z", "-z")
 _UNKNOWN_POSE = pa.array(["", "unknown", "?", "none", "nan", "na", "n/a", "-1"])
 _HEAD_BYTES = 1 << 18
 _HEAD_ROWS = 10_000

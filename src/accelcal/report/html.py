@@ -25,10 +25,11 @@ import numpy as np
 
 from .._errors import InputError
 from .._format import describe, error_unit, raw_name
+from .._units import POSE_NAMES, STANDARD_GRAVITY, convert, to_mg
 from ..fit import CalibrationResult, Status
 from ..model import Calibration
 from ..recording import Recording, RecordingStream
-from ..still import POSE_NAMES, StillPeriods
+from ..still import StillPeriods
 from . import figures
 
 __all__ = [
@@ -44,7 +45,6 @@ __all__ = [
 
 _DPI = 110
 _MAX_TABLE_ROWS = 300
-_G0 = 9.80665
 
 
 # ---------------------------------------------------------------------------------------
@@ -267,7 +267,7 @@ def parameter_rows(result: CalibrationResult) -> list[tuple[str, list[str], str]
                  "how far each pair of sensor axes is from 90 degrees"))
     temp = cal.temperature
     if temp is not None:
-        mg = _mg_per_unit(cal.units) * to_eu
+        mg = to_mg(cal.units) * to_eu
         otc_sd = unc.offset_tc if unc.offset_tc is not None else np.zeros(3)
         gtc_sd = unc.gain_tc if unc.gain_tc is not None else np.zeros(3)
         rows.append((f"Offset drift ({eu}/°C, about {temp.t0:.1f} °C)",
@@ -320,12 +320,10 @@ def _pm(v: float, s: float, signed: bool = True) -> str:
     return f"{v:{sign}.{dec}f} ± {s:.{dec}f}"
 
 
-def _mg_per_unit(units: str) -> float:
-    return 1000.0 / _G0 if units == "m/s^2" else 1000.0
 
 
 def _raw_per_out(cal: Calibration) -> float:
-    return {("g", "m/s^2"): 1 / _G0, ("m/s^2", "g"): _G0}.get((cal.raw_units, cal.units), 1.0)
+    return (convert(cal.units, cal.raw_units) or 1.0)
 
 
 # ---------------------------------------------------------------------------------------
@@ -373,7 +371,7 @@ def _rough_directions(per: StillPeriods) -> np.ndarray:
 def _before_mg(per: StillPeriods) -> np.ndarray | None:
     if per.units not in ("g", "m/s^2") or not len(per):
         return None
-    g = 1.0 if per.units == "g" else _G0
+    g = 1.0 if per.units == "g" else STANDARD_GRAVITY
     return (np.linalg.norm(np.asarray(per.mean, float), axis=1) - g) / g * 1000.0
 
 
@@ -697,7 +695,7 @@ def _noise_units(units: str) -> tuple[float, str]:
     if units == "g":
         return 1e6, "µg"
     if units == "m/s^2":
-        return 1e6 / _G0, "µg"
+        return 1e6 / STANDARD_GRAVITY, "µg"
     return 1.0, units
 
 
@@ -788,7 +786,7 @@ _CSP = ("default-src 'none'; img-src data:; style-src 'unsafe-inline'; "
 
 def _page(title: str, source: str, verdict: Verdict, sections: list[str],
           prov: Mapping[str, Any]) -> str:
-    from .. import __version__
+    from .._version import __version__
 
     made = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     return "\n".join([
