@@ -12,6 +12,7 @@ __all__ = [
     "ConvergenceError",
     "InputError",
     "InsufficientDataError",
+    "Notice",
 ]
 
 
@@ -39,5 +40,44 @@ class ConvergenceError(AccelcalError):
     exit_code = 3
 
 
+class Notice(str):
+    """A warning as a record: its text, a machine-readable `kind` and the `fix` (or "").
+
+    A `str` (so a result's warnings print and serialise as text), whose attributes let a
+    report or a program act on the warning without reading its words.
+
+    >>> n = Notice("one pose only; add poses", kind="coverage", fix="add poses")
+    >>> n, n.kind, n.fix
+    ('one pose only; add poses', 'coverage', 'add poses')
+    """
+
+    kind: str
+    fix: str
+
+    def __new__(cls, text: str, kind: str = "other", fix: str = "") -> Notice:
+        obj = super().__new__(cls, text)
+        obj.kind = kind
+        obj.fix = fix
+        return obj
+
+    def __reduce__(self) -> tuple[type, tuple[str, str, str]]:  # pickles across processes
+        return (Notice, (str(self), self.kind, self.fix))
+
+    def to_dict(self) -> dict[str, str]:
+        """``{"text", "kind", "fix"}``, for JSON."""
+        return {"text": str(self), "kind": self.kind, "fix": self.fix}
+
+
 class AccelcalWarning(UserWarning):
-    """A result was produced, but something about it deserves attention."""
+    """A result was produced, but something about it deserves attention.
+
+    `kind` and `fix` come from the `Notice` it is raised with ("other" and "" otherwise).
+    """
+
+    @property
+    def kind(self) -> str:
+        return getattr(self.args[0], "kind", "other") if self.args else "other"
+
+    @property
+    def fix(self) -> str:
+        return getattr(self.args[0], "fix", "") if self.args else ""
