@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from ._cli_flags import as_flags
 from ._cli_options import _columns, _fit_options, _gravity, _read_options, _still_options
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
 from ._format import raw_name
@@ -303,7 +304,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
     noise = _noise_arg(args.noise) if args.noise else None
     res = export(cal, args.format, noise=noise, still_means=means)
     for w in res.warnings:
-        print(f"accelcal: warning: {w}", file=sys.stderr)
+        print(f"accelcal: warning: {as_flags(w)}", file=sys.stderr)
     if args.output:
         atomic_write_text(args.output, res.text)
         if not args.json:
@@ -366,8 +367,9 @@ def _cmd_report(args: argparse.Namespace) -> int:
             res, _rec = _report(args)
         except (InsufficientDataError, ConvergenceError) as exc:
             if args.json:
-                print(json.dumps({"status": "refused", "reason": str(exc), "output": args.output,
-                                  "format": "html", "warnings": seen()}, indent=2))
+                print(json.dumps({"status": "refused", "reason": as_flags(str(exc)),
+                                  "output": args.output, "format": "html", "warnings": seen()},
+                                 indent=2))
             raise
         if args.json:
             print(json.dumps({"status": res.status.value, "output": args.output,
@@ -394,7 +396,7 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     except (InsufficientDataError, ConvergenceError) as exc:
         still = find_still(rec, window=args.window, threshold=args.threshold,
                            min_duration=args.min_duration)
-        write_refusal_report(args.output, str(exc), still, recording=rec)
+        write_refusal_report(args.output, as_flags(str(exc)), still, recording=rec)
         raise
     res.provenance["input"] = args.input
     res.provenance["sha256"] = sha256_of(Path(args.input))

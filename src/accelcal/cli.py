@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ._cli_flags import as_flags
 from ._cli_options import (
     _check_paths,
     _columns,
@@ -52,7 +53,7 @@ def run(argv: Sequence[str] | None = None) -> int:
             code = int(args.func(args) or 0)
         except AccelcalError as exc:
             _say_warnings(caught)
-            print(f"accelcal: error: {exc}", file=sys.stderr)
+            print(f"accelcal: error: {as_flags(str(exc))}", file=sys.stderr)
             return exc.exit_code
         except KeyboardInterrupt:
             print("accelcal: interrupted", file=sys.stderr)
@@ -128,7 +129,7 @@ def _say_warnings(caught: list[warnings.WarningMessage]) -> None:
         text = str(w.message)
         if issubclass(w.category, AccelcalWarning) and text not in seen:
             seen.add(text)
-            print(f"accelcal: warning: {text}", file=sys.stderr)
+            print(f"accelcal: warning: {as_flags(text)}", file=sys.stderr)
 
 
 # ---------------------------------------------------------------------------------------
@@ -285,7 +286,7 @@ def _calibrate_or_report_refusal(args: argparse.Namespace, data: Any, columns: A
         if args.report and not args.points:
             from .report import write_refusal_report
 
-            write_refusal_report(args.report, str(exc), still, recording=data)
+            write_refusal_report(args.report, as_flags(str(exc)), still, recording=data)
         if args.json:
             print(json.dumps(_refusal(args, exc, still), indent=2))
         raise
@@ -300,7 +301,7 @@ def _refusal(args: argparse.Namespace, exc: Exception, still: Any) -> dict[str, 
         periods = len(still)
     return {
         "status": "refused" if isinstance(exc, InsufficientDataError) else "not converged",
-        "reason": str(exc),
+        "reason": as_flags(str(exc)),
         "exit_code": getattr(exc, "exit_code", 3),
         "input": args.input,
         "model": "ggir" if args.ggir else args.model,
