@@ -8,8 +8,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ._cli_options import _columns, _fit_options, _gravity, _read_options, _still_options
-from .batch import _CALIBRATED, SUMMARY_NAME, BatchProgress, Verdict, batch, exit_code
+from ..batch import _CALIBRATED, SUMMARY_NAME, BatchProgress, Verdict, batch, exit_code
+from ._options import (
+    fit_flags,
+    fit_keywords,
+    read_flags,
+    read_keywords,
+    still_flags,
+    still_keywords,
+)
 
 __all__ = ["register"]
 
@@ -35,22 +42,20 @@ def register(sub: Any) -> None:
                    help="compute refused and failed files again")
     b.add_argument("--verify", action="store_true",
                    help="check the SHA-256 of every input before skipping it")
-    _fit_options(b)
-    _read_options(b)
-    _still_options(b)
+    fit_flags(b)
+    read_flags(b)
+    still_flags(b)
     b.set_defaults(func=_cmd_batch)
 
 
 def _cmd_batch(args: Any) -> int:
     printer = _ProgressPrinter(sys.stderr)
+    reading = read_keywords(args)
     try:
         df = batch(args.inputs, args.out, scheduler=args.scheduler, workers=args.workers,
                    apply=args.apply, retry_failed=args.retry_failed, verify=args.verify,
-                   progress=printer, model=args.model, solver=args.solver, units=args.units,
-                   gravity=_gravity(args), loss=args.loss, temperature=args.temperature,
-                   fs=args.fs, raw_units=args.raw_units, columns=_columns(args.columns),
-                   window=args.window, threshold=args.threshold,
-                   min_duration=args.min_duration)
+                   progress=printer, **fit_keywords(args), **still_keywords(args),
+                   fs=reading["fs"], columns=reading["columns"], raw_units=args.raw_units)
     finally:
         printer.close()
     counts = {v.value: 0 for v in Verdict}

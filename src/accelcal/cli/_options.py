@@ -1,18 +1,25 @@
-"""The option groups and small argument helpers that the command modules share (`cli`,
-`_cli_extra`, `_cli_batch`). Below every command module: it imports none of them."""
+"""The option groups the commands share, and the maps from parsed flags to the library's
+keywords. Below every command module: it imports none of them.
+
+A flag is declared once here (`fit_flags`, `read_flags`, `still_flags`) and turned into the
+keywords of `accelcal.calibrate`, `accelcal.find_still` and `accelcal.batch.batch` once here
+(`fit_keywords`, `read_keywords`, `still_keywords`)."""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
+import warnings
+from collections.abc import Callable, Iterator
 from typing import Any
 
-from ._errors import InputError
-from ._units import STANDARD_GRAVITY
+from .._errors import AccelcalWarning, InputError
+from .._units import STANDARD_GRAVITY
 
 
-def _fit_options(c: argparse.ArgumentParser) -> None:
-    from .fit import FIT_MODELS, LOSSES, SOLVERS
+def fit_flags(c: argparse.ArgumentParser) -> None:
+    from ..options import FIT_MODELS, LOSSES, SOLVERS
 
     c.add_argument("--model", choices=FIT_MODELS, default="triangular",
                    help="sphere (4), gain (6), triangular (9, default), full (12, needs poses)")
@@ -30,14 +37,14 @@ def _fit_options(c: argparse.ArgumentParser) -> None:
                         "degC and the terms lower the held-out error by 15 %% or more")
 
 
-def _read_options(c: argparse.ArgumentParser) -> None:
+def read_flags(c: argparse.ArgumentParser) -> None:
     c.add_argument("--fs", type=float, help="sample rate, Hz (when the input has no time)")
     c.add_argument("--columns", help="x,y,z column names (optionally ,time[,temperature])")
     c.add_argument("--raw-units", choices=["g", "m/s^2", "counts"],
                    help="units of the input, when the file cannot tell")
 
 
-def _still_options(c: argparse.ArgumentParser) -> None:
+def still_flags(c: argparse.ArgumentParser) -> None:
     c.add_argument("--window", type=float, default=1.0, help="window length, s (default 1)")
     c.add_argument("--threshold", type=float,
                    help="std threshold, raw units (default: 4 x the noise floor)")
@@ -45,7 +52,7 @@ def _still_options(c: argparse.ArgumentParser) -> None:
                    help="shortest still period kept, s (default 2)")
 
 
-def _columns(text: str | None) -> dict[str, str] | None:
+def columns(text: str | None) -> dict[str, str] | None:
     if not text:
         return None
     names = [t.strip() for t in text.split(",")]
@@ -58,7 +65,7 @@ def _columns(text: str | None) -> dict[str, str] | None:
     return dict(zip(keys, names, strict=False))  # fewer names than roles is fine
 
 
-def _progress(total: int | None, label: str) -> Any:
+def progress(total: int | None, label: str) -> Any:
     """A tqdm bar on a terminal, nothing in pipes (`total`: exact or estimated samples; the
     bar's rate and ETA follow from it)."""
     if not sys.stderr.isatty():
@@ -70,23 +77,71 @@ def _progress(total: int | None, label: str) -> Any:
     return bar.update, bar.close
 
 
-def _gravity(args: argparse.Namespace) -> float | None:
+def gravity(args: argparse.Namespace) -> float | None:
     if args.gravity is not None and args.latitude is not None:
         raise InputError("give --gravity or --latitude, not both")
     if args.height is not None and args.latitude is None:
         raise InputError("--height only sets the height for --latitude's normal gravity; "
                          "add --latitude, or drop --height")
     if args.latitude is not None:
-        from .gravity import normal_gravity
+        from ..gravity import normal_gravity
 
         g = normal_gravity(args.latitude, 0.0 if args.height is None else args.height)
         return g if args.units == "m/s^2" else g / STANDARD_GRAVITY
     return args.gravity
 
 
-def _check_paths(inputs: dict[str, Any], outputs: dict[str, Any]) -> None:
+def check_paths(inputs: dict[str, Any], outputs: dict[str, Any]) -> None:
     """Refuse, before any long work starts, outputs that are unwritable, empty names, one of
     the inputs (links included) or one another."""
-    from .io.files import check_paths
+    from ..io.files import check_paths
 
     check_paths(inputs, outputs)
+
+
+def fit_keywords(args: argparse.Namespace) -> dict[str, Any]:
+    """The keywords of `accelcal.fit.fit` (and `calibrate`) from the `fit_flags` given."""
+    return {"model": args.model, "solver": args.solver, "units": args.units,
+            "gravity": gravity(args), "loss": args.loss, "temperature": args.temperature}
+
+
+def read_keywords(args: argparse.Namespace) -> dict[str, Any]:
+    """The keywords of `accelcal.io.read` and `accelcal.pipeline.to_stream` from the
+    `read_flags` given (`calibrate` takes the raw units as `raw_units`)."""
+    return {"fs": args.fs, "columns": columns(args.columns), "units": args.raw_units}
+
+
+def still_keywords(args: argparse.Namespace) -> dict[str, Any]:
+    """The keywords of `accelcal.find_still` (and `calibrate`) from the `still_flags` given."""
+    return {"window": args.window, "threshold": args.threshold,
+            "min_duration": args.min_duration}
+
+
+def plain(v: Any) -> Any:
+    """A numpy scalar as a JSON value (non-finite floats as None)."""
+    import numpy as np
+
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not np.isfinite(v):
+        return None
+    return v
+
+
+def plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+@contextlib.contextmanager
+def warnings_seen() -> Iterator[Callable[[], list[str]]]:
+    """Record accelcal's warnings (yielding a function that lists their texts so far) and
+    pass them on at the end, so that `cli.run` still prints them."""
+    caught: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", AccelcalWarning)
+            yield lambda: list(dict.fromkeys(
+                str(w.message) for w in caught if issubclass(w.category, AccelcalWarning)))
+    finally:
+        for w in caught:
+            warnings.warn(w.message, stacklevel=2)

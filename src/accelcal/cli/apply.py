@@ -1,0 +1,157 @@
+"""`accelcal apply`: calibrate a recording with a calibration file, in bounded memory."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._errors import InputError
+from ._options import check_paths, progress, read_flags, read_keywords
+
+__all__ = ["register"]
+
+
+def register(sub: Any) -> None:
+    """Add `apply` to the `accelcal` sub-parsers `sub`."""
+    a = sub.add_parser("apply", help="calibrate a recording with a calibration file")
+    a.add_argument("calibration", help="calibration JSON (at least `matrix` and `offset`)")
+    a.add_argument("input")
+    a.add_argument("-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
+    a.add_argument("--json", action="store_true", help="print what was written as JSON")
+    read_flags(a)
+    a.set_defaults(func=_cmd_apply)
+
+
+# a rate for reading a table without time in `apply`, which uses none: the output has no
+# time column then, and nothing reads the stream's `fs`
+_RATE_UNUSED = 1.0
+_KNOWN_UNITS = ("g", "m/s^2", "counts")
+
+
+def _cmd_apply(args: argparse.Namespace) -> int:
+    from ..io.files import check_input_file
+    from ..io.writers import TableWriter, output_format
+    from ..model import Calibration
+    from ..pipeline import iter_calibrated
+
+    cal = Calibration.load(args.calibration)
+    check_input_file(args.input)
+    check_paths({"the calibration": args.calibration, "the input": args.input},
+                 {"-o": args.output})
+    out = Path(args.output)
+    output_format(out)
+    stream = _apply_stream(args)
+    update, close = progress(stream.n_samples or stream.n_estimate, "apply")
+    n, facts = 0, {}
+    try:
+        with TableWriter.open(out) as writer:
+            for chunk in iter_calibrated(cal, _units_checked(args, cal, stream, facts)):
+                if n == 0:
+                    _refuse_implausible(args, cal, chunk)
+                    facts["units"] = _calibrated_units(cal, chunk)
+                    facts["time"] = chunk.time is not None
+                writer.write(chunk)
+                n += len(chunk)
+                if update:
+                    update(len(chunk))
+            if n == 0:  # inside the with block: no empty output is left
+                raise InputError(f"{args.input}: no samples to calibrate")
+    finally:
+        close()
+    units = facts["units"] or "units unknown: the calibration does not record them"
+    if args.json:
+        print(json.dumps({"output": str(out), "samples": n, "units": facts["units"],
+                          "raw_units": facts["raw_units"], "time": facts["time"]}, indent=2))
+    else:
+        print(f"calibrated {n} samples -> {out} ({units})")
+    return 0
+
+
+def _apply_stream(args: argparse.Namespace) -> Any:
+    """The input as a stream; a table without time is read without --fs (`apply` needs no
+    rate: time passes through when present, and is absent from the output otherwise)."""
+    from ..pipeline import to_stream
+
+    reading = read_keywords(args)
+    try:
+        return to_stream(args.input, **reading)
+    except InputError as exc:
+        if args.fs is not None:
+            raise
+        first = exc
+    try:  # only a rate could fail that a given rate fixes
+        return to_stream(args.input, **{**reading, "fs": _RATE_UNUSED})
+    except InputError:
+        raise first from None
+
+
+def _units_checked(args: argparse.Namespace, cal: Any, stream: Any,
+                   facts: dict[str, Any]) -> Iterator[Any]:
+    """The chunks of `stream`, after the first was checked to be in the calibration's raw
+    units (the file's units when it tells, else as judged from the norms); the data's raw
+    units go into `facts`."""
+    from ..still import guess_units
+
+    for k, chunk in enumerate(stream):
+        if k == 0:
+            told = stream.units in _KNOWN_UNITS
+            raw = stream.units if told else guess_units(chunk.acc)
+            known = [u for u in (raw, cal.raw_units) if u in _KNOWN_UNITS]
+            facts["raw_units"] = known[0] if known else None
+            _refuse_other_units(args, cal, raw, told, chunk.acc)
+        yield chunk
+
+
+def _refuse_other_units(args: argparse.Namespace, cal: Any, raw: str, told: bool,
+                        acc: np.ndarray) -> None:
+    fitted = cal.raw_units
+    if fitted not in _KNOWN_UNITS or raw == fitted:
+        return
+    fix = f"calibrate this sensor's {raw if raw in _KNOWN_UNITS else 'raw'} data instead"
+    if args.raw_units:
+        raise InputError(f"{args.input}: --raw-units says {raw} but the calibration was "
+                         f"fitted to {fitted}; {fix}, or drop --raw-units")
+    if told:
+        raise InputError(f"{args.input}: holds {raw} but the calibration was fitted to "
+                         f"{fitted}; {fix}, or give --raw-units if the file's units are wrong")
+    if raw == "unknown" and fitted == "counts":
+        return  # counts have no typical norm: nothing to judge by
+    med = float(np.median(np.linalg.norm(acc[:100_000], axis=1)))
+    looks = f"look like {raw}" if raw in _KNOWN_UNITS else "are in neither g nor m/s^2"
+    raise InputError(
+        f"{args.input}: the readings {looks} (median norm {med:.4g}) but the calibration "
+        f"was fitted to {fitted}; {fix}, or give --raw-units {fitted} if the file holds "
+        f"{fitted}")
+
+
+def _refuse_implausible(args: argparse.Namespace, cal: Any, chunk: Any) -> None:
+    """A calibration that does not record its raw units (fitted to unlabelled counts, or a
+    bare matrix) is judged by its result: calibrated readings have a median norm near the
+    calibration's gravity, in any recording where gravity dominates."""
+    from ..still import guess_units
+
+    if cal.raw_units in _KNOWN_UNITS or cal.units not in ("g", "m/s^2") or args.raw_units:
+        return
+    if guess_units(chunk.acc) == cal.units:
+        return
+    med = float(np.median(np.linalg.norm(chunk.acc[:100_000], axis=1)))
+    raise InputError(
+        f"{args.input}: calibrated, the readings' median norm is {med:.4g} {cal.units}, far "
+        f"from gravity ({cal.gravity:g} {cal.units}): this is not the data the calibration "
+        f"was fitted to; apply it to that sensor's raw data, or give --raw-units to apply "
+        "it all the same")
+
+
+def _calibrated_units(cal: Any, chunk: Any) -> str | None:
+    """The output's units: the calibration's, else judged from the calibrated norms."""
+    if cal.units in ("g", "m/s^2"):
+        return str(cal.units)
+    from ..still import guess_units
+
+    guess = guess_units(chunk.acc)
+    return f"{guess}, judged from the norms" if guess != "unknown" else None

@@ -1,0 +1,166 @@
+"""`accelcal calibrate` and `accelcal demo`: fit a calibration to a recording."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from .._errors import InputError
+from ._flags import as_flags
+from ._options import (
+    check_paths,
+    fit_flags,
+    fit_keywords,
+    plain,
+    progress,
+    read_flags,
+    read_keywords,
+    still_flags,
+    still_keywords,
+)
+
+__all__ = ["register"]
+
+
+def register(sub: Any) -> None:
+    """Add `demo` and `calibrate` to the `accelcal` sub-parsers `sub`."""
+    d = sub.add_parser("demo", help="simulate a lab session, calibrate it, show the result")
+    d.add_argument("--units", choices=["g", "m/s^2", "counts"], default="g",
+                   help="raw units of the simulated sensor (default: g)")
+    d.add_argument("--seed", type=int, default=2020, help="random seed")
+    d.set_defaults(func=_cmd_demo)
+
+    c = sub.add_parser("calibrate", help="fit a calibration to a recording")
+    c.add_argument("input", help="CSV/TSV/Parquet/NPY/imu_tk text or device file")
+    c.add_argument("-o", "--output", help="calibration JSON to write")
+    fit_flags(c)
+    read_flags(c)
+    still_flags(c)
+    c.add_argument("--ggir", action="store_true",
+                   help="GGIR's method: 10-s windows, 13 mg, sphere criterion, offset+gain")
+    c.add_argument("--points", action="store_true",
+                   help="every row of the input is one static pose (averaged readings)")
+    c.add_argument("--json", action="store_true", help="print the result as JSON")
+    c.add_argument("--report", help="also write an HTML report here")
+    c.set_defaults(func=_cmd_calibrate)
+
+
+_GGIR_FIXED = {"model": "triangular", "solver": "lm", "loss": "huber", "temperature": None,
+               "threshold": None, "window": 1.0, "min_duration": 2.0, "points": False}
+
+
+def _check_ggir(args: argparse.Namespace) -> None:
+    """--ggir fixes the method: refuse options it would silently ignore."""
+    if not args.ggir:
+        return
+    clash = [f"--{k.replace('_', '-')}" for k, v in _GGIR_FIXED.items()
+             if getattr(args, k) != v and not (k == "temperature" and args.temperature is False)]
+    if clash:
+        raise InputError(f"--ggir fixes the method (10-s windows, 13 mg, offset + gain model); "
+                         f"drop {', '.join(clash)}")
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from ..pipeline import sha256_soon, to_stream
+
+    _check_ggir(args)
+    check_paths({"the input": args.input}, {"-o": args.output, "--report": args.report})
+    data: Any = args.input
+    update, close = None, (lambda: None)
+    if not args.points:
+        data = to_stream(args.input, **read_keywords(args))
+        digest = sha256_soon(args.input)
+        update, close = progress(data.n_samples or data.n_estimate, "still periods")
+    try:
+        res = _calibrate_or_report_refusal(args, data, update)
+    except BaseException:
+        if not args.points:
+            digest.cancel()
+        raise
+    finally:
+        close()
+    if not args.points:
+        res.provenance["input"] = args.input
+        res.provenance["sha256"] = digest.result()
+    if args.output is not None:
+        from ..io.files import atomic_write_text
+
+        atomic_write_text(args.output, json.dumps(res.to_dict(), indent=2) + "\n")
+    if args.report:
+        from ..report import write_report
+
+        write_report(args.report, res)
+    if args.json:
+        print(json.dumps(res.to_dict(), indent=2))
+    else:
+        from ..summary import format_result
+
+        print(format_result(res))
+    return 0
+
+
+def _calibrate_or_report_refusal(args: argparse.Namespace, data: Any, update: Any) -> Any:
+    """Calibrate; a refusal still leaves a report saying why (--report) and prints a JSON
+    object (--json) before the error line."""
+    from .._errors import ConvergenceError, InsufficientDataError
+    from ..pipeline import calibrate
+
+    reading = read_keywords(args)
+    try:
+        return calibrate(
+            data, **fit_keywords(args), **still_keywords(args), fs=reading["fs"],
+            columns=reading["columns"], raw_units=args.raw_units, points=args.points,
+            progress=update, method="ggir" if args.ggir else "accelcal",
+        )
+    except (InsufficientDataError, ConvergenceError) as exc:
+        still = None
+        if not args.points and (args.report or args.json):
+            still = refusal_periods(exc, data, args)
+        if args.report and not args.points:
+            from ..report import write_refusal_report
+
+            write_refusal_report(args.report, as_flags(str(exc)), still, recording=data)
+        if args.json:
+            print(json.dumps(_refusal(args, exc, still), indent=2))
+        raise
+
+
+def refusal_periods(exc: Exception, data: Any, args: argparse.Namespace) -> Any:
+    """The still periods a refused calibration found: carried by the refusal when the
+    pipeline gives them, else found again."""
+    from ..still import StillPeriods, find_still
+
+    for name in ("still", "periods"):
+        found = getattr(exc, name, None)
+        if isinstance(found, StillPeriods):
+            return found
+    return find_still(data, **still_keywords(args))
+
+
+def _refusal(args: argparse.Namespace, exc: Exception, still: Any) -> dict[str, Any]:
+    """The JSON of a refused calibration: the reason, and what the search found."""
+    from .._errors import InsufficientDataError
+
+    periods = getattr(exc, "periods", None)
+    if periods is None and still is not None:
+        periods = len(still)
+    return {
+        "status": "refused" if isinstance(exc, InsufficientDataError) else "not converged",
+        "reason": as_flags(str(exc)),
+        "exit_code": getattr(exc, "exit_code", 3),
+        "input": args.input,
+        "model": "ggir" if args.ggir else args.model,
+        "periods": periods,
+        "threshold": None if still is None else plain(still.threshold),
+        "raw_units": None if still is None else still.units,
+    }
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from ..summary import demo_text
+    from .simulate import check_seed
+
+    check_seed(args.seed)
+    print(demo_text(args.units, args.seed))
+    return 0

@@ -1,0 +1,149 @@
+"""`accelcal simulate`: write a simulated recording and its truth."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from typing import Any
+
+import numpy as np
+
+from .._errors import InputError
+from ._options import check_paths, plural
+
+__all__ = ["check_seed", "register"]
+
+
+def register(sub: Any) -> None:
+    """Add `simulate` to the `accelcal` sub-parsers `sub`."""
+    m = sub.add_parser("simulate", help="write a simulated recording and its truth")
+    m.add_argument("scenario", choices=list(_SIM_OPTIONS),
+                   help="lab (poses), tumble (six faces, pose labels), free-living (a day of "
+                        "wrist wear), rest (a sensor lying still: known noise, for `noise`)")
+    m.add_argument("-o", "--output", required=True, help="recording to write (.csv, .parquet)")
+    m.add_argument("--truth", help="write the truth here (JSON): the true calibration; for "
+                                   "rest, the true noise")
+    m.add_argument("--units", choices=["g", "m/s^2", "counts"], default="g",
+                   help="raw units of the simulated sensor (default g; rest: g or m/s^2)")
+    m.add_argument("--fs", type=float, help="sample rate, Hz (default 100)")
+    m.add_argument("--hours", type=float,
+                   help="free-living and rest only: length, hours (default 24 and 1)")
+    m.add_argument("--poses", type=int, help="lab only: number of poses (default 24)")
+    m.add_argument("--noise-mg", type=float,
+                   help="white noise per sample, mg (default 4; rest: 100 ug/sqrt(Hz))")
+    m.add_argument("--seed", type=int, default=None, help="random seed (default: fresh)")
+    m.add_argument("--json", action="store_true", help="print what was written as JSON")
+    m.set_defaults(func=_cmd_simulate, own_ranges=True)
+
+
+# simulate: the options each scenario takes with their defaults (None: the simulator's
+# own), and the ranges of the numbers
+_SIM_OPTIONS: dict[str, dict[str, float | None]] = {
+    "lab": {"fs": 100.0, "poses": 24, "noise_mg": 4.0},
+    "tumble": {"fs": 100.0, "noise_mg": 4.0},
+    "free-living": {"fs": 100.0, "hours": 24.0, "noise_mg": 4.0},
+    "rest": {"fs": 100.0, "hours": 1.0, "noise_mg": None},  # 100 ug/sqrt(Hz), 50 ug
+}
+_SIM_RANGES: dict[str, tuple[str, float, float, str]] = {
+    "fs": ("--fs", 1.0, 10_000.0, "Hz"),
+    "hours": ("--hours", 0.01, 168.0, "hours"),
+    "poses": ("--poses", 1, 10_000, "poses"),
+    "noise_mg": ("--noise-mg", 0.0, 1000.0, "mg"),
+}
+_SIM_MAX_SAMPLES = 32_000_000  # about a week at 50 Hz: some 5 GB while simulating
+
+
+def _simulate_settings(args: argparse.Namespace) -> dict[str, Any]:
+    """The simulation's settings: options of other scenarios refused, defaults filled in,
+    every number checked against its range."""
+    takes = _SIM_OPTIONS[args.scenario]
+    for dest, (flag, *_) in _SIM_RANGES.items():
+        if getattr(args, dest) is not None and dest not in takes:
+            which = [k for k, v in _SIM_OPTIONS.items() if dest in v]
+            raise InputError(f"{flag} applies to the {' and '.join(which)} scenario"
+                             f"{'s' if len(which) > 1 else ''} only, not {args.scenario}; "
+                             "drop it")
+    got = {k: default if getattr(args, k) is None else getattr(args, k)
+           for k, default in takes.items()}
+    for dest, value in got.items():
+        flag, low, high, unit = _SIM_RANGES[dest]
+        if value is not None and not low <= value <= high:
+            raise InputError(f"{flag} must be within {low:g}..{high:g} {unit}, got {value:g}")
+    if args.scenario == "rest" and args.units == "counts":
+        raise InputError("the rest scenario simulates g or m/s^2; give --units g or m/s^2")
+    check_seed(args.seed)
+    _check_sim_size(args.scenario, got)
+    return got
+
+
+def _check_sim_size(scenario: str, got: dict[str, Any]) -> None:
+    """Refuse a simulation too large for memory (the most samples it can have)."""
+    what = "--poses" if scenario == "lab" else "--hours" if "hours" in got else None
+    seconds = {"--poses": 11.0 * got.get("poses", 0),  # the longest poses and moves
+               "--hours": 3600.0 * got.get("hours", 0), None: 6 * 13.0}[what]
+    n = seconds * got["fs"]
+    if what and n > _SIM_MAX_SAMPLES:
+        raise InputError(f"{what} {got[what[2:]]:g} at --fs {got['fs']:g} Hz makes up to "
+                         f"{n:.3g} samples, more than {_SIM_MAX_SAMPLES:.3g} (about a week at "
+                         "50 Hz); lower either")
+
+
+def check_seed(seed: int | None) -> None:
+    if seed is not None and seed < 0:
+        raise InputError(f"--seed must be a whole number >= 0, got {seed}")
+
+
+def _simulated(args: argparse.Namespace, got: dict[str, Any]) -> tuple[Any, int, str]:
+    """The recording, its number of still intervals and its truth as JSON text."""
+    from .. import simulate as sim
+
+    rng = np.random.default_rng(args.seed)
+    if args.scenario == "rest":
+        return _simulated_rest(args, got, rng)
+    sensor = sim.random_sensor(args.units, rng=rng, noise_mg=got["noise_mg"])
+    if args.scenario == "lab":
+        s = sim.lab_session(sensor, n_poses=got["poses"], fs=got["fs"], rng=rng)
+    elif args.scenario == "tumble":
+        s = sim.tumble(sensor, fs=got["fs"], rng=rng)
+    else:
+        s = sim.free_living(sensor, hours=got["hours"], fs=got["fs"], rng=rng)
+    return s.recording, len(s.still), s.truth.to_json()
+
+
+def _simulated_rest(args: argparse.Namespace, got: dict[str, Any],
+                    rng: np.random.Generator) -> tuple[Any, int, str]:
+    """A sensor lying at rest (+z up) with noise of known N and B; its truth is that noise
+    (in the samples' units), and the samples carry times so that no --fs is needed."""
+    from dataclasses import replace
+
+    from ..noise import simulate_rest
+
+    noise = {} if got["noise_mg"] is None else {"white": got["noise_mg"] / 1000.0
+                                                / math.sqrt(got["fs"])}
+    rec = simulate_rest(got["hours"], got["fs"], units=args.units, rng=rng, **noise)
+    rec = replace(rec, time=np.arange(len(rec)) / rec.fs)
+    truth = {k: rec.metadata[k] for k in ("noise_density", "bias_instability", "random_walk",
+                                          "up")}
+    return rec, 1, json.dumps({"units": args.units, "fs": rec.fs, **truth}, indent=2) + "\n"
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from ..io.files import atomic_write_text
+    from ..io.writers import output_format, write_table
+
+    check_paths({}, {"-o": args.output, "--truth": args.truth})
+    output_format(args.output)
+    rec, still, truth = _simulated(args, _simulate_settings(args))
+    # unit-suffixed names ("x (g)") keep the raw units through CSV
+    write_table(args.output, rec, names=tuple(f"{a} ({args.units})" for a in "xyz"))
+    if args.truth is not None:
+        atomic_write_text(args.truth, truth)
+    if args.json:
+        print(json.dumps({"output": args.output, "samples": len(rec), "units": args.units,
+                          "fs": rec.fs, "duration_s": rec.duration, "still_intervals": still,
+                          "truth": args.truth}, indent=2))
+    else:
+        print(f"wrote {len(rec)} samples ({rec.duration:.0f} s, "
+              f"{plural(still, 'still interval')}) -> {args.output}")
+    return 0
