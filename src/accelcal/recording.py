@@ -1,8 +1,8 @@
 """`Recording`: what the readers produce and the detector consumes.
 
 A recording is a block of samples: acceleration (n, 3) in the sensor's raw units, optional
-time (s) and temperature (degC), the sample rate and a free metadata mapping (device serial,
-range, ...). Readers yield recordings in chunks; `concat` joins chunks back into one.
+time (s), temperature (degC) and angular rate (a gyroscope's (n, 3), in its own raw units),
+the sample rate and a free metadata mapping (device serial, range, ...). Readers yield recordings in chunks; `concat` joins chunks back into one.
 """
 
 from __future__ import annotations
@@ -38,9 +38,13 @@ class Recording:
         Sensor temperature per sample.
     pose : (n,) int8 array, optional
         Reference direction label per sample for tumble tests: 0..5 for +x, -x, +y, -y, +z,
-        -z pointing up; -1 where unknown. See `accelcal.still.POSE_NAMES`.
+        -z pointing up; -1 where unknown. See `accelcal._units.POSE_NAMES`.
     metadata : mapping
-        Anything the reader knows: ``path``, ``device``, ``serial``, ``range_g``, ...
+        Anything the reader knows: ``path``, ``device``, ``serial``, ``range_g``,
+        ``gyro_units`` (the units of `gyro`: "rad/s", "deg/s", "counts" or "unknown"), ...
+    gyro : (n, 3) array, gyroscope raw units, optional
+        The angular rate of the same IMU at the same sample times (device files with a
+        gyroscope, tables with gyro columns, robot logs).
     """
 
     acc: np.ndarray
@@ -50,6 +54,7 @@ class Recording:
     temperature: np.ndarray | None = None
     pose: np.ndarray | None = None
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    gyro: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.acc.shape[0])
@@ -73,6 +78,7 @@ class Recording:
             temperature=cut(self.temperature),
             pose=cut(self.pose),
             metadata=self.metadata,
+            gyro=cut(self.gyro),
         )
 
     def chunks(self, size: int) -> Iterator[Recording]:
@@ -130,4 +136,5 @@ def concat(chunks: Iterable[Recording]) -> Recording:
         temperature=join("temperature"),
         pose=join("pose"),
         metadata=first.metadata,
+        gyro=join("gyro"),
     )
