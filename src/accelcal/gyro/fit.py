@@ -1,0 +1,535 @@
+r"""Fit a gyroscope on top of an accelerometer calibration: rotations between still periods.
+
+The method of Tedaldi, Pretto and Menegatti (ICRA 2014, section IV-B, Eq. 15-18), with the
+bias refined jointly and the uncertainty reported:
+
+1. **Bias**: the mean raw rate over every still period, weighted by its length over its
+   variance (`accelcal.gyro.moves.still_rates`). The earth's rate (at most 0.0042 deg/s,
+   15 deg/h) is below the resolution of MEMS gyroscopes over a session and is not modelled:
+   it is part of the bias a still period shows.
+2. **Gains and misalignment**: the calibrated rates, integrated over each move by exact
+   per-interval rotations, must carry the accelerometer's gravity direction of one still
+   period onto the next one's (`accelcal.gyro.moves`). Least squares over all moves (robust
+   loss), the 9 terms of `Mg` and the 3 of the zero-rate reading together, with the still
+   periods' bias as a prior of its own 1-sigma. Each move's residual is weighted by its
+   expected noise (accelerometer means, gyro noise over the move) plus a common extra
+   scatter fitted to the residuals.
+3. **Uncertainty**: the covariance from the Jacobian at the optimum, scaled by the residual
+   variance (as the accelerometer's fit does).
+4. **Identifiability**: each matrix term's dilution of precision from the moves alone, in
+   relative terms (unit-free); a term the moves cannot determine (every move turning about
+   one axis, too few moves) is refused with the turns to add, never reported.
+
+The start needs no guess of the raw units: the scale comes from the moves' angles over their
+integrated raw rates, then a one-dimensional search of the residual over the scale.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._errors import AccelcalWarning, InputError, InsufficientDataError
+from ..model import Calibration
+from ..recording import Recording
+from ..still import StillPeriods
+from .model import (
+    GYRO_RAW_UNITS,
+    GyroCalibration,
+    GyroDiagnostics,
+    GyroResult,
+    GyroUncertainty,
+    to_output,
+)
+from .moves import Moves, build_moves, still_rates
+
+__all__ = ["GYRO_MODELS", "calibrate_gyro", "uncertainty_of"]
+
+GYRO_MODELS: tuple[str, ...] = ("full", "bias")
+LOSSES: tuple[str, ...] = ("huber", "cauchy", "soft_l1", "linear")
+DOP_MAX = 30.0  # beyond it the moves do not determine a matrix term
+DOP_WEAK = 10.0  # beyond it a warning
+_HUBER_SCALE = 2.0  # robust loss knee, standard deviations
+_MIN_ANGLE = np.deg2rad(10.0)  # moves that turn gravity less than this do not set the scale
+_NOMINAL = {"rad/s": 1.0, "deg/s": math.pi / 180.0}
+MATRIX_NAMES: tuple[str, ...] = tuple(f"M_{a}{b}" for a in "xyz" for b in "xyz")
+
+
+@dataclass(frozen=True, eq=False)
+class Session:
+    """The checked inputs of a gyroscope fit (clean arrays).
+
+    Attributes
+    ----------
+    acc, gyro : (n, 3) float arrays, raw units
+    time : (n,) float array, s, increasing
+    accel : Calibration
+    still : StillPeriods
+        In time order, with sample indices into `acc`.
+    """
+
+    acc: np.ndarray
+    gyro: np.ndarray
+    time: np.ndarray
+    accel: Calibration
+    still: StillPeriods
+
+
+# ---------------------------------------------------------------------------------------
+# Inputs
+# ---------------------------------------------------------------------------------------
+def _samples(x: Any, name: str) -> np.ndarray:
+    a = np.asarray(x)
+    if a.ndim != 2 or a.shape[1] != 3 or a.dtype.kind not in "iuf":
+        raise InputError(f"`{name}` must be an (n, 3) array of numbers, got "
+                         f"{'shape ' + str(a.shape) if a.dtype.kind in 'iuf' else a.dtype}")
+    a = a.astype(np.float64, copy=False)
+    if not np.all(np.isfinite(a)):
+        bad = int(np.argmax(~np.all(np.isfinite(a), axis=1)))
+        raise InputError(f"`{name}` holds NaN or infinite values (first at row {bad}); "
+                         "remove or interpolate those samples")
+    return a
+
+
+def _time_of(acc: Any, n: int, fs: float | None, time: Any) -> np.ndarray:
+    if time is None and isinstance(acc, Recording) and acc.time is not None:
+        time = acc.time
+    if time is None:
+        fs = acc.fs if fs is None and isinstance(acc, Recording) else fs
+        if fs is None or not (np.isfinite(fs) and fs > 0):
+            raise InputError(f"`fs` must be a positive sample rate in Hz (or give `time`), "
+                             f"got {fs}")
+        return np.arange(n) / float(fs)
+    t = np.asarray(time, dtype=np.float64)
+    if t.shape != (n,):
+        raise InputError(f"`time` must have one value per sample ({n}), got shape {t.shape}")
+    d = np.diff(t)
+    if not (np.all(np.isfinite(t)) and np.all(d > 0)):
+        raise InputError("`time` must be finite and strictly increasing (s)")
+    return t - t[0]
+
+
+def session_of(acc: Any, gyro: Any, accel: Any, *, fs: float | None = None,
+               time: Any = None, still: StillPeriods | None = None) -> Session:
+    """Check and normalise the inputs of `calibrate_gyro` (same arguments)."""
+    from ..still import find_still
+
+    cal = getattr(accel, "calibration", accel)
+    if not isinstance(cal, Calibration):
+        raise InputError("`accel` must be the accelerometer's Calibration or "
+                         f"CalibrationResult, got {type(accel).__name__}")
+    a = _samples(acc.acc if isinstance(acc, Recording) else acc, "acc")
+    g = _samples(gyro, "gyro")
+    if len(g) != len(a):
+        raise InputError(f"`gyro` has {len(g)} samples and `acc` {len(a)}: put the gyroscope "
+                         "on the accelerometer's sample times first (accelcal.gyro.align)")
+    t = _time_of(acc, len(a), fs, time)
+    if still is None:
+        still = getattr(accel, "still", None)
+    if still is None:
+        rate = 1.0 / float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+        still = find_still(a, rate)
+    if not isinstance(still, StillPeriods):
+        raise InputError(f"`still` must be StillPeriods, got {type(still).__name__}")
+    if still.info.get("source") == "points" or (len(still) and (
+            np.any(still.start < 0) or np.any(still.stop > len(a))
+            or np.any(still.stop <= still.start))):
+        raise InputError("`still` must hold still periods of this recording (sample ranges "
+                         "within its samples), as accelcal.find_still gives them")
+    order = np.argsort(still.start, kind="stable")
+    return Session(a, g, t, cal, still.select(order))
+
+
+def _gravity_directions(s: Session) -> tuple[np.ndarray, np.ndarray]:
+    """Unit gravity direction of every still period and the variance of one tangent
+    component from the noise of its mean, rad^2."""
+    per = s.still
+    temp = per.temperature if s.accel.temperature is not None else None
+    f = s.accel.apply(per.mean, temp)
+    norm = np.linalg.norm(f, axis=1)
+    std = np.nan_to_num(per.std, nan=0.0)
+    m2 = s.accel.matrix ** 2
+    var_f = (std ** 2 / np.maximum(per.n, 1)[:, None]) @ m2.T  # per calibrated axis
+    return f / norm[:, None], var_f.sum(axis=1) / (3.0 * norm ** 2)
+
+
+# ---------------------------------------------------------------------------------------
+# Front door
+# ---------------------------------------------------------------------------------------
+def calibrate_gyro(
+    acc: Recording | np.ndarray,
+    gyro: np.ndarray,
+    accel: Any,
+    *,
+    fs: float | None = None,
+    time: np.ndarray | None = None,
+    still: StillPeriods | None = None,
+    model: str = "full",
+    units: str = "rad/s",
+    raw_units: str = "unknown",
+    loss: str = "huber",
+) -> GyroResult:
+    """Calibrate a gyroscope from still periods joined by moves (Tedaldi et al. 2014).
+
+    Parameters
+    ----------
+    acc : Recording or (n, 3) array, raw units
+        The accelerometer's samples (a Recording brings its `time` or `fs`).
+    gyro : (n, 3) array, raw units (counts, deg/s or rad/s: the fit finds the scale)
+        The gyroscope's samples at the same times (`accelcal.gyro.align` puts a separately
+        sampled gyroscope there).
+    accel : Calibration or CalibrationResult
+        The accelerometer's calibration, used as it is; a CalibrationResult also brings
+        its still periods.
+    fs : float, optional
+        Sample rate in Hz, when neither `time` nor the Recording gives the times.
+    time : (n,) array, s, optional
+        Sample times.
+    still : StillPeriods, optional
+        Still periods of this recording (default: the CalibrationResult's, else
+        `accelcal.find_still`).
+    model : {"full", "bias"}
+        "full": the 12 parameters (3 gains, 6 misalignments, 3 biases). "bias": the bias
+        alone from the still periods, with nominal gains from `raw_units` (for sessions with
+        too little motion for the gains).
+    units : {"rad/s", "deg/s"}
+        Output units.
+    raw_units : {"counts", "rad/s", "deg/s", "unknown"}
+        What the gyroscope reports (needed by ``model='bias'``, recorded otherwise).
+    loss : {"huber", "cauchy", "soft_l1", "linear"}
+        Robust loss on the moves' residuals, in standard deviations.
+
+    Returns
+    -------
+    GyroResult
+
+    Raises
+    ------
+    InsufficientDataError
+        When the moves cannot determine the gains and misalignments (too few, or all
+        turning about one axis); the message says which turns to add.
+
+    Examples
+    --------
+    >>> from accelcal.gyro import imu_session
+    >>> import accelcal
+    >>> sim = imu_session(rng=3)
+    >>> acc_cal = accelcal.calibrate(sim.recording)
+    >>> res = calibrate_gyro(sim.recording, sim.gyro, acc_cal)
+    >>> bool(res.diagnostics.rms_deg < 0.5)
+    True
+    """
+    if model not in GYRO_MODELS:
+        raise InputError(f"`model` must be one of {', '.join(map(repr, GYRO_MODELS))}, "
+                         f"got {model!r}")
+    if loss not in LOSSES:
+        raise InputError(f"`loss` must be one of {', '.join(map(repr, LOSSES))}, got {loss!r}")
+    if raw_units not in GYRO_RAW_UNITS:
+        raise InputError(f"`raw_units` must be one of {', '.join(map(repr, GYRO_RAW_UNITS))}, "
+                         f"got {raw_units!r}")
+    k_out = to_output(units)
+    if model == "bias" and raw_units not in _NOMINAL:
+        raise InputError("model='bias' keeps the nominal gains: give the gyroscope's units "
+                         "as raw_units='deg/s' or raw_units='rad/s'")
+    s = session_of(acc, gyro, accel, fs=fs, time=time, still=still)
+    if len(s.still) == 0:
+        raise InsufficientDataError("no still period found: the gyroscope's bias needs the "
+                                    "sensor at rest; hold it still in several poses")
+    u, var_u = _gravity_directions(s)
+    c0, sig_c, noise, _ = still_rates(s.gyro, s.still.start, s.still.stop)
+    moves = build_moves(s.gyro, s.time, s.still.start, s.still.stop, u, var_u)
+    if model == "bias":
+        result = _bias_only(moves, c0, sig_c, raw_units, len(s.still))
+    else:
+        result = _fit_full(moves, c0, sig_c, noise, loss, raw_units, len(s.still))
+    result = _in_units(result, units, k_out)
+    for text in result.warnings:
+        warnings.warn(text, AccelcalWarning, stacklevel=2)
+    return result
+
+
+def _in_units(res: GyroResult, units: str, k: float) -> GyroResult:
+    """The result with the calibration in `units` (it is fitted in rad/s)."""
+    if units == "rad/s":
+        return res
+    cal = res.calibration.to_units(units)
+    u = res.uncertainty
+    unc = GyroUncertainty(u.matrix * k, u.offset * k, u.gain_pct, u.misalignment_deg,
+                          u.bias_dps, u.covariance * k * k)
+    return GyroResult(cal, unc, res.diagnostics, res.warnings)
+
+
+def _bias_only(moves: Moves, c0, sig_c, raw_units: str, n_still: int) -> GyroResult:
+    mg = np.eye(3) * _NOMINAL[raw_units]
+    cal = GyroCalibration(mg, -mg @ c0, "rad/s", raw_units)
+    cov = np.zeros((12, 12))
+    cov[9:, 9:] = mg @ np.diag(sig_c ** 2) @ mg.T
+    resid = np.degrees(moves.angles(mg, c0)) if len(moves) else np.zeros(0)
+    diag = GyroDiagnostics(
+        method="moves", model="bias", n_still=n_still, moves=moves.ranges,
+        residual_deg=resid, rms_deg=_rms(resid),
+        turned_deg=np.degrees(moves.turned(mg, c0)), skipped=moves.skipped)
+    return GyroResult(cal, uncertainty_of(cal, cov), diag)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x * x))) if len(x) else float("nan")
+
+
+# ---------------------------------------------------------------------------------------
+# The full fit
+# ---------------------------------------------------------------------------------------
+def _signed_permutations() -> np.ndarray:
+    """The 48 signed permutation matrices, the identity first."""
+    import itertools
+
+    out = [np.eye(3)]
+    for perm in itertools.permutations(range(3)):
+        for signs in itertools.product((1.0, -1.0), repeat=3):
+            p = np.zeros((3, 3))
+            p[np.arange(3), perm] = signs
+            if not np.array_equal(p, np.eye(3)):
+                out.append(p)
+    return np.array(out)
+
+
+def _scale_cost(moves: Moves, axes: np.ndarray, c0: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """Robust cost (sum of squared angles, each capped at 0.5 rad) at each scale."""
+    return np.array([np.sum(np.minimum(moves.angles(s * axes, c0), 0.5) ** 2) for s in scales])
+
+
+def start_of(moves: Moves, c0: np.ndarray, raw_units: str = "unknown"
+             ) -> tuple[float, np.ndarray]:
+    """A start for the fit: ``Mg = scale * axes`` (axes a signed permutation, the identity
+    unless the gyroscope's axes are mounted otherwise than the accelerometer's).
+
+    The scale is bracketed by the moves' angles over their integrated raw rates (a move
+    turns at least by the angle between its two gravity directions), then found by a
+    search of the residual over the scale on the moves that turn gravity most.
+    """
+    alpha = np.arccos(np.clip(np.einsum("ma,ma->m", moves.u0, moves.u1), -1.0, 1.0))
+    path = np.add.reduceat(np.linalg.norm(moves.rho - c0, axis=1) * moves.dt, moves.seg[:-1])
+    big = (alpha > _MIN_ANGLE) & (path > 0)
+    if raw_units in _NOMINAL:
+        ref, lo, hi = _NOMINAL[raw_units], 1 / 1.5, 1.5
+    elif np.any(big):
+        ref, lo, hi = float(np.median(alpha[big] / path[big])), 0.7, 5.0
+    else:  # nothing turns: any scale (the dilution of precision will tell)
+        return 1.0 / max(float(np.median(path)), 1e-300), np.eye(3)
+    sub = moves.subset(np.argsort(-alpha)[: min(16, len(moves))])
+    grid = ref * np.geomspace(lo, hi, 60)
+    fine = np.geomspace(0.96, 1.04, 17)
+    best = (np.inf, 1.0, np.eye(3))
+    for axes in _signed_permutations():
+        cost = _scale_cost(sub, axes, c0, grid)
+        s = grid[int(np.argmin(cost))]
+        cost_f = _scale_cost(sub, axes, c0, s * fine)
+        if cost_f.min() < best[0]:
+            best = (float(cost_f.min()), float(s * fine[int(np.argmin(cost_f))]), axes)
+        if np.sqrt(best[0] / len(sub)) < np.deg2rad(10.0):  # found: the identity, mostly
+            break
+    return best[1], best[2]
+
+
+@dataclass(frozen=True, eq=False)
+class _Problem:
+    """The weighted least-squares problem in normalised parameters p = (X, d):
+    ``Mg = scale * X``, ``c = c0 + q * d``."""
+
+    moves: Moves
+    c0: np.ndarray
+    sig_c: np.ndarray
+    q: np.ndarray
+    scale: float
+    sd: np.ndarray  # (2m,) residual standard deviations, rad
+
+    def unpack(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        return self.scale * p[:9].reshape(3, 3), self.c0 + self.q * p[9:]
+
+    def evaluate(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Weighted residuals (2m + 3,) and their Jacobian (2m + 3, 12)."""
+        mg, c = self.unpack(p)
+        r, j = self.moves.jacobian(mg, c)
+        m = len(self.moves)
+        j = j.reshape(2 * m, 12)
+        j[:, :9] *= self.scale
+        j[:, 9:] *= self.q
+        z = np.concatenate([r.ravel() / self.sd, self.q * p[9:] / self.sig_c])
+        jz = np.vstack([j / self.sd[:, None],
+                        np.hstack([np.zeros((3, 9)), np.diag(self.q / self.sig_c)])])
+        return z, jz
+
+
+def _noise_sd(moves: Moves, noise: np.ndarray, scale: float, tau2: float) -> np.ndarray:
+    """Per residual component: accelerometer means, gyro noise over the move, extra scatter."""
+    var = moves.var_u + scale * scale * float(np.mean(noise ** 2)) * moves.sum_dt2 + tau2
+    return np.sqrt(np.repeat(np.maximum(var, 1e-16), 2))
+
+
+def _solve(prob: _Problem, p0: np.ndarray, loss: str):
+    from scipy.optimize import least_squares
+
+    cache: dict[str, Any] = {}
+
+    def parts(p):
+        if cache.get("p") is None or not np.array_equal(cache["p"], p):
+            cache["p"], cache["zj"] = p.copy(), prob.evaluate(p)
+        return cache["zj"]
+
+    sol = least_squares(lambda p: parts(p)[0], p0, jac=lambda p: parts(p)[1], method="trf",
+                        loss=loss, f_scale=_HUBER_SCALE, x_scale="jac", max_nfev=200)
+    return sol.x, int(sol.nfev), bool(sol.status > 0)
+
+
+def _extra_scatter(r: np.ndarray, sd: np.ndarray, dof: int) -> float:
+    """tau^2 with sum r^2 / (sd^2 + tau^2) = dof, or 0 when the noise explains the residuals."""
+    from scipy.optimize import brentq
+
+    r2, v = r * r, sd * sd
+    if dof <= 0 or np.sum(r2 / v) <= dof:
+        return 0.0
+    hi = float(np.sum(r2)) / dof + 1e-30
+    return float(brentq(lambda t2: np.sum(r2 / (v + t2)) - dof, 0.0, hi, xtol=1e-30,
+                        rtol=1e-10))
+
+
+def dop_of(moves: Moves, mg: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, float]:
+    """Dilution of precision of the 9 matrix terms (relative: ``Mg = scale * X``) from the
+    moves alone, and the condition number of their normal matrix; unit-free."""
+    m = len(moves)
+    if m == 0:
+        return np.full(9, np.inf), np.inf
+    _, j = moves.jacobian(mg, c)
+    jx = j.reshape(2 * m, 12)[:, :9] * (np.linalg.norm(mg) / math.sqrt(3.0))
+    normal = jx.T @ jx / m
+    ev = np.linalg.eigvalsh(normal)
+    cond = float(ev[-1] / ev[0]) if ev[0] > 0 else np.inf
+    if not ev[0] > 1e-12 * ev[-1]:
+        return np.full(9, np.inf), cond
+    return np.sqrt(np.diag(np.linalg.inv(normal))), cond
+
+
+def _refusal(moves: Moves, dop: np.ndarray, turned: np.ndarray) -> InsufficientDataError:
+    """Why the moves cannot determine the matrix, and the turns that would."""
+    other = "or fit the bias alone with model='bias'"
+    m = len(moves)
+    if 2 * m < 9:
+        return InsufficientDataError(
+            f"{m} move{'s' if m != 1 else ''} between still periods cannot determine the "
+            "gyroscope's 9 gains and misalignments (each move gives 2 constraints): hold the "
+            "sensor still in at least 6 poses, turning it about x, y and z between them, "
+            f"{other}")
+    cols = sorted({k % 3 for k in np.flatnonzero(~(dop <= DOP_MAX))})
+    bad = [a for j, a in enumerate("xyz") if j in cols]
+    want = [a for j, a in enumerate("xyz") if turned[j] < 0.25 * turned.max()] or bad
+    deg = ", ".join(f"{a} {np.degrees(t):.0f}" for a, t in zip("xyz", turned, strict=True))
+    return InsufficientDataError(
+        f"the {m} moves do not determine the gains and misalignment of gyro axis "
+        f"{' and '.join(bad)} (dilution of precision above {DOP_MAX:.0f}; turned about "
+        f"{deg} deg in all): turn about {' and '.join(want)} as well: tip the sensor over "
+        f"between still poses so that it turns about {'/'.join(want)}, {other}")
+
+
+def _weak(names: tuple[str, ...], dop: np.ndarray) -> list[str]:
+    weak = [f"{n} ({d:.0f})" for n, d in zip(names, dop, strict=True) if d > DOP_WEAK]
+    if not weak:
+        return []
+    return [f"the moves determine {', '.join(weak)} weakly (dilution of precision); turn "
+            "about every axis between still poses for a firmer gyroscope calibration"]
+
+
+def _fit_full(moves: Moves, c0, sig_c, noise, loss: str, raw_units: str,
+              n_still: int) -> GyroResult:
+    scale, axes = start_of(moves, c0, raw_units) if len(moves) else (1.0, np.eye(3))
+    dop0, _ = dop_of(moves, scale * axes, c0)
+    if 2 * len(moves) < 9 or not np.all(dop0 <= DOP_MAX):
+        raise _refusal(moves, dop0, moves.turned(scale * axes, c0))
+    q = np.where(noise > 0, noise, np.maximum(sig_c, 1e-12))
+    sig_c = np.maximum(sig_c, 1e-12 * q)
+    # weights first as wide as the start's residuals (so that the robust loss does not
+    # treat every move as an outlier), then the noise plus the scatter the fit leaves
+    p = np.concatenate([axes.ravel(), np.zeros(3)])
+    tau2 = float(np.mean(moves.residual(scale * axes, c0) ** 2))
+    nfev = 0
+    for _ in range(3):
+        prob = _Problem(moves, c0, sig_c, q, scale, _noise_sd(moves, noise, scale, tau2))
+        p, n_ev, ok = _solve(prob, p, loss)
+        nfev += n_ev
+        mg, c = prob.unpack(p)
+        new = _extra_scatter(moves.residual(mg, c).ravel(), _noise_sd(moves, noise, scale, 0.0),
+                             2 * len(moves) - 9)
+        done = abs(math.sqrt(new) - math.sqrt(tau2)) < 0.1 * math.sqrt(new + 1e-300)
+        tau2 = new
+        if done:
+            break
+    prob = _Problem(moves, c0, sig_c, q, scale, _noise_sd(moves, noise, scale, tau2))
+    p, n_ev, ok = _solve(prob, p, loss)
+    nfev += n_ev
+    mg, c = prob.unpack(p)
+    dop, cond = dop_of(moves, mg, c)
+    turned = moves.turned(mg, c)
+    if not np.all(dop <= DOP_MAX):
+        raise _refusal(moves, dop, turned)
+    cal = GyroCalibration(mg, -mg @ c, "rad/s", raw_units)
+    cov = _covariance(prob, p, mg, c)
+    resid = np.degrees(moves.angles(mg, c))
+    notes = _weak(MATRIX_NAMES, dop)
+    if not ok:
+        notes.append("the gyroscope fit stopped before converging; check the moves' residuals")
+    if moves.skipped:
+        notes.append(f"{moves.skipped} moves were left out: the time stamps have a gap there")
+    diag = GyroDiagnostics(
+        method="moves", model="full", n_still=n_still, moves=moves.ranges, residual_deg=resid,
+        rms_deg=_rms(resid), scatter_deg=float(np.degrees(np.sqrt(tau2))),
+        turned_deg=np.degrees(turned), dop=dict(zip(MATRIX_NAMES, map(float, dop), strict=True)),
+        condition=cond, iterations=nfev, converged=ok, skipped=moves.skipped)
+    return GyroResult(cal, uncertainty_of(cal, cov), diag, tuple(notes))
+
+
+def _covariance(prob: _Problem, p: np.ndarray, mg: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Covariance of (Mg row by row, Bg), rad/s: (J^T J)^-1 scaled by the residual variance,
+    mapped from the normalised parameters."""
+    z, j = prob.evaluate(p)
+    dof = len(z) - 12
+    s2 = float(np.sum(np.minimum(z * z, 9.0)) / dof) if dof > 0 else 1.0
+    cov_p = np.linalg.pinv(j.T @ j) * s2
+    a = np.zeros((12, 12))
+    a[:9, :9] = prob.scale * np.eye(9)
+    for i in range(3):  # Bg = -Mg c
+        a[9 + i, 3 * i: 3 * i + 3] = -prob.scale * c
+    a[9:, 9:] = -mg * prob.q[None, :]
+    return a @ cov_p @ a.T
+
+
+def uncertainty_of(cal: GyroCalibration, cov: np.ndarray) -> GyroUncertainty:
+    """The 1-sigma figures of a calibration from the covariance ((12, 12), its units) of
+    (matrix row by row, offset): entries, gains (%), misalignments (deg), bias (deg/s)."""
+    m = cal.matrix
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    gains = cal.gains
+    gain_pct = np.zeros(3)
+    mis = np.zeros((3, 3))
+    for j in range(3):
+        idx = [3 * i + j for i in range(3)]
+        grad = m[:, j] / gains[j]
+        gain_pct[j] = 100.0 * math.sqrt(max(grad @ cov[np.ix_(idx, idx)] @ grad, 0.0)) / gains[j]
+        for i in range(3):
+            if i == j:
+                continue
+            rho2 = m[i, j] ** 2 + m[j, j] ** 2
+            g2 = np.array([m[j, j], -m[i, j]]) / rho2
+            sub = cov[np.ix_([3 * i + j, 3 * j + j], [3 * i + j, 3 * j + j])]
+            mis[i, j] = math.degrees(math.sqrt(max(g2 @ sub @ g2, 0.0)))
+    # the rate a still gyroscope reads after calibration, Mg (c_true - c): dBg + dMg c
+    lin = np.zeros((3, 12))
+    for i in range(3):
+        lin[i, 3 * i: 3 * i + 3] = cal.bias
+        lin[i, 9 + i] = 1.0
+    k = to_output("deg/s") / to_output(cal.units)
+    bias = np.sqrt(np.maximum(np.diag(lin @ cov @ lin.T), 0.0)) * k
+    return GyroUncertainty(matrix=sd[:9].reshape(3, 3), offset=sd[9:], gain_pct=gain_pct,
+                           misalignment_deg=mis, bias_dps=bias, covariance=cov)

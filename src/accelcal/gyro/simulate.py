@@ -1,0 +1,196 @@
+r"""Simulated IMU sessions with known truth: still poses joined by smooth hand rotations.
+
+The body's orientation :math:`C(t)` (body to world) is held at pose :math:`C_i`, then turned
+to :math:`C_{i+1}` along
+
+.. math::
+
+    C(t) = C_i \exp([s(t)\,\phi_i]_\times) \exp([b(t)\,\psi_i]_\times),
+
+with :math:`\exp([\phi_i]_\times) = C_i^\top C_{i+1}`, `s` a smooth step from 0 to 1 and `b`
+a bump (zero at both ends) about a random axis :math:`\psi_i`, so that the axis of the turn
+wanders. The body rate is then exactly
+:math:`\omega = \exp(-[b\psi]_\times)\,\dot s\,\phi + \dot b\,\psi` and gravity in body axes
+:math:`C^\top e_z`; the accelerometer (`accelcal.simulate.Sensor`) and the gyroscope
+(``raw = Mg^{-1} (w - Bg) + noise``) report them with their errors.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._errors import InputError
+from ..model import Calibration
+from ..recording import Recording
+from ..simulate import Sensor, random_directions, random_sensor
+from . import so3
+from .model import GyroCalibration
+
+__all__ = ["ImuSimulation", "imu_session", "random_gyro"]
+
+_GYRO_SCALE = {"rad/s": 1.0, "deg/s": math.pi / 180.0, "counts": 1.0 / 4778.0}  # rad/s per raw
+_COUNTS_ZERO = 32768.0
+
+
+@dataclass(frozen=True, eq=False)
+class ImuSimulation:
+    """A simulated IMU session and its truth.
+
+    Attributes
+    ----------
+    recording : Recording
+        The accelerometer's samples (raw units, with time).
+    gyro : (n, 3) array, raw units
+        The gyroscope's samples at the same times.
+    accel : Sensor
+        The accelerometer; `accel.truth` its true calibration (output g, body axes).
+    gyro_truth : GyroCalibration
+        The true gyroscope calibration, rad/s in the body axes (the true accelerometer frame).
+    gyro_noise : float
+        White noise of the gyroscope per sample, raw units.
+    still : (k, 2) int array
+        Sample ranges ``[start, stop)`` where the sensor is truly still.
+    poses : (k, 3, 3) array
+        Orientation (body to world) of each still pose.
+    rates : (n, 3) array, rad/s
+        True body rates.
+    """
+
+    recording: Recording
+    gyro: np.ndarray
+    accel: Sensor
+    gyro_truth: GyroCalibration
+    gyro_noise: float
+    still: np.ndarray
+    poses: np.ndarray
+    rates: np.ndarray
+
+    def gyro_truth_in(self, accel: Calibration) -> GyroCalibration:
+        """The true gyroscope calibration in the frame of the accelerometer calibration
+        `accel` (a fit's triangular frame is the true one rotated): what a gyroscope fit on
+        top of `accel` should find."""
+        q = self.accel.truth.rotation_to(getattr(accel, "calibration", accel))
+        t = self.gyro_truth
+        return GyroCalibration(q @ t.matrix, q @ t.offset, t.units, t.raw_units)
+
+
+def random_gyro(raw_units: str = "counts", *, rng: np.random.Generator | int | None = None,
+                gain_error: float = 0.01, misalignment_deg: float = 1.0,
+                bias_dps: float = 0.5) -> GyroCalibration:
+    """A gyroscope with random gains (relative 1-sigma `gain_error`), a full misalignment
+    matrix (`misalignment_deg` per term) and biases (`bias_dps`), in rad/s."""
+    if raw_units not in _GYRO_SCALE:
+        raise InputError(f"`raw_units` must be one of {sorted(_GYRO_SCALE)}, got {raw_units!r}")
+    gen = np.random.default_rng(rng)
+    mis = gen.normal(0.0, math.radians(misalignment_deg), (3, 3))
+    np.fill_diagonal(mis, 1.0 + gen.normal(0.0, gain_error, 3))
+    matrix = mis * _GYRO_SCALE[raw_units]
+    bias = gen.normal(0.0, math.radians(bias_dps), 3)  # rad/s read at rest
+    offset = -bias - (matrix @ np.full(3, _COUNTS_ZERO) if raw_units == "counts" else 0.0)
+    return GyroCalibration(matrix, offset, "rad/s", raw_units)
+
+
+def _poses(n: int, turn_axis: str | None, gen: np.random.Generator) -> np.ndarray:
+    """Orientations (body to world) of the still poses."""
+    if turn_axis is None:
+        up = random_directions(n, gen)  # gravity directions in body axes, well spread
+        heading = gen.uniform(0, 2 * np.pi, n)
+        out = np.empty((n, 3, 3))
+        for i, (u, h) in enumerate(zip(up, heading, strict=True)):
+            # a rotation taking body u to world z, then a heading about world z
+            axis = np.cross(u, [0.0, 0.0, 1.0])
+            s, c = np.linalg.norm(axis), u[2]
+            tilt = np.arctan2(s, c) * axis / s if s > 1e-12 else np.array([np.pi * (c < 0), 0, 0])
+            out[i] = so3.exp_so3(np.array([0.0, 0.0, h])) @ so3.exp_so3(tilt)
+        return out
+    e = np.eye(3)["xyz".index(turn_axis)]
+    first = so3.exp_so3(gen.normal(0.0, 0.6, 3))
+    angles = gen.choice([-1.0, 1.0], n) * gen.uniform(np.pi / 3, np.pi * 0.9, n)
+    return np.array([first @ so3.exp_so3(e * a) for a in np.cumsum(angles)])
+
+
+def _move(c0: np.ndarray, c1: np.ndarray, n: int, fs: float, gen: np.random.Generator,
+          wobble: float) -> tuple[np.ndarray, np.ndarray]:
+    """Orientations (n, 3, 3) and body rates (n, 3) of a smooth turn from c0 to c1."""
+    phi = so3.log_so3(c0.T @ c1)
+    t = np.arange(n) / fs
+    dur = n / fs
+    s = 0.5 - 0.5 * np.cos(np.pi * t / dur)
+    s_dot = 0.5 * np.pi / dur * np.sin(np.pi * t / dur)
+    psi = gen.normal(0.0, 1.0, 3)
+    psi *= wobble / np.linalg.norm(psi)
+    b = np.sin(np.pi * t / dur) ** 2
+    b_dot = np.pi / dur * np.sin(2 * np.pi * t / dur)
+    wob = so3.exp_so3(b[:, None] * psi)
+    orient = c0 @ so3.exp_so3(s[:, None] * phi) @ wob
+    rates = np.einsum("nba,nb->na", wob, s_dot[:, None] * phi) + b_dot[:, None] * psi
+    return orient, rates
+
+
+def imu_session(
+    *,
+    n_poses: int = 24,
+    fs: float = 100.0,
+    pose_seconds: tuple[float, float] = (3.0, 6.0),
+    move_seconds: tuple[float, float] = (1.5, 3.0),
+    raw_units: str = "counts",
+    gyro: GyroCalibration | None = None,
+    gyro_noise_dps: float = 0.2,
+    turn_axis: str | None = None,
+    rng: np.random.Generator | int | None = None,
+) -> ImuSimulation:
+    """A hand-held IMU session: still poses joined by smooth rotations about varied axes.
+
+    Parameters
+    ----------
+    n_poses : int
+        Still poses (gravity directions spread over the sphere, random headings).
+    pose_seconds, move_seconds : (min, max) s
+        Length of each pose and move (uniform).
+    raw_units : {"counts", "deg/s", "rad/s"}
+        The gyroscope's raw units (the accelerometer reports counts too with "counts",
+        else g).
+    gyro : GyroCalibration, optional
+        The true gyroscope (default `random_gyro(raw_units)`).
+    gyro_noise_dps : float
+        White noise of the gyroscope per sample, deg/s.
+    turn_axis : {"x", "y", "z"}, optional
+        Every move turns about this body axis only (a session that cannot determine the
+        other axes' gains); default: varied axes.
+    """
+    gen = np.random.default_rng(rng)
+    if turn_axis is not None and turn_axis not in ("x", "y", "z"):
+        raise InputError(f"`turn_axis` must be 'x', 'y', 'z' or None, got {turn_axis!r}")
+    acc_sensor = random_sensor("counts" if raw_units == "counts" else "g", rng=gen)
+    truth = gyro or random_gyro(raw_units, rng=gen)
+    poses = _poses(n_poses, turn_axis, gen)
+    orient, rates, still = [], [], []
+    pos = 0
+    for i, c in enumerate(poses):
+        if i:
+            n_move = int(gen.uniform(*move_seconds) * fs)
+            o, w = _move(poses[i - 1], c, n_move, fs, gen, 0.0 if turn_axis else 0.4)
+            orient.append(o)
+            rates.append(w)
+            pos += n_move
+        n_pose = int(gen.uniform(*pose_seconds) * fs)
+        orient.append(np.broadcast_to(c, (n_pose, 3, 3)))
+        rates.append(np.zeros((n_pose, 3)))
+        still.append((pos, pos + n_pose))
+        pos += n_pose
+    orient_all, w_all = np.concatenate(orient), np.concatenate(rates)
+    f = orient_all[:, 2, :]  # C^T e_z: gravity in body axes, g
+    moving = np.linalg.norm(w_all, axis=1) > 0
+    f = f + moving[:, None] * gen.normal(0.0, 0.05, f.shape)  # hand accelerations
+    acc = acc_sensor.raw_from_force(f, gen, None, fs)
+    noise = math.radians(gyro_noise_dps) / _GYRO_SCALE[raw_units]
+    raw_g = truth.invert(w_all) + gen.normal(0.0, noise, w_all.shape)
+    if raw_units == "counts":
+        raw_g = np.round(raw_g)
+    rec = Recording(acc=acc, fs=fs, units=acc_sensor.raw_units, time=np.arange(len(f)) / fs,
+                    metadata={"source": "accelcal.gyro.simulate"})
+    return ImuSimulation(rec, raw_g, acc_sensor, truth, float(noise),
+                         np.array(still, dtype=np.int64), poses, w_all)
