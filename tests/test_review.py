@@ -72,7 +72,7 @@ def test_bad_window(window):
 
 def test_low_rate_needs_a_longer_window():
     rec = simulate.lab_session(n_poses=12, fs=2.0, pose_seconds=(30, 40), rng=2).recording
-    with pytest.raises(InputError, match="--window"):
+    with pytest.raises(InputError, match=r"window=\.\.\."):
         find_still(rec)
     assert len(find_still(rec, window=8.0, min_duration=8.0)) >= 10
 

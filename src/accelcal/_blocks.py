@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import itertools
+import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -33,6 +34,9 @@ _BLOCK_COLUMNS: dict[str, tuple[Any, tuple[int, ...]]] = {
     "lo": (np.float32, (3,)), "hi": (np.float32, (3,)), "flat": (np.bool_, ()),
     "temp": (np.float32, ()), "pose": (np.int8, ()), "t0": (np.float64, ()),
     "t1": (np.float32, ()), "idx": (np.int64, ()),
+    # the largest of the three squared deviations (float64, as the motion test reads them):
+    # a later, lower cap can drop blocks from the table exactly as a new pass would
+    "spread": (np.float64, ()),
 }
 
 
@@ -42,6 +46,18 @@ _SCRATCH_COLUMNS: dict[str, tuple[Any, tuple[int, ...]]] = {
     "mean": (np.float64, (3,)), "m2": (np.float64, (3,)), "lo": (np.float64, (3,)),
     "hi": (np.float64, (3,)), "rows": (np.int64, ()),
 }
+
+
+def motion_bound(cap: float | None, size: int) -> float:
+    """The squared deviations (per axis) above which a block of `size` samples moves too
+    much for any window of `cap` spread to be still: no window holding it can be."""
+    return math.inf if cap is None else float(cap**2 * (BLOCKS_PER_WINDOW * size - 1))
+
+
+def kept_under(table: dict[str, np.ndarray], cap: float | None, size: int) -> np.ndarray:
+    """The rows of a block table that a pass with `cap` would have kept (the motion test of
+    `accelcal._kernels.block_keep`: flat blocks stay, NaN compares false)."""
+    return ~(table["spread"] > motion_bound(cap, size)) | table["flat"]
 
 
 @dataclass
@@ -97,12 +113,12 @@ class _Blocks:
         # flat, motion and rail tests; the kept blocks' statistics go straight to the table
         self._reserve(nb)
         t, u = self.table, slice(self.used, self.used + nb)
-        bound = np.inf if self.cap is None else self.cap**2 * (BLOCKS_PER_WINDOW * self.size - 1)
-        k, bad = _kernels.block_keep(*stats, nb, float(bound), self.rails.level,
-                                     self.rails.count, self.rails.m2, t["mean"][u],
-                                     t["m2"][u], t["lo"][u], t["hi"][u], t["flat"][u],
-                                     cols["rows"])
+        k, bad = _kernels.block_keep(*stats, nb, motion_bound(self.cap, self.size),
+                                     self.rails.level, self.rails.count, self.rails.m2,
+                                     t["mean"][u], t["m2"][u], t["lo"][u], t["hi"][u],
+                                     t["flat"][u], cols["rows"])
         rows = cols["rows"][:k]
+        np.fmax.reduce(cols["m2"][rows], axis=1, out=t["spread"][self.used:self.used + k])
         base = offset - first * self.size  # sample number of block 0
         m = first * self.size + len(rec)  # samples in the blocks
         if bad >= 0 and self.first_non_finite is None:

@@ -26,12 +26,12 @@ import numpy as np
 from . import _kernels
 from ._blocks import _PARALLEL_PARTS as _PARALLEL_BLOCKS
 from ._blocks import BLOCKS_PER_WINDOW as _BLOCKS_PER_WINDOW
-from ._blocks import _Blocks, _Rails, _threads, as_samples, in_parts
+from ._blocks import _Blocks, _Rails, _threads, as_samples, in_parts, kept_under
 from ._errors import InputError, InsufficientDataError
 from ._units import POSE_NAMES, convert
 from .recording import Recording, RecordingStream
 
-__all__ = ["POSE_NAMES", "StillPeriods", "find_still", "still_from_points"]
+__all__ = ["POSE_NAMES", "Detection", "StillPeriods", "detect", "find_still", "still_from_points"]
 
 _FLOOR_QUANTILE = 0.05
 _THRESHOLD_FACTOR = 4.0
@@ -188,6 +188,18 @@ def _cap(units: str, threshold: float | None) -> float | None:
     return None if scale is None else _MAX_THRESHOLD_G * scale
 
 
+def _block_size(window: float, fs: float) -> int:
+    """Samples per block (a quarter of the window), refusing windows of too few samples."""
+    per_window = window * fs
+    if per_window < 2 * _BLOCKS_PER_WINDOW:
+        need = 2 * _BLOCKS_PER_WINDOW / fs
+        raise InputError(
+            f"a window of {window:g} s holds {per_window:.1f} samples at {fs:g} Hz; give a "
+            f"window of at least {need:g} s (window=...)")
+    block_seconds = window / _BLOCKS_PER_WINDOW
+    return int(np.floor(block_seconds * fs + 0.5))  # nearest, halves up (not to even)
+
+
 def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
                     threshold: float | None = None) -> tuple:
     _threads()  # a bad ACCELCAL_THREADS is refused whatever the recording's length
@@ -202,14 +214,7 @@ def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
             fs, units, metadata = chunk.fs, chunk.units, dict(chunk.metadata)
             if units == "unknown":
                 units = guess_units(chunk.acc)
-            per_window = block_seconds * _BLOCKS_PER_WINDOW * fs
-            if per_window < 2 * _BLOCKS_PER_WINDOW:
-                need = 2 * _BLOCKS_PER_WINDOW / fs
-                raise InputError(
-                    f"a window of {block_seconds * _BLOCKS_PER_WINDOW:g} s holds "
-                    f"{per_window:.1f} samples at {fs:g} Hz; give a window of at least "
-                    f"{need:g} s (--window)")
-            size = int(np.floor(block_seconds * fs + 0.5))  # nearest, halves up (not to even)
+            size = _block_size(block_seconds * _BLOCKS_PER_WINDOW, fs)
             expect = None if n_samples is None else -(-int(n_samples) // size)
             blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=expect)
         m = len(chunk)
@@ -446,18 +451,134 @@ def find_still(
     12
     """
     chunks = _as_chunks(data, fs)
+    _check_settings(window, threshold, min_duration)
+    found = detect(chunks, window=window, threshold=threshold, progress=progress)
+    return found.periods(window=window, threshold=threshold, min_duration=min_duration,
+                         range_limit=range_limit, merge=merge)
+
+
+def detect(
+    data: Recording | Iterable[Recording] | np.ndarray,
+    fs: float | None = None,
+    *,
+    window: float = 1.0,
+    threshold: float | None = None,
+    progress: Any = None,
+) -> Detection:
+    """Read a recording once into the detector's block table (see `Detection`).
+
+    `window` sets the blocks (a quarter of it each); `threshold` the largest threshold
+    the table must answer (None: any automatic one). The other parameters are those of
+    `find_still`, which is ``detect(...).periods(...)``.
+
+    Examples
+    --------
+    >>> from accelcal.simulate import lab_session
+    >>> found = detect(lab_session(n_poses=12, rng=0).recording)
+    >>> periods = found.periods()
+    >>> len(periods), found.covers(threshold=2 * periods.threshold)
+    (12, True)
+    """
+    chunks = _as_chunks(data, fs)
+    _check_settings(window, threshold, 0.0)
+    blocks, fs_, units, total, meta = _collect_blocks(
+        chunks, window / _BLOCKS_PER_WINDOW, progress, threshold)
+    return Detection(blocks.arrays(), fs_, units, total, meta, blocks.size, blocks.count,
+                     blocks.rails, _cap(units, threshold), blocks.first_non_finite)
+
+
+@dataclass(frozen=True, eq=False)
+class Detection:
+    """One pass of the detector over a recording: the statistics of its blocks.
+
+    `periods` thresholds the table at any settings it covers (`covers`): the same still
+    periods, bit for bit, as a new `find_still` of the recording, without reading a sample
+    again (a refused fit retried at a higher threshold, a report of a refusal).
+
+    Attributes
+    ----------
+    blocks : dict of arrays
+        The kept blocks' columns (count, mean, squared deviations, extremes, times,
+        temperature, pose, place among all blocks, spread).
+    fs : float
+        Sample rate, Hz.
+    units : str
+        Raw units (guessed from the first chunk when the recording did not say).
+    samples : int
+        Samples read.
+    metadata : dict
+        The recording's metadata.
+    block_size : int
+        Samples per block.
+    n_blocks : int
+        Blocks read, kept or not.
+    rails : _Rails
+        Extremes of all blocks (the saturation test).
+    cap : float or None
+        Blocks too agitated for a window below this spread to be still were not kept
+        (None: every block was).
+    first_non_finite : int or None
+        Sample number of the first NaN or inf.
+    """
+
+    blocks: dict[str, np.ndarray] = field(repr=False)
+    fs: float
+    units: str
+    samples: int
+    metadata: dict[str, Any] = field(repr=False)
+    block_size: int
+    n_blocks: int
+    rails: _Rails = field(repr=False)
+    cap: float | None
+    first_non_finite: int | None
+
+    def covers(self, *, window: float = 1.0, threshold: float | None = None) -> bool:
+        """True when `periods` can answer these settings: blocks of this size, and none
+        dropped that a threshold this high could hold."""
+        if _block_size(window, self.fs) != self.block_size:
+            return False
+        cap = _cap(self.units, threshold)
+        return self.cap is None or (cap is not None and cap <= self.cap)
+
+    def periods(
+        self,
+        *,
+        window: float = 1.0,
+        threshold: float | None = None,
+        min_duration: float = 2.0,
+        range_limit: float | Sequence[float] | None = None,
+        merge: bool = True,
+    ) -> StillPeriods:
+        """The still periods at these settings (those of `find_still`).
+
+        Raises
+        ------
+        InputError
+            When the table does not cover them (`covers`): find the periods with
+            `find_still` on the recording.
+        """
+        _check_settings(window, threshold, min_duration)
+        if not self.covers(window=window, threshold=threshold):
+            raise InputError(
+                f"window={window:g}, threshold={threshold!r} need a new pass over the "
+                f"recording (this table holds blocks of {self.block_size} samples, kept up to "
+                f"a spread of {self.cap!r}): call find_still on the recording")
+        table = self.blocks
+        keep = kept_under(table, _cap(self.units, threshold), self.block_size)
+        if not keep.all():  # the blocks a pass with this lower cap drops
+            table = {k: v[keep] for k, v in table.items()}
+        periods = _detect(self, table, window, threshold, min_duration, range_limit, merge)
+        periods.info["first_non_finite"] = self.first_non_finite
+        return periods
+
+
+def _check_settings(window: float, threshold: float | None, min_duration: float) -> None:
     if not (np.isfinite(window) and window > 0):
         raise InputError(f"`window` must be a positive number of seconds, got {window}")
     if not (np.isfinite(min_duration) and min_duration >= 0):
         raise InputError(f"`min_duration` must be >= 0 s, got {min_duration}")
     if threshold is not None and not (np.isfinite(threshold) and threshold > 0):
         raise InputError(f"`threshold` must be a positive number (raw units), got {threshold}")
-    blocks, fs_, units, total, meta = _collect_blocks(
-        chunks, window / _BLOCKS_PER_WINDOW, progress, threshold)
-    periods = _detect(blocks.arrays(), fs_, units, total, window, threshold, min_duration,
-                      range_limit, meta, blocks.size, merge, blocks.count, blocks.rails)
-    periods.info["first_non_finite"] = blocks.first_non_finite
-    return periods
 
 
 def _as_chunks(data: Any, fs: float | None) -> Iterable[Recording]:
@@ -475,19 +596,21 @@ def _as_chunks(data: Any, fs: float | None) -> Iterable[Recording]:
     return data
 
 
-def _detect(b, fs, units, total, window, threshold, min_duration, range_limit, meta, bsize,
-            merge, nb_all, rails):
-    """Periods from the block table `b` (the kept blocks; `b["idx"]` their place among all
-    `nb_all` blocks, the others being motion too strong for any window to be still)."""
+def _detect(found: Detection, b, window, threshold, min_duration, range_limit, merge):
+    """Periods from the block table `b` of `found` (the kept blocks; `b["idx"]` their place
+    among all blocks, the others being motion too strong for any window to be still)."""
+    fs, units, total, bsize = found.fs, found.units, found.samples, found.block_size
+    nb_all = found.n_blocks
     nb = len(b["n"])
     w = min(_BLOCKS_PER_WINDOW, nb_all)
     idx = b["idx"]
     mean = b["mean"]
     finite = np.isfinite(mean[:, 0]) & np.isfinite(mean[:, 1]) & np.isfinite(mean[:, 2])
     flat = b["flat"]
-    sat = _saturated(b, range_limit, rails)
+    sat = _saturated(b, range_limit, found.rails)
     bad = ~finite | flat | sat
     if not np.all(finite):  # keep NaN out of the rolling sums; the windows are masked anyway
+        b = dict(b, mean=b["mean"].copy(), m2=b["m2"].copy())  # the table stays as read
         b["mean"][~finite] = 0.0
         b["m2"][~finite] = 0.0
     if nb >= w:
