@@ -8,17 +8,26 @@ gyroscope on the accelerometer's times; `imu_session` simulates a session with k
 
 from __future__ import annotations
 
-from .fit import calibrate_gyro
+from .align import align
+from .ferraris import FERRARIS_SECTIONS, FerrarisResult, ferraris, sections_from_json
+from .fit import GYRO_MODELS, calibrate_gyro
 from .model import GyroCalibration, GyroDiagnostics, GyroResult, GyroUncertainty
-from .simulate import ImuSimulation, imu_session, random_gyro
+from .simulate import ImuSimulation, ferraris_session, imu_session, random_gyro
 
 __all__ = [
+    "FERRARIS_SECTIONS",
+    "GYRO_MODELS",
+    "FerrarisResult",
     "GyroCalibration",
     "GyroDiagnostics",
     "GyroResult",
     "GyroUncertainty",
     "ImuSimulation",
+    "align",
     "calibrate_gyro",
+    "ferraris",
+    "ferraris_session",
     "imu_session",
     "random_gyro",
+    "sections_from_json",
 ]

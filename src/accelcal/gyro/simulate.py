@@ -29,7 +29,7 @@ from ..simulate import Sensor, random_directions, random_sensor
 from . import so3
 from .model import GyroCalibration
 
-__all__ = ["ImuSimulation", "imu_session", "random_gyro"]
+__all__ = ["ImuSimulation", "ferraris_session", "imu_session", "random_gyro"]
 
 _GYRO_SCALE = {"rad/s": 1.0, "deg/s": math.pi / 180.0, "counts": 1.0 / 4778.0}  # rad/s per raw
 _COUNTS_ZERO = 32768.0
@@ -93,19 +93,21 @@ def random_gyro(raw_units: str = "counts", *, rng: np.random.Generator | int | N
     return GyroCalibration(matrix, offset, "rad/s", raw_units)
 
 
+def _pose(up: np.ndarray, heading: float) -> np.ndarray:
+    """The orientation (body to world) with body direction `up` pointing up, turned by
+    `heading` about the vertical."""
+    axis = np.cross(up, [0.0, 0.0, 1.0])
+    s, c = np.linalg.norm(axis), up[2]
+    tilt = np.arctan2(s, c) * axis / s if s > 1e-12 else np.array([np.pi * (c < 0), 0, 0])
+    return so3.exp_so3(np.array([0.0, 0.0, heading])) @ so3.exp_so3(tilt)
+
+
 def _poses(n: int, turn_axis: str | None, gen: np.random.Generator) -> np.ndarray:
     """Orientations (body to world) of the still poses."""
     if turn_axis is None:
         up = random_directions(n, gen)  # gravity directions in body axes, well spread
         heading = gen.uniform(0, 2 * np.pi, n)
-        out = np.empty((n, 3, 3))
-        for i, (u, h) in enumerate(zip(up, heading, strict=True)):
-            # a rotation taking body u to world z, then a heading about world z
-            axis = np.cross(u, [0.0, 0.0, 1.0])
-            s, c = np.linalg.norm(axis), u[2]
-            tilt = np.arctan2(s, c) * axis / s if s > 1e-12 else np.array([np.pi * (c < 0), 0, 0])
-            out[i] = so3.exp_so3(np.array([0.0, 0.0, h])) @ so3.exp_so3(tilt)
-        return out
+        return np.array([_pose(u, h) for u, h in zip(up, heading, strict=True)])
     e = np.eye(3)["xyz".index(turn_axis)]
     first = so3.exp_so3(gen.normal(0.0, 0.6, 3))
     angles = gen.choice([-1.0, 1.0], n) * gen.uniform(np.pi / 3, np.pi * 0.9, n)
@@ -167,30 +169,91 @@ def imu_session(
     acc_sensor = random_sensor("counts" if raw_units == "counts" else "g", rng=gen)
     truth = gyro or random_gyro(raw_units, rng=gen)
     poses = _poses(n_poses, turn_axis, gen)
-    orient, rates, still = [], [], []
-    pos = 0
+    segments = []
     for i, c in enumerate(poses):
         if i:
             n_move = int(gen.uniform(*move_seconds) * fs)
-            o, w = _move(poses[i - 1], c, n_move, fs, gen, 0.0 if turn_axis else 0.4)
-            orient.append(o)
-            rates.append(w)
-            pos += n_move
-        n_pose = int(gen.uniform(*pose_seconds) * fs)
-        orient.append(np.broadcast_to(c, (n_pose, 3, 3)))
-        rates.append(np.zeros((n_pose, 3)))
-        still.append((pos, pos + n_pose))
-        pos += n_pose
-    orient_all, w_all = np.concatenate(orient), np.concatenate(rates)
+            segments.append(_move(poses[i - 1], c, n_move, fs, gen, 0.0 if turn_axis else 0.4))
+        segments.append(_hold(c, int(gen.uniform(*pose_seconds) * fs)))
+    return _record(segments, poses, acc_sensor, truth, gyro_noise_dps, raw_units, fs, gen)
+
+
+def _hold(c: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.broadcast_to(c, (n, 3, 3)), np.zeros((n, 3))
+
+
+def _turn(c: np.ndarray, n: int, fs: float, angle: float) -> tuple[np.ndarray, np.ndarray]:
+    """A turn by `angle` about the vertical from pose c: gravity stays put in body axes, the
+    body rate is the turn's rate about the body's up direction."""
+    t = np.arange(n) / fs
+    dur = n / fs
+    theta = angle * (t / dur - np.sin(2 * np.pi * t / dur) / (2 * np.pi))
+    theta_dot = angle / dur * (1.0 - np.cos(2 * np.pi * t / dur))
+    orient = so3.exp_so3(theta[:, None] * np.array([0.0, 0.0, 1.0])) @ c
+    return orient, theta_dot[:, None] * c[2][None, :]
+
+
+def _record(segments, poses, acc_sensor: Sensor, truth: GyroCalibration, noise_dps: float,
+            raw_units: str, fs: float, gen: np.random.Generator) -> ImuSimulation:
+    """The sensors' readings of a sequence of (orientations, body rates) segments; the
+    segments without motion are the still ranges."""
+    still, pos = [], 0
+    for _, w in segments:
+        if not np.any(w):
+            still.append((pos, pos + len(w)))
+        pos += len(w)
+    orient_all = np.concatenate([o for o, _ in segments])
+    w_all = np.concatenate([w for _, w in segments])
     f = orient_all[:, 2, :]  # C^T e_z: gravity in body axes, g
     moving = np.linalg.norm(w_all, axis=1) > 0
     f = f + moving[:, None] * gen.normal(0.0, 0.05, f.shape)  # hand accelerations
     acc = acc_sensor.raw_from_force(f, gen, None, fs)
-    noise = math.radians(gyro_noise_dps) / _GYRO_SCALE[raw_units]
+    noise = math.radians(noise_dps) / _GYRO_SCALE[raw_units]
     raw_g = truth.invert(w_all) + gen.normal(0.0, noise, w_all.shape)
     if raw_units == "counts":
         raw_g = np.round(raw_g)
     rec = Recording(acc=acc, fs=fs, units=acc_sensor.raw_units, time=np.arange(len(f)) / fs,
                     metadata={"source": "accelcal.gyro.simulate"})
     return ImuSimulation(rec, raw_g, acc_sensor, truth, float(noise),
-                         np.array(still, dtype=np.int64), poses, w_all)
+                         np.array(still, dtype=np.int64), np.asarray(poses), w_all)
+
+
+def ferraris_session(
+    *,
+    fs: float = 100.0,
+    raw_units: str = "counts",
+    gyro: GyroCalibration | None = None,
+    gyro_noise_dps: float = 0.2,
+    turn_seconds: float = 6.0,
+    rng: np.random.Generator | int | None = None,
+) -> tuple[ImuSimulation, dict[str, tuple[int, int]]]:
+    """A Ferraris session: the six faces (x up, x down, ... 5 s each), then a full turn
+    about the vertical with x, y and z up in turn; returns the simulation and its section
+    list (``{name: (start, end)}``, as `accelcal.gyro.ferraris` reads it)."""
+    gen = np.random.default_rng(rng)
+    acc_sensor = random_sensor("counts" if raw_units == "counts" else "g", rng=gen)
+    truth = gyro or random_gyro(raw_units, rng=gen)
+    eye = np.eye(3)
+    faces = [_pose(sign * eye[k], gen.uniform(0, 2 * np.pi)) for k in range(3)
+             for sign in (1.0, -1.0)]
+    plan = [(name, c) for name, c in zip(("x_p", "x_a", "y_p", "y_a", "z_p", "z_a"), faces,
+                                         strict=True)]
+    plan += [(name, faces[2 * k]) for k, name in enumerate(("x_rot", "y_rot", "z_rot"))]
+    segments, sections, pos, prev = [], {}, 0, None
+    for name, c in plan:
+        if prev is not None:
+            segments.append(_move(prev, c, int(2.0 * fs), fs, gen, 0.3))
+            pos += len(segments[-1][1])
+        if name.endswith("_rot"):
+            parts = [_hold(c, int(fs)), _turn(c, int(turn_seconds * fs), fs,
+                                              gen.choice([-2 * np.pi, 2 * np.pi])),
+                     _hold(c, int(fs))]
+        else:
+            parts = [_hold(c, int(5 * fs))]
+        n = sum(len(w) for _, w in parts)
+        sections[name] = (pos, pos + n)
+        segments += parts
+        pos += n
+        prev = c
+    sim = _record(segments, faces, acc_sensor, truth, gyro_noise_dps, raw_units, fs, gen)
+    return sim, sections
