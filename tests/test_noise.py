@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
 
@@ -13,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from accelcal import AccelcalWarning, InputError, InsufficientDataError, Recording, noise
+from accelcal import AccelcalWarning, InputError, InsufficientDataError, Recording
 from accelcal.noise import (
     BIAS_INSTABILITY_FACTOR,
     AllanDeviation,
@@ -24,6 +25,7 @@ from accelcal.noise import (
     simulate_noise,
     simulate_rest,
 )
+from accelcal.noise import _allan as kernel
 
 FS = 100.0
 
@@ -130,7 +132,7 @@ def test_readings_from_the_kernel_equal_those_from_allantools(case, monkeypatch)
     else:
         y, fs = simulate_noise(200_000, FS, white=1e-3, flicker=1e-4, rng=34), FS
     fast = characterise(y, fs, taus=taus).to_dict()
-    monkeypatch.setattr(noise, "_oavar", _allantools_oavar)
+    monkeypatch.setattr(kernel, "_oavar", _allantools_oavar)
     ref = characterise(y, fs, taus=taus).to_dict()
     assert sum(r["value"] is not None for a in ref["axes"].values()
                for r in a["readings"].values()) >= 2  # something is read, not all undetermined
@@ -167,7 +169,7 @@ def test_a_large_offset_changes_nothing(offset, white, bits):
 def test_axes_and_thread_counts_do_not_change_a_bit(monkeypatch):
     """Each (cluster size, axis) sum is one sequential pass: the result is the same, bit for
     bit, on one thread or several, and for an axis alone or beside others."""
-    n = noise._PARALLEL_SAMPLES + 5000  # long enough for the threads to share the work
+    n = kernel._PARALLEL_SAMPLES + 5000  # long enough for the threads to share the work
     y = simulate_noise(n, FS, white=1e-3, random_walk=1e-5, n_axes=3, rng=36)
     y[:, 2] += 1.0
     monkeypatch.setenv("ACCELCAL_THREADS", "1")
@@ -185,10 +187,10 @@ def test_tiny_blocks_give_the_same_curve(taus, monkeypatch):
     """Blocks of 1000 second differences: most cluster sizes longer than a block (summed one
     by one), the rest a block range at a time on several threads; the same curve to
     rounding, and bit for bit on any number of threads."""
-    y = simulate_noise(noise._PARALLEL_SAMPLES + 5000, FS, white=1e-3, random_walk=1e-5,
+    y = simulate_noise(kernel._PARALLEL_SAMPLES + 5000, FS, white=1e-3, random_walk=1e-5,
                        n_axes=3, rng=37)
     ref = allan(y, FS, taus=taus).adev
-    monkeypatch.setattr(noise, "_CHUNK", 1000)
+    monkeypatch.setattr(kernel, "_CHUNK", 1000)
     monkeypatch.setenv("ACCELCAL_THREADS", "1")
     one = allan(y, FS, taus=taus).adev
     np.testing.assert_allclose(one, ref, rtol=1e-12)
@@ -350,9 +352,12 @@ def test_allan_bad_samples(x, match):
 
 
 def test_some_taus_out_of_range_warns():
-    with pytest.warns(AccelcalWarning, match="were dropped"):
+    with pytest.warns(AccelcalWarning, match="were dropped") as caught:
         curve = allan(np.random.default_rng(0).standard_normal(100), FS, taus=[0.01, 100.0])
     np.testing.assert_array_equal(curve.m, [1])
+    (w,) = caught
+    assert w.message.kind == "taus" and w.message.fix == "keep `taus` within 0.01 to 0.49 s"
+    assert w.filename == __file__  # it points at the call of allan
 
 
 def test_other_front_door_errors():
@@ -421,7 +426,33 @@ def test_check_still_refuses_a_turn_and_names_the_times():
     msg = str(err.value)
     assert msg.startswith("the span 100.00-172.00 s is not one still stretch: the sensor turns "
                           "between the still periods ending at 1")
-    assert "e.g. --start 1" in msg and "\n" not in msg
+    assert "e.g. start=1" in msg and "\n" not in msg
+    assert re.search(r"analyse one still stretch, e\.g\. start=100\.00 stop=1[23]\d\.\d\d "
+                     r"\(the longest of 2 still periods; others: 1[34]\d\.\d\d-172\.00 s\)$", msg)
+
+
+def test_a_short_bump_warns_with_a_notice_of_the_span_to_take():
+    acc = simulate_rest(0.1, FS, flicker=0.0, rng=4).acc  # 360 s
+    acc[20000:20300] += 0.05 * np.sin(np.arange(300) / 10.0)[:, None]  # 3 s, back to rest
+    with pytest.warns(AccelcalWarning, match=r"^3 s of the span 0\.00-360\.00 s") as caught:
+        periods = check_still(Recording(acc, FS, "g"))
+    assert len(periods) == 2
+    (w,) = caught
+    assert w.message.kind == "motion" and w.filename == __file__
+    assert w.message.fix == ("analyse one still stretch, e.g. start=0.00 stop=200.00 (the "
+                             "longest of 2 still periods; others: 203.00-360.00 s)")
+
+
+def test_a_span_too_short_or_never_still_is_refused():
+    rec = simulate_rest(0.0005, FS, rng=5)  # 1.8 s
+    with pytest.raises(InsufficientDataError, match=r"^the span 0\.00-1\.80 s lasts 1\.8 s: "
+                       r"too short to check that the sensor is still \(1-s windows, still "
+                       r"periods of 2 s or more\); give a longer span$"):
+        check_still(rec)
+    moving = np.array([0.0, 0.0, 1.0]) + np.random.default_rng(7).normal(0.0, 0.3, (3000, 3))
+    with pytest.raises(InsufficientDataError, match=r"^the span 0\.00-30\.00 s holds no still "
+                       r"period \(threshold 0\.04 g\): the sensor moves throughout"):
+        check_still(Recording(moving, FS, "g"))
 
 
 def test_bias_instability_read_where_the_flat_region_reaches_the_last_precise_point():
