@@ -1,0 +1,402 @@
+"""Which pose to take next: D-optimal guidance for a calibration session.
+
+From the still periods recorded so far, `plan` says which orientations would shrink the
+uncertainty of the calibration most if each were held as long as the typical still period,
+what the 1-sigma uncertainties would be after each, and whether a target is met.
+
+The information model is the fit's own, written without units. A still period whose
+calibrated reading points along the unit vector ``u`` constrains the norm residual
+``e = |M r + B| - g``; to first order, with ``M = (I + D) M0`` and ``B = B0 + g b``,
+
+.. math::
+
+    e / g = u^T D u + u^T b
+
+so the row of the Jacobian of a direction is ``u_i u_j`` for the matrix terms the model frees
+(``i <= j`` for the triangular model, ``i = j`` for gains only, one common gain for the sphere)
+and ``u_i`` for the offsets. The information of a period of ``n`` samples with per-sample
+noise ``s`` (in units of g) and extra per-period scatter ``tau`` (what the fit calls scatter)
+is ``J^T J / (s^2 / n + tau^2)``. Adding a direction multiplies ``det I`` by
+``1 + w J I^-1 J^T``, so the D-optimal next pose is the candidate of largest prediction
+variance ``J I^-1 J^T`` (Fedorov's sequential design); poses are chosen greedily.
+
+The diagonal of ``I^-1`` gives the 1-sigma uncertainties: offsets ``1000 sigma_b`` mg,
+gains ``1e6 sigma_D_ii`` ppm, axis angles ``sigma_D_ij`` in radians (shown in degrees).
+
+References
+----------
+V. V. Fedorov, *Theory of Optimal Experiments*, Academic Press, 1972, ch. 2.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ._errors import AccelcalWarning, InputError, InsufficientDataError
+from ._units import gravity_for_units
+from .still import StillPeriods
+
+__all__ = ["Plan", "Suggestion", "Target", "describe_direction", "plan"]
+
+_PRIOR_SIGMA = 0.1  # unit-free prior on every parameter (10 % gain, 0.1 g offset): no data yet
+_TAU_DEFAULT = 3e-4  # per-period scatter assumed (0.3 mg) before a fit measures it
+_NOISE_DEFAULT = 3e-3  # per-sample noise assumed (3 mg) when no period tells it
+_N_DEFAULT = 500  # samples of a pose when no period tells it (5 s at 100 Hz)
+_CANDIDATES = 2000  # directions on the sphere the next pose is chosen from
+_MAX_POSES = 60  # most poses `plan` adds when counting how many reach the target
+_PLAN_MODELS = ("sphere", "gain", "triangular", "full")
+
+
+@dataclass(frozen=True)
+class Target:
+    """1-sigma goals: offsets (mg), gains (ppm) and axis angles (degrees); None: no goal."""
+
+    offset_mg: float | None = 0.5
+    gain_ppm: float | None = 200.0
+    angle_deg: float | None = 0.02
+
+    def __post_init__(self) -> None:
+        for name in ("offset_mg", "gain_ppm", "angle_deg"):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise InputError(f"target `{name}` must be a positive number, got {v!r}")
+
+    def met_by(self, sigma: dict[str, float | None]) -> bool:
+        """Whether every goal is reached by the uncertainties `sigma` (as `Plan.now`)."""
+        for name in ("offset_mg", "gain_ppm", "angle_deg"):
+            goal, got = getattr(self, name), sigma.get(name)
+            if goal is not None and got is not None and got > goal:
+                return False
+        return True
+
+    def to_dict(self) -> dict[str, float | None]:
+        return {"offset_mg": self.offset_mg, "gain_ppm": self.gain_ppm,
+                "angle_deg": self.angle_deg}
+
+
+@dataclass(frozen=True)
+class Suggestion:
+    """One pose to take: the direction the calibrated sensor should read at rest."""
+
+    direction: np.ndarray
+    description: str
+    expected: dict[str, float | None]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"direction": [round(float(x), 4) for x in self.direction],
+                "description": self.description, "expected": dict(self.expected)}
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The poses to take next, in order, and where the session stands.
+
+    Attributes
+    ----------
+    model : str
+        The calibration model planned for.
+    now : dict
+        1-sigma uncertainties with the periods recorded so far (worst axis): ``offset_mg``,
+        ``gain_ppm``, ``angle_deg`` (None where the model has no such term), and ``periods``.
+    next : tuple of Suggestion
+        The poses to take, best first; each one's ``expected`` holds the uncertainties after
+        it and the ones before it.
+    target : Target or None
+    met : bool or None
+        Whether `now` meets the target (None without a target).
+    needed : int or None
+        Poses to add, chosen the same way, until the target is met (0 when met; None when
+        not reached within 60 poses or without a target).
+    hold_seconds : float
+        How long each pose is assumed held: the median still period so far.
+    """
+
+    model: str
+    now: dict[str, Any]
+    next: tuple[Suggestion, ...]
+    target: Target | None
+    met: bool | None
+    needed: int | None
+    hold_seconds: float
+    notes: tuple[str, ...] = field(default=())
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model": self.model, "now": dict(self.now),
+                "next": [s.to_dict() for s in self.next],
+                "target": None if self.target is None else self.target.to_dict(),
+                "met": self.met, "needed": self.needed,
+                "hold_seconds": round(self.hold_seconds, 2), "notes": list(self.notes)}
+
+    def __str__(self) -> str:
+        return format_plan(self)
+
+
+# ---------------------------------------------------------------------------------------
+def plan(periods: StillPeriods, *, poses: int = 3, model: str = "triangular",
+         target: Target | None = None, fs: float | None = None) -> Plan:
+    """The `poses` orientations that would shrink the calibration's uncertainty most.
+
+    Parameters
+    ----------
+    periods : StillPeriods
+        The still periods recorded so far (may be empty).
+    poses : int
+        How many poses to suggest, in the order to take them.
+    model : {"sphere", "gain", "triangular", "full"}
+        The model to plan for (``full`` plans as ``triangular``: its rotation comes from
+        pose labels, not from the orientations).
+    target : Target, optional
+        1-sigma goals; the plan says whether they are met and how many poses reach them.
+    fs : float, optional
+        Sample rate, Hz, to express the hold time (default: from the periods' times).
+
+    Returns
+    -------
+    Plan
+
+    Examples
+    --------
+    >>> from accelcal.still import still_from_points
+    >>> p = plan(still_from_points([[0, 0, 1.0]], units="g"), poses=2, model="sphere")
+    >>> [s.description for s in p.next]
+    ['z axis down', 'x axis up']
+    """
+    if model not in _PLAN_MODELS:
+        raise InputError(f"`model` must be one of {', '.join(_PLAN_MODELS)}, got {model!r}")
+    if not (isinstance(poses, (int, np.integer)) and 1 <= poses <= 100):
+        raise InputError(f"`poses` must be a whole number from 1 to 100, got {poses!r}")
+    state = _session(periods, model)
+    info = state.information()
+    base = _sigmas(info, state.model)
+    chosen, infos = _greedy(info, state, poses)
+    nxt = tuple(Suggestion(u, describe_direction(u), _sigmas(i, state.model))
+                for u, i in zip(chosen, infos, strict=True))
+    now = {**base, "periods": len(state.u)}
+    met = needed = None
+    if target is not None:
+        met = target.met_by(base)
+        needed = 0 if met else _needed(info, state, target)
+    return Plan(model, now, nxt, target, met, needed, state.hold_n / state.fs, state.notes)
+
+
+@dataclass
+class _Session:
+    """The unit-free state of a session: directions, per-period variances, the model."""
+
+    model: str
+    u: np.ndarray  # (k, 3) unit vectors of the calibrated readings
+    var: np.ndarray  # (k,) variance of each period's norm residual, g^2
+    hold_n: float  # samples of a new pose
+    hold_var: float  # its variance, g^2
+    fs: float
+    notes: tuple[str, ...]
+
+    def rows(self, u: np.ndarray) -> np.ndarray:
+        return _jacobian(u, self.model)
+
+    def information(self) -> np.ndarray:
+        j = self.rows(self.u)
+        p = j.shape[1]
+        return np.eye(p) / _PRIOR_SIGMA**2 + (j / self.var[:, None]).T @ j
+
+
+def _session(per: StillPeriods, model: str) -> _Session:
+    """Directions and noise of the periods, calibrated as well as they can be."""
+    planned = "triangular" if model == "full" else model
+    notes: list[str] = []
+    k = len(per)
+    fs = _rate(per)
+    if k == 0:
+        notes.append("no still period yet: the poses start from the faces")
+        return _Session(planned, np.zeros((0, 3)), np.zeros(0), _N_DEFAULT,
+                        _NOISE_DEFAULT**2 / _N_DEFAULT + _TAU_DEFAULT**2, fs, tuple(notes))
+    f, scale, tau = _calibrated_means(per, model, notes)
+    u = f / np.linalg.norm(f, axis=1, keepdims=True)
+    std = np.where(np.isfinite(per.std), per.std, 0.0)
+    told = np.isfinite(per.std).all(axis=1)
+    s = np.where(told, std.mean(axis=1) * scale, _NOISE_DEFAULT)  # per-sample noise, g
+    n = np.maximum(per.n.astype(float), 1.0)
+    var = s**2 / n + tau**2
+    hold_n = float(np.median(n))
+    hold_var = float(np.median(s)) ** 2 / hold_n + tau**2
+    return _Session(planned, u, var, hold_n, hold_var, fs, tuple(notes))
+
+
+def _calibrated_means(per: StillPeriods, model: str, notes: list[str]
+                      ) -> tuple[np.ndarray, float, float]:
+    """The periods' means calibrated (in g), the raw-to-g scale and the scatter tau (g)."""
+    from .fit import fit
+
+    planned = "triangular" if model == "full" else model
+    for m in dict.fromkeys((planned, "sphere")):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", AccelcalWarning)
+                res = fit(per, model=m, units="g")
+        except InsufficientDataError:
+            continue
+        cal = res.calibration
+        f = cal.apply(per.mean)
+        tau = res.diagnostics.scatter_mg / 1000.0  # measured; 0 when the noise explains all
+        if not np.isfinite(tau):
+            tau = _TAU_DEFAULT
+        if m != planned:  # its scatter holds the errors it cannot model: not the sensor's
+            notes.append(f"the {model} model cannot be fitted yet: directions from a {m} fit")
+            tau = _TAU_DEFAULT
+        scale = float(np.exp(np.mean(np.log(np.abs(np.linalg.eigvals(cal.matrix))))))
+        return f, scale, tau
+    scale = _nominal_scale(per)
+    notes.append("no fit is possible yet: directions from the raw readings")
+    centre = np.zeros(3) if per.units in ("g", "m/s^2") else per.mean.mean(axis=0)
+    return (per.mean - centre) * scale, scale, _TAU_DEFAULT
+
+
+def _nominal_scale(per: StillPeriods) -> float:
+    """g per raw unit before any fit: by the units, or the spread of the means for counts."""
+    if per.units in ("g", "m/s^2"):
+        return 1.0 / gravity_for_units(per.units)
+    spread = np.linalg.norm(per.mean - per.mean.mean(axis=0), axis=1)
+    if len(per) < 2 or not np.any(spread > 0):
+        return 1.0 / float(np.median(np.linalg.norm(per.mean, axis=1)) or 1.0)
+    return 1.0 / float(np.median(spread[spread > 0]))
+
+
+def _rate(per: StillPeriods) -> float:
+    dt = (per.t_stop - per.t_start)
+    ok = np.isfinite(dt) & (dt > 0) & (per.n > 1)
+    return float(np.median(per.n[ok] / dt[ok])) if np.any(ok) else 100.0
+
+
+def _jacobian(u: np.ndarray, model: str) -> np.ndarray:
+    """(k, p) unit-free Jacobian rows of directions `u` (k, 3) (module docstring)."""
+    u = np.atleast_2d(u)
+    if model == "sphere":
+        mat = np.ones((len(u), 1))
+    elif model == "gain":
+        mat = u**2
+    else:
+        i, j = np.triu_indices(3)
+        mat = u[:, i] * u[:, j]
+    return np.hstack([mat, u])
+
+
+def _sigmas(info: np.ndarray, model: str) -> dict[str, float | None]:
+    """Worst-axis 1-sigma of offsets (mg), gains (ppm), angles (degrees) from information."""
+    cov = np.linalg.inv(info)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    offsets = sd[-3:]
+    if model == "sphere":
+        gains, angles = sd[:1], None
+    elif model == "gain":
+        gains, angles = sd[:3], None
+    else:
+        i, j = np.triu_indices(3)
+        gains, angles = sd[:6][i == j], sd[:6][i != j]
+    out: dict[str, float | None] = {
+        "offset_mg": _round(1000.0 * offsets.max()),
+        "gain_ppm": _round(1e6 * gains.max()),
+        "angle_deg": None if angles is None else _round(math.degrees(angles.max())),
+    }
+    return out
+
+
+def _round(x: float) -> float:
+    return float(f"{x:.3g}")
+
+
+@functools.lru_cache(maxsize=1)
+def _candidates() -> np.ndarray:
+    """Directions spread evenly over the sphere (a Fibonacci lattice), faces included."""
+    k = np.arange(_CANDIDATES) + 0.5
+    z = 1 - 2 * k / _CANDIDATES
+    phi = math.pi * (1 + math.sqrt(5)) * k
+    r = np.sqrt(1 - z**2)
+    lattice = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+    out = np.vstack([np.eye(3), -np.eye(3), lattice])
+    out.setflags(write=False)
+    return out
+
+
+def _greedy(info: np.ndarray, state: _Session, k: int
+            ) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """`k` directions, each the largest prediction variance given those before it."""
+    cand = _candidates()
+    rows = state.rows(cand)
+    chosen, infos = [], []
+    for _ in range(k):
+        cov = np.linalg.inv(info)
+        gain = np.einsum("ij,jk,ik->i", rows, cov, rows)
+        best = int(np.argmax(gain))  # ties go to the first: the faces
+        info = info + np.outer(rows[best], rows[best]) / state.hold_var
+        chosen.append(cand[best])
+        infos.append(info)
+    return chosen, infos
+
+
+def _needed(info: np.ndarray, state: _Session, target: Target) -> int | None:
+    """Poses to add, chosen greedily, before the target is met (None beyond 60)."""
+    for n, i in enumerate(_greedy(info, state, _MAX_POSES)[1], start=1):
+        if target.met_by(_sigmas(i, state.model)):
+            return n
+    return None
+
+
+# ---------------------------------------------------------------------------------------
+_AXES = "xyz"
+
+
+def describe_direction(u: Any) -> str:
+    """A pose a person can take for reading direction `u` (the axis pointing up).
+
+    >>> describe_direction([0, 0, 1])
+    'z axis up'
+    >>> describe_direction([0.5, 0, -0.866])
+    'z axis down, tilted 30 degrees towards +x'
+    >>> describe_direction([0.577, 0.577, 0.577])
+    'z axis up, tilted 55 degrees towards +x and +y (45 degrees between them)'
+    """
+    u = np.asarray(u, float)
+    u = u / np.linalg.norm(u)
+    a = int(np.argmax(np.abs(u)))
+    main = f"{_AXES[a]} axis {'up' if u[a] > 0 else 'down'}"
+    tilt = math.degrees(math.acos(min(1.0, abs(u[a]))))
+    if tilt < 5:
+        return main
+    rest = [(i, u[i]) for i in range(3) if i != a]
+    big = [(i, v) for i, v in rest if abs(v) > 0.2 * max(abs(w) for _, w in rest)]
+    names = " and ".join(f"{'+' if v > 0 else '-'}{_AXES[i]}" for i, v in big)
+    text = f"{main}, tilted {tilt:.0f} degrees towards {names}"
+    if len(big) == 2:
+        az = math.degrees(math.atan2(abs(big[1][1]), abs(big[0][1])))
+        text += f" ({az:.0f} degrees between them)"
+    return text
+
+
+def format_plan(p: Plan) -> str:
+    """The plan as lines a person reads at the bench."""
+    def fig(d: dict[str, Any]) -> str:
+        parts = [f"offsets {d['offset_mg']:.3g} mg", f"gains {d['gain_ppm']:.3g} ppm"]
+        if d.get("angle_deg") is not None:
+            parts.append(f"angles {d['angle_deg']:.3g} deg")
+        return ", ".join(parts)
+
+    lines = [f"{p.now['periods']} still periods so far ({p.model} model): 1-sigma {fig(p.now)}"]
+    if p.target is not None:
+        goal = {k: v for k, v in p.target.to_dict().items() if v is not None}
+        lines.append("target " + ", ".join(f"{k} {v:g}" for k, v in goal.items()) + ": "
+                     + ("met: you can stop" if p.met else
+                        f"not met: about {p.needed} more poses" if p.needed else
+                        "not met within 60 more poses: hold the poses longer or quieter"))
+    lines.append(f"next poses (hold each about {p.hold_seconds:.0f} s):")
+    for k, s in enumerate(p.next, start=1):
+        d = s.direction
+        lines.append(f"  {k}. {s.description}  [{d[0]:+.2f} {d[1]:+.2f} {d[2]:+.2f}] -> "
+                     f"{fig(s.expected)}")
+    lines.extend(f"note: {n}" for n in p.notes)
+    return "\n".join(lines)

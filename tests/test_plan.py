@@ -1,0 +1,126 @@
+"""`accelcal.plan`: D-optimal guidance, checked against the fit it predicts."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import accelcal
+from accelcal import simulate as sim
+from accelcal._errors import InputError
+from accelcal.cli import run
+from accelcal.plan import Target, describe_direction, plan
+from accelcal.still import still_from_points
+
+FACES = np.vstack([np.eye(3), -np.eye(3)])
+
+
+def _session(directions, seed=0, noise_mg=4.0):
+    rng = np.random.default_rng(seed)
+    sensor = sim.random_sensor("g", rng=rng, noise_mg=noise_mg)
+    s = sim.lab_session(sensor, n_poses=len(directions), directions=np.asarray(directions),
+                        fs=100, rng=rng)
+    return accelcal.find_still(s.recording)
+
+
+def _fit_sigmas(per):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        u = accelcal.calibrate(per).uncertainty
+    return {"offset_mg": 1000 * u.offset.max(), "gain_ppm": 1e6 * np.diag(u.matrix).max(),
+            "angle_deg": np.degrees(u.matrix[np.triu_indices(3, 1)].max())}
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_plan_states_the_uncertainty_the_fit_finds(seed):
+    # the fit scales its covariance by the residual variance: with k - p degrees of freedom
+    # that scale is itself uncertain (chi-square), so enough poses keep the comparison fair
+    per = _session(sim.random_directions(30, rng=seed), seed=seed)
+    now = plan(per).now
+    fit = _fit_sigmas(per)
+    for key in ("offset_mg", "gain_ppm", "angle_deg"):
+        assert 1 / 1.6 < now[key] / fit[key] < 1.6, (key, now[key], fit[key])
+
+
+def test_the_suggested_pose_does_what_the_plan_expects():
+    base = [*FACES[:5], [0.6, 0.6, 0.53], [-0.6, 0.6, 0.53], [0.6, -0.6, 0.53],
+            [-0.6, -0.6, 0.53], [0.7, 0, 0.7]]  # nothing points down
+    per = _session(base, seed=7)
+    p = plan(per, poses=1)
+    first = p.next[0]
+    assert first.direction[2] < -0.5, first  # the missing half of the sphere
+    after = _fit_sigmas(_session([*base, first.direction], seed=7))
+    for key in ("offset_mg", "gain_ppm"):
+        assert after[key] < _fit_sigmas(per)[key]
+        assert 1 / 1.6 < first.expected[key] / after[key] < 1.6, (key, first.expected, after)
+
+
+def test_expected_uncertainties_never_grow_pose_by_pose():
+    p = plan(_session(sim.random_directions(10, rng=4), seed=4), poses=6)
+    for key in ("offset_mg", "gain_ppm", "angle_deg"):
+        seq = [p.now[key]] + [s.expected[key] for s in p.next]
+        assert all(b <= a * (1 + 1e-9) for a, b in zip(seq, seq[1:], strict=False)), seq
+
+
+def test_an_empty_session_starts_with_the_six_faces():
+    p = plan(still_from_points(np.zeros((0, 3)), units="g"), poses=6)
+    got = np.array([s.direction for s in p.next])
+    assert sorted(map(tuple, np.round(got, 6))) == sorted(map(tuple, FACES))
+    assert p.now["periods"] == 0 and p.notes
+
+
+def test_target_met_and_poses_needed():
+    per = _session(sim.random_directions(24, rng=5), seed=5)
+    now = plan(per).now
+    loose = Target(offset_mg=10 * now["offset_mg"], gain_ppm=10 * now["gain_ppm"],
+                   angle_deg=10 * now["angle_deg"])
+    assert plan(per, target=loose).met is True and plan(per, target=loose).needed == 0
+    tight = Target(offset_mg=None, gain_ppm=0.7 * now["gain_ppm"], angle_deg=None)
+    p = plan(per, target=tight)
+    assert p.met is False and 1 <= p.needed <= 60
+    never = Target(offset_mg=1e-6, gain_ppm=None, angle_deg=None)
+    assert plan(per, target=never).needed is None
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"poses": 0}, "`poses` must be"), ({"model": "cube"}, "`model` must be one of"),
+])
+def test_bad_arguments_are_refused(bad, match):
+    with pytest.raises(InputError, match=match):
+        plan(still_from_points(FACES, units="g"), **bad)
+
+
+def test_target_values_must_be_positive():
+    with pytest.raises(InputError, match="`gain_ppm` must be a positive number"):
+        Target(gain_ppm=-1)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(
+    lambda v: np.linalg.norm(v) > 0.1))
+def test_a_description_names_the_axis_nearest_up(v):
+    u = np.asarray(v) / np.linalg.norm(v)
+    a = int(np.argmax(np.abs(u)))
+    text = describe_direction(u)
+    assert text.startswith(f"{'xyz'[a]} axis {'up' if u[a] > 0 else 'down'}")
+    tilt = np.degrees(np.arccos(abs(u[a])))
+    if tilt >= 5:
+        assert f"tilted {tilt:.0f} degrees" in text
+
+
+def test_cli_plan_prints_json_and_refuses_a_bad_target(tmp_path, capsys):
+    path = tmp_path / "lab.csv"
+    assert run(["simulate", "lab", "--poses", "10", "-o", str(path), "--seed", "2"]) == 0
+    capsys.readouterr()
+    assert run(["plan", str(path), "--poses", "2", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert len(d["next"]) == 2 and d["now"]["periods"] == 10
+    assert abs(np.linalg.norm(d["next"][0]["direction"]) - 1) < 1e-3
+    assert set(d["next"][0]["expected"]) == {"offset_mg", "gain_ppm", "angle_deg"}
+    assert run(["plan", str(path), "--target", "1furlong"]) == 2
+    assert "--target takes goals like 0.5mg,200ppm,0.02deg" in capsys.readouterr().err
