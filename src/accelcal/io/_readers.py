@@ -2,9 +2,10 @@
 
 They sit below the readers: each reader imports this module (and the package's lower layers),
 never another reader or `accelcal.io.devices`; `accelcal.io.devices` imports the readers.
-Header values checked before use (`header_number`), time order (`TimeOrder`), the decoded
-pieces of the chunked readers (`in_time_order`, `_with_temperature`, `_rechunk`) and the
-ActiGraph info.txt metadata.
+The arguments every reader checks the same way (`check_chunk_size`, `ScanStart`), header
+values checked before use (`header_number`), time order (`TimeOrder`), the decoded pieces of
+the chunked readers (`in_time_order`, `_with_temperature`, `_rechunk`) and the ActiGraph
+info.txt metadata.
 """
 
 from __future__ import annotations
@@ -19,9 +20,64 @@ from typing import Any
 
 import numpy as np
 
-from .._errors import AccelcalWarning, InputError
+from .._errors import AccelcalWarning, InputError, Notice
 from .._units import STANDARD_GRAVITY as STANDARD_GRAVITY
 from ..recording import Recording
+from .files import check_input_file
+
+# --------------------------------------------------------------------------------------
+# arguments
+
+
+def check_chunk_size(size: Any) -> int:
+    """`size` as an int: a positive integer (not a bool, not a float), or `InputError`.
+
+    >>> check_chunk_size(1000)
+    1000
+    >>> check_chunk_size(2.5)
+    Traceback (most recent call last):
+    ...
+    accelcal._errors.InputError: `chunk_size` must be a positive integer, got 2.5
+    """
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
+        raise InputError(f"`chunk_size` must be a positive integer, got {size!r}")
+    return int(size)
+
+
+def warn(text: str, kind: str, fix: str = "", stacklevel: int = 3) -> None:
+    """Raise an `AccelcalWarning` carrying ``Notice(text, kind=kind, fix=fix)``."""
+    warnings.warn(AccelcalWarning(Notice(text, kind=kind, fix=fix)), stacklevel=stacklevel)
+
+
+@dataclass(frozen=True)
+class ScanStart:
+    """The checked arguments of a chunked device reader (``scan_x(path, *, chunk_size,
+    units)``): the file, the chunk size, the factor from g to the output units and their
+    name."""
+
+    path: Path
+    size: int
+    scale: float
+    units: str
+
+    @classmethod
+    def of(cls, path: Any, chunk_size: Any, units: str | None) -> ScanStart:
+        size = check_chunk_size(chunk_size)
+        scale = _unit_scale(units)
+        return cls(check_input_file(path), size, scale, "g" if scale == 1.0 else "m/s^2")
+
+    def batch(self, per_unit: int, low: int, high: int) -> int:
+        """Units (blocks, pages, records) decoded together: about a quarter of a chunk, from
+        `low` to `high`: bounded memory, few numpy calls per sample."""
+        return int(min(high, max(low, -(-self.size // (4 * per_unit)))))
+
+
+def note_repeats(order: TimeOrder, fs: float, meta: dict[str, Any]) -> None:
+    """`order`'s warning, and ``meta["repeated_samples_dropped"]`` when samples were."""
+    order.warn(fs)
+    if order.dropped:
+        meta["repeated_samples_dropped"] = order.dropped
+
 
 # --------------------------------------------------------------------------------------
 # header values
@@ -101,11 +157,8 @@ def _nominal_fs(header_rate: Any, time: np.ndarray) -> float:
 
 def _warn_skipped(p: Path, n: int, what: str) -> None:
     if n:
-        warnings.warn(
-            f"{p}: {n} corrupt {what} skipped (checksum failed); their samples are missing",
-            AccelcalWarning,
-            stacklevel=3,
-        )
+        warn(f"{p}: {n} corrupt {what} skipped (checksum failed); their samples are missing",
+             "corrupt-data", "copy the file again from the device", stacklevel=4)
 
 
 def _ranges_of(mask: np.ndarray) -> list[tuple[int, int]]:
@@ -207,12 +260,12 @@ class TimeOrder:
         if not self.dropped:
             return
         stretches = f"{self.stretches} stretch{'es' if self.stretches > 1 else ''}"
-        warnings.warn(
+        warn(
             f"{self.p}: {self.dropped} samples ({self.dropped / fs:.1f} s) repeat times already "
             f"read ({stretches}, the first at sample {self.first_dropped}) and were dropped: "
             f"the file holds {self.unit}s written twice or with a damaged time",
-            AccelcalWarning,
-            stacklevel=3,
+            "repeated-time",
+            stacklevel=4,
         )
 
 

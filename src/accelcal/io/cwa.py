@@ -44,7 +44,6 @@ blocks; the samples are decoded on iteration.
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,19 +51,20 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from .._errors import AccelcalWarning, InputError
+from .._errors import InputError
 from ..recording import Recording, RecordingStream
 from ._readers import STANDARD_GRAVITY as STANDARD_GRAVITY
 from ._readers import (
+    ScanStart,
     TimeOrder,
     _Piece,
     _rechunk,
     _seconds,
-    _unit_scale,
     _with_temperature,
     in_time_order,
+    note_repeats,
+    warn,
 )
-from .files import check_input_file
 
 __all__ = ["BLOCK_DTYPE", "scan_cwa"]
 
@@ -154,16 +154,31 @@ def scan_cwa(
     InputError
         The file is missing, is not a .cwa file, or holds no valid data block.
     """
-    if chunk_size is None or isinstance(chunk_size, bool) or int(chunk_size) < 1:
-        raise InputError(f"chunk_size must be a positive integer, got {chunk_size!r}")
-    size = int(chunk_size)
-    scale = _unit_scale(units)
-    p = check_input_file(path)
+    start = ScanStart.of(path, chunk_size, units)
+    p = start.path
     header = _read_header(p)
     params, n_samples, corrupt, order = _survey(p)
     if params is None or n_samples == 0:
         raise InputError(f"{p}: the Axivity file holds no accelerometer samples")
+    meta = _metadata(p, header, params, corrupt)
+    fs = meta["sample_rate"]
+    if corrupt:
+        warn(f"{p}: {corrupt} corrupt blocks skipped (bad checksum or header); their samples "
+             "are missing", "corrupt-data", "copy the file again from the device")
+    note_repeats(order, fs, meta)
+    batch = start.batch(params.max_samples, _MIN_BATCH_BLOCKS, _MAX_BATCH_BLOCKS)
 
+    def open_chunks() -> Iterator[Recording]:
+        pieces = _with_temperature(in_time_order(p, "data block", _decode(p, params, batch)))
+        return _rechunk(pieces, start.size, fs, start.units, start.scale, meta, n_samples)
+
+    return RecordingStream(
+        open_chunks=open_chunks, fs=fs, units=start.units, metadata=meta, n_samples=n_samples
+    )
+
+
+def _metadata(p: Path, header: dict[str, Any], params: _Params, corrupt: int) -> dict[str, Any]:
+    """The metadata keys and values of `accelcal.io.devices`'s actfast .cwa path."""
     fs = _rate_hz(header["rate_code"])
     if not (math.isfinite(fs) and fs > 0) or header["rate_code"] & 0x0F == 0:
         fs = 1e9 / params.nanos_per_sample
@@ -183,28 +198,7 @@ def scan_cwa(
     if header["annotation"]:
         meta["annotation"] = header["annotation"]
     meta["sample_rate"] = fs
-    if corrupt:
-        warnings.warn(
-            f"{p}: {corrupt} corrupt blocks skipped (bad checksum or header); "
-            "their samples are missing",
-            AccelcalWarning,
-            stacklevel=2,
-        )
-    order.warn(fs)
-    if order.dropped:
-        meta["repeated_samples_dropped"] = order.dropped
-    out_units = "g" if scale == 1.0 else "m/s^2"
-    # about a quarter of a chunk per batch: bounded memory, few numpy calls per sample
-    per_batch = -(-size // (4 * params.max_samples))
-    batch = int(min(_MAX_BATCH_BLOCKS, max(_MIN_BATCH_BLOCKS, per_batch)))
-
-    def open_chunks() -> Iterator[Recording]:
-        pieces = _with_temperature(in_time_order(p, "data block", _decode(p, params, batch)))
-        return _rechunk(pieces, size, fs, out_units, scale, meta, n_samples)
-
-    return RecordingStream(
-        open_chunks=open_chunks, fs=fs, units=out_units, metadata=meta, n_samples=n_samples
-    )
+    return meta
 
 
 # --------------------------------------------------------------------------------------

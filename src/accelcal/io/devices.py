@@ -80,6 +80,7 @@ from ._readers import (
     _unit_scale,
     _warn_skipped,
     check_actigraph_info,
+    check_chunk_size,
 )
 from ._readers import header_number as header_number
 from ._readers import later_than_before as later_than_before
@@ -210,9 +211,7 @@ def scan_device(
     Every pass (each call of ``open_chunks``) starts again at the first sample. Each chunk's
     metadata adds ``chunk_start`` and has ``imputed_ranges`` relative to the chunk.
     """
-    if chunk_size is None or int(chunk_size) < 1:
-        raise InputError(f"chunk_size must be a positive integer, got {chunk_size!r}")
-    size = int(chunk_size)
+    size = check_chunk_size(chunk_size)
     fmt = detect_format(check_input_file(path))
     if fmt == "cwa":
         return scan_cwa(path, chunk_size=size, units=units)

@@ -58,7 +58,6 @@ from __future__ import annotations
 
 import math
 import re
-import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
@@ -68,10 +67,11 @@ from typing import Any
 
 import numpy as np
 
-from .._errors import AccelcalWarning, InputError
+from .._errors import InputError
 from ..recording import RecordingStream
 from ._readers import (
     MAX_RATE_HZ,
+    ScanStart,
     TimeOrder,
     _nominal_fs,
     _Piece,
@@ -79,13 +79,13 @@ from ._readers import (
     _rechunk,
     _seconds,
     _to_float,
-    _unit_scale,
     _with_temperature,
     header_number,
     in_time_order,
+    note_repeats,
     shown,
+    warn,
 )
-from .files import check_input_file
 
 __all__ = ["SAMPLES_PER_PAGE", "scan_geneactiv"]
 
@@ -172,19 +172,34 @@ def scan_geneactiv(
         The file is missing, is not a GENEActiv .bin file, its calibration is unreadable, or
         it holds no readable sample.
     """
-    if chunk_size is None or isinstance(chunk_size, bool) or int(chunk_size) < 1:
-        raise InputError(f"chunk_size must be a positive integer, got {chunk_size!r}")
-    size = int(chunk_size)
-    scale = _unit_scale(units)
-    p = check_input_file(path)
+    start = ScanStart.of(path, chunk_size, units)
+    p = start.path
     header = _read_header(p)
     n_samples, pages, corrupt, truncated, first_rate, order = _survey(p, header)
     if n_samples == 0:
         what = f"{_plural(pages, 'page')}, none readable" if pages else "no data pages"
         raise InputError(f"{p}: the GENEActiv file holds no accelerometer samples ({what})")
-
     meta = _metadata(p, header, first_rate)
     meta["corrupt_blocks"] = corrupt
+    _note_damage(p, meta, pages, truncated)
+    fs = meta["sample_rate"]
+    note_repeats(order, fs, meta)
+    batch = start.batch(SAMPLES_PER_PAGE, _MIN_BATCH_PAGES, _MAX_BATCH_PAGES)
+
+    def open_chunks() -> Iterator[Any]:
+        pieces = _with_temperature(in_time_order(p, "page", _decode(p, header, batch)))
+        return _rechunk(pieces, start.size, fs, start.units, start.scale, meta, n_samples)
+
+    return RecordingStream(
+        open_chunks=open_chunks, fs=fs, units=start.units, metadata=meta, n_samples=n_samples
+    )
+
+
+def _note_damage(
+    p: Path, meta: dict[str, Any], pages: int, truncated: list[tuple[int, int]]
+) -> None:
+    """The warnings (and ``reader_warnings``) of skipped, truncated and missing pages."""
+    corrupt = meta["corrupt_blocks"]
     problems = [f"page {i} is truncated: {k} of 300 samples kept" for i, k in truncated]
     announced = meta.get("header_pages")
     if announced is not None and pages < announced:
@@ -192,35 +207,13 @@ def scan_geneactiv(
     if problems:
         meta["reader_warnings"] = problems
     if corrupt:
-        warnings.warn(
-            f"{p}: {_plural(corrupt, 'corrupt page')} skipped (missing lines, unreadable page "
-            "header or data line, or lines outside any page); their samples are missing",
-            AccelcalWarning,
-            stacklevel=2,
-        )
+        warn(f"{p}: {_plural(corrupt, 'corrupt page')} skipped (missing lines, unreadable page "
+             "header or data line, or lines outside any page); their samples are missing",
+             "corrupt-data", "copy the file again from the device", stacklevel=4)
     if problems:
         more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-        warnings.warn(
-            f"{p}: the file is incomplete: {problems[0]}{more}; the rest is missing",
-            AccelcalWarning,
-            stacklevel=2,
-        )
-    fs = meta["sample_rate"]
-    order.warn(fs)
-    if order.dropped:
-        meta["repeated_samples_dropped"] = order.dropped
-    out_units = "g" if scale == 1.0 else "m/s^2"
-    # about a quarter of a chunk per batch: bounded memory, few numpy calls per sample
-    per_batch = -(-size // (4 * SAMPLES_PER_PAGE))
-    batch = int(min(_MAX_BATCH_PAGES, max(_MIN_BATCH_PAGES, per_batch)))
-
-    def open_chunks() -> Iterator[Any]:
-        pieces = _with_temperature(in_time_order(p, "page", _decode(p, header, batch)))
-        return _rechunk(pieces, size, fs, out_units, scale, meta, n_samples)
-
-    return RecordingStream(
-        open_chunks=open_chunks, fs=fs, units=out_units, metadata=meta, n_samples=n_samples
-    )
+        warn(f"{p}: the file is incomplete: {problems[0]}{more}; the rest is missing",
+             "incomplete-file", "copy the file again from the device", stacklevel=4)
 
 
 def _plural(n: int, what: str) -> str:
