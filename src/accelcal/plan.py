@@ -358,8 +358,8 @@ def describe_direction(u: Any) -> str:
     'z axis up'
     >>> describe_direction([0.5, 0, -0.866])
     'z axis down, tilted 30 degrees towards +x'
-    >>> describe_direction([0.577, 0.577, 0.577])
-    'z axis up, tilted 55 degrees towards +x and +y (45 degrees between them)'
+    >>> describe_direction([0.5, 0.25, 0.83])
+    'z axis up, tilted 34 degrees towards +x and +y (27 degrees from +x)'
     """
     u = np.asarray(u, float)
     u = u / np.linalg.norm(u)
@@ -370,11 +370,11 @@ def describe_direction(u: Any) -> str:
         return main
     rest = [(i, u[i]) for i in range(3) if i != a]
     big = [(i, v) for i, v in rest if abs(v) > 0.2 * max(abs(w) for _, w in rest)]
-    names = " and ".join(f"{'+' if v > 0 else '-'}{_AXES[i]}" for i, v in big)
-    text = f"{main}, tilted {tilt:.0f} degrees towards {names}"
+    names = [f"{'+' if v > 0 else '-'}{_AXES[i]}" for i, v in big]
+    text = f"{main}, tilted {tilt:.0f} degrees towards {' and '.join(names)}"
     if len(big) == 2:
         az = math.degrees(math.atan2(abs(big[1][1]), abs(big[0][1])))
-        text += f" ({az:.0f} degrees between them)"
+        text += f" ({az:.0f} degrees from {names[0]})"
     return text
 
 
