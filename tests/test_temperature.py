@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import accelcal
-from accelcal import InsufficientDataError, simulate
+from accelcal import InputError, InsufficientDataError, simulate
 from accelcal.temperature import temperature_drift
 from helpers import sensor_in_model
 
@@ -69,3 +69,9 @@ def test_real_chamber_recording(realdata):
     assert d.norm_slope_sigma < 0.1 * abs(d.norm_slope)
     with pytest.raises(InsufficientDataError):
         accelcal.calibrate(p, temperature=True)
+
+
+def test_periods_must_be_a_still_table():
+    with pytest.raises(InputError, match=r"^`periods` must be StillPeriods \(from "
+                       r"accelcal\.find_still\), got ndarray$"):
+        temperature_drift(np.zeros((5, 3)))

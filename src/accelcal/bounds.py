@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._errors import InputError
 from .model import Calibration
 
 __all__ = ["TRIANGULAR_NAMES", "cramer_rao_bound"]
@@ -47,11 +48,22 @@ def cramer_rao_bound(
     -------
     (9, 9) array
         Covariance bound of (M_xx, M_xy, M_xz, M_yy, M_yz, M_zz, B_x, B_y, B_z).
+
+    Raises
+    ------
+    InputError
+        When the shapes do not match or `sigma` is not positive.
     """
+    dirs, counts = np.asarray(directions, float), np.asarray(n, float)
+    if dirs.ndim != 2 or dirs.shape[1] != 3 or counts.shape != dirs.shape[:1]:
+        raise InputError(f"`directions` must be (k, 3) and `n` (k,), got shapes {dirs.shape} "
+                         f"and {counts.shape}")
+    if not sigma > 0:
+        raise InputError(f"`sigma` must be positive, got {sigma!r}")
     u_mat, b = cal.matrix, cal.offset
     uinv = np.linalg.inv(u_mat)
     info = np.zeros((9, 9))
-    for d, ni in zip(np.asarray(directions, float), np.asarray(n, float), strict=True):
+    for d, ni in zip(dirs, counts, strict=True):
         d = d / np.linalg.norm(d)
         m = uinv @ (gravity * d - b)
         jt = np.zeros((3, 9))

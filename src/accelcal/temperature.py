@@ -17,10 +17,11 @@ in g per degC is the error a calibration without temperature terms leaves per de
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from ._errors import InsufficientDataError
+from ._errors import InputError, InsufficientDataError
 from .still import StillPeriods
 
 __all__ = ["TemperatureDrift", "temperature_drift"]
@@ -59,7 +60,7 @@ class TemperatureDrift:
     n_periods: int
     units: str
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields."""
         return {k: (v.tolist() if isinstance(v, np.ndarray) else v)
                 for k, v in self.__dict__.items()}
@@ -79,9 +80,14 @@ def temperature_drift(periods: StillPeriods) -> TemperatureDrift:
 
     Raises
     ------
+    InputError
+        When `periods` is not a `StillPeriods` table.
     InsufficientDataError
         When fewer than 3 periods have a temperature or they span less than 3 degC.
     """
+    if not isinstance(periods, StillPeriods):
+        raise InputError(f"`periods` must be StillPeriods (from accelcal.find_still), got "
+                         f"{type(periods).__name__}")
     ok = np.isfinite(periods.temperature) & np.all(np.isfinite(periods.mean), axis=1)
     p = periods.select(ok)
     span = float(np.ptp(p.temperature)) if len(p) else 0.0
