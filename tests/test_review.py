@@ -144,7 +144,7 @@ def test_input_hash_runs_beside_and_is_cancelled_on_failure(tmp_path, monkeypatc
         raise accelcal.InputError("detector failed")
 
     monkeypatch.setattr(pipeline, "_Digest", Spy)
-    monkeypatch.setattr(pipeline, "find_still", boom)
+    monkeypatch.setattr(pipeline, "detect", boom)
     with pytest.raises(accelcal.InputError, match="detector failed"):
         accelcal.calibrate(p)
     assert len(started) == 1 and started[0].cancelled

@@ -44,12 +44,19 @@ def _one_of(name: str, value: Any, allowed: tuple[str, ...]) -> None:
         raise InputError(f"`{name}` must be one of {', '.join(allowed)}, got {value!r}")
 
 
-def _positive(name: str, value: Any, *, optional: bool = True) -> float | None:
+# the rule as the library's front doors have always worded it (tests and users read them)
+_RULES = {"window": "a positive number of seconds", "threshold": "a positive number (raw units)",
+          "min_duration": ">= 0 s", "fs": "positive", "gravity": "positive"}
+
+
+def _positive(name: str, value: Any, *, optional: bool = True, zero: bool = False
+              ) -> float | None:
     if value is None and optional:
         return None
     ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not ok or not math.isfinite(value) or value <= 0:
-        raise InputError(f"`{name}` must be a positive number, got {value!r}")
+    if not ok or not math.isfinite(value) or value < 0 or (value == 0 and not zero):
+        raise InputError(f"`{name}` must be {_RULES.get(name, 'a positive number')}, "
+                         f"got {value!r}")
     return float(value)
 
 
@@ -107,7 +114,8 @@ class StillOptions:
         object.__setattr__(self, "window", _positive("window", self.window, optional=False))
         object.__setattr__(self, "threshold", _positive("threshold", self.threshold))
         object.__setattr__(self, "min_duration",
-                           _positive("min_duration", self.min_duration, optional=False))
+                           _positive("min_duration", self.min_duration, optional=False,
+                                     zero=True))
 
 
 @dataclass(frozen=True)

@@ -8,10 +8,6 @@ the kernels in `still` and `fit` take clean arrays.
 
 from __future__ import annotations
 
-import datetime as _dt
-import hashlib
-import sys
-import threading
 import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import replace
@@ -21,57 +17,18 @@ from typing import Any
 import numpy as np
 
 from ._blocks import as_samples
-from ._errors import AccelcalWarning, InputError, InsufficientDataError
+from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError, Notice
+from ._provenance import _Digest, jsonable, sha256_of, sha256_soon, stamp, stamped, version
+from ._spec import CalibrateSpec
 from ._units import convert
 from .fit import CalibrationResult, Status, fit, fit_ggir
 from .model import Calibration
+from .options import StillOptions
 from .recording import Recording, RecordingStream
-from .still import StillPeriods, find_still, guess_units, still_from_points
+from .still import Detection, StillPeriods, detect, find_still, guess_units, still_from_points
 
-__all__ = ["calibrate", "iter_calibrated", "sha256_of", "sha256_soon", "to_stream"]
-
-
-class _Digest:
-    """A file's SHA-256 computed on a daemon thread; `result()` waits for it, `cancel()`
-    stops the reading (a failed run does not wait for, or keep the disk busy with, it)."""
-
-    def __init__(self, path: Path):
-        self._stop = threading.Event()
-        self._out: dict[str, Any] = {}
-        self._thread = threading.Thread(target=self._run, args=(path,), daemon=True,
-                                        name="accelcal-sha256")
-        self._thread.start()
-
-    def _run(self, path: Path) -> None:
-        try:
-            self._out["digest"] = sha256_of(path, stop=self._stop)
-        except BaseException as exc:  # handed to the caller by result()
-            self._out["error"] = exc
-
-    def result(self) -> str:
-        self._thread.join()
-        if "error" in self._out:
-            raise self._out["error"]
-        return self._out["digest"]
-
-    def cancel(self) -> None:
-        self._stop.set()
-
-
-def sha256_soon(path: str | Path) -> _Digest:
-    """Start hashing `path` beside the detector's pass (hashlib releases the GIL)."""
-    return _Digest(Path(path))
-
-
-def sha256_of(path: Path, block: int = 1 << 22, stop: threading.Event | None = None) -> str:
-    """Hex SHA-256 of a file, read in blocks (`stop` set: give up, raising InterruptedError)."""
-    h = hashlib.sha256()
-    with Path(path).open("rb") as fh:
-        while chunk := fh.read(block):
-            if stop is not None and stop.is_set():
-                raise InterruptedError(f"hashing {path} was cancelled")
-            h.update(chunk)
-    return h.hexdigest()
+__all__ = ["calibrate", "calibrate_spec", "iter_calibrated", "sha256_of", "sha256_soon",
+           "to_stream"]
 
 
 _FILE_CHUNK = 1 << 18  # rows per chunk read from a file: ~10 MB of samples, and what the
@@ -179,88 +136,127 @@ def calibrate(
     >>> res.status.value, res.diagnostics.rms_after_mg < 1.0
     ('ok', True)
     """
-    if method not in ("accelcal", "ggir"):
-        raise InputError(f"`method` must be 'accelcal' or 'ggir', got {method!r}")
-    if method == "ggir":
-        return _calibrate_ggir(data, units=units, gravity=gravity, fs=fs, raw_units=raw_units,
-                               columns=columns, progress=progress)
-    provenance: dict[str, Any] = {
-        "accelcal": _version(),
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-    }
-    if isinstance(data, (str, Path)):
-        provenance["input"] = str(data)
+    spec = CalibrateSpec.from_arguments(locals())  # the options, validated once
+    return calibrate_spec(data, spec, progress=progress)
+
+
+def calibrate_spec(data: Any, spec: CalibrateSpec, *,
+                   progress: Callable[[int], None] | None = None) -> CalibrationResult:
+    """`calibrate` with its options as one validated `CalibrateSpec` (a batch's workers
+    receive them so).
+
+    A refusal (`InsufficientDataError`, `ConvergenceError`) carries the still periods it
+    judged as ``still`` (None when there were none to find), so that a report of it needs
+    no second pass over the recording.
+    """
+    if spec.method == "ggir":
+        return _calibrate_ggir(data, spec, progress)
+    prov = stamp(data)
+    periods, found, stream = _still_periods(data, spec, prov, progress)
+    try:
+        return stamped(_fit_or_retry(periods, found, stream, spec, prov), prov)
+    except (InsufficientDataError, ConvergenceError) as exc:
+        exc.still = periods
+        raise
+
+
+def _still_periods(data: Any, spec: CalibrateSpec, prov: dict[str, Any], progress: Any
+                   ) -> tuple[StillPeriods, Detection | None, RecordingStream | None]:
+    """The still periods of `data`, the detector's table and the stream it read (None for
+    periods and points given), with what provenance learns on the way."""
+    read, still, raw_units = spec.read, spec.still, spec.fit.raw_units
     if isinstance(data, StillPeriods):
-        periods = data
-    elif points:
-        periods = _points(data, fs=fs, units=raw_units, columns=columns)
-    else:
-        stream = to_stream(data, fs=fs, units=raw_units, columns=columns)
-        digest = sha256_soon(data) if isinstance(data, (str, Path)) else None
-        try:
-            periods = find_still(_units_override(stream, raw_units), window=window,
-                                 threshold=threshold, min_duration=min_duration,
-                                 progress=progress)
-        except BaseException:
-            if digest is not None:
-                digest.cancel()
-            raise
-        _refuse_non_finite(periods)
-        provenance["samples"] = int(periods.info.get("samples", 0))
-        provenance["fs"] = stream.fs
-        provenance["metadata"] = _jsonable(stream.metadata)
+        return data, None, None
+    if read.points:
+        periods = _points(data, read, raw_units)
+        if isinstance(data, (str, Path)):
+            prov["sha256"] = sha256_of(Path(data))
+        return periods, None, None
+    stream = _units_override(
+        to_stream(data, fs=read.fs, units=raw_units, columns=read.columns), raw_units)
+    digest = _Digest(Path(data)) if isinstance(data, (str, Path)) else None
+    try:
+        found = detect(stream, window=still.window, threshold=still.threshold,
+                       progress=progress)
+        periods = found.periods(window=still.window, threshold=still.threshold,
+                                min_duration=still.min_duration)
+    except BaseException:
         if digest is not None:
-            provenance["sha256"] = digest.result()
-    if points and isinstance(data, (str, Path)):
-        provenance["sha256"] = sha256_of(Path(data))
-    kw = {"model": model, "solver": solver, "units": units, "gravity": gravity, "loss": loss,
-          "temperature": temperature}
+            digest.cancel()
+        raise
+    _refuse_non_finite(periods)
+    prov.update(samples=int(periods.info.get("samples", 0)), fs=stream.fs,
+                metadata=jsonable(stream.metadata))
+    if digest is not None:
+        prov["sha256"] = digest.result()
+    return periods, found, stream
+
+
+def _fit_or_retry(periods: StillPeriods, found: Detection | None,
+                  stream: RecordingStream | None, spec: CalibrateSpec,
+                  prov: dict[str, Any]) -> CalibrationResult:
+    """The fit of the periods found; a refusal at the automatic threshold is retried at
+    higher ones (`_retry_higher_threshold`)."""
     try:
         if len(periods) == 0:
-            raise InsufficientDataError(_none_found(periods, min_duration))
-        res = fit(periods, raw_units=_raw_units(periods, raw_units, provenance), **kw)
-    except InsufficientDataError:
-        if isinstance(data, StillPeriods) or points or threshold is not None:
+            raise InsufficientDataError(_none_found(periods, spec.still.min_duration))
+        return fit(periods, raw_units=_raw_units(periods, spec.fit.raw_units, prov),
+                   **spec.fit_keywords())
+    except InsufficientDataError as first:
+        if found is None or stream is None or spec.still.threshold is not None:
             raise
-        res = _retry_higher_threshold(stream, periods, raw_units, window, min_duration, kw,
-                                      provenance, first=sys.exc_info()[1])
-    return _with_provenance(res, provenance)
+        return _retry_higher_threshold(found, stream, periods, spec, prov, first)
 
 
 _RETRY_FACTORS = (2.0, 4.0, 8.0)
+_RETRY_MAX_G = 0.040  # the highest threshold looked at, g (the detector's own ceiling)
 
 
-def _retry_higher_threshold(stream, periods, raw_units, window, min_duration, kw, provenance,
-                            first):
+def _retry_higher_threshold(found: Detection, stream: RecordingStream,
+                            periods: StillPeriods, spec: CalibrateSpec,
+                            prov: dict[str, Any], first: Exception) -> CalibrationResult:
     """Poses held by hand shake more than a sensor at rest: when the periods found at the
     noise floor's threshold cannot support the model (say a rest on the table, then
     hand-held poses), look again at 2, 4 and 8 times the threshold (at most 40 mg), and keep
     the first fit that is clean (status ok, 90 % of the periods within 3 sigma). Otherwise
-    the first refusal stands."""
+    the first refusal stands. The detector's table answers every threshold it covers."""
     thr0 = periods.threshold
     scale = convert("g", periods.units)
     for factor in _RETRY_FACTORS:
         thr = thr0 * factor
-        if not np.isfinite(thr) or (scale is not None and thr > 0.040 * scale * 1.0001):
+        if not np.isfinite(thr) or (scale is not None and thr > _RETRY_MAX_G * scale * 1.0001):
             break
-        again = find_still(_units_override(stream, raw_units), window=window, threshold=thr,
-                           min_duration=min_duration)
+        again = _periods_at(found, stream, spec.still, thr)
         if len(again) <= len(periods):
             continue
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", AccelcalWarning)
-                res = fit(again, raw_units=_raw_units(again, raw_units, provenance), **kw)
+                res = fit(again, raw_units=_raw_units(again, spec.fit.raw_units, prov),
+                          **spec.fit_keywords())
         except InsufficientDataError:
             continue
         if res.status is Status.OK and np.mean(res.diagnostics.inliers) >= 0.9:
-            note = (f"the still periods at the noise floor's threshold ({thr0:.3g} "
-                    f"{periods.units}) could not determine the model; found them at {thr:.3g} "
-                    "(poses held by hand?)")
-            warnings.warn(note, AccelcalWarning, stacklevel=3)
-            provenance["threshold_raised"] = thr
+            note = Notice(
+                f"the still periods at the noise floor's threshold ({thr0:.3g} "
+                f"{periods.units}) could not determine the model; found them at {thr:.3g} "
+                "(poses held by hand?)", kind="threshold_raised",
+                fix="hold the sensor steadier, or rest it on something for each pose")
+            warnings.warn(note, AccelcalWarning, stacklevel=5)
+            prov["threshold_raised"] = thr
             return replace(res, message=f"{res.message}; {note}")
     raise first
+
+
+def _periods_at(found: Detection, stream: RecordingStream, still: StillOptions,
+                threshold: float) -> StillPeriods:
+    """The periods at `threshold` from the table, or from a new pass where the table was
+    cut below it (a threshold a hair above the detector's 40 mg ceiling)."""
+    if found.covers(window=still.window, threshold=threshold):
+        return found.periods(window=still.window, threshold=threshold,
+                             min_duration=still.min_duration)
+    return find_still(stream, window=still.window, threshold=threshold,
+                      min_duration=still.min_duration)
 
 
 def _raw_units(periods: StillPeriods, raw_units: str | None, provenance: dict) -> str:
@@ -285,52 +281,31 @@ def _none_found(periods: StillPeriods, min_duration: float = 2.0, hint: bool = T
     fs = info.get("fs") or 1.0
     if n / fs < 10.0:
         return (f"the input holds {n} samples ({n / fs:.1f} s): too short to hold still "
-                "windows; if each row is one static pose, use --points")
+                "windows; if each row is one static pose, use points=True")
     window = info.get("window", 1.0)
     text = (f"no still periods found: no {window:g}-s window below the threshold "
             f"({periods.threshold:.3g} {periods.units}) lasted {max(min_duration, window):g} s")
     if hint:
-        text += "; check the recording, or give --threshold (raw units) or a shorter --min-duration"
+        text += ("; check the recording, or give threshold=... (raw units) or a shorter "
+                 "min_duration=...")
     return text
 
 
-def _points(data: Any, *, fs, units, columns) -> StillPeriods:
+def _points(data: Any, read: Any, units: str | None) -> StillPeriods:
     if isinstance(data, (str, Path)):
-        from .io import read
+        from .io import read as read_file
 
-        rec = read(data, columns=columns, fs=fs or 1.0, units=units)
+        rec = read_file(data, columns=read.columns, fs=read.fs or 1.0, units=units)
     elif isinstance(data, Recording):
         rec = data
     else:
-        rec = _frame_or_array(data, fs or 1.0, units, columns)
+        rec = _frame_or_array(data, read.fs or 1.0, units, read.columns)
     return still_from_points(rec.acc, units=rec.units, temperature=rec.temperature,
                              pose=rec.pose)
 
 
-def _with_provenance(res: CalibrationResult, prov: dict[str, Any]) -> CalibrationResult:
-    from dataclasses import replace
-
-    return replace(res, provenance={**res.provenance, **prov})
-
-
-def _jsonable(meta: Any) -> dict[str, Any]:
-    out = {}
-    for k, v in dict(meta).items():
-        if isinstance(v, (str, int, float, bool)) or v is None:
-            out[k] = v
-    return out
-
-
-def _version() -> str:
-    from ._version import __version__
-
-    return __version__
-
-
 def iter_calibrated(cal: Calibration, stream: Iterable[Recording]) -> Iterable[Recording]:
     """Yield calibrated chunks of `stream` (bounded memory: one chunk at a time)."""
-    from dataclasses import replace
-
     for chunk in stream:
         f = cal.apply(chunk.acc, chunk.temperature)
         yield replace(chunk, acc=f, units=cal.units)
@@ -342,12 +317,10 @@ _GGIR_SPHERE = 0.3  # g
 _GGIR_MAX_TEMP = 40.0  # degC
 
 
-def _calibrate_ggir(data, *, units, gravity, fs, raw_units, columns, progress):
+def _calibrate_ggir(data: Any, spec: CalibrateSpec, progress: Any) -> CalibrationResult:
     """GGIR's method on accelcal's kernels (see `calibrate`, method="ggir")."""
-    from dataclasses import replace
-
-    stream = to_stream(data, fs=fs, units=raw_units, columns=columns)
-    chunks = _units_override(stream, raw_units)
+    read, raw_units = spec.read, spec.fit.raw_units
+    stream = to_stream(data, fs=read.fs, units=raw_units, columns=read.columns)
     first = raw_units or stream.units
     if first == "unknown":  # the first chunk tells, as in the detector
         head = next(iter(stream), None)
@@ -355,10 +328,27 @@ def _calibrate_ggir(data, *, units, gravity, fs, raw_units, columns, progress):
     scale = convert("g", first)
     if scale is None:
         raise InputError("method 'ggir' needs raw data in g or m/s^2 (GGIR's 13 mg threshold "
-                         "is in g): give --raw-units, or use the default method")
-    periods = find_still(chunks, window=_GGIR_WINDOW, threshold=_GGIR_SD * scale,
-                         min_duration=0.0, merge=False, progress=progress)
+                         "is in g): give raw_units=..., or use the default method")
+    periods = find_still(_units_override(stream, raw_units), window=_GGIR_WINDOW,
+                         threshold=_GGIR_SD * scale, min_duration=0.0, merge=False,
+                         progress=progress)
     _refuse_non_finite(periods)
+    try:
+        res = _fit_ggir_windows(periods, spec, first, scale)
+    except (InsufficientDataError, ConvergenceError) as exc:
+        exc.still = periods
+        raise
+    prov = {"method": "ggir", "accelcal": version(),
+            "samples": periods.info.get("samples"), "fs": stream.fs}
+    if isinstance(data, (str, Path)):
+        prov["input"] = str(data)
+    return stamped(res, prov)
+
+
+def _fit_ggir_windows(periods: StillPeriods, spec: CalibrateSpec, first: str, scale: float
+                      ) -> CalibrationResult:
+    """GGIR's sphere criterion, then its fit: with temperature offsets where the windows
+    have temperatures of a wearer (40 degC or less) and can separate them from offsets."""
     if len(periods) == 0:
         raise InsufficientDataError(_none_found(periods, _GGIR_WINDOW, hint=False))
     lo, hi = periods.mean.min(axis=0) / scale, periods.mean.max(axis=0) / scale
@@ -371,22 +361,13 @@ def _calibrate_ggir(data, *, units, gravity, fs, raw_units, columns, progress):
             "orientations (wear time), or use the default method")
     periods = replace(periods, std=np.full_like(periods.std, np.nan), units=first)
     temp = periods.temperature
-    # GGIR fits temperature offsets when the file has temperatures, unless they read above
-    # 40 degC (not a skin temperature)
-    use_temp = bool(np.all(np.isfinite(temp)) and np.mean(temp) <= _GGIR_MAX_TEMP)
-    res = None
-    if use_temp:
+    units, gravity = spec.fit.units, spec.fit.gravity
+    if np.all(np.isfinite(temp)) and np.mean(temp) <= _GGIR_MAX_TEMP:
         try:
             res = fit_ggir(periods, units=units, gravity=gravity, temperature=True,
                            raw_units=first)
-            res = replace(res, message=f"{res.message}; temperature offsets fitted, as GGIR "
-                                       "does for recordings with a temperature")
+            return replace(res, message=f"{res.message}; temperature offsets fitted, as "
+                                        "GGIR does for recordings with a temperature")
         except InsufficientDataError:  # the windows cannot separate drift from offsets
-            res = None
-    if res is None:
-        res = fit_ggir(periods, units=units, gravity=gravity, raw_units=first)
-    prov = {"method": "ggir", "accelcal": _version(), "samples": periods.info.get("samples"),
-            "fs": stream.fs}
-    if isinstance(data, (str, Path)):
-        prov["input"] = str(data)
-    return _with_provenance(res, prov)
+            pass
+    return fit_ggir(periods, units=units, gravity=gravity, raw_units=first)
