@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from .align import align
 from .ferraris import FERRARIS_SECTIONS, FerrarisResult, ferraris, sections_from_json
-from .fit import GYRO_MODELS, calibrate_gyro
+from .fit import GYRO_MODELS, calibrate_gyro, move_residuals
 from .model import GyroCalibration, GyroDiagnostics, GyroResult, GyroUncertainty
 from .simulate import ImuSimulation, ferraris_session, imu_session, random_gyro
 
@@ -28,6 +28,7 @@ __all__ = [
     "ferraris",
     "ferraris_session",
     "imu_session",
+    "move_residuals",
     "random_gyro",
     "sections_from_json",
 ]

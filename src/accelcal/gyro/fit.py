@@ -47,7 +47,7 @@ from .model import (
 )
 from .moves import Moves, build_moves, still_rates
 
-__all__ = ["GYRO_MODELS", "calibrate_gyro", "uncertainty_of"]
+__all__ = ["GYRO_MODELS", "calibrate_gyro", "move_residuals", "uncertainty_of"]
 
 GYRO_MODELS: tuple[str, ...] = ("full", "bias")
 LOSSES: tuple[str, ...] = ("huber", "cauchy", "soft_l1", "linear")
@@ -428,10 +428,15 @@ def _refusal(moves: Moves, dop: np.ndarray, turned: np.ndarray) -> InsufficientD
     want = [a for j, a in enumerate("xyz") if turned[j] < 0.25 * turned.max()] or bad
     deg = ", ".join(f"{a} {np.degrees(t):.0f}" for a, t in zip("xyz", turned, strict=True))
     return InsufficientDataError(
-        f"the {m} moves do not determine the gains and misalignment of gyro axis "
-        f"{' and '.join(bad)} (dilution of precision above {DOP_MAX:.0f}; turned about "
-        f"{deg} deg in all): turn about {' and '.join(want)} as well: tip the sensor over "
-        f"between still poses so that it turns about {'/'.join(want)}, {other}")
+        f"the {m} moves do not determine the gains and misalignment of gyro "
+        f"{'axes' if len(bad) > 1 else 'axis'} {_and(bad)} (dilution of precision above "
+        f"{DOP_MAX:.0f}; turned about {deg} deg in all): turn about {_and(want)} as well: "
+        f"tip the sensor over between still poses so that it turns about {'/'.join(want)}, "
+        f"{other}")
+
+
+def _and(items: list[str]) -> str:
+    return items[0] if len(items) == 1 else f"{', '.join(items[:-1])} and {items[-1]}"
 
 
 def _weak(names: tuple[str, ...], dop: np.ndarray) -> list[str]:
@@ -533,3 +538,21 @@ def uncertainty_of(cal: GyroCalibration, cov: np.ndarray) -> GyroUncertainty:
     bias = np.sqrt(np.maximum(np.diag(lin @ cov @ lin.T), 0.0)) * k
     return GyroUncertainty(matrix=sd[:9].reshape(3, 3), offset=sd[9:], gain_pct=gain_pct,
                            misalignment_deg=mis, bias_dps=bias, covariance=cov)
+
+
+def move_residuals(acc: Recording | np.ndarray, gyro: np.ndarray, accel: Any,
+                   gyro_cal: GyroCalibration, *, fs: float | None = None,
+                   time: np.ndarray | None = None, still: StillPeriods | None = None
+                   ) -> np.ndarray:
+    """Check a pair of calibrations on a session: per move between consecutive still
+    periods, the angle (degrees) between the gravity direction the calibrated gyroscope
+    carries over and the one the calibrated accelerometer sees after the move.
+
+    Arguments as in `calibrate_gyro`; `gyro_cal` is the gyroscope calibration to check
+    (any units). Returns an (m,) array, degrees.
+    """
+    s = session_of(acc, gyro, accel, fs=fs, time=time, still=still)
+    u, var_u = _gravity_directions(s)
+    moves = build_moves(s.gyro, s.time, s.still.start, s.still.stop, u, var_u)
+    cal = gyro_cal.to_units("rad/s")
+    return np.degrees(moves.angles(cal.matrix, cal.bias)) if len(moves) else np.zeros(0)

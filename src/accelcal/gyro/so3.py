@@ -78,10 +78,10 @@ def log_so3(r: np.ndarray) -> np.ndarray:
     """Rotation vectors (axis times angle, rad) of rotation matrices ((..., 3, 3) -> (..., 3))."""
     r = np.asarray(r, dtype=float)
     cos = np.clip((np.einsum("...ii->...", r) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos)
     v = np.stack([r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0],
                   r[..., 1, 0] - r[..., 0, 1]], axis=-1) / 2.0  # sin(theta) * axis
     sin = np.linalg.norm(v, axis=-1)
+    theta = np.arctan2(sin, cos)  # accurate at small angles, where arccos is not
     near_pi = cos < -0.99
     out = v * np.where(sin > 1e-12, theta / np.where(sin > 1e-12, sin, 1.0), 1.0)[..., None]
     if np.any(near_pi):  # sin(theta) loses the axis there: take it from R + I

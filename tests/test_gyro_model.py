@@ -1,0 +1,76 @@
+"""The gyroscope calibration as a value: apply, invert, units, its file section."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+import accelcal
+from accelcal.gyro import GyroCalibration, GyroResult, calibrate_gyro, imu_session
+
+small = st.floats(-0.05, 0.05, allow_nan=False)
+matrices = arrays(np.float64, (3, 3), elements=small).map(lambda e: np.eye(3) * 0.01 + e * 0.01)
+offsets = arrays(np.float64, (3,), elements=st.floats(-400.0, 400.0, allow_nan=False))
+
+
+@settings(max_examples=60, deadline=None)
+@given(matrices, offsets, st.sampled_from(["rad/s", "deg/s"]),
+       arrays(np.float64, (5, 3), elements=st.floats(-4e4, 4e4, allow_nan=False)))
+def test_apply_and_from_dict_round_trip(m, b, units, raw):
+    cal = GyroCalibration(m, b, units, "counts")
+    back = GyroCalibration.from_dict(json.loads(json.dumps(cal.to_dict())))
+    assert np.array_equal(back.matrix, cal.matrix) and np.array_equal(back.offset, cal.offset)
+    assert back.units == units and back.raw_units == "counts"
+    assert np.allclose(back.apply(raw), cal.apply(raw))
+    assert np.allclose(cal.invert(cal.apply(raw)), raw, atol=1e-6)
+    assert np.allclose(cal.apply(cal.bias[None, :]), 0.0, atol=1e-9)
+
+
+def test_units_convert_the_output_only():
+    cal = GyroCalibration(np.eye(3) * 0.001, np.array([0.1, 0.0, -0.2]))
+    deg = cal.to_units("deg/s")
+    raw = np.array([[100.0, -50.0, 3.0]])
+    assert np.allclose(deg.apply(raw), np.degrees(cal.apply(raw)))
+    assert np.allclose(deg.bias, cal.bias) and np.allclose(deg.misalignment_deg, 0.0)
+
+
+def test_misalignment_and_gains_read_the_columns():
+    m = np.array([[1.0, 0.0, 0.0], [np.tan(np.radians(2.0)), 1.0, 0.0], [0.0, 0.0, 2.0]])
+    cal = GyroCalibration(m, np.zeros(3))
+    assert np.isclose(cal.misalignment_deg[1, 0], 2.0)  # gyro x tilted toward y
+    assert np.allclose(cal.gains, [1.0 / np.cos(np.radians(2.0)), 1.0, 2.0])
+
+
+@pytest.mark.parametrize(("section", "message"), [
+    ({"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}, "`matrix` \\(3x3\\) and `offset`"),
+    ({"matrix": [[1, 0], [0, 1]], "offset": [0, 0, 0]}, "`matrix` must be 3 x 3 numbers"),
+    ({"matrix": np.eye(3).tolist(), "offset": [0, "1", 0]}, "`offset` must be 3 numbers"),
+    ({"matrix": np.zeros((3, 3)).tolist(), "offset": [0, 0, 0]}, "singular"),
+    ({"matrix": np.eye(3).tolist(), "offset": [0, 0, 0], "units": "rpm"}, "`units` must be"),
+    ({"matrix": np.eye(3).tolist(), "offset": [0, True, 0]}, "`offset` must be 3 numbers"),
+])
+def test_bad_sections_are_refused(section, message):
+    with pytest.raises(accelcal.InputError, match=message):
+        GyroCalibration.from_dict(section)
+
+
+def test_result_section_round_trips_through_json():
+    sim = imu_session(rng=4, n_poses=12)
+    res = calibrate_gyro(sim.recording, sim.gyro, sim.accel.truth.canonical(), units="deg/s")
+    d = json.loads(json.dumps(res.to_dict(), allow_nan=False))
+    assert set(d) >= {"matrix", "offset", "units", "uncertainty", "diagnostics"}
+    back = GyroResult.from_dict(d)
+    assert np.array_equal(back.calibration.matrix, res.calibration.matrix)
+    assert np.array_equal(back.uncertainty.gain_pct, res.uncertainty.gain_pct)
+    assert np.array_equal(back.diagnostics.residual_deg, res.diagnostics.residual_deg)
+    assert np.array_equal(back.diagnostics.moves, res.diagnostics.moves)
+    assert back.diagnostics.dop == pytest.approx(res.diagnostics.dop)
+    text = str(res)
+    assert "bias (deg/s" in text and "gains" in text and "misalignment" in text and "+-" in text
+    with pytest.raises(accelcal.InputError, match="GyroCalibration.from_dict"):
+        GyroResult.from_dict({"matrix": d["matrix"], "offset": d["offset"]})
