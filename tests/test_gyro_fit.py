@@ -126,7 +126,7 @@ def test_bias_alone_when_asked_with_nominal_gains():
 def test_bad_inputs_name_the_argument():
     sim = imu_session(rng=3, n_poses=6)
     acc = sim.accel.truth.canonical()
-    with pytest.raises(accelcal.InputError, match="accelcal.gyro.align"):
+    with pytest.raises(accelcal.InputError, match=r"accelcal\.gyro\.align"):
         calibrate_gyro(sim.recording, sim.gyro[:-5], acc)
     with pytest.raises(accelcal.InputError, match="`accel` must be"):
         calibrate_gyro(sim.recording, sim.gyro, np.eye(3))

@@ -72,5 +72,5 @@ def test_result_section_round_trips_through_json():
     assert back.diagnostics.dop == pytest.approx(res.diagnostics.dop)
     text = str(res)
     assert "bias (deg/s" in text and "gains" in text and "misalignment" in text and "+-" in text
-    with pytest.raises(accelcal.InputError, match="GyroCalibration.from_dict"):
+    with pytest.raises(accelcal.InputError, match=r"GyroCalibration\.from_dict"):
         GyroResult.from_dict({"matrix": d["matrix"], "offset": d["offset"]})
