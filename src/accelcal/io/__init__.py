@@ -89,6 +89,7 @@ def _device_kwargs(
     path: str | Path, columns: Columns, fs: float | None, units: str | None, chunk: int | None
 ) -> dict[str, Any]:
     if columns is not None:
-        raise InputError(f"{path}: --columns applies to tables (CSV, Parquet), not device files")
+        raise InputError(f"{path}: columns=... applies to tables (CSV, Parquet), not to "
+                         "device files; leave it out")
     given = {"fs": fs, "units": units, "chunk_size": chunk}
     return {k: v for k, v in given.items() if v is not None}

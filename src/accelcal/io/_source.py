@@ -1,0 +1,57 @@
+"""An opened table (`Source`): how the table readers iterate a file as role-named pyarrow
+tables, whatever its format (text, Parquet, NPY or a data frame)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+
+from ._columns import Columns
+
+__all__ = ["Source", "is_number", "metadata", "where"]
+
+
+@dataclass(frozen=True)
+class Source:
+    """An opened table: how to iterate it as role-named pyarrow tables.
+
+    ``batches(size)`` starts a pass from the first row and yields tables whose columns are
+    named by role (``x``, ``y``, ``z``, ``time``, ...), of about `size` rows each.
+    """
+
+    path: Path
+    format: str
+    columns: Columns
+    batches: Callable[[int], Iterator[pa.Table]]
+    units: str = "unknown"
+    line_offset: int | None = None  # file lines before data row 1 (text formats)
+    n_rows: int | None = None
+    rows_estimate: int | None = None  # from the file size, where n_rows is unknown
+    fs_hint: float | None = None
+    time_divisor: float = 1.0
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+
+def metadata(path: Path, fmt: str, cols: Columns) -> dict[str, Any]:
+    """A recording's metadata from a table: ``path``, ``format`` and the ``columns`` used."""
+    return {"path": str(path), "format": fmt, "columns": dict(cols.roles)}
+
+
+def where(src: Source, start: int, index: int) -> str:
+    """Row `index` of the table that starts at row `start`, for a message ("row 3 (line 4)")."""
+    row = start + index + 1
+    line = "" if src.line_offset is None else f" (line {row + src.line_offset})"
+    return f"row {row}{line}"
+
+
+def is_number(text: str) -> bool:
+    """True when `text` parses as a float."""
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
