@@ -655,6 +655,7 @@ def test_a_task_whose_worker_died_is_recorded_as_failed(tmp_path):
     stale calibration of an earlier run."""
     from distributed.scheduler import KilledWorker
 
+    from accelcal._spec import CalibrateSpec
     from accelcal.batch import _collect, _Job
 
     out = tmp_path / "out"
@@ -668,7 +669,8 @@ def test_a_task_whose_worker_died_is_recorded_as_failed(tmp_path):
         def result(self):
             raise KilledWorker("accelcal-rec-1", Worker(), 0)
 
-    job = _Job(str(tmp_path / "rec.csv"), "rec", str(out), {"model": "gain"}, False)
+    spec = CalibrateSpec.from_arguments({"model": "gain"})
+    job = _Job(str(tmp_path / "rec.csv"), "rec", str(out), spec, False)
     row, unchanged = _collect(Lost(), job, None)
     assert not unchanged and row["verdict"] == "failed"
     assert row["message"].startswith("the worker died while calibrating this file")
@@ -712,3 +714,16 @@ def test_a_hand_edited_record_is_not_trusted(data, tmp_path, client, target, dam
     df = batch(files, out, scheduler=client, progress=_events(events))
     assert [Path(f).name for f in _computed(events)] == [f"{target.split('.')[0]}.csv"]
     assert df.drop("seconds", "finished").equals(first.drop("seconds", "finished"))
+
+
+@pytest.mark.parametrize("kw", [{"model": "cube"}, {"window": 0.0}, {"gravity": 9.81},
+                                {"raw_units": "volts"}, {"fs": -1.0}, {"threshold": -2.0}])
+def test_options_are_refused_with_calibrates_own_message(tmp_path, kw):
+    """One rule for both front doors: batch refuses an option before any work, in the
+    words of `calibrate`."""
+    with pytest.raises(InputError) as by_batch:
+        batch(tmp_path / "none*.csv", tmp_path / "out", **kw)
+    with pytest.raises(InputError) as by_calibrate:
+        accelcal.calibrate(np.zeros((10, 3)), **{"fs": 1.0, **kw})
+    assert str(by_batch.value) == str(by_calibrate.value)
+    assert not (tmp_path / "out").exists()

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import enum
 import glob
 import hashlib
 import json
@@ -49,18 +48,33 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ._batch_folder import (
+    _CALIBRATED,
+    _CALIBRATED_SUFFIX,
+    _JSON_SUFFIX,
+    Verdict,
+    _frame,
+    _has_outputs,
+    _is_own_output,
+    _locked,
+    _make_dir,
+    _read_records,
+    _read_summary,
+    _record_failure,
+    _remove_stale_tmp,
+    _whole_parquet,
+    _write_calibration,
+    _write_summary,
+)
+from ._batch_folder import SUMMARY_NAME as SUMMARY_NAME  # the command line names it
 from ._blocks import THREADS_ENV, usable_cpus
 from ._errors import AccelcalError, AccelcalWarning, InputError
+from ._provenance import sha256_of
+from ._spec import CalibrateSpec
 from ._units import to_mg
 
 __all__ = ["BatchProgress", "Verdict", "batch", "exit_code", "expand_inputs"]
 
-SUMMARY_NAME = "summary"
-_LOCK_NAME = ".accelcal-batch.lock"
-_JSON_SUFFIX = ".cal.json"
-_CALIBRATED_SUFFIX = ".calibrated.parquet"
-_RECORD_FORMAT = "accelcal-batch-record"
-_CALIBRATION_FORMAT = "accelcal-calibration"
 _GLOB_CHARS = re.compile(r"[*?\[]")
 _WRITE_EVERY = 1.0  # s between summary rewrites while files finish
 # the scheduler serves HTTP (health, metrics) even without a dashboard, by default on
@@ -69,19 +83,6 @@ _NO_DASHBOARD = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
 _EXIT_ALL_CALIBRATED = 0
 _EXIT_SOME_NOT_CALIBRATED = 4
 
-
-class Verdict(str, enum.Enum):
-    """What became of one file."""
-
-    OK = "ok"              # calibrated
-    POOR = "poor"          # calibrated, with warnings (see the message)
-    REFUSED = "refused"    # the data cannot support the requested fit
-    FAILED = "failed"      # unreadable, or an error while calibrating or writing
-
-
-_CALIBRATED = (Verdict.OK.value, Verdict.POOR.value)
-# the record of a file without a calibration, by verdict
-_RECORD_SUFFIXES = {Verdict.REFUSED.value: ".refused.json", Verdict.FAILED.value: ".failed.json"}
 _UNCHANGED = "unchanged"  # a worker's answer when the input's hash matched the row
 
 
@@ -135,7 +136,7 @@ class _Job:
     path: str
     name: str
     out_dir: str
-    options: dict[str, Any]
+    options: CalibrateSpec
     apply: bool
     expect_sha256: str | None = None
 
@@ -217,10 +218,7 @@ threshold, min_duration
         Dask is not installed, an option is invalid, an input is missing, `out_dir` is
         not writable or is in use by another batch, or the scheduler cannot be reached.
     """
-    options = _calibrate_options(model=model, solver=solver, units=units, gravity=gravity,
-                                 loss=loss, temperature=temperature, fs=fs,
-                                 raw_units=raw_units, columns=columns, window=window,
-                                 threshold=threshold, min_duration=min_duration)
+    spec = CalibrateSpec.from_arguments(locals())  # the options, validated once
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
                                 or workers < 1):
         raise InputError(f"`workers` must be a positive integer, got {workers!r}")
@@ -233,7 +231,7 @@ threshold, min_duration
     _make_dir(out)
     with _locked(out):
         _remove_stale_tmp(out)
-        jobs, rows = _plan(files, _read_summary(out), _read_records(out), out, options,
+        jobs, rows = _plan(files, _read_summary(out), _read_records(out), out, spec,
                            apply=apply, retry_failed=retry_failed, verify=verify)
         _run(jobs, rows, out, files, scheduler=scheduler, workers=workers,
              progress=progress)
@@ -244,30 +242,6 @@ def exit_code(summary: Any) -> int:
     """0 when every file of `summary` is calibrated (ok or poor), 4 when any is not."""
     verdicts = set(summary["verdict"].to_list())
     return _EXIT_ALL_CALIBRATED if verdicts <= set(_CALIBRATED) else _EXIT_SOME_NOT_CALIBRATED
-
-
-def _calibrate_options(**opts: Any) -> dict[str, Any]:
-    """Validate the calibrate options once, here, rather than failing every file."""
-    from .fit import FIT_MODELS, LOSSES, SOLVERS
-
-    choices = {"model": FIT_MODELS, "solver": SOLVERS, "loss": LOSSES,
-               "units": ("g", "m/s^2"), "raw_units": (None, "g", "m/s^2", "counts")}
-    for key, allowed in choices.items():
-        if opts[key] not in allowed:
-            names = ", ".join(repr(a) for a in allowed if a is not None)
-            raise InputError(f"`{key}` must be one of {names}; got {opts[key]!r}")
-    for key in ("gravity", "fs", "window", "threshold", "min_duration"):
-        v = opts[key]
-        if v is not None and not (isinstance(v, (int, float)) and v > 0):
-            raise InputError(f"`{key}` must be a positive number, got {v!r}")
-    cols = opts["columns"]
-    if isinstance(cols, Mapping):
-        opts["columns"] = dict(cols)
-    elif cols is not None and not isinstance(cols, str):
-        opts["columns"] = list(cols)
-    if opts["temperature"] is not None:
-        opts["temperature"] = bool(opts["temperature"])
-    return opts
 
 
 def expand_inputs(paths: str | Path | Iterable[str | Path],
@@ -304,15 +278,10 @@ def expand_inputs(paths: str | Path | Iterable[str | Path],
     return list(out)
 
 
-def _is_own_output(name: str) -> bool:
-    return (name.endswith((_JSON_SUFFIX, _CALIBRATED_SUFFIX, *_RECORD_SUFFIXES.values()))
-            or name in (f"{SUMMARY_NAME}.parquet", f"{SUMMARY_NAME}.csv"))
-
-
 # ---------------------------------------------------------------------------------------
 # planning: which files to compute, under which names
 def _plan(files: Sequence[str], summary: dict[str, dict[str, Any]],
-          records: Mapping[str, dict[str, Any]], out: Path, options: dict[str, Any], *,
+          records: Mapping[str, dict[str, Any]], out: Path, options: CalibrateSpec, *,
           apply: bool, retry_failed: bool,
           verify: bool) -> tuple[list[_Job], dict[str, dict[str, Any]]]:
     """(The jobs of the files that are not up to date, the summary rows by file).
@@ -359,16 +328,6 @@ def _resumable(row: dict[str, Any] | None, f: str, out: Path, opts_json: str, *,
     return None if apply and row["calibrated"] is None else row
 
 
-def _whole_parquet(path: Path, rows: int | None) -> bool:
-    """True when the Parquet footer of `path` reads and it holds `rows` rows."""
-    import pyarrow.parquet as pq
-
-    try:
-        return rows is not None and pq.ParquetFile(path).metadata.num_rows == rows
-    except Exception:  # missing, truncated, not Parquet
-        return False
-
-
 def _input_state(f: str, row: dict[str, Any] | None,
                  cached: dict[str, Any] | None) -> tuple[str, dict[str, Any] | None]:
     """("same" | "unknown" | "changed", the row stamped with the input's size and time).
@@ -411,8 +370,13 @@ def _assign_names(files: Sequence[str], rows: dict[str, dict[str, Any]]) -> dict
     return names
 
 
-def _options_json(options: dict[str, Any]) -> str:
-    return json.dumps(options, sort_keys=True)
+_NOT_RECORDED = ("points", "method")  # not batch options: records name the ones it takes
+
+
+def _options_json(options: CalibrateSpec) -> str:
+    """The options as a record holds them: a change of any computes the file again."""
+    kw = {k: v for k, v in options.keywords().items() if k not in _NOT_RECORDED}
+    return json.dumps(kw, sort_keys=True)
 
 
 # ---------------------------------------------------------------------------------------
@@ -428,8 +392,6 @@ def _run_job(job: _Job) -> dict[str, Any]:
     try:
         st = Path(job.path).stat()
         row.update(size=st.st_size, mtime_ns=st.st_mtime_ns)
-        from .pipeline import sha256_of
-
         row["sha256"] = sha256_of(Path(job.path))
         if job.expect_sha256 is not None and row["sha256"] == job.expect_sha256:
             row["verdict"] = _UNCHANGED
@@ -451,63 +413,38 @@ def _run_job(job: _Job) -> dict[str, Any]:
     return row
 
 
-def _write_calibration(path: Path, res: Any, row: dict[str, Any]) -> None:
-    """The calibration JSON, its summary row in ``provenance.batch``: the file's record."""
-    from .io.files import atomic_write_text
-
-    for suffix in _RECORD_SUFFIXES.values():  # stale: an earlier refusal or failure
-        (path.parent / f"{row['name']}{suffix}").unlink(missing_ok=True)
-    doc = res.to_dict()
-    doc["provenance"]["batch"] = _jsonable_row(row)
-    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
-
-
-def _record_failure(out: Path, row: dict[str, Any]) -> None:
-    """Remove the file's stale outputs, then write its refused or failed record."""
-    from .io.files import atomic_write_text
-
-    name = row["name"]
-    stale = [f"{name}{_JSON_SUFFIX}", f"{name}{_CALIBRATED_SUFFIX}",
-             *(f"{name}{s}" for v, s in _RECORD_SUFFIXES.items() if v != row["verdict"])]
-    # a folder we cannot write: the row carries the message, the summary the row
-    with contextlib.suppress(OSError, AccelcalError):
-        for file in stale:
-            (out / file).unlink(missing_ok=True)
-        doc = {"format": _RECORD_FORMAT, "version": 1, "batch": _jsonable_row(row)}
-        atomic_write_text(out / f"{name}{_RECORD_SUFFIXES[row['verdict']]}",
-                          json.dumps(doc, indent=2) + "\n")
-
-
-def _jsonable_row(row: dict[str, Any]) -> dict[str, Any]:
-    return {k: row.get(k) for k in _schema()}
-
-
 def _calibrate_file(job: _Job, sha256: str) -> Any:
     """`accelcal.calibrate` of the file, exactly as `accelcal calibrate` does it."""
-    from .pipeline import calibrate, to_stream
+    from .pipeline import calibrate_spec
 
-    o = job.options
-    stream = to_stream(job.path, fs=o["fs"], units=o["raw_units"], columns=o["columns"])
+    stream = _stream(job)
     # the result carries its warnings (verdict poor); keep them out of the worker's log.
     # The filter list is per process: exact with one thread per worker (the default here
     # and in the README's `dask worker --nthreads 1`); with several threads a warning may
     # slip through to the worker's log (never into the result).
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AccelcalWarning)
-        res = calibrate(stream, **o)
+        res = calibrate_spec(stream, job.options)
     res.provenance["input"] = job.path
     res.provenance["sha256"] = sha256
     return res
 
 
+def _stream(job: _Job) -> Any:
+    """The input of `job` as `accelcal calibrate` reads it."""
+    from .pipeline import to_stream
+
+    read = job.options.read
+    return to_stream(job.path, fs=read.fs, units=job.options.fit.raw_units,
+                     columns=read.columns)
+
+
 def _write_calibrated(job: _Job, res: Any, path: Path) -> None:
     from .io.writers import TableWriter
-    from .pipeline import iter_calibrated, to_stream
+    from .pipeline import iter_calibrated
 
-    o = job.options
-    stream = to_stream(job.path, fs=o["fs"], units=o["raw_units"], columns=o["columns"])
     with TableWriter.open(path, format="parquet") as writer:
-        for chunk in iter_calibrated(res.calibration, stream):
+        for chunk in iter_calibrated(res.calibration, _stream(job)):
             writer.write(chunk)
 
 
@@ -611,11 +548,6 @@ def _collect(fut: Any, job: _Job,
     return row, False
 
 
-def _has_outputs(out: Path, name: str) -> bool:
-    suffixes = (_JSON_SUFFIX, _CALIBRATED_SUFFIX, *_RECORD_SUFFIXES.values())
-    return any((out / f"{name}{s}").exists() for s in suffixes)
-
-
 def _key(job: _Job) -> str:
     return f"accelcal-{job.name}-{uuid.uuid4().hex[:8]}"
 
@@ -701,153 +633,3 @@ def _import_distributed() -> Any:
         raise InputError("`accelcal batch` needs Dask distributed: "
                          "pip install 'accelcal[batch]'") from None
     return distributed
-
-
-# ---------------------------------------------------------------------------------------
-# the output folder
-def _make_dir(out: Path) -> None:
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: is a file; --out needs a folder")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{out}: cannot create the output folder: {exc.strerror}") from None
-
-
-@contextlib.contextmanager
-def _locked(out: Path) -> Iterator[None]:
-    """Hold an exclusive lock on `out` (POSIX; elsewhere this does nothing)."""
-    try:
-        import fcntl
-    except ImportError:  # Windows
-        yield
-        return
-    with (out / _LOCK_NAME).open("a") as fh:
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            raise InputError(f"{out}: another accelcal batch is writing here; wait for it "
-                             "or choose another --out") from None
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
-
-
-def _remove_stale_tmp(out: Path) -> None:
-    """Temporary files of writes that a killed worker never finished (those of live writers,
-    of other hosts and anything else are kept)."""
-    from .io.files import remove_stale_temporaries_in
-
-    remove_stale_temporaries_in(out)
-
-
-def _schema() -> dict[str, Any]:
-    import polars as pl
-
-    s, i, f = pl.String, pl.Int64, pl.Float64
-    return {"file": s, "serial": s, "samples": i, "hours": f, "still_periods": i,
-            "error_before_mg": f, "error_after_mg": f, "uncertainty_mg": f, "verdict": s,
-            "message": s, "size": i, "mtime_ns": i, "sha256": s, "name": s,
-            "calibration": s, "calibrated": s, "options": s, "seconds": f, "finished": s}
-
-
-def _frame(rows: Sequence[dict[str, Any]]) -> Any:
-    import polars as pl
-
-    schema = _schema()
-    return pl.DataFrame([{k: r.get(k) for k in schema} for r in rows], schema=schema)
-
-
-def _read_summary(out: Path) -> dict[str, dict[str, Any]]:
-    path = out / f"{SUMMARY_NAME}.parquet"
-    if not path.exists():
-        return {}
-    import polars as pl
-
-    try:
-        df = pl.read_parquet(path)
-    except Exception:  # truncated or corrupt: rebuilt from the records
-        return {}
-    if "file" not in df.columns:
-        raise InputError(f"{path}: not an accelcal batch summary; choose another --out")
-    return {r["file"]: r for r in df.to_dicts()}
-
-
-def _read_records(out: Path) -> dict[str, dict[str, Any]]:
-    """The rows recorded by the outputs in `out`, by output name; a calibration JSON wins
-    over a refused or failed record of the same name. Unreadable records are left out."""
-    found: dict[str, dict[str, Any]] = {}
-    suffixes = [*_RECORD_SUFFIXES.values(), _JSON_SUFFIX]  # the calibration last: it wins
-    for suffix in suffixes:
-        for path in sorted(out.glob(f"*{suffix}")):
-            row = _record_row(path, suffix)
-            if row is not None:
-                found[row["name"]] = row
-    return found
-
-
-def _record_row(path: Path, suffix: str) -> dict[str, Any] | None:
-    """The summary row recorded by output `path`, or None unless it is whole and ours."""
-    try:
-        doc = json.loads(path.read_bytes())
-    except (OSError, ValueError, RecursionError):  # unreadable, truncated, not JSON
-        return None
-    if not isinstance(doc, dict):
-        return None
-    if suffix == _JSON_SUFFIX:
-        row = _calibration_record(doc)
-        verdicts: Sequence[str] = _CALIBRATED
-    else:
-        row = doc.get("batch") if doc.get("format") == _RECORD_FORMAT else None
-        verdicts = [v for v, s in _RECORD_SUFFIXES.items() if s == suffix]
-    name = path.name.removesuffix(suffix)
-    if not (_is_row(row) and row["name"] == name and row["verdict"] in verdicts):
-        return None
-    return _jsonable_row(row)
-
-
-def _calibration_record(doc: dict[str, Any]) -> Any:
-    """``provenance.batch`` of a calibration JSON that loads and agrees with it."""
-    from .model import Calibration
-
-    prov = doc.get("provenance")
-    if doc.get("format") != _CALIBRATION_FORMAT or not isinstance(prov, dict):
-        return None
-    row = prov.get("batch")
-    if not isinstance(row, dict) or row.get("sha256") != prov.get("sha256"):
-        return None
-    try:
-        Calibration.from_dict(doc)
-    except (AccelcalError, ValueError, TypeError):
-        return None
-    return row
-
-
-_REQUIRED = ("file", "name", "options", "verdict")
-
-
-def _is_row(row: Any) -> bool:
-    """True when every summary column of `row` has a value of its type (or None)."""
-    import polars as pl
-
-    if not isinstance(row, dict) or any(row.get(k) is None for k in _REQUIRED):
-        return False
-    types = {pl.String: (str,), pl.Int64: (int,), pl.Float64: (int, float)}
-    for k, t in _schema().items():
-        v = row.get(k)
-        if v is None:
-            continue
-        if isinstance(v, bool) or not isinstance(v, types[t]):
-            return False
-        if t == pl.Int64 and not -(2**63) <= v < 2**63:
-            return False
-    return True
-
-
-def _write_summary(out: Path, rows: dict[str, dict[str, Any]]) -> None:
-    from .io.files import atomic_write
-
-    df = _frame([rows[f] for f in sorted(rows)])
-    atomic_write(out / f"{SUMMARY_NAME}.parquet", lambda p: df.write_parquet(p))
-    atomic_write(out / f"{SUMMARY_NAME}.csv", lambda p: df.write_csv(p))

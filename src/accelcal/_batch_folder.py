@@ -1,0 +1,239 @@
+"""A batch's output folder: its per-file records, its summary table, its lock.
+
+Every file's outputs record its summary row (the calibration JSON in its
+``provenance.batch``, a refused or failed file in ``<name>.refused.json`` or
+``<name>.failed.json``); the summary (``summary.parquet``, ``summary.csv``) is rebuilt from
+them. `accelcal.batch` plans and runs the work; this module reads and writes the folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import enum
+import json
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+from ._errors import AccelcalError, InputError
+
+SUMMARY_NAME = "summary"
+_LOCK_NAME = ".accelcal-batch.lock"
+_JSON_SUFFIX = ".cal.json"
+_CALIBRATED_SUFFIX = ".calibrated.parquet"
+_RECORD_FORMAT = "accelcal-batch-record"
+_CALIBRATION_FORMAT = "accelcal-calibration"
+
+
+class Verdict(str, enum.Enum):
+    """What became of one file."""
+
+    OK = "ok"              # calibrated
+    POOR = "poor"          # calibrated, with warnings (see the message)
+    REFUSED = "refused"    # the data cannot support the requested fit
+    FAILED = "failed"      # unreadable, or an error while calibrating or writing
+
+
+_CALIBRATED = (Verdict.OK.value, Verdict.POOR.value)
+# the record of a file without a calibration, by verdict
+_RECORD_SUFFIXES = {Verdict.REFUSED.value: ".refused.json", Verdict.FAILED.value: ".failed.json"}
+
+
+def _is_own_output(name: str) -> bool:
+    return (name.endswith((_JSON_SUFFIX, _CALIBRATED_SUFFIX, *_RECORD_SUFFIXES.values()))
+            or name in (f"{SUMMARY_NAME}.parquet", f"{SUMMARY_NAME}.csv"))
+
+
+def _whole_parquet(path: Path, rows: int | None) -> bool:
+    """True when the Parquet footer of `path` reads and it holds `rows` rows."""
+    import pyarrow.parquet as pq
+
+    try:
+        return rows is not None and pq.ParquetFile(path).metadata.num_rows == rows
+    except Exception:  # missing, truncated, not Parquet
+        return False
+
+
+def _write_calibration(path: Path, res: Any, row: dict[str, Any]) -> None:
+    """The calibration JSON, its summary row in ``provenance.batch``: the file's record."""
+    from .io.files import atomic_write_text
+
+    for suffix in _RECORD_SUFFIXES.values():  # stale: an earlier refusal or failure
+        (path.parent / f"{row['name']}{suffix}").unlink(missing_ok=True)
+    doc = res.to_dict()
+    doc["provenance"]["batch"] = _jsonable_row(row)
+    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+
+
+def _record_failure(out: Path, row: dict[str, Any]) -> None:
+    """Remove the file's stale outputs, then write its refused or failed record."""
+    from .io.files import atomic_write_text
+
+    name = row["name"]
+    stale = [f"{name}{_JSON_SUFFIX}", f"{name}{_CALIBRATED_SUFFIX}",
+             *(f"{name}{s}" for v, s in _RECORD_SUFFIXES.items() if v != row["verdict"])]
+    # a folder we cannot write: the row carries the message, the summary the row
+    with contextlib.suppress(OSError, AccelcalError):
+        for file in stale:
+            (out / file).unlink(missing_ok=True)
+        doc = {"format": _RECORD_FORMAT, "version": 1, "batch": _jsonable_row(row)}
+        atomic_write_text(out / f"{name}{_RECORD_SUFFIXES[row['verdict']]}",
+                          json.dumps(doc, indent=2) + "\n")
+
+
+def _jsonable_row(row: dict[str, Any]) -> dict[str, Any]:
+    return {k: row.get(k) for k in _schema()}
+
+
+def _has_outputs(out: Path, name: str) -> bool:
+    suffixes = (_JSON_SUFFIX, _CALIBRATED_SUFFIX, *_RECORD_SUFFIXES.values())
+    return any((out / f"{name}{s}").exists() for s in suffixes)
+
+
+def _make_dir(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: is a file; give a folder (out=...)")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{out}: cannot create the output folder: {exc.strerror}") from None
+
+
+@contextlib.contextmanager
+def _locked(out: Path) -> Iterator[None]:
+    """Hold an exclusive lock on `out` (POSIX; elsewhere this does nothing)."""
+    try:
+        import fcntl
+    except ImportError:  # Windows
+        yield
+        return
+    with (out / _LOCK_NAME).open("a") as fh:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise InputError(f"{out}: another accelcal batch is writing here; wait for it "
+                             "or choose another folder (out=...)") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _remove_stale_tmp(out: Path) -> None:
+    """Temporary files of writes that a killed worker never finished (those of live writers,
+    of other hosts and anything else are kept)."""
+    from .io.files import remove_stale_temporaries_in
+
+    remove_stale_temporaries_in(out)
+
+
+def _schema() -> dict[str, Any]:
+    import polars as pl
+
+    s, i, f = pl.String, pl.Int64, pl.Float64
+    return {"file": s, "serial": s, "samples": i, "hours": f, "still_periods": i,
+            "error_before_mg": f, "error_after_mg": f, "uncertainty_mg": f, "verdict": s,
+            "message": s, "size": i, "mtime_ns": i, "sha256": s, "name": s,
+            "calibration": s, "calibrated": s, "options": s, "seconds": f, "finished": s}
+
+
+def _frame(rows: Sequence[dict[str, Any]]) -> Any:
+    import polars as pl
+
+    schema = _schema()
+    return pl.DataFrame([{k: r.get(k) for k in schema} for r in rows], schema=schema)
+
+
+def _read_summary(out: Path) -> dict[str, dict[str, Any]]:
+    path = out / f"{SUMMARY_NAME}.parquet"
+    if not path.exists():
+        return {}
+    import polars as pl
+
+    try:
+        df = pl.read_parquet(path)
+    except Exception:  # truncated or corrupt: rebuilt from the records
+        return {}
+    if "file" not in df.columns:
+        raise InputError(f"{path}: not an accelcal batch summary; choose another folder "
+                         "(out=...)")
+    return {r["file"]: r for r in df.to_dicts()}
+
+
+def _read_records(out: Path) -> dict[str, dict[str, Any]]:
+    """The rows recorded by the outputs in `out`, by output name; a calibration JSON wins
+    over a refused or failed record of the same name. Unreadable records are left out."""
+    found: dict[str, dict[str, Any]] = {}
+    suffixes = [*_RECORD_SUFFIXES.values(), _JSON_SUFFIX]  # the calibration last: it wins
+    for suffix in suffixes:
+        for path in sorted(out.glob(f"*{suffix}")):
+            row = _record_row(path, suffix)
+            if row is not None:
+                found[row["name"]] = row
+    return found
+
+
+def _record_row(path: Path, suffix: str) -> dict[str, Any] | None:
+    """The summary row recorded by output `path`, or None unless it is whole and ours."""
+    try:
+        doc = json.loads(path.read_bytes())
+    except (OSError, ValueError, RecursionError):  # unreadable, truncated, not JSON
+        return None
+    if not isinstance(doc, dict):
+        return None
+    if suffix == _JSON_SUFFIX:
+        row = _calibration_record(doc)
+        verdicts: Sequence[str] = _CALIBRATED
+    else:
+        row = doc.get("batch") if doc.get("format") == _RECORD_FORMAT else None
+        verdicts = [v for v, s in _RECORD_SUFFIXES.items() if s == suffix]
+    name = path.name.removesuffix(suffix)
+    if not (_is_row(row) and row["name"] == name and row["verdict"] in verdicts):
+        return None
+    return _jsonable_row(row)
+
+
+def _calibration_record(doc: dict[str, Any]) -> Any:
+    """``provenance.batch`` of a calibration JSON that loads and agrees with it."""
+    from .model import Calibration
+
+    prov = doc.get("provenance")
+    if doc.get("format") != _CALIBRATION_FORMAT or not isinstance(prov, dict):
+        return None
+    row = prov.get("batch")
+    if not isinstance(row, dict) or row.get("sha256") != prov.get("sha256"):
+        return None
+    try:
+        Calibration.from_dict(doc)
+    except (AccelcalError, ValueError, TypeError):
+        return None
+    return row
+
+
+_REQUIRED = ("file", "name", "options", "verdict")
+
+
+def _is_row(row: Any) -> bool:
+    """True when every summary column of `row` has a value of its type (or None)."""
+    import polars as pl
+
+    if not isinstance(row, dict) or any(row.get(k) is None for k in _REQUIRED):
+        return False
+    types = {pl.String: (str,), pl.Int64: (int,), pl.Float64: (int, float)}
+    for k, t in _schema().items():
+        v = row.get(k)
+        if v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, types[t]):
+            return False
+        if t == pl.Int64 and not -(2**63) <= v < 2**63:
+            return False
+    return True
+
+
+def _write_summary(out: Path, rows: dict[str, dict[str, Any]]) -> None:
+    from .io.files import atomic_write
+
+    df = _frame([rows[f] for f in sorted(rows)])
+    atomic_write(out / f"{SUMMARY_NAME}.parquet", lambda p: df.write_parquet(p))
+    atomic_write(out / f"{SUMMARY_NAME}.csv", lambda p: df.write_csv(p))
