@@ -182,7 +182,7 @@ def test_six_position_tumble_refuses_triangular_and_fits_gain():
     sensor = sensor_in_model("gain", rng=6)
     sim = simulate.tumble(sensor, tilt_deg=1.0, repeats=2, rng=7)
     p = accelcal.find_still(sim.recording)
-    with pytest.raises(InsufficientDataError, match=r"six-position.*--model gain"):
+    with pytest.raises(InsufficientDataError, match=r"six-position.*model='gain'"):
         fit(p)
     res = fit(p, model="gain")
     z = (params(res.calibration) - params(sim.truth)) / np.where(
@@ -332,7 +332,7 @@ def test_points_without_noise_estimates_use_the_scatter():
 
 def test_refusal_points_to_the_pose_labels_when_there_are_some():
     sim = simulate.tumble(tilt_deg=0.2, rng=5)
-    with pytest.raises(InsufficientDataError, match="carry pose labels, so --model full"):
+    with pytest.raises(InsufficientDataError, match="carry pose labels, so model='full' applies"):
         fit(accelcal.find_still(sim.recording))
 
 

@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 import accelcal
 from accelcal import InsufficientDataError, simulate
 from accelcal.cli import run
-from accelcal.fit import _extra_scatter, fit
+from accelcal.fit import fit
+from accelcal.fit._solvers import _extra_scatter
 from accelcal.still import still_from_points
 from helpers import real
 
@@ -120,13 +121,58 @@ def test_every_suggested_model_fits(kind):
                 warnings.simplefilter("ignore", accelcal.AccelcalWarning)
                 fit(per, model=model)
         except InsufficientDataError as exc:
-            # models to use on these periods (not "label each pose ... for --model full")
-            for alt in re.findall(r"(?:use|\(or|so) --model (\w+)", str(exc)):
+            # models to use on these periods (not "label each pose ... for model='full'")
+            for alt in re.findall(r"(?:use|\(or|so) model='(\w+)'", str(exc)):
                 assert alt in getattr(exc, "alternatives", ()), str(exc)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", accelcal.AccelcalWarning)
                     fit(per, model=alt)  # must not raise
             assert "1 still periods" not in str(exc)
+
+
+def test_warnings_are_records_with_their_kind_and_fix():
+    """Each warning of a fit is a `Notice`: its text as printed, a kind a program can act on
+    and the fix; the AccelcalWarning issued carries the same, the JSON keeps the text."""
+    means, std = _session(12.0, 5, 2e-4, rng=12)
+    per = still_from_points(means, units="g", n=np.full(5, 500), std=std)
+    with pytest.warns(accelcal.AccelcalWarning) as caught:
+        res = fit(per, model="sphere")
+    expected = [("weak", "add poses between the axes"), ("redundancy", "add poses")]
+    assert [(w.kind, w.fix) for w in res.warnings] == expected
+    assert [(w.message.kind, w.message.fix) for w in caught] == expected
+    assert res.warnings[1] == ("only 5 still periods for 4 parameters: too little redundancy "
+                               "for the residuals to reveal a bad period; add poses")
+    assert [str(w.message) for w in caught] == list(res.warnings)
+    listed = res.to_dict()["fit"]["warnings"]
+    assert listed == list(res.warnings) and {type(w) for w in listed} == {str}
+    d = simulate.random_directions(60, rng=7)
+    sim = simulate.lab_session(rng=5, directions=d[d[:, 2] > -0.4][:20])
+    with pytest.warns(accelcal.AccelcalWarning):
+        res = fit(accelcal.find_still(sim.recording))
+    assert [(w.kind, w.fix) for w in res.warnings] == [
+        ("coverage", "add still poses with -z up (within 45 degrees)")]
+    sim = simulate.tumble(simulate.random_sensor("g", rng=4), tilt_deg=0.0, repeats=2, rng=4)
+    with pytest.warns(accelcal.AccelcalWarning):
+        res = fit(accelcal.find_still(sim.recording), model="sphere")
+    assert [(w.kind, w.fix) for w in res.warnings] == [("outliers", "see `accelcal still`")]
+
+
+def test_messages_name_keywords_not_flags():
+    """The library's hints name its keyword arguments (the command line shows them as
+    flags)."""
+    sim = simulate.lab_session(rng=3)
+    per = accelcal.find_still(sim.recording)
+    messages = []
+    for kw, cls, rule in [
+        ({"temperature": True}, InsufficientDataError, r"drop temperature=True, or give"),
+        ({"solver": "newton", "temperature": True}, accelcal.InputError, r"use solver='lm'$"),
+        ({"gravity": 9.81}, accelcal.InputError, r"output units \(units=\.\.\.\)$"),
+        ({"model": "full"}, InsufficientDataError, r"or use model='triangular' \(it fits"),
+    ]:
+        with pytest.raises(cls, match=rule) as err:
+            fit(per, **kw)
+        messages.append(str(err.value))
+    assert not any("--" in m for m in messages), messages
 
 
 @settings(max_examples=60, deadline=None)
@@ -160,10 +206,10 @@ def test_no_labels_hint_is_checked_with_the_temperature_terms_asked_for():
     per = accelcal.find_still(sim.recording)
     with pytest.raises(InsufficientDataError) as plain:
         fit(per, model="full")
-    assert "or use --model triangular" in str(plain.value)
+    assert "or use model='triangular'" in str(plain.value)
     with pytest.raises(InsufficientDataError) as warm:
         fit(per, model="full", temperature=True)
-    assert "--model triangular" not in str(warm.value)  # it would be refused in turn
+    assert "model='triangular'" not in str(warm.value)  # it would be refused in turn
 
 
 @pytest.mark.parametrize("model", ["gain", "triangular"])
