@@ -119,7 +119,7 @@ def _move(c0: np.ndarray, c1: np.ndarray, n: int, fs: float, gen: np.random.Gene
     """Orientations (n, 3, 3) and body rates (n, 3) of a smooth turn from c0 to c1."""
     phi = so3.log_so3(c0.T @ c1)
     t = np.arange(n) / fs
-    dur = n / fs
+    dur = (n - 1) / fs  # the last sample reaches c1, at rest
     s = 0.5 - 0.5 * np.cos(np.pi * t / dur)
     s_dot = 0.5 * np.pi / dur * np.sin(np.pi * t / dur)
     psi = gen.normal(0.0, 1.0, 3)
@@ -186,7 +186,7 @@ def _turn(c: np.ndarray, n: int, fs: float, angle: float) -> tuple[np.ndarray, n
     """A turn by `angle` about the vertical from pose c: gravity stays put in body axes, the
     body rate is the turn's rate about the body's up direction."""
     t = np.arange(n) / fs
-    dur = n / fs
+    dur = (n - 1) / fs  # the last sample completes the turn, at rest
     theta = angle * (t / dur - np.sin(2 * np.pi * t / dur) / (2 * np.pi))
     theta_dot = angle / dur * (1.0 - np.cos(2 * np.pi * t / dur))
     orient = so3.exp_so3(theta[:, None] * np.array([0.0, 0.0, 1.0])) @ c
