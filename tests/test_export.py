@@ -350,7 +350,7 @@ def test_firmware_refuses_counts_and_unknown_units(fmt: str) -> None:
     unknown = Calibration(np.eye(3), np.zeros(3))
     one_line_error(lambda: export(unknown, fmt), "'unknown'", "g or m/s^2")
     raw_g = dataclasses.replace(make_cal(), units="unknown")
-    one_line_error(lambda: export(raw_g, fmt), "units", "--units")
+    one_line_error(lambda: export(raw_g, fmt), "units", "units='g'")
 
 
 def test_firmware_refuses_a_rotated_calibration() -> None:

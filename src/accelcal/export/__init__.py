@@ -1,0 +1,339 @@
+r"""Export a calibration to the formats of other tools, and read those exports back.
+
+accelcal's convention is :math:`f = M r + B`: the offset `B` is added *after* the matrix, in
+output units. Other tools use other conventions; every export states its own in a comment
+(JSON carries a ``convention`` field) and `parse` reads each export back into a `Calibration`,
+so a round trip can be checked on data.
+
+=============  ==========================================================  ================
+format         convention of the target                                    what is lost
+=============  ==========================================================  ================
+``c``          ``out = M raw + B`` (float32), C header with an inline      nothing (float32)
+               ``accelcal_apply``
+``ardupilot``  ``corrected = (raw - INS_ACCOFFS) * INS_ACCSCAL`` per axis,  cross-axis terms,
+               m/s^2 [AP_InertialSensor_Backend.cpp]                        temperature
+``px4``        ``corrected = (raw - CAL_ACC0_xOFF) * CAL_ACC0_xSCALE``      cross-axis terms,
+               per axis, m/s^2 [sensor_calibration/Accelerometer.hpp]       temperature
+``kalibr``     imu.yaml noise fields (m/s^2); the calibration as comments   nothing (kalibr
+               [kalibr wiki "IMU Noise Model", "YAML formats"]              applies none)
+``imu_tk``     ``out = T K (raw - b)``, `T` unit-diagonal misalignment,     temperature
+               `K` diagonal scale, `b` raw units [imu_tk calibration.h]
+``json``       accelcal's own file (`Calibration.to_json`)                  nothing
+=============  ==========================================================  ================
+
+Per-axis formats (ArduPilot, PX4)
+---------------------------------
+Both firmwares correct the vector their driver reports, in m/s^2, as
+:math:`f = S (r_\mathrm{fw} - o)` with `S` diagonal (ArduPilot:
+``AP_InertialSensor_Backend::_rotate_and_correct_accel`` in
+``libraries/AP_InertialSensor/AP_InertialSensor_Backend.cpp``; PX4:
+``calibration::Accelerometer::Correct`` in ``src/lib/sensor_calibration/Accelerometer.hpp``:
+``(data - thermal_offset - offset).emult(scale)``, then the board rotation). accelcal assumes
+that its raw data are that same vector (recorded with the firmware's own calibration reset to
+offset 0 and scale 1) in g or m/s^2; counts are refused. With :math:`r_\mathrm{fw} = u\,r`
+(``u`` = 9.80665 for raw g, 1 for raw m/s^2) and :math:`f_\mathrm{SI} = v f` (``v`` likewise
+for the output units), :math:`f_\mathrm{SI} = A r_\mathrm{fw} + v B` with :math:`A = (v/u) M`.
+The export keeps what a per-axis model can hold:
+
+.. math::
+
+    o = u\,c = -u M^{-1} B, \qquad S_{ii} = \operatorname{sign}(A_{ii})\, \lVert A_{:,i} \rVert,
+
+the centre (raw reading at zero specific force) and the gain of each raw axis; both equal the
+exact values when `M` is diagonal. The cross-axis terms are dropped. The norm error this
+leaves, :math:`|f_\mathrm{export}| - |f|`, is measured on the given still-period means (or, without
+them, on 256 orientations spread over the sphere at gravity) and reported in mg in
+`ExportResult.loss_mg`, with its maximum and the direction error in the warning. Calibrations
+whose axes are more than 30 degrees from the sensor's (a mounting rotation) are refused: export
+their canonical form instead.
+
+The firmware sanity limits are checked and warned about: ArduPilot's own accelerometer
+calibration rejects offsets beyond 1 g and scales outside 0.8..1.2
+(``AccelCalibrator::accept_result`` in ``libraries/AP_AccelCal/AccelCalibrator.cpp``).
+
+File formats: ArduPilot parameters are written as Mission Planner ``.param`` lines
+``NAME,VALUE`` with ``#`` comments; PX4 parameters as QGroundControl ``.params`` lines
+``vehicle-id<TAB>component-id<TAB>NAME<TAB>VALUE<TAB>type`` (type 9 = MAV_PARAM_TYPE_REAL32);
+both layouts as read by mavros' ``param.py`` (``MissionPlannerParam``, ``QGroundControlParam``).
+Values are written positionally (always with a decimal point, never an exponent), shortest
+digits that round-trip float32 (both firmwares store float32).
+
+imu_tk
+------
+``CalibratedTriad_`` (``include/imu_tk/calibration.h``) maps :math:`X' = T K (X - b)` with
+
+.. math::
+
+    T = \begin{pmatrix} 1 & -m_{yz} & m_{zy} \\ m_{xz} & 1 & -m_{zx} \\
+        -m_{xy} & m_{yx} & 1 \end{pmatrix}, \quad K = \operatorname{diag}(s_x, s_y, s_z),
+
+and ``save`` writes `T` (3x3), `K` (3x3) and `b` (3x1) as whitespace-separated text that
+``load`` reads back as 21 numbers, row-major. accelcal writes :math:`K = \operatorname{diag}(M)`,
+:math:`T = M K^{-1}` (unit diagonal, exact for any `M` with a non-zero diagonal) and
+:math:`b = c = -M^{-1} B` in raw units. imu_tk's accelerometer fit (``MultiPosAccResidual`` in
+``src/calibration.cpp``) keeps the lower triangle of `T` at zero (its "body frame" case), which
+is accelcal's triangular gauge; a non-triangular `M` is written in full with a warning. The
+comment lines go *after* the 21 numbers, where ``load`` never reads.
+
+kalibr
+------
+kalibr's imu.yaml holds continuous-time noise: ``accelerometer_noise_density``
+(m/s^2/sqrt(Hz), the Allan velocity random walk N) and ``accelerometer_random_walk``
+(m/s^3/sqrt(Hz), the rate random walk K); a reading the noise analysis could not determine
+is left out, with a warning, never written as 0. It has no calibration fields: kalibr expects
+calibrated data, so the calibration is written as comments (read back by `parse`) and a
+warning says to apply it before kalibr sees the data.
+
+Every text export carries a machine-readable comment ``accelcal-meta: {...}`` with the
+model, units, raw units and gravity, which `parse` uses to restore them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .._errors import InputError, Notice
+from ..model import STANDARD_GRAVITY, Calibration, _as_array, gravity_for_units
+from ._common import _SI, _assemble, _Draft, _name, _read_meta
+from .c_header import _parse_c, _write_c
+from .firmware import _parse_ardupilot, _parse_px4, _write_ardupilot, _write_px4
+from .imu_tk import _parse_imu_tk, _write_imu_tk
+from .kalibr import _check_noise, _parse_kalibr, _write_kalibr, kalibr_noise, kalibr_noise_yaml
+
+__all__ = ["FORMATS", "ExportResult", "export", "kalibr_noise", "kalibr_noise_yaml", "parse",
+           "still_means"]
+
+FORMATS: tuple[str, ...] = ("c", "ardupilot", "px4", "kalibr", "imu_tk", "json")
+
+_SPHERE_POINTS = 256
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """The text of an export and what it could not carry.
+
+    Attributes
+    ----------
+    text : str
+        The file contents (the caller writes them).
+    format : str
+        One of `FORMATS`.
+    lossy : bool
+        True when the target cannot reproduce the calibration (cross-axis terms or
+        temperature terms dropped); float32 rounding does not count.
+    loss_mg : float or None
+        RMS over the evaluation points of ``|f_export| - |f|`` in mg, where cross-axis terms
+        were dropped; None when the matrix and offset are carried exactly (temperature terms
+        dropped alone are reported in `warnings`, not here).
+    warnings : tuple of Notice
+        What the user must know before using the file (also written into its comments);
+        each an `accelcal.Notice` (a str with a `kind` and a `fix`).
+    """
+
+    text: str
+    format: str
+    lossy: bool
+    loss_mg: float | None
+    warnings: tuple[str, ...]
+
+
+def export(
+    cal: Calibration,
+    fmt: str,
+    *,
+    noise: dict[str, Any] | None = None,
+    still_means: np.ndarray | None = None,
+) -> ExportResult:
+    """Write `cal` in the format `fmt` (text only; nothing touches a file).
+
+    Parameters
+    ----------
+    cal : Calibration
+    fmt : {"c", "ardupilot", "px4", "kalibr", "imu_tk", "json"}
+    noise : dict, optional
+        For ``kalibr``: ``{"noise_density": N, "random_walk": K}`` in the calibration's output
+        units per sqrt(Hz) (and per s for `K`), or in ``noise["units"]`` ("g" or "m/s^2")
+        when given; `N` and `K` are the Allan readings of `accelcal.noise`. kalibr takes one
+        value for all three axes: pass the largest axis' readings. A reading the analysis
+        could not determine is None: its field is left out of the file (never 0 or null),
+        with a warning that gives ``noise["reasons"][key]`` (why it was not determined)
+        when given. Other formats ignore `noise` (with a warning).
+    still_means : (k, 3) array, raw units, optional
+        Still-period means on which the loss of a per-axis export is measured; without
+        them it is measured on 256 orientations spread over the sphere at gravity.
+
+    Returns
+    -------
+    ExportResult
+
+    Raises
+    ------
+    InputError
+        Unknown format, bad `noise` or `still_means`, or a calibration the format cannot
+        hold (raw counts for a firmware, a zero gain for imu_tk, ...).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> cal = Calibration(np.diag([1.02, 0.98, 1.0]), np.array([0.01, -0.02, 0.0]),
+    ...                   units="g", raw_units="g")
+    >>> res = export(cal, "ardupilot")
+    >>> [line for line in res.text.splitlines() if line.startswith("INS_")][:2]
+    ['INS_ACCOFFS_X,-0.096143626', 'INS_ACCOFFS_Y,0.20013571']
+    >>> res.lossy, res.loss_mg
+    (False, None)
+    >>> parse(res.text, "ardupilot").allclose(cal, rtol=1e-6, atol=1e-7)
+    True
+    """
+    fmt = _check_format(fmt)
+    if not isinstance(cal, Calibration):
+        raise InputError(f"`cal` must be a Calibration, got {type(cal).__name__}")
+    means = None if still_means is None else _check_means(still_means)
+    extra: list[Notice] = []
+    if noise is not None and fmt != "kalibr":
+        extra.append(Notice("`noise` is written only by the kalibr format; ignored",
+                            kind="ignored", fix="drop noise=..."))
+    if fmt == "json":
+        return ExportResult(cal.to_json(), fmt, False, None, tuple(extra))
+    if fmt == "kalibr":
+        draft = _write_kalibr(cal, _check_noise(noise, cal.units))
+    else:
+        draft = _WRITERS[fmt](cal)
+    loss_mg = _cross_term_loss(cal, fmt, draft, means) if draft.dropped_cross_terms else None
+    warnings = [*draft.warnings, *extra]
+    text = _assemble(fmt, [*draft.notes, *(f"WARNING: {w}" for w in warnings)], draft.body)
+    lossy = draft.dropped_cross_terms or draft.dropped_temperature
+    return ExportResult(text, fmt, lossy, loss_mg, tuple(warnings))
+
+
+def _cross_term_loss(cal: Calibration, fmt: str, draft: _Draft, means: np.ndarray | None
+                     ) -> float:
+    """The RMS norm error (mg) of a per-axis draft; its warning goes first in the draft."""
+    approx = parse(_assemble(fmt, draft.notes, draft.body), fmt)
+    points, where = _evaluation_points(cal, means)
+    loss_mg, worst_mg, angle = _norm_loss(cal, approx, points)
+    if not all(map(math.isfinite, (loss_mg, worst_mg, angle))):
+        raise InputError(
+            f"the loss of the {_name(fmt)} export cannot be measured: the calibrated still "
+            "means overflow; `still_means` must be raw readings of the calibrated sensor")
+    draft.warnings.insert(0, Notice(
+        f"{_name(fmt)} holds one offset and one scale per axis: the cross-axis terms of "
+        f"the matrix are dropped; norm error {loss_mg:.3g} mg RMS, {worst_mg:.3g} mg max, "
+        f"direction error up to {angle:.3g} deg over {where}", kind="cross_terms_dropped",
+        fix="use a format that holds the whole matrix (c, imu_tk, json) if the loss matters"))
+    return loss_mg
+
+
+def parse(text: str, fmt: str) -> Calibration:
+    """Read an export of format `fmt` back into a `Calibration`.
+
+    Units, raw units, model and gravity come from the ``accelcal-meta`` comment when it is
+    there; without it the target's native units are assumed (m/s^2 for ArduPilot, PX4 and
+    kalibr's convention; "unknown" for C and imu_tk). ArduPilot and PX4 files may be whole
+    parameter dumps: only the six accelerometer parameters are read.
+
+    Raises
+    ------
+    InputError
+        When the text is not a valid file of that format.
+    """
+    fmt = _check_format(fmt)
+    if not isinstance(text, str):
+        raise InputError(f"`text` must be a str, got {type(text).__name__}")
+    if fmt == "json":
+        return Calibration.from_json(text)
+    return _PARSERS[fmt](text, _read_meta(text))
+
+
+def _check_format(fmt: Any) -> str:
+    if not isinstance(fmt, str) or fmt.lower() not in FORMATS:
+        raise InputError(f"`fmt` must be one of {', '.join(FORMATS)}; got {fmt!r}")
+    return fmt.lower()
+
+
+def _check_means(still_means: Any, name: str = "still_means") -> np.ndarray:
+    if isinstance(still_means, np.ndarray) and still_means.dtype.kind in "iuf":
+        still_means = still_means.astype(np.float64, copy=False)
+    return _as_array(still_means, name, (None, 3))
+
+
+def still_means(doc: Any) -> np.ndarray | None:
+    """The still-period means of a calibration file's JSON object, or None.
+
+    `calibrate` writes them as ``still.mean`` ((k, 3), raw units); `export` measures the
+    loss of a per-axis format on them. A file without a ``still`` block (a calibration
+    brought from firmware) gives None; a ``still`` block without a valid ``mean`` is
+    refused.
+
+    Parameters
+    ----------
+    doc : dict
+        The file's JSON object (`accelcal.model.calibration_document`).
+
+    Returns
+    -------
+    (k, 3) float64 array, raw units, or None
+
+    Examples
+    --------
+    >>> still_means({"matrix": [], "still": {"mean": [[0.0, 0.0, 1.0]]}})
+    array([[0., 0., 1.]])
+    >>> still_means({"matrix": []}) is None
+    True
+    """
+    if not isinstance(doc, dict) or doc.get("still") is None:
+        return None
+    still = doc["still"]
+    if not isinstance(still, dict) or "mean" not in still:
+        raise InputError(
+            "`still.mean` is missing: the `still` block must hold the (k, 3) still-period "
+            "means in raw units (as `accelcal calibrate` writes them); fix or remove the block")
+    return _check_means(still["mean"], "still.mean")
+
+
+def _evaluation_points(cal: Calibration, means: np.ndarray | None) -> tuple[np.ndarray, str]:
+    if means is not None:
+        return means, f"the {len(means)} given still-period means"
+    n = _SPHERE_POINTS
+    i = np.arange(n) + 0.5
+    z = 1.0 - 2.0 * i / n
+    phi = math.pi * (3.0 - math.sqrt(5.0)) * i  # Fibonacci sphere
+    r = np.sqrt(1.0 - z * z)
+    u = np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+    g = cal.gravity if cal.gravity is not None else gravity_for_units(cal.units)
+    plain = Calibration(cal.matrix, cal.offset)
+    return plain.invert(g * u), f"{n} orientations spread over the sphere at gravity"
+
+
+def _norm_loss(
+    cal: Calibration, approx: Calibration, raw: np.ndarray
+) -> tuple[float, float, float]:
+    """RMS and max of ``|f_approx| - |f|`` in mg, and the max angle between them in deg."""
+    with np.errstate(over="ignore", invalid="ignore"):  # overflow: non-finite, refused
+        f = raw @ cal.matrix.T + cal.offset
+        fa = raw @ approx.matrix.T + approx.offset
+        mg = 1000.0 * _SI.get(cal.units, STANDARD_GRAVITY) / STANDARD_GRAVITY  # mg per unit
+        nf, na = np.linalg.norm(f, axis=1), np.linalg.norm(fa, axis=1)
+        d = (na - nf) * mg
+        cos = np.einsum("ij,ij->i", f, fa) / np.maximum(nf * na, np.finfo(float).tiny)
+        angle = float(np.degrees(np.max(np.arccos(np.clip(cos, -1.0, 1.0)))))
+        return float(np.sqrt(np.mean(d * d))), float(np.max(np.abs(d))), angle
+
+
+_WRITERS = {
+    "c": _write_c,
+    "ardupilot": _write_ardupilot,
+    "px4": _write_px4,
+    "imu_tk": _write_imu_tk,
+}
+_PARSERS = {
+    "c": _parse_c,
+    "ardupilot": _parse_ardupilot,
+    "px4": _parse_px4,
+    "kalibr": _parse_kalibr,
+    "imu_tk": _parse_imu_tk,
+}

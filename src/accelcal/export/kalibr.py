@@ -1,0 +1,252 @@
+"""kalibr's imu.yaml: the accelerometer noise fields (continuous time, m/s^2 units), the
+calibration kept as comments; and the noise block of a noise report (`kalibr_noise_yaml`)."""
+
+from __future__ import annotations
+
+import json
+import re
+from typing import Any
+
+from .._errors import InputError, InsufficientDataError, Notice
+from .._format import raw_name
+from ..model import Calibration, _as_float
+from ._common import _SI, _build, _Draft, _meta_line, _units_text
+
+_NOISE_FIELDS = {"noise_density": "accelerometer_noise_density",
+                 "random_walk": "accelerometer_random_walk"}
+
+
+def _check_noise(
+    noise: dict[str, Any] | None, cal_units: str
+) -> tuple[dict[str, float | None], dict[str, str]] | None:
+    """Noise density and random walk in m/s^2 units (None: not determined), and reasons."""
+    if noise is None:
+        return None
+    if not isinstance(noise, dict):
+        raise InputError("`noise` must be a dict with `noise_density` and `random_walk`")
+    unknown = sorted(set(noise) - {*_NOISE_FIELDS, "units", "reasons"})
+    if unknown:
+        raise InputError(f"`noise` has unknown keys {unknown}: use noise_density, random_walk, "
+                         "units, reasons")
+    units = noise.get("units", cal_units)
+    if units not in ("g", "m/s^2"):
+        raise InputError(
+            f"noise units are {units!r}: give noise['units'] as 'g' or 'm/s^2' (kalibr needs m/s^2)"
+        )
+    values: dict[str, float | None] = {}
+    for key in _NOISE_FIELDS:
+        if key not in noise:
+            raise InputError(f"`noise` lacks {key!r}: run `accelcal noise` to get it "
+                             "(None when it could not be determined)")
+        if noise[key] is None:
+            values[key] = None
+            continue
+        x = _as_float(noise[key], f"noise[{key!r}]", "a finite number >= 0, or None")
+        if x < 0:
+            raise InputError(f"`noise[{key!r}]` must be a finite number >= 0, or None, got {x}")
+        values[key] = x * _SI[units]
+    reasons = noise.get("reasons") or {}
+    if not isinstance(reasons, dict) or not all(
+            k in _NOISE_FIELDS and isinstance(v, str) for k, v in reasons.items()):
+        raise InputError("`noise['reasons']` must map noise_density or random_walk to a text "
+                         "saying why it was not determined")
+    return values, reasons
+
+
+_UNITS = {"noise_density": "m/s^2/sqrt(Hz)", "random_walk": "m/s^3/sqrt(Hz)"}
+_DOC = """\
+# accelerometer noise from `accelcal noise` (IEEE Std 952 readings of the Allan deviation):
+#   accelerometer_noise_density: white noise N, m/s^2/sqrt(Hz) (the -1/2 line at tau = 1 s);
+#     the per-sample sigma at rate fs is N * sqrt(fs)
+#   accelerometer_random_walk:   bias random walk K, m/s^3/sqrt(Hz) (the +1/2 line at 3 s)
+# worst axis of x, y, z; kalibr takes one value for all three
+"""
+
+
+def _noise_lines(values: dict[str, float | None], note: str = "") -> tuple[str, list[str]]:
+    """The imu.yaml lines of the readings known (m/s^2 units), and the keys left out
+    (kalibr parses neither 0 nor null: an unknown field is not written)."""
+    body, missing = "", []
+    for key, field_name in _NOISE_FIELDS.items():
+        x = values[key]
+        if x is None:
+            missing.append(key)
+        else:
+            body += f"{field_name}: {x!r}  # {_UNITS[key]}{note}\n"
+    return body, missing
+
+
+def _write_kalibr(
+    cal: Calibration, noise: tuple[dict[str, float | None], dict[str, str]] | None
+) -> _Draft:
+    temp = None if cal.temperature is None else cal.temperature.to_dict()
+    notes = [
+        "accelcal export: kalibr imu.yaml, accelerometer fields (kalibr wiki: YAML formats,",
+        "  IMU Noise Model). Continuous-time noise: accelerometer_noise_density in",
+        "  m/s^2/sqrt(Hz) (Allan N), accelerometer_random_walk in m/s^3/sqrt(Hz) (Allan K).",
+        "Add gyroscope_noise_density, gyroscope_random_walk, rostopic and update_rate.",
+        "kalibr's imu.yaml has no calibration fields; accelcal's is kept here as comments:",
+        "  convention: f = matrix @ raw + offset (offset AFTER the matrix, in output units)",
+        "  " + _units_text(cal) + f"; model {cal.model}",
+        "  matrix: " + json.dumps(cal.matrix.tolist(), allow_nan=False),
+        "  offset: " + json.dumps(cal.offset.tolist(), allow_nan=False),
+        "  temperature: " + json.dumps(temp, allow_nan=False),
+        _meta_line(cal),
+    ]
+    warnings = [Notice(
+        "kalibr applies no accelerometer calibration from imu.yaml: calibrate the data "
+        "(accelcal apply) before kalibr sees them", kind="calibration_not_applied",
+        fix="calibrate the data before kalibr reads them")]
+    if noise is None:  # kalibr parses neither 0 nor null: the fields are left out
+        warnings.append(Notice(
+            "accelerometer_noise_density and accelerometer_random_walk left out (no noise "
+            "given): run `accelcal noise --json` on a long still recording and export again "
+            "with noise=... (kalibr needs both fields)", kind="noise_missing",
+            fix="export again with the noise of a long still recording"))
+        notes.append("accelerometer_noise_density, accelerometer_random_walk: not known; "
+                     "run `accelcal noise`")
+        return _Draft(notes, "", warnings)
+    values, reasons = noise
+    body, missing = _noise_lines(values)
+    for key in missing:
+        why = reasons.get(key, "the recording is too short or its Allan curve has no such slope")
+        warnings.append(Notice(
+            f"{_NOISE_FIELDS[key]} left out: the noise analysis could not determine it "
+            f"({why}); record a longer still recording, run `accelcal noise` and export "
+            "again (kalibr needs the field)", kind="noise_missing",
+            fix="record a longer still recording"))
+    return _Draft(notes, body, warnings)
+
+
+def kalibr_noise(report: dict[str, Any]) -> dict[str, Any]:
+    """The kalibr noise of a noise report: per reading its worst axis, and why not where
+    no axis determined it.
+
+    Parameters
+    ----------
+    report : dict
+        The JSON object of a noise analysis (``NoiseReport.to_dict()``, what
+        ``accelcal noise --json`` prints): ``units`` and per axis the readings.
+
+    Returns
+    -------
+    dict
+        ``noise_density`` and ``random_walk`` (the largest over the axes, in the report's
+        units; None where no axis determined it), ``units`` and ``reasons``: the `noise`
+        argument of ``export(cal, "kalibr", noise=...)``.
+
+    Raises
+    ------
+    InputError
+        When `report` is not a noise report, or its readings are not in g or m/s^2.
+
+    Examples
+    --------
+    >>> axes = {"x": {"noise_density": 1e-4, "random_walk": None},
+    ...         "y": {"noise_density": 2e-4, "random_walk": 3e-6}}
+    >>> kalibr_noise({"units": "g", "axes": axes})
+    {'units': 'g', 'reasons': {}, 'noise_density': 0.0002, 'random_walk': 3e-06}
+    """
+    axes = report.get("axes") if isinstance(report, dict) else None
+    if not isinstance(axes, dict) or not axes:
+        raise InputError("`report` is not a noise report: give the JSON object of a noise "
+                         "analysis (`accelcal noise --json`, or NoiseReport.to_dict())")
+    units = report.get("units")
+    if units not in ("g", "m/s^2"):
+        raise InputError(f"the noise readings are in {raw_name(str(units))}; kalibr needs g "
+                         "or m/s^2: analyse calibrated readings (calibrate the still "
+                         "recording first)")
+    out: dict[str, Any] = {"units": units, "reasons": {}}
+    for key in _NOISE_FIELDS:
+        try:
+            out[key], _ = _worst(axes, key)
+        except (TypeError, AttributeError):
+            raise InputError(f"`{key}` of an axis is not a number; give the noise report "
+                             "as the analysis wrote it") from None
+        if out[key] is None:
+            out["reasons"][key] = _reason(axes, key)
+    return out
+
+
+def kalibr_noise_yaml(report: dict[str, Any]) -> Any:
+    """The accelerometer noise block of kalibr's imu.yaml from a noise report.
+
+    Each field is the worst axis of its reading (kalibr takes one value for all three),
+    in m/s^2 units; a reading no axis determined is left out with a warning (kalibr reads
+    neither null nor a guess).
+
+    Parameters
+    ----------
+    report : dict
+        As for `kalibr_noise`.
+
+    Returns
+    -------
+    ExportResult
+        Format ``kalibr``; its warnings (`accelcal.Notice`) say what was left out or read
+        on fewer than three axes.
+
+    Raises
+    ------
+    InputError
+        As `kalibr_noise`.
+    InsufficientDataError
+        When neither reading is determined (nothing to write).
+    """
+    from . import ExportResult
+
+    noise = kalibr_noise(report)
+    si = _SI[noise["units"]]
+    values = {k: None if noise[k] is None else noise[k] * si for k in _NOISE_FIELDS}
+    body, missing = _noise_lines(values, ", worst axis")
+    warnings = []
+    for key, field_name in _NOISE_FIELDS.items():
+        if key in missing:
+            warnings.append(Notice(
+                f"{field_name} left out: not determined on any axis ({noise['reasons'][key]}); "
+                "kalibr needs it: add it by hand", kind="noise_missing",
+                fix="record a longer still stretch, or add the field by hand"))
+        elif partial := _worst(report["axes"], key)[1]:
+            warnings.append(Notice(
+                f"{field_name} is the largest of the other axes: not determined on "
+                f"{', '.join(partial)}", kind="noise_partial"))
+    if not body:
+        raise InsufficientDataError(
+            "neither the noise density nor the random walk could be read off the Allan "
+            "deviation: nothing to write; record a longer still stretch")
+    return ExportResult(_DOC + body, "kalibr", False, None, tuple(warnings))
+
+
+def _worst(axes: dict[str, Any], key: str) -> tuple[float | None, list[str]]:
+    """The largest reading `key` over the axes, and the axes where it is not determined."""
+    vals = [ax[key] for ax in axes.values() if ax.get(key) is not None]
+    missing = [name for name, ax in axes.items() if ax.get(key) is None]
+    return (max(vals) if vals else None), missing
+
+
+def _reason(axes: dict[str, Any], key: str) -> str:
+    """Why reading `key` is not determined, from the first axis that says."""
+    for ax in axes.values():
+        why = ((ax.get("readings") or {}).get(key) or {}).get("reason")
+        if isinstance(why, str) and why:
+            return why
+    return "not determined on any axis"
+
+
+def _parse_kalibr(text: str, meta: dict[str, Any]) -> Calibration:
+    found = {}
+    for key in ("matrix", "offset", "temperature"):
+        m = re.search(rf"^#\s*{key}:\s*(.+)$", text, re.M)
+        if m is None:
+            if key == "temperature":
+                found[key] = None
+                continue
+            raise InputError(
+                f"this imu.yaml has no accelcal `{key}` comment (kalibr's imu.yaml holds no "
+                "calibration): read the accelcal JSON file instead"
+            )
+        try:
+            found[key] = json.loads(m.group(1))
+        except json.JSONDecodeError:
+            raise InputError(f"the `{key}` comment of this imu.yaml is not valid JSON") from None
+    return _build(meta, found["matrix"], found["offset"], found["temperature"], units="m/s^2")
