@@ -1,0 +1,598 @@
+"""ROS bags as recordings: ``sensor_msgs/msg/Imu`` topics of ROS 1 ``.bag`` files and ROS 2
+bags (a folder with ``metadata.yaml`` and ``.db3`` or ``.mcap`` storage), with rosbags.
+
+What is read
+------------
+``sensor_msgs/msg/Imu``
+    ``linear_acceleration`` -> ``acc`` (m/s^2), ``angular_velocity`` -> ``gyro`` (rad/s), as
+    the message definition fixes them. A topic whose first message says it carries no
+    angular rate (``angular_velocity_covariance[0] == -1``, the ROS convention) is read
+    without ``gyro``. Orientation and the covariances are not kept.
+``sensor_msgs/msg/MagneticField``
+    Listed by `info_rosbag` and in ``metadata["magnetometer_topics"]``; not read.
+
+Time: ``header.stamp`` of each message where it is set (nonzero), else the time the message
+was logged; seconds since 1970 (ROS time). ``metadata["time_source"]`` says which:
+``"header.stamp"``, ``"log time"`` or ``"mixed"`` (counted on the first messages). ``fs`` is
+one over the median spacing of the first `RATE_MESSAGES` messages' times.
+
+Selection: a bag with one Imu topic is read without asking; with several, ``topic=`` names
+one (the error lists them). A ROS 2 bag may be given as its folder, its ``metadata.yaml`` or
+its storage file.
+
+Memory: messages are streamed (rosbags reads one chunk of the bag at a time) and decoded into
+`Recording` chunks of `chunk_size` samples: memory does not grow with the bag's length.
+
+Damage: a bag that rosbags cannot open (a ROS 1 bag or an MCAP file without its index: the
+recorder was killed, or the copy is cut short) is read front to back up to the damage, with a
+warning giving how much is lost; a bag damaged inside its indexed data is read up to the
+damage, with the same warning. Nothing readable is an `InputError`. A damaged sqlite3
+database cannot be read in part: an `InputError` says how to repair it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+import struct
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._errors import AccelcalWarning, InputError, Notice
+from ..recording import Recording, RecordingStream
+from . import _bagscan
+from ._robotics import check_chunk_size, choices, library_version, need, rate_of
+
+__all__ = [
+    "IMU_TYPE",
+    "MAG_TYPE",
+    "RATE_MESSAGES",
+    "info_rosbag",
+    "is_rosbag",
+    "read_rosbag",
+    "scan_rosbag",
+]
+
+IMU_TYPE = "sensor_msgs/msg/Imu"
+MAG_TYPE = "sensor_msgs/msg/MagneticField"
+#: The sample rate and the time source are taken from this many first messages.
+RATE_MESSAGES = 2000
+
+_KINDS = {IMU_TYPE: ("imu", "m/s^2, rad/s"), MAG_TYPE: ("magnetometer", "T")}
+_HINT = "reading ROS bags"
+
+
+@dataclass
+class _Topic:
+    name: str
+    msgtype: str
+    count: int | None  # messages (None when unknown)
+
+
+@dataclass
+class _Bag:
+    """An opened bag: its topics, how it is read, and what damage was found."""
+
+    path: Path  # what the user gave
+    target: Path  # what is opened (a .bag file, a ROS 2 folder, an .mcap file)
+    format: str
+    topics: dict[str, _Topic] = field(default_factory=dict)
+    indexed: bool = True  # False: read front to back (`_bagscan`)
+    damage: str | None = None
+    expected: dict[str, int] = field(default_factory=dict)  # metadata.yaml's counts
+
+    def messages(self, topic: str, cut: list[str]) -> Iterator[tuple[int, bytes, Any]]:
+        """(log time ns, raw message, its rosbags decoder ``f(raw, msgtype)``) of `topic`, in
+        log order; a sentence about damage met on the way is appended to `cut`."""
+        source = _indexed_messages if self.indexed else _scanned_messages
+        return source(self, topic, cut)
+
+
+# --------------------------------------------------------------------------------------
+# public API
+
+
+def is_rosbag(path: str | Path) -> bool:
+    """True when `path` looks like a ROS bag: a ``.bag`` file, a ROS 2 bag folder (with a
+    ``metadata.yaml``), or a ``.db3`` / ``.mcap`` file or ``metadata.yaml`` of one."""
+    p = Path(path)
+    if p.is_dir():
+        return (p / "metadata.yaml").is_file()
+    if p.name == "metadata.yaml":
+        return True
+    return p.suffix.lower() in (".bag", ".mcap", ".db3")
+
+
+def read_rosbag(path: str | Path, *, topic: str | None = None) -> Recording:
+    """Read one Imu topic of a ROS bag into one `Recording`.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ROS 1 ``.bag`` file or a ROS 2 bag (its folder, ``metadata.yaml`` or storage file).
+    topic : str, optional
+        The ``sensor_msgs/msg/Imu`` topic to read (``topic='/imu'``); needed only when the
+        bag has more than one.
+
+    Returns
+    -------
+    Recording
+        ``acc`` (n, 3) float64 in m/s^2, ``gyro`` (n, 3) float64 in rad/s (None when the
+        topic carries none), ``time`` (n,) float64 s since 1970.
+
+    Raises
+    ------
+    InputError
+        Not a bag, no such topic, a topic of another type, several Imu topics and no
+        `topic`, or nothing readable.
+
+    Examples
+    --------
+    >>> rec = read_rosbag("session.bag", topic="/imu")  # doctest: +SKIP
+    >>> rec.acc.shape, rec.metadata["gyro_units"]  # doctest: +SKIP
+    ((360000, 3), 'rad/s')
+    """
+    from ..recording import concat
+
+    return concat(scan_rosbag(path, topic=topic, chunk_size=1 << 20))
+
+
+def scan_rosbag(
+    path: str | Path, *, topic: str | None = None, chunk_size: int | None = None
+) -> RecordingStream:
+    """Open one Imu topic of a ROS bag as a `RecordingStream` (bounded memory).
+
+    Parameters are those of `read_rosbag`, and `chunk_size` (samples per chunk, default
+    250 000). The bag's index and its first `RATE_MESSAGES` messages are read here (for the
+    rate); each pass over the stream reads the messages anew.
+    """
+    size = check_chunk_size(chunk_size)
+    bag = _open(path)
+    name = _choose(bag, topic)
+    _warn_scanned(bag, name)
+    fs, source, has_gyro = _first_messages(bag, name)
+    meta = _metadata(bag, name, fs, source)
+    if not has_gyro:
+        meta["gyro_units"] = None
+
+    def open_chunks() -> Iterator[Recording]:
+        return _chunks(bag, name, size, fs, meta, has_gyro)
+
+    return RecordingStream(open_chunks, fs=fs, units="m/s^2", metadata=meta,
+                           n_samples=bag.topics[name].count if bag.indexed else None)
+
+
+def info_rosbag(path: str | Path) -> dict[str, Any]:
+    """What a ROS bag holds for accelcal, as a JSON-ready dict.
+
+    Keys: ``path``, ``format``, ``reader``, ``start`` (s since 1970) and ``span_s`` of the
+    bag, ``topics`` (one entry per topic: ``name``, ``type``, ``kind`` ("imu",
+    "magnetometer" or "other"), ``messages``, and for Imu and magnetometer topics
+    ``rate_hz`` (from the first messages' log times) and ``units``), ``damage`` (text or
+    None) and ``default`` (the topic `read_rosbag` reads when given none, or None and why).
+    """
+    bag = _open(path)
+    rows = [_info_row(bag, t) for t in sorted(bag.topics.values(), key=lambda t: t.name)]
+    try:
+        default: dict[str, Any] = {"topic": _choose(bag, None), "why": "the only Imu topic"}
+    except InputError as exc:
+        default = {"topic": None, "why": str(exc)}
+    start, end = _span(bag)
+    return {
+        "path": str(bag.path),
+        "format": bag.format,
+        "reader": library_version("rosbags"),
+        "start": start,
+        "span_s": None if start is None or end is None else end - start,
+        "topics": rows,
+        "damage": bag.damage,
+        "default": default,
+    }
+
+
+# --------------------------------------------------------------------------------------
+# opening
+
+
+def _target(p: Path) -> Path:
+    """The path rosbags opens for what the user gave."""
+    if not p.exists():
+        raise InputError(f"{p}: no such file or folder")
+    if p.is_dir():
+        if not (p / "metadata.yaml").is_file():
+            raise InputError(f"{p}: is a folder without metadata.yaml, not a ROS 2 bag; give "
+                             "a ROS 2 bag folder or a ROS 1 .bag file")
+        return p
+    if p.name == "metadata.yaml" or (
+        p.suffix.lower() in (".db3", ".mcap") and (p.parent / "metadata.yaml").is_file()
+    ):
+        return p.parent
+    return p
+
+
+def _storage_files(target: Path) -> list[Path]:
+    if target.is_dir():
+        return sorted(f for f in target.iterdir() if f.suffix.lower() in (".db3", ".mcap"))
+    return [target]
+
+
+def _format(target: Path) -> str:
+    if target.is_file() and target.suffix.lower() == ".bag":
+        return "ROS 1 bag"
+    kinds = {f.suffix.lower() for f in _storage_files(target)}
+    storage = "mcap" if ".mcap" in kinds else "sqlite3" if ".db3" in kinds else "unknown"
+    return f"ROS 2 bag ({storage})"
+
+
+def _open(path: str | Path) -> _Bag:
+    p = Path(path)
+    target = _target(p)
+    highlevel = need("rosbags.highlevel", _HINT)
+    bag = _Bag(p, target, _format(target), expected=_expected_counts(target))
+    try:
+        with highlevel.AnyReader([target]) as reader:
+            for name, info in reader.topics.items():
+                bag.topics[name] = _Topic(name, info.msgtype or "", int(info.msgcount))
+        return bag
+    except Exception as exc:  # AnyReaderError, and what a damaged bag makes rosbags raise
+        reason = str(exc).rstrip(".") or type(exc).__name__
+    return _open_scanned(bag, reason)
+
+
+def _open_scanned(bag: _Bag, reason: str) -> _Bag:
+    """The bag read front to back (`_bagscan`), when rosbags cannot open it."""
+    files = [f for f in _storage_files(bag.target) if f.is_file()]
+    kinds = [_bagscan.kind_of(f) for f in files]
+    if len(files) != 1 or kinds[0] is None:
+        hint = (" (a damaged sqlite3 database: `sqlite3 FILE.db3 .recover | sqlite3 "
+                "fixed.db3` may repair it)" if any(f.suffix == ".db3" for f in files) else "")
+        raise InputError(f"{bag.path}: cannot read the bag: {reason}{hint}")
+    bag.indexed, bag.target = False, files[0]
+    counts: dict[str, int] = {}
+    types: dict[Any, tuple[str, str]] = {}
+    end: tuple[Any, ...] = ("end", 0, 0, 0)
+    for event in _bagscan.scan(bag.target):
+        if event[0] == "topic":
+            types[event[1]] = (event[2], event[3])
+        elif event[0] == "message" and event[1] in types:
+            counts[types[event[1]][0]] = counts.get(types[event[1]][0], 0) + 1
+        else:
+            end = event
+    for name, msgtype in types.values():
+        bag.topics[name] = _Topic(name, msgtype, counts.get(name, 0))
+    if not any(counts.values()):
+        raise InputError(f"{bag.path}: cannot read the bag ({reason}) and no whole message "
+                         "was found reading it from the start: nothing is readable")
+    bag.damage = _scan_damage(reason, *end[1:])
+    return bag
+
+
+def _scan_damage(reason: str, good: int, size: int, index_pos: int) -> str:
+    text = f"rosbags cannot open it ({reason}); it was read from the start"
+    if index_pos > good:
+        lost = index_pos - good
+        return text + (f" up to byte {good}: about {lost} bytes ({lost / index_pos:.0%}) of "
+                       "its data are lost")
+    if size > good:
+        return text + (f" up to byte {good} of {size} (and the whole messages of the record "
+                       "cut there): the rest is damaged or cut short")
+    return text + " (all of it: only its index is missing)"
+
+
+def _expected_counts(target: Path) -> dict[str, int]:
+    """Messages per topic that a ROS 2 bag's metadata.yaml lists (empty when unreadable)."""
+    meta = target / "metadata.yaml" if target.is_dir() else None
+    if meta is None or not meta.is_file():
+        return {}
+    try:
+        from ruamel.yaml import YAML
+
+        doc = YAML(typ="safe").load(meta.read_text(encoding="utf-8"))
+        rows = doc["rosbag2_bagfile_information"]["topics_with_message_count"]
+        return {r["topic_metadata"]["name"]: int(r["message_count"]) for r in rows}
+    except Exception:  # an unreadable metadata.yaml only loses the comparison
+        return {}
+
+
+# --------------------------------------------------------------------------------------
+# selection
+
+
+def _listing(bag: _Bag) -> str:
+    if not bag.topics:
+        return "no topics"
+    return ", ".join(f"{t.name!r} ({t.msgtype})" for t in sorted(bag.topics.values(),
+                                                                   key=lambda t: t.name))
+
+
+def _choose(bag: _Bag, topic: str | None) -> str:
+    """The Imu topic to read, or an `InputError` naming what the bag holds."""
+    imu = sorted(t.name for t in bag.topics.values() if t.msgtype == IMU_TYPE)
+    if topic is None:
+        if len(imu) == 1:
+            return imu[0]
+        if not imu:
+            raise InputError(f"{bag.path}: no {IMU_TYPE} topic in the bag; it holds "
+                             f"{_listing(bag)}; accelcal reads {IMU_TYPE} topics")
+        raise InputError(f"{bag.path}: {len(imu)} {IMU_TYPE} topics: {choices(imu)}; choose "
+                         f"one with topic={imu[0]!r}")
+    if topic not in bag.topics and "/" + topic.lstrip("/") in bag.topics:
+        topic = "/" + topic.lstrip("/")
+    if topic not in bag.topics:
+        raise InputError(f"{bag.path}: no topic topic={topic!r} in the bag; it holds "
+                         f"{_listing(bag)}")
+    msgtype = bag.topics[topic].msgtype
+    if msgtype != IMU_TYPE:
+        there = f"this bag's: {choices(imu)}" if imu else "this bag has none"
+        raise InputError(f"{bag.path}: topic={topic!r} holds {msgtype}; accelcal reads "
+                         f"{IMU_TYPE} topics ({there})")
+    if bag.topics[topic].count == 0:
+        raise InputError(f"{bag.path}: topic={topic!r} has no messages")
+    return topic
+
+
+# --------------------------------------------------------------------------------------
+# messages: (log time, raw bytes, the rosbags decoder), then the fields accelcal keeps
+
+#: The fields of one Imu message accelcal keeps, in this order: header stamp (ns, 0 when
+#: unset), angular_velocity x, y, z, angular_velocity_covariance[0], linear_acceleration
+#: x, y, z, linear_acceleration_covariance[0].
+Fields = tuple[int, float, float, float, float, float, float, float, float]
+
+# After the header, an Imu is orientation (4 doubles), its covariance (9), angular_velocity
+# (3), its covariance (9), linear_acceleration (3), its covariance (9): the same layout in
+# ROS 1 (packed) and CDR (doubles aligned to 8 from the start of the payload).
+_TAIL = struct.Struct("<3dd64x3dd")
+_TAIL_AT = 4 * 8 + 9 * 8  # bytes from the end of the header to angular_velocity
+_ROS1_HEAD = struct.Struct("<IIII")  # seq, stamp sec, nsec, frame_id length
+_CDR_HEAD = struct.Struct("<iII")  # stamp sec, nanosec, frame_id length (with its NUL)
+
+
+def _fast_ros1(raw: bytes) -> Fields:
+    _, sec, nsec, n = _ROS1_HEAD.unpack_from(raw, 0)
+    return (sec * 1_000_000_000 + nsec, *_TAIL.unpack_from(raw, 16 + n + _TAIL_AT))
+
+
+def _fast_cdr(raw: bytes) -> Fields:
+    sec, nsec, n = _CDR_HEAD.unpack_from(raw, 4)
+    body = (12 + n + 7) & ~7  # offsets count from the end of the 4-byte encapsulation
+    return (sec * 1_000_000_000 + nsec, *_TAIL.unpack_from(raw, 4 + body + _TAIL_AT))
+
+
+def _fields_of(msg: Any) -> Fields:
+    stamp = msg.header.stamp
+    w, a = msg.angular_velocity, msg.linear_acceleration
+    return (int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), float(w.x), float(w.y),
+            float(w.z), float(msg.angular_velocity_covariance[0]), float(a.x), float(a.y),
+            float(a.z), float(msg.linear_acceleration_covariance[0]))
+
+
+def _decoded(messages: Iterator[tuple[int, bytes, Any]], ros1: bool
+             ) -> Iterator[tuple[int, Fields]]:
+    """(log time, fields) of raw Imu messages: read straight from the bytes (fast) once the
+    first message's bytes give what rosbags decodes from them, else by rosbags."""
+    fast = _fast_ros1 if ros1 else _fast_cdr
+    use_fast = False
+    for i, (log_ns, raw, decode) in enumerate(messages):
+        if use_fast:
+            try:
+                yield log_ns, fast(raw)
+                continue
+            except struct.error:  # a message of another layout: rosbags decodes it
+                pass
+        fields = _fields_of(decode(raw, IMU_TYPE))
+        if i == 0 and (ros1 or raw[:2] == b"\x00\x01"):  # ROS 1, or little-endian CDR
+            with contextlib.suppress(struct.error):
+                use_fast = fast(raw) == fields
+        yield log_ns, fields
+
+
+def _indexed_messages(bag: _Bag, topic: str, cut: list[str]
+                      ) -> Iterator[tuple[int, bytes, Any]]:
+    highlevel = need("rosbags.highlevel", _HINT)
+    n = 0
+    with highlevel.AnyReader([bag.target]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        try:
+            for _, log_ns, raw in reader.messages(connections=conns):
+                n += 1
+                yield log_ns, raw, reader.deserialize
+        except Exception as exc:  # damage inside the indexed data
+            total = bag.topics[topic].count or 0
+            lost = max(total - n, 0)
+            cut.append(f"the bag is damaged after {n} of the {total} messages on {topic!r} "
+                       f"({str(exc).rstrip('.') or type(exc).__name__}); the last {lost} "
+                       f"({lost / max(total, 1):.0%}) could not be read")
+
+
+def _scanned_messages(bag: _Bag, topic: str, cut: list[str]
+                      ) -> Iterator[tuple[int, bytes, Any]]:
+    keys: set[Any] = set()
+    decode: Any = None
+    for event in _bagscan.scan(bag.target):
+        if event[0] == "topic" and event[2] == topic:
+            keys.add(event[1])
+            decode = decode or _decoder(bag.target, event[4])
+        elif event[0] == "message" and event[1] in keys:
+            yield event[2], event[3], decode
+
+
+def _decoder(target: Path, definition: str) -> Any:
+    """The deserializer of a bag read front to back: a ROS 1 bag's own message definition
+    (as rosbags' AnyReader uses it), the standard ROS 2 types for MCAP."""
+    typesys = need("rosbags.typesys", _HINT)
+    if _bagscan.kind_of(target) != "ros1":
+        return typesys.get_typestore(typesys.Stores.LATEST).deserialize_cdr
+    store = typesys.get_typestore(typesys.Stores.EMPTY)
+    try:
+        store.register(typesys.get_types_from_msg(definition, IMU_TYPE))
+    except Exception:  # no usable definition in the bag: ROS 1's standard one
+        store = typesys.get_typestore(typesys.Stores.ROS1_NOETIC)
+    return store.deserialize_ros1
+
+
+def _fields(bag: _Bag, topic: str, cut: list[str]) -> Iterator[tuple[int, Fields]]:
+    """(log time ns, `Fields`) of each message of `topic`; messages that do not decode are
+    skipped and counted in `cut`."""
+    ros1 = bag.format == "ROS 1 bag"
+    bad = 0
+    messages = bag.messages(topic, cut)
+    while True:
+        try:
+            yield from _decoded(messages, ros1)
+            break
+        except Exception:  # one message that does not decode: skipped, the rest read on
+            bad += 1
+    if bad:
+        cut.append(f"{bad} messages on {topic!r} did not decode as {IMU_TYPE} and were skipped")
+
+
+def _first_messages(bag: _Bag, topic: str) -> tuple[float, str, bool]:
+    """(fs, time source, has gyro) from the first `RATE_MESSAGES` messages of `topic`."""
+    stamps, logged = [], []
+    has_gyro = True
+    cut: list[str] = []
+    with contextlib.closing(_fields(bag, topic, cut)) as messages:
+        for i, (log_ns, f) in enumerate(itertools.islice(messages, RATE_MESSAGES)):
+            if i == 0:
+                _check_first(bag, topic, f)
+                has_gyro = f[4] != -1.0
+            stamps.append(f[0] or log_ns)
+            logged.append(f[0] == 0)
+    fs = rate_of(np.asarray(stamps, dtype=np.int64) / 1e9)
+    if fs is None:
+        raise InputError(f"{bag.path}: topic={topic!r}: cannot tell the sample rate: fewer "
+                         f"than two messages with distinct times ({len(stamps)} read)")
+    source = "log time" if all(logged) else "header.stamp" if not any(logged) else "mixed"
+    return fs, source, has_gyro
+
+
+def _check_first(bag: _Bag, topic: str, f: Fields) -> None:
+    if f[8] == -1.0:
+        raise InputError(f"{bag.path}: topic={topic!r} says its messages carry no linear "
+                         "acceleration (linear_acceleration_covariance[0] is -1); choose the "
+                         "accelerometer's topic")
+
+
+def _chunks(
+    bag: _Bag, topic: str, size: int, fs: float, meta: dict[str, Any], has_gyro: bool
+) -> Iterator[Recording]:
+    """The messages of `topic` decoded into recordings of `size` samples."""
+    times: list[int] = []
+    values: list[Fields] = []
+    start = 0
+    cut: list[str] = []
+
+    def emit() -> Recording:
+        nonlocal start
+        data = np.array(values, dtype=np.float64).reshape(-1, 9)
+        rec = Recording(
+            acc=np.ascontiguousarray(data[:, 5:8]),
+            fs=fs,
+            units="m/s^2",
+            time=np.array(times, dtype=np.int64) / 1e9,
+            metadata={**meta, "chunk_start": start},
+            gyro=np.ascontiguousarray(data[:, 1:4]) if has_gyro else None,
+        )
+        start += len(times)
+        times.clear()
+        values.clear()
+        return rec
+
+    for log_ns, f in _fields(bag, topic, cut):
+        times.append(f[0] or log_ns)
+        values.append(f)
+        if len(times) == size:
+            yield emit()
+    if times:
+        yield emit()
+    for text in cut:
+        warnings.warn(Notice(f"{bag.path}: {text}", kind="damaged",
+                             fix="copy the bag again, or reindex it (rosbag reindex, "
+                                 "ros2 bag reindex)"), AccelcalWarning, stacklevel=2)
+
+
+def _warn_scanned(bag: _Bag, topic: str) -> None:
+    if bag.damage is None:
+        return
+    read = bag.topics[topic].count or 0
+    expected = bag.expected.get(topic)
+    tail = ""
+    if expected is not None and expected > read:
+        tail = (f"; metadata.yaml lists {expected} messages on {topic!r}: {expected - read} "
+                f"({(expected - read) / expected:.0%}) are lost")
+    warnings.warn(Notice(f"{bag.path}: {bag.damage}; {read} messages on {topic!r} read{tail}",
+                         kind="damaged", fix="copy the bag again, or reindex it"),
+                  AccelcalWarning, stacklevel=3)
+
+
+# --------------------------------------------------------------------------------------
+# metadata and info
+
+
+def _metadata(bag: _Bag, topic: str, fs: float, source: str) -> dict[str, Any]:
+    return {
+        "path": str(bag.path),
+        "format": bag.format,
+        "reader": library_version("rosbags"),
+        "topic": topic,
+        "msgtype": IMU_TYPE,
+        "gyro_units": "rad/s",
+        "time_source": source,
+        "time_reference": "s since 1970 (ROS time)",
+        "sample_rate": fs,
+        "magnetometer_topics": sorted(t.name for t in bag.topics.values()
+                                      if t.msgtype == MAG_TYPE),
+        "damage": bag.damage,
+    }
+
+
+def _log_rate(bag: _Bag, topic: str) -> float | None:
+    cut: list[str] = []
+    with contextlib.closing(_raw_times(bag, topic, cut)) as times:
+        first = np.fromiter(itertools.islice(times, RATE_MESSAGES), dtype=np.int64)
+    return rate_of(first / 1e9)
+
+
+def _raw_times(bag: _Bag, topic: str, cut: list[str]) -> Iterator[int]:
+    """Log times (ns) of `topic`'s messages, without decoding them."""
+    if not bag.indexed:
+        keys: set[Any] = set()
+        for event in _bagscan.scan(bag.target):
+            if event[0] == "topic" and event[2] == topic:
+                keys.add(event[1])
+            elif event[0] == "message" and event[1] in keys:
+                yield event[2]
+        return
+    highlevel = need("rosbags.highlevel", _HINT)
+    with highlevel.AnyReader([bag.target]) as reader:
+        conns = [c for c in reader.connections if c.topic == topic]
+        with contextlib.suppress(Exception):  # damage: the times up to it
+            for _, log_ns, _ in reader.messages(connections=conns):
+                yield log_ns
+
+
+def _info_row(bag: _Bag, t: _Topic) -> dict[str, Any]:
+    kind, units = _KINDS.get(t.msgtype, ("other", None))
+    row: dict[str, Any] = {"name": t.name, "type": t.msgtype, "kind": kind, "messages": t.count}
+    if kind != "other":
+        row["rate_hz"] = _log_rate(bag, t.name) if t.count else None
+        row["units"] = units
+    return row
+
+
+def _span(bag: _Bag) -> tuple[float | None, float | None]:
+    """(first, last) log time of the bag, s since 1970 (None when it has no messages)."""
+    if bag.indexed:
+        highlevel = need("rosbags.highlevel", _HINT)
+        with highlevel.AnyReader([bag.target]) as reader:
+            if not reader.message_count:
+                return None, None
+            return reader.start_time / 1e9, (reader.end_time - 1) / 1e9
+    times = [e[2] for e in _bagscan.scan(bag.target) if e[0] == "message"]
+    return (min(times) / 1e9, max(times) / 1e9) if times else (None, None)
