@@ -144,6 +144,8 @@ def _curve(avar: np.ndarray, m: np.ndarray, n: int, fs: float, confidence: float
 
 
 def _cluster_sizes(taus: Any, n: int, fs: float) -> np.ndarray:
+    """The cluster sizes of `taus` for `n` samples at `fs` Hz: ascending, distinct, from 1
+    to (n - 1) // 2; times outside that range are dropped with a warning."""
     m_max = (n - 1) // 2
     if isinstance(taus, str):
         if taus == "octave":
@@ -178,7 +180,6 @@ def _cluster_sizes(taus: Any, n: int, fs: float) -> np.ndarray:
         fix = f"keep `taus` within {1 / fs:g} to {m_max / fs:g} s"
         warnings.warn(Notice(text, kind="taus", fix=fix), AccelcalWarning, stacklevel=3)
     return m[keep]
-
 
 
 # kernels (clean arrays, no checks) -----------------------------------------------------

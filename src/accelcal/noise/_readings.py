@@ -168,6 +168,8 @@ def _read_axis(
     z: float,
     fs: float,
 ) -> AxisNoise:
+    """The readings of one axis from its curve (`kind`: the noise slope assumed at each
+    point; `z`: the normal quantile of the curve's confidence)."""
     if tau.size < 3:
         why = f"the curve has {tau.size} cluster times; at least 3 are needed"
         return _undetermined(why)

@@ -201,6 +201,6 @@ class NoiseReport:
         }
 
 
-
 def _mul(v: float | None, factor: float) -> float | None:
+    """`v` times `factor`, None staying None."""
     return None if v is None else v * factor
