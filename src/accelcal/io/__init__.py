@@ -1,7 +1,8 @@
 """Reading and writing recordings: one front door (`read`, `scan`), then the readers.
 
-`read` and `scan` pick the reader from the file: device files (``.cwa``, ``.gt3x``,
-``.bin``, ``.agdc``) go to `accelcal.io.devices`; everything else (CSV/TSV/text, Parquet,
+`read` and `scan` pick the reader from the file: device files (the suffixes of the format
+registry `accelcal.io.devices.FORMATS`: ``.cwa``, ``.bin``, ``.gt3x``, ``.agdc``) go to
+`accelcal.io.devices`; everything else (CSV/TSV/text, Parquet,
 NPY, imu_tk's ASCII ``.mat``) to `accelcal.io.tables`, which sniffs the content.
 """
 
@@ -13,6 +14,8 @@ from typing import Any
 
 from .._errors import InputError
 from ..recording import Recording, RecordingStream
+from . import devices
+from .devices import DEVICE_SUFFIXES
 from .tables import POSE_NAMES, read_table, scan_table
 from .writers import TableWriter, output_format, write_table
 
@@ -27,8 +30,6 @@ __all__ = [
     "scan_table",
     "write_table",
 ]
-
-DEVICE_SUFFIXES: tuple[str, ...] = (".cwa", ".gt3x", ".bin", ".agdc")
 
 Columns = Sequence[str] | Mapping[str, str | None] | str | None
 
@@ -49,12 +50,10 @@ def read(
     Returns
     -------
     Recording
-        ``acc`` (n, 3) float64 in raw units, with time (s), temperature (degC) and pose
-        when the file has them.
+        ``acc`` (n, 3) in raw units (the file's type for float32, int16 and int32 tables,
+        else float64), with time (s), temperature (degC) and pose when the file has them.
     """
     if _is_device(path):
-        from . import devices
-
         return devices.read_device(path, **_device_kwargs(path, columns, fs, units, chunk_size))
     return read_table(path, columns=columns, fs=fs, units=units, chunk_size=chunk_size)
 
@@ -74,8 +73,6 @@ def scan(
     `accelcal.io.devices.scan_device`.
     """
     if _is_device(path):
-        from . import devices
-
         return devices.scan_device(path, **_device_kwargs(path, columns, fs, units, chunk_size))
     size = 250_000 if chunk_size is None else chunk_size
     return scan_table(path, columns=columns, fs=fs, units=units, chunk_size=size)

@@ -56,15 +56,15 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import warnings
 import zipfile
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .._errors import AccelcalWarning, InputError
+from .._errors import InputError
 from ..recording import Recording, RecordingStream
 from ._readers import MAX_RATE_HZ as MAX_RATE_HZ
 from ._readers import STANDARD_GRAVITY as STANDARD_GRAVITY
@@ -81,6 +81,7 @@ from ._readers import (
     _warn_skipped,
     check_actigraph_info,
     check_chunk_size,
+    warn,
 )
 from ._readers import header_number as header_number
 from ._readers import later_than_before as later_than_before
@@ -91,46 +92,106 @@ from .geneactiv import _read_header as _read_geneactiv_header
 from .geneactiv import scan_geneactiv
 from .gt3x import ZIP_ERRORS, FallbackNeeded, actfast_info, check_log, scan_gt3x, zip_damage
 
-__all__ = ["SUPPORTED_FORMATS", "detect_format", "read_device", "scan_device"]
+__all__ = [
+    "DEVICE_SUFFIXES",
+    "FORMATS",
+    "SUPPORTED_FORMATS",
+    "DeviceFormat",
+    "detect_format",
+    "read_device",
+    "scan_device",
+]
 
-SUPPORTED_FORMATS = "Axivity .cwa, GENEActiv .bin, ActiGraph .gt3x/.agdc"
 # .NET ticks (100 ns since 0001-01-01) at the Unix epoch.
 _DOTNET_EPOCH_TICKS = 621_355_968_000_000_000
 
 
 # --------------------------------------------------------------------------------------
-# format detection
+# the format registry
+
+
+@dataclass(frozen=True)
+class DeviceFormat:
+    """One device file format: how to know it, and how to read it whole and in chunks.
+
+    A format that is recognised but not read has ``read=None`` (its `label` says what it
+    is, for the refusal). Adding a format means adding one entry to `FORMATS`.
+    """
+
+    name: str  # what `detect_format` answers
+    label: str  # for messages: "Axivity .cwa"
+    suffixes: tuple[str, ...]  # the file names `accelcal.io.read` sends here
+    magic: Callable[[bytes], bool]  # on the file's first 1024 bytes
+    unit: str = ""  # what the file is a sequence of, self-timed (`TimeOrder`'s messages)
+    read: Callable[[Path], Recording] | None = None  # whole file, acceleration in g
+    scan: Callable[[Path, int, str | None], RecordingStream | None] | None = None  # chunks;
+    #   None (or a scan that returns None): read whole, then sliced
+
+
+def _scan_actigraph(p: Path, size: int, units: str | None) -> RecordingStream | None:
+    """.gt3x files with a log.bin that `scan_gt3x` reproduces; None for the others."""
+    if p.suffix.lower() != ".gt3x":
+        return None
+    with contextlib.suppress(FallbackNeeded):
+        return scan_gt3x(p, chunk_size=size, units=units)
+    return None
+
+
+FORMATS: tuple[DeviceFormat, ...] = (
+    DeviceFormat(
+        "cwa", "Axivity .cwa", (".cwa",),
+        lambda head: head[:2] == b"MD" and head[2:4] == (1020).to_bytes(2, "little"),
+        "data block", lambda p: _read_actfast(p, "cwa"),
+        lambda p, size, units: scan_cwa(p, chunk_size=size, units=units),
+    ),
+    DeviceFormat(
+        "geneactiv", "GENEActiv .bin", (".bin",), lambda head: head.startswith(b"Device Identity"),
+        "page", lambda p: _read_actfast(p, "geneactiv"),
+        lambda p, size, units: scan_geneactiv(p, chunk_size=size, units=units),
+    ),
+    DeviceFormat(
+        "genea", "the original GENEA (2010) .bin format", (),
+        lambda head: head.startswith(b"GENEA/"),
+    ),
+    DeviceFormat(
+        "actigraph", "ActiGraph .gt3x/.agdc", (".gt3x", ".agdc"),
+        lambda head: head[:4] == b"PK\x03\x04", "log record", lambda p: _read_actigraph(p),
+        _scan_actigraph,
+    ),
+    DeviceFormat(
+        "parmay-matrix", "the Parmay Matrix .BIN format", (),
+        lambda head: head[512:516] == b"MDTC",
+    ),
+)
+_BY_NAME = {f.name: f for f in FORMATS}
+SUPPORTED_FORMATS = ", ".join(f.label for f in FORMATS if f.read is not None)
+DEVICE_SUFFIXES: tuple[str, ...] = tuple(s for f in FORMATS for s in f.suffixes)
 
 
 def detect_format(path: Any) -> str:
     """Name the device format of `path` from its first bytes.
 
-    Returns one of ``"cwa"``, ``"geneactiv"``, ``"actigraph"``, ``"genea"``,
-    ``"parmay-matrix"`` or ``"unknown"``.
+    Returns the `DeviceFormat.name` of the first entry of `FORMATS` whose magic matches
+    (``"cwa"``, ``"geneactiv"``, ``"actigraph"``, ``"genea"``, ``"parmay-matrix"``), or
+    ``"unknown"``.
     """
-    p = Path(path)
-    with p.open("rb") as f:
+    with Path(path).open("rb") as f:
         head = f.read(1024)
-    if head[:2] == b"MD" and len(head) >= 4 and head[2:4] == (1020).to_bytes(2, "little"):
-        return "cwa"
-    if head.startswith(b"Device Identity"):
-        return "geneactiv"
-    if head.startswith(b"GENEA/"):
-        return "genea"
-    if head[:4] == b"PK\x03\x04":
-        return "actigraph"
-    if head[512:516] == b"MDTC":
-        return "parmay-matrix"
-    return "unknown"
+    return next((f.name for f in FORMATS if f.magic(head)), "unknown")
 
 
-#: What a device file is a sequence of, self-timed (for the messages of `TimeOrder`).
-_RECORD_UNIT = {"cwa": "data block", "geneactiv": "page", "actigraph": "log record"}
-
-_UNSUPPORTED = {
-    "genea": "the original GENEA (2010) .bin format",
-    "parmay-matrix": "the Parmay Matrix .BIN format",
-}
+def _format_of(p: Path) -> DeviceFormat:
+    """The readable format of `p`, or an `InputError` naming what it is."""
+    fmt = _BY_NAME.get(detect_format(p))
+    if fmt is None:
+        raise InputError(
+            f"{p}: not a recognised device file; supported device files: {SUPPORTED_FORMATS}"
+        )
+    if fmt.read is None:
+        raise InputError(
+            f"{p}: {fmt.label} is not supported; supported device files: {SUPPORTED_FORMATS}"
+        )
+    return fmt
 
 
 # --------------------------------------------------------------------------------------
@@ -167,18 +228,9 @@ def read_device(
     del fs, columns, chunk_size
     p = check_input_file(path)
     scale = _unit_scale(units)
-    fmt = detect_format(p)
-    if fmt in _UNSUPPORTED:
-        raise InputError(
-            f"{p}: {_UNSUPPORTED[fmt]} is not supported; supported device files: "
-            f"{SUPPORTED_FORMATS}"
-        )
-    if fmt == "unknown":
-        raise InputError(
-            f"{p}: not a recognised device file; supported device files: {SUPPORTED_FORMATS}"
-        )
-    rec = _read_actigraph(p) if fmt == "actigraph" else _read_actfast(p, fmt)
-    rec = _in_time_order(rec, _RECORD_UNIT[fmt])
+    fmt = _format_of(p)
+    assert fmt.read is not None
+    rec = _in_time_order(fmt.read(p), fmt.unit)
     if scale != 1.0:
         rec = Recording(
             acc=rec.acc * scale,
@@ -212,15 +264,12 @@ def scan_device(
     metadata adds ``chunk_start`` and has ``imputed_ranges`` relative to the chunk.
     """
     size = check_chunk_size(chunk_size)
-    fmt = detect_format(check_input_file(path))
-    if fmt == "cwa":
-        return scan_cwa(path, chunk_size=size, units=units)
-    if fmt == "geneactiv":
-        return scan_geneactiv(path, chunk_size=size, units=units)
-    if fmt == "actigraph" and Path(path).suffix.lower() == ".gt3x":
-        with contextlib.suppress(FallbackNeeded):
-            return scan_gt3x(path, chunk_size=size, units=units)
-    rec = read_device(path, units=units, fs=fs, columns=columns)
+    p = check_input_file(path)
+    fmt = _format_of(p)
+    stream = None if fmt.scan is None else fmt.scan(p, size, units)
+    if stream is not None:
+        return stream
+    rec = read_device(p, units=units, fs=fs, columns=columns)
 
     def open_chunks() -> Iterator[Recording]:
         return _chunks(rec, size)
@@ -336,12 +385,11 @@ def _actfast_read(p: Path) -> dict[str, Any]:
 
 
 def _read_actfast(p: Path, fmt: str) -> Recording:
+    """An Axivity .cwa or GENEActiv .bin file, whole, by actfast."""
     if fmt == "geneactiv":  # the header's values, checked as the chunked reader checks them
         _read_geneactiv_header(p)
     res = _actfast_read(p)
     ts = res.get("timeseries", {})
-    meta_in = res.get("metadata", {})
-    lib_warnings = [str(w) for w in res.get("warnings", [])]
     hf = ts.get("high_frequency", {})
     acc = np.asarray(hf.get("acceleration", np.empty((0, 3))), dtype=np.float64)
     if acc.ndim != 2 or acc.shape[0] == 0:
@@ -351,65 +399,73 @@ def _read_actfast(p: Path, fmt: str) -> Recording:
     temperature = None
     if "temperature" in lf and len(lf["temperature"]):
         temperature = _interp_onto(time, _time_s(lf["datetime"]), lf["temperature"])
-
-    corrupt = sum(1 for w in lib_warnings if "checksum" in w.lower())
     meta: dict[str, Any] = {
-        "path": str(p),
-        "reader": _actfast_version(),
-        "corrupt_blocks": corrupt,
-        "imputed_ranges": [],
+        "path": str(p), "reader": _actfast_version(), "corrupt_blocks": 0, "imputed_ranges": [],
     }
-    if fmt == "cwa":
-        dev = meta_in.get("device", {})
-        conf = meta_in.get("configuration", {})
-        fs = _nominal_fs(conf.get("sample_rate_hz"), time)
-        meta.update(
-            format="Axivity CWA",
-            device=f"Axivity {dev.get('hardware_type', 'AX3')}",
-            serial=dev.get("device_id"),
-            firmware=dev.get("firmware_revision"),
-            session_id=dev.get("session_id"),
-            range_g=_to_float(conf.get("accelerometer_range_g")),
-            has_gyro="gyroscope" in hf,
-        )
-        annotation = meta_in.get("session", {}).get("annotation")
-        if annotation:
-            meta["annotation"] = annotation
-        what = "blocks"
-    else:
-        ident = meta_in.get("Device Identity", {})
-        conf = meta_in.get("Configuration Info", {})
-        caps = meta_in.get("Device Capabilities", {})
-        fs = _nominal_fs(conf.get("Measurement Frequency"), time)
-        meta.update(
-            format="GENEActiv BIN",
-            device=" ".join(
-                str(x)
-                for x in (ident.get("Device Type", "GENEActiv"), ident.get("Device Model"))
-                if x
-            ),
-            serial=ident.get("Device Unique Serial Code"),
-            firmware=ident.get("Device Firmware Version"),
-            range_g=_range_from_text(caps.get("Accelerometer Range")),
-            timezone=conf.get("Time Zone"),
-            device_calibration=dict(meta_in.get("Calibration Data", {})),
-        )
-        pages = _to_float(meta_in.get("Memory Status", {}).get("Number of Pages"))
-        if pages is not None:
-            meta["header_pages"] = int(pages)
-        what = "pages"
+    describe = _cwa_meta if fmt == "cwa" else _geneactiv_meta
+    fs = describe(meta, res.get("metadata", {}), hf, time)
     meta["sample_rate"] = fs
+    _reader_notes(p, meta, [str(w) for w in res.get("warnings", [])],
+                  "blocks" if fmt == "cwa" else "pages")
+    return Recording(acc=acc, fs=fs, units="g", time=time, temperature=temperature, metadata=meta)
+
+
+def _cwa_meta(
+    meta: dict[str, Any], meta_in: Mapping[str, Any], hf: Mapping[str, Any], time: np.ndarray
+) -> float:
+    """actfast's .cwa metadata into `meta` as accelcal's keys; the sample rate."""
+    dev = meta_in.get("device", {})
+    conf = meta_in.get("configuration", {})
+    meta.update({
+        "format": "Axivity CWA",
+        "device": f"Axivity {dev.get('hardware_type', 'AX3')}",
+        "serial": dev.get("device_id"),
+        "firmware": dev.get("firmware_revision"),
+        "session_id": dev.get("session_id"),
+        "range_g": _to_float(conf.get("accelerometer_range_g")),
+        "has_gyro": "gyroscope" in hf,
+    })
+    annotation = meta_in.get("session", {}).get("annotation")
+    if annotation:
+        meta["annotation"] = annotation
+    return _nominal_fs(conf.get("sample_rate_hz"), time)
+
+
+def _geneactiv_meta(
+    meta: dict[str, Any], meta_in: Mapping[str, Any], hf: Mapping[str, Any], time: np.ndarray
+) -> float:
+    """actfast's GENEActiv metadata into `meta` as accelcal's keys; the sample rate."""
+    ident = meta_in.get("Device Identity", {})
+    conf = meta_in.get("Configuration Info", {})
+    caps = meta_in.get("Device Capabilities", {})
+    device = (ident.get("Device Type", "GENEActiv"), ident.get("Device Model"))
+    meta.update({
+        "format": "GENEActiv BIN",
+        "device": " ".join(str(x) for x in device if x),
+        "serial": ident.get("Device Unique Serial Code"),
+        "firmware": ident.get("Device Firmware Version"),
+        "range_g": _range_from_text(caps.get("Accelerometer Range")),
+        "timezone": conf.get("Time Zone"),
+        "device_calibration": dict(meta_in.get("Calibration Data", {})),
+    })
+    pages = _to_float(meta_in.get("Memory Status", {}).get("Number of Pages"))
+    if pages is not None:
+        meta["header_pages"] = int(pages)
+    return _nominal_fs(conf.get("Measurement Frequency"), time)
+
+
+def _reader_notes(p: Path, meta: dict[str, Any], lib_warnings: list[str], what: str) -> None:
+    """actfast's warnings: checksum failures counted (``corrupt_blocks``), the others kept
+    (``reader_warnings``); one `AccelcalWarning` for each kind."""
+    corrupt = sum(1 for w in lib_warnings if "checksum" in w.lower())
     other = [w for w in lib_warnings if "checksum" not in w.lower()]
+    meta["corrupt_blocks"] = corrupt
     if other:
         meta["reader_warnings"] = other
     _warn_skipped(p, corrupt, what)
     if other:
-        warnings.warn(
-            f"{p}: the reader reported {len(other)} problem(s), e.g. {other[0]}",
-            AccelcalWarning,
-            stacklevel=2,
-        )
-    return Recording(acc=acc, fs=fs, units="g", time=time, temperature=temperature, metadata=meta)
+        warn(f"{p}: the reader reported {len(other)} problem(s), e.g. {other[0]}", "reader",
+             stacklevel=4)
 
 
 # --------------------------------------------------------------------------------------
@@ -486,7 +542,21 @@ def _capture_pygt3x_log() -> Iterator[_Collect]:
         logger.setLevel(old_level)
 
 
-def _read_pygt3x(p: Path) -> Recording:
+@dataclass
+class _Pygt3xData:
+    """What pygt3x's `FileReader` gives for one file."""
+
+    raw: np.ndarray  # (n, 5) float64: time, x, y, z, imputed flag
+    acc: np.ndarray  # (n, 3) g, calibrated where the file asks for it
+    temp_raw: np.ndarray  # (k, 3): time, MCU, ADXL degC
+    info: Any
+    nhanes: bool
+    calibration: Any
+    idle_sleep: bool
+    messages: list[str]
+
+
+def _pygt3x_data(p: Path) -> _Pygt3xData:
     try:
         from pygt3x.reader import FileReader
     except ImportError:  # pragma: no cover - depends on the environment
@@ -497,16 +567,14 @@ def _read_pygt3x(p: Path) -> Recording:
         try:
             with FileReader(str(p)) as reader:
                 raw = np.asarray(reader.acceleration, dtype=np.float64)
-                info = reader.info
                 nhanes = bool(reader.nhanes)
-                calibration = reader.calibration
-                acc = np.empty((0, 3))
-                temp_raw = np.empty((0, 3))
+                acc, temp_raw = np.empty((0, 3)), np.empty((0, 3))
                 if raw.shape[0]:
                     acc = raw[:, 1:4] if nhanes else reader.calibrate_acceleration(raw[:, 1:4])
                     if len(reader.temperature):
                         temp_raw = np.asarray(reader.calibrate_temperature(), dtype=float)
-                ism = reader.idle_sleep_mode_activated
+                return _Pygt3xData(raw, acc, temp_raw, reader.info, nhanes, reader.calibration,
+                                   bool(reader.idle_sleep_mode_activated), log.messages)
         except InputError:
             raise
         except NotImplementedError as exc:
@@ -514,41 +582,51 @@ def _read_pygt3x(p: Path) -> Recording:
         except Exception as exc:
             msg = " ".join(str(exc).split()) or type(exc).__name__
             raise InputError(f"{p}: cannot read the ActiGraph file: {msg}") from None
-    if raw.shape[0] == 0:
+
+
+def _read_pygt3x(p: Path) -> Recording:
+    """An ActiGraph file, whole, by pygt3x (the variants actfast reads as empty)."""
+    d = _pygt3x_data(p)
+    if d.raw.shape[0] == 0:
         raise _no_samples(p, "ActiGraph")
-    acc = np.ascontiguousarray(acc, dtype=np.float64)
-    rate = int(info.sample_rate)
-    if nhanes:
+    acc = np.ascontiguousarray(d.acc, dtype=np.float64)
+    rate = int(d.info.sample_rate)
+    if d.nhanes:
         # pygt3x times NHANES files as start_ticks / 1e9, which is not Unix time.
-        start = (int(info.start_date) - _DOTNET_EPOCH_TICKS) / 1e7
-        time = start + np.arange(raw.shape[0], dtype=np.float64) / rate
+        start = (int(d.info.start_date) - _DOTNET_EPOCH_TICKS) / 1e7
+        time = start + np.arange(d.raw.shape[0], dtype=np.float64) / rate
     else:
-        time = raw[:, 0].copy()
+        time = d.raw[:, 0].copy()
     fs = _nominal_fs(rate, time)
-    meta = _pygt3x_info_meta(info, p)
-    if meta["range_g"] is None and nhanes:
+    meta = _pygt3x_meta(p, d, fs)
+    temperature = None
+    if d.temp_raw.shape[0]:
+        # columns: timestamp, MCU, ADXL; the ADXL sensor is the accelerometer itself.
+        temperature = _interp_onto(time, d.temp_raw[:, 0], d.temp_raw[:, 2])
+        meta["temperature_source"] = "ADXL"
+    _warn_skipped(p, meta["corrupt_blocks"], "log records")
+    return Recording(acc=acc, fs=fs, units="g", time=time, temperature=temperature, metadata=meta)
+
+
+def _pygt3x_meta(p: Path, d: _Pygt3xData, fs: float) -> dict[str, Any]:
+    meta = _pygt3x_info_meta(d.info, p)
+    if meta["range_g"] is None and d.nhanes:
         meta["range_g"] = 6.0  # NEO/CLE: +-6 g (341 LSB/g)
-    imputed = raw[:, 4] == 1
-    corrupt = sum(1 for m in log.messages if "checksum" in m.lower())
-    method = None if not calibration else calibration.get("calibrationMethod")
+    imputed = d.raw[:, 4] == 1
+    cal = d.calibration
+    method = None if not cal else cal.get("calibrationMethod")
     meta.update(
         reader="pygt3x",
         sample_rate=fs,
-        corrupt_blocks=corrupt,
-        idle_sleep_mode=bool(ism),
+        corrupt_blocks=sum(1 for m in d.messages if "checksum" in m.lower()),
+        idle_sleep_mode=d.idle_sleep,
         imputed_ranges=_ranges_of(imputed),
         n_imputed=int(imputed.sum()),
         factory_calibration_applied=bool(
-            calibration and calibration.get("isCalibrated") is False and method == 2
+            cal and cal.get("isCalibrated") is False and method == 2
         ),
     )
-    if log.messages:
-        meta["reader_warnings"] = log.messages[:20]
-        meta["n_reader_warnings"] = len(log.messages)
-    temperature = None
-    if temp_raw.shape[0]:
-        # columns: timestamp, MCU, ADXL; the ADXL sensor is the accelerometer itself.
-        temperature = _interp_onto(time, temp_raw[:, 0], temp_raw[:, 2])
-        meta["temperature_source"] = "ADXL"
-    _warn_skipped(p, corrupt, "log records")
-    return Recording(acc=acc, fs=fs, units="g", time=time, temperature=temperature, metadata=meta)
+    if d.messages:
+        meta["reader_warnings"] = d.messages[:20]
+        meta["n_reader_warnings"] = len(d.messages)
+    return meta
