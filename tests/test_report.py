@@ -158,6 +158,30 @@ def test_poor_coverage_verdict():
     assert '<div class="verdict poor">' in page and "How to fix:" in page
 
 
+def test_verdict_reads_the_warnings_records_not_their_words(session):
+    """The verdict comes from each warning's kind and fix; the words are only shown."""
+    from accelcal._errors import Notice
+
+    _sim, res = session
+    poor = accelcal.Status.POOR
+    cover = replace(res, status=poor, warnings=(
+        Notice("the poses miss a face", kind="coverage", fix="turn it over"),
+        Notice("a term is loose", kind="weak", fix="add poses between the axes")))
+    v = verdict_of(cover)
+    assert v.label == "poor coverage"
+    assert v.fix == "turn it over and add poses between the axes, then calibrate again"
+    other = replace(res, status=poor, warnings=(
+        Notice("3 of 24 still periods disagree", kind="outliers", fix="see `accelcal still`"),
+        Notice("only 9 still periods", kind="redundancy", fix="add poses")))
+    v = verdict_of(other)
+    assert (v.label, v.fix) == ("poor", "see `accelcal still`; add poses")
+    # text that reads like a coverage warning, without its record, is not taken for one
+    words = replace(res, status=poor, warnings=(
+        "weakly determined: M_xy (+-0.01): poorly constrained; add poses between the axes",))
+    v = verdict_of(words)
+    assert (v.label, v.fix) == ("poor", "check the still periods (`accelcal still`)")
+
+
 def test_refusal_report(tmp_path):
     sim = tumble(rng=3)
     with pytest.raises(accelcal.InsufficientDataError) as err:

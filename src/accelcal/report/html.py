@@ -10,13 +10,9 @@ Every piece of text from the data (file names, metadata, messages) is escaped.
 
 from __future__ import annotations
 
-import base64
 import datetime as _dt
-import io
-import json
-import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from html import escape
 from pathlib import Path
 from typing import Any
@@ -24,13 +20,15 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
-from .._format import describe, error_unit, raw_name
-from .._units import POSE_NAMES, STANDARD_GRAVITY, convert, to_mg
+from .._format import error_unit, raw_name
+from .._units import POSE_NAMES, STANDARD_GRAVITY
 from ..fit import CalibrationResult, Status
 from ..model import Calibration
 from ..recording import Recording, RecordingStream
 from ..still import StillPeriods
 from . import figures
+from ._markup import figure_to_data_uri, fmt, img, section, table
+from .tables import details_html, noise_html, parameter_rows, parameters_html
 
 __all__ = [
     "Verdict",
@@ -43,7 +41,6 @@ __all__ = [
     "write_report",
 ]
 
-_DPI = 110
 _MAX_TABLE_ROWS = 300
 
 
@@ -120,7 +117,7 @@ def render_report(
     sections = [
         _verdict_html(verdict, result.warnings),
         _input_html(_input_rows(result.provenance, recording, per, cal)),
-        _parameters_html(result),
+        parameters_html(result),
         _still_html(per, recording, _calibrated_norm(cal), f"|f| calibrated ({cal.units})",
                     period_norm=np.linalg.norm(up, axis=1), flagged=~d.inliers,
                     after=d.residuals_mg, before=d.residuals_before_mg),
@@ -133,8 +130,8 @@ def render_report(
         sections.append(_temperature_html(per.temperature, d.residuals_mg,
                                           d.residuals_before_mg))
     if noise_dict is not None:
-        sections.append(_noise_html(noise_dict))
-    sections.append(_details_html(result))
+        sections.append(noise_html(noise_dict))
+    sections.append(details_html(result))
     return _page("accelcal calibration report", _source_name(result.provenance, recording),
                  verdict, sections, result.provenance)
 
@@ -196,28 +193,32 @@ class Verdict:
         return {"ok": "ok", "refused": "refused"}.get(self.label, "poor")
 
 
+_COVERAGE_KINDS = ("coverage", "weak")  # warnings a better spread of poses would lift
+
+
 def verdict_of(result: CalibrationResult) -> Verdict:
-    """The verdict of a fit: ok, poor coverage (or poor, for other warnings), with a fix."""
+    """The verdict of a fit: ok, poor coverage (or poor, for other warnings), with a fix.
+
+    Read from the warnings' records (`accelcal.Notice`: ``kind`` and ``fix``), never from
+    their words; a warning without a record counts as "other", with no fix of its own.
+    """
     d = result.diagnostics
     eu, f = error_unit(result.calibration.units)
-    rms = (f"norm error RMS {_fmt(d.rms_before_mg * f)} {eu} before, "
-           f"{_fmt(d.rms_after_mg * f)} {eu} after" if np.isfinite(d.rms_before_mg)
-           else f"norm error RMS {_fmt(d.rms_after_mg * f)} {eu}")
+    rms = (f"norm error RMS {fmt(d.rms_before_mg * f)} {eu} before, "
+           f"{fmt(d.rms_after_mg * f)} {eu} after" if np.isfinite(d.rms_before_mg)
+           else f"norm error RMS {fmt(d.rms_after_mg * f)} {eu}")
     if result.status is Status.OK and not result.warnings:
         return Verdict("ok", f"{result.message}: {rms}.", None)
-    missing = d.coverage.missing() if result.calibration.model != "sphere" else []
-    weak = any("weakly determined" in w or "degrees of up" in w for w in result.warnings)
-    hints = [w.rsplit("; ", 1)[1] for w in result.warnings if "; " in w]
-    if missing or weak:
-        parts = [f"add still poses with {'/'.join(missing)} up (within 45 degrees)"
-                 ] if missing else []
-        if weak:
-            parts.append("poses between the axes" if parts else "add poses between the axes")
-        fix = " and ".join(parts) + ", then calibrate again"
+    records = [(getattr(w, "kind", "other"), getattr(w, "fix", "")) for w in result.warnings]
+    if any(kind in _COVERAGE_KINDS for kind, _ in records):
+        fixes = [fix for kind, fix in records if kind in _COVERAGE_KINDS and fix]
+        fix = " and ".join(dict.fromkeys(fixes)) or "add still poses in other orientations"
         return Verdict("poor coverage", f"{result.message}: {rms}; the poses leave part of "
-                       "the sphere uncovered, so the fit extrapolates there.", fix)
-    fix = "; ".join(dict.fromkeys(hints)) or "check the still periods (`accelcal still`)"
-    return Verdict("poor", f"{result.message}: {rms}.", fix)
+                       "the sphere uncovered, so the fit extrapolates there.",
+                       f"{fix}, then calibrate again")
+    fix = "; ".join(dict.fromkeys(fix for _, fix in records if fix))
+    return Verdict("poor", f"{result.message}: {rms}.",
+                   fix or "check the still periods (`accelcal still`)")
 
 
 def _refused(message: str) -> Verdict:
@@ -230,102 +231,6 @@ def _refused(message: str) -> Verdict:
 # ---------------------------------------------------------------------------------------
 # Physical parameters with their 1-sigma uncertainty
 # ---------------------------------------------------------------------------------------
-def parameter_rows(result: CalibrationResult) -> list[tuple[str, list[str], str]]:
-    """The calibration in physical terms: (quantity, [x, y, z] cells, meaning) rows.
-
-    Offsets in mg, scale errors in %, axis misalignment in degrees (for raw counts: the
-    zero-g reading and the sensitivity in counts/g instead of offsets and scale errors),
-    each with its 1-sigma uncertainty propagated to first order from the uncertainty of
-    the matrix and offset entries (their correlations neglected). Everything is in the
-    canonical (triangular) frame: the calibrated x axis is the sensor's x axis.
-    """
-    cal, unc = result.calibration, result.uncertainty
-    val, sig = _physical(cal, unc.matrix, unc.offset)
-    rpo = _raw_per_out(cal)
-    rows: list[tuple[str, list[str], str]] = []
-    eu, to_eu = error_unit(cal.units)  # mg for g, mm/s^2 for m/s^2
-    if cal.raw_units in ("g", "m/s^2"):
-        rows.append((f"Offset ({eu})", _cells(val["offset_mg"] * to_eu,
-                                              sig["offset_mg"] * to_eu),
-                     "reading of each axis at zero acceleration; subtract it"))
-        rows.append(("Scale error (%)", _cells((val["sensitivity"] * rpo - 1) * 100,
-                                               sig["sensitivity"] * rpo * 100),
-                     "how much each axis over-reads (+) or under-reads (-)"))
-    else:
-        raw = raw_name(cal.raw_units)
-        sens = 1.0 / val["sensitivity"]  # raw units per output unit
-        rows.append((f"Zero-g reading ({raw})",
-                     _cells(val["centre_raw"], sig["centre_raw"], signed=False),
-                     "raw reading of each axis at zero acceleration"))
-        rows.append((f"Sensitivity ({raw} per {cal.units})",
-                     _cells(sens, sig["sensitivity"] * sens**2, signed=False),
-                     f"raw reading per {cal.units} along each axis"))
-    fixed = cal.model in ("sphere", "gain")
-    mis = ["0 (not fitted)"] * 3 if fixed else _cells(val["non_orthogonality_deg"],
-                                                      sig["non_orthogonality_deg"])
-    rows.append(("Axis misalignment (°): x–y, x–z, y–z", mis,
-                 "how far each pair of sensor axes is from 90 degrees"))
-    temp = cal.temperature
-    if temp is not None:
-        mg = to_mg(cal.units) * to_eu
-        otc_sd = unc.offset_tc if unc.offset_tc is not None else np.zeros(3)
-        gtc_sd = unc.gain_tc if unc.gain_tc is not None else np.zeros(3)
-        rows.append((f"Offset drift ({eu}/°C, about {temp.t0:.1f} °C)",
-                     _cells(temp.offset_tc * mg, otc_sd * mg), "change of the offset per degree"))
-        gain = _cells(temp.gain_tc * 100, gtc_sd * 100) if unc.gain_tc is not None \
-            else ["0 (not fitted)"] * 3
-        rows.append(("Gain drift (%/°C)", gain, "change of the scale per degree"))
-    return rows
-
-
-def _physical(cal: Calibration, sd_m: np.ndarray, sd_b: np.ndarray):
-    """Values of `describe` and their first-order 1-sigma errors (central differences)."""
-    base = replace(cal, temperature=None)
-    keys = ("offset_mg", "centre_raw", "sensitivity", "non_orthogonality_deg")
-
-    def q(m: np.ndarray, b: np.ndarray) -> np.ndarray:
-        dd = describe(replace(base, matrix=m, offset=b))
-        return np.concatenate([dd[k] for k in keys])
-
-    p0 = np.concatenate([base.matrix.ravel(), base.offset])
-    sd = np.nan_to_num(np.concatenate([np.ravel(sd_m), np.ravel(sd_b)]))
-    q0 = q(base.matrix, base.offset)
-    var = np.zeros_like(q0)
-    for k in np.flatnonzero(sd > 0):
-        step = np.zeros(12)
-        step[k] = sd[k]
-        hi, lo = p0 + step, p0 - step
-        dq = (q(hi[:9].reshape(3, 3), hi[9:]) - q(lo[:9].reshape(3, 3), lo[9:])) / 2
-        var += dq * dq
-    split = lambda a: dict(zip(keys, np.split(a, 4), strict=True))  # noqa: E731
-    return split(q0), split(np.sqrt(var))
-
-
-def _cells(values: np.ndarray, sigmas: np.ndarray, signed: bool = True) -> list[str]:
-    return [_pm(float(v), float(s), signed) for v, s in zip(values, sigmas, strict=True)]
-
-
-def _pm(v: float, s: float, signed: bool = True) -> str:
-    """``v ± s`` with s to two significant digits and v to the same decimal place.
-
-    >>> _pm(35.6123, 0.0561), _pm(4076.96, 0.45, signed=False), _pm(0.0, 0.0)
-    ('+35.612 ± 0.056', '4076.96 ± 0.45', '0')
-    """
-    sign = "+" if signed else ""
-    if not np.isfinite(v):
-        return "n/a"
-    if not (np.isfinite(s) and s > 0):
-        return "0" if v == 0 else f"{v:{sign}.4g}"
-    dec = int(min(8, max(0, 1 - math.floor(math.log10(s)))))
-    return f"{v:{sign}.{dec}f} ± {s:.{dec}f}"
-
-
-
-
-def _raw_per_out(cal: Calibration) -> float:
-    return (convert(cal.units, cal.raw_units) or 1.0)
-
-
 # ---------------------------------------------------------------------------------------
 # Data for the figures
 # ---------------------------------------------------------------------------------------
@@ -401,41 +306,9 @@ def _time_zero(per: StillPeriods, env: figures.SignalEnvelope | None) -> float:
     return 0.0
 
 
-def _png(fig: Any) -> str:
-    return figure_to_data_uri(fig)
-
-
-def figure_to_data_uri(fig: Any) -> str:
-    """A matplotlib figure as a ``data:image/png;base64,...`` URI."""
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=_DPI, facecolor="white")
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
-
-
 # ---------------------------------------------------------------------------------------
 # Sections
 # ---------------------------------------------------------------------------------------
-def _section(sid: str, title: str, body: str) -> str:
-    return f'<section id="{sid}">\n<h2>{escape(title)}</h2>\n{body}\n</section>'
-
-
-def _img(uri: str, alt: str) -> str:
-    return f'<img class="fig" alt="{escape(alt)}" src="{uri}">'
-
-
-def _table(rows: Sequence[Sequence[str]], head: Sequence[str] | None = None,
-           cls: str = "") -> str:
-    out = [f'<table class="{cls}">' if cls else "<table>"]
-    if head:
-        out.append("<thead><tr>" + "".join(f"<th>{escape(h)}</th>" for h in head)
-                   + "</tr></thead>")
-    out.append("<tbody>")
-    for r in rows:
-        out.append("<tr>" + "".join(f"<td>{escape(str(c))}</td>" for c in r) + "</tr>")
-    out.append("</tbody></table>")
-    return "".join(out)
-
-
 def _verdict_html(v: Verdict, warns: Sequence[str]) -> str:
     body = [f'<div class="verdict {v.css}"><div class="label">{escape(v.label)}</div>',
             f'<div><p class="headline">{escape(v.headline)}</p>']
@@ -447,7 +320,7 @@ def _verdict_html(v: Verdict, warns: Sequence[str]) -> str:
                     + "".join(f"<li>{escape(w)}</li>" for w in warns) + "</ul>")
     else:
         body.append('<p class="muted">No warnings.</p>' if v.label != "refused" else "")
-    return _section("verdict", "Verdict", "".join(body))
+    return section("verdict", "Verdict", "".join(body))
 
 
 def _input_rows(prov: Mapping[str, Any], rec: Recording | RecordingStream | None,
@@ -515,49 +388,7 @@ def _duration(s: float) -> str:
 
 
 def _input_html(rows: list[tuple[str, str]]) -> str:
-    return _section("input", "Input", _table(rows, cls="kv"))
-
-
-def _parameters_html(result: CalibrationResult) -> str:
-    cal, d = result.calibration, result.diagnostics
-    eu, f = error_unit(cal.units)
-    rows = parameter_rows(result)
-    body = ['<table class="params"><thead><tr><th>quantity (± 1 σ)</th><th>x</th><th>y</th>'
-            '<th>z</th><th>meaning</th></tr></thead><tbody>']
-    for name, cells, meaning in rows:
-        head = ("<th></th><th>x–y</th><th>x–z</th><th>y–z</th><th></th>"
-                if name.startswith("Axis misalignment") else "")
-        if head:
-            body.append(f'<tr class="sub">{head}</tr>')
-        body.append(f"<tr><th>{escape(name.split(':')[0])}</th>"
-                    + "".join(f'<td class="num">{escape(c)}</td>' for c in cells)
-                    + f'<td class="muted">{escape(meaning)}</td></tr>')
-    body.append("</tbody></table>")
-    facts = [
-        ("Model", f"{cal.model} ({_N_PARAMS.get(cal.model, '?')} parameters"
-                  + (", + temperature terms" if cal.temperature is not None else "") + ")"),
-        ("Solver", f"{d.solver}, loss {d.loss}, {d.iterations} iterations, "
-                   + ("converged" if d.converged else "NOT converged")),
-        ("Norm error RMS (weighted)",
-         (f"{_fmt(d.rms_before_mg * f)} {eu} before → " if np.isfinite(d.rms_before_mg)
-          else "")
-         + f"{_fmt(d.rms_after_mg * f)} {eu} after (extra scatter {_fmt(d.scatter_mg * f)} "
-           f"{eu})"),
-        ("Still periods used", f"{d.n_periods} ({d.n_samples:,} samples), "
-                               f"{int(np.sum(~d.inliers))} outside 3 σ"),
-        ("Worst dilution of precision",
-         f"{max(d.dop.values()):.3g} ({max(d.dop, key=d.dop.get)}; 1–3 good, > 30 refused)"
-         if d.dop else "n/a"),
-    ]
-    body.append(_table(facts, cls="kv"))
-    body.append('<p class="muted">Offsets, scale errors and misalignment are given in the '
-                "canonical frame (the calibrated x axis is the sensor's x axis, y lies in the "
-                "sensor's x–y plane); uncertainties are 1 σ, from the fit's covariance, "
-                "propagated to first order.</p>")
-    return _section("parameters", "Calibration parameters", "".join(body))
-
-
-_N_PARAMS = {"sphere": 4, "gain": 6, "triangular": 9, "full": 12}
+    return section("input", "Input", table(rows, cls="kv"))
 
 
 def _still_html(per: StillPeriods, rec: Recording | RecordingStream | None, norm, norm_label,
@@ -567,12 +398,12 @@ def _still_html(per: StillPeriods, rec: Recording | RecordingStream | None, norm
     spans = np.column_stack([per.t_start - t0, per.t_stop - t0]) if len(per) else np.zeros((0, 2))
     fig = figures.signal_figure(env, spans, raw_units=per.units, norm_label=norm_label,
                                 flagged=flagged, period_norm=period_norm)
-    body = [_img(_png(fig), "signal over time with the still periods shaded")]
+    body = [img(figure_to_data_uri(fig), "signal over time with the still periods shaded")]
     red = flagged is not None and np.any(flagged)
     body.append('<p class="muted">Yellow: still periods'
                 + ("; red: periods more than 3 σ off the fit" if red else "") + ".</p>")
     body.append(_period_table(per, t0, after, before, flagged))
-    return _section("still", "Still periods over time", "".join(body))
+    return section("still", "Still periods over time", "".join(body))
 
 
 def _period_table(per, t0, after, before, flagged) -> str:
@@ -604,13 +435,13 @@ def _period_table(per, t0, after, before, flagged) -> str:
     more = (f"<p class=\"muted\">First {_MAX_TABLE_ROWS} of {k} periods shown.</p>"
             if k > _MAX_TABLE_ROWS else "")
     return (f"<details><summary>Table of the {k} still periods (raw units "
-            f"{escape(per.units)})</summary>{_table(rows, head, cls='periods')}{more}"
+            f"{escape(per.units)})</summary>{table(rows, head, cls='periods')}{more}"
             "</details>")
 
 
 def _coverage_html(up, values, flagged, label, reach, distinct, approximate=False) -> str:
     fig = figures.coverage_figure(up, values, label=label, flagged=flagged)
-    body = [_img(_png(fig), "directions of the still periods on the sphere")]
+    body = [img(figure_to_data_uri(fig), "directions of the still periods on the sphere")]
     note = ("Each point is the direction of 'up' (gravity's reaction) in the sensor frame "
             "during one still period, in an equal-area projection: equal areas of the "
             "sphere have equal areas here, so gaps are real gaps.")
@@ -625,10 +456,10 @@ def _coverage_html(up, values, flagged, label, reach, distinct, approximate=Fals
             ang = np.rad2deg(np.arccos(np.clip(reach[j, s], -1, 1)))
             cells.append(f"{ang:.0f}°" + ("" if ang <= 45 else "  (missing)"))
         rows.append(cells)
-    body.append(_table(rows, ["axis", "closest pose to +axis up", "closest pose to −axis up"],
+    body.append(table(rows, ["axis", "closest pose to +axis up", "closest pose to −axis up"],
                        cls="small"))
     body.append(f"<p>{int(distinct)} distinct orientations (more than 10° apart).</p>")
-    return _section("coverage", "Orientation coverage", "".join(body))
+    return section("coverage", "Orientation coverage", "".join(body))
 
 
 def _norm_error_html(per, rec, after, before, flagged, rms) -> str:
@@ -638,11 +469,11 @@ def _norm_error_html(per, rec, after, before, flagged, rms) -> str:
             else _first_time(rec)
     mid = 0.5 * (per.t_start + per.t_stop) - (t0 or 0.0)
     fig = figures.norm_error_figure(mid, after, before, flagged=flagged, rms_mg=rms)
-    body = [_img(_png(fig), "norm error of every still period before and after")]
+    body = [img(figure_to_data_uri(fig), "norm error of every still period before and after")]
     if before is None:
         body.append('<p class="muted">The raw units are not g or m/s², so the norm error '
                     "before calibration is not defined.</p>")
-    return _section("norm-error", "Norm error of the still periods", "".join(body))
+    return section("norm-error", "Norm error of the still periods", "".join(body))
 
 
 def _first_time(rec: Recording | RecordingStream) -> float:
@@ -655,71 +486,10 @@ def _first_time(rec: Recording | RecordingStream) -> float:
 
 def _temperature_html(temp, after, before) -> str:
     fig = figures.temperature_figure(temp, after, before)
-    body = [_img(_png(fig), "norm error against the temperature of each period"),
+    body = [img(figure_to_data_uri(fig), "norm error against the temperature of each period"),
             '<p class="muted">With the temperature terms applied, the norm error should '
             "show no trend with temperature.</p>"]
-    return _section("temperature", "Temperature", "".join(body))
-
-
-_READINGS = (("noise_density", "Noise density N", "/√Hz"),
-             ("bias_instability", "Bias instability B", ""),
-             ("random_walk", "Rate random walk K", "/√s"))
-
-
-def _noise_html(nd: Mapping[str, Any]) -> str:
-    fig = figures.allan_figure(nd)
-    units = str(nd.get("units", ""))
-    scale, shown = _noise_units(units)
-    axes = dict(nd["axes"])
-    rows = []
-    for key, name, suffix in _READINGS:
-        cells = [f"{name} ({shown}{suffix})"]
-        for ax in axes.values():
-            v = ax.get(key)
-            cells.append(f"{v * scale:.4g}" if isinstance(v, (int, float)) and np.isfinite(v)
-                         else "not determined")
-        rows.append(cells)
-    body = [_img(_png(fig), "Allan deviation per axis"),
-            _table(rows, ["reading (IEEE Std 952)", *axes.keys()], cls="small")]
-    fs = nd.get("fs")
-    ns = nd.get("n_samples")
-    ns_text = f"{ns:,}" if isinstance(ns, int) else str(ns or "the")
-    body.append(f'<p class="muted">From {escape(ns_text)} samples at '
-                f"{escape(f'{fs:g}' if isinstance(fs, (int, float)) else str(fs))} Hz. "
-                "N is read on the −1/2 slope at τ = 1 s, B is the flat minimum / 0.664, "
-                "K is read on the +1/2 slope at τ = 3 s.</p>")
-    return _section("noise", "Noise (Allan deviation)", "".join(body))
-
-
-def _noise_units(units: str) -> tuple[float, str]:
-    if units == "g":
-        return 1e6, "µg"
-    if units == "m/s^2":
-        return 1e6 / STANDARD_GRAVITY, "µg"
-    return 1.0, units
-
-
-def _details_html(result: CalibrationResult) -> str:
-    cal, u = result.calibration, result.uncertainty
-    rows = []
-    for i in range(3):
-        rows.append([f"row {i + 1}", *[_pm(cal.matrix[i, j], u.matrix[i, j])
-                                       for j in range(3)], _pm(cal.offset[i], u.offset[i])])
-    body = [f"<p>f = M · raw + B ({escape(cal.raw_units)} → {escape(cal.units)}), each entry "
-            "± 1 σ:</p>", _table(rows, ["", "M col 1", "M col 2", "M col 3",
-                                        f"B ({cal.units})"], cls="small mono")]
-    js = json.dumps(result.to_dict(), indent=1, default=_jsonable)
-    body.append("<details><summary>The full result as JSON</summary>"
-                f"<pre>{escape(js)}</pre></details>")
-    return _section("details", "Calibration matrix and offset", "".join(body))
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    return str(x)
+    return section("temperature", "Temperature", "".join(body))
 
 
 def _source_name(prov: Mapping[str, Any], rec: Any) -> str:
@@ -727,10 +497,6 @@ def _source_name(prov: Mapping[str, Any], rec: Any) -> str:
     if rec is not None:
         meta = {**dict(rec.metadata), **meta}
     return str(prov.get("input") or meta.get("path") or "data given in memory")
-
-
-def _fmt(x: float | None) -> str:
-    return "n/a" if x is None or not np.isfinite(x) else f"{x:.3g}"
 
 
 # ---------------------------------------------------------------------------------------

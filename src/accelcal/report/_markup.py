@@ -1,0 +1,50 @@
+"""The HTML pieces every section of the report is made of: a section, a table, an
+embedded figure (escaped text, inline PNG)."""
+
+from __future__ import annotations
+
+import base64
+import io
+from collections.abc import Sequence
+from html import escape
+from typing import Any
+
+import numpy as np
+
+_DPI = 110
+
+
+def section(sid: str, title: str, body: str) -> str:
+    """A ``<section>`` with its id, an escaped title and `body` (HTML)."""
+    return f'<section id="{sid}">\n<h2>{escape(title)}</h2>\n{body}\n</section>'
+
+
+def img(uri: str, alt: str) -> str:
+    """An embedded figure (`uri` from `figure_to_data_uri`) with its escaped alt text."""
+    return f'<img class="fig" alt="{escape(alt)}" src="{uri}">'
+
+
+def table(rows: Sequence[Sequence[str]], head: Sequence[str] | None = None,
+          cls: str = "") -> str:
+    """A table of escaped cells, with a header row when `head` is given."""
+    out = [f'<table class="{cls}">' if cls else "<table>"]
+    if head:
+        out.append("<thead><tr>" + "".join(f"<th>{escape(h)}</th>" for h in head)
+                   + "</tr></thead>")
+    out.append("<tbody>")
+    for r in rows:
+        out.append("<tr>" + "".join(f"<td>{escape(str(c))}</td>" for c in r) + "</tr>")
+    out.append("</tbody></table>")
+    return "".join(out)
+
+
+def figure_to_data_uri(fig: Any) -> str:
+    """A matplotlib figure as a ``data:image/png;base64,...`` URI."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=_DPI, facecolor="white")
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def fmt(x: float | None) -> str:
+    """Three significant digits, or "n/a" for a missing or non-finite value."""
+    return "n/a" if x is None or not np.isfinite(x) else f"{x:.3g}"
