@@ -12,8 +12,9 @@ from .still import StillPeriods
 
 if TYPE_CHECKING:
     from .fit import CalibrationResult
+    from .simulate import Simulation
 
-__all__ = ["demo_text", "describe", "format_result", "format_still"]
+__all__ = ["demo_text", "describe", "format_demo", "format_result", "format_still"]
 
 
 def format_result(res: CalibrationResult) -> str:
@@ -38,25 +39,21 @@ def format_still(p: StillPeriods) -> str:
     return "\n".join(rows)
 
 
-def demo_text(units: str = "g", seed: int = 2020) -> str:
-    """Simulate a lab session, calibrate it and compare with the truth (`accelcal demo`)."""
-    import warnings
+def format_demo(sim: Simulation, res: CalibrationResult) -> str:
+    """A simulated session's calibration beside its truth (what `accelcal demo` prints).
 
-    from ._errors import AccelcalWarning
-    from .pipeline import calibrate
-    from .simulate import lab_session, random_sensor
-
-    rng = np.random.default_rng(seed)
-    sensor = random_sensor(units, rng=rng)
-    sim = lab_session(sensor, n_poses=24, rng=rng)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", AccelcalWarning)
-        res = calibrate(sim.recording)
+    Parameters
+    ----------
+    sim : Simulation
+        The session, with its true calibration (`accelcal.simulate.lab_session`).
+    res : CalibrationResult
+        The calibration of ``sim.recording`` (`accelcal.calibrate`).
+    """
     est, true = res.calibration.canonical(), sim.truth.canonical()
     r = sim.recording
     out = [
         f"accelcal demo: a simulated hand-placed lab session, {len(sim.still)} poses, "
-        f"{len(r)} samples at {r.fs:g} Hz, raw units {units}",
+        f"{len(r)} samples at {r.fs:g} Hz, raw units {r.units}",
         "",
         format_result(res),
         "",
@@ -77,6 +74,23 @@ def demo_text(units: str = "g", seed: int = 2020) -> str:
     for m, fi in zip(res.still.mean[:6], f, strict=True):
         out.append(f"  {np.linalg.norm(m):12.6g} | {np.linalg.norm(fi):.6f} | 1.000000")
     return "\n".join(out)
+
+
+def demo_text(units: str = "g", seed: int = 2020) -> str:
+    """`format_demo` of a simulated lab session and its calibration (kept for the demo
+    command until it runs the session itself; formatting alone is `format_demo`)."""
+    import warnings
+
+    from ._errors import AccelcalWarning
+    from .pipeline import calibrate
+    from .simulate import lab_session, random_sensor
+
+    rng = np.random.default_rng(seed)
+    sim = lab_session(random_sensor(units, rng=rng), n_poses=24, rng=rng)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        res = calibrate(sim.recording)
+    return format_demo(sim, res)
 
 
 def _ratio(err: float, sigma: float) -> str:
