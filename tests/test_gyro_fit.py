@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 import accelcal
-from accelcal.gyro import calibrate_gyro, imu_session, move_residuals
+from accelcal.gyro import (
+    GyroCalibration,
+    calibrate_gyro,
+    imu_session,
+    move_residuals,
+    random_gyro,
+)
 from accelcal.gyro.fit import session_of
 from accelcal.gyro.moves import Moves, _tangent_basis
 
@@ -148,3 +154,46 @@ def test_still_periods_come_from_the_accelerometer_result(fitted):
         warnings.simplefilter("error")
         found = session_of(sim.recording, sim.gyro, acc.calibration)
     assert np.array_equal(found.still.start, s.still.start)
+
+
+@pytest.fixture(scope="module")
+def g_sensitive():
+    gyro = random_gyro("counts", rng=100, g_sensitivity_dps=0.1)
+    sim = imu_session(rng=0, gyro=gyro)
+    acc = accelcal.calibrate(sim.recording)
+    return sim, acc
+
+
+def test_g_sensitivity_is_recovered_and_explains_the_moves(g_sensitive):
+    sim, acc = g_sensitive
+    truth = sim.gyro_truth_in(acc)
+    plain = calibrate_gyro(sim.recording, sim.gyro, acc)
+    res = calibrate_gyro(sim.recording, sim.gyro, acc, model="full+g", units="deg/s")
+    truth = truth.to_units("deg/s")
+    unc = res.uncertainty
+    z_g = (res.calibration.g_sensitivity - truth.g_sensitivity) / unc.g_sensitivity
+    z_m = (res.calibration.matrix - truth.matrix) / unc.matrix
+    z_b = (res.calibration.offset - truth.offset) / unc.offset
+    assert np.all(np.abs(z_g) < 4) and np.all(np.abs(z_m) < 4) and np.all(np.abs(z_b) < 4)
+    assert res.diagnostics.model == "full+g"
+    assert res.diagnostics.rms_deg < 0.5 * plain.diagnostics.rms_deg
+    again = move_residuals(sim.recording, sim.gyro, acc, res.calibration)
+    assert np.allclose(again, res.diagnostics.residual_deg)
+    assert "g-sensitivity (deg/s per g" in str(res)
+
+
+def test_g_sensitivity_needs_poses_all_round():
+    sim = imu_session(rng=2, n_poses=5)
+    with pytest.raises(accelcal.InsufficientDataError, match="model='full\\+g' needs still"):
+        calibrate_gyro(sim.recording, sim.gyro, sim.accel.truth.canonical(), model="full+g")
+
+
+def test_a_g_sensitive_calibration_needs_the_specific_force():
+    cal = GyroCalibration(np.eye(3), np.zeros(3), g_sensitivity=np.eye(3) * 0.01)
+    with pytest.raises(accelcal.InputError, match="pass `accel`"):
+        cal.apply(np.zeros((2, 3)))
+    f = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]])
+    assert np.allclose(cal.apply(np.zeros((2, 3)), f), f * 0.01)
+    assert np.allclose(cal.invert(cal.apply(np.ones((2, 3)), f), f), 1.0)
+    back = GyroCalibration.from_dict(cal.to_dict())
+    assert np.array_equal(back.g_sensitivity, cal.g_sensitivity)

@@ -76,3 +76,17 @@ def test_xsens_still_bias_sigma_covers_the_scatter_of_its_periods(xsens):
     _, _, _, res = xsens
     assert np.all(res.uncertainty.bias_dps > 0.005)
     assert np.all(res.uncertainty.bias_dps < 0.03)
+
+
+def test_xsens_g_sensitivity_explains_most_of_the_moves_residual(xsens):
+    """The Xsens gyroscope's still means follow the orientation (up to 0.15 deg/s per g):
+    with its g-sensitivity fitted the moves are carried four times better than imu_tk's
+    calibration carries them."""
+    acc, gyro, acc_res, _ = xsens
+    full_g = calibrate_gyro(acc, gyro, acc_res, model="full+g", raw_units="counts")
+    tk_acc, tk_gyro = _imu_tk()
+    theirs = move_residuals(acc, gyro, tk_acc, tk_gyro, still=acc_res.still)
+    assert full_g.diagnostics.rms_deg < 0.2
+    assert full_g.diagnostics.rms_deg < 0.4 * float(np.sqrt(np.mean(theirs ** 2)))
+    k = np.degrees(np.abs(full_g.calibration.g_sensitivity))
+    assert 0.05 < k.max() < 0.3  # deg/s per g: a MEMS gyroscope's size

@@ -45,11 +45,11 @@ from .model import (
     GyroUncertainty,
     to_output,
 )
-from .moves import Moves, build_moves, still_rates
+from .moves import Moves, build_moves, still_rates, still_regression
 
 __all__ = ["GYRO_MODELS", "calibrate_gyro", "move_residuals", "uncertainty_of"]
 
-GYRO_MODELS: tuple[str, ...] = ("full", "bias")
+GYRO_MODELS: tuple[str, ...] = ("full", "full+g", "bias")
 LOSSES: tuple[str, ...] = ("huber", "cauchy", "soft_l1", "linear")
 DOP_MAX = 30.0  # beyond it the moves do not determine a matrix term
 DOP_WEAK = 10.0  # beyond it a warning
@@ -192,10 +192,12 @@ def calibrate_gyro(
     still : StillPeriods, optional
         Still periods of this recording (default: the CalibrationResult's, else
         `accelcal.find_still`).
-    model : {"full", "bias"}
-        "full": the 12 parameters (3 gains, 6 misalignments, 3 biases). "bias": the bias
-        alone from the still periods, with nominal gains from `raw_units` (for sessions with
-        too little motion for the gains).
+    model : {"full", "full+g", "bias"}
+        "full": the 12 parameters (3 gains, 6 misalignments, 3 biases). "full+g": also the
+        bias's dependence on the specific force (9 g-sensitivity terms, from the still
+        periods' mean rates over their orientations; MEMS gyroscopes show 0.01-0.1 deg/s
+        per g). "bias": the bias alone from the still periods, with nominal gains from
+        `raw_units` (for sessions with too little motion for the gains).
     units : {"rad/s", "deg/s"}
         Output units.
     raw_units : {"counts", "rad/s", "deg/s", "unknown"}
@@ -241,11 +243,18 @@ def calibrate_gyro(
                                     "sensor at rest; hold it still in several poses")
     u, var_u = _gravity_directions(s)
     c0, sig_c, noise, _ = still_rates(s.gyro, s.still.start, s.still.stop)
-    moves = build_moves(s.gyro, s.time, s.still.start, s.still.stop, u, var_u)
+    rates = s.gyro
+    if model == "full+g":
+        force, force_means = _forces(s)
+        c0, sig_c, k_raw, sig_k = _g_regression(s, force_means)
+        rates = s.gyro - force @ k_raw.T
+    moves = build_moves(rates, s.time, s.still.start, s.still.stop, u, var_u)
     if model == "bias":
         result = _bias_only(moves, c0, sig_c, raw_units, len(s.still))
     else:
         result = _fit_full(moves, c0, sig_c, noise, loss, raw_units, len(s.still))
+    if model == "full+g":
+        result = _with_g(result, k_raw, sig_k)
     result = _in_units(result, units, k_out)
     for text in result.warnings:
         warnings.warn(text, AccelcalWarning, stacklevel=2)
@@ -259,8 +268,45 @@ def _in_units(res: GyroResult, units: str, k: float) -> GyroResult:
     cal = res.calibration.to_units(units)
     u = res.uncertainty
     unc = GyroUncertainty(u.matrix * k, u.offset * k, u.gain_pct, u.misalignment_deg,
-                          u.bias_dps, u.covariance * k * k)
+                          u.bias_dps, u.covariance * k * k,
+                          None if u.g_sensitivity is None else u.g_sensitivity * k)
     return GyroResult(cal, unc, res.diagnostics, res.warnings)
+
+
+def _forces(s: Session) -> tuple[np.ndarray, np.ndarray]:
+    """Specific force in g of every sample and of every still period's mean (calibrated
+    accelerometer; 1 g is the still periods' median norm)."""
+    from dataclasses import replace
+
+    cal = replace(s.accel, temperature=None)  # per-sample temperatures are not at hand
+    means = cal.apply(s.still.mean)
+    g1 = float(np.median(np.linalg.norm(means, axis=1)))
+    return cal.apply(s.acc) / g1, means / g1
+
+
+def _g_regression(s: Session, force_means: np.ndarray):
+    """Zero-rate reading and g-sensitivity from the still periods, refused when their
+    orientations cannot separate the two."""
+    k = len(force_means)
+    spread = np.linalg.eigvalsh(np.cov(force_means.T)) if k > 1 else np.zeros(3)
+    if k < 6 or spread[0] < 0.02:
+        raise InsufficientDataError(
+            f"model='full+g' needs still poses with gravity along every axis to tell the "
+            f"g-sensitivity from the bias; these {k} still periods span too little of the "
+            f"sphere (least spread {np.sqrt(max(spread[0], 0.0)):.2f} g): add poses with "
+            "x, y and z up and down, or use model='full'")
+    return still_regression(s.gyro, s.still.start, s.still.stop, force_means)
+
+
+def _with_g(res: GyroResult, k_raw: np.ndarray, sig_k: np.ndarray) -> GyroResult:
+    """The result with its g-sensitivity terms G = -Mg K (output units per g)."""
+    from dataclasses import replace
+
+    mg = res.calibration.matrix
+    cal = replace(res.calibration, g_sensitivity=-mg @ k_raw)
+    sig_g = np.sqrt((mg ** 2) @ (sig_k ** 2))  # the gains' own error is far smaller
+    unc = replace(res.uncertainty, g_sensitivity=sig_g)
+    return GyroResult(cal, unc, replace(res.diagnostics, model="full+g"), res.warnings)
 
 
 def _bias_only(moves: Moves, c0, sig_c, raw_units: str, n_still: int) -> GyroResult:
@@ -553,6 +599,10 @@ def move_residuals(acc: Recording | np.ndarray, gyro: np.ndarray, accel: Any,
     """
     s = session_of(acc, gyro, accel, fs=fs, time=time, still=still)
     u, var_u = _gravity_directions(s)
-    moves = build_moves(s.gyro, s.time, s.still.start, s.still.stop, u, var_u)
     cal = gyro_cal.to_units("rad/s")
+    rates = s.gyro
+    if cal.g_sensitivity is not None:
+        k_raw = -np.linalg.solve(cal.matrix, cal.g_sensitivity)
+        rates = s.gyro - _forces(s)[0] @ k_raw.T
+    moves = build_moves(rates, s.time, s.still.start, s.still.stop, u, var_u)
     return np.degrees(moves.angles(cal.matrix, cal.bias)) if len(moves) else np.zeros(0)

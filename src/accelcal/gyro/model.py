@@ -9,6 +9,9 @@ in rad/s (or deg/s) expressed in the *calibrated accelerometer frame*, so that t
 one frame. Column `j` of :math:`M_g` is gyro axis `j`'s direction in that frame times its
 sensitivity: its length is the gain (output units per raw unit), its tilt toward accelerometer
 axis `i` the misalignment :math:`\arctan(M_{g,ij} / M_{g,jj})`.
+
+With g-sensitivity terms (``model='full+g'``) the bias also follows the specific force
+`f` (calibrated accelerometer, in g): :math:`\omega = M_g r_g + B_g + G f`.
 """
 
 from __future__ import annotations
@@ -76,6 +79,8 @@ class GyroCalibration:
         Output units.
     raw_units : {"counts", "rad/s", "deg/s", "unknown"}
         What the gyroscope reports.
+    g_sensitivity : (3, 3) array, output units per g, optional
+        `G`: the rate error per unit of specific force (calibrated accelerometer axes).
 
     Examples
     --------
@@ -90,6 +95,7 @@ class GyroCalibration:
     offset: np.ndarray
     units: str = "rad/s"
     raw_units: str = "unknown"
+    g_sensitivity: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         m = _numbers(self.matrix, "matrix", (3, 3))
@@ -101,23 +107,43 @@ class GyroCalibration:
         object.__setattr__(self, "offset", _numbers(self.offset, "offset", (3,)))
         _unit_name(self.units, "units", GYRO_UNITS)
         _unit_name(self.raw_units, "raw_units", GYRO_RAW_UNITS)
+        if self.g_sensitivity is not None:
+            object.__setattr__(self, "g_sensitivity",
+                               _numbers(self.g_sensitivity, "g_sensitivity", (3, 3)))
 
-    def apply(self, raw: Any) -> np.ndarray:
-        """Calibrated rates ((n, 3), output units) of raw samples ((n, 3), raw units)."""
+    def _g_term(self, accel: Any, n: int) -> np.ndarray | float:
+        """G f for the samples, or 0 without g-sensitivity terms."""
+        if self.g_sensitivity is None:
+            return 0.0
+        if accel is None:
+            raise InputError("this gyroscope calibration has g-sensitivity terms: pass "
+                             "`accel`, the calibrated specific force of every sample in g")
+        f = np.asarray(accel, dtype=np.float64)
+        if f.shape != (n, 3):
+            raise InputError(f"`accel` must be an ({n}, 3) array (specific force in g, one "
+                             f"row per sample), got shape {f.shape}")
+        return f @ self.g_sensitivity.T
+
+    def apply(self, raw: Any, accel: Any = None) -> np.ndarray:
+        """Calibrated rates ((n, 3), output units) of raw samples ((n, 3), raw units);
+        `accel` ((n, 3), calibrated specific force in g) when the calibration has
+        g-sensitivity terms."""
         raw = np.asarray(raw)
         if raw.ndim != 2 or raw.shape[1] != 3 or raw.dtype.kind not in "iuf":
             raise InputError(f"`raw` must be an (n, 3) array of numbers, got shape {raw.shape}")
-        return raw.astype(np.float64, copy=False) @ self.matrix.T + self.offset
+        return (raw.astype(np.float64, copy=False) @ self.matrix.T + self.offset
+                + self._g_term(accel, raw.shape[0]))
 
-    def invert(self, w: Any) -> np.ndarray:
+    def invert(self, w: Any, accel: Any = None) -> np.ndarray:
         """Raw samples ((n, 3)) that `apply` maps to the rates `w` ((n, 3), output units)."""
         w = np.asarray(w, dtype=np.float64)
-        return np.linalg.solve(self.matrix, (w - self.offset).T).T
+        return np.linalg.solve(self.matrix, (w - self.offset - self._g_term(accel, len(w))).T).T
 
     def to_units(self, units: str) -> GyroCalibration:
         """The same calibration with output in `units` ("rad/s" or "deg/s")."""
         k = to_output(units) / to_output(self.units)
-        return GyroCalibration(self.matrix * k, self.offset * k, units, self.raw_units)
+        g = None if self.g_sensitivity is None else self.g_sensitivity * k
+        return GyroCalibration(self.matrix * k, self.offset * k, units, self.raw_units, g)
 
     @property
     def bias(self) -> np.ndarray:
@@ -142,8 +168,11 @@ class GyroCalibration:
         """The ``gyroscope`` section of a calibration file (matrix, offset, units)."""
         return {"matrix": self.matrix.tolist(), "offset": self.offset.tolist(),
                 "units": self.units, "raw_units": self.raw_units,
-                "convention": "w = matrix @ raw + offset (offset in output units, axes of "
-                              "the calibrated accelerometer)"}
+                "g_sensitivity": None if self.g_sensitivity is None
+                else self.g_sensitivity.tolist(),
+                "convention": "w = matrix @ raw + offset [+ g_sensitivity @ f, f the "
+                              "calibrated specific force in g] (output units, axes of the "
+                              "calibrated accelerometer)"}
 
     @classmethod
     def from_dict(cls, d: Any) -> GyroCalibration:
@@ -153,7 +182,7 @@ class GyroCalibration:
             raise InputError("a `gyroscope` section must be an object with `matrix` (3x3) and "
                              f"`offset` (3 numbers), got {str(d)[:60]}")
         return cls(d["matrix"], d["offset"], d.get("units") or "rad/s",
-                   d.get("raw_units") or "unknown")
+                   d.get("raw_units") or "unknown", d.get("g_sensitivity"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -173,6 +202,8 @@ class GyroUncertainty:
         the zero-rate reading, as a rate).
     covariance : (12, 12) array
         Of (matrix entries row by row, offset), output units.
+    g_sensitivity : (3, 3) array, output units per g, optional
+        Of the g-sensitivity terms, when fitted.
     """
 
     matrix: np.ndarray
@@ -181,12 +212,15 @@ class GyroUncertainty:
     misalignment_deg: np.ndarray
     bias_dps: np.ndarray
     covariance: np.ndarray
+    g_sensitivity: np.ndarray | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"matrix": self.matrix.tolist(), "offset": self.offset.tolist(),
                 "gain_pct": self.gain_pct.tolist(),
                 "misalignment_deg": self.misalignment_deg.tolist(),
-                "bias_dps": self.bias_dps.tolist()}
+                "bias_dps": self.bias_dps.tolist(),
+                "g_sensitivity": None if self.g_sensitivity is None
+                else self.g_sensitivity.tolist()}
 
 
 @dataclass(frozen=True, eq=False)
@@ -258,9 +292,9 @@ class GyroResult:
     diagnostics: GyroDiagnostics
     warnings: tuple[str, ...] = ()
 
-    def apply(self, raw: Any) -> np.ndarray:
+    def apply(self, raw: Any, accel: Any = None) -> np.ndarray:
         """`GyroCalibration.apply`."""
-        return self.calibration.apply(raw)
+        return self.calibration.apply(raw, accel)
 
     def to_dict(self) -> dict[str, Any]:
         """The ``gyroscope`` section of the calibration file: matrix, offset, units,
@@ -287,7 +321,9 @@ class GyroResult:
             misalignment_deg=_numbers(u["misalignment_deg"], "uncertainty.misalignment_deg",
                                       (3, 3)),
             bias_dps=_numbers(u["bias_dps"], "uncertainty.bias_dps", (3,)),
-            covariance=np.full((12, 12), np.nan))
+            covariance=np.full((12, 12), np.nan),
+            g_sensitivity=None if u.get("g_sensitivity") is None else _numbers(
+                u["g_sensitivity"], "uncertainty.g_sensitivity", (3, 3)))
         nan = (lambda x: float("nan") if x is None else float(x))  # noqa: E731
         diag = GyroDiagnostics(
             method=str(g["method"]), model=str(g["model"]), n_still=int(g["n_still"]),
@@ -324,5 +360,11 @@ class GyroResult:
             parts = [f"{a}->{'xyz'[i]} {mis[i, j]:+.3f} +- {unc.misalignment_deg[i, j]:.3f}"
                      for i in range(3) if i != j]
             lines.append("   " + "   ".join(parts))
+        if cal.g_sensitivity is not None and unc.g_sensitivity is not None:
+            lines.append("g-sensitivity (deg/s per g; row: gyro axis, column: force axis):")
+            for i, a in enumerate("xyz"):
+                lines.append(f"   {a}: " + "  ".join(
+                    f"{cal.g_sensitivity[i, j] * k:+.4f} +- {unc.g_sensitivity[i, j] * k:.4f}"
+                    for j in range(3)))
         lines += [f"warning: {w}" for w in self.warnings]
         return "\n".join(lines)

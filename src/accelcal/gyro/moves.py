@@ -227,3 +227,32 @@ def build_moves(gyro: np.ndarray, time: np.ndarray, start: np.ndarray, stop: np.
                  basis=_tangent_basis(u[idx + 1]), var_u=var_u[idx] + var_u[idx + 1],
                  sum_dt2=sum_dt2, ranges=np.column_stack([a[idx], b[idx] + 1]),
                  skipped=int(len(a) - len(idx)))
+
+
+def still_regression(gyro: np.ndarray, start: np.ndarray, stop: np.ndarray,
+                     force: np.ndarray):
+    """The zero-rate reading and its g-sensitivity from still periods in many orientations.
+
+    Each period's mean raw rate is :math:`c + K f_i` (`f_i` its specific force in g, from
+    the calibrated accelerometer): weighted least squares per gyro axis (weights: samples
+    over variance), the covariance widened by the residual scatter when it exceeds the
+    noise.
+
+    Returns
+    -------
+    c, sigma_c : (3,) arrays, raw units
+    k, sigma_k : (3, 3) arrays, raw units per g (row: gyro axis, column: force axis)
+    """
+    n, mean, var = _interval_stats(gyro, start, stop)
+    pooled = np.sum(var * (n[:, None] - 1), axis=0) / max(float(np.sum(n - 1)), 1.0)
+    w = n[:, None] / np.maximum(var, np.maximum(pooled, 1e-30) * 1e-6)
+    x = np.column_stack([np.ones(len(n)), force])
+    coef, sd = np.empty((4, 3)), np.empty((4, 3))
+    dof = max(len(n) - 4, 1)
+    for a in range(3):
+        sw = np.sqrt(w[:, a])
+        sol, *_ = np.linalg.lstsq(x * sw[:, None], mean[:, a] * sw, rcond=None)
+        chi2 = float(np.sum(((x @ sol - mean[:, a]) * sw) ** 2)) / dof
+        cov = np.linalg.inv((x * w[:, a, None]).T @ x) * max(chi2, 1.0)
+        coef[:, a], sd[:, a] = sol, np.sqrt(np.diag(cov))
+    return coef[0], sd[0], coef[1:].T, sd[1:].T

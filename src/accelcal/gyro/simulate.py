@@ -74,14 +74,16 @@ class ImuSimulation:
         top of `accel` should find."""
         q = self.accel.truth.rotation_to(getattr(accel, "calibration", accel))
         t = self.gyro_truth
-        return GyroCalibration(q @ t.matrix, q @ t.offset, t.units, t.raw_units)
+        g = None if t.g_sensitivity is None else q @ t.g_sensitivity @ q.T
+        return GyroCalibration(q @ t.matrix, q @ t.offset, t.units, t.raw_units, g)
 
 
 def random_gyro(raw_units: str = "counts", *, rng: np.random.Generator | int | None = None,
                 gain_error: float = 0.01, misalignment_deg: float = 1.0,
-                bias_dps: float = 0.5) -> GyroCalibration:
+                bias_dps: float = 0.5, g_sensitivity_dps: float = 0.0) -> GyroCalibration:
     """A gyroscope with random gains (relative 1-sigma `gain_error`), a full misalignment
-    matrix (`misalignment_deg` per term) and biases (`bias_dps`), in rad/s."""
+    matrix (`misalignment_deg` per term), biases (`bias_dps`) and, when
+    `g_sensitivity_dps` > 0, g-sensitivity terms of that size (deg/s per g), in rad/s."""
     if raw_units not in _GYRO_SCALE:
         raise InputError(f"`raw_units` must be one of {sorted(_GYRO_SCALE)}, got {raw_units!r}")
     gen = np.random.default_rng(rng)
@@ -90,7 +92,9 @@ def random_gyro(raw_units: str = "counts", *, rng: np.random.Generator | int | N
     matrix = mis * _GYRO_SCALE[raw_units]
     bias = gen.normal(0.0, math.radians(bias_dps), 3)  # rad/s read at rest
     offset = -bias - (matrix @ np.full(3, _COUNTS_ZERO) if raw_units == "counts" else 0.0)
-    return GyroCalibration(matrix, offset, "rad/s", raw_units)
+    g = (gen.normal(0.0, math.radians(g_sensitivity_dps), (3, 3)) if g_sensitivity_dps > 0
+         else None)
+    return GyroCalibration(matrix, offset, "rad/s", raw_units, g)
 
 
 def _pose(up: np.ndarray, heading: float) -> np.ndarray:
@@ -209,7 +213,7 @@ def _record(segments, poses, acc_sensor: Sensor, truth: GyroCalibration, noise_d
     f = f + moving[:, None] * gen.normal(0.0, 0.05, f.shape)  # hand accelerations
     acc = acc_sensor.raw_from_force(f, gen, None, fs)
     noise = math.radians(noise_dps) / _GYRO_SCALE[raw_units]
-    raw_g = truth.invert(w_all) + gen.normal(0.0, noise, w_all.shape)
+    raw_g = truth.invert(w_all, f) + gen.normal(0.0, noise, w_all.shape)
     if raw_units == "counts":
         raw_g = np.round(raw_g)
     rec = Recording(acc=acc, fs=fs, units=acc_sensor.raw_units, time=np.arange(len(f)) / fs,
