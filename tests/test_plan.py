@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 import warnings
 
@@ -64,7 +65,7 @@ def test_expected_uncertainties_never_grow_pose_by_pose():
     p = plan(_session(sim.random_directions(10, rng=4), seed=4), poses=6)
     for key in ("offset_mg", "gain_ppm", "angle_deg"):
         seq = [p.now[key]] + [s.expected[key] for s in p.next]
-        assert all(b <= a * (1 + 1e-9) for a, b in zip(seq, seq[1:], strict=False)), seq
+        assert all(b <= a * (1 + 1e-9) for a, b in itertools.pairwise(seq)), seq
 
 
 def test_an_empty_session_starts_with_the_six_faces():

@@ -15,7 +15,8 @@ calibrated reading points along the unit vector ``u`` constrains the norm residu
 so the row of the Jacobian of a direction is ``u_i u_j`` for the matrix terms the model frees
 (``i <= j`` for the triangular model, ``i = j`` for gains only, one common gain for the sphere)
 and ``u_i`` for the offsets. The information of a period of ``n`` samples with per-sample
-noise ``s`` (in units of g) and extra per-period scatter ``tau`` (what the fit calls scatter)
+noise ``s`` (in units of g) and extra per-period scatter ``tau`` (what the fit calls scatter;
+at least 0.3 mg while the fit has fewer than 6 residual degrees of freedom to measure it)
 is ``J^T J / (s^2 / n + tau^2)``. Adding a direction multiplies ``det I`` by
 ``1 + w J I^-1 J^T``, so the D-optimal next pose is the candidate of largest prediction
 variance ``J I^-1 J^T`` (Fedorov's sequential design); poses are chosen greedily.
@@ -46,6 +47,7 @@ __all__ = ["Plan", "Suggestion", "Target", "describe_direction", "plan"]
 
 _PRIOR_SIGMA = 0.1  # unit-free prior on every parameter (10 % gain, 0.1 g offset): no data yet
 _TAU_DEFAULT = 3e-4  # per-period scatter assumed (0.3 mg) before a fit measures it
+_MIN_DOF = 6  # residual degrees of freedom from which the fit's scatter is taken as measured
 _NOISE_DEFAULT = 3e-3  # per-sample noise assumed (3 mg) when no period tells it
 _N_DEFAULT = 500  # samples of a pose when no period tells it (5 s at 100 Hz)
 _CANDIDATES = 2000  # directions on the sphere the next pose is chosen from
@@ -139,7 +141,7 @@ class Plan:
 
 # ---------------------------------------------------------------------------------------
 def plan(periods: StillPeriods, *, poses: int = 3, model: str = "triangular",
-         target: Target | None = None, fs: float | None = None) -> Plan:
+         target: Target | None = None, fitted: Any = None) -> Plan:
     """The `poses` orientations that would shrink the calibration's uncertainty most.
 
     Parameters
@@ -153,8 +155,8 @@ def plan(periods: StillPeriods, *, poses: int = 3, model: str = "triangular",
         pose labels, not from the orientations).
     target : Target, optional
         1-sigma goals; the plan says whether they are met and how many poses reach them.
-    fs : float, optional
-        Sample rate, Hz, to express the hold time (default: from the periods' times).
+    fitted : CalibrationResult, optional
+        The fit of `periods` with `model`, when already done (`accelcal live` has it).
 
     Returns
     -------
@@ -171,7 +173,7 @@ def plan(periods: StillPeriods, *, poses: int = 3, model: str = "triangular",
         raise InputError(f"`model` must be one of {', '.join(_PLAN_MODELS)}, got {model!r}")
     if not (isinstance(poses, (int, np.integer)) and 1 <= poses <= 100):
         raise InputError(f"`poses` must be a whole number from 1 to 100, got {poses!r}")
-    state = _session(periods, model)
+    state = _session(periods, model, fitted)
     info = state.information()
     base = _sigmas(info, state.model)
     chosen, infos = _greedy(info, state, poses)
@@ -206,7 +208,7 @@ class _Session:
         return np.eye(p) / _PRIOR_SIGMA**2 + (j / self.var[:, None]).T @ j
 
 
-def _session(per: StillPeriods, model: str) -> _Session:
+def _session(per: StillPeriods, model: str, fitted: Any = None) -> _Session:
     """Directions and noise of the periods, calibrated as well as they can be."""
     planned = "triangular" if model == "full" else model
     notes: list[str] = []
@@ -216,7 +218,7 @@ def _session(per: StillPeriods, model: str) -> _Session:
         notes.append("no still period yet: the poses start from the faces")
         return _Session(planned, np.zeros((0, 3)), np.zeros(0), _N_DEFAULT,
                         _NOISE_DEFAULT**2 / _N_DEFAULT + _TAU_DEFAULT**2, fs, tuple(notes))
-    f, scale, tau = _calibrated_means(per, model, notes)
+    f, scale, tau = _calibrated_means(per, model, notes, fitted)
     u = f / np.linalg.norm(f, axis=1, keepdims=True)
     std = np.where(np.isfinite(per.std), per.std, 0.0)
     told = np.isfinite(per.std).all(axis=1)
@@ -228,28 +230,32 @@ def _session(per: StillPeriods, model: str) -> _Session:
     return _Session(planned, u, var, hold_n, hold_var, fs, tuple(notes))
 
 
-def _calibrated_means(per: StillPeriods, model: str, notes: list[str]
+def _calibrated_means(per: StillPeriods, model: str, notes: list[str], fitted: Any = None
                       ) -> tuple[np.ndarray, float, float]:
     """The periods' means calibrated (in g), the raw-to-g scale and the scatter tau (g)."""
     from .fit import fit
 
     planned = "triangular" if model == "full" else model
     for m in dict.fromkeys((planned, "sphere")):
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", AccelcalWarning)
-                res = fit(per, model=m, units="g")
-        except InsufficientDataError:
-            continue
+        if fitted is not None and m == planned:
+            res = fitted
+        else:
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", AccelcalWarning)
+                    res = fit(per, model=m, units="g")
+            except InsufficientDataError:
+                continue
         cal = res.calibration
-        f = cal.apply(per.mean)
+        f = cal.apply(per.mean) / cal.gravity
         tau = res.diagnostics.scatter_mg / 1000.0  # measured; 0 when the noise explains all
-        if not np.isfinite(tau):
-            tau = _TAU_DEFAULT
+        if not np.isfinite(tau) or len(per) - len(res.uncertainty.names) < _MIN_DOF:
+            tau = max(tau, _TAU_DEFAULT) if np.isfinite(tau) else _TAU_DEFAULT
         if m != planned:  # its scatter holds the errors it cannot model: not the sensor's
             notes.append(f"the {model} model cannot be fitted yet: directions from a {m} fit")
             tau = _TAU_DEFAULT
-        scale = float(np.exp(np.mean(np.log(np.abs(np.linalg.eigvals(cal.matrix))))))
+        gains = np.abs(np.linalg.eigvals(cal.matrix))  # output units per raw unit
+        scale = float(np.exp(np.mean(np.log(gains)))) / cal.gravity  # g per raw unit
         return f, scale, tau
     scale = _nominal_scale(per)
     notes.append("no fit is possible yet: directions from the raw readings")

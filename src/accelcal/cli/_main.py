@@ -124,8 +124,8 @@ def _say_warnings(caught: list[warnings.WarningMessage]) -> None:
 
 
 # ---------------------------------------------------------------------------------------
-_COMMANDS = ("calibrate", "apply", "still", "plan", "simulate", "noise", "export", "report",
-             "batch")
+_COMMANDS = ("calibrate", "apply", "still", "plan", "live", "simulate", "noise", "export",
+             "report", "batch")
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -21,7 +21,12 @@ def register(sub: Any) -> None:
     m.add_argument("scenario", choices=list(_SIM_OPTIONS),
                    help="lab (poses), tumble (six faces, pose labels), free-living (a day of "
                         "wrist wear), rest (a sensor lying still: known noise, for `noise`)")
-    m.add_argument("-o", "--output", required=True, help="recording to write (.csv, .parquet)")
+    m.add_argument("-o", "--output", help="recording to write (.csv, .parquet)")
+    m.add_argument("--stream", action="store_true",
+                   help="write the recording to stdout as CSV lines at its real rate (for "
+                        "`accelcal live -`), instead of -o")
+    m.add_argument("--speed", type=float, default=1.0,
+                   help="with --stream: this many times faster than real time (0: at once)")
     m.add_argument("--truth", help="write the truth here (JSON): the true calibration; for "
                                    "rest, the true noise")
     m.add_argument("--units", choices=["g", "m/s^2", "counts"], default="g",
@@ -132,7 +137,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from ..io.files import atomic_write_text
     from ..io.writers import output_format, write_table
 
+    if (args.output is None) == (not args.stream):
+        raise InputError("give -o FILE to write the recording, or --stream to send it to "
+                         "stdout (not both)")
+    if not (args.speed >= 0 and math.isfinite(args.speed)):
+        raise InputError(f"--speed must be 0 or more, got {args.speed:g}")
     check_paths({}, {"-o": args.output, "--truth": args.truth})
+    if args.stream:
+        rec, still, truth = _simulated(args, _simulate_settings(args))
+        if args.truth is not None:
+            atomic_write_text(args.truth, truth)
+        return _stream(rec, args.units, args.speed)
     output_format(args.output)
     rec, still, truth = _simulated(args, _simulate_settings(args))
     # unit-suffixed names ("x (g)") keep the raw units through CSV
@@ -146,4 +161,25 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     else:
         print(f"wrote {len(rec)} samples ({rec.duration:.0f} s, "
               f"{plural(still, 'still interval')}) -> {args.output}")
+    return 0
+
+
+def _stream(rec: Any, units: str, speed: float) -> int:
+    """The recording as CSV lines on stdout, paced at `speed` times real time."""
+    import sys
+    import time
+
+    t = np.arange(len(rec)) / rec.fs if rec.time is None else np.asarray(rec.time, float)
+    out = sys.stdout
+    out.write(f"time,x ({units}),y ({units}),z ({units})\n")
+    start = time.monotonic()
+    block = max(1, int(rec.fs // 10))  # a tenth of a second per write
+    for i in range(0, len(rec), block):
+        if speed > 0:
+            due = (t[i] - t[0]) / speed - (time.monotonic() - start)
+            if due > 0:
+                time.sleep(due)
+        rows = np.column_stack([t[i:i + block], rec.acc[i:i + block]])
+        out.write("".join(",".join(map(repr, r)) + "\n" for r in rows.tolist()))
+        out.flush()
     return 0

@@ -1,0 +1,323 @@
+"""`accelcal live`: calibrate while the samples arrive, and say which pose to take next.
+
+Sources: ``-`` (lines on stdin), ``serial:///dev/ttyUSB0?baud=115200`` (pyserial) or
+``udp://HOST:PORT`` (datagrams of lines). A line is one sample: ``x,y,z`` or ``t,x,y,z``
+(commas, tabs, semicolons or spaces), or any columns named by a first header line, found by
+name as `calibrate` finds them in a CSV file (``--columns`` names them otherwise).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+from collections.abc import Iterator
+from typing import Any
+from urllib.parse import parse_qs, urlparse
+
+import numpy as np
+
+from .._errors import InputError
+from ._options import check_paths, fit_flags, fit_keywords, still_flags, still_keywords
+
+__all__ = ["lines_of", "register"]
+
+_WHITESPACE = re.compile(r"\s+")
+_CHUNK_LINES = 50  # samples parsed together
+_SPHERE_ROWS, _SPHERE_COLS = 5, 24
+
+
+def register(sub: Any) -> None:
+    """Add `live` to the `accelcal` sub-parsers `sub`."""
+    v = sub.add_parser(
+        "live", help="calibrate while samples arrive; say which pose to take next",
+        description="Read samples as they arrive, find still periods as they end, refit, "
+                    "and show the uncertainties against the target and the next pose. When "
+                    "the target is met, write the calibration (-o) and stop.")
+    v.add_argument("source", help="- (stdin), serial:///dev/ttyUSB0?baud=115200, or "
+                                  "udp://HOST:PORT")
+    v.add_argument("-o", "--output", help="calibration JSON to write when done")
+    v.add_argument("--fs", type=float, help="sample rate, Hz (required without a time column)")
+    v.add_argument("--raw-units", choices=["g", "m/s^2", "counts"], default="unknown",
+                   help="units of the samples (default: judged from the norms by the fit)")
+    v.add_argument("--columns", help="x,y,z (optionally ,time) column names of the header")
+    v.add_argument("--target", default="0.5mg,200ppm,0.02deg",
+                   help="1-sigma goals: offsets mg, gains ppm, angles deg")
+    v.add_argument("--report", help="also write the HTML report when done")
+    v.add_argument("--save-on-interrupt", action="store_true",
+                   help="on Ctrl-C, write what has been fitted so far (-o)")
+    v.add_argument("--until-end", action="store_true",
+                   help="read the whole stream even after the target is met")
+    v.add_argument("--quiet", action="store_true", help="print only the final result")
+    fit_flags(v)
+    still_flags(v)
+    v.set_defaults(func=_cmd_live)
+
+
+# ---------------------------------------------------------------------------------------
+def lines_of(source: str) -> Iterator[str]:
+    """The text lines of a live source (see the module docstring)."""
+    if source == "-":
+        yield from sys.stdin
+        return
+    url = urlparse(source)
+    if url.scheme == "serial":
+        yield from _serial_lines(url)
+    elif url.scheme == "udp":
+        yield from _udp_lines(url)
+    else:
+        raise InputError(f"{source}: not a live source; give - (stdin), "
+                         "serial:///dev/ttyUSB0?baud=115200 or udp://HOST:PORT")
+
+
+def _serial_lines(url: Any) -> Iterator[str]:
+    try:
+        import serial
+    except ImportError:
+        raise InputError("reading a serial port needs pyserial: pip install pyserial") from None
+    baud = int(parse_qs(url.query).get("baud", ["115200"])[0])
+    try:
+        port = serial.Serial(url.path, baudrate=baud, timeout=5)
+    except (serial.SerialException, OSError) as exc:
+        raise InputError(f"{url.path}: cannot open the serial port ({exc})") from None
+    with port:
+        while True:
+            raw = port.readline()
+            if not raw:
+                return
+            yield raw.decode("ascii", errors="replace")
+
+
+def _udp_lines(url: Any) -> Iterator[str]:
+    import socket
+
+    if url.port is None:
+        raise InputError(f"{url.geturl()}: give the port, e.g. udp://0.0.0.0:5005")
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((url.hostname or "0.0.0.0", url.port))
+        while True:
+            data, _ = s.recvfrom(65536)
+            yield from data.decode("ascii", errors="replace").splitlines()
+
+
+class _Layout:
+    """Which fields of a line are time and x, y, z; from a header or the field count."""
+
+    def __init__(self, columns: str | None) -> None:
+        self.names = None if columns is None else [c.strip() for c in columns.split(",")]
+        self.index: tuple[int | None, list[int]] | None = None
+
+    def header(self, fields: list[str]) -> bool:
+        """Take a header line (True) or not (False: the line is a sample)."""
+        if all(_is_number(f) for f in fields):
+            return False
+        self.index = _roles(fields, self.names)
+        return True
+
+    def fields(self, fields: list[str]) -> tuple[int | None, list[int]]:
+        if self.index is None:
+            n = len(fields)
+            if n not in (3, 4):
+                raise InputError(f"a line of {n} fields: give a header line naming x,y,z "
+                                 "(and time), or send x,y,z or t,x,y,z")
+            self.index = (0, [1, 2, 3]) if n == 4 else (None, [0, 1, 2])
+        return self.index
+
+
+def _roles(fields: list[str], names: list[str] | None) -> tuple[int | None, list[int]]:
+    """Indices of time and x, y, z in a header: the given names, else found by name."""
+    if names is not None:
+        missing = [n for n in names if n not in fields]
+        if missing:
+            raise InputError(f"--columns names {', '.join(missing)}, not in the header "
+                             f"{','.join(fields)}")
+        idx = [fields.index(n) for n in names]
+        return (idx[3] if len(idx) > 3 else None), idx[:3]
+    from ..io._columns import _classify
+
+    roles: dict[str, int] = {}
+    for i, name in enumerate(fields):
+        found = _classify(name)
+        if found is not None:
+            roles.setdefault(found[0], i)
+    if not all(a in roles for a in "xyz"):
+        raise InputError(f"the header {','.join(fields)} names no x, y and z columns; "
+                         "give --columns x,y,z[,time]")
+    return roles.get("time"), [roles[a] for a in "xyz"]
+
+
+def _fields(text: str) -> list[str]:
+    """The fields of a line: split at commas, else tabs, else semicolons, else spaces."""
+    for sep in (",", "\t", ";"):
+        if sep in text:
+            return [f.strip() for f in text.split(sep)]
+    return _WHITESPACE.split(text)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _samples(lines: Iterator[str], layout: _Layout) -> Iterator[tuple[np.ndarray, Any]]:
+    """Blocks of (n, 3) samples and their times (or None) parsed from the lines."""
+    rows: list[list[str]] = []
+    first = True
+    for line in lines:
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        fields = _fields(text)
+        if first:
+            first = False
+            if layout.header(fields):
+                continue
+        rows.append(fields)
+        if len(rows) >= _CHUNK_LINES:
+            yield _parse(rows, layout)
+            rows = []
+    if rows:
+        yield _parse(rows, layout)
+
+
+def _parse(rows: list[list[str]], layout: _Layout) -> tuple[np.ndarray, Any]:
+    t_col, xyz = layout.fields(rows[0])
+    try:
+        acc = np.array([[float(r[i]) for i in xyz] for r in rows])
+        t = None if t_col is None else np.array([float(r[t_col]) for r in rows])
+    except (ValueError, IndexError):
+        bad = next(r for r in rows if len(r) <= max(xyz) or not all(map(_is_number, r)))
+        raise InputError(f"a sample line is not numbers in the layout of the first: "
+                         f"{','.join(bad)!r}") from None
+    return acc, t
+
+
+# ---------------------------------------------------------------------------------------
+def _cmd_live(args: argparse.Namespace) -> int:
+    from ..live import LiveSession
+    from ..options import FitOptions, StillOptions
+    from .plan import target_of
+
+    check_paths({}, {"-o": args.output, "--report": args.report})
+    target = target_of(args.target)
+    fit_kw = fit_keywords(args)
+    session = None
+    layout = _Layout(args.columns)
+    pending: list[tuple[np.ndarray, Any]] = []
+    try:
+        for acc, t in _samples(lines_of(args.source), layout):
+            if session is None:
+                pending.append((acc, t))
+                fs = _rate(args.fs, pending)
+                if fs is None:
+                    continue
+                session = LiveSession(fs, args.raw_units, target=target,
+                                      fit_options=FitOptions(**fit_kw),
+                                      still_options=StillOptions(**still_keywords(args)))
+                chunks, pending = pending, []
+            else:
+                chunks = [(acc, t)]
+            for a, tt in chunks:
+                if _feed(session, a, tt, args) and not args.until_end:
+                    return _finish(session, args)
+    except KeyboardInterrupt:
+        if session is not None and args.save_on_interrupt and args.output:
+            _finish(session, args)
+        raise
+    if session is None:
+        raise InputError(f"{args.source}: the stream ended before a sample rate was known; "
+                         "give --fs or a time column")
+    return _finish(session, args)
+
+
+def _rate(fs: float | None, pending: list[tuple[np.ndarray, Any]]) -> float | None:
+    """The sample rate: --fs, else from the times of the first 200 samples."""
+    if fs is not None:
+        return fs
+    t = [tt for _, tt in pending if tt is not None]
+    if not t:
+        raise InputError("the stream has no time column: give --fs")
+    times = np.concatenate(t)
+    if len(times) < 200:
+        return None
+    dt = np.median(np.diff(times))
+    if not dt > 0:
+        raise InputError("the stream's times do not increase: give --fs")
+    return float(1.0 / dt)
+
+
+def _feed(session: Any, acc: np.ndarray, t: Any, args: argparse.Namespace) -> bool:
+    """Add samples; print what changed; True once the target is met."""
+    from ..recording import Recording
+
+    up = session.add(Recording(acc=acc, fs=session.fs, units=args.raw_units, time=t))
+    if up is None or not up.new_periods:
+        return False
+    if not args.quiet:
+        print(_status(up), file=sys.stderr, flush=True)
+    return up.done
+
+
+def _status(up: Any) -> str:
+    """Periods, coverage map, uncertainties against the target, the next pose."""
+    lines = [f"-- {len(up.periods)} still periods"]
+    if up.plan is not None:
+        lines.append(_sphere(up.plan, up))
+        p = up.plan
+        now = p.now
+        figs = [f"offsets {now['offset_mg']:.3g} mg", f"gains {now['gain_ppm']:.3g} ppm"]
+        if now.get("angle_deg") is not None:
+            figs.append(f"angles {now['angle_deg']:.3g} deg")
+        lines.append("1-sigma: " + ", ".join(figs)
+                     + (" (target met)" if p.met else ""))
+        if up.refusal:
+            lines.append(f"not yet: {up.refusal.split(';')[0]}")
+        if p.next and not p.met:
+            lines.append(f"next pose: {p.next[0].description}")
+    return "\n".join(lines)
+
+
+def _sphere(p: Any, up: Any) -> str:
+    """A small map of the sphere of reading directions: o periods so far, * the next pose."""
+    grid = [["."] * _SPHERE_COLS for _ in range(_SPHERE_ROWS)]
+
+    def mark(u: np.ndarray, ch: str) -> None:
+        u = u / np.linalg.norm(u)
+        lat = np.arcsin(np.clip(u[2], -1, 1))
+        lon = np.arctan2(u[1], u[0])
+        r = int(np.clip((np.pi / 2 - lat) / np.pi * _SPHERE_ROWS, 0, _SPHERE_ROWS - 1))
+        c = int(np.clip((lon + np.pi) / (2 * np.pi) * _SPHERE_COLS, 0, _SPHERE_COLS - 1))
+        grid[r][c] = ch
+
+    res = up.result
+    means = up.periods.mean if res is None else res.calibration.apply(res.still.mean)
+    centre = 0 if res is not None or up.periods.units in ("g", "m/s^2") else means.mean(axis=0)
+    for m in np.atleast_2d(means - centre):
+        if np.linalg.norm(m) > 0:
+            mark(m, "o")
+    if p.next and not p.met:
+        mark(p.next[0].direction, "*")
+    rows = ["".join(r) for r in grid]
+    labels = ["+z", "  ", "eq", "  ", "-z"]
+    return "\n".join(f"  {labels[i]} |{row}|" for i, row in enumerate(rows))
+
+
+def _finish(session: Any, args: argparse.Namespace) -> int:
+    """The calibration of every sample so far, as `calibrate` gives it; written with -o."""
+    res = session.finish()
+    if args.output:
+        from ..io.files import atomic_write_text
+
+        atomic_write_text(args.output, json.dumps(res.to_dict(), indent=2) + "\n")
+    if args.report:
+        from ..report import write_report
+
+        write_report(args.report, res)
+    from ..summary import format_result
+
+    print(format_result(res))
+    return 0
