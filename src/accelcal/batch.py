@@ -174,16 +174,12 @@ def batch(
         Input recordings (any format `accelcal.io.scan` reads). Patterns are expanded
         (``**`` recursively); a pattern that matches nothing or a missing file is an error.
     out_dir : path
-        Folder of the results (created): ``<name>.cal.json`` per calibrated file (``name``
-        is the input's stem, with a short hash of its path added when two inputs share a
-        stem), ``<name>.calibrated.parquet`` with `apply`, ``<name>.refused.json`` or
-        ``<name>.failed.json`` for a file without a calibration, and ``summary.parquet`` /
-        ``summary.csv`` (one row per file ever processed into this folder, rebuilt from
-        the per-file outputs when it is lost or damaged).
+        Folder of the results (created): per input ``<name>.cal.json`` (its stem, unique),
+        ``<name>.calibrated.parquet`` with `apply`, or ``<name>.refused.json`` / ``.failed.json``;
+        ``summary.parquet`` / ``.csv`` (every file processed here, rebuilt from those).
     scheduler : str, distributed.Client, or cluster, optional
-        A Dask scheduler address (``tcp://host:8786``), a connected client, or a cluster
-        object. Default: a `distributed.LocalCluster` of `workers` single-threaded
-        processes, started only when there is work to do and closed at the end.
+        A Dask scheduler address (``tcp://host:8786``), a client or a cluster. Default: a
+        `distributed.LocalCluster` of `workers` one-thread processes, while there is work.
     workers : int, optional
         Worker processes of the local cluster (default: the number of cores, at most one
         per file to compute). Only without `scheduler`.
@@ -192,9 +188,8 @@ def batch(
     retry_failed : bool
         Compute refused and failed files again even when their input is unchanged.
     verify : bool
-        Check the SHA-256 of inputs whose size and time match too (reads every file); a
-        file found unchanged is counted as verified (`BatchProgress.verified`), not
-        computed or written again.
+        Check the SHA-256 of inputs whose size and time match too (reads every file); one
+        found unchanged is verified (`BatchProgress.verified`), not computed again.
     progress : callable, optional
         Called with a `BatchProgress` once after planning and after every finished file.
     model, solver, units, gravity, loss, temperature, fs, raw_units, columns, window, \
@@ -204,27 +199,19 @@ threshold, min_duration
     Returns
     -------
     polars.DataFrame
-        The summary rows of this run's inputs, in input order: ``file`` (absolute path),
-        ``serial``, ``samples``, ``hours``, ``still_periods``, ``error_before_mg``,
-        ``error_after_mg`` (weighted RMS of |f| - g over the still periods),
-        ``uncertainty_mg`` (largest 1-sigma offset), ``verdict`` (`Verdict` value),
-        ``message`` (warnings or error), ``size`` (bytes), ``mtime_ns``, ``sha256``,
-        ``name``, ``calibration`` and ``calibrated`` (file names in `out_dir`),
-        ``options`` (JSON), ``seconds`` (task time), ``finished`` (UTC, ISO 8601).
+        The summary rows of this run's inputs, in input order: ``file``, ``serial``, ``samples``,
+        ``hours``, ``still_periods``, ``error_before_mg``, ``error_after_mg``, ``uncertainty_mg``,
+        ``verdict`` (`Verdict`), ``message``, ``size``, ``mtime_ns``, ``sha256``, ``name``,
+        ``calibration``, ``calibrated``, ``options``, ``seconds``, ``finished``.
 
     Raises
     ------
     InputError
-        Dask is not installed, an option is invalid, an input is missing, `out_dir` is
-        not writable or is in use by another batch, or the scheduler cannot be reached.
+        Dask is not installed, an option is invalid, an input is missing, `out_dir` is not
+        writable or in use by another batch, or the scheduler cannot be reached.
     """
     spec = CalibrateSpec.from_arguments(locals())  # the options, validated once
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
-                                or workers < 1):
-        raise InputError(f"`workers` must be a positive integer, got {workers!r}")
-    if workers is not None and scheduler is not None:
-        raise InputError("`workers` sizes the local cluster; with a scheduler its own "
-                         "workers run the tasks (start more with `dask worker`)")
+    _check_workers(workers, scheduler)
     out = Path(out_dir)
     files = expand_inputs(paths, exclude_dir=out)
     _import_distributed()
@@ -236,6 +223,15 @@ threshold, min_duration
         _run(jobs, rows, out, files, scheduler=scheduler, workers=workers,
              progress=progress)
         return _frame([rows[f] for f in files])
+
+
+def _check_workers(workers: Any, scheduler: Any) -> None:
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int)
+                                or workers < 1):
+        raise InputError(f"`workers` must be a positive integer, got {workers!r}")
+    if workers is not None and scheduler is not None:
+        raise InputError("`workers` sizes the local cluster; with a scheduler its own "
+                         "workers run the tasks (start more with `dask worker`)")
 
 
 def exit_code(summary: Any) -> int:

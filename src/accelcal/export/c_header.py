@@ -16,6 +16,38 @@ from ._common import _build, _Draft, _f32, _meta_line, _units_text
 _NUMBER = r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?"
 
 
+# the C functions, as written (the data above them changes with the calibration)
+_C_APPLY: tuple[str, ...] = (
+    "",
+    "/* Calibrate one sample: out = M * raw + B (raw and out may be the same array). */",
+    "static inline void accelcal_apply(const float raw[3], float out[3])",
+    "{",
+    "    const float x = raw[0], y = raw[1], z = raw[2];",
+    "    int i;",
+    "    for (i = 0; i < 3; ++i) {",
+    "        out[i] = ACCELCAL_MATRIX[i][0] * x + ACCELCAL_MATRIX[i][1] * y",
+    "                 + ACCELCAL_MATRIX[i][2] * z + ACCELCAL_OFFSET[i];",
+    "    }",
+    "}",
+)
+_C_APPLY_TEMP: tuple[str, ...] = (
+    "",
+    "/* Calibrate one sample at temperature temp_c (degC). */",
+    "static inline void accelcal_apply_temp(const float raw[3], float temp_c,"
+    " float out[3])",
+    "{",
+    "    const float x = raw[0], y = raw[1], z = raw[2];",
+    "    const float dt = temp_c - ACCELCAL_T0;",
+    "    int i;",
+    "    for (i = 0; i < 3; ++i) {",
+    "        out[i] = (ACCELCAL_MATRIX[i][0] * x + ACCELCAL_MATRIX[i][1] * y",
+    "                  + ACCELCAL_MATRIX[i][2] * z) * (1.0f + dt * ACCELCAL_GAIN_TC[i])",
+    "                 + ACCELCAL_OFFSET[i] + dt * ACCELCAL_OFFSET_TC[i];",
+    "    }",
+    "}",
+)
+
+
 def _c_float(x: float) -> str:
     """A C float literal holding exactly float32(x) (%.9g round-trips every float32)."""
     s = f"{float(_f32(x)):.9g}"
@@ -64,37 +96,9 @@ def _write_c(cal: Calibration) -> _Draft:
             + "};",
         ]
     notes.append(_meta_line(cal))
-    body_fn = (
-        "",
-        "/* Calibrate one sample: out = M * raw + B (raw and out may be the same array). */",
-        "static inline void accelcal_apply(const float raw[3], float out[3])",
-        "{",
-        "    const float x = raw[0], y = raw[1], z = raw[2];",
-        "    int i;",
-        "    for (i = 0; i < 3; ++i) {",
-        "        out[i] = ACCELCAL_MATRIX[i][0] * x + ACCELCAL_MATRIX[i][1] * y",
-        "                 + ACCELCAL_MATRIX[i][2] * z + ACCELCAL_OFFSET[i];",
-        "    }",
-        "}",
-    )
-    lines += body_fn
+    lines += _C_APPLY
     if temp is not None:
-        lines += [
-            "",
-            "/* Calibrate one sample at temperature temp_c (degC). */",
-            "static inline void accelcal_apply_temp(const float raw[3], float temp_c,"
-            " float out[3])",
-            "{",
-            "    const float x = raw[0], y = raw[1], z = raw[2];",
-            "    const float dt = temp_c - ACCELCAL_T0;",
-            "    int i;",
-            "    for (i = 0; i < 3; ++i) {",
-            "        out[i] = (ACCELCAL_MATRIX[i][0] * x + ACCELCAL_MATRIX[i][1] * y",
-            "                  + ACCELCAL_MATRIX[i][2] * z) * (1.0f + dt * ACCELCAL_GAIN_TC[i])",
-            "                 + ACCELCAL_OFFSET[i] + dt * ACCELCAL_OFFSET_TC[i];",
-            "    }",
-            "}",
-        ]
+        lines += _C_APPLY_TEMP
     lines += ["", "#endif /* ACCELCAL_CALIBRATION_H */", ""]
     return _Draft(notes, "\n".join(lines))
 
