@@ -15,6 +15,7 @@ from accelcal._spec import CalibrateSpec
 from accelcal.cli._flags import as_flags
 from accelcal.recording import RecordingStream
 from accelcal.still import StillPeriods, find_still
+from sessions import hand_held
 
 
 def _counting(rec: accelcal.Recording) -> tuple[RecordingStream, list[int]]:
@@ -28,16 +29,6 @@ def _counting(rec: accelcal.Recording) -> tuple[RecordingStream, list[int]]:
     return RecordingStream(chunks, rec.fs, rec.units, rec.metadata, len(rec)), passes
 
 
-def _hand_held(units: str) -> accelcal.Recording:
-    rng = np.random.default_rng(1)
-    sensor = simulate.random_sensor(units, rng=rng, noise_mg=1.0)
-    rest = simulate.lab_session(sensor, directions=[[0, 0, 1.0]], pose_seconds=(60, 60),
-                                rng=rng)
-    poses = simulate.lab_session(sensor, n_poses=20, tremor_mg=8.0, rng=rng)
-    return accelcal.Recording(np.vstack([rest.recording.acc, poses.recording.acc]), 100.0,
-                              units)
-
-
 def _same_periods(a: StillPeriods, b: StillPeriods) -> None:
     for f in fields(StillPeriods):
         x, y = getattr(a, f.name), getattr(b, f.name)
@@ -48,7 +39,7 @@ def _same_periods(a: StillPeriods, b: StillPeriods) -> None:
 
 @pytest.mark.parametrize("units", ["g", "counts"])
 def test_the_retry_at_a_higher_threshold_reads_the_samples_once(units):
-    rec = _hand_held(units)
+    rec = hand_held(units)
     stream, passes = _counting(rec)
     with pytest.warns(accelcal.AccelcalWarning, match="held by hand") as seen:
         res = accelcal.calibrate(stream)

@@ -10,6 +10,7 @@ import pytest
 import accelcal
 from accelcal import InputError, simulate
 from accelcal.still import StillPeriods, detect, find_still
+from sessions import hand_held
 
 
 def _same(a: StillPeriods, b: StillPeriods) -> None:
@@ -28,17 +29,6 @@ def _same(a: StillPeriods, b: StillPeriods) -> None:
             assert x == y, f.name
 
 
-def _hand_held(units: str) -> accelcal.Recording:
-    """A rest on the table (its noise sets the floor), then 20 poses held by hand."""
-    rng = np.random.default_rng(1)
-    sensor = simulate.random_sensor(units, rng=rng, noise_mg=1.0)
-    rest = simulate.lab_session(sensor, directions=[[0, 0, 1.0]], pose_seconds=(60, 60),
-                                rng=rng)
-    poses = simulate.lab_session(sensor, n_poses=20, tremor_mg=8.0, rng=rng)
-    return accelcal.Recording(np.vstack([rest.recording.acc, poses.recording.acc]), 100.0,
-                              units)
-
-
 def _recordings() -> dict[str, accelcal.Recording]:
     lab = simulate.lab_session(n_poses=16, rng=2).recording
     sat = simulate.lab_session(replace(simulate.random_sensor("g", rng=6), range_g=0.9),
@@ -51,8 +41,8 @@ def _recordings() -> dict[str, accelcal.Recording]:
         "lab": lab,
         "counts": simulate.lab_session(simulate.random_sensor("counts", rng=1), n_poses=12,
                                        rng=3).recording,
-        "hand-held g": _hand_held("g"),
-        "hand-held counts": _hand_held("counts"),
+        "hand-held g": hand_held("g"),
+        "hand-held counts": hand_held("counts"),
         "free-living": simulate.free_living(hours=1, fs=50, rng=8).recording,
         "saturated": sat,
         "nan": replace(lab, acc=with_nan),
