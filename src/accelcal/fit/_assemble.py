@@ -117,23 +117,8 @@ def _wrms(x: np.ndarray, w: np.ndarray) -> float:
     return float(np.sqrt(np.sum(w * x * x) / np.sum(w)))
 
 
-def _before(per, raw_units, units, g, u_ref=None) -> np.ndarray | None:
-    """Residuals of the raw means, as the fit's (the norm error; for `full`, the length of
-    the vector error against the labelled direction); None for raw counts."""
-    to_out = convert(raw_units, units)
-    if to_out is None:
-        return None
-    f = per.mean * to_out
-    if u_ref is not None:
-        return np.linalg.norm(f - g * u_ref, axis=1)
-    return np.linalg.norm(f, axis=1) - g
-
-
-def _wrms(x: np.ndarray, w: np.ndarray) -> float:
-    return float(np.sqrt(np.sum(w * x * x) / np.sum(w)))
-
-
-def _before(per, raw_units, units, g, u_ref=None) -> np.ndarray | None:
+def _before(per: StillPeriods, raw_units: str, units: str, g: float,
+            u_ref: np.ndarray | None = None) -> np.ndarray | None:
     """Residuals of the raw means, as the fit's (the norm error; for `full`, the length of
     the vector error against the labelled direction); None for raw counts."""
     to_out = convert(raw_units, units)

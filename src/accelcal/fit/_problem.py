@@ -135,7 +135,8 @@ def subset(prob: _Problem, idx: np.ndarray) -> _Problem:
                    u_ref=pick(prob.u_ref))
 
 
-def newton_parts(prob: _Problem, theta: np.ndarray, w: np.ndarray):
+def newton_parts(prob: _Problem, theta: np.ndarray,
+                 w: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
     r"""Cost, exact gradient and exact Hessian of the seed's cost at `theta`.
 
     .. math::

@@ -59,14 +59,16 @@ def solve_with_knee(prob: _Problem, theta: np.ndarray, knee: float) -> Solution:
     return Solution(theta, iters, converged, 0.0, sw**2)
 
 
-def refit(prob: _Problem, theta: np.ndarray, w: np.ndarray, solver: str, loss: str):
+def refit(prob: _Problem, theta: np.ndarray, w: np.ndarray, solver: str,
+          loss: str) -> tuple[np.ndarray, int, bool]:
     """One run of `solver` from `theta` with the weights `w`: (theta, iterations, converged)."""
     if solver == "lm":
         return _solve_lm(prob, theta, np.sqrt(w), loss)
     return _solve_newton(prob, theta, w / (4.0 * prob.g**2))
 
 
-def _solve_lm(prob: _Problem, theta: np.ndarray, sw: np.ndarray, loss: str):
+def _solve_lm(prob: _Problem, theta: np.ndarray, sw: np.ndarray,
+              loss: str) -> tuple[np.ndarray, int, bool]:
     last: dict[str, Any] = {}  # the solver asks for the Jacobian where it just evaluated
 
     def residual(t):
@@ -89,7 +91,8 @@ def _solve_lm(prob: _Problem, theta: np.ndarray, sw: np.ndarray, loss: str):
     return res.x, int(res.nfev), bool(res.status > 0)
 
 
-def _solve_newton(prob: _Problem, theta: np.ndarray, w: np.ndarray, max_iter: int = 50):
+def _solve_newton(prob: _Problem, theta: np.ndarray, w: np.ndarray,
+                  max_iter: int = 50) -> tuple[np.ndarray, int, bool]:
     """Newton's method on the seed's cost (`newton_parts`), in the gauge-fixed parameters.
 
     Steps are damped (Levenberg) only when the Hessian is not positive definite, and

@@ -66,7 +66,8 @@ def ellipsoid_start(means: np.ndarray, model: str, g: float) -> tuple[np.ndarray
     return m0, -m0 @ centre_raw
 
 
-def closed_form_start(means: np.ndarray, model: str, g: float, raw_units: str):
+def closed_form_start(means: np.ndarray, model: str, g: float,
+                      raw_units: str) -> tuple[np.ndarray, np.ndarray]:
     """The ellipsoid start of `model`, else of the sphere, else a nominal scale.
 
     The start only has to be near; whether the data determine the model is judged from
