@@ -1,0 +1,238 @@
+"""GGIR's calibration coefficients: write them from a calibration, read them back.
+
+GGIR (R; g.calibrate, g.getmeta) corrects each axis as
+
+.. math::
+
+    f_i = (x_i + o_i)\\, s_i + (T - \\bar T)\\, t_i
+
+with per-axis `scale` s, `offset` o and `temperature.offset` t, in g, the temperature T in
+degC and `mean.temp` the mean temperature of its calibration windows. It reads coefficients
+for a file from a CSV (its `backup.cal.coef` argument) with the columns of its own
+`data_quality_report.csv`, matched by file name; `COLUMNS` lists them.
+
+accelcal's model ``f = M raw + B`` with drift ``(M raw)(1 + dT g_tc) + dT b_tc`` is the same
+when M is diagonal and there is no gain drift: then ``s = diag(M)``, ``o = B / s`` and
+``t = b_tc``, exactly. A calibration with cross-axis terms or gain drift has no GGIR form;
+`to_ggir` gives the GGIR form closest to it on the calibration's own still periods (or, when
+the file does not carry them, on evenly spread directions) and states the loss in mg, as the
+firmware exports do.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import PurePath
+from typing import Any
+
+import numpy as np
+
+from ._errors import InputError
+from ._units import convert
+from .model import Calibration, TemperatureTerms
+
+__all__ = ["COLUMNS", "GgirCoefficients", "from_ggir", "parse_csv", "to_csv", "to_ggir"]
+
+COLUMNS: tuple[str, ...] = (
+    "filename", "file.corrupt", "file.too.short", "use.temperature",
+    "scale.x", "scale.y", "scale.z", "offset.x", "offset.y", "offset.z",
+    "temperature.offset.x", "temperature.offset.y", "temperature.offset.z",
+    "cal.error.start", "cal.error.end", "n.10sec.windows", "n.hours.considered",
+    "QCmessage", "mean.temp", "device.serial.number",
+)  # fmt: skip
+_NEGLIGIBLE = 1e-9  # relative size of a matrix term that counts as zero
+_SPREAD_POINTS = 200  # directions where a calibration without still periods is compared
+_LOSSY_MG = 0.01  # a GGIR form this far from the calibration (RMS) is reported as lossy
+
+
+@dataclass(frozen=True)
+class GgirCoefficients:
+    """One row of GGIR's coefficient table.
+
+    Attributes
+    ----------
+    scale, offset, temperature_offset : (3,) arrays
+        GGIR's per-axis coefficients; offsets in g, temperature offsets in g/degC.
+    mean_temp : float
+        GGIR's `mean.temp`, degC (NaN without temperature terms).
+    loss_mg : float
+        RMS over the comparison points of |GGIR form - calibration|, mg (0 when exact).
+    exact : bool
+        Whether the GGIR form is the calibration itself.
+    """
+
+    scale: np.ndarray
+    offset: np.ndarray
+    temperature_offset: np.ndarray
+    mean_temp: float
+    loss_mg: float
+    exact: bool
+
+    def row(self, filename: str, facts: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        """The CSV row for `filename`; `facts` fills the report columns (errors, windows,
+        hours, message, serial) where known."""
+        f = dict(facts or {})
+        use_temp = bool(np.any(self.temperature_offset != 0)) or math.isfinite(self.mean_temp)
+        row: dict[str, Any] = {
+            "filename": filename, "file.corrupt": "FALSE", "file.too.short": "FALSE",
+            "use.temperature": "TRUE" if use_temp else "FALSE"}
+        for name, v in (("scale", self.scale), ("offset", self.offset),
+                        ("temperature.offset", self.temperature_offset)):
+            row.update({f"{name}.{a}": repr(float(x)) for a, x in zip("xyz", v, strict=True)})
+        row["mean.temp"] = "" if not math.isfinite(self.mean_temp) else repr(self.mean_temp)
+        for key in ("cal.error.start", "cal.error.end", "n.10sec.windows",
+                    "n.hours.considered", "QCmessage", "device.serial.number"):
+            v = f.get(key)
+            row[key] = "" if v is None or (isinstance(v, float) and not math.isfinite(v)) \
+                else str(v)
+        return row
+
+
+def to_ggir(cal: Calibration, still_means: np.ndarray | None = None,
+            still_temperature: np.ndarray | None = None) -> GgirCoefficients:
+    """GGIR's coefficients of `cal`: exact for its form, else the closest GGIR form.
+
+    Parameters
+    ----------
+    cal : Calibration
+        Raw data in g (or m/s^2, converted), output in g or m/s^2.
+    still_means : (k, 3) array, raw units, optional
+        The still periods the calibration was fitted on (what the closest form is fitted
+        to); evenly spread directions otherwise.
+    still_temperature : (k,) array, degC, optional
+        Their temperatures, for a calibration with temperature terms.
+    """
+    to_g_raw = convert(cal.raw_units, "g")
+    to_g_out = convert(cal.units, "g")
+    if to_g_raw is None or to_g_out is None:
+        raise InputError(
+            f"GGIR's coefficients apply to data in g; this calibration maps "
+            f"{cal.raw_units} to {cal.units}: fit the device's data in g (raw_units='g')")
+    m = cal.matrix * to_g_out / to_g_raw  # g per raw g
+    b = cal.offset * to_g_out
+    temp = cal.temperature
+    diagonal = np.all(np.abs(m - np.diag(np.diag(m))) <= _NEGLIGIBLE * np.abs(m).max())
+    no_gain_drift = temp is None or np.all(temp.gain_tc == 0)
+    if diagonal and no_gain_drift:
+        s = np.diag(m).copy()
+        t = np.zeros(3) if temp is None else temp.offset_tc * to_g_out
+        return GgirCoefficients(s, b / s, t, math.nan if temp is None else temp.t0, 0.0, True)
+    return _closest(cal, m, b, still_means, still_temperature, to_g_raw, to_g_out)
+
+
+def _closest(cal, m, b, means, temps, to_g_raw, to_g_out) -> GgirCoefficients:
+    """Per axis, least squares of (s, s o, t) to the calibration at the comparison points."""
+    raw, t = _points(cal, m, b, means, temps, to_g_raw)
+    f = cal.apply(raw / to_g_raw, None if cal.temperature is None else t) * to_g_out
+    with_t = cal.temperature is not None
+    t0 = cal.temperature.t0 if with_t else math.nan
+    s, o, tc = np.zeros(3), np.zeros(3), np.zeros(3)
+    approx = np.empty_like(f)
+    for i in range(3):
+        cols = [raw[:, i], np.ones(len(raw))] + ([t - t0] if with_t else [])
+        a = np.column_stack(cols)
+        coef, *_ = np.linalg.lstsq(a, f[:, i], rcond=None)
+        s[i], o[i] = coef[0], coef[1] / coef[0]
+        tc[i] = coef[2] if with_t else 0.0
+        approx[:, i] = a @ coef
+    loss = 1000.0 * float(np.sqrt(np.mean(np.sum((approx - f) ** 2, axis=1))))
+    return GgirCoefficients(s, o, tc, t0, loss, loss < _LOSSY_MG)
+
+
+def _points(cal, m, b, means, temps, to_g_raw) -> tuple[np.ndarray, np.ndarray]:
+    """Raw readings in g (and temperatures) where the two forms are compared."""
+    temp = cal.temperature
+    if means is not None and len(means) >= 4:
+        raw = np.asarray(means, float) * to_g_raw
+        if temp is None:
+            return raw, np.zeros(len(raw))
+        t = np.asarray(temps, float) if temps is not None else np.full(len(raw), temp.t0)
+        return raw, np.where(np.isfinite(t), t, temp.t0)
+    k = np.arange(_SPREAD_POINTS) + 0.5
+    z = 1 - 2 * k / _SPREAD_POINTS
+    phi = math.pi * (1 + math.sqrt(5)) * k
+    u = np.column_stack([np.sqrt(1 - z**2) * np.cos(phi), np.sqrt(1 - z**2) * np.sin(phi), z])
+    raw = np.linalg.solve(m, (u - b).T).T
+    if temp is None:
+        return raw, np.zeros(len(raw))
+    t = temp.t0 + np.where(np.arange(len(raw)) % 2 == 0, -5.0, 5.0)  # +-5 degC about t0
+    return raw, t
+
+
+def from_ggir(row: Mapping[str, Any]) -> Calibration:
+    """The calibration of one row of GGIR's coefficients (raw g to g).
+
+    >>> cal = from_ggir({"scale.x": 1.01, "scale.y": 1, "scale.z": 0.99,
+    ...                  "offset.x": 0.02, "offset.y": 0, "offset.z": -0.01})
+    >>> cal.apply([[0.0, 0.0, 1.0]])[0].round(6).tolist()
+    [0.0202, 0.0, 0.9801]
+    """
+    s = _triple(row, "scale", required=True)
+    o = _triple(row, "offset", required=True)
+    tc = _triple(row, "temperature.offset", required=False)
+    mean_temp = _number(row, "mean.temp")
+    temp = None
+    if np.any(tc != 0):
+        if mean_temp is None:
+            raise InputError("a GGIR row with temperature offsets needs `mean.temp`")
+        temp = TemperatureTerms(t0=mean_temp, offset_tc=tc)
+    return Calibration(matrix=np.diag(s), offset=s * o, units="g", raw_units="g",
+                       model="gain", temperature=temp)
+
+
+def _number(row: Mapping[str, Any], key: str) -> float | None:
+    v = row.get(key)
+    if v is None or (isinstance(v, str) and v.strip() in ("", "NA", "NaN")):
+        return None
+    try:
+        x = float(v)
+    except (TypeError, ValueError):
+        raise InputError(f"GGIR column `{key}` must be a number, got {v!r}") from None
+    if not math.isfinite(x):
+        return None
+    return x
+
+
+def _triple(row: Mapping[str, Any], name: str, *, required: bool) -> np.ndarray:
+    out = []
+    for a in "xyz":
+        x = _number(row, f"{name}.{a}")
+        if x is None:
+            if required:
+                raise InputError(f"a GGIR coefficient row needs `{name}.{a}`; the row has "
+                                 f"{', '.join(sorted(map(str, row)))[:200]}")
+            x = 0.0
+        out.append(x)
+    return np.array(out)
+
+
+def to_csv(rows: Iterable[Mapping[str, Any]]) -> str:
+    """GGIR's coefficient table as CSV text, with its column names."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(COLUMNS), lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: r.get(k, "") for k in COLUMNS})
+    return buf.getvalue()
+
+
+def parse_csv(text: str) -> dict[str, dict[str, str]]:
+    """GGIR's coefficient table by file name (the name and its stem both map to the row)."""
+    reader = csv.DictReader(io.StringIO(text))
+    names = reader.fieldnames or []
+    needed = {"filename", "scale.x", "offset.x"}
+    if not needed <= set(names):
+        raise InputError("not a GGIR coefficient table: it needs the columns filename, "
+                         "scale.x/y/z and offset.x/y/z (GGIR's data_quality_report.csv)")
+    out: dict[str, dict[str, str]] = {}
+    for r in reader:
+        name = str(r.get("filename") or "").strip()
+        if name:
+            out[name] = r
+            out.setdefault(PurePath(name).name, r)
+            out.setdefault(PurePath(name).stem, r)
+    return out

@@ -1,0 +1,113 @@
+"""GGIR's coefficients: exact for GGIR's own form, the stated closest form otherwise."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import accelcal
+from accelcal import simulate as sim
+from accelcal._errors import InputError
+from accelcal.ggir import COLUMNS, from_ggir, parse_csv, to_csv, to_ggir
+from accelcal.model import Calibration, TemperatureTerms
+
+
+def _ggir_apply(c, x, temp):
+    """GGIR's correction as g.getmeta writes it: (x + offset) * scale + (T - mean) * t."""
+    out = (x + c.offset) * c.scale
+    if np.isfinite(c.mean_temp):
+        out = out + (temp[:, None] - c.mean_temp) * c.temperature_offset
+    return out
+
+
+vec = st.lists(st.floats(-0.1, 0.1), min_size=3, max_size=3).map(np.array)
+
+
+@settings(max_examples=100, deadline=None)
+@given(gain=vec, offset=vec, tc=vec.map(lambda v: v / 100), t0=st.floats(10, 35))
+def test_a_gain_calibration_is_exactly_ggirs_and_reads_back(gain, offset, tc, t0):
+    cal = Calibration(matrix=np.diag(1 + gain), offset=offset, units="g", raw_units="g",
+                      model="gain", temperature=TemperatureTerms(t0=t0, offset_tc=tc))
+    c = to_ggir(cal)
+    assert c.exact and c.loss_mg == 0.0
+    rng = np.random.default_rng(0)
+    x, temp = rng.normal(0, 1, (50, 3)), rng.uniform(0, 40, 50)
+    np.testing.assert_allclose(_ggir_apply(c, x, temp), cal.apply(x, temp), atol=1e-12)
+    back = from_ggir(c.row("f.gt3x"))
+    np.testing.assert_allclose(back.apply(x, temp), cal.apply(x, temp), atol=1e-12)
+
+
+def test_output_in_metres_per_second_squared_is_written_in_g():
+    cal = Calibration(matrix=np.diag([9.7, 9.8, 9.9]), offset=[0.1, -0.2, 0.05],
+                      units="m/s^2", raw_units="g", model="gain")
+    c = to_ggir(cal)
+    x = np.random.default_rng(1).normal(0, 1, (20, 3))
+    np.testing.assert_allclose(_ggir_apply(c, x, None), cal.apply(x) / 9.80665, atol=1e-12)
+
+
+def test_a_triangular_fit_gets_the_closest_ggir_form_and_its_loss():
+    rng = np.random.default_rng(4)
+    sensor = sim.random_sensor("g", rng=rng, misalignment_deg=2.0)
+    s = sim.lab_session(sensor, n_poses=20, fs=100, rng=rng)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = accelcal.calibrate(s.recording)
+    cal, means = res.calibration, res.still.mean
+    c = to_ggir(cal, means)
+    assert not c.exact and c.loss_mg > 0.01
+    naive = np.diag(cal.matrix)  # dropping the cross terms: what the fit must beat
+    f = cal.apply(means)
+    err_fit = np.linalg.norm(_ggir_apply(c, means, None) - f, axis=1)
+    err_naive = np.linalg.norm((means + cal.offset / naive) * naive - f, axis=1)
+    assert np.sqrt(np.mean(err_fit**2)) * 1000 == pytest.approx(c.loss_mg, rel=1e-9)
+    assert np.sqrt(np.mean(err_fit**2)) < np.sqrt(np.mean(err_naive**2))
+
+
+def test_ggirs_own_method_exports_exactly():
+    rng = np.random.default_rng(2)
+    s = sim.free_living(sim.random_sensor("g", rng=rng), hours=6, fs=25, rng=rng)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = accelcal.calibrate(s.recording, method="ggir")
+    assert to_ggir(res.calibration).exact
+
+
+def test_the_csv_has_ggirs_columns_and_reads_back_by_name():
+    cal = Calibration(matrix=np.diag([1.01, 0.99, 1.0]), offset=[0.01, 0.0, -0.02],
+                      units="g", raw_units="g", model="gain")
+    text = to_csv([to_ggir(cal).row("/data/p01.gt3x", {"QCmessage": "ok, by accelcal"})])
+    assert text.splitlines()[0].split(",") == list(COLUMNS)
+    table = parse_csv(text)
+    for key in ("/data/p01.gt3x", "p01.gt3x", "p01"):
+        assert table[key]["QCmessage"] == "ok, by accelcal"
+    np.testing.assert_allclose(from_ggir(table["p01"]).apply([[0, 0, 1.0]]),
+                               cal.apply([[0, 0, 1.0]]), atol=1e-15)
+
+
+@pytest.mark.parametrize("row, message", [
+    ({"scale.x": 1, "scale.y": 1, "offset.x": 0, "offset.y": 0, "offset.z": 0},
+     "needs `scale.z`"),
+    ({"scale.x": 1, "scale.y": 1, "scale.z": "abc", "offset.x": 0, "offset.y": 0,
+      "offset.z": 0}, "`scale.z` must be a number"),
+    ({"scale.x": 1, "scale.y": 1, "scale.z": 1, "offset.x": 0, "offset.y": 0,
+      "offset.z": 0, "temperature.offset.x": 0.001}, "needs `mean.temp`"),
+])
+def test_bad_rows_are_refused(row, message):
+    with pytest.raises(InputError, match=message):
+        from_ggir(row)
+
+
+def test_counts_have_no_ggir_form():
+    cal = Calibration(matrix=np.eye(3) / 4096, offset=[0, 0, 0], units="g",
+                      raw_units="counts")
+    with pytest.raises(InputError, match="apply to data in g"):
+        to_ggir(cal)
+
+
+def test_a_table_without_ggirs_columns_is_refused():
+    with pytest.raises(InputError, match="not a GGIR coefficient table"):
+        parse_csv("file,a,b\nx,1,2\n")
