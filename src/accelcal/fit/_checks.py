@@ -170,6 +170,7 @@ def insufficient(text: str, reason: str, n: int) -> InsufficientDataError:
 
 
 def periods_phrase(n: int) -> str:
+    """"1 still period", "5 still periods"."""
     return f"{n} still period{'' if n == 1 else 's'}"
 
 
@@ -197,6 +198,7 @@ def check_spread(per: StillPeriods) -> None:
 
 
 def check_temperature(temp: np.ndarray) -> None:
+    """Refuse temperature terms on periods whose temperatures span under 3 degC."""
     span = float(np.max(temp) - np.min(temp)) if temp.size else 0.0
     if not span >= MIN_TEMP_RANGE:
         raise InsufficientDataError(

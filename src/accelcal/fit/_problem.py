@@ -39,6 +39,7 @@ def _basis(model: str) -> np.ndarray:
 
 
 def _names(model: str, temperature: bool, gain_drift: bool = True) -> tuple[str, ...]:
+    """The names of the model's parameters, in the order of theta."""
     a = {"sphere": ["M_s"], "gain": ["M_xx", "M_yy", "M_zz"],
          "triangular": ["M_xx", "M_xy", "M_xz", "M_yy", "M_yz", "M_zz"],
          "full": [f"M_{i}{j}" for i in "xyz" for j in "xyz"]}[model]
