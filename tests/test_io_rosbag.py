@@ -229,6 +229,23 @@ def test_truncated_bag_reads_up_to_the_damage(tmp_path, kind):
     assert info_rosbag(cut)["damage"].startswith("rosbags cannot open it")
 
 
+def test_damage_inside_an_indexed_ros1_bag(tmp_path):
+    truth = Truth(600, rng=7)
+    path = write_bag(tmp_path / "d.bag", "ros1", {"/imu": truth}, chunk_threshold=30_000)
+    data = bytearray(path.read_bytes())
+    third = data.find(b"op=\x05", data.find(b"op=\x05", data.find(b"op=\x05") + 1) + 1)
+    data[third - 4 : third] = b"\xff" * 4  # the third chunk's header damaged; index intact
+    path.write_bytes(bytes(data))
+    assert scan_rosbag(path).n_samples == 600  # the index still lists every message
+    with pytest.warns(AccelcalWarning, match=r"of the 600 messages on '/imu' were read; the "
+                                             r"last \d+ \(\d+%\) could not be") as rec:
+        r = read_rosbag(path)
+    assert [w.message.kind for w in rec] == ["damaged"]
+    assert 100 < len(r) < 600
+    at = np.searchsorted(truth.stamp / 1e9, r.time - 1e-6)  # the samples 5 ms apart
+    np.testing.assert_array_equal(r.acc, truth.acc[at])  # what is read is what was written
+
+
 def test_nothing_readable(tmp_path):
     path = write_bag(tmp_path / "x.bag", "ros1", {"/imu": Truth(100)})
     head = tmp_path / "head.bag"

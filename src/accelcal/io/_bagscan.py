@@ -21,6 +21,7 @@ from __future__ import annotations
 import bz2
 import struct
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -28,6 +29,9 @@ ROS1_MAGIC = b"#ROSBAG V2.0\n"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 Event = tuple[Any, ...]
+
+#: A record longer than this is taken for damage (a length field gone wrong), not read.
+MAX_RECORD = 1 << 30
 
 _U32 = struct.Struct("<I")
 _U64 = struct.Struct("<Q")
@@ -143,27 +147,37 @@ def _ros1_event_of(fields: dict[str, bytes], data: bytes) -> Event | None:
                 fields.get("topic", b"").decode("utf-8", "replace"), msgtype,
                 info.get("message_definition", b"").decode("utf-8", "replace"))
     if op == b"\x02":  # message data
-        sec, nsec = struct.unpack("<II", fields["time"])
-        return ("message", _U32.unpack(fields["conn"])[0], sec * 1_000_000_000 + nsec, data)
+        return ("message", _U32.unpack(fields["conn"])[0], _ns(fields["time"]), data)
     return None
+
+
+def _ros1_record(f: BinaryIO) -> tuple[dict[str, bytes], bytes, int, int] | None:
+    """The next record of a ROS 1 bag: (fields, data, data length announced, header
+    length); `data` is shorter than announced when the file ends inside it. None at the end
+    of the file or at a malformed record."""
+    head = f.read(4)
+    if len(head) < 4:
+        return None
+    (hlen,) = _U32.unpack(head)
+    if hlen > MAX_RECORD:
+        return None
+    header = f.read(hlen)
+    fields = _ros1_fields(header) if len(header) == hlen else None
+    dhead = f.read(4)
+    if fields is None or len(dhead) < 4:
+        return None
+    (dlen,) = _U32.unpack(dhead)
+    if dlen > MAX_RECORD:
+        return None
+    return fields, f.read(dlen), dlen, hlen
 
 
 def _ros1(f: BinaryIO, size: int) -> Iterator[Event]:
     f.seek(len(ROS1_MAGIC))
     good = f.tell()
     index_pos = 0
-    while True:
-        head = f.read(4)
-        if len(head) < 4:
-            break
-        (hlen,) = _U32.unpack(head)
-        header = f.read(hlen)
-        fields = _ros1_fields(header) if len(header) == hlen else None
-        dhead = f.read(4)
-        if fields is None or len(dhead) < 4:
-            break
-        (dlen,) = _U32.unpack(dhead)
-        data = f.read(dlen)
+    while (record := _ros1_record(f)) is not None:
+        fields, data, dlen, hlen = record
         op = fields.get("op", b"")[:1]
         if op == b"\x03" and "index_pos" in fields:  # the bag header
             (index_pos,) = _U64.unpack(fields["index_pos"])
@@ -184,6 +198,70 @@ def _ros1(f: BinaryIO, size: int) -> Iterator[Event]:
             break
         good = f.tell()
     yield ("end", good, size, index_pos)
+
+
+@dataclass
+class Ros1Index:
+    """What the index at the end of a ROS 1 bag lists: per connection its (topic, msgtype,
+    definition) and message count, and the log time span (ns) of its chunks."""
+
+    topics: dict[int, tuple[str, str, str]]
+    counts: dict[int, int]
+    start: int | None
+    end: int | None
+
+
+def ros1_index(path: Path) -> Ros1Index | None:
+    """The index of a ROS 1 bag (its connection and chunk-info records), read without the
+    messages; None when the bag has no whole index (then read it with `scan`)."""
+    size = path.stat().st_size
+    with path.open("rb") as f:
+        if f.read(len(ROS1_MAGIC)) != ROS1_MAGIC:
+            return None
+        record = _ros1_record(f)
+        if record is None or record[0].get("op", b"")[:1] != b"\x03":
+            return None
+        try:
+            fields = record[0]
+            (index_pos,) = _U64.unpack(fields["index_pos"])
+            (n_conns,) = _U32.unpack(fields["conn_count"])
+            (n_chunks,) = _U32.unpack(fields["chunk_count"])
+        except (KeyError, struct.error):
+            return None
+        if not len(ROS1_MAGIC) < index_pos < size:
+            return None
+        f.seek(index_pos)
+        index = Ros1Index({}, {}, None, None)
+        for _ in range(n_conns):
+            record = _ros1_record(f)
+            event = None if record is None else _ros1_event(record[0], record[1])
+            if event is None or event[0] != "topic":
+                return None
+            index.topics[event[1]] = (event[2], event[3], event[4])
+        for _ in range(n_chunks):
+            record = _ros1_record(f)
+            if record is None or not _add_chunk_info(index, record[0], record[1]):
+                return None
+    return index
+
+
+def _add_chunk_info(index: Ros1Index, fields: dict[str, bytes], data: bytes) -> bool:
+    if fields.get("op", b"")[:1] != b"\x06" or len(data) % 8:
+        return False
+    try:
+        start, end = (_ns(fields[k]) for k in ("start_time", "end_time"))
+    except (KeyError, struct.error):
+        return False
+    index.start = start if index.start is None else min(index.start, start)
+    index.end = end if index.end is None else max(index.end, end)
+    for conn, count in struct.iter_unpack("<II", data):
+        index.counts[conn] = index.counts.get(conn, 0) + count
+    return True
+
+
+def _ns(value: bytes) -> int:
+    sec, nsec = struct.unpack("<II", value)
+    return sec * 1_000_000_000 + nsec
 
 
 # --------------------------------------------------------------------------------------
@@ -239,7 +317,9 @@ def _mcap(f: BinaryIO, size: int) -> Iterator[Event]:
         if len(head) < 9:
             break
         op, n = head[0], _U64.unpack_from(head, 1)[0]
-        body = f.read(min(n, size))
+        if n > MAX_RECORD:
+            break
+        body = f.read(n)
         if op == 0x02:  # footer: the end, the file is whole
             good = size
             break

@@ -14,6 +14,7 @@ import numpy as np
 
 from .._errors import InputError
 from ..recording import Recording
+from . import _readers
 
 #: The number of samples per chunk when the caller gives none (as `accelcal.io.scan`).
 DEFAULT_CHUNK = 250_000
@@ -39,14 +40,8 @@ def library_version(name: str) -> str:
 
 
 def check_chunk_size(chunk_size: int | None) -> int:
-    """`chunk_size` checked (a positive integer), `DEFAULT_CHUNK` for None."""
-    if chunk_size is None:
-        return DEFAULT_CHUNK
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, (int, np.integer)):
-        raise InputError(f"chunk_size must be a positive integer, got {chunk_size!r}")
-    if chunk_size < 1:
-        raise InputError(f"chunk_size must be a positive integer, got {chunk_size}")
-    return int(chunk_size)
+    """`chunk_size` checked as every reader checks it, `DEFAULT_CHUNK` for None."""
+    return DEFAULT_CHUNK if chunk_size is None else _readers.check_chunk_size(chunk_size)
 
 
 def rate_of(time: np.ndarray) -> float | None:

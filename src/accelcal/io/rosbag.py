@@ -20,14 +20,21 @@ Selection: a bag with one Imu topic is read without asking; with several, ``topi
 one (the error lists them). A ROS 2 bag may be given as its folder, its ``metadata.yaml`` or
 its storage file.
 
-Memory: messages are streamed (rosbags reads one chunk of the bag at a time) and decoded into
-`Recording` chunks of `chunk_size` samples: memory does not grow with the bag's length.
+Reading and memory: messages are streamed and decoded into `Recording` chunks of
+`chunk_size` samples, so memory does not grow with the bag's length. ROS 2 bags are read by
+rosbags' AnyReader (messages in log-time order). ROS 1 bags are read record by record in file
+order (the order they were recorded in), with the topics and counts from the bag's index:
+rosbags' ROS 1 reader keeps an entry per message in memory (about 150 bytes each, 0.5 GB for
+an hour of a 1 kHz IMU). Imu messages are read straight from their bytes once the first
+message of each pass gives the same values as rosbags' own decoding (else every message is
+decoded by rosbags).
 
-Damage: a bag that rosbags cannot open (a ROS 1 bag or an MCAP file without its index: the
-recorder was killed, or the copy is cut short) is read front to back up to the damage, with a
-warning giving how much is lost; a bag damaged inside its indexed data is read up to the
-damage, with the same warning. Nothing readable is an `InputError`. A damaged sqlite3
-database cannot be read in part: an `InputError` says how to repair it.
+Damage: a bag that cannot be opened by its index (a ROS 1 bag or an MCAP file without it:
+the recorder was killed, or the copy is cut short) is read front to back up to the damage,
+with a warning giving how much is lost; damage met inside an indexed bag ends the reading
+there, with a warning giving how many of the messages the index lists were read. Nothing
+readable is an `InputError`. A damaged sqlite3 database cannot be read in part: an
+`InputError` says how to repair it.
 """
 
 from __future__ import annotations
@@ -44,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import AccelcalWarning, InputError, Notice
-from ..recording import Recording, RecordingStream
+from ..recording import Recording, RecordingStream, concat
 from . import _bagscan
 from ._robotics import check_chunk_size, choices, library_version, need, rate_of
 
@@ -82,14 +89,15 @@ class _Bag:
     target: Path  # what is opened (a .bag file, a ROS 2 folder, an .mcap file)
     format: str
     topics: dict[str, _Topic] = field(default_factory=dict)
-    indexed: bool = True  # False: read front to back (`_bagscan`)
+    sequential: bool = False  # read front to back by `_bagscan` (else by rosbags' AnyReader)
+    span: tuple[int, int] | None = None  # first and last log time (ns), when the index says
     damage: str | None = None
     expected: dict[str, int] = field(default_factory=dict)  # metadata.yaml's counts
 
     def messages(self, topic: str, cut: list[str]) -> Iterator[tuple[int, bytes, Any]]:
         """(log time ns, raw message, its rosbags decoder ``f(raw, msgtype)``) of `topic`, in
         log order; a sentence about damage met on the way is appended to `cut`."""
-        source = _indexed_messages if self.indexed else _scanned_messages
+        source = _scanned_messages if self.sequential else _indexed_messages
         return source(self, topic, cut)
 
 
@@ -137,9 +145,8 @@ def read_rosbag(path: str | Path, *, topic: str | None = None) -> Recording:
     >>> rec.acc.shape, rec.metadata["gyro_units"]  # doctest: +SKIP
     ((360000, 3), 'rad/s')
     """
-    from ..recording import concat
-
-    return concat(scan_rosbag(path, topic=topic, chunk_size=1 << 20))
+    parts = list(scan_rosbag(path, topic=topic, chunk_size=1 << 62))  # one chunk: no copy
+    return parts[0] if len(parts) == 1 else concat(parts)
 
 
 def scan_rosbag(
@@ -164,7 +171,7 @@ def scan_rosbag(
         return _chunks(bag, name, size, fs, meta, has_gyro)
 
     return RecordingStream(open_chunks, fs=fs, units="m/s^2", metadata=meta,
-                           n_samples=bag.topics[name].count if bag.indexed else None)
+                           n_samples=bag.topics[name].count)
 
 
 def info_rosbag(path: str | Path) -> dict[str, Any]:
@@ -234,6 +241,8 @@ def _open(path: str | Path) -> _Bag:
     target = _target(p)
     highlevel = need("rosbags.highlevel", _HINT)
     bag = _Bag(p, target, _format(target), expected=_expected_counts(target))
+    if target.is_file() and _bagscan.kind_of(target) == "ros1":
+        return _open_ros1(bag)
     try:
         with highlevel.AnyReader([target]) as reader:
             for name, info in reader.topics.items():
@@ -244,6 +253,23 @@ def _open(path: str | Path) -> _Bag:
     return _open_scanned(bag, reason)
 
 
+def _open_ros1(bag: _Bag) -> _Bag:
+    """A ROS 1 bag: topics and counts from its index, messages read front to back (rosbags'
+    ROS 1 reader holds an entry per message in memory, about 150 bytes each)."""
+    index = _bagscan.ros1_index(bag.target)
+    if index is None:
+        return _open_scanned(bag, "its index is missing or damaged: the recorder was stopped "
+                                  "before writing it, or the copy is cut short")
+    bag.sequential = True
+    for conn, (name, msgtype, _) in index.topics.items():
+        known = bag.topics.get(name)
+        count = index.counts.get(conn, 0) + (known.count or 0 if known else 0)
+        bag.topics[name] = _Topic(name, known.msgtype if known else msgtype, count)
+    if index.start is not None and index.end is not None:
+        bag.span = (index.start, index.end)
+    return bag
+
+
 def _open_scanned(bag: _Bag, reason: str) -> _Bag:
     """The bag read front to back (`_bagscan`), when rosbags cannot open it."""
     files = [f for f in _storage_files(bag.target) if f.is_file()]
@@ -252,7 +278,7 @@ def _open_scanned(bag: _Bag, reason: str) -> _Bag:
         hint = (" (a damaged sqlite3 database: `sqlite3 FILE.db3 .recover | sqlite3 "
                 "fixed.db3` may repair it)" if any(f.suffix == ".db3" for f in files) else "")
         raise InputError(f"{bag.path}: cannot read the bag: {reason}{hint}")
-    bag.indexed, bag.target = False, files[0]
+    bag.sequential, bag.target = True, files[0]
     counts: dict[str, int] = {}
     types: dict[Any, tuple[str, str]] = {}
     end: tuple[Any, ...] = ("end", 0, 0, 0)
@@ -402,12 +428,8 @@ def _indexed_messages(bag: _Bag, topic: str, cut: list[str]
             for _, log_ns, raw in reader.messages(connections=conns):
                 n += 1
                 yield log_ns, raw, reader.deserialize
-        except Exception as exc:  # damage inside the indexed data
-            total = bag.topics[topic].count or 0
-            lost = max(total - n, 0)
-            cut.append(f"the bag is damaged after {n} of the {total} messages on {topic!r} "
-                       f"({str(exc).rstrip('.') or type(exc).__name__}); the last {lost} "
-                       f"({lost / max(total, 1):.0%}) could not be read")
+        except Exception as exc:  # damage inside the indexed data: `_chunks` says how much
+            cut.append(f"the bag is damaged ({str(exc).rstrip('.') or type(exc).__name__})")
 
 
 def _scanned_messages(bag: _Bag, topic: str, cut: list[str]
@@ -482,39 +504,54 @@ def _check_first(bag: _Bag, topic: str, f: Fields) -> None:
 def _chunks(
     bag: _Bag, topic: str, size: int, fs: float, meta: dict[str, Any], has_gyro: bool
 ) -> Iterator[Recording]:
-    """The messages of `topic` decoded into recordings of `size` samples."""
-    times: list[int] = []
-    values: list[Fields] = []
-    start = 0
+    """The messages of `topic` decoded into recordings of `size` samples, each filled into
+    arrays allocated once per chunk (sized by the messages the index counts)."""
+    expected = bag.topics[topic].count or size
+    start, k = 0, 0
     cut: list[str] = []
 
+    def buffers(n: int) -> tuple[np.ndarray, np.ndarray]:
+        return np.empty(n, dtype=np.int64), np.empty((n, 9))
+
     def emit() -> Recording:
-        nonlocal start
-        data = np.array(values, dtype=np.float64).reshape(-1, 9)
-        rec = Recording(
-            acc=np.ascontiguousarray(data[:, 5:8]),
+        return Recording(
+            acc=values[:k, 5:8].copy(),
             fs=fs,
             units="m/s^2",
-            time=np.array(times, dtype=np.int64) / 1e9,
+            time=times[:k] / 1e9,
             metadata={**meta, "chunk_start": start},
-            gyro=np.ascontiguousarray(data[:, 1:4]) if has_gyro else None,
+            gyro=values[:k, 1:4].copy() if has_gyro else None,
         )
-        start += len(times)
-        times.clear()
-        values.clear()
-        return rec
 
+    times, values = buffers(max(1, min(size, expected)))
     for log_ns, f in _fields(bag, topic, cut):
-        times.append(f[0] or log_ns)
-        values.append(f)
-        if len(times) == size:
+        if k == len(times):  # more messages than the index counted
+            more = buffers(min(size, 2 * k) - k)
+            times, values = np.concatenate([times, more[0]]), np.concatenate([values, more[1]])
+        times[k] = f[0] or log_ns
+        values[k] = f
+        k += 1
+        if k == size:
             yield emit()
-    if times:
+            start, k = start + k, 0
+            times, values = buffers(max(1, min(size, expected - start)))
+    if k:
         yield emit()
-    for text in cut:
-        warnings.warn(Notice(f"{bag.path}: {text}", kind="damaged",
+    _warn_short(bag, topic, start + k, cut)
+
+
+def _warn_short(bag: _Bag, topic: str, n: int, cut: list[str]) -> None:
+    """One warning for damage met while reading (`cut`) and messages the index lists that
+    could not be read."""
+    count = bag.topics[topic].count or 0
+    if n < count:
+        lost = count - n
+        cut.append(f"{n} of the {count} messages on {topic!r} were read; the last {lost} "
+                   f"({lost / count:.0%}) could not be (the bag is damaged there)")
+    if cut:
+        warnings.warn(Notice(f"{bag.path}: {'; '.join(cut)}", kind="damaged",
                              fix="copy the bag again, or reindex it (rosbag reindex, "
-                                 "ros2 bag reindex)"), AccelcalWarning, stacklevel=2)
+                                 "ros2 bag reindex)"), AccelcalWarning, stacklevel=3)
 
 
 def _warn_scanned(bag: _Bag, topic: str) -> None:
@@ -561,7 +598,7 @@ def _log_rate(bag: _Bag, topic: str) -> float | None:
 
 def _raw_times(bag: _Bag, topic: str, cut: list[str]) -> Iterator[int]:
     """Log times (ns) of `topic`'s messages, without decoding them."""
-    if not bag.indexed:
+    if bag.sequential:
         keys: set[Any] = set()
         for event in _bagscan.scan(bag.target):
             if event[0] == "topic" and event[2] == topic:
@@ -588,11 +625,17 @@ def _info_row(bag: _Bag, t: _Topic) -> dict[str, Any]:
 
 def _span(bag: _Bag) -> tuple[float | None, float | None]:
     """(first, last) log time of the bag, s since 1970 (None when it has no messages)."""
-    if bag.indexed:
+    if bag.span is not None:
+        return bag.span[0] / 1e9, bag.span[1] / 1e9
+    if not bag.sequential:
         highlevel = need("rosbags.highlevel", _HINT)
         with highlevel.AnyReader([bag.target]) as reader:
             if not reader.message_count:
                 return None, None
             return reader.start_time / 1e9, (reader.end_time - 1) / 1e9
-    times = [e[2] for e in _bagscan.scan(bag.target) if e[0] == "message"]
-    return (min(times) / 1e9, max(times) / 1e9) if times else (None, None)
+    low, high = None, None
+    for e in _bagscan.scan(bag.target):
+        if e[0] == "message":
+            low = e[2] if low is None else min(low, e[2])
+            high = e[2] if high is None else max(high, e[2])
+    return (None, None) if low is None or high is None else (low / 1e9, high / 1e9)
