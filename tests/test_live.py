@@ -112,3 +112,30 @@ def test_a_session_refuses_a_bad_rate():
 def test_simulate_needs_one_destination(capsys):
     assert run(["simulate", "lab"]) == 2
     assert "give -o FILE" in capsys.readouterr().err
+
+
+def test_cli_live_reads_udp_datagrams(tmp_path, capsys):
+    import socket
+    import threading
+    import time
+
+    assert run(["simulate", "lab", "--poses", "40", "--seed", "9", "--stream",
+                "--speed", "0"]) == 0
+    lines = capsys.readouterr().out.splitlines(keepends=True)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    out = tmp_path / "cal.json"
+    codes = []
+    t = threading.Thread(target=lambda: codes.append(run(
+        ["live", f"udp://127.0.0.1:{port}", "-o", str(out), "--quiet",
+         "--target", "1mg,1000ppm,0.1deg"])))
+    t.start()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for i in range(0, len(lines), 50):
+            if not t.is_alive():
+                break
+            s.sendto("".join(lines[i:i + 50]).encode(), ("127.0.0.1", port))
+            time.sleep(0.002)
+    t.join(timeout=60)
+    assert codes == [0] and json.loads(out.read_text())["fit"]["n_periods"] >= 9

@@ -26,6 +26,8 @@ __all__ = ["lines_of", "register"]
 _WHITESPACE = re.compile(r"\s+")
 _CHUNK_LINES = 50  # samples parsed together
 _SPHERE_ROWS, _SPHERE_COLS = 5, 24
+_UDP_IDLE_SECONDS = 10.0  # a UDP source silent this long has ended
+_UDP_BUFFER = 1 << 22  # bytes the kernel keeps while a fit runs
 
 
 def register(sub: Any) -> None:
@@ -90,14 +92,23 @@ def _serial_lines(url: Any) -> Iterator[str]:
 
 
 def _udp_lines(url: Any) -> Iterator[str]:
+    """Lines of the datagrams sent to the port; a port silent for 10 s has ended."""
     import socket
 
     if url.port is None:
         raise InputError(f"{url.geturl()}: give the port, e.g. udp://0.0.0.0:5005")
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((url.hostname or "0.0.0.0", url.port))
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _UDP_BUFFER)
+        try:
+            s.bind((url.hostname or "0.0.0.0", url.port))
+        except OSError as exc:
+            raise InputError(f"{url.geturl()}: cannot listen there ({exc})") from None
+        s.settimeout(_UDP_IDLE_SECONDS)
         while True:
-            data, _ = s.recvfrom(65536)
+            try:
+                data, _ = s.recvfrom(65536)
+            except TimeoutError:
+                return
             yield from data.decode("ascii", errors="replace").splitlines()
 
 
