@@ -118,7 +118,9 @@ class _Blocks:
                                      t["mean"][u], t["m2"][u], t["lo"][u], t["hi"][u],
                                      t["flat"][u], cols["rows"])
         rows = cols["rows"][:k]
-        np.fmax.reduce(cols["m2"][rows], axis=1, out=t["spread"][self.used:self.used + k])
+        spread, m2 = t["spread"][self.used:self.used + k], cols["m2"]  # one column at a time:
+        np.fmax(m2[rows, 0], m2[rows, 1], out=spread)  # a tenth of a row-wise reduce's time
+        np.fmax(spread, m2[rows, 2], out=spread)
         base = offset - first * self.size  # sample number of block 0
         m = first * self.size + len(rec)  # samples in the blocks
         if bad >= 0 and self.first_non_finite is None:
