@@ -36,6 +36,15 @@ class Truth:
         self.gyro = g.normal(0, 0.01, (n, 3))
         self.frame = ["imu_link"[: k] for k in g.integers(0, 9, n)]  # varying lengths
 
+    @classmethod
+    def of(cls, time_s: np.ndarray, acc: np.ndarray, gyro: np.ndarray) -> Truth:
+        """The samples of a recording, stamped from `T0`."""
+        truth = cls(len(acc))
+        truth.stamp = T0 + np.round(time_s * 1e9).astype(np.int64)
+        truth.log = truth.stamp + 700_000
+        truth.acc, truth.gyro = acc, gyro
+        return truth
+
 
 def imu_message(ts, truth: Truth, i: int, *, zero_stamp: bool = False,
                 no_gyro: bool = False):
@@ -244,6 +253,24 @@ def test_damage_inside_an_indexed_ros1_bag(tmp_path):
     assert 100 < len(r) < 600
     at = np.searchsorted(truth.stamp / 1e9, r.time - 1e-6)  # the samples 5 ms apart
     np.testing.assert_array_equal(r.acc, truth.acc[at])  # what is read is what was written
+
+
+def test_a_simulated_session_through_a_bag_calibrates_as_the_recording(tmp_path):
+    import accelcal
+    from accelcal import simulate
+
+    sim = simulate.lab_session(simulate.random_sensor("m/s^2", rng=3), n_poses=12, rng=3)
+    rec = sim.recording
+    gyro = np.random.default_rng(3).normal(0, 0.01, (len(rec), 3))
+    path = write_bag(tmp_path / "session", "mcap", {"/imu": Truth.of(rec.time, rec.acc, gyro)})
+    back = read_rosbag(path)
+    np.testing.assert_array_equal(back.acc, rec.acc)
+    np.testing.assert_array_equal(back.gyro, gyro)
+    assert back.fs == pytest.approx(rec.fs, rel=1e-6)
+    want, got = accelcal.calibrate(rec), accelcal.calibrate(back)
+    np.testing.assert_allclose(got.calibration.matrix, want.calibration.matrix, atol=1e-12)
+    np.testing.assert_allclose(got.calibration.offset, want.calibration.offset, atol=1e-12)
+    assert len(got.still) == len(want.still)
 
 
 def test_nothing_readable(tmp_path):
