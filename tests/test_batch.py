@@ -26,10 +26,10 @@ pl = pytest.importorskip("polars")
 
 import accelcal  # noqa: E402
 from accelcal import simulate  # noqa: E402
-from accelcal.cli.batch import _ProgressPrinter  # noqa: E402
-from accelcal.cli.batch import register as register_cli  # noqa: E402
 from accelcal._errors import InputError  # noqa: E402
 from accelcal.batch import BatchProgress, batch, exit_code, expand_inputs  # noqa: E402
+from accelcal.cli.batch import _ProgressPrinter  # noqa: E402
+from accelcal.cli.batch import register as register_cli  # noqa: E402
 from accelcal.io import read, write_table  # noqa: E402
 from accelcal.model import Calibration  # noqa: E402
 
