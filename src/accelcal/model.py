@@ -316,7 +316,9 @@ class Calibration:
         direct = out.dtype == np.float64
         for start in range(0, raw.shape[0], _APPLY_CHUNK):
             sl = slice(start, start + _APPLY_CHUNK)
-            block = np.matmul(raw[sl], mt, out=out[sl] if direct else None, dtype=np.float64)
+            # float32/int samples to float64 first: matmul's own casting loop is ~10x slower
+            rows = raw[sl] if raw.dtype == np.float64 else raw[sl].astype(np.float64)
+            block = np.matmul(rows, mt, out=out[sl] if direct else None, dtype=np.float64)
             if self.temperature is not None:
                 assert temperature is not None
                 dt = np.asarray(temperature[sl], dtype=np.float64)[:, None] - self.temperature.t0

@@ -16,11 +16,11 @@ import pyarrow.compute as pc
 from .._errors import InputError
 from .._units import POSE_NAMES
 from ..recording import Recording
-from ._source import Source, is_number, where
+from ._source import Source, is_number, numpy_of, where
 
 __all__ = ["check_fs", "check_samples", "sample_rate", "time_divisor", "to_recording"]
 
-_UNKNOWN_POSE = pa.array(["", "unknown", "?", "none", "nan", "na", "n/a", "-1"])
+_UNKNOWN_POSE = ("", "unknown", "?", "none", "nan", "na", "n/a", "-1")
 _KEPT = {pa.float64(): np.dtype(np.float64), pa.float32(): np.dtype(np.float32),
          pa.int16(): np.dtype(np.int16), pa.int32(): np.dtype(np.int32)}
 
@@ -37,7 +37,7 @@ def to_recording(tbl: pa.Table, src: Source, start: int, fs: float) -> Recording
     # and the still detector's kernel reads either layout in place
     acc = np.empty((tbl.num_rows, 3), dtype=kept or np.float64, order="F")
     for i, axis in enumerate("xyz"):
-        acc[:, i] = tbl.column(axis).to_numpy() if kept else _floats(tbl, axis, src, start)
+        acc[:, i] = numpy_of(tbl.column(axis)) if kept else _floats(tbl, axis, src, start)
     return Recording(
         acc=acc,
         fs=fs,
@@ -71,13 +71,13 @@ def _floats(tbl: pa.Table, role: str, src: Source, start: int) -> np.ndarray:
             f"{src.path}: column {src.columns.roles[role]!r} holds {values[i]!r} at "
             f"{where(src, start, i)}, expected a number; fix or delete that row"
         ) from None
-    return np.asarray(col.to_numpy(), dtype=np.float64)
+    return np.asarray(numpy_of(col), dtype=np.float64)
 
 
 def _seconds(tbl: pa.Table, src: Source, start: int) -> np.ndarray:
     col = tbl.column("time")
     if pa.types.is_timestamp(col.type):
-        ns = pc.cast(pc.cast(col, pa.timestamp("ns")), pa.int64()).to_numpy()
+        ns = numpy_of(pc.cast(pc.cast(col, pa.timestamp("ns")), pa.int64()))
         return np.asarray(ns, dtype=np.float64) / 1e9
     if pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
         return _iso_seconds(col, src, start)
@@ -103,7 +103,7 @@ def _iso_seconds(col: pa.ChunkedArray, src: Source, start: int) -> np.ndarray:
 def _pose_codes(tbl: pa.Table, src: Source, start: int) -> np.ndarray:
     text = pc.utf8_lower(pc.utf8_trim_whitespace(pc.cast(tbl.column("pose"), pa.string())))
     codes = pc.index_in(text, value_set=pa.array(POSE_NAMES))
-    unknown = pc.or_kleene(pc.is_null(text), pc.is_in(text, value_set=_UNKNOWN_POSE))
+    unknown = pc.or_kleene(pc.is_null(text), pc.is_in(text, value_set=pa.array(_UNKNOWN_POSE)))
     bad = np.asarray(pc.and_(pc.is_null(codes), pc.invert(unknown)).to_numpy(), dtype=bool)
     if bad.any():
         i = int(np.argmax(bad))

@@ -20,7 +20,7 @@ import pyarrow as pa
 
 from .._errors import InputError
 from ._columns import Columns
-from ._source import Source, metadata
+from ._source import Source, arrow_array, metadata
 
 __all__ = ["open_npy"]
 
@@ -73,7 +73,8 @@ def _npy_batches(p: Path, names: list[str], size: int) -> Iterator[pa.Table]:
     n = arr.shape[0]
     for start in range(0, n, size):
         block = arr[start : start + size]
-        table = pa.table({name: np.ascontiguousarray(block[:, i]) for i, name in enumerate(names)})
+        table = pa.Table.from_arrays([arrow_array(block[:, i]) for i in range(len(names))],
+                                     names=names)
         _release(arr, start, min(start + size, n))
         yield table
     _release(arr, 0, n)

@@ -18,6 +18,8 @@ from ._source import Source, metadata
 
 __all__ = ["open_parquet"]
 
+_READ_BUFFER = 1 << 20  # bytes read from the file at a time
+
 
 def open_parquet(p: Path, columns: Any) -> Source:
     """The `Source` of Parquet file `p`: its columns found by name as for text tables."""
@@ -41,7 +43,8 @@ def open_parquet(p: Path, columns: Any) -> Source:
 
 def _parquet_file(p: Path) -> pq.ParquetFile:
     try:
-        return pq.ParquetFile(p, pre_buffer=False)  # pre_buffer reads the whole file
+        # pre_buffer reads whole column chunks ahead; a read buffer streams their pages
+        return pq.ParquetFile(p, pre_buffer=False, buffer_size=_READ_BUFFER)
     except (pa.ArrowException, OSError) as exc:
         msg = str(exc).splitlines()[0]
         raise InputError(f"{p}: not a readable Parquet file ({msg}); re-export it") from None

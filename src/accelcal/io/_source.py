@@ -8,11 +8,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pyarrow as pa
 
 from ._columns import Columns
 
-__all__ = ["Source", "is_number", "metadata", "where"]
+__all__ = ["Source", "arrow_array", "is_number", "metadata", "numpy_of", "where"]
 
 
 @dataclass(frozen=True)
@@ -55,3 +56,30 @@ def is_number(text: str) -> bool:
     except ValueError:
         return False
     return True
+
+
+# pyarrow's own conversions (`pa.array`, `Array.to_numpy`) import pandas to check for its
+# types: 30-40 MB and a third of a second in every process that reads a file. Numeric
+# columns without nulls go through their buffers instead.
+
+
+def numpy_of(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
+    """A numeric column as a numpy array: a view of a one-chunk column without nulls."""
+    chunks = col.chunks if isinstance(col, pa.ChunkedArray) else [col]
+    kind = col.type
+    if not (pa.types.is_integer(kind) or pa.types.is_floating(kind)) or col.null_count:
+        return col.to_numpy()
+    dtype = np.dtype(kind.to_pandas_dtype())
+    parts = [np.frombuffer(c.buffers()[1], dtype=dtype, count=len(c),
+                           offset=c.offset * dtype.itemsize) for c in chunks if len(c)]
+    if len(parts) == 1:
+        return parts[0]
+    return np.concatenate(parts) if parts else np.empty(0, dtype)
+
+
+def arrow_array(values: np.ndarray) -> pa.Array:
+    """A 1-d numeric numpy array as a pyarrow array sharing its memory (a copy when it is
+    not contiguous)."""
+    values = np.ascontiguousarray(values)
+    buffer = pa.py_buffer(values)
+    return pa.Array.from_buffers(pa.from_numpy_dtype(values.dtype), len(values), [None, buffer])

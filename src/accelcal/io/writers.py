@@ -28,6 +28,7 @@ import pyarrow.parquet as pq
 
 from .._errors import InputError
 from ..recording import Recording
+from ._source import arrow_array, numpy_of
 from .files import atomic_path, write_error
 from .tables import POSE_NAMES
 
@@ -225,17 +226,17 @@ def _to_table(chunk: Recording, names: tuple[str, str, str], fmt: str) -> pa.Tab
         raise InputError(f"`acc` must have shape (n, 3), got {acc.shape}")
     cols: dict[str, Any] = {}
     if chunk.time is not None:
-        cols["time"] = np.asarray(chunk.time, dtype=np.float64)
+        cols["time"] = arrow_array(np.asarray(chunk.time, dtype=np.float64))
     for i, name in enumerate(names):
-        cols[name] = np.ascontiguousarray(acc[:, i])
+        cols[name] = arrow_array(acc[:, i])
     if fmt != "npy" and chunk.temperature is not None:
-        cols["temperature"] = np.asarray(chunk.temperature, dtype=np.float64)
+        cols["temperature"] = arrow_array(np.asarray(chunk.temperature, dtype=np.float64))
     if fmt != "npy" and chunk.pose is not None:
         cols["pose"] = pa.array(_POSE_TEXT[np.asarray(chunk.pose, dtype=np.int64)], pa.string())
-    try:
-        return pa.table(cols)
-    except (pa.ArrowInvalid, ValueError) as exc:
-        raise InputError(f"the columns of the recording differ in length: {exc}") from None
+    if len({len(c) for c in cols.values()}) > 1:
+        lengths = {k: len(c) for k, c in cols.items()}
+        raise InputError(f"the columns of the recording differ in length: {lengths}")
+    return pa.Table.from_arrays(list(cols.values()), names=list(cols))
 
 
 class _Sink:
@@ -278,8 +279,10 @@ class _NpySink(_Sink):
         self._rows = 0
 
     def write(self, table: pa.Table) -> None:
-        block = np.column_stack([c.to_numpy() for c in table.columns]).astype("<f8")
-        self._file.write(block.tobytes())
+        block = np.empty((table.num_rows, table.num_columns), dtype="<f8")  # rows, C order
+        for j, column in enumerate(table.columns):
+            block[:, j] = numpy_of(column)
+        self._file.write(memoryview(block).cast("B"))
         self._rows += table.num_rows
 
     def close(self) -> None:
