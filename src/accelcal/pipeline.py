@@ -128,6 +128,12 @@ def calibrate(
     -------
     CalibrationResult
 
+    Raises
+    ------
+    InsufficientDataError, ConvergenceError
+        When the data cannot support the fit; the error's ``still`` holds the still periods
+        it judged (a report of the refusal needs no second pass over the recording).
+
     Examples
     --------
     >>> from accelcal.simulate import lab_session
