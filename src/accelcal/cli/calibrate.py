@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 from typing import Any
 
 from .._errors import InputError
@@ -43,7 +44,30 @@ def register(sub: Any) -> None:
                    help="every row of the input is one static pose (averaged readings)")
     c.add_argument("--json", action="store_true", help="print the result as JSON")
     c.add_argument("--report", help="also write an HTML report here")
+    gyro_flags(c)
     c.set_defaults(func=_cmd_calibrate)
+
+
+def gyro_flags(c: argparse.ArgumentParser) -> None:
+    """The gyroscope's options of `calibrate`."""
+    g = c.add_argument_group("gyroscope (fitted whenever the input has gyro columns)")
+    g.add_argument("--gyro", metavar="FILE",
+                   help="the gyroscope's samples in a file of their own, with its own time "
+                        "(imu_tk's pair of files): interpolated onto the accelerometer's")
+    g.add_argument("--no-gyro", action="store_true", help="calibrate the accelerometer only")
+    g.add_argument("--gyro-model", choices=["full", "full+g", "bias"], default="full",
+                   help="full: gains, misalignments, bias (default); full+g: also the "
+                        "bias's g-sensitivity; bias: the bias alone (too little motion)")
+    g.add_argument("--gyro-units", choices=["rad/s", "deg/s"], default="rad/s",
+                   help="output units of the rates (default rad/s)")
+    g.add_argument("--gyro-raw-units", choices=["counts", "deg/s", "rad/s"],
+                   help="what the gyroscope reports (needed by --gyro-model bias)")
+    g.add_argument("--protocol", choices=["moves", "ferraris"], default="moves",
+                   help="moves: rotations between still periods (default); ferraris: six "
+                        "faces and a turn about each axis, labelled by --sections")
+    g.add_argument("--sections", metavar="FILE.json",
+                   help="imucal's section list (x_p x_a y_p y_a z_p z_a x_rot y_rot z_rot, "
+                        "each {start, end} in samples) for --protocol ferraris")
 
 
 _GGIR_FIXED = {"model": "triangular", "solver": "lm", "loss": "huber", "temperature": None,
@@ -65,7 +89,10 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from ..pipeline import sha256_soon, to_stream
 
     _check_ggir(args)
-    check_paths({"the input": args.input}, {"-o": args.output, "--report": args.report})
+    check_paths({"the input": args.input, "--gyro": args.gyro, "--sections": args.sections},
+                {"-o": args.output, "--report": args.report})
+    if _wants_gyro(args):
+        return _cmd_calibrate_imu(args)
     data: Any = args.input
     update, close = None, (lambda: None)
     if not args.points:
@@ -97,6 +124,72 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         from ..summary import format_result
 
         print(format_result(res))
+    return 0
+
+
+def _wants_gyro(args: argparse.Namespace) -> bool:
+    """Whether to fit the gyroscope: asked for, or the input carries gyro columns."""
+    asked = args.gyro is not None or args.protocol == "ferraris"
+    if args.no_gyro:
+        if asked:
+            raise InputError("--no-gyro calibrates the accelerometer only; drop --gyro / "
+                             "--protocol ferraris, or drop --no-gyro")
+        return False
+    if args.sections is not None and args.protocol != "ferraris":
+        raise InputError("--sections labels a Ferraris session: add --protocol ferraris")
+    if asked:
+        if args.points or args.ggir:
+            raise InputError("the gyroscope is fitted from a recording's moves: drop "
+                             f"{'--points' if args.points else '--ggir'}")
+        return True
+    if args.points:
+        return False
+    from ..pipeline import to_stream
+
+    first = next(iter(to_stream(args.input, **read_keywords(args))), None)
+    return first is not None and first.gyro is not None
+
+
+def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
+    """Accelerometer and gyroscope from one session: both written to -o."""
+    from ..imu import GyroOptions, calibrate_imu
+    from ..io import read
+    from ..options import FitOptions, StillOptions
+    from ..pipeline import sha256_of
+
+    if args.protocol == "ferraris" and args.sections is None:
+        raise InputError("--protocol ferraris needs --sections FILE.json (imucal's list)")
+    sections = None
+    if args.sections is not None:
+        from ..gyro import sections_from_json
+        from ..io.files import read_text
+
+        try:
+            sections = sections_from_json(read_text(args.sections))
+        except InputError as exc:
+            raise InputError(f"{args.sections}: {exc}") from None
+    rec = read(args.input, **read_keywords(args))
+    gyro = None if args.gyro is None else read(args.gyro, fs=args.fs)
+    result = calibrate_imu(
+        rec, gyro=gyro, fit=FitOptions(**fit_keywords(args), raw_units=args.raw_units),
+        still=StillOptions(**still_keywords(args)),
+        gyro_options=GyroOptions(method=args.protocol, model=args.gyro_model,
+                                 units=args.gyro_units,
+                                 raw_units=args.gyro_raw_units or "unknown",
+                                 sections=sections))
+    prov = result.accelerometer.provenance
+    prov["input"], prov["sha256"] = args.input, sha256_of(Path(args.input))
+    if args.gyro is not None:
+        prov["gyro_input"], prov["gyro_sha256"] = args.gyro, sha256_of(Path(args.gyro))
+    if args.output is not None:
+        from ..io.files import atomic_write_text
+
+        atomic_write_text(args.output, json.dumps(result.to_dict(), indent=2) + "\n")
+    if args.report:
+        from ..report import write_report
+
+        write_report(args.report, result.accelerometer, recording=rec)
+    print(json.dumps(result.to_dict(), indent=2) if args.json else str(result))
     return 0
 
 

@@ -1,0 +1,152 @@
+"""The whole IMU: the accelerometer's calibration, then the gyroscope's on top of it.
+
+`calibrate_imu` is the front door: the accelerometer is fitted exactly as `calibrate` fits
+it (the same still periods, the same model), and the gyroscope is fitted in that
+accelerometer's frame from the moves between the still periods (`accelcal.gyro`, imu_tk's
+method) or from a Ferraris session's labelled faces and turns (imucal's section list). The
+calibration file holds both: the accelerometer's ``matrix`` and ``offset`` as before, and a
+``gyroscope`` section that readers of the accelerometer alone ignore.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ._errors import InputError
+from .options import FitOptions, StillOptions
+from .recording import Recording
+
+__all__ = ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section"]
+
+GYRO_UNITS: tuple[str, ...] = ("rad/s", "deg/s")
+_GYRO_RAW_UNITS = ("counts", "rad/s", "deg/s", "unknown")
+_METHODS = ("moves", "ferraris")
+
+
+@dataclass(frozen=True)
+class GyroOptions:
+    """How the gyroscope is fitted (see `accelcal.gyro.calibrate_gyro`).
+
+    `method` "moves" (rotations between still periods) or "ferraris" (with `sections`, the
+    imucal section list ``{name: (start, end)}``); `model` "full", "full+g" or "bias";
+    output `units` rad/s or deg/s; `raw_units` what the gyroscope reports.
+    """
+
+    method: str = "moves"
+    model: str = "full"
+    units: str = "rad/s"
+    raw_units: str = "unknown"
+    sections: Any = None
+
+    def __post_init__(self) -> None:
+        from .gyro import GYRO_MODELS
+
+        for name, value, allowed in (("method", self.method, _METHODS),
+                                     ("gyro_model", self.model, GYRO_MODELS),
+                                     ("gyro_units", self.units, GYRO_UNITS),
+                                     ("gyro_raw_units", self.raw_units, _GYRO_RAW_UNITS)):
+            if value not in allowed:
+                raise InputError(f"`{name}` must be one of {', '.join(allowed)}, "
+                                 f"got {value!r}")
+        if (self.method == "ferraris") != (self.sections is not None):
+            raise InputError("the Ferraris method needs its section list (sections=...), "
+                             "and only it takes one")
+
+
+@dataclass(frozen=True, eq=False)
+class ImuResult:
+    """Both calibrations of an IMU session."""
+
+    accelerometer: Any  # CalibrationResult
+    gyroscope: Any  # accelcal.gyro.GyroResult
+
+    @property
+    def calibration(self) -> Any:
+        """The accelerometer's `Calibration` (what `apply` applies to `acc`)."""
+        return self.accelerometer.calibration
+
+    def to_dict(self) -> dict[str, Any]:
+        """The calibration file: the accelerometer's fields and a ``gyroscope`` section."""
+        out = self.accelerometer.to_dict()
+        out["gyroscope"] = self.gyroscope.to_dict()
+        return out
+
+    def __str__(self) -> str:
+        return f"{self.accelerometer.details()}\n\n{self.gyroscope}"
+
+
+def calibrate_imu(recording: Recording, *, gyro: Recording | None = None,
+                  fit: FitOptions | None = None, still: StillOptions | None = None,
+                  gyro_options: GyroOptions | None = None) -> ImuResult:
+    """Calibrate the accelerometer and the gyroscope of one session.
+
+    Parameters
+    ----------
+    recording : Recording
+        The session: `acc`, and `gyro` when the same file holds the rates.
+    gyro : Recording, optional
+        A separately sampled gyroscope (its `acc` holds the rates, with its own `time`):
+        interpolated onto the accelerometer's times; refused when the two do not overlap.
+    fit, still : optional
+        The accelerometer's options, as for `accelcal.calibrate`.
+    gyro_options : GyroOptions, optional
+
+    Returns
+    -------
+    ImuResult
+    """
+    from . import gyro as gy
+    from .pipeline import calibrate
+
+    fit = fit or FitOptions()
+    still = still or StillOptions()
+    go = gyro_options or GyroOptions()
+    rates = _rates(recording, gyro)
+    if go.method == "ferraris":
+        res = gy.ferraris(recording, rates, go.sections, units=go.units,
+                          raw_units=go.raw_units, accel_units=fit.units, gravity=fit.gravity)
+        return ImuResult(res.accel, res.gyro)
+    accel = calibrate(recording, model=fit.model, solver=fit.solver, units=fit.units,
+                      gravity=fit.gravity, loss=fit.loss, temperature=fit.temperature,
+                      raw_units=fit.raw_units, window=still.window,
+                      threshold=still.threshold, min_duration=still.min_duration)
+    g = gy.calibrate_gyro(recording, rates, accel, time=_times(recording), model=go.model,
+                          units=go.units, raw_units=go.raw_units, loss=fit.loss)
+    return ImuResult(accel, g)
+
+
+def _times(rec: Recording) -> np.ndarray:
+    """Sample times, s: the recording's own, else from its rate."""
+    if rec.time is not None:
+        return np.asarray(rec.time, dtype=float)
+    return np.arange(len(rec)) / rec.fs
+
+
+def _rates(rec: Recording, gyro: Recording | None) -> np.ndarray:
+    """The gyroscope's samples at the accelerometer's times."""
+    from .gyro import align
+
+    if gyro is None:
+        if rec.gyro is None:
+            raise InputError("the recording has no gyroscope columns (gx, gy, gz, gyro_x, "
+                             "...): give the gyroscope's file (gyro=...)")
+        return np.asarray(rec.gyro, dtype=float)
+    if rec.gyro is not None:
+        raise InputError("the recording has gyroscope columns already; give no second "
+                         "gyroscope file")
+    return align(_times(rec), _times(gyro), np.asarray(gyro.acc, dtype=float))
+
+
+def gyro_section(doc: Any) -> Any:
+    """The `GyroCalibration` of a calibration file's ``gyroscope`` section (None without)."""
+    from .gyro import GyroCalibration
+
+    if not isinstance(doc, dict) or doc.get("gyroscope") is None:
+        return None
+    try:
+        return GyroCalibration.from_dict(doc["gyroscope"])
+    except InputError as exc:
+        raise InputError(f"`gyroscope`: {exc}") from None

@@ -1,0 +1,119 @@
+"""`accelcal calibrate` of a whole IMU: the gyroscope fitted on top of the accelerometer."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from accelcal.cli import run
+from accelcal.gyro import ferraris_session, imu_session
+from accelcal.io.writers import write_table
+from accelcal.recording import Recording
+
+XSENS = Path(__file__).resolve().parents[2] / "shared" / "realdata" / "imu_tk"
+
+
+def _pair(tmp_path, sim, gyro_offset_s=0.0):
+    """The session as imu_tk keeps it: one file of acc, one of gyro, each with its time."""
+    rec = sim.recording
+    acc, gyr = tmp_path / "acc.csv", tmp_path / "gyro.csv"
+    write_table(acc, rec, names=("ax", "ay", "az"))
+    t = np.asarray(rec.time, float) + gyro_offset_s
+    write_table(gyr, Recording(acc=sim.gyro, fs=rec.fs, time=t), names=("x", "y", "z"))
+    return acc, gyr
+
+
+def test_both_sensors_are_written_and_the_gyroscope_is_the_truth(tmp_path, capsys):
+    sim = imu_session(n_poses=20, rng=11)
+    acc, gyr = _pair(tmp_path, sim)
+    out = tmp_path / "imu.json"
+    assert run(["calibrate", str(acc), "--gyro", str(gyr), "--raw-units", "counts",
+                "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "gyroscope (moves, model full)" in text and "misalignment" in text
+    d = json.loads(out.read_text())
+    g = d["gyroscope"]
+    assert g["units"] == "rad/s" and np.shape(g["matrix"]) == (3, 3)
+    assert d["provenance"]["gyro_input"] == str(gyr)
+    from accelcal.gyro import GyroCalibration
+
+    fitted = GyroCalibration.from_dict(g)
+    # one frame for the IMU: the fitted accelerometer's (triangular) axes, a rotation R of
+    # the true body axes, R = M_fit M_true^-1 up to noise (its nearest rotation)
+    u, _, vt = np.linalg.svd(np.asarray(d["matrix"]) @ np.linalg.inv(sim.accel.truth.matrix))
+    rot = u @ vt
+    probe = sim.gyro[::200]
+    want = sim.gyro_truth.apply(probe) @ rot.T
+    sd = np.radians(np.asarray(g["uncertainty"]["bias_dps"]).max())
+    err = np.abs(fitted.apply(probe) - want)
+    scale = np.abs(want).max(axis=1, keepdims=True)
+    # within the bias's 1-sigma x 5 plus the gains' and angles' share of the rate
+    assert np.all(err < 5 * sd + 5e-3 * scale), (err.max(), sd)
+
+
+def test_deg_per_second_output(tmp_path, capsys):
+    sim = imu_session(n_poses=16, rng=12)
+    acc, gyr = _pair(tmp_path, sim)
+    out = tmp_path / "imu.json"
+    assert run(["calibrate", str(acc), "--gyro", str(gyr), "--gyro-units", "deg/s",
+                "-o", str(out), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["gyroscope"]["units"] == "deg/s"
+
+
+def test_turns_about_one_axis_are_refused_with_the_turns_to_add(tmp_path, capsys):
+    sim = imu_session(n_poses=16, turn_axis="z", rng=13)
+    acc, gyr = _pair(tmp_path, sim)
+    assert run(["calibrate", str(acc), "--gyro", str(gyr)]) == 3
+    err = capsys.readouterr().err
+    assert "add" in err and err.count("\n") == 1  # the accelerometer refuses first here
+
+
+def test_files_that_do_not_overlap_in_time_are_refused(tmp_path, capsys):
+    sim = imu_session(n_poses=12, rng=14)
+    acc, gyr = _pair(tmp_path, sim, gyro_offset_s=1e5)
+    assert run(["calibrate", str(acc), "--gyro", str(gyr)]) == 2
+    assert "overlap" in capsys.readouterr().err
+
+
+def test_a_ferraris_session_with_imucals_section_list(tmp_path, capsys):
+    sim, sections = ferraris_session(rng=15)
+    acc, gyr = _pair(tmp_path, sim)
+    sec = tmp_path / "sections.json"
+    sec.write_text(json.dumps({k: {"start": int(a), "end": int(b)}
+                               for k, (a, b) in sections.items()}))
+    out = tmp_path / "cal.json"
+    assert run(["calibrate", str(acc), "--gyro", str(gyr), "--protocol", "ferraris",
+                "--sections", str(sec), "-o", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["model"] == "full" and "gyroscope" in d
+    assert d["gyroscope"]["diagnostics"]["method"] == "ferraris"
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--no-gyro", "--gyro", "G"], "--no-gyro calibrates the accelerometer only"),
+    (["--sections", "S"], "--sections labels a Ferraris session"),
+    (["--protocol", "ferraris"], "needs --sections FILE.json"),
+])
+def test_contradictory_gyroscope_flags(tmp_path, capsys, argv, message):
+    sim = imu_session(n_poses=10, rng=16)
+    acc, gyr = _pair(tmp_path, sim)
+    argv = [str(gyr) if a == "G" else str(tmp_path / "s.json") if a == "S" else a
+            for a in argv]
+    (tmp_path / "s.json").write_text("{}")
+    assert run(["calibrate", str(acc), *argv]) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.skipif(not XSENS.is_dir(), reason="../shared/realdata is absent")
+def test_the_xsens_session_calibrates_both_sensors(tmp_path, capsys):
+    out = tmp_path / "xsens.json"
+    assert run(["calibrate", str(XSENS / "xsens_acc.mat"), "--gyro",
+                str(XSENS / "xsens_gyro.mat"), "--units", "m/s^2", "--gravity", "9.81744",
+                "-o", str(out)]) == 0
+    g = json.loads(out.read_text())["gyroscope"]
+    # the residual of the moves: imu_tk's own calibration carries them at about 0.5 deg
+    assert g["diagnostics"]["rms_deg"] < 0.6
+    assert len(g["diagnostics"]["residual_deg"]) >= 30
