@@ -53,7 +53,6 @@ import numpy as np
 
 from .._errors import InputError
 from ..recording import Recording, RecordingStream
-from ._readers import STANDARD_GRAVITY as STANDARD_GRAVITY
 from ._readers import (
     ScanStart,
     TimeOrder,

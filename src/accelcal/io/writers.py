@@ -27,10 +27,10 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
 from .._errors import InputError
+from .._units import POSE_NAMES
 from ..recording import Recording
 from ._source import arrow_array, numpy_of
 from .files import atomic_path, write_error
-from .tables import POSE_NAMES
 
 __all__ = ["OUTPUT_FORMATS", "TableWriter", "output_format", "write_columns", "write_table"]
 
