@@ -10,7 +10,7 @@ poses add beyond the sample noise). Poses are then added one at a time by three 
 each until the fit's own 1-sigma uncertainty meets the target (default 0.5 mg, 200 ppm,
 0.02 degree; the triangular model):
 
-- plan: the pose `accelcal.plan` suggests next;
+- plan: the pose `accelcal.guide` suggests next;
 - faces+random: the six faces (ArduPilot's and PX4's routine), then random directions;
 - random: random directions.
 
@@ -29,7 +29,7 @@ import numpy as np
 import accelcal
 from accelcal import simulate as sim
 from accelcal._errors import InsufficientDataError
-from accelcal.plan import Target, plan
+from accelcal.guide import Target, plan
 from accelcal.still import still_from_points
 
 FS, HOLD, PLACEMENT_G, CAP = 100.0, 500, 1e-4, 60

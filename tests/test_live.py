@@ -15,7 +15,7 @@ from accelcal import simulate as sim
 from accelcal._errors import InputError
 from accelcal.cli import run
 from accelcal.live import LiveSession
-from accelcal.plan import Target
+from accelcal.guide import Target
 
 
 def _lab(seed=3, poses=16):

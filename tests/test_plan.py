@@ -1,4 +1,4 @@
-"""`accelcal.plan`: D-optimal guidance, checked against the fit it predicts."""
+"""`accelcal.guide`: D-optimal guidance, checked against the fit it predicts."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ import accelcal
 from accelcal import simulate as sim
 from accelcal._errors import InputError
 from accelcal.cli import run
-from accelcal.plan import Target, describe_direction, plan
+from accelcal.guide import Target, describe_direction, plan
 from accelcal.still import still_from_points
 
 FACES = np.vstack([np.eye(3), -np.eye(3)])

@@ -9,7 +9,7 @@ import numpy as np
 
 import accelcal
 from accelcal.simulate import lab_session, random_sensor
-from accelcal.summary import demo_text, format_demo, format_result
+from accelcal.summary import format_demo, format_result
 
 
 def _session(units: str, seed: int):
@@ -35,6 +35,9 @@ def test_format_demo_sets_the_estimate_beside_the_truth():
     assert f"{truth.matrix[0, 0]: .9g}" in rows[0] and f"{truth.offset[2]: .9g}" in rows[-1]
 
 
-def test_demo_text_formats_the_session_of_its_seed():
+def test_the_demo_command_prints_the_session_of_its_seed(capsys):
+    from accelcal.cli import run
+
     sim, res = _session("g", 2020)
-    assert demo_text("g", 2020) == format_demo(sim, res)
+    assert run(["demo", "--seed", "2020"]) == 0
+    assert capsys.readouterr().out == format_demo(sim, res) + "\n"

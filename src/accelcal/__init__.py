@@ -1,8 +1,10 @@
-"""accelcal: calibrate MEMS accelerometers from still periods.
+"""accelcal: calibrate MEMS accelerometers, and the IMU around them, from still periods.
 
-The front doors: `read` a recording, `find_still` its still periods, `calibrate` it
-(``f = M @ raw + B``), `Calibration.apply` the result, `allan` for noise. Submodules:
-`model`, `still`, `fit`, `noise`, `simulate`, `io`, `export`, `report`.
+The front doors: `read` (or `scan`, chunk by chunk) a recording, `find_still` its still
+periods, `calibrate` it (``f = M @ raw + B``), `Calibration.apply` the result, `allan` for
+noise, `calibrate_imu` for the gyroscope on top, `plan` for the next poses of a session.
+Submodules: `model`, `still`, `fit`, `noise`, `gyro`, `imu`, `guide` (plan), `live`, `ggir`,
+`simulate`, `io`, `export`, `report`, `batch`; `options` holds the option specs.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from ._errors import (
     ConvergenceError,
     InputError,
     InsufficientDataError,
+    Notice,
 )
 from ._version import __version__
 from .fit import CalibrationResult, Status
@@ -31,6 +34,7 @@ __all__ = [
     "ConvergenceError",
     "InputError",
     "InsufficientDataError",
+    "Notice",
     "Recording",
     "RecordingStream",
     "Status",
@@ -39,8 +43,11 @@ __all__ = [
     "__version__",
     "allan",
     "calibrate",
+    "calibrate_imu",
     "find_still",
+    "plan",
     "read",
+    "scan",
 ]
 
 
@@ -56,3 +63,24 @@ def allan(x: Any, fs: float, **kwargs: Any) -> Any:
     from .noise import allan as _allan
 
     return _allan(x, fs, **kwargs)
+
+
+def scan(path: Any, **kwargs: Any) -> RecordingStream:
+    """A recording read chunk by chunk, in bounded memory; see `accelcal.io.scan`."""
+    from .io import scan as _scan
+
+    return _scan(path, **kwargs)
+
+
+def calibrate_imu(recording: Recording, **kwargs: Any) -> Any:
+    """The accelerometer, then the gyroscope on top; see `accelcal.imu.calibrate_imu`."""
+    from .imu import calibrate_imu as _calibrate_imu
+
+    return _calibrate_imu(recording, **kwargs)
+
+
+def plan(periods: StillPeriods, **kwargs: Any) -> Any:
+    """The next poses of a calibration session; see `accelcal.guide.plan`."""
+    from .guide import plan as _plan
+
+    return _plan(periods, **kwargs)

@@ -3,7 +3,7 @@
 A session keeps the samples so far (a calibration session is minutes long: a few MB), finds
 the still periods again as time passes (the same detector as `find_still`, so a period is
 seen as it ends), refits with the same `fit` as `calibrate` whenever a period is added, and
-plans the next pose (`accelcal.plan`). On a finished stream its result equals `calibrate` on
+plans the next pose (`accelcal.guide`). On a finished stream its result equals `calibrate` on
 the same samples, because it is `calibrate` on them.
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
 from .options import FitOptions, StillOptions
-from .plan import Plan, Target, plan
+from .guide import Plan, Target, plan
 from .recording import Recording, concat
 from .still import StillPeriods, find_still
 

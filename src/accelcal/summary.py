@@ -14,7 +14,7 @@ if TYPE_CHECKING:
     from .fit import CalibrationResult
     from .simulate import Simulation
 
-__all__ = ["demo_text", "describe", "format_demo", "format_result", "format_still"]
+__all__ = ["describe", "format_demo", "format_result", "format_still"]
 
 
 def format_result(res: CalibrationResult) -> str:
@@ -74,24 +74,3 @@ def format_demo(sim: Simulation, res: CalibrationResult) -> str:
     for m, fi in zip(res.still.mean[:6], f, strict=True):
         out.append(f"  {np.linalg.norm(m):12.6g} | {np.linalg.norm(fi):.6f} | 1.000000")
     return "\n".join(out)
-
-
-def demo_text(units: str = "g", seed: int = 2020) -> str:
-    """`format_demo` of a simulated lab session and its calibration (kept for the demo
-    command until it runs the session itself; formatting alone is `format_demo`)."""
-    import warnings
-
-    from ._errors import AccelcalWarning
-    from .pipeline import calibrate
-    from .simulate import lab_session, random_sensor
-
-    rng = np.random.default_rng(seed)
-    sim = lab_session(random_sensor(units, rng=rng), n_poses=24, rng=rng)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", AccelcalWarning)
-        res = calibrate(sim.recording)
-    return format_demo(sim, res)
-
-
-def _ratio(err: float, sigma: float) -> str:
-    return f"{err: .2e} ({err / sigma: .1f} sigma)" if sigma > 0 else f"{err: .2e}"

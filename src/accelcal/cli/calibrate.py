@@ -251,9 +251,22 @@ def _refusal(args: argparse.Namespace, exc: Exception, still: Any) -> dict[str, 
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from ..summary import demo_text
+    """A simulated lab session, calibrated, printed beside its truth."""
+    import warnings
+
+    import numpy as np
+
+    from .._errors import AccelcalWarning
+    from ..pipeline import calibrate
+    from ..simulate import lab_session, random_sensor
+    from ..summary import format_demo
     from .simulate import check_seed
 
     check_seed(args.seed)
-    print(demo_text(args.units, args.seed))
+    rng = np.random.default_rng(args.seed)
+    sim = lab_session(random_sensor(args.units, rng=rng), n_poses=24, rng=rng)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        res = calibrate(sim.recording)
+    print(format_demo(sim, res))
     return 0

@@ -41,7 +41,7 @@ def register(sub: Any) -> None:
 
 def target_of(text: str) -> Any:
     """The `Target` of a --target value such as "0.5mg,200ppm,0.02deg"."""
-    from ..plan import Target
+    from ..guide import Target
 
     goals: dict[str, float | None] = dict.fromkeys(_TARGET_KEYS.values())
     for part in text.split(","):
@@ -54,8 +54,8 @@ def target_of(text: str) -> Any:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
+    from ..guide import plan
     from ..pipeline import to_stream
-    from ..plan import plan
     from ..still import find_still, still_from_points
 
     target = target_of(args.target)

@@ -1,4 +1,4 @@
-"""Which pose to take next: D-optimal guidance for a calibration session.
+"""Guided sessions: which pose to take next (D-optimal design), and when to stop.
 
 From the still periods recorded so far, `plan` says which orientations would shrink the
 uncertainty of the calibration most if each were held as long as the typical still period,
