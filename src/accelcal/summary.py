@@ -74,3 +74,7 @@ def format_demo(sim: Simulation, res: CalibrationResult) -> str:
     for m, fi in zip(res.still.mean[:6], f, strict=True):
         out.append(f"  {np.linalg.norm(m):12.6g} | {np.linalg.norm(fi):.6f} | 1.000000")
     return "\n".join(out)
+
+
+def _ratio(err: float, sigma: float) -> str:
+    return f"{err: .2e} ({err / sigma: .1f} sigma)" if sigma > 0 else f"{err: .2e}"
