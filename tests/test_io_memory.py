@@ -212,3 +212,27 @@ def test_a_corrupt_block_warns_with_a_notice(tmp_path: Path) -> None:
     assert len(ours) == 1 and "1 corrupt blocks skipped" in str(ours[0])
     assert ours[0].kind == "corrupt-data" and "copy the file again" in ours[0].fix
     assert stream.metadata["corrupt_blocks"] == 1
+
+
+@pytest.mark.parametrize("short_first", [True, False])
+def test_text_read_whole_whatever_its_rows_estimate(tmp_path: Path, short_first: bool) -> None:
+    """Text is read into arrays sized from the file's size over its first rows' length:
+    rows longer (or shorter) further on grow (or trim) them, with the same samples."""
+    rng = np.random.default_rng(2)
+    n = 60_000
+    acc = rng.normal(size=(n, 3))
+    def row(i: int, a: float, b: float, c: float) -> str:
+        if (i < n // 2) == short_first:
+            return f"{i / 100},{a:.2f},{b:.2f},{c:.2f}\n"
+        return f"{i / 100},{a:.17g},{b:.17g},{c:.17g}\n"
+
+    lines = [row(i, *v) for i, v in enumerate(acc)]
+    p = tmp_path / "t.csv"
+    p.write_text("time,x,y,z\n" + "".join(lines))
+    assert p.stat().st_size > 1 << 18  # beyond the sniffed head: the row count is estimated
+    rec = read_table(p)
+    ref = concat(list(scan_table(p, chunk_size=7000)))
+    assert len(rec) == len(lines) == len(ref)
+    np.testing.assert_array_equal(rec.acc, ref.acc)
+    np.testing.assert_array_equal(rec.time, ref.time)
+    assert rec.acc.flags.c_contiguous

@@ -200,14 +200,16 @@ def _head(src: Source) -> Recording:
 
 
 def _whole(src: Source, size: int) -> Recording:
-    """Every row of `src` in one `Recording` (fs 1.0: the caller sets it)."""
+    """Every row of `src` in one `Recording` (fs 1.0: the caller sets it), filled into
+    arrays allocated once for the rows the file holds (or, for text, about holds)."""
     chunks = (to_recording(t, src, start, 1.0) for start, t in _tables(src, size))
-    return concat(chunks) if src.n_rows is None else _filled(chunks, src.n_rows)
+    rows = src.n_rows or src.rows_estimate
+    return concat(chunks) if rows is None else _filled(chunks, rows + rows // 50)
 
 
 def _filled(chunks: Iterable[Recording], n: int) -> Recording:
-    """The chunks of a recording of `n` samples copied into arrays allocated once (half
-    the memory of a list of chunks and their concatenation)."""
+    """The chunks of a recording copied into arrays of `n` rows allocated once (half the
+    memory of a list of chunks and their concatenation); grown by half when more come."""
     it = iter(chunks)
     first = next(it)
     names = [k for k in ("acc", "time", "temperature", "pose") if getattr(first, k) is not None]
@@ -215,14 +217,22 @@ def _filled(chunks: Iterable[Recording], n: int) -> Recording:
     pos = 0
     for rec in itertools.chain([first], it):
         k = len(rec)
-        if pos + k > n:
-            raise InputError(f"{first.metadata.get('path')}: holds more rows than its header "
-                             f"says ({n}); re-export it")
+        if pos + k > len(out["acc"]):
+            grown = max(pos + k, len(out["acc"]) * 3 // 2)
+            out = {name: _grown(a, pos, grown) for name, a in out.items()}
         for name in names:
             out[name][pos : pos + k] = getattr(rec, name)
         pos += k
+    if pos < len(out["acc"]) * 0.9:  # an estimate well above the rows: no idle memory
+        out = {name: a[:pos].copy() for name, a in out.items()}
     return Recording(fs=first.fs, units=first.units, metadata=first.metadata,
                      **{k: a[:pos] for k, a in out.items()})
+
+
+def _grown(a: np.ndarray, filled: int, rows: int) -> np.ndarray:
+    out = np.empty((rows, *a.shape[1:]), a.dtype)
+    out[:filled] = a[:filled]
+    return out
 
 
 # ------------------------------------------------------------------------ opening
