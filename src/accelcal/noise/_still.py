@@ -114,6 +114,7 @@ class _Span:
                 f"{min_duration:g} s or more); give a longer span")
 
     def none_still(self, p: StillPeriods) -> str:
+        # the flag as the noise command says it (threshold=... would show as --threshold RAW)
         return (f"the span {self.text(0, len(self.t))} holds no still period (threshold "
                 f"{p.threshold:.3g} {raw_name(p.units)}): the sensor moves throughout, and the "
                 "Allan deviation needs it at rest; record it lying still, or give --threshold "
