@@ -3,12 +3,17 @@ values (ROS 1, ROS 2 sqlite3 and mcap), read back exactly; selection, time sourc
 
 from __future__ import annotations
 
+import functools
+import shutil
 import sys
+import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from accelcal._errors import AccelcalWarning, InputError
 from accelcal.io.rosbag import info_rosbag, read_rosbag, scan_rosbag
@@ -151,8 +156,8 @@ def test_ros2_bag_by_folder_metadata_or_storage_file(tmp_path):
     truth = Truth(50)
     folder = write_bag(tmp_path / "b", "sqlite3", {"/imu": truth})
     storage = next(folder.glob("*.db3"))
-    for given in (folder, folder / "metadata.yaml", storage):
-        np.testing.assert_array_equal(read_rosbag(given).acc, truth.acc)
+    for path in (folder, folder / "metadata.yaml", storage):
+        np.testing.assert_array_equal(read_rosbag(path).acc, truth.acc)
 
 
 def test_compressed_ros1_and_no_gyro(tmp_path):
@@ -317,3 +322,68 @@ def test_no_warnings_on_a_sound_bag(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         read_rosbag(path)
+
+
+# -- damaged bags never crash the reader ---------------------------------------------------
+MUTATIONS = ("flip", "zero", "0xff", "truncate", "append")
+
+
+@functools.cache
+def corpus() -> dict[str, bytes]:
+    """Storage bytes of small bags: ROS 1 (plain, lz4, bz2), MCAP, sqlite3 (built once; not
+    a fixture, so that hypothesis does not print them with a failing example)."""
+    folder = Path(tempfile.mkdtemp())
+    truth = Truth(150, rng=9)
+    out = {}
+    for name, comp in (("plain", None), ("lz4", Writer1.CompressionFormat.LZ4),
+                       ("bz2", Writer1.CompressionFormat.BZ2)):
+        path = write_bag(folder / f"{name}.bag", "ros1", {"/imu": truth}, mag=True,
+                         compression=comp, chunk_threshold=8000)
+        out[f"{name}.bag"] = path.read_bytes()
+    for kind in ("mcap", "sqlite3"):
+        path = write_bag(folder / kind, kind, {"/imu": truth})
+        storage = next(f for f in path.iterdir() if f.suffix in (".mcap", ".db3"))
+        out[kind] = storage.read_bytes()
+        out[kind + ".yaml"] = (path / "metadata.yaml").read_bytes()
+    shutil.rmtree(folder)
+    return out
+
+
+def mutate(data: bytes, kind: str, where: float, length: int) -> bytes:
+    at = int(where * (len(data) - 1))
+    if kind == "truncate":
+        return data[:at]
+    if kind == "append":
+        return data + data[at : at + length * 50]
+    fill = {"zero": b"\0", "0xff": b"\xff"}.get(kind)
+    block = bytes(b ^ 0x5A for b in data[at : at + length]) if fill is None else fill * length
+    return data[:at] + block[: len(data) - at] + data[at + length :]
+
+
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(name=st.sampled_from(["plain.bag", "lz4.bag", "bz2.bag", "mcap", "sqlite3"]),
+       kind=st.sampled_from(MUTATIONS), where=st.floats(0, 1), length=st.integers(1, 64))
+def test_damaged_bags_read_or_refuse(tmp_path_factory, name, kind, where, length):
+    folder = tmp_path_factory.mktemp("mutant")
+    data = mutate(corpus()[name], kind, where, length)
+    if name.endswith(".bag"):
+        path = folder / name
+        path.write_bytes(data)
+    else:
+        path = folder / "bag"
+        path.mkdir()
+        (path / f"bag.{'mcap' if name == 'mcap' else 'db3'}").write_bytes(data)
+        (path / "metadata.yaml").write_bytes(corpus()[name + ".yaml"].replace(
+            f"{name}.{'mcap' if name == 'mcap' else 'db3'}".encode(),
+            f"bag.{'mcap' if name == 'mcap' else 'db3'}".encode()))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        try:
+            r = read_rosbag(path)
+        except InputError as exc:
+            assert "\n" not in str(exc)
+            return
+        info_rosbag(path)
+    assert r.acc.shape == (len(r), 3) and len(r) > 0
+    assert np.isfinite(r.fs) and r.fs > 0

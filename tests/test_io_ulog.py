@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from accelcal._errors import AccelcalWarning, InputError
 from accelcal.io.ulog import info_ulog, read_ulog, scan_ulog
@@ -156,3 +158,35 @@ def test_nothing_readable_and_not_a_ulog(logs, tmp_path):
         read_ulog(other)
     with pytest.raises(InputError, match="no such file"):
         read_ulog(tmp_path / "missing.ulg")
+
+
+# -- damaged logs never crash the reader ---------------------------------------------------
+
+
+@settings(max_examples=20, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(kind=st.sampled_from(["flip", "zero", "truncate", "append"]), where=st.floats(0, 1),
+       length=st.integers(1, 400))
+def test_damaged_logs_read_or_refuse(logs, tmp_path_factory, kind, where, length):
+    data = (logs / SMALL).read_bytes()
+    at = int(where * (len(data) - 1))
+    if kind == "truncate":
+        data = data[:at]
+    elif kind == "append":
+        data = data + data[at : at + length * 20]
+    else:
+        block = bytes(b ^ 0x5A for b in data[at : at + length]) if kind == "flip" else (
+            b"\0" * length)
+        data = data[:at] + block[: len(data) - at] + data[at + length :]
+    path = tmp_path_factory.mktemp("mutant") / "log.ulg"
+    path.write_bytes(data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        try:
+            r = read_ulog(path)
+        except InputError as exc:
+            assert "\n" not in str(exc)
+            return
+        info_ulog(path)
+    assert r.acc.shape == (len(r), 3) and len(r) > 0
+    assert np.isfinite(r.fs) and r.fs > 0

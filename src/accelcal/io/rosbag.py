@@ -506,7 +506,10 @@ def _chunks(
 ) -> Iterator[Recording]:
     """The messages of `topic` decoded into recordings of `size` samples, each filled into
     arrays allocated once per chunk (sized by the messages the index counts)."""
-    expected = bag.topics[topic].count or size
+    # an Imu message takes 300 bytes or more (64 when compressed): a count from a damaged
+    # index cannot make the first chunk larger than the bag could hold
+    held = sum(f.stat().st_size for f in _storage_files(bag.target) if f.is_file()) // 64
+    expected = min(bag.topics[topic].count or size, held + 1)
     start, k = 0, 0
     cut: list[str] = []
 

@@ -48,6 +48,8 @@ with a warning. A file that is not a ULog, or that holds no IMU samples, is an `
 
 from __future__ import annotations
 
+import contextlib
+import io
 import mmap
 import struct
 import warnings
@@ -233,8 +235,10 @@ def info_ulog(path: str | Path) -> dict[str, Any]:
 def _load(path: str | Path) -> _Log:
     p = check_input_file(path)
     pyulog = need("pyulog", "reading PX4 ULog files")
+    said = io.StringIO()  # pyulog prints what it finds corrupt: kept out of our output
     try:
-        with p.open("rb") as f:  # pyulog leaves its own handle open when the header is bad
+        with p.open("rb") as f, contextlib.redirect_stdout(said):
+            # (a file object: pyulog leaves its own handle open when the header is bad)
             u = pyulog.ULog(f, message_name_filter_list=list(SENSOR_MESSAGES))
     except Exception as exc:  # pyulog raises ULogException, struct.error, IndexError ...
         raise InputError(
@@ -245,13 +249,13 @@ def _load(path: str | Path) -> _Log:
     for d in u.data_list:
         if d.name in SENSOR_MESSAGES and len(d.data.get("timestamp", ())):
             log.data[(d.name, int(d.multi_id))] = d.data
-    log.damage = _damage(p, u)
+    log.damage = _damage(p, u, "corrupt" in said.getvalue())
     return log
 
 
-def _damage(p: Path, u: Any) -> str | None:
+def _damage(p: Path, u: Any, corrupt: bool) -> str | None:
     """A sentence about the damage (corrupt messages skipped, a cut end), or None."""
-    if u.file_corruption:
+    if u.file_corruption or corrupt:
         return "pyulog found corrupt messages and skipped them; their samples are missing"
     total = p.stat().st_size
     good = _complete_bytes(p)
