@@ -36,17 +36,18 @@ def _session(rng: int = 3) -> np.ndarray:
     return sim.recording.acc.astype(np.float32).astype(np.float64)
 
 
-@pytest.mark.parametrize("dtype", ["float32", "int16", "int32", "float64"])
+@pytest.mark.parametrize("dtype", ["float32", "int16", "int32", "float64", ">f4", ">i2"])
 def test_npy_keeps_its_sample_type(tmp_path: Path, dtype: str) -> None:
     acc = _session()
-    values = (acc * 1000).round() if dtype.startswith("int") else acc
+    values = (acc * 1000).round() if np.dtype(dtype).kind == "i" else acc
     p = tmp_path / "s.npy"
     np.save(p, values.astype(dtype))
     rec = read(p, fs=100.0)
-    assert rec.acc.dtype == np.dtype(dtype) and rec.acc.flags.c_contiguous
+    native = np.dtype(dtype).newbyteorder("=")  # a big-endian file: in this machine's order
+    assert rec.acc.dtype == native and rec.acc.flags.c_contiguous
     np.testing.assert_array_equal(rec.acc, values)
     chunks = list(scan(p, fs=100.0, chunk_size=777))
-    assert {c.acc.dtype for c in chunks} == {np.dtype(dtype)}
+    assert {c.acc.dtype for c in chunks} == {native}
     np.testing.assert_array_equal(concat(chunks).acc, values)
 
 

@@ -79,7 +79,7 @@ def numpy_of(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
 
 def arrow_array(values: np.ndarray) -> pa.Array:
     """A 1-d numeric numpy array as a pyarrow array sharing its memory (a copy when it is
-    not contiguous)."""
-    values = np.ascontiguousarray(values)
+    not contiguous or not in the machine's byte order)."""
+    values = np.ascontiguousarray(values, dtype=values.dtype.newbyteorder("="))  # native
     buffer = pa.py_buffer(values)
     return pa.Array.from_buffers(pa.from_numpy_dtype(values.dtype), len(values), [None, buffer])
