@@ -92,7 +92,7 @@ def _has_outputs(out: Path, name: str) -> bool:
 
 def _make_dir(out: Path) -> None:
     if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: is a file; give a folder (out=...)")
+        raise InputError(f"{out}: is a file; give a folder (out_dir=...)")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -112,7 +112,7 @@ def _locked(out: Path) -> Iterator[None]:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
             raise InputError(f"{out}: another accelcal batch is writing here; wait for it "
-                             "or choose another folder (out=...)") from None
+                             "or choose another folder (out_dir=...)") from None
         try:
             yield
         finally:
@@ -156,7 +156,7 @@ def _read_summary(out: Path) -> dict[str, dict[str, Any]]:
         return {}
     if "file" not in df.columns:
         raise InputError(f"{path}: not an accelcal batch summary; choose another folder "
-                         "(out=...)")
+                         "(out_dir=...)")
     return {r["file"]: r for r in df.to_dicts()}
 
 

@@ -31,7 +31,7 @@ FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=
     "start": ("--start", "SECONDS"),
     "stop": ("--stop", "SECONDS"),
     "noise": ("--noise", "NOISE.json"),
-    "out": ("--out", "FOLDER"),
+    "out_dir": ("--out", "FOLDER"),
     "ggir": ("--ggir", ""),
 }
 

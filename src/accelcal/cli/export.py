@@ -9,7 +9,6 @@ from typing import Any
 from .._errors import InputError
 from .._format import raw_name
 from ._flags import as_flags
-from .noise import reason, worst
 
 __all__ = ["register"]
 
@@ -64,6 +63,7 @@ def _cmd_export(args: Any) -> int:
 def _noise_arg(path: str) -> dict[str, Any]:
     """The kalibr fields of a noise file: the worst axis of each reading, None (with the
     reason) where no axis determined it."""
+    from ..export import kalibr_noise
     from ..io.files import read_text
 
     try:
@@ -77,13 +77,4 @@ def _noise_arg(path: str) -> dict[str, Any]:
         raise InputError(f"{path}: the noise readings are in {raw_name(str(units))}; kalibr needs "
                          "g or m/s^2: run `accelcal noise --calibration CAL.json --json` on the "
                          "still recording")
-    out: dict[str, Any] = {"units": units, "reasons": {}}
-    for key in ("noise_density", "random_walk"):
-        try:
-            out[key], _ = worst(d, key)
-        except (TypeError, AttributeError):
-            raise InputError(f"{path}: `{key}` of an axis is not a number; make the file with "
-                             "`accelcal noise --json`") from None
-        if out[key] is None:
-            out["reasons"][key] = reason(d, key)
-    return out
+    return kalibr_noise(d)

@@ -11,21 +11,12 @@ from typing import Any
 
 import numpy as np
 
-from .._errors import AccelcalWarning, InputError, InsufficientDataError
+from .._errors import AccelcalWarning, InputError, InsufficientDataError, Notice
 from .._format import raw_name
 from .._units import STANDARD_GRAVITY, convert
 from ._options import columns, read_flags, still_flags, warnings_seen
 
-__all__ = ["reason", "register", "worst"]
-
-_KALIBR_DOC = """\
-# accelerometer noise from `accelcal noise` (IEEE Std 952 readings of the Allan deviation):
-#   accelerometer_noise_density: white noise N, m/s^2/sqrt(Hz) (the -1/2 line at tau = 1 s);
-#     the per-sample sigma at rate fs is N * sqrt(fs)
-#   accelerometer_random_walk:   bias random walk K, m/s^3/sqrt(Hz) (the +1/2 line at 3 s)
-# worst axis of x, y, z; kalibr takes one value for all three
-"""
-
+__all__ = ["register"]
 
 _NOISE_EPILOG = """\
 The span analysed must be one still stretch: its still periods are found as `accelcal still`
@@ -206,48 +197,19 @@ def _v(x: Any) -> str:
     return "-" if x is None else f"{x:.4g}"
 
 
-def worst(d: dict[str, Any], key: str) -> tuple[float | None, list[str]]:
-    """The largest reading `key` over the axes, and the axes where it is not determined."""
-    axes = d.get("axes") or {}
-    vals = [ax[key] for ax in axes.values() if ax.get(key) is not None]
-    missing = [name for name, ax in axes.items() if ax.get(key) is None]
-    return (max(vals) if vals else None), missing
-
-
-_KALIBR_FIELDS = (("noise_density", "accelerometer_noise_density", "m/s^2/sqrt(Hz)"),
-                  ("random_walk", "accelerometer_random_walk", "m/s^3/sqrt(Hz)"))
-
-
 def _kalibr_text(d: dict[str, Any]) -> str:
-    """The imu.yaml accelerometer block; a reading no axis determines is left out with a
-    warning (kalibr reads neither null nor a guess)."""
-    si = convert(d["units"], "m/s^2")
-    if si is None:
+    """The imu.yaml accelerometer block (`accelcal.export.kalibr_noise_yaml`); a reading no
+    axis determines is left out with a warning (kalibr reads neither null nor a guess)."""
+    from ..export import kalibr_noise_yaml
+
+    if convert(d["units"], "m/s^2") is None:
         raise InputError(f"--kalibr needs readings in g or m/s^2, these are in {d['units']}: "
                          "give --calibration (a fit of this sensor) or --raw-units")
-    lines = []
-    for key, name, unit in _KALIBR_FIELDS:
-        value, missing = worst(d, key)
-        if value is None:
-            why = reason(d, key)
-            warnings.warn(f"--kalibr: {name} left out: not determined on any axis ({why}); "
-                          "kalibr needs it: add it by hand", AccelcalWarning, stacklevel=2)
-            continue
-        if missing:
-            warnings.warn(f"--kalibr: {name} is the largest of the other axes: not determined "
-                          f"on {', '.join(missing)}", AccelcalWarning, stacklevel=2)
-        lines.append(f"{name}: {value * si!r}  # {unit}, worst axis\n")
-    if not lines:
-        raise InsufficientDataError("--kalibr: neither the noise density nor the random walk "
-                                    "could be read off the Allan deviation: nothing to write; "
-                                    "record a longer still stretch")
-    return _KALIBR_DOC + "".join(lines)
-
-
-def reason(d: dict[str, Any], key: str) -> str:
-    """Why reading `key` is not determined, from the first axis that says."""
-    for ax in d["axes"].values():
-        why = ((ax.get("readings") or {}).get(key) or {}).get("reason")
-        if isinstance(why, str) and why:
-            return why
-    return "not determined on any axis"
+    try:
+        res = kalibr_noise_yaml(d)
+    except InsufficientDataError as exc:
+        raise InsufficientDataError(f"--kalibr: {exc}") from None
+    for w in res.warnings:
+        warnings.warn(AccelcalWarning(Notice(f"--kalibr: {w}", kind=w.kind, fix=w.fix)),
+                      stacklevel=2)
+    return res.text
