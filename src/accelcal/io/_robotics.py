@@ -48,6 +48,9 @@ def rate_of(time: np.ndarray) -> float | None:
     """Sample rate (Hz) from sample times (s): one over the median positive spacing.
 
     None with fewer than two samples or no positive spacing.
+
+    >>> rate_of(np.array([0.0, 0.5, 1.0, 2.0])), rate_of(np.array([3.0]))
+    (2.0, None)
     """
     if time.size < 2:
         return None

@@ -107,7 +107,11 @@ class _Bag:
 
 def is_rosbag(path: str | Path) -> bool:
     """True when `path` looks like a ROS bag: a ``.bag`` file, a ROS 2 bag folder (with a
-    ``metadata.yaml``), or a ``.db3`` / ``.mcap`` file or ``metadata.yaml`` of one."""
+    ``metadata.yaml``), or a ``.db3`` / ``.mcap`` file or ``metadata.yaml`` of one.
+
+    >>> is_rosbag("flight.bag"), is_rosbag("flight.mcap"), is_rosbag("notes.csv")
+    (True, True, False)
+    """
     p = Path(path)
     if p.is_dir():
         return (p / "metadata.yaml").is_file()
@@ -138,12 +142,6 @@ def read_rosbag(path: str | Path, *, topic: str | None = None) -> Recording:
     InputError
         Not a bag, no such topic, a topic of another type, several Imu topics and no
         `topic`, or nothing readable.
-
-    Examples
-    --------
-    >>> rec = read_rosbag("session.bag", topic="/imu")  # doctest: +SKIP
-    >>> rec.acc.shape, rec.metadata["gyro_units"]  # doctest: +SKIP
-    ((360000, 3), 'rad/s')
     """
     parts = list(scan_rosbag(path, topic=topic, chunk_size=1 << 62))  # one chunk: no copy
     return parts[0] if len(parts) == 1 else concat(parts)
