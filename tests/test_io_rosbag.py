@@ -169,6 +169,21 @@ def test_compressed_ros1_and_no_gyro(tmp_path):
     assert r.gyro is None and r.metadata["gyro_units"] is None
 
 
+def test_a_topic_without_acceleration_is_refused(tmp_path):
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    path = tmp_path / "gyro_only"
+    truth = Truth(20)
+    with Writer2(path, version=8, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection("/gyro", IMU, typestore=ts)
+        for i in range(20):
+            msg = imu_message(ts, truth, i)
+            msg.linear_acceleration_covariance[0] = -1.0  # ROS: "no linear acceleration"
+            w.write(c, int(truth.log[i]), ts.serialize_cdr(msg, IMU))
+    with pytest.raises(InputError, match=r"topic='/gyro' says its messages carry no linear "
+                                         r"acceleration"):
+        read_rosbag(path)
+
+
 def test_stream_in_small_chunks_equals_read(tmp_path):
     truth = Truth(103)
     path = write_bag(tmp_path / "s.bag", "ros1", {"/imu": truth})

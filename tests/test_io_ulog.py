@@ -112,6 +112,18 @@ def test_stream_in_chunks_equals_read(logs):
     assert len(list(stream)) == 18  # a second pass
 
 
+def test_still_periods_of_the_stream_equal_those_of_the_recording(logs):
+    from accelcal import find_still
+
+    whole = read_quietly(logs / FLIGHT)
+    with pytest.warns(AccelcalWarning):
+        stream = scan_ulog(logs / FLIGHT, chunk_size=777)
+    a, b = find_still(whole), find_still(stream)
+    assert len(a) == len(b) > 0 and a.units == "m/s^2"
+    np.testing.assert_array_equal(a.to_columns()["start"], b.to_columns()["start"])
+    np.testing.assert_allclose(a.to_columns()["mean_z"], b.to_columns()["mean_z"], rtol=1e-12)
+
+
 @pytest.mark.parametrize(
     ("kw", "message"),
     [
