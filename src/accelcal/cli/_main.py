@@ -124,7 +124,7 @@ def _say_warnings(caught: list[warnings.WarningMessage]) -> None:
 
 
 # ---------------------------------------------------------------------------------------
-_COMMANDS = ("calibrate", "apply", "still", "plan", "live", "simulate", "noise", "export",
+_COMMANDS = ("calibrate", "apply", "still", "info", "plan", "live", "simulate", "noise", "export",
              "report", "batch")
 
 
