@@ -67,11 +67,11 @@ import numpy as np
 
 from .._errors import InputError
 from ..recording import Recording, RecordingStream
+from ._gt3x_decode import MAX_RUN, MIN_RUN, op_times, pieces, rechunk
 from ._gt3x_log import (
     ZIP_ERRORS,
     FallbackNeeded,
     _Act,
-    _Block,
     _Fill,
     _walk,
     zip_damage,
@@ -83,7 +83,6 @@ from ._readers import (
     _actigraph_meta,
     _nominal_fs,
     _pygt3x_info_meta,
-    _ranges_of,
     _warn_skipped,
     check_actigraph_info,
     note_repeats,
@@ -92,8 +91,6 @@ from ._readers import (
 
 __all__ = ["ZIP_ERRORS", "FallbackNeeded", "scan_gt3x", "zip_damage"]
 
-_FILL_SECONDS = 4096  # idle-sleep seconds per decoded piece
-_MIN_RUN, _MAX_RUN = 8, 4096  # activity records per decoded piece
 
 
 @dataclass
@@ -156,12 +153,12 @@ def scan_gt3x(
     survey, meta, fs, rate, acc_scale = _survey_as_read(p, info_text, calibration, temp_cal)
     note_repeats(survey.order, fs, meta)
     _warn_damage(p, survey, log_size)
-    run = start.batch(max(int(rate or fs), 1), _MIN_RUN, _MAX_RUN)
+    run = start.batch(max(int(rate or fs), 1), MIN_RUN, MAX_RUN)
 
     def open_chunks() -> Iterator[Recording]:
         ops = _walk(p, survey.mode, rate)
-        pieces = _in_time_order(p, _pieces(ops, survey.mode, rate, acc_scale, run))
-        return _rechunk(pieces, start.size, fs, start.units, start.scale, meta)
+        decoded = _in_time_order(p, pieces(ops, survey.mode, rate, acc_scale, run))
+        return rechunk(decoded, start.size, fs, start.units, start.scale, meta)
 
     return RecordingStream(
         open_chunks=open_chunks, fs=fs, units=start.units, metadata=meta,
@@ -317,7 +314,7 @@ def _survey(p: Path, mode: str, info: Any) -> _Survey:
     order = TimeOrder(p, "log record")
     for op in _walk(p, mode, rate):
         if isinstance(op, _Act | _Fill):
-            n = sum(_kept(order, t) for t in _op_times(op, mode, rate, _MAX_RUN))
+            n = sum(_kept(order, t) for t in op_times(op, mode, rate, MAX_RUN))
             if isinstance(op, _Fill) and n:
                 if out.imputed and out.imputed[-1][1] == out.n_samples:  # merge, as pygt3x
                     out.imputed[-1] = (out.imputed[-1][0], out.n_samples + n)
@@ -376,167 +373,3 @@ def _in_time_order(
     for time, acc, imputed in pieces:
         keep = order.keep(time)
         yield (time, acc, imputed) if keep is None else (time[keep], acc[keep], imputed[keep])
-
-
-# --------------------------------------------------------------------------------------
-# decoding
-
-
-def _parts(op: _Act | _Fill, rate: int, run: int) -> Iterator[slice]:
-    """The records (of an `_Act`) or seconds (of a `_Fill`) decoded together."""
-    if isinstance(op, _Act):
-        total, step = len(op.idx), run
-    else:
-        total, step = op.seconds, max(1, _FILL_SECONDS * 30 // max(rate, 1))
-    for a in range(0, total, step):
-        yield slice(a, min(a + step, total))
-
-
-def _op_times(op: _Act | _Fill, mode: str, rate: int, run: int) -> Iterator[np.ndarray]:
-    """The sample times (s) of each part of `op`, as `_pieces` gives them."""
-    for part in _parts(op, rate, run):
-        if isinstance(op, _Fill):
-            yield _fill_time(op, part, rate)
-        elif mode == "actfast":
-            yield _activity_time(op, part)
-        else:
-            yield _activity2_time(op, part, rate)
-
-
-def _pieces(
-    ops: Iterator[Any], mode: str, rate: int, acc_scale: float, run: int
-) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(time (m,) s, acc (m, 3) g, imputed (m,) bool) per run of records or fill."""
-    for op in ops:
-        if isinstance(op, _Act):
-            for part in _parts(op, rate, run):
-                if mode == "actfast":
-                    yield _activity_time(op, part), _decode_activity(op, part), _none(op, part)
-                else:
-                    time = _activity2_time(op, part, rate)
-                    yield time, _decode_activity2(op, part, rate, acc_scale), _none(op, part)
-        elif isinstance(op, _Fill):
-            for part in _parts(op, rate, run):
-                time = _fill_time(op, part, rate)
-                acc = np.broadcast_to(op.values / acc_scale, (time.size, 3))
-                yield time, acc, np.ones(time.size, dtype=bool)
-
-
-def _none(op: _Act, part: slice) -> np.ndarray:
-    return np.zeros(int(op.n[part].sum()), dtype=bool)
-
-
-def _fill_time(op: _Fill, part: slice, rate: int) -> np.ndarray:
-    sec = op.start + np.arange(part.start, part.stop, dtype=np.float64)
-    return (sec[:, None] + np.arange(rate) / rate).reshape(-1)
-
-
-def _activity_time(op: _Act, part: slice) -> np.ndarray:
-    """actfast's times: sample i of a record at ``t * 1e9 + (1e9 // rate) * i`` ns (u32)."""
-    idx, n, rate = op.idx[part], op.n[part], op.rate[part]
-    step = (1_000_000_000 // rate).astype(np.uint32)
-    start = op.block.ts[idx] * 1_000_000_000
-    if np.all(n == n[0]):
-        offs = step[:, None] * np.arange(int(n[0]), dtype=np.uint32)[None, :]
-        t_ns = (start[:, None] + offs.astype(np.int64)).reshape(-1)
-    else:
-        rec = np.repeat(np.arange(idx.size), n)
-        i = (np.arange(rec.size) - np.repeat(np.cumsum(n) - n, n)).astype(np.uint32)
-        t_ns = start[rec] + (step[rec] * i).astype(np.int64)
-    time = t_ns.astype(np.float64)
-    time /= 1e9
-    return time
-
-
-def _activity2_time(op: _Act, part: slice, rate: int) -> np.ndarray:
-    sec = op.block.ts[op.idx[part]].astype(np.float64)
-    return (sec[:, None] + np.arange(rate) / rate).reshape(-1)
-
-
-def _gather(blk: _Block, idx: np.ndarray, nbytes: int) -> np.ndarray:
-    """(k, nbytes) uint8: the first `nbytes` payload bytes of records `idx`."""
-    at = (blk.pos[idx] + 8)[:, None] + np.arange(nbytes)[None, :]
-    return blk.data[np.minimum(at, blk.data.size - 1)]
-
-
-def _decode_activity(op: _Act, part: slice) -> np.ndarray:
-    """(m, 3) g of the records `part` of `op`, in file order."""
-    idx, n, scale = op.idx[part], op.n[part], op.scale[part]
-    accs: list[tuple[np.ndarray, np.ndarray]] = []
-    for m in np.unique(n).tolist():  # records of one length decode together
-        sel = n == m
-        nbytes = -(-m * 9 // 2)  # 36 bits per sample
-        raw = _gather(op.block, idx[sel], nbytes + (-nbytes % 3)).astype(np.int32)
-        b0, b1, b2 = raw[:, 0::3], raw[:, 1::3], raw[:, 2::3]
-        v = np.empty((raw.shape[0], 2 * b0.shape[1]), dtype=np.int32)
-        v[:, 0::2] = (b0 << 4) | (b1 >> 4)
-        v[:, 1::2] = ((b1 & 0x0F) << 8) | b2
-        v = v[:, : 3 * m]
-        v[v > 2047] -= 4096
-        yxz = v.reshape(-1, m, 3).astype(np.float32)
-        acc = np.empty_like(yxz)
-        s = scale[sel][:, None]
-        np.divide(yxz[:, :, 1], s, out=acc[:, :, 0])
-        np.divide(yxz[:, :, 0], s, out=acc[:, :, 1])
-        np.divide(yxz[:, :, 2], s, out=acc[:, :, 2])
-        accs.append((np.flatnonzero(sel), acc))
-    if len(accs) == 1:
-        acc = accs[0][1].reshape(-1, 3)
-    else:  # back to file order
-        starts = np.concatenate([[0], np.cumsum(n)[:-1]])
-        acc = np.empty((int(n.sum()), 3), dtype=np.float32)
-        for rows, a in accs:
-            dest = (starts[rows][:, None] + np.arange(a.shape[1])[None, :]).reshape(-1)
-            acc[dest] = a.reshape(-1, 3)
-    return acc.astype(np.float64)
-
-
-def _decode_activity2(op: _Act, part: slice, rate: int, acc_scale: float) -> np.ndarray:
-    """(m, 3) g of the ACTIVITY2 records `part` of `op`."""
-    raw = _gather(op.block, op.idx[part], 6 * rate)
-    return raw.view("<i2").reshape(-1, 3).astype(np.float64) / acc_scale
-
-
-def _rechunk(
-    pieces: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]],
-    size: int,
-    fs: float,
-    units: str,
-    scale: float,
-    meta: dict[str, Any],
-) -> Iterator[Recording]:
-    """Cut the decoded pieces into chunks of exactly `size` samples (the last: fewer)."""
-    start = 0
-    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    have = 0
-
-    def emit() -> Recording:
-        nonlocal start
-        if len(parts) == 1:
-            time, acc, imputed = parts[0]
-        else:
-            time, acc, imputed = (np.concatenate(c) for c in zip(*parts, strict=True))
-        acc = np.ascontiguousarray(acc * scale if scale != 1.0 else acc)
-        rec = Recording(
-            acc=acc,
-            fs=fs,
-            units=units,
-            time=time,
-            metadata={**meta, "chunk_start": start, "imputed_ranges": _ranges_of(imputed)},
-        )
-        start += len(time)
-        return rec
-
-    for time, acc, imputed in pieces:
-        pos = 0
-        m = len(time)
-        while pos < m:
-            take = min(size - have, m - pos)
-            parts.append((time[pos : pos + take], acc[pos : pos + take], imputed[pos : pos + take]))
-            have += take
-            pos += take
-            if have == size:
-                yield emit()
-                parts, have = [], 0
-    if have:
-        yield emit()
