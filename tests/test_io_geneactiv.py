@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from accelcal._errors import AccelcalWarning, InputError
-from accelcal.io import geneactiv
+from accelcal.io import _geneactiv_pages, geneactiv
 from accelcal.io.devices import read_device, scan_device
 from accelcal.io.geneactiv import scan_geneactiv
 from accelcal.recording import concat
@@ -427,8 +427,8 @@ def test_whole_batch_parse_equals_page_by_page_parse(rel):
     text = p.read_bytes()[header.data_offset :]
     if rel == GGIR:  # the cut last page takes the page-by-page path; look at the others
         text = text[: text.rfind(b"\nRecorded Data") + 1]
-    fast = geneactiv._parse_regular(text)
-    slow = geneactiv._parse_pages(text, 0, False)
+    fast = _geneactiv_pages._parse_regular(text)
+    slow = _geneactiv_pages._parse_pages(text, 0, False)
     assert fast is not None
     for name in ("page_ns", "period_ns", "counts", "anchor_ns", "anchor_temp"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name), err_msg=name)
