@@ -14,7 +14,8 @@ Run on demand (not in CI):
    the per-move residual of the fitted calibration and of the true one.
 2. Real data: imu_tk's own Xsens session (../shared/realdata/imu_tk, 100 Hz raw counts).
    accelcal: ``accelcal.read`` of both files, ``accelcal.calibrate(units="m/s^2",
-   gravity=9.81744)`` (as imu_tk's test app), ``calibrate_gyro``. imu_tk: its test app
+   gravity=9.81744)`` (as imu_tk's test app), ``calibrate_gyro`` (model "full", the 12
+   parameters as imu_tk's, and "full+g", with the g-sensitivity). imu_tk: its test app
    (``test_imu_calib``, built by ../shared/tools/build_imu_tk.sh: Ceres, its own still
    detector, RK4 quaternion integration, the gyro bias from the first 50 s). Both pairs of
    calibrations are judged on the same moves (between accelcal's still periods) by the same
@@ -22,7 +23,8 @@ Run on demand (not in CI):
    also given held out (fitted on the first half of the session, judged on the second, and
    the other way round), since imu_tk is judged on moves it did not fit exactly. Whole
    process time: each program run in a fresh process from reading the files to the result,
-   best of --repeats.
+   best of --repeats (accelcal reads the two text files with ``np.loadtxt``, as imu_tk
+   reads them itself).
 """
 
 from __future__ import annotations
@@ -44,10 +46,10 @@ DATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata" / "imu
 ACCELCAL_RUN = """
 import numpy as np, accelcal
 from accelcal.gyro import calibrate_gyro
-acc = accelcal.read({acc!r}, units="counts")
-gyro = np.loadtxt({gyro!r})[:, 1:]
+a, g = np.loadtxt({acc!r}), np.loadtxt({gyro!r})
+acc = accelcal.Recording(a[:, 1:], fs=100.0, units="counts", time=a[:, 0])
 res = accelcal.calibrate(acc, units="m/s^2", gravity=9.81744)
-calibrate_gyro(acc, gyro, res, raw_units="counts")
+calibrate_gyro(acc, g[:, 1:], res, raw_units="counts", model={model!r})
 """
 
 
@@ -102,7 +104,7 @@ def _best_time(cmd: list[str], repeats: int, cwd: str | None = None) -> float:
     return best
 
 
-def _held_out(acc, gyro, acc_res) -> np.ndarray:
+def _held_out(acc, gyro, acc_res, model: str) -> np.ndarray:
     """accelcal's gyroscope fitted on one half of the still periods (and their moves),
     judged on the other half's moves; both ways."""
     still = acc_res.still.select(np.argsort(acc_res.still.start))
@@ -112,7 +114,7 @@ def _held_out(acc, gyro, acc_res) -> np.ndarray:
     for fit_on, judge_on in (halves, halves[::-1]):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", accelcal.AccelcalWarning)
-            res = calibrate_gyro(acc, gyro, acc_res, still=still.select(fit_on))
+            res = calibrate_gyro(acc, gyro, acc_res, still=still.select(fit_on), model=model)
         out.append(move_residuals(acc, gyro, acc_res, res.calibration,
                                   still=still.select(judge_on)))
     return np.concatenate(out)
@@ -125,18 +127,23 @@ def real_data(imu_tk: Path | None, repeats: int) -> None:
     acc = accelcal.read(DATA / "xsens_acc.mat", units="counts")
     gyro = np.loadtxt(DATA / "xsens_gyro.mat")[:, 1:]
     acc_res = accelcal.calibrate(acc, units="m/s^2", gravity=9.81744)
-    res = calibrate_gyro(acc, gyro, acc_res, raw_units="counts")
-    ours = move_residuals(acc, gyro, acc_res, res.calibration)
-    held = _held_out(acc, gyro, acc_res)
-    script = ACCELCAL_RUN.format(acc=str(DATA / "xsens_acc.mat"),
-                                 gyro=str(DATA / "xsens_gyro.mat"))
-    t_ours = _best_time([sys.executable, "-c", script], repeats)
-    print(f"\nReal data: imu_tk's Xsens session, {len(acc)} samples, "
-          f"{len(ours)} moves between accelcal's {len(acc_res.still)} still periods")
+    print(f"\nReal data: imu_tk's Xsens session, {len(acc)} samples, {len(acc_res.still) - 1} "
+          f"moves between accelcal's {len(acc_res.still)} still periods")
     print(f"  {'calibration':<36} {'move RMS deg':>12} {'max deg':>8} {'process s':>10}")
-    print(f"  {'accelcal acc + gyro':<36} {_rms(ours):12.3f} {np.max(ours):8.3f} {t_ours:10.2f}")
-    print(f"  {'accelcal, held out (2 halves)':<36} {_rms(held):12.3f} {np.max(held):8.3f}")
-    print(str(res))
+    results = {}
+    for model in ("full", "full+g"):
+        res = calibrate_gyro(acc, gyro, acc_res, raw_units="counts", model=model)
+        results[model] = res
+        ours = move_residuals(acc, gyro, acc_res, res.calibration)
+        held = _held_out(acc, gyro, acc_res, model)
+        script = ACCELCAL_RUN.format(acc=str(DATA / "xsens_acc.mat"),
+                                     gyro=str(DATA / "xsens_gyro.mat"), model=model)
+        t_ours = _best_time([sys.executable, "-c", script], repeats)
+        name = f"accelcal acc + gyro {model}"
+        print(f"  {name:<36} {_rms(ours):12.3f} {np.max(ours):8.3f} {t_ours:10.2f}")
+        name = f"accelcal {model}, held out (2 halves)"
+        print(f"  {name:<36} {_rms(held):12.3f} {np.max(held):8.3f}")
+    res = results["full"]
     if imu_tk is None or not imu_tk.exists():
         print("  imu_tk: not built (give --imu-tk PATH/test_imu_calib; see "
               "../shared/tools/build_imu_tk.sh)")
@@ -156,6 +163,8 @@ def real_data(imu_tk: Path | None, repeats: int) -> None:
     print(f"  {'accelcal acc + imu_tk gyro':<36} {_rms(mixed):12.3f} {np.max(mixed):8.3f}")
     k = 1.0 / res.calibration.gains
     print(f"  counts per rad/s: accelcal {np.round(k, 1)}, imu_tk {np.round(1 / np.diag(kg), 1)}")
+    for res in results.values():
+        print(str(res))
 
 
 def main() -> None:

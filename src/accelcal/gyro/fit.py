@@ -345,7 +345,8 @@ def _signed_permutations() -> np.ndarray:
 
 def _scale_cost(moves: Moves, axes: np.ndarray, c0: np.ndarray, scales: np.ndarray) -> np.ndarray:
     """Robust cost (sum of squared angles, each capped at 0.5 rad) at each scale."""
-    return np.array([np.sum(np.minimum(moves.angles(s * axes, c0), 0.5) ** 2) for s in scales])
+    ang = moves.scaled(scales).angles(axes, c0).reshape(len(scales), len(moves))
+    return np.sum(np.minimum(ang, 0.5) ** 2, axis=1)
 
 
 def start_of(moves: Moves, c0: np.ndarray, raw_units: str = "unknown"

@@ -20,6 +20,13 @@ moves' steps, :math:`R_i = G_{s-1}^\top G_{e-1}`, and by the chain rule along th
 
     dv_i = R_i^\top [u_i]_\times\, G_{s-1}^\top \sum_k G_k J_r(\phi_k) \Delta t_k
            \big(dM_g (\rho_k - c) - M_g\, dc\big).
+
+The integration runs from the last sample of one still period to the first of the next
+(as imu_tk does). Starting further inside the periods would also take in rotation that
+the detector left in their tails (in simulation that removes a gain bias of ~0.005 %,
+0.3 sigma), but on the real Xsens session it adds the bias's drift over the still time:
+the per-move residual grows from 0.51 to 0.54 deg with 0.25 s inside, 1.2 deg from the
+periods' middles.
 """
 
 from __future__ import annotations
@@ -84,6 +91,20 @@ class Moves:
                      seg=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
                      u0=self.u0[idx], u1=self.u1[idx], basis=self.basis[idx],
                      var_u=self.var_u[idx], sum_dt2=self.sum_dt2[idx], ranges=self.ranges[idx])
+
+    def scaled(self, scales: np.ndarray) -> Moves:
+        """All moves once per scale, with their intervals multiplied by the scale (the
+        angles of `scaled(s)` at matrix A are those of the moves at ``s * A``): one pass
+        of the integrator evaluates a whole grid of scales."""
+        k = len(scales)
+        m = len(self)
+        lengths = np.tile(np.diff(self.seg), k)
+        rep = (lambda a: np.concatenate([a] * k))  # noqa: E731
+        return Moves(rho=rep(self.rho), dt=np.concatenate([self.dt * s for s in scales]),
+                     seg=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+                     u0=rep(self.u0), u1=rep(self.u1), basis=rep(self.basis),
+                     var_u=rep(self.var_u), sum_dt2=rep(self.sum_dt2),
+                     ranges=rep(self.ranges) if m else self.ranges)
 
     def rates(self, mg: np.ndarray, c: np.ndarray) -> np.ndarray:
         """Calibrated rates of every interval ((N, 3), output units)."""
