@@ -197,3 +197,11 @@ def test_a_g_sensitive_calibration_needs_the_specific_force():
     assert np.allclose(cal.invert(cal.apply(np.ones((2, 3)), f), f), 1.0)
     back = GyroCalibration.from_dict(cal.to_dict())
     assert np.array_equal(back.g_sensitivity, cal.g_sensitivity)
+
+
+def test_refusals_carry_their_reason():
+    sim = imu_session(rng=1, turn_axis="z", n_poses=16)
+    with pytest.raises(accelcal.InsufficientDataError) as info:
+        calibrate_gyro(sim.recording, sim.gyro, sim.accel.truth.canonical())
+    assert info.value.reason == "undetermined"
+    assert "gyro axes x, y and z" in str(info.value) or "gyro axes x and y" in str(info.value)

@@ -462,10 +462,12 @@ def dop_of(moves: Moves, mg: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, flo
 
 def _refusal(moves: Moves, dop: np.ndarray, turned: np.ndarray) -> InsufficientDataError:
     """Why the moves cannot determine the matrix, and the turns that would."""
-    other = "or fit the bias alone with model='bias'"
+    other = ("or fit the bias alone with model='bias' (nominal gains from raw_units='deg/s' "
+             "or 'rad/s')")
     m = len(moves)
     if 2 * m < 9:
-        return InsufficientDataError(
+        return _insufficient(
+            "too_few_moves",
             f"{m} move{'s' if m != 1 else ''} between still periods cannot determine the "
             "gyroscope's 9 gains and misalignments (each move gives 2 constraints): hold the "
             "sensor still in at least 6 poses, turning it about x, y and z between them, "
@@ -474,12 +476,20 @@ def _refusal(moves: Moves, dop: np.ndarray, turned: np.ndarray) -> InsufficientD
     bad = [a for j, a in enumerate("xyz") if j in cols]
     want = [a for j, a in enumerate("xyz") if turned[j] < 0.25 * turned.max()] or bad
     deg = ", ".join(f"{a} {np.degrees(t):.0f}" for a, t in zip("xyz", turned, strict=True))
-    return InsufficientDataError(
+    return _insufficient(
+        "undetermined",
         f"the {m} moves do not determine the gains and misalignment of gyro "
         f"{'axes' if len(bad) > 1 else 'axis'} {_and(bad)} (dilution of precision above "
         f"{DOP_MAX:.0f}; turned about {deg} deg in all): turn about {_and(want)} as well: "
         f"tip the sensor over between still poses so that it turns about {'/'.join(want)}, "
         f"{other}")
+
+
+def _insufficient(reason: str, text: str) -> InsufficientDataError:
+    """The refusal, with a machine-readable `reason` ("too_few_moves", "undetermined")."""
+    exc = InsufficientDataError(text)
+    exc.reason = reason
+    return exc
 
 
 def _and(items: list[str]) -> str:
