@@ -13,11 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from ..recording import Recording
 from ._gt3x_log import _Act, _Block, _Fill
-from ._readers import _ranges_of
 
-__all__ = ["FILL_SECONDS", "MAX_RUN", "MIN_RUN", "op_times", "pieces", "rechunk"]
+__all__ = ["FILL_SECONDS", "MAX_RUN", "MIN_RUN", "op_times", "pieces"]
 
 FILL_SECONDS = 4096  # idle-sleep seconds per decoded piece
 MIN_RUN, MAX_RUN = 8, 4096  # activity records per decoded piece
@@ -136,48 +134,3 @@ def _decode_activity2(op: _Act, part: slice, rate: int, acc_scale: float) -> np.
     """(m, 3) g of the ACTIVITY2 records `part` of `op`."""
     raw = _gather(op.block, op.idx[part], 6 * rate)
     return raw.view("<i2").reshape(-1, 3).astype(np.float64) / acc_scale
-
-
-def rechunk(
-    pieces: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]],
-    size: int,
-    fs: float,
-    units: str,
-    scale: float,
-    meta: dict[str, Any],
-) -> Iterator[Recording]:
-    """Cut the decoded pieces into chunks of exactly `size` samples (the last: fewer)."""
-    start = 0
-    parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    have = 0
-
-    def emit() -> Recording:
-        nonlocal start
-        if len(parts) == 1:
-            time, acc, imputed = parts[0]
-        else:
-            time, acc, imputed = (np.concatenate(c) for c in zip(*parts, strict=True))
-        acc = np.ascontiguousarray(acc * scale if scale != 1.0 else acc)
-        rec = Recording(
-            acc=acc,
-            fs=fs,
-            units=units,
-            time=time,
-            metadata={**meta, "chunk_start": start, "imputed_ranges": _ranges_of(imputed)},
-        )
-        start += len(time)
-        return rec
-
-    for time, acc, imputed in pieces:
-        pos = 0
-        m = len(time)
-        while pos < m:
-            take = min(size - have, m - pos)
-            parts.append((time[pos : pos + take], acc[pos : pos + take], imputed[pos : pos + take]))
-            have += take
-            pos += take
-            if have == size:
-                yield emit()
-                parts, have = [], 0
-    if have:
-        yield emit()

@@ -292,7 +292,17 @@ class _Piece:
     acc: np.ndarray  # (m, 3) float64, g
     anchor_time: np.ndarray  # (k,) float64 s, time of each block's first sample
     anchor_temp: np.ndarray  # (k,) float64, degC
-    temperature: np.ndarray | None = None
+    temperature: np.ndarray | None = None  # (m,) degC, from the anchors
+    imputed: np.ndarray | None = None  # (m,) bool, samples filled in (ActiGraph idle sleep)
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The per-sample arrays: time, acc and, when present, temperature and imputed."""
+        cols = {"time": self.time, "acc": self.acc}
+        for name in ("temperature", "imputed"):
+            value = getattr(self, name)
+            if value is not None:
+                cols[name] = value
+        return cols
 
 
 def _seconds(t_ns: np.ndarray) -> np.ndarray:
@@ -376,56 +386,63 @@ def _rechunk(
 
     A chunk that lies inside one batch is a view of it; the others are filled into arrays
     allocated once per chunk (no list of pieces, no concatenation), sized by the samples
-    still `expected` so that a short file does not allocate a whole chunk.
+    still `expected` so that a short file does not allocate a whole chunk. Pieces with an
+    ``imputed`` mask give each chunk its ``imputed_ranges`` (relative to the chunk).
     """
     start = 0
-    out: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-    filled = 0
 
-    def emit(time: np.ndarray, acc: np.ndarray, temp: np.ndarray) -> Recording:
+    def emit(cols: dict[str, np.ndarray]) -> Recording:
         nonlocal start
-        if scale != 1.0:
-            acc = acc * scale
-        rec = Recording(
-            acc=acc,
-            fs=fs,
-            units=units,
-            time=time,
-            temperature=temp,
-            metadata={**meta, "chunk_start": start},
-        )
-        start += len(time)
+        acc = cols["acc"] * scale if scale != 1.0 else np.ascontiguousarray(cols["acc"])
+        chunk_meta = {**meta, "chunk_start": start}
+        if "imputed" in cols:
+            chunk_meta["imputed_ranges"] = _ranges_of(cols["imputed"])
+        rec = Recording(acc=acc, fs=fs, units=units, time=cols["time"],
+                        temperature=cols.get("temperature"), metadata=chunk_meta)
+        start += len(cols["time"])
         return rec
 
+    out: _Filling | None = None
     for piece in pieces:
-        assert piece.temperature is not None
-        m = len(piece.time)
-        pos = 0
+        cols = piece.columns()
+        m, pos = len(piece.time), 0
         while pos < m:
             if out is None and m - pos >= size:
-                stop = pos + size
-                yield emit(piece.time[pos:stop], piece.acc[pos:stop], piece.temperature[pos:stop])
-                pos = stop
+                yield emit({k: a[pos : pos + size] for k, a in cols.items()})
+                pos += size
                 continue
             if out is None:
-                n = min(size, max(expected - start, m - pos))
-                out = (np.empty(n), np.empty((n, 3)), np.empty(n))
-                filled = 0
-            elif filled == len(out[0]):  # more samples than the survey counted
-                n = min(size, 2 * filled)
-                out = tuple(np.concatenate([a, np.empty((n - filled, *a.shape[1:]))]) for a in out)
-            take = min(len(out[0]) - filled, m - pos)
-            out[0][filled : filled + take] = piece.time[pos : pos + take]
-            out[1][filled : filled + take] = piece.acc[pos : pos + take]
-            out[2][filled : filled + take] = piece.temperature[pos : pos + take]
-            filled += take
-            pos += take
-            if filled == size:
-                yield emit(*out)
+                out = _Filling(cols, min(size, max(expected - start, m - pos)))
+            pos += out.take(cols, pos, size)
+            if out.filled == size:
+                yield emit(out.arrays)
                 out = None
-        del piece
-    if out is not None and filled:
-        yield emit(out[0][:filled], out[1][:filled], out[2][:filled])
+        del piece, cols
+    if out is not None and out.filled:
+        yield emit({k: a[: out.filled] for k, a in out.arrays.items()})
+
+
+class _Filling:
+    """A chunk being filled from several pieces: arrays allocated once, grown (doubled, up
+    to the chunk size) only when more samples come than the survey counted."""
+
+    def __init__(self, like: dict[str, np.ndarray], n: int) -> None:
+        self.arrays = {k: np.empty((n, *a.shape[1:]), a.dtype) for k, a in like.items()}
+        self.filled = 0
+
+    def take(self, cols: dict[str, np.ndarray], pos: int, size: int) -> int:
+        """Copy samples of `cols` from `pos` on; returns how many."""
+        room = len(self.arrays["time"])
+        if self.filled == room:
+            grown = min(size, 2 * room)
+            self.arrays = {k: np.concatenate([a, np.empty((grown - room, *a.shape[1:]), a.dtype)])
+                           for k, a in self.arrays.items()}
+            room = grown
+        take = min(room - self.filled, len(cols["time"]) - pos)
+        for k, a in self.arrays.items():
+            a[self.filled : self.filled + take] = cols[k][pos : pos + take]
+        self.filled += take
+        return take
 
 
 # --------------------------------------------------------------------------------------

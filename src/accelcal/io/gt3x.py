@@ -67,7 +67,7 @@ import numpy as np
 
 from .._errors import InputError
 from ..recording import Recording, RecordingStream
-from ._gt3x_decode import MAX_RUN, MIN_RUN, op_times, pieces, rechunk
+from ._gt3x_decode import MAX_RUN, MIN_RUN, op_times, pieces
 from ._gt3x_log import (
     ZIP_ERRORS,
     FallbackNeeded,
@@ -82,7 +82,9 @@ from ._readers import (
     _actfast_version,
     _actigraph_meta,
     _nominal_fs,
+    _Piece,
     _pygt3x_info_meta,
+    _rechunk,
     _warn_skipped,
     check_actigraph_info,
     note_repeats,
@@ -90,6 +92,8 @@ from ._readers import (
 )
 
 __all__ = ["ZIP_ERRORS", "FallbackNeeded", "scan_gt3x", "zip_damage"]
+
+_NO_ANCHORS = np.empty(0)  # log records carry no temperature
 
 
 
@@ -158,7 +162,8 @@ def scan_gt3x(
     def open_chunks() -> Iterator[Recording]:
         ops = _walk(p, survey.mode, rate)
         decoded = _in_time_order(p, pieces(ops, survey.mode, rate, acc_scale, run))
-        return rechunk(decoded, start.size, fs, start.units, start.scale, meta)
+        return _rechunk(decoded, start.size, fs, start.units, start.scale, meta,
+                        survey.n_samples)
 
     return RecordingStream(
         open_chunks=open_chunks, fs=fs, units=start.units, metadata=meta,
@@ -366,10 +371,12 @@ def _warn_damage(p: Path, survey: _Survey, log_size: int) -> None:
 
 
 def _in_time_order(
-    p: Path, pieces: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]
-) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    p: Path, decoded: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]
+) -> Iterator[_Piece]:
     """The pieces without the samples whose time repeats (as `_survey` counted them)."""
     order = TimeOrder(p, "log record")
-    for time, acc, imputed in pieces:
+    for time, acc, imputed in decoded:
         keep = order.keep(time)
-        yield (time, acc, imputed) if keep is None else (time[keep], acc[keep], imputed[keep])
+        if keep is not None:
+            time, acc, imputed = time[keep], acc[keep], imputed[keep]
+        yield _Piece(time, acc, _NO_ANCHORS, _NO_ANCHORS, imputed=imputed)
