@@ -132,7 +132,7 @@ def test_no_still_period_at_all(capsys: pytest.CaptureFixture[str], tmp_path: Pa
     assert _one_line(err) == (
         f"{src}: the span 0.00-30.00 s holds no still period (threshold 0.04 g): the sensor "
         "moves throughout, and the Allan deviation needs it at rest; record it lying still, or "
-        "give --threshold (raw units) if it is this noisy at rest")
+        "give --threshold RAW (raw units) if it is this noisy at rest")
 
 
 # ---------------------------------------------------------------------------- spans

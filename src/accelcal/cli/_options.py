@@ -16,6 +16,7 @@ from typing import Any
 
 from .._errors import AccelcalWarning, InputError
 from .._units import STANDARD_GRAVITY
+from ._flags import as_flags
 
 
 def fit_flags(c: argparse.ArgumentParser) -> None:
@@ -140,8 +141,9 @@ def warnings_seen() -> Iterator[Callable[[], list[str]]]:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", AccelcalWarning)
-            yield lambda: list(dict.fromkeys(
-                str(w.message) for w in caught if issubclass(w.category, AccelcalWarning)))
+            yield lambda: list(dict.fromkeys(  # as the command line says them (flags)
+                as_flags(str(w.message)) for w in caught
+                if issubclass(w.category, AccelcalWarning)))
     finally:
         for w in caught:
             warnings.warn(w.message, stacklevel=2)

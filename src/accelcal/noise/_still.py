@@ -114,10 +114,9 @@ class _Span:
                 f"{min_duration:g} s or more); give a longer span")
 
     def none_still(self, p: StillPeriods) -> str:
-        # the flag as the noise command says it (threshold=... would show as --threshold RAW)
         return (f"the span {self.text(0, len(self.t))} holds no still period (threshold "
                 f"{p.threshold:.3g} {raw_name(p.units)}): the sensor moves throughout, and the "
-                "Allan deviation needs it at rest; record it lying still, or give --threshold "
+                "Allan deviation needs it at rest; record it lying still, or give threshold=... "
                 "(raw units) if it is this noisy at rest")
 
     def refusal(self, p: StillPeriods, moving: float, turned: np.ndarray) -> str:
@@ -136,22 +135,19 @@ class _Span:
     def motion(self, p: StillPeriods, moving: int) -> Notice:
         """The warning that `moving` samples of a span otherwise still are not still."""
         n = len(self.t)
-        # the text names the flags: the noise command lists its warnings unrendered (JSON)
         text = (f"{moving / self.fs:.3g} s of the span {self.text(0, n)} "
                 f"({100 * moving / n:.2g} %) is not still ({self.gaps(p)}): the readings "
                 f"include that motion; to leave it out analyse one still stretch, "
-                f"{self.hint(p, flags=True)}")
+                f"{self.hint(p)}")
         return Notice(text, kind="motion", fix=f"analyse one still stretch, {self.hint(p)}")
 
-    def hint(self, p: StillPeriods, *, flags: bool = False) -> str:
-        """``start=``/``stop=`` (`flags`: ``--start``/``--stop``) around the longest still
-        period, and the next longest two."""
+    def hint(self, p: StillPeriods) -> str:
+        """``start=``/``stop=`` around the longest still period, and the next longest two."""
         order = np.argsort(-p.n, kind="stable")
         k = int(order[0])
         a = math.floor(self.at(p.start[k]) * 100) / 100
         b = math.ceil(self.at(p.stop[k]) * 100) / 100
-        text = (f"e.g. --start {a:.2f} --stop {b:.2f}" if flags
-                else f"e.g. start={a:.2f} stop={b:.2f}")
+        text = f"e.g. start={a:.2f} stop={b:.2f}"
         if len(p) == 1:
             return text + " (the still period found)"
         others = ", ".join(self.text(p.start[o], p.stop[o]) for o in order[1:3])
