@@ -367,9 +367,9 @@ def start_of(moves: Moves, c0: np.ndarray, raw_units: str = "unknown"
         ref, lo, hi = float(np.median(alpha[big] / path[big])), 0.7, 5.0
     else:  # nothing turns: any scale (the dilution of precision will tell)
         return 1.0 / max(float(np.median(path)), 1e-300), np.eye(3)
-    sub = moves.subset(np.argsort(-alpha)[: min(16, len(moves))])
-    grid = ref * np.geomspace(lo, hi, 60)
-    fine = np.geomspace(0.96, 1.04, 17)
+    sub = moves.subset(np.argsort(-alpha)[: min(10, len(moves))])
+    grid = ref * np.geomspace(lo, hi, 40)  # steps of 5 % (1.5 % with the nominal units)
+    fine = np.geomspace(0.96, 1.04, 13)
     best = (np.inf, 1.0, np.eye(3))
     for axes in _signed_permutations():
         cost = _scale_cost(sub, axes, c0, grid)
@@ -517,21 +517,16 @@ def _fit_full(moves: Moves, c0, sig_c, noise, loss: str, raw_units: str,
     p = np.concatenate([axes.ravel(), np.zeros(3)])
     tau2 = float(np.mean(moves.residual(scale * axes, c0) ** 2))
     nfev = 0
-    for _ in range(3):
+    for _ in range(4):  # until the scatter the fit leaves is the one it was weighted with
         prob = _Problem(moves, c0, sig_c, q, scale, _noise_sd(moves, noise, scale, tau2))
         p, n_ev, ok = _solve(prob, p, loss)
         nfev += n_ev
         mg, c = prob.unpack(p)
         new = _extra_scatter(moves.residual(mg, c).ravel(), _noise_sd(moves, noise, scale, 0.0),
                              2 * len(moves) - 9)
-        done = abs(math.sqrt(new) - math.sqrt(tau2)) < 0.1 * math.sqrt(new + 1e-300)
-        tau2 = new
-        if done:
+        if abs(math.sqrt(new) - math.sqrt(tau2)) <= 0.1 * math.sqrt(new) + 1e-9:
             break
-    prob = _Problem(moves, c0, sig_c, q, scale, _noise_sd(moves, noise, scale, tau2))
-    p, n_ev, ok = _solve(prob, p, loss)
-    nfev += n_ev
-    mg, c = prob.unpack(p)
+        tau2 = new
     dop, cond = dop_of(moves, mg, c)
     turned = moves.turned(mg, c)
     if not np.all(dop <= DOP_MAX):

@@ -108,7 +108,7 @@ class Moves:
 
     def rates(self, mg: np.ndarray, c: np.ndarray) -> np.ndarray:
         """Calibrated rates of every interval ((N, 3), output units)."""
-        return (self.rho - c) @ mg.T
+        return _times(self.rho - c, mg)
 
     def rotations(self, mg: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Each move's rotation R_i ((m, 3, 3)) and the running products G ((N, 3, 3))."""
@@ -141,7 +141,7 @@ class Moves:
         """Residuals ((m, 2)) and their derivatives ((m, 2, 12): the 9 entries of `mg` row
         by row, then the 3 of `c`), analytic (module docstring)."""
         rho_c = self.rho - c
-        phi = (rho_c @ mg.T) * self.dt[:, None]
+        phi = _times(rho_c, mg) * self.dt[:, None]
         g = so3.cumulative_product(so3.exp_so3(phi))
         before = self._before(g)
         rot = np.swapaxes(before, 1, 2) @ g[self.seg[1:] - 1]
@@ -160,6 +160,12 @@ class Moves:
     def turned(self, mg: np.ndarray, c: np.ndarray) -> np.ndarray:
         """Angle turned about each calibrated axis over all moves (sum |w| dt), radians."""
         return np.abs(self.rates(mg, c) * self.dt[:, None]).sum(axis=0)
+
+
+def _times(x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """``x @ m.T`` for a tall (N, 3) array, as three scaled columns (faster than matmul's
+    generic loop on such shapes)."""
+    return x[:, :1] * m[:, 0] + x[:, 1:2] * m[:, 1] + x[:, 2:] * m[:, 2]
 
 
 def _interval_stats(x: np.ndarray, start: np.ndarray, stop: np.ndarray):

@@ -58,9 +58,13 @@ def exp_so3(phi: np.ndarray) -> np.ndarray:
     array([0., 1., 0.])
     """
     phi = np.asarray(phi, dtype=float)
-    _, a, b, _ = _coefficients(phi)
-    k = skew(phi)
-    return np.eye(3) + a[..., None, None] * k + b[..., None, None] * (k @ k)
+    t2, a, b, _ = _coefficients(phi)
+    # [phi]x^2 = phi phi^T - theta^2 I, so R = (1 - b theta^2) I + a [phi]x + b phi phi^T
+    out = _outer_plus_skew(phi, b, a)
+    diag = 1.0 - b * t2  # cos(theta)
+    for i in range(3):
+        out[..., i, i] += diag
+    return out
 
 
 def right_jacobian(phi: np.ndarray) -> np.ndarray:
@@ -69,9 +73,25 @@ def right_jacobian(phi: np.ndarray) -> np.ndarray:
     :math:`\exp([\phi + d\phi]_\times) \approx \exp([\phi]_\times)\exp([J_r d\phi]_\times)`.
     """
     phi = np.asarray(phi, dtype=float)
-    _, _, b, c = _coefficients(phi)
-    k = skew(phi)
-    return np.eye(3) - b[..., None, None] * k + c[..., None, None] * (k @ k)
+    t2, _, b, c = _coefficients(phi)
+    out = _outer_plus_skew(phi, c, -b)
+    diag = 1.0 - c * t2
+    for i in range(3):
+        out[..., i, i] += diag
+    return out
+
+
+def _outer_plus_skew(phi: np.ndarray, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """p phi phi^T + q [phi]x for stacks of vectors and coefficients."""
+    out = (p[..., None] * phi)[..., :, None] * phi[..., None, :]
+    qv = q[..., None] * phi
+    out[..., 0, 1] -= qv[..., 2]
+    out[..., 0, 2] += qv[..., 1]
+    out[..., 1, 0] += qv[..., 2]
+    out[..., 1, 2] -= qv[..., 0]
+    out[..., 2, 0] -= qv[..., 1]
+    out[..., 2, 1] += qv[..., 0]
+    return out
 
 
 def log_so3(r: np.ndarray) -> np.ndarray:
