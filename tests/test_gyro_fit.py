@@ -205,3 +205,16 @@ def test_refusals_carry_their_reason():
         calibrate_gyro(sim.recording, sim.gyro, sim.accel.truth.canonical())
     assert info.value.reason == "undetermined"
     assert "gyro axes x, y and z" in str(info.value) or "gyro axes x and y" in str(info.value)
+
+
+def test_gyro_axes_mounted_otherwise_than_the_accelerometers_are_found():
+    """A gyroscope whose raw axes are the accelerometer's permuted and flipped (two chips
+    on one board): the start tries the signed permutations and the fit lands on the truth."""
+    g = random_gyro("counts", rng=9)
+    turn = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [-1.0, 0.0, 0.0]])
+    sim = imu_session(rng=4, gyro=GyroCalibration(g.matrix @ turn, g.offset, "rad/s", "counts"))
+    acc = sim.accel.truth.canonical()
+    res = calibrate_gyro(sim.recording, sim.gyro, acc)
+    truth = sim.gyro_truth_in(acc)
+    assert np.all(np.abs((res.calibration.matrix - truth.matrix) / res.uncertainty.matrix) < 4)
+    assert res.diagnostics.rms_deg < 0.1
