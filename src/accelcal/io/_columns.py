@@ -1,5 +1,5 @@
-"""Column roles of a table: which column is x, y, z, time, temperature or pose, and what the
-names say about units.
+"""Column roles of a table: which column is x, y, z, time, temperature, pose or a gyroscope
+axis (gx, gy, gz), and what the names say about units.
 
 Columns are found by name, case-insensitively, with an optional units suffix (``"x (g)"``,
 ``"acc_x_mps2"``, ``"time_ms"``), or given explicitly (``columns='ax,ay,az'`` or a mapping of
@@ -17,9 +17,10 @@ from typing import Any
 from .._errors import InputError
 from ..recording import RAW_UNITS
 
-__all__ = ["ROLES", "Columns", "check_units", "resolve_columns"]
+__all__ = ["GYRO_ROLES", "ROLES", "Columns", "check_units", "column_role", "resolve_columns"]
 
-ROLES = ("x", "y", "z", "time", "temperature", "pose")
+ROLES = ("x", "y", "z", "time", "temperature", "pose", "gx", "gy", "gz")
+GYRO_ROLES = ("gx", "gy", "gz")
 
 _ACC_RE = re.compile(
     r"^(?:(?:a|acc|accel|acceleration|accelerometer|linear_acceleration)_?)?"
@@ -30,6 +31,15 @@ _TIME_RE = re.compile(
     r"|unix_time|unixtime|epoch|elapsed|elapsed_time)$"
 )
 _TEMP_RE = re.compile(r"^(?:temperature|temp|temperature_sensor)$")
+_GYRO_RE = re.compile(
+    r"^(?:g|gyr|gyro|gyroscope|w|omega|angular_velocity|angular_rate)_?"
+    r"(?:axis_?)?([xyz])(?:_?axis)?$"
+)
+_GYRO_UNITS = {
+    "rad_s": "rad/s", "rads": "rad/s", "rad_s_1": "rad/s", "deg_s": "deg/s", "degs": "deg/s",
+    "dps": "deg/s", "deg_s_1": "deg/s", "counts": "counts", "count": "counts",
+    "lsb": "counts", "raw": "counts", "adc": "counts",
+}  # fmt: skip
 _ACC_UNITS = {
     "g": "g", "mg": "unknown", "mps2": "m/s^2", "m_s2": "m/s^2", "m_s_2": "m/s^2",
     "ms2": "m/s^2", "ms_2": "m/s^2", "counts": "counts", "count": "counts", "lsb": "counts",
@@ -47,6 +57,7 @@ class Columns:
     roles: dict[str, str]  # role -> source column name
     units: str = "unknown"
     time_divisor: float | None = None  # from a header suffix such as "time_ms"
+    gyro_units: str = "unknown"  # of gx, gy, gz, from their names' suffixes
 
 
 def check_units(units: str | None) -> str | None:
@@ -70,14 +81,25 @@ def _classify(name: str) -> tuple[str, str | None] | None:
     m = re.match(r"^(.*?)\s*[\(\[\{](.*)[\)\]\}]\s*$", name)
     base, unit = (_norm(m[1]), _norm(m[2])) if m else (_norm(name), None)
     candidates = [(base, unit)]
-    if unit is None and "_" in base:
-        stem, _, token = base.rpartition("_")
-        candidates.append((stem, token))
+    if unit is None and "_" in base:  # a suffix of one to three words: "_ms", "_rad_s"
+        parts = base.split("_")
+        candidates += [("_".join(parts[:-k]), "_".join(parts[-k:]))
+                       for k in range(1, min(3, len(parts) - 1) + 1)]
     for stem, token in candidates:
         role = _role(stem, token)
         if role is not None:
             return role, token
     return None
+
+
+def column_role(name: str) -> str | None:
+    """The role a column name plays ("x" ... "gz", "time", ...), or None.
+
+    >>> [column_role(n) for n in ("acc_x", "time (s)", "gyro_z_dps", "light")]
+    ['x', 'time', 'gz', None]
+    """
+    found = _classify(name)
+    return None if found is None else found[0]
 
 
 def _role(stem: str, token: str | None) -> str | None:
@@ -90,6 +112,9 @@ def _role(stem: str, token: str | None) -> str | None:
         return "temperature"
     if stem == "pose" and token is None:
         return "pose"
+    m = _GYRO_RE.match(stem)
+    if m and (token is None or token in _GYRO_UNITS):
+        return "g" + m[1]
     return None
 
 
@@ -103,8 +128,11 @@ def resolve_columns(p: Path, names: list[str], columns: Any, headerless: bool) -
     missing = [r for r in "xyz" if r not in roles]
     if missing:
         raise _missing_columns(p, names, missing)
+    if not all(r in roles for r in GYRO_ROLES):  # a gyroscope is three axes, or none
+        roles = {r: n for r, n in roles.items() if r not in GYRO_ROLES}
     ordered = {r: roles[r] for r in ROLES if r in roles}
-    return Columns(ordered, _guess_units(ordered), _time_hint(ordered.get("time")))
+    return Columns(ordered, _guess_units(ordered), _time_hint(ordered.get("time")),
+                   _gyro_units(ordered))
 
 
 def _missing_columns(p: Path, names: list[str], missing: list[str]) -> InputError:
@@ -187,6 +215,17 @@ def _guess_units(roles: Mapping[str, str]) -> str:
     for axis in "xyz":
         c = _classify(roles[axis])
         found.add(_ACC_UNITS.get(c[1] or "", "unknown") if c else "unknown")
+    return found.pop() if len(found) == 1 else "unknown"
+
+
+def _gyro_units(roles: Mapping[str, str]) -> str:
+    """The gyroscope's units when all three names say the same ("deg/s", "rad/s", ...)."""
+    if "gx" not in roles:
+        return "unknown"
+    found = set()
+    for axis in GYRO_ROLES:
+        c = _classify(roles[axis])
+        found.add(_GYRO_UNITS.get(c[1] or "", "unknown") if c else "unknown")
     return found.pop() if len(found) == 1 else "unknown"
 
 

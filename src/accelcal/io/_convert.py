@@ -38,6 +38,11 @@ def to_recording(tbl: pa.Table, src: Source, start: int, fs: float) -> Recording
     acc = np.empty((tbl.num_rows, 3), dtype=kept or np.float64, order="F")
     for i, axis in enumerate("xyz"):
         acc[:, i] = numpy_of(tbl.column(axis)) if kept else _floats(tbl, axis, src, start)
+    gyro = None
+    if "gx" in names:
+        gyro = np.empty((tbl.num_rows, 3), dtype=np.float64, order="F")
+        for i, axis in enumerate(("gx", "gy", "gz")):
+            gyro[:, i] = _floats(tbl, axis, src, start)
     return Recording(
         acc=acc,
         fs=fs,
@@ -46,6 +51,7 @@ def to_recording(tbl: pa.Table, src: Source, start: int, fs: float) -> Recording
         temperature=_floats(tbl, "temperature", src, start) if "temperature" in names else None,
         pose=_pose_codes(tbl, src, start) if "pose" in names else None,
         metadata=src.metadata,
+        gyro=gyro,
     )
 
 
@@ -148,10 +154,13 @@ def check_samples(
     # value, or huge ones whose sum overflows) look row by row
     with np.errstate(over="ignore", invalid="ignore"):
         finite = np.isfinite(np.sum(rec.acc)) and (
-            rec.time is None or np.isfinite(np.sum(rec.time)))
+            rec.time is None or np.isfinite(np.sum(rec.time))) and (
+            rec.gyro is None or np.isfinite(np.sum(rec.gyro)))
     bad = None if finite else ~np.isfinite(rec.acc).all(axis=1)
     if bad is not None and rec.time is not None:
         bad |= ~np.isfinite(rec.time)
+    if bad is not None and rec.gyro is not None:
+        bad |= ~np.isfinite(rec.gyro).all(axis=1)
     if bad is not None and bad.any():
         scope = "" if whole else f" (in rows {start + 1}..{start + len(rec)})"
         raise InputError(

@@ -38,8 +38,12 @@ class Source:
 
 
 def metadata(path: Path, fmt: str, cols: Columns) -> dict[str, Any]:
-    """A recording's metadata from a table: ``path``, ``format`` and the ``columns`` used."""
-    return {"path": str(path), "format": fmt, "columns": dict(cols.roles)}
+    """A recording's metadata from a table: ``path``, ``format``, the ``columns`` used and,
+    with gyroscope columns, their ``gyro_units``."""
+    out = {"path": str(path), "format": fmt, "columns": dict(cols.roles)}
+    if "gx" in cols.roles:
+        out["gyro_units"] = cols.gyro_units
+    return out
 
 
 def where(src: Source, start: int, index: int) -> str:

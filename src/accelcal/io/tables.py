@@ -212,7 +212,8 @@ def _filled(chunks: Iterable[Recording], n: int) -> Recording:
     memory of a list of chunks and their concatenation); grown by half when more come."""
     it = iter(chunks)
     first = next(it)
-    names = [k for k in ("acc", "time", "temperature", "pose") if getattr(first, k) is not None]
+    names = [k for k in ("acc", "time", "temperature", "pose", "gyro")
+             if getattr(first, k) is not None]
     out = {k: np.empty((n, *getattr(first, k).shape[1:]), getattr(first, k).dtype) for k in names}
     pos = 0
     for rec in itertools.chain([first], it):

@@ -229,6 +229,10 @@ def _to_table(chunk: Recording, names: tuple[str, str, str], fmt: str) -> pa.Tab
         cols["time"] = arrow_array(np.asarray(chunk.time, dtype=np.float64))
     for i, name in enumerate(names):
         cols[name] = arrow_array(acc[:, i])
+    if fmt != "npy" and chunk.gyro is not None:
+        gyro = np.asarray(chunk.gyro, dtype=np.float64)
+        for i, name in enumerate(("gx", "gy", "gz")):
+            cols[name] = arrow_array(gyro[:, i])
     if fmt != "npy" and chunk.temperature is not None:
         cols["temperature"] = arrow_array(np.asarray(chunk.temperature, dtype=np.float64))
     if fmt != "npy" and chunk.pose is not None:
