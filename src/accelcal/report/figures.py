@@ -28,6 +28,7 @@ __all__ = [
     "coverage_figure",
     "envelope",
     "equal_area",
+    "gyro_moves_figure",
     "norm_error_figure",
     "require_matplotlib",
     "signal_figure",
@@ -297,6 +298,7 @@ def coverage_figure(
     *,
     label: str = "norm error (mg)",
     flagged: np.ndarray | None = None,
+    suggested: np.ndarray | None = None,
 ) -> Figure:
     """Directions of the still periods on the sphere: two equal-area hemispheres.
 
@@ -311,6 +313,9 @@ def coverage_figure(
         Colour-bar label.
     flagged : (k,) bool array, optional
         Periods drawn as crosses (outliers of the fit).
+    suggested : (s, 3) array, optional
+        Poses to take next (directions, any length), drawn as numbered stars in the order
+        given, with a legend.
     """
     figure_cls = require_matplotlib()
     from matplotlib.colors import Normalize
@@ -342,9 +347,32 @@ def coverage_figure(
             else:
                 ax.scatter(px[mask], py[mask], color="#1f77b4", **kw)
         ax.set_title(f"{title}: {int(np.sum(hemi))} periods", fontsize=10)
+    if suggested is not None and len(np.atleast_2d(suggested)):
+        _mark_suggested(axes, np.atleast_2d(np.asarray(suggested, dtype=float)))
     if mappable is not None:
         fig.colorbar(mappable, ax=list(axes), shrink=0.85, label=label)
     return fig
+
+
+_NEXT_COLOUR = "#8e24aa"
+
+
+def _mark_suggested(axes: Any, d: np.ndarray) -> None:
+    """Numbered stars at the suggested directions, on their hemisphere, and a legend."""
+    from matplotlib.lines import Line2D
+
+    u = d / np.linalg.norm(d, axis=1, keepdims=True)
+    px, py, upper = equal_area(u)
+    for k, (x, y, up) in enumerate(zip(px, py, upper, strict=True), start=1):
+        ax = axes[0] if up else axes[1]
+        ax.scatter([x], [y], s=320, marker="*", color=_NEXT_COLOUR, edgecolors="k",
+                   linewidths=0.8, zorder=5)
+        ax.annotate(str(k), (x, y), xytext=(7, 7), textcoords="offset points",
+                    fontsize=11, fontweight="bold", color=_NEXT_COLOUR, zorder=6)
+    handle = Line2D([], [], ls="none", marker="*", ms=15, color=_NEXT_COLOUR, mec="k",
+                    label=f"next pose{'s' if len(u) > 1 else ''} (1 = first to take)")
+    axes[1].legend(handles=[handle], loc="lower right", fontsize=9, framealpha=0.9,
+                   bbox_to_anchor=(1.0, -0.04))
 
 
 def _hemisphere_grid(ax: Any, centre: str) -> None:
@@ -515,4 +543,54 @@ def temperature_figure(
         ax.set_ylabel("|f| − g (mg)")
         ax.set_title(name, loc="left", fontsize=10)
         ax.grid(alpha=0.3)
+    return fig
+
+
+def gyro_moves_figure(
+    residual_deg: np.ndarray,
+    turned_deg: np.ndarray,
+    *,
+    rms_deg: float | None = None,
+    kind: str = "move",
+) -> Figure:
+    """The gyroscope fit per move: its residual angle, and the turning about each axis.
+
+    Parameters
+    ----------
+    residual_deg : (m,) array, degrees
+        Per move (or turn) the residual angle of the gyroscope fit.
+    turned_deg : (3,) array, degrees
+        Angle turned about the calibrated x, y and z axes over all moves.
+    rms_deg : float, optional
+        The fit's RMS, drawn as a line (default: the RMS of `residual_deg`).
+    kind : str
+        What one residual belongs to ("move", or "turn" for the Ferraris protocol).
+    """
+    figure_cls = require_matplotlib()
+    res = np.asarray(residual_deg, dtype=float).ravel()
+    turned = np.asarray(turned_deg, dtype=float).ravel()
+    ok = np.isfinite(res)
+    if rms_deg is None or not np.isfinite(rms_deg):
+        rms_deg = float(np.sqrt(np.mean(res[ok] ** 2))) if np.any(ok) else float("nan")
+    fig = figure_cls(figsize=(_WIDTH, 3.8), layout="constrained")
+    left, right = fig.subplots(1, 2, width_ratios=(3, 1))
+    idx = np.arange(1, len(res) + 1)
+    left.vlines(idx, 0, res, color="#1f77b4", lw=1.5, zorder=2)
+    left.scatter(idx, res, s=24, color="#1f77b4", zorder=3)
+    if np.isfinite(rms_deg):
+        left.axhline(rms_deg, color="k", ls="--", lw=1, label=f"RMS {rms_deg:.3g}°")
+        left.legend(loc="upper right", fontsize=9)
+    left.set_xlabel(f"{kind} (in time order)")
+    left.set_ylabel("residual angle (°)")
+    left.set_title(f"Gyroscope fit: residual angle of each of the {len(res)} {kind}s",
+                   loc="left", fontsize=10)
+    left.set_ylim(bottom=0)
+    from matplotlib.ticker import MaxNLocator
+
+    left.xaxis.set_major_locator(MaxNLocator(integer=True))
+    left.grid(alpha=0.3)
+    right.bar(list("xyz")[:len(turned)], turned, color=list(_AXIS_COLOURS)[:len(turned)])
+    right.set_ylabel("turned (°)")
+    right.set_title("turned about each axis", loc="left", fontsize=10)
+    right.grid(alpha=0.3, axis="y")
     return fig

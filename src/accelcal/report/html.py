@@ -13,7 +13,7 @@ figures in `accelcal.report.figures`.
 from __future__ import annotations
 
 import datetime as _dt
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from html import escape
 from pathlib import Path
@@ -30,6 +30,7 @@ from ..recording import Recording, RecordingStream
 from ..still import StillPeriods
 from . import figures
 from ._markup import figure_to_data_uri, fmt, img, section, table
+from .guidance import guidance_html, next_poses
 from .tables import details_html, noise_html, parameter_rows, parameters_html
 
 __all__ = [
@@ -51,9 +52,10 @@ _MAX_TABLE_ROWS = 300
 # ---------------------------------------------------------------------------------------
 def write_report(
     path: Any,
-    result: CalibrationResult,
+    result: Any,
     recording: Recording | RecordingStream | None = None,
     noise: Any = None,
+    gyro: Any = None,
 ) -> None:
     """Write the HTML report of a calibration to `path` (atomically).
 
@@ -61,61 +63,90 @@ def write_report(
     ----------
     path : str or Path
         The HTML file to write; its folder must exist.
-    result : CalibrationResult
-        From `accelcal.calibrate`.
+    result : CalibrationResult or ImuResult
+        From `accelcal.calibrate`, or `accelcal.imu.calibrate_imu` (whose gyroscope is
+        then reported as if given as `gyro`).
     recording : Recording or RecordingStream, optional
         The recording the result came from; with it the report plots the signal under
         the still periods (decimated to at most ~20 000 points per line).
     noise : object with ``to_dict()`` (or a mapping), optional
         An `accelcal.noise` report: adds the Allan deviation plot and its readings.
+    gyro : GyroResult, optional
+        The gyroscope calibrated on top of `result` (`accelcal.gyro.calibrate_gyro`):
+        adds its section (bias, gains, misalignment, the residual of every move, what the
+        moves covered, its warnings).
 
     Raises
     ------
     InputError
         When matplotlib is missing, or `path` cannot be written.
+
+    Notes
+    -----
+    When the fit does not meet the default target `accelcal.guide.Target()`, the
+    coverage section marks and lists the 3 poses to take next
+    (`accelcal.guide.plan(result.still, poses=3, model=..., fitted=result)`).
     """
     from ..io.files import atomic_write_text
 
-    page = render_report(result, recording=recording, noise=noise)
+    page = render_report(result, recording=recording, noise=noise, gyro=gyro)
     atomic_write_text(path, page)
 
 
 def write_refusal_report(
     path: Any,
-    error_message: str,
-    still: StillPeriods,
+    refusal: Exception | str,
+    still: StillPeriods | None = None,
     recording: Recording | RecordingStream | None = None,
+    *,
+    model: str = "triangular",
+    wording: Callable[[str], str] | None = None,
 ) -> None:
-    """Write the HTML report of a refused fit: the verdict with its fix, the still
-    periods and their coverage of the sphere.
+    """Write the HTML report of a refused fit: the verdict, the still periods, their
+    coverage of the sphere and the poses to take next.
 
     Parameters
     ----------
     path : str or Path
-    error_message : str
-        The message of the `InsufficientDataError` (``"why: fix"``).
-    still : StillPeriods
-        The still periods the fit was refused on.
+    refusal : InsufficientDataError (or another AccelcalError), or str
+        The refusal. From the exception the report takes its message (shown whole), its
+        ``fix`` when it carries one, the models that fit instead (``alternatives``), its
+        ``reason`` and ``periods`` count, and its ``still`` periods. A str (the message,
+        ``"why: fix"``) is still accepted and split at its last ": ", as before.
+    still : StillPeriods, optional
+        The still periods the fit was refused on; default: the refusal's ``still``.
     recording : Recording or RecordingStream, optional
+    model : str
+        The model that was refused: the next poses are planned for it.
+    wording : callable, optional
+        Maps the library's text (keywords such as ``model='gain'``) to the reader's (the
+        command line passes its keyword-to-flag translation).
+
+    Raises
+    ------
+    InputError
+        When there are no still periods to show (neither `still` nor ``refusal.still``).
     """
     from ..io.files import atomic_write_text
 
-    atomic_write_text(path, render_refusal(error_message, still, recording=recording))
+    atomic_write_text(path, render_refusal(refusal, still, recording=recording, model=model,
+                                           wording=wording))
 
 
 def render_report(
-    result: CalibrationResult,
+    result: Any,
     recording: Recording | RecordingStream | None = None,
     noise: Any = None,
+    gyro: Any = None,
 ) -> str:
     """The HTML page of `write_report`, as a string (no file is touched)."""
     figures.require_matplotlib()
-    if not isinstance(result, CalibrationResult):
-        raise InputError(f"`result` must be a CalibrationResult, got {type(result).__name__}")
+    result, gyro = _unpack_imu(result, gyro)
     noise_dict = _noise_dict(noise)
     cal, d, per = result.calibration, result.diagnostics, result.still
     verdict = verdict_of(result)
     up = _directions(cal, per)
+    guide = next_poses(per, cal.model, fitted=result)
     sections = [
         _verdict_html(verdict, result.warnings),
         _input_html(_input_rows(result.provenance, recording, per, cal)),
@@ -124,13 +155,17 @@ def render_report(
                     period_norm=np.linalg.norm(up, axis=1), flagged=~d.inliers,
                     after=d.residuals_mg, before=d.residuals_before_mg),
         _coverage_html(up, d.residuals_mg, ~d.inliers, "norm error after calibration (mg)",
-                       d.coverage.reach, d.coverage.distinct),
+                       d.coverage.reach, d.coverage.distinct, guide=guide),
         _norm_error_html(per, recording, d.residuals_mg, d.residuals_before_mg, ~d.inliers,
                          (d.rms_before_mg, d.rms_after_mg)),
     ]
     if cal.temperature is not None:
         sections.append(_temperature_html(per.temperature, d.residuals_mg,
                                           d.residuals_before_mg))
+    if gyro is not None:
+        from .gyro import gyro_html
+
+        sections.append(gyro_html(gyro))
     if noise_dict is not None:
         sections.append(noise_html(noise_dict))
     sections.append(details_html(result))
@@ -139,22 +174,33 @@ def render_report(
 
 
 def render_refusal(
-    error_message: str,
-    still: StillPeriods,
+    refusal: Exception | str,
+    still: StillPeriods | None = None,
     recording: Recording | RecordingStream | None = None,
+    *,
+    model: str = "triangular",
+    wording: Callable[[str], str] | None = None,
 ) -> str:
     """The HTML page of `write_refusal_report`, as a string (no file is touched)."""
     figures.require_matplotlib()
+    if still is None and isinstance(refusal, BaseException):
+        still = getattr(refusal, "still", None)
     if not isinstance(still, StillPeriods):
-        raise InputError(f"`still` must be StillPeriods, got {type(still).__name__}")
-    verdict = _refused(str(error_message))
+        raise InputError(f"`still` must be StillPeriods (or the refusal must carry them as "
+                         f"`still`), got {type(still).__name__}")
+    guide = next_poses(still, model)
+    if isinstance(refusal, BaseException):
+        verdict = refused_verdict(refusal, wording, guide)
+        extra = _refusal_facts(refusal, len(still))
+    else:
+        verdict, extra = _refused(str(refusal)), ""
     before = _before_mg(still)
     up = _rough_directions(still)
     prov: dict[str, Any] = {}
     if recording is not None:
         prov = {"metadata": dict(recording.metadata), "fs": recording.fs}
     sections = [
-        _verdict_html(verdict, ()),
+        _verdict_html(verdict, (), extra),
         _input_html(_input_rows(prov, recording, still, None)),
         _still_html(still, recording, None, _raw_norm_label(still.units),
                     period_norm=np.linalg.norm(np.asarray(still.mean, float), axis=1)
@@ -165,7 +211,10 @@ def render_refusal(
 
         cov = coverage_of(up / np.linalg.norm(up, axis=1, keepdims=True))
         sections.append(_coverage_html(up, before, None, "norm error of the raw means (mg)",
-                                       cov.reach, cov.distinct, approximate=True))
+                                       cov.reach, cov.distinct, approximate=True,
+                                       guide=guide))
+    elif guide is not None:
+        sections.append(section("coverage", "Orientation coverage", guidance_html(guide)))
     return _page("accelcal calibration report: fit refused", _source_name(prov, recording),
                  verdict, sections, prov)
 
@@ -224,10 +273,63 @@ def verdict_of(result: CalibrationResult) -> Verdict:
 
 
 def _refused(message: str) -> Verdict:
+    """The verdict of a refusal given as text only (split at its last ": ", as before)."""
     why, sep, fix = message.rpartition(": ")
     if not sep:
         why, fix = message, "hold the sensor still in more orientations and calibrate again"
     return Verdict("refused", f"No calibration: {why}.", fix)
+
+
+def refused_verdict(exc: BaseException, wording: Callable[[str], str] | None = None,
+                    guide: Any = None) -> Verdict:
+    """The verdict of a refusal from the exception's attributes, its words never parsed.
+
+    The headline is the whole message. The fix is the refusal's own ``fix`` when it
+    carries one; else the models that fit instead (``alternatives``); else, when a plan
+    of the next poses exists, to take them; else none (the message says it all).
+    """
+    say = wording or (lambda text: text)
+    message = say(str(exc)).strip()
+    fix = getattr(exc, "fix", None)
+    if isinstance(fix, str) and fix.strip():
+        fix = say(fix.strip())
+    elif getattr(exc, "alternatives", None):
+        names = " or ".join(f"model='{m}'" for m in exc.alternatives)  # type: ignore[attr-defined]
+        fix = say(f"calibrate again with {names}, which these still periods support")
+    elif guide is not None and guide.next and not guide.met:
+        fix = "take the next poses listed under Orientation coverage, then calibrate again"
+    else:
+        fix = None
+    end = "" if message.endswith((".", "!", "?")) else "."
+    return Verdict("refused", f"No calibration: {message}{end}", fix)
+
+
+def _refusal_facts(exc: BaseException, found: int) -> str:
+    reason = getattr(exc, "reason", None)
+    n = getattr(exc, "periods", None)
+    parts = [f"reason: {reason}"] if reason else []
+    parts.append(f"{n if isinstance(n, int) else found} still periods judged")
+    return f'<p class="muted">{escape("; ".join(parts))}.</p>'
+
+
+def _unpack_imu(result: Any, gyro: Any) -> tuple[CalibrationResult, Any]:
+    """The accelerometer's result and the gyroscope's, from a CalibrationResult (and
+    `gyro`) or an ImuResult."""
+    from ..imu import ImuResult
+
+    if isinstance(result, ImuResult):
+        if gyro is not None and gyro is not result.gyroscope:
+            raise InputError("`result` is an ImuResult with its own gyroscope: give no "
+                             "second one (gyro=...)")
+        result, gyro = result.accelerometer, result.gyroscope
+    if not isinstance(result, CalibrationResult):
+        raise InputError(f"`result` must be a CalibrationResult or an ImuResult, got "
+                         f"{type(result).__name__}")
+    if gyro is not None:
+        from .gyro import _check
+
+        _check(gyro)
+    return result, gyro
 
 
 # ---------------------------------------------------------------------------------------
@@ -311,12 +413,12 @@ def _time_zero(per: StillPeriods, env: figures.SignalEnvelope | None) -> float:
 # ---------------------------------------------------------------------------------------
 # Sections
 # ---------------------------------------------------------------------------------------
-def _verdict_html(v: Verdict, warns: Sequence[str]) -> str:
+def _verdict_html(v: Verdict, warns: Sequence[str], extra: str = "") -> str:
     body = [f'<div class="verdict {v.css}"><div class="label">{escape(v.label)}</div>',
             f'<div><p class="headline">{escape(v.headline)}</p>']
     if v.fix:
         body.append(f'<p class="fix"><b>How to fix:</b> {escape(v.fix)}.</p>')
-    body.append("</div></div>")
+    body.append(extra + "</div></div>")
     if warns:
         body.append("<h3>Warnings</h3><ul class=\"warnings\">"
                     + "".join(f"<li>{escape(w)}</li>" for w in warns) + "</ul>")
@@ -441,8 +543,11 @@ def _period_table(per, t0, after, before, flagged) -> str:
             "</details>")
 
 
-def _coverage_html(up, values, flagged, label, reach, distinct, approximate=False) -> str:
-    fig = figures.coverage_figure(up, values, label=label, flagged=flagged)
+def _coverage_html(up, values, flagged, label, reach, distinct, approximate=False,
+                   guide=None) -> str:
+    nxt = (np.array([s.direction for s in guide.next])
+           if guide is not None and guide.next and guide.met is False else None)
+    fig = figures.coverage_figure(up, values, label=label, flagged=flagged, suggested=nxt)
     body = [img(figure_to_data_uri(fig), "directions of the still periods on the sphere")]
     note = ("Each point is the direction of 'up' (gravity's reaction) in the sensor frame "
             "during one still period, in an equal-area projection: equal areas of the "
@@ -461,6 +566,7 @@ def _coverage_html(up, values, flagged, label, reach, distinct, approximate=Fals
     body.append(table(rows, ["axis", "closest pose to +axis up", "closest pose to −axis up"],
                        cls="small"))
     body.append(f"<p>{int(distinct)} distinct orientations (more than 10° apart).</p>")
+    body.append(guidance_html(guide))
     return section("coverage", "Orientation coverage", "".join(body))
 
 
@@ -543,6 +649,9 @@ table.periods td { font-variant-numeric: tabular-nums; white-space: nowrap; }
 .verdict.refused { background: #fce8e6; border-color: var(--refused); }
 .verdict.refused .label { color: var(--refused); }
 ul.warnings li { color: var(--poor); }
+p.warn { color: var(--poor); }
+.guide { border-left: 4px solid #8e24aa; padding: 2px 12px; margin: 10px 0; }
+.guide p.met { color: var(--ok); }
 details summary { cursor: pointer; color: #1a5fb4; margin: 6px 0; }
 pre { font-size: 12px; background: #f6f8fa; padding: 8px; overflow-x: auto; }
 footer { color: var(--muted); font-size: 12.5px; text-align: center; }
