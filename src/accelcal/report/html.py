@@ -6,8 +6,9 @@ Every piece of text from the data (file names, metadata, messages) is escaped.
 
 `render_report` and `render_refusal` return the page as a string; only `write_report` and
 `write_refusal_report` touch files, atomically (`accelcal.io.files.atomic_write_text`). The
-tables of numbers are in `accelcal.report.tables`, the HTML pieces in `_markup`, the
-figures in `accelcal.report.figures`.
+tables of numbers are in `accelcal.report.tables`, the gyroscope's section in
+`accelcal.report.gyro`, the next poses in `accelcal.report.guidance`, the HTML pieces in
+`_markup`, the figures in `accelcal.report.figures`.
 """
 
 from __future__ import annotations
