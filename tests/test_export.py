@@ -142,7 +142,7 @@ def assert_same_output(back: Calibration, cal: Calibration, raw: np.ndarray) -> 
 
 # -- round trips ---------------------------------------------------------------------------
 def test_formats_listed() -> None:
-    assert FORMATS == ("c", "ardupilot", "px4", "kalibr", "imu_tk", "json")
+    assert FORMATS == ("c", "ardupilot", "px4", "kalibr", "imu_tk", "ggir", "json")
 
 
 @pytest.mark.parametrize("fmt", ["c", "kalibr", "imu_tk", "json"])

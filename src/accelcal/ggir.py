@@ -9,7 +9,10 @@ GGIR (R; g.calibrate, g.getmeta) corrects each axis as
 with per-axis `scale` s, `offset` o and `temperature.offset` t, in g, the temperature T in
 degC and `mean.temp` the mean temperature of its calibration windows. It reads coefficients
 for a file from a CSV (its `backup.cal.coef` argument) with the columns of its own
-`data_quality_report.csv`, matched by file name; `COLUMNS` lists them.
+`data_quality_report.csv`, matched by file name; `COLUMNS` lists them. That report names the
+mean temperature `mean.temp`, but g.part1 reads a backup's from a column `meantempcal`
+(without it GGIR centres the temperature on each recording's own mean): a row with
+temperature terms carries both (`EXTRA_COLUMNS`).
 
 accelcal's model ``f = M raw + B`` with drift ``(M raw)(1 + dT g_tc) + dT b_tc`` is the same
 when M is diagonal and there is no gain drift: then ``s = diag(M)``, ``o = B / s`` and
@@ -35,7 +38,8 @@ from ._errors import InputError
 from ._units import convert
 from .model import Calibration, TemperatureTerms
 
-__all__ = ["COLUMNS", "GgirCoefficients", "from_ggir", "parse_csv", "to_csv", "to_ggir"]
+__all__ = ["COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "from_ggir", "parse_csv", "to_csv",
+           "to_ggir"]
 
 COLUMNS: tuple[str, ...] = (
     "filename", "file.corrupt", "file.too.short", "use.temperature",
@@ -44,6 +48,7 @@ COLUMNS: tuple[str, ...] = (
     "cal.error.start", "cal.error.end", "n.10sec.windows", "n.hours.considered",
     "QCmessage", "mean.temp", "device.serial.number",
 )  # fmt: skip
+EXTRA_COLUMNS: tuple[str, ...] = ("meantempcal",)  # read by g.part1 from a backup table
 _NEGLIGIBLE = 1e-9  # relative size of a matrix term that counts as zero
 _SPREAD_POINTS = 200  # directions where a calibration without still periods is compared
 _LOSSY_MG = 0.01  # a GGIR form this far from the calibration (RMS) is reported as lossy
@@ -84,6 +89,8 @@ class GgirCoefficients:
                         ("temperature.offset", self.temperature_offset)):
             row.update({f"{name}.{a}": repr(float(x)) for a, x in zip("xyz", v, strict=True)})
         row["mean.temp"] = "" if not math.isfinite(self.mean_temp) else repr(self.mean_temp)
+        if math.isfinite(self.mean_temp):
+            row["meantempcal"] = row["mean.temp"]
         for key in ("cal.error.start", "cal.error.end", "n.10sec.windows",
                     "n.hours.considered", "QCmessage", "device.serial.number"):
             v = f.get(key)
@@ -175,6 +182,8 @@ def from_ggir(row: Mapping[str, Any]) -> Calibration:
     o = _triple(row, "offset", required=True)
     tc = _triple(row, "temperature.offset", required=False)
     mean_temp = _number(row, "mean.temp")
+    if mean_temp is None:
+        mean_temp = _number(row, "meantempcal")
     temp = None
     if np.any(tc != 0):
         if mean_temp is None:
@@ -211,12 +220,15 @@ def _triple(row: Mapping[str, Any], name: str, *, required: bool) -> np.ndarray:
 
 
 def to_csv(rows: Iterable[Mapping[str, Any]]) -> str:
-    """GGIR's coefficient table as CSV text, with its column names."""
+    """GGIR's coefficient table as CSV text, with its column names (`COLUMNS`, then those
+    of `EXTRA_COLUMNS` that a row fills)."""
+    rows = list(rows)
+    names = [*COLUMNS, *(k for k in EXTRA_COLUMNS if any(r.get(k, "") != "" for r in rows))]
     buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=list(COLUMNS), lineterminator="\n")
+    w = csv.DictWriter(buf, fieldnames=names, lineterminator="\n")
     w.writeheader()
     for r in rows:
-        w.writerow({k: r.get(k, "") for k in COLUMNS})
+        w.writerow({k: r.get(k, "") for k in names})
     return buf.getvalue()
 
 

@@ -18,8 +18,25 @@ format         convention of the target                                    what 
                [kalibr wiki "IMU Noise Model", "YAML formats"]              applies none)
 ``imu_tk``     ``out = T K (raw - b)``, `T` unit-diagonal misalignment,     temperature
                `K` diagonal scale, `b` raw units [imu_tk calibration.h]
+``ggir``       GGIR's coefficient CSV (``backup.cal.coef``): per axis       cross-axis terms,
+               ``(x + offset) * scale + (T - mean.temp) * temperature.``    gain drift
+               ``offset`` in g [GGIR g.part1, g.getmeta]                    (closest form)
 ``json``       accelcal's own file (`Calibration.to_json`)                  nothing
 =============  ==========================================================  ================
+
+The gyroscope
+-------------
+A calibration file with a ``gyroscope`` section (`accelcal.gyro.GyroCalibration`,
+``w = Mg raw + Bg [+ G f]``) exports it with `export_gyro` in the formats of
+`GYRO_FORMATS`, read back by `parse_gyro`: imu_tk's file of the same T, K, b layout
+(``w = T K (raw - b)``; imu_tk's gyroscope T is full, its axes the accelerometer's; the
+g-sensitivity G is dropped with a warning), the C header (``accelcal_apply_gyro``, taking the
+calibrated specific force in g for a ``full+g`` gyroscope), kalibr's imu.yaml (the
+gyroscope's noise fields, its calibration as comments) and JSON (the ``gyroscope``
+section). ``export(cal, "c", gyro=...)`` writes both sensors' functions in one header,
+``export(cal, "json", gyro=...)`` the whole file, ``export(cal, "kalibr", gyro=...)`` both
+calibrations' comments; kalibr's gyroscope noise fields are written whenever `noise` has a
+``gyroscope`` part.
 
 Per-axis formats (ArduPilot, PX4)
 ---------------------------------
@@ -84,30 +101,53 @@ is left out, with a warning, never written as 0. It has no calibration fields: k
 calibrated data, so the calibration is written as comments (read back by `parse`) and a
 warning says to apply it before kalibr sees the data.
 
-Every text export carries a machine-readable comment ``accelcal-meta: {...}`` with the
+GGIR
+----
+One row of GGIR's coefficient table (`accelcal.ggir`): exact for a calibration of GGIR's
+form (diagonal matrix, offset drift only); otherwise the closest GGIR form over the
+calibration's still periods, lossy, with its loss in mg. GGIR matches a row to a recording
+by file name: `source` (the recording's path) gives it, else "unknown". The convention is
+stated in the row's ``QCmessage`` (a CSV GGIR reads has no comment lines).
+
+Every other text export carries a machine-readable comment ``accelcal-meta: {...}`` with the
 model, units, raw units and gravity, which `parse` uses to restore them.
 """
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .._errors import InputError, Notice
 from ..model import STANDARD_GRAVITY, Calibration, _as_array, gravity_for_units
-from ._common import _SI, _assemble, _Draft, _name, _read_meta
-from .c_header import _parse_c, _write_c
+from ._common import _SI, _assemble, _Draft, _name, _read_gyro_meta, _read_meta
+from .c_header import _parse_c, _parse_c_gyro, _write_c
 from .firmware import _parse_ardupilot, _parse_px4, _write_ardupilot, _write_px4
-from .imu_tk import _parse_imu_tk, _write_imu_tk
-from .kalibr import _check_noise, _parse_kalibr, _write_kalibr, kalibr_noise, kalibr_noise_yaml
+from .ggir import _parse_ggir, _write_ggir
+from .imu_tk import _parse_imu_tk, _parse_imu_tk_gyro, _write_imu_tk, _write_imu_tk_gyro
+from .kalibr import (
+    _check_gyro_noise,
+    _check_noise,
+    _parse_kalibr,
+    _parse_kalibr_gyro,
+    _write_kalibr,
+    _write_kalibr_gyro,
+    kalibr_noise,
+    kalibr_noise_yaml,
+)
 
-__all__ = ["FORMATS", "ExportResult", "export", "kalibr_noise", "kalibr_noise_yaml", "parse",
-           "still_means"]
+if TYPE_CHECKING:
+    from ..gyro.model import GyroCalibration
 
-FORMATS: tuple[str, ...] = ("c", "ardupilot", "px4", "kalibr", "imu_tk", "json")
+__all__ = ["FORMATS", "GYRO_FORMATS", "ExportResult", "export", "export_gyro", "kalibr_noise",
+           "kalibr_noise_yaml", "parse", "parse_gyro", "still_means", "still_temperatures"]
+
+FORMATS: tuple[str, ...] = ("c", "ardupilot", "px4", "kalibr", "imu_tk", "ggir", "json")
+GYRO_FORMATS: tuple[str, ...] = ("c", "kalibr", "imu_tk", "json")
 
 _SPHERE_POINTS = 256
 
@@ -147,13 +187,16 @@ def export(
     *,
     noise: dict[str, Any] | None = None,
     still_means: np.ndarray | None = None,
+    still_temperature: np.ndarray | None = None,
+    source: str | None = None,
+    gyro: GyroCalibration | None = None,
 ) -> ExportResult:
     """Write `cal` in the format `fmt` (text only; nothing touches a file).
 
     Parameters
     ----------
     cal : Calibration
-    fmt : {"c", "ardupilot", "px4", "kalibr", "imu_tk", "json"}
+    fmt : {"c", "ardupilot", "px4", "kalibr", "imu_tk", "ggir", "json"}
     noise : dict, optional
         For ``kalibr``: ``{"noise_density": N, "random_walk": K}`` in the calibration's output
         units per sqrt(Hz) (and per s for `K`), or in ``noise["units"]`` ("g" or "m/s^2")
@@ -161,10 +204,23 @@ def export(
         value for all three axes: pass the largest axis' readings. A reading the analysis
         could not determine is None: its field is left out of the file (never 0 or null),
         with a warning that gives ``noise["reasons"][key]`` (why it was not determined)
-        when given. Other formats ignore `noise` (with a warning).
+        when given. ``noise["gyroscope"]``, the same keys for the rates (units "rad/s" or
+        "deg/s"), adds kalibr's gyroscope fields; `kalibr_noise` builds both from a noise
+        report. Other formats ignore `noise` (with a warning).
     still_means : (k, 3) array, raw units, optional
-        Still-period means on which the loss of a per-axis export is measured; without
-        them it is measured on 256 orientations spread over the sphere at gravity.
+        Still-period means on which the loss of a per-axis export is measured (and GGIR's
+        closest form fitted); without them, orientations spread over the sphere at gravity.
+    still_temperature : (k,) array, degC, optional
+        The still periods' temperatures (NaN where unknown), for GGIR's closest form of a
+        calibration with temperature terms.
+    source : str, optional
+        For ``ggir``: the recording's path; its file name is the row's ``filename``, which
+        GGIR matches to the recording ("unknown" without it).
+    gyro : GyroCalibration, optional
+        The gyroscope's calibration, for the formats that hold both sensors in one file:
+        ``c`` (``accelcal_apply_gyro`` beside ``accelcal_apply``), ``json`` (the
+        ``gyroscope`` section) and ``kalibr`` (its calibration as comments). Other formats
+        hold one sensor: use `export_gyro` (the gyroscope is ignored, with a warning).
 
     Returns
     -------
@@ -174,7 +230,7 @@ def export(
     ------
     InputError
         Unknown format, bad `noise` or `still_means`, or a calibration the format cannot
-        hold (raw counts for a firmware, a zero gain for imu_tk, ...).
+        hold (raw counts for a firmware or GGIR, a zero gain for imu_tk, ...).
 
     Examples
     --------
@@ -193,21 +249,147 @@ def export(
     if not isinstance(cal, Calibration):
         raise InputError(f"`cal` must be a Calibration, got {type(cal).__name__}")
     means = None if still_means is None else _check_means(still_means)
-    extra: list[Notice] = []
-    if noise is not None and fmt != "kalibr":
-        extra.append(Notice("`noise` is written only by the kalibr format; ignored",
-                            kind="ignored", fix="drop noise=..."))
+    temps = _check_temperatures(still_temperature, means)
+    gyro = _check_gyro(gyro)
+    extra = _ignored(fmt, noise=noise, source=source, gyro=gyro)
     if fmt == "json":
-        return ExportResult(cal.to_json(), fmt, False, None, tuple(extra))
+        return ExportResult(_json_text(cal, gyro), fmt, False, None, tuple(extra))
+    if fmt == "ggir":
+        text, loss_mg, notices = _write_ggir(cal, means, temps, source)
+        return ExportResult(text, fmt, loss_mg is not None, loss_mg, (*notices, *extra))
     if fmt == "kalibr":
-        draft = _write_kalibr(cal, _check_noise(noise, cal.units))
+        draft = _write_kalibr(cal, _check_noise(noise, cal.units), _check_gyro_noise(noise),
+                              gyro)
+    elif fmt == "c":
+        draft = _write_c(cal, gyro)
     else:
         draft = _WRITERS[fmt](cal)
     loss_mg = _cross_term_loss(cal, fmt, draft, means) if draft.dropped_cross_terms else None
+    return _result(fmt, draft, extra, loss_mg)
+
+
+def _result(fmt: str, draft: _Draft, extra: list[Notice], loss_mg: float | None
+            ) -> ExportResult:
+    """The assembled text of `draft` with its warnings (and those of `extra`) as comments."""
     warnings = [*draft.warnings, *extra]
     text = _assemble(fmt, [*draft.notes, *(f"WARNING: {w}" for w in warnings)], draft.body)
-    lossy = draft.dropped_cross_terms or draft.dropped_temperature
+    lossy = draft.dropped_cross_terms or draft.dropped_temperature or draft.dropped_other
     return ExportResult(text, fmt, lossy, loss_mg, tuple(warnings))
+
+
+def _ignored(fmt: str, *, noise: Any, source: Any, gyro: Any) -> list[Notice]:
+    """A warning for each argument the format does not use."""
+    out: list[Notice] = []
+    if noise is not None and fmt != "kalibr":
+        out.append(Notice("`noise` is written only by the kalibr format; ignored",
+                          kind="ignored", fix="drop noise=..."))
+    if source is not None and fmt != "ggir":
+        out.append(Notice("`source` is written only by the ggir format; ignored",
+                          kind="ignored", fix="drop source=..."))
+    if gyro is not None and fmt not in _BOTH_SENSORS:
+        out.append(Notice(
+            f"`gyro` ignored: a {_name(fmt)} file holds the accelerometer only; export the "
+            f"gyroscope with export_gyro(gyro, fmt) ({', '.join(GYRO_FORMATS)})",
+            kind="ignored", fix="use export_gyro"))
+    return out
+
+
+def export_gyro(
+    gyro: GyroCalibration,
+    fmt: str,
+    *,
+    accel: Calibration | None = None,
+    noise: dict[str, Any] | None = None,
+) -> ExportResult:
+    """Write the gyroscope's calibration `gyro` in the format `fmt` (text only).
+
+    Parameters
+    ----------
+    gyro : GyroCalibration
+    fmt : {"c", "kalibr", "imu_tk", "json"}
+        imu_tk: its gyroscope file, ``w = T K (raw - b)`` (g-sensitivity dropped with a
+        warning); c: a header with ``accelcal_apply_gyro`` (and ``accelcal_apply`` when
+        `accel` is given); kalibr: the gyroscope's noise fields and its calibration as
+        comments; json: the ``gyroscope`` section of a calibration file.
+    accel : Calibration, optional
+        For ``c``: the accelerometer's calibration, written beside the gyroscope's.
+    noise : dict, optional
+        For ``kalibr``: as for `export`; its ``gyroscope`` part is written.
+
+    Returns
+    -------
+    ExportResult
+        `loss_mg` is None (a rate has no mg); `lossy` when g-sensitivity terms are dropped.
+
+    Raises
+    ------
+    InputError
+        A format with no gyroscope form (ardupilot, px4, ggir), or a calibration it cannot
+        hold.
+    """
+    from ..gyro.model import GyroCalibration
+
+    fmt = _check_format(fmt)
+    if fmt not in GYRO_FORMATS:
+        raise InputError(f"the {_name(fmt)} format has no gyroscope form: export the "
+                         f"gyroscope as one of {', '.join(GYRO_FORMATS)}")
+    if not isinstance(gyro, GyroCalibration):
+        raise InputError(f"`gyro` must be a GyroCalibration, got {type(gyro).__name__}")
+    if accel is not None and not isinstance(accel, Calibration):
+        raise InputError(f"`accel` must be a Calibration, got {type(accel).__name__}")
+    extra = _ignored(fmt, noise=noise, source=None, gyro=None)
+    if accel is not None and fmt != "c":
+        extra.append(Notice("`accel` is written only by the c format; ignored",
+                            kind="ignored", fix="drop accel=..."))
+    if fmt == "json":
+        return ExportResult(json.dumps(gyro.to_dict(), indent=2, allow_nan=False) + "\n",
+                            fmt, False, None, tuple(extra))
+    if fmt == "kalibr":
+        _check_noise_shape(noise)
+        draft = _write_kalibr_gyro(gyro, _check_gyro_noise(noise), noise is not None)
+    elif fmt == "c":
+        draft = _write_c(accel, gyro)
+    else:
+        draft = _write_imu_tk_gyro(gyro)
+    return _result(fmt, draft, extra, None)
+
+
+def _check_noise_shape(noise: Any) -> None:
+    if noise is not None and not isinstance(noise, dict):
+        raise InputError("`noise` must be a dict with a `gyroscope` part (kalibr_noise of a "
+                         "noise report)")
+
+
+def _check_gyro(gyro: Any) -> GyroCalibration | None:
+    if gyro is None:
+        return None
+    from ..gyro.model import GyroCalibration
+
+    if not isinstance(gyro, GyroCalibration):
+        raise InputError(f"`gyro` must be a GyroCalibration, got {type(gyro).__name__}")
+    return gyro
+
+
+def _check_temperatures(temps: Any, means: np.ndarray | None) -> np.ndarray | None:
+    """Still-period temperatures as floats (None -> NaN), one per still-period mean."""
+    if temps is None:
+        return None
+    try:
+        t = np.array([math.nan if x is None else x for x in np.ravel(temps)], dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("`still_temperature` must hold numbers (degC) or None") from None
+    if np.ndim(temps) != 1 or means is None or len(t) != len(means):
+        raise InputError("`still_temperature` must be a (k,) array, one temperature per "
+                         "row of `still_means`")
+    return t
+
+
+def _json_text(cal: Calibration, gyro: GyroCalibration | None) -> str:
+    if gyro is None:
+        return cal.to_json()
+    d = json.loads(cal.to_json())
+    d["gyroscope"] = gyro.to_dict()
+    return json.dumps(d, indent=2, allow_nan=False) + "\n"
 
 
 def _cross_term_loss(cal: Calibration, fmt: str, draft: _Draft, means: np.ndarray | None
@@ -246,7 +428,40 @@ def parse(text: str, fmt: str) -> Calibration:
         raise InputError(f"`text` must be a str, got {type(text).__name__}")
     if fmt == "json":
         return Calibration.from_json(text)
+    if fmt == "ggir":
+        return _parse_ggir(text)
     return _PARSERS[fmt](text, _read_meta(text))
+
+
+def parse_gyro(text: str, fmt: str) -> GyroCalibration:
+    """Read a gyroscope export of format `fmt` (one of `GYRO_FORMATS`) back.
+
+    JSON may be the ``gyroscope`` section or a whole calibration file holding one; units
+    come from the ``accelcal-gyro-meta`` comment of the text formats (rad/s and "unknown"
+    raw units without it).
+
+    Raises
+    ------
+    InputError
+        When the text holds no gyroscope calibration of that format.
+    """
+    from ..gyro.model import GyroCalibration
+
+    fmt = _check_format(fmt)
+    if fmt not in GYRO_FORMATS:
+        raise InputError(f"the {_name(fmt)} format has no gyroscope form; one of "
+                         f"{', '.join(GYRO_FORMATS)} has")
+    if not isinstance(text, str):
+        raise InputError(f"`text` must be a str, got {type(text).__name__}")
+    if fmt != "json":
+        return _GYRO_PARSERS[fmt](text, _read_gyro_meta(text))
+    from ..model import calibration_document
+
+    d = calibration_document(text) if text.lstrip().startswith("{") else None
+    if d is None or not isinstance(d.get("gyroscope", d), dict):
+        raise InputError("not a gyroscope calibration: a JSON object with `matrix` and "
+                         "`offset` (or a file with a `gyroscope` section) is needed")
+    return GyroCalibration.from_dict(d.get("gyroscope", d))
 
 
 def _check_format(fmt: Any) -> str:
@@ -330,6 +545,8 @@ _WRITERS = {
     "px4": _write_px4,
     "imu_tk": _write_imu_tk,
 }
+_BOTH_SENSORS = ("c", "json", "kalibr")  # formats whose file holds both sensors
+_GYRO_PARSERS = {"c": _parse_c_gyro, "imu_tk": _parse_imu_tk_gyro, "kalibr": _parse_kalibr_gyro}
 _PARSERS = {
     "c": _parse_c,
     "ardupilot": _parse_ardupilot,

@@ -16,9 +16,12 @@ from .._errors import InputError, Notice
 from ..model import STANDARD_GRAVITY, Calibration
 
 _META = "accelcal-meta:"
+_GYRO_META = "accelcal-gyro-meta:"
 _NEGLIGIBLE = 1e-9  # relative size of a matrix term that counts as zero
 _SI = {"g": STANDARD_GRAVITY, "m/s^2": 1.0}  # m/s^2 per unit
-_KEEP_LINE = re.compile(r"\s*(matrix|offset|temperature|accelcal-meta|[MB] \(double\)):")
+_KEEP_LINE = re.compile(
+    r"\s*(matrix|offset|temperature|g_sensitivity|gyro_(matrix|offset|g_sensitivity)"
+    r"|accelcal-(gyro-)?meta|[MB]g? \(double\)|Gg \(double\)):")
 
 
 @dataclass
@@ -30,6 +33,7 @@ class _Draft:
     warnings: list[Notice] = field(default_factory=list)
     dropped_cross_terms: bool = False
     dropped_temperature: bool = False
+    dropped_other: bool = False  # another term the target cannot hold (g-sensitivity)
 
 
 def _name(fmt: str) -> str:
@@ -39,6 +43,8 @@ def _name(fmt: str) -> str:
         "px4": "PX4",
         "kalibr": "kalibr",
         "imu_tk": "imu_tk",
+        "ggir": "GGIR",
+        "json": "JSON",
     }[fmt]
 
 
@@ -60,19 +66,34 @@ def _meta_line(cal: Calibration, *, model: str | None = None) -> str:
     return f"{_META} {json.dumps(d, allow_nan=False)}"
 
 
+def _gyro_meta_line(gyro: Any) -> str:
+    """The ``accelcal-gyro-meta`` comment of a gyroscope export: its units."""
+    d = {"units": gyro.units, "raw_units": gyro.raw_units}
+    return f"{_GYRO_META} {json.dumps(d, allow_nan=False)}"
+
+
+def _read_gyro_meta(text: str) -> dict[str, Any]:
+    m = re.search(r"accelcal-gyro-meta:\s*(\{.*\})", text)
+    return {} if m is None else _meta_object(m.group(1), ("units", "raw_units"))
+
+
 def _read_meta(text: str) -> dict[str, Any]:
     m = re.search(r"accelcal-meta:\s*(\{.*\})", text)
     if m is None:
         return {}
+    return _meta_object(m.group(1), ("model", "units", "raw_units", "gravity"))
+
+
+def _meta_object(text: str, keys: tuple[str, ...]) -> dict[str, Any]:
     try:
-        d = json.loads(m.group(1))
+        d = json.loads(text)
     except json.JSONDecodeError:
         raise InputError(
             "the `accelcal-meta` comment is not valid JSON: fix or remove it"
         ) from None
     if not isinstance(d, dict):
         raise InputError("the `accelcal-meta` comment must hold a JSON object")
-    return {k: d[k] for k in ("model", "units", "raw_units", "gravity") if k in d}
+    return {k: d[k] for k in keys if k in d}
 
 
 def _units_text(cal: Calibration) -> str:
