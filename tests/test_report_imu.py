@@ -95,7 +95,7 @@ def test_imu_report_has_the_per_move_figure(imu, imu_page):
     part = _section(imu_page, "gyroscope")
     assert 'alt="residual angle of every move of the gyroscope fit"' in part
     n = len(res.gyroscope.diagnostics.moves)
-    assert f"<td>Moves used</td><td>{n}, between" in part
+    assert f"<td>Moves used</td><td>{n}; 12 still periods gave the bias</td>" in part
     assert "<script" not in imu_page.lower()
 
 

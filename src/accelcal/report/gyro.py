@@ -155,7 +155,7 @@ def _facts(gyro: Any, kind: str) -> list[tuple[str, str]]:
         ("Method, model", f"{d.method}, {d.model}"),
         (f"{kind.capitalize()}s used", f"{len(d.moves)}"
          + (f" ({d.skipped} left out: a gap in the time stamps)" if d.skipped else "")
-         + f", between {d.n_still} still periods"),
+         + f"; {d.n_still} still periods gave the bias"),
         ("Residual angle RMS", f"{fmt(d.rms_deg)}° (extra scatter {fmt(d.scatter_deg)}°)"),
         ("Solver", f"{d.iterations} iterations, "
                    + ("converged" if d.converged else "NOT converged")),
