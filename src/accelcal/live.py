@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
-from .options import FitOptions, StillOptions
 from .guide import Plan, Target, plan
+from .options import FitOptions, StillOptions
 from .recording import Recording, concat
 from .still import StillPeriods, find_still
 

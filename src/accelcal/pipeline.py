@@ -37,19 +37,21 @@ _MEMORY_CHUNK = 1 << 20  # rows per chunk of samples already in memory (views, n
 
 
 def to_stream(data: Any, *, fs: float | None = None, units: str | None = None,
-              columns: Any = None, chunk_size: int | None = None) -> RecordingStream:
+              columns: Any = None, chunk_size: int | None = None, topic: str | None = None,
+              instance: int | None = None) -> RecordingStream:
     """Normalise any supported input into a `RecordingStream` (chunks of `chunk_size` rows;
-    by default 2^18 from a file, 2^20 from memory)."""
+    by default 2^18 from a file, 2^20 from memory). `topic` and `instance` select a robot
+    log's sensor (`accelcal.io.scan`)."""
+    from .io._readers import check_chunk_size
+
     if isinstance(data, RecordingStream):
         return data
     if isinstance(data, (str, Path)):
         from .io import scan
 
-        return scan(data, columns=columns, fs=fs, units=units,
+        return scan(data, columns=columns, fs=fs, units=units, topic=topic, instance=instance,
                     chunk_size=_FILE_CHUNK if chunk_size is None else chunk_size)
-    size = _MEMORY_CHUNK if chunk_size is None else int(chunk_size)
-    if size < 1:
-        raise InputError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    size = _MEMORY_CHUNK if chunk_size is None else check_chunk_size(chunk_size)
     rec = data if isinstance(data, Recording) else _frame_or_array(data, fs, units, columns)
     return RecordingStream(lambda: rec.chunks(size), rec.fs, rec.units, rec.metadata, len(rec))
 

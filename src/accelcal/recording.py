@@ -2,7 +2,8 @@
 
 A recording is a block of samples: acceleration (n, 3) in the sensor's raw units, optional
 time (s), temperature (degC) and angular rate (a gyroscope's (n, 3), in its own raw units),
-the sample rate and a free metadata mapping (device serial, range, ...). Readers yield recordings in chunks; `concat` joins chunks back into one.
+the sample rate and a free metadata mapping (device serial, range, ...). Readers yield
+recordings in chunks; `concat` joins chunks back into one.
 """
 
 from __future__ import annotations

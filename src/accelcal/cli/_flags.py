@@ -33,6 +33,8 @@ FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=
     "noise": ("--noise", "NOISE.json"),
     "out_dir": ("--out", "FOLDER"),
     "ggir": ("--ggir", ""),
+    "topic": ("--topic", "NAME"),
+    "instance": ("--instance", "N"),
 }
 
 _KEYWORD = re.compile(

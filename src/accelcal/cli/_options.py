@@ -43,6 +43,10 @@ def read_flags(c: argparse.ArgumentParser) -> None:
     c.add_argument("--columns", help="x,y,z column names (optionally ,time[,temperature])")
     c.add_argument("--raw-units", choices=["g", "m/s^2", "counts"],
                    help="units of the input, when the file cannot tell")
+    c.add_argument("--topic", help="ROS bag: the Imu topic; PX4 ULog: the message "
+                                   "(sensor_accel, sensor_combined); default: the only one")
+    c.add_argument("--instance", type=int,
+                   help="PX4 ULog: which of several physical sensors (default 0)")
 
 
 def still_flags(c: argparse.ArgumentParser) -> None:
@@ -109,7 +113,11 @@ def fit_keywords(args: argparse.Namespace) -> dict[str, Any]:
 def read_keywords(args: argparse.Namespace) -> dict[str, Any]:
     """The keywords of `accelcal.io.read` and `accelcal.pipeline.to_stream` from the
     `read_flags` given (`calibrate` takes the raw units as `raw_units`)."""
-    return {"fs": args.fs, "columns": columns(args.columns), "units": args.raw_units}
+    out = {"fs": args.fs, "columns": columns(args.columns), "units": args.raw_units}
+    for key in ("topic", "instance"):  # only where given: tables take neither
+        if getattr(args, key, None) is not None:
+            out[key] = getattr(args, key)
+    return out
 
 
 def still_keywords(args: argparse.Namespace) -> dict[str, Any]:

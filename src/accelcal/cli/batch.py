@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .._errors import InputError
 from ..batch import _CALIBRATED, SUMMARY_NAME, BatchProgress, Verdict, batch, exit_code
 from ._options import (
     fit_flags,
@@ -49,8 +50,12 @@ def register(sub: Any) -> None:
 
 
 def _cmd_batch(args: Any) -> int:
-    printer = _ProgressPrinter(sys.stderr)
     reading = read_keywords(args)
+    picked = [f"--{k}" for k in ("topic", "instance") if k in reading]
+    if picked:
+        raise InputError(f"{' and '.join(picked)} select(s) one log's sensor; calibrate the "
+                         "logs one by one (accelcal calibrate LOG --topic ...)")
+    printer = _ProgressPrinter(sys.stderr)
     try:
         df = batch(args.inputs, args.out, scheduler=args.scheduler, workers=args.workers,
                    apply=args.apply, retry_failed=args.retry_failed, verify=args.verify,

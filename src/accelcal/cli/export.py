@@ -20,29 +20,25 @@ def register(sub: Any) -> None:
     from ..export import FORMATS
 
     e.add_argument("--format", required=True, choices=FORMATS)
+    e.add_argument("--sensor", choices=("acc", "gyro"), default="acc",
+                   help="which sensor's calibration to write (gyro: the file's gyroscope "
+                        "section, as c, imu_tk, kalibr or json; default acc)")
     e.add_argument("-o", "--output", help="file to write (default: print)")
     e.add_argument("--noise", help="noise JSON from `accelcal noise --json` (for kalibr)")
+    e.add_argument("--filename",
+                   help="for ggir: the recording's file name GGIR matches the row to "
+                        "(default: the calibration's input)")
     e.add_argument("--json", action="store_true",
                    help="print what was written as JSON (output, format, warnings)")
     e.set_defaults(func=_cmd_export)
 
 
 def _cmd_export(args: Any) -> int:
-    from ..export import export, still_means
-    from ..io.files import atomic_write_text, check_paths, read_text
-    from ..model import Calibration, calibration_document
+    from ..io.files import atomic_write_text, check_paths
 
     check_paths({"the calibration": args.calibration, "--noise": args.noise},
                 {"-o": args.output})
-    text = read_text(args.calibration)  # its errors name the file already
-    try:
-        doc = calibration_document(text)
-        cal = Calibration.from_dict(doc)
-        means = still_means(doc)
-    except InputError as exc:
-        raise InputError(f"{args.calibration}: {exc}") from None
-    noise = _noise_arg(args.noise) if args.noise else None
-    res = export(cal, args.format, noise=noise, still_means=means)
+    res = _export(args)
     for w in res.warnings:
         print(f"accelcal: warning: {as_flags(w)}", file=sys.stderr)
     if args.output:
@@ -52,17 +48,54 @@ def _cmd_export(args: Any) -> int:
     elif not args.json:
         sys.stdout.write(res.text if res.text.endswith("\n") else res.text + "\n")
     if args.json:
-        out = {"output": args.output, "format": res.format, "lossy": res.lossy,
-               "loss_mg": res.loss_mg, "warnings": list(res.warnings)}
+        out = {"output": args.output, "format": res.format, "sensor": args.sensor,
+               "lossy": res.lossy, "loss_mg": res.loss_mg, "warnings": list(res.warnings)}
         if not args.output:
             out["text"] = res.text
         print(json.dumps(out, indent=2))
     return 0
 
 
+def _export(args: Any) -> Any:
+    """The export the flags ask for, of the accelerometer or the gyroscope."""
+    from ..export import GYRO_FORMATS, export, export_gyro, still_means, still_temperatures
+    from ..imu import gyro_section
+    from ..io.files import read_text
+    from ..model import Calibration, calibration_document
+
+    text = read_text(args.calibration)  # its errors name the file already
+    try:
+        doc = calibration_document(text)
+        cal = Calibration.from_dict(doc)
+        means = still_means(doc)
+        temps = still_temperatures(doc) if means is not None else None
+        gyro = gyro_section(doc)
+    except InputError as exc:
+        raise InputError(f"{args.calibration}: {exc}") from None
+    noise = _noise_arg(args.noise) if args.noise else None
+    if args.filename is not None and args.format != "ggir":
+        raise InputError("--filename names the recording of a GGIR row: use it with "
+                         "--format ggir")
+    if args.sensor == "gyro":
+        if gyro is None:
+            raise InputError(f"{args.calibration} has no gyroscope section: calibrate the "
+                             "IMU with --gyro, or export --sensor acc")
+        if args.format not in GYRO_FORMATS:
+            raise InputError(f"--format {args.format} has no gyroscope form: use one of "
+                             f"{', '.join(GYRO_FORMATS)} with --sensor gyro")
+        return export_gyro(gyro, args.format, accel=cal if args.format == "c" else None,
+                           noise=noise)
+    source = args.filename or ((doc.get("provenance") or {}).get("input")
+                               if args.format == "ggir" else None)
+    both = args.format in ("c", "json", "kalibr")
+    return export(cal, args.format, noise=noise, still_means=means,
+                  still_temperature=temps, source=source or None,
+                  gyro=gyro if both else None)
+
+
 def _noise_arg(path: str) -> dict[str, Any]:
     """The kalibr fields of a noise file: the worst axis of each reading, None (with the
-    reason) where no axis determined it."""
+    reason) where no axis determined it; the gyroscope's too when the file has them."""
     from ..export import kalibr_noise
     from ..io.files import read_text
 
@@ -77,4 +110,7 @@ def _noise_arg(path: str) -> dict[str, Any]:
         raise InputError(f"{path}: the noise readings are in {raw_name(str(units))}; kalibr needs "
                          "g or m/s^2: run `accelcal noise --calibration CAL.json --json` on the "
                          "still recording")
-    return kalibr_noise(d)
+    try:
+        return kalibr_noise(d)
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None

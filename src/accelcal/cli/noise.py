@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import warnings
 from pathlib import Path
@@ -14,7 +15,7 @@ import numpy as np
 from .._errors import AccelcalWarning, InputError, InsufficientDataError, Notice
 from .._format import raw_name
 from .._units import STANDARD_GRAVITY, convert
-from ._options import columns, read_flags, still_flags, warnings_seen
+from ._options import read_flags, read_keywords, still_flags, warnings_seen
 
 __all__ = ["register"]
 
@@ -49,7 +50,10 @@ def register(sub: Any) -> None:
     still_flags(n)
     n.add_argument("--json", action="store_true", help="print the readings as JSON")
     n.add_argument("--plot", help="write the Allan deviation plot (PNG, SVG or PDF)")
-    n.add_argument("--kalibr", help="write a kalibr imu.yaml accelerometer block")
+    n.add_argument("--kalibr", help="write kalibr's imu.yaml noise fields (accelerometer, and "
+                                   "gyroscope when the input has one)")
+    n.add_argument("--no-gyro", action="store_true",
+                   help="analyse the accelerometer only, when the input has a gyroscope too")
     n.set_defaults(func=_cmd_noise)
 
 
@@ -73,8 +77,7 @@ def _cmd_noise(args: argparse.Namespace) -> int:
                 {"--plot": args.plot, "--kalibr": args.kalibr})
     _plot_format(args.plot)
     with warnings_seen() as seen:
-        rec = read(args.input, columns=columns(args.columns), fs=args.fs,
-                   units=args.raw_units)
+        rec = read(args.input, **read_keywords(args))
         span, times, (i, j) = _span(rec, args.start, args.stop)
         try:
             check_still(span, window=args.window, threshold=args.threshold,
@@ -87,6 +90,8 @@ def _cmd_noise(args: argparse.Namespace) -> int:
         d["span"] = {"start": i, "stop": j, "t_start": float(times[0]),
                      "t_stop": float(times[-1] + 1.0 / rec.fs)}
         d["units_guessed"] = guessed
+        if span.gyro is not None and not args.no_gyro:
+            d["gyroscope"] = _gyro_noise(args, span)
         kalibr = _kalibr_text(d) if args.kalibr else None
         if args.plot:
             from ..report import write_allan_plot
@@ -99,6 +104,53 @@ def _cmd_noise(args: argparse.Namespace) -> int:
         d["warnings"] = seen()
     print(json.dumps(d, indent=2) if args.json else _format_noise(d))
     return 0
+
+
+_RAD_TO_DEG = 180.0 / math.pi
+
+
+def _gyro_noise(args: argparse.Namespace, span: Any) -> dict[str, Any]:
+    """The gyroscope's noise over the same still span: rad/s when the rates are known
+    (calibrated by --calibration's gyroscope section, or told by the file), with the
+    readings gyroscope users quote (angle random walk deg/sqrt(h), bias instability deg/h,
+    rate random walk deg/h/sqrt(h))."""
+    from ..noise import characterise
+
+    rates, units = _gyro_rates(args, span)
+    d = characterise(rates, span.fs, units=units).to_dict()
+    if units == "rad/s":
+        for ax in d["axes"].values():
+            n, b, k = ax["noise_density"], ax["bias_instability"], ax["random_walk"]
+            ax["angle_random_walk_deg_per_sqrt_h"] = _mul(n, _RAD_TO_DEG * 60.0)
+            ax["bias_instability_deg_per_h"] = _mul(b, _RAD_TO_DEG * 3600.0)
+            ax["rate_random_walk_deg_per_h_per_sqrt_h"] = _mul(k, _RAD_TO_DEG * 3600.0 * 60.0)
+    return d
+
+
+def _mul(x: float | None, factor: float) -> float | None:
+    return None if x is None else x * factor
+
+
+def _gyro_rates(args: argparse.Namespace, span: Any) -> tuple[np.ndarray, str]:
+    """The span's rates and their units: calibrated, as the file tells, or raw."""
+    told = (span.metadata or {}).get("gyro_units", "unknown")
+    if args.calibration:
+        from ..imu import gyro_section
+        from ..io.files import read_text
+        from ..model import Calibration, calibration_document
+
+        doc = calibration_document(read_text(args.calibration))
+        gcal = gyro_section(doc)
+        if gcal is not None:
+            force = None
+            if gcal.g_sensitivity is not None:  # full+g: the bias follows the force, in g
+                cal = Calibration.from_dict(doc)
+                force = cal.apply(span.acc, span.temperature) / cal.gravity
+            return gcal.to_units("rad/s").apply(span.gyro, force), "rad/s"
+    rates = np.asarray(span.gyro, dtype=float)
+    if told == "deg/s":
+        return rates / _RAD_TO_DEG, "rad/s"
+    return rates, told if told == "rad/s" else raw_name(told)
 
 
 def _plot_format(path: str | None) -> None:
@@ -190,6 +242,26 @@ def _format_noise(d: dict[str, Any]) -> str:
         for key, r in ax.get("readings", {}).items():
             if r.get("value") is None and r.get("reason"):
                 lines.append(f"{name} {key}: not determined - {r['reason']}")
+    if d.get("gyroscope"):
+        lines += ["", _format_gyro_noise(d["gyroscope"])]
+    return "\n".join(lines)
+
+
+def _format_gyro_noise(g: dict[str, Any]) -> str:
+    """The gyroscope's readings: in deg/sqrt(h) and deg/h for rates in rad/s, else raw."""
+    if g["units"] != "rad/s":
+        head = f"gyroscope ({g['units']}; give --calibration with a gyroscope section for rad/s)"
+        rows = [f"{n:>4}  N {_v(a['noise_density'])}  bias instab. {_v(a['bias_instability'])}"
+                f"  K {_v(a['random_walk'])}" for n, a in g["axes"].items()]
+        return "\n".join([head, *rows])
+    lines = [f"gyroscope ({g['n_samples']} samples, rad/s)",
+             f"{'axis':>4}  {'N (rad/s/rtHz)':>14}  {'ARW (deg/rt-h)':>14}  "
+             f"{'bias inst. (deg/h)':>18}  {'RRW (deg/h/rt-h)':>16}"]
+    for name, a in g["axes"].items():
+        lines.append(f"{name:>4}  {_v(a['noise_density']):>14}  "
+                     f"{_v(a['angle_random_walk_deg_per_sqrt_h']):>14}  "
+                     f"{_v(a['bias_instability_deg_per_h']):>18}  "
+                     f"{_v(a['rate_random_walk_deg_per_h_per_sqrt_h']):>16}")
     return "\n".join(lines)
 
 

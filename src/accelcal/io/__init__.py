@@ -1,9 +1,11 @@
 """Reading and writing recordings: one front door (`read`, `scan`), then the readers.
 
-`read` and `scan` pick the reader from the file: device files (the suffixes of the format
-registry `accelcal.io.devices.FORMATS`: ``.cwa``, ``.bin``, ``.gt3x``, ``.agdc``) go to
-`accelcal.io.devices`; everything else (CSV/TSV/text, Parquet,
-NPY, imu_tk's ASCII ``.mat``) to `accelcal.io.tables`, which sniffs the content.
+`read` and `scan` pick the reader from the file: PX4 ULog logs (``.ulg`` or their magic)
+go to `accelcal.io.ulog`, ROS 1 and ROS 2 bags (``.bag``, a bag folder, ``.db3``, ``.mcap``)
+to `accelcal.io.rosbag`, device files (the suffixes of the format registry
+`accelcal.io.devices.FORMATS`: ``.cwa``, ``.bin``, ``.gt3x``, ``.agdc``) to
+`accelcal.io.devices`; everything else (CSV/TSV/text, Parquet, NPY, imu_tk's ASCII
+``.mat``) to `accelcal.io.tables`, which sniffs the content.
 """
 
 from __future__ import annotations
@@ -41,19 +43,35 @@ def read(
     fs: float | None = None,
     units: str | None = None,
     chunk_size: int | None = None,
+    topic: str | None = None,
+    instance: int | None = None,
 ) -> Recording:
     """Read any supported file into one `Recording`.
 
     Parameters are those of `accelcal.io.tables.read_table`; `columns` applies to tables
-    only. Device files are read by `accelcal.io.devices.read_device`.
+    only, `topic` to ROS bags and ULog logs (`accelcal.io.rosbag`, `accelcal.io.ulog`: the
+    topic or message name) and `instance` to ULog's multi-instance sensors. Device files are
+    read by `accelcal.io.devices.read_device`.
 
     Returns
     -------
     Recording
         ``acc`` (n, 3) in raw units (the file's type for float32, int16 and int32 tables,
-        else float64), with time (s), temperature (degC) and pose when the file has them.
+        else float64), with time (s), temperature (degC), pose and gyro when the file has
+        them.
     """
-    if _is_device(path):
+    kind = _kind(path, topic, instance)
+    if kind == "ulog":
+        from .ulog import read_ulog
+
+        _log_kwargs(path, columns, fs, units)
+        return read_ulog(path, topic=topic, instance=instance)
+    if kind == "ros bag":
+        from .rosbag import read_rosbag
+
+        _log_kwargs(path, columns, fs, units)
+        return read_rosbag(path, topic=topic)
+    if kind == "device":
         return devices.read_device(path, **_device_kwargs(path, columns, fs, units, chunk_size))
     return read_table(path, columns=columns, fs=fs, units=units, chunk_size=chunk_size)
 
@@ -65,21 +83,57 @@ def scan(
     fs: float | None = None,
     units: str | None = None,
     chunk_size: int | None = None,
+    topic: str | None = None,
+    instance: int | None = None,
 ) -> RecordingStream:
     """Open any supported file for reading in chunks (bounded memory).
 
-    Parameters are those of `accelcal.io.tables.scan_table`; `chunk_size` defaults to
-    250 000 samples (bounded memory at any file length). Device files go to
-    `accelcal.io.devices.scan_device`.
+    Parameters are those of `read`; `chunk_size` defaults to 250 000 samples (bounded
+    memory at any file length). Device files go to `accelcal.io.devices.scan_device`, ROS
+    bags to `accelcal.io.rosbag.scan_rosbag`, ULog logs to `accelcal.io.ulog.scan_ulog`.
     """
-    if _is_device(path):
+    kind = _kind(path, topic, instance)
+    if kind == "ulog":
+        from .ulog import scan_ulog
+
+        _log_kwargs(path, columns, fs, units)
+        return scan_ulog(path, topic=topic, instance=instance, chunk_size=chunk_size)
+    if kind == "ros bag":
+        from .rosbag import scan_rosbag
+
+        _log_kwargs(path, columns, fs, units)
+        return scan_rosbag(path, topic=topic, chunk_size=chunk_size)
+    if kind == "device":
         return devices.scan_device(path, **_device_kwargs(path, columns, fs, units, chunk_size))
     size = 250_000 if chunk_size is None else chunk_size
     return scan_table(path, columns=columns, fs=fs, units=units, chunk_size=size)
 
 
-def _is_device(path: str | Path) -> bool:
-    return Path(path).suffix.lower() in DEVICE_SUFFIXES
+def _kind(path: str | Path, topic: str | None, instance: int | None) -> str:
+    """Which reader `path` goes to; `topic` and `instance` only where they mean something."""
+    from .fileinfo import input_kind
+
+    kind = input_kind(path)
+    if topic is not None and kind not in ("ulog", "ros bag"):
+        raise InputError(f"{path}: topic=... applies to ROS bags and ULog logs, and this "
+                         "file is neither: leave it out")
+    if instance is not None and kind != "ulog":
+        raise InputError(f"{path}: instance=... applies to ULog logs (one of several "
+                         "sensors), and this file is not one: leave it out")
+    return kind
+
+
+def _log_kwargs(path: str | Path, columns: Columns, fs: float | None,
+                units: str | None) -> None:
+    """Robot logs carry their own layout, times and units: refuse options that say else."""
+    if columns is not None:
+        raise InputError(f"{path}: columns=... applies to tables; a log names its topics "
+                         "(topic=...)")
+    if fs is not None:
+        raise InputError(f"{path}: the log's timestamps give the sample rate; leave fs=... "
+                         "out")
+    if units not in (None, "m/s^2"):
+        raise InputError(f"{path}: a log's accelerations are in m/s^2; leave units=... out")
 
 
 def _device_kwargs(

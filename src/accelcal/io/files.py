@@ -29,11 +29,14 @@ __all__ = [
 
 
 def check_input_file(path: Any) -> Path:
-    """Return `path` as a Path after checking that it names a readable file."""
+    """Return `path` as a Path after checking that it names a readable file (or a ROS 2
+    bag, a folder with its ``metadata.yaml``)."""
     p = Path(path)
     if not p.exists():
         raise InputError(f"{p}: no such file")
     if p.is_dir():
+        if (p / "metadata.yaml").is_file() and os.access(p, os.R_OK):
+            return p
         raise InputError(f"{p}: is a directory, expected a file")
     kind = _not_regular(p)
     if kind:
