@@ -510,6 +510,32 @@ def still_means(doc: Any) -> np.ndarray | None:
     return _check_means(still["mean"], "still.mean")
 
 
+def still_temperatures(doc: Any) -> np.ndarray | None:
+    """The still periods' temperatures of a calibration file's JSON object, or None.
+
+    `calibrate` writes them as ``still.temperature`` ((k,), degC, null where unknown);
+    None when the file has none or none is known.
+
+    Examples
+    --------
+    >>> still_temperatures({"still": {"mean": [[0, 0, 1]] * 2, "temperature": [21.5, None]}})
+    array([21.5,  nan])
+    >>> still_temperatures({"still": {"mean": [[0, 0, 1]], "temperature": [None]}}) is None
+    True
+    """
+    if not isinstance(doc, dict) or not isinstance(doc.get("still"), dict):
+        return None
+    temps = doc["still"].get("temperature")
+    if temps is None or not isinstance(temps, list):
+        return None
+    if not all(t is None or (isinstance(t, (int, float)) and not isinstance(t, bool))
+               for t in temps):
+        raise InputError("`still.temperature` must hold numbers (degC) or null, one per "
+                         "still period; fix or remove it")
+    t = np.array([math.nan if x is None else x for x in temps], dtype=float)
+    return t if np.any(np.isfinite(t)) else None
+
+
 def _evaluation_points(cal: Calibration, means: np.ndarray | None) -> tuple[np.ndarray, str]:
     if means is not None:
         return means, f"the {len(means)} given still-period means"

@@ -114,8 +114,16 @@ def _noise_lines(values: dict[str, float | None], note: str = "", *, gyro: bool 
         if x is None:
             missing.append(key)
         else:
-            body += f"{field_name}: {x!r}  # {units[key]}{note}\n"
+            body += f"{field_name}: {_yaml_float(x)}  # {units[key]}{note}\n"
     return body, missing
+
+
+def _yaml_float(x: float) -> str:
+    """`x` as YAML 1.1 reads a float (PyYAML, as kalibr uses, reads 2e-05 as a string: its
+    float needs a point in the mantissa)."""
+    s = repr(float(x))
+    mantissa, e, exponent = s.partition("e")
+    return s if not e or "." in mantissa else f"{mantissa}.0e{exponent}"
 
 
 def _missing_notices(noise: _Noise, *, gyro: bool = False) -> tuple[str, list[Notice]]:
