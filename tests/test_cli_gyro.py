@@ -22,7 +22,7 @@ def _pair(tmp_path, sim, gyro_offset_s=0.0):
     acc, gyr = tmp_path / "acc.csv", tmp_path / "gyro.csv"
     write_table(acc, rec, names=("ax", "ay", "az"))
     t = np.asarray(rec.time, float) + gyro_offset_s
-    write_table(gyr, Recording(acc=sim.gyro, fs=rec.fs, time=t), names=("x", "y", "z"))
+    write_table(gyr, Recording(acc=sim.gyro, fs=rec.fs, time=t), names=("gx", "gy", "gz"))
     return acc, gyr
 
 
@@ -117,3 +117,41 @@ def test_the_xsens_session_calibrates_both_sensors(tmp_path, capsys):
     # the residual of the moves: imu_tk's own calibration carries them at about 0.5 deg
     assert g["diagnostics"]["rms_deg"] < 0.6
     assert len(g["diagnostics"]["residual_deg"]) >= 30
+
+
+def test_simulate_imu_then_calibrate_finds_the_gyro_columns(tmp_path, capsys):
+    rec, truth, cal = tmp_path / "imu.csv", tmp_path / "truth.json", tmp_path / "cal.json"
+    assert run(["simulate", "imu", "-o", str(rec), "--truth", str(truth), "--seed", "3",
+                "--poses", "16"]) == 0
+    t = json.loads(truth.read_text())
+    assert set(t) >= {"accelerometer", "gyroscope"} and t["gyro_raw_units"] == "deg/s"
+    assert run(["calibrate", str(rec), "-o", str(cal)]) == 0  # gyro columns: both sensors
+    assert "gyroscope" in json.loads(cal.read_text())
+    capsys.readouterr()
+    assert run(["calibrate", str(rec), "--no-gyro", "--json"]) == 0
+    assert "gyroscope" not in json.loads(capsys.readouterr().out)
+
+
+def test_apply_calibrates_the_gyro_columns_or_leaves_them_out(tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    from accelcal.gyro import GyroCalibration
+
+    rec, cal, acc_only = tmp_path / "imu.csv", tmp_path / "cal.json", tmp_path / "acc.json"
+    assert run(["simulate", "imu", "-o", str(rec), "--seed", "4", "--poses", "14"]) == 0
+    assert run(["calibrate", str(rec), "-o", str(cal)]) == 0
+    out = tmp_path / "out.parquet"
+    assert run(["apply", str(cal), str(rec), "-o", str(out)]) == 0
+    t = pq.read_table(out)
+    assert t.column_names == ["time", "x", "y", "z", "gx", "gy", "gz"]
+    import accelcal
+
+    raw = accelcal.read(rec)
+    gcal = GyroCalibration.from_dict(json.loads(cal.read_text())["gyroscope"])
+    got = np.column_stack([t[c].to_numpy() for c in ("gx", "gy", "gz")])
+    np.testing.assert_allclose(got, gcal.apply(raw.gyro), rtol=0, atol=1e-12)
+    capsys.readouterr()
+    assert run(["calibrate", str(rec), "--no-gyro", "-o", str(acc_only)]) == 0
+    assert run(["apply", str(acc_only), str(rec), "-o", str(tmp_path / "o2.parquet")]) == 0
+    assert "gyroscope columns are left out" in capsys.readouterr().err
+    assert "gx" not in pq.read_table(tmp_path / "o2.parquet").column_names

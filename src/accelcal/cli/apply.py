@@ -40,6 +40,7 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     from ..pipeline import iter_calibrated
 
     cal = Calibration.load(args.calibration)
+    gcal = _gyro_calibration(args.calibration)
     check_input_file(args.input)
     check_paths({"the calibration": args.calibration, "the input": args.input},
                  {"-o": args.output})
@@ -50,7 +51,8 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     n, facts = 0, {}
     try:
         with TableWriter.open(out) as writer:
-            for chunk in iter_calibrated(cal, _units_checked(args, cal, stream, facts)):
+            chunks = iter_calibrated(cal, _units_checked(args, cal, stream, facts))
+            for chunk in _with_gyro(gcal, cal, chunks, args.input):
                 if n == 0:
                     _refuse_implausible(args, cal, chunk)
                     facts["units"] = _calibrated_units(cal, chunk)
@@ -155,3 +157,43 @@ def _calibrated_units(cal: Any, chunk: Any) -> str | None:
 
     guess = guess_units(chunk.acc)
     return f"{guess}, judged from the norms" if guess != "unknown" else None
+
+
+def _gyro_calibration(path: str) -> Any:
+    """The file's gyroscope calibration, or None."""
+    from ..imu import gyro_section
+    from ..io.files import read_text
+    from ..model import calibration_document
+
+    try:
+        return gyro_section(calibration_document(read_text(path)))
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+
+
+def _with_gyro(gcal: Any, cal: Any, chunks: Any, source: str) -> Iterator[Any]:
+    """Calibrated chunks with their gyroscope calibrated too (rates in the calibration's
+    units, in the accelerometer's frame); without a gyroscope section the raw rates are
+    left out, with a warning (a calibrated file must not carry uncalibrated columns)."""
+    import warnings
+    from dataclasses import replace
+
+    from .._errors import AccelcalWarning, Notice
+
+    told = False
+    for chunk in chunks:
+        if chunk.gyro is not None and gcal is None:
+            if not told:
+                warnings.warn(AccelcalWarning(Notice(
+                    f"{source}: its gyroscope columns are left out: the calibration has no "
+                    "gyroscope section", kind="gyro-dropped",
+                    fix="calibrate the gyroscope too (accelcal calibrate with its columns)")),
+                    stacklevel=2)
+                told = True
+            chunk = replace(chunk, gyro=None)
+        elif chunk.gyro is not None:
+            force = None
+            if gcal.g_sensitivity is not None:  # full+g: the bias follows the force, in g
+                force = np.asarray(chunk.acc) / (cal.gravity or 1.0)
+            chunk = replace(chunk, gyro=gcal.apply(chunk.gyro, force))
+        yield chunk

@@ -169,7 +169,7 @@ def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
         except InputError as exc:
             raise InputError(f"{args.sections}: {exc}") from None
     rec = read(args.input, **read_keywords(args))
-    gyro = None if args.gyro is None else read(args.gyro, fs=args.fs)
+    gyro = None if args.gyro is None else read_rates(args.gyro, args.fs)
     result = calibrate_imu(
         rec, gyro=gyro, fit=FitOptions(**fit_keywords(args), raw_units=args.raw_units),
         still=StillOptions(**still_keywords(args)),
@@ -191,6 +191,49 @@ def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
         write_report(args.report, result.accelerometer, recording=rec)
     print(json.dumps(result.to_dict(), indent=2) if args.json else str(result))
     return 0
+
+
+def read_rates(path: str, fs: float | None) -> Any:
+    """A gyroscope's own file as a Recording whose `acc` holds the rates: its gyro columns
+    (gx, gyro_x, ...; beside a time column) found by name, else its three axis columns
+    (imu_tk's headerless ``t x y z``)."""
+    from ..io import read
+    from ..recording import Recording
+
+    try:
+        rec = read(path, fs=fs)
+    except InputError:
+        roles = _gyro_columns(path)
+        if roles is None:
+            raise
+        rec = read(path, fs=fs, columns=roles)
+        return rec
+    if rec.gyro is not None:
+        return Recording(acc=rec.gyro, fs=rec.fs, time=rec.time, metadata=rec.metadata)
+    return rec
+
+
+def _gyro_columns(path: str) -> dict[str, str] | None:
+    """x, y, z (and time) mapped onto a table's gyro columns, from its header."""
+    from ..io._columns import column_role
+
+    p = Path(path)
+    if p.suffix.lower() == ".parquet":
+        import pyarrow.parquet as pq
+
+        names = pq.read_schema(p).names
+    else:
+        with p.open("r", encoding="utf-8", errors="replace") as f:
+            head = next((ln for ln in f if ln.strip() and not ln.startswith("#")), "")
+        sep = next((c for c in (",", "\t", ";") if c in head), None)
+        names = [n.strip() for n in (head.split(sep) if sep else head.split())]
+    roles = {column_role(n): n for n in names if column_role(n) is not None}
+    if not all(r in roles for r in ("gx", "gy", "gz")):
+        return None
+    out = {"x": roles["gx"], "y": roles["gy"], "z": roles["gz"]}
+    if "time" in roles:
+        out["time"] = roles["time"]
+    return out
 
 
 def _calibrate_or_report_refusal(args: argparse.Namespace, data: Any, update: Any) -> Any:

@@ -20,7 +20,8 @@ def register(sub: Any) -> None:
     m = sub.add_parser("simulate", help="write a simulated recording and its truth")
     m.add_argument("scenario", choices=list(_SIM_OPTIONS),
                    help="lab (poses), tumble (six faces, pose labels), free-living (a day of "
-                        "wrist wear), rest (a sensor lying still: known noise, for `noise`)")
+                        "wrist wear), rest (a sensor lying still: known noise, for `noise`), "
+                        "imu (poses joined by hand rotations, with a gyroscope: gx, gy, gz)")
     m.add_argument("-o", "--output", help="recording to write (.csv, .parquet)")
     m.add_argument("--stream", action="store_true",
                    help="write the recording to stdout as CSV lines at its real rate (for "
@@ -49,6 +50,7 @@ _SIM_OPTIONS: dict[str, dict[str, float | None]] = {
     "tumble": {"fs": 100.0, "noise_mg": 4.0},
     "free-living": {"fs": 100.0, "hours": 24.0, "noise_mg": 4.0},
     "rest": {"fs": 100.0, "hours": 1.0, "noise_mg": None},  # 100 ug/sqrt(Hz), 50 ug
+    "imu": {"fs": 100.0, "poses": 24},
 }
 _SIM_RANGES: dict[str, tuple[str, float, float, str]] = {
     "fs": ("--fs", 1.0, 10_000.0, "Hz"),
@@ -77,6 +79,9 @@ def _simulate_settings(args: argparse.Namespace) -> dict[str, Any]:
             raise InputError(f"{flag} must be within {low:g}..{high:g} {unit}, got {value:g}")
     if args.scenario == "rest" and args.units == "counts":
         raise InputError("the rest scenario simulates g or m/s^2; give --units g or m/s^2")
+    if args.scenario == "imu" and args.units == "m/s^2":
+        raise InputError("the imu scenario simulates counts (both sensors) or g with the "
+                         "gyroscope in deg/s; give --units counts or g")
     check_seed(args.seed)
     _check_sim_size(args.scenario, got)
     return got
@@ -84,7 +89,7 @@ def _simulate_settings(args: argparse.Namespace) -> dict[str, Any]:
 
 def _check_sim_size(scenario: str, got: dict[str, Any]) -> None:
     """Refuse a simulation too large for memory (the most samples it can have)."""
-    what = "--poses" if scenario == "lab" else "--hours" if "hours" in got else None
+    what = "--poses" if scenario in ("lab", "imu") else "--hours" if "hours" in got else None
     seconds = {"--poses": 11.0 * got.get("poses", 0),  # the longest poses and moves
                "--hours": 3600.0 * got.get("hours", 0), None: 6 * 13.0}[what]
     n = seconds * got["fs"]
@@ -106,6 +111,8 @@ def _simulated(args: argparse.Namespace, got: dict[str, Any]) -> tuple[Any, int,
     rng = np.random.default_rng(args.seed)
     if args.scenario == "rest":
         return _simulated_rest(args, got, rng)
+    if args.scenario == "imu":
+        return _simulated_imu(args, got, rng)
     sensor = sim.random_sensor(args.units, rng=rng, noise_mg=got["noise_mg"])
     if args.scenario == "lab":
         s = sim.lab_session(sensor, n_poses=got["poses"], fs=got["fs"], rng=rng)
@@ -131,6 +138,22 @@ def _simulated_rest(args: argparse.Namespace, got: dict[str, Any],
     truth = {k: rec.metadata[k] for k in ("noise_density", "bias_instability", "random_walk",
                                           "up")}
     return rec, 1, json.dumps({"units": args.units, "fs": rec.fs, **truth}, indent=2) + "\n"
+
+
+def _simulated_imu(args: argparse.Namespace, got: dict[str, Any],
+                   rng: np.random.Generator) -> tuple[Any, int, str]:
+    """An IMU session with its gyroscope's samples in the recording; the truth holds both
+    sensors' calibrations (the gyroscope's in rad/s, in the true accelerometer's axes)."""
+    from dataclasses import replace
+
+    from ..gyro import imu_session
+
+    gyro_units = "counts" if args.units == "counts" else "deg/s"
+    s = imu_session(n_poses=int(got["poses"]), fs=got["fs"], raw_units=gyro_units, rng=rng)
+    rec = replace(s.recording, gyro=s.gyro)
+    truth = {"accelerometer": s.accel.truth.to_dict(), "gyroscope": s.gyro_truth.to_dict(),
+             "gyro_raw_units": gyro_units}
+    return rec, len(s.still), json.dumps(truth, indent=2) + "\n"
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:

@@ -343,14 +343,15 @@ class GyroResult:
         bias = cal.matrix @ cal.bias * k  # the rate a still gyroscope reads, deg/s
         gains = cal.gains
         mis = cal.misalignment_deg
+        physical = cal.raw_units != "counts"  # counts have no natural zero rate
         lines = [
             f"gyroscope ({dg.method}, model {dg.model}): {len(dg.moves)} moves, "
             f"residual RMS {dg.rms_deg:.3f} deg, {dg.n_still} still periods",
-            "bias (deg/s):   " + "  ".join(
-                f"{a} {b:+.4f} +- {s:.4f}" for a, b, s in zip("xyz", bias, unc.bias_dps,
-                                                              strict=True)),
-            "zero-rate reading (raw units): " + "  ".join(
-                f"{a} {c:.6g}" for a, c in zip("xyz", cal.bias, strict=True)),
+            ("bias (deg/s):   " if physical else "zero-rate offset (deg/s from raw 0): ")
+            + "  ".join(f"{a} {b:+.4f} +- {s:.4f}"
+                        for a, b, s in zip("xyz", bias, unc.bias_dps, strict=True)),
+            f"zero-rate reading ({cal.raw_units if cal.raw_units != 'unknown' else 'raw units'}"
+            "): " + "  ".join(f"{a} {c:.6g}" for a, c in zip("xyz", cal.bias, strict=True)),
             f"gains ({cal.units} per raw unit): " + "  ".join(
                 f"{a} {g:.6g} +- {p:.3f} %" for a, g, p in zip("xyz", gains, unc.gain_pct,
                                                               strict=True)),
