@@ -285,15 +285,16 @@ def test_xsens_counts_refused_with_a_g_calibration(capsys: pytest.CaptureFixture
 
 # ----------------------------------------------------------------- 4. ignored options
 @pytest.mark.parametrize(("argv", "message"), [
-    (["tumble", "--poses", "40"], "--poses applies to the lab scenario only, not tumble; "
-                                  "drop it"),
-    (["free-living", "--poses", "4"], "--poses applies to the lab scenario only, not "
+    (["tumble", "--poses", "40"], "--poses applies to the lab and imu scenarios only, not "
+                                  "tumble; drop it"),
+    (["free-living", "--poses", "4"], "--poses applies to the lab and imu scenarios only, not "
                                       "free-living; drop it"),
     (["lab", "--hours", "5"], "--hours applies to the free-living and rest scenarios only, "
                               "not lab; drop it"),
     (["tumble", "--hours", "24"], "--hours applies to the free-living and rest scenarios "
                                   "only, not tumble; drop it"),
-    (["rest", "--poses", "4"], "--poses applies to the lab scenario only, not rest; drop it"),
+    (["rest", "--poses", "4"], "--poses applies to the lab and imu scenarios only, not rest; "
+                               "drop it"),
     (["rest", "--units", "counts"], "the rest scenario simulates g or m/s^2; give --units g "
                                     "or m/s^2"),
 ])
