@@ -111,3 +111,24 @@ def test_counts_have_no_ggir_form():
 def test_a_table_without_ggirs_columns_is_refused():
     with pytest.raises(InputError, match="not a GGIR coefficient table"):
         parse_csv("file,a,b\nx,1,2\n")
+
+
+def test_apply_takes_ggirs_table_matched_by_file_name(tmp_path, capsys):
+    from accelcal.cli import run
+
+    data = tmp_path / "p01.csv"
+    assert run(["simulate", "free-living", "--hours", "2", "-o", str(data), "--seed", "2"]) == 0
+    cal, table = tmp_path / "cal.json", tmp_path / "coef.csv"
+    assert run(["calibrate", str(data), "--ggir", "-o", str(cal)]) == 0
+    assert run(["export", str(cal), "--format", "ggir", "-o", str(table)]) == 0
+    via_table, via_json = tmp_path / "a.parquet", tmp_path / "b.parquet"
+    assert run(["apply", str(table), str(data), "-o", str(via_table)]) == 0
+    assert run(["apply", str(cal), str(data), "-o", str(via_json)]) == 0
+    a, b = accelcal.read(via_table), accelcal.read(via_json)
+    np.testing.assert_allclose(a.acc, b.acc, rtol=0, atol=1e-12)
+    other = tmp_path / "p02.csv"
+    other.write_bytes(data.read_bytes())
+    capsys.readouterr()
+    assert run(["apply", str(table), str(other), "-o", str(tmp_path / "c.parquet")]) == 2
+    assert "no row for p02.csv (the table has p01.csv)" in capsys.readouterr().err
+    assert not (tmp_path / "c.parquet").exists()

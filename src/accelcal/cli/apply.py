@@ -19,7 +19,8 @@ __all__ = ["register"]
 def register(sub: Any) -> None:
     """Add `apply` to the `accelcal` sub-parsers `sub`."""
     a = sub.add_parser("apply", help="calibrate a recording with a calibration file")
-    a.add_argument("calibration", help="calibration JSON (at least `matrix` and `offset`)")
+    a.add_argument("calibration", help="calibration JSON (at least `matrix` and `offset`), or "
+                                       "GGIR's coefficient table (.csv, the input's row)")
     a.add_argument("input")
     a.add_argument("-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
     a.add_argument("--json", action="store_true", help="print what was written as JSON")
@@ -39,9 +40,11 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     from ..model import Calibration
     from ..pipeline import iter_calibrated
 
-    cal = Calibration.load(args.calibration)
-    gcal = _gyro_calibration(args.calibration)
     check_input_file(args.input)
+    if Path(args.calibration).suffix.lower() == ".csv":  # GGIR's coefficients, by file name
+        cal, gcal = _ggir_calibration(args.calibration, args.input), None
+    else:
+        cal, gcal = Calibration.load(args.calibration), _gyro_calibration(args.calibration)
     check_paths({"the calibration": args.calibration, "the input": args.input},
                  {"-o": args.output})
     out = Path(args.output)
@@ -197,3 +200,26 @@ def _with_gyro(gcal: Any, cal: Any, chunks: Any, source: str) -> Iterator[Any]:
                 force = np.asarray(chunk.acc) / (cal.gravity or 1.0)
             chunk = replace(chunk, gyro=gcal.apply(chunk.gyro, force))
         yield chunk
+
+
+def _ggir_calibration(table: str, input_path: str) -> Any:
+    """The calibration of `input_path`'s row in GGIR's coefficient table (its
+    data_quality_report.csv or a file written by `accelcal export --format ggir`)."""
+    from ..ggir import from_ggir, parse_csv
+    from ..io.files import read_text
+
+    try:
+        rows = parse_csv(read_text(table))
+    except InputError as exc:
+        raise InputError(f"{table}: {exc}") from None
+    name = Path(input_path)
+    row = rows.get(str(input_path)) or rows.get(name.name) or rows.get(name.stem)
+    if row is None:
+        listed = sorted({r["filename"] for r in rows.values()})
+        raise InputError(f"{table}: no row for {name.name} (the table has "
+                         f"{', '.join(listed[:5])}{', ...' if len(listed) > 5 else ''}); "
+                         "give the table holding this file's coefficients")
+    try:
+        return from_ggir(row)
+    except InputError as exc:
+        raise InputError(f"{table}, row {name.name}: {exc}") from None
