@@ -125,3 +125,19 @@ def test_cli_plan_prints_json_and_refuses_a_bad_target(tmp_path, capsys):
     assert set(d["next"][0]["expected"]) == {"offset_mg", "gain_ppm", "angle_deg"}
     assert run(["plan", str(path), "--target", "1furlong"]) == 2
     assert "--target takes goals like 0.5mg,200ppm,0.02deg" in capsys.readouterr().err
+
+
+def test_the_full_model_plans_labelled_faces_and_names_what_limits_it():
+    rng = np.random.default_rng(2)
+    s = sim.tumble(sim.random_sensor("g", rng=rng), fs=100, rng=rng)
+    per = accelcal.find_still(s.recording)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = accelcal.calibrate(per, model="full")
+    p = plan(per, model="full", fitted=res, poses=4, target=Target())
+    faces = {tuple(f) for f in FACES}
+    assert all(tuple(np.round(x.direction, 9)) in faces for x in p.next)
+    fit_sd = 1000 * res.uncertainty.offset.max()
+    assert 1 / 2 < p.now["offset_mg"] / fit_sd < 2  # the vector residual's information
+    if p.needed is None:
+        assert any("limits it" in n for n in p.notes)

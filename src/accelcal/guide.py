@@ -151,8 +151,8 @@ def plan(periods: StillPeriods, *, poses: int = 3, model: str = "triangular",
     poses : int
         How many poses to suggest, in the order to take them.
     model : {"sphere", "gain", "triangular", "full"}
-        The model to plan for (``full`` plans as ``triangular``: its rotation comes from
-        pose labels, not from the orientations).
+        The model to plan for. ``full`` plans labelled poses: the six faces, each
+        constraining the whole reading (its three components), not only its norm.
     target : Target, optional
         1-sigma goals; the plan says whether they are met and how many poses reach them.
     fitted : CalibrationResult, optional
@@ -184,7 +184,20 @@ def plan(periods: StillPeriods, *, poses: int = 3, model: str = "triangular",
     if target is not None:
         met = target.met_by(base)
         needed = 0 if met else _needed(info, state, target)
-    return Plan(model, now, nxt, target, met, needed, state.hold_n / state.fs, state.notes)
+    notes = state.notes
+    if target is not None and not met and needed is None:
+        notes += (_why_not(state),)
+    return Plan(model, now, nxt, target, met, needed, state.hold_n / state.fs, notes)
+
+
+def _why_not(state: _Session) -> str:
+    """What limits a session that 60 more poses would not bring to the target."""
+    if state.tau**2 > state.hold_var / 2:
+        return (f"the scatter between poses ({1000 * state.tau:.2g} mg: placement, labels or "
+                "model error) limits it, not their length: more poses help slowly; hold "
+                "them more carefully" + (", or fit without labels (model='triangular')"
+                                         if state.model == "full" else ""))
+    return "the sample noise limits it: hold the poses longer or the sensor quieter"
 
 
 @dataclass
@@ -196,6 +209,7 @@ class _Session:
     var: np.ndarray  # (k,) variance of each period's norm residual, g^2
     hold_n: float  # samples of a new pose
     hold_var: float  # its variance, g^2
+    tau: float  # per-period scatter, g
     fs: float
     notes: tuple[str, ...]
 
@@ -203,21 +217,24 @@ class _Session:
         return _jacobian(u, self.model)
 
     def information(self) -> np.ndarray:
-        j = self.rows(self.u)
-        p = j.shape[1]
-        return np.eye(p) / _PRIOR_SIGMA**2 + (j / self.var[:, None]).T @ j
+        j = self.rows(self.u)  # (k, r, p)
+        p = j.shape[2]
+        w = j / np.sqrt(self.var)[:, None, None]
+        flat = w.reshape(-1, p)
+        return np.eye(p) / _PRIOR_SIGMA**2 + flat.T @ flat
 
 
 def _session(per: StillPeriods, model: str, fitted: Any = None) -> _Session:
     """Directions and noise of the periods, calibrated as well as they can be."""
-    planned = "triangular" if model == "full" else model
+    planned = model
     notes: list[str] = []
     k = len(per)
     fs = _rate(per)
     if k == 0:
         notes.append("no still period yet: the poses start from the faces")
         return _Session(planned, np.zeros((0, 3)), np.zeros(0), _N_DEFAULT,
-                        _NOISE_DEFAULT**2 / _N_DEFAULT + _TAU_DEFAULT**2, fs, tuple(notes))
+                        _NOISE_DEFAULT**2 / _N_DEFAULT + _TAU_DEFAULT**2, _TAU_DEFAULT, fs,
+                        tuple(notes))
     f, scale, tau = _calibrated_means(per, model, notes, fitted)
     u = f / np.linalg.norm(f, axis=1, keepdims=True)
     std = np.where(np.isfinite(per.std), per.std, 0.0)
@@ -227,7 +244,7 @@ def _session(per: StillPeriods, model: str, fitted: Any = None) -> _Session:
     var = s**2 / n + tau**2
     hold_n = float(np.median(n))
     hold_var = float(np.median(s)) ** 2 / hold_n + tau**2
-    return _Session(planned, u, var, hold_n, hold_var, fs, tuple(notes))
+    return _Session(planned, u, var, hold_n, hold_var, tau, fs, tuple(notes))
 
 
 def _calibrated_means(per: StillPeriods, model: str, notes: list[str], fitted: Any = None
@@ -235,7 +252,7 @@ def _calibrated_means(per: StillPeriods, model: str, notes: list[str], fitted: A
     """The periods' means calibrated (in g), the raw-to-g scale and the scatter tau (g)."""
     from .fit import fit
 
-    planned = "triangular" if model == "full" else model
+    planned = model
     for m in dict.fromkeys((planned, "sphere")):
         if fitted is not None and m == planned:
             res = fitted
@@ -280,8 +297,17 @@ def _rate(per: StillPeriods) -> float:
 
 
 def _jacobian(u: np.ndarray, model: str) -> np.ndarray:
-    """(k, p) unit-free Jacobian rows of directions `u` (k, 3) (module docstring)."""
+    """(k, r, p) unit-free Jacobian of directions `u` (k, 3) (module docstring): one row
+    per direction (the norm) for the norm models, three (the vector) for `full`, whose
+    labelled poses constrain the whole reading ``d(f/g) = D u + b``."""
     u = np.atleast_2d(u)
+    if model == "full":
+        k = len(u)
+        out = np.zeros((k, 3, 12))
+        for c in range(3):
+            out[:, c, 3 * c: 3 * c + 3] = u  # D[c, :] @ u
+            out[:, c, 9 + c] = 1.0
+        return out
     if model == "sphere":
         mat = np.ones((len(u), 1))
     elif model == "gain":
@@ -289,7 +315,7 @@ def _jacobian(u: np.ndarray, model: str) -> np.ndarray:
     else:
         i, j = np.triu_indices(3)
         mat = u[:, i] * u[:, j]
-    return np.hstack([mat, u])
+    return np.hstack([mat, u])[:, None, :]
 
 
 def _sigmas(info: np.ndarray, model: str) -> dict[str, float | None]:
@@ -301,6 +327,9 @@ def _sigmas(info: np.ndarray, model: str) -> dict[str, float | None]:
         gains, angles = sd[:1], None
     elif model == "gain":
         gains, angles = sd[:3], None
+    elif model == "full":
+        d = sd[:9].reshape(3, 3)
+        gains, angles = np.diag(d), d[~np.eye(3, dtype=bool)]
     else:
         i, j = np.triu_indices(3)
         gains, angles = sd[:6][i == j], sd[:6][i != j]
@@ -331,15 +360,19 @@ def _candidates() -> np.ndarray:
 
 def _greedy(info: np.ndarray, state: _Session, k: int
             ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """`k` directions, each the largest prediction variance given those before it."""
-    cand = _candidates()
-    rows = state.rows(cand)
+    """`k` directions, each adding the most to log det of the information given those
+    before it: ``log det(I + J C J^T / var)``, the prediction variance for one row."""
+    # the full model's poses carry labels, and labels name the six faces
+    cand = _candidates()[:6] if state.model == "full" else _candidates()
+    rows = state.rows(cand)  # (n, r, p)
+    eye = np.eye(rows.shape[1])
     chosen, infos = [], []
     for _ in range(k):
         cov = np.linalg.inv(info)
-        gain = np.einsum("ij,jk,ik->i", rows, cov, rows)
+        m = np.einsum("nrp,pq,nsq->nrs", rows, cov, rows) / state.hold_var
+        gain = np.linalg.slogdet(eye + m)[1]
         best = int(np.argmax(gain))  # ties go to the first: the faces
-        info = info + np.outer(rows[best], rows[best]) / state.hold_var
+        info = info + rows[best].T @ rows[best] / state.hold_var
         chosen.append(cand[best])
         infos.append(info)
     return chosen, infos
@@ -398,7 +431,7 @@ def format_plan(p: Plan) -> str:
         lines.append("target " + ", ".join(f"{k} {v:g}" for k, v in goal.items()) + ": "
                      + ("met: you can stop" if p.met else
                         f"not met: about {p.needed} more poses" if p.needed else
-                        "not met within 60 more poses: hold the poses longer or quieter"))
+                        "not met within 60 more poses (see the note)"))
     lines.append(f"next poses (hold each about {p.hold_seconds:.0f} s):")
     for k, s in enumerate(p.next, start=1):
         d = s.direction
