@@ -188,7 +188,7 @@ def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
     if args.report:
         from ..report import write_report
 
-        write_report(args.report, result.accelerometer, recording=rec)
+        write_report(args.report, result, recording=rec)
     print(json.dumps(result.to_dict(), indent=2) if args.json else str(result))
     return 0
 
@@ -256,7 +256,8 @@ def _calibrate_or_report_refusal(args: argparse.Namespace, data: Any, update: An
         if args.report and not args.points:
             from ..report import write_refusal_report
 
-            write_refusal_report(args.report, as_flags(str(exc)), still, recording=data)
+            write_refusal_report(args.report, exc, still, recording=data,
+                                 model=args.model, wording=as_flags)
         if args.json:
             print(json.dumps(_refusal(args, exc, still), indent=2))
         raise

@@ -76,7 +76,8 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
                         raw_units=args.raw_units)
     except (InsufficientDataError, ConvergenceError) as exc:
         still = refusal_periods(exc, rec, args)
-        write_refusal_report(args.output, as_flags(str(exc)), still, recording=rec)
+        write_refusal_report(args.output, exc, still, recording=rec, model=args.model,
+                             wording=as_flags)
         raise
     res.provenance["input"] = args.input
     res.provenance["sha256"] = sha256_of(Path(args.input))
