@@ -1,0 +1,104 @@
+"""The public API: what `accelcal` and each public module export, on purpose.
+
+A change to these lists is a change to what users may import: make it here deliberately
+(and in the README), never by accident. Every exported name exists, and every exported
+function and class says what it does.
+"""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+
+import pytest
+
+PUBLIC = {
+    "accelcal": [
+        "AccelcalError", "AccelcalWarning", "Calibration", "CalibrationResult",
+        "ConvergenceError", "InputError", "InsufficientDataError", "Notice", "Recording",
+        "RecordingStream", "Status", "StillPeriods", "TemperatureTerms", "__version__", "allan",
+        "calibrate", "calibrate_imu", "find_still", "plan", "read", "scan"],
+    "accelcal.model": [
+        "Calibration", "FORMAT_NAME", "FORMAT_VERSION", "MODELS", "RAW_UNITS",
+        "STANDARD_GRAVITY", "TemperatureTerms", "UNITS", "calibration_document",
+        "gravity_for_units"],
+    "accelcal.recording": ["RAW_UNITS", "Recording", "RecordingStream", "concat"],
+    "accelcal.still": [
+        "Detection", "POSE_NAMES", "StillPeriods", "detect", "find_still", "still_from_points"],
+    "accelcal.fit": [
+        "CalibrationResult", "Coverage", "Diagnostics", "FIT_MODELS", "LOSSES", "SOLVERS",
+        "Status", "Uncertainty", "build_problem", "coverage_of", "ellipsoid_start", "fit",
+        "fit_ggir", "newton_parts"],
+    "accelcal.noise": [
+        "AllanDeviation", "AxisNoise", "BIAS_INSTABILITY_FACTOR", "NoiseReport", "Reading",
+        "TauSpec", "allan", "characterise", "check_still", "noise_readings", "simulate_noise",
+        "simulate_rest"],
+    "accelcal.gyro": [
+        "FERRARIS_SECTIONS", "FerrarisResult", "GYRO_MODELS", "GyroCalibration",
+        "GyroDiagnostics", "GyroResult", "GyroUncertainty", "ImuSimulation", "align",
+        "calibrate_gyro", "ferraris", "ferraris_session", "imu_session", "move_residuals",
+        "random_gyro", "sections_from_json"],
+    "accelcal.imu": ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section"],
+    "accelcal.guide": ["Plan", "Suggestion", "Target", "describe_direction", "plan"],
+    "accelcal.live": ["LiveSession", "LiveUpdate"],
+    "accelcal.ggir": [
+        "COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "from_ggir", "parse_csv", "to_csv",
+        "to_ggir"],
+    "accelcal.options": [
+        "FIT_MODELS", "FitOptions", "LOSSES", "RAW_UNITS", "ReadOptions", "SOLVERS",
+        "StillOptions"],
+    "accelcal.io": [
+        "DEVICE_SUFFIXES", "POSE_NAMES", "TableWriter", "output_format", "read", "read_table",
+        "scan", "scan_table", "write_table"],
+    "accelcal.export": [
+        "ExportResult", "FORMATS", "GYRO_FORMATS", "export", "export_gyro", "kalibr_noise",
+        "kalibr_noise_yaml", "parse", "parse_gyro", "still_means", "still_temperatures"],
+    "accelcal.report": [
+        "render_refusal", "render_report", "write_allan_plot", "write_refusal_report",
+        "write_report"],
+    "accelcal.simulate": [
+        "Sensor", "Simulation", "free_living", "lab_session", "random_directions",
+        "random_sensor", "tumble", "write_cwa"],
+    "accelcal.batch": ["BatchProgress", "Verdict", "batch", "exit_code", "expand_inputs"],
+    "accelcal.pipeline": [
+        "calibrate", "calibrate_spec", "iter_calibrated", "sha256_of", "sha256_soon",
+        "to_stream"],
+    "accelcal.temperature": ["TemperatureDrift", "temperature_drift"],
+    "accelcal.bounds": ["TRIANGULAR_NAMES", "cramer_rao_bound"],
+    "accelcal.gravity": ["normal_gravity"],
+    "accelcal.cli": ["main", "run"],
+}
+
+
+@pytest.mark.parametrize("name", sorted(PUBLIC))
+def test_each_public_module_exports_exactly_its_names(name):
+    mod = importlib.import_module(name)
+    assert sorted(mod.__all__) == sorted(PUBLIC[name])
+
+
+@pytest.mark.parametrize("name", sorted(PUBLIC))
+def test_every_exported_name_exists_and_says_what_it_does(name):
+    mod = importlib.import_module(name)
+    for attr in mod.__all__:
+        obj = getattr(mod, attr)  # raises if __all__ names something missing
+        if inspect.isfunction(obj) or inspect.isclass(obj):
+            assert (obj.__doc__ or "").strip(), f"{name}.{attr} has no docstring"
+
+
+def test_the_package_face_is_the_same_objects_as_the_modules():
+    import accelcal
+    from accelcal import fit, model, pipeline, recording, still
+
+    assert accelcal.Calibration is model.Calibration
+    assert accelcal.calibrate is pipeline.calibrate
+    assert accelcal.find_still is still.find_still
+    assert accelcal.CalibrationResult is fit.CalibrationResult
+    assert accelcal.Recording is recording.Recording
+
+
+def test_the_version_is_the_packages_metadata():
+    from importlib.metadata import version
+
+    import accelcal
+
+    assert accelcal.__version__ == version("accelcal")
