@@ -116,3 +116,18 @@ def test_xsens_figures_are_the_ones_printed(capsys):
     assert f"({', '.join(zero)}) counts" in text
     assert f"({', '.join(sens)}) counts per m/s^2" in text
     assert re.search(r"(\d+) still periods used|still periods used: (\d+)", out).group(2) in text
+
+
+def test_the_imu_example_runs_line_by_line(workdir, capsys):
+    lines = [ln for ln in _block_after("## The whole IMU").splitlines() if ln.strip()]
+    assert len(lines) == 4
+    for line in lines:
+        code = run(_argv(line))
+        out = capsys.readouterr()
+        assert code == 0, (line, out.err)
+    # imu_tk's gyro file: T (unit diagonal), K, b, and its convention
+    rows = [ln.split() for ln in out.out.splitlines()[:3]]
+    assert [float(r[i]) for i, r in enumerate(rows)] == [1.0, 1.0, 1.0]
+    assert "w = T * K * (raw - b)" in out.out
+    for name in ("imu.csv", "imu_truth.json", "imu.json", "imu_calibrated.parquet"):
+        assert (workdir / name).stat().st_size > 0, name
