@@ -19,6 +19,7 @@ from urllib.parse import parse_qs, urlparse
 import numpy as np
 
 from .._errors import InputError
+from ..io._source import is_number
 from ._options import check_paths, fit_flags, fit_keywords, still_flags, still_keywords
 
 __all__ = ["lines_of", "register"]
@@ -121,7 +122,7 @@ class _Layout:
 
     def header(self, fields: list[str]) -> bool:
         """Take a header line (True) or not (False: the line is a sample)."""
-        if all(_is_number(f) for f in fields):
+        if all(is_number(f) for f in fields):
             return False
         self.index = _roles(fields, self.names)
         return True
@@ -145,13 +146,13 @@ def _roles(fields: list[str], names: list[str] | None) -> tuple[int | None, list
                              f"{','.join(fields)}")
         idx = [fields.index(n) for n in names]
         return (idx[3] if len(idx) > 3 else None), idx[:3]
-    from ..io._columns import _classify
+    from ..io._columns import column_role
 
     roles: dict[str, int] = {}
     for i, name in enumerate(fields):
-        found = _classify(name)
-        if found is not None:
-            roles.setdefault(found[0], i)
+        role = column_role(name)
+        if role is not None:
+            roles.setdefault(role, i)
     if not all(a in roles for a in "xyz"):
         raise InputError(f"the header {','.join(fields)} names no x, y and z columns; "
                          "give --columns x,y,z[,time]")
@@ -164,14 +165,6 @@ def _fields(text: str) -> list[str]:
         if sep in text:
             return [f.strip() for f in text.split(sep)]
     return _WHITESPACE.split(text)
-
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
 
 
 def _samples(lines: Iterator[str], layout: _Layout) -> Iterator[tuple[np.ndarray, Any]]:
@@ -201,7 +194,7 @@ def _parse(rows: list[list[str]], layout: _Layout) -> tuple[np.ndarray, Any]:
         acc = np.array([[float(r[i]) for i in xyz] for r in rows])
         t = None if t_col is None else np.array([float(r[t_col]) for r in rows])
     except (ValueError, IndexError):
-        bad = next(r for r in rows if len(r) <= max(xyz) or not all(map(_is_number, r)))
+        bad = next(r for r in rows if len(r) <= max(xyz) or not all(map(is_number, r)))
         raise InputError(f"a sample line is not numbers in the layout of the first: "
                          f"{','.join(bad)!r}") from None
     return acc, t

@@ -61,16 +61,9 @@ def read(
         them.
     """
     kind = _kind(path, topic, instance)
-    if kind == "ulog":
-        from .ulog import read_ulog
-
-        _log_kwargs(path, columns, fs, units)
-        return read_ulog(path, topic=topic, instance=instance)
-    if kind == "ros bag":
-        from .rosbag import read_rosbag
-
-        _log_kwargs(path, columns, fs, units)
-        return read_rosbag(path, topic=topic)
+    if kind in ("ulog", "ros bag"):
+        reader = _log_reader(path, kind, (columns, fs, units), whole=True)
+        return reader(path, **_selection(kind, topic, instance))
     if kind == "device":
         return devices.read_device(path, **_device_kwargs(path, columns, fs, units, chunk_size))
     return read_table(path, columns=columns, fs=fs, units=units, chunk_size=chunk_size)
@@ -93,16 +86,9 @@ def scan(
     bags to `accelcal.io.rosbag.scan_rosbag`, ULog logs to `accelcal.io.ulog.scan_ulog`.
     """
     kind = _kind(path, topic, instance)
-    if kind == "ulog":
-        from .ulog import scan_ulog
-
-        _log_kwargs(path, columns, fs, units)
-        return scan_ulog(path, topic=topic, instance=instance, chunk_size=chunk_size)
-    if kind == "ros bag":
-        from .rosbag import scan_rosbag
-
-        _log_kwargs(path, columns, fs, units)
-        return scan_rosbag(path, topic=topic, chunk_size=chunk_size)
+    if kind in ("ulog", "ros bag"):
+        reader = _log_reader(path, kind, (columns, fs, units), whole=False)
+        return reader(path, **_selection(kind, topic, instance), chunk_size=chunk_size)
     if kind == "device":
         return devices.scan_device(path, **_device_kwargs(path, columns, fs, units, chunk_size))
     size = 250_000 if chunk_size is None else chunk_size
@@ -121,6 +107,24 @@ def _kind(path: str | Path, topic: str | None, instance: int | None) -> str:
         raise InputError(f"{path}: instance=... applies to ULog logs (one of several "
                          "sensors), and this file is not one: leave it out")
     return kind
+
+
+def _selection(kind: str, topic: str | None, instance: int | None) -> dict[str, Any]:
+    """The keywords that pick a log's sensor: a topic, and for ULog an instance."""
+    return {"topic": topic, "instance": instance} if kind == "ulog" else {"topic": topic}
+
+
+def _log_reader(path: str | Path, kind: str, given: tuple[Any, Any, Any], *,
+                whole: bool) -> Any:
+    """The whole-file or chunked reader of a robot log, after refusing table options."""
+    _log_kwargs(path, *given)
+    if kind == "ulog":
+        from . import ulog
+
+        return ulog.read_ulog if whole else ulog.scan_ulog
+    from . import rosbag
+
+    return rosbag.read_rosbag if whole else rosbag.scan_rosbag
 
 
 def _log_kwargs(path: str | Path, columns: Columns, fs: float | None,
