@@ -19,7 +19,6 @@ from urllib.parse import parse_qs, urlparse
 import numpy as np
 
 from .._errors import InputError
-from ..io._source import is_number
 from ._options import check_paths, fit_flags, fit_keywords, still_flags, still_keywords
 
 __all__ = ["lines_of", "register"]
@@ -122,6 +121,8 @@ class _Layout:
 
     def header(self, fields: list[str]) -> bool:
         """Take a header line (True) or not (False: the line is a sample)."""
+        from ..io._source import is_number  # here: io brings pyarrow, --help stays light
+
         if all(is_number(f) for f in fields):
             return False
         self.index = _roles(fields, self.names)
@@ -194,6 +195,8 @@ def _parse(rows: list[list[str]], layout: _Layout) -> tuple[np.ndarray, Any]:
         acc = np.array([[float(r[i]) for i in xyz] for r in rows])
         t = None if t_col is None else np.array([float(r[t_col]) for r in rows])
     except (ValueError, IndexError):
+        from ..io._source import is_number
+
         bad = next(r for r in rows if len(r) <= max(xyz) or not all(map(is_number, r)))
         raise InputError(f"a sample line is not numbers in the layout of the first: "
                          f"{','.join(bad)!r}") from None
