@@ -11,7 +11,8 @@ wall time of each:
 
 - `accelcal apply cal.json week.parquet -o out.parquet`, beside a pyarrow process that
   reads the same file by row groups and writes the same columns (time, x, y, z as float64)
-  to a new Parquet file: the floor of any apply;
+  to a new Parquet file with the same writer settings (no dictionary pages): the floor
+  of any apply;
 - `accelcal calibrate lab.csv -o cal.json`, beside `python -c "import numpy,
   scipy.optimize"`: the start-up any fit pays.
 """
@@ -35,7 +36,7 @@ for batch in src.iter_batches(batch_size=1 << 18):
     t = pa.Table.from_batches([batch])
     t = pa.table({n: t[n].cast(pa.float64()) for n in ("time", "x", "y", "z")})
     if writer is None:
-        writer = pq.ParquetWriter(sys.argv[2], t.schema)
+        writer = pq.ParquetWriter(sys.argv[2], t.schema, use_dictionary=False)  # as accelcal
     writer.write_table(t)
 writer.close()
 """
