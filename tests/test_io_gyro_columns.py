@@ -3,6 +3,8 @@ written back by the writers."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
@@ -82,3 +84,20 @@ def test_the_writers_write_the_gyro_and_read_it_back(tmp_path, fmt):
 def test_column_role_names_gyro_axes_and_nothing_else():
     assert [column_role(n) for n in ("gx", "gyro_y_dps", "omega_z", "gravity", "g")] == [
         "gx", "gy", "gz", None, None]
+
+
+AX6 = Path(__file__).resolve().parents[2] / "shared" / "realdata" / "GGIRread" / "ax6_testfile.cwa"
+
+
+@pytest.mark.skipif(not AX6.exists(), reason="../shared/realdata is absent")
+def test_an_ax6_delivers_its_gyroscope_in_deg_per_s_on_both_paths():
+    pytest.importorskip("actfast")
+    whole = accelcal.read(AX6)  # actfast
+    chunks = list(accelcal.scan(AX6, chunk_size=4000))  # accelcal's own decoder
+    gyro = np.concatenate([c.gyro for c in chunks])
+    assert whole.metadata["gyro_units"] == chunks[0].metadata["gyro_units"] == "deg/s"
+    assert chunks[0].metadata["gyro_range_dps"] == 250.0  # the header's sensor byte
+    np.testing.assert_array_equal(gyro, whole.gyro)
+    assert gyro.shape == (11320, 3)
+    # the first sample's x rate as actfast decodes it: 36 counts x 250/32768 deg/s
+    assert whole.gyro[0, 0] == pytest.approx(0.2746582, abs=1e-6)

@@ -294,11 +294,13 @@ class _Piece:
     anchor_temp: np.ndarray  # (k,) float64, degC
     temperature: np.ndarray | None = None  # (m,) degC, from the anchors
     imputed: np.ndarray | None = None  # (m,) bool, samples filled in (ActiGraph idle sleep)
+    gyro: np.ndarray | None = None  # (m, 3) gyroscope, raw counts (Axivity AX6)
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The per-sample arrays: time, acc and, when present, temperature and imputed."""
+        """The per-sample arrays: time, acc and, when present, temperature, imputed and
+        gyro."""
         cols = {"time": self.time, "acc": self.acc}
-        for name in ("temperature", "imputed"):
+        for name in ("temperature", "imputed", "gyro"):
             value = getattr(self, name)
             if value is not None:
                 cols[name] = value
@@ -321,6 +323,8 @@ def in_time_order(p: Path, unit: str, pieces: Iterator[_Piece]) -> Iterator[_Pie
         keep = order.keep(piece.time)
         if keep is not None:
             piece.time, piece.acc = piece.time[keep], piece.acc[keep]
+            if piece.gyro is not None:
+                piece.gyro = piece.gyro[keep]
         if piece.anchor_time.size:
             later = later_than_before(piece.anchor_time, last_anchor)
             last_anchor = max(last_anchor, float(piece.anchor_time.max()))
@@ -398,7 +402,8 @@ def _rechunk(
         if "imputed" in cols:
             chunk_meta["imputed_ranges"] = _ranges_of(cols["imputed"])
         rec = Recording(acc=acc, fs=fs, units=units, time=cols["time"],
-                        temperature=cols.get("temperature"), metadata=chunk_meta)
+                        temperature=cols.get("temperature"), metadata=chunk_meta,
+                        gyro=cols.get("gyro"))
         start += len(cols["time"])
         return rec
 

@@ -105,7 +105,19 @@ def read_actfast(p: Path, fmt: str) -> Recording:
     meta["sample_rate"] = fs
     _reader_notes(p, meta, [str(w) for w in res.get("warnings", [])],
                   "blocks" if fmt == "cwa" else "pages")
-    return Recording(acc=acc, fs=fs, units="g", time=time, temperature=temperature, metadata=meta)
+    gyro = hf.get("gyroscope")
+    if fmt == "cwa" and gyro is not None and len(gyro) == len(acc):  # AX6: in deg/s
+        from .cwa import _read_header
+
+        meta["gyro_units"] = "deg/s"
+        rng = _read_header(p)["gyro_range_dps"]
+        if rng is not None:
+            meta["gyro_range_dps"] = rng
+        gyro = np.asarray(gyro, dtype=np.float64)
+    else:
+        gyro = None
+    return Recording(acc=acc, fs=fs, units="g", time=time, temperature=temperature, metadata=meta,
+                     gyro=gyro)
 
 
 def _cwa_meta(

@@ -168,12 +168,23 @@ def scan_cwa(
     batch = start.batch(params.max_samples, _MIN_BATCH_BLOCKS, _MAX_BATCH_BLOCKS)
 
     def open_chunks() -> Iterator[Recording]:
-        pieces = _with_temperature(in_time_order(p, "data block", _decode(p, params, batch)))
+        rng = header["gyro_range_dps"]
+        decoded = _decode(p, params, batch, gyro_scale=1.0 if rng is None else rng / 32768.0)
+        pieces = _with_temperature(in_time_order(p, "data block", decoded))
         return _rechunk(pieces, start.size, fs, start.units, start.scale, meta, n_samples)
 
     return RecordingStream(
         open_chunks=open_chunks, fs=fs, units=start.units, metadata=meta, n_samples=n_samples
     )
+
+
+def _gyro_meta(header: dict[str, Any], params: _Params) -> dict[str, Any]:
+    """An AX6's gyroscope: in deg/s when the header gives its range, else raw counts."""
+    if params.packed or params.num_axes < 6:
+        return {}
+    rng = header["gyro_range_dps"]
+    return {"gyro_units": "counts"} if rng is None else {"gyro_units": "deg/s",
+                                                        "gyro_range_dps": rng}
 
 
 def _metadata(p: Path, header: dict[str, Any], params: _Params, corrupt: int) -> dict[str, Any]:
@@ -193,6 +204,7 @@ def _metadata(p: Path, header: dict[str, Any], params: _Params, corrupt: int) ->
         "session_id": str(header["session_id"]),
         "range_g": float(16 >> (header["rate_code"] >> 6)),
         "has_gyro": (not params.packed) and params.num_axes >= 6,
+        **_gyro_meta(header, params),
     }
     if header["annotation"]:
         meta["annotation"] = header["annotation"]
@@ -237,9 +249,17 @@ def _read_header(p: Path) -> dict[str, Any]:
         "device_id": (upper << 16) | lower,
         "session_id": int.from_bytes(head[7:11], "little"),
         "rate_code": head[36],
+        "gyro_range_dps": _gyro_range(head[35]),
         "firmware": head[41],
         "annotation": text,
     }
+
+
+def _gyro_range(code: int) -> float | None:
+    """The AX6 gyroscope's range in deg/s from the header's sensor configuration byte
+    (8000 / 2**n deg/s, n in its low bits: 5 gives 250), None where it is not set."""
+    n = code & 0x0F
+    return None if code in (0x00, 0xFF) or not 1 <= n <= 5 else float(8000 >> n)
 
 
 def _epoch_seconds(packed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -394,7 +414,8 @@ def _flat(a: np.ndarray, present: np.ndarray | None) -> np.ndarray:
     return a.reshape(-1, *a.shape[2:]) if present is None else a[present]
 
 
-def _decode(p: Path, params: _Params, batch_blocks: int) -> Iterator[_Piece]:
+def _decode(p: Path, params: _Params, batch_blocks: int, *,
+            gyro_scale: float = 1.0) -> Iterator[_Piece]:
     maxs = params.max_samples
     for raw, blocks in _batches(p, batch_blocks):
         ok = _valid(raw, blocks)
@@ -403,6 +424,7 @@ def _decode(p: Path, params: _Params, batch_blocks: int) -> Iterator[_Piece]:
         if not ok.all():
             raw, blocks = raw[ok], blocks[ok]
         k = raw.shape[0]
+        gyro = None
         first = _first_ns(blocks, params)
         t_ns = _slots_ns(first, params)
 
@@ -421,12 +443,18 @@ def _decode(p: Path, params: _Params, batch_blocks: int) -> Iterator[_Piece]:
             cols = slice(3, 6) if params.num_axes >= 6 else slice(0, 3)
             acc = v[:, :, cols].astype(np.float64)
             acc *= params.accel_scale
+            if params.num_axes >= 6:  # AX6: the gyroscope first (counts x its scale)
+                gyro = v[:, :, 0:3].astype(np.float64)
+                gyro *= gyro_scale
         del data
 
         present = _present(blocks, params)
         time, acc = _seconds(_flat(t_ns, present)), _flat(acc, present)
+        if gyro is not None:
+            gyro = _flat(gyro, present)
         del t_ns
         temp = (blocks["temperature"] & 0x3FF).astype(np.float64) * 75.0 / 256.0 - 50.0
         yield _Piece(
-            time=time, acc=acc, anchor_time=first.astype(np.float64) / 1e9, anchor_temp=temp
+            time=time, acc=acc, anchor_time=first.astype(np.float64) / 1e9, anchor_temp=temp,
+            gyro=gyro,
         )
