@@ -155,3 +155,19 @@ def test_apply_calibrates_the_gyro_columns_or_leaves_them_out(tmp_path, capsys):
     assert run(["apply", str(acc_only), str(rec), "-o", str(tmp_path / "o2.parquet")]) == 0
     assert "gyroscope columns are left out" in capsys.readouterr().err
     assert "gx" not in pq.read_table(tmp_path / "o2.parquet").column_names
+
+
+def test_hours_of_free_living_with_a_gyroscope_calibrate_the_accelerometer_only(
+        tmp_path, capsys):
+    from accelcal import simulate as sim
+
+    rng = np.random.default_rng(8)
+    day = sim.free_living(sim.random_sensor("g", rng=rng), hours=3, fs=10, rng=rng)
+    rec = day.recording
+    path = tmp_path / "wrist.csv"
+    write_table(path, Recording(acc=rec.acc, fs=rec.fs, time=rec.time,
+                                gyro=rng.normal(0, 0.01, rec.acc.shape)))
+    out = tmp_path / "cal.json"
+    assert run(["calibrate", str(path), "-o", str(out)]) == 0
+    assert "only the accelerometer is calibrated" in capsys.readouterr().err
+    assert "gyroscope" not in json.loads(out.read_text())

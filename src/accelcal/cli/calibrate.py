@@ -55,8 +55,9 @@ def gyro_flags(c: argparse.ArgumentParser) -> None:
                    help="the gyroscope's samples in a file of their own, with its own time "
                         "(imu_tk's pair of files): interpolated onto the accelerometer's")
     g.add_argument("--no-gyro", action="store_true", help="calibrate the accelerometer only")
-    g.add_argument("--gyro-model", choices=["full", "full+g", "bias"], default="full",
-                   help="full: gains, misalignments, bias (default); full+g: also the "
+    g.add_argument("--gyro-model", choices=["full", "full+g", "bias"], default=None,
+                   help="full: gains, misalignments, bias (the default; giving it also fits "
+                        "the gyroscope of a recording longer than 2 h); full+g: also the "
                         "bias's g-sensitivity; bias: the bias alone (too little motion)")
     g.add_argument("--gyro-units", choices=["rad/s", "deg/s"], default="rad/s",
                    help="output units of the rates (default rad/s)")
@@ -127,9 +128,14 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+_GYRO_SESSION_HOURS = 2.0  # longer recordings with gyro columns: free-living, not a session
+
+
 def _wants_gyro(args: argparse.Namespace) -> bool:
-    """Whether to fit the gyroscope: asked for, or the input carries gyro columns."""
-    asked = args.gyro is not None or args.protocol == "ferraris"
+    """Whether to fit the gyroscope: asked for, or the input carries gyro columns and is a
+    session (hours of free-living data are calibrated for the accelerometer alone)."""
+    asked = (args.gyro is not None or args.protocol == "ferraris"
+             or args.gyro_model is not None)
     if args.no_gyro:
         if asked:
             raise InputError("--no-gyro calibrates the accelerometer only; drop --gyro / "
@@ -146,8 +152,24 @@ def _wants_gyro(args: argparse.Namespace) -> bool:
         return False
     from ..pipeline import to_stream
 
-    first = next(iter(to_stream(args.input, **read_keywords(args))), None)
-    return first is not None and first.gyro is not None
+    stream = to_stream(args.input, **read_keywords(args))
+    first = next(iter(stream), None)
+    if first is None or first.gyro is None:
+        return False
+    n = stream.n_samples or stream.n_estimate or 0
+    if n / stream.fs > _GYRO_SESSION_HOURS * 3600.0:  # free-living: no session of moves
+        import warnings
+
+        from .._errors import AccelcalWarning, Notice
+
+        warnings.warn(AccelcalWarning(Notice(
+            f"{args.input}: the gyroscope is calibrated from a session of poses and moves; "
+            f"this recording lasts {n / stream.fs / 3600.0:.1f} h, so only the "
+            "accelerometer is calibrated", kind="gyro-skipped",
+            fix="record a session of poses joined by turns, or give --gyro-model to fit it "
+                "all the same")), stacklevel=2)
+        return False
+    return True
 
 
 def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
@@ -173,7 +195,7 @@ def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
     result = calibrate_imu(
         rec, gyro=gyro, fit=FitOptions(**fit_keywords(args), raw_units=args.raw_units),
         still=StillOptions(**still_keywords(args)),
-        gyro_options=GyroOptions(method=args.protocol, model=args.gyro_model,
+        gyro_options=GyroOptions(method=args.protocol, model=args.gyro_model or "full",
                                  units=args.gyro_units,
                                  raw_units=args.gyro_raw_units or "unknown",
                                  sections=sections))
