@@ -141,3 +141,59 @@ def test_the_full_model_plans_labelled_faces_and_names_what_limits_it():
     assert 1 / 2 < p.now["offset_mg"] / fit_sd < 2  # the vector residual's information
     if p.needed is None:
         assert any("limits it" in n for n in p.notes)
+
+
+def _strict_json(text):
+    def refuse(name):
+        raise ValueError(f"not JSON: {name}")
+    return json.loads(text, parse_constant=refuse)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_an_undetermined_uncertainty_never_meets_a_target(bad):
+    t = Target(offset_mg=0.5, gain_ppm=None, angle_deg=None)
+    assert t.met_by({"offset_mg": bad, "gain_ppm": 1.0, "angle_deg": None}) is False
+    assert t.met_by({"offset_mg": 0.5, "gain_ppm": bad, "angle_deg": None}) is True
+    assert t.met_by({"offset_mg": 0.6}) is False
+
+
+@pytest.mark.parametrize("units", ["counts", "unknown"])
+def test_one_raw_period_plans_from_the_faces_and_meets_nothing(units):
+    p = plan(still_from_points([[0, 0, 1.0]], units=units), target=Target(), poses=6)
+    assert p.met is False and p.needed is not None and p.needed > 0
+    assert p.now["periods"] == 1
+    assert all(np.isfinite(p.now[k]) for k in ("offset_mg", "gain_ppm", "angle_deg"))
+    got = np.array([s.direction for s in p.next])
+    assert sorted(map(tuple, np.round(got, 6))) == sorted(map(tuple, FACES))
+    assert any("start from the faces" in n for n in p.notes)
+    _strict_json(json.dumps(p.to_dict()))
+
+
+def test_plan_to_dict_holds_no_nan():
+    from accelcal.guide import Plan, Suggestion
+    nan = float("nan")
+    p = Plan("sphere", {"offset_mg": nan, "gain_ppm": float("inf"), "angle_deg": None,
+                        "periods": 1},
+             (Suggestion(np.array([0, 0, 1.0]), "z axis up",
+                         {"offset_mg": nan, "gain_ppm": 3.0, "angle_deg": None}),),
+             None, None, None, 5.0)
+    d = _strict_json(json.dumps(p.to_dict()))
+    assert d["now"] == {"offset_mg": None, "gain_ppm": None, "angle_deg": None, "periods": 1}
+    assert d["next"][0]["expected"] == {"offset_mg": None, "gain_ppm": 3.0, "angle_deg": None}
+
+
+def test_cli_plan_on_pure_noise_gives_valid_json_and_an_honest_target_line(tmp_path, capsys):
+    from accelcal.io.writers import write_table
+    from accelcal.recording import Recording
+    rng = np.random.default_rng(0)
+    path = tmp_path / "moving.csv"
+    write_table(str(path), Recording(acc=np.array([0, 0, 1.0]) + rng.normal(0, 0.5, (3000, 3)),
+                                     fs=100.0, time=np.arange(3000) / 100))
+    capsys.readouterr()
+    assert run(["plan", str(path), "--json"]) == 0
+    d = _strict_json(capsys.readouterr().out)
+    assert d["met"] is False and d["now"]["periods"] == 1
+    assert run(["plan", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "nan" not in out and "met: you can stop" not in out
+    assert "target 0.5 mg, 200 ppm, 0.02 deg: not met" in out

@@ -70,10 +70,14 @@ class Target:
                 raise InputError(f"target `{name}` must be a positive number, got {v!r}")
 
     def met_by(self, sigma: dict[str, float | None]) -> bool:
-        """Whether every goal is reached by the uncertainties `sigma` (as `Plan.now`)."""
+        """Whether every goal is reached by the uncertainties `sigma` (as `Plan.now`).
+
+        A goal is met only by an uncertainty at most the goal: nan (not determined) never
+        meets it; None (the model has no such term) leaves it aside.
+        """
         for name in ("offset_mg", "gain_ppm", "angle_deg"):
             goal, got = getattr(self, name), sigma.get(name)
-            if goal is not None and got is not None and got > goal:
+            if goal is not None and got is not None and not got <= goal:
                 return False
         return True
 
@@ -92,7 +96,7 @@ class Suggestion:
 
     def to_dict(self) -> dict[str, Any]:
         return {"direction": [round(float(x), 4) for x in self.direction],
-                "description": self.description, "expected": dict(self.expected)}
+                "description": self.description, "expected": _json_safe(self.expected)}
 
 
 @dataclass(frozen=True)
@@ -129,7 +133,7 @@ class Plan:
     notes: tuple[str, ...] = field(default=())
 
     def to_dict(self) -> dict[str, Any]:
-        return {"model": self.model, "now": dict(self.now),
+        return {"model": self.model, "now": _json_safe(self.now),
                 "next": [s.to_dict() for s in self.next],
                 "target": None if self.target is None else self.target.to_dict(),
                 "met": self.met, "needed": self.needed,
@@ -137,6 +141,12 @@ class Plan:
 
     def __str__(self) -> str:
         return format_plan(self)
+
+
+def _json_safe(d: dict[str, Any]) -> dict[str, Any]:
+    """`d` with its nan and infinite numbers as None (JSON has neither)."""
+    return {k: None if isinstance(v, float) and not math.isfinite(v) else v
+            for k, v in d.items()}
 
 
 # ---------------------------------------------------------------------------------------
@@ -176,10 +186,15 @@ def plan(periods: StillPeriods, *, poses: int = 3, model: str = "triangular",
     state = _session(periods, model, fitted)
     info = state.information()
     base = _sigmas(info, state.model)
+    if not all(v is None or math.isfinite(v) for v in base.values()):
+        state = _faces(state, "the periods do not determine the uncertainties yet: "
+                              "the poses start from the faces")
+        info = state.information()
+        base = _sigmas(info, state.model)
     chosen, infos = _greedy(info, state, poses)
     nxt = tuple(Suggestion(u, describe_direction(u), _sigmas(i, state.model))
                 for u, i in zip(chosen, infos, strict=True))
-    now = {**base, "periods": len(state.u)}
+    now = {**base, "periods": len(periods)}
     met = needed = None
     if target is not None:
         met = target.met_by(base)
@@ -230,21 +245,31 @@ def _session(per: StillPeriods, model: str, fitted: Any = None) -> _Session:
     notes: list[str] = []
     k = len(per)
     fs = _rate(per)
+    empty = _Session(planned, np.zeros((0, 3)), np.zeros(0), _N_DEFAULT,
+                     _NOISE_DEFAULT**2 / _N_DEFAULT + _TAU_DEFAULT**2, _TAU_DEFAULT, fs, ())
     if k == 0:
-        notes.append("no still period yet: the poses start from the faces")
-        return _Session(planned, np.zeros((0, 3)), np.zeros(0), _N_DEFAULT,
-                        _NOISE_DEFAULT**2 / _N_DEFAULT + _TAU_DEFAULT**2, _TAU_DEFAULT, fs,
-                        tuple(notes))
+        return _faces(empty, "no still period yet: the poses start from the faces")
     f, scale, tau = _calibrated_means(per, model, notes, fitted)
-    u = f / np.linalg.norm(f, axis=1, keepdims=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = f / np.linalg.norm(f, axis=1, keepdims=True)
     std = np.where(np.isfinite(per.std), per.std, 0.0)
     told = np.isfinite(per.std).all(axis=1)
     s = np.where(told, std.mean(axis=1) * scale, _NOISE_DEFAULT)  # per-sample noise, g
     n = np.maximum(per.n.astype(float), 1.0)
     var = s**2 / n + tau**2
-    hold_n = float(np.median(n))
-    hold_var = float(np.median(s)) ** 2 / hold_n + tau**2
-    return _Session(planned, u, var, hold_n, hold_var, tau, fs, tuple(notes))
+    ok = np.isfinite(u).all(axis=1) & np.isfinite(var) & (var > 0)
+    if not np.any(ok):  # e.g. one period in raw units: its direction is not known yet
+        return _faces(empty, *notes, "the periods tell no direction yet: the poses start "
+                                     "from the faces")
+    hold_n = float(np.median(n[ok]))
+    hold_var = float(np.median(s[ok])) ** 2 / hold_n + tau**2
+    return _Session(planned, u[ok], var[ok], hold_n, hold_var, tau, fs, tuple(notes))
+
+
+def _faces(state: _Session, *notes: str) -> _Session:
+    """`state` without its periods (planned from the faces), with `notes` added."""
+    return _Session(state.model, np.zeros((0, 3)), np.zeros(0), state.hold_n, state.hold_var,
+                    state.tau, state.fs, state.notes + notes)
 
 
 def _calibrated_means(per: StillPeriods, model: str, notes: list[str], fitted: Any = None
@@ -417,6 +442,9 @@ def describe_direction(u: Any) -> str:
     return text
 
 
+_UNIT = {"offset_mg": "mg", "gain_ppm": "ppm", "angle_deg": "deg"}
+
+
 def format_plan(p: Plan) -> str:
     """The plan as lines a person reads at the bench."""
     def fig(d: dict[str, Any]) -> str:
@@ -428,7 +456,7 @@ def format_plan(p: Plan) -> str:
     lines = [f"{p.now['periods']} still periods so far ({p.model} model): 1-sigma {fig(p.now)}"]
     if p.target is not None:
         goal = {k: v for k, v in p.target.to_dict().items() if v is not None}
-        lines.append("target " + ", ".join(f"{k} {v:g}" for k, v in goal.items()) + ": "
+        lines.append("target " + ", ".join(f"{v:g} {_UNIT[k]}" for k, v in goal.items()) + ": "
                      + ("met: you can stop" if p.met else
                         f"not met: about {p.needed} more poses" if p.needed else
                         "not met within 60 more poses (see the note)"))
