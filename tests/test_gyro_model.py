@@ -53,6 +53,11 @@ def test_misalignment_and_gains_read_the_columns():
     ({"matrix": np.zeros((3, 3)).tolist(), "offset": [0, 0, 0]}, "singular"),
     ({"matrix": np.eye(3).tolist(), "offset": [0, 0, 0], "units": "rpm"}, "`units` must be"),
     ({"matrix": np.eye(3).tolist(), "offset": [0, True, 0]}, "`offset` must be 3 numbers"),
+    ({"matrix": [[1, 0, 0], [0, 1], [0, 0, 1]], "offset": [0, 0, 0]},
+     r"^`matrix` must be 3 x 3 numbers, got \[\[1, 0, 0\], \[0, 1\]"),
+    ({"matrix": [[1, 0, 0], [0, [1], 0], [0, 0, 1]], "offset": [0, 0, 0]},
+     "`matrix` must be 3 x 3 numbers"),
+    ({"matrix": np.eye(3).tolist(), "offset": [0, [0, 1], 0]}, "`offset` must be 3 numbers"),
 ])
 def test_bad_sections_are_refused(section, message):
     with pytest.raises(accelcal.InputError, match=message):

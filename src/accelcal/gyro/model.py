@@ -40,13 +40,16 @@ _PER_RAD = {"rad/s": 1.0, "deg/s": 180.0 / math.pi}
 
 def _numbers(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
     """A finite float array of `shape` from nested lists of numbers (bools refused)."""
-    flat = np.ravel(np.asarray(value, dtype=object)) if not isinstance(value, np.ndarray) \
-        else value.ravel()
-    if np.shape(value) != shape or any(
+    wrong = InputError(f"`{name}` must be {' x '.join(map(str, shape))} numbers, "
+                       f"got {str(value)[:60]}")
+    try:  # ragged lists (rows of different lengths) have no shape
+        arr = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)
+    except ValueError:
+        raise wrong from None
+    if arr.shape != shape or any(
             isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.number))
-            for x in flat):
-        raise InputError(f"`{name}` must be {' x '.join(map(str, shape))} numbers, "
-                         f"got {str(value)[:60]}")
+            for x in arr.ravel()):
+        raise wrong
     out = np.asarray(value, dtype=np.float64)
     if not np.all(np.isfinite(out)):
         raise InputError(f"`{name}` holds a NaN or infinite value")
