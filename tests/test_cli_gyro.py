@@ -171,3 +171,41 @@ def test_hours_of_free_living_with_a_gyroscope_calibrate_the_accelerometer_only(
     assert run(["calibrate", str(path), "-o", str(out)]) == 0
     assert "only the accelerometer is calibrated" in capsys.readouterr().err
     assert "gyroscope" not in json.loads(out.read_text())
+
+
+def test_an_accelerometers_file_given_as_the_gyroscope_is_refused(tmp_path, capsys):
+    sim = imu_session(n_poses=12, rng=17)
+    acc, _ = _pair(tmp_path, sim)
+    assert run(["calibrate", str(acc), "--gyro", str(acc)]) == 2
+    assert "are an accelerometer's" in capsys.readouterr().err
+    assert run(["calibrate", str(acc), "--gyro", str(tmp_path / "missing.csv")]) == 2
+    assert "missing.csv: no such file" in capsys.readouterr().err
+
+
+def test_rates_that_do_not_turn_gravity_are_refused_not_fitted(tmp_path, capsys):
+    sim = imu_session(n_poses=14, rng=18)
+    rec = sim.recording
+    acc = tmp_path / "acc.csv"
+    write_table(acc, rec, names=("ax", "ay", "az"))
+    junk = tmp_path / "junk.csv"  # the accelerometer's own samples, named as rates
+    write_table(junk, Recording(acc=np.asarray(rec.acc, float), fs=rec.fs,
+                                time=np.asarray(rec.time)), names=("gx", "gy", "gz"))
+    rep, out = tmp_path / "refused.html", tmp_path / "cal.json"
+    assert run(["calibrate", str(acc), "--gyro", str(junk), "-o", str(out), "--report",
+                str(rep), "--json"]) == 3
+    got = capsys.readouterr()
+    assert "do not turn gravity from one still period to the next" in got.err
+    assert "--gyro FILE" in got.err  # the library's keyword, shown as the flag
+    assert json.loads(got.out)["status"] == "refused"
+    assert rep.stat().st_size > 0 and not out.exists()
+
+
+def test_ferraris_refuses_the_accelerometer_options_it_would_ignore(tmp_path, capsys):
+    sim, sections = ferraris_session(rng=19)
+    acc, gyr = _pair(tmp_path, sim)
+    sec = tmp_path / "sections.json"
+    sec.write_text(json.dumps({k: {"start": int(a), "end": int(b)}
+                               for k, (a, b) in sections.items()}))
+    assert run(["calibrate", str(acc), "--gyro", str(gyr), "--protocol", "ferraris",
+                "--sections", str(sec), "--model", "gain", "--loss", "linear"]) == 2
+    assert "drop --model, --loss" in capsys.readouterr().err

@@ -64,3 +64,25 @@ def test_noise_of_a_resting_bag_reads_the_gyroscope(tmp_path, capsys):
         assert ax["noise_density"] == pytest.approx(want, rel=0.05)
         assert ax["angle_random_walk_deg_per_sqrt_h"] == pytest.approx(
             np.degrees(want) * 60, rel=0.05)
+
+
+def test_a_ros2_bag_folder_calibrates_with_its_digest(tmp_path, capsys):
+    sim = imu_session(n_poses=14, raw_units="rad/s", rng=22)
+    rec = sim.recording
+    t = np.asarray(rec.time, float) - rec.time[0]
+    scale = {"counts": 9.80665 / 4096, "g": 9.80665}.get(rec.units, 1.0)
+    truth = Truth.of(t, np.asarray(rec.acc, float) * scale, np.asarray(sim.gyro, float))
+    bag = write_bag(tmp_path / "session_mcap", "mcap", {"/imu": truth})
+    out = tmp_path / "cal.json"
+    assert run(["calibrate", str(bag), "--topic", "/imu", "-o", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert len(d["provenance"]["sha256"]) == 64 and "gyroscope" in d
+    assert d["gyroscope"]["raw_units"] == "rad/s"  # a ROS Imu message's rates are rad/s
+    assert run(["report", str(bag), "--topic", "/imu", "-o", str(tmp_path / "r.html")]) == 0
+
+
+def test_info_takes_the_read_flags_and_shows_flags(tmp_path, capsys):
+    bag, _ = _session_bag(tmp_path, topics=("/imu", "/imu_b"))
+    assert run(["info", str(bag), "--topic", "/imu"]) == 0
+    out = capsys.readouterr().out
+    assert "/imu_b" in out and "topic=" not in out

@@ -47,13 +47,21 @@ def sha256_soon(path: str | Path) -> _Digest:
 
 
 def sha256_of(path: Path, block: int = 1 << 22, stop: threading.Event | None = None) -> str:
-    """Hex SHA-256 of a file, read in blocks (`stop` set: give up, raising InterruptedError)."""
+    """Hex SHA-256 of a file, read in blocks (`stop` set: give up, raising InterruptedError).
+
+    A folder (a ROS 2 bag) hashes its files in name order, each as its relative path and
+    then its bytes, so the same bag gives the same digest wherever it lies."""
     h = hashlib.sha256()
-    with Path(path).open("rb") as fh:
-        while chunk := fh.read(block):
-            if stop is not None and stop.is_set():
-                raise InterruptedError(f"hashing {path} was cancelled")
-            h.update(chunk)
+    p = Path(path)
+    files = sorted(f for f in p.rglob("*") if f.is_file()) if p.is_dir() else [p]
+    for f in files:
+        if p.is_dir():
+            h.update(str(f.relative_to(p)).encode() + b"\0")
+        with f.open("rb") as fh:
+            while chunk := fh.read(block):
+                if stop is not None and stop.is_set():
+                    raise InterruptedError(f"hashing {path} was cancelled")
+                h.update(chunk)
     return h.hexdigest()
 
 

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import InputError
+from ._errors import InputError, InsufficientDataError
 from .options import FitOptions, StillOptions
 from .recording import Recording
 
@@ -115,7 +115,25 @@ def calibrate_imu(recording: Recording, *, gyro: Recording | None = None,
                       threshold=still.threshold, min_duration=still.min_duration)
     g = gy.calibrate_gyro(recording, rates, accel, time=_times(recording), model=go.model,
                           units=go.units, raw_units=go.raw_units, loss=fit.loss)
+    _check_moves(g)
     return ImuResult(accel, g)
+
+
+_MAX_MOVE_RMS_DEG = 5.0  # a calibrated gyroscope carries gravity within a degree or so
+
+
+def _check_moves(g: Any) -> None:
+    """Refuse a gyroscope whose calibrated rates do not carry gravity from one still period
+    to the next: not this session's gyroscope, not its time, or not a gyroscope."""
+    rms = g.diagnostics.rms_deg
+    if g.diagnostics.model != "bias" and not rms <= _MAX_MOVE_RMS_DEG:
+        exc = InsufficientDataError(
+            f"the gyroscope's rates do not turn gravity from one still period to the next: "
+            f"per-move residual {rms:.3g} degrees RMS (a calibrated gyroscope stays within "
+            f"about a degree); check that gyro=... is this session's gyroscope, on the "
+            "accelerometer's clock, and in its own columns")
+        exc.reason, exc.periods = "moves_do_not_fit", g.diagnostics.n_still
+        raise exc
 
 
 def _times(rec: Recording) -> np.ndarray:

@@ -34,6 +34,8 @@ FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=
     "out_dir": ("--out", "FOLDER"),
     "ggir": ("--ggir", ""),
     "topic": ("--topic", "NAME"),
+    "gyro": ("--gyro", "FILE"),
+    "sections": ("--sections", "FILE.json"),
     "instance": ("--instance", "N"),
 }
 

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .._errors import InputError
+from .._errors import ConvergenceError, InputError, InsufficientDataError
 from ._flags import as_flags
 from ._options import (
     check_paths,
@@ -147,8 +147,9 @@ def _wants_gyro(args: argparse.Namespace) -> bool:
         if args.points or args.ggir:
             raise InputError("the gyroscope is fitted from a recording's moves: drop "
                              f"{'--points' if args.points else '--ggir'}")
+        _check_ferraris(args)
         return True
-    if args.points:
+    if args.points or args.ggir:  # GGIR's method and static points: the accelerometer
         return False
     from ..pipeline import to_stream
 
@@ -172,8 +173,24 @@ def _wants_gyro(args: argparse.Namespace) -> bool:
     return True
 
 
+_FERRARIS_FIXED = {"model": "triangular", "loss": "huber", "temperature": None,
+                   "threshold": None, "solver": "lm"}
+
+
+def _check_ferraris(args: argparse.Namespace) -> None:
+    """The Ferraris protocol fixes the accelerometer's fit (model full from its labelled
+    faces): refuse options it would silently ignore."""
+    if args.protocol != "ferraris":
+        return
+    clash = [f"--{k}" for k, v in _FERRARIS_FIXED.items() if getattr(args, k) != v]
+    if clash:
+        raise InputError("--protocol ferraris fits the accelerometer's full model from the "
+                         f"six labelled faces of --sections; drop {', '.join(clash)}")
+
+
 def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
-    """Accelerometer and gyroscope from one session: both written to -o."""
+    """Accelerometer and gyroscope from one session: both written to -o; a refusal still
+    leaves its report (--report) and its JSON (--json)."""
     from ..imu import GyroOptions, calibrate_imu
     from ..io import read
     from ..options import FitOptions, StillOptions
@@ -192,13 +209,17 @@ def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
             raise InputError(f"{args.sections}: {exc}") from None
     rec = read(args.input, **read_keywords(args))
     gyro = None if args.gyro is None else read_rates(args.gyro, args.fs)
-    result = calibrate_imu(
-        rec, gyro=gyro, fit=FitOptions(**fit_keywords(args), raw_units=args.raw_units),
-        still=StillOptions(**still_keywords(args)),
-        gyro_options=GyroOptions(method=args.protocol, model=args.gyro_model or "full",
-                                 units=args.gyro_units,
-                                 raw_units=args.gyro_raw_units or "unknown",
-                                 sections=sections))
+    told = (rec if gyro is None else gyro).metadata.get("gyro_units", "unknown")
+    options = GyroOptions(method=args.protocol, model=args.gyro_model or "full",
+                          units=args.gyro_units, sections=sections,
+                          raw_units=args.gyro_raw_units or told)
+    try:
+        result = calibrate_imu(
+            rec, gyro=gyro, fit=FitOptions(**fit_keywords(args), raw_units=args.raw_units),
+            still=StillOptions(**still_keywords(args)), gyro_options=options)
+    except (InsufficientDataError, ConvergenceError) as exc:
+        _report_refusal(args, exc, rec)
+        raise
     prov = result.accelerometer.provenance
     prov["input"], prov["sha256"] = args.input, sha256_of(Path(args.input))
     if args.gyro is not None:
@@ -215,23 +236,35 @@ def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
     return 0
 
 
+def _report_refusal(args: argparse.Namespace, exc: Exception, data: Any) -> None:
+    """A refused calibration's report (--report) and JSON (--json), before its error line."""
+    still = refusal_periods(exc, data, args) if (args.report or args.json) else None
+    if args.report:
+        from ..report import write_refusal_report
+
+        write_refusal_report(args.report, exc, still, recording=data, model=args.model,
+                             wording=as_flags)
+    if args.json:
+        print(json.dumps(_refusal(args, exc, still), indent=2))
+
+
 def read_rates(path: str, fs: float | None) -> Any:
     """A gyroscope's own file as a Recording whose `acc` holds the rates: its gyro columns
     (gx, gyro_x, ...; beside a time column) found by name, else its three axis columns
     (imu_tk's headerless ``t x y z``)."""
     from ..io import read
-    from ..recording import Recording
+    from ..io.files import check_input_file
 
-    try:
-        rec = read(path, fs=fs)
-    except InputError:
-        roles = _gyro_columns(path)
-        if roles is None:
-            raise
-        rec = read(path, fs=fs, columns=roles)
-        return rec
-    if rec.gyro is not None:
-        return Recording(acc=rec.gyro, fs=rec.fs, time=rec.time, metadata=rec.metadata)
+    check_input_file(path)
+    roles = _gyro_columns(path)  # named gyro columns first: gx, gyro_x, ...
+    if roles is not None:
+        return read(path, fs=fs, columns=roles)
+    rec = read(path, fs=fs)
+    named = [str(n) for r, n in (rec.metadata.get("columns") or {}).items() if r in "xyz"]
+    if named and not all(n.strip().lower() in ("x", "y", "z") or n.isdigit() for n in named):
+        raise InputError(f"{path}: --gyro takes the gyroscope's file, and its columns "
+                         f"{', '.join(named)} are an accelerometer's; name the rates gx, gy, "
+                         "gz (or gyro_x ...), or give the file of rates")
     return rec
 
 
@@ -261,7 +294,6 @@ def _gyro_columns(path: str) -> dict[str, str] | None:
 def _calibrate_or_report_refusal(args: argparse.Namespace, data: Any, update: Any) -> Any:
     """Calibrate; a refusal still leaves a report saying why (--report) and prints a JSON
     object (--json) before the error line."""
-    from .._errors import ConvergenceError, InsufficientDataError
     from ..pipeline import calibrate
 
     reading = read_keywords(args)
@@ -272,16 +304,11 @@ def _calibrate_or_report_refusal(args: argparse.Namespace, data: Any, update: An
             progress=update, method="ggir" if args.ggir else "accelcal",
         )
     except (InsufficientDataError, ConvergenceError) as exc:
-        still = None
-        if not args.points and (args.report or args.json):
-            still = refusal_periods(exc, data, args)
-        if args.report and not args.points:
-            from ..report import write_refusal_report
-
-            write_refusal_report(args.report, exc, still, recording=data,
-                                 model=args.model, wording=as_flags)
-        if args.json:
-            print(json.dumps(_refusal(args, exc, still), indent=2))
+        if args.points:
+            if args.json:
+                print(json.dumps(_refusal(args, exc, None), indent=2))
+        else:
+            _report_refusal(args, exc, data)
         raise
 
 

@@ -9,6 +9,7 @@ import json
 from collections.abc import Callable
 from typing import Any
 
+from ._flags import as_flags
 from ._options import plain, read_flags, read_keywords
 
 __all__ = ["format_info", "register"]
@@ -27,7 +28,9 @@ def register(sub: Any) -> None:
 def _cmd_info(args: argparse.Namespace) -> int:
     from ..io.fileinfo import file_info
 
-    keywords = {k: v for k, v in read_keywords(args).items() if v is not None}
+    # info lists every topic and instance a log holds: --topic/--instance choose nothing here
+    keywords = {k: v for k, v in read_keywords(args).items()
+                if v is not None and k not in ("topic", "instance")}
     info = file_info(args.input, **keywords)
     if args.json:
         print(json.dumps(info, indent=2, default=plain))
@@ -102,8 +105,9 @@ def _bag(info: dict[str, Any]) -> list[tuple[str, str]]:
     lines = _table(topics) if topics else ["none"]
     rows += [("topics" if i == 0 else "", line) for i, line in enumerate(lines)]
     d = info["default"]
-    rows.append(("reads", f"{d['topic']} ({d['why']})" if d["topic"] else
-                 f"nothing by default: {d['why']}"))
+    why = as_flags(str(d["why"]))
+    rows.append(("reads", f"{d['topic']} ({why})" if d["topic"] else
+                 f"nothing by default: {why}"))
     return rows
 
 
@@ -120,8 +124,9 @@ def _ulog(info: dict[str, Any]) -> list[tuple[str, str]]:
     if drop.get("count"):
         rows.append(("dropouts", f"{drop['count']} ({drop['total_ms']} ms lost by the logger)"))
     d = info["default"]
-    rows.append(("reads", f"{d['topic']} instance {d['instance']} ({d['why']})" if d["topic"]
-                 else f"nothing by default: {d['why']}"))
+    why = as_flags(str(d["why"]))
+    rows.append(("reads", f"{d['topic']} instance {d['instance']} ({why})" if d["topic"]
+                 else f"nothing by default: {why}"))
     return rows
 
 

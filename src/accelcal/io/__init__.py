@@ -137,7 +137,8 @@ def _log_kwargs(path: str | Path, columns: Columns, fs: float | None,
         raise InputError(f"{path}: the log's timestamps give the sample rate; leave fs=... "
                          "out")
     if units not in (None, "m/s^2"):
-        raise InputError(f"{path}: a log's accelerations are in m/s^2; leave units=... out")
+        raise InputError(f"{path}: a log's accelerations are in m/s^2 by definition; give "
+                         "no raw units for it")
 
 
 def _device_kwargs(
