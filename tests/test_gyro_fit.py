@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import accelcal
+from accelcal.cli._flags import as_flags
 from accelcal.gyro import (
     GyroCalibration,
     calibrate_gyro,
@@ -113,15 +114,21 @@ def test_too_few_moves_are_refused():
     sim = imu_session(rng=2, n_poses=4)
     acc = sim.accel.truth.canonical()
     with pytest.raises(accelcal.InsufficientDataError,
-                       match="3 moves between still periods cannot determine"):
+                       match="3 moves between still periods cannot determine") as e:
         calibrate_gyro(sim.recording, sim.gyro, acc, fs=100.0)
+    assert str(e.value).endswith("or fit the gyroscope's bias alone (its model 'bias', "
+                                 "nominal gains from its raw units deg/s or rad/s)")
+    assert as_flags(str(e.value)) == str(e.value)  # names no accelerometer flag
 
 
 def test_bias_alone_when_asked_with_nominal_gains():
     sim = imu_session(rng=2, n_poses=4, raw_units="deg/s")
     acc = sim.accel.truth.canonical()
-    with pytest.raises(accelcal.InputError, match="raw_units='deg/s'"):
+    with pytest.raises(accelcal.InputError) as e:
         calibrate_gyro(sim.recording, sim.gyro, acc, model="bias")
+    assert str(e.value) == ("the gyroscope's bias-only model keeps nominal gains: it needs "
+                            "the gyroscope's raw units (deg/s or rad/s)")
+    assert as_flags(str(e.value)) == str(e.value)  # names no accelerometer flag
     res = calibrate_gyro(sim.recording, sim.gyro, acc, model="bias", raw_units="deg/s",
                          units="deg/s")
     assert np.allclose(res.calibration.matrix, np.eye(3))
@@ -184,8 +191,11 @@ def test_g_sensitivity_is_recovered_and_explains_the_moves(g_sensitive):
 
 def test_g_sensitivity_needs_poses_all_round():
     sim = imu_session(rng=2, n_poses=5)
-    with pytest.raises(accelcal.InsufficientDataError, match="model='full\\+g' needs still"):
+    with pytest.raises(accelcal.InsufficientDataError,
+                       match="the gyroscope's model 'full\\+g' needs still") as e:
         calibrate_gyro(sim.recording, sim.gyro, sim.accel.truth.canonical(), model="full+g")
+    assert str(e.value).endswith("or use the gyroscope's model 'full'")
+    assert as_flags(str(e.value)) == str(e.value)  # names no accelerometer flag
 
 
 def test_a_g_sensitive_calibration_needs_the_specific_force():

@@ -235,8 +235,8 @@ def calibrate_gyro(
                          f"got {raw_units!r}")
     k_out = to_output(units)
     if model == "bias" and raw_units not in _NOMINAL:
-        raise InputError("model='bias' keeps the nominal gains: give the gyroscope's units "
-                         "as raw_units='deg/s' or raw_units='rad/s'")
+        raise InputError("the gyroscope's bias-only model keeps nominal gains: it needs the "
+                         "gyroscope's raw units (deg/s or rad/s)")
     s = session_of(acc, gyro, accel, fs=fs, time=time, still=still)
     if len(s.still) == 0:
         raise InsufficientDataError("no still period found: the gyroscope's bias needs the "
@@ -291,10 +291,10 @@ def _g_regression(s: Session, force_means: np.ndarray):
     spread = np.linalg.eigvalsh(np.cov(force_means.T)) if k > 1 else np.zeros(3)
     if k < 6 or spread[0] < 0.02:
         raise InsufficientDataError(
-            f"model='full+g' needs still poses with gravity along every axis to tell the "
-            f"g-sensitivity from the bias; these {k} still periods span too little of the "
-            f"sphere (least spread {np.sqrt(max(spread[0], 0.0)):.2f} g): add poses with "
-            "x, y and z up and down, or use model='full'")
+            "the gyroscope's model 'full+g' needs still poses with gravity along every axis "
+            f"to tell the g-sensitivity from the bias; these {k} still periods span too "
+            f"little of the sphere (least spread {np.sqrt(max(spread[0], 0.0)):.2f} g): "
+            "add poses with x, y and z up and down, or use the gyroscope's model 'full'")
     return still_regression(s.gyro, s.still.start, s.still.stop, force_means)
 
 
@@ -462,8 +462,8 @@ def dop_of(moves: Moves, mg: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, flo
 
 def _refusal(moves: Moves, dop: np.ndarray, turned: np.ndarray) -> InsufficientDataError:
     """Why the moves cannot determine the matrix, and the turns that would."""
-    other = ("or fit the bias alone with model='bias' (nominal gains from raw_units='deg/s' "
-             "or 'rad/s')")
+    other = ("or fit the gyroscope's bias alone (its model 'bias', nominal gains from its "
+             "raw units deg/s or rad/s)")
     m = len(moves)
     if 2 * m < 9:
         return _insufficient(
