@@ -76,6 +76,20 @@ def test_result_section_round_trips_through_json():
     assert np.array_equal(back.diagnostics.moves, res.diagnostics.moves)
     assert back.diagnostics.dop == pytest.approx(res.diagnostics.dop)
     text = str(res)
-    assert "bias (deg/s" in text and "gains" in text and "misalignment" in text and "+-" in text
+    assert res.calibration.raw_units == "unknown"  # no natural zero rate: not called a bias
+    assert "zero-rate offset (deg/s from raw 0): " in text and "bias (deg/s" not in text
+    assert "gains" in text and "misalignment" in text and "+-" in text
     with pytest.raises(accelcal.InputError, match=r"GyroCalibration\.from_dict"):
         GyroResult.from_dict({"matrix": d["matrix"], "offset": d["offset"]})
+
+
+@pytest.mark.parametrize("raw_units", ["deg/s", "rad/s", "counts"])
+def test_the_bias_is_named_a_bias_only_for_physical_raw_units(raw_units):
+    sim = imu_session(rng=4, n_poses=12, raw_units=raw_units)
+    res = calibrate_gyro(sim.recording, sim.gyro, sim.accel.truth.canonical(), units="deg/s",
+                         raw_units=raw_units)
+    lines = str(res).splitlines()
+    physical = raw_units != "counts"
+    assert lines[1].startswith("bias (deg/s):   " if physical
+                               else "zero-rate offset (deg/s from raw 0): ")
+    assert any(x.startswith("bias (deg/s)") for x in lines) is physical

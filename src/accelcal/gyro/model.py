@@ -346,7 +346,7 @@ class GyroResult:
         bias = cal.matrix @ cal.bias * k  # the rate a still gyroscope reads, deg/s
         gains = cal.gains
         mis = cal.misalignment_deg
-        physical = cal.raw_units != "counts"  # counts have no natural zero rate
+        physical = cal.raw_units in _PER_RAD  # counts (or unknown units): no natural zero
         lines = [
             f"gyroscope ({dg.method}, model {dg.model}): {len(dg.moves)} moves, "
             f"residual RMS {dg.rms_deg:.3f} deg, {dg.n_still} still periods",
