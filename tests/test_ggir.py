@@ -95,10 +95,57 @@ def test_the_csv_has_ggirs_columns_and_reads_back_by_name():
       "offset.z": 0}, "`scale.z` must be a number"),
     ({"scale.x": 1, "scale.y": 1, "scale.z": 1, "offset.x": 0, "offset.y": 0,
       "offset.z": 0, "temperature.offset.x": 0.001}, "needs `mean.temp`"),
+    ({"scale.x": "NA", "scale.y": 1, "scale.z": 1, "offset.x": 0, "offset.y": 0,
+      "offset.z": 0}, r"^GGIR column `scale.x` is NA \(no value\): a coefficient row needs "
+                      "the scale and offset of every axis$"),
+    ({"scale.x": 1, "scale.y": 1, "scale.z": 1, "offset.x": 0, "offset.y": "",
+      "offset.z": 0}, r"^GGIR column `offset.y` is empty \(no value\)"),
+    ({"scale.x": "0", "scale.y": 1, "scale.z": 1, "offset.x": 0, "offset.y": 0,
+      "offset.z": 0}, r"^GGIR column `scale.x` must be positive, got 0$"),
+    ({"scale.x": 1, "scale.y": "-1.01", "scale.z": 1, "offset.x": 0, "offset.y": 0,
+      "offset.z": 0}, r"^GGIR column `scale.y` must be positive, got -1.01$"),
+    ({"scale.x": 1, "scale.y": 1, "scale.z": "Inf", "offset.x": 0, "offset.y": 0,
+      "offset.z": 0}, r"^GGIR column `scale.z` must be positive, got Inf$"),
+    ({"scale.x": 1, "scale.y": 1, "scale.z": 1, "offset.x": 0, "offset.y": 0,
+      "offset.z": 0, "temperature.offset.z": "inf", "mean.temp": 25},
+     r"^GGIR column `temperature.offset.z` must be finite, got inf$"),
 ])
 def test_bad_rows_are_refused(row, message):
     with pytest.raises(InputError, match=message):
         from_ggir(row)
+
+
+def _table(*names):
+    cal = Calibration(matrix=np.diag([1.01, 0.99, 1.0]), offset=[0.01, 0.0, -0.02],
+                      units="g", raw_units="g", model="gain")
+    return to_csv([to_ggir(cal).row(n, {"QCmessage": f"row {n}"}) for n in names])
+
+
+def test_two_rows_for_one_file_are_refused():
+    with pytest.raises(InputError, match=r"^GGIR's table has two rows for p01.cwa; keep one$"):
+        parse_csv(_table("p01.cwa", "p02.cwa", " p01.cwa"))
+
+
+def test_a_stem_two_files_share_names_neither():
+    table = parse_csv(_table("/a/p01.cwa", "/b/p01.cwa", "p01.bin", "p02.cwa"))
+    assert table["/a/p01.cwa"]["QCmessage"] == "row /a/p01.cwa"
+    assert table["p01.bin"]["QCmessage"] == "row p01.bin"  # its own full name
+    assert table["p02"]["QCmessage"] == "row p02.cwa"
+    with pytest.raises(InputError, match=r"^GGIR's table has rows for /a/p01.cwa and "
+                                         r"/b/p01.cwa: p01.cwa names neither; give the full"):
+        table.get("p01.cwa")
+    with pytest.raises(InputError, match=r"rows for /a/p01.cwa and /b/p01.cwa and p01.bin: "
+                                         "p01 names neither"):
+        table["p01"]
+    assert table.get("p03") is None and "p01" not in table
+    with pytest.raises(KeyError):
+        table["p03"]
+
+
+def test_a_filename_wins_over_another_rows_stem():
+    table = parse_csv(_table("p01", "p01.cwa"))
+    assert table["p01"]["QCmessage"] == "row p01"
+    assert table.get("p01.cwa")["QCmessage"] == "row p01.cwa"
 
 
 def test_counts_have_no_ggir_form():
@@ -131,4 +178,21 @@ def test_apply_takes_ggirs_table_matched_by_file_name(tmp_path, capsys):
     capsys.readouterr()
     assert run(["apply", str(table), str(other), "-o", str(tmp_path / "c.parquet")]) == 2
     assert "no row for p02.csv (the table has p01.csv)" in capsys.readouterr().err
+    assert not (tmp_path / "c.parquet").exists()
+
+
+def test_apply_refuses_a_table_whose_rows_share_the_files_name(tmp_path, capsys):
+    from accelcal.cli import run
+
+    data = tmp_path / "p01.csv"
+    assert run(["simulate", "lab", "--poses", "6", "-o", str(data), "--seed", "1"]) == 0
+    table = tmp_path / "coef.csv"
+    table.write_text(_table("/a/p01.csv", "/b/p01.csv"))
+    capsys.readouterr()
+    assert run(["apply", str(table), str(data), "-o", str(tmp_path / "c.parquet")]) == 2
+    assert ("GGIR's table has rows for /a/p01.csv and /b/p01.csv: p01.csv names neither"
+            in capsys.readouterr().err)
+    table.write_text(_table("p01.csv", "p01.csv"))
+    assert run(["apply", str(table), str(data), "-o", str(tmp_path / "c.parquet")]) == 2
+    assert "two rows for p01.csv; keep one" in capsys.readouterr().err
     assert not (tmp_path / "c.parquet").exists()

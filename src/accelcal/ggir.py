@@ -38,8 +38,8 @@ from ._errors import InputError
 from ._units import convert
 from .model import Calibration, TemperatureTerms
 
-__all__ = ["COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "from_ggir", "parse_csv", "to_csv",
-           "to_ggir"]
+__all__ = ["COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "GgirTable", "from_ggir",
+           "parse_csv", "to_csv", "to_ggir"]
 
 COLUMNS: tuple[str, ...] = (
     "filename", "file.corrupt", "file.too.short", "use.temperature",
@@ -193,26 +193,44 @@ def from_ggir(row: Mapping[str, Any]) -> Calibration:
                        model="gain", temperature=temp)
 
 
-def _number(row: Mapping[str, Any], key: str) -> float | None:
+def _no_value(v: Any) -> str | None:
+    """How `v` says "no value" (``'NA'``, ``'empty'``...), None when it holds one."""
+    if v is None:
+        return "empty"
+    if isinstance(v, str) and v.strip() in ("", "NA", "NaN"):
+        return v.strip() or "empty"
+    if isinstance(v, float) and math.isnan(v):
+        return "NaN"
+    return None
+
+
+def _number(row: Mapping[str, Any], key: str, *, positive: bool = False) -> float | None:
+    """The number in column `key`; None when the row has no value there (absent, NA)."""
     v = row.get(key)
-    if v is None or (isinstance(v, str) and v.strip() in ("", "NA", "NaN")):
+    if _no_value(v) is not None:
         return None
     try:
         x = float(v)
     except (TypeError, ValueError):
         raise InputError(f"GGIR column `{key}` must be a number, got {v!r}") from None
+    if positive and not (math.isfinite(x) and x > 0):
+        raise InputError(f"GGIR column `{key}` must be positive, got {str(v).strip()}")
     if not math.isfinite(x):
-        return None
+        raise InputError(f"GGIR column `{key}` must be finite, got {str(v).strip()}")
     return x
 
 
 def _triple(row: Mapping[str, Any], name: str, *, required: bool) -> np.ndarray:
     out = []
     for a in "xyz":
-        x = _number(row, f"{name}.{a}")
+        key = f"{name}.{a}"
+        x = _number(row, key, positive=name == "scale")
         if x is None:
+            if required and key in row:
+                raise InputError(f"GGIR column `{key}` is {_no_value(row[key])} (no value): "
+                                 "a coefficient row needs the scale and offset of every axis")
             if required:
-                raise InputError(f"a GGIR coefficient row needs `{name}.{a}`; the row has "
+                raise InputError(f"a GGIR coefficient row needs `{key}`; the row has "
                                  f"{', '.join(sorted(map(str, row)))[:200]}")
             x = 0.0
         out.append(x)
@@ -232,19 +250,52 @@ def to_csv(rows: Iterable[Mapping[str, Any]]) -> str:
     return buf.getvalue()
 
 
-def parse_csv(text: str) -> dict[str, dict[str, str]]:
-    """GGIR's coefficient table by file name (the name and its stem both map to the row)."""
+class GgirTable(dict):  # type: ignore[type-arg]
+    """GGIR's coefficient rows by file name, its base name and its stem.
+
+    A base name or stem that two rows share names neither: looking it up raises
+    InputError saying so (look the row up by its full file name).
+    """
+
+    def __init__(self, rows: Mapping[str, dict[str, str]], ambiguous: Mapping[str, list[str]]
+                 ) -> None:
+        super().__init__(rows)
+        self.ambiguous = {k: tuple(v) for k, v in ambiguous.items()}
+
+    def __missing__(self, key: str) -> dict[str, str]:
+        names = self.ambiguous.get(key)
+        if names is None:
+            raise KeyError(key)
+        raise InputError(f"GGIR's table has rows for {' and '.join(names)}: {key} names "
+                         "neither; give the full file name")
+
+    def get(self, key: str, default: Any = None) -> Any:  # type: ignore[override]
+        return self[key] if key in self or key in self.ambiguous else default
+
+
+def parse_csv(text: str) -> GgirTable:
+    """GGIR's coefficient table by file name (the name, its base name and its stem each map
+    to the row; a base name or stem two rows share maps to neither, see `GgirTable`).
+
+    Two rows for the same file name are refused.
+    """
     reader = csv.DictReader(io.StringIO(text))
     names = reader.fieldnames or []
     needed = {"filename", "scale.x", "offset.x"}
     if not needed <= set(names):
         raise InputError("not a GGIR coefficient table: it needs the columns filename, "
                          "scale.x/y/z and offset.x/y/z (GGIR's data_quality_report.csv)")
-    out: dict[str, dict[str, str]] = {}
+    full: dict[str, dict[str, str]] = {}
     for r in reader:
         name = str(r.get("filename") or "").strip()
+        if name in full:
+            raise InputError(f"GGIR's table has two rows for {name}; keep one")
         if name:
-            out[name] = r
-            out.setdefault(PurePath(name).name, r)
-            out.setdefault(PurePath(name).stem, r)
-    return out
+            full[name] = r
+    alias: dict[str, list[str]] = {}
+    for name in full:
+        for key in dict.fromkeys((PurePath(name).name, PurePath(name).stem)):
+            if key not in full:
+                alias.setdefault(key, []).append(name)
+    out = {**full, **{k: full[v[0]] for k, v in alias.items() if len(v) == 1}}
+    return GgirTable(out, {k: v for k, v in alias.items() if len(v) > 1})
