@@ -209,3 +209,11 @@ def test_ferraris_refuses_the_accelerometer_options_it_would_ignore(tmp_path, ca
     assert run(["calibrate", str(acc), "--gyro", str(gyr), "--protocol", "ferraris",
                 "--sections", str(sec), "--model", "gain", "--loss", "linear"]) == 2
     assert "drop --model, --loss" in capsys.readouterr().err
+
+
+def test_report_of_an_imu_session_has_the_gyroscope(tmp_path, capsys):
+    rec, rep, cal = tmp_path / "imu.csv", tmp_path / "r.html", tmp_path / "cal.json"
+    assert run(["simulate", "imu", "-o", str(rec), "--seed", "6", "--poses", "14"]) == 0
+    assert run(["report", str(rec), "-o", str(rep), "--calibration-out", str(cal)]) == 0
+    assert 'id="gyroscope"' in rep.read_text()  # the report's gyroscope section
+    assert "gyroscope" in json.loads(cal.read_text())

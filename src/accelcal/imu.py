@@ -68,6 +68,11 @@ class ImuResult:
         """The accelerometer's `Calibration` (what `apply` applies to `acc`)."""
         return self.accelerometer.calibration
 
+    @property
+    def status(self) -> Any:
+        """The accelerometer fit's `Status` (the gyroscope's own facts are in its result)."""
+        return self.accelerometer.status
+
     def to_dict(self) -> dict[str, Any]:
         """The calibration file: the accelerometer's fields and a ``gyroscope`` section."""
         out = self.accelerometer.to_dict()

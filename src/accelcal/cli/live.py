@@ -36,7 +36,9 @@ def register(sub: Any) -> None:
         "live", help="calibrate while samples arrive; say which pose to take next",
         description="Read samples as they arrive, find still periods as they end, refit, "
                     "and show the uncertainties against the target and the next pose. When "
-                    "the target is met, write the calibration (-o) and stop.")
+                    "the target is met, write the calibration (-o) and stop. It calibrates "
+                    "the accelerometer (gyro columns are read past; calibrate the recorded "
+                    "session for the gyroscope).")
     v.add_argument("source", help="- (stdin), serial:///dev/ttyUSB0?baud=115200, or "
                                   "udp://HOST:PORT")
     v.add_argument("-o", "--output", help="calibration JSON to write when done")
@@ -95,12 +97,16 @@ def _udp_lines(url: Any) -> Iterator[str]:
     """Lines of the datagrams sent to the port; a port silent for 10 s has ended."""
     import socket
 
-    if url.port is None:
+    try:
+        port = url.port
+    except ValueError:
+        port = None
+    if port is None:
         raise InputError(f"{url.geturl()}: give the port, e.g. udp://0.0.0.0:5005")
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _UDP_BUFFER)
         try:
-            s.bind((url.hostname or "0.0.0.0", url.port))
+            s.bind((url.hostname or "0.0.0.0", port))
         except OSError as exc:
             raise InputError(f"{url.geturl()}: cannot listen there ({exc})") from None
         s.settimeout(_UDP_IDLE_SECONDS)
@@ -118,6 +124,7 @@ class _Layout:
     def __init__(self, columns: str | None) -> None:
         self.names = None if columns is None else [c.strip() for c in columns.split(",")]
         self.index: tuple[int | None, list[int]] | None = None
+        self.time_divisor = 1.0  # "time_ms" -> 1000: seconds are what the session takes
 
     def header(self, fields: list[str]) -> bool:
         """Take a header line (True) or not (False: the line is a sample)."""
@@ -126,6 +133,10 @@ class _Layout:
         if all(is_number(f) for f in fields):
             return False
         self.index = _roles(fields, self.names)
+        if self.index[0] is not None:
+            from ..io._columns import _time_hint
+
+            self.time_divisor = _time_hint(fields[self.index[0]]) or 1.0
         return True
 
     def fields(self, fields: list[str]) -> tuple[int | None, list[int]]:
@@ -193,7 +204,8 @@ def _parse(rows: list[list[str]], layout: _Layout) -> tuple[np.ndarray, Any]:
     t_col, xyz = layout.fields(rows[0])
     try:
         acc = np.array([[float(r[i]) for i in xyz] for r in rows])
-        t = None if t_col is None else np.array([float(r[t_col]) for r in rows])
+        t = None if t_col is None else (
+            np.array([float(r[t_col]) for r in rows]) / layout.time_divisor)
     except (ValueError, IndexError):
         from ..io._source import is_number
 
@@ -210,6 +222,8 @@ def _cmd_live(args: argparse.Namespace) -> int:
     from .plan import target_of
 
     check_paths({}, {"-o": args.output, "--report": args.report})
+    if args.save_on_interrupt and not args.output:
+        raise InputError("--save-on-interrupt writes the calibration to -o: give -o FILE")
     target = target_of(args.target)
     fit_kw = fit_keywords(args)
     session = None

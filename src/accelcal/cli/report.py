@@ -66,28 +66,48 @@ def _cmd_report(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     """Calibrate and write the report (a refusal report when the data cannot support a fit)."""
     from ..io import read
-    from ..pipeline import calibrate, sha256_of
+    from ..pipeline import sha256_of
     from ..report import write_refusal_report, write_report
     from .calibrate import refusal_periods
 
     rec = read(args.input, **read_keywords(args))
     try:
-        res = calibrate(rec, **fit_keywords(args), **still_keywords(args),
-                        raw_units=args.raw_units)
+        res = _calibrated(args, rec)
     except (InsufficientDataError, ConvergenceError) as exc:
         still = refusal_periods(exc, rec, args)
         write_refusal_report(args.output, exc, still, recording=rec, model=args.model,
                              wording=as_flags)
         raise
-    res.provenance["input"] = args.input
-    res.provenance["sha256"] = sha256_of(Path(args.input))
-    noise = _longest_still_noise(rec, res) if args.noise else None
+    acc = getattr(res, "accelerometer", res)  # an ImuResult holds both sensors
+    acc.provenance["input"] = args.input
+    acc.provenance["sha256"] = sha256_of(Path(args.input))
+    noise = _longest_still_noise(rec, acc) if args.noise else None
     write_report(args.output, res, recording=rec, noise=noise)
     if args.calibration_out:
         from ..io.files import atomic_write_text
 
         atomic_write_text(args.calibration_out, json.dumps(res.to_dict(), indent=2) + "\n")
     return res, rec
+
+
+_GYRO_SESSION_HOURS = 2.0  # as `calibrate`: longer recordings are free-living
+
+
+def _calibrated(args: argparse.Namespace, rec: Any) -> Any:
+    """The accelerometer's calibration, and the gyroscope's on top when the recording is a
+    session with gyro columns (as `calibrate` does)."""
+    from ..pipeline import calibrate
+
+    if rec.gyro is None or len(rec) / rec.fs > _GYRO_SESSION_HOURS * 3600.0:
+        return calibrate(rec, **fit_keywords(args), **still_keywords(args),
+                         raw_units=args.raw_units)
+    from ..imu import GyroOptions, calibrate_imu
+    from ..options import FitOptions, StillOptions
+
+    told = rec.metadata.get("gyro_units", "unknown")
+    return calibrate_imu(rec, fit=FitOptions(**fit_keywords(args), raw_units=args.raw_units),
+                         still=StillOptions(**still_keywords(args)),
+                         gyro_options=GyroOptions(raw_units=told))
 
 
 def _longest_still_noise(rec: Any, res: Any) -> Any:

@@ -35,7 +35,7 @@ def register(sub: Any) -> None:
     m.add_argument("--fs", type=float, help="sample rate, Hz (default 100)")
     m.add_argument("--hours", type=float,
                    help="free-living and rest only: length, hours (default 24 and 1)")
-    m.add_argument("--poses", type=int, help="lab only: number of poses (default 24)")
+    m.add_argument("--poses", type=int, help="lab and imu only: number of poses (default 24)")
     m.add_argument("--noise-mg", type=float,
                    help="white noise per sample, mg (default 4; rest: 100 ug/sqrt(Hz))")
     m.add_argument("--seed", type=int, default=None, help="random seed (default: fresh)")
@@ -188,13 +188,20 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def _stream(rec: Any, units: str, speed: float) -> int:
-    """The recording as CSV lines on stdout, paced at `speed` times real time."""
+    """The recording as CSV lines on stdout, paced at `speed` times real time (with gx, gy,
+    gz after x, y, z when it has a gyroscope)."""
     import sys
     import time
 
     t = np.arange(len(rec)) / rec.fs if rec.time is None else np.asarray(rec.time, float)
     out = sys.stdout
-    out.write(f"time,x ({units}),y ({units}),z ({units})\n")
+    head = f"time,x ({units}),y ({units}),z ({units})"
+    cols = [t, np.asarray(rec.acc, float)]
+    if rec.gyro is not None:
+        head += ",gx,gy,gz"
+        cols.append(np.asarray(rec.gyro, float))
+    out.write(head + "\n")
+    data = np.column_stack(cols)
     start = time.monotonic()
     block = max(1, int(rec.fs // 10))  # a tenth of a second per write
     for i in range(0, len(rec), block):
@@ -202,7 +209,6 @@ def _stream(rec: Any, units: str, speed: float) -> int:
             due = (t[i] - t[0]) / speed - (time.monotonic() - start)
             if due > 0:
                 time.sleep(due)
-        rows = np.column_stack([t[i:i + block], rec.acc[i:i + block]])
-        out.write("".join(",".join(map(repr, r)) + "\n" for r in rows.tolist()))
+        out.write("".join(",".join(map(repr, r)) + "\n" for r in data[i:i + block].tolist()))
         out.flush()
     return 0
