@@ -38,8 +38,8 @@ from ._errors import InputError
 from ._units import convert
 from .model import Calibration, TemperatureTerms
 
-__all__ = ["COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "GgirTable", "from_ggir",
-           "parse_csv", "to_csv", "to_ggir"]
+__all__ = ["COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "from_ggir", "parse_csv", "to_csv",
+           "to_ggir"]
 
 COLUMNS: tuple[str, ...] = (
     "filename", "file.corrupt", "file.too.short", "use.temperature",
@@ -250,7 +250,7 @@ def to_csv(rows: Iterable[Mapping[str, Any]]) -> str:
     return buf.getvalue()
 
 
-class GgirTable(dict):  # type: ignore[type-arg]
+class _Table(dict):  # type: ignore[type-arg]
     """GGIR's coefficient rows by file name, its base name and its stem.
 
     A base name or stem that two rows share names neither: looking it up raises
@@ -273,9 +273,9 @@ class GgirTable(dict):  # type: ignore[type-arg]
         return self[key] if key in self or key in self.ambiguous else default
 
 
-def parse_csv(text: str) -> GgirTable:
+def parse_csv(text: str) -> dict[str, dict[str, str]]:
     """GGIR's coefficient table by file name (the name, its base name and its stem each map
-    to the row; a base name or stem two rows share maps to neither, see `GgirTable`).
+    to the row; looking up a base name or stem two rows share raises InputError).
 
     Two rows for the same file name are refused.
     """
@@ -298,4 +298,4 @@ def parse_csv(text: str) -> GgirTable:
             if key not in full:
                 alias.setdefault(key, []).append(name)
     out = {**full, **{k: full[v[0]] for k, v in alias.items() if len(v) == 1}}
-    return GgirTable(out, {k: v for k, v in alias.items() if len(v) > 1})
+    return _Table(out, {k: v for k, v in alias.items() if len(v) > 1})
