@@ -60,6 +60,7 @@ def _cmd_apply(args: argparse.Namespace) -> int:
                     _refuse_implausible(args, cal, chunk)
                     facts["units"] = _calibrated_units(cal, chunk)
                     facts["time"] = chunk.time is not None
+                    facts["gyro"] = chunk.gyro is not None
                 writer.write(chunk)
                 n += len(chunk)
                 if update:
@@ -69,11 +70,14 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     finally:
         close()
     units = facts["units"] or "units unknown: the calibration does not record them"
+    gyro_units = gcal.units if gcal is not None and facts.get("gyro") else None
     if args.json:
         print(json.dumps({"output": str(out), "samples": n, "units": facts["units"],
-                          "raw_units": facts["raw_units"], "time": facts["time"]}, indent=2))
+                          "raw_units": facts["raw_units"], "time": facts["time"],
+                          "gyro_units": gyro_units}, indent=2))
     else:
-        print(f"calibrated {n} samples -> {out} ({units})")
+        rates = f"; gx, gy, gz in {gyro_units}" if gyro_units else ""
+        print(f"calibrated {n} samples -> {out} ({units}{rates})")
     return 0
 
 
