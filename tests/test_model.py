@@ -515,3 +515,36 @@ def test_apply_keeps_the_samples_layout():
     c, f = cal.apply(raw), cal.apply(np.asfortranarray(raw))
     assert c.flags.c_contiguous and f.flags.f_contiguous
     np.testing.assert_array_equal(c, f)
+
+
+_NEEDS_T = ("the calibration has temperature terms: the data need a temperature for every "
+            "sample (a temperature column, or the `temperature` argument in Python)")
+
+
+def _with_temperature():
+    return Calibration(matrix=np.eye(3), offset=np.zeros(3), units="g", raw_units="g",
+                       model="gain", temperature=TemperatureTerms(
+                           t0=20.0, offset_tc=np.array([1e-3, 0.0, 0.0])))
+
+
+def test_a_calibration_with_temperature_terms_says_what_the_data_need():
+    cal = _with_temperature()
+    for call in (cal.apply, cal.invert):
+        with pytest.raises(InputError) as e:
+            call(np.zeros((4, 3)))
+        assert str(e.value) == _NEEDS_T
+
+
+def test_cli_apply_without_a_temperature_column_says_what_the_data_need(tmp_path, capsys):
+    from accelcal.cli import run
+    from accelcal.io.writers import write_table
+    from accelcal.recording import Recording
+
+    cal, data = tmp_path / "cal.json", tmp_path / "data.csv"
+    _with_temperature().save(cal)
+    write_table(str(data), Recording(acc=np.tile([0.0, 0.0, 1.0], (200, 1)), fs=100.0,
+                                     time=np.arange(200) / 100, units="g"))
+    capsys.readouterr()
+    assert run(["apply", str(cal), str(data), "-o", str(tmp_path / "out.csv")]) == 2
+    err = capsys.readouterr().err
+    assert f"accelcal: error: {_NEEDS_T}" in err

@@ -53,6 +53,9 @@ UNITS: tuple[str, ...] = (*OUTPUT_UNITS, "unknown")  # output units of a calibra
 _APPLY_CHUNK = 1 << 20
 _MAX_CONDITION = 1e12  # largest over smallest singular value of an invertible calibration
 _GAIN_RANGE = (1e-12, 1e12)  # singular values, output units per raw unit, of any sensor
+_NEEDS_TEMPERATURE = ("the calibration has temperature terms: the data need a temperature for "
+                      "every sample (a temperature column, or the `temperature` argument in "
+                      "Python)")  # read by the command line's users as well
 
 
 
@@ -332,9 +335,7 @@ class Calibration:
     def _check_temperature(self, temperature: Any, n: int) -> np.ndarray:
         """The temperatures (n,), degC, that a calibration with temperature terms needs."""
         if temperature is None:
-            raise InputError(
-                "this calibration has temperature terms: pass the temperature of every sample"
-            )
+            raise InputError(_NEEDS_TEMPERATURE)
         temperature = np.asarray(temperature)
         if temperature.shape != (n,):
             raise InputError(f"`temperature` must have one value per sample ({n}),"
@@ -357,9 +358,7 @@ class Calibration:
         g = f - self.offset
         if self.temperature is not None:
             if temperature is None:
-                raise InputError(
-                    "this calibration has temperature terms: pass the temperature of every sample"
-                )
+                raise InputError(_NEEDS_TEMPERATURE)
             dt = np.asarray(temperature, dtype=np.float64)[:, None] - self.temperature.t0
             g = (g - dt * self.temperature.offset_tc) / (1.0 + dt * self.temperature.gain_tc)
         return np.linalg.solve(self.matrix, g.T).T
