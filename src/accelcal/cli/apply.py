@@ -72,9 +72,11 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     units = facts["units"] or "units unknown: the calibration does not record them"
     gyro_units = gcal.units if gcal is not None and facts.get("gyro") else None
     if args.json:
-        print(json.dumps({"output": str(out), "samples": n, "units": facts["units"],
-                          "raw_units": facts["raw_units"], "time": facts["time"],
-                          "gyro_units": gyro_units}, indent=2))
+        d = {"output": str(out), "samples": n, "units": facts["units"],
+             "raw_units": facts["raw_units"], "time": facts["time"]}
+        if gyro_units:  # only where calibrated gyro columns were written
+            d["gyro_units"] = gyro_units
+        print(json.dumps(d, indent=2))
     else:
         rates = f"; gx, gy, gz in {gyro_units}" if gyro_units else ""
         print(f"calibrated {n} samples -> {out} ({units}{rates})")
