@@ -154,7 +154,9 @@ def _wants_gyro(args: argparse.Namespace) -> bool:
     from ..pipeline import to_stream
 
     stream = to_stream(args.input, **read_keywords(args))
-    first = next(iter(stream), None)
+    if "gyro_units" not in stream.metadata:  # the readers say so from the header: no read
+        return False
+    first = next(iter(stream), None)  # a topic may mark its rates absent: look
     if first is None or first.gyro is None:
         return False
     n = stream.n_samples or stream.n_estimate or 0
