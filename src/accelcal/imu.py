@@ -120,14 +120,14 @@ def calibrate_imu(recording: Recording, *, gyro: Recording | None = None,
                       threshold=still.threshold, min_duration=still.min_duration)
     g = gy.calibrate_gyro(recording, rates, accel, time=_times(recording), model=go.model,
                           units=go.units, raw_units=go.raw_units, loss=fit.loss)
-    _check_moves(g)
+    _check_moves(g, accel.still)
     return ImuResult(accel, g)
 
 
 _MAX_MOVE_RMS_DEG = 5.0  # a calibrated gyroscope carries gravity within a degree or so
 
 
-def _check_moves(g: Any) -> None:
+def _check_moves(g: Any, still: Any) -> None:
     """Refuse a gyroscope whose calibrated rates do not carry gravity from one still period
     to the next: not this session's gyroscope, not its time, or not a gyroscope."""
     rms = g.diagnostics.rms_deg
@@ -138,6 +138,7 @@ def _check_moves(g: Any) -> None:
             f"about a degree); check that gyro=... is this session's gyroscope, on the "
             "accelerometer's clock, and in its own columns")
         exc.reason, exc.periods = "moves_do_not_fit", g.diagnostics.n_still
+        exc.still = still  # the accelerometer's periods: a refusal report needs no re-read
         raise exc
 
 
