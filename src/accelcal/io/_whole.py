@@ -30,6 +30,7 @@ from ._readers import (
     check_actigraph_info,
     warn,
 )
+from ._timezones import mark_local, zone_of_minutes, zone_of_text
 from .geneactiv import _read_header as _read_geneactiv_header
 from .gt3x import ZIP_ERRORS, actfast_info, check_log, zip_damage
 
@@ -135,6 +136,8 @@ def _cwa_meta(
         "range_g": _to_float(conf.get("accelerometer_range_g")),
         "has_gyro": "gyroscope" in hf,
     })
+    minutes = _to_float(dev.get("time_zone"))  # the header's offset in minutes, -1 unknown
+    mark_local(meta, None if minutes is None else zone_of_minutes(int(minutes)))
     annotation = meta_in.get("session", {}).get("annotation")
     if annotation:
         meta["annotation"] = annotation
@@ -158,6 +161,7 @@ def _geneactiv_meta(
         "timezone": conf.get("Time Zone"),
         "device_calibration": dict(meta_in.get("Calibration Data", {})),
     })
+    mark_local(meta, zone_of_text(meta["timezone"]))
     pages = _to_float(meta_in.get("Memory Status", {}).get("Number of Pages"))
     if pages is not None:
         meta["header_pages"] = int(pages)
@@ -210,6 +214,7 @@ def _actigraph_from_actfast(
     info = meta_in.get("info", {})
     fs = _nominal_fs(info.get("Sample Rate"), time)
     meta = _actigraph_meta(info, p)
+    mark_local(meta, zone_of_text(meta["timezone"]))
     lib_warnings = [str(w) for w in res.get("warnings", [])]
     corrupt = sum(1 for w in lib_warnings if "checksum" in w.lower())
     features = meta_in.get("device_feature_enabled", {})
@@ -320,6 +325,7 @@ def _read_pygt3x(p: Path) -> Recording:
 
 def _pygt3x_meta(p: Path, d: _Pygt3xData, fs: float) -> dict[str, Any]:
     meta = _pygt3x_info_meta(d.info, p)
+    mark_local(meta, zone_of_text(meta["timezone"]))
     if meta["range_g"] is None and d.nhanes:
         meta["range_g"] = 6.0  # NEO/CLE: +-6 g (341 LSB/g)
     imputed = d.raw[:, 4] == 1

@@ -64,6 +64,7 @@ from ._readers import (
     note_repeats,
     warn,
 )
+from ._timezones import mark_local, zone_of_minutes
 
 __all__ = ["BLOCK_DTYPE", "scan_cwa"]
 
@@ -209,7 +210,7 @@ def _metadata(p: Path, header: dict[str, Any], params: _Params, corrupt: int) ->
     if header["annotation"]:
         meta["annotation"] = header["annotation"]
     meta["sample_rate"] = fs
-    return meta
+    return mark_local(meta, zone_of_minutes(header["time_zone"]))
 
 
 # --------------------------------------------------------------------------------------
@@ -251,6 +252,7 @@ def _read_header(p: Path) -> dict[str, Any]:
         "rate_code": head[36],
         "gyro_range_dps": _gyro_range(head[35]),
         "firmware": head[41],
+        "time_zone": int.from_bytes(head[42:44], "little", signed=True),  # minutes, -1 unknown
         "annotation": text,
     }
 

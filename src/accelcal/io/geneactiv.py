@@ -84,6 +84,7 @@ from ._readers import (
     shown,
     warn,
 )
+from ._timezones import mark_local, zone_of_text
 
 __all__ = ["SAMPLES_PER_PAGE", "scan_geneactiv"]
 
@@ -283,6 +284,7 @@ def _metadata(p: Path, header: _Header, first_rate: float | None) -> dict[str, A
         "timezone": conf.get("Time Zone"),
         "device_calibration": dict(header.sections.get("Calibration Data", {})),
     }
+    mark_local(meta, zone_of_text(meta["timezone"]))
     pages = _to_float(header.sections.get("Memory Status", {}).get("Number of Pages"))
     if pages is not None:
         meta["header_pages"] = int(pages)

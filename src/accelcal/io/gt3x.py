@@ -90,6 +90,7 @@ from ._readers import (
     note_repeats,
     warn,
 )
+from ._timezones import mark_local, zone_of_text
 
 __all__ = ["ZIP_ERRORS", "FallbackNeeded", "scan_gt3x", "zip_damage"]
 
@@ -250,6 +251,7 @@ def _actfast_meta(
     except InputError:
         raise FallbackNeeded(f"{p}: info.txt has no sample rate") from None
     meta = _actigraph_meta(info, p)
+    mark_local(meta, zone_of_text(meta["timezone"]))
     meta.update(
         reader=f"accelcal.io.gt3x (numpy, as {_actfast_version()})",
         sample_rate=fs,
@@ -294,6 +296,7 @@ def _pygt3x_meta(p: Path, info: Any, survey: _Survey) -> tuple[dict[str, Any], f
     rate = int(info.sample_rate)
     fs = _nominal_fs(rate, np.empty(0))
     meta = _pygt3x_info_meta(info, p)
+    mark_local(meta, zone_of_text(meta["timezone"]))
     corrupt = sum(1 for m in survey.messages if "checksum" in m.lower())
     meta.update(
         reader="accelcal.io.gt3x (numpy, as pygt3x)",
