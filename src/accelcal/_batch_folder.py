@@ -131,10 +131,19 @@ def _schema() -> dict[str, Any]:
     import polars as pl
 
     s, i, f = pl.String, pl.Int64, pl.Float64
-    return {"file": s, "serial": s, "samples": i, "hours": f, "still_periods": i,
-            "error_before_mg": f, "error_after_mg": f, "uncertainty_mg": f, "verdict": s,
-            "message": s, "size": i, "mtime_ns": i, "sha256": s, "name": s,
-            "calibration": s, "calibrated": s, "options": s, "seconds": f, "finished": s}
+    return {"file": s, "device": s, "serial": s, "start": s, "end": s, "timezone": s,
+            "fs": f, "samples": i, "hours": f, "still_periods": i,
+            "error_before_mg": f, "error_after_mg": f, "mean_abs_before_mg": f,
+            "mean_abs_after_mg": f, "held_out_mg": f,
+            **dict.fromkeys(_GGIR_COLUMNS, f), "coefficients": s, "uncertainty_mg": f,
+            "verdict": s, "message": s, "reason": s, "warnings": s, "size": i,
+            "mtime_ns": i, "sha256": s, "name": s, "calibration": s, "calibrated": s,
+            "options": s, "seconds": f, "finished": s}
+
+
+# GGIR's form of the calibration (`accelcal.ggir.to_ggir`): scale, offset in g, loss in mg
+_GGIR_COLUMNS = (*(f"ggir.{k}_{a}" for k in ("scale", "offset") for a in "xyz"),
+                 "ggir.loss_mg")
 
 
 def _frame(rows: Sequence[dict[str, Any]]) -> Any:

@@ -48,6 +48,8 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ._batch_cohort import Seen, error_reason, warning_text, write_ggir
+from ._batch_cohort import result_fields as cohort_fields
 from ._batch_folder import (
     _CALIBRATED,
     _CALIBRATED_SUFFIX,
@@ -153,6 +155,7 @@ def batch(
     retry_failed: bool = False,
     verify: bool = False,
     progress: Callable[[BatchProgress], None] | None = None,
+    ggir_coefficients: str | Path | None = None,
     model: str = "triangular",
     solver: str = "lm",
     units: str = "g",
@@ -192,6 +195,11 @@ def batch(
         found unchanged is verified (`BatchProgress.verified`), not computed again.
     progress : callable, optional
         Called with a `BatchProgress` once after planning and after every finished file.
+    ggir_coefficients : path, optional
+        Also write GGIR's coefficient table (`accelcal.ggir.to_csv`, for GGIR's
+        ``backup.cal.coef``) here, atomically, after the summary: one row per calibrated
+        file of this run's inputs, named by the input's base name. Refused and failed files
+        (and calibrations of raw counts) get no row: GGIR calibrates those itself.
     model, solver, units, gravity, loss, temperature, fs, raw_units, columns, window, \
 threshold, min_duration
         As in `accelcal.calibrate`. A change of any of them computes every file again.
@@ -199,10 +207,20 @@ threshold, min_duration
     Returns
     -------
     polars.DataFrame
-        The summary rows of this run's inputs, in input order: ``file``, ``serial``, ``samples``,
-        ``hours``, ``still_periods``, ``error_before_mg``, ``error_after_mg``, ``uncertainty_mg``,
-        ``verdict`` (`Verdict`), ``message``, ``size``, ``mtime_ns``, ``sha256``, ``name``,
-        ``calibration``, ``calibrated``, ``options``, ``seconds``, ``finished``.
+        The summary rows of this run's inputs, in input order: ``file``, ``device``,
+        ``serial``, ``start`` and ``end`` (the first and last time, ISO 8601 UTC, for
+        recordings on the epoch clock), ``timezone`` (where the file states one), ``fs``
+        (Hz), ``samples``, ``hours``, ``still_periods``, ``error_before_mg`` and
+        ``error_after_mg`` (RMS of |f| - g), ``mean_abs_before_mg`` and
+        ``mean_abs_after_mg`` (GGIR's mean | |f| - g |), ``held_out_mg``, GGIR's form
+        ``ggir.scale_x`` ... ``ggir.offset_z`` (offsets in g; null for raw counts) and
+        ``ggir.loss_mg``, ``coefficients`` (the calibration's matrix, offset and
+        temperature terms, JSON text), ``uncertainty_mg``, ``verdict`` (`Verdict`),
+        ``message``, ``reason`` (the fit's message, or the refusal's reason and text),
+        ``warnings`` (their texts joined by " | "), ``size``, ``mtime_ns``, ``sha256``,
+        ``name``, ``calibration``, ``calibrated``, ``options``, ``seconds``, ``finished``.
+        A refused or failed file's row keeps what was read of it (device, serial, times,
+        samples, hours).
 
     Raises
     ------
@@ -213,7 +231,8 @@ threshold, min_duration
     spec = CalibrateSpec.from_arguments(locals())  # the options, validated once
     _check_workers(workers, scheduler)
     out = Path(out_dir)
-    files = expand_inputs(paths, exclude_dir=out)
+    ggir_path = _ggir_target(ggir_coefficients)
+    files = [f for f in expand_inputs(paths, exclude_dir=out) if f != str(ggir_path)]
     _import_distributed()
     _make_dir(out)
     with _locked(out):
@@ -222,7 +241,24 @@ threshold, min_duration
                            apply=apply, retry_failed=retry_failed, verify=verify)
         _run(jobs, rows, out, files, scheduler=scheduler, workers=workers,
              progress=progress)
-        return _frame([rows[f] for f in files])
+        summary = [rows[f] for f in files]
+        if ggir_path is not None:
+            write_ggir(ggir_path, summary, out)
+        return _frame(summary)
+
+
+def _ggir_target(path: str | Path | None) -> Path | None:
+    """The resolved path of GGIR's table, checked before any work."""
+    if path is None:
+        return None
+    p = Path(path).resolve()
+    if p.is_dir():
+        raise InputError(f"{path}: is a folder; give a file for GGIR's coefficients "
+                         "(ggir_coefficients='coefficients.csv')")
+    if not p.parent.is_dir():
+        raise InputError(f"{path}: its folder does not exist; create it or choose another "
+                         "file (ggir_coefficients=...)")
+    return p
 
 
 def _check_workers(workers: Any, scheduler: Any) -> None:
@@ -385,6 +421,7 @@ def _run_job(job: _Job) -> dict[str, Any]:
     cal_path = out / f"{job.name}{_CALIBRATED_SUFFIX}"
     row: dict[str, Any] = {"file": job.path, "name": job.name,
                            "options": _options_json(job.options)}
+    seen, noticed = Seen(), []
     try:
         st = Path(job.path).stat()
         row.update(size=st.st_size, mtime_ns=st.st_mtime_ns)
@@ -392,8 +429,9 @@ def _run_job(job: _Job) -> dict[str, Any]:
         if job.expect_sha256 is not None and row["sha256"] == job.expect_sha256:
             row["verdict"] = _UNCHANGED
             return row
-        res = _calibrate_file(job, row["sha256"])
-        row.update(_result_fields(res))
+        res = _calibrate_file(job, row["sha256"], seen, noticed)
+        row.update(seen.fields(), **_result_fields(res))
+        row["warnings"] = warning_text([*res.warnings, *noticed])
         if job.apply:
             _write_calibrated(job, res, cal_path)
             row["calibrated"] = cal_path.name
@@ -403,24 +441,33 @@ def _run_job(job: _Job) -> dict[str, Any]:
                    finished=_now())
         _write_calibration(json_path, res, row)
     except Exception as exc:  # one bad file must not stop the batch
-        row.update(_error_fields(exc), calibration=None, calibrated=None,
-                   seconds=time.perf_counter() - t0, finished=_now())
+        row.update(seen.fields(), **_error_fields(exc), warnings=warning_text(noticed),
+                   calibration=None, calibrated=None, seconds=time.perf_counter() - t0,
+                   finished=_now())
         _record_failure(out, row)
     return row
 
 
-def _calibrate_file(job: _Job, sha256: str) -> Any:
-    """`accelcal.calibrate` of the file, exactly as `accelcal calibrate` does it."""
+def _calibrate_file(job: _Job, sha256: str, seen: Seen, noticed: list[str]) -> Any:
+    """`accelcal.calibrate` of the file, exactly as `accelcal calibrate` does it; `seen`
+    watches what it reads, `noticed` receives the texts of the warnings it raised."""
     from .pipeline import calibrate_spec
 
-    stream = _stream(job)
-    # the result carries its warnings (verdict poor); keep them out of the worker's log.
-    # The filter list is per process: exact with one thread per worker (the default here
-    # and in the README's `dask worker --nthreads 1`); with several threads a warning may
-    # slip through to the worker's log (never into the result).
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", AccelcalWarning)
-        res = calibrate_spec(stream, job.options)
+    stream = seen.watch(_stream(job))
+    # the result carries its warnings (verdict poor); keep them out of the worker's log,
+    # their texts in the row. The filter list is per process: exact with one thread per
+    # worker (the default here and in the README's `dask worker --nthreads 1`); with
+    # several threads a warning may slip through to the worker's log (never into the result).
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", AccelcalWarning)
+        try:
+            res = calibrate_spec(stream, job.options)
+        finally:
+            noticed.extend(str(w.message) for w in caught
+                           if issubclass(w.category, AccelcalWarning))
+            others = [w for w in caught if not issubclass(w.category, AccelcalWarning)]
+    for w in others:  # not ours: to the worker's log as before
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     res.provenance["input"] = job.path
     res.provenance["sha256"] = sha256
     return res
@@ -456,20 +503,23 @@ def _result_fields(res: Any) -> dict[str, Any]:
         "verdict": res.status.value,
         "message": "; ".join(res.warnings) or None,
         "serial": None if serial is None else str(serial),
+        "fs": _finite(fs),
         "samples": samples,
         "hours": samples / fs / 3600.0 if samples and fs else None,
         "still_periods": diag.n_periods,
         "error_before_mg": _finite(diag.rms_before_mg),
         "error_after_mg": _finite(diag.rms_after_mg),
         "uncertainty_mg": _finite(float(np.max(res.uncertainty.offset)) * mg),
+        **cohort_fields(res, _finite),
     }
 
 
 def _error_fields(exc: BaseException) -> dict[str, Any]:
     refused = isinstance(exc, AccelcalError) and exc.exit_code == 3
     text = str(exc) if isinstance(exc, AccelcalError) else f"{type(exc).__name__}: {exc}"
+    message = " ".join(text.split()) or type(exc).__name__
     return {"verdict": (Verdict.REFUSED if refused else Verdict.FAILED).value,
-            "message": " ".join(text.split()) or type(exc).__name__}
+            "message": message, **error_reason(exc, message)}
 
 
 def _finite(x: float | None) -> float | None:

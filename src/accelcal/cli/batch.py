@@ -43,6 +43,10 @@ def register(sub: Any) -> None:
                    help="compute refused and failed files again")
     b.add_argument("--verify", action="store_true",
                    help="check the SHA-256 of every input before skipping it")
+    b.add_argument("--ggir-coefficients", metavar="FILE.csv",
+                   help="also write GGIR's coefficient table (for its backup.cal.coef): one "
+                        "row per calibrated file, by the input's base name; refused and "
+                        "failed files get no row, so GGIR calibrates those itself")
     fit_flags(b)
     read_flags(b)
     still_flags(b)
@@ -59,7 +63,8 @@ def _cmd_batch(args: Any) -> int:
     try:
         df = batch(args.inputs, args.out, scheduler=args.scheduler, workers=args.workers,
                    apply=args.apply, retry_failed=args.retry_failed, verify=args.verify,
-                   progress=printer, **fit_keywords(args), **still_keywords(args),
+                   ggir_coefficients=args.ggir_coefficients, progress=printer,
+                   **fit_keywords(args), **still_keywords(args),
                    fs=reading["fs"], columns=reading["columns"], raw_units=args.raw_units)
     finally:
         printer.close()
@@ -69,6 +74,8 @@ def _cmd_batch(args: Any) -> int:
     text = ", ".join(f"{n} {v}" for v, n in counts.items() if n)
     done = "" if printer.last is None else f"; {_done_text(printer.last)}"
     print(f"{len(df)} files: {text}{done} -> {Path(args.out) / (SUMMARY_NAME + '.csv')}")
+    if args.ggir_coefficients:
+        print(f"GGIR's coefficients -> {args.ggir_coefficients}")
     return exit_code(df)
 
 

@@ -1,0 +1,205 @@
+"""`accelcal.batch` for a cohort study: the summary's cohort columns and GGIR's coefficient
+table, on simulated free-living recordings (device files and a table) and one unusable file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import io
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed")
+pl = pytest.importorskip("polars")
+
+from accelcal import simulate  # noqa: E402
+from accelcal._batch_cohort import _iso, warning_text  # noqa: E402
+from accelcal._errors import InputError  # noqa: E402
+from accelcal.batch import batch  # noqa: E402
+from accelcal.cli.batch import register as register_cli  # noqa: E402
+from accelcal.ggir import COLUMNS, from_ggir, parse_csv  # noqa: E402
+from accelcal.io.writers import write_table  # noqa: E402
+from accelcal.model import Calibration  # noqa: E402
+
+FS = 25.0
+T0 = 1_600_000_000  # the CWA files' first time, s since the epoch
+SAMPLES = 90_000  # 1 h at 25 Hz: whole CWA blocks of 80 samples
+CALIBRATED = ("wrist1.cwa", "wrist2.cwa", "wrist3.csv")
+COHORT_COLUMNS = ("device", "serial", "start", "end", "timezone", "fs", "samples", "hours",
+                  "still_periods", "error_before_mg", "error_after_mg", "mean_abs_before_mg",
+                  "mean_abs_after_mg", "held_out_mg", "ggir.scale_x", "ggir.scale_y",
+                  "ggir.scale_z", "ggir.offset_x", "ggir.offset_y", "ggir.offset_z",
+                  "ggir.loss_mg", "coefficients", "uncertainty_mg", "verdict", "reason",
+                  "warnings")
+
+
+def _day(seed: int) -> simulate.Simulation:
+    return simulate.free_living(hours=1.0, fs=FS, still_fraction=0.5, rng=seed)
+
+
+@pytest.fixture(scope="module")
+def cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("cohort")
+    simulate.write_cwa(d / "wrist1.cwa", _day(1).recording, t0=T0, device_id=101)
+    simulate.write_cwa(d / "wrist2.cwa", _day(2).recording, t0=T0, device_id=102)
+    write_table(d / "wrist3.csv", _day(3).recording)
+    rec = _day(4).recording
+    flat = dataclasses.replace(rec, acc=np.tile([0.0, 0.0, 1.0], (len(rec), 1)))
+    simulate.write_cwa(d / "flat.cwa", flat, t0=T0, device_id=999)  # constant: refused
+    return d
+
+
+@pytest.fixture(scope="module")
+def client():
+    cluster = distributed.LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
+    c = distributed.Client(cluster)
+    yield c
+    c.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="module")
+def run(cohort, client, tmp_path_factory):
+    """One batch of the cohort (gain model) with GGIR's table: (summary, out, table path)."""
+    out = tmp_path_factory.mktemp("out")
+    table = out.parent / f"{out.name}-ggir.csv"
+    df = batch(str(cohort / "*"), out, scheduler=client, model="gain",
+               ggir_coefficients=table)
+    return df, out, table
+
+
+def _rows(df) -> dict[str, dict]:
+    return {Path(r["file"]).name: r for r in df.to_dicts()}
+
+
+def test_summary_has_the_cohort_columns_with_values(run):
+    df, out, _ = run
+    assert set(COHORT_COLUMNS) <= set(df.columns)
+    rows = _rows(df)
+    assert sorted(rows) == sorted([*CALIBRATED, "flat.cwa"])
+    for name in CALIBRATED:
+        r = rows[name]
+        assert r["verdict"] in ("ok", "poor"), r["reason"]
+        doc = json.loads((out / r["calibration"]).read_text())
+        fit = doc["fit"]
+        assert r["mean_abs_before_mg"] == pytest.approx(fit["mean_abs_before_mg"])
+        assert r["mean_abs_after_mg"] == pytest.approx(fit["mean_abs_after_mg"])
+        assert r["mean_abs_after_mg"] < r["mean_abs_before_mg"]
+        assert r["held_out_mg"] == fit["held_out_mg"]
+        assert r["reason"] == fit["message"]
+        assert r["warnings"] == (" | ".join(fit["warnings"]) or None)
+        assert r["fs"] == pytest.approx(FS, rel=1e-5)
+        assert r["hours"] == pytest.approx(1.0, rel=1e-5)
+        coef = json.loads(r["coefficients"])
+        cal = Calibration.load(out / r["calibration"])
+        np.testing.assert_array_equal(coef["matrix"], cal.matrix)
+        np.testing.assert_array_equal(coef["offset"], cal.offset)
+        assert coef["model"] == "gain" and coef["raw_units"] == "g"
+        scale = [r[f"ggir.scale_{a}"] for a in "xyz"]
+        offset = [r[f"ggir.offset_{a}"] for a in "xyz"]
+        np.testing.assert_allclose(scale, np.diag(cal.matrix), rtol=1e-12)
+        np.testing.assert_allclose(np.multiply(offset, scale), cal.offset, atol=1e-12)
+        assert r["ggir.loss_mg"] == 0.0
+    for name, serial in (("wrist1.cwa", "101"), ("wrist2.cwa", "102")):
+        r = rows[name]
+        assert (r["device"], r["serial"], r["samples"]) == ("Axivity AX3", serial, SAMPLES)
+        assert r["start"] == "2020-09-13T12:26:40.000Z"
+        assert r["end"] == "2020-09-13T13:26:39.960Z"  # the last sample, 1/25 s before 1 h
+        assert r["timezone"] is None  # a CWA file states none
+    table = rows["wrist3.csv"]
+    assert table["device"] is None and table["start"] == _iso(_day(3).recording.time[0])
+
+
+def test_refused_row_keeps_what_was_read(run):
+    r = _rows(run[0])["flat.cwa"]
+    assert r["verdict"] == "refused"
+    assert (r["device"], r["serial"], r["samples"]) == ("Axivity AX3", "999", SAMPLES)
+    assert r["hours"] == pytest.approx(1.0)
+    assert r["fs"] == FS and r["start"] == "2020-09-13T12:26:40.000Z"
+    assert r["reason"].startswith("no still periods found")
+    assert r["calibration"] is None and r["coefficients"] is None
+    assert all(r[f"ggir.{k}_{a}"] is None for k in ("scale", "offset") for a in "xyz")
+
+
+def test_summary_csv_holds_the_same_columns(run):
+    df, out, _ = run
+    text = pl.read_csv(out / "summary.csv", infer_schema_length=0)
+    assert text.columns == df.columns
+    assert "AccelcalWarning" not in (out / "summary.csv").read_text()
+
+
+def test_ggir_table_reproduces_the_calibration(run):
+    df, out, table = run
+    text = table.read_text()
+    reader = csv.DictReader(io.StringIO(text))
+    assert tuple(reader.fieldnames) == COLUMNS
+    got = list(reader)
+    assert [g["filename"] for g in got] == sorted(CALIBRATED)  # the refused file: no row
+    rows = _rows(df)
+    raw = np.random.default_rng(0).normal(0.0, 1.0, (500, 3))
+    for g in got:
+        r = rows[g["filename"]]
+        cal = Calibration.load(out / r["calibration"])
+        scale = np.array([float(g[f"scale.{a}"]) for a in "xyz"])
+        offset = np.array([float(g[f"offset.{a}"]) for a in "xyz"])
+        np.testing.assert_allclose((raw + offset) * scale, cal.apply(raw), rtol=0, atol=1e-9)
+        assert float(g["cal.error.start"]) == pytest.approx(r["mean_abs_before_mg"] / 1000)
+        assert float(g["cal.error.end"]) == pytest.approx(r["mean_abs_after_mg"] / 1000)
+        assert int(g["n.10sec.windows"]) == r["still_periods"]
+        assert float(g["n.hours.considered"]) == pytest.approx(r["hours"])
+        assert g["QCmessage"] == f"{r['verdict']}: {r['reason']}"
+        assert g["device.serial.number"] == (r["serial"] or "")
+    back = parse_csv(text)
+    cal = Calibration.load(out / rows["wrist1.cwa"]["calibration"])
+    np.testing.assert_allclose(from_ggir(back["wrist1"]).apply(raw), cal.apply(raw),
+                               atol=1e-9)
+
+
+def test_rerun_writes_the_same_ggir_table_from_the_records(run, cohort, client, tmp_path):
+    _, out, table = run
+    again = tmp_path / "again.csv"
+    events = []
+    batch(str(cohort / "*"), out, scheduler=client, model="gain", ggir_coefficients=again,
+          progress=events.append)
+    assert events[-1].skipped == 4  # nothing computed again
+    assert again.read_text() == table.read_text()
+
+
+def test_ggir_coefficients_must_be_a_file(cohort, tmp_path):
+    with pytest.raises(InputError, match="is a folder; give a file for GGIR's coefficients"):
+        batch(cohort / "wrist1.cwa", tmp_path / "out", ggir_coefficients=tmp_path)
+    with pytest.raises(InputError, match="its folder does not exist"):
+        batch(cohort / "wrist1.cwa", tmp_path / "out",
+              ggir_coefficients=tmp_path / "no" / "g.csv")
+
+
+def test_cli_ggir_coefficients(cohort, client, tmp_path, capsys):
+    parser = argparse.ArgumentParser(prog="accelcal")
+    register_cli(parser.add_subparsers())
+    d = tmp_path / "in"
+    d.mkdir()
+    for name in ("wrist1.cwa", "flat.cwa"):
+        shutil.copy(cohort / name, d / name)
+    table = tmp_path / "ggir.csv"
+    args = parser.parse_args(["batch", str(d / "*.cwa"), "--out", str(tmp_path / "out"),
+                              "--scheduler", client.scheduler.address, "--model", "gain",
+                              "--ggir-coefficients", str(table)])
+    assert args.func(args) == 4  # one refused
+    assert f"GGIR's coefficients -> {table}" in capsys.readouterr().out
+    got = list(csv.DictReader(io.StringIO(table.read_text())))
+    assert [r["filename"] for r in got] == ["wrist1.cwa"]
+
+
+def test_warning_text_and_iso_time():
+    assert warning_text(["a  b", "c", "a b"]) == "a b | c"
+    assert warning_text([]) is None
+    assert _iso(1_600_000_000.0) == "2020-09-13T12:26:40.000Z"
+    assert _iso(12.5) is None  # relative seconds: no date
