@@ -19,13 +19,15 @@ distributed = pytest.importorskip("distributed")
 pl = pytest.importorskip("polars")
 
 from accelcal import simulate  # noqa: E402
-from accelcal._batch_cohort import _iso, warning_text  # noqa: E402
+from accelcal._batch_cohort import Seen, _iso, warning_text  # noqa: E402
 from accelcal._errors import InputError  # noqa: E402
-from accelcal.batch import batch  # noqa: E402
+from accelcal.batch import _error_fields, batch  # noqa: E402
 from accelcal.cli.batch import register as register_cli  # noqa: E402
+from accelcal.fit._checks import insufficient  # noqa: E402
 from accelcal.ggir import COLUMNS, from_ggir, parse_csv  # noqa: E402
 from accelcal.io.writers import write_table  # noqa: E402
 from accelcal.model import Calibration  # noqa: E402
+from accelcal.recording import RecordingStream  # noqa: E402
 
 FS = 25.0
 T0 = 1_600_000_000  # the CWA files' first time, s since the epoch
@@ -203,3 +205,45 @@ def test_warning_text_and_iso_time():
     assert warning_text([]) is None
     assert _iso(1_600_000_000.0) == "2020-09-13T12:26:40.000Z"
     assert _iso(12.5) is None  # relative seconds: no date
+
+
+def test_raw_counts_have_no_ggir_form(client, tmp_path):
+    sim = simulate.free_living(simulate.random_sensor("counts", rng=7), hours=1.0, fs=FS,
+                               still_fraction=0.5, rng=7)
+    write_table(tmp_path / "counts.csv", sim.recording)
+    table = tmp_path / "ggir.csv"
+    df = batch(tmp_path / "counts.csv", tmp_path / "out", scheduler=client, model="gain",
+               raw_units="counts", ggir_coefficients=table)
+    r = _rows(df)["counts.csv"]
+    assert r["verdict"] in ("ok", "poor"), r["reason"]
+    assert all(r[f"ggir.{k}_{a}"] is None for k in ("scale", "offset") for a in "xyz")
+    assert r["ggir.loss_mg"] is None and r["mean_abs_before_mg"] is None
+    assert json.loads(r["coefficients"])["raw_units"] == "counts"
+    fit = json.loads((tmp_path / "out" / r["calibration"]).read_text())["fit"]
+    assert fit["warnings"] and r["warnings"] == " | ".join(fit["warnings"])  # plain text
+    assert "AccelcalWarning" not in r["warnings"] and ".py:" not in r["warnings"]
+    assert table.read_text() == ",".join(COLUMNS) + "\n"  # no row: GGIR calibrates it
+
+
+def test_seen_keeps_what_a_pass_read_and_the_stated_zone():
+    rec = _day(5).recording
+    stream = RecordingStream(lambda: rec.chunks(10_000), rec.fs, rec.units,
+                             {"device": "GENEActiv", "serial": 42, "timezone": "GMT+01:00"})
+    seen = Seen()
+    watched = seen.watch(stream)
+    next(iter(watched))  # a pass stopped early
+    assert seen.samples == 10_000
+    assert sum(len(c) for c in watched) == len(rec)  # the data pass through unchanged
+    f = seen.fields()
+    assert (f["device"], f["serial"], f["timezone"]) == ("GENEActiv", "42", "GMT+01:00")
+    assert f["samples"] == len(rec) and f["hours"] == pytest.approx(len(rec) / FS / 3600)
+    assert (f["start"], f["end"]) == (_iso(rec.time[0]), _iso(rec.time[-1]))
+
+
+def test_refusal_reason_leads_with_the_machine_readable_reason():
+    exc = insufficient("too few poses: add poses", "too_few_poses", 3)
+    fields = _error_fields(exc)
+    assert fields["verdict"] == "refused" and fields["still_periods"] == 3
+    assert fields["reason"] == "too_few_poses: too few poses: add poses"
+    assert fields["message"] == "too few poses: add poses"
+    assert _error_fields(OSError("disk full"))["reason"] == "OSError: disk full"
