@@ -24,6 +24,11 @@ def register(sub: Any) -> None:
     a.add_argument("input")
     a.add_argument("-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
     a.add_argument("--json", action="store_true", help="print what was written as JSON")
+    a.add_argument("--timezone", metavar="ZONE",
+                   help="write time as time-zone-aware timestamps in ZONE (an IANA name such "
+                        "as Europe/London, or +HH:MM); for a device file ZONE is the zone of "
+                        "the device's clock. Default: the zone the file states, else float "
+                        "seconds as read")
     read_flags(a)
     a.set_defaults(func=_cmd_apply)
 
@@ -41,6 +46,7 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     from ..pipeline import iter_calibrated
 
     check_input_file(args.input)
+    zone = _zone_given(args.timezone)
     if Path(args.calibration).suffix.lower() == ".csv":  # GGIR's coefficients, by file name
         cal, gcal = _ggir_calibration(args.calibration, args.input), None
     else:
@@ -50,10 +56,11 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     out = Path(args.output)
     output_format(out)
     stream = _apply_stream(args)
+    clock, imputed = _time_layout(stream, zone)
     update, close = progress(stream.n_samples or stream.n_estimate, "apply")
     n, facts = 0, {}
     try:
-        with TableWriter.open(out) as writer:
+        with TableWriter.open(out, clock=clock, imputed=imputed) as writer:
             chunks = iter_calibrated(cal, _units_checked(args, cal, stream, facts))
             for chunk in _with_gyro(gcal, cal, chunks, args.input):
                 if n == 0:
@@ -71,16 +78,55 @@ def _cmd_apply(args: argparse.Namespace) -> int:
         close()
     units = facts["units"] or "units unknown: the calibration does not record them"
     gyro_units = gcal.units if gcal is not None and facts.get("gyro") else None
+    written = _time_facts(out, clock, imputed, facts["time"])
     if args.json:
         d = {"output": str(out), "samples": n, "units": facts["units"],
              "raw_units": facts["raw_units"], "time": facts["time"]}
         if gyro_units:  # only where calibrated gyro columns were written
             d["gyro_units"] = gyro_units
-        print(json.dumps(d, indent=2))
+        print(json.dumps({**d, **written}, indent=2))
     else:
         rates = f"; gx, gy, gz in {gyro_units}" if gyro_units else ""
-        print(f"calibrated {n} samples -> {out} ({units}{rates})")
+        zone = f"; time in {written['timezone']}" if "timezone" in written else ""
+        print(f"calibrated {n} samples -> {out} ({units}{rates}{zone})")
     return 0
+
+
+def _zone_given(text: str | None) -> str | None:
+    """--timezone checked (an unknown name is refused before any reading), or None."""
+    if text is None:
+        return None
+    from ..io._timezones import check_zone
+
+    try:
+        return check_zone(text)
+    except InputError as exc:
+        raise InputError(f"--timezone: {exc}") from None
+
+
+def _time_layout(stream: Any, zone: str | None) -> tuple[Any, bool]:
+    """The output's clock (--timezone, else the zone the file states; None: float seconds)
+    and whether it gets the `imputed` column (the reader filled samples in)."""
+    from ..io._timezones import Clock
+
+    meta = stream.metadata or {}
+    zone = zone or meta.get("zone")
+    clock = Clock(zone, local=bool(meta.get("time_is_local"))) if zone else None
+    return clock, bool(meta.get("n_imputed"))
+
+
+def _time_facts(out: Path, clock: Any, imputed: bool, has_time: bool) -> dict[str, Any]:
+    """The JSON keys for a time zone and an imputed column, only where they were written."""
+    from ..io.writers import output_format
+
+    if output_format(out) == "npy":
+        return {}
+    d: dict[str, Any] = {}
+    if clock is not None and has_time:
+        d["timezone"] = clock.zone
+    if imputed:
+        d["imputed"] = True
+    return d
 
 
 def _apply_stream(args: argparse.Namespace) -> Any:

@@ -7,8 +7,16 @@ error nothing is left behind and an existing target is untouched.
 
 Layout: columns ``time`` (s, when the recording has times), the three acceleration columns
 (``x, y, z`` or the given names), ``temperature`` (degC) and ``pose`` (``+x`` .. ``-z``,
-empty where unknown) when present. NPY holds an (n, 3) x, y, z or (n, 4) time, x, y, z
-float64 array and so drops temperature and pose.
+empty where unknown) when present, and ``imputed`` (true for samples the reader filled in,
+e.g. ActiGraph idle sleep) when asked for. NPY holds an (n, 3) x, y, z or (n, 4) time, x,
+y, z float64 array and so drops temperature, pose and imputed.
+
+Time zones. Given a `Clock`, ``time`` becomes time-zone-aware: a Parquet
+``timestamp[us, tz=ZONE]`` column, ISO 8601 text with the offset in CSV/TSV
+(``2019-09-17T18:40:00.000000-04:00``); NPY keeps float seconds. Device clocks
+(``Clock.local``) are read as wall-clock times in the zone; a wall-clock time that occurs
+twice (the hour a zone falls back) is taken as the earlier instant, one that does not occur
+(the hour it springs forward) as the instant of the transition.
 """
 
 from __future__ import annotations
@@ -17,6 +25,7 @@ import contextlib
 import os
 import struct
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO
@@ -30,9 +39,17 @@ from .._errors import InputError
 from .._units import POSE_NAMES
 from ..recording import Recording
 from ._source import arrow_array, numpy_of
+from ._timezones import Clock
 from .files import atomic_path, write_error
 
-__all__ = ["OUTPUT_FORMATS", "TableWriter", "output_format", "write_columns", "write_table"]
+__all__ = [
+    "OUTPUT_FORMATS",
+    "Clock",
+    "TableWriter",
+    "output_format",
+    "write_columns",
+    "write_table",
+]
 
 OUTPUT_FORMATS: dict[str, str] = {
     ".csv": "csv", ".tsv": "tsv", ".tab": "tsv", ".txt": "tsv",
@@ -64,6 +81,8 @@ def write_table(
     *,
     format: str | None = None,
     names: Sequence[str] = ("x", "y", "z"),
+    clock: Clock | None = None,
+    imputed: bool = False,
 ) -> None:
     """Write a recording (or its chunks) to CSV, TSV, Parquet or NPY, atomically.
 
@@ -78,6 +97,11 @@ def write_table(
         Defaults to the extension's format.
     names : sequence of 3 str
         Names of the acceleration columns.
+    clock : Clock, optional
+        Write ``time`` as time-zone-aware timestamps in ``clock.zone`` (see the module
+        notes); without it ``time`` is float seconds.
+    imputed : bool
+        Add the boolean ``imputed`` column from each chunk's ``metadata["imputed_ranges"]``.
 
     Examples
     --------
@@ -91,7 +115,7 @@ def write_table(
     True
     """
     chunks = recording.chunks(_WRITE_CHUNK) if isinstance(recording, Recording) else recording
-    with TableWriter.open(path, format=format, names=names) as writer:
+    with TableWriter.open(path, format=format, names=names, clock=clock, imputed=imputed) as writer:
         for chunk in chunks:
             writer.write(chunk)
 
@@ -116,14 +140,18 @@ class TableWriter:
     """
 
     def __init__(
-        self, stack: contextlib.ExitStack, tmp: Path, fmt: str, names: tuple[str, str, str],
+        self,
+        stack: contextlib.ExitStack,
+        tmp: Path,
+        fmt: str,
+        layout: _Layout,
         target: Path | None = None,
     ) -> None:
         self._target = tmp if target is None else target
         self._stack = stack
         self._tmp = tmp
         self._format = fmt
-        self._names = names
+        self._layout = layout
         self._sink: _Sink | None = None
         self._closed = False
 
@@ -134,10 +162,13 @@ class TableWriter:
         *,
         format: str | None = None,
         names: Sequence[str] = ("x", "y", "z"),
+        clock: Clock | None = None,
+        imputed: bool = False,
     ) -> TableWriter:
-        """Start writing `path` (via a temporary file beside it)."""
+        """Start writing `path` (via a temporary file beside it); `clock` and `imputed` as
+        in `write_table`."""
         fmt = output_format(path, format)
-        cols = _check_names(names)
+        cols = _Layout(_check_names(names, imputed), clock, imputed)
         stack = contextlib.ExitStack()
         tmp = stack.enter_context(atomic_path(path))
         _usual_mode(tmp)
@@ -147,7 +178,7 @@ class TableWriter:
         """Append the samples of `chunk` ((n, 3) ``acc`` plus its optional columns)."""
         if self._closed:
             raise InputError("this TableWriter is closed; open a new one")
-        table = _to_table(chunk, self._names, self._format)
+        table = _to_table(chunk, self._layout, self._format)
         if self._sink is None:
             self._sink = _open_sink(self._tmp, self._format, table.schema)
         elif table.schema != self._sink.schema:
@@ -164,7 +195,7 @@ class TableWriter:
         self._closed = True
         try:
             if self._sink is None:
-                schema = _to_table(_EMPTY, self._names, self._format).schema
+                schema = _to_table(_EMPTY, self._layout, self._format).schema
                 self._sink = _open_sink(self._tmp, self._format, schema)
             self._sink.close()
         except BaseException as exc:
@@ -211,23 +242,63 @@ def _usual_mode(tmp: Path) -> None:
     tmp.chmod(0o666 & ~umask)
 
 
-def _check_names(names: Sequence[str]) -> tuple[str, str, str]:
+@dataclass(frozen=True)
+class _Layout:
+    """The output's columns: acceleration names, time zone, whether to add ``imputed``."""
+
+    names: tuple[str, str, str]
+    clock: Clock | None = None
+    imputed: bool = False
+
+
+def _check_names(names: Sequence[str], imputed: bool = False) -> tuple[str, str, str]:
     cols = tuple(str(n) for n in names)
     if len(cols) != 3 or len(set(cols)) != 3:
         raise InputError(f"`names` must be three different column names, got {names!r}")
     if set(cols) & {"time", "temperature", "pose"}:
         raise InputError(f"`names` must not reuse time, temperature or pose, got {names!r}")
+    if imputed and "imputed" in cols:
+        raise InputError(f"`names` must not reuse imputed, got {names!r}")
     return cols  # type: ignore[return-value]
 
 
-def _to_table(chunk: Recording, names: tuple[str, str, str], fmt: str) -> pa.Table:
+def _time_column(time: Any, clock: Clock | None, fmt: str) -> Any:
+    """Float seconds, or (with a clock) tz-aware timestamps: Parquet values, CSV ISO text."""
+    t = np.asarray(time, dtype=np.float64)
+    if clock is None or fmt == "npy":
+        return arrow_array(t)
+    import pyarrow.compute as pc
+
+    bad = ~np.isfinite(t)
+    us = np.round(np.where(bad, 0.0, t) * 1e6).astype(np.int64)
+    if clock.local:
+        naive = pa.array(us, pa.timestamp("us"), mask=bad)
+        ts = pc.assume_timezone(
+            naive, timezone=clock.zone, ambiguous="earliest", nonexistent="latest"
+        )
+    else:
+        ts = pa.array(us, pa.timestamp("us", tz=clock.zone), mask=bad)
+    if fmt == "parquet":
+        return ts
+    text = pc.strftime(ts, format="%Y-%m-%dT%H:%M:%S%z")  # %z is +HHMM: ISO wants +HH:MM
+    return pc.replace_substring_regex(text, pattern=r"([+-]\d\d)(\d\d)$", replacement=r"\1:\2")
+
+
+def _imputed_column(chunk: Recording, n: int) -> pa.Array:
+    mask = np.zeros(n, dtype=bool)
+    for start, stop in (chunk.metadata or {}).get("imputed_ranges", ()):
+        mask[start:stop] = True
+    return pa.array(mask, pa.bool_())
+
+
+def _to_table(chunk: Recording, layout: _Layout, fmt: str) -> pa.Table:
     acc = np.asarray(chunk.acc, dtype=np.float64)
     if acc.ndim != 2 or acc.shape[1] != 3:
         raise InputError(f"`acc` must have shape (n, 3), got {acc.shape}")
     cols: dict[str, Any] = {}
     if chunk.time is not None:
-        cols["time"] = arrow_array(np.asarray(chunk.time, dtype=np.float64))
-    for i, name in enumerate(names):
+        cols["time"] = _time_column(chunk.time, layout.clock, fmt)
+    for i, name in enumerate(layout.names):
         cols[name] = arrow_array(acc[:, i])
     if fmt != "npy" and chunk.gyro is not None:
         gyro = np.asarray(chunk.gyro, dtype=np.float64)
@@ -237,6 +308,8 @@ def _to_table(chunk: Recording, names: tuple[str, str, str], fmt: str) -> pa.Tab
         cols["temperature"] = arrow_array(np.asarray(chunk.temperature, dtype=np.float64))
     if fmt != "npy" and chunk.pose is not None:
         cols["pose"] = pa.array(_POSE_TEXT[np.asarray(chunk.pose, dtype=np.int64)], pa.string())
+    if fmt != "npy" and layout.imputed:
+        cols["imputed"] = _imputed_column(chunk, len(acc))
     if len({len(c) for c in cols.values()}) > 1:
         lengths = {k: len(c) for k, c in cols.items()}
         raise InputError(f"the columns of the recording differ in length: {lengths}")

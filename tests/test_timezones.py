@@ -1,0 +1,285 @@
+"""Device clocks and time zones: the zone each device file states, and `apply` writing
+time-zone-aware timestamps (Parquet timestamp[us, tz], CSV ISO 8601 with offset) and the
+`imputed` column.
+
+References: ActiLife's CSV export of read.gt3x's file shows the device's clock (Start Time
+18:40:00 on 9/17/2019, the float time read as UTC), its info.txt says TimeZone -04:00:00;
+GGIRread reads GENEActiv_testfile.bin's first sample as the instant 1369905174.5
+(2013-05-30 10:12:54.5 Europe/London) while the device clock says 10:12:54.5 and the
+header's Time Zone is GMT +01:00; pygt3x's tests say ISM_Enabled.gt3x's samples in
+1616169537..1616169574 are constant (idle sleep, filled in).
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import gzip
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from accelcal._errors import InputError
+from accelcal.io._timezones import Clock, check_zone, zone_of_minutes, zone_of_text
+from accelcal.io.devices import read_device, scan_device
+from accelcal.io.writers import write_table
+from accelcal.recording import Recording
+from helpers import cli_call, real
+
+ISM = "pygt3x/ISM_Enabled.gt3x"
+GENEACTIV = "GGIRread/GENEActiv_testfile.bin"
+READ_GT3X = "read.gt3x/TAS1H30182785_2019-09-17.gt3x"
+
+# the real files are partly damaged or fill idle sleep in, and say so: not the subject here
+pytestmark = pytest.mark.filterwarnings("ignore::accelcal._errors.AccelcalWarning")
+
+
+def _refusal(capsys: pytest.CaptureFixture[str], *argv: object) -> str:
+    code, _, err = cli_call(capsys, *argv)
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and "Traceback" not in err, err
+    return lines[0].removeprefix("accelcal: error: ")
+
+
+@pytest.fixture()
+def cal(tmp_path: Path) -> Path:
+    """The identity calibration in g (the output is the input, time passes through)."""
+    p = tmp_path / "identity.json"
+    p.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0, 0, 0],
+                             "units": "g", "raw_units": "g"}), encoding="utf-8")
+    return p
+
+
+def _times(rel: str) -> np.ndarray:
+    return np.concatenate([c.time for c in scan_device(real(rel)).open_chunks()])
+
+
+def _us(parquet: Path) -> tuple[pa.DataType, np.ndarray]:
+    """The Parquet time column's type and its instants in microseconds since the epoch."""
+    col = pq.read_table(parquet).column("time")
+    return col.type, col.combine_chunks().cast(pa.int64()).to_numpy()
+
+
+# ---------------------------------------------------------------------------------------
+# parsing zones
+
+
+def test_zone_texts_of_the_devices() -> None:
+    assert zone_of_text("-05:00:00") == "-05:00"  # ActiGraph info.txt
+    assert zone_of_text("GMT +01:00") == "+01:00"  # GENEActiv header
+    assert zone_of_text("GMT -05:00") == "-05:00"
+    assert zone_of_text("+0530") == "+05:30"
+    assert zone_of_text("-00:00") == "+00:00"
+    assert zone_of_text("UTC") == "+00:00"
+    for none in (None, "", "local", "+25:00", "+01:75"):
+        assert zone_of_text(none) is None
+
+
+@given(st.integers(-14 * 60, 14 * 60).filter(lambda m: m != -1))  # -1: the .cwa "unknown"
+def test_minutes_round_trip(minutes: int) -> None:
+    text = zone_of_minutes(minutes)
+    assert text is not None and len(text) == 6
+    sign = -1 if text[0] == "-" else 1
+    assert sign * (int(text[1:3]) * 60 + int(text[4:6])) == minutes
+    assert zone_of_text(text) == text == check_zone(text)
+
+
+def test_unknown_minutes_and_names() -> None:
+    assert zone_of_minutes(-1) is None  # the .cwa header's "unknown"
+    assert check_zone("Europe/London") == "Europe/London"
+    with pytest.raises(InputError, match=r"^unknown time zone 'Mars/Olympus_Mons': give an "):
+        check_zone("Mars/Olympus_Mons")
+
+
+# ---------------------------------------------------------------------------------------
+# what the real files state
+
+
+@pytest.mark.parametrize(("rel", "zone"), [
+    ("pygt3x/small.gt3x", "-05:00"), (ISM, "-05:00"), (READ_GT3X, "-04:00"),
+    ("pygt3x/neo.gt3x", "-06:00"), ("wristpy/example_actigraph_idle_sleep_mode.gt3x", "-06:00"),
+    (GENEACTIV, "+01:00"), ("wristpy/example_geneactiv.bin", "-05:00"),
+])  # fmt: skip
+def test_the_zone_each_file_states(rel: str, zone: str) -> None:
+    meta = scan_device(real(rel)).metadata
+    assert meta["zone"] == zone and meta["time_is_local"] is True
+    assert zone_of_text(meta["timezone"]) == zone  # the file's own text is kept beside it
+
+
+@pytest.mark.parametrize("rel", ["GGIRread/ax3_testfile.cwa", "GGIRread/ax6_testfile.cwa"])
+def test_cwa_states_no_zone(rel: str) -> None:
+    """The .cwa header's time zone field holds -1 (unknown) in both files; the streamed and
+    the whole-file readers agree."""
+    for meta in (scan_device(real(rel)).metadata, read_device(real(rel)).metadata):
+        assert "zone" not in meta and meta["time_is_local"] is True
+
+
+def test_whole_file_reader_states_the_same_zone() -> None:
+    assert read_device(real(GENEACTIV)).metadata["zone"] == "+01:00"
+    assert read_device(real("pygt3x/neo.gt3x")).metadata["zone"] == "-06:00"
+
+
+def test_actigraph_times_are_the_device_clock() -> None:
+    """ActiLife's export of the file starts at 18:40:00 on 9/17/2019: the float times are
+    that clock reading taken as UTC, and info.txt's zone is -04:00."""
+    with gzip.open(real("read.gt3x/TAS1H30182785_2019-09-17.csv.gz"), "rt") as f:
+        head = [next(f) for _ in range(4)]
+    assert head[2].strip() == "Start Time 18:40:00" and head[3].strip() == "Start Date 9/17/2019"
+    t0 = _times(READ_GT3X)[0]
+    assert dt.datetime.fromtimestamp(t0, dt.timezone.utc) == dt.datetime(
+        2019, 9, 17, 18, 40, tzinfo=dt.timezone.utc)
+
+
+# ---------------------------------------------------------------------------------------
+# apply: Parquet and CSV timestamps
+
+
+def test_apply_geneactiv_instants_equal_ggirread(tmp_path: Path, cal: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "g.parquet"
+    code, stdout, err = cli_call(capsys, "apply", cal, real(GENEACTIV), "-o", out)
+    assert code == 0, err
+    assert stdout == f"calibrated 5031 samples -> {out} (g; time in +01:00)\n"
+    kind, us = _us(out)
+    assert kind == pa.timestamp("us", tz="+01:00")
+    assert us[0] == 1369905174_500000  # GGIRread's first time, as an instant
+    np.testing.assert_array_equal(us, np.round((_times(GENEACTIV) - 3600) * 1e6))
+
+
+def test_apply_parquet_is_the_clock_in_its_zone(tmp_path: Path, cal: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "ism.parquet"
+    code, stdout, err = cli_call(capsys, "apply", cal, real(ISM), "-o", out, "--json")
+    assert code == 0, err
+    d = json.loads(stdout)
+    assert d["timezone"] == "-05:00" and d["imputed"] is True and d["samples"] == 9000
+    kind, us = _us(out)
+    assert kind == pa.timestamp("us", tz="-05:00")
+    np.testing.assert_array_equal(us, np.round((_times(ISM) + 5 * 3600) * 1e6))
+    assert pq.read_table(out).column_names == ["time", "x", "y", "z", "imputed"]
+
+
+def test_apply_csv_iso_with_offset(tmp_path: Path, cal: Path,
+                                   capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "ism.csv"
+    code, _, err = cli_call(capsys, "apply", cal, real(ISM), "-o", out)
+    assert code == 0, err
+    lines = out.read_text(encoding="utf-8").splitlines()
+    assert lines[0] == "time,x,y,z,imputed"
+    first = lines[1].split(",")[0].strip('"')
+    assert first == "2021-03-19T15:57:00.000000-05:00"
+    stamps = [dt.datetime.fromisoformat(r.split(",")[0].strip('"')) for r in lines[1:]]
+    got = np.array([s.timestamp() for s in stamps])
+    np.testing.assert_allclose(got, _times(ISM) + 5 * 3600, rtol=0, atol=1e-6)
+
+
+def test_timezone_override_reads_the_clock_in_that_zone(
+        tmp_path: Path, cal: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--timezone names the device clock's zone: New York was on -04:00 on 2021-03-19."""
+    out = tmp_path / "ny.parquet"
+    code, _, err = cli_call(capsys, "apply", cal, real(ISM), "-o", out,
+                            "--timezone", "America/New_York")
+    assert code == 0, err
+    kind, us = _us(out)
+    assert kind == pa.timestamp("us", tz="America/New_York")
+    np.testing.assert_array_equal(us, np.round((_times(ISM) + 4 * 3600) * 1e6))
+
+
+def test_bad_timezone_is_one_line_and_writes_nothing(
+        tmp_path: Path, cal: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "x.parquet"
+    msg = _refusal(capsys, "apply", cal, real(ISM), "-o", out, "--timezone", "Mars/Base")
+    assert msg == ("--timezone: unknown time zone 'Mars/Base': give an IANA name such as "
+                   "Europe/London or an offset from UTC such as +01:00")
+    assert not out.exists()
+
+
+def _epoch_table(path: Path) -> np.ndarray:
+    """A CSV of UTC epoch seconds: one sample in July, one in January."""
+    t = np.array([1593561600.0, 1609459200.25])  # 2020-07-01 00:00Z, 2021-01-01 00:00:00.25Z
+    path.write_text("time,x,y,z\n" + "".join(f"{float(v)!r},0,0,1\n" for v in t), encoding="utf-8")
+    return t
+
+
+def test_epoch_seconds_are_shown_in_the_zone(tmp_path: Path, cal: Path,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """A table's times are UTC already: --timezone only chooses how they are written, and
+    without it the float seconds are written as before."""
+    t = _epoch_table(tmp_path / "in.csv")
+    out = tmp_path / "out.csv"
+    code, _, err = cli_call(capsys, "apply", cal, tmp_path / "in.csv", "-o", out,
+                            "--timezone", "Europe/London")
+    assert code == 0, err
+    rows = out.read_text(encoding="utf-8").splitlines()
+    assert [r.split(",")[0].strip('"') for r in rows[1:]] == [
+        "2020-07-01T01:00:00.000000+01:00", "2021-01-01T00:00:00.250000+00:00"]
+    plain = tmp_path / "plain.parquet"
+    code, _, err = cli_call(capsys, "apply", cal, tmp_path / "in.csv", "-o", plain)
+    assert code == 0, err
+    col = pq.read_table(plain).column("time")
+    assert col.type == pa.float64() and col.to_pylist() == t.tolist()
+
+
+def test_npy_keeps_float_seconds(tmp_path: Path, cal: Path,
+                                 capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "ism.npy"
+    code, stdout, err = cli_call(capsys, "apply", cal, real(ISM), "-o", out, "--json")
+    assert code == 0, err
+    assert "timezone" not in json.loads(stdout)
+    np.testing.assert_array_equal(np.load(out)[:, 0], _times(ISM))
+
+
+def test_local_clock_in_a_repeated_hour_is_the_earlier_instant(tmp_path: Path) -> None:
+    """01:30 happened twice in London on 2021-10-31 (BST, then GMT): the earlier is taken;
+    01:30 on 2021-03-28 never happened: it becomes the transition, 01:00Z (02:00 BST), and
+    02:30 BST that day is 01:30Z."""
+    clock = [dt.datetime(2021, 10, 31, 1, 30), dt.datetime(2021, 3, 28, 1, 30)]
+    t = np.array([c.replace(tzinfo=dt.timezone.utc).timestamp() for c in clock] + [
+        dt.datetime(2021, 3, 28, 2, 30, tzinfo=dt.timezone.utc).timestamp()])
+    out = tmp_path / "dst.parquet"
+    write_table(out, Recording(acc=np.zeros((3, 3)), fs=1.0, time=t),
+                clock=Clock("Europe/London", local=True))
+    _, us = _us(out)
+    want = [dt.datetime(2021, 10, 31, 0, 30, tzinfo=dt.timezone.utc),
+            dt.datetime(2021, 3, 28, 1, 0, tzinfo=dt.timezone.utc),
+            dt.datetime(2021, 3, 28, 1, 30, tzinfo=dt.timezone.utc)]
+    assert us.tolist() == [int(w.timestamp()) * 1_000_000 for w in want]
+
+
+# ---------------------------------------------------------------------------------------
+# the imputed column
+
+
+def test_imputed_column_marks_idle_sleep(tmp_path: Path, cal: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """pygt3x: ISM_Enabled's samples in 1616169537..1616169574 are constant (filled in):
+    they are all marked, and every marked run repeats the sample before it."""
+    out = tmp_path / "ism.parquet"
+    code, _, err = cli_call(capsys, "apply", cal, real(ISM), "-o", out)
+    assert code == 0, err
+    table = pq.read_table(out)
+    imputed = table.column("imputed").to_numpy()
+    acc = np.column_stack([table.column(c).to_numpy() for c in "xyz"])
+    t = _times(ISM)
+    assert imputed.sum() == scan_device(real(ISM)).metadata["n_imputed"] == 6810
+    assert imputed[(t >= 1616169537) & (t < 1616169575)].all()
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], imputed.astype(np.int8), [0]])))
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):
+        assert start > 0 and (acc[start:stop] == acc[start - 1]).all()
+
+
+def test_imputed_column_from_each_chunks_ranges(tmp_path: Path) -> None:
+    chunks = [Recording(acc=np.zeros((4, 3)), fs=1.0, time=np.arange(4.0) + 4 * k,
+                        metadata={"imputed_ranges": ranges})
+              for k, ranges in enumerate([[(1, 3)], [], [(0, 1), (3, 4)]])]
+    out = tmp_path / "c.parquet"
+    write_table(out, chunks, imputed=True)
+    got = pq.read_table(out).column("imputed").to_pylist()
+    assert got == [False, True, True, False] + [False] * 4 + [True, False, False, True]
+    with pytest.raises(InputError, match="must not reuse imputed"):
+        write_table(tmp_path / "d.parquet", chunks, names=("imputed", "y", "z"), imputed=True)
