@@ -24,6 +24,11 @@ chunk by chunk). The driver collects the results as they finish
   (after its stale outputs are removed) and is the mark of a finished file. Temporary
   files left by killed workers are removed at the next start. One batch at a time may
   write into a folder (a lock file enforces it).
+- **For cohorts.** The summary holds what a cohort study checks of each recording (device,
+  serial, first and last time, sample rate, hours, GGIR's and accelcal's errors, the
+  held-out error, GGIR's coefficients and the full matrix, the verdict, its reason and the
+  warnings as text; `accelcal._batch_cohort`); with ``ggir_coefficients`` the batch also
+  writes GGIR's coefficient table of its calibrated files.
 - **Anywhere.** Without a scheduler a `distributed.LocalCluster` sized to the machine runs
   (one single-threaded worker process per core); with a scheduler address the same call
   runs on any Dask cluster whose workers see the input and output paths.
