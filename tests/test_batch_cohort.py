@@ -247,3 +247,13 @@ def test_refusal_reason_leads_with_the_machine_readable_reason():
     assert fields["reason"] == "too_few_poses: too few poses: add poses"
     assert fields["message"] == "too few poses: add poses"
     assert _error_fields(OSError("disk full"))["reason"] == "OSError: disk full"
+
+
+def test_the_coefficient_table_may_go_into_the_output_folder_batch_makes(tmp_path):
+    from accelcal._errors import InputError
+    from accelcal.batch import _ggir_target
+
+    out = tmp_path / "results"  # not made yet: batch makes it
+    assert _ggir_target(out / "coefficients.csv", out) == (out / "coefficients.csv").resolve()
+    with pytest.raises(InputError, match="its folder does not exist"):
+        _ggir_target(tmp_path / "elsewhere" / "coefficients.csv", out)

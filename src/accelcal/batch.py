@@ -236,7 +236,7 @@ threshold, min_duration
     spec = CalibrateSpec.from_arguments(locals())  # the options, validated once
     _check_workers(workers, scheduler)
     out = Path(out_dir)
-    ggir_path = _ggir_target(ggir_coefficients)
+    ggir_path = _ggir_target(ggir_coefficients, out)
     files = [f for f in expand_inputs(paths, exclude_dir=out) if f != str(ggir_path)]
     _import_distributed()
     _make_dir(out)
@@ -252,15 +252,16 @@ threshold, min_duration
         return _frame(summary)
 
 
-def _ggir_target(path: str | Path | None) -> Path | None:
-    """The resolved path of GGIR's table, checked before any work."""
+def _ggir_target(path: str | Path | None, out: Path) -> Path | None:
+    """The resolved path of GGIR's table, checked before any work (its folder may be the
+    output folder, which the batch makes)."""
     if path is None:
         return None
     p = Path(path).resolve()
     if p.is_dir():
         raise InputError(f"{path}: is a folder; give a file for GGIR's coefficients "
                          "(ggir_coefficients='coefficients.csv')")
-    if not p.parent.is_dir():
+    if not p.parent.is_dir() and p.parent != out.resolve():
         raise InputError(f"{path}: its folder does not exist; create it or choose another "
                          "file (ggir_coefficients=...)")
     return p

@@ -36,6 +36,7 @@ FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=
     "topic": ("--topic", "NAME"),
     "gyro": ("--gyro", "FILE"),
     "sections": ("--sections", "FILE.json"),
+    "ggir_coefficients": ("--ggir-coefficients", "FILE.csv"),
     "instance": ("--instance", "N"),
 }
 
