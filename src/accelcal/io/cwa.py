@@ -146,7 +146,9 @@ def scan_cwa(
         ``n_samples`` is exact; ``metadata`` has the keys of `accelcal.io.devices`'s .cwa
         reader (``path``, ``format``, ``reader``, ``device``, ``serial``, ``firmware``,
         ``session_id``, ``range_g``, ``has_gyro``, ``sample_rate``, ``corrupt_blocks``,
-        ``imputed_ranges``, ``annotation`` when set). Each chunk's metadata adds
+        ``imputed_ranges``, ``annotation`` when set, ``time_is_local`` (block times are the
+        device clock, read as UTC) and ``zone`` (``+HH:MM``) when the header's time zone
+        field states one, not -1). Each chunk's metadata adds
         ``chunk_start``, the index of its first sample in the whole recording.
 
     Raises

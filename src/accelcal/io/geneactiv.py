@@ -22,7 +22,8 @@ button). The decoding reproduces actfast's whole-file reader sample by sample, s
   sample; sample ``i`` is ``i * trunc(1e9 / f)`` ns later, with ``f`` the page's
   ``Measurement Frequency`` and the division in float32 (actfast's integer-nanosecond
   spacing). Integer nanoseconds, then float64 seconds since the epoch (device clock read
-  as UTC; the header's ``Time Zone`` is in ``metadata["timezone"]``, nothing is shifted);
+  as UTC; the header's ``Time Zone`` is in ``metadata["timezone"]``, normalised in
+  ``metadata["zone"]`` with ``time_is_local`` True, nothing is shifted);
 - temperature: once per page (degC, at the page time), linearly interpolated onto the
   samples (ends held), as `accelcal.io.devices` does for the whole file;
 - a page is **skipped** (its samples are missing; ``metadata["corrupt_blocks"]`` counts it
@@ -131,7 +132,8 @@ def scan_geneactiv(
     RecordingStream
         ``n_samples`` is exact; ``metadata`` has the keys of `accelcal.io.devices`'s
         GENEActiv reader (``path``, ``format``, ``reader``, ``device``, ``serial``,
-        ``firmware``, ``range_g``, ``timezone``, ``device_calibration``, ``header_pages``
+        ``firmware``, ``range_g``, ``timezone`` (the header's text; ``zone`` its offset
+        ``+HH:MM`` when it states one, ``time_is_local``), ``device_calibration``, ``header_pages``
         when the header has it, ``sample_rate``, ``corrupt_blocks`` (pages skipped),
         ``imputed_ranges``, ``reader_warnings`` when there were problems). Each chunk's
         metadata adds ``chunk_start``, the index of its first sample in the whole recording.

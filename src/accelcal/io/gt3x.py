@@ -138,7 +138,9 @@ def scan_gt3x(
     RecordingStream
         ``n_samples`` is exact; ``metadata`` has the keys of `accelcal.io.devices`'s
         ActiGraph reader (``path``, ``format``, ``device``, ``serial``, ``firmware``,
-        ``range_g``, ``timezone``, ``corrupt_blocks``, ``imputed_ranges``, ``reader``,
+        ``range_g``, ``timezone`` (info.txt's TimeZone; ``zone`` its ``+HH:MM``, and
+        ``time_is_local``: log.bin's seconds are the device's local clock, read as UTC),
+        ``corrupt_blocks``, ``imputed_ranges``, ``reader``,
         ``sample_rate``, ``idle_sleep_mode``, and as pygt3x ``n_imputed`` and
         ``factory_calibration_applied``). Each chunk's metadata adds ``chunk_start`` (the
         index of its first sample in the whole recording) and has ``imputed_ranges``
