@@ -113,9 +113,10 @@ def test_summary_has_the_cohort_columns_with_values(run):
     for name, serial in (("wrist1.cwa", "101"), ("wrist2.cwa", "102")):
         r = rows[name]
         assert (r["device"], r["serial"], r["samples"]) == ("Axivity AX3", serial, SAMPLES)
-        assert r["start"] == "2020-09-13T12:26:40.000Z"
-        assert r["end"] == "2020-09-13T13:26:39.960Z"  # the last sample, 1/25 s before 1 h
-        assert r["timezone"] is None  # a CWA file states none
+        # the device's clock, in the zone its header states (simulate.write_cwa: UTC)
+        assert r["start"] == "2020-09-13T12:26:40.000+00:00"
+        assert r["end"] == "2020-09-13T13:26:39.960+00:00"  # the last sample, 1/25 s before 1 h
+        assert r["timezone"] == "+00:00"
     table = rows["wrist3.csv"]
     assert table["device"] is None and table["start"] == _iso(_day(3).recording.time[0])
 
@@ -125,7 +126,7 @@ def test_refused_row_keeps_what_was_read(run):
     assert r["verdict"] == "refused"
     assert (r["device"], r["serial"], r["samples"]) == ("Axivity AX3", "999", SAMPLES)
     assert r["hours"] == pytest.approx(1.0)
-    assert r["fs"] == FS and r["start"] == "2020-09-13T12:26:40.000Z"
+    assert r["fs"] == FS and r["start"] == "2020-09-13T12:26:40.000+00:00"
     assert r["reason"].startswith("no still periods found")
     assert r["calibration"] is None and r["coefficients"] is None
     assert all(r[f"ggir.{k}_{a}"] is None for k in ("scale", "offset") for a in "xyz")
@@ -205,6 +206,9 @@ def test_warning_text_and_iso_time():
     assert warning_text([]) is None
     assert _iso(1_600_000_000.0) == "2020-09-13T12:26:40.000Z"
     assert _iso(12.5) is None  # relative seconds: no date
+    # a device's local clock: with its stated offset, or with none when it states none
+    assert _iso(1_600_000_000.0, local=True, zone="-05:00") == "2020-09-13T12:26:40.000-05:00"
+    assert _iso(1_600_000_000.0, local=True) == "2020-09-13T12:26:40.000"
 
 
 def test_raw_counts_have_no_ggir_form(client, tmp_path):

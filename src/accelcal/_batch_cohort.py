@@ -57,12 +57,15 @@ class Seen:
     def fields(self) -> dict[str, Any]:
         """The summary columns of what was read (those a refused file's row keeps too)."""
         meta = self.metadata
-        serial, device, zone = meta.get("serial"), meta.get("device"), meta.get("timezone")
+        serial, device = meta.get("serial"), meta.get("device")
+        zone = meta.get("zone") or meta.get("timezone")
+        local = bool(meta.get("time_is_local"))
         fs = self.fs if self.fs and math.isfinite(self.fs) else None
         out: dict[str, Any] = {
             "serial": None if serial is None else str(serial),
             "device": None if device is None else str(device),
-            "fs": fs, "start": _iso(self.first), "end": _iso(self.last),
+            "fs": fs, "start": _iso(self.first, local, meta.get("zone")),
+            "end": _iso(self.last, local, meta.get("zone")),
             "timezone": None if zone in (None, "") else str(zone)}
         if self.samples:
             out["samples"] = self.samples
@@ -70,12 +73,17 @@ class Seen:
         return out
 
 
-def _iso(t: float | None) -> str | None:
-    """ISO 8601 UTC text of epoch seconds `t`; None for a relative or unknown time."""
+def _iso(t: float | None, local: bool = False, zone: str | None = None) -> str | None:
+    """ISO 8601 text of epoch seconds `t` (None for a relative or unknown time): UTC ("Z")
+    for true epoch seconds; a device's local clock (`local`, as its readers state) with its
+    zone's offset ("+HH:MM", when the file states one) or without any (unknown zone)."""
     if t is None or not math.isfinite(t) or t < _EPOCH_MIN:
         return None
-    when = dt.datetime.fromtimestamp(round(t, 3), dt.timezone.utc)
-    return when.isoformat(timespec="milliseconds").replace("+00:00", "Z")
+    clock = dt.datetime.fromtimestamp(round(t, 3), dt.timezone.utc)
+    if not local:
+        return clock.isoformat(timespec="milliseconds").replace("+00:00", "Z")
+    text = clock.replace(tzinfo=None).isoformat(timespec="milliseconds")
+    return text + zone if zone and zone[0] in "+-" else text
 
 
 def result_fields(res: Any, finite: Any) -> dict[str, Any]:
