@@ -14,8 +14,8 @@ import accelcal
 from accelcal import simulate as sim
 from accelcal._errors import InputError
 from accelcal.cli import run
-from accelcal.live import LiveSession
 from accelcal.guide import Target
+from accelcal.live import LiveSession
 
 
 def _lab(seed=3, poses=16):
