@@ -37,8 +37,9 @@ def test_a_gain_calibration_is_exactly_ggirs_and_reads_back(gain, offset, tc, t0
     rng = np.random.default_rng(0)
     x, temp = rng.normal(0, 1, (50, 3)), rng.uniform(0, 40, 50)
     np.testing.assert_allclose(_ggir_apply(c, x, temp), cal.apply(x, temp), atol=1e-12)
-    back = from_ggir(c.row("f.gt3x"))
+    back = Calibration.from_ggir(c.row("f.gt3x"))
     np.testing.assert_allclose(back.apply(x, temp), cal.apply(x, temp), atol=1e-12)
+    assert from_ggir(c.row("f.gt3x")).allclose(back, rtol=0, atol=0)
 
 
 def test_output_in_metres_per_second_squared_is_written_in_g():
@@ -196,3 +197,31 @@ def test_apply_refuses_a_table_whose_rows_share_the_files_name(tmp_path, capsys)
     assert run(["apply", str(table), str(data), "-o", str(tmp_path / "c.parquet")]) == 2
     assert "two rows for p01.csv; keep one" in capsys.readouterr().err
     assert not (tmp_path / "c.parquet").exists()
+
+
+def test_apply_ggir_coefficients_flag_takes_the_table_in_the_calibrations_place(
+        tmp_path, capsys):
+    from accelcal.cli import run
+
+    data = tmp_path / "p01.csv"
+    assert run(["simulate", "lab", "--poses", "12", "-o", str(data), "--seed", "3"]) == 0
+    cal, table = tmp_path / "cal.json", tmp_path / "coef.txt"  # any name: the flag says
+    assert run(["calibrate", str(data), "--model", "gain", "-o", str(cal)]) == 0
+    assert run(["export", str(cal), "--format", "ggir", "-o", str(tmp_path / "c.csv")]) == 0
+    table.write_bytes((tmp_path / "c.csv").read_bytes().replace(b"c.csv", b"p01.csv"))
+    rows = parse_csv(table.read_text())
+    row = dict(next(iter(rows.values())), filename="p01.csv")
+    table.write_text(to_csv([row]))
+    out = tmp_path / "a.parquet"
+    assert run(["apply", "--ggir-coefficients", str(table), str(data), "-o", str(out)]) == 0
+    want = Calibration.from_ggir(row).apply(accelcal.read(data).acc)
+    np.testing.assert_allclose(accelcal.read(out).acc, want, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(want, Calibration.load(cal).apply(accelcal.read(data).acc),
+                               rtol=0, atol=1e-9)  # the gain model is GGIR's form exactly
+    capsys.readouterr()
+    both = ["apply", str(cal), str(data), "--ggir-coefficients", str(table), "-o", str(out)]
+    assert run(both) == 2
+    assert "not both" in capsys.readouterr().err
+    assert run(["apply", str(data), "-o", str(tmp_path / "n.parquet")]) == 2
+    assert "--ggir-coefficients FILE.csv" in capsys.readouterr().err
+    assert not (tmp_path / "n.parquet").exists()

@@ -36,7 +36,7 @@ import numpy as np
 
 from ._errors import InputError
 from ._units import convert
-from .model import Calibration, TemperatureTerms
+from .model import Calibration
 
 __all__ = ["COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "from_ggir", "parse_csv", "to_csv",
            "to_ggir"]
@@ -171,70 +171,15 @@ def _points(cal, m, b, means, temps, to_g_raw) -> tuple[np.ndarray, np.ndarray]:
 
 
 def from_ggir(row: Mapping[str, Any]) -> Calibration:
-    """The calibration of one row of GGIR's coefficients (raw g to g).
+    """The calibration of one row of GGIR's coefficients (raw g to g);
+    `Calibration.from_ggir`.
 
     >>> cal = from_ggir({"scale.x": 1.01, "scale.y": 1, "scale.z": 0.99,
     ...                  "offset.x": 0.02, "offset.y": 0, "offset.z": -0.01})
     >>> cal.apply([[0.0, 0.0, 1.0]])[0].round(6).tolist()
     [0.0202, 0.0, 0.9801]
     """
-    s = _triple(row, "scale", required=True)
-    o = _triple(row, "offset", required=True)
-    tc = _triple(row, "temperature.offset", required=False)
-    mean_temp = _number(row, "mean.temp")
-    if mean_temp is None:
-        mean_temp = _number(row, "meantempcal")
-    temp = None
-    if np.any(tc != 0):
-        if mean_temp is None:
-            raise InputError("a GGIR row with temperature offsets needs `mean.temp`")
-        temp = TemperatureTerms(t0=mean_temp, offset_tc=tc)
-    return Calibration(matrix=np.diag(s), offset=s * o, units="g", raw_units="g",
-                       model="gain", temperature=temp)
-
-
-def _no_value(v: Any) -> str | None:
-    """How `v` says "no value" (``'NA'``, ``'empty'``...), None when it holds one."""
-    if v is None:
-        return "empty"
-    if isinstance(v, str) and v.strip() in ("", "NA", "NaN"):
-        return v.strip() or "empty"
-    if isinstance(v, float) and math.isnan(v):
-        return "NaN"
-    return None
-
-
-def _number(row: Mapping[str, Any], key: str, *, positive: bool = False) -> float | None:
-    """The number in column `key`; None when the row has no value there (absent, NA)."""
-    v = row.get(key)
-    if _no_value(v) is not None:
-        return None
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        raise InputError(f"GGIR column `{key}` must be a number, got {v!r}") from None
-    if positive and not (math.isfinite(x) and x > 0):
-        raise InputError(f"GGIR column `{key}` must be positive, got {str(v).strip()}")
-    if not math.isfinite(x):
-        raise InputError(f"GGIR column `{key}` must be finite, got {str(v).strip()}")
-    return x
-
-
-def _triple(row: Mapping[str, Any], name: str, *, required: bool) -> np.ndarray:
-    out = []
-    for a in "xyz":
-        key = f"{name}.{a}"
-        x = _number(row, key, positive=name == "scale")
-        if x is None:
-            if required and key in row:
-                raise InputError(f"GGIR column `{key}` is {_no_value(row[key])} (no value): "
-                                 "a coefficient row needs the scale and offset of every axis")
-            if required:
-                raise InputError(f"a GGIR coefficient row needs `{key}`; the row has "
-                                 f"{', '.join(sorted(map(str, row)))[:200]}")
-            x = 0.0
-        out.append(x)
-    return np.array(out)
+    return Calibration.from_ggir(row)
 
 
 def to_csv(rows: Iterable[Mapping[str, Any]]) -> str:

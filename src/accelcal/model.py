@@ -451,6 +451,29 @@ class Calibration:
         """Parse a calibration file's text (see `calibration_document` and `from_dict`)."""
         return cls.from_dict(calibration_document(text))
 
+    @classmethod
+    def from_ggir(cls, row: Any) -> Calibration:
+        """The calibration of one row of GGIR's coefficient table (a mapping of its column
+        names, e.g. a row of `accelcal.ggir.parse_csv`), raw g to g.
+
+        GGIR's ``f = (x + offset) * scale + (T - mean.temp) * temperature.offset`` is
+        ``M = diag(scale)``, ``B = scale * offset`` and offset drift ``temperature.offset``
+        about ``mean.temp``.
+
+        >>> cal = Calibration.from_ggir({"scale.x": 1.01, "scale.y": 1, "scale.z": 0.99,
+        ...                              "offset.x": 0.02, "offset.y": 0, "offset.z": 0})
+        >>> cal.matrix.diagonal().tolist(), cal.offset.round(4).tolist()
+        ([1.01, 1.0, 0.99], [0.0202, 0.0, 0.0])
+        """
+        from ._ggir_row import parse_row
+
+        s, o, tc, mean_temp = parse_row(row)
+        temp = None
+        if np.any(tc != 0):
+            temp = TemperatureTerms(t0=mean_temp, offset_tc=tc)
+        return cls(matrix=np.diag(s), offset=s * o, units="g", raw_units="g", model="gain",
+                   temperature=temp)
+
     def save(self, path: Any) -> None:
         """Write the calibration to `path` as JSON (atomically)."""
         from .io.files import atomic_write_text

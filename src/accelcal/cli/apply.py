@@ -19,9 +19,15 @@ __all__ = ["register"]
 def register(sub: Any) -> None:
     """Add `apply` to the `accelcal` sub-parsers `sub`."""
     a = sub.add_parser("apply", help="calibrate a recording with a calibration file")
-    a.add_argument("calibration", help="calibration JSON (at least `matrix` and `offset`), or "
-                                       "GGIR's coefficient table (.csv, the input's row)")
-    a.add_argument("input")
+    a.add_argument("paths", nargs="+", metavar="[CALIBRATION] INPUT",
+                   help="the calibration JSON (at least `matrix` and `offset`) or GGIR's "
+                        "coefficient table (.csv, the input's row), then the recording; "
+                        "the recording alone with --ggir-coefficients")
+    a.add_argument("--ggir-coefficients", metavar="FILE.csv",
+                   help="GGIR's coefficient table (its data_quality_report.csv, or a table of "
+                        "`accelcal export --format ggir` or `batch --ggir-coefficients`): "
+                        "apply the input's row, matched by file name, in place of a "
+                        "calibration file")
     a.add_argument("-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
     a.add_argument("--json", action="store_true", help="print what was written as JSON")
     a.add_argument("--timezone", metavar="ZONE",
@@ -45,9 +51,11 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     from ..model import Calibration
     from ..pipeline import iter_calibrated
 
+    args.calibration, args.input = _calibration_and_input(args)
     check_input_file(args.input)
     zone = _zone_given(args.timezone)
-    if Path(args.calibration).suffix.lower() == ".csv":  # GGIR's coefficients, by file name
+    if args.ggir_coefficients or Path(args.calibration).suffix.lower() == ".csv":
+        # GGIR's coefficients, the input's row by file name
         cal, gcal = _ggir_calibration(args.calibration, args.input), None
     else:
         cal, gcal = Calibration.load(args.calibration), _gyro_calibration(args.calibration)
@@ -90,6 +98,20 @@ def _cmd_apply(args: argparse.Namespace) -> int:
         zone = f"; time in {written['timezone']}" if "timezone" in written else ""
         print(f"calibrated {n} samples -> {out} ({units}{rates}{zone})")
     return 0
+
+
+def _calibration_and_input(args: argparse.Namespace) -> tuple[str, str]:
+    """(The calibration's path: the first path or --ggir-coefficients; the input's)."""
+    paths = args.paths
+    if args.ggir_coefficients:
+        if len(paths) != 1:
+            raise InputError("give a calibration file or --ggir-coefficients, not both "
+                             "(accelcal apply --ggir-coefficients FILE.csv INPUT -o OUT)")
+        return str(args.ggir_coefficients), paths[0]
+    if len(paths) != 2:
+        raise InputError("give a calibration file and the input (accelcal apply cal.json "
+                         "INPUT -o OUT) or GGIR's coefficients (--ggir-coefficients FILE.csv)")
+    return paths[0], paths[1]
 
 
 def _zone_given(text: str | None) -> str | None:
