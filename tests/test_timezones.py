@@ -24,8 +24,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from accelcal._clock import Clock, check_zone, zone_of_minutes, zone_of_text
 from accelcal._errors import InputError
-from accelcal.io._timezones import Clock, check_zone, zone_of_minutes, zone_of_text
 from accelcal.io.devices import read_device, scan_device
 from accelcal.io.writers import write_table
 from accelcal.recording import Recording

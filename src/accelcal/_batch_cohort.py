@@ -1,24 +1,23 @@
 """The facts of a cohort study's batch summary, and GGIR's coefficient table of a batch.
 
 A batch's summary row holds, beside the fit's figures, what a cohort study checks of each
-recording: its device, the first and last time (ISO 8601, UTC, for recordings on the epoch
-clock), its sample rate, GGIR's error before and after (mean | |f| - g |), the held-out
-error, the coefficients (GGIR's form and the full matrix), the decision's reason and the
-warnings as plain text. What was read of a file that is then refused (its samples, hours,
+recording: its device, the first and last time (ISO 8601 with the clock's offset: a
+device's local clock in its zone, epoch seconds in UTC or the zone given), its sample
+rate, GGIR's error before and after (mean | |f| - g |), the held-out error, the
+coefficients (GGIR's form and the full matrix), the decision's reason and the warnings as
+plain text. What was read of a file that is then refused (its samples, hours,
 device) stays in its row: `Seen` watches the chunks the calibration reads.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import datetime as dt
 import json
 import math
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-_EPOCH_MIN = 1e8  # s: times above this are seconds since 1970 (a device's clock)
 _CALIBRATION_KEYS = ("model", "matrix", "offset", "units", "raw_units", "temperature")
 
 
@@ -74,16 +73,12 @@ class Seen:
 
 
 def _iso(t: float | None, local: bool = False, zone: str | None = None) -> str | None:
-    """ISO 8601 text of epoch seconds `t` (None for a relative or unknown time): UTC ("Z")
-    for true epoch seconds; a device's local clock (`local`, as its readers state) with its
-    zone's offset ("+HH:MM", when the file states one) or without any (unknown zone)."""
-    if t is None or not math.isfinite(t) or t < _EPOCH_MIN:
-        return None
-    clock = dt.datetime.fromtimestamp(round(t, 3), dt.timezone.utc)
-    if not local:
-        return clock.isoformat(timespec="milliseconds").replace("+00:00", "Z")
-    text = clock.replace(tzinfo=None).isoformat(timespec="milliseconds")
-    return text + zone if zone and zone[0] in "+-" else text
+    """ISO 8601 text of float time `t` as its clock tells it (`accelcal._clock.instant_text`):
+    true epoch seconds in `zone`, else UTC ("Z"); a device's local clock (`local`, as its
+    readers state) with its zone's offset, or without any (unknown zone)."""
+    from ._clock import instant_text
+
+    return instant_text(t, local=local, zone=zone)
 
 
 def result_fields(res: Any, finite: Any) -> dict[str, Any]:

@@ -70,8 +70,10 @@ def _record_failure(out: Path, row: dict[str, Any]) -> None:
     from .io.files import atomic_write_text
 
     name = row["name"]
-    stale = [f"{name}{_JSON_SUFFIX}", f"{name}{_CALIBRATED_SUFFIX}",
+    stale = [f"{name}{_JSON_SUFFIX}",
              *(f"{name}{s}" for v, s in _RECORD_SUFFIXES.items() if v != row["verdict"])]
+    if row.get("calibrated") != f"{name}{_CALIBRATED_SUFFIX}":  # not its uncalibrated copy
+        stale.append(f"{name}{_CALIBRATED_SUFFIX}")
     # a folder we cannot write: the row carries the message, the summary the row
     with contextlib.suppress(OSError, AccelcalError):
         for file in stale:

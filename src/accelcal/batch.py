@@ -146,6 +146,7 @@ class _Job:
     options: CalibrateSpec
     apply: bool
     expect_sha256: str | None = None
+    skip_refused: bool = False  # with `apply`: write nothing of a refused file
 
 
 # ---------------------------------------------------------------------------------------
@@ -157,6 +158,7 @@ def batch(
     scheduler: Any = None,
     workers: int | None = None,
     apply: bool = False,
+    skip_refused: bool = False,
     retry_failed: bool = False,
     verify: bool = False,
     progress: Callable[[BatchProgress], None] | None = None,
@@ -170,6 +172,7 @@ def batch(
     fs: float | None = None,
     raw_units: str | None = None,
     columns: Any = None,
+    timezone: str | None = None,
     window: float = 1.0,
     threshold: float | None = None,
     min_duration: float = 2.0,
@@ -192,7 +195,15 @@ def batch(
         Worker processes of the local cluster (default: the number of cores, at most one
         per file to compute). Only without `scheduler`.
     apply : bool
-        Also write each calibrated recording (Parquet, output units) beside its JSON.
+        Also write each calibrated recording (Parquet, output units; time as
+        time-zone-aware timestamps where the clock's zone is known, and the ``imputed``
+        column where the reader filled samples in, as `accelcal apply` writes them) beside
+        its JSON. A refused file is written too, uncalibrated (the raw samples, converted to
+        the output units where the raw units are g or m/s^2), with the column
+        ``uncalibrated`` true on every row (false in the calibrated files), as GGIR carries
+        on with a file it cannot calibrate; unless `skip_refused`.
+    skip_refused : bool
+        With `apply`, write nothing of a refused file (its record and summary row only).
     retry_failed : bool
         Compute refused and failed files again even when their input is unchanged.
     verify : bool
@@ -205,16 +216,20 @@ def batch(
         ``backup.cal.coef``) here, atomically, after the summary: one row per calibrated
         file of this run's inputs, named by the input's base name. Refused and failed files
         (and calibrations of raw counts) get no row: GGIR calibrates those itself.
-    model, solver, units, gravity, loss, temperature, fs, raw_units, columns, window, \
-threshold, min_duration
-        As in `accelcal.calibrate`. A change of any of them computes every file again.
+    model, solver, units, gravity, loss, temperature, fs, raw_units, columns, timezone, \
+window, threshold, min_duration
+        As in `accelcal.calibrate` (`timezone`: the zone of the devices' clocks, over the
+        zone each file states, for the summary's times and the calibrated files). A change
+        of any of them computes every file again.
 
     Returns
     -------
     polars.DataFrame
         The summary rows of this run's inputs, in input order: ``file``, ``device``,
-        ``serial``, ``start`` and ``end`` (the first and last time, ISO 8601 UTC, for
-        recordings on the epoch clock), ``timezone`` (where the file states one), ``fs``
+        ``serial``, ``start`` and ``end`` (the first and last time, ISO 8601 with the
+        clock's offset: a device's clock reading in its zone, epoch seconds in `timezone`
+        or UTC; no offset for a device clock of unknown zone, null for times that are not
+        dates), ``timezone`` (the zone given, else the file's), ``fs``
         (Hz), ``samples``, ``hours``, ``still_periods``, ``error_before_mg`` and
         ``error_after_mg`` (RMS of |f| - g), ``mean_abs_before_mg`` and
         ``mean_abs_after_mg`` (GGIR's mean | |f| - g |), ``held_out_mg``, GGIR's form
@@ -235,6 +250,9 @@ threshold, min_duration
     """
     spec = CalibrateSpec.from_arguments(locals())  # the options, validated once
     _check_workers(workers, scheduler)
+    if skip_refused and not apply:
+        raise InputError("skip_refused=True chooses what apply=True writes of a refused file; "
+                         "give apply=True too, or leave skip_refused out")
     out = Path(out_dir)
     ggir_path = _ggir_target(ggir_coefficients, out)
     files = [f for f in expand_inputs(paths, exclude_dir=out) if f != str(ggir_path)]
@@ -243,7 +261,8 @@ threshold, min_duration
     with _locked(out):
         _remove_stale_tmp(out)
         jobs, rows = _plan(files, _read_summary(out), _read_records(out), out, spec,
-                           apply=apply, retry_failed=retry_failed, verify=verify)
+                           apply=apply, retry_failed=retry_failed, verify=verify,
+                           skip_refused=skip_refused)
         _run(jobs, rows, out, files, scheduler=scheduler, workers=workers,
              progress=progress)
         summary = [rows[f] for f in files]
@@ -320,8 +339,8 @@ def expand_inputs(paths: str | Path | Iterable[str | Path],
 # planning: which files to compute, under which names
 def _plan(files: Sequence[str], summary: dict[str, dict[str, Any]],
           records: Mapping[str, dict[str, Any]], out: Path, options: CalibrateSpec, *,
-          apply: bool, retry_failed: bool,
-          verify: bool) -> tuple[list[_Job], dict[str, dict[str, Any]]]:
+          apply: bool, retry_failed: bool, verify: bool,
+          skip_refused: bool = False) -> tuple[list[_Job], dict[str, dict[str, Any]]]:
     """(The jobs of the files that are not up to date, the summary rows by file).
 
     The rows are the earlier `summary`'s, overridden by the `records` on disk (by output
@@ -336,10 +355,10 @@ def _plan(files: Sequence[str], summary: dict[str, dict[str, Any]],
     opts_json = _options_json(options)
     jobs = []
     for f in files:
-        job = _Job(f, names[f], str(out), options, apply)
+        job = _Job(f, names[f], str(out), options, apply, skip_refused=skip_refused)
         rows.pop(f, None)
         row = _resumable(records.get(names[f]), f, out, opts_json, apply=apply,
-                         retry_failed=retry_failed)
+                         retry_failed=retry_failed, skip_refused=skip_refused)
         state, row = _input_state(f, row, summary.get(f))
         if row is None or state == "changed":
             jobs.append(job)
@@ -353,10 +372,22 @@ def _plan(files: Sequence[str], summary: dict[str, dict[str, Any]],
 
 
 def _resumable(row: dict[str, Any] | None, f: str, out: Path, opts_json: str, *,
-               apply: bool, retry_failed: bool) -> dict[str, Any] | None:
-    """`row` when its outputs stand for input `f` under these options, else None."""
+               apply: bool, retry_failed: bool,
+               skip_refused: bool = False) -> dict[str, Any] | None:
+    """`row` when its outputs stand for input `f` under these options, else None.
+
+    A refused file's outputs stand when they are what `apply` and `skip_refused` ask for:
+    its uncalibrated recording, whole, or none.
+    """
     if row is None or row["file"] != f or row["options"] != opts_json:
         return None
+    if row["verdict"] == Verdict.REFUSED.value and not retry_failed:
+        wanted = apply and not skip_refused
+        written = row.get("calibrated") is not None
+        if wanted != written or (written and not _whole_parquet(out / row["calibrated"],
+                                                                row.get("samples"))):
+            return None  # computed again: written, or its stale output removed
+        return row
     if row["verdict"] not in _CALIBRATED:
         return None if retry_failed else row
     calibrated = f"{row['name']}{_CALIBRATED_SUFFIX}"
@@ -409,11 +440,13 @@ def _assign_names(files: Sequence[str], rows: dict[str, dict[str, Any]]) -> dict
 
 
 _NOT_RECORDED = ("points", "method")  # not batch options: records name the ones it takes
+_RECORDED_WHEN_GIVEN = ("timezone",)  # newer options: records without them stay valid
 
 
 def _options_json(options: CalibrateSpec) -> str:
     """The options as a record holds them: a change of any computes the file again."""
-    kw = {k: v for k, v in options.keywords().items() if k not in _NOT_RECORDED}
+    kw = {k: v for k, v in options.keywords().items() if k not in _NOT_RECORDED
+          and not (k in _RECORDED_WHEN_GIVEN and v is None)}
     return json.dumps(kw, sort_keys=True)
 
 
@@ -448,8 +481,10 @@ def _run_job(job: _Job) -> dict[str, Any]:
         _write_calibration(json_path, res, row)
     except Exception as exc:  # one bad file must not stop the batch
         row.update(seen.fields(), **_error_fields(exc), warnings=warning_text(noticed),
-                   calibration=None, calibrated=None, seconds=time.perf_counter() - t0,
-                   finished=_now())
+                   calibration=None, calibrated=None)
+        if job.apply and not job.skip_refused and row["verdict"] == Verdict.REFUSED.value:
+            _write_uncalibrated(job, row, cal_path, noticed)
+        row.update(seconds=time.perf_counter() - t0, finished=_now())
         _record_failure(out, row)
     return row
 
@@ -485,15 +520,66 @@ def _stream(job: _Job) -> Any:
 
     read = job.options.read
     return to_stream(job.path, fs=read.fs, units=job.options.fit.raw_units,
-                     columns=read.columns)
+                     columns=read.columns, timezone=read.timezone)
 
 
 def _write_calibrated(job: _Job, res: Any, path: Path) -> None:
-    from .io.writers import TableWriter
     from .pipeline import iter_calibrated
 
-    with TableWriter.open(path, format="parquet") as writer:
-        for chunk in iter_calibrated(res.calibration, _stream(job)):
+    stream = _stream(job)
+    _write_chunks(path, stream, iter_calibrated(res.calibration, stream), uncalibrated=False)
+
+
+def _write_uncalibrated(job: _Job, row: dict[str, Any], path: Path,
+                        noticed: list[str]) -> None:
+    """A refused file's samples as read, in the output units where the raw units are g or
+    m/s^2 (else as they are, said in the row's warnings), flagged ``uncalibrated``. A
+    failure to write fails the file (its row says why)."""
+    import dataclasses as dc
+
+    from ._units import convert
+    from .still import guess_units
+
+    stream = _stream(job)
+    units = job.options.fit.units
+
+    def chunks() -> Iterator[Any]:
+        factor: float | None = None
+        for k, chunk in enumerate(stream):
+            if k == 0:
+                raw = job.options.fit.raw_units or stream.units
+                if raw not in ("g", "m/s^2", "counts"):
+                    raw = guess_units(chunk.acc)
+                factor = convert(raw, units)
+                if factor is None:
+                    noticed.append(f"written uncalibrated in the file's raw units ({raw}): "
+                                   f"they have no conversion to {units}")
+            if factor is not None:
+                chunk = dc.replace(chunk, acc=chunk.acc * factor, units=units)
+            yield chunk
+
+    try:
+        _write_chunks(path, stream, chunks(), uncalibrated=True)
+    except Exception as exc:
+        row.update(**_error_fields(exc), calibrated=None)
+        row["message"] = f"refused, and its uncalibrated recording not written: {row['message']}"
+        return
+    row["calibrated"] = path.name
+    row["warnings"] = warning_text(noticed)
+
+
+def _write_chunks(path: Path, stream: Any, chunks: Iterable[Any], *,
+                  uncalibrated: bool) -> None:
+    """Write `chunks` of `stream` as `accelcal apply` writes them (the clock's zone, the
+    imputed column), with the ``uncalibrated`` flag column."""
+    from ._clock import clock_of
+    from .io.writers import TableWriter
+
+    meta = stream.metadata or {}
+    with TableWriter.open(path, format="parquet", clock=clock_of(meta),
+                          imputed=bool(meta.get("n_imputed")),
+                          flags={"uncalibrated": uncalibrated}) as writer:
+        for chunk in chunks:
             writer.write(chunk)
 
 

@@ -120,11 +120,13 @@ class StillOptions:
 
 @dataclass(frozen=True)
 class ReadOptions:
-    """How a file or array is read: sample rate, columns, and whether rows are poses."""
+    """How a file or array is read: sample rate, columns, whether rows are poses, and the
+    zone of its clock."""
 
     fs: float | None = None
     columns: Any = None
     points: bool = False
+    timezone: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fs", _positive("fs", self.fs))
@@ -134,3 +136,7 @@ class ReadOptions:
         elif cols is not None and not isinstance(cols, str):
             object.__setattr__(self, "columns", list(cols))
         object.__setattr__(self, "points", bool(self.points))
+        if self.timezone is not None:
+            from ._clock import zone_keyword
+
+            object.__setattr__(self, "timezone", zone_keyword(self.timezone))

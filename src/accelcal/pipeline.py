@@ -38,22 +38,26 @@ _MEMORY_CHUNK = 1 << 20  # rows per chunk of samples already in memory (views, n
 
 def to_stream(data: Any, *, fs: float | None = None, units: str | None = None,
               columns: Any = None, chunk_size: int | None = None, topic: str | None = None,
-              instance: int | None = None) -> RecordingStream:
+              instance: int | None = None, timezone: str | None = None) -> RecordingStream:
     """Normalise any supported input into a `RecordingStream` (chunks of `chunk_size` rows;
     by default 2^18 from a file, 2^20 from memory). `topic` and `instance` select a robot
-    log's sensor (`accelcal.io.scan`)."""
+    log's sensor, `timezone` is the zone of its clock (`accelcal.io.scan`)."""
+    from ._clock import with_zone, zone_keyword
     from .io._readers import check_chunk_size
 
+    zone = zone_keyword(timezone)
     if isinstance(data, RecordingStream):
-        return data
+        return with_zone(data, zone)
     if isinstance(data, (str, Path)):
         from .io import scan
 
         return scan(data, columns=columns, fs=fs, units=units, topic=topic, instance=instance,
-                    chunk_size=_FILE_CHUNK if chunk_size is None else chunk_size)
+                    chunk_size=_FILE_CHUNK if chunk_size is None else chunk_size,
+                    timezone=zone)
     size = _MEMORY_CHUNK if chunk_size is None else check_chunk_size(chunk_size)
     rec = data if isinstance(data, Recording) else _frame_or_array(data, fs, units, columns)
-    return RecordingStream(lambda: rec.chunks(size), rec.fs, rec.units, rec.metadata, len(rec))
+    return with_zone(RecordingStream(lambda: rec.chunks(size), rec.fs, rec.units,
+                                     rec.metadata, len(rec)), zone)
 
 
 def _frame_or_array(data: Any, fs: float | None, units: str | None, columns: Any) -> Recording:
@@ -98,6 +102,7 @@ def calibrate(
     raw_units: str | None = None,
     columns: Any = None,
     points: bool = False,
+    timezone: str | None = None,
     window: float = 1.0,
     threshold: float | None = None,
     min_duration: float = 2.0,
@@ -116,6 +121,10 @@ def calibrate(
         Sample rate in Hz, for arrays and tables without a time column.
     raw_units : {"g", "m/s^2", "counts"}, optional
         Units of the input, when the reader cannot tell.
+    timezone : str, optional
+        The zone of the recording's clock (an IANA name such as ``"Europe/London"``, or
+        ``"+01:00"``), over the zone the file states: the provenance's metadata and the
+        report show times in it (`accelcal.io.read`).
     window, threshold, min_duration
         Still detector settings (`accelcal.find_still`).
     method : {"accelcal", "ggir"}
@@ -181,7 +190,8 @@ def _still_periods(data: Any, spec: CalibrateSpec, prov: dict[str, Any], progres
             prov["sha256"] = sha256_of(Path(data))
         return periods, None, None
     stream = _units_override(
-        to_stream(data, fs=read.fs, units=raw_units, columns=read.columns), raw_units)
+        to_stream(data, fs=read.fs, units=raw_units, columns=read.columns,
+                  timezone=read.timezone), raw_units)
     digest = _Digest(Path(data)) if isinstance(data, (str, Path)) else None
     try:
         found = detect(stream, window=still.window, threshold=still.threshold,
@@ -328,7 +338,8 @@ _GGIR_MAX_TEMP = 40.0  # degC
 def _calibrate_ggir(data: Any, spec: CalibrateSpec, progress: Any) -> CalibrationResult:
     """GGIR's method on accelcal's kernels (see `calibrate`, method="ggir")."""
     read, raw_units = spec.read, spec.fit.raw_units
-    stream = to_stream(data, fs=read.fs, units=raw_units, columns=read.columns)
+    stream = to_stream(data, fs=read.fs, units=raw_units, columns=read.columns,
+                       timezone=read.timezone)
     first = raw_units or stream.units
     if first == "unknown":  # the first chunk tells, as in the detector
         head = next(iter(stream), None)

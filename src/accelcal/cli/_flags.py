@@ -38,6 +38,9 @@ FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=
     "sections": ("--sections", "FILE.json"),
     "ggir_coefficients": ("--ggir-coefficients", "FILE.csv"),
     "instance": ("--instance", "N"),
+    "timezone": ("--timezone", ""),  # "timezone=...: why" reads "--timezone: why"
+    "skip_refused": ("--skip-refused", ""),
+    "apply": ("--apply", ""),
 }
 
 _KEYWORD = re.compile(

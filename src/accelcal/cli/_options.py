@@ -47,6 +47,11 @@ def read_flags(c: argparse.ArgumentParser) -> None:
                                    "(sensor_accel, sensor_combined); default: the only one")
     c.add_argument("--instance", type=int,
                    help="PX4 ULog: which of several physical sensors (default 0)")
+    c.add_argument("--timezone", metavar="ZONE",
+                   help="the zone of the recording's clock (an IANA name such as "
+                        "Europe/London, or +HH:MM), over the zone the file states: for a "
+                        "device file the zone its clock kept, for epoch seconds the zone to "
+                        "show them in. Times are printed, and written by apply, in it")
 
 
 def still_flags(c: argparse.ArgumentParser) -> None:
@@ -114,7 +119,7 @@ def read_keywords(args: argparse.Namespace) -> dict[str, Any]:
     """The keywords of `accelcal.io.read` and `accelcal.pipeline.to_stream` from the
     `read_flags` given (`calibrate` takes the raw units as `raw_units`)."""
     out = {"fs": args.fs, "columns": columns(args.columns), "units": args.raw_units}
-    for key in ("topic", "instance"):  # only where given: tables take neither
+    for key in ("topic", "instance", "timezone"):  # only where given
         if getattr(args, key, None) is not None:
             out[key] = getattr(args, key)
     return out

@@ -30,11 +30,6 @@ def register(sub: Any) -> None:
                         "calibration file")
     a.add_argument("-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
     a.add_argument("--json", action="store_true", help="print what was written as JSON")
-    a.add_argument("--timezone", metavar="ZONE",
-                   help="write time as time-zone-aware timestamps in ZONE (an IANA name such "
-                        "as Europe/London, or +HH:MM); for a device file ZONE is the zone of "
-                        "the device's clock. Default: the zone the file states, else float "
-                        "seconds as read")
     read_flags(a)
     a.set_defaults(func=_cmd_apply)
 
@@ -53,7 +48,6 @@ def _cmd_apply(args: argparse.Namespace) -> int:
 
     args.calibration, args.input = _calibration_and_input(args)
     check_input_file(args.input)
-    zone = _zone_given(args.timezone)
     if args.ggir_coefficients or Path(args.calibration).suffix.lower() == ".csv":
         # GGIR's coefficients, the input's row by file name
         cal, gcal = _ggir_calibration(args.calibration, args.input), None
@@ -64,7 +58,7 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     out = Path(args.output)
     output_format(out)
     stream = _apply_stream(args)
-    clock, imputed = _time_layout(stream, zone)
+    clock, imputed = _time_layout(stream)
     update, close = progress(stream.n_samples or stream.n_estimate, "apply")
     n, facts = 0, {}
     try:
@@ -114,27 +108,13 @@ def _calibration_and_input(args: argparse.Namespace) -> tuple[str, str]:
     return paths[0], paths[1]
 
 
-def _zone_given(text: str | None) -> str | None:
-    """--timezone checked (an unknown name is refused before any reading), or None."""
-    if text is None:
-        return None
-    from ..io._timezones import check_zone
+def _time_layout(stream: Any) -> tuple[Any, bool]:
+    """The output's clock (the zone given with --timezone, else the zone the file states;
+    None: float seconds) and whether it gets the `imputed` column (the reader filled
+    samples in)."""
+    from .._clock import clock_of
 
-    try:
-        return check_zone(text)
-    except InputError as exc:
-        raise InputError(f"--timezone: {exc}") from None
-
-
-def _time_layout(stream: Any, zone: str | None) -> tuple[Any, bool]:
-    """The output's clock (--timezone, else the zone the file states; None: float seconds)
-    and whether it gets the `imputed` column (the reader filled samples in)."""
-    from ..io._timezones import Clock
-
-    meta = stream.metadata or {}
-    zone = zone or meta.get("zone")
-    clock = Clock(zone, local=bool(meta.get("time_is_local"))) if zone else None
-    return clock, bool(meta.get("n_imputed"))
+    return clock_of(stream.metadata), bool((stream.metadata or {}).get("n_imputed"))
 
 
 def _time_facts(out: Path, clock: Any, imputed: bool, has_time: bool) -> dict[str, Any]:

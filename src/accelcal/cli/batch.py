@@ -38,7 +38,11 @@ def register(sub: Any) -> None:
     b.add_argument("--workers", type=int, metavar="N",
                    help="local worker processes (default: one per core)")
     b.add_argument("--apply", action="store_true",
-                   help="also write each calibrated recording, DIR/<name>.calibrated.parquet")
+                   help="also write each calibrated recording, DIR/<name>.calibrated.parquet; "
+                        "a refused file is written uncalibrated, its column `uncalibrated` "
+                        "true (false in the calibrated files)")
+    b.add_argument("--skip-refused", action="store_true",
+                   help="with --apply, write nothing of a refused file")
     b.add_argument("--retry-failed", action="store_true",
                    help="compute refused and failed files again")
     b.add_argument("--verify", action="store_true",
@@ -62,10 +66,12 @@ def _cmd_batch(args: Any) -> int:
     printer = _ProgressPrinter(sys.stderr)
     try:
         df = batch(args.inputs, args.out, scheduler=args.scheduler, workers=args.workers,
-                   apply=args.apply, retry_failed=args.retry_failed, verify=args.verify,
+                   apply=args.apply, skip_refused=args.skip_refused,
+                   retry_failed=args.retry_failed, verify=args.verify,
                    ggir_coefficients=args.ggir_coefficients, progress=printer,
                    **fit_keywords(args), **still_keywords(args),
-                   fs=reading["fs"], columns=reading["columns"], raw_units=args.raw_units)
+                   fs=reading["fs"], columns=reading["columns"], raw_units=args.raw_units,
+                   timezone=reading.get("timezone"))
     finally:
         printer.close()
     counts = {v.value: 0 for v in Verdict}

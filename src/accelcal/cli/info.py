@@ -4,11 +4,11 @@ units, what would be read), as a short text block or as JSON."""
 from __future__ import annotations
 
 import argparse
-import datetime as dt
 import json
 from collections.abc import Callable
 from typing import Any
 
+from .._clock import clock_text
 from ._flags import as_flags
 from ._options import plain, read_flags, read_keywords
 
@@ -63,13 +63,13 @@ def _seconds(s: float | None) -> str:
     return "-" if s is None else f"{s:.3f} s" if s < 100 else f"{s:.1f} s"
 
 
-def _when(t: float | None) -> str:
+def _when(info: dict[str, Any]) -> str:
+    t = info.get("start")
     if t is None:
         return ""
     if t < 1e8:  # not a date: seconds since the start or since boot
         return f" from t = {t:.3f} s"
-    when = dt.datetime.fromtimestamp(t, dt.timezone.utc)
-    return f" from {when:%Y-%m-%d %H:%M:%S} UTC"
+    return f" from {clock_text(info.get('start_time'))}"
 
 
 def _table(rows: list[list[str]]) -> list[str]:
@@ -81,7 +81,7 @@ def _samples(info: dict[str, Any]) -> list[tuple[str, str]]:
     rows = [
         ("samples", f"{info['samples']}"),
         ("rate", _rate(info.get("rate_hz"))),
-        ("span", _seconds(info.get("span_s")) + _when(info.get("start"))),
+        ("span", _seconds(info.get("span_s")) + _when(info)),
         ("units", str(info.get("units"))),
         ("channels", ", ".join(info.get("channels", []))),
     ]
@@ -98,7 +98,7 @@ def _samples(info: dict[str, Any]) -> list[tuple[str, str]]:
 
 
 def _bag(info: dict[str, Any]) -> list[tuple[str, str]]:
-    rows = [("span", _seconds(info.get("span_s")) + _when(info.get("start")))]
+    rows = [("span", _seconds(info.get("span_s")) + _when(info))]
     topics = [[t["name"], t["type"], f"{t['messages']} msgs" if t["messages"] is not None
                else "? msgs", _rate(t.get("rate_hz")) if "rate_hz" in t else "",
                t.get("units") or ""] for t in info["topics"]]

@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from .._clock import with_zone, zone_keyword
 from .._errors import InputError
 from ..recording import Recording, RecordingStream
 from . import devices
@@ -45,13 +46,17 @@ def read(
     chunk_size: int | None = None,
     topic: str | None = None,
     instance: int | None = None,
+    timezone: str | None = None,
 ) -> Recording:
     """Read any supported file into one `Recording`.
 
     Parameters are those of `accelcal.io.tables.read_table`; `columns` applies to tables
     only, `topic` to ROS bags and ULog logs (`accelcal.io.rosbag`, `accelcal.io.ulog`: the
     topic or message name) and `instance` to ULog's multi-instance sensors. Device files are
-    read by `accelcal.io.devices.read_device`.
+    read by `accelcal.io.devices.read_device`. `timezone` (an IANA name such as
+    ``"Europe/London"`` or ``"+01:00"``) is the zone of the file's clock, over the zone the
+    file states: for a device's local clock the zone it kept, for epoch seconds the zone to
+    show them in (``metadata["zone"]``; the times themselves are not changed).
 
     Returns
     -------
@@ -60,13 +65,16 @@ def read(
         else float64), with time (s), temperature (degC), pose and gyro when the file has
         them.
     """
+    zone = zone_keyword(timezone)
     kind = _kind(path, topic, instance)
     if kind in ("ulog", "ros bag"):
         reader = _log_reader(path, kind, (columns, fs, units), whole=True)
-        return reader(path, **_selection(kind, topic, instance))
+        return with_zone(reader(path, **_selection(kind, topic, instance)), zone)
     if kind == "device":
-        return devices.read_device(path, **_device_kwargs(path, columns, fs, units, chunk_size))
-    return read_table(path, columns=columns, fs=fs, units=units, chunk_size=chunk_size)
+        rec = devices.read_device(path, **_device_kwargs(path, columns, fs, units, chunk_size))
+        return with_zone(rec, zone)
+    return with_zone(read_table(path, columns=columns, fs=fs, units=units,
+                                chunk_size=chunk_size), zone)
 
 
 def scan(
@@ -78,6 +86,7 @@ def scan(
     chunk_size: int | None = None,
     topic: str | None = None,
     instance: int | None = None,
+    timezone: str | None = None,
 ) -> RecordingStream:
     """Open any supported file for reading in chunks (bounded memory).
 
@@ -85,14 +94,18 @@ def scan(
     memory at any file length). Device files go to `accelcal.io.devices.scan_device`, ROS
     bags to `accelcal.io.rosbag.scan_rosbag`, ULog logs to `accelcal.io.ulog.scan_ulog`.
     """
+    zone = zone_keyword(timezone)
     kind = _kind(path, topic, instance)
     if kind in ("ulog", "ros bag"):
         reader = _log_reader(path, kind, (columns, fs, units), whole=False)
-        return reader(path, **_selection(kind, topic, instance), chunk_size=chunk_size)
-    if kind == "device":
-        return devices.scan_device(path, **_device_kwargs(path, columns, fs, units, chunk_size))
-    size = 250_000 if chunk_size is None else chunk_size
-    return scan_table(path, columns=columns, fs=fs, units=units, chunk_size=size)
+        stream = reader(path, **_selection(kind, topic, instance), chunk_size=chunk_size)
+    elif kind == "device":
+        stream = devices.scan_device(path, **_device_kwargs(path, columns, fs, units,
+                                                             chunk_size))
+    else:
+        size = 250_000 if chunk_size is None else chunk_size
+        stream = scan_table(path, columns=columns, fs=fs, units=units, chunk_size=size)
+    return with_zone(stream, zone)
 
 
 def _kind(path: str | Path, topic: str | None, instance: int | None) -> str:

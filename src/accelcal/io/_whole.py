@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .._clock import mark_local, zone_of_minutes, zone_of_text
 from .._errors import InputError
 from ..recording import Recording
 from ._readers import (
@@ -30,7 +31,6 @@ from ._readers import (
     check_actigraph_info,
     warn,
 )
-from ._timezones import mark_local, zone_of_minutes, zone_of_text
 from .geneactiv import _read_header as _read_geneactiv_header
 from .gt3x import ZIP_ERRORS, actfast_info, check_log, zip_damage
 

@@ -51,6 +51,7 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from .._clock import mark_local, zone_of_minutes
 from .._errors import InputError
 from ..recording import Recording, RecordingStream
 from ._readers import (
@@ -64,7 +65,6 @@ from ._readers import (
     note_repeats,
     warn,
 )
-from ._timezones import mark_local, zone_of_minutes
 
 __all__ = ["BLOCK_DTYPE", "scan_cwa"]
 

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from .._clock import instant_text, zone_keyword
 from .._errors import InputError
 
 __all__ = ["ULOG_MAGIC", "file_info", "input_kind"]
@@ -46,6 +47,7 @@ def file_info(
     columns: Any = None,
     fs: float | None = None,
     units: str | None = None,
+    timezone: str | None = None,
 ) -> dict[str, Any]:
     """Describe an input file as a JSON-ready dict.
 
@@ -56,6 +58,8 @@ def file_info(
     columns, fs, units
         As in `accelcal.io.scan`, for tables and device files (a table without a time
         column needs `fs`); not for bags and logs.
+    timezone : str, optional
+        The zone of the file's clock, over the zone the file states (`accelcal.io.scan`).
 
     Returns
     -------
@@ -64,12 +68,24 @@ def file_info(
         ``format``; for bags the keys of `info_rosbag`, for logs those of `info_ulog`; for
         tables and device files ``samples``, ``rate_hz``, ``span_s`` (last time minus first,
         or (samples - 1) over the rate when the file gives its length and is longer than
-        one chunk), ``start``
-        (the first sample's time, s), ``units``, ``channels`` (of time, temperature, gyro,
-        pose: those present), ``columns`` (tables) and ``metadata`` (the reader's, as JSON
-        values).
+        one chunk), ``start`` (the first sample's time, s), ``units``, ``channels`` (of
+        time, temperature, gyro, pose: those present), ``columns`` (tables) and
+        ``metadata`` (the reader's, as JSON values). Where ``start`` is a date,
+        ``start_time`` is its ISO 8601 text in the clock's zone with its offset
+        (`accelcal._clock.instant_text`; bags and logs too).
     """
-    kind = input_kind(path)
+    zone = zone_keyword(timezone)
+    info = _info(path, input_kind(path), columns, fs, units, zone)
+    if info.get("start") is not None:
+        meta = info.get("metadata") or {}
+        local = bool(meta.get("time_is_local"))
+        info["start_time"] = instant_text(info["start"], local=local,
+                                          zone=zone or meta.get("zone"))
+    return info
+
+
+def _info(path: str | Path, kind: str, columns: Any, fs: float | None, units: str | None,
+          zone: str | None) -> dict[str, Any]:
     if kind in ("ros bag", "ulog"):
         given = {k: v for k, v in {"columns": columns, "fs": fs, "units": units}.items()
                  if v is not None}
@@ -84,14 +100,14 @@ def file_info(
         from .ulog import info_ulog
 
         return {"input": kind, **info_ulog(path)}
-    return {"input": kind, **_stream_info(path, columns, fs, units)}
+    return {"input": kind, **_stream_info(path, columns, fs, units, zone)}
 
 
-def _stream_info(path: str | Path, columns: Any, fs: float | None, units: str | None
-                 ) -> dict[str, Any]:
+def _stream_info(path: str | Path, columns: Any, fs: float | None, units: str | None,
+                 zone: str | None) -> dict[str, Any]:
     from . import scan
 
-    stream = scan(path, columns=columns, fs=fs, units=units)
+    stream = scan(path, columns=columns, fs=fs, units=units, timezone=zone)
     meta = dict(stream.metadata)
     known = stream.n_samples
     n, first, last, present = 0, None, None, set()

@@ -65,6 +65,7 @@ from typing import Any
 
 import numpy as np
 
+from .._clock import mark_local, zone_of_text
 from .._errors import InputError
 from ..recording import RecordingStream
 from ._geneactiv_pages import _MARKER, SAMPLES_PER_PAGE, _Batch, _parse, _texts
@@ -85,7 +86,6 @@ from ._readers import (
     shown,
     warn,
 )
-from ._timezones import mark_local, zone_of_text
 
 __all__ = ["SAMPLES_PER_PAGE", "scan_geneactiv"]
 

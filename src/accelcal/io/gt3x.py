@@ -65,6 +65,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from .._clock import mark_local, zone_of_text
 from .._errors import InputError
 from ..recording import Recording, RecordingStream
 from ._gt3x_decode import MAX_RUN, MIN_RUN, op_times, pieces
@@ -90,7 +91,6 @@ from ._readers import (
     note_repeats,
     warn,
 )
-from ._timezones import mark_local, zone_of_text
 
 __all__ = ["ZIP_ERRORS", "FallbackNeeded", "scan_gt3x", "zip_damage"]
 

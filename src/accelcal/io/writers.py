@@ -24,7 +24,7 @@ from __future__ import annotations
 import contextlib
 import os
 import struct
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -35,11 +35,11 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+from .._clock import Clock
 from .._errors import InputError
 from .._units import POSE_NAMES
 from ..recording import Recording
 from ._source import arrow_array, numpy_of
-from ._timezones import Clock
 from .files import atomic_path, write_error
 
 __all__ = [
@@ -164,11 +164,15 @@ class TableWriter:
         names: Sequence[str] = ("x", "y", "z"),
         clock: Clock | None = None,
         imputed: bool = False,
+        flags: Mapping[str, bool] | None = None,
     ) -> TableWriter:
         """Start writing `path` (via a temporary file beside it); `clock` and `imputed` as
-        in `write_table`."""
+        in `write_table`; `flags` adds boolean columns of one value on every row (CSV and
+        Parquet), e.g. ``{"uncalibrated": True}``."""
         fmt = output_format(path, format)
-        cols = _Layout(_check_names(names, imputed), clock, imputed)
+        given = tuple((str(k), bool(v)) for k, v in (flags or {}).items())
+        cols = _Layout(_check_names(names, imputed, [k for k, _ in given]), clock, imputed,
+                       given)
         stack = contextlib.ExitStack()
         tmp = stack.enter_context(atomic_path(path))
         _usual_mode(tmp)
@@ -249,9 +253,11 @@ class _Layout:
     names: tuple[str, str, str]
     clock: Clock | None = None
     imputed: bool = False
+    flags: tuple[tuple[str, bool], ...] = ()
 
 
-def _check_names(names: Sequence[str], imputed: bool = False) -> tuple[str, str, str]:
+def _check_names(names: Sequence[str], imputed: bool = False,
+                 flags: Sequence[str] = ()) -> tuple[str, str, str]:
     cols = tuple(str(n) for n in names)
     if len(cols) != 3 or len(set(cols)) != 3:
         raise InputError(f"`names` must be three different column names, got {names!r}")
@@ -259,6 +265,10 @@ def _check_names(names: Sequence[str], imputed: bool = False) -> tuple[str, str,
         raise InputError(f"`names` must not reuse time, temperature or pose, got {names!r}")
     if imputed and "imputed" in cols:
         raise InputError(f"`names` must not reuse imputed, got {names!r}")
+    taken = {*cols, "time", "temperature", "pose", "gx", "gy", "gz", "imputed"}
+    if set(flags) & taken:
+        raise InputError(f"`flags` must not reuse the recording's columns {sorted(taken)}, "
+                         f"got {list(flags)!r}")
     return cols  # type: ignore[return-value]
 
 
@@ -310,6 +320,9 @@ def _to_table(chunk: Recording, layout: _Layout, fmt: str) -> pa.Table:
         cols["pose"] = pa.array(_POSE_TEXT[np.asarray(chunk.pose, dtype=np.int64)], pa.string())
     if fmt != "npy" and layout.imputed:
         cols["imputed"] = _imputed_column(chunk, len(acc))
+    if fmt != "npy":
+        for name, value in layout.flags:
+            cols[name] = pa.array(np.full(len(acc), value), pa.bool_())
     if len({len(c) for c in cols.values()}) > 1:
         lengths = {k: len(c) for k, c in cols.items()}
         raise InputError(f"the columns of the recording differ in length: {lengths}")

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from .._clock import clock_text, instant_text
 from .._errors import InputError
 from .._format import error_unit, raw_name
 from .._units import POSE_NAMES, STANDARD_GRAVITY
@@ -452,7 +453,7 @@ def _input_rows(prov: Mapping[str, Any], rec: Recording | RecordingStream | None
     if cal is not None:
         units += f" → calibrated {cal.units} (gravity {cal.gravity:.6g} {cal.units})"
     rows.append(("Units", units))
-    start = _start_time(rec, per)
+    start = _start_time(rec, per, meta)
     if start:
         rows.append(("Start", start))
     rows.append(("Still periods", f"{len(per)} ({int(np.sum(per.n)):,} samples)"
@@ -471,15 +472,21 @@ def _input_rows(prov: Mapping[str, Any], rec: Recording | RecordingStream | None
     return rows
 
 
-def _start_time(rec: Recording | RecordingStream | None, per: StillPeriods) -> str | None:
+def _start_time(rec: Recording | RecordingStream | None, per: StillPeriods,
+                meta: Mapping[str, Any]) -> str | None:
+    """The first time as its clock tells it (`accelcal._clock`): a device's clock reading
+    with its zone's offset (the zone given when reading, else the one the file states),
+    epoch seconds in that zone or UTC; None when the times are not dates."""
     t0 = None
     if isinstance(rec, Recording) and rec.time is not None and len(rec):
         t0 = float(rec.time[0])
     elif len(per):
         t0 = float(np.min(per.t_start))
-    if t0 is None or t0 < 1e8:
-        return None
-    return _dt.datetime.fromtimestamp(t0, _dt.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC")
+    read = dict(rec.metadata or {}) if rec is not None else {}
+    zone = read.get("zone") or meta.get("zone")
+    local = bool(read.get("time_is_local", meta.get("time_is_local")))
+    text = instant_text(t0, local=local, zone=None if zone is None else str(zone))
+    return None if text is None else clock_text(text)
 
 
 def _duration(s: float) -> str:
