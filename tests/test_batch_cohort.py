@@ -261,3 +261,79 @@ def test_the_coefficient_table_may_go_into_the_output_folder_batch_makes(tmp_pat
     assert _ggir_target(out / "coefficients.csv", out) == (out / "coefficients.csv").resolve()
     with pytest.raises(InputError, match="its folder does not exist"):
         _ggir_target(tmp_path / "elsewhere" / "coefficients.csv", out)
+
+
+@pytest.fixture(scope="module")
+def applied(cohort, client, tmp_path_factory):
+    """The cohort's two CWA files, one refused, with apply: (summary, out)."""
+    d = tmp_path_factory.mktemp("two")
+    for name in ("wrist1.cwa", "flat.cwa"):
+        shutil.copy(cohort / name, d / name)
+    out = tmp_path_factory.mktemp("applied")
+    return batch(str(d / "*.cwa"), out, scheduler=client, model="gain", apply=True), out, d
+
+
+def test_apply_writes_a_refused_file_uncalibrated_and_flagged(applied):
+    import pyarrow.parquet as pq
+
+    from accelcal.io import read
+
+    df, out, d = applied
+    rows = _rows(df)
+    good, flat = rows["wrist1.cwa"], rows["flat.cwa"]
+    assert flat["verdict"] == "refused" and flat["calibrated"] == "flat.calibrated.parquet"
+    got = pq.read_table(out / flat["calibrated"])
+    assert got.column("uncalibrated").to_pylist() == [True] * SAMPLES
+    raw = read(d / "flat.cwa")
+    np.testing.assert_array_equal(np.column_stack([got.column(a).to_numpy() for a in "xyz"]),
+                                  raw.acc)  # g in, g out: the samples as read
+    cal = pq.read_table(out / good["calibrated"])
+    assert cal.schema == got.schema  # one schema for the cohort's files
+    assert not any(cal.column("uncalibrated").to_pylist())
+    # time as `accelcal apply` writes it: the device clock's zone (UTC in these files)
+    assert str(got.schema.field("time").type) == "timestamp[us, tz=+00:00]"
+    assert got.column("time")[0].as_py().timestamp() == pytest.approx(T0)
+
+
+def test_skip_refused_and_back_rewrites_only_the_refused_files_output(applied, client):
+    df, out, d = applied
+    first = (out / "wrist1.calibrated.parquet").stat().st_mtime_ns
+    again = batch(str(d / "*.cwa"), out, scheduler=client, model="gain", apply=True,
+                  skip_refused=True)
+    assert _rows(again)["flat.cwa"]["calibrated"] is None
+    assert not (out / "flat.calibrated.parquet").exists()
+    assert (out / "flat.refused.json").exists()
+    assert (out / "wrist1.calibrated.parquet").stat().st_mtime_ns == first  # up to date
+    events = []
+    back = batch(str(d / "*.cwa"), out, scheduler=client, model="gain", apply=True,
+                 progress=events.append)
+    assert events[-1].skipped == 1 and events[-1].refused == 1  # only the refused file
+    assert _rows(back)["flat.cwa"]["calibrated"] == "flat.calibrated.parquet"
+    assert (out / "flat.calibrated.parquet").exists()
+    with pytest.raises(InputError, match=r"skip_refused=True chooses what apply=True writes"):
+        batch(str(d / "*.cwa"), out, scheduler=client, skip_refused=True)
+
+
+def test_timezone_gives_the_device_clocks_zone(cohort, client, tmp_path):
+    import pyarrow.parquet as pq
+
+    df = batch(cohort / "wrist1.cwa", tmp_path / "out", scheduler=client, model="gain",
+               apply=True, timezone="America/New_York")
+    r = _rows(df)["wrist1.cwa"]
+    # the clock read 12:26:40 in New York, on summer time (-04:00) in September
+    assert r["start"] == "2020-09-13T12:26:40.000-04:00"
+    assert r["timezone"] == "America/New_York"
+    t = pq.read_table(tmp_path / "out" / r["calibrated"]).column("time")
+    assert str(t.type) == "timestamp[us, tz=America/New_York]"
+    assert t[0].as_py().timestamp() == pytest.approx(T0 + 4 * 3600)  # the instant, UTC
+    with pytest.raises(InputError, match=r"^timezone=\.\.\.: unknown time zone 'Mars/Base'"):
+        batch(cohort / "wrist1.cwa", tmp_path / "out", scheduler=client, timezone="Mars/Base")
+
+
+def test_iso_time_in_a_named_zone():
+    # epoch seconds shown in a zone; a device clock of a named zone gets that zone's offset
+    assert _iso(1_600_000_000.0, zone="Europe/London") == "2020-09-13T13:26:40.000+01:00"
+    assert _iso(1_600_000_000.0, local=True, zone="Europe/London") == \
+        "2020-09-13T12:26:40.000+01:00"
+    assert _iso(1_610_000_000.0, local=True, zone="Europe/London") == \
+        "2021-01-07T06:13:20.000+00:00"  # winter: GMT

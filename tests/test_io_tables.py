@@ -485,3 +485,21 @@ def test_long_csv_has_a_row_estimate_for_progress(tmp_path: Path, preamble: str)
     short = tmp_path / "short.csv"
     short.write_text("t,x,y,z\n0,1,2,3\n1,1,2,3\n")
     assert scan(short).n_samples == 2
+
+
+@pytest.mark.parametrize("fmt", ["parquet", "csv"])
+def test_flag_columns_hold_one_value_on_every_row(tmp_path: Path, fmt: str) -> None:
+    out = tmp_path / f"f.{fmt}"
+    with TableWriter.open(out, flags={"uncalibrated": True, "checked": False}) as w:
+        for n in (3, 4):
+            w.write(Recording(acc=np.zeros((n, 3)), fs=1.0))
+    t = pq.read_table(out) if fmt == "parquet" else None
+    if t is not None:
+        assert t.column("uncalibrated").to_pylist() == [True] * 7
+        assert t.column("checked").to_pylist() == [False] * 7
+    else:
+        lines = out.read_text().splitlines()
+        assert lines[0] == "x,y,z,uncalibrated,checked" and lines[1].endswith(",true,false")
+    with pytest.raises(InputError, match=r"`flags` must not reuse the recording's columns"):
+        TableWriter.open(tmp_path / "g.parquet", flags={"time": True})
+    assert not (tmp_path / "g.parquet").exists()

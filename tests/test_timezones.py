@@ -283,3 +283,55 @@ def test_imputed_column_from_each_chunks_ranges(tmp_path: Path) -> None:
     assert got == [False, True, True, False] + [False] * 4 + [True, False, False, True]
     with pytest.raises(InputError, match="must not reuse imputed"):
         write_table(tmp_path / "d.parquet", chunks, names=("imputed", "y", "z"), imputed=True)
+
+
+@pytest.mark.parametrize(("rel", "shown"), [
+    (ISM, "2021-03-19 15:57:00 -05:00"),  # info.txt: TimeZone -05:00:00
+    (GENEACTIV, "2013-05-30 10:12:54 +01:00"),  # header: Time Zone GMT +01:00
+])
+def test_info_shows_the_device_clock_with_its_stated_offset(
+        rel: str, shown: str, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = cli_call(capsys, "info", real(rel))
+    assert code == 0, err
+    assert f" from {shown}" in out and "UTC" not in out
+
+
+def test_info_timezone_names_the_clocks_zone(capsys: pytest.CaptureFixture[str]) -> None:
+    """The same clock reading, in the zone given: New York kept -04:00 on 2021-03-19."""
+    code, out, err = cli_call(capsys, "info", real(ISM), "--json", "--timezone",
+                              "America/New_York")
+    assert code == 0, err
+    info = json.loads(out)
+    assert info["start_time"] == "2021-03-19T15:57:00.000-04:00"
+    assert info["metadata"]["zone"] == "America/New_York"
+    assert info["metadata"]["timezone"] == "-05:00:00"  # the file's own text stays
+
+
+def test_epoch_seconds_show_in_utc_and_in_a_zone_given(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    _epoch_table(tmp_path / "in.csv")
+    code, out, _ = cli_call(capsys, "info", tmp_path / "in.csv")
+    assert code == 0 and " from 2020-07-01 00:00:00 UTC" in out
+    code, out, _ = cli_call(capsys, "info", tmp_path / "in.csv", "--timezone", "Asia/Tokyo")
+    assert code == 0 and " from 2020-07-01 09:00:00 +09:00" in out
+
+
+def test_report_shows_the_device_clock_in_its_zone(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The HTML report of small.gt3x (info.txt: TimeZone -05:00:00) states its start in the
+    device's clock with that offset, never as UTC; --timezone names another zone."""
+    import re
+
+    src = real("pygt3x/small.gt3x")
+    pages = {}
+    for zone in (None, "+02:00"):
+        page = tmp_path / f"r{zone}.html"
+        extra = () if zone is None else ("--timezone", zone)
+        code, _, err = cli_call(capsys, "calibrate", src, "-o", tmp_path / "cal.json",
+                                "--report", page, *extra)
+        assert code == 0, err
+        pages[zone] = page.read_text(encoding="utf-8")
+    start = re.compile(r"Start</td><td>([^<]*)<")
+    first = start.search(pages[None]).group(1)
+    assert re.fullmatch(r"2019-05-06 \d\d:\d\d:\d\d -05:00", first), first
+    assert start.search(pages["+02:00"]).group(1) == first.replace("-05:00", "+02:00")

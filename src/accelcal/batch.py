@@ -252,7 +252,7 @@ window, threshold, min_duration
     _check_workers(workers, scheduler)
     if skip_refused and not apply:
         raise InputError("skip_refused=True chooses what apply=True writes of a refused file; "
-                         "give apply=True too, or leave skip_refused out")
+                         "give apply=True too, or leave skip_refused=True out")
     out = Path(out_dir)
     ggir_path = _ggir_target(ggir_coefficients, out)
     files = [f for f in expand_inputs(paths, exclude_dir=out) if f != str(ggir_path)]
