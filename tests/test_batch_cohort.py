@@ -296,7 +296,7 @@ def test_apply_writes_a_refused_file_uncalibrated_and_flagged(applied):
 
 
 def test_skip_refused_and_back_rewrites_only_the_refused_files_output(applied, client):
-    df, out, d = applied
+    _, out, d = applied
     first = (out / "wrist1.calibrated.parquet").stat().st_mtime_ns
     again = batch(str(d / "*.cwa"), out, scheduler=client, model="gain", apply=True,
                   skip_refused=True)

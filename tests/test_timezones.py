@@ -318,8 +318,9 @@ def test_epoch_seconds_show_in_utc_and_in_a_zone_given(
 
 def test_report_shows_the_device_clock_in_its_zone(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """The HTML report of small.gt3x (info.txt: TimeZone -05:00:00) states its start in the
-    device's clock with that offset, never as UTC; --timezone names another zone."""
+    """The HTML report of small.gt3x (info.txt: TimeZone -05:00:00) states its first still
+    period in the device's clock with that offset, never as UTC; --timezone names another
+    zone."""
     import re
 
     src = real("pygt3x/small.gt3x")
@@ -331,7 +332,7 @@ def test_report_shows_the_device_clock_in_its_zone(
                                 "--report", page, *extra)
         assert code == 0, err
         pages[zone] = page.read_text(encoding="utf-8")
-    start = re.compile(r"Start</td><td>([^<]*)<")
+    start = re.compile(r"First still period</td><td>([^<]*)<")
     first = start.search(pages[None]).group(1)
     assert re.fullmatch(r"2019-05-06 \d\d:\d\d:\d\d -05:00", first), first
     assert start.search(pages["+02:00"]).group(1) == first.replace("-05:00", "+02:00")

@@ -455,7 +455,7 @@ def _input_rows(prov: Mapping[str, Any], rec: Recording | RecordingStream | None
     rows.append(("Units", units))
     start = _start_time(rec, per, meta)
     if start:
-        rows.append(("Start", start))
+        rows.append(start)
     rows.append(("Still periods", f"{len(per)} ({int(np.sum(per.n)):,} samples)"
                  + (f", threshold {per.threshold:.4g} {raw_name(per.units)}"
                     if np.isfinite(per.threshold) else "")))
@@ -473,20 +473,21 @@ def _input_rows(prov: Mapping[str, Any], rec: Recording | RecordingStream | None
 
 
 def _start_time(rec: Recording | RecordingStream | None, per: StillPeriods,
-                meta: Mapping[str, Any]) -> str | None:
-    """The first time as its clock tells it (`accelcal._clock`): a device's clock reading
-    with its zone's offset (the zone given when reading, else the one the file states),
-    epoch seconds in that zone or UTC; None when the times are not dates."""
-    t0 = None
+                meta: Mapping[str, Any]) -> tuple[str, str] | None:
+    """(Label, the first time as its clock tells it: `accelcal._clock`): the recording's
+    first sample, or (a stream, not read again) its first still period; a device's clock
+    reading with its zone's offset (the zone given when reading, else the one the file
+    states), epoch seconds in that zone or UTC; None when the times are not dates."""
+    t0, label = None, "Start"
     if isinstance(rec, Recording) and rec.time is not None and len(rec):
         t0 = float(rec.time[0])
     elif len(per):
-        t0 = float(np.min(per.t_start))
+        t0, label = float(np.min(per.t_start)), "First still period"
     read = dict(rec.metadata or {}) if rec is not None else {}
     zone = read.get("zone") or meta.get("zone")
     local = bool(read.get("time_is_local", meta.get("time_is_local")))
     text = instant_text(t0, local=local, zone=None if zone is None else str(zone))
-    return None if text is None else clock_text(text)
+    return None if text is None else (label, clock_text(text))
 
 
 def _duration(s: float) -> str:
