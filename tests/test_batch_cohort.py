@@ -337,3 +337,17 @@ def test_iso_time_in_a_named_zone():
         "2020-09-13T12:26:40.000+01:00"
     assert _iso(1_610_000_000.0, local=True, zone="Europe/London") == \
         "2021-01-07T06:13:20.000+00:00"  # winter: GMT
+
+
+def test_reader_warnings_go_into_the_row_not_the_log(client, tmp_path, capfd):
+    """A damaged file's reader warning is a fact of its row (plain text), never a
+    `file:line: AccelcalWarning:` line on the console, with `apply` reading it twice."""
+    from helpers import real
+
+    src = real("GGIRread/ax3_testfile_corrupt_blocks_0_13_14_142_143_144.cwa")
+    df = batch(src, tmp_path / "out", scheduler=client, apply=True)
+    row = _rows(df)[src.name]
+    assert row["warnings"].endswith("6 corrupt blocks skipped (bad checksum or header); "
+                                    "their samples are missing")
+    assert row["calibrated"] is not None
+    assert "AccelcalWarning" not in capfd.readouterr().err

@@ -472,7 +472,8 @@ def _run_job(job: _Job) -> dict[str, Any]:
         row.update(seen.fields(), **_result_fields(res))
         row["warnings"] = warning_text([*res.warnings, *noticed])
         if job.apply:
-            _write_calibrated(job, res, cal_path)
+            with _warnings_into([]):  # the reader's warnings, said while calibrating
+                _write_calibrated(job, res, cal_path)
             row["calibrated"] = cal_path.name
         else:
             cal_path.unlink(missing_ok=True)  # stale: from an earlier calibration
@@ -494,24 +495,29 @@ def _calibrate_file(job: _Job, sha256: str, seen: Seen, noticed: list[str]) -> A
     watches what it reads, `noticed` receives the texts of the warnings it raised."""
     from .pipeline import calibrate_spec
 
-    stream = seen.watch(_stream(job))
-    # the result carries its warnings (verdict poor); keep them out of the worker's log,
-    # their texts in the row. The filter list is per process: exact with one thread per
-    # worker (the default here and in the README's `dask worker --nthreads 1`); with
-    # several threads a warning may slip through to the worker's log (never into the result).
+    with _warnings_into(noticed):  # the reader's (opening the file too) and the fit's
+        res = calibrate_spec(seen.watch(_stream(job)), job.options)
+    res.provenance["input"] = job.path
+    res.provenance["sha256"] = sha256
+    return res
+
+
+@contextlib.contextmanager
+def _warnings_into(noticed: list[str]) -> Iterator[None]:
+    """Our warnings' texts into `noticed` (the row's), kept out of the worker's log; others
+    go to the log as before. The filter list is per process: exact with one thread per
+    worker (the default here and in the README's `dask worker --nthreads 1`); with several
+    threads a warning may slip through to the worker's log (never into a result)."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", AccelcalWarning)
         try:
-            res = calibrate_spec(stream, job.options)
+            yield
         finally:
             noticed.extend(str(w.message) for w in caught
                            if issubclass(w.category, AccelcalWarning))
             others = [w for w in caught if not issubclass(w.category, AccelcalWarning)]
     for w in others:  # not ours: to the worker's log as before
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    res.provenance["input"] = job.path
-    res.provenance["sha256"] = sha256
-    return res
 
 
 def _stream(job: _Job) -> Any:
@@ -540,10 +546,9 @@ def _write_uncalibrated(job: _Job, row: dict[str, Any], path: Path,
     from ._units import convert
     from .still import guess_units
 
-    stream = _stream(job)
     units = job.options.fit.units
 
-    def chunks() -> Iterator[Any]:
+    def chunks(stream: Any) -> Iterator[Any]:
         factor: float | None = None
         for k, chunk in enumerate(stream):
             if k == 0:
@@ -559,7 +564,9 @@ def _write_uncalibrated(job: _Job, row: dict[str, Any], path: Path,
             yield chunk
 
     try:
-        _write_chunks(path, stream, chunks(), uncalibrated=True)
+        with _warnings_into([]):  # the reader's warnings, said while calibrating
+            stream = _stream(job)
+            _write_chunks(path, stream, chunks(stream), uncalibrated=True)
     except Exception as exc:
         row.update(**_error_fields(exc), calibrated=None)
         row["message"] = f"refused, and its uncalibrated recording not written: {row['message']}"
