@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import warnings
 
@@ -60,3 +61,23 @@ def test_still_table_names_raw_units():
     rec = type(rec)(**{**rec.__dict__, "units": "unknown"})
     text = format_still(accelcal.find_still(rec))
     assert "unknown" not in text and re.search(r"threshold \S+ raw units", text)
+
+
+def test_still_table_shows_dated_periods_on_their_clock():
+    """Epoch-second periods show as clock times with the offset and their length; a device
+    clock of unknown zone says so; seconds since the start stay numbers."""
+    rec = simulate.lab_session(rng=3).recording
+    per = accelcal.find_still(rec)
+    dated = dataclasses.replace(per, t_start=per.t_start + 1_600_000_000.0,
+                                t_stop=per.t_stop + 1_600_000_000.0)
+    first = per.t_start[0]
+    utc = format_still(dated).splitlines()
+    assert "start" in utc[1] and "length s" in utc[1]
+    stamp = f"2020-09-13 12:26:{40 + first:06.3f}Z"
+    assert utc[2].split()[1:3] == stamp.split() and utc[2].split()[3] == \
+        f"{per.t_stop[0] - first:.2f}"
+    zoned = format_still(dated, {"zone": "+09:00"}).splitlines()[2]
+    assert zoned.split()[1:3] == ["2020-09-13", f"21:26:{40 + first:06.3f}+09:00"]
+    local = format_still(dated, {"time_is_local": True})
+    assert local.splitlines()[0].endswith("times on the device's clock, its zone not stated")
+    assert "t_start" in format_still(per).splitlines()[1]

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ._clock import instant_text
 from ._format import describe, details, raw_name
 from ._units import POSE_NAMES
 from .still import StillPeriods
@@ -22,21 +24,48 @@ def format_result(res: CalibrationResult) -> str:
     return details(res)
 
 
-def format_still(p: StillPeriods) -> str:
-    """The still periods as a table."""
+def format_still(p: StillPeriods, metadata: Mapping[str, Any] | None = None) -> str:
+    """The still periods as a table.
+
+    Times that are dates (seconds since 1970) are shown as the clock tells them, with its
+    offset, from the recording's `metadata` (``zone``, ``time_is_local``: a device's clock in
+    its zone, epoch seconds in the zone given or UTC; `accelcal._clock.instant_text`), each
+    period by its start and its length; other times (seconds since the start) as they are.
+    """
     unit = raw_name(p.units)
     floor = p.info.get("noise_floor", float("nan"))
     head = (f"{len(p)} still period{'' if len(p) == 1 else 's'} (threshold "
             f"{p.threshold:.4g} {unit}, noise floor {floor:.4g} {unit})")
-    rows = [head, "   #    t_start     t_stop      n       mean_x       mean_y       mean_z"
-                  "     std_max  pose"]
+    meta = metadata or {}
+    dated = len(p) > 0 and instant_text(float(p.t_start[0])) is not None
+    if dated:
+        local = bool(meta.get("time_is_local"))
+        zone = None if not meta.get("zone") else str(meta["zone"])
+        width = len(_clock(p.t_start[0], local, zone))
+        if local and zone is None:
+            head += "; times on the device's clock, its zone not stated"
+        rows = [head, f"   #  {'start':<{width}}  length s      n       mean_x       mean_y"
+                      "       mean_z     std_max  pose"]
+    else:
+        rows = [head, "   #    t_start     t_stop      n       mean_x       mean_y       mean_z"
+                      "     std_max  pose"]
     for i in range(len(p)):
         pose = POSE_NAMES[p.pose[i]] if p.pose[i] >= 0 else ""
+        if dated:
+            span = (f"{_clock(p.t_start[i], local, zone):<{width}}  "
+                    f"{p.t_stop[i] - p.t_start[i]:8.2f}")
+        else:
+            span = f"{p.t_start[i]:10.2f} {p.t_stop[i]:10.2f}"
         rows.append(
-            f"{i:4d} {p.t_start[i]:10.2f} {p.t_stop[i]:10.2f} {p.n[i]:6d} "
+            f"{i:4d} {' ' if dated else ''}{span} {p.n[i]:6d} "
             + " ".join(f"{v:12.6g}" for v in p.mean[i])
             + f" {np.max(p.std[i]):11.4g}  {pose}")
     return "\n".join(rows)
+
+
+def _clock(t: float, local: bool, zone: str | None) -> str:
+    text = instant_text(float(t), local=local, zone=zone, sep=" ", timespec="milliseconds")
+    return text or ""
 
 
 def format_demo(sim: Simulation, res: CalibrationResult) -> str:

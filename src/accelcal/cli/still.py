@@ -57,5 +57,5 @@ def _cmd_still(args: argparse.Namespace) -> int:
         return 0
     from ..summary import format_still
 
-    print(format_still(periods))
+    print(format_still(periods, stream.metadata))
     return 0
