@@ -299,6 +299,19 @@ def test_apply_calibrates_every_row(capsys: pytest.CaptureFixture[str], work: di
     np.testing.assert_allclose(f, cal.apply(rows[:, 1:4]), rtol=0, atol=1e-12)
 
 
+def test_options_may_stand_between_the_positional_arguments(
+        capsys: pytest.CaptureFixture[str], work: dict[str, Path]) -> None:
+    """`apply CAL -o OUT INPUT` and `apply CAL --json INPUT -o OUT` read as `apply CAL INPUT
+    -o OUT` (argparse's intermixed parsing), the same file either way."""
+    a, b = work["out"] / "a.csv", work["out"] / "b.csv"
+    code, _, err = cli_call(capsys, "apply", work["cal"], "-o", a, work["x"])
+    assert code == 0, err
+    code, stdout, err = cli_call(capsys, "apply", work["cal"], "--json", work["x"], "-o", b)
+    assert code == 0, err
+    assert json.loads(stdout)["output"] == str(b)
+    assert a.read_bytes() == b.read_bytes()
+
+
 def test_apply_with_a_bare_matrix_and_offset(capsys: pytest.CaptureFixture[str],
                                              work: dict[str, Path]) -> None:
     full = json.loads(work["cal"].read_text(encoding="utf-8"))

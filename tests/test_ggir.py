@@ -219,7 +219,7 @@ def test_apply_ggir_coefficients_flag_takes_the_table_in_the_calibrations_place(
     np.testing.assert_allclose(want, Calibration.load(cal).apply(accelcal.read(data).acc),
                                rtol=0, atol=1e-9)  # the gain model is GGIR's form exactly
     capsys.readouterr()
-    both = ["apply", str(cal), str(data), "--ggir-coefficients", str(table), "-o", str(out)]
+    both = ["apply", str(cal), "--ggir-coefficients", str(table), str(data), "-o", str(out)]
     assert run(both) == 2
     assert "not both" in capsys.readouterr().err
     assert run(["apply", str(data), "-o", str(tmp_path / "n.parquet")]) == 2

@@ -128,6 +128,23 @@ _COMMANDS = ("calibrate", "apply", "still", "info", "plan", "live", "simulate", 
              "report", "batch")
 
 
+class _CommandParser(argparse.ArgumentParser):
+    """A command's parser: options may stand between its positional arguments
+    (``apply cal.json -o out.csv in.csv``), as `argparse`'s intermixed parsing allows; a
+    parser with sub-commands of its own parses as usual."""
+
+    def parse_known_args(self, args: Any = None, namespace: Any = None) -> Any:
+        nested = any(a.nargs in (argparse.PARSER, argparse.REMAINDER)
+                     for a in self._get_positional_actions())
+        if nested or getattr(self, "_intermixing", False):
+            return super().parse_known_args(args, namespace)
+        self._intermixing = True
+        try:
+            return self.parse_known_intermixed_args(args, namespace)
+        finally:
+            self._intermixing = False
+
+
 def _parser() -> argparse.ArgumentParser:
     import importlib
 
@@ -138,7 +155,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Calibrate MEMS accelerometers from still periods.",
     )
     p.add_argument("--version", action="version", version=f"accelcal {__version__}")
-    sub = p.add_subparsers(title="commands", metavar="COMMAND")
+    sub = p.add_subparsers(title="commands", metavar="COMMAND", parser_class=_CommandParser)
     for name in _COMMANDS:  # in the order `accelcal --help` lists them
         importlib.import_module(f"{__package__}.{name}").register(sub)
     return p

@@ -19,10 +19,11 @@ __all__ = ["register"]
 def register(sub: Any) -> None:
     """Add `apply` to the `accelcal` sub-parsers `sub`."""
     a = sub.add_parser("apply", help="calibrate a recording with a calibration file")
-    a.add_argument("paths", nargs="+", metavar="[CALIBRATION] INPUT",
-                   help="the calibration JSON (at least `matrix` and `offset`) or GGIR's "
-                        "coefficient table (.csv, the input's row), then the recording; "
-                        "the recording alone with --ggir-coefficients")
+    a.add_argument("calibration", nargs="?",
+                   help="calibration JSON (at least `matrix` and `offset`), or GGIR's "
+                        "coefficient table (.csv, the input's row); left out with "
+                        "--ggir-coefficients")
+    a.add_argument("input", help="the recording")
     a.add_argument("--ggir-coefficients", metavar="FILE.csv",
                    help="GGIR's coefficient table (its data_quality_report.csv, or a table of "
                         "`accelcal export --format ggir` or `batch --ggir-coefficients`): "
@@ -95,17 +96,16 @@ def _cmd_apply(args: argparse.Namespace) -> int:
 
 
 def _calibration_and_input(args: argparse.Namespace) -> tuple[str, str]:
-    """(The calibration's path: the first path or --ggir-coefficients; the input's)."""
-    paths = args.paths
+    """(The calibration's path: the positional one or --ggir-coefficients; the input's)."""
     if args.ggir_coefficients:
-        if len(paths) != 1:
+        if args.calibration is not None:
             raise InputError("give a calibration file or --ggir-coefficients, not both "
                              "(accelcal apply --ggir-coefficients FILE.csv INPUT -o OUT)")
-        return str(args.ggir_coefficients), paths[0]
-    if len(paths) != 2:
+        return str(args.ggir_coefficients), args.input
+    if args.calibration is None:
         raise InputError("give a calibration file and the input (accelcal apply cal.json "
                          "INPUT -o OUT) or GGIR's coefficients (--ggir-coefficients FILE.csv)")
-    return paths[0], paths[1]
+    return args.calibration, args.input
 
 
 def _time_layout(stream: Any) -> tuple[Any, bool]:
