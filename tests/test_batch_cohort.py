@@ -340,3 +340,34 @@ def test_reader_warnings_go_into_the_row_not_the_log(client, tmp_path, capfd):
                                     "their samples are missing")
     assert row["calibrated"] is not None
     assert "AccelcalWarning" not in capfd.readouterr().err
+
+
+def test_the_end_of_a_recording_through_summer_time_keeps_its_clocks_offset():
+    """Set on GMT on 2021-03-27 and read 24 h later (the clocks went forward that night):
+    the device's clock reads 23:00 again, the instant is 23:00Z, London shows 00:00 BST."""
+    first = 1_616_886_000.0  # 2021-03-27T23:00 on the device's clock
+    assert _iso(first, local=True, zone="Europe/London") == "2021-03-27T23:00:00.000+00:00"
+    assert _iso(first + 86400, local=True, zone="Europe/London", first=first) == \
+        "2021-03-29T00:00:00.000+01:00"
+
+
+def test_without_apply_the_copies_stay_and_an_older_batchs_parquet_is_redone(applied,
+                                                                             client):
+    """A run without apply keeps every copy and computes nothing; a calibrated Parquet
+    without the `uncalibrated` column (an older batch's) is computed again with apply."""
+    import pyarrow.parquet as pq
+
+    _, out, d = applied
+    events = []
+    batch(str(d / "*.cwa"), out, scheduler=client, model="gain", progress=events.append)
+    assert events[-1].skipped == 2
+    assert (out / "flat.calibrated.parquet").exists()
+    assert (out / "wrist1.calibrated.parquet").exists()
+    old = pq.read_table(out / "wrist1.calibrated.parquet").drop_columns(["uncalibrated"])
+    pq.write_table(old, out / "wrist1.calibrated.parquet")
+    events = []
+    batch(str(d / "*.cwa"), out, scheduler=client, model="gain", apply=True,
+          progress=events.append)
+    assert events[-1].skipped == 1 and events[-1].calibrated == 1  # wrist1 only
+    again = pq.read_table(out / "wrist1.calibrated.parquet")
+    assert "uncalibrated" in again.column_names and again.num_rows == SAMPLES

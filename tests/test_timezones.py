@@ -234,21 +234,38 @@ def test_npy_keeps_float_seconds(tmp_path: Path, cal: Path,
     np.testing.assert_array_equal(np.load(out)[:, 0], _times(ISM))
 
 
-def test_local_clock_in_a_repeated_hour_is_the_earlier_instant(tmp_path: Path) -> None:
-    """01:30 happened twice in London on 2021-10-31 (BST, then GMT): the earlier is taken;
-    01:30 on 2021-03-28 never happened: it becomes the transition, 01:00Z (02:00 BST), and
-    02:30 BST that day is 01:30Z."""
-    clock = [dt.datetime(2021, 10, 31, 1, 30), dt.datetime(2021, 3, 28, 1, 30)]
-    t = np.array([c.replace(tzinfo=dt.timezone.utc).timestamp() for c in clock] + [
-        dt.datetime(2021, 3, 28, 2, 30, tzinfo=dt.timezone.utc).timestamp()])
+def test_a_device_clock_keeps_its_offset_across_summer_time(tmp_path: Path) -> None:
+    """A device set in London on winter time runs on through the night the clocks go
+    forward (2021-03-28 01:00Z): its readings stay uniform, so do the instants (no 1-h
+    jump), and the zone shows them as +00:00 before and +01:00 after the change."""
+    start = dt.datetime(2021, 3, 27, 23, 0, tzinfo=dt.timezone.utc).timestamp()
+    t = start + np.arange(5) * 3600.0  # readings 23:00 ... 03:00, one an hour
     out = tmp_path / "dst.parquet"
-    write_table(out, Recording(acc=np.zeros((3, 3)), fs=1.0, time=t),
+    write_table(out, Recording(acc=np.zeros((5, 3)), fs=1 / 3600, time=t),
+                clock=Clock("Europe/London", local=True))
+    kind, us = _us(out)
+    assert kind == pa.timestamp("us", tz="Europe/London")
+    np.testing.assert_array_equal(us, np.round(t * 1e6))  # GMT: the readings are UTC
+    shown = [v.isoformat() for v in pq.read_table(out).column("time").to_pylist()]
+    assert shown == ["2021-03-27T23:00:00+00:00", "2021-03-28T00:00:00+00:00",
+                     "2021-03-28T02:00:00+01:00", "2021-03-28T03:00:00+01:00",
+                     "2021-03-28T04:00:00+01:00"]
+    csv = tmp_path / "dst.csv"
+    write_table(csv, Recording(acc=np.zeros((5, 3)), fs=1 / 3600, time=t),
+                clock=Clock("Europe/London", local=True))
+    assert csv.read_text().splitlines()[3].startswith('"2021-03-28T02:00:00.000000+01:00"')
+
+
+def test_a_clock_set_in_the_repeated_hour_takes_the_earlier_offset(tmp_path: Path) -> None:
+    """01:30 happened twice in London on 2021-10-31 (BST, then GMT): a clock whose first
+    reading is 01:30 is taken to run on BST (+01:00), for the whole recording."""
+    first = dt.datetime(2021, 10, 31, 1, 30, tzinfo=dt.timezone.utc).timestamp()
+    t = np.array([first, first + 7200.0])
+    out = tmp_path / "back.parquet"
+    write_table(out, Recording(acc=np.zeros((2, 3)), fs=1 / 7200, time=t),
                 clock=Clock("Europe/London", local=True))
     _, us = _us(out)
-    want = [dt.datetime(2021, 10, 31, 0, 30, tzinfo=dt.timezone.utc),
-            dt.datetime(2021, 3, 28, 1, 0, tzinfo=dt.timezone.utc),
-            dt.datetime(2021, 3, 28, 1, 30, tzinfo=dt.timezone.utc)]
-    assert us.tolist() == [int(w.timestamp()) * 1_000_000 for w in want]
+    np.testing.assert_array_equal(us, np.round((t - 3600.0) * 1e6))
 
 
 # ---------------------------------------------------------------------------------------
@@ -336,3 +353,51 @@ def test_report_shows_the_device_clock_in_its_zone(
     first = start.search(pages[None]).group(1)
     assert re.fullmatch(r"2019-05-06 \d\d:\d\d:\d\d -05:00", first), first
     assert start.search(pages["+02:00"]).group(1) == first.replace("-05:00", "+02:00")
+
+
+@pytest.mark.parametrize("method", ["accelcal", "ggir"])
+def test_the_zone_given_to_calibrate_reaches_its_report(tmp_path: Path, method: str) -> None:
+    """calibrate(..., timezone=) records the zone in the provenance, for either method, and
+    the report shows the start there even beside the recording (which states -05:00)."""
+    import re
+
+    import accelcal
+    from accelcal.report import write_report
+
+    rec = read_device(real("pygt3x/small.gt3x"))
+    res = accelcal.calibrate(rec, timezone="+03:00", method=method)
+    assert res.provenance["metadata"]["zone"] == "+03:00"
+    write_report(tmp_path / "r.html", res, recording=rec)
+    page = (tmp_path / "r.html").read_text(encoding="utf-8")
+    assert re.search(r"Start</td><td>2019-05-06 11:38:38 \+03:00<", page)
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_date_times_without_an_offset_are_a_clocks_readings(tmp_path: Path, fmt: str,
+                                                            cal: Path, capsys) -> None:
+    """A table's date-times without an offset (text, or a Parquet timestamp without a zone)
+    are what a clock read, in a zone the file does not state: --timezone names that zone
+    (21:04 stays 21:04, in Berlin's winter offset) and does not shift them; with an offset
+    they are instants, shown in the zone given."""
+    naive = ["2019-12-23 21:04:06.000", "2019-12-23 21:04:06.500"]
+    src = tmp_path / f"naive.{fmt}"
+    if fmt == "csv":
+        src.write_text("time,x,y,z\n" + "".join(f"{t},0,0,1\n" for t in naive))
+    else:
+        stamps = pa.array([dt.datetime.fromisoformat(t) for t in naive], pa.timestamp("us"))
+        pq.write_table(pa.table({"time": stamps, "x": [0.0] * 2, "y": [0.0] * 2,
+                                 "z": [1.0] * 2}), src)
+    code, out, _ = cli_call(capsys, "info", src)
+    assert code == 0 and " from 2019-12-23 21:04:06 (device clock, zone not stated)" in out
+    code, out, _ = cli_call(capsys, "info", src, "--timezone", "Europe/Berlin")
+    assert code == 0 and " from 2019-12-23 21:04:06 +01:00" in out
+    got = tmp_path / f"out-{fmt}.parquet"
+    code, _, err = cli_call(capsys, "apply", cal, src, "-o", got, "--timezone", "Europe/Berlin")
+    assert code == 0, err
+    first = pq.read_table(got).column("time")[0].as_py()
+    assert first.isoformat() == "2019-12-23T21:04:06+01:00"
+    aware = tmp_path / "aware.csv"
+    aware.write_text("time,x,y,z\n2019-12-23T21:04:06+00:00,0,0,1\n"
+                     "2019-12-23T21:04:06.5+00:00,0,0,1\n")
+    code, out, _ = cli_call(capsys, "info", aware, "--timezone", "Europe/Berlin")
+    assert code == 0 and " from 2019-12-23 22:04:06 +01:00" in out

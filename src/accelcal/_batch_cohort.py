@@ -64,7 +64,7 @@ class Seen:
             "serial": None if serial is None else str(serial),
             "device": None if device is None else str(device),
             "fs": fs, "start": _iso(self.first, local, meta.get("zone")),
-            "end": _iso(self.last, local, meta.get("zone")),
+            "end": _iso(self.last, local, meta.get("zone"), first=self.first),
             "timezone": None if zone in (None, "") else str(zone)}
         if self.samples:
             out["samples"] = self.samples
@@ -72,13 +72,15 @@ class Seen:
         return out
 
 
-def _iso(t: float | None, local: bool = False, zone: str | None = None) -> str | None:
+def _iso(t: float | None, local: bool = False, zone: str | None = None,
+         first: float | None = None) -> str | None:
     """ISO 8601 text of float time `t` as its clock tells it (`accelcal._clock.instant_text`):
     true epoch seconds in `zone`, else UTC ("Z"); a device's local clock (`local`, as its
-    readers state) with its zone's offset, or without any (unknown zone)."""
+    readers state, on its zone's offset at its `first` reading) in its zone's local time,
+    or without any offset (unknown zone)."""
     from ._clock import instant_text
 
-    return instant_text(t, local=local, zone=zone)
+    return instant_text(t, local=local, zone=zone, first=first)
 
 
 def result_fields(res: Any, finite: Any) -> dict[str, Any]:

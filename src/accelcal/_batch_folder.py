@@ -44,12 +44,15 @@ def _is_own_output(name: str) -> bool:
             or name in (f"{SUMMARY_NAME}.parquet", f"{SUMMARY_NAME}.csv"))
 
 
-def _whole_parquet(path: Path, rows: int | None) -> bool:
-    """True when the Parquet footer of `path` reads and it holds `rows` rows."""
+def _whole_parquet(path: Path, rows: int | None, columns: Sequence[str] = ()) -> bool:
+    """True when the Parquet footer of `path` reads and it holds `rows` rows (and
+    `columns`)."""
     import pyarrow.parquet as pq
 
     try:
-        return rows is not None and pq.ParquetFile(path).metadata.num_rows == rows
+        file = pq.ParquetFile(path)
+        return (rows is not None and file.metadata.num_rows == rows
+                and set(columns) <= set(file.schema_arrow.names))
     except Exception:  # missing, truncated, not Parquet
         return False
 

@@ -8,9 +8,13 @@ Where the file states the clock's zone it goes into ``metadata["zone"]``, normal
 ``"+HH:MM"`` / ``"-HH:MM"`` (the file's own text stays in ``metadata["timezone"]``), and
 ``metadata["time_is_local"]`` says the times are clock readings in that zone.
 
-`Clock` tells a writer how to turn float times into instants: a local clock reading ``t``
-in zone ``Z`` is the instant ``t - offset(Z, t)``; float times that are already UTC (tables
-of epoch seconds) are only shown in ``Z``.
+`Clock` tells a writer how to turn float times into instants. A device's clock is set once,
+when the device is configured, and then runs uniformly: it does not follow summer time. Its
+readings in zone ``Z`` are the instants ``t - offset(Z, t0)``, with the offset of ``Z`` at
+the recording's first reading ``t0`` for the whole recording (GGIR's configtz), and each
+instant is shown in ``Z``'s local time of that instant (summer time included, GGIR's
+desiredtz). Float times that are already UTC (tables of epoch seconds) are only shown in
+``Z``.
 """
 
 from __future__ import annotations
@@ -21,7 +25,8 @@ from typing import Any
 
 from ._errors import InputError
 
-__all__ = ["Clock", "check_zone", "clock_of", "clock_text", "instant_text", "mark_local",
+__all__ = ["Clock", "check_zone", "clock_of", "clock_text", "instant_text", "local_offset",
+           "mark_local",
            "with_zone", "zone_keyword", "zone_of_minutes", "zone_of_text"]
 
 # "-05:00:00" (ActiGraph info.txt), "GMT +01:00" (GENEActiv), "+0100", "UTC-5"
@@ -39,12 +44,16 @@ class Clock:
     zone : str
         ``"+HH:MM"``, ``"-HH:MM"`` or an IANA name (``"Europe/London"``).
     local : bool
-        True when the float times are wall-clock readings in `zone` (device files);
-        False when they are UTC seconds since the epoch, shown in `zone`.
+        True when the float times are readings of a device's clock set in `zone` (device
+        files); False when they are UTC seconds since the epoch, shown in `zone`.
+    offset_s : float, optional
+        For a local clock: its offset from UTC, s east, for the whole recording; None until
+        the writer fixes it from the first reading (`local_offset`).
     """
 
     zone: str
     local: bool = False
+    offset_s: float | None = None
 
 
 def _offset_text(sign: str, minutes: int) -> str:
@@ -146,15 +155,33 @@ def mark_local(meta: dict[str, Any], zone: str | None) -> dict[str, Any]:
 _EPOCH_MIN = 1e8  # s: float times above this are a date (seconds since 1970)
 
 
+def local_offset(zone: str, reading: float) -> float:
+    """Seconds east of UTC of `zone` when a clock in it read `reading` (float seconds of a
+    wall clock): for an hour the clock went back, the earlier (summer) offset; for an hour
+    it skipped, the offset before the change.
+
+    >>> local_offset("-05:00", 0.0), local_offset("Europe/London", 1_600_000_000.0)
+    (-18000.0, 3600.0)
+    """
+    import datetime as dt
+
+    wall = dt.datetime.fromtimestamp(reading, dt.timezone.utc).replace(tzinfo=None)
+    off = wall.replace(tzinfo=_tzinfo(zone)).utcoffset()
+    return 0.0 if off is None else off.total_seconds()
+
+
 def instant_text(t: float | None, *, local: bool = False, zone: str | None = None,
-                 sep: str = "T", timespec: str = "milliseconds") -> str | None:
+                 sep: str = "T", timespec: str = "milliseconds",
+                 first: float | None = None) -> str | None:
     """ISO 8601 text of the float time `t` as its clock tells it; None for a time that is
     not a date (seconds since the start or since boot, below 1e8) or not finite.
 
     - UTC epoch seconds (`local` False): in `zone` with its offset, else UTC with ``Z``.
-    - A device's clock reading (`local`, as its readers state): the reading as it is, with
-      `zone`'s offset at that time (``+HH:MM`` or an IANA name), else without any offset
-      (the file does not say which zone the clock kept).
+    - A device's clock reading (`local`, as its readers state), in zone `zone`
+      (``+HH:MM`` or an IANA name): the instant ``t - local_offset(zone, first)`` (`first`:
+      the recording's first reading, default `t`), in `zone`'s local time of that instant;
+      without a zone, the reading as it is, without any offset (the file does not say
+      which zone the clock kept).
 
     Examples
     --------
@@ -164,18 +191,23 @@ def instant_text(t: float | None, *, local: bool = False, zone: str | None = Non
     '2019-05-06T12:38:38+01:00'
     >>> instant_text(1557142718.0), instant_text(12.5)
     ('2019-05-06T11:38:38.000Z', None)
+
+    A device set in London on winter time and read after the clocks went forward:
+
+    >>> instant_text(1616932800.0, local=True, zone="Europe/London", first=1616850000.0,
+    ...              timespec="seconds")
+    '2021-03-28T13:00:00+01:00'
     """
     import datetime as dt
     import math
 
     if t is None or not math.isfinite(t) or t < _EPOCH_MIN:
         return None
+    if local and zone is not None:
+        t = t - local_offset(zone, t if first is None else first)
     instant = dt.datetime.fromtimestamp(round(t, 3), dt.timezone.utc)
-    if local:
-        wall = instant.replace(tzinfo=None)
-        if zone is None:
-            return wall.isoformat(sep, timespec)
-        return wall.replace(tzinfo=_tzinfo(zone)).isoformat(sep, timespec)
+    if local and zone is None:
+        return instant.replace(tzinfo=None).isoformat(sep, timespec)
     if zone is None:
         return instant.isoformat(sep, timespec).replace("+00:00", "Z")
     return instant.astimezone(_tzinfo(zone)).isoformat(sep, timespec)

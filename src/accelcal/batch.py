@@ -376,23 +376,26 @@ def _resumable(row: dict[str, Any] | None, f: str, out: Path, opts_json: str, *,
                skip_refused: bool = False) -> dict[str, Any] | None:
     """`row` when its outputs stand for input `f` under these options, else None.
 
-    A refused file's outputs stand when they are what `apply` and `skip_refused` ask for:
-    its uncalibrated recording, whole, or none.
+    A refused file's outputs stand unless `apply` asks for its uncalibrated copy and that
+    is not whole, or `skip_refused` for none and there is one; without `apply` a copy from
+    an earlier run stays (as calibrated files' do). A calibrated Parquet without the
+    ``uncalibrated`` column (of an older batch) is not whole.
     """
     if row is None or row["file"] != f or row["options"] != opts_json:
         return None
     if row["verdict"] == Verdict.REFUSED.value and not retry_failed:
-        wanted = apply and not skip_refused
-        written = row.get("calibrated") is not None
-        if wanted != written or (written and not _whole_parquet(out / row["calibrated"],
-                                                                row.get("samples"))):
-            return None  # computed again: written, or its stale output removed
-        return row
+        copy = row.get("calibrated")
+        whole = copy is not None and _whole_parquet(out / copy, row["samples"], _FLAGGED)
+        if apply and not skip_refused and not whole:
+            return None  # computed again: its uncalibrated copy is written
+        if apply and skip_refused and copy is not None:
+            return None  # computed again: its copy is removed
+        return row if whole or copy is None else {**row, "calibrated": None}
     if row["verdict"] not in _CALIBRATED:
         return None if retry_failed else row
     calibrated = f"{row['name']}{_CALIBRATED_SUFFIX}"
     if row["calibrated"] != calibrated or not _whole_parquet(out / calibrated,
-                                                            row["samples"]):
+                                                            row["samples"], _FLAGGED):
         row = {**row, "calibrated": None}
     return None if apply and row["calibrated"] is None else row
 
@@ -441,6 +444,7 @@ def _assign_names(files: Sequence[str], rows: dict[str, dict[str, Any]]) -> dict
 
 _NOT_RECORDED = ("points", "method")  # not batch options: records name the ones it takes
 _RECORDED_WHEN_GIVEN = ("timezone",)  # newer options: records without them stay valid
+_FLAGGED = ("uncalibrated",)  # a calibrated Parquet without it is of an older batch
 
 
 def _options_json(options: CalibrateSpec) -> str:
@@ -567,9 +571,9 @@ def _write_uncalibrated(job: _Job, row: dict[str, Any], path: Path,
         with _warnings_into([]):  # the reader's warnings, said while calibrating
             stream = _stream(job)
             _write_chunks(path, stream, chunks(stream), uncalibrated=True)
-    except Exception as exc:
-        row.update(**_error_fields(exc), calibrated=None)
-        row["message"] = f"refused, and its uncalibrated recording not written: {row['message']}"
+    except Exception as exc:  # still refused; a rerun tries the copy again
+        why = _error_fields(exc)["message"]
+        row["message"] = f"{row['message']}; its uncalibrated recording was not written: {why}"
         return
     row["calibrated"] = path.name
     row["warnings"] = warning_text(noticed)

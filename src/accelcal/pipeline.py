@@ -358,7 +358,8 @@ def _calibrate_ggir(data: Any, spec: CalibrateSpec, progress: Any) -> Calibratio
         exc.still = periods
         raise
     prov = {"method": "ggir", "accelcal": version(),
-            "samples": periods.info.get("samples"), "fs": stream.fs}
+            "samples": periods.info.get("samples"), "fs": stream.fs,
+            "metadata": jsonable(stream.metadata)}
     if isinstance(data, (str, Path)):
         prov["input"] = str(data)
     return stamped(res, prov)

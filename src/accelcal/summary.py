@@ -52,7 +52,7 @@ def format_still(p: StillPeriods, metadata: Mapping[str, Any] | None = None) -> 
     for i in range(len(p)):
         pose = POSE_NAMES[p.pose[i]] if p.pose[i] >= 0 else ""
         if dated:
-            span = (f"{_clock(p.t_start[i], local, zone):<{width}}  "
+            span = (f"{_clock(p.t_start[i], local, zone, p.t_start[0]):<{width}}  "
                     f"{p.t_stop[i] - p.t_start[i]:8.2f}")
         else:
             span = f"{p.t_start[i]:10.2f} {p.t_stop[i]:10.2f}"
@@ -63,8 +63,9 @@ def format_still(p: StillPeriods, metadata: Mapping[str, Any] | None = None) -> 
     return "\n".join(rows)
 
 
-def _clock(t: float, local: bool, zone: str | None) -> str:
-    text = instant_text(float(t), local=local, zone=zone, sep=" ", timespec="milliseconds")
+def _clock(t: float, local: bool, zone: str | None, first: float | None = None) -> str:
+    text = instant_text(float(t), local=local, zone=zone, sep=" ", timespec="milliseconds",
+                        first=first)
     return text or ""
 
 

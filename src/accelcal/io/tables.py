@@ -40,6 +40,7 @@ unit is between 1 us and 3 h; otherwise they stay seconds.
 from __future__ import annotations
 
 import itertools
+import re
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import replace
 from functools import partial
@@ -49,6 +50,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from .._clock import mark_local
 from .._errors import InputError
 from .._units import POSE_NAMES
 from ..recording import Recording, RecordingStream, concat
@@ -65,6 +67,7 @@ from .files import check_input_file
 __all__ = ["POSE_NAMES", "read_table", "recording_from_frame", "scan_table"]
 
 _HEAD_ROWS = 10_000
+_OFFSET_END = re.compile(r"(?:Z|[+-]\d\d(?::?\d\d)?)$", re.IGNORECASE)  # ISO's offset
 _READ_CHUNK = 1 << 20
 
 Columns = Sequence[str] | Mapping[str, str | None] | str | None
@@ -195,6 +198,7 @@ def _stream(src: Source, size: int, fs: float) -> Iterator[Recording]:
 def _head(src: Source) -> Recording:
     """The first rows of the source, converted (for the sample rate)."""
     for _, tbl in _tables(src, _HEAD_ROWS):
+        _mark_clock(src, tbl)
         return to_recording(tbl, src, 0, 1.0)
     raise InputError(f"{src.path}: holds zero samples; give a file with data rows")
 
@@ -202,9 +206,30 @@ def _head(src: Source) -> Recording:
 def _whole(src: Source, size: int) -> Recording:
     """Every row of `src` in one `Recording` (fs 1.0: the caller sets it), filled into
     arrays allocated once for the rows the file holds (or, for text, about holds)."""
-    chunks = (to_recording(t, src, start, 1.0) for start, t in _tables(src, size))
+    chunks = (to_recording(_mark_clock(src, t) if start == 0 else t, src, start, 1.0)
+              for start, t in _tables(src, size))
     rows = src.n_rows or src.rows_estimate
     return concat(chunks) if rows is None else _filled(chunks, rows + rows // 50)
+
+
+def _mark_clock(src: Source, tbl: Any) -> Any:
+    """Record in the source's metadata that its times are clock readings of no stated
+    zone (``time_is_local``, as the device readers say it) when the first table's time
+    column is date-times without an offset (``2019-12-23 21:04:06``, a Parquet timestamp
+    without a zone); `tbl` itself. Date-times with an offset or ``Z`` are instants."""
+    if "time" not in tbl.column_names or not len(tbl):
+        return tbl
+    col = tbl.column("time")
+    if pa.types.is_timestamp(col.type):
+        naive = col.type.tz is None
+    elif pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
+        first = next((v for v in col.to_pylist()[:1] if v), "")
+        naive = _OFFSET_END.search(first.strip()) is None
+    else:
+        return tbl
+    if naive and isinstance(src.metadata, dict):
+        mark_local(src.metadata, None)
+    return tbl
 
 
 def _filled(chunks: Iterable[Recording], n: int) -> Recording:

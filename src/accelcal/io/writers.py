@@ -14,9 +14,9 @@ y, z float64 array and so drops temperature, pose and imputed.
 Time zones. Given a `Clock`, ``time`` becomes time-zone-aware: a Parquet
 ``timestamp[us, tz=ZONE]`` column, ISO 8601 text with the offset in CSV/TSV
 (``2019-09-17T18:40:00.000000-04:00``); NPY keeps float seconds. Device clocks
-(``Clock.local``) are read as wall-clock times in the zone; a wall-clock time that occurs
-twice (the hour a zone falls back) is taken as the earlier instant, one that does not occur
-(the hour it springs forward) as the instant of the transition.
+(``Clock.local``) run on the offset their zone had at the first reading, for the whole
+recording (a device does not follow summer time: `accelcal._clock`); each instant is then
+shown in the zone's local time of that instant.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import contextlib
 import os
 import struct
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO
@@ -35,7 +35,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
-from .._clock import Clock
+from .._clock import Clock, local_offset
 from .._errors import InputError
 from .._units import POSE_NAMES
 from ..recording import Recording
@@ -182,6 +182,14 @@ class TableWriter:
         """Append the samples of `chunk` ((n, 3) ``acc`` plus its optional columns)."""
         if self._closed:
             raise InputError("this TableWriter is closed; open a new one")
+        clock = self._layout.clock
+        if clock is not None and clock.local and clock.offset_s is None \
+                and chunk.time is not None and len(chunk.time):
+            finite = np.asarray(chunk.time, dtype=np.float64)
+            finite = finite[np.isfinite(finite)]
+            if len(finite):  # the clock's one offset: at its first reading
+                clock = replace(clock, offset_s=local_offset(clock.zone, float(finite[0])))
+                self._layout = replace(self._layout, clock=clock)
         table = _to_table(chunk, self._layout, self._format)
         if self._sink is None:
             self._sink = _open_sink(self._tmp, self._format, table.schema)
@@ -273,21 +281,21 @@ def _check_names(names: Sequence[str], imputed: bool = False,
 
 
 def _time_column(time: Any, clock: Clock | None, fmt: str) -> Any:
-    """Float seconds, or (with a clock) tz-aware timestamps: Parquet values, CSV ISO text."""
+    """Float seconds, or (with a clock) tz-aware timestamps: Parquet values, CSV ISO text.
+
+    A local clock's readings become instants with its one offset (`Clock.offset_s`, fixed
+    by `TableWriter.write` from the first reading): a device's clock does not follow
+    summer time; the zone then shows each instant in its own local time.
+    """
     t = np.asarray(time, dtype=np.float64)
     if clock is None or fmt == "npy":
         return arrow_array(t)
     import pyarrow.compute as pc
 
     bad = ~np.isfinite(t)
-    us = np.round(np.where(bad, 0.0, t) * 1e6).astype(np.int64)
-    if clock.local:
-        naive = pa.array(us, pa.timestamp("us"), mask=bad)
-        ts = pc.assume_timezone(
-            naive, timezone=clock.zone, ambiguous="earliest", nonexistent="latest"
-        )
-    else:
-        ts = pa.array(us, pa.timestamp("us", tz=clock.zone), mask=bad)
+    shift = clock.offset_s if clock.local and clock.offset_s is not None else 0.0
+    us = np.round((np.where(bad, 0.0, t) - shift) * 1e6).astype(np.int64)
+    ts = pa.array(us, pa.timestamp("us", tz=clock.zone), mask=bad)
     if fmt == "parquet":
         return ts
     text = pc.strftime(ts, format="%Y-%m-%dT%H:%M:%S%z")  # %z is +HHMM: ISO wants +HH:MM

@@ -476,17 +476,17 @@ def _start_time(rec: Recording | RecordingStream | None, per: StillPeriods,
                 meta: Mapping[str, Any]) -> tuple[str, str] | None:
     """(Label, the first time as its clock tells it: `accelcal._clock`): the recording's
     first sample, or (a stream, not read again) its first still period; a device's clock
-    reading with its zone's offset (the zone given when reading, else the one the file
-    states), epoch seconds in that zone or UTC; None when the times are not dates."""
+    reading in its zone's local time (the zone of `meta`: the calibration's provenance over
+    the recording's), epoch seconds in that zone or UTC; None when the times are not
+    dates."""
     t0, label = None, "Start"
     if isinstance(rec, Recording) and rec.time is not None and len(rec):
         t0 = float(rec.time[0])
     elif len(per):
         t0, label = float(np.min(per.t_start)), "First still period"
-    read = dict(rec.metadata or {}) if rec is not None else {}
-    zone = read.get("zone") or meta.get("zone")
-    local = bool(read.get("time_is_local", meta.get("time_is_local")))
-    text = instant_text(t0, local=local, zone=None if zone is None else str(zone))
+    zone = meta.get("zone")  # the calibration's (the zone it was given), else the recording's
+    text = instant_text(t0, local=bool(meta.get("time_is_local")),
+                        zone=None if zone is None else str(zone))
     return None if text is None else (label, clock_text(text))
 
 
