@@ -26,8 +26,7 @@ from typing import Any
 from ._errors import InputError
 
 __all__ = ["Clock", "check_zone", "clock_of", "clock_text", "instant_text", "local_offset",
-           "mark_local",
-           "with_zone", "zone_keyword", "zone_of_minutes", "zone_of_text"]
+           "mark_local", "with_zone", "zone_keyword", "zone_of_minutes", "zone_of_text"]
 
 # "-05:00:00" (ActiGraph info.txt), "GMT +01:00" (GENEActiv), "+0100", "UTC-5"
 _OFFSET = re.compile(r"^(?:GMT|UTC)?\s*([+-])\s*(\d{1,2})(?::?(\d{2}))?(?::00)?$", re.IGNORECASE)

@@ -543,8 +543,9 @@ def _write_calibrated(job: _Job, res: Any, path: Path) -> None:
 def _write_uncalibrated(job: _Job, row: dict[str, Any], path: Path,
                         noticed: list[str]) -> None:
     """A refused file's samples as read, in the output units where the raw units are g or
-    m/s^2 (else as they are, said in the row's warnings), flagged ``uncalibrated``. A
-    failure to write fails the file (its row says why)."""
+    m/s^2 (else as they are, said in the row's warnings), flagged ``uncalibrated``. When it
+    cannot be written the file stays refused, its message says why, and a rerun with
+    `apply` tries again."""
     import dataclasses as dc
 
     from ._units import convert
