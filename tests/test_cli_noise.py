@@ -164,6 +164,40 @@ def test_seconds_and_sample_indices_select_the_same_span(
                                                 "t_stop": 250.5}
 
 
+def test_date_times_select_the_span_on_the_recordings_clock(
+        capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """--start/--stop as `still` prints them: instants for epoch seconds (any offset), the
+    clock's own reading for naive date-times (a clock of unknown zone); the same samples
+    as seconds from the first sample."""
+    import datetime as dt
+
+    rec = simulate_rest(0.05, FS, flicker=0.0, rng=3)  # 180 s
+    t0 = 1_600_000_000.0  # 2020-09-13T12:26:40Z
+    epoch = tmp_path / "epoch.parquet"
+    write_table(epoch, Recording(rec.acc, FS, time=t0 + np.arange(len(rec)) / FS))
+    naive = tmp_path / "naive.csv"
+    clock = [dt.datetime.fromtimestamp(t0 + k / FS, dt.timezone.utc).strftime(
+        "%Y-%m-%d %H:%M:%S.%f") for k in range(len(rec))]
+    naive.write_text("time,x,y,z\n" + "".join(
+        f"{c},{a[0]:.9g},{a[1]:.9g},{a[2]:.9g}\n" for c, a in zip(clock, rec.acc, strict=True)))
+
+    def span(src: Path, start: str, stop: str) -> dict:
+        code, out, err = cli_call(capsys, "noise", src, "--start", start, "--stop", stop,
+                                  "--json")
+        assert code == 0, err
+        return json.loads(out)["span"]
+
+    want = span(epoch, "10", "100.5")
+    assert (want["start"], want["stop"]) == (1000, 10050)
+    for got in (span(epoch, "2020-09-13T12:26:50Z", "2020-09-13 14:28:20.5+02:00"),
+                span(naive, "2020-09-13T12:26:50", "2020-09-13 12:28:20.500")):
+        assert got == pytest.approx(want, abs=1e-6)  # the clock's seconds: float64 of 1.6e9
+    code, _, err = cli_call(capsys, "noise", naive, "--start", "2020-09-13T12:26:50Z")
+    assert code == 2 and "the device's clock has no stated zone" in _one_line(err)
+    code, _, err = cli_call(capsys, "noise", epoch, "--start", "2020-09-13T12:00:00Z")
+    assert code == 2 and "comes before the recording's first sample" in _one_line(err)
+
+
 @pytest.mark.parametrize(("argv", "code", "message"), [
     (["--start", "abc"], 2, "--start takes seconds from the first sample (45, 45.5s) or a "
      "sample index (4500samples); got 'abc'"),

@@ -401,3 +401,19 @@ def test_date_times_without_an_offset_are_a_clocks_readings(tmp_path: Path, fmt:
                      "2019-12-23T21:04:06.5+00:00,0,0,1\n")
     code, out, _ = cli_call(capsys, "info", aware, "--timezone", "Europe/Berlin")
     assert code == 0 and " from 2019-12-23 22:04:06 +01:00" in out
+
+
+@given(t=st.floats(1.0e9, 2.0e9), lag=st.floats(0.0, 3.0e7),
+       zone=st.sampled_from([None, "+00:00", "-05:00", "+05:45", "Europe/London",
+                             "America/New_York", "Australia/Lord_Howe"]),
+       local=st.booleans())
+def test_a_printed_time_reads_back_to_the_clocks_seconds(t: float, lag: float,
+                                                         zone: str | None, local: bool) -> None:
+    """`reading_of` inverts `instant_text` (what info, still and the summary print) for
+    epoch seconds and device clocks alike, months after the first reading, summer time or
+    not; to the millisecond the text holds."""
+    from accelcal._clock import instant_text, reading_of
+
+    text = instant_text(t + lag, local=local, zone=zone, first=t)
+    assert reading_of(text, local=local, zone=zone, first=t) == pytest.approx(t + lag,
+                                                                              abs=5e-4)

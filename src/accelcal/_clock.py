@@ -26,7 +26,8 @@ from typing import Any
 from ._errors import InputError
 
 __all__ = ["Clock", "check_zone", "clock_of", "clock_text", "instant_text", "local_offset",
-           "mark_local", "with_zone", "zone_keyword", "zone_of_minutes", "zone_of_text"]
+           "mark_local", "reading_of", "with_zone", "zone_keyword", "zone_of_minutes",
+           "zone_of_text"]
 
 # "-05:00:00" (ActiGraph info.txt), "GMT +01:00" (GENEActiv), "+0100", "UTC-5"
 _OFFSET = re.compile(r"^(?:GMT|UTC)?\s*([+-])\s*(\d{1,2})(?::?(\d{2}))?(?::00)?$", re.IGNORECASE)
@@ -244,3 +245,41 @@ def clock_text(iso: str | None) -> str:
     if zone is None:
         return f"{date} {clock} (device clock, zone not stated)"
     return f"{date} {clock} {'UTC' if zone == 'Z' else zone}"
+
+
+def reading_of(text: str, *, local: bool = False, zone: str | None = None,
+               first: float | None = None) -> float | None:
+    """The float time of a clock that an ISO 8601 date-time `text` names (the inverse of
+    `instant_text`); None when `text` is not a date-time.
+
+    A date-time with an offset (or ``Z``) is an instant: for a device's clock in `zone`
+    its reading ``instant + local_offset(zone, first)``, else its epoch seconds. One
+    without an offset is read as the clock shows it: a device's reading as it is, epoch
+    seconds in `zone` (else UTC).
+
+    >>> reading_of("2019-05-06 11:41:03.600-05:00", local=True, zone="-05:00")
+    1557142863.6
+    >>> reading_of("2019-05-06T16:41:03.6Z"), reading_of("45.5")
+    (1557160863.6, None)
+    """
+    import datetime as dt
+
+    s = str(text).strip()
+    if not re.match(r"^\d{4}-\d\d-\d\d([T ]\d\d:\d\d(:\d\d(\.\d+)?)?)?", s):
+        return None
+    try:
+        when = dt.datetime.fromisoformat(s.replace("Z", "+00:00").replace("z", "+00:00"))
+    except ValueError:
+        return None
+    if when.tzinfo is None:
+        if local or zone is None:
+            return when.replace(tzinfo=dt.timezone.utc).timestamp()
+        return when.replace(tzinfo=_tzinfo(zone)).timestamp()
+    instant = when.timestamp()
+    if not local:
+        return instant
+    if zone is None:
+        raise InputError(f"{s} is an instant, but the device's clock has no stated zone: "
+                         "give the date-time as the clock shows it (without an offset), or "
+                         "timezone=...")
+    return instant + local_offset(zone, instant if first is None else first)

@@ -26,8 +26,10 @@ period is found, when more than 10 % of its samples lie outside every still peri
 two consecutive still periods differ in mean by more than 10 thresholds on an axis (the sensor
 was turned); the message names the still periods and suggests --start/--stop. When more than
 one window (--window, 1 s) of it is not still, a warning says how much and where.
---start/--stop: seconds from the first sample (45, 45.5, 45.5s; the nearest sample), or a
-sample index with the suffix "samples" (4500samples); --stop is exclusive.
+--start/--stop: seconds from the first sample (45, 45.5, 45.5s; the nearest sample), a
+sample index with the suffix "samples" (4500samples), or, for a recording whose times are
+dates, a date-time as `accelcal still` and `info` print it (2019-05-06T11:41:03-05:00, or
+without the offset as the clock shows it); --stop is exclusive.
 Units: g and m/s^2 are recognised from the norms (like `calibrate`); other data stay in raw
 units: give --calibration (a fit of this sensor) for readings in g or m/s^2.
 """
@@ -194,8 +196,8 @@ def _span(rec: Any, start: str | None, stop: str | None
         raise InputError("the recording holds no samples")
     t = np.arange(n) / rec.fs if rec.time is None else np.asarray(rec.time, float) - rec.time[0]
     end = float(t[-1]) + 1.0 / rec.fs
-    i = 0 if start is None else _index("--start", start, t, end, rec.fs)
-    j = n if stop is None else _index("--stop", stop, t, end, rec.fs)
+    i = 0 if start is None else _index("--start", _from_date(start, rec), t, end, rec.fs)
+    j = n if stop is None else _index("--stop", _from_date(stop, rec), t, end, rec.fs)
     if i >= n:
         raise InputError(f"--start {start} lies at the end of the recording ({n} samples, "
                          f"{end:.2f} s): give an earlier start")
@@ -203,6 +205,26 @@ def _span(rec: Any, start: str | None, stop: str | None
         raise InputError(f"--stop {stop} must come after --start {start or 0} (samples {j} "
                          f"and {i}): give a later --stop")
     return rec.slice(i, j), t[i:j], (i, j)
+
+
+def _from_date(text: str, rec: Any) -> str:
+    """`text`, or the seconds from the first sample of the date-time it names (on the
+    recording's clock: `accelcal._clock.reading_of`)."""
+    from .._clock import reading_of
+
+    meta = rec.metadata or {}
+    first = None if rec.time is None or not len(rec.time) else float(rec.time[0])
+    zone = None if not meta.get("zone") else str(meta["zone"])
+    reading = reading_of(text, local=bool(meta.get("time_is_local")), zone=zone, first=first)
+    if reading is None:
+        return text
+    if first is None or first < 1e8:
+        raise InputError(f"{text} is a date-time, but the recording's times are not dates: "
+                         "give seconds from the first sample (45.5) or a sample index")
+    if reading < first:
+        raise InputError(f"{text} comes before the recording's first sample; give a later "
+                         "date-time")
+    return f"{reading - first:.6f}"
 
 
 def _index(flag: str, text: str, t: np.ndarray, end: float, fs: float) -> int:
