@@ -23,15 +23,3 @@ def realdata() -> Path:
         pytest.skip("../shared/realdata is absent")
     return path
 
-
-@pytest.fixture(scope="session")
-def client():
-    """A Dask client of an in-process cluster (two one-thread workers) for batch tests."""
-    distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None,
-        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
-    c = distributed.Client(cluster)
-    yield c
-    c.close()
-    cluster.close()

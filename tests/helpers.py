@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import tracemalloc
+from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -88,3 +90,20 @@ def cli_call(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, st
 def sha256(path: Path) -> str:
     """The SHA-256 of a file (to show an input unchanged)."""
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@contextlib.contextmanager
+def local_client(n_workers: int) -> Iterator[Any]:
+    """A Dask client of an in-process cluster of `n_workers` one-thread workers (batch
+    tests). Its workers are threads of this process, which share the warning filters: a
+    module whose files raise warnings takes one worker."""
+    distributed = pytest.importorskip("distributed")
+    cluster = distributed.LocalCluster(
+        n_workers=n_workers, threads_per_worker=1, processes=False, dashboard_address=None,
+        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
+    c = distributed.Client(cluster)
+    try:
+        yield c
+    finally:
+        c.close()
+        cluster.close()

@@ -32,6 +32,7 @@ from accelcal.cli.batch import _ProgressPrinter  # noqa: E402
 from accelcal.cli.batch import register as register_cli  # noqa: E402
 from accelcal.io import read, write_table  # noqa: E402
 from accelcal.model import Calibration  # noqa: E402
+from helpers import local_client  # noqa: E402
 
 GOOD = ("lab1.csv", "lab2.parquet", "lab3.csv")
 BAD = {"corrupt.csv": "failed", "empty.csv": "failed", "few.csv": "refused"}
@@ -58,6 +59,12 @@ def data(source: Path, tmp_path: Path) -> Path:
     d = tmp_path / "in"
     shutil.copytree(source, d)
     return d
+
+
+@pytest.fixture(scope="module")
+def client():
+    with local_client(2) as c:
+        yield c
 
 
 def _events(store: list[BatchProgress]):

@@ -28,6 +28,7 @@ from accelcal.ggir import COLUMNS, from_ggir, parse_csv  # noqa: E402
 from accelcal.io.writers import write_table  # noqa: E402
 from accelcal.model import Calibration  # noqa: E402
 from accelcal.recording import RecordingStream  # noqa: E402
+from helpers import local_client  # noqa: E402
 
 FS = 25.0
 T0 = 1_600_000_000  # the CWA files' first time, s since the epoch
@@ -55,6 +56,12 @@ def cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
     flat = dataclasses.replace(rec, acc=np.tile([0.0, 0.0, 1.0], (len(rec), 1)))
     simulate.write_cwa(d / "flat.cwa", flat, t0=T0, device_id=999)  # constant: refused
     return d
+
+
+@pytest.fixture(scope="module")
+def client():
+    with local_client(1) as c:
+        yield c
 
 
 @pytest.fixture(scope="module")

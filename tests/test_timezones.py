@@ -335,9 +335,9 @@ def test_epoch_seconds_show_in_utc_and_in_a_zone_given(
 
 def test_report_shows_the_device_clock_in_its_zone(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """The HTML report of small.gt3x (info.txt: TimeZone -05:00:00) states its first still
-    period in the device's clock with that offset, never as UTC; --timezone names another
-    zone."""
+    """The HTML report of small.gt3x (info.txt: TimeZone -05:00:00) states its start (the
+    first sample, as the detector saw it) on the device's clock with that offset, never as
+    UTC; --timezone names another zone."""
     import re
 
     src = real("pygt3x/small.gt3x")
@@ -349,10 +349,9 @@ def test_report_shows_the_device_clock_in_its_zone(
                                 "--report", page, *extra)
         assert code == 0, err
         pages[zone] = page.read_text(encoding="utf-8")
-    start = re.compile(r"First still period</td><td>([^<]*)<")
-    first = start.search(pages[None]).group(1)
-    assert re.fullmatch(r"2019-05-06 \d\d:\d\d:\d\d -05:00", first), first
-    assert start.search(pages["+02:00"]).group(1) == first.replace("-05:00", "+02:00")
+    start = re.compile(r"Start</td><td>([^<]*)<")
+    assert start.search(pages[None]).group(1) == "2019-05-06 11:38:38 -05:00"
+    assert start.search(pages["+02:00"]).group(1) == "2019-05-06 11:38:38 +02:00"
 
 
 @pytest.mark.parametrize("method", ["accelcal", "ggir"])
@@ -417,3 +416,35 @@ def test_a_printed_time_reads_back_to_the_clocks_seconds(t: float, lag: float,
     text = instant_text(t + lag, local=local, zone=zone, first=t)
     assert reading_of(text, local=local, zone=zone, first=t) == pytest.approx(t + lag,
                                                                               abs=5e-4)
+
+
+def test_still_and_apply_agree_through_the_night_the_clocks_go_forward(
+        tmp_path: Path, cal: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A device set in London at 00:45 GMT, moving for 1.5 h, then held still: its still
+    periods begin after the clocks went forward (its clock reads 02:15, London 03:15).
+    `still` shows them at the instant `apply` writes for the same sample (the clock's one
+    offset, from its first reading), not an hour off."""
+    from accelcal.simulate import lab_session, write_cwa
+
+    fs = 25.0
+    rng = np.random.default_rng(0)
+    d = rng.normal(size=(int(1.5 * 3600 * fs), 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    move = Recording(acc=d + rng.normal(scale=0.4, size=d.shape), fs=fs, units="g")
+    lab = Recording(acc=lab_session(fs=fs, rng=1).recording.acc, fs=fs, units="g")
+    src = tmp_path / "dst.cwa"
+    write_cwa(src, [move, lab], t0=dt.datetime(2021, 3, 28, 0, 45,
+                                               tzinfo=dt.timezone.utc).timestamp())
+    zone = ("--timezone", "Europe/London")
+    code, out, err = cli_call(capsys, "still", src, "--json", *zone)
+    assert code == 0, err
+    first = json.loads(out)["periods"][0]
+    code, text, err = cli_call(capsys, "still", src, *zone)
+    assert code == 0, err
+    shown = dt.datetime.fromisoformat(text.splitlines()[2].split()[1] + "T"
+                                      + text.splitlines()[2].split()[2])
+    code, _, err = cli_call(capsys, "apply", cal, src, "-o", tmp_path / "o.parquet", *zone)
+    assert code == 0, err
+    written = pq.read_table(tmp_path / "o.parquet").column("time")[first["start"]].as_py()
+    assert shown.utcoffset() == dt.timedelta(hours=1)  # after the change: BST
+    assert abs((shown - written).total_seconds()) < 1e-3

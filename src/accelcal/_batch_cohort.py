@@ -46,7 +46,8 @@ class Seen:
         n = 0
         for chunk in chunks:
             n += len(chunk)
-            if chunk.time is not None and len(chunk):
+            if chunk.time is not None and len(chunk) and math.isfinite(chunk.time[0]) \
+                    and math.isfinite(chunk.time[-1]):
                 t0, t1 = float(chunk.time[0]), float(chunk.time[-1])
                 self.first = t0 if self.first is None else min(self.first, t0)
                 self.last = t1 if self.last is None else max(self.last, t1)

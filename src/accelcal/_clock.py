@@ -204,7 +204,8 @@ def instant_text(t: float | None, *, local: bool = False, zone: str | None = Non
     if t is None or not math.isfinite(t) or t < _EPOCH_MIN:
         return None
     if local and zone is not None:
-        t = t - local_offset(zone, t if first is None else first)
+        known = first is not None and math.isfinite(first)
+        t = t - local_offset(zone, first if known else t)
     instant = dt.datetime.fromtimestamp(round(t, 3), dt.timezone.utc)
     if local and zone is None:
         return instant.replace(tzinfo=None).isoformat(sep, timespec)

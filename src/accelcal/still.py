@@ -93,8 +93,12 @@ def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
     fs = units = None
     total = 0
     metadata: dict[str, Any] = {}
+    first_time: float | None = None  # the recording's first reading (a finite time)
     n_samples = getattr(chunks, "n_samples", None)
     for chunk in chunks:
+        if first_time is None and chunk.time is not None and len(chunk):
+            t = np.asarray(chunk.time[:1], dtype=np.float64)
+            first_time = float(t[0]) if np.isfinite(t[0]) else None
         if blocks is None:
             fs, units, metadata = chunk.fs, chunk.units, dict(chunk.metadata)
             if units == "unknown":
@@ -126,7 +130,7 @@ def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
     if carry is not None:
         blocks.add(carry, total)
         total += len(carry)
-    return blocks, fs, units, total, metadata
+    return blocks, fs, units, total, metadata, first_time
 
 
 def _join(a: Recording, b: Recording) -> Recording:
@@ -366,10 +370,11 @@ def detect(
     """
     chunks = _as_chunks(data, fs)
     _check_settings(window, threshold, 0.0)
-    blocks, fs_, units, total, meta = _collect_blocks(
+    blocks, fs_, units, total, meta, first_time = _collect_blocks(
         chunks, window / _BLOCKS_PER_WINDOW, progress, threshold)
     return Detection(blocks.arrays(), fs_, units, total, meta, blocks.size, blocks.count,
-                     blocks.rails, _cap(units, threshold), blocks.first_non_finite)
+                     blocks.rails, _cap(units, threshold), blocks.first_non_finite,
+                     first_time)
 
 
 @dataclass(frozen=True, eq=False)
@@ -404,6 +409,9 @@ class Detection:
         (None: every block was).
     first_non_finite : int or None
         Sample number of the first NaN or inf.
+    first_time : float or None
+        Time of the recording's first sample (s; None without time): the periods'
+        ``info["first_time"]``, where a clock's text is reckoned from (`accelcal._clock`).
     """
 
     blocks: dict[str, np.ndarray] = field(repr=False)
@@ -416,6 +424,7 @@ class Detection:
     rails: _Rails = field(repr=False)
     cap: float | None
     first_non_finite: int | None
+    first_time: float | None = None
 
     def covers(self, *, window: float = 1.0, threshold: float | None = None) -> bool:
         """True when `periods` can answer these settings: blocks of this size, and none
@@ -510,7 +519,8 @@ def _detect(found: Detection, b, window, threshold, min_duration, range_limit, m
     info = {"blocks": nb_all, "blocks_kept": nb, "block_samples": bsize,
             "flat_blocks": int(flat.sum()), "saturated_blocks": int(sat.sum()),
             "noise_floor": floor, "samples": total, "fs": fs,
-            "window": _BLOCKS_PER_WINDOW * bsize / fs, "window_requested": window}
+            "window": _BLOCKS_PER_WINDOW * bsize / fs, "window_requested": window,
+            "first_time": found.first_time}
     if not np.isfinite(thr):
         return _empty(units, thr, info)
     wstill = (wstd[:, 0] <= thr) & (wstd[:, 1] <= thr) & (wstd[:, 2] <= thr) & ~wbad

@@ -29,8 +29,9 @@ def format_still(p: StillPeriods, metadata: Mapping[str, Any] | None = None) -> 
 
     Times that are dates (seconds since 1970) are shown as the clock tells them, with its
     offset, from the recording's `metadata` (``zone``, ``time_is_local``: a device's clock in
-    its zone, epoch seconds in the zone given or UTC; `accelcal._clock.instant_text`), each
-    period by its start and its length; other times (seconds since the start) as they are.
+    its zone, on the offset of its first reading ``p.info["first_time"]``, epoch seconds in
+    the zone given or UTC; `accelcal._clock.instant_text`), each period by its start and its
+    length; other times (seconds since the start) as they are.
     """
     unit = raw_name(p.units)
     floor = p.info.get("noise_floor", float("nan"))
@@ -41,7 +42,9 @@ def format_still(p: StillPeriods, metadata: Mapping[str, Any] | None = None) -> 
     if dated:
         local = bool(meta.get("time_is_local"))
         zone = None if not meta.get("zone") else str(meta["zone"])
-        width = len(_clock(p.t_start[0], local, zone))
+        first = p.info.get("first_time")  # a device clock's offset is that of its first
+        first = float(p.t_start[0]) if first is None else float(first)  # reading
+        width = len(_clock(p.t_start[0], local, zone, first))
         if local and zone is None:
             head += "; times on the device's clock, its zone not stated"
         rows = [head, f"   #  {'start':<{width}}  length s      n       mean_x       mean_y"
@@ -52,7 +55,7 @@ def format_still(p: StillPeriods, metadata: Mapping[str, Any] | None = None) -> 
     for i in range(len(p)):
         pose = POSE_NAMES[p.pose[i]] if p.pose[i] >= 0 else ""
         if dated:
-            span = (f"{_clock(p.t_start[i], local, zone, p.t_start[0]):<{width}}  "
+            span = (f"{_clock(p.t_start[i], local, zone, first):<{width}}  "
                     f"{p.t_stop[i] - p.t_start[i]:8.2f}")
         else:
             span = f"{p.t_start[i]:10.2f} {p.t_stop[i]:10.2f}"

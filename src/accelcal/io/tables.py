@@ -67,7 +67,10 @@ from .files import check_input_file
 __all__ = ["POSE_NAMES", "read_table", "recording_from_frame", "scan_table"]
 
 _HEAD_ROWS = 10_000
-_OFFSET_END = re.compile(r"(?:Z|[+-]\d\d(?::?\d\d)?)$", re.IGNORECASE)  # ISO's offset
+# a time of day ending in an ISO offset or Z ("21:04:06.5+01:00", "21:04Z"); a date alone
+# ("2021-03-28") has none
+_OFFSET_END = re.compile(r"\d\d:\d\d(?::\d\d(?:[.,]\d*)?)?\s*(?:Z|[+-]\d\d(?::?\d\d)?)$",
+                         re.IGNORECASE)
 _READ_CHUNK = 1 << 20
 
 Columns = Sequence[str] | Mapping[str, str | None] | str | None
@@ -223,7 +226,7 @@ def _mark_clock(src: Source, tbl: Any) -> Any:
     if pa.types.is_timestamp(col.type):
         naive = col.type.tz is None
     elif pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
-        first = next((v for v in col.to_pylist()[:1] if v), "")
+        first = col[0].as_py() or ""
         naive = _OFFSET_END.search(first.strip()) is None
     else:
         return tbl

@@ -475,17 +475,17 @@ def _input_rows(prov: Mapping[str, Any], rec: Recording | RecordingStream | None
 def _start_time(rec: Recording | RecordingStream | None, per: StillPeriods,
                 meta: Mapping[str, Any]) -> tuple[str, str] | None:
     """(Label, the first time as its clock tells it: `accelcal._clock`): the recording's
-    first sample, or (a stream, not read again) its first still period; a device's clock
-    reading in its zone's local time (the zone of `meta`: the calibration's provenance over
-    the recording's), epoch seconds in that zone or UTC; None when the times are not
-    dates."""
-    t0, label = None, "Start"
+    first sample (from the recording, else as the detector saw it), or its first still
+    period; a device's clock reading in its zone's local time (the zone of `meta`: the
+    calibration's provenance over the recording's), epoch seconds in that zone or UTC; None
+    when the times are not dates."""
+    t0, label = per.info.get("first_time"), "Start"
     if isinstance(rec, Recording) and rec.time is not None and len(rec):
         t0 = float(rec.time[0])
-    elif len(per):
+    elif t0 is None and len(per):
         t0, label = float(np.min(per.t_start)), "First still period"
     zone = meta.get("zone")  # the calibration's (the zone it was given), else the recording's
-    text = instant_text(t0, local=bool(meta.get("time_is_local")),
+    text = instant_text(None if t0 is None else float(t0), local=bool(meta.get("time_is_local")),
                         zone=None if zone is None else str(zone))
     return None if text is None else (label, clock_text(text))
 
