@@ -448,3 +448,20 @@ def test_still_and_apply_agree_through_the_night_the_clocks_go_forward(
     written = pq.read_table(tmp_path / "o.parquet").column("time")[first["start"]].as_py()
     assert shown.utcoffset() == dt.timedelta(hours=1)  # after the change: BST
     assert abs((shown - written).total_seconds()) < 1e-3
+
+
+def test_a_zoned_parquet_that_apply_wrote_reads_back_in_its_zone(
+        tmp_path: Path, cal: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """apply's timestamps carry the zone; reading the file back shows its times there (the
+    same text as the device file's), not in UTC."""
+    out = tmp_path / "ism.parquet"
+    code, _, err = cli_call(capsys, "apply", cal, real(ISM), "-o", out,
+                            "--timezone", "America/Chicago")
+    assert code == 0, err
+    for src in (real(ISM), out):
+        code, text, err = cli_call(capsys, "info", src, "--json", "--timezone",
+                                   "America/Chicago")
+        assert code == 0, err
+        assert json.loads(text)["start_time"] == "2021-03-19T15:57:00.000-05:00"
+    code, text, err = cli_call(capsys, "info", out, "--json")
+    assert code == 0 and json.loads(text)["start_time"] == "2021-03-19T15:57:00.000-05:00"

@@ -39,6 +39,7 @@ unit is between 1 us and 3 h; otherwise they stay seconds.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import re
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -50,7 +51,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from .._clock import mark_local
+from .._clock import check_zone, mark_local
 from .._errors import InputError
 from .._units import POSE_NAMES
 from ..recording import Recording, RecordingStream, concat
@@ -219,12 +220,17 @@ def _mark_clock(src: Source, tbl: Any) -> Any:
     """Record in the source's metadata that its times are clock readings of no stated
     zone (``time_is_local``, as the device readers say it) when the first table's time
     column is date-times without an offset (``2019-12-23 21:04:06``, a Parquet timestamp
-    without a zone); `tbl` itself. Date-times with an offset or ``Z`` are instants."""
+    without a zone); `tbl` itself. Date-times with an offset or ``Z`` are instants; a
+    Parquet timestamp's zone (as `accelcal apply` writes it) is the zone to show them in
+    (``zone``)."""
     if "time" not in tbl.column_names or not len(tbl):
         return tbl
     col = tbl.column("time")
     if pa.types.is_timestamp(col.type):
         naive = col.type.tz is None
+        if not naive and isinstance(src.metadata, dict):  # instants, shown in their zone
+            with contextlib.suppress(InputError):
+                src.metadata.setdefault("zone", check_zone(col.type.tz))
     elif pa.types.is_string(col.type) or pa.types.is_large_string(col.type):
         first = col[0].as_py() or ""
         naive = _OFFSET_END.search(first.strip()) is None
