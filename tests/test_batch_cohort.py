@@ -10,6 +10,7 @@ import dataclasses
 import io
 import json
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -18,8 +19,9 @@ import pytest
 distributed = pytest.importorskip("distributed")
 pl = pytest.importorskip("polars")
 
+import accelcal  # noqa: E402
 from accelcal import simulate  # noqa: E402
-from accelcal._batch_cohort import Seen, _iso, warning_text  # noqa: E402
+from accelcal._batch_cohort import GGIR_COLUMNS, Seen, _iso, warning_text  # noqa: E402
 from accelcal._errors import InputError  # noqa: E402
 from accelcal.batch import _error_fields, batch  # noqa: E402
 from accelcal.cli.batch import register as register_cli  # noqa: E402
@@ -36,10 +38,8 @@ SAMPLES = 90_000  # 1 h at 25 Hz: whole CWA blocks of 80 samples
 CALIBRATED = ("wrist1.cwa", "wrist2.cwa", "wrist3.csv")
 COHORT_COLUMNS = ("device", "serial", "start", "end", "timezone", "fs", "samples", "hours",
                   "still_periods", "error_before_mg", "error_after_mg", "mean_abs_before_mg",
-                  "mean_abs_after_mg", "held_out_mg", "ggir.scale_x", "ggir.scale_y",
-                  "ggir.scale_z", "ggir.offset_x", "ggir.offset_y", "ggir.offset_z",
-                  "ggir.loss_mg", "coefficients", "uncertainty_mg", "verdict", "reason",
-                  "warnings")
+                  "mean_abs_after_mg", "held_out_mg", *GGIR_COLUMNS, "coefficients",
+                  "uncertainty_mg", "verdict", "reason", "warnings")
 
 
 def _day(seed: int) -> simulate.Simulation:
@@ -78,7 +78,24 @@ def _rows(df) -> dict[str, dict]:
     return {Path(r["file"]).name: r for r in df.to_dicts()}
 
 
-def test_summary_has_the_cohort_columns_with_values(run):
+def _ggir_windows(path: Path) -> np.ndarray:
+    """GGIR's still windows of a file, written out plainly: the means of consecutive 10-s
+    windows from the first sample whose three axes' standard deviations are below 13 mg
+    and whose means lie within 2 g (GGIR's g.calibrate)."""
+    rec = accelcal.read(path)
+    w = round(10 * rec.fs)
+    k = len(rec) // w
+    acc = np.asarray(rec.acc[: k * w], float).reshape(k, w, 3)
+    mean, sd = acc.mean(axis=1), acc.std(axis=1, ddof=1)  # R's sd, as GGIR takes it
+    keep = np.all(sd < 0.013, axis=1) & np.all(np.abs(mean) < 2, axis=1)
+    return mean[keep]
+
+
+def _mean_abs_mg(f: np.ndarray) -> float:
+    return 1000 * float(np.mean(np.abs(np.linalg.norm(f, axis=1) - 1)))
+
+
+def test_summary_has_the_cohort_columns_with_values(run, cohort):
     df, out, _ = run
     assert set(COHORT_COLUMNS) <= set(df.columns)
     rows = _rows(df)
@@ -105,7 +122,13 @@ def test_summary_has_the_cohort_columns_with_values(run):
         offset = [r[f"ggir.offset_{a}"] for a in "xyz"]
         np.testing.assert_allclose(scale, np.diag(cal.matrix), rtol=1e-12)
         np.testing.assert_allclose(np.multiply(offset, scale), cal.offset, atol=1e-12)
-        assert r["ggir.loss_mg"] == 0.0
+        windows = _ggir_windows(cohort / name)  # the errors are GGIR's, on its windows
+        assert r["ggir.windows"] == len(windows) > 20
+        assert r["ggir.error_start_mg"] == pytest.approx(_mean_abs_mg(windows), rel=1e-6)
+        assert r["ggir.error_end_mg"] == pytest.approx(_mean_abs_mg(cal.apply(windows)),
+                                                       rel=1e-6)
+        assert r["ggir.full_error_mg"] == r["ggir.error_end_mg"] and r["ggir.loss_mg"] == 0.0
+        assert r["ggir.message"].startswith("recalibration done, no problems detected")
     for name, serial in (("wrist1.cwa", "101"), ("wrist2.cwa", "102")):
         r = rows[name]
         assert (r["device"], r["serial"], r["samples"]) == ("Axivity AX3", serial, SAMPLES)
@@ -126,6 +149,7 @@ def test_refused_row_keeps_what_was_read(run):
     assert r["reason"].startswith("no still periods found")
     assert r["calibration"] is None and r["coefficients"] is None
     assert all(r[f"ggir.{k}_{a}"] is None for k in ("scale", "offset") for a in "xyz")
+    assert r["ggir.message"].startswith("recalibration not done: ")  # GGIR's method too
 
 
 def test_summary_csv_holds_the_same_columns(run):
@@ -135,7 +159,7 @@ def test_summary_csv_holds_the_same_columns(run):
     assert "AccelcalWarning" not in (out / "summary.csv").read_text()
 
 
-def test_ggir_table_reproduces_the_calibration(run):
+def test_ggir_table_reproduces_the_calibration(run, cohort):
     df, out, table = run
     text = table.read_text()
     reader = csv.DictReader(io.StringIO(text))
@@ -150,11 +174,14 @@ def test_ggir_table_reproduces_the_calibration(run):
         scale = np.array([float(g[f"scale.{a}"]) for a in "xyz"])
         offset = np.array([float(g[f"offset.{a}"]) for a in "xyz"])
         np.testing.assert_allclose((raw + offset) * scale, cal.apply(raw), rtol=0, atol=1e-9)
-        assert float(g["cal.error.start"]) == pytest.approx(r["mean_abs_before_mg"] / 1000)
-        assert float(g["cal.error.end"]) == pytest.approx(r["mean_abs_after_mg"] / 1000)
-        assert int(g["n.10sec.windows"]) == r["still_periods"]
+        windows = _ggir_windows(cohort / g["filename"])
+        assert float(g["cal.error.start"]) == pytest.approx(_mean_abs_mg(windows) / 1000,
+                                                            rel=1e-6)
+        assert float(g["cal.error.end"]) == pytest.approx(
+            _mean_abs_mg(cal.apply(windows)) / 1000, rel=1e-6)
+        assert int(g["n.10sec.windows"]) == len(windows)
         assert float(g["n.hours.considered"]) == pytest.approx(r["hours"])
-        assert g["QCmessage"] == f"{r['verdict']}: {r['reason']}"
+        assert g["QCmessage"] == r["ggir.message"]
         assert g["device.serial.number"] == (r["serial"] or "")
     back = parse_csv(text)
     cal = Calibration.load(out / rows["wrist1.cwa"]["calibration"])
@@ -378,3 +405,35 @@ def test_without_apply_the_copies_stay_and_an_older_batchs_parquet_is_redone(app
     assert events[-1].skipped == 1 and events[-1].calibrated == 1  # wrist1 only
     again = pq.read_table(out / "wrist1.calibrated.parquet")
     assert "uncalibrated" in again.column_names and again.num_rows == SAMPLES
+
+
+def test_ggir_table_of_a_triangular_batch_is_ggirs_own_fit_with_its_true_error(client,
+                                                                               tmp_path):
+    """A misaligned sensor, calibrated with cross-axis terms: its GGIR row is GGIR's own fit
+    on GGIR's windows (not a projection of the calibration, which leaves more error there),
+    and the row states the error it really leaves, as GGIR's rule needs."""
+    sensor = simulate.random_sensor("g", rng=11, misalignment_deg=3.0)
+    rec = simulate.free_living(sensor, hours=2.0, fs=FS, still_fraction=0.5, rng=11).recording
+    simulate.write_cwa(tmp_path / "w.cwa", rec, t0=T0)
+    table = tmp_path / "ggir.csv"
+    df = batch(tmp_path / "w.cwa", tmp_path / "out", scheduler=client, ggir_coefficients=table)
+    r = _rows(df)["w.cwa"]
+    assert r["verdict"] in ("ok", "poor"), r["reason"]
+    full = Calibration.load(tmp_path / "out" / r["calibration"])
+    assert abs(full.canonical().matrix[0, 1]) > 0.01  # cross-axis terms GGIR cannot hold
+    windows = _ggir_windows(tmp_path / "w.cwa")
+    g = parse_csv(table.read_text())["w.cwa"]
+    ours = _mean_abs_mg(from_ggir(g).apply(windows))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", accelcal.AccelcalWarning)
+        ggir = accelcal.calibrate(tmp_path / "w.cwa", method="ggir")
+    assert ours <= 1.1 * _mean_abs_mg(ggir.calibration.apply(windows))
+    assert float(g["cal.error.end"]) * 1000 == pytest.approx(ours, rel=1e-6)
+    assert float(g["cal.error.start"]) * 1000 == pytest.approx(_mean_abs_mg(windows), rel=1e-6)
+    assert int(g["n.10sec.windows"]) == len(windows)
+    assert r["ggir.full_error_mg"] == pytest.approx(_mean_abs_mg(full.apply(windows)), rel=1e-6)
+    assert r["ggir.loss_mg"] == pytest.approx(ours - r["ggir.full_error_mg"], rel=1e-6)
+    f = full.apply(windows)  # the closest per-axis map of the calibration, for comparison
+    proj = np.column_stack([np.polyval(np.polyfit(windows[:, i], f[:, i], 1), windows[:, i])
+                            for i in range(3)])
+    assert ours < _mean_abs_mg(proj)

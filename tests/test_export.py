@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 from accelcal import Calibration, InputError, TemperatureTerms
 from accelcal.export import FORMATS, ExportResult, export, parse
 from accelcal.model import STANDARD_GRAVITY
+from accelcal.simulate import random_directions
 
 RAW_PER_G = {"g": 1.0, "m/s^2": STANDARD_GRAVITY, "counts": 4096.0}
 OUT_PER_G = {"g": 1.0, "m/s^2": STANDARD_GRAVITY}
@@ -282,8 +283,10 @@ def test_kalibr_noise_is_converted_to_si_and_is_valid_yaml() -> None:
 
 def test_every_export_states_its_convention() -> None:
     cal = make_cal(cross=(0.01, 0, 0, 0, 0, 0))
+    u = random_directions(30, rng=0)  # GGIR's form is refitted on still periods
+    means = np.linalg.solve(cal.matrix, (u * cal.gravity - cal.offset).T).T
     for fmt in FORMATS:
-        text = export(cal, fmt).text
+        text = export(cal, fmt, still_means=means if fmt == "ggir" else None).text
         assert re.search(r"convention", text), fmt
         if fmt != "json":
             assert re.search(r"(BEFORE|AFTER) the", text), fmt

@@ -23,6 +23,7 @@ from accelcal.cli import run
 from accelcal.export import GYRO_FORMATS, export, export_gyro, kalibr_noise_yaml, parse, parse_gyro
 from accelcal.ggir import from_ggir, parse_csv
 from accelcal.gyro import GyroCalibration
+from accelcal.simulate import random_directions
 
 small = st.floats(-0.02, 0.02, allow_nan=False)
 gain = st.floats(0.5, 2.0, allow_nan=False)
@@ -221,12 +222,11 @@ def test_ggir_csv_reads_back_equal() -> None:
 
 
 def test_ggir_of_cross_terms_is_lossy_with_the_hint() -> None:
-    means = Calibration(ACC.matrix, ACC.offset).invert(
-        np.linalg.qr(np.random.default_rng(2).normal(size=(3, 3)))[0].repeat(3, 0)[:8])
+    means = Calibration(ACC.matrix, ACC.offset).invert(random_directions(12, rng=2))
     res = export(ACC, "ggir", still_means=means)
     assert res.lossy and res.loss_mg > 0.01
     (w, unknown) = res.warnings
-    assert "cross-axis terms cannot be held" in w and "8 given still-period means" in w
+    assert "cross-axis terms cannot be held" in w and "calibration's 12 still periods" in w
     assert w.fix == "fit with ggir=True or model='gain' for an exact GGIR file"
     assert unknown.kind == "filename_unknown"
     assert parse_csv(res.text)["unknown"]["filename"] == "unknown"
@@ -278,6 +278,15 @@ def test_cli_sensor_gyro(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> 
 def test_cli_ggir_names_the_row_after_the_input(tmp_path: Path,
                                                 capsys: pytest.CaptureFixture[str]) -> None:
     path = _imu_file(tmp_path)
+    assert run(["export", str(path), "--format", "ggir"]) == 3  # no still periods to refit
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "GGIR cannot hold, and no still periods" in err[0]
+    assert "--ggir" in err[0]
+    d = json.loads(path.read_text())
+    means = ACC.invert(random_directions(12, rng=3))
+    d["still"] = {"units": "g", "n": [100] * 12, "mean": means.tolist(),
+                  "temperature": [None] * 12}
+    path.write_text(json.dumps(d))
     assert run(["export", str(path), "--format", "ggir"]) == 0
     assert "p01.cwa" in parse_csv(capsys.readouterr().out)
     assert run(["export", str(path), "--format", "ggir", "--filename", "other.cwa"]) == 0

@@ -9,6 +9,7 @@ from accelcal import Calibration, InputError, InsufficientDataError, Temperature
 from accelcal._errors import Notice
 from accelcal.export import FORMATS, export, kalibr_noise, kalibr_noise_yaml, parse
 from accelcal.model import STANDARD_GRAVITY
+from accelcal.simulate import random_directions
 
 
 def _report(units: str = "g", **axes: dict) -> dict:
@@ -73,7 +74,9 @@ def test_every_export_warning_is_a_notice_with_a_kind(fmt):
     cal = Calibration(np.array([[1.01, 0.02, 0.0], [0.01, 0.99, 0.0], [0.0, 0.0, 1.0]]),
                       np.array([0.01, 0.0, -0.02]), model="full", units="g", raw_units="g",
                       gravity=1.0, temperature=temp)
-    res = export(cal, fmt, noise={"noise_density": 1e-4, "random_walk": None})
+    means = Calibration(cal.matrix, cal.offset).invert(random_directions(20, rng=1))
+    res = export(cal, fmt, noise={"noise_density": 1e-4, "random_walk": None},
+                 still_means=means if fmt == "ggir" else None)
     assert res.warnings
     for w in res.warnings:
         assert isinstance(w, Notice) and w.kind != "other", w

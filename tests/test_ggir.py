@@ -50,22 +50,50 @@ def test_output_in_metres_per_second_squared_is_written_in_g():
     np.testing.assert_allclose(_ggir_apply(c, x, None), cal.apply(x) / 9.80665, atol=1e-12)
 
 
-def test_a_triangular_fit_gets_the_closest_ggir_form_and_its_loss():
+def _mean_abs_mg(f):
+    return 1000 * np.mean(np.abs(np.linalg.norm(f, axis=1) - 1))
+
+
+def _projection(cal, means):
+    """The closest per-axis map to `cal` at `means` (least squares of each calibrated axis
+    on the raw axis and 1): what a GGIR row made by projection would hold."""
+    f = cal.apply(means)
+    coef = [np.linalg.lstsq(np.column_stack([means[:, i], np.ones(len(means))]), f[:, i],
+                            rcond=None)[0] for i in range(3)]
+    return lambda x: np.column_stack([x[:, i] * c[0] + c[1] for i, c in enumerate(coef)])
+
+
+def test_a_triangular_fit_gets_ggirs_form_fitted_anew_and_its_true_errors():
+    """No projection: GGIR's form is fitted by GGIR's method on the calibration's still
+    periods; it leaves less error there than the projection, and the row states the
+    errors it really leaves (before, after, and beyond the calibration's own)."""
     rng = np.random.default_rng(4)
-    sensor = sim.random_sensor("g", rng=rng, misalignment_deg=2.0)
-    s = sim.lab_session(sensor, n_poses=20, fs=100, rng=rng)
+    sensor = sim.random_sensor("g", rng=rng, misalignment_deg=3.0)
+    s = sim.free_living(sensor, hours=12, fs=25, rng=rng)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = accelcal.calibrate(s.recording)
+        ggir = accelcal.fit.fit_ggir(res.still, raw_units="g")
     cal, means = res.calibration, res.still.mean
     c = to_ggir(cal, means)
-    assert not c.exact and c.loss_mg > 0.01
-    naive = np.diag(cal.matrix)  # dropping the cross terms: what the fit must beat
-    f = cal.apply(means)
-    err_fit = np.linalg.norm(_ggir_apply(c, means, None) - f, axis=1)
-    err_naive = np.linalg.norm((means + cal.offset / naive) * naive - f, axis=1)
-    assert np.sqrt(np.mean(err_fit**2)) * 1000 == pytest.approx(c.loss_mg, rel=1e-9)
-    assert np.sqrt(np.mean(err_fit**2)) < np.sqrt(np.mean(err_naive**2))
+    assert not c.exact and c.periods == len(means)
+    ours = _ggir_apply(c, means, None)
+    np.testing.assert_allclose(ours, ggir.calibration.apply(means), atol=1e-9)
+    assert c.error_start_mg == pytest.approx(_mean_abs_mg(means), rel=1e-12)
+    assert c.error_end_mg == pytest.approx(_mean_abs_mg(ours), rel=1e-12)
+    assert c.reference_mg == pytest.approx(_mean_abs_mg(cal.apply(means)), rel=1e-12)
+    assert c.loss_mg == pytest.approx(c.error_end_mg - c.reference_mg, rel=1e-12)
+    assert c.error_end_mg < _mean_abs_mg(_projection(cal, means)(means))
+    row = c.row("f.cwa", {"cal.error.end": c.error_end_mg / 1000})
+    assert float(row["cal.error.end"]) == pytest.approx(_mean_abs_mg(ours) / 1000)
+
+
+def test_a_calibration_ggir_cannot_hold_without_still_periods_is_refused():
+    cal = Calibration(matrix=[[1.0, 0.02, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                      offset=[0.0, 0.0, 0.0], units="g", raw_units="g")
+    with pytest.raises(accelcal.InsufficientDataError,
+                       match="terms GGIR cannot hold, and no still periods"):
+        to_ggir(cal)
 
 
 def test_ggirs_own_method_exports_exactly():

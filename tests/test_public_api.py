@@ -42,8 +42,8 @@ PUBLIC = {
     "accelcal.guide": ["Plan", "Suggestion", "Target", "describe_direction", "plan"],
     "accelcal.live": ["LiveSession", "LiveUpdate"],
     "accelcal.ggir": [
-        "COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "from_ggir", "parse_csv", "to_csv",
-        "to_ggir"],
+        "COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "exact_form", "from_ggir", "parse_csv",
+        "to_csv", "to_ggir"],
     "accelcal.options": [
         "FIT_MODELS", "FitOptions", "LOSSES", "RAW_UNITS", "ReadOptions", "SOLVERS",
         "StillOptions"],

@@ -229,12 +229,14 @@ def test_detector_memory_follows_the_chunk_and_the_rests_not_the_samples():
     assert grew < 0.25 * n * 3 * 8
 
 
-def test_ggir_windows_are_whole_aligned_windows_with_numpy_statistics():
+@pytest.mark.parametrize("fs", [50.0, 25.0, 12.5])
+def test_ggir_windows_are_whole_aligned_windows_with_numpy_statistics(fs):
     # merge=False: every period is one non-overlapping window, on the window grid, with
-    # the mean and std of exactly its samples
-    rec = simulate.free_living(hours=2.0, fs=50.0, rng=6).recording
+    # the mean and std of exactly its samples (at 25 and 12.5 Hz too, where a 10-s window
+    # is no whole number of quarter-window blocks)
+    rec = simulate.free_living(hours=2.0, fs=fs, rng=6).recording
     p = find_still(rec, window=10.0, threshold=0.013, min_duration=0.0, merge=False)
-    size = 500  # samples per 10-s window at 50 Hz
+    size = int(10 * fs)  # samples per 10-s window
     assert len(p) > 20
     assert np.all(p.stop - p.start == size)
     assert np.all(p.start % size == 0)

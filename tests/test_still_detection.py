@@ -86,7 +86,7 @@ def test_another_window_is_answered_when_its_blocks_are_the_same(window):
 
 def test_ggir_windows_from_the_table_equal_a_new_pass():
     rec = RECORDINGS["free-living"]
-    found = detect(rec, window=10.0, threshold=0.013)
+    found = detect(rec, window=10.0, threshold=0.013, merge=False)
     _same(found.periods(window=10.0, threshold=0.013, min_duration=0.0, merge=False),
           find_still(rec, window=10.0, threshold=0.013, min_duration=0.0, merge=False))
     _same(found.periods(window=10.0, threshold=0.010, min_duration=0.0, merge=False),

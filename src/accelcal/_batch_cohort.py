@@ -86,25 +86,79 @@ def _iso(t: float | None, local: bool = False, zone: str | None = None,
 
 def result_fields(res: Any, finite: Any) -> dict[str, Any]:
     """The cohort columns of a calibrated file's result `res` (`finite`: NaN to None)."""
-    from ._errors import InputError
-    from .ggir import to_ggir
-
     d = res.diagnostics
     doc = res.calibration.to_dict()
-    out: dict[str, Any] = {
+    return {
         "mean_abs_before_mg": finite(d.mean_abs_before_mg),
         "mean_abs_after_mg": finite(d.mean_abs_after_mg),
         "held_out_mg": finite(d.held_out_mg),
         "coefficients": json.dumps({k: doc[k] for k in _CALIBRATION_KEYS}),
         "reason": res.message or None}
-    try:
-        g = to_ggir(res.calibration, res.still.mean, res.still.temperature)
-    except InputError:  # raw counts: GGIR's coefficients apply to data in g
+
+
+# GGIR's row of a file (`ggir_fields`): its coefficients, and its errors on GGIR's windows
+GGIR_COLUMNS = (
+    *(f"ggir.{k}_{a}" for k in ("scale", "offset", "temperature_offset") for a in "xyz"),
+    "ggir.mean_temp", "ggir.error_start_mg", "ggir.error_end_mg", "ggir.windows",
+    "ggir.hours", "ggir.full_error_mg", "ggir.loss_mg", "ggir.message")
+GGIR_MARK = "ggir.windows"  # present (maybe null) in a row whose GGIR pass ran
+
+
+def ggir_fields(res: Any, windows: Any, finite: Any) -> dict[str, Any]:
+    """GGIR's row of a file: the calibration `res` where it is of GGIR's form, else GGIR's
+    own fit `windows` (`calibrate(..., method="ggir")` of the same file); with the errors
+    it leaves on GGIR's 10-s windows (those `windows` was fitted on), the error of `res`
+    there (``ggir.full_error_mg``) and how much more GGIR's row leaves (``ggir.loss_mg``).
+
+    `res` is None for a file accelcal refused; `windows` is the exception of a file GGIR's
+    method refuses: its text becomes the message, and the row has no coefficients."""
+    import numpy as np
+
+    from ._units import to_mg
+    from .ggir import exact_form, to_ggir
+
+    out: dict[str, Any] = dict.fromkeys(GGIR_COLUMNS)
+    if isinstance(windows, BaseException):
+        out["ggir.message"] = f"recalibration not done: {' '.join(str(windows).split())}"
         return out
-    for name, v in (("scale", g.scale), ("offset", g.offset)):
+    still = windows.still
+    own = res is not None and exact_form(res.calibration) is not None
+    coef = to_ggir(res.calibration if own else windows.calibration, still.mean,
+                   still.temperature)
+    for name, v in (("scale", coef.scale), ("offset", coef.offset),
+                    ("temperature_offset", coef.temperature_offset)):
         out.update({f"ggir.{name}_{a}": finite(float(x)) for a, x in zip("xyz", v, strict=True)})
-    out["ggir.loss_mg"] = finite(g.loss_mg)
+    full = coef.error_end_mg if own else math.nan
+    if res is not None and not own:  # accelcal's calibration on GGIR's windows
+        cal = res.calibration
+        f = cal.apply(still.mean, still.temperature if cal.temperature is not None else None)
+        full = float(np.mean(np.abs(np.linalg.norm(f, axis=1) - cal.gravity))) \
+            * to_mg(cal.units)
+    samples, fs = windows.provenance.get("samples"), windows.provenance.get("fs")
+    out.update({
+        "ggir.mean_temp": finite(coef.mean_temp), "ggir.windows": coef.periods,
+        "ggir.error_start_mg": finite(coef.error_start_mg),
+        "ggir.error_end_mg": finite(coef.error_end_mg),
+        "ggir.hours": samples / fs / 3600.0 if samples and fs else None,
+        "ggir.full_error_mg": finite(full), "ggir.loss_mg": finite(coef.error_end_mg - full),
+        "ggir.message": _qc_message(coef, own)})
     return out
+
+
+def _qc_message(coef: Any, own: bool) -> str:
+    """GGIR's QCmessage for a row (GGIR's rule: done when the error falls, to below 10 mg),
+    and whose coefficients they are."""
+    start, end = coef.error_start_mg, coef.error_end_mg
+    if not end < start:
+        done = "recalibration not done because recalibration does not decrease error"
+    elif end < 10.0:
+        done = "recalibration done, no problems detected"
+    else:
+        done = ("recalibration attempted with all available data, but possibly not good "
+                "enough: check the calibration error")
+    how = "accelcal's calibration, of GGIR's form" if own else \
+        "GGIR's method on its 10-s still windows"
+    return f"{done} ({how}, by accelcal)"
 
 
 def error_reason(exc: BaseException, text: str) -> dict[str, Any]:
@@ -124,37 +178,26 @@ def warning_text(texts: Sequence[str]) -> str | None:
     return " | ".join(t for t in seen if t) or None
 
 
-def ggir_rows(rows: Sequence[Mapping[str, Any]], out: Path) -> list[dict[str, Any]]:
-    """GGIR's coefficient rows of the calibrated files of `rows` (their calibration JSON in
-    `out`); a file refused, failed, in raw counts or whose JSON does not load has none."""
-    from ._batch_folder import _CALIBRATED
+def ggir_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """GGIR's coefficient rows of `rows` (those whose GGIR pass fitted coefficients: a file
+    in raw counts, or one GGIR's method refuses, has none and GGIR calibrates it itself)."""
+    from .ggir import GgirCoefficients
 
     table = []
     for r in rows:
-        if r.get("verdict") not in _CALIBRATED or not r.get("calibration"):
+        if r.get("ggir.scale_x") is None:
             continue
-        g = _ggir_of(out / r["calibration"])
-        if g is not None:
-            table.append(g.row(Path(r["file"]).name, _facts(r)))
+
+        def vec(name: str, r: Mapping[str, Any] = r) -> Any:
+            import numpy as np
+
+            return np.array([r[f"ggir.{name}_{a}"] for a in "xyz"], float)
+
+        mean_temp = r.get("ggir.mean_temp")
+        coef = GgirCoefficients(vec("scale"), vec("offset"), vec("temperature_offset"),
+                                math.nan if mean_temp is None else mean_temp, 0.0, True)
+        table.append(coef.row(Path(r["file"]).name, _facts(r)))
     return table
-
-
-def _ggir_of(path: Path) -> Any:
-    import numpy as np
-
-    from ._errors import AccelcalError
-    from .ggir import to_ggir
-    from .model import Calibration
-
-    try:
-        doc = json.loads(path.read_bytes())
-        still = doc.get("still") or {}
-        temps = [math.nan if t is None else t for t in still.get("temperature") or []]
-        means = np.asarray(still.get("mean") or np.zeros((0, 3)), float).reshape(-1, 3)
-        return to_ggir(Calibration.from_dict(doc), means,
-                       np.asarray(temps, float) if temps else None)
-    except (OSError, ValueError, TypeError, KeyError, AccelcalError):
-        return None
 
 
 def _facts(r: Mapping[str, Any]) -> dict[str, Any]:
@@ -162,16 +205,14 @@ def _facts(r: Mapping[str, Any]) -> dict[str, Any]:
         v = r.get(key)
         return None if v is None else v / 1000.0
 
-    reason = r.get("reason")
-    return {"cal.error.start": g("mean_abs_before_mg"), "cal.error.end": g("mean_abs_after_mg"),
-            "n.10sec.windows": r.get("still_periods"), "n.hours.considered": r.get("hours"),
-            "QCmessage": f"{r['verdict']}: {reason}" if reason else r["verdict"],
-            "device.serial.number": r.get("serial")}
+    return {"cal.error.start": g("ggir.error_start_mg"), "cal.error.end": g("ggir.error_end_mg"),
+            "n.10sec.windows": r.get("ggir.windows"), "n.hours.considered": r.get("ggir.hours"),
+            "QCmessage": r.get("ggir.message"), "device.serial.number": r.get("serial")}
 
 
-def write_ggir(path: Path, rows: Sequence[Mapping[str, Any]], out: Path) -> None:
+def write_ggir(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
     """GGIR's coefficient table of `rows` to `path`, atomically."""
     from .ggir import to_csv
     from .io.files import atomic_write_text
 
-    atomic_write_text(path, to_csv(ggir_rows(rows, out)))
+    atomic_write_text(path, to_csv(ggir_rows(rows)))

@@ -15,6 +15,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+from ._batch_cohort import GGIR_COLUMNS, GGIR_MARK
 from ._errors import AccelcalError, InputError
 
 SUMMARY_NAME = "summary"
@@ -140,15 +141,12 @@ def _schema() -> dict[str, Any]:
             "fs": f, "samples": i, "hours": f, "still_periods": i,
             "error_before_mg": f, "error_after_mg": f, "mean_abs_before_mg": f,
             "mean_abs_after_mg": f, "held_out_mg": f,
-            **dict.fromkeys(_GGIR_COLUMNS, f), "coefficients": s, "uncertainty_mg": f,
+            "coefficients": s, "uncertainty_mg": f,
             "verdict": s, "message": s, "reason": s, "warnings": s, "size": i,
             "mtime_ns": i, "sha256": s, "name": s, "calibration": s, "calibrated": s,
-            "options": s, "seconds": f, "finished": s}
-
-
-# GGIR's form of the calibration (`accelcal.ggir.to_ggir`): scale, offset in g, loss in mg
-_GGIR_COLUMNS = (*(f"ggir.{k}_{a}" for k in ("scale", "offset") for a in "xyz"),
-                 "ggir.loss_mg")
+            "options": s, "seconds": f, "finished": s,
+            **{k: i if k == GGIR_MARK else s if k == "ggir.message" else f
+               for k in GGIR_COLUMNS}}
 
 
 def _frame(rows: Sequence[dict[str, Any]]) -> Any:

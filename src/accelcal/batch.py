@@ -26,9 +26,9 @@ chunk by chunk). The driver collects the results as they finish
   write into a folder (a lock file enforces it).
 - **For cohorts.** The summary holds what a cohort study checks of each recording (device,
   serial, first and last time, sample rate, hours, GGIR's and accelcal's errors, the
-  held-out error, GGIR's coefficients and the full matrix, the verdict, its reason and the
-  warnings as text; `accelcal._batch_cohort`); with ``ggir_coefficients`` the batch also
-  writes GGIR's coefficient table of its calibrated files.
+  held-out error, the full matrix, the verdict, its reason and the warnings as text;
+  `accelcal._batch_cohort`); with ``ggir_coefficients`` the batch also fits GGIR's form on
+  GGIR's own windows of each file and writes GGIR's coefficient table.
 - **Anywhere.** Without a scheduler a `distributed.LocalCluster` sized to the machine runs
   (one single-threaded worker process per core); with a scheduler address the same call
   runs on any Dask cluster whose workers see the input and output paths.
@@ -53,7 +53,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from ._batch_cohort import Seen, error_reason, warning_text, write_ggir
+from ._batch_cohort import GGIR_MARK, Seen, error_reason, ggir_fields, warning_text, write_ggir
 from ._batch_cohort import result_fields as cohort_fields
 from ._batch_folder import (
     _CALIBRATED,
@@ -147,6 +147,7 @@ class _Job:
     apply: bool
     expect_sha256: str | None = None
     skip_refused: bool = False  # with `apply`: write nothing of a refused file
+    ggir: bool = False  # GGIR's row too: its form on GGIR's own windows (`ggir_fields`)
 
 
 # ---------------------------------------------------------------------------------------
@@ -213,9 +214,12 @@ def batch(
         Called with a `BatchProgress` once after planning and after every finished file.
     ggir_coefficients : path, optional
         Also write GGIR's coefficient table (`accelcal.ggir.to_csv`, for GGIR's
-        ``backup.cal.coef``) here, atomically, after the summary: one row per calibrated
-        file of this run's inputs, named by the input's base name. Refused and failed files
-        (and calibrations of raw counts) get no row: GGIR calibrates those itself.
+        ``backup.cal.coef``) here, atomically, after the summary: one row per file of this
+        run's inputs, named by the input's base name: its calibration where that is of
+        GGIR's form, else GGIR's method (`accelcal.calibrate` with method="ggir", one more
+        pass over the file) on GGIR's own 10-s windows, with the errors there as GGIR
+        states them (`accelcal._batch_cohort.ggir_fields`). Files GGIR's method refuses,
+        failed files and raw counts get no row: GGIR calibrates those itself.
     model, solver, units, gravity, loss, temperature, fs, raw_units, columns, timezone, \
 window, threshold, min_duration
         As in `accelcal.calibrate` (`timezone`: the zone of the devices' clocks, over the
@@ -232,9 +236,13 @@ window, threshold, min_duration
         dates), ``timezone`` (the zone given, else the file's), ``fs``
         (Hz), ``samples``, ``hours``, ``still_periods``, ``error_before_mg`` and
         ``error_after_mg`` (RMS of |f| - g), ``mean_abs_before_mg`` and
-        ``mean_abs_after_mg`` (GGIR's mean | |f| - g |), ``held_out_mg``, GGIR's form
-        ``ggir.scale_x`` ... ``ggir.offset_z`` (offsets in g; null for raw counts) and
-        ``ggir.loss_mg``, ``coefficients`` (the calibration's matrix, offset and
+        ``mean_abs_after_mg`` (GGIR's mean | |f| - g |), ``held_out_mg``, GGIR's row
+        with `ggir_coefficients` (null otherwise, and where GGIR's method refuses the
+        file): ``ggir.scale_x`` ... ``ggir.temperature_offset_z`` (offsets in g),
+        ``ggir.mean_temp``, ``ggir.error_start_mg`` and ``ggir.error_end_mg`` (on GGIR's
+        windows), ``ggir.windows``, ``ggir.hours``, ``ggir.full_error_mg`` (this
+        calibration's error on those windows), ``ggir.loss_mg`` (how much more GGIR's row
+        leaves) and ``ggir.message``, ``coefficients`` (the calibration's matrix, offset and
         temperature terms, JSON text), ``uncertainty_mg``, ``verdict`` (`Verdict`),
         ``message``, ``reason`` (the fit's message, or the refusal's reason and text),
         ``warnings`` (their texts joined by " | "), ``size``, ``mtime_ns``, ``sha256``,
@@ -262,12 +270,13 @@ window, threshold, min_duration
         _remove_stale_tmp(out)
         jobs, rows = _plan(files, _read_summary(out), _read_records(out), out, spec,
                            apply=apply, retry_failed=retry_failed, verify=verify,
-                           skip_refused=skip_refused)
+                           skip_refused=skip_refused,
+                           ggir=ggir_path is not None or spec.method == "ggir")
         _run(jobs, rows, out, files, scheduler=scheduler, workers=workers,
              progress=progress)
         summary = [rows[f] for f in files]
         if ggir_path is not None:
-            write_ggir(ggir_path, summary, out)
+            write_ggir(ggir_path, summary)
         return _frame(summary)
 
 
@@ -339,8 +348,8 @@ def expand_inputs(paths: str | Path | Iterable[str | Path],
 # planning: which files to compute, under which names
 def _plan(files: Sequence[str], summary: dict[str, dict[str, Any]],
           records: Mapping[str, dict[str, Any]], out: Path, options: CalibrateSpec, *,
-          apply: bool, retry_failed: bool, verify: bool,
-          skip_refused: bool = False) -> tuple[list[_Job], dict[str, dict[str, Any]]]:
+          apply: bool, retry_failed: bool, verify: bool, skip_refused: bool = False,
+          ggir: bool = False) -> tuple[list[_Job], dict[str, dict[str, Any]]]:
     """(The jobs of the files that are not up to date, the summary rows by file).
 
     The rows are the earlier `summary`'s, overridden by the `records` on disk (by output
@@ -355,10 +364,11 @@ def _plan(files: Sequence[str], summary: dict[str, dict[str, Any]],
     opts_json = _options_json(options)
     jobs = []
     for f in files:
-        job = _Job(f, names[f], str(out), options, apply, skip_refused=skip_refused)
+        job = _Job(f, names[f], str(out), options, apply, skip_refused=skip_refused,
+                   ggir=ggir)
         rows.pop(f, None)
         row = _resumable(records.get(names[f]), f, out, opts_json, apply=apply,
-                         retry_failed=retry_failed, skip_refused=skip_refused)
+                         retry_failed=retry_failed, skip_refused=skip_refused, ggir=ggir)
         state, row = _input_state(f, row, summary.get(f))
         if row is None or state == "changed":
             jobs.append(job)
@@ -372,9 +382,11 @@ def _plan(files: Sequence[str], summary: dict[str, dict[str, Any]],
 
 
 def _resumable(row: dict[str, Any] | None, f: str, out: Path, opts_json: str, *,
-               apply: bool, retry_failed: bool,
-               skip_refused: bool = False) -> dict[str, Any] | None:
+               apply: bool, retry_failed: bool, skip_refused: bool = False,
+               ggir: bool = False) -> dict[str, Any] | None:
     """`row` when its outputs stand for input `f` under these options, else None.
+
+    With `ggir` (GGIR's table is asked for) a row without GGIR's pass is computed again.
 
     A refused file's outputs stand unless `apply` asks for its uncalibrated copy and that
     is not whole, or `skip_refused` for none and there is one; without `apply` a copy from
@@ -382,6 +394,8 @@ def _resumable(row: dict[str, Any] | None, f: str, out: Path, opts_json: str, *,
     ``uncalibrated`` column (of an older batch) is not whole.
     """
     if row is None or row["file"] != f or row["options"] != opts_json:
+        return None
+    if ggir and GGIR_MARK not in row and row["verdict"] != Verdict.FAILED.value:
         return None
     if row["verdict"] == Verdict.REFUSED.value and not retry_failed:
         copy = row.get("calibrated")
@@ -474,6 +488,8 @@ def _run_job(job: _Job) -> dict[str, Any]:
             return row
         res = _calibrate_file(job, row["sha256"], seen, noticed)
         row.update(seen.fields(), **_result_fields(res))
+        if job.ggir:
+            row.update(_ggir_pass(job, res))
         row["warnings"] = warning_text([*res.warnings, *noticed])
         if job.apply:
             with _warnings_into([]):  # the reader's warnings, said while calibrating
@@ -487,11 +503,32 @@ def _run_job(job: _Job) -> dict[str, Any]:
     except Exception as exc:  # one bad file must not stop the batch
         row.update(seen.fields(), **_error_fields(exc), warnings=warning_text(noticed),
                    calibration=None, calibrated=None)
+        if job.ggir and row["verdict"] == Verdict.REFUSED.value:
+            with contextlib.suppress(Exception):  # the refusal stands as it is
+                row.update(_ggir_pass(job, None))
         if job.apply and not job.skip_refused and row["verdict"] == Verdict.REFUSED.value:
             _write_uncalibrated(job, row, cal_path, noticed)
         row.update(seconds=time.perf_counter() - t0, finished=_now())
         _record_failure(out, row)
     return row
+
+
+def _ggir_pass(job: _Job, res: Any) -> dict[str, Any]:
+    """GGIR's row of the file (`accelcal._batch_cohort.ggir_fields`): GGIR's method on its
+    own 10-s windows (one more pass over the file, unless the batch runs GGIR's method),
+    refused or not; `res` is the file's calibration (None when refused)."""
+    from .pipeline import calibrate_spec
+
+    if res is not None and job.options.method == "ggir":
+        windows = res
+    else:
+        try:
+            with _warnings_into([]):  # the reader's were said while calibrating
+                windows = calibrate_spec(_stream(job),
+                                         dataclasses.replace(job.options, method="ggir"))
+        except AccelcalError as exc:  # GGIR's method refuses the file: no row
+            windows = exc
+    return ggir_fields(res, windows, _finite)
 
 
 def _calibrate_file(job: _Job, sha256: str, seen: Seen, noticed: list[str]) -> Any:

@@ -16,30 +16,35 @@ temperature terms carries both (`EXTRA_COLUMNS`).
 
 accelcal's model ``f = M raw + B`` with drift ``(M raw)(1 + dT g_tc) + dT b_tc`` is the same
 when M is diagonal and there is no gain drift: then ``s = diag(M)``, ``o = B / s`` and
-``t = b_tc``, exactly. A calibration with cross-axis terms or gain drift has no GGIR form;
-`to_ggir` gives the GGIR form closest to it on the calibration's own still periods (or, when
-the file does not carry them, on evenly spread directions) and states the loss in mg, as the
-firmware exports do.
+``t = b_tc``, exactly. A calibration with cross-axis terms or gain drift has no GGIR form,
+and no projection of it does as well as GGIR's own fit (on free-living data the cross-axis
+terms move the offsets by tens of mg): `to_ggir` fits GGIR's form itself, by GGIR's method
+(`accelcal.fit.fit_ggir`), on the still periods the calibration was fitted on, and states
+the error each leaves there (GGIR's ``cal.error.start`` / ``cal.error.end``, mean
+| |f| - g |); without those periods it refuses. `accelcal.batch` fits GGIR's form on GGIR's
+own 10-s windows of each recording instead, so that its table's errors and window counts
+mean what GGIR means by them.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import PurePath
 from typing import Any
 
 import numpy as np
 
-from ._errors import InputError
+from ._errors import InputError, InsufficientDataError
 from ._units import convert
 from .model import Calibration
 
-__all__ = ["COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "from_ggir", "parse_csv", "to_csv",
-           "to_ggir"]
+__all__ = ["COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "exact_form", "from_ggir", "parse_csv",
+           "to_csv", "to_ggir"]
 
 COLUMNS: tuple[str, ...] = (
     "filename", "file.corrupt", "file.too.short", "use.temperature",
@@ -50,13 +55,12 @@ COLUMNS: tuple[str, ...] = (
 )  # fmt: skip
 EXTRA_COLUMNS: tuple[str, ...] = ("meantempcal",)  # read by g.part1 from a backup table
 _NEGLIGIBLE = 1e-9  # relative size of a matrix term that counts as zero
-_SPREAD_POINTS = 200  # directions where a calibration without still periods is compared
-_LOSSY_MG = 0.01  # a GGIR form this far from the calibration (RMS) is reported as lossy
+_MIN_PERIODS = 6  # GGIR's form has six parameters (and three more with temperature)
 
 
 @dataclass(frozen=True)
 class GgirCoefficients:
-    """One row of GGIR's coefficient table.
+    """One row of GGIR's coefficient table, and the errors it leaves.
 
     Attributes
     ----------
@@ -65,9 +69,18 @@ class GgirCoefficients:
     mean_temp : float
         GGIR's `mean.temp`, degC (NaN without temperature terms).
     loss_mg : float
-        RMS over the comparison points of |GGIR form - calibration|, mg (0 when exact).
+        How much more error GGIR's form leaves than the calibration it stands for, on the
+        same still data (`error_end_mg` - `reference_mg`, mg; 0 when exact, NaN when no
+        still data were given).
     exact : bool
-        Whether the GGIR form is the calibration itself.
+        Whether the GGIR form is the calibration itself (else GGIR's form was fitted).
+    error_start_mg, error_end_mg : float
+        GGIR's ``cal.error.start`` and ``cal.error.end`` in mg: mean | |f| - 1 g | of the
+        still data uncorrected and with these coefficients (NaN when none were given).
+    reference_mg : float
+        The same error with the calibration itself, mg.
+    periods : int
+        Still periods (or windows) the errors are taken over.
     """
 
     scale: np.ndarray
@@ -76,6 +89,19 @@ class GgirCoefficients:
     mean_temp: float
     loss_mg: float
     exact: bool
+    error_start_mg: float = math.nan
+    error_end_mg: float = math.nan
+    reference_mg: float = math.nan
+    periods: int = 0
+
+    def apply(self, raw_g: np.ndarray, temperature: np.ndarray | None = None) -> np.ndarray:
+        """GGIR's correction of (n, 3) readings in g: ``(x + offset) * scale`` plus
+        ``(T - mean.temp) * temperature.offset`` where both temperatures are known."""
+        out = (np.asarray(raw_g, float) + self.offset) * self.scale
+        if temperature is not None and math.isfinite(self.mean_temp):
+            dt = np.asarray(temperature, float) - self.mean_temp
+            out = out + np.where(np.isfinite(dt), dt, 0.0)[:, None] * self.temperature_offset
+        return out
 
     def row(self, filename: str, facts: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """The CSV row for `filename`; `facts` fills the report columns (errors, windows,
@@ -101,17 +127,40 @@ class GgirCoefficients:
 
 def to_ggir(cal: Calibration, still_means: np.ndarray | None = None,
             still_temperature: np.ndarray | None = None) -> GgirCoefficients:
-    """GGIR's coefficients of `cal`: exact for its form, else the closest GGIR form.
+    """GGIR's coefficients of `cal`: exact for its form, else GGIR's form fitted anew.
+
+    A calibration of GGIR's form (diagonal matrix, no gain drift) is written as it is. Any
+    other is not projected (the closest per-axis map to a calibration with cross-axis terms
+    can leave several times the error of GGIR's own fit): GGIR's form is fitted by GGIR's
+    method (`accelcal.fit.fit_ggir`, with temperature offsets when the calibration has
+    temperature terms) on the still periods the calibration was fitted on.
 
     Parameters
     ----------
     cal : Calibration
         Raw data in g (or m/s^2, converted), output in g or m/s^2.
     still_means : (k, 3) array, raw units, optional
-        The still periods the calibration was fitted on (what the closest form is fitted
-        to); evenly spread directions otherwise.
+        Still periods' means: the errors are stated over them, and a calibration of
+        another form is refitted on them.
     still_temperature : (k,) array, degC, optional
-        Their temperatures, for a calibration with temperature terms.
+        Their temperatures.
+
+    Raises
+    ------
+    InputError
+        When the calibration's raw data are not in g or m/s^2 (GGIR works in g).
+    InsufficientDataError
+        When the calibration has no GGIR form and too few still periods are given to fit
+        one (a calibration file without its still periods: calibrate the recording with
+        ggir=True).
+
+    Examples
+    --------
+    >>> cal = Calibration(matrix=[[1.01, 0, 0], [0, 0.99, 0], [0, 0, 1.0]],
+    ...                   offset=[0.02, 0.0, -0.01], model="gain")
+    >>> c = to_ggir(cal)
+    >>> c.exact, c.scale.tolist(), c.offset.round(6).tolist()
+    (True, [1.01, 0.99, 1.0], [0.019802, 0.0, -0.01])
     """
     to_g_raw = convert(cal.raw_units, "g")
     to_g_out = convert(cal.units, "g")
@@ -119,55 +168,97 @@ def to_ggir(cal: Calibration, still_means: np.ndarray | None = None,
         raise InputError(
             f"GGIR's coefficients apply to data in g; this calibration maps "
             f"{cal.raw_units} to {cal.units}: fit the device's data in g (raw_units='g')")
+    raw, temps = _still_in_g(still_means, still_temperature, to_g_raw)
+    exact = _exact_form(cal, to_g_raw, to_g_out)
+    if exact is None:
+        if raw is None or len(raw) < _MIN_PERIODS:
+            raise InsufficientDataError(
+                "GGIR holds one offset, one scale and one temperature offset per axis: this "
+                f"calibration ({cal.model}) has terms GGIR cannot hold, and "
+                f"{'no' if raw is None else len(raw)} still periods are given to fit GGIR's "
+                "form on: calibrate the recording with ggir=True (GGIR's method) or "
+                "model='gain', or give the still periods it was fitted on")
+        exact = _refit(raw, temps, with_temperature=cal.temperature is not None)
+        refitted = True
+    else:
+        refitted = False
+    if raw is None:
+        return exact
+    known = None if cal.temperature is None else \
+        np.where(np.isfinite(temps), temps, cal.temperature.t0)  # unknown: at its mean
+    ref = cal.apply(raw / to_g_raw, known) * to_g_out
+    errors = {"error_start_mg": _mean_abs_mg(raw), "reference_mg": _mean_abs_mg(ref),
+              "error_end_mg": _mean_abs_mg(exact.apply(raw, temps)), "periods": len(raw)}
+    loss = 0.0 if not refitted else errors["error_end_mg"] - errors["reference_mg"]
+    return replace(exact, exact=not refitted, loss_mg=loss, **errors)
+
+
+def exact_form(cal: Calibration) -> GgirCoefficients | None:
+    """GGIR's coefficients of `cal` when it is of GGIR's form (diagonal matrix, no gain
+    drift, raw data and output in g or m/s^2), else None.
+
+    >>> exact_form(Calibration(matrix=[[1, 0.01, 0], [0, 1, 0], [0, 0, 1]], offset=[0, 0, 0]))
+    """
+    to_g_raw, to_g_out = convert(cal.raw_units, "g"), convert(cal.units, "g")
+    if to_g_raw is None or to_g_out is None:
+        return None
+    return _exact_form(cal, to_g_raw, to_g_out)
+
+
+def _still_in_g(means: np.ndarray | None, temps: np.ndarray | None, to_g_raw: float
+                ) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The finite still means in g, and their temperatures (NaN where unknown)."""
+    if means is None:
+        return None, None
+    raw = np.asarray(means, float).reshape(-1, 3) * to_g_raw
+    t = np.full(len(raw), np.nan) if temps is None else np.asarray(temps, float).reshape(-1)
+    if t.shape != (len(raw),):
+        raise InputError(f"`still_temperature` must hold one value per still period "
+                         f"({len(raw)}), got {t.shape[0]}")
+    keep = np.all(np.isfinite(raw), axis=1)
+    return raw[keep], t[keep]
+
+
+def _exact_form(cal: Calibration, to_g_raw: float, to_g_out: float) -> GgirCoefficients | None:
+    """GGIR's coefficients of a calibration of GGIR's form, else None."""
     m = cal.matrix * to_g_out / to_g_raw  # g per raw g
     b = cal.offset * to_g_out
     temp = cal.temperature
     diagonal = np.all(np.abs(m - np.diag(np.diag(m))) <= _NEGLIGIBLE * np.abs(m).max())
-    no_gain_drift = temp is None or np.all(temp.gain_tc == 0)
-    if diagonal and no_gain_drift:
-        s = np.diag(m).copy()
-        t = np.zeros(3) if temp is None else temp.offset_tc * to_g_out
-        return GgirCoefficients(s, b / s, t, math.nan if temp is None else temp.t0, 0.0, True)
-    return _closest(cal, m, b, still_means, still_temperature, to_g_raw, to_g_out)
+    if not diagonal or (temp is not None and np.any(temp.gain_tc != 0)):
+        return None
+    s = np.diag(m).copy()
+    t = np.zeros(3) if temp is None else temp.offset_tc * to_g_out
+    return GgirCoefficients(s, b / s, t, math.nan if temp is None else temp.t0, 0.0, True)
 
 
-def _closest(cal, m, b, means, temps, to_g_raw, to_g_out) -> GgirCoefficients:
-    """Per axis, least squares of (s, s o, t) to the calibration at the comparison points."""
-    raw, t = _points(cal, m, b, means, temps, to_g_raw)
-    f = cal.apply(raw / to_g_raw, None if cal.temperature is None else t) * to_g_out
-    with_t = cal.temperature is not None
-    t0 = cal.temperature.t0 if with_t else math.nan
-    s, o, tc = np.zeros(3), np.zeros(3), np.zeros(3)
-    approx = np.empty_like(f)
-    for i in range(3):
-        cols = [raw[:, i], np.ones(len(raw))] + ([t - t0] if with_t else [])
-        a = np.column_stack(cols)
-        coef, *_ = np.linalg.lstsq(a, f[:, i], rcond=None)
-        s[i], o[i] = coef[0], coef[1] / coef[0]
-        tc[i] = coef[2] if with_t else 0.0
-        approx[:, i] = a @ coef
-    loss = 1000.0 * float(np.sqrt(np.mean(np.sum((approx - f) ** 2, axis=1))))
-    return GgirCoefficients(s, o, tc, t0, loss, loss < _LOSSY_MG)
+def _refit(raw: np.ndarray, temps: np.ndarray, *, with_temperature: bool) -> GgirCoefficients:
+    """GGIR's form fitted by GGIR's method on still means in g (with temperature offsets
+    when asked for and the periods can determine them)."""
+    import warnings
+
+    from ._errors import AccelcalWarning
+    from ._periods import still_from_points
+    from .fit import fit_ggir
+
+    per = still_from_points(raw, units="g", temperature=temps)
+    with warnings.catch_warnings():  # said already when the calibration was fitted
+        warnings.simplefilter("ignore", AccelcalWarning)
+        res = None
+        if with_temperature and np.mean(np.isfinite(temps)) >= 0.75:
+            with contextlib.suppress(InsufficientDataError):
+                res = fit_ggir(per, temperature=True, raw_units="g")
+        if res is None:
+            res = fit_ggir(per, raw_units="g")
+    coef = _exact_form(res.calibration, 1.0, 1.0)
+    assert coef is not None  # GGIR's fit is of GGIR's form
+    return coef
 
 
-def _points(cal, m, b, means, temps, to_g_raw) -> tuple[np.ndarray, np.ndarray]:
-    """Raw readings in g (and temperatures) where the two forms are compared."""
-    temp = cal.temperature
-    if means is not None and len(means) >= 4:
-        raw = np.asarray(means, float) * to_g_raw
-        if temp is None:
-            return raw, np.zeros(len(raw))
-        t = np.asarray(temps, float) if temps is not None else np.full(len(raw), temp.t0)
-        return raw, np.where(np.isfinite(t), t, temp.t0)
-    k = np.arange(_SPREAD_POINTS) + 0.5
-    z = 1 - 2 * k / _SPREAD_POINTS
-    phi = math.pi * (1 + math.sqrt(5)) * k
-    u = np.column_stack([np.sqrt(1 - z**2) * np.cos(phi), np.sqrt(1 - z**2) * np.sin(phi), z])
-    raw = np.linalg.solve(m, (u - b).T).T
-    if temp is None:
-        return raw, np.zeros(len(raw))
-    t = temp.t0 + np.where(np.arange(len(raw)) % 2 == 0, -5.0, 5.0)  # +-5 degC about t0
-    return raw, t
+def _mean_abs_mg(f: np.ndarray) -> float:
+    """GGIR's calibration error: mean | |f| - 1 g |, mg."""
+    return 1000.0 * float(np.mean(np.abs(np.linalg.norm(f, axis=1) - 1.0))) if len(f) \
+        else math.nan
 
 
 def from_ggir(row: Mapping[str, Any]) -> Calibration:

@@ -73,19 +73,19 @@ def _cap(units: str, threshold: float | None) -> float | None:
     return None if scale is None else _MAX_THRESHOLD_G * scale
 
 
-def _block_size(window: float, fs: float) -> int:
-    """Samples per block (a quarter of the window), refusing windows of too few samples."""
-    per_window = window * fs
-    if per_window < 2 * _BLOCKS_PER_WINDOW:
+def _block_size(window: float, fs: float, per_window: int = _BLOCKS_PER_WINDOW) -> int:
+    """Samples per block (a quarter of the window, or the whole window when `per_window` is
+    1), refusing windows of too few samples."""
+    samples = window * fs
+    if samples < 2 * _BLOCKS_PER_WINDOW:
         need = 2 * _BLOCKS_PER_WINDOW / fs
         raise InputError(
-            f"a window of {window:g} s holds {per_window:.1f} samples at {fs:g} Hz; give a "
+            f"a window of {window:g} s holds {samples:.1f} samples at {fs:g} Hz; give a "
             f"window of at least {need:g} s (window=...)")
-    block_seconds = window / _BLOCKS_PER_WINDOW
-    return int(np.floor(block_seconds * fs + 0.5))  # nearest, halves up (not to even)
+    return int(np.floor(window / per_window * fs + 0.5))  # nearest, halves up (not to even)
 
 
-def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
+def _collect_blocks(chunks: Iterable[Recording], window: float, per_window: int, progress,
                     threshold: float | None = None) -> tuple:
     _threads()  # a bad ACCELCAL_THREADS is refused whatever the recording's length
     blocks: _Blocks | None = None
@@ -103,7 +103,7 @@ def _collect_blocks(chunks: Iterable[Recording], block_seconds: float, progress,
             fs, units, metadata = chunk.fs, chunk.units, dict(chunk.metadata)
             if units == "unknown":
                 units = guess_units(chunk.acc)
-            size = _block_size(block_seconds * _BLOCKS_PER_WINDOW, fs)
+            size = _block_size(window, fs, per_window)
             expect = None if n_samples is None else -(-int(n_samples) // size)
             blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=expect)
         m = len(chunk)
@@ -341,7 +341,7 @@ def find_still(
     """
     chunks = _as_chunks(data, fs)
     _check_settings(window, threshold, min_duration)
-    found = detect(chunks, window=window, threshold=threshold, progress=progress)
+    found = detect(chunks, window=window, threshold=threshold, progress=progress, merge=merge)
     return found.periods(window=window, threshold=threshold, min_duration=min_duration,
                          range_limit=range_limit, merge=merge)
 
@@ -353,12 +353,16 @@ def detect(
     window: float = 1.0,
     threshold: float | None = None,
     progress: Any = None,
+    merge: bool = True,
 ) -> Detection:
     """Read a recording once into the detector's block table (see `Detection`).
 
-    `window` sets the blocks (a quarter of it each); `threshold` the largest threshold
-    the table must answer (None: any automatic one). The other parameters are those of
-    `find_still`, which is ``detect(...).periods(...)``.
+    `window` sets the blocks (a quarter of it each, where runs of still windows are merged
+    into periods and their edges found to a quarter window; with `merge` False the whole
+    window, so that every window holds exactly its length's samples, as GGIR's do at any
+    rate); `threshold` the largest threshold the table must answer (None: any automatic
+    one). The other parameters are those of `find_still`, which is
+    ``detect(...).periods(...)``.
 
     Examples
     --------
@@ -370,11 +374,12 @@ def detect(
     """
     chunks = _as_chunks(data, fs)
     _check_settings(window, threshold, 0.0)
+    per_window = _BLOCKS_PER_WINDOW if merge else 1
     blocks, fs_, units, total, meta, first_time = _collect_blocks(
-        chunks, window / _BLOCKS_PER_WINDOW, progress, threshold)
+        chunks, window, per_window, progress, threshold)
     return Detection(blocks.arrays(), fs_, units, total, meta, blocks.size, blocks.count,
                      blocks.rails, _cap(units, threshold), blocks.first_non_finite,
-                     first_time)
+                     first_time, per_window)
 
 
 @dataclass(frozen=True, eq=False)
@@ -412,6 +417,8 @@ class Detection:
     first_time : float or None
         Time of the recording's first sample (s; None without time): the periods'
         ``info["first_time"]``, where a clock's text is reckoned from (`accelcal._clock`).
+    per_window : int
+        Blocks per window (4; 1 for a table of whole windows, ``detect(merge=False)``).
     """
 
     blocks: dict[str, np.ndarray] = field(repr=False)
@@ -425,11 +432,12 @@ class Detection:
     cap: float | None
     first_non_finite: int | None
     first_time: float | None = None
+    per_window: int = _BLOCKS_PER_WINDOW
 
     def covers(self, *, window: float = 1.0, threshold: float | None = None) -> bool:
         """True when `periods` can answer these settings: blocks of this size, and none
         dropped that a threshold this high could hold."""
-        if _block_size(window, self.fs) != self.block_size:
+        if _block_size(window, self.fs, self.per_window) != self.block_size:
             return False
         cap = _cap(self.units, threshold)
         return self.cap is None or (cap is not None and cap <= self.cap)
@@ -496,7 +504,7 @@ def _detect(found: Detection, b, window, threshold, min_duration, range_limit, m
     fs, units, total, bsize = found.fs, found.units, found.samples, found.block_size
     nb_all = found.n_blocks
     nb = len(b["n"])
-    w = min(_BLOCKS_PER_WINDOW, nb_all)
+    w = min(found.per_window, nb_all)
     idx = b["idx"]
     mean = b["mean"]
     finite = np.isfinite(mean[:, 0]) & np.isfinite(mean[:, 1]) & np.isfinite(mean[:, 2])
@@ -519,7 +527,7 @@ def _detect(found: Detection, b, window, threshold, min_duration, range_limit, m
     info = {"blocks": nb_all, "blocks_kept": nb, "block_samples": bsize,
             "flat_blocks": int(flat.sum()), "saturated_blocks": int(sat.sum()),
             "noise_floor": floor, "samples": total, "fs": fs,
-            "window": _BLOCKS_PER_WINDOW * bsize / fs, "window_requested": window,
+            "window": found.per_window * bsize / fs, "window_requested": window,
             "first_time": found.first_time}
     if not np.isfinite(thr):
         return _empty(units, thr, info)

@@ -49,8 +49,11 @@ def register(sub: Any) -> None:
                    help="check the SHA-256 of every input before skipping it")
     b.add_argument("--ggir-coefficients", metavar="FILE.csv",
                    help="also write GGIR's coefficient table (for its backup.cal.coef): one "
-                        "row per calibrated file, by the input's base name; refused and "
-                        "failed files get no row, so GGIR calibrates those itself")
+                        "row per file, by the input's base name: the calibration where it is "
+                        "of GGIR's form (--model gain, --ggir), else GGIR's method on GGIR's "
+                        "own 10-s windows (one more pass over each file), with the errors "
+                        "GGIR means by cal.error.start/end; files GGIR's method refuses (and "
+                        "raw counts) get no row, so GGIR calibrates those itself")
     fit_flags(b)
     read_flags(b)
     still_flags(b)
@@ -81,8 +84,25 @@ def _cmd_batch(args: Any) -> int:
     done = "" if printer.last is None else f"; {_done_text(printer.last)}"
     print(f"{len(df)} files: {text}{done} -> {Path(args.out) / (SUMMARY_NAME + '.csv')}")
     if args.ggir_coefficients:
-        print(f"GGIR's coefficients -> {args.ggir_coefficients}")
+        print(f"GGIR's coefficients -> {args.ggir_coefficients}{_ggir_text(df)}")
     return exit_code(df)
+
+
+def _ggir_text(df: Any) -> str:
+    """How many rows GGIR's table has, and the error its rows and accelcal's calibrations
+    leave on GGIR's own windows (medians over the files)."""
+    import statistics
+
+    rows = [r for r in df.to_dicts() if r.get("ggir.scale_x") is not None]
+    text = f" ({len(rows)} of {len(df)} files have a row"
+    both = [(r["ggir.error_end_mg"], r["ggir.full_error_mg"]) for r in rows
+            if r.get("ggir.error_end_mg") is not None and r.get("ggir.full_error_mg") is not None]
+    if both:
+        ggir = statistics.median(g for g, _ in both)
+        full = statistics.median(f for _, f in both)
+        text += (f"; on GGIR's 10-s still windows its rows leave a median {ggir:.2f} mg mean "
+                 f"| |f| - g |, accelcal's calibrations {full:.2f} mg")
+    return text + ")"
 
 
 def _done_text(p: BatchProgress) -> str:

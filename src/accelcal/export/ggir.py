@@ -1,6 +1,6 @@
 r"""GGIR's coefficient CSV: one row of ``(x + offset) * scale + (T - mean.temp) *
-temperature.offset`` per axis, in g (see `accelcal.ggir` for the model and the closest form
-of a calibration GGIR cannot hold)."""
+temperature.offset`` per axis, in g (see `accelcal.ggir`: a calibration of another form gets
+GGIR's form fitted anew on its still periods, never a projection)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ _CONVENTION = ("convention: GGIR's (x + offset) * scale + (T - mean.temp) * temp
 
 def _write_ggir(cal: Calibration, means: np.ndarray | None, temps: np.ndarray | None,
                 source: str | None) -> tuple[str, float | None, list[Notice]]:
-    """The CSV text, the loss (mg RMS, None when exact) and the warnings."""
+    """The CSV text, the loss (mg of mean | |f| - g | beyond the calibration's; None when
+    exact) and the warnings."""
     coef = to_ggir(cal, means, temps)
     name = "unknown" if not source else PurePath(source).name
     message = f"accelcal export (model {cal.model}); {_CONVENTION}"
@@ -28,22 +29,30 @@ def _write_ggir(cal: Calibration, means: np.ndarray | None, temps: np.ndarray | 
             "filename is 'unknown': GGIR matches a row to its recording by file name; give "
             "source=... (the recording's path) or edit the filename column",
             kind="filename_unknown", fix="give source=..."))
+    facts: dict[str, object] = {}
+    if coef.periods:
+        facts = {"cal.error.start": coef.error_start_mg / 1000.0,
+                 "cal.error.end": coef.error_end_mg / 1000.0}
+        message += (f"; cal.error over the calibration's {coef.periods} still periods (not "
+                    "GGIR's 10-s windows)")
     if not coef.exact:
-        where = (f"the {len(means)} given still-period means" if means is not None
-                 and len(means) >= 4 else "directions spread over the sphere")
         m = cal.matrix
         cross = np.any(np.abs(m - np.diag(np.diag(m))) > 1e-9 * np.abs(m).max())
         drift = cal.temperature is not None and np.any(cal.temperature.gain_tc != 0)
         why = " and ".join(w for w, on in (("cross-axis terms", cross),
                                            ("gain drift with temperature", drift)) if on)
-        message += f"; closest GGIR form, {coef.loss_mg:.3g} mg RMS from the calibration"
+        message += (f"; GGIR's form fitted by GGIR's method on those periods: it leaves "
+                    f"{coef.error_end_mg:.3g} mg where the calibration leaves "
+                    f"{coef.reference_mg:.3g} mg")
         warnings.insert(0, Notice(
             f"GGIR holds one offset, one scale and one temperature offset per axis: the "
-            f"calibration's {why or 'form'} cannot be held; the closest form is written, "
-            f"{coef.loss_mg:.3g} mg RMS from the calibration over {where}",
+            f"calibration's {why or 'form'} cannot be held, so GGIR's form was fitted anew "
+            f"(GGIR's method) on the calibration's {coef.periods} still periods; it leaves "
+            f"{coef.error_end_mg:.3g} mg mean | |f| - g | there, {coef.loss_mg:+.3g} mg against "
+            f"the calibration's {coef.reference_mg:.3g} mg",
             kind="cross_terms_dropped",
             fix="fit with ggir=True or model='gain' for an exact GGIR file"))
-    text = to_csv([coef.row(name, {"QCmessage": message})])
+    text = to_csv([coef.row(name, {**facts, "QCmessage": message})])
     return text, None if coef.exact else coef.loss_mg, warnings
 
 
