@@ -118,14 +118,26 @@ def _poses(n: int, turn_axis: str | None, gen: np.random.Generator) -> np.ndarra
     return np.array([first @ so3.exp_so3(e * a) for a in np.cumsum(angles)])
 
 
+PROFILES: tuple[str, ...] = ("cosine", "sin2")
+
+
+def _step(t: np.ndarray, dur: float, profile: str) -> tuple[np.ndarray, np.ndarray]:
+    """A smooth step s(t) from 0 to 1 over `dur` and its rate: "cosine" (the rate rises as
+    sin(pi t / dur)) or "sin2" (as sin^2(pi t / dur): a slow start and a slow end, as a
+    hand moves)."""
+    x = t / dur
+    if profile == "sin2":
+        return x - np.sin(2 * np.pi * x) / (2 * np.pi), (1.0 - np.cos(2 * np.pi * x)) / dur
+    return 0.5 - 0.5 * np.cos(np.pi * x), 0.5 * np.pi / dur * np.sin(np.pi * x)
+
+
 def _move(c0: np.ndarray, c1: np.ndarray, n: int, fs: float, gen: np.random.Generator,
-          wobble: float) -> tuple[np.ndarray, np.ndarray]:
+          wobble: float, profile: str = "cosine") -> tuple[np.ndarray, np.ndarray]:
     """Orientations (n, 3, 3) and body rates (n, 3) of a smooth turn from c0 to c1."""
     phi = so3.log_so3(c0.T @ c1)
     t = np.arange(n) / fs
     dur = (n - 1) / fs  # the last sample reaches c1, at rest
-    s = 0.5 - 0.5 * np.cos(np.pi * t / dur)
-    s_dot = 0.5 * np.pi / dur * np.sin(np.pi * t / dur)
+    s, s_dot = _step(t, dur, profile)
     psi = gen.normal(0.0, 1.0, 3)
     psi *= wobble / np.linalg.norm(psi)
     b = np.sin(np.pi * t / dur) ** 2
@@ -146,6 +158,9 @@ def imu_session(
     gyro: GyroCalibration | None = None,
     gyro_noise_dps: float = 0.2,
     turn_axis: str | None = None,
+    profile: str = "cosine",
+    accel: Sensor | None = None,
+    lever_arm_m: float | None = None,
     rng: np.random.Generator | int | None = None,
 ) -> ImuSimulation:
     """A hand-held IMU session: still poses joined by smooth rotations about varied axes.
@@ -166,20 +181,41 @@ def imu_session(
     turn_axis : {"x", "y", "z"}, optional
         Every move turns about this body axis only (a session that cannot determine the
         other axes' gains); default: varied axes.
+    profile : {"cosine", "sin2"}
+        How each turn's rate rises and falls: as sin(pi t / T), or as sin^2(pi t / T), the
+        slow start and stop of a hand (the first tenth of a 2-s turn covers 0.2 % of its
+        angle, below what a still detector can see).
+    accel : Sensor, optional
+        The accelerometer (default `accelcal.simulate.random_sensor` in counts with
+        counts, else in g).
+    lever_arm_m : float, optional
+        The sensor turns about a point this far away (m, in a random body direction), and
+        the accelerometer reads the motion that follows from it (tangential and centripetal
+        acceleration: small where the turn starts slowly). Default: 0.05 g of random hand
+        acceleration on every moving sample, which any detector sees.
     """
     gen = np.random.default_rng(rng)
     if turn_axis is not None and turn_axis not in ("x", "y", "z"):
         raise InputError(f"`turn_axis` must be 'x', 'y', 'z' or None, got {turn_axis!r}")
-    acc_sensor = random_sensor("counts" if raw_units == "counts" else "g", rng=gen)
+    if profile not in PROFILES:
+        raise InputError(f"`profile` must be one of {', '.join(map(repr, PROFILES))}, got "
+                         f"{profile!r}")
+    acc_sensor = accel or random_sensor("counts" if raw_units == "counts" else "g", rng=gen)
     truth = gyro or random_gyro(raw_units, rng=gen)
     poses = _poses(n_poses, turn_axis, gen)
     segments = []
     for i, c in enumerate(poses):
         if i:
             n_move = int(gen.uniform(*move_seconds) * fs)
-            segments.append(_move(poses[i - 1], c, n_move, fs, gen, 0.0 if turn_axis else 0.4))
+            segments.append(_move(poses[i - 1], c, n_move, fs, gen, 0.0 if turn_axis else 0.4,
+                                  profile))
         segments.append(_hold(c, int(gen.uniform(*pose_seconds) * fs)))
-    return _record(segments, poses, acc_sensor, truth, gyro_noise_dps, raw_units, fs, gen)
+    arm = None
+    if lever_arm_m is not None:
+        arm = gen.normal(0.0, 1.0, 3)
+        arm *= lever_arm_m / np.linalg.norm(arm)
+    return _record(segments, poses, acc_sensor, truth, gyro_noise_dps, raw_units, fs, gen,
+                   arm)
 
 
 def _hold(c: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -198,9 +234,12 @@ def _turn(c: np.ndarray, n: int, fs: float, angle: float) -> tuple[np.ndarray, n
 
 
 def _record(segments, poses, acc_sensor: Sensor, truth: GyroCalibration, noise_dps: float,
-            raw_units: str, fs: float, gen: np.random.Generator) -> ImuSimulation:
+            raw_units: str, fs: float, gen: np.random.Generator,
+            arm: np.ndarray | None = None) -> ImuSimulation:
     """The sensors' readings of a sequence of (orientations, body rates) segments; the
-    segments without motion are the still ranges."""
+    segments without motion are the still ranges. With `arm` (m, body axes) the sensor sits
+    that far from the point it turns about, and reads the acceleration of its path; else
+    0.05 g of random hand acceleration while it moves."""
     still, pos = [], 0
     for _, w in segments:
         if not np.any(w):
@@ -210,7 +249,12 @@ def _record(segments, poses, acc_sensor: Sensor, truth: GyroCalibration, noise_d
     w_all = np.concatenate([w for _, w in segments])
     f = orient_all[:, 2, :]  # C^T e_z: gravity in body axes, g
     moving = np.linalg.norm(w_all, axis=1) > 0
-    f = f + moving[:, None] * gen.normal(0.0, 0.05, f.shape)  # hand accelerations
+    if arm is None:
+        f = f + moving[:, None] * gen.normal(0.0, 0.05, f.shape)  # hand accelerations
+    else:  # the path's acceleration, world axes, into body axes (1 g = 9.80665 m/s^2)
+        path = orient_all @ arm
+        a = np.gradient(np.gradient(path, 1.0 / fs, axis=0), 1.0 / fs, axis=0)
+        f = f + np.einsum("nba,nb->na", orient_all, a) / 9.80665
     acc = acc_sensor.raw_from_force(f, gen, None, fs)
     noise = math.radians(noise_dps) / _GYRO_SCALE[raw_units]
     raw_g = truth.invert(w_all, f) + gen.normal(0.0, noise, w_all.shape)
