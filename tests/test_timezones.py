@@ -80,6 +80,16 @@ def test_zone_texts_of_the_devices() -> None:
         assert zone_of_text(none) is None
 
 
+def test_actigraph_writes_zones_east_of_utc_without_a_sign() -> None:
+    """info.txt's TimeZone is a .NET TimeSpan: "-04:00:00" west of UTC, "02:00:00" east."""
+    assert zone_of_text("02:00:00") == "+02:00"
+    assert zone_of_text("-04:00:00") == "-04:00"
+    assert zone_of_text("05:30:00") == "+05:30" == check_zone("05:30")
+    assert zone_of_text("00:00:00") == "+00:00"
+    for none in ("2", "0200", "15:00:00", "02:00:30", "02:75:00"):  # no sign: the colon form
+        assert zone_of_text(none) is None, none
+
+
 @given(st.integers(-14 * 60, 14 * 60).filter(lambda m: m != -1))  # -1: the .cwa "unknown"
 def test_minutes_round_trip(minutes: int) -> None:
     text = zone_of_minutes(minutes)
@@ -103,6 +113,7 @@ def test_unknown_minutes_and_names() -> None:
 @pytest.mark.parametrize(("rel", "zone"), [
     ("pygt3x/small.gt3x", "-05:00"), (ISM, "-05:00"), (READ_GT3X, "-04:00"),
     ("pygt3x/neo.gt3x", "-06:00"), ("wristpy/example_actigraph_idle_sleep_mode.gt3x", "-06:00"),
+    ("GGIR/actigraph_testfile.gt3x", "+02:00"),  # info.txt: TimeZone 02:00:00
     (GENEACTIV, "+01:00"), ("wristpy/example_geneactiv.bin", "-05:00"),
 ])  # fmt: skip
 def test_the_zone_each_file_states(rel: str, zone: str) -> None:
@@ -305,12 +316,27 @@ def test_imputed_column_from_each_chunks_ranges(tmp_path: Path) -> None:
 @pytest.mark.parametrize(("rel", "shown"), [
     (ISM, "2021-03-19 15:57:00 -05:00"),  # info.txt: TimeZone -05:00:00
     (GENEACTIV, "2013-05-30 10:12:54 +01:00"),  # header: Time Zone GMT +01:00
+    ("GGIR/actigraph_testfile.gt3x", "2020-08-26 10:09:00 +02:00"),  # TimeZone 02:00:00
 ])
 def test_info_shows_the_device_clock_with_its_stated_offset(
         rel: str, shown: str, capsys: pytest.CaptureFixture[str]) -> None:
     code, out, err = cli_call(capsys, "info", real(rel))
     assert code == 0, err
     assert f" from {shown}" in out and "UTC" not in out
+
+
+def test_batch_summary_states_an_eastern_actigraph_zone() -> None:
+    """The batch summary's start, end and timezone of a file whose info.txt says
+    TimeZone 02:00:00 (UTC+2): ISO 8601 with +02:00, as its device clock showed 10:09."""
+    from accelcal._batch_cohort import Seen
+
+    seen = Seen()
+    for _ in seen.watch(scan_device(real("GGIR/actigraph_testfile.gt3x"))):
+        pass
+    f = seen.fields()
+    assert f["timezone"] == "+02:00"
+    assert f["start"] == "2020-08-26T10:09:00.000+02:00"
+    assert f["end"].endswith("+02:00")
 
 
 def test_info_timezone_names_the_clocks_zone(capsys: pytest.CaptureFixture[str]) -> None:

@@ -31,6 +31,8 @@ __all__ = ["Clock", "check_zone", "clock_of", "clock_text", "instant_text", "loc
 
 # "-05:00:00" (ActiGraph info.txt), "GMT +01:00" (GENEActiv), "+0100", "UTC-5"
 _OFFSET = re.compile(r"^(?:GMT|UTC)?\s*([+-])\s*(\d{1,2})(?::?(\d{2}))?(?::00)?$", re.IGNORECASE)
+# "02:00:00": ActiGraph's info.txt writes a zone east of UTC as a .NET TimeSpan, unsigned
+_UNSIGNED = re.compile(r"^(?:(?:GMT|UTC)\s*)?()(\d{1,2}):(\d{2})(?::00)?$", re.IGNORECASE)
 _UTC_NAMES = {"utc", "gmt", "z"}
 _MAX_OFFSET_MIN = 14 * 60
 
@@ -63,17 +65,23 @@ def _offset_text(sign: str, minutes: int) -> str:
 def zone_of_text(text: Any) -> str | None:
     """The zone a device file states, as ``"+HH:MM"``, or None when it states none.
 
+    An offset without a sign is east of UTC only in the colon form ``HH:MM[:00]`` (how
+    ActiGraph's info.txt writes a positive TimeSpan: ``02:00:00`` is UTC+2, ``-04:00:00``
+    UTC-4); a bare number without a sign is no zone.
+
     Examples
     --------
     >>> zone_of_text("-05:00:00"), zone_of_text("GMT +01:00"), zone_of_text("")
     ('-05:00', '+01:00', None)
+    >>> zone_of_text("02:00:00"), zone_of_text("05:30"), zone_of_text("2")
+    ('+02:00', '+05:30', None)
     """
     if text is None:
         return None
     s = str(text).strip()
     if s.lower() in _UTC_NAMES:
         return "+00:00"
-    m = _OFFSET.match(s)
+    m = _OFFSET.match(s) or _UNSIGNED.match(s)
     if m is None:
         return None
     minutes = int(m.group(2)) * 60 + int(m.group(3) or 0)
