@@ -93,6 +93,45 @@ def test_short_recording_leaves_bias_and_random_walk_undetermined():
     assert d["axes"]["z"]["readings"]["random_walk"]["reason"]
 
 
+def test_random_walk_bound_is_the_upper_limit_of_the_last_point():
+    """K <= sigma(tau_max) sqrt(3 / tau_max), sigma at its one-sided 95 % upper limit
+    (chi-square of the last point's EDF), on every axis; it holds where K is not read."""
+    from scipy import stats
+
+    y = simulate_noise(2000, FS, white=1e-3, n_axes=3, rng=24)
+    report = characterise(y, FS)
+    for j, ax in enumerate(report.axes.values()):
+        assert ax.random_walk.value is None
+        adev, _, _, edf = report.curve.axis(j)
+        tau = report.curve.tau[-1]
+        want = adev[-1] * math.sqrt(edf[-1] / stats.chi2.ppf(0.05, edf[-1])) * math.sqrt(3 / tau)
+        b = ax.random_walk_bound
+        assert b.value == pytest.approx(want, rel=1e-12)
+        assert b.tau_min == b.tau_max == tau and b.reason is None
+    d = report.to_dict()["axes"]["x"]
+    assert d["random_walk_bound"] == report.axes["x"].random_walk_bound.value
+    assert d["readings"]["random_walk_bound"]["tau_max"] == report.curve.tau[-1]
+
+
+def test_random_walk_bound_lies_above_a_random_walk_too_weak_to_read():
+    """A random walk at the edge of detection (2000 s at 100 Hz, K = white / 100): K is not
+    read, and the bound lies above the truth in all but about 5 % of recordings (the point
+    estimate at tau_max itself falls below it in most)."""
+    truth, below, unread = 1e-5, 0, 0
+    for seed in range(40):
+        y = simulate_noise(200_000, FS, white=1e-3, random_walk=truth, rng=seed)
+        ax = characterise(y, FS).axes["x"]
+        unread += ax.random_walk.value is None
+        below += ax.random_walk_bound.value < truth
+    assert unread == 40
+    assert below <= 6  # binomial(40, 0.05): P(more than 6) < 1 %
+
+
+def test_a_constant_signal_has_no_random_walk_bound():
+    ax = characterise(np.ones(1000), FS).axes["x"]
+    assert ax.random_walk_bound.value is None and "positive ADEV" in ax.random_walk_bound.reason
+
+
 def test_constant_signal_is_not_determined():
     ax = characterise(np.ones(1000), FS).axes["x"]
     assert ax.noise_density.value is None and "constant" in ax.noise_density.reason

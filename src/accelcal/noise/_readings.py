@@ -83,6 +83,25 @@ def noise_readings(
     * **K**: as N with slope +1/2 on the points from the minimum on, read at
       :math:`\tau = 3` s (:math:`K = \hat\sigma \sqrt{3/\tau}`), provided the curve rises
       :math:`2\sigma` above its minimum there.
+    * **Bound on K** (`AxisNoise.random_walk_bound`, on every curve): each term of the
+      power-law model is non-negative, so at every cluster time
+      :math:`K^2 \tau / 3 \le \sigma^2(\tau)`: the +1/2 line through the curve's last
+      point, read at 3 s, bounds K. :math:`\sigma/\sqrt\tau` falls along white noise
+      (slope -1/2) and flicker (0) and is flat along the +1/2 line, so the longest cluster
+      time :math:`\tau_{max}` gives the tightest bound the recording supports. That point
+      rests on one or two clusters (EDF :math:`\nu` about 1-2), and a random walk's
+      estimate there falls below the truth more often than not, so the bound takes the
+      one-sided 95 % upper confidence limit of :math:`\sigma(\tau_{max})`:
+
+      .. math::
+
+          K \le K_{max} = \hat\sigma(\tau_{max}) \sqrt{\frac{\nu}{\chi^2_{0.05}(\nu)}}
+              \sqrt{\frac{3}{\tau_{max}}} .
+
+      Where K is not determined (the curve does not rise yet), a filter that takes
+      :math:`K_{max}` over-states the random walk, the conservative side (on simulated
+      white noise with a random walk at the edge of detection, 1-2 in 40 recordings fall
+      below the truth, against 23-27 in 40 for :math:`\hat\sigma(\tau_{max})` itself).
 
     The intervals cover the statistical error only, not the bias of a slope line read where
     another noise term still contributes.
@@ -103,10 +122,12 @@ def noise_readings(
     names = _axis_names(axes, curve.n_axes)
     z = float(special.ndtri(0.5 + curve.confidence / 2.0))  # the normal quantile
     result: dict[str, AxisNoise] = {}
+    tau = np.asarray(curve.tau)
     for j, name in enumerate(names):
-        adev, low, high, _ = curve.axis(j)
+        adev, low, high, edf = curve.axis(j)
         kind = curve.noise_slope if curve.adev.ndim == 1 else curve.noise_slope[:, j]
-        result[name] = _read_axis(np.asarray(curve.tau), adev, low, high, kind, z, curve.fs)
+        axis = _read_axis(tau, adev, low, high, kind, z, curve.fs)
+        result[name] = replace(axis, random_walk_bound=_random_walk_bound(tau, adev, edf))
     return NoiseReport(fs=curve.fs, units=str(units), axes=result, curve=curve)
 
 
@@ -202,6 +223,19 @@ def _read_axis(
                 "no rate random walk within the recording (record longer)",
             )
     return AxisNoise(nd, white, bi, bi_tau, rw)
+
+
+_BOUND_CONFIDENCE = 0.95  # one-sided confidence of the random walk's upper bound
+
+
+def _random_walk_bound(tau: np.ndarray, adev: np.ndarray, edf: np.ndarray) -> Reading:
+    """The upper bound on K from the curve's last point (see `noise_readings`)."""
+    if tau.size == 0 or not adev[-1] > 0 or not edf[-1] > 0:
+        return Reading(None, reason="the curve has no cluster time with a positive ADEV")
+    nu = float(edf[-1])
+    high = float(adev[-1]) * math.sqrt(nu / float(special.chdtri(nu, _BOUND_CONFIDENCE)))
+    t = float(tau[-1])
+    return Reading(high * math.sqrt(3.0 / t), tau_min=t, tau_max=t)
 
 
 @dataclass(frozen=True, eq=False)

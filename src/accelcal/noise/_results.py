@@ -143,6 +143,12 @@ class AxisNoise:
         Cluster time of the minimum, s.
     random_walk : Reading
         Rate random walk :math:`K`, units/sqrt(s) (ADEV of the +1/2 line at 3 s).
+    random_walk_bound : Reading
+        The upper bound on :math:`K` that the curve's longest cluster time gives,
+        :math:`\\sigma(\\tau_{max}) \\sqrt{3 / \\tau_{max}}` with :math:`\\sigma(\\tau_{max})`
+        at its one-sided 95 % upper confidence limit, units/sqrt(s) (see
+        `noise_readings`); it holds whether or not `random_walk` is determined, and is what
+        a filter can take where it is not.
     """
 
     noise_density: Reading
@@ -150,6 +156,7 @@ class AxisNoise:
     bias_instability: Reading
     bias_instability_tau: float | None
     random_walk: Reading
+    random_walk_bound: Reading = Reading(None, reason="no cluster time")
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,6 +190,7 @@ class NoiseReport:
                 "white_sigma": ax.white_sigma,
                 "bias_instability": ax.bias_instability,
                 "random_walk": ax.random_walk,
+                "random_walk_bound": ax.random_walk_bound,
             }
             entry: dict[str, Any] = {key: r.value for key, r in readings.items()}
             entry["bias_instability_tau"] = ax.bias_instability_tau
