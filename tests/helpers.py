@@ -107,3 +107,38 @@ def local_client(n_workers: int) -> Iterator[Any]:
     finally:
         c.close()
         cluster.close()
+
+
+# -- kalibr's imu.yaml ------------------------------------------------------------------
+def kalibr_noise_arg(units: str = "g", **over: Any) -> dict[str, Any]:
+    """A complete `noise` argument of a kalibr export: both sensors' readings and the rate."""
+    d: dict[str, Any] = {
+        "noise_density": 1e-4, "random_walk": 2e-6, "units": units, "update_rate": 200.0,
+        "gyroscope": {"noise_density": 2e-4, "random_walk": 3e-6, "units": "rad/s"}}
+    d.update(over)
+    return d
+
+
+KALIBR_KEYS = ("rostopic", "update_rate", "accelerometer_noise_density",
+               "accelerometer_random_walk", "gyroscope_noise_density", "gyroscope_random_walk")
+
+
+def kalibr_load(text: str) -> dict[str, Any]:
+    """Load an imu.yaml as kalibr's ``ImuParameters`` does (kalibr_common/ConfigReader.py,
+    restated here): PyYAML's safe loader; every one of the six keys present; `rostopic` a
+    string; `update_rate` and the four noise values positive numbers. Returns the values
+    and, as kalibr derives them, the discrete-time sigmas ``density / sqrt(1 / rate)``."""
+    yaml = pytest.importorskip("yaml")
+    data = yaml.safe_load(text)
+    assert isinstance(data, dict), f"kalibr reads a mapping, got {data!r}"
+    missing = [k for k in KALIBR_KEYS if k not in data]
+    assert not missing, f"kalibr: Field {missing} missing in file"
+    assert isinstance(data["rostopic"], str), "kalibr: rostopic has to be a string"
+    for key in KALIBR_KEYS[1:]:
+        v = data[key]
+        assert isinstance(v, (int, float)) and not isinstance(v, bool), f"{key} = {v!r}"
+        assert v > 0.0, f"kalibr: invalid {key}"
+    rate = data["update_rate"]
+    return {**data,
+            "accelerometer_discrete": data["accelerometer_noise_density"] / (1.0 / rate) ** 0.5,
+            "gyroscope_discrete": data["gyroscope_noise_density"] / (1.0 / rate) ** 0.5}

@@ -18,7 +18,7 @@ import pytest
 from accelcal import Recording
 from accelcal.io import write_table
 from accelcal.noise import simulate_rest
-from helpers import cli_call, real, sha256
+from helpers import cli_call, kalibr_load, real, sha256
 
 FS = 100.0
 N_TRUE = 100e-6  # g/sqrt(Hz), simulate_rest's default
@@ -251,43 +251,116 @@ def test_counts_stay_raw_units(capsys: pytest.CaptureFixture[str], tmp_path: Pat
 
 
 # ---------------------------------------------------------------------------- kalibr
-def test_kalibr_leaves_out_what_was_not_read(capsys: pytest.CaptureFixture[str], rest: Path,
-                                             tmp_path: Path) -> None:
-    yaml = pytest.importorskip("yaml")
+G_TRUE = 2e-4  # rad/s/sqrt(Hz), the simulated gyroscope's white noise
+
+
+@pytest.fixture(scope="module")
+def imu_rest(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """10 minutes of an IMU at rest: acc in g (norms tell), rates in rad/s (names tell)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from accelcal.noise import simulate_noise
+
+    acc = simulate_rest(1 / 6, FS, flicker=0.0, rng=5).acc
+    rates = simulate_noise(len(acc), FS, white=G_TRUE, n_axes=3, rng=6)
+    cols = {n: acc[:, i] for i, n in enumerate("xyz")}
+    cols.update({f"g{a}_rad_s": rates[:, i] for i, a in enumerate("xyz")})
+    path = tmp_path_factory.mktemp("imu") / "imu_rest.parquet"
+    pq.write_table(pa.table(cols), path)
+    return path
+
+
+def test_kalibr_writes_the_six_keys_kalibr_needs(capsys: pytest.CaptureFixture[str],
+                                                 imu_rest: Path, tmp_path: Path) -> None:
+    """10 minutes show no random walk: each is written as its upper bound (the largest
+    axis' bound in the JSON), with a warning; no bag: rostopic /imu0, with a warning."""
     out_path = tmp_path / "imu.yaml"
-    code, out, err = cli_call(capsys, "noise", rest, "--fs", FS, "--units", "m/s^2", "--json",
-                           "--kalibr", out_path)
-    assert code == 0
+    code, out, err = cli_call(capsys, "noise", imu_rest, "--fs", FS, "--units", "m/s^2",
+                              "--json", "--kalibr", out_path)
+    assert code == 0, err
     d = json.loads(out)
-    assert all(ax["random_walk"] is None for ax in d["axes"].values())  # 10 min: too short
-    why = d["axes"]["x"]["readings"]["random_walk"]["reason"]
-    assert _one_line(err, "accelcal: warning: ") == (
-        f"--kalibr: accelerometer_random_walk left out: not determined on any axis ({why}); "
-        "kalibr needs it: add it by hand")
-    assert d["warnings"] == [err.strip()[len("accelcal: warning: "):]]
-    doc = yaml.safe_load(out_path.read_text())
-    worst = max(ax["noise_density"] for ax in d["axes"].values())
-    assert doc == {"accelerometer_noise_density": pytest.approx(worst, rel=1e-15)}
-    assert worst == pytest.approx(N_TRUE * 9.80665, rel=0.05)
-    assert "null" not in out_path.read_text()
+    doc = kalibr_load(out_path.read_text())
+    assert doc["rostopic"] == "/imu0" and doc["update_rate"] == FS
+    for sensor, name in ((d, "accelerometer"), (d["gyroscope"], "gyroscope")):
+        axes = sensor["axes"].values()
+        assert all(ax["random_walk"] is None for ax in axes)  # 10 min: too short
+        assert doc[f"{name}_random_walk"] == max(ax["random_walk_bound"] for ax in axes)
+        assert doc[f"{name}_noise_density"] == max(ax["noise_density"] for ax in axes)
+    assert doc["accelerometer_noise_density"] == pytest.approx(N_TRUE * 9.80665, rel=0.05)
+    assert doc["gyroscope_noise_density"] == pytest.approx(G_TRUE, rel=0.05)
+    said = [w.removeprefix("accelcal: warning: ") for w in err.strip().splitlines()]
+    assert said == d["warnings"] and len(said) == 3
+    assert said[0] == ("--kalibr: rostopic is /imu0: the noise names no ROS topic (its "
+                       "recording is not a ROS bag); give --rostopic TOPIC the Imu topic "
+                       "kalibr reads")
+    assert [w.split(" ")[1] for w in said[1:]] == ["accelerometer_random_walk",
+                                                   "gyroscope_random_walk"]
+    assert all(" is an upper bound, " in w for w in said[1:])
+    code, _, err = cli_call(capsys, "noise", imu_rest, "--fs", FS, "--kalibr", out_path,
+                            "--rostopic", "/imu/data_raw")
+    assert code == 0 and kalibr_load(out_path.read_text())["rostopic"] == "/imu/data_raw"
+    assert "rostopic is /imu0" not in err
 
 
-def test_export_kalibr_passes_none_not_zero(capsys: pytest.CaptureFixture[str], rest: Path,
-                                            tmp_path: Path) -> None:
-    yaml = pytest.importorskip("yaml")
+def test_kalibr_refuses_an_accelerometer_without_its_gyroscope(
+        capsys: pytest.CaptureFixture[str], rest: Path, imu_rest: Path, tmp_path: Path) -> None:
+    """kalibr needs the gyroscope's two keys: no file (not even the plot), exit 3."""
+    before = sha256(rest)
+    code, out, err = cli_call(capsys, "noise", rest, "--fs", FS, "--kalibr",
+                              tmp_path / "imu.yaml", "--plot", tmp_path / "allan.png")
+    assert code == 3 and out == ""
+    assert _one_line(err) == (
+        "--kalibr: kalibr's imu.yaml needs the gyroscope's noise too (gyroscope_noise_density, "
+        "gyroscope_random_walk) and the noise given has none (an accelerometer-only analysis): "
+        "analyse the IMU's rates over the same still span (a recording with gyro columns, or "
+        "--gyro FILE); kalibr cannot load the file without them, and accelcal does not invent "
+        "them")
+    code, _, err = cli_call(capsys, "noise", imu_rest, "--fs", FS, "--no-gyro", "--kalibr",
+                            tmp_path / "imu.yaml")
+    assert code == 3 and "needs the gyroscope's noise too" in _one_line(err)
+    assert _files(tmp_path) == set() and sha256(rest) == before
+    code, _, err = cli_call(capsys, "noise", rest, "--fs", FS, "--rostopic", "/imu")
+    assert code == 2 and _one_line(err) == ("--rostopic names the topic in kalibr's imu.yaml: "
+                                            "use it with --kalibr FILE")
+
+
+def test_export_kalibr_writes_what_noise_kalibr_writes(capsys: pytest.CaptureFixture[str],
+                                                       imu_rest: Path, rest: Path,
+                                                       tmp_path: Path) -> None:
     noise = tmp_path / "noise.json"
-    code, out, _ = cli_call(capsys, "noise", rest, "--fs", FS, "--json")
+    code, out, _ = cli_call(capsys, "noise", imu_rest, "--fs", FS, "--json", "--kalibr",
+                            tmp_path / "direct.yaml")
     noise.write_text(out)
+    direct = kalibr_load((tmp_path / "direct.yaml").read_text())
     cal = tmp_path / "cal.json"
     cal.write_text(json.dumps({"matrix": np.eye(3).tolist(), "offset": [0.0, 0.0, 0.0],
                                "units": "g", "raw_units": "g"}))
-    code, out, err = cli_call(capsys, "export", cal, "--format", "kalibr", "--noise", noise)
-    assert code == 0
-    doc = yaml.safe_load(out)
-    assert set(doc) == {"accelerometer_noise_density"}  # no invented random walk
-    worst = max(ax["noise_density"] for ax in json.loads(noise.read_text())["axes"].values())
-    assert doc["accelerometer_noise_density"] == pytest.approx(worst * 9.80665, rel=1e-12)
-    assert "accelerometer_random_walk left out" in err
+    code, out, err = cli_call(capsys, "export", cal, "--format", "kalibr", "--noise", noise,
+                              "--rostopic", "/imu0")
+    assert code == 0, err
+    assert kalibr_load(out) == direct  # the same six values, none invented
+    assert "accelerometer_random_walk is an upper bound" in err
+    assert "rostopic is /imu0" not in err  # given
+    # without noise, or with an accelerometer's alone: refused, one line, no file
+    code, out, _ = cli_call(capsys, "noise", rest, "--fs", FS, "--json")
+    (tmp_path / "acc.json").write_text(out)
+    for extra, message in (
+            ([], "kalibr's imu.yaml needs the IMU's noise (accelerometer_noise_density, "
+                 "accelerometer_random_walk, gyroscope_noise_density, gyroscope_random_walk) "
+                 "and none was given: run `accelcal noise --json` on a still recording of the "
+                 "IMU and give it (--noise NOISE.json); kalibr cannot load the file without "
+                 "them"),
+            (["--noise", tmp_path / "acc.json"], "kalibr's imu.yaml needs the gyroscope's "
+             "noise too")):
+        code, out, err = cli_call(capsys, "export", cal, "--format", "kalibr", *extra, "-o",
+                                  tmp_path / "out.yaml")
+        assert code == 3 and out == ""
+        assert _one_line(err).startswith(message)
+        assert not (tmp_path / "out.yaml").exists()
+    code, _, err = cli_call(capsys, "export", cal, "--format", "c", "--rostopic", "/imu")
+    assert code == 2 and _one_line(err) == ("--rostopic names the topic in kalibr's imu.yaml: "
+                                            "use it with --format kalibr")
 
 
 def test_export_refuses_raw_unit_noise(capsys: pytest.CaptureFixture[str],

@@ -66,6 +66,28 @@ def test_noise_of_a_resting_bag_reads_the_gyroscope(tmp_path, capsys):
             np.degrees(want) * 60, rel=0.05)
 
 
+def test_noise_of_a_bag_writes_its_topic_into_kalibrs_file(tmp_path, capsys):
+    """kalibr's imu.yaml of a bag: the bag's Imu topic, its rate, both sensors; kalibr
+    (its ImuParameters checks) loads it."""
+    from helpers import kalibr_load
+
+    rng = np.random.default_rng(6)
+    n, fs = 12_000, 200.0
+    acc = np.array([0, 0, 9.80665]) + rng.normal(0, 0.02, (n, 3))
+    truth = Truth.of(np.arange(n) / fs, acc, rng.normal(0, 0.002, (n, 3)))
+    bag = write_bag(tmp_path / "rest.bag", "ros1", {"/vi_sensor/imu": truth})
+    out = tmp_path / "imu.yaml"
+    assert run(["noise", str(bag), "--kalibr", str(out)]) == 0
+    err = capsys.readouterr().err
+    d = kalibr_load(out.read_text())
+    assert d["rostopic"] == "/vi_sensor/imu" and "rostopic is /imu0" not in err
+    from accelcal import read
+
+    assert d["update_rate"] == pytest.approx(read(bag).fs, rel=1e-8)  # the rate read
+    assert d["update_rate"] == pytest.approx(fs, rel=1e-4)
+    assert d["gyroscope_noise_density"] == pytest.approx(0.002 / np.sqrt(fs), rel=0.1)
+
+
 def test_a_ros2_bag_folder_calibrates_with_its_digest(tmp_path, capsys):
     sim = imu_session(n_poses=14, raw_units="rad/s", rng=22)
     rec = sim.recording

@@ -18,9 +18,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from accelcal import Calibration, InputError, TemperatureTerms
+from accelcal import Calibration, InputError, InsufficientDataError, TemperatureTerms
 from accelcal.export import FORMATS, ExportResult, export, parse
 from accelcal.model import STANDARD_GRAVITY
+from helpers import kalibr_load, kalibr_noise_arg
 
 RAW_PER_G = {"g": 1.0, "m/s^2": STANDARD_GRAVITY, "counts": 4096.0}
 OUT_PER_G = {"g": 1.0, "m/s^2": STANDARD_GRAVITY}
@@ -149,7 +150,7 @@ def test_formats_listed() -> None:
 @settings(max_examples=40, deadline=None)
 @given(cal=calibrations())
 def test_exact_formats_round_trip(fmt: str, cal: Calibration) -> None:
-    res = export(cal, fmt)
+    res = export(cal, fmt, noise=kalibr_noise_arg() if fmt == "kalibr" else None)
     assert isinstance(res, ExportResult) and res.format == fmt
     assert not res.lossy and res.loss_mg is None
     back = parse(res.text, fmt)
@@ -264,26 +265,37 @@ def test_imu_tk_full_matrix_is_written_in_full_with_a_warning() -> None:
     np.testing.assert_allclose(imu_tk_apply(res.text, raw), cal.apply(raw), atol=1e-9)
 
 
-def test_kalibr_noise_is_converted_to_si_and_is_valid_yaml() -> None:
-    yaml = pytest.importorskip("yaml")
+def test_kalibr_noise_is_converted_to_si_and_kalibr_loads_it() -> None:
     cal = make_cal(units="g")
-    res = export(cal, "kalibr", noise={"noise_density": 100e-6, "random_walk": 2e-6})
-    d = yaml.safe_load(res.text)
+    noise = kalibr_noise_arg(units="g", noise_density=100e-6, random_walk=2e-6,
+                             update_rate=250.0, rostopic="/vi_sensor/imu")
+    res = export(cal, "kalibr", noise=noise)
+    d = kalibr_load(res.text)
+    assert d["rostopic"] == "/vi_sensor/imu" and d["update_rate"] == 250.0
     assert d["accelerometer_noise_density"] == pytest.approx(100e-6 * STANDARD_GRAVITY)
     assert d["accelerometer_random_walk"] == pytest.approx(2e-6 * STANDARD_GRAVITY)
-    res = export(cal, "kalibr", noise={"noise_density": 1e-3, "random_walk": 0, "units": "m/s^2"})
-    assert yaml.safe_load(res.text)["accelerometer_noise_density"] == pytest.approx(1e-3)
-    res = export(cal, "kalibr")  # no noise: the fields are left out, never null or 0
-    assert yaml.safe_load(res.text) is None
-    assert not [ln for ln in res.text.splitlines() if ln.strip() and not ln.startswith("#")]
-    assert any("accelcal noise" in w and "left out" in w for w in res.warnings)
-    assert "accelcal noise" in res.text
+    assert d["gyroscope_noise_density"] == 2e-4 and d["gyroscope_random_walk"] == 3e-6
+    assert d["accelerometer_discrete"] == pytest.approx(100e-6 * STANDARD_GRAVITY * 250**0.5)
+    assert [w.kind for w in res.warnings] == ["calibration_not_applied"]
+    res = export(cal, "kalibr", noise=kalibr_noise_arg(units="m/s^2", noise_density=1e-3))
+    assert kalibr_load(res.text)["accelerometer_noise_density"] == pytest.approx(1e-3)
+
+
+def test_kalibr_without_noise_or_a_topic() -> None:
+    """No noise: refused (kalibr loads no file without it); no topic: /imu0, with a warning."""
+    with pytest.raises(InsufficientDataError, match=r"^kalibr's imu.yaml needs the IMU's "
+                       r"noise .* and none was given: run `accelcal noise --json`"):
+        export(make_cal(), "kalibr")
+    res = export(make_cal(), "kalibr", noise=kalibr_noise_arg())
+    assert kalibr_load(res.text)["rostopic"] == "/imu0"
+    (w,) = [w for w in res.warnings if w.kind == "rostopic_default"]
+    assert "give rostopic=... the Imu topic kalibr reads" in w and f"WARNING: {w[:40]}" in res.text
 
 
 def test_every_export_states_its_convention() -> None:
     cal = make_cal(cross=(0.01, 0, 0, 0, 0, 0))
     for fmt in FORMATS:
-        text = export(cal, fmt).text
+        text = export(cal, fmt, noise=kalibr_noise_arg() if fmt == "kalibr" else None).text
         assert re.search(r"convention", text), fmt
         if fmt != "json":
             assert re.search(r"(BEFORE|AFTER) the", text), fmt
@@ -312,7 +324,7 @@ TEMP = TemperatureTerms(25.0, np.array([1e-4, -2e-4, 3e-4]), np.array([1e-5, 0.0
 @pytest.mark.parametrize("fmt", ["json", "c", "kalibr"])
 def test_temperature_kept(fmt: str) -> None:
     cal = make_cal(cross=(0.01, 0, 0.02, 0, 0, 0), temperature=TEMP)
-    res = export(cal, fmt)
+    res = export(cal, fmt, noise=kalibr_noise_arg() if fmt == "kalibr" else None)
     assert not res.lossy
     back = parse(res.text, fmt)
     raw = still_means(cal)
@@ -374,8 +386,18 @@ def test_bad_arguments_are_refused() -> None:
     one_line_error(lambda: export(cal, "px4", still_means=[[np.nan, 0, 1]]), "NaN")
     one_line_error(lambda: export(cal, "kalibr", noise={"random_walk": 1.0}), "noise_density")
     one_line_error(
-        lambda: export(cal, "kalibr", noise={"noise_density": -1, "random_walk": 0}), ">= 0"
+        lambda: export(cal, "kalibr", noise={"noise_density": -1, "random_walk": 0}),
+        "must be a positive finite number, or None (kalibr refuses 0), got -1.0"
     )
+    one_line_error(lambda: export(cal, "kalibr", noise=kalibr_noise_arg(random_walk=0)),
+                   "`noise['random_walk']` must be a positive")
+    one_line_error(lambda: export(cal, "kalibr", noise=kalibr_noise_arg(update_rate=None)),
+                   "`noise` lacks 'update_rate'")
+    one_line_error(lambda: export(cal, "kalibr", noise=kalibr_noise_arg(update_rate=-5)),
+                   "`noise['update_rate']` must be a positive")
+    for topic in ("", "a\nb: 1", 3):
+        one_line_error(lambda t=topic: export(cal, "kalibr", noise=kalibr_noise_arg(rostopic=t)),
+                       "`noise['rostopic']` must be a ROS topic name")
     one_line_error(
         lambda: export(cal, "kalibr", noise={"noise_density": 1, "random_walk": 0, "x": 1}),
         "unknown keys",
@@ -476,31 +498,51 @@ def test_c_header_with_temperature_compiles_and_matches_apply(tmp_path: Path) ->
 
 
 # -- exports never invent a value ----------------------------------------------------------
-def test_kalibr_leaves_out_an_undetermined_noise_field_with_a_warning() -> None:
-    yaml = pytest.importorskip("yaml")
+def test_kalibr_writes_the_bound_of_an_undetermined_random_walk() -> None:
+    """A random walk the recording cannot show: its upper bound, said in the line's
+    comment and a warning; kalibr loads the file."""
     cal = make_cal(units="g")
     why = "no range of at least two cluster times where the slope is +0.5"
-    res = export(cal, "kalibr", noise={"noise_density": 100e-6, "random_walk": None,
-                                       "reasons": {"random_walk": why}})
-    d = yaml.safe_load(res.text)
-    assert d == {"accelerometer_noise_density": pytest.approx(100e-6 * STANDARD_GRAVITY)}
-    body = [line for line in res.text.splitlines() if line and not line.startswith("#")]
-    assert body == [f"accelerometer_noise_density: {100e-6 * STANDARD_GRAVITY!r}  # m/s^2/sqrt(Hz)"]
-    (warning,) = [w for w in res.warnings if "left out" in w]
-    assert warning.startswith("accelerometer_random_walk left out: the noise analysis could "
-                              f"not determine it ({why}); record a longer still recording")
+    noise = kalibr_noise_arg(random_walk=None, random_walk_bound=4e-5,
+                             random_walk_bound_tau=81.92, reasons={"random_walk": why})
+    res = export(cal, "kalibr", noise=noise)
+    d = kalibr_load(res.text)
+    assert d["accelerometer_random_walk"] == pytest.approx(4e-5 * STANDARD_GRAVITY, rel=1e-15)
+    (line,) = [ln for ln in res.text.splitlines() if ln.startswith("accelerometer_random_walk")]
+    assert line.endswith("# m/s^3/sqrt(Hz), upper bound (not determined): sigma95(tau) * "
+                         "sqrt(3 / tau) at tau_max (81.92 s)")
+    (w,) = [w for w in res.warnings if w.kind == "noise_bound"]
+    assert w.startswith(f"accelerometer_random_walk is an upper bound, 0.000392 m/s^3/sqrt(Hz): "
+                        f"the random walk could not be determined ({why}); the Allan deviation "
+                        "at the longest cluster time (81.92 s) bounds it")
     assert parse(res.text, "kalibr").allclose(cal)  # the calibration comments still read back
+    # a determined reading above the bound of another axis is the one written
+    res = export(cal, "kalibr", noise=kalibr_noise_arg(random_walk=1e-4, random_walk_bound=4e-5))
+    assert kalibr_load(res.text)["accelerometer_random_walk"] == pytest.approx(
+        1e-4 * STANDARD_GRAVITY)
+    assert not any(w.kind == "noise_bound" for w in res.warnings)
 
 
-def test_kalibr_with_no_noise_field_determined_writes_none_of_them() -> None:
-    yaml = pytest.importorskip("yaml")
-    res = export(make_cal(), "kalibr", noise={"noise_density": None, "random_walk": None})
-    assert yaml.safe_load(res.text) is None  # comments only: no 0, no null
-    left = [w.split(" ")[0] for w in res.warnings if "left out" in w]
-    assert left == ["accelerometer_noise_density", "accelerometer_random_walk"]
-    assert all("record a longer still recording" in w for w in res.warnings if "left out" in w)
-    body = [line for line in res.text.splitlines() if not line.startswith("#")]
-    assert body == []
+@pytest.mark.parametrize(("noise", "message"), [
+    (kalibr_noise_arg(noise_density=None, reasons={"noise_density": "a constant signal"}),
+     "accelerometer_noise_density cannot be written: the noise analysis could not determine "
+     "it (a constant signal); kalibr cannot load imu.yaml without it"),
+    (kalibr_noise_arg(random_walk=None),
+     "accelerometer_random_walk cannot be written: the noise analysis could not determine it "
+     "(the recording is too short or its Allan curve has no such slope) and gives no upper "
+     "bound for it"),
+    (kalibr_noise_arg(gyroscope=None),
+     "kalibr's imu.yaml needs the gyroscope's noise too (gyroscope_noise_density, "
+     "gyroscope_random_walk) and the noise given has none (an accelerometer-only analysis)"),
+    (kalibr_noise_arg(gyroscope={"noise_density": None, "random_walk": None, "units": "rad/s",
+                                 "reasons": {"noise_density": "raw counts"}}),
+     "gyroscope_noise_density cannot be written: the noise analysis could not determine it "
+     "(raw counts)"),
+])
+def test_kalibr_refuses_a_file_kalibr_could_not_load(noise: dict, message: str) -> None:
+    with pytest.raises(InsufficientDataError) as info:
+        export(make_cal(), "kalibr", noise=noise)
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)
 
 
 def test_kalibr_refuses_bad_noise_values_and_reasons() -> None:
@@ -508,7 +550,7 @@ def test_kalibr_refuses_bad_noise_values_and_reasons() -> None:
     for bad in (float("nan"), float("inf"), "1e-4", True):
         one_line_error(lambda bad=bad: export(cal, "kalibr", noise={"noise_density": bad,
                                                                    "random_walk": None}),
-                       "`noise['noise_density']` must be a finite number >= 0, or None")
+                       "`noise['noise_density']` must be a positive finite number, or None")
     one_line_error(lambda: export(cal, "kalibr", noise={"noise_density": None,
                                                         "random_walk": None,
                                                         "reasons": {"random_walk": 3}}),
@@ -520,7 +562,8 @@ def test_no_export_holds_nan_or_infinity(fmt: str) -> None:
     temp = TemperatureTerms(21.0, np.array([1e-3, -2e-3, 0.0]), np.array([1e-4, 0.0, 0.0]))
     cal = make_cal(gains=(1.01, 0.99, 1.02), cross=(0.01, 0.0, 0.0, 0.0, 0.0, 0.0),
                    offset=(0.01, -0.02, 0.03), temperature=temp)
-    noise = {"noise_density": 1e-4, "random_walk": None} if fmt == "kalibr" else None
+    noise = kalibr_noise_arg(random_walk=None, random_walk_bound=1e-5) if fmt == "kalibr" \
+        else None
     res = export(cal, fmt, noise=noise, still_means=still_means(cal))
     assert not re.search(r"\b(nan|inf|infinity)\b", res.text, re.I), res.text
     assert res.loss_mg is None or np.isfinite(res.loss_mg)

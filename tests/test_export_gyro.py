@@ -18,11 +18,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from accelcal import Calibration, InputError, TemperatureTerms
+from accelcal import Calibration, InputError, InsufficientDataError, TemperatureTerms
 from accelcal.cli import run
 from accelcal.export import GYRO_FORMATS, export, export_gyro, kalibr_noise_yaml, parse, parse_gyro
 from accelcal.ggir import from_ggir, parse_csv
 from accelcal.gyro import GyroCalibration
+from helpers import kalibr_load, kalibr_noise_arg
 
 small = st.floats(-0.02, 0.02, allow_nan=False)
 gain = st.floats(0.5, 2.0, allow_nan=False)
@@ -58,7 +59,7 @@ ACC = Calibration(np.array([[1.01, 0.01, -0.02], [0.0, 0.99, 0.01], [0.0, 0.0, 1
 @settings(max_examples=30, deadline=None)
 @given(gyro=gyros())
 def test_gyro_formats_round_trip(fmt: str, gyro: GyroCalibration) -> None:
-    res = export_gyro(gyro, fmt)
+    res = export_gyro(gyro, fmt, noise=kalibr_noise_arg() if fmt == "kalibr" else None)
     back = parse_gyro(res.text, fmt)
     raw, force = rates_and_force()
     assert (back.units, back.raw_units) == (gyro.units, gyro.raw_units)
@@ -98,7 +99,8 @@ def test_the_whole_imu_file_in_json_and_kalibr() -> None:
     assert parse(text, "json").allclose(ACC)
     assert json.loads(text)["gyroscope"]["matrix"] == gyro.matrix.tolist()
     np.testing.assert_array_equal(parse_gyro(text, "json").offset, gyro.offset)
-    k = export(ACC, "kalibr", gyro=gyro)
+    k = export(ACC, "kalibr", gyro=gyro, noise=kalibr_noise_arg())
+    kalibr_load(k.text)
     assert parse(k.text, "kalibr").allclose(ACC)
     np.testing.assert_array_equal(parse_gyro(k.text, "kalibr").matrix, gyro.matrix)
     assert [w.kind for w in k.warnings].count("calibration_not_applied") == 2
@@ -171,38 +173,45 @@ def _axes(nd, rw):
 
 
 def test_kalibr_writes_both_sensors_noise_fields() -> None:
-    yaml = pytest.importorskip("yaml")
-    rep = {"units": "m/s^2", "axes": _axes(1e-3, 2e-5),
+    rep = {"units": "m/s^2", "fs": 400.0, "axes": _axes(1e-3, 2e-5),
            "gyroscope": {"units": "rad/s", "axes": _axes(2e-4, 3e-6)}}
-    d = yaml.safe_load(kalibr_noise_yaml(rep).text)
-    assert d == {"accelerometer_noise_density": 1e-3, "accelerometer_random_walk": 2e-5,
-                 "gyroscope_noise_density": 2e-4, "gyroscope_random_walk": 3e-6}
+    d = kalibr_load(kalibr_noise_yaml(rep).text)
+    assert {k: d[k] for k in ("update_rate", "accelerometer_noise_density",
+                              "accelerometer_random_walk", "gyroscope_noise_density",
+                              "gyroscope_random_walk")} == {
+        "update_rate": 400.0, "accelerometer_noise_density": 1e-3,
+        "accelerometer_random_walk": 2e-5, "gyroscope_noise_density": 2e-4,
+        "gyroscope_random_walk": 3e-6}
+    assert d["gyroscope_discrete"] == pytest.approx(2e-4 * 20.0)  # N sqrt(fs), as kalibr
     rep["gyroscope"]["units"] = "deg/s"
-    d = yaml.safe_load(kalibr_noise_yaml(rep).text)
+    d = kalibr_load(kalibr_noise_yaml(rep).text)
     assert d["gyroscope_noise_density"] == pytest.approx(np.radians(2e-4), rel=1e-15)
     from accelcal.export import kalibr_noise
 
-    d = yaml.safe_load(export(ACC, "kalibr", noise=kalibr_noise(rep)).text)
-    assert set(d) == {"accelerometer_noise_density", "accelerometer_random_walk",
-                      "gyroscope_noise_density", "gyroscope_random_walk"}
+    assert kalibr_load(export(ACC, "kalibr", noise=kalibr_noise(rep)).text) == d
 
 
-def test_an_undetermined_or_raw_gyro_reading_is_left_out_never_zero() -> None:
-    yaml = pytest.importorskip("yaml")
-    rep = {"units": "g", "axes": _axes(1e-4, 1e-6),
+def test_an_undetermined_or_raw_gyro_reading_is_bounded_or_refused_never_zero() -> None:
+    rep = {"units": "g", "fs": 100.0, "axes": _axes(1e-4, 1e-6),
            "gyroscope": {"units": "rad/s", "axes": _axes(2e-4, None)}}
+    with pytest.raises(InsufficientDataError, match=r"^gyroscope_random_walk cannot be written"):
+        kalibr_noise_yaml(rep)  # no bound in this report
+    for ax in rep["gyroscope"]["axes"].values():
+        ax["random_walk_bound"] = 7e-6
     res = kalibr_noise_yaml(rep)
-    assert "gyroscope_random_walk" not in yaml.safe_load(res.text)
-    assert [w.split(" ")[0] for w in res.warnings] == ["gyroscope_random_walk"]
+    assert kalibr_load(res.text)["gyroscope_random_walk"] == 7e-6
+    assert [w.split(" ")[0] for w in res.warnings if w.kind == "noise_bound"] == [
+        "gyroscope_random_walk"]
     rep["gyroscope"]["units"] = "counts"
-    res = kalibr_noise_yaml(rep)
-    assert not any(k.startswith("gyroscope") for k in yaml.safe_load(res.text))
-    assert all("not rad/s" in w for w in res.warnings) and len(res.warnings) == 2
+    with pytest.raises(InsufficientDataError, match=r"^gyroscope_noise_density cannot be "
+                       r"written: .*the gyroscope's readings are in counts, not rad/s"):
+        kalibr_noise_yaml(rep)
     gyro = GyroCalibration(np.eye(3) * 0.01, np.zeros(3))
-    res = export_gyro(gyro, "kalibr")
-    assert yaml.safe_load(res.text) is None
-    assert any(w.startswith("gyroscope_noise_density and gyroscope_random_walk left out "
-                            "(no noise given)") for w in res.warnings)
+    with pytest.raises(InsufficientDataError, match="needs the IMU's noise"):
+        export_gyro(gyro, "kalibr")
+    res = export_gyro(gyro, "kalibr", noise=kalibr_noise_arg())
+    kalibr_load(res.text)
+    np.testing.assert_array_equal(parse_gyro(res.text, "kalibr").matrix, gyro.matrix)
 
 
 # -- GGIR ----------------------------------------------------------------------------------
@@ -242,7 +251,7 @@ def test_formats_without_a_gyroscope_form_are_refused() -> None:
     with pytest.raises(InputError, match="holds no gyroscope calibration"):
         parse_gyro(export(ACC, "c").text, "c")
     with pytest.raises(InputError, match="no accelcal `gyro_matrix` comment"):
-        parse_gyro(export(ACC, "kalibr").text, "kalibr")
+        parse_gyro(export(ACC, "kalibr", noise=kalibr_noise_arg()).text, "kalibr")
     assert [w.kind for w in export(ACC, "imu_tk", gyro=gyro).warnings] == ["ignored"]
 
 

@@ -34,6 +34,7 @@ FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=
     "out_dir": ("--out", "FOLDER"),
     "ggir": ("--ggir", ""),
     "topic": ("--topic", "NAME"),
+    "rostopic": ("--rostopic", "TOPIC"),
     "gyro": ("--gyro", "FILE"),
     "sections": ("--sections", "FILE.json"),
     "ggir_coefficients": ("--ggir-coefficients", "FILE.csv"),

@@ -54,6 +54,13 @@ def read_flags(c: argparse.ArgumentParser) -> None:
                         "show them in. Times are printed, and written by apply, in it")
 
 
+def rostopic_flag(c: argparse.ArgumentParser) -> None:
+    """--rostopic, for the commands that write kalibr's imu.yaml (`noise`, `export`)."""
+    c.add_argument("--rostopic", metavar="TOPIC",
+                   help="kalibr's imu.yaml: the ROS topic kalibr reads the IMU from "
+                        "(default: the bag's Imu topic, else /imu0 with a warning)")
+
+
 def still_flags(c: argparse.ArgumentParser) -> None:
     c.add_argument("--window", type=float, default=1.0, help="window length, s (default 1)")
     c.add_argument("--threshold", type=float,

@@ -9,6 +9,7 @@ from typing import Any
 from .._errors import InputError
 from .._format import raw_name
 from ._flags import as_flags
+from ._options import rostopic_flag
 
 __all__ = ["register"]
 
@@ -24,7 +25,8 @@ def register(sub: Any) -> None:
                    help="which sensor's calibration to write (gyro: the file's gyroscope "
                         "section, as c, imu_tk, kalibr or json; default acc)")
     e.add_argument("-o", "--output", help="file to write (default: print)")
-    e.add_argument("--noise", help="noise JSON from `accelcal noise --json` (for kalibr)")
+    e.add_argument("--noise", help="noise JSON from `accelcal noise --json` (kalibr needs it)")
+    rostopic_flag(e)
     e.add_argument("--filename",
                    help="for ggir: the recording's file name GGIR matches the row to "
                         "(default: the calibration's input)")
@@ -72,7 +74,10 @@ def _export(args: Any) -> Any:
         gyro = gyro_section(doc)
     except InputError as exc:
         raise InputError(f"{args.calibration}: {exc}") from None
-    noise = _noise_arg(args.noise) if args.noise else None
+    if args.rostopic is not None and args.format != "kalibr":
+        raise InputError("--rostopic names the topic in kalibr's imu.yaml: use it with "
+                         "--format kalibr")
+    noise = _noise_arg(args.noise, args.rostopic) if args.noise else None
     if args.filename is not None and args.format != "ggir":
         raise InputError("--filename names the recording of a GGIR row: use it with "
                          "--format ggir")
@@ -93,9 +98,10 @@ def _export(args: Any) -> Any:
                   gyro=gyro if both else None)
 
 
-def _noise_arg(path: str) -> dict[str, Any]:
+def _noise_arg(path: str, rostopic: str | None) -> dict[str, Any]:
     """The kalibr fields of a noise file: the worst axis of each reading, None (with the
-    reason) where no axis determined it; the gyroscope's too when the file has them."""
+    reason, and the random walk's bound) where no axis determined it; the gyroscope's too
+    when the file has them; its rate, and the topic (`rostopic` over the file's)."""
     from ..export import kalibr_noise
     from ..io.files import read_text
 
@@ -111,6 +117,6 @@ def _noise_arg(path: str) -> dict[str, Any]:
                          "g or m/s^2: run `accelcal noise --calibration CAL.json --json` on the "
                          "still recording")
     try:
-        return kalibr_noise(d)
+        return kalibr_noise(d, rostopic=rostopic)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None

@@ -15,7 +15,7 @@ import numpy as np
 from .._errors import AccelcalWarning, InputError, InsufficientDataError, Notice
 from .._format import raw_name
 from .._units import STANDARD_GRAVITY, convert
-from ._options import read_flags, read_keywords, still_flags, warnings_seen
+from ._options import read_flags, read_keywords, rostopic_flag, still_flags, warnings_seen
 
 __all__ = ["register"]
 
@@ -52,8 +52,9 @@ def register(sub: Any) -> None:
     still_flags(n)
     n.add_argument("--json", action="store_true", help="print the readings as JSON")
     n.add_argument("--plot", help="write the Allan deviation plot (PNG, SVG or PDF)")
-    n.add_argument("--kalibr", help="write kalibr's imu.yaml noise fields (accelerometer, and "
-                                   "gyroscope when the input has one)")
+    n.add_argument("--kalibr", help="write kalibr's imu.yaml: rostopic, update_rate and both "
+                                   "sensors' noise (the input needs the gyroscope's rates)")
+    rostopic_flag(n)
     n.add_argument("--no-gyro", action="store_true",
                    help="analyse the accelerometer only, when the input has a gyroscope too")
     n.set_defaults(func=_cmd_noise)
@@ -92,9 +93,13 @@ def _cmd_noise(args: argparse.Namespace) -> int:
         d["span"] = {"start": i, "stop": j, "t_start": float(times[0]),
                      "t_stop": float(times[-1] + 1.0 / rec.fs)}
         d["units_guessed"] = guessed
+        d["rostopic"] = _ros_topic(rec.metadata)
         if span.gyro is not None and not args.no_gyro:
             d["gyroscope"] = _gyro_noise(args, span)
-        kalibr = _kalibr_text(d) if args.kalibr else None
+        if args.rostopic is not None and not args.kalibr:
+            raise InputError("--rostopic names the topic in kalibr's imu.yaml: use it with "
+                             "--kalibr FILE")
+        kalibr = _kalibr_text(d, args.rostopic) if args.kalibr else None
         if args.plot:
             from ..report import write_allan_plot
 
@@ -291,16 +296,24 @@ def _v(x: Any) -> str:
     return "-" if x is None else f"{x:.4g}"
 
 
-def _kalibr_text(d: dict[str, Any]) -> str:
-    """The imu.yaml accelerometer block (`accelcal.export.kalibr_noise_yaml`); a reading no
-    axis determines is left out with a warning (kalibr reads neither null nor a guess)."""
+def _ros_topic(meta: Any) -> str | None:
+    """The ROS topic the samples came from (a bag's Imu topic), else None."""
+    meta = meta or {}
+    if meta.get("msgtype") == "sensor_msgs/msg/Imu" and isinstance(meta.get("topic"), str):
+        return str(meta["topic"])
+    return None
+
+
+def _kalibr_text(d: dict[str, Any], rostopic: str | None) -> str:
+    """kalibr's imu.yaml (`accelcal.export.kalibr_noise_yaml`): its six keys, or a refusal
+    naming the one that cannot be written (kalibr loads no file without all six)."""
     from ..export import kalibr_noise_yaml
 
     if convert(d["units"], "m/s^2") is None:
         raise InputError(f"--kalibr needs readings in g or m/s^2, these are in {d['units']}: "
                          "give --calibration (a fit of this sensor) or --raw-units")
     try:
-        res = kalibr_noise_yaml(d)
+        res = kalibr_noise_yaml(d, rostopic=rostopic)
     except InsufficientDataError as exc:
         raise InsufficientDataError(f"--kalibr: {exc}") from None
     for w in res.warnings:

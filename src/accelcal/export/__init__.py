@@ -14,8 +14,8 @@ format         convention of the target                                    what 
                m/s^2 [AP_InertialSensor_Backend.cpp]                        temperature
 ``px4``        ``corrected = (raw - CAL_ACC0_xOFF) * CAL_ACC0_xSCALE``      cross-axis terms,
                per axis, m/s^2 [sensor_calibration/Accelerometer.hpp]       temperature
-``kalibr``     imu.yaml noise fields (m/s^2); the calibration as comments   nothing (kalibr
-               [kalibr wiki "IMU Noise Model", "YAML formats"]              applies none)
+``kalibr``     imu.yaml: topic, rate, both sensors' noise; the calibration  nothing (kalibr
+               as comments [kalibr wiki "IMU Noise Model", "YAML formats"]  applies none)
 ``imu_tk``     ``out = T K (raw - b)``, `T` unit-diagonal misalignment,     temperature
                `K` diagonal scale, `b` raw units [imu_tk calibration.h]
 ``ggir``       GGIR's coefficient CSV (``backup.cal.coef``): per axis       cross-axis terms,
@@ -31,12 +31,12 @@ A calibration file with a ``gyroscope`` section (`accelcal.gyro.GyroCalibration`
 `GYRO_FORMATS`, read back by `parse_gyro`: imu_tk's file of the same T, K, b layout
 (``w = T K (raw - b)``; imu_tk's gyroscope T is full, its axes the accelerometer's; the
 g-sensitivity G is dropped with a warning), the C header (``accelcal_apply_gyro``, taking the
-calibrated specific force in g for a ``full+g`` gyroscope), kalibr's imu.yaml (the
-gyroscope's noise fields, its calibration as comments) and JSON (the ``gyroscope``
-section). ``export(cal, "c", gyro=...)`` writes both sensors' functions in one header,
+calibrated specific force in g for a ``full+g`` gyroscope), kalibr's imu.yaml (its six
+keys, the gyroscope's calibration as comments) and JSON (the ``gyroscope`` section).
+``export(cal, "c", gyro=...)`` writes both sensors' functions in one header,
 ``export(cal, "json", gyro=...)`` the whole file, ``export(cal, "kalibr", gyro=...)`` both
-calibrations' comments; kalibr's gyroscope noise fields are written whenever `noise` has a
-``gyroscope`` part.
+calibrations' comments; a kalibr file always holds both sensors' noise fields (`noise`
+with its ``gyroscope`` part).
 
 Per-axis formats (ArduPilot, PX4)
 ---------------------------------
@@ -94,12 +94,17 @@ comment lines go *after* the 21 numbers, where ``load`` never reads.
 
 kalibr
 ------
-kalibr's imu.yaml holds continuous-time noise: ``accelerometer_noise_density``
-(m/s^2/sqrt(Hz), the Allan velocity random walk N) and ``accelerometer_random_walk``
-(m/s^3/sqrt(Hz), the rate random walk K); a reading the noise analysis could not determine
-is left out, with a warning, never written as 0. It has no calibration fields: kalibr expects
-calibrated data, so the calibration is written as comments (read back by `parse`) and a
-warning says to apply it before kalibr sees the data.
+kalibr's imu.yaml (``ImuParameters`` in kalibr's ``kalibr_common/ConfigReader.py``) needs
+six keys: ``rostopic`` (a string), ``update_rate`` (Hz) and the continuous-time noise,
+``accelerometer_noise_density`` (m/s^2/sqrt(Hz), the Allan velocity random walk N),
+``accelerometer_random_walk`` (m/s^3/sqrt(Hz), the rate random walk K) and the gyroscope's
+two (rad/s/sqrt(Hz), rad/s^2/sqrt(Hz)), each positive. A random walk the recording is too
+short to show is written as its upper bound from the Allan curve's longest cluster time
+(`accelcal.noise.noise_readings`), marked in a comment and a warning; a file kalibr could
+not load (no noise, no gyroscope noise, a noise density not determined) is refused, never
+written with a guess. It has no calibration fields: kalibr expects calibrated data, so the
+calibration is written as comments (read back by `parse`) and a warning says to apply it
+before kalibr sees the data.
 
 GGIR
 ----
@@ -130,7 +135,6 @@ from .firmware import _parse_ardupilot, _parse_px4, _write_ardupilot, _write_px4
 from .ggir import _parse_ggir, _write_ggir
 from .imu_tk import _parse_imu_tk, _parse_imu_tk_gyro, _write_imu_tk, _write_imu_tk_gyro
 from .kalibr import (
-    _check_gyro_noise,
     _check_noise,
     _parse_kalibr,
     _parse_kalibr_gyro,
@@ -198,15 +202,20 @@ def export(
     cal : Calibration
     fmt : {"c", "ardupilot", "px4", "kalibr", "imu_tk", "ggir", "json"}
     noise : dict, optional
-        For ``kalibr``: ``{"noise_density": N, "random_walk": K}`` in the calibration's output
-        units per sqrt(Hz) (and per s for `K`), or in ``noise["units"]`` ("g" or "m/s^2")
-        when given; `N` and `K` are the Allan readings of `accelcal.noise`. kalibr takes one
-        value for all three axes: pass the largest axis' readings. A reading the analysis
-        could not determine is None: its field is left out of the file (never 0 or null),
-        with a warning that gives ``noise["reasons"][key]`` (why it was not determined)
-        when given. ``noise["gyroscope"]``, the same keys for the rates (units "rad/s" or
-        "deg/s"), adds kalibr's gyroscope fields; `kalibr_noise` builds both from a noise
-        report. Other formats ignore `noise` (with a warning).
+        For ``kalibr``, required (kalibr loads no imu.yaml without its noise):
+        ``{"noise_density": N, "random_walk": K, "update_rate": fs, "gyroscope": {...}}``,
+        `N` and `K` in the calibration's output units per sqrt(Hz) (and per s for `K`), or
+        in ``noise["units"]`` ("g" or "m/s^2") when given, the Allan readings of
+        `accelcal.noise` (kalibr takes one value for all three axes: pass the largest
+        axis'); `fs` the IMU's sample rate, Hz; ``noise["gyroscope"]`` the same reading
+        keys for the rates (units "rad/s" or "deg/s"). A random walk the analysis could
+        not determine is None, and ``random_walk_bound`` (with ``random_walk_bound_tau``,
+        s) its upper bound, written in its place (marked so, with a warning that gives
+        ``noise["reasons"]["random_walk"]``); ``rostopic`` the bag's Imu topic (default
+        ``/imu0``, with a warning). Values must be positive (kalibr refuses 0). A file
+        kalibr could not load is refused: no noise, no gyroscope part, a noise density
+        not determined. `kalibr_noise` builds this from a noise report. Other formats
+        ignore `noise` (with a warning).
     still_means : (k, 3) array, raw units, optional
         Still-period means on which the loss of a per-axis export is measured (and GGIR's
         closest form fitted); without them, orientations spread over the sphere at gravity.
@@ -231,6 +240,8 @@ def export(
     InputError
         Unknown format, bad `noise` or `still_means`, or a calibration the format cannot
         hold (raw counts for a firmware or GGIR, a zero gain for imu_tk, ...).
+    InsufficientDataError
+        For ``kalibr``, when a field kalibr needs cannot be written (see `noise`).
 
     Examples
     --------
@@ -258,8 +269,7 @@ def export(
         text, loss_mg, notices = _write_ggir(cal, means, temps, source)
         return ExportResult(text, fmt, loss_mg is not None, loss_mg, (*notices, *extra))
     if fmt == "kalibr":
-        draft = _write_kalibr(cal, _check_noise(noise, cal.units), _check_gyro_noise(noise),
-                              gyro)
+        draft = _write_kalibr(cal, _check_noise(noise, cal.units), gyro)
     elif fmt == "c":
         draft = _write_c(cal, gyro)
     else:
@@ -314,7 +324,7 @@ def export_gyro(
     accel : Calibration, optional
         For ``c``: the accelerometer's calibration, written beside the gyroscope's.
     noise : dict, optional
-        For ``kalibr``: as for `export`; its ``gyroscope`` part is written.
+        For ``kalibr``, required: as for `export` (kalibr's file holds both sensors' noise).
 
     Returns
     -------
@@ -345,19 +355,12 @@ def export_gyro(
         return ExportResult(json.dumps(gyro.to_dict(), indent=2, allow_nan=False) + "\n",
                             fmt, False, None, tuple(extra))
     if fmt == "kalibr":
-        _check_noise_shape(noise)
-        draft = _write_kalibr_gyro(gyro, _check_gyro_noise(noise), noise is not None)
+        draft = _write_kalibr_gyro(gyro, _check_noise(noise, None))
     elif fmt == "c":
         draft = _write_c(accel, gyro)
     else:
         draft = _write_imu_tk_gyro(gyro)
     return _result(fmt, draft, extra, None)
-
-
-def _check_noise_shape(noise: Any) -> None:
-    if noise is not None and not isinstance(noise, dict):
-        raise InputError("`noise` must be a dict with a `gyroscope` part (kalibr_noise of a "
-                         "noise report)")
 
 
 def _check_gyro(gyro: Any) -> GyroCalibration | None:
