@@ -77,6 +77,7 @@ def test_ros_bag(tmp_path, capsys):
     out = info_cli([str(path)], capsys)
     assert aligned(out)
     assert "ROS 2 bag (mcap)" in out and "reads   /imu (the only Imu topic)" in out
+    assert "(the bag: log times of all its topics)\n" in out
     assert "/mag  sensor_msgs/msg/MagneticField  1 msgs" in out
     d = json.loads(info_cli([str(path), "--json"], capsys))
     assert d["input"] == "ros bag" and d["default"]["topic"] == "/imu"
@@ -98,6 +99,30 @@ def test_ulog(realdata, capsys):
     d = json.loads(info_cli([str(path), "--json"], capsys))
     assert d["input"] == "ulog" and len(d["messages"]) == 9
     assert input_kind(path) == "ulog"
+
+
+def test_ulog_span_says_what_it_is_of(realdata, capsys):
+    """The span of the samples read (on their own clock, s since boot, as `still` prints
+    it) and the whole log's: this log lasts 19:34, its sensor_combined 6.5 s."""
+    pytest.importorskip("pyulog")
+    import warnings
+
+    from accelcal import AccelcalWarning, read
+
+    path = realdata / "pyulog" / "sample_log_small.ulg"
+    if not path.exists():
+        pytest.skip("../shared/realdata/pyulog is absent")
+    out = info_cli([str(path)], capsys)
+    assert aligned(out)
+    assert "span      6.496 s from t = 20.327 s (sensor_combined instance 0, the samples read)\n" \
+        in out
+    assert "log       1174.1 s from t = 20.309 s (the whole log; times in s since boot)\n" in out
+    d = json.loads(info_cli([str(path), "--json"], capsys))
+    assert d["log_span_s"] == pytest.approx(1174.058246) and d["log_start"] == 20.309082
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)  # sensor_combined is calibrated
+        rec = read(path)
+    assert d["start"] == rec.time[0] and d["span_s"] == pytest.approx(rec.time[-1] - rec.time[0])
 
 
 def test_missing_file(tmp_path):

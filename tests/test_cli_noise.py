@@ -198,11 +198,61 @@ def test_date_times_select_the_span_on_the_recordings_clock(
     assert code == 2 and "comes before the recording's first sample" in _one_line(err)
 
 
+def test_times_are_on_the_recordings_own_clock(capsys: pytest.CaptureFixture[str],
+                                               tmp_path: Path) -> None:
+    """A table whose time column starts at 500 s (a log's seconds since boot): `still`
+    prints its periods at 500 s and more, and noise --start/--stop take those times; a
+    time before the first sample is refused with the range; the sample index counts from
+    the first sample."""
+    acc = _turned()
+    src = tmp_path / "boot.csv"
+    write_table(src, Recording(acc, FS, time=500.0 + np.arange(len(acc)) / FS))
+    code, out, _ = cli_call(capsys, "still", src, "--json")
+    assert code == 0
+    first = json.loads(out)["periods"][0]
+    assert first["t_start"] == pytest.approx(500.0, abs=0.05)  # the still listing's base
+    code, out, err = cli_call(capsys, "noise", src, "--start", f"{first['t_start']:.2f}",
+                              "--stop", f"{first['t_stop']:.2f}", "--json")
+    assert code == 0 and err == "", err
+    d = json.loads(out)
+    assert d["span"]["start"] == 0 and d["span"]["t_start"] == 500.0
+    assert d["span"]["t_stop"] == pytest.approx(first["t_stop"], abs=0.011)
+    code, out, _ = cli_call(capsys, "noise", src, "--start", "510", "--stop", "4000samples",
+                            "--json")
+    assert code == 0 and json.loads(out)["span"] == {"start": 1000, "stop": 4000,
+                                                     "t_start": 510.0, "t_stop": 540.0}
+    code, _, err = cli_call(capsys, "noise", src, "--start", "10", "--stop", "50")
+    assert code == 2 and _one_line(err) == (
+        "--start 10 lies before the first sample: the recording runs 500.00-592.00 s (on the "
+        "recording's clock, as `accelcal still` and `info` print them); give a time within it")
+    code, _, err = cli_call(capsys, "noise", src)  # the refusal's hint is on the same base
+    assert code == 3 and "e.g. --start 500.00 --stop 5" in _one_line(err)
+
+
+def test_the_pixhawk_logs_still_period_is_the_span_noise_takes(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    """PX4's sample log: `still` lists 143.32-179.23 s (seconds since boot); noise takes
+    exactly that span."""
+    pytest.importorskip("pyulog")
+    src = real("pyulog/sample.ulg")
+    code, out, _ = cli_call(capsys, "still", src, "--json")
+    longest = max(json.loads(out)["periods"], key=lambda p: p["n"])
+    a, b = f"{longest['t_start']:.2f}", f"{longest['t_stop']:.2f}"
+    assert (a, b) == ("143.32", "179.23")
+    code, out, err = cli_call(capsys, "noise", src, "--start", a, "--stop", b, "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["span"]["t_start"] == pytest.approx(143.32, abs=0.004)
+    assert d["span"]["t_stop"] == pytest.approx(179.23, abs=0.004)
+    assert d["n_samples"] == pytest.approx(longest["n"], abs=2)
+
+
 @pytest.mark.parametrize(("argv", "code", "message"), [
-    (["--start", "abc"], 2, "--start takes seconds from the first sample (45, 45.5s) or a "
-     "sample index (4500samples); got 'abc'"),
-    (["--start", "-5"], 2, "--start takes seconds from the first sample (45, 45.5s) or a "
-     "sample index (4500samples) (0 is the first sample); got '-5'"),
+    (["--start", "abc"], 2, "--start takes a time in seconds as `accelcal still` prints it "
+     "(45, 45.5s), a sample index (4500samples) or a date-time; got 'abc'"),
+    (["--start", "-5"], 2, "--start -5 lies before the first sample: the recording runs "
+     "0.00-600.00 s (on the recording's clock, as `accelcal still` and `info` print them); "
+     "give a time within it"),
     (["--stop", "700"], 2, "--stop 700 lies beyond the end of the recording (600.00 s, 60000 "
      "samples)"),
     (["--stop", "60001samples"], 2, "--stop 60001samples lies beyond the end of the recording "
@@ -513,20 +563,21 @@ def test_xsens_session_is_refused_and_its_rest_read(capsys: pytest.CaptureFixtur
     src = real("imu_tk/xsens_acc.mat")
     code, out, err = cli_call(capsys, "noise", src)
     assert code == 3 and out == ""
-    assert _one_line(err) == (
-        f"{src}: the span 0.00-511.70 s is not one still stretch: 37 still periods cover only "
-        "66 % of it and the sensor turns between the still periods ending at 52.24 s and "
-        "starting at 55.74 s; the Allan deviation needs the sensor at rest throughout: analyse "
-        "one still stretch, e.g. --start 0.00 --stop 52.25 (the longest of 37 still periods; "
-        "others: 374.96-386.96 s, 176.48-188.23 s)")
+    assert _one_line(err) == (  # times on the file's own clock, as `still` prints them
+        f"{src}: the span 0.03-511.73 s is not one still stretch: 37 still periods cover only "
+        "66 % of it and the sensor turns between the still periods ending at 52.27 s and "
+        "starting at 55.77 s; the Allan deviation needs the sensor at rest throughout: analyse "
+        "one still stretch, e.g. --start 0.02 --stop 52.28 (the longest of 37 still periods; "
+        "others: 374.99-386.99 s, 176.51-188.26 s)")
     cal = tmp_path / "cal.json"
     code, _, _ = cli_call(capsys, "calibrate", src, "--units", "m/s^2", "-o", cal)
     assert code == 0
-    code, out, err = cli_call(capsys, "noise", src, "--start", "0", "--stop", "45",
+    code, out, err = cli_call(capsys, "noise", src, "--start", "0.03", "--stop", "45",
                            "--calibration", cal, "--json")
     assert code == 0 and err == ""
     d = json.loads(out)
-    assert d["units"] == "m/s^2" and d["span"]["stop"] == 4500
+    assert d["units"] == "m/s^2" and (d["span"]["start"], d["span"]["stop"]) == (0, 4497)
+    assert d["span"]["t_start"] == pytest.approx(0.02984)  # the file's first time
     for ax in d["axes"].values():  # 0.0008 m/s^2/sqrt(Hz) on every axis at rest
         assert 0.00075 < ax["noise_density"] < 0.0009
 

@@ -131,3 +131,51 @@ def test_the_imu_example_runs_line_by_line(workdir, capsys):
     assert "w = T * K * (raw - b)" in out.out
     for name in ("imu.csv", "imu_truth.json", "imu.json", "imu_calibrated.parquet"):
         assert (workdir / name).stat().st_size > 0, name
+
+
+def _prose(start: str) -> str:
+    """The README's text from `start` to the next heading, on one line."""
+    text = README[README.index(start):]
+    return " ".join(text[: text.index("## ")].split())
+
+
+def test_the_pixhawk_noise_figures_are_the_ones_printed(capsys):
+    """sample.ulg: the still period `still` lists, the span noise is given, the gyroscope's
+    angle random walk over it; and the spans `info` states of sample_log_small.ulg."""
+    import json
+
+    pytest.importorskip("pyulog")
+    text = _prose("On PX4's sample log")
+    m = re.search(r"lists at ([\d.]+)-([\d.]+) s \(`--start \1 --stop \2`\) gives a gyroscope "
+                  r"angle random walk of ([\d.]+)-([\d.]+) deg/sqrt\(h\)", text)
+    assert m, text[:300]
+    path = real("pyulog/sample.ulg")
+    assert run(["still", str(path)]) == 0
+    assert f"{m[1]:>10} {m[2]:>10}" in capsys.readouterr().out
+    assert run(["noise", str(path), "--start", m[1], "--stop", m[2], "--json"]) == 0
+    arw = [a["angle_random_walk_deg_per_sqrt_h"]
+           for a in json.loads(capsys.readouterr().out)["gyroscope"]["axes"].values()]
+    assert (f"{min(arw):.2f}", f"{max(arw):.2f}") == (m[3], m[4])
+    info = _prose("`accelcal info FILE [--json]`")
+    m = re.search(r"reads ([\d.]+) s of `(\w+)` from t = ([\d.]+) s, in a log of ([\d.]+) s",
+                  info)
+    assert m, info[:400]
+    assert run(["info", str(real("pyulog/sample_log_small.ulg"))]) == 0
+    out = capsys.readouterr().out
+    assert f"span      {m[1]} s from t = {m[3]} s ({m[2]} instance 0" in out
+    assert f"log       {m[4]} s from t = " in out
+
+
+def test_the_xsens_noise_figure_is_the_one_printed(tmp_path, capsys):
+    import json
+
+    path = real("imu_tk/xsens_acc.mat")
+    m = re.search(r"`--start ([\d.]+) --stop ([\d.]+)` on the calibrated samples gives N = "
+                  r"([\d.]+) m/s\^2/sqrt\(Hz\) per axis", _prose("The span analysed must be"))
+    assert m
+    assert run(["calibrate", str(path), "--units", "m/s^2", "-o", str(tmp_path / "c.json")]) == 0
+    capsys.readouterr()
+    assert run(["noise", str(path), "--start", m[1], "--stop", m[2], "--calibration",
+                str(tmp_path / "c.json"), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert all(f"{ax['noise_density']:.1g}" == m[3] for ax in d["axes"].values())

@@ -98,7 +98,8 @@ def _samples(info: dict[str, Any]) -> list[tuple[str, str]]:
 
 
 def _bag(info: dict[str, Any]) -> list[tuple[str, str]]:
-    rows = [("span", _seconds(info.get("span_s")) + _when(info))]
+    rows = [("span", _seconds(info.get("span_s")) + _when(info)
+             + " (the bag: log times of all its topics)")]
     topics = [[t["name"], t["type"], f"{t['messages']} msgs" if t["messages"] is not None
                else "? msgs", _rate(t.get("rate_hz")) if "rate_hz" in t else "",
                t.get("units") or ""] for t in info["topics"]]
@@ -114,7 +115,13 @@ def _bag(info: dict[str, Any]) -> list[tuple[str, str]]:
 def _ulog(info: dict[str, Any]) -> list[tuple[str, str]]:
     system = " ".join(info.get("system", {}).get(k, "") for k in ("sys_name", "ver_hw")).strip()
     rows = [("system", system)] if system else []
-    rows.append(("span", _seconds(info.get("span_s"))))
+    d = info["default"]
+    if d["topic"] is not None and info.get("start") is not None:
+        rows.append(("span", f"{_seconds(info.get('span_s'))} from t = {info['start']:.3f} s "
+                             f"({d['topic']} instance {d['instance']}, the samples read)"))
+    if info.get("log_span_s") is not None:
+        rows.append(("log", f"{_seconds(info['log_span_s'])} from t = {info['log_start']:.3f} "
+                            "s (the whole log; times in s since boot)"))
     msgs = [[m["name"], f"instance {m['instance']}", f"{m['samples']} samples",
              _rate(m["rate_hz"]), m["units"], "calibrated by PX4" if m["calibrated"] else "raw"]
             for m in info["messages"]]
@@ -123,7 +130,6 @@ def _ulog(info: dict[str, Any]) -> list[tuple[str, str]]:
     drop = info.get("dropouts") or {}
     if drop.get("count"):
         rows.append(("dropouts", f"{drop['count']} ({drop['total_ms']} ms lost by the logger)"))
-    d = info["default"]
     why = as_flags(str(d["why"]))
     rows.append(("reads", f"{d['topic']} instance {d['instance']} ({why})" if d["topic"]
                  else f"nothing by default: {why}"))

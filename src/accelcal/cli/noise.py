@@ -26,10 +26,13 @@ period is found, when more than 10 % of its samples lie outside every still peri
 two consecutive still periods differ in mean by more than 10 thresholds on an axis (the sensor
 was turned); the message names the still periods and suggests --start/--stop. When more than
 one window (--window, 1 s) of it is not still, a warning says how much and where.
---start/--stop: seconds from the first sample (45, 45.5, 45.5s; the nearest sample), a
-sample index with the suffix "samples" (4500samples), or, for a recording whose times are
-dates, a date-time as `accelcal still` and `info` print it (2019-05-06T11:41:03-05:00, or
-without the offset as the clock shows it); --stop is exclusive.
+--start/--stop: a time in seconds on the recording's clock, as `accelcal still` and `info`
+print it (143.3, 143.3s; the nearest sample: since boot for a PX4 log, the time column's
+seconds for a table, from 0 without one), a sample index with the suffix "samples"
+(4500samples, from the first sample), or, for a recording whose times are dates, a
+date-time as `accelcal still` and `info` print it (2019-05-06T11:41:03-05:00, or without
+the offset as the clock shows it; there, plain seconds count from the first sample);
+--stop is exclusive.
 Units: g and m/s^2 are recognised from the norms (like `calibrate`); other data stay in raw
 units: give --calibration (a fit of this sensor) for readings in g or m/s^2.
 """
@@ -45,8 +48,9 @@ def register(sub: Any) -> None:
     n.add_argument("--units", choices=["g", "m/s^2"],
                    help="units of the readings (raw g data can be given in m/s^2 and back)")
     read_flags(n)
-    n.add_argument("--start", help="first sample analysed: seconds from the first sample "
-                                   "(45.5) or a sample index (4500samples); default the first")
+    n.add_argument("--start", help="first sample analysed: a time in seconds as `accelcal "
+                                   "still` prints it (143.3), a sample index (4500samples) or "
+                                   "a date-time; default the first")
     n.add_argument("--stop", help="end of the span analysed (exclusive), like --start; "
                                   "default the end of the recording")
     still_flags(n)
@@ -188,28 +192,49 @@ def _noise_samples(args: argparse.Namespace, span: Any) -> tuple[np.ndarray, str
     return cal.apply(span.acc, span.temperature), cal.units, False
 
 
-_POINT = re.compile(r"(?P<samples>\d+)\s*samples?|(?P<seconds>(\d+\.?\d*|\.\d+)"
+_POINT = re.compile(r"(?P<samples>\d+)\s*samples?|(?P<seconds>[-+]?(\d+\.?\d*|\.\d+)"
                     r"([eE][-+]?\d+)?)\s*s?")
+_EPOCH = 1e8  # s: times above this are dates (seconds since 1970)
+_PRINTED = 0.01  # s: times are printed to 2 decimals; a time that close to either end is in
+
+
+def _time_base(rec: Any) -> tuple[np.ndarray, bool]:
+    """Each sample's time on the base `accelcal still` and `info` print, and whether the
+    recording's times are dates: its own seconds (since boot for a PX4 log, as a table's
+    time column has them, from 0 without one); for dates, seconds from the first sample
+    (the date-times themselves are given as such)."""
+    n = len(rec)
+    if rec.time is None:
+        return np.arange(n) / rec.fs, False
+    t = np.asarray(rec.time, dtype=float)
+    if float(t[0]) >= _EPOCH:
+        return t - t[0], True
+    return t, False
 
 
 def _span(rec: Any, start: str | None, stop: str | None
           ) -> tuple[Any, np.ndarray, tuple[int, int]]:
-    """The samples [--start, --stop) of `rec`, their times (s from the first sample) and
-    their index range."""
+    """The samples [--start, --stop) of `rec`, their times (on the recording's base,
+    `_time_base`) and their index range."""
     n = len(rec)
     if n == 0:
         raise InputError("the recording holds no samples")
-    t = np.arange(n) / rec.fs if rec.time is None else np.asarray(rec.time, float) - rec.time[0]
-    end = float(t[-1]) + 1.0 / rec.fs
-    i = 0 if start is None else _index("--start", _from_date(start, rec), t, end, rec.fs)
-    j = n if stop is None else _index("--stop", _from_date(stop, rec), t, end, rec.fs)
+    t, dated = _time_base(rec)
+    first, end = float(t[0]), float(t[-1]) + 1.0 / rec.fs
+    i = 0 if start is None else _index("--start", _from_date(start, rec), t, end, rec.fs, dated)
+    j = n if stop is None else _index("--stop", _from_date(stop, rec), t, end, rec.fs, dated)
     if i >= n:
         raise InputError(f"--start {start} lies at the end of the recording ({n} samples, "
-                         f"{end:.2f} s): give an earlier start")
+                         f"{_range(first, end, dated)}): give an earlier start")
     if j <= i:
-        raise InputError(f"--stop {stop} must come after --start {start or 0} (samples {j} "
+        raise InputError(f"--stop {stop} must come after --start {start or first} (samples {j} "
                          f"and {i}): give a later --stop")
     return rec.slice(i, j), t[i:j], (i, j)
+
+
+def _range(first: float, end: float, dated: bool) -> str:
+    """The recording's times as the messages give them."""
+    return f"{end:.2f} s" if dated or abs(first) < 0.005 else f"{first:.2f}-{end:.2f} s"
 
 
 def _from_date(text: str, rec: Any) -> str:
@@ -223,32 +248,39 @@ def _from_date(text: str, rec: Any) -> str:
     reading = reading_of(text, local=bool(meta.get("time_is_local")), zone=zone, first=first)
     if reading is None:
         return text
-    if first is None or first < 1e8:
+    if first is None or first < _EPOCH:
         raise InputError(f"{text} is a date-time, but the recording's times are not dates: "
-                         "give seconds from the first sample (45.5) or a sample index")
+                         "give its time in seconds as `accelcal still` prints it, or a "
+                         "sample index")
     if reading < first:
         raise InputError(f"{text} comes before the recording's first sample; give a later "
                          "date-time")
     return f"{reading - first:.6f}"
 
 
-def _index(flag: str, text: str, t: np.ndarray, end: float, fs: float) -> int:
+def _index(flag: str, text: str, t: np.ndarray, end: float, fs: float, dated: bool) -> int:
     """Sample index of a --start/--stop value (see _NOISE_EPILOG)."""
     m = _POINT.fullmatch(text.strip())
+    span = _range(float(t[0]), end, dated)
     if m is None:
-        hint = " (0 is the first sample)" if text.strip().startswith("-") else ""
-        raise InputError(f"{flag} takes seconds from the first sample (45, 45.5s) or a sample "
-                         f"index (4500samples){hint}; got {text!r}")
+        raise InputError(f"{flag} takes a time in seconds as `accelcal still` prints it "
+                         f"({'from the first sample, ' if dated else ''}45, 45.5s), a sample "
+                         f"index (4500samples) or a date-time; got {text!r}")
     if m["samples"] is not None:
         k = int(m["samples"])
         if k > len(t):
             raise InputError(f"{flag} {text} lies beyond the end of the recording ({len(t)} "
-                             f"samples, {end:.2f} s)")
+                             f"samples, {span})")
         return k
     x = float(m["seconds"])
-    if x > end + 0.5 / fs:
-        raise InputError(f"{flag} {text} lies beyond the end of the recording ({end:.2f} s, "
+    if x > end + 0.5 / fs + _PRINTED:
+        raise InputError(f"{flag} {text} lies beyond the end of the recording ({span}, "
                          f"{len(t)} samples)")
+    if x < float(t[0]) - 0.5 / fs - _PRINTED:
+        where = "from the first sample" if dated else "on the recording's clock, as " \
+                                                      "`accelcal still` and `info` print them"
+        raise InputError(f"{flag} {text} lies before the first sample: the recording runs "
+                         f"{float(t[0]):.2f}-{end:.2f} s ({where}); give a time within it")
     return int(np.searchsorted(t, x - 0.5 / fs, side="left"))
 
 

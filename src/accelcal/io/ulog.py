@@ -199,13 +199,19 @@ def info_ulog(path: str | Path) -> dict[str, Any]:
     """What a ULog file holds for accelcal, as a JSON-ready dict.
 
     Keys: ``path``, ``format``, ``reader``, ``system`` (``sys_name``, ``ver_hw``, ...),
-    ``span_s`` (the time span of the sensor messages), ``messages`` (one entry per sensor
-    message and instance: ``name``, ``instance``, ``kind``, ``samples``, ``rate_hz``, ``span_s``,
+    ``start`` and ``span_s`` (the first sample time, s since boot, and the time span of the
+    samples `read_ulog` reads by default, its ``default`` message and instance; None when
+    there is nothing to read), ``log_start`` and ``log_span_s`` (the whole log: its
+    header's time to its last message, s), ``messages`` (one entry per sensor message and
+    instance: ``name``, ``instance``, ``kind``, ``samples``, ``rate_hz``, ``span_s``,
     ``units``, ``calibrated``), ``dropouts`` (count and total ms the logger lost),
     ``damage`` (text or None) and ``default`` (the message and instance `read_ulog` reads
     when given none, and why; None when there is nothing to read).
+
+    Every message is parsed (the log's last one may be any), so this takes about the
+    file's size of memory while it runs.
     """
-    log = _load(path)
+    log = _load(path, every_message=True)
     u = log.ulog
     rows = [_info_row(name, inst, d) for (name, inst), d in sorted(log.data.items())]
     try:
@@ -215,12 +221,19 @@ def info_ulog(path: str | Path) -> dict[str, Any]:
         default = {"topic": None, "instance": None, "why": str(exc)}
     system = {k: u.msg_info_dict[k] for k in ("sys_name", "ver_hw", "ver_sw") if
               k in u.msg_info_dict}
+    start, span = None, None
+    if default["topic"] is not None:
+        t = _times(log.data[(default["topic"], default["instance"])])
+        start, span = float(t.min()), float(t.max() - t.min())
     return {
         "path": str(log.path),
         "format": "PX4 ULog",
         "reader": library_version("pyulog"),
         "system": {k: str(v) for k, v in system.items()},
-        "span_s": (int(u.last_timestamp) - int(u.start_timestamp)) / 1e6,
+        "start": start,
+        "span_s": span,
+        "log_start": int(u.start_timestamp) / 1e6,
+        "log_span_s": (int(u.last_timestamp) - int(u.start_timestamp)) / 1e6,
         "messages": rows,
         "dropouts": _dropouts(u),
         "damage": log.damage,
@@ -232,14 +245,17 @@ def info_ulog(path: str | Path) -> dict[str, Any]:
 # loading
 
 
-def _load(path: str | Path) -> _Log:
+def _load(path: str | Path, *, every_message: bool = False) -> _Log:
+    """The log's sensor data sets (`every_message`: parse the other messages too, for the
+    log's true last time; their data are not kept)."""
     p = check_input_file(path)
     pyulog = need("pyulog", "reading PX4 ULog files")
     said = io.StringIO()  # pyulog prints what it finds corrupt: kept out of our output
     try:
         with p.open("rb") as f, contextlib.redirect_stdout(said):
             # (a file object: pyulog leaves its own handle open when the header is bad)
-            u = pyulog.ULog(f, message_name_filter_list=list(SENSOR_MESSAGES))
+            u = pyulog.ULog(f, message_name_filter_list=None if every_message
+                            else list(SENSOR_MESSAGES))
     except Exception as exc:  # pyulog raises ULogException, struct.error, IndexError ...
         raise InputError(
             f"{p}: not a readable PX4 ULog file ({str(exc) or type(exc).__name__}); give a "

@@ -42,8 +42,8 @@ def check_still(rec: Recording, *, window: float = 1.0, threshold: float | None 
 
     Otherwise, when more than `window` seconds are moving, an `AccelcalWarning` says how
     much and where. The messages name the still periods and the span to analyse instead,
-    in s from the start of the recording: ``start=... stop=...`` (`Recording.slice` takes
-    the sample indices, s times `fs`). The warning carries a `Notice` of kind ``"motion"``
+    in s on the times given (`times`; by default from the start of the recording):
+    ``start=... stop=...``. The warning carries a `Notice` of kind ``"motion"``
     whose `fix` is that span; its text writes it as the noise command's flags.
 
     Parameters
@@ -53,8 +53,9 @@ def check_still(rec: Recording, *, window: float = 1.0, threshold: float | None 
     window, threshold, min_duration
         As in `accelcal.still.find_still` (s, raw units, s).
     times : (n,) array_like of float, s, optional
-        Time of each sample for the messages, s from the start of the whole recording;
-        default ``arange(n) / fs``.
+        Time of each sample for the messages, on the clock the caller shows times in (the
+        recording's own seconds, as `accelcal still` prints them); default
+        ``arange(n) / fs``.
 
     Returns
     -------
@@ -93,8 +94,8 @@ def check_still(rec: Recording, *, window: float = 1.0, threshold: float | None 
 
 @dataclass(frozen=True, eq=False)
 class _Span:
-    """Sample indices to times (s from the start of the recording), and the messages of
-    `check_still` that name them."""
+    """Sample indices to times (s, on the caller's clock), and the messages of `check_still`
+    that name them."""
 
     t: np.ndarray
     fs: float
