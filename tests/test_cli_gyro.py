@@ -217,3 +217,145 @@ def test_report_of_an_imu_session_has_the_gyroscope(tmp_path, capsys):
     assert run(["report", str(rec), "-o", str(rep), "--calibration-out", str(cal)]) == 0
     assert 'id="gyroscope"' in rep.read_text()  # the report's gyroscope section
     assert "gyroscope" in json.loads(cal.read_text())
+
+
+# -- --gyro FILE on every command that reads a recording --------------------------------
+@pytest.fixture(scope="module")
+def imu_pair(tmp_path_factory):
+    """imu_tk's layout (acc and gyro files, each with its time) and the IMU's calibration."""
+    d = tmp_path_factory.mktemp("pair")
+    sim = imu_session(n_poses=16, rng=31)
+    acc, gyr = _pair(d, sim, gyro_offset_s=0.004)  # the gyroscope sampled 4 ms later
+    cal = d / "imu.json"
+    assert run(["calibrate", str(acc), "--gyro", str(gyr), "-o", str(cal)]) == 0
+    return acc, gyr, cal
+
+
+@pytest.mark.parametrize("command", ["calibrate", "apply", "report", "noise"])
+def test_every_command_takes_the_gyroscope_the_same_way(command, capsys):
+    from accelcal.cli._main import _parser
+
+    sub = next(a for a in _parser()._actions if a.dest == "command" or a.choices)
+    flag = next(a for a in sub.choices[command]._actions if "--gyro" in a.option_strings)
+    assert flag.metavar == "FILE" and "interpolated onto the accelerometer's" in flag.help
+
+
+def test_apply_calibrates_a_gyroscope_file_onto_the_samples(imu_pair, tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    import accelcal
+    from accelcal.cli._options import read_rates
+    from accelcal.gyro import GyroCalibration
+    from accelcal.imu import join_gyro
+
+    acc, gyr, cal = imu_pair
+    out = tmp_path / "out.parquet"
+    capsys.readouterr()
+    assert run(["apply", str(cal), str(acc), "--gyro", str(gyr), "-o", str(out)]) == 0
+    said = capsys.readouterr()
+    assert "gx, gy, gz in rad/s" in said.out and said.err == ""
+    t = pq.read_table(out)
+    assert t.column_names == ["time", "x", "y", "z", "gx", "gy", "gz"]
+    gcal = GyroCalibration.from_dict(json.loads(cal.read_text())["gyroscope"])
+    joined = join_gyro(accelcal.read(acc), read_rates(str(gyr), None))
+    want = gcal.apply(joined.gyro)
+    got = np.column_stack([t[c].to_numpy() for c in ("gx", "gy", "gz")])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    # the rates interpolated 4 ms back onto the accelerometer's times, not taken as they are
+    raw = accelcal.read(gyr, columns={"x": "gx", "y": "gy", "z": "gz", "time": "time"})
+    assert not np.allclose(got, gcal.apply(np.asarray(raw.acc, float)), atol=1e-9)
+
+
+def test_apply_says_when_the_gyroscope_section_is_not_used(imu_pair, tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    acc, _, cal = imu_pair
+    out = tmp_path / "acc.parquet"
+    capsys.readouterr()
+    assert run(["apply", str(cal), str(acc), "-o", str(out)]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"accelcal: warning: {acc}: the calibration's gyroscope section was not "
+                   "used: the input has no gyro columns, so only the acceleration is written"]
+    assert pq.read_table(out).column_names == ["time", "x", "y", "z"]
+
+
+def test_apply_refuses_a_gyroscope_file_it_cannot_use(imu_pair, tmp_path, capsys):
+    acc, gyr, cal = imu_pair
+    acc_only = tmp_path / "acc_only.json"
+    d = json.loads(cal.read_text())
+    del d["gyroscope"]
+    acc_only.write_text(json.dumps(d))
+    out = tmp_path / "out.parquet"
+    assert run(["apply", str(acc_only), str(acc), "--gyro", str(gyr), "-o", str(out)]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"accelcal: error: {acc_only} has no gyroscope section, so --gyro's rates would not "
+        "be calibrated: calibrate the IMU with its gyroscope (accelcal calibrate ... --gyro "
+        "FILE), or drop --gyro")
+    no_time = tmp_path / "no_time.csv"
+    import accelcal
+
+    write_table(no_time, Recording(acc=accelcal.read(acc).acc, fs=100.0))
+    assert run(["apply", str(cal), str(no_time), "--gyro", str(gyr), "-o", str(out)]) == 2
+    assert "has no time column, and --gyro joins the rates by time: give --fs HZ" in \
+        capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_apply_joins_the_gyroscope_chunk_by_chunk():
+    """Chunks without time are counted from the first sample: the same rates as the whole."""
+    import argparse
+
+    from accelcal.cli.apply import _gyro_joined
+    from accelcal.imu import join_gyro
+
+    rng = np.random.default_rng(3)
+    whole = Recording(acc=rng.normal(size=(1000, 3)), fs=50.0)
+    gyro = Recording(acc=rng.normal(size=(1100, 3)), fs=55.0, time=np.arange(1100) / 55.0)
+    args = argparse.Namespace(fs=50.0, input="in.csv")
+    chunks = list(_gyro_joined(args, gyro, iter(whole.chunks(64))))
+    np.testing.assert_allclose(np.vstack([c.gyro for c in chunks]),
+                               join_gyro(whole, gyro).gyro, rtol=0, atol=0)
+
+
+def test_report_takes_a_gyroscope_file(imu_pair, tmp_path, capsys):
+    acc, gyr, _ = imu_pair
+    page, cal = tmp_path / "r.html", tmp_path / "c.json"
+    assert run(["report", str(acc), "--gyro", str(gyr), "-o", str(page),
+                "--calibration-out", str(cal)]) == 0
+    d = json.loads(cal.read_text())
+    assert "gyroscope" in d and d["provenance"]["gyro_input"] == str(gyr)
+    assert d["gyroscope"]["diagnostics"]["rms_deg"] < 1.0
+    assert page.stat().st_size > 0
+
+
+def test_noise_reads_a_gyroscope_file_at_its_own_samples(tmp_path, capsys):
+    """A gyroscope file sampled half a sample after the accelerometer: its white noise is
+    read from its own samples over the span (interpolated, it reads about 5 % low)."""
+    from accelcal.noise import simulate_noise, simulate_rest
+
+    fs, n_true = 100.0, 2e-4
+    rest = simulate_rest(0.1, fs, flicker=0.0, rng=7)
+    t = np.arange(len(rest)) / fs
+    acc, gyr = tmp_path / "acc.csv", tmp_path / "gyro.csv"
+    write_table(acc, Recording(acc=rest.acc, fs=fs, time=t))
+    rates = simulate_noise(len(rest) + 200, fs, white=n_true, n_axes=3, rng=8)
+    write_table(gyr, Recording(acc=rates, fs=fs, time=np.arange(len(rates)) / fs - 1.0 + 0.005),
+                names=("gx_rad_s", "gy_rad_s", "gz_rad_s"))
+    yaml_out = tmp_path / "imu.yaml"
+    assert run(["noise", str(acc), "--gyro", str(gyr), "--start", "10", "--stop", "300",
+                "--json", "--kalibr", str(yaml_out)]) == 0
+    g = json.loads(capsys.readouterr().out)["gyroscope"]
+    assert g["units"] == "rad/s" and g["n_samples"] == 29000
+    for ax in g["axes"].values():
+        assert ax["noise_density"] == pytest.approx(n_true, rel=0.025)
+    from helpers import kalibr_load
+
+    assert kalibr_load(yaml_out.read_text())["gyroscope_noise_density"] == pytest.approx(
+        n_true, rel=0.05)
+    assert run(["noise", str(acc), "--gyro", str(gyr), "--no-gyro"]) == 2
+    assert "drop --gyro or --no-gyro" in capsys.readouterr().err
+    late = tmp_path / "late.csv"
+    write_table(late, Recording(acc=rates, fs=fs, time=np.arange(len(rates)) / fs + 500.0),
+                names=("gx", "gy", "gz"))
+    assert run(["noise", str(acc), "--gyro", str(late)]) == 2
+    assert "does not cover the span analysed" in capsys.readouterr().err

@@ -38,7 +38,8 @@ PUBLIC = {
         "GyroDiagnostics", "GyroResult", "GyroUncertainty", "ImuSimulation", "align",
         "calibrate_gyro", "ferraris", "ferraris_session", "imu_session", "move_residuals",
         "random_gyro", "sections_from_json"],
-    "accelcal.imu": ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section"],
+    "accelcal.imu": ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section",
+                     "join_gyro"],
     "accelcal.guide": ["Plan", "Suggestion", "Target", "describe_direction", "plan"],
     "accelcal.live": ["LiveSession", "LiveUpdate"],
     "accelcal.ggir": [

@@ -19,7 +19,8 @@ from ._errors import InputError, InsufficientDataError
 from .options import FitOptions, StillOptions
 from .recording import Recording
 
-__all__ = ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section"]
+__all__ = ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section",
+           "join_gyro"]
 
 GYRO_UNITS: tuple[str, ...] = ("rad/s", "deg/s")
 _GYRO_RAW_UNITS = ("counts", "rad/s", "deg/s", "unknown")
@@ -143,10 +144,12 @@ def _check_moves(g: Any, still: Any) -> None:
 
 
 def _times(rec: Recording) -> np.ndarray:
-    """Sample times, s: the recording's own, else from its rate."""
+    """Sample times, s: the recording's own, else from its rate (a chunk's counted from the
+    recording's first sample, ``metadata["chunk_start"]``)."""
     if rec.time is not None:
         return np.asarray(rec.time, dtype=float)
-    return np.arange(len(rec)) / rec.fs
+    first = int((rec.metadata or {}).get("chunk_start", 0))
+    return (first + np.arange(len(rec))) / rec.fs
 
 
 def _rates(rec: Recording, gyro: Recording | None) -> np.ndarray:
@@ -162,6 +165,40 @@ def _rates(rec: Recording, gyro: Recording | None) -> np.ndarray:
         raise InputError("the recording has gyroscope columns already; give no second "
                          "gyroscope file")
     return align(_times(rec), _times(gyro), np.asarray(gyro.acc, dtype=float))
+
+
+def join_gyro(recording: Recording, gyro: Recording) -> Recording:
+    """`recording` with the rates of a separately sampled gyroscope on its samples.
+
+    The one way a gyroscope's own file joins a recording (`calibrate_imu`'s `gyro`, and
+    the ``--gyro FILE`` of every command): the rates interpolated onto the recording's
+    times (`accelcal.gyro.align`).
+
+    Parameters
+    ----------
+    recording : Recording
+        The accelerometer's samples (a whole recording or one chunk of it), without gyro
+        columns; its times, or its sample rate from its first sample when it has none.
+    gyro : Recording
+        The gyroscope: `acc` holds the rates (n, 3) in its raw units, with its own `time`
+        on the same clock; ``metadata["gyro_units"]`` says those units when known.
+
+    Returns
+    -------
+    Recording
+        `recording` with `gyro` set and ``metadata["gyro_units"]`` the gyroscope's.
+
+    Raises
+    ------
+    InputError
+        When `recording` has gyro columns already, or the two do not overlap in time.
+    """
+    from dataclasses import replace
+
+    rates = _rates(recording, gyro)
+    told = (gyro.metadata or {}).get("gyro_units", "unknown")
+    return replace(recording, gyro=rates,
+                   metadata={**dict(recording.metadata or {}), "gyro_units": told})
 
 
 def gyro_section(doc: Any) -> Any:

@@ -54,6 +54,82 @@ def read_flags(c: argparse.ArgumentParser) -> None:
                         "show them in. Times are printed, and written by apply, in it")
 
 
+def gyro_file_flag(c: Any) -> None:
+    """--gyro FILE, for every command that reads a recording's gyroscope (`calibrate`,
+    `apply`, `report`, `noise`): one file of rates with its own time."""
+    c.add_argument("--gyro", metavar="FILE",
+                   help="the gyroscope's samples in a file of their own, with its own time "
+                        "on the recording's clock (imu_tk's pair of files): interpolated "
+                        "onto the accelerometer's samples")
+
+
+def read_rates(path: str, fs: float | None) -> Any:
+    """A gyroscope's own file as a Recording whose `acc` holds the rates: its gyro columns
+    (gx, gyro_x, ...; beside a time column) found by name, their units in
+    ``metadata["gyro_units"]`` where the names say them, else its three axis columns
+    (imu_tk's headerless ``t x y z``)."""
+    import dataclasses
+
+    from ..io import read
+    from ..io._columns import _gyro_units
+    from ..io.files import check_input_file
+
+    check_input_file(path)
+    roles = _gyro_columns(path)  # named gyro columns first: gx, gyro_x, ...
+    if roles is not None:
+        rec = read(path, fs=fs, columns=roles)
+        told = _gyro_units({f"g{a}": roles[a] for a in "xyz"})
+        return dataclasses.replace(rec, metadata={**rec.metadata, "gyro_units": told})
+    rec = read(path, fs=fs)
+    named = [str(n) for r, n in (rec.metadata.get("columns") or {}).items() if r in "xyz"]
+    if named and not all(n.strip().lower() in ("x", "y", "z") or n.isdigit() for n in named):
+        raise InputError(f"{path}: --gyro takes the gyroscope's file, and its columns "
+                         f"{', '.join(named)} are an accelerometer's; name the rates gx, gy, "
+                         "gz (or gyro_x ...), or give the file of rates")
+    return rec
+
+
+def _gyro_columns(path: str) -> dict[str, str] | None:
+    """x, y, z (and time) mapped onto a table's gyro columns, from its header."""
+    from pathlib import Path
+
+    from ..io._columns import column_role
+
+    p = Path(path)
+    if p.suffix.lower() == ".parquet":
+        import pyarrow.parquet as pq
+
+        names = pq.read_schema(p).names
+    else:
+        with p.open("r", encoding="utf-8", errors="replace") as f:
+            head = next((ln for ln in f if ln.strip() and not ln.startswith("#")), "")
+        sep = next((c for c in (",", "\t", ";") if c in head), None)
+        names = [n.strip() for n in (head.split(sep) if sep else head.split())]
+    roles = {column_role(n): n for n in names if column_role(n) is not None}
+    if not all(r in roles for r in ("gx", "gy", "gz")):
+        return None
+    out = {"x": roles["gx"], "y": roles["gy"], "z": roles["gz"]}
+    if "time" in roles:
+        out["time"] = roles["time"]
+    return out
+
+
+def gyro_of(args: argparse.Namespace) -> Any:
+    """The --gyro file's rates as a Recording (`read_rates`), or None without --gyro."""
+    return None if getattr(args, "gyro", None) is None else read_rates(args.gyro, args.fs)
+
+
+def with_gyro_file(args: argparse.Namespace, rec: Any) -> Any:
+    """`rec` with the --gyro file's rates joined onto its samples
+    (`accelcal.imu.join_gyro`), or `rec` itself without --gyro."""
+    gyro = gyro_of(args)
+    if gyro is None:
+        return rec
+    from ..imu import join_gyro
+
+    return join_gyro(rec, gyro)
+
+
 def rostopic_flag(c: argparse.ArgumentParser) -> None:
     """--rostopic, for the commands that write kalibr's imu.yaml (`noise`, `export`)."""
     c.add_argument("--rostopic", metavar="TOPIC",

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
-from ._options import check_paths, progress, read_flags, read_keywords
+from ._options import check_paths, gyro_file_flag, gyro_of, progress, read_flags, read_keywords
 
 __all__ = ["register"]
 
@@ -32,6 +32,7 @@ def register(sub: Any) -> None:
     a.add_argument("-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
     a.add_argument("--json", action="store_true", help="print what was written as JSON")
     read_flags(a)
+    gyro_file_flag(a)
     a.set_defaults(func=_cmd_apply)
 
 
@@ -54,18 +55,23 @@ def _cmd_apply(args: argparse.Namespace) -> int:
         cal, gcal = _ggir_calibration(args.calibration, args.input), None
     else:
         cal, gcal = Calibration.load(args.calibration), _gyro_calibration(args.calibration)
-    check_paths({"the calibration": args.calibration, "the input": args.input},
-                 {"-o": args.output})
+    check_paths({"the calibration": args.calibration, "the input": args.input,
+                 "--gyro": args.gyro}, {"-o": args.output})
     out = Path(args.output)
     output_format(out)
+    if args.gyro is not None and gcal is None:
+        raise InputError(f"{args.calibration} has no gyroscope section, so --gyro's rates "
+                         "would not be calibrated: calibrate the IMU with its gyroscope "
+                         "(accelcal calibrate ... --gyro FILE), or drop --gyro")
+    gyro = gyro_of(args)
     stream = _apply_stream(args)
     clock, imputed = _time_layout(stream)
     update, close = progress(stream.n_samples or stream.n_estimate, "apply")
     n, facts = 0, {}
     try:
         with TableWriter.open(out, clock=clock, imputed=imputed) as writer:
-            chunks = iter_calibrated(cal, _units_checked(args, cal, stream, facts))
-            for chunk in _with_gyro(gcal, cal, chunks, args.input):
+            chunks = _gyro_joined(args, gyro, _units_checked(args, cal, stream, facts))
+            for chunk in _with_gyro(gcal, cal, iter_calibrated(cal, chunks), args.input):
                 if n == 0:
                     _refuse_implausible(args, cal, chunk)
                     facts["units"] = _calibrated_units(cal, chunk)
@@ -228,17 +234,42 @@ def _gyro_calibration(path: str) -> Any:
         raise InputError(f"{path}: {exc}") from None
 
 
+def _gyro_joined(args: argparse.Namespace, gyro: Any, chunks: Iterator[Any]
+                 ) -> Iterator[Any]:
+    """The chunks with the --gyro file's rates joined onto each (`accelcal.imu.join_gyro`,
+    by time: a table without time needs --fs), or the chunks as they are without it."""
+    if gyro is None:
+        yield from chunks
+        return
+    from dataclasses import replace
+
+    from ..imu import join_gyro
+
+    n = 0
+    for chunk in chunks:
+        if chunk.time is None:  # times from the rate, counted from the first sample
+            if args.fs is None:
+                raise InputError(f"{args.input} has no time column, and --gyro joins the "
+                                 "rates by time: give --fs HZ (its sample rate, the first "
+                                 "sample at the gyroscope's time 0)")
+            chunk = replace(chunk, metadata={**dict(chunk.metadata or {}), "chunk_start": n})
+        n += len(chunk)
+        yield join_gyro(chunk, gyro)
+
+
 def _with_gyro(gcal: Any, cal: Any, chunks: Any, source: str) -> Iterator[Any]:
     """Calibrated chunks with their gyroscope calibrated too (rates in the calibration's
     units, in the accelerometer's frame); without a gyroscope section the raw rates are
-    left out, with a warning (a calibrated file must not carry uncalibrated columns)."""
+    left out, with a warning (a calibrated file must not carry uncalibrated columns); a
+    gyroscope section with no rates to apply it to is said too."""
     import warnings
     from dataclasses import replace
 
     from .._errors import AccelcalWarning, Notice
 
-    told = False
+    told, rates = False, False
     for chunk in chunks:
+        rates = rates or chunk.gyro is not None
         if chunk.gyro is not None and gcal is None:
             if not told:
                 warnings.warn(AccelcalWarning(Notice(
@@ -254,6 +285,12 @@ def _with_gyro(gcal: Any, cal: Any, chunks: Any, source: str) -> Iterator[Any]:
                 force = np.asarray(chunk.acc) / (cal.gravity or 1.0)
             chunk = replace(chunk, gyro=gcal.apply(chunk.gyro, force))
         yield chunk
+    if gcal is not None and not rates:
+        warnings.warn(AccelcalWarning(Notice(
+            f"{source}: the calibration's gyroscope section was not used: the input has no "
+            "gyro columns, so only the acceleration is written", kind="gyro-unused",
+            fix="give the gyroscope's rates (gyro columns, or gyro=... for a file of their "
+                "own) to calibrate them too")), stacklevel=2)
 
 
 def _ggir_calibration(table: str, input_path: str) -> Any:

@@ -13,12 +13,14 @@ from ._options import (
     check_paths,
     fit_flags,
     fit_keywords,
+    gyro_file_flag,
     plain,
     progress,
     read_flags,
     read_keywords,
     still_flags,
     still_keywords,
+    with_gyro_file,
 )
 
 __all__ = ["register"]
@@ -51,9 +53,7 @@ def register(sub: Any) -> None:
 def gyro_flags(c: argparse.ArgumentParser) -> None:
     """The gyroscope's options of `calibrate`."""
     g = c.add_argument_group("gyroscope (fitted whenever the input has gyro columns)")
-    g.add_argument("--gyro", metavar="FILE",
-                   help="the gyroscope's samples in a file of their own, with its own time "
-                        "(imu_tk's pair of files): interpolated onto the accelerometer's")
+    gyro_file_flag(g)
     g.add_argument("--no-gyro", action="store_true", help="calibrate the accelerometer only")
     g.add_argument("--gyro-model", choices=["full", "full+g", "bias"], default=None,
                    help="full: gains, misalignments, bias (the default; giving it also fits "
@@ -209,15 +209,14 @@ def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
             sections = sections_from_json(read_text(args.sections))
         except InputError as exc:
             raise InputError(f"{args.sections}: {exc}") from None
-    rec = read(args.input, **read_keywords(args))
-    gyro = None if args.gyro is None else read_rates(args.gyro, args.fs)
-    told = (rec if gyro is None else gyro).metadata.get("gyro_units", "unknown")
+    rec = with_gyro_file(args, read(args.input, **read_keywords(args)))
+    told = rec.metadata.get("gyro_units", "unknown")
     options = GyroOptions(method=args.protocol, model=args.gyro_model or "full",
                           units=args.gyro_units, sections=sections,
                           raw_units=args.gyro_raw_units or told)
     try:
         result = calibrate_imu(
-            rec, gyro=gyro, fit=FitOptions(**fit_keywords(args), raw_units=args.raw_units),
+            rec, fit=FitOptions(**fit_keywords(args), raw_units=args.raw_units),
             still=StillOptions(**still_keywords(args)), gyro_options=options)
     except (InsufficientDataError, ConvergenceError) as exc:
         _report_refusal(args, exc, rec)
@@ -248,49 +247,6 @@ def _report_refusal(args: argparse.Namespace, exc: Exception, data: Any) -> None
                              wording=as_flags)
     if args.json:
         print(json.dumps(_refusal(args, exc, still), indent=2))
-
-
-def read_rates(path: str, fs: float | None) -> Any:
-    """A gyroscope's own file as a Recording whose `acc` holds the rates: its gyro columns
-    (gx, gyro_x, ...; beside a time column) found by name, else its three axis columns
-    (imu_tk's headerless ``t x y z``)."""
-    from ..io import read
-    from ..io.files import check_input_file
-
-    check_input_file(path)
-    roles = _gyro_columns(path)  # named gyro columns first: gx, gyro_x, ...
-    if roles is not None:
-        return read(path, fs=fs, columns=roles)
-    rec = read(path, fs=fs)
-    named = [str(n) for r, n in (rec.metadata.get("columns") or {}).items() if r in "xyz"]
-    if named and not all(n.strip().lower() in ("x", "y", "z") or n.isdigit() for n in named):
-        raise InputError(f"{path}: --gyro takes the gyroscope's file, and its columns "
-                         f"{', '.join(named)} are an accelerometer's; name the rates gx, gy, "
-                         "gz (or gyro_x ...), or give the file of rates")
-    return rec
-
-
-def _gyro_columns(path: str) -> dict[str, str] | None:
-    """x, y, z (and time) mapped onto a table's gyro columns, from its header."""
-    from ..io._columns import column_role
-
-    p = Path(path)
-    if p.suffix.lower() == ".parquet":
-        import pyarrow.parquet as pq
-
-        names = pq.read_schema(p).names
-    else:
-        with p.open("r", encoding="utf-8", errors="replace") as f:
-            head = next((ln for ln in f if ln.strip() and not ln.startswith("#")), "")
-        sep = next((c for c in (",", "\t", ";") if c in head), None)
-        names = [n.strip() for n in (head.split(sep) if sep else head.split())]
-    roles = {column_role(n): n for n in names if column_role(n) is not None}
-    if not all(r in roles for r in ("gx", "gy", "gz")):
-        return None
-    out = {"x": roles["gx"], "y": roles["gy"], "z": roles["gz"]}
-    if "time" in roles:
-        out["time"] = roles["time"]
-    return out
 
 
 def _calibrate_or_report_refusal(args: argparse.Namespace, data: Any, update: Any) -> Any:

@@ -15,7 +15,15 @@ import numpy as np
 from .._errors import AccelcalWarning, InputError, InsufficientDataError, Notice
 from .._format import raw_name
 from .._units import STANDARD_GRAVITY, convert
-from ._options import read_flags, read_keywords, rostopic_flag, still_flags, warnings_seen
+from ._options import (
+    gyro_file_flag,
+    gyro_of,
+    read_flags,
+    read_keywords,
+    rostopic_flag,
+    still_flags,
+    warnings_seen,
+)
 
 __all__ = ["register"]
 
@@ -61,6 +69,7 @@ def register(sub: Any) -> None:
     rostopic_flag(n)
     n.add_argument("--no-gyro", action="store_true",
                    help="analyse the accelerometer only, when the input has a gyroscope too")
+    gyro_file_flag(n)
     n.set_defaults(func=_cmd_noise)
 
 
@@ -80,9 +89,11 @@ def _cmd_noise(args: argparse.Namespace) -> int:
     from ..io.files import check_paths
     from ..noise import characterise, check_still
 
-    check_paths({"the input": args.input, "--calibration": args.calibration},
-                {"--plot": args.plot, "--kalibr": args.kalibr})
+    check_paths({"the input": args.input, "--calibration": args.calibration,
+                 "--gyro": args.gyro}, {"--plot": args.plot, "--kalibr": args.kalibr})
     _plot_format(args.plot)
+    if args.gyro is not None and args.no_gyro:
+        raise InputError("--no-gyro analyses the accelerometer only; drop --gyro or --no-gyro")
     with warnings_seen() as seen:
         rec = read(args.input, **read_keywords(args))
         span, times, (i, j) = _span(rec, args.start, args.stop)
@@ -98,8 +109,9 @@ def _cmd_noise(args: argparse.Namespace) -> int:
                      "t_stop": float(times[-1] + 1.0 / rec.fs)}
         d["units_guessed"] = guessed
         d["rostopic"] = _ros_topic(rec.metadata)
-        if span.gyro is not None and not args.no_gyro:
-            d["gyroscope"] = _gyro_noise(args, span)
+        rates = None if args.no_gyro else _gyro_span(args, rec, span, (i, j))
+        if rates is not None:
+            d["gyroscope"] = _gyro_noise(args, rates)
         if args.rostopic is not None and not args.kalibr:
             raise InputError("--rostopic names the topic in kalibr's imu.yaml: use it with "
                              "--kalibr FILE")
@@ -136,6 +148,43 @@ def _gyro_noise(args: argparse.Namespace, span: Any) -> dict[str, Any]:
             ax["bias_instability_deg_per_h"] = _mul(b, _RAD_TO_DEG * 3600.0)
             ax["rate_random_walk_deg_per_h_per_sqrt_h"] = _mul(k, _RAD_TO_DEG * 3600.0 * 60.0)
     return d
+
+
+def _gyro_span(args: argparse.Namespace, rec: Any, span: Any, ij: tuple[int, int]) -> Any:
+    """The gyroscope over the span analysed: the input's own rates, or the --gyro file's
+    samples over the span's time (the file's own samples at its own rate: interpolated
+    onto other times, white noise reads lower, by about 5 % half a sample off); None
+    without either."""
+    gyro = gyro_of(args)
+    if gyro is None:
+        return span if span.gyro is not None else None
+    from dataclasses import replace
+
+    from ..gyro import align
+    from ..imu import join_gyro
+
+    if rec.gyro is not None:
+        join_gyro(rec, gyro)  # refuses: the input has its own gyro columns
+    t = np.asarray(span.time, float) if span.time is not None else \
+        (ij[0] + np.arange(len(span))) / rec.fs
+    tg = np.asarray(gyro.time, float) if gyro.time is not None else \
+        np.arange(len(gyro)) / gyro.fs
+    step = 1.0 / gyro.fs
+    if tg[0] > t[0] + step or tg[-1] < t[-1] - step:
+        raise InputError(f"{args.gyro}: the gyroscope ({tg[0]:.6g} to {tg[-1]:.6g} s) does "
+                         f"not cover the span analysed ({t[0]:.6g} to {t[-1]:.6g} s): give "
+                         "both times on one clock, or a span both cover")
+    keep = (tg >= t[0]) & (tg < t[-1] + 1.0 / rec.fs)  # the span [first, last + 1/fs)
+    g_time = tg[keep]
+    if abs(gyro.fs / rec.fs - 1.0) > 0.01:
+        warnings.warn(AccelcalWarning(Notice(
+            f"{args.gyro}: the gyroscope runs at {gyro.fs:.4g} Hz, the accelerometer at "
+            f"{rec.fs:.4g} Hz: each sensor's noise is read at its own rate, and kalibr's "
+            "update_rate is the accelerometer's", kind="gyro-rate")), stacklevel=2)
+    return replace(gyro, acc=align(g_time, t, np.asarray(span.acc, float)), time=g_time,
+                   gyro=np.asarray(gyro.acc, float)[keep], temperature=None,
+                   metadata={**dict(gyro.metadata or {}), "gyro_units": gyro.metadata.get(
+                       "gyro_units", "unknown")})
 
 
 def _mul(x: float | None, factor: float) -> float | None:

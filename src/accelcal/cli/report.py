@@ -14,11 +14,13 @@ from ._flags import as_flags
 from ._options import (
     fit_flags,
     fit_keywords,
+    gyro_file_flag,
     read_flags,
     read_keywords,
     still_flags,
     still_keywords,
     warnings_seen,
+    with_gyro_file,
 )
 
 __all__ = ["register"]
@@ -33,6 +35,7 @@ def register(sub: Any) -> None:
     fit_flags(r)
     read_flags(r)
     still_flags(r)
+    gyro_file_flag(r)
     r.add_argument("--noise", action="store_true",
                    help="also analyse noise on the longest still period")
     r.add_argument("--json", action="store_true",
@@ -43,7 +46,7 @@ def register(sub: Any) -> None:
 def _cmd_report(args: argparse.Namespace) -> int:
     from ..io.files import check_paths
 
-    check_paths({"the input": args.input},
+    check_paths({"the input": args.input, "--gyro": args.gyro},
                 {"-o": args.output, "--calibration-out": args.calibration_out})
     with warnings_seen() as seen:
         try:
@@ -70,7 +73,7 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     from ..report import write_refusal_report, write_report
     from .calibrate import refusal_periods
 
-    rec = read(args.input, **read_keywords(args))
+    rec = with_gyro_file(args, read(args.input, **read_keywords(args)))
     try:
         res = _calibrated(args, rec)
     except (InsufficientDataError, ConvergenceError) as exc:
@@ -81,6 +84,9 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     acc = getattr(res, "accelerometer", res)  # an ImuResult holds both sensors
     acc.provenance["input"] = args.input
     acc.provenance["sha256"] = sha256_of(Path(args.input))
+    if args.gyro is not None:
+        acc.provenance["gyro_input"] = args.gyro
+        acc.provenance["gyro_sha256"] = sha256_of(Path(args.gyro))
     noise = _longest_still_noise(rec, acc) if args.noise else None
     write_report(args.output, res, recording=rec, noise=noise)
     if args.calibration_out:
