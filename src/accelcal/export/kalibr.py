@@ -190,7 +190,7 @@ def _sensor_lines(s: _Sensor, note: str, *, gyro: bool) -> tuple[str, list[Notic
         raise InsufficientDataError(
             f"{fields['noise_density']} cannot be written: the noise analysis could not "
             f"determine it ({_why(s, 'noise_density')}); kalibr cannot load imu.yaml without "
-            "it: analyse a longer still stretch")
+            "it")
     body = f"{fields['noise_density']}: {_yaml_float(s.noise_density)}  # " \
            f"{units['noise_density']}{note}\n"
     name = fields["random_walk"]
