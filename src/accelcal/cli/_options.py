@@ -59,8 +59,9 @@ def gyro_file_flag(c: Any) -> None:
     `apply`, `report`, `noise`): one file of rates with its own time."""
     c.add_argument("--gyro", metavar="FILE",
                    help="the gyroscope's samples in a file of their own, with its own time "
-                        "on the recording's clock (imu_tk's pair of files): interpolated "
-                        "onto the accelerometer's samples")
+                        "on the recording's clock (imu_tk's pair of files), joined by time: "
+                        "interpolated onto the accelerometer's samples (noise reads the "
+                        "file's own samples over the span)")
 
 
 def read_rates(path: str, fs: float | None) -> Any:
