@@ -15,7 +15,15 @@ import numpy as np
 from .._errors import AccelcalWarning, InputError, InsufficientDataError, Notice
 from .._format import raw_name
 from .._units import STANDARD_GRAVITY, convert
-from ._options import read_flags, read_keywords, still_flags, warnings_seen
+from ._options import (
+    gyro_file_flag,
+    gyro_of,
+    read_flags,
+    read_keywords,
+    rostopic_flag,
+    still_flags,
+    warnings_seen,
+)
 
 __all__ = ["register"]
 
@@ -26,10 +34,13 @@ period is found, when more than 10 % of its samples lie outside every still peri
 two consecutive still periods differ in mean by more than 10 thresholds on an axis (the sensor
 was turned); the message names the still periods and suggests --start/--stop. When more than
 one window (--window, 1 s) of it is not still, a warning says how much and where.
---start/--stop: seconds from the first sample (45, 45.5, 45.5s; the nearest sample), a
-sample index with the suffix "samples" (4500samples), or, for a recording whose times are
-dates, a date-time as `accelcal still` and `info` print it (2019-05-06T11:41:03-05:00, or
-without the offset as the clock shows it); --stop is exclusive.
+--start/--stop: a time in seconds on the recording's clock, as `accelcal still` and `info`
+print it (143.3, 143.3s; the nearest sample: since boot for a PX4 log, the time column's
+seconds for a table, from 0 without one), a sample index with the suffix "samples"
+(4500samples, from the first sample), or, for a recording whose times are dates, a
+date-time as `accelcal still` and `info` print it (2019-05-06T11:41:03-05:00, or without
+the offset as the clock shows it; there, plain seconds count from the first sample);
+--stop is exclusive.
 Units: g and m/s^2 are recognised from the norms (like `calibrate`); other data stay in raw
 units: give --calibration (a fit of this sensor) for readings in g or m/s^2.
 """
@@ -45,17 +56,20 @@ def register(sub: Any) -> None:
     n.add_argument("--units", choices=["g", "m/s^2"],
                    help="units of the readings (raw g data can be given in m/s^2 and back)")
     read_flags(n)
-    n.add_argument("--start", help="first sample analysed: seconds from the first sample "
-                                   "(45.5) or a sample index (4500samples); default the first")
+    n.add_argument("--start", help="first sample analysed: a time in seconds as `accelcal "
+                                   "still` prints it (143.3), a sample index (4500samples) or "
+                                   "a date-time; default the first")
     n.add_argument("--stop", help="end of the span analysed (exclusive), like --start; "
                                   "default the end of the recording")
     still_flags(n)
     n.add_argument("--json", action="store_true", help="print the readings as JSON")
     n.add_argument("--plot", help="write the Allan deviation plot (PNG, SVG or PDF)")
-    n.add_argument("--kalibr", help="write kalibr's imu.yaml noise fields (accelerometer, and "
-                                   "gyroscope when the input has one)")
+    n.add_argument("--kalibr", help="write kalibr's imu.yaml: rostopic, update_rate and both "
+                                   "sensors' noise (the input needs the gyroscope's rates)")
+    rostopic_flag(n)
     n.add_argument("--no-gyro", action="store_true",
                    help="analyse the accelerometer only, when the input has a gyroscope too")
+    gyro_file_flag(n)
     n.set_defaults(func=_cmd_noise)
 
 
@@ -75,9 +89,11 @@ def _cmd_noise(args: argparse.Namespace) -> int:
     from ..io.files import check_paths
     from ..noise import characterise, check_still
 
-    check_paths({"the input": args.input, "--calibration": args.calibration},
-                {"--plot": args.plot, "--kalibr": args.kalibr})
+    check_paths({"the input": args.input, "--calibration": args.calibration,
+                 "--gyro": args.gyro}, {"--plot": args.plot, "--kalibr": args.kalibr})
     _plot_format(args.plot)
+    if args.gyro is not None and args.no_gyro:
+        raise InputError("--no-gyro analyses the accelerometer only; drop --gyro or --no-gyro")
     with warnings_seen() as seen:
         rec = read(args.input, **read_keywords(args))
         span, times, (i, j) = _span(rec, args.start, args.stop)
@@ -92,9 +108,14 @@ def _cmd_noise(args: argparse.Namespace) -> int:
         d["span"] = {"start": i, "stop": j, "t_start": float(times[0]),
                      "t_stop": float(times[-1] + 1.0 / rec.fs)}
         d["units_guessed"] = guessed
-        if span.gyro is not None and not args.no_gyro:
-            d["gyroscope"] = _gyro_noise(args, span)
-        kalibr = _kalibr_text(d) if args.kalibr else None
+        d["rostopic"] = _ros_topic(rec.metadata)
+        rates = None if args.no_gyro else _gyro_span(args, rec, span, (i, j))
+        if rates is not None:
+            d["gyroscope"] = _gyro_noise(args, rates)
+        if args.rostopic is not None and not args.kalibr:
+            raise InputError("--rostopic names the topic in kalibr's imu.yaml: use it with "
+                             "--kalibr FILE")
+        kalibr = _kalibr_text(d, args.rostopic) if args.kalibr else None
         if args.plot:
             from ..report import write_allan_plot
 
@@ -127,6 +148,43 @@ def _gyro_noise(args: argparse.Namespace, span: Any) -> dict[str, Any]:
             ax["bias_instability_deg_per_h"] = _mul(b, _RAD_TO_DEG * 3600.0)
             ax["rate_random_walk_deg_per_h_per_sqrt_h"] = _mul(k, _RAD_TO_DEG * 3600.0 * 60.0)
     return d
+
+
+def _gyro_span(args: argparse.Namespace, rec: Any, span: Any, ij: tuple[int, int]) -> Any:
+    """The gyroscope over the span analysed: the input's own rates, or the --gyro file's
+    samples over the span's time (the file's own samples at its own rate: interpolated
+    onto other times, white noise reads lower, by about 5 % half a sample off); None
+    without either."""
+    gyro = gyro_of(args)
+    if gyro is None:
+        return span if span.gyro is not None else None
+    from dataclasses import replace
+
+    from ..gyro import align
+    from ..imu import join_gyro
+
+    if rec.gyro is not None:
+        join_gyro(rec, gyro)  # refuses: the input has its own gyro columns
+    t = np.asarray(span.time, float) if span.time is not None else \
+        (ij[0] + np.arange(len(span))) / rec.fs
+    tg = np.asarray(gyro.time, float) if gyro.time is not None else \
+        np.arange(len(gyro)) / gyro.fs
+    step = 1.0 / gyro.fs
+    if tg[0] > t[0] + step or tg[-1] < t[-1] - step:
+        raise InputError(f"{args.gyro}: the gyroscope ({tg[0]:.6g} to {tg[-1]:.6g} s) does "
+                         f"not cover the span analysed ({t[0]:.6g} to {t[-1]:.6g} s): give "
+                         "both times on one clock, or a span both cover")
+    keep = (tg >= t[0]) & (tg < t[-1] + 1.0 / rec.fs)  # the span [first, last + 1/fs)
+    g_time = tg[keep]
+    if abs(gyro.fs / rec.fs - 1.0) > 0.01:
+        warnings.warn(AccelcalWarning(Notice(
+            f"{args.gyro}: the gyroscope runs at {gyro.fs:.4g} Hz, the accelerometer at "
+            f"{rec.fs:.4g} Hz: each sensor's noise is read at its own rate, and kalibr's "
+            "update_rate is the accelerometer's", kind="gyro-rate")), stacklevel=2)
+    return replace(gyro, acc=align(g_time, t, np.asarray(span.acc, float)), time=g_time,
+                   gyro=np.asarray(gyro.acc, float)[keep], temperature=None,
+                   metadata={**dict(gyro.metadata or {}), "gyro_units": gyro.metadata.get(
+                       "gyro_units", "unknown")})
 
 
 def _mul(x: float | None, factor: float) -> float | None:
@@ -183,28 +241,49 @@ def _noise_samples(args: argparse.Namespace, span: Any) -> tuple[np.ndarray, str
     return cal.apply(span.acc, span.temperature), cal.units, False
 
 
-_POINT = re.compile(r"(?P<samples>\d+)\s*samples?|(?P<seconds>(\d+\.?\d*|\.\d+)"
+_POINT = re.compile(r"(?P<samples>\d+)\s*samples?|(?P<seconds>[-+]?(\d+\.?\d*|\.\d+)"
                     r"([eE][-+]?\d+)?)\s*s?")
+_EPOCH = 1e8  # s: times above this are dates (seconds since 1970)
+_PRINTED = 0.01  # s: times are printed to 2 decimals; a time that close to either end is in
+
+
+def _time_base(rec: Any) -> tuple[np.ndarray, bool]:
+    """Each sample's time on the base `accelcal still` and `info` print, and whether the
+    recording's times are dates: its own seconds (since boot for a PX4 log, as a table's
+    time column has them, from 0 without one); for dates, seconds from the first sample
+    (the date-times themselves are given as such)."""
+    n = len(rec)
+    if rec.time is None:
+        return np.arange(n) / rec.fs, False
+    t = np.asarray(rec.time, dtype=float)
+    if float(t[0]) >= _EPOCH:
+        return t - t[0], True
+    return t, False
 
 
 def _span(rec: Any, start: str | None, stop: str | None
           ) -> tuple[Any, np.ndarray, tuple[int, int]]:
-    """The samples [--start, --stop) of `rec`, their times (s from the first sample) and
-    their index range."""
+    """The samples [--start, --stop) of `rec`, their times (on the recording's base,
+    `_time_base`) and their index range."""
     n = len(rec)
     if n == 0:
         raise InputError("the recording holds no samples")
-    t = np.arange(n) / rec.fs if rec.time is None else np.asarray(rec.time, float) - rec.time[0]
-    end = float(t[-1]) + 1.0 / rec.fs
-    i = 0 if start is None else _index("--start", _from_date(start, rec), t, end, rec.fs)
-    j = n if stop is None else _index("--stop", _from_date(stop, rec), t, end, rec.fs)
+    t, dated = _time_base(rec)
+    first, end = float(t[0]), float(t[-1]) + 1.0 / rec.fs
+    i = 0 if start is None else _index("--start", _from_date(start, rec), t, end, rec.fs, dated)
+    j = n if stop is None else _index("--stop", _from_date(stop, rec), t, end, rec.fs, dated)
     if i >= n:
         raise InputError(f"--start {start} lies at the end of the recording ({n} samples, "
-                         f"{end:.2f} s): give an earlier start")
+                         f"{_range(first, end, dated)}): give an earlier start")
     if j <= i:
-        raise InputError(f"--stop {stop} must come after --start {start or 0} (samples {j} "
+        raise InputError(f"--stop {stop} must come after --start {start or first} (samples {j} "
                          f"and {i}): give a later --stop")
     return rec.slice(i, j), t[i:j], (i, j)
+
+
+def _range(first: float, end: float, dated: bool) -> str:
+    """The recording's times as the messages give them."""
+    return f"{end:.2f} s" if dated or abs(first) < 0.005 else f"{first:.2f}-{end:.2f} s"
 
 
 def _from_date(text: str, rec: Any) -> str:
@@ -218,32 +297,39 @@ def _from_date(text: str, rec: Any) -> str:
     reading = reading_of(text, local=bool(meta.get("time_is_local")), zone=zone, first=first)
     if reading is None:
         return text
-    if first is None or first < 1e8:
+    if first is None or first < _EPOCH:
         raise InputError(f"{text} is a date-time, but the recording's times are not dates: "
-                         "give seconds from the first sample (45.5) or a sample index")
+                         "give its time in seconds as `accelcal still` prints it, or a "
+                         "sample index")
     if reading < first:
         raise InputError(f"{text} comes before the recording's first sample; give a later "
                          "date-time")
     return f"{reading - first:.6f}"
 
 
-def _index(flag: str, text: str, t: np.ndarray, end: float, fs: float) -> int:
+def _index(flag: str, text: str, t: np.ndarray, end: float, fs: float, dated: bool) -> int:
     """Sample index of a --start/--stop value (see _NOISE_EPILOG)."""
     m = _POINT.fullmatch(text.strip())
+    span = _range(float(t[0]), end, dated)
     if m is None:
-        hint = " (0 is the first sample)" if text.strip().startswith("-") else ""
-        raise InputError(f"{flag} takes seconds from the first sample (45, 45.5s) or a sample "
-                         f"index (4500samples){hint}; got {text!r}")
+        raise InputError(f"{flag} takes a time in seconds as `accelcal still` prints it "
+                         f"({'from the first sample, ' if dated else ''}45, 45.5s), a sample "
+                         f"index (4500samples) or a date-time; got {text!r}")
     if m["samples"] is not None:
         k = int(m["samples"])
         if k > len(t):
             raise InputError(f"{flag} {text} lies beyond the end of the recording ({len(t)} "
-                             f"samples, {end:.2f} s)")
+                             f"samples, {span})")
         return k
     x = float(m["seconds"])
-    if x > end + 0.5 / fs:
-        raise InputError(f"{flag} {text} lies beyond the end of the recording ({end:.2f} s, "
+    if x > end + 0.5 / fs + _PRINTED:
+        raise InputError(f"{flag} {text} lies beyond the end of the recording ({span}, "
                          f"{len(t)} samples)")
+    if x < float(t[0]) - 0.5 / fs - _PRINTED:
+        where = "from the first sample" if dated else "on the recording's clock, as " \
+                                                      "`accelcal still` and `info` print them"
+        raise InputError(f"{flag} {text} lies before the first sample: the recording runs "
+                         f"{float(t[0]):.2f}-{end:.2f} s ({where}); give a time within it")
     return int(np.searchsorted(t, x - 0.5 / fs, side="left"))
 
 
@@ -291,16 +377,24 @@ def _v(x: Any) -> str:
     return "-" if x is None else f"{x:.4g}"
 
 
-def _kalibr_text(d: dict[str, Any]) -> str:
-    """The imu.yaml accelerometer block (`accelcal.export.kalibr_noise_yaml`); a reading no
-    axis determines is left out with a warning (kalibr reads neither null nor a guess)."""
+def _ros_topic(meta: Any) -> str | None:
+    """The ROS topic the samples came from (a bag's Imu topic), else None."""
+    meta = meta or {}
+    if meta.get("msgtype") == "sensor_msgs/msg/Imu" and isinstance(meta.get("topic"), str):
+        return str(meta["topic"])
+    return None
+
+
+def _kalibr_text(d: dict[str, Any], rostopic: str | None) -> str:
+    """kalibr's imu.yaml (`accelcal.export.kalibr_noise_yaml`): its six keys, or a refusal
+    naming the one that cannot be written (kalibr loads no file without all six)."""
     from ..export import kalibr_noise_yaml
 
     if convert(d["units"], "m/s^2") is None:
         raise InputError(f"--kalibr needs readings in g or m/s^2, these are in {d['units']}: "
                          "give --calibration (a fit of this sensor) or --raw-units")
     try:
-        res = kalibr_noise_yaml(d)
+        res = kalibr_noise_yaml(d, rostopic=rostopic)
     except InsufficientDataError as exc:
         raise InsufficientDataError(f"--kalibr: {exc}") from None
     for w in res.warnings:
