@@ -27,8 +27,8 @@ PUBLIC = {
         "Detection", "POSE_NAMES", "StillPeriods", "detect", "find_still", "still_from_points"],
     "accelcal.fit": [
         "CalibrationResult", "Coverage", "Diagnostics", "FIT_MODELS", "LOSSES", "SOLVERS",
-        "Status", "Uncertainty", "build_problem", "coverage_of", "ellipsoid_start", "fit",
-        "fit_ggir", "newton_parts"],
+        "Status", "TemperatureChoice", "Uncertainty", "build_problem", "coverage_of",
+        "ellipsoid_start", "fit", "fit_ggir", "newton_parts"],
     "accelcal.noise": [
         "AllanDeviation", "AxisNoise", "BIAS_INSTABILITY_FACTOR", "NoiseReport", "Reading",
         "TauSpec", "allan", "characterise", "check_still", "noise_readings", "simulate_noise",

@@ -35,6 +35,7 @@ coverage, refusals, warnings), `_assemble` (the result) and `_results` (its type
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 
@@ -45,7 +46,14 @@ from ..still import StillPeriods
 from ._checks import coverage_of
 from ._kernel import fit_checked, fit_kernel
 from ._problem import build_problem, newton_parts
-from ._results import CalibrationResult, Coverage, Diagnostics, Status, Uncertainty
+from ._results import (
+    CalibrationResult,
+    Coverage,
+    Diagnostics,
+    Status,
+    TemperatureChoice,
+    Uncertainty,
+)
 from ._start import ellipsoid_start
 from ._temperature import fit_auto_temperature
 
@@ -57,6 +65,7 @@ __all__ = [
     "Coverage",
     "Diagnostics",
     "Status",
+    "TemperatureChoice",
     "Uncertainty",
     "build_problem",
     "coverage_of",
@@ -103,7 +112,7 @@ def fit(
         Default: fit them when at least 3/4 of the periods have a temperature, those span
         at least 3 degC and the terms lower their held-out error by 15 % or more (solver
         ``lm``); the result's message says which was chosen and why, whenever the periods
-        carry temperatures.
+        carry temperatures, and its `temperature_choice` records it.
 
     Returns
     -------
@@ -128,7 +137,8 @@ def fit(
     if opts.temperature is None:
         result = fit_auto_temperature(periods, opts, raw_units)
     else:
-        result = fit_checked(periods, opts, raw_units)
+        result = replace(fit_checked(periods, opts, raw_units),
+                         temperature_choice=TemperatureChoice(opts.temperature, "as asked"))
     _warn(result)
     return result
 

@@ -12,7 +12,8 @@ from .._format import details, short
 from ..model import Calibration
 from ..still import StillPeriods
 
-__all__ = ["CalibrationResult", "Coverage", "Diagnostics", "Status", "Uncertainty"]
+__all__ = ["CalibrationResult", "Coverage", "Diagnostics", "Status", "TemperatureChoice",
+           "Uncertainty"]
 
 
 class Status(enum.Enum):
@@ -131,13 +132,35 @@ class Diagnostics:
     hours_still: float = float("nan")
 
 
+@dataclass(frozen=True)
+class TemperatureChoice:
+    """Whether temperature terms were fitted, and why.
+
+    Attributes
+    ----------
+    fitted : bool
+    reason : str
+        Why, in words: "as asked", what the still periods lack ("the still periods have
+        no temperature reading"), or the held-out errors with and without the terms.
+    """
+
+    fitted: bool
+    reason: str
+
+    def __str__(self) -> str:
+        head = "temperature terms fitted" if self.fitted else "no temperature terms"
+        return f"{head} ({self.reason})"
+
+
 @dataclass(frozen=True, eq=False)
 class CalibrationResult:
     """A calibration with its uncertainty, diagnostics and provenance.
 
     `warnings` holds the fit's warnings as `accelcal.Notice` records: each is its text (a
     ``str``) with a machine-readable ``kind`` ("coverage", "weak", "redundancy",
-    "outliers") and the ``fix`` it suggests.
+    "outliers") and the ``fix`` it suggests. `temperature_choice` records whether
+    temperature terms were fitted and why (`accelcal.fit.fit` sets it; None where no choice
+    was recorded, as for GGIR's method).
     """
 
     calibration: Calibration
@@ -148,6 +171,7 @@ class CalibrationResult:
     warnings: tuple[str, ...]
     still: StillPeriods
     provenance: dict[str, Any] = field(default_factory=dict)
+    temperature_choice: TemperatureChoice | None = None
 
     def __str__(self) -> str:
         """A short summary: the verdict, the error after, M and B (`details` has the rest)."""
@@ -181,6 +205,9 @@ class CalibrationResult:
             "mean_abs_before_mg": _num(d.mean_abs_before_mg),
             "mean_abs_after_mg": _num(d.mean_abs_after_mg),
             "held_out_mg": _num(d.held_out_mg),
+            "temperature_choice": None if self.temperature_choice is None else {
+                "fitted": self.temperature_choice.fitted,
+                "reason": self.temperature_choice.reason},
             "hours_still": _num(d.hours_still),
             "iterations": d.iterations,
             "converged": d.converged,

@@ -12,7 +12,7 @@ from ..options import FitOptions
 from ..still import StillPeriods
 from ._checks import MIN_TEMP_RANGE
 from ._kernel import fit_checked
-from ._results import CalibrationResult
+from ._results import CalibrationResult, TemperatureChoice
 
 _AUTO_TEMP_GAIN = 0.85  # temperature terms must cut the held-out error by 15 % to be chosen
 _AUTO_TEMP_SHARE = 0.75  # and the periods with a temperature be this share of all
@@ -23,16 +23,19 @@ def fit_auto_temperature(periods: StillPeriods, opts: FitOptions,
     """The fit without temperature terms, or with them where the periods can tell (most of
     them with a temperature, over 3 degC or more) and the terms predict left-out periods
     clearly better (cross-validated, so extra parameters alone do not win). Both fits are
-    compared on the periods with a temperature; the message says what was decided."""
+    compared on the periods with a temperature; the message says what was decided, and the
+    result's `temperature_choice` records it."""
     cold = replace(opts, temperature=False)
     plain = fit_checked(periods, cold, raw_units)
     temp = plain.still.temperature
     known = np.isfinite(temp)
-    if not known.any():  # no temperature at all: nothing to decide, nothing to say
-        return plain
+    if not known.any():  # no temperature at all: nothing to decide, the message says nothing
+        return replace(plain, temperature_choice=TemperatureChoice(
+            False, "the still periods have no temperature reading"))
 
     def without(why: str) -> CalibrationResult:
-        return replace(plain, message=f"{plain.message}; no temperature terms ({why})")
+        return replace(plain, message=f"{plain.message}; no temperature terms ({why})",
+                       temperature_choice=TemperatureChoice(False, why))
 
     span = float(np.ptp(temp[known]))
     if opts.solver != "lm":
@@ -53,5 +56,6 @@ def fit_auto_temperature(periods: StillPeriods, opts: FitOptions,
         return without("too few still periods for a held-out error")
     why = f"held-out error {h1:.3g} mg with temperature terms, {h0:.3g} mg without"
     if h1 < _AUTO_TEMP_GAIN * h0:
-        return replace(warm, message=f"{warm.message}; temperature terms fitted ({why})")
+        return replace(warm, message=f"{warm.message}; temperature terms fitted ({why})",
+                       temperature_choice=TemperatureChoice(True, why))
     return without(why)
