@@ -8,6 +8,7 @@ command line prints `details`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from typing import Any
 
@@ -16,7 +17,8 @@ import numpy as np
 from ._units import STANDARD_GRAVITY, convert, to_mg
 from .model import Calibration
 
-__all__ = ["describe", "details", "error_unit", "matrix_lines", "raw_name", "short"]
+__all__ = ["describe", "describe_sigma", "details", "error_unit", "matrix_lines",
+           "plus_minus", "raw_name", "short"]
 
 
 
@@ -47,6 +49,54 @@ def describe(cal: Calibration) -> dict[str, np.ndarray]:
         "sensitivity": unit_len,
         "non_orthogonality_deg": np.array([90 - ang(0, 1), 90 - ang(0, 2), 90 - ang(1, 2)]),
     }
+
+
+_DESCRIBED = ("offset_mg", "centre_raw", "sensitivity", "non_orthogonality_deg")
+
+
+def describe_sigma(cal: Calibration, sd_matrix: np.ndarray, sd_offset: np.ndarray
+                   ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """`describe` of `cal` and the 1-sigma of each of its values.
+
+    Propagated to first order (central differences of `describe`, one matrix or offset
+    entry at a time, by its 1-sigma `sd_matrix` (3, 3) or `sd_offset` (3,), output units);
+    the correlations between the entries are neglected.
+    """
+    base = replace(cal, temperature=None)
+
+    def q(m: np.ndarray, b: np.ndarray) -> np.ndarray:
+        dd = describe(replace(base, matrix=m, offset=b))
+        return np.concatenate([dd[k] for k in _DESCRIBED])
+
+    p0 = np.concatenate([base.matrix.ravel(), base.offset])
+    sd = np.nan_to_num(np.concatenate([np.ravel(sd_matrix), np.ravel(sd_offset)]))
+    q0 = q(base.matrix, base.offset)
+    var = np.zeros_like(q0)
+    for k in np.flatnonzero(sd > 0):
+        step = np.zeros(12)
+        step[k] = sd[k]
+        hi, lo = p0 + step, p0 - step
+        dq = (q(hi[:9].reshape(3, 3), hi[9:]) - q(lo[:9].reshape(3, 3), lo[9:])) / 2
+        var += dq * dq
+    split = lambda a: dict(zip(_DESCRIBED, np.split(a, 4), strict=True))  # noqa: E731
+    return split(q0), split(np.sqrt(var))
+
+
+def plus_minus(v: float, s: float, signed: bool = True, sep: str = " ± ") -> str:
+    """``v ± s`` with s to two significant digits and v to the same decimal place.
+
+    >>> plus_minus(35.6123, 0.0561), plus_minus(4076.96, 0.45, signed=False)
+    ('+35.612 ± 0.056', '4076.96 ± 0.45')
+    >>> plus_minus(0.0, 0.0), plus_minus(-6.5296, 0.4012, sep=" +- ")
+    ('0', '-6.53 +- 0.40')
+    """
+    sign = "+" if signed else ""
+    if not np.isfinite(v):
+        return "n/a"
+    if not (np.isfinite(s) and s > 0):
+        return "0" if v == 0 else f"{v:{sign}.4g}"
+    dec = int(min(8, max(0, 1 - math.floor(math.log10(s)))))
+    return f"{v:{sign}.{dec}f}{sep}{s:.{dec}f}"
 
 
 def _cells(values: np.ndarray, spec: str, fixed: np.ndarray | None = None) -> list[str]:
@@ -139,19 +189,37 @@ def details(res: Any) -> str:
                 if u.gain_tc is not None else "no gain drift fitted")
         lines.append(f"temperature terms about T0 = {t.t0:.2f} degC: offset drift "
                      f"{_vector(t.offset_tc * to_mg(unit) * f, '.4f')} {eu}/degC, {gain}")
-    lines.append(_physical(cal))
+    lines += _physical(cal, u)
     lines += [f"warning: {w}" for w in res.warnings]
     return "\n".join(lines)
 
 
-def _physical(cal: Calibration) -> str:
-    ph = describe(cal)
-    angles = f"non-orthogonality xy/xz/yz {_vector(ph['non_orthogonality_deg'], '.3f')} deg"
+def _pairs(names: Any, values: np.ndarray, sigmas: np.ndarray) -> str:
+    """"x -6.53 +- 0.40, y +12.95 +- 0.39, ..." (`plus_minus` of each value)."""
+    return ", ".join(f"{n} {plus_minus(float(v), float(s), sep=' +- ')}"
+                     for n, v, s in zip(names, values, sigmas, strict=True))
+
+
+def _physical(cal: Calibration, u: Any) -> list[str]:
+    """The calibration in physical terms (canonical frame), each value +- its 1-sigma: the
+    offsets in the natural error unit (mg for g) and the scale errors in % (for raw counts:
+    the zero-g reading and the sensitivity, as vectors), and the axes' non-orthogonality."""
+    val, sig = describe_sigma(cal, u.matrix, u.offset)
     eu, f = error_unit(cal.units)
+    if cal.model in ("sphere", "gain"):
+        angles = f"non-orthogonality (deg): not fitted by the {cal.model} model"
+    else:
+        angles = "non-orthogonality (deg): " + _pairs(
+            ("x-y", "x-z", "y-z"), val["non_orthogonality_deg"], sig["non_orthogonality_deg"])
     if cal.raw_units in ("g", "m/s^2"):
         per = (convert(cal.units, cal.raw_units) or 1.0)
-        return (f"offsets (canonical) {_vector(ph['offset_mg'] * f, '.2f')} {eu}; scale errors "
-                f"{_vector((ph['sensitivity'] * per - 1) * 100, '.3f')} %; " + angles)
+        offsets = _pairs("xyz", val["offset_mg"] * f, sig["offset_mg"] * f)
+        scale = _pairs("xyz", (val["sensitivity"] * per - 1) * 100,
+                       sig["sensitivity"] * per * 100)
+        return [f"offsets ({eu}, canonical): {offsets}", f"scale errors (%): {scale}", angles]
     raw = raw_name(cal.raw_units)
-    return (f"zero-g reading {_vector(ph['centre_raw'], '.2f')} {raw}; sensitivity "
-            f"{_vector(1 / ph['sensitivity'], '.2f')} {raw} per {cal.units}; " + angles)
+    sens = 1 / val["sensitivity"]
+    return [f"zero-g reading {_vector(val['centre_raw'], '.2f')} +- "
+            f"{_vector(sig['centre_raw'], '.2f')} {raw}; sensitivity {_vector(sens, '.2f')} "
+            f"+- {_vector(sig['sensitivity'] * sens**2, '.2f')} {raw} per {cal.units}",
+            angles]

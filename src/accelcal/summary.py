@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._clock import instant_text
+from ._explain import model_choice
 from ._format import describe, details, raw_name
 from ._units import POSE_NAMES
 from .still import StillPeriods
@@ -20,8 +21,15 @@ __all__ = ["describe", "format_demo", "format_result", "format_still"]
 
 
 def format_result(res: CalibrationResult) -> str:
-    """The result of a fit as a few aligned lines (`CalibrationResult.details`)."""
-    return details(res)
+    """The result of a fit as a few aligned lines, what `accelcal calibrate` prints: the
+    verdict, then which model and why (`accelcal._explain.model_choice`: what the model
+    fits, whether the still periods determine each parameter, how well the cross-axis terms
+    are known, the temperature decision), then every figure of `CalibrationResult.details`
+    (the offsets in mg with their 1-sigma beside them).
+    """
+    first, *rest = details(res).splitlines()
+    why = [f"  {label}: {text}" for label, text in model_choice(res)]
+    return "\n".join([first, *why, *rest])
 
 
 def format_still(p: StillPeriods, metadata: Mapping[str, Any] | None = None) -> str:
