@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .._errors import ConvergenceError, InsufficientDataError
+from .._errors import ConvergenceError, InputError, InsufficientDataError
 from ._flags import as_flags
 from ._options import (
     fit_flags,
@@ -64,25 +67,32 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> tuple[Any, Any]:
-    """Calibrate and write the report (a refusal report when the data cannot support a fit)."""
-    from ..io import read
+    """Calibrate and write the report (a refusal report when the data cannot support a fit),
+    with a progress bar on a terminal: reading, still periods, figures."""
     from ..pipeline import sha256_of
     from ..report import write_refusal_report, write_report
     from .calibrate import refusal_periods
 
-    rec = read(args.input, **read_keywords(args))
+    bar = _Stages()
     try:
-        res = _calibrated(args, rec)
-    except (InsufficientDataError, ConvergenceError) as exc:
-        still = refusal_periods(exc, rec, args)
-        write_refusal_report(args.output, exc, still, recording=rec, model=args.model,
-                             wording=as_flags)
-        raise
-    acc = getattr(res, "accelerometer", res)  # an ImuResult holds both sensors
-    acc.provenance["input"] = args.input
-    acc.provenance["sha256"] = sha256_of(Path(args.input))
-    noise = _longest_still_noise(rec, acc) if args.noise else None
-    write_report(args.output, res, recording=rec, noise=noise)
+        rec = _read(args, bar)
+        bar.stage("still periods", len(rec))
+        try:
+            res = _calibrated(args, rec, bar.update)
+        except (InsufficientDataError, ConvergenceError) as exc:
+            bar.stage("drawing the figures")
+            still = refusal_periods(exc, rec, args)
+            write_refusal_report(args.output, exc, still, recording=rec, model=args.model,
+                                 wording=as_flags)
+            raise
+        acc = getattr(res, "accelerometer", res)  # an ImuResult holds both sensors
+        acc.provenance["input"] = args.input
+        acc.provenance["sha256"] = sha256_of(Path(args.input))
+        noise = _longest_still_noise(rec, acc) if args.noise else None
+        bar.stage("drawing the figures")
+        write_report(args.output, res, recording=rec, noise=noise)
+    finally:
+        bar.close()
     if args.calibration_out:
         from ..io.files import atomic_write_text
 
@@ -90,17 +100,72 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     return res, rec
 
 
+class _Stages:
+    """The report's progress bar on a terminal (nothing in pipes, as `progress`): the samples
+    read, then searched for still periods, then the figures drawn."""
+
+    _COUNTED = "{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, {rate_fmt}]"
+    _UNCOUNTED = "{desc}"
+
+    def __init__(self) -> None:
+        self._tty = sys.stderr.isatty()
+        self._bar: Any = None
+
+    @property
+    def update(self) -> Callable[[int], Any] | None:
+        """The callback of the samples done (None in pipes)."""
+        return None if self._bar is None else self._bar.update
+
+    def stage(self, label: str, total: int | None = None) -> None:
+        """Start the stage `label` over `total` samples (None: a stage without a count)."""
+        if not self._tty:
+            return
+        form = self._COUNTED if total else self._UNCOUNTED
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(total=total, unit="sample", unit_scale=True, desc=label,
+                             file=sys.stderr, leave=False, bar_format=form)
+            return
+        self._bar.set_description_str(label, refresh=False)
+        self._bar.bar_format = form
+        self._bar.reset(total=total)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def _read(args: argparse.Namespace, bar: _Stages) -> Any:
+    """The recording, read chunk by chunk as `calibrate` reads it (the same reader), counted
+    on the progress bar."""
+    from ..pipeline import to_stream
+    from ..recording import concat
+
+    stream = to_stream(args.input, **read_keywords(args))
+    bar.stage("reading", stream.n_samples or stream.n_estimate)
+    parts = []
+    for chunk in stream:
+        parts.append(chunk)
+        if bar.update is not None:
+            bar.update(len(chunk))
+    if not parts:
+        raise InputError(f"{args.input}: the recording holds no samples")
+    return dataclasses.replace(concat(parts), metadata=dict(stream.metadata))
+
+
 _GYRO_SESSION_HOURS = 2.0  # as `calibrate`: longer recordings are free-living
 
 
-def _calibrated(args: argparse.Namespace, rec: Any) -> Any:
+def _calibrated(args: argparse.Namespace, rec: Any, update: Any = None) -> Any:
     """The accelerometer's calibration, and the gyroscope's on top when the recording is a
-    session with gyro columns (as `calibrate` does)."""
+    session with gyro columns (as `calibrate` does); `update` counts the samples searched
+    for still periods."""
     from ..pipeline import calibrate
 
     if rec.gyro is None or len(rec) / rec.fs > _GYRO_SESSION_HOURS * 3600.0:
         return calibrate(rec, **fit_keywords(args), **still_keywords(args),
-                         raw_units=args.raw_units)
+                         raw_units=args.raw_units, progress=update)
     from ..imu import GyroOptions, calibrate_imu
     from ..options import FitOptions, StillOptions
 

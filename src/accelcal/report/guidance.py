@@ -5,6 +5,10 @@ The plan is made for the report's model from the still periods at hand (with the
 when there is one), against the default target `accelcal.guide.Target()`; the coverage
 figure marks the suggested directions and the section lists them with the 1-sigma
 uncertainties expected after each.
+
+Poses are suggested for sessions only (`is_session`): a recording that lasts longer than
+`SESSION_HOURS` is free-living wear (a wrist over hours or days), whose orientations nobody
+chooses, and its report says so instead of listing poses.
 """
 
 from __future__ import annotations
@@ -19,9 +23,11 @@ from .._errors import AccelcalError, AccelcalWarning
 from ..guide import Plan, Target, plan
 from ..still import StillPeriods
 
-__all__ = ["POSES", "guidance_html", "next_poses", "sigma_text", "target_text"]
+__all__ = ["POSES", "SESSION_HOURS", "guidance_html", "is_session", "next_poses",
+           "no_guidance_html", "sigma_text", "target_text"]
 
 POSES = 3  # poses the report suggests
+SESSION_HOURS = 2.0  # longer recordings are free-living wear (as `calibrate` tells them apart)
 _PLAN_MODELS = ("sphere", "gain", "triangular", "full")
 
 
@@ -44,6 +50,21 @@ def next_poses(still: StillPeriods, model: str, fitted: Any = None,
                         fitted=fitted)
     except (AccelcalError, np.linalg.LinAlgError):
         return None
+
+
+def is_session(hours: float | None) -> bool:
+    """Whether a recording of `hours` is a session of poses, for which the report suggests
+    the next ones: up to `SESSION_HOURS`, or of unknown length (still periods given
+    alone). Longer recordings are free-living wear, and the next poses make no sense there.
+    """
+    return hours is None or not np.isfinite(hours) or hours <= SESSION_HOURS
+
+
+def no_guidance_html(hours: float) -> str:
+    """Why no poses are suggested for a free-living recording of `hours`."""
+    return ('<div class="guide"><p class="muted">No poses are suggested: this recording lasts '
+            f"{hours:.1f} h, so it is free-living wear, whose orientations nobody chooses (the "
+            f"next poses are suggested for sessions of up to {SESSION_HOURS:g} h).</p></div>")
 
 
 def target_text(target: Target) -> str:

@@ -32,7 +32,7 @@ from ..recording import Recording, RecordingStream
 from ..still import StillPeriods
 from . import figures
 from ._markup import figure_to_data_uri, fmt, img, section, table
-from .guidance import guidance_html, next_poses
+from .guidance import guidance_html, is_session, next_poses, no_guidance_html
 from .tables import details_html, noise_html, parameter_rows, parameters_html
 
 __all__ = [
@@ -148,7 +148,8 @@ def render_report(
     cal, d, per = result.calibration, result.diagnostics, result.still
     verdict = verdict_of(result)
     up = _directions(cal, per)
-    guide = next_poses(per, cal.model, fitted=result)
+    hours = _hours(result.provenance, recording, per)
+    guide = next_poses(per, cal.model, fitted=result) if is_session(hours) else None
     sections = [
         _verdict_html(verdict, result.warnings),
         _input_html(_input_rows(result.provenance, recording, per, cal)),
@@ -157,7 +158,7 @@ def render_report(
                     period_norm=np.linalg.norm(up, axis=1), flagged=~d.inliers,
                     after=d.residuals_mg, before=d.residuals_before_mg),
         _coverage_html(up, d.residuals_mg, ~d.inliers, "norm error after calibration (mg)",
-                       d.coverage.reach, d.coverage.distinct, guide=guide),
+                       d.coverage.reach, d.coverage.distinct, guide=guide, hours=hours),
         _norm_error_html(per, recording, d.residuals_mg, d.residuals_before_mg, ~d.inliers,
                          (d.rms_before_mg, d.rms_after_mg)),
     ]
@@ -190,7 +191,11 @@ def render_refusal(
     if not isinstance(still, StillPeriods):
         raise InputError(f"`still` must be StillPeriods (or the refusal must carry them as "
                          f"`still`), got {type(still).__name__}")
-    guide = next_poses(still, model)
+    prov: dict[str, Any] = {}
+    if recording is not None:
+        prov = {"metadata": dict(recording.metadata), "fs": recording.fs}
+    hours = _hours(prov, recording, still)
+    guide = next_poses(still, model) if is_session(hours) else None
     if isinstance(refusal, BaseException):
         verdict = refused_verdict(refusal, wording, guide)
         extra = _refusal_facts(refusal, len(still))
@@ -198,9 +203,6 @@ def render_refusal(
         verdict, extra = _refused(str(refusal)), ""
     before = _before_mg(still)
     up = _rough_directions(still)
-    prov: dict[str, Any] = {}
-    if recording is not None:
-        prov = {"metadata": dict(recording.metadata), "fs": recording.fs}
     sections = [
         _verdict_html(verdict, (), extra),
         _input_html(_input_rows(prov, recording, still, None)),
@@ -214,7 +216,7 @@ def render_refusal(
         cov = coverage_of(up / np.linalg.norm(up, axis=1, keepdims=True))
         sections.append(_coverage_html(up, before, None, "norm error of the raw means (mg)",
                                        cov.reach, cov.distinct, approximate=True,
-                                       guide=guide))
+                                       guide=guide, hours=hours))
     elif guide is not None:
         sections.append(section("coverage", "Orientation coverage", guidance_html(guide)))
     return _page("accelcal calibration report: fit refused", _source_name(prov, recording),
@@ -435,12 +437,7 @@ def _input_rows(prov: Mapping[str, Any], rec: Recording | RecordingStream | None
     if rec is not None:
         meta = {**{k: v for k, v in dict(rec.metadata).items()
                    if isinstance(v, (str, int, float, bool))}, **meta}
-    fs = prov.get("fs") or (rec.fs if rec is not None else None) or per.info.get("fs")
-    n = prov.get("samples") or per.info.get("samples")
-    if n is None and isinstance(rec, Recording):
-        n = len(rec)
-    elif n is None and isinstance(rec, RecordingStream):
-        n = rec.n_samples
+    n, fs = _samples_and_rate(prov, rec, per)
     rows = [("File", str(prov.get("input") or meta.get("path") or "(data given in memory)"))]
     if prov.get("sha256"):
         rows.append(("SHA-256", str(prov["sha256"])))
@@ -456,6 +453,9 @@ def _input_rows(prov: Mapping[str, Any], rec: Recording | RecordingStream | None
     start = _start_time(rec, per, meta)
     if start:
         rows.append(start)
+    clock = _clock_row(meta)
+    if clock:
+        rows.append(clock)
     rows.append(("Still periods", f"{len(per)} ({int(np.sum(per.n)):,} samples)"
                  + (f", threshold {per.threshold:.4g} {raw_name(per.units)}"
                     if np.isfinite(per.threshold) else "")))
@@ -463,13 +463,64 @@ def _input_rows(prov: Mapping[str, Any], rec: Recording | RecordingStream | None
     if temp.size and np.any(np.isfinite(temp)):
         rows.append(("Temperature of the periods",
                      f"{np.nanmin(temp):.1f} to {np.nanmax(temp):.1f} °C"))
+    imputed = _imputed_row(meta, n)
+    if imputed:
+        rows.append(imputed)
     for k, v in meta.items():
-        if k != "path":
+        if k not in _SHOWN_APART:
             rows.append((f"Device: {k}", str(v)))
     for k, label in (("accelcal", "accelcal version"), ("date", "Calibrated on")):
         if prov.get(k):
             rows.append((label, str(prov[k])))
     return rows
+
+
+_SHOWN_APART = ("path", "zone", "timezone", "time_is_local", "n_imputed")  # rows of their own
+
+
+def _clock_row(meta: Mapping[str, Any]) -> tuple[str, str] | None:
+    """("Clock zone", the zone the times are shown in, once, and whether they are a device
+    clock's local readings); None for a recording without a zone or a local clock. The
+    zone is ``meta["zone"]`` (normalised, or the one given), never the file's own text
+    (``meta["timezone"]``, "-05:00:00" in an ActiGraph file)."""
+    zone = str(meta["zone"]) if meta.get("zone") else None
+    if meta.get("time_is_local"):
+        return ("Clock zone", f"{zone} (the device's clock, in local time)" if zone
+                else "not stated (the device's clock, in local time)")
+    return None if zone is None else ("Clock zone", f"{zone} (the times are shown in it)")
+
+
+def _imputed_row(meta: Mapping[str, Any], n: Any) -> tuple[str, str] | None:
+    """("Imputed samples", how many, their share of the recording, and what they are);
+    None when the reader filled none in."""
+    k = meta.get("n_imputed")
+    if not isinstance(k, (int, np.integer)) or k <= 0:
+        return None
+    share = f" ({100.0 * int(k) / int(n):.1f} % of the recording)" if n else ""
+    how = (" (idle sleep: the device stops sampling while it lies still, and the reader "
+           "repeats the last sample)" if meta.get("idle_sleep_mode") else "")
+    return ("Imputed samples", f"{int(k):,}{share}: samples the reader filled in where the "
+            f"device recorded none{how}; these flat stretches never count as still")
+
+
+def _samples_and_rate(prov: Mapping[str, Any], rec: Recording | RecordingStream | None,
+                      per: StillPeriods) -> tuple[Any, Any]:
+    """The recording's number of samples and sample rate (None where unknown): from the
+    calibration's provenance, else the recording, else what the detector saw."""
+    fs = prov.get("fs") or (rec.fs if rec is not None else None) or per.info.get("fs")
+    n = prov.get("samples") or per.info.get("samples")
+    if n is None and isinstance(rec, Recording):
+        n = len(rec)
+    elif n is None and isinstance(rec, RecordingStream):
+        n = rec.n_samples
+    return n, fs
+
+
+def _hours(prov: Mapping[str, Any], rec: Recording | RecordingStream | None,
+           per: StillPeriods) -> float | None:
+    """The recording's length in hours, None where unknown."""
+    n, fs = _samples_and_rate(prov, rec, per)
+    return int(n) / float(fs) / 3600.0 if n and fs else None
 
 
 def _start_time(rec: Recording | RecordingStream | None, per: StillPeriods,
@@ -553,7 +604,7 @@ def _period_table(per, t0, after, before, flagged) -> str:
 
 
 def _coverage_html(up, values, flagged, label, reach, distinct, approximate=False,
-                   guide=None) -> str:
+                   guide=None, hours=None) -> str:
     nxt = (np.array([s.direction for s in guide.next])
            if guide is not None and guide.next and guide.met is False else None)
     fig = figures.coverage_figure(up, values, label=label, flagged=flagged, suggested=nxt)
@@ -575,7 +626,7 @@ def _coverage_html(up, values, flagged, label, reach, distinct, approximate=Fals
     body.append(table(rows, ["axis", "closest pose to +axis up", "closest pose to −axis up"],
                        cls="small"))
     body.append(f"<p>{int(distinct)} distinct orientations (more than 10° apart).</p>")
-    body.append(guidance_html(guide))
+    body.append(guidance_html(guide) if is_session(hours) else no_guidance_html(hours))
     return section("coverage", "Orientation coverage", "".join(body))
 
 

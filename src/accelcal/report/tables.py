@@ -4,15 +4,14 @@ uncertainty, the matrix and offset, and the noise readings."""
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
-from dataclasses import replace
 from html import escape
 from typing import Any
 
 import numpy as np
 
-from .._format import describe, error_unit, raw_name
+from .._explain import model_choice
+from .._format import describe_sigma, error_unit, plus_minus, raw_name
 from .._units import STANDARD_GRAVITY, convert, to_mg
 from ..fit import CalibrationResult
 from ..model import Calibration
@@ -32,7 +31,7 @@ def parameter_rows(result: CalibrationResult) -> list[tuple[str, list[str], str]
     canonical (triangular) frame: the calibrated x axis is the sensor's x axis.
     """
     cal, unc = result.calibration, result.uncertainty
-    val, sig = _physical(cal, unc.matrix, unc.offset)
+    val, sig = describe_sigma(cal, unc.matrix, unc.offset)
     rpo = _raw_per_out(cal)
     rows: list[tuple[str, list[str], str]] = []
     eu, to_eu = error_unit(cal.units)  # mg for g, mm/s^2 for m/s^2
@@ -70,46 +69,13 @@ def parameter_rows(result: CalibrationResult) -> list[tuple[str, list[str], str]
     return rows
 
 
-def _physical(cal: Calibration, sd_m: np.ndarray, sd_b: np.ndarray):
-    """Values of `describe` and their first-order 1-sigma errors (central differences)."""
-    base = replace(cal, temperature=None)
-    keys = ("offset_mg", "centre_raw", "sensitivity", "non_orthogonality_deg")
-
-    def q(m: np.ndarray, b: np.ndarray) -> np.ndarray:
-        dd = describe(replace(base, matrix=m, offset=b))
-        return np.concatenate([dd[k] for k in keys])
-
-    p0 = np.concatenate([base.matrix.ravel(), base.offset])
-    sd = np.nan_to_num(np.concatenate([np.ravel(sd_m), np.ravel(sd_b)]))
-    q0 = q(base.matrix, base.offset)
-    var = np.zeros_like(q0)
-    for k in np.flatnonzero(sd > 0):
-        step = np.zeros(12)
-        step[k] = sd[k]
-        hi, lo = p0 + step, p0 - step
-        dq = (q(hi[:9].reshape(3, 3), hi[9:]) - q(lo[:9].reshape(3, 3), lo[9:])) / 2
-        var += dq * dq
-    split = lambda a: dict(zip(keys, np.split(a, 4), strict=True))  # noqa: E731
-    return split(q0), split(np.sqrt(var))
-
-
 def _cells(values: np.ndarray, sigmas: np.ndarray, signed: bool = True) -> list[str]:
     return [_pm(float(v), float(s), signed) for v, s in zip(values, sigmas, strict=True)]
 
 
 def _pm(v: float, s: float, signed: bool = True) -> str:
-    """``v ± s`` with s to two significant digits and v to the same decimal place.
-
-    >>> _pm(35.6123, 0.0561), _pm(4076.96, 0.45, signed=False), _pm(0.0, 0.0)
-    ('+35.612 ± 0.056', '4076.96 ± 0.45', '0')
-    """
-    sign = "+" if signed else ""
-    if not np.isfinite(v):
-        return "n/a"
-    if not (np.isfinite(s) and s > 0):
-        return "0" if v == 0 else f"{v:{sign}.4g}"
-    dec = int(min(8, max(0, 1 - math.floor(math.log10(s)))))
-    return f"{v:{sign}.{dec}f} ± {s:.{dec}f}"
+    """``v ± s`` (`accelcal._format.plus_minus`)."""
+    return plus_minus(v, s, signed)
 
 
 def _raw_per_out(cal: Calibration) -> float:
@@ -132,21 +98,30 @@ def parameters_html(result: CalibrationResult) -> str:
                     + "".join(f'<td class="num">{escape(c)}</td>' for c in cells)
                     + f'<td class="muted">{escape(meaning)}</td></tr>')
     body.append("</tbody></table>")
+    why = {label: text for label, text in model_choice(result)}
     facts = [
-        ("Model", f"{cal.model} ({_N_PARAMS.get(cal.model, '?')} parameters"
-                  + (", + temperature terms" if cal.temperature is not None else "") + ")"),
+        ("Model", why["model"]),
+        ("Determined", why["determined"]),
+        ("Cross-axis terms", why["cross-axis terms"]),
+    ]
+    if "dilution of precision" in why:
+        facts.append(("Dilution of precision", why["dilution of precision"]))
+    facts += [
+        ("Temperature", why["temperature"]),
         ("Solver", f"{d.solver}, loss {d.loss}, {d.iterations} iterations, "
                    + ("converged" if d.converged else "NOT converged")),
         ("Norm error RMS (weighted)",
          (f"{fmt(d.rms_before_mg * f)} {eu} before → " if np.isfinite(d.rms_before_mg)
           else "")
          + f"{fmt(d.rms_after_mg * f)} {eu} after (extra scatter {fmt(d.scatter_mg * f)} "
-           f"{eu})"),
+           f"{eu}); held-out {fmt(d.held_out_mg * f)} {eu}"),
+        ("GGIR's error (mean | |f| − g |)",
+         (f"{fmt(d.mean_abs_before_mg * f)} {eu} before → "
+          if np.isfinite(d.mean_abs_before_mg) else "")
+         + f"{fmt(d.mean_abs_after_mg * f)} {eu} after, over {d.hours_still:.2f} h of still "
+           "data"),
         ("Still periods used", f"{d.n_periods} ({d.n_samples:,} samples), "
                                f"{int(np.sum(~d.inliers))} outside 3 σ"),
-        ("Worst dilution of precision",
-         f"{max(d.dop.values()):.3g} ({max(d.dop, key=d.dop.get)}; 1–3 good, > 30 refused)"
-         if d.dop else "n/a"),
     ]
     body.append(table(facts, cls="kv"))
     body.append('<p class="muted">Offsets, scale errors and misalignment are given in the '
@@ -154,9 +129,6 @@ def parameters_html(result: CalibrationResult) -> str:
                 "sensor's x–y plane); uncertainties are 1 σ, from the fit's covariance, "
                 "propagated to first order.</p>")
     return section("parameters", "Calibration parameters", "".join(body))
-
-
-_N_PARAMS = {"sphere": 4, "gain": 6, "triangular": 9, "full": 12}
 
 
 def details_html(result: CalibrationResult) -> str:
