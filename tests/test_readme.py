@@ -131,3 +131,13 @@ def test_the_imu_example_runs_line_by_line(workdir, capsys):
     assert "w = T * K * (raw - b)" in out.out
     for name in ("imu.csv", "imu_truth.json", "imu.json", "imu_calibrated.parquet"):
         assert (workdir / name).stat().st_size > 0, name
+
+
+def test_the_wrist_account_is_the_one_printed(capsys):
+    path = real("pygt3x/small.gt3x")
+    block = _block_after("prints the same account in text").splitlines()
+    assert run(["calibrate", str(path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    cut = block.index("...")
+    assert block[:cut] == out[:cut]  # the verdict and why, line by line
+    assert all(ln in out for ln in block[cut + 1:])  # the physical figures
