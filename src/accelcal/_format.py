@@ -3,7 +3,7 @@
 One format per matrix (entries right-aligned in columns), units always named ("raw units"
 where the file does not say), errors in the output units' natural unit (mg for g, mm/s^2 for
 m/s^2). `accelcal.fit.CalibrationResult` prints `short` and `details` from here; the
-command line prints `details`.
+command line prints `details` after which model and why (`accelcal.summary.format_result`).
 """
 
 from __future__ import annotations
@@ -162,7 +162,8 @@ def short(res: Any) -> str:
 
 
 def details(res: Any) -> str:
-    """The result of a fit as a few aligned lines (what `accelcal calibrate` prints)."""
+    """The result of a fit as a few aligned lines (what `accelcal calibrate` prints, after
+    which model and why: `accelcal.summary.format_result`)."""
     cal, u, d = res.calibration, res.uncertainty, res.diagnostics
     unit = cal.units
     eu, f = error_unit(unit)

@@ -179,7 +179,7 @@ class CalibrationResult:
 
     def details(self) -> str:
         """Every figure of the fit as aligned lines, 1-sigma beside each parameter (what
-        `accelcal calibrate` prints)."""
+        `accelcal calibrate` prints after which model and why, `accelcal.summary.format_result`)."""
         return details(self)
 
     def to_dict(self) -> dict[str, Any]:

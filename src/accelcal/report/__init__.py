@@ -2,11 +2,11 @@
 
 `write_report` renders a `CalibrationResult` (with the recording, a noise analysis and the
 gyroscope's `GyroResult` when given), or an `accelcal.imu.ImuResult` whole; where the fit
-misses the default target of `accelcal.guide.Target`, it marks and lists the next poses to
-take. `write_refusal_report` renders a refused fit from the refusal itself (the exception's
-message, fix, alternatives and still periods). The figures are pure functions in
-`accelcal.report.figures`; matplotlib is an optional extra (``pip install 'accelcal[plot]'``)
-imported only when a report is made.
+of a session (up to 2 h) misses the default target of `accelcal.guide.Target`, it marks and
+lists the next poses to take. `write_refusal_report` renders a refused fit from the refusal
+itself (the exception's message, fix, alternatives and still periods). The figures are pure
+functions in `accelcal.report.figures`; matplotlib is an optional extra
+(``pip install 'accelcal[plot]'``) imported only when a report is made.
 """
 
 from __future__ import annotations

@@ -85,9 +85,11 @@ def write_report(
 
     Notes
     -----
-    When the fit does not meet the default target `accelcal.guide.Target()`, the
-    coverage section marks and lists the 3 poses to take next
-    (`accelcal.guide.plan(result.still, poses=3, model=..., fitted=result)`).
+    When the fit of a session (a recording of up to 2 h,
+    `accelcal.report.guidance.is_session`) does not meet the default target
+    `accelcal.guide.Target()`, the coverage section marks and lists the 3 poses to take next
+    (`accelcal.guide.plan(result.still, poses=3, model=..., fitted=result)`); hours of
+    free-living wear get no poses, and the section says why.
     """
     from ..io.files import atomic_write_text
 

@@ -83,7 +83,8 @@ def _raw_per_out(cal: Calibration) -> float:
 
 
 def parameters_html(result: CalibrationResult) -> str:
-    """The parameters section: `parameter_rows` and the fit's facts (model, solver, error)."""
+    """The parameters section: `parameter_rows`, which model and why
+    (`accelcal._explain.model_choice`) and the fit's facts (solver, errors)."""
     cal, d = result.calibration, result.diagnostics
     eu, f = error_unit(cal.units)
     rows = parameter_rows(result)
