@@ -179,3 +179,13 @@ def test_the_xsens_noise_figure_is_the_one_printed(tmp_path, capsys):
                 str(tmp_path / "c.json"), "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
     assert all(f"{ax['noise_density']:.1g}" == m[3] for ax in d["axes"].values())
+
+
+def test_the_wrist_account_is_the_one_printed(capsys):
+    path = real("pygt3x/small.gt3x")
+    block = _block_after("prints the same account in text").splitlines()
+    assert run(["calibrate", str(path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    cut = block.index("...")
+    assert block[:cut] == out[:cut]  # the verdict and why, line by line
+    assert all(ln in out for ln in block[cut + 1:])  # the physical figures
