@@ -11,7 +11,7 @@ from __future__ import annotations
 import contextlib
 import enum
 import json
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -245,9 +245,12 @@ def _is_row(row: Any) -> bool:
     return True
 
 
-def _write_summary(out: Path, rows: dict[str, dict[str, Any]]) -> None:
+def _write_summary(out: Path, rows: dict[str, dict[str, Any]],
+                   worded: Callable[[list[dict[str, Any]]], list[dict[str, Any]]] = list
+                   ) -> None:
+    """The summary files of `rows`, their texts `worded` for the summary's readers."""
     from .io.files import atomic_write
 
-    df = _frame([rows[f] for f in sorted(rows)])
+    df = _frame(worded([rows[f] for f in sorted(rows)]))
     atomic_write(out / f"{SUMMARY_NAME}.parquet", lambda p: df.write_parquet(p))
     atomic_write(out / f"{SUMMARY_NAME}.csv", lambda p: df.write_csv(p))

@@ -6,6 +6,8 @@ message as one line and exits with the code of the class (`exit_code`).
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 __all__ = [
     "AccelcalError",
     "AccelcalWarning",
@@ -66,6 +68,14 @@ class Notice(str):
     def to_dict(self) -> dict[str, str]:
         """``{"text", "kind", "fix"}``, for JSON."""
         return {"text": str(self), "kind": self.kind, "fix": self.fix}
+
+    def worded(self, wording: Callable[[str], str]) -> Notice:
+        """The same notice, its text and fix as `wording` words them (its kind kept).
+
+        >>> Notice("or use x=1", kind="k", fix="use x=1").worded(str.upper).fix
+        'USE X=1'
+        """
+        return Notice(wording(str(self)), self.kind, wording(self.fix))
 
 
 class AccelcalWarning(UserWarning):

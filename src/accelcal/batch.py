@@ -163,6 +163,7 @@ def batch(
     verify: bool = False,
     progress: Callable[[BatchProgress], None] | None = None,
     ggir_coefficients: str | Path | None = None,
+    wording: Callable[[str], str] | None = None,
     model: str = "triangular",
     solver: str = "lm",
     units: str = "g",
@@ -176,6 +177,7 @@ def batch(
     window: float = 1.0,
     threshold: float | None = None,
     min_duration: float = 2.0,
+    method: str = "accelcal",
 ) -> Any:
     """Calibrate every file of `paths` in parallel; write one JSON per file and a summary.
 
@@ -216,11 +218,21 @@ def batch(
         ``backup.cal.coef``) here, atomically, after the summary: one row per calibrated
         file of this run's inputs, named by the input's base name. Refused and failed files
         (and calibrations of raw counts) get no row: GGIR calibrates those itself.
+    wording : callable, optional
+        Maps the texts of the summary (its ``message``, ``reason`` and ``warnings``
+        columns, in the files and the frame returned) and of the progress' ``message``,
+        which name the parameters of `accelcal.calibrate` (``threshold=...``), to the words
+        of the summary's readers (the command line passes its flags). The files' own
+        records keep the texts as the fit wrote them. Default: as written.
     model, solver, units, gravity, loss, temperature, fs, raw_units, columns, timezone, \
 window, threshold, min_duration
         As in `accelcal.calibrate` (`timezone`: the zone of the devices' clocks, over the
         zone each file states, for the summary's times and the calibrated files). A change
         of any of them computes every file again.
+    method : {"accelcal", "ggir"}
+        As in `accelcal.calibrate`: "ggir" is GGIR's auto-calibration (its windows,
+        threshold and offset + gain model; the still detector's and the fit's options keep
+        their defaults). A change of method computes every file again.
 
     Returns
     -------
@@ -250,6 +262,9 @@ window, threshold, min_duration
     """
     spec = CalibrateSpec.from_arguments(locals())  # the options, validated once
     _check_workers(workers, scheduler)
+    if wording is not None and not callable(wording):
+        raise InputError(f"`wording` must be a function of a text, got {wording!r}")
+    say = _Wording(wording)
     if skip_refused and not apply:
         raise InputError("skip_refused=True chooses what apply=True writes of a refused file; "
                          "give apply=True too, or leave skip_refused=True out")
@@ -264,8 +279,8 @@ window, threshold, min_duration
                            apply=apply, retry_failed=retry_failed, verify=verify,
                            skip_refused=skip_refused)
         _run(jobs, rows, out, files, scheduler=scheduler, workers=workers,
-             progress=progress)
-        summary = [rows[f] for f in files]
+             progress=progress, say=say)
+        summary = say.rows(rows[f] for f in files)
         if ggir_path is not None:
             write_ggir(ggir_path, summary, out)
         return _frame(summary)
@@ -284,6 +299,24 @@ def _ggir_target(path: str | Path | None, out: Path) -> Path | None:
         raise InputError(f"{path}: its folder does not exist; create it or choose another "
                          "file (ggir_coefficients=...)")
     return p
+
+
+@dataclasses.dataclass(frozen=True)
+class _Wording:
+    """The summary's texts (`batch`'s `wording`) as its readers read them."""
+
+    wording: Callable[[str], str] | None = None
+    columns: tuple[str, ...] = ("message", "reason", "warnings")
+
+    def text(self, text: str | None) -> str | None:
+        return text if self.wording is None or text is None else self.wording(text)
+
+    def rows(self, rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
+        """The rows, the texts of their `columns` worded."""
+        if self.wording is None:
+            return list(rows)
+        return [{**r, **{k: self.text(r.get(k)) for k in self.columns if k in r}}
+                for r in rows]
 
 
 def _check_workers(workers: Any, scheduler: Any) -> None:
@@ -442,15 +475,17 @@ def _assign_names(files: Sequence[str], rows: dict[str, dict[str, Any]]) -> dict
     return names
 
 
-_NOT_RECORDED = ("points", "method")  # not batch options: records name the ones it takes
-_RECORDED_WHEN_GIVEN = ("timezone",)  # newer options: records without them stay valid
+_NOT_RECORDED = ("points",)  # not a batch option: records name the ones it takes
+# newer options, recorded only when they differ from these defaults: the records of earlier
+# batches (without them) stay valid for the defaults
+_RECORDED_UNLESS = {"timezone": None, "method": "accelcal"}
 _FLAGGED = ("uncalibrated",)  # a calibrated Parquet without it is of an older batch
 
 
 def _options_json(options: CalibrateSpec) -> str:
     """The options as a record holds them: a change of any computes the file again."""
     kw = {k: v for k, v in options.keywords().items() if k not in _NOT_RECORDED
-          and not (k in _RECORDED_WHEN_GIVEN and v is None)}
+          and not (k in _RECORDED_UNLESS and v == _RECORDED_UNLESS[k])}
     return json.dumps(kw, sort_keys=True)
 
 
@@ -642,12 +677,12 @@ def _now() -> str:
 # the driver: submit, collect as completed, rewrite the summary
 def _run(jobs: list[_Job], rows: dict[str, dict[str, Any]], out: Path, files: Sequence[str],
          *, scheduler: Any, workers: int | None,
-         progress: Callable[[BatchProgress], None] | None) -> None:
+         progress: Callable[[BatchProgress], None] | None, say: _Wording = _Wording()) -> None:
     tally = _Tally(total=len(files), skipped=len(files) - len(jobs), remaining=len(jobs))
     if progress:
         progress(tally.snapshot())
     if not jobs:
-        _write_summary(out, rows)
+        _write_summary(out, rows, say.rows)
         return
     from distributed import as_completed
 
@@ -665,16 +700,16 @@ def _run(jobs: list[_Job], rows: dict[str, dict[str, Any]], out: Path, files: Se
                 rows[job.path] = row
                 tally.count(row, unchanged=unchanged, replaced=job.path in replacing)
                 if time.perf_counter() - last_write >= _WRITE_EVERY or not tally.remaining:
-                    _write_summary(out, rows)
+                    _write_summary(out, rows, say.rows)
                     last_write = time.perf_counter()
                 if progress:
-                    progress(tally.snapshot(row))
+                    progress(tally.snapshot(say.rows([row])[0]))
         finally:  # Ctrl-C included: keep every finished row, drop the queued tasks
             pending = [f for f in futures if not f.done()]
             if pending:
                 with contextlib.suppress(Exception):
                     client.cancel(pending)
-            _write_summary(out, rows)
+            _write_summary(out, rows, say.rows)
 
 
 def _collect(fut: Any, job: _Job,

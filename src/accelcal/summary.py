@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from .fit import CalibrationResult
     from .simulate import Simulation
 
-__all__ = ["describe", "format_demo", "format_result", "format_still"]
+__all__ = ["demo_parameters", "describe", "format_demo", "format_result", "format_still"]
 
 
 def format_result(res: CalibrationResult) -> str:
@@ -82,7 +82,6 @@ def format_demo(sim: Simulation, res: CalibrationResult) -> str:
     res : CalibrationResult
         The calibration of ``sim.recording`` (`accelcal.calibrate`).
     """
-    est, true = res.calibration.canonical(), sim.truth.canonical()
     r = sim.recording
     out = [
         f"accelcal demo: a simulated hand-placed lab session, {len(sim.still)} poses, "
@@ -93,20 +92,27 @@ def format_demo(sim: Simulation, res: CalibrationResult) -> str:
         "true vs estimated (canonical triangular form, f = R raw + b):",
         "            true            estimated        error / sigma",
     ]
-    su = res.uncertainty
-    names = ["R_xx", "R_xy", "R_xz", "R_yy", "R_yz", "R_zz"]
-    idx = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
-    for nm, (i, j) in zip(names, idx, strict=True):
-        e, t = est.matrix[i, j], true.matrix[i, j]
-        out.append(f"  {nm}  {t: .9g}  {e: .9g}   {_ratio(e - t, su.matrix[i, j])}")
-    for k, ax in enumerate("xyz"):
-        e, t = est.offset[k], true.offset[k]
-        out.append(f"  b_{ax}   {t: .9g}  {e: .9g}   {_ratio(e - t, su.offset[k])}")
+    for nm, t, e, sigma in demo_parameters(sim, res):
+        pad = " " if nm.startswith("b_") else ""
+        out.append(f"  {nm}  {pad}{t: .9g}  {e: .9g}   {_ratio(e - t, sigma)}")
     out += ["", "norms of the first still periods (g): before (raw as read) | after | truth"]
     f = res.calibration.apply(res.still.mean[:6])
     for m, fi in zip(res.still.mean[:6], f, strict=True):
         out.append(f"  {np.linalg.norm(m):12.6g} | {np.linalg.norm(fi):.6f} | 1.000000")
     return "\n".join(out)
+
+
+def demo_parameters(sim: Simulation, res: CalibrationResult
+                    ) -> list[tuple[str, float, float, float]]:
+    """(name, true, estimated, 1-sigma) of each parameter of the canonical triangular form
+    (``R_xx`` ... ``R_zz``, ``b_x`` ... ``b_z``) of a simulated session's calibration."""
+    est, true = res.calibration.canonical(), sim.truth.canonical()
+    su = res.uncertainty
+    idx = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
+    rows = [(f"R_{'xyz'[i]}{'xyz'[j]}", float(true.matrix[i, j]), float(est.matrix[i, j]),
+             float(su.matrix[i, j])) for i, j in idx]
+    return rows + [(f"b_{ax}", float(true.offset[k]), float(est.offset[k]),
+                    float(su.offset[k])) for k, ax in enumerate("xyz")]
 
 
 def _ratio(err: float, sigma: float) -> str:

@@ -117,6 +117,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -190,6 +191,7 @@ def export(
     still_temperature: np.ndarray | None = None,
     source: str | None = None,
     gyro: GyroCalibration | None = None,
+    wording: Callable[[str], str] | None = None,
 ) -> ExportResult:
     """Write `cal` in the format `fmt` (text only; nothing touches a file).
 
@@ -221,6 +223,11 @@ def export(
         ``c`` (``accelcal_apply_gyro`` beside ``accelcal_apply``), ``json`` (the
         ``gyroscope`` section) and ``kalibr`` (its calibration as comments). Other formats
         hold one sensor: use `export_gyro` (the gyroscope is ignored, with a warning).
+    wording : callable, optional
+        Maps the warnings' text (and their fixes), which name this function's parameters
+        (``noise=...``), to the words of the file's readers; applied to the warnings as
+        `ExportResult.warnings` holds them and as the file's comments say them (the command
+        line passes its flags: ``--noise NOISE.json``). Default: as written here.
 
     Returns
     -------
@@ -252,11 +259,12 @@ def export(
     temps = _check_temperatures(still_temperature, means)
     gyro = _check_gyro(gyro)
     extra = _ignored(fmt, noise=noise, source=source, gyro=gyro)
+    say = _wording(wording)
     if fmt == "json":
-        return ExportResult(_json_text(cal, gyro), fmt, False, None, tuple(extra))
+        return ExportResult(_json_text(cal, gyro), fmt, False, None, say(extra))
     if fmt == "ggir":
         text, loss_mg, notices = _write_ggir(cal, means, temps, source)
-        return ExportResult(text, fmt, loss_mg is not None, loss_mg, (*notices, *extra))
+        return ExportResult(text, fmt, loss_mg is not None, loss_mg, say([*notices, *extra]))
     if fmt == "kalibr":
         draft = _write_kalibr(cal, _check_noise(noise, cal.units), _check_gyro_noise(noise),
                               gyro)
@@ -265,16 +273,27 @@ def export(
     else:
         draft = _WRITERS[fmt](cal)
     loss_mg = _cross_term_loss(cal, fmt, draft, means) if draft.dropped_cross_terms else None
-    return _result(fmt, draft, extra, loss_mg)
+    return _result(fmt, draft, extra, loss_mg, say)
 
 
-def _result(fmt: str, draft: _Draft, extra: list[Notice], loss_mg: float | None
-            ) -> ExportResult:
-    """The assembled text of `draft` with its warnings (and those of `extra`) as comments."""
-    warnings = [*draft.warnings, *extra]
+def _wording(wording: Callable[[str], str] | None) -> Callable[[Sequence[Notice]],
+                                                                tuple[Notice, ...]]:
+    """The notices as `wording` words them (their kinds kept)."""
+    if wording is None:
+        return tuple
+    if not callable(wording):
+        raise InputError(f"`wording` must be a function of a text, got {wording!r}")
+    return lambda notices: tuple(n.worded(wording) for n in notices)
+
+
+def _result(fmt: str, draft: _Draft, extra: list[Notice], loss_mg: float | None,
+            say: Callable[[Sequence[Notice]], tuple[Notice, ...]] = tuple) -> ExportResult:
+    """The assembled text of `draft` with its warnings (and those of `extra`), worded by
+    `say`, as comments."""
+    warnings = say([*draft.warnings, *extra])
     text = _assemble(fmt, [*draft.notes, *(f"WARNING: {w}" for w in warnings)], draft.body)
     lossy = draft.dropped_cross_terms or draft.dropped_temperature or draft.dropped_other
-    return ExportResult(text, fmt, lossy, loss_mg, tuple(warnings))
+    return ExportResult(text, fmt, lossy, loss_mg, warnings)
 
 
 def _ignored(fmt: str, *, noise: Any, source: Any, gyro: Any) -> list[Notice]:
@@ -300,6 +319,7 @@ def export_gyro(
     *,
     accel: Calibration | None = None,
     noise: dict[str, Any] | None = None,
+    wording: Callable[[str], str] | None = None,
 ) -> ExportResult:
     """Write the gyroscope's calibration `gyro` in the format `fmt` (text only).
 
@@ -315,6 +335,8 @@ def export_gyro(
         For ``c``: the accelerometer's calibration, written beside the gyroscope's.
     noise : dict, optional
         For ``kalibr``: as for `export`; its ``gyroscope`` part is written.
+    wording : callable, optional
+        As for `export`.
 
     Returns
     -------
@@ -338,12 +360,13 @@ def export_gyro(
     if accel is not None and not isinstance(accel, Calibration):
         raise InputError(f"`accel` must be a Calibration, got {type(accel).__name__}")
     extra = _ignored(fmt, noise=noise, source=None, gyro=None)
+    say = _wording(wording)
     if accel is not None and fmt != "c":
         extra.append(Notice("`accel` is written only by the c format; ignored",
                             kind="ignored", fix="drop accel=..."))
     if fmt == "json":
         return ExportResult(json.dumps(gyro.to_dict(), indent=2, allow_nan=False) + "\n",
-                            fmt, False, None, tuple(extra))
+                            fmt, False, None, say(extra))
     if fmt == "kalibr":
         _check_noise_shape(noise)
         draft = _write_kalibr_gyro(gyro, _check_gyro_noise(noise), noise is not None)
@@ -351,7 +374,7 @@ def export_gyro(
         draft = _write_c(accel, gyro)
     else:
         draft = _write_imu_tk_gyro(gyro)
-    return _result(fmt, draft, extra, None)
+    return _result(fmt, draft, extra, None, say)
 
 
 def _check_noise_shape(noise: Any) -> None:
