@@ -10,6 +10,7 @@ import dataclasses
 import io
 import json
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,7 @@ pl = pytest.importorskip("polars")
 
 from accelcal import simulate  # noqa: E402
 from accelcal._batch_cohort import Seen, _iso, warning_text  # noqa: E402
-from accelcal._errors import InputError  # noqa: E402
+from accelcal._errors import AccelcalWarning, InputError  # noqa: E402
 from accelcal.batch import _error_fields, batch  # noqa: E402
 from accelcal.cli.batch import register as register_cli  # noqa: E402
 from accelcal.fit._checks import insufficient  # noqa: E402
@@ -195,6 +196,36 @@ def test_cli_ggir_coefficients(cohort, client, tmp_path, capsys):
     assert f"GGIR's coefficients -> {table}" in capsys.readouterr().out
     got = list(csv.DictReader(io.StringIO(table.read_text())))
     assert [r["filename"] for r in got] == ["wrist1.cwa"]
+
+
+def test_cli_batch_runs_ggirs_method_and_a_change_of_method_computes_again(
+        cohort, client, tmp_path, capsys):
+    """`batch --ggir` is GGIR's method (not an abbreviation of --ggir-coefficients), as
+    `calibrate --ggir`; the method is one of the options a resumed batch compares."""
+    from accelcal.cli import run as cli_run
+    from accelcal.pipeline import calibrate
+
+    src, out = cohort / "wrist3.csv", tmp_path / "out"
+    argv = ["batch", str(src), "--out", str(out), "--scheduler", client.scheduler.address]
+    assert cli_run([*argv, "--ggir"]) == 0, capsys.readouterr().err
+    with warnings.catch_warnings():  # the batch's row holds them: said there
+        warnings.simplefilter("ignore", AccelcalWarning)
+        single = calibrate(src, method="ggir")
+    assert f"1 files: 1 {single.status.value}; 1 computed" in capsys.readouterr().out
+    doc = json.loads((out / "wrist3.cal.json").read_text())
+    assert doc["model"] == "gain" and doc["provenance"]["method"] == "ggir"
+    np.testing.assert_allclose(doc["matrix"], single.calibration.matrix, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(doc["offset"], single.calibration.offset, rtol=0, atol=1e-12)
+    assert json.loads(doc["provenance"]["batch"]["options"])["method"] == "ggir"
+    assert cli_run([*argv, "--ggir"]) == 0
+    assert "0 computed, 1 up to date" in capsys.readouterr().out
+    assert cli_run(argv) == 0  # the default method: computed again
+    assert "1 computed, 0 up to date, 1 rewritten" in capsys.readouterr().out
+    doc = json.loads((out / "wrist3.cal.json").read_text())
+    assert doc["model"] == "triangular" and "method" not in json.loads(
+        doc["provenance"]["batch"]["options"])  # the default: as earlier batches recorded it
+    assert cli_run([*argv, "--ggir", "--model", "gain"]) == 2  # --ggir fixes the model
+    assert "--ggir fixes the method" in capsys.readouterr().err
 
 
 def test_warning_text_and_iso_time():

@@ -429,7 +429,8 @@ def test_refused_report_json(capsys: pytest.CaptureFixture[str], tmp_path: Path)
     assert code == 3
     reason = _one_line(err)
     assert json.loads(out) == {"status": "refused", "reason": reason, "output": str(r),
-                               "format": "html", "warnings": []}
+                               "format": "html", "warnings": [], "exit_code": 3,
+                               "command": "report", "input": str(src), "periods": 1}
     assert "1 still period cannot determine" in reason
     assert r.exists()  # a refusal still leaves a report saying why
 

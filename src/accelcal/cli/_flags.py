@@ -10,9 +10,13 @@ the library writes, for the parameters that have a flag, and leaves every other 
 
 from __future__ import annotations
 
+import dataclasses
 import re
+from typing import Any
 
-__all__ = ["FLAGS", "as_flags"]
+from .._errors import Notice
+
+__all__ = ["FLAGS", "as_flags", "worded"]
 
 FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=...`)
     "model": ("--model", "MODEL"),
@@ -60,3 +64,36 @@ def _flag(m: re.Match[str]) -> str:
 def as_flags(text: str) -> str:
     """`text` with each ``keyword=value`` of a flagged parameter written as its flag."""
     return _KEYWORD.sub(_flag, text)
+
+
+# the fields and keys whose text is the library's words for a person (messages, warnings,
+# reasons, notes, fixes): everything under them is worded
+_TEXT_KEYS = frozenset({"message", "warnings", "reason", "reasons", "why", "notes", "note",
+                        "fix", "refusal", "hint"})
+_PARTS = frozenset({"accelerometer", "gyroscope", "result", "plan"})  # results within results
+
+
+def worded(obj: Any, text: bool = False) -> Any:
+    """`obj` with the library's text in it written in flags (`as_flags`), all else as it is.
+
+    `obj` is a text (worded when `text`; a `Notice` keeps its kind, its fix is worded too),
+    a JSON document (the texts under its keys ``message``, ``warnings``, ``reason``,
+    ``why``, ``notes``, ... are worded) or a result (a frozen dataclass: the fields of those
+    names, and those of the results it holds, such as an IMU's two sensors).
+
+    >>> worded({"input": "a model=1.csv", "fit": {"warnings": ["or use model='gain'"]}})
+    {'input': 'a model=1.csv', 'fit': {'warnings': ['or use --model gain']}}
+    """
+    if isinstance(obj, Notice):
+        return Notice(as_flags(obj), obj.kind, as_flags(obj.fix)) if text else obj
+    if isinstance(obj, str):
+        return as_flags(obj) if text else obj
+    if isinstance(obj, dict):
+        return {k: worded(v, text or k in _TEXT_KEYS) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return type(obj)(worded(v, text) for v in obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        changes = {f.name: worded(getattr(obj, f.name), f.name in _TEXT_KEYS)
+                   for f in dataclasses.fields(obj) if f.name in _TEXT_KEYS | _PARTS}
+        return dataclasses.replace(obj, **changes) if changes else obj
+    return obj

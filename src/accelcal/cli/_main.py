@@ -18,8 +18,11 @@ from typing import Any
 
 from .._errors import AccelcalError, AccelcalWarning, InputError
 from ._flags import as_flags
+from ._options import print_refusal
 
 __all__ = ["main", "run"]
+
+_REFUSED = 3  # the exit code of data that cannot support the request
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -43,6 +46,8 @@ def run(argv: Sequence[str] | None = None) -> int:
             _check_flags(args)
             code = int(args.func(args) or 0)
         except AccelcalError as exc:
+            if exc.exit_code == _REFUSED:  # under --json the refusal is a JSON object too
+                print_refusal(args, exc)
             _say_warnings(caught)
             print(f"accelcal: error: {as_flags(str(exc))}", file=sys.stderr)
             return exc.exit_code
@@ -131,7 +136,13 @@ _COMMANDS = ("calibrate", "apply", "still", "info", "plan", "live", "simulate", 
 class _CommandParser(argparse.ArgumentParser):
     """A command's parser: options may stand between its positional arguments
     (``apply cal.json -o out.csv in.csv``), as `argparse`'s intermixed parsing allows; a
-    parser with sub-commands of its own parses as usual."""
+    parser with sub-commands of its own parses as usual. A flag is taken only as spelled
+    out: an abbreviation would stand for whichever flag it begins (``--ggir`` for
+    ``--ggir-coefficients``), and a flag added later would change its meaning."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("allow_abbrev", False)
+        super().__init__(*args, **kwargs)
 
     def parse_known_args(self, args: Any = None, namespace: Any = None) -> Any:
         nested = any(a.nargs in (argparse.PARSER, argparse.REMAINDER)
@@ -153,9 +164,11 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="accelcal",
         description="Calibrate MEMS accelerometers from still periods.",
+        allow_abbrev=False,
     )
     p.add_argument("--version", action="version", version=f"accelcal {__version__}")
-    sub = p.add_subparsers(title="commands", metavar="COMMAND", parser_class=_CommandParser)
+    sub = p.add_subparsers(title="commands", metavar="COMMAND", dest="command",
+                           parser_class=_CommandParser)
     for name in _COMMANDS:  # in the order `accelcal --help` lists them
         importlib.import_module(f"{__package__}.{name}").register(sub)
     return p

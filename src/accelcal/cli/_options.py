@@ -9,14 +9,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import sys
 import warnings
 from collections.abc import Callable, Iterator
 from typing import Any
 
-from .._errors import AccelcalWarning, InputError
+from .._errors import AccelcalError, AccelcalWarning, InputError, InsufficientDataError
 from .._units import STANDARD_GRAVITY
-from ._flags import as_flags
+from ._flags import as_flags, worded
 
 
 def fit_flags(c: argparse.ArgumentParser) -> None:
@@ -60,6 +61,32 @@ def still_flags(c: argparse.ArgumentParser) -> None:
                    help="std threshold, raw units (default: 4 x the noise floor)")
     c.add_argument("--min-duration", type=float, default=2.0,
                    help="shortest still period kept, s (default 2)")
+
+
+def ggir_flag(c: argparse.ArgumentParser) -> None:
+    c.add_argument("--ggir", action="store_true",
+                   help="GGIR's method: 10-s windows, 13 mg, sphere criterion, offset+gain")
+
+
+# what --ggir fixes: the flags it would silently ignore, at their defaults
+_GGIR_FIXED = {"model": "triangular", "solver": "lm", "loss": "huber", "temperature": None,
+               "threshold": None, "window": 1.0, "min_duration": 2.0, "points": False}
+
+
+def check_ggir(args: argparse.Namespace) -> None:
+    """--ggir fixes the method: refuse the options it would silently ignore."""
+    if not args.ggir:
+        return
+    clash = [f"--{k.replace('_', '-')}" for k, v in _GGIR_FIXED.items()
+             if getattr(args, k, v) != v and not (k == "temperature" and args.temperature is False)]
+    if clash:
+        raise InputError(f"--ggir fixes the method (10-s windows, 13 mg, offset + gain model); "
+                         f"drop {', '.join(clash)}")
+
+
+def method(args: argparse.Namespace) -> str:
+    """The `method` keyword of `accelcal.calibrate` and `accelcal.batch.batch`."""
+    return "ggir" if args.ggir else "accelcal"
 
 
 def columns(text: str | None) -> dict[str, str] | None:
@@ -140,6 +167,39 @@ def plain(v: Any) -> Any:
     if isinstance(v, float) and not np.isfinite(v):
         return None
     return v
+
+
+def json_flag(c: argparse.ArgumentParser, what: str) -> None:
+    c.add_argument("--json", action="store_true",
+                   help=f"print {what} as JSON (a refusal too: its reason and exit code)")
+
+
+def print_json(doc: Any) -> None:
+    """A JSON document on stdout, its texts (messages, warnings, reasons) in flags."""
+    print(json.dumps(worded(doc), indent=2, default=plain))
+
+
+def refusal_doc(args: argparse.Namespace, exc: AccelcalError, **facts: Any) -> dict[str, Any]:
+    """The JSON object of a refusal (data that cannot support the request): its status,
+    reason and exit code, the command and its input, what the refusal counted, and `facts`."""
+    doc: dict[str, Any] = {
+        "status": "refused" if isinstance(exc, InsufficientDataError) else "not converged",
+        "reason": str(exc), "exit_code": exc.exit_code,
+        "command": getattr(args, "command", None),
+        "input": next((getattr(args, k) for k in ("input", "source", "calibration")
+                       if getattr(args, k, None) is not None), None)}
+    periods = getattr(exc, "periods", None)
+    if isinstance(periods, int) and not isinstance(periods, bool):
+        doc["periods"] = periods
+    return {**doc, **facts}
+
+
+def print_refusal(args: argparse.Namespace, exc: AccelcalError, **facts: Any) -> None:
+    """Under --json, the JSON object of a refusal on stdout (`refusal_doc`), once: a command
+    that knows more of its refusal prints it so, `cli.run` prints it for the others."""
+    if getattr(args, "json", False) and not getattr(args, "refusal_shown", False):
+        args.refusal_shown = True
+        print_json(refusal_doc(args, exc, **facts))
 
 
 def plural(n: int, word: str) -> str:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -11,7 +10,14 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
-from ._options import check_paths, progress, read_flags, read_keywords
+from ._options import (
+    check_paths,
+    json_flag,
+    print_json,
+    progress,
+    read_flags,
+    read_keywords,
+)
 
 __all__ = ["register"]
 
@@ -30,7 +36,7 @@ def register(sub: Any) -> None:
                         "apply the input's row, matched by file name, in place of a "
                         "calibration file")
     a.add_argument("-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
-    a.add_argument("--json", action="store_true", help="print what was written as JSON")
+    json_flag(a, "what was written")
     read_flags(a)
     a.set_defaults(func=_cmd_apply)
 
@@ -87,7 +93,7 @@ def _cmd_apply(args: argparse.Namespace) -> int:
              "raw_units": facts["raw_units"], "time": facts["time"]}
         if gyro_units:  # only where calibrated gyro columns were written
             d["gyro_units"] = gyro_units
-        print(json.dumps({**d, **written}, indent=2))
+        print_json({**d, **written})
     else:
         rates = f"; gx, gy, gz in {gyro_units}" if gyro_units else ""
         zone = f"; time in {written['timezone']}" if "timezone" in written else ""

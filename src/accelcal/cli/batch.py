@@ -10,9 +10,15 @@ from typing import Any
 
 from .._errors import InputError
 from ..batch import _CALIBRATED, SUMMARY_NAME, BatchProgress, Verdict, batch, exit_code
+from ._flags import as_flags
 from ._options import (
+    check_ggir,
     fit_flags,
     fit_keywords,
+    ggir_flag,
+    json_flag,
+    method,
+    print_json,
     read_flags,
     read_keywords,
     still_flags,
@@ -54,10 +60,13 @@ def register(sub: Any) -> None:
     fit_flags(b)
     read_flags(b)
     still_flags(b)
+    ggir_flag(b)
+    json_flag(b, "the outcome: the counts by verdict and every file's summary row")
     b.set_defaults(func=_cmd_batch)
 
 
 def _cmd_batch(args: Any) -> int:
+    check_ggir(args)
     reading = read_keywords(args)
     picked = [f"--{k}" for k in ("topic", "instance") if k in reading]
     if picked:
@@ -69,20 +78,36 @@ def _cmd_batch(args: Any) -> int:
                    apply=args.apply, skip_refused=args.skip_refused,
                    retry_failed=args.retry_failed, verify=args.verify,
                    ggir_coefficients=args.ggir_coefficients, progress=printer,
+                   wording=as_flags,
                    **fit_keywords(args), **still_keywords(args),
                    fs=reading["fs"], columns=reading["columns"], raw_units=args.raw_units,
-                   timezone=reading.get("timezone"))
+                   timezone=reading.get("timezone"), method=method(args))
     finally:
         printer.close()
     counts = {v.value: 0 for v in Verdict}
     for v in df["verdict"].to_list():
         counts[v] = counts.get(v, 0) + 1
+    summary = Path(args.out) / (SUMMARY_NAME + ".csv")
+    if args.json:
+        print_json({"files": len(df), "verdicts": counts, "exit_code": exit_code(df),
+                    "summary": str(summary), "ggir_coefficients": args.ggir_coefficients,
+                    **_done_facts(printer.last), "rows": df.to_dicts()})
+        return exit_code(df)
     text = ", ".join(f"{n} {v}" for v, n in counts.items() if n)
     done = "" if printer.last is None else f"; {_done_text(printer.last)}"
-    print(f"{len(df)} files: {text}{done} -> {Path(args.out) / (SUMMARY_NAME + '.csv')}")
+    print(f"{len(df)} files: {text}{done} -> {summary}")
     if args.ggir_coefficients:
         print(f"GGIR's coefficients -> {args.ggir_coefficients}")
     return exit_code(df)
+
+
+def _done_facts(p: BatchProgress | None) -> dict[str, int | None]:
+    """What this run did (`_done_text`) as JSON fields."""
+    if p is None:
+        return dict.fromkeys(("computed", "up_to_date", "verified", "rewritten"))
+    return {"computed": p.calibrated + p.refused + p.failed,
+            "up_to_date": p.skipped + p.verified, "verified": p.verified,
+            "rewritten": p.rewritten}
 
 
 def _done_text(p: BatchProgress) -> str:

@@ -8,12 +8,18 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import ConvergenceError, InputError, InsufficientDataError
-from ._flags import as_flags
+from ._flags import as_flags, worded
 from ._options import (
+    check_ggir,
     check_paths,
     fit_flags,
     fit_keywords,
+    ggir_flag,
+    json_flag,
+    method,
     plain,
+    print_json,
+    print_refusal,
     progress,
     read_flags,
     read_keywords,
@@ -30,6 +36,7 @@ def register(sub: Any) -> None:
     d.add_argument("--units", choices=["g", "m/s^2", "counts"], default="g",
                    help="raw units of the simulated sensor (default: g)")
     d.add_argument("--seed", type=int, default=2020, help="random seed")
+    json_flag(d, "the session, its truth and the calibration")
     d.set_defaults(func=_cmd_demo)
 
     c = sub.add_parser("calibrate", help="fit a calibration to a recording")
@@ -38,11 +45,10 @@ def register(sub: Any) -> None:
     fit_flags(c)
     read_flags(c)
     still_flags(c)
-    c.add_argument("--ggir", action="store_true",
-                   help="GGIR's method: 10-s windows, 13 mg, sphere criterion, offset+gain")
+    ggir_flag(c)
     c.add_argument("--points", action="store_true",
                    help="every row of the input is one static pose (averaged readings)")
-    c.add_argument("--json", action="store_true", help="print the result as JSON")
+    json_flag(c, "the result")
     c.add_argument("--report", help="also write an HTML report here")
     gyro_flags(c)
     c.set_defaults(func=_cmd_calibrate)
@@ -71,25 +77,10 @@ def gyro_flags(c: argparse.ArgumentParser) -> None:
                         "each {start, end} in samples) for --protocol ferraris")
 
 
-_GGIR_FIXED = {"model": "triangular", "solver": "lm", "loss": "huber", "temperature": None,
-               "threshold": None, "window": 1.0, "min_duration": 2.0, "points": False}
-
-
-def _check_ggir(args: argparse.Namespace) -> None:
-    """--ggir fixes the method: refuse options it would silently ignore."""
-    if not args.ggir:
-        return
-    clash = [f"--{k.replace('_', '-')}" for k, v in _GGIR_FIXED.items()
-             if getattr(args, k) != v and not (k == "temperature" and args.temperature is False)]
-    if clash:
-        raise InputError(f"--ggir fixes the method (10-s windows, 13 mg, offset + gain model); "
-                         f"drop {', '.join(clash)}")
-
-
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from ..pipeline import sha256_soon, to_stream
 
-    _check_ggir(args)
+    check_ggir(args)
     check_paths({"the input": args.input, "--gyro": args.gyro, "--sections": args.sections},
                 {"-o": args.output, "--report": args.report})
     if _wants_gyro(args):
@@ -111,6 +102,13 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if not args.points:
         res.provenance["input"] = args.input
         res.provenance["sha256"] = digest.result()
+    return _deliver(args, res)
+
+
+def _deliver(args: argparse.Namespace, res: Any, recording: Any = None) -> int:
+    """The result as a command-line user gets it, its texts in flags: the calibration file
+    (-o), the report (--report), the JSON (--json) or the text on stdout."""
+    res = worded(res)
     if args.output is not None:
         from ..io.files import atomic_write_text
 
@@ -118,13 +116,14 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if args.report:
         from ..report import write_report
 
-        write_report(args.report, res)
+        write_report(args.report, res, recording=recording)
     if args.json:
-        print(json.dumps(res.to_dict(), indent=2))
+        print_json(res.to_dict())
     else:
+        from ..imu import ImuResult
         from ..summary import format_result
 
-        print(format_result(res))
+        print(str(res) if isinstance(res, ImuResult) else format_result(res))
     return 0
 
 
@@ -226,16 +225,7 @@ def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
     prov["input"], prov["sha256"] = args.input, sha256_of(Path(args.input))
     if args.gyro is not None:
         prov["gyro_input"], prov["gyro_sha256"] = args.gyro, sha256_of(Path(args.gyro))
-    if args.output is not None:
-        from ..io.files import atomic_write_text
-
-        atomic_write_text(args.output, json.dumps(result.to_dict(), indent=2) + "\n")
-    if args.report:
-        from ..report import write_report
-
-        write_report(args.report, result, recording=rec)
-    print(json.dumps(result.to_dict(), indent=2) if args.json else str(result))
-    return 0
+    return _deliver(args, result, recording=rec)
 
 
 def _report_refusal(args: argparse.Namespace, exc: Exception, data: Any) -> None:
@@ -246,8 +236,7 @@ def _report_refusal(args: argparse.Namespace, exc: Exception, data: Any) -> None
 
         write_refusal_report(args.report, exc, still, recording=data, model=args.model,
                              wording=as_flags)
-    if args.json:
-        print(json.dumps(_refusal(args, exc, still), indent=2))
+    print_refusal(args, exc, **_refusal_facts(args, exc, still))
 
 
 def read_rates(path: str, fs: float | None) -> Any:
@@ -303,12 +292,11 @@ def _calibrate_or_report_refusal(args: argparse.Namespace, data: Any, update: An
         return calibrate(
             data, **fit_keywords(args), **still_keywords(args), fs=reading["fs"],
             columns=reading["columns"], raw_units=args.raw_units, points=args.points,
-            progress=update, method="ggir" if args.ggir else "accelcal",
+            progress=update, method=method(args),
         )
     except (InsufficientDataError, ConvergenceError) as exc:
         if args.points:
-            if args.json:
-                print(json.dumps(_refusal(args, exc, None), indent=2))
+            print_refusal(args, exc, **_refusal_facts(args, exc, None))
         else:
             _report_refusal(args, exc, data)
         raise
@@ -326,18 +314,13 @@ def refusal_periods(exc: Exception, data: Any, args: argparse.Namespace) -> Any:
     return find_still(data, **still_keywords(args))
 
 
-def _refusal(args: argparse.Namespace, exc: Exception, still: Any) -> dict[str, Any]:
-    """The JSON of a refused calibration: the reason, and what the search found."""
-    from .._errors import InsufficientDataError
-
+def _refusal_facts(args: argparse.Namespace, exc: Exception, still: Any) -> dict[str, Any]:
+    """What the JSON of a refused calibration tells beside its reason: the model asked
+    for, and what the search for still periods found."""
     periods = getattr(exc, "periods", None)
     if periods is None and still is not None:
         periods = len(still)
     return {
-        "status": "refused" if isinstance(exc, InsufficientDataError) else "not converged",
-        "reason": as_flags(str(exc)),
-        "exit_code": getattr(exc, "exit_code", 3),
-        "input": args.input,
         "model": "ggir" if args.ggir else args.model,
         "periods": periods,
         "threshold": None if still is None else plain(still.threshold),
@@ -354,7 +337,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .._errors import AccelcalWarning
     from ..pipeline import calibrate
     from ..simulate import lab_session, random_sensor
-    from ..summary import format_demo
+    from ..summary import demo_parameters, format_demo
     from .simulate import check_seed
 
     check_seed(args.seed)
@@ -362,6 +345,15 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     sim = lab_session(random_sensor(args.units, rng=rng), n_poses=24, rng=rng)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AccelcalWarning)
-        res = calibrate(sim.recording)
-    print(format_demo(sim, res))
+        res = worded(calibrate(sim.recording))
+    if not args.json:
+        print(format_demo(sim, res))
+        return 0
+    r = sim.recording
+    print_json({"session": {"poses": len(sim.still), "samples": len(r), "fs": r.fs,
+                            "raw_units": r.units, "seed": args.seed},
+                "truth": sim.truth.to_dict(),
+                "canonical": [{"name": n, "true": t, "estimated": e, "sigma": s}
+                              for n, t, e, s in demo_parameters(sim, res)],
+                "result": res.to_dict()})
     return 0

@@ -9,6 +9,7 @@ from typing import Any
 from .._errors import InputError
 from .._format import raw_name
 from ._flags import as_flags
+from ._options import json_flag, print_json
 
 __all__ = ["register"]
 
@@ -28,8 +29,7 @@ def register(sub: Any) -> None:
     e.add_argument("--filename",
                    help="for ggir: the recording's file name GGIR matches the row to "
                         "(default: the calibration's input)")
-    e.add_argument("--json", action="store_true",
-                   help="print what was written as JSON (output, format, warnings)")
+    json_flag(e, "what was written (output, format, warnings)")
     e.set_defaults(func=_cmd_export)
 
 
@@ -52,7 +52,7 @@ def _cmd_export(args: Any) -> int:
                "lossy": res.lossy, "loss_mg": res.loss_mg, "warnings": list(res.warnings)}
         if not args.output:
             out["text"] = res.text
-        print(json.dumps(out, indent=2))
+        print_json(out)
     return 0
 
 
@@ -84,13 +84,13 @@ def _export(args: Any) -> Any:
             raise InputError(f"--format {args.format} has no gyroscope form: use one of "
                              f"{', '.join(GYRO_FORMATS)} with --sensor gyro")
         return export_gyro(gyro, args.format, accel=cal if args.format == "c" else None,
-                           noise=noise)
+                           noise=noise, wording=as_flags)
     source = args.filename or ((doc.get("provenance") or {}).get("input")
                                if args.format == "ggir" else None)
     both = args.format in ("c", "json", "kalibr")
     return export(cal, args.format, noise=noise, still_means=means,
                   still_temperature=temps, source=source or None,
-                  gyro=gyro if both else None)
+                  gyro=gyro if both else None, wording=as_flags)
 
 
 def _noise_arg(path: str) -> dict[str, Any]:

@@ -4,13 +4,12 @@ units, what would be read), as a short text block or as JSON."""
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Callable
 from typing import Any
 
 from .._clock import clock_text
 from ._flags import as_flags
-from ._options import plain, read_flags, read_keywords
+from ._options import json_flag, print_json, read_flags, read_keywords
 
 __all__ = ["format_info", "register"]
 
@@ -20,7 +19,7 @@ def register(sub: Any) -> None:
     s = sub.add_parser("info", help="describe an input file (table, device file, ROS bag, "
                                     "PX4 ULog)")
     s.add_argument("input", help="the file (a ROS 2 bag: its folder)")
-    s.add_argument("--json", action="store_true", help="print the description as JSON")
+    json_flag(s, "the description")
     read_flags(s)
     s.set_defaults(func=_cmd_info)
 
@@ -33,7 +32,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
                 if v is not None and k not in ("topic", "instance")}
     info = file_info(args.input, **keywords)
     if args.json:
-        print(json.dumps(info, indent=2, default=plain))
+        print_json(info)
     else:
         print(format_info(info))
     return 0

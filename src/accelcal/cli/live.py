@@ -19,7 +19,16 @@ from urllib.parse import parse_qs, urlparse
 import numpy as np
 
 from .._errors import InputError
-from ._options import check_paths, fit_flags, fit_keywords, still_flags, still_keywords
+from ._flags import worded
+from ._options import (
+    check_paths,
+    fit_flags,
+    fit_keywords,
+    json_flag,
+    print_json,
+    still_flags,
+    still_keywords,
+)
 
 __all__ = ["lines_of", "register"]
 
@@ -54,6 +63,7 @@ def register(sub: Any) -> None:
     v.add_argument("--until-end", action="store_true",
                    help="read the whole stream even after the target is met")
     v.add_argument("--quiet", action="store_true", help="print only the final result")
+    json_flag(v, "the final result")
     fit_flags(v)
     still_flags(v)
     v.set_defaults(func=_cmd_live)
@@ -279,7 +289,7 @@ def _feed(session: Any, acc: np.ndarray, t: Any, args: argparse.Namespace) -> bo
     if up is None or not up.new_periods:
         return False
     if not args.quiet:
-        print(_status(up), file=sys.stderr, flush=True)
+        print(_status(worded(up)), file=sys.stderr, flush=True)
     return up.done
 
 
@@ -329,7 +339,7 @@ def _sphere(p: Any, up: Any) -> str:
 
 def _finish(session: Any, args: argparse.Namespace) -> int:
     """The calibration of every sample so far, as `calibrate` gives it; written with -o."""
-    res = session.finish()
+    res = worded(session.finish())
     if args.output:
         from ..io.files import atomic_write_text
 
@@ -338,6 +348,9 @@ def _finish(session: Any, args: argparse.Namespace) -> int:
         from ..report import write_report
 
         write_report(args.report, res)
+    if args.json:
+        print_json(res.to_dict())
+        return 0
     from ..summary import format_result
 
     print(format_result(res))

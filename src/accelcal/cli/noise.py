@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import re
 import warnings
@@ -15,7 +14,15 @@ import numpy as np
 from .._errors import AccelcalWarning, InputError, InsufficientDataError, Notice
 from .._format import raw_name
 from .._units import STANDARD_GRAVITY, convert
-from ._options import read_flags, read_keywords, still_flags, warnings_seen
+from ._flags import worded
+from ._options import (
+    json_flag,
+    print_json,
+    read_flags,
+    read_keywords,
+    still_flags,
+    warnings_seen,
+)
 
 __all__ = ["register"]
 
@@ -50,7 +57,7 @@ def register(sub: Any) -> None:
     n.add_argument("--stop", help="end of the span analysed (exclusive), like --start; "
                                   "default the end of the recording")
     still_flags(n)
-    n.add_argument("--json", action="store_true", help="print the readings as JSON")
+    json_flag(n, "the readings")
     n.add_argument("--plot", help="write the Allan deviation plot (PNG, SVG or PDF)")
     n.add_argument("--kalibr", help="write kalibr's imu.yaml noise fields (accelerometer, and "
                                    "gyroscope when the input has one)")
@@ -104,7 +111,10 @@ def _cmd_noise(args: argparse.Namespace) -> int:
 
             atomic_write_text(args.kalibr, kalibr)
         d["warnings"] = seen()
-    print(json.dumps(d, indent=2) if args.json else _format_noise(d))
+    if args.json:
+        print_json(d)
+    else:
+        print(_format_noise(worded(d)))
     return 0
 
 

@@ -3,14 +3,22 @@
 from __future__ import annotations
 
 import argparse
-import json
 import re
 from typing import Any
 
 import numpy as np
 
 from .._errors import InputError, InsufficientDataError
-from ._options import progress, read_flags, read_keywords, still_flags, still_keywords
+from ._flags import worded
+from ._options import (
+    json_flag,
+    print_json,
+    progress,
+    read_flags,
+    read_keywords,
+    still_flags,
+    still_keywords,
+)
 
 __all__ = ["register", "target_of"]
 
@@ -33,7 +41,7 @@ def register(sub: Any) -> None:
     p.add_argument("--target", default="0.5mg,200ppm,0.02deg",
                    help="1-sigma goals: offsets in mg, gains in ppm, angles in deg "
                         "(default 0.5mg,200ppm,0.02deg; any subset)")
-    p.add_argument("--json", action="store_true", help="print the plan as JSON")
+    json_flag(p, "the plan")
     read_flags(p)
     still_flags(p)
     p.set_defaults(func=_cmd_plan)
@@ -70,5 +78,8 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     finally:
         close()
     result = plan(periods, poses=args.poses, model=args.model, target=target)
-    print(json.dumps(result.to_dict(), indent=2) if args.json else str(result))
+    if args.json:
+        print_json(result.to_dict())
+    else:
+        print(worded(result))
     return 0

@@ -10,10 +10,13 @@ from typing import Any
 import numpy as np
 
 from .._errors import ConvergenceError, InsufficientDataError
-from ._flags import as_flags
+from ._flags import as_flags, worded
 from ._options import (
     fit_flags,
     fit_keywords,
+    json_flag,
+    print_json,
+    print_refusal,
     read_flags,
     read_keywords,
     still_flags,
@@ -35,8 +38,7 @@ def register(sub: Any) -> None:
     still_flags(r)
     r.add_argument("--noise", action="store_true",
                    help="also analyse noise on the longest still period")
-    r.add_argument("--json", action="store_true",
-                   help="print what was written as JSON (output, format, status, warnings)")
+    json_flag(r, "what was written (output, format, status, warnings)")
     r.set_defaults(func=_cmd_report)
 
 
@@ -49,15 +51,11 @@ def _cmd_report(args: argparse.Namespace) -> int:
         try:
             res, _rec = _report(args)
         except (InsufficientDataError, ConvergenceError) as exc:
-            if args.json:
-                print(json.dumps({"status": "refused", "reason": as_flags(str(exc)),
-                                  "output": args.output, "format": "html", "warnings": seen()},
-                                 indent=2))
+            print_refusal(args, exc, output=args.output, format="html", warnings=seen())
             raise
         if args.json:
-            print(json.dumps({"status": res.status.value, "output": args.output,
-                              "format": "html", "calibration_out": args.calibration_out,
-                              "warnings": seen()}, indent=2))
+            print_json({"status": res.status.value, "output": args.output, "format": "html",
+                        "calibration_out": args.calibration_out, "warnings": seen()})
     if not args.json:
         print(f"report -> {args.output} ({res.status.value})")
     return 0
@@ -72,7 +70,7 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
 
     rec = read(args.input, **read_keywords(args))
     try:
-        res = _calibrated(args, rec)
+        res = worded(_calibrated(args, rec))
     except (InsufficientDataError, ConvergenceError) as exc:
         still = refusal_periods(exc, rec, args)
         write_refusal_report(args.output, exc, still, recording=rec, model=args.model,

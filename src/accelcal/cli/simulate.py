@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
-from ._options import check_paths, plural
+from ._options import check_paths, json_flag, plural, print_json
 
 __all__ = ["check_seed", "register"]
 
@@ -39,7 +39,7 @@ def register(sub: Any) -> None:
     m.add_argument("--noise-mg", type=float,
                    help="white noise per sample, mg (default 4; rest: 100 ug/sqrt(Hz))")
     m.add_argument("--seed", type=int, default=None, help="random seed (default: fresh)")
-    m.add_argument("--json", action="store_true", help="print what was written as JSON")
+    json_flag(m, "what was written")
     m.set_defaults(func=_cmd_simulate, own_ranges=True)
 
 
@@ -178,9 +178,9 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     if args.truth is not None:
         atomic_write_text(args.truth, truth)
     if args.json:
-        print(json.dumps({"output": args.output, "samples": len(rec), "units": args.units,
-                          "fs": rec.fs, "duration_s": rec.duration, "still_intervals": still,
-                          "truth": args.truth}, indent=2))
+        print_json({"output": args.output, "samples": len(rec), "units": args.units,
+                    "fs": rec.fs, "duration_s": rec.duration, "still_intervals": still,
+                    "truth": args.truth})
     else:
         print(f"wrote {len(rec)} samples ({rec.duration:.0f} s, "
               f"{plural(still, 'still interval')}) -> {args.output}")

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
 from typing import Any
 
 from ._options import (
     check_paths,
+    json_flag,
     plain,
+    print_json,
     progress,
     read_flags,
     read_keywords,
@@ -24,7 +25,7 @@ def register(sub: Any) -> None:
     s = sub.add_parser("still", help="list the still periods of a recording")
     s.add_argument("input")
     s.add_argument("-o", "--output", help="write the periods as a table (.csv, .parquet)")
-    s.add_argument("--json", action="store_true", help="print the periods as JSON")
+    json_flag(s, "the periods")
     read_flags(s)
     still_flags(s)
     s.set_defaults(func=_cmd_still)
@@ -52,8 +53,8 @@ def _cmd_still(args: argparse.Namespace) -> int:
         write_columns(args.output, cols)
     if args.json:
         rows = [{k: plain(v[i]) for k, v in cols.items()} for i in range(len(periods))]
-        print(json.dumps({"threshold": periods.threshold, "units": periods.units,
-                          "periods": rows}, indent=2))
+        print_json({"threshold": periods.threshold, "units": periods.units,
+                    "periods": rows})
         return 0
     from ..summary import format_still
 
