@@ -162,11 +162,14 @@ def test_one_raw_period_plans_from_the_faces_and_meets_nothing(units):
     p = plan(still_from_points([[0, 0, 1.0]], units=units), target=Target(), poses=6)
     assert p.met is False and p.needed is not None and p.needed > 0
     assert p.now["periods"] == 1
-    assert all(np.isfinite(p.now[k]) for k in ("offset_mg", "gain_ppm", "angle_deg"))
+    # no period tells a direction: the uncertainties are the prior's, stated as undetermined
+    assert all(np.isnan(p.now[k]) for k in ("offset_mg", "gain_ppm", "angle_deg"))
     got = np.array([s.direction for s in p.next])
     assert sorted(map(tuple, np.round(got, 6))) == sorted(map(tuple, FACES))
     assert any("start from the faces" in n for n in p.notes)
-    _strict_json(json.dumps(p.to_dict()))
+    d = _strict_json(json.dumps(p.to_dict()))
+    assert d["now"] == {"offset_mg": None, "gain_ppm": None, "angle_deg": None, "periods": 1}
+    assert "1-sigma offsets undetermined, gains undetermined, angles undetermined" in str(p)
 
 
 def test_plan_to_dict_holds_no_nan():
@@ -197,3 +200,44 @@ def test_cli_plan_on_pure_noise_gives_valid_json_and_an_honest_target_line(tmp_p
     out = capsys.readouterr().out
     assert "nan" not in out and "met: you can stop" not in out
     assert "target 0.5 mg, 200 ppm, 0.02 deg: not met" in out
+
+
+def test_one_orientation_plans_no_pose_length_from_it_and_says_undetermined(tmp_path, capsys):
+    """A rest recording (one pose held 720 s): the next poses are not planned as held 720 s,
+    and uncertainties the prior sets (100 mg, 1e5 ppm) read "undetermined"."""
+    rest = tmp_path / "rest.csv"
+    assert run(["simulate", "rest", "--hours", "0.2", "--seed", "1", "-o", str(rest)]) == 0
+    capsys.readouterr()
+    assert run(["plan", str(rest)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("1 still period so far (triangular model): 1-sigma offsets "
+                          "undetermined, gains undetermined, angles undetermined\n"), out
+    assert "hold each about 5 s" in out and "e+0" not in out
+    assert "one orientation (held 720 s): a pose's length cannot be planned from it" in out
+    assert run(["plan", str(rest), "--json"]) == 0
+    d = _strict_json(capsys.readouterr().out)
+    assert d["hold_seconds"] == 5.0
+    assert d["now"] == {"offset_mg": None, "gain_ppm": None, "angle_deg": None, "periods": 1}
+
+
+def test_several_orientations_plan_the_median_pose_length_and_state_what_they_determine():
+    per = _session(sim.random_directions(12, rng=8), seed=8)
+    p = plan(per)
+    assert p.hold_seconds == pytest.approx(np.median(per.t_stop - per.t_start), rel=0.05)
+    assert not any("one orientation" in n for n in p.notes)
+    assert all(np.isfinite(p.now[k]) for k in ("offset_mg", "gain_ppm", "angle_deg"))
+    assert "undetermined" not in str(p)
+
+
+def test_an_uncertainty_the_prior_sets_is_undetermined_one_the_periods_set_is_stated():
+    from accelcal import guide
+
+    limit = {"offset_mg": 10.0, "gain_ppm": 1e4, "angle_deg": np.degrees(0.01)}  # 0.1 prior
+    assert pytest.approx(limit) == guide._LIMITS
+    stated = guide._stated({"offset_mg": 9.9, "gain_ppm": 1.01e4, "angle_deg": None})
+    assert stated["offset_mg"] == 9.9 and np.isnan(stated["gain_ppm"])
+    assert stated["angle_deg"] is None  # no such term in the model
+    # two faces: the prior alone sets what they leave free (exactly its 0.1: 100 mg)
+    p = plan(still_from_points([[0, 0, 1.0], [0, 0, -1.0]], units="g"), model="gain")
+    assert np.isnan(p.now["offset_mg"]) and np.isnan(p.now["gain_ppm"])
+    assert guide._sigmas(np.eye(6) / guide._PRIOR_SIGMA**2, "gain")["offset_mg"] == 100.0

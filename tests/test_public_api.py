@@ -39,7 +39,8 @@ PUBLIC = {
         "calibrate_gyro", "ferraris", "ferraris_session", "imu_session", "move_residuals",
         "random_gyro", "sections_from_json"],
     "accelcal.imu": ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section"],
-    "accelcal.guide": ["Plan", "Suggestion", "Target", "describe_direction", "plan"],
+    "accelcal.guide": ["Plan", "Suggestion", "Target", "describe_direction", "plan",
+                       "sigma_text"],
     "accelcal.live": ["LiveSession", "LiveUpdate"],
     "accelcal.ggir": [
         "COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "from_ggir", "parse_csv", "to_csv",

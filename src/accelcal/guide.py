@@ -23,6 +23,10 @@ variance ``J I^-1 J^T`` (Fedorov's sequential design); poses are chosen greedily
 
 The diagonal of ``I^-1`` gives the 1-sigma uncertainties: offsets ``1000 sigma_b`` mg,
 gains ``1e6 sigma_D_ii`` ppm, axis angles ``sigma_D_ij`` in radians (shown in degrees).
+``I`` includes a weak prior (0.1 on every unit-free parameter) so that it is invertible
+before the periods determine everything; a 1-sigma above a tenth of the prior's (the periods
+give less than 99 % of its information) is the prior's, not the data's, and is stated as
+undetermined (nan; null in JSON).
 
 References
 ----------
@@ -43,13 +47,17 @@ from ._errors import AccelcalWarning, InputError, InsufficientDataError
 from ._units import gravity_for_units
 from .still import StillPeriods
 
-__all__ = ["Plan", "Suggestion", "Target", "describe_direction", "plan"]
+__all__ = ["Plan", "Suggestion", "Target", "describe_direction", "plan", "sigma_text"]
 
 _PRIOR_SIGMA = 0.1  # unit-free prior on every parameter (10 % gain, 0.1 g offset): no data yet
 _TAU_DEFAULT = 3e-4  # per-period scatter assumed (0.3 mg) before a fit measures it
 _MIN_DOF = 6  # residual degrees of freedom from which the fit's scatter is taken as measured
 _NOISE_DEFAULT = 3e-3  # per-sample noise assumed (3 mg) when no period tells it
 _N_DEFAULT = 500  # samples of a pose when no period tells it (5 s at 100 Hz)
+_HOLD_DEFAULT_S = 5.0  # s a pose is held when the periods show one orientation only
+# a 1-sigma above this fraction of the prior's is the prior's (the periods give less than
+# 99 % of the information): undetermined
+_UNDETERMINED = 0.1
 _CANDIDATES = 2000  # directions on the sphere the next pose is chosen from
 _MAX_POSES = 60  # most poses `plan` adds when counting how many reach the target
 _PLAN_MODELS = ("sphere", "gain", "triangular", "full")
@@ -109,7 +117,8 @@ class Plan:
         The calibration model planned for.
     now : dict
         1-sigma uncertainties with the periods recorded so far (worst axis): ``offset_mg``,
-        ``gain_ppm``, ``angle_deg`` (None where the model has no such term), and ``periods``.
+        ``gain_ppm``, ``angle_deg`` (None where the model has no such term, nan where the
+        periods do not determine it), and ``periods``.
     next : tuple of Suggestion
         The poses to take, best first; each one's ``expected`` holds the uncertainties after
         it and the ones before it.
@@ -120,7 +129,8 @@ class Plan:
         Poses to add, chosen the same way, until the target is met (0 when met; None when
         not reached within 60 poses or without a target).
     hold_seconds : float
-        How long each pose is assumed held: the median still period so far.
+        How long each pose is assumed held: the median still period so far (5 s while the
+        periods show one orientation: how long that was held says nothing of a pose).
     """
 
     model: str
@@ -192,8 +202,9 @@ def plan(periods: StillPeriods, *, poses: int = 3, model: str = "triangular",
         info = state.information()
         base = _sigmas(info, state.model)
     chosen, infos = _greedy(info, state, poses)
-    nxt = tuple(Suggestion(u, describe_direction(u), _sigmas(i, state.model))
+    nxt = tuple(Suggestion(u, describe_direction(u), _stated(_sigmas(i, state.model)))
                 for u, i in zip(chosen, infos, strict=True))
+    base = _stated(base)
     now = {**base, "periods": len(periods)}
     met = needed = None
     if target is not None:
@@ -261,9 +272,24 @@ def _session(per: StillPeriods, model: str, fitted: Any = None) -> _Session:
     if not np.any(ok):  # e.g. one period in raw units: its direction is not known yet
         return _faces(empty, *notes, "the periods tell no direction yet: the poses start "
                                      "from the faces")
-    hold_n = float(np.median(n[ok]))
+    hold_n = _hold(per, n[ok], u[ok], fs, notes)
     hold_var = float(np.median(s[ok])) ** 2 / hold_n + tau**2
     return _Session(planned, u[ok], var[ok], hold_n, hold_var, tau, fs, tuple(notes))
+
+
+def _hold(per: StillPeriods, n: np.ndarray, u: np.ndarray, fs: float, notes: list[str]
+          ) -> float:
+    """Samples a next pose is held: the median period's, unless the periods show one
+    orientation only (a rest recording: its length is no pose's)."""
+    from .fit._checks import coverage_of
+
+    if coverage_of(u).distinct > 1:
+        return float(np.median(n))
+    held = float(np.sum(per.t_stop - per.t_start))
+    notes.append(f"the still periods show one orientation (held {held:.0f} s): a pose's "
+                 f"length cannot be planned from it; each next pose is planned as held "
+                 f"{_HOLD_DEFAULT_S:g} s")
+    return _HOLD_DEFAULT_S * fs
 
 
 def _faces(state: _Session, *notes: str) -> _Session:
@@ -366,6 +392,17 @@ def _sigmas(info: np.ndarray, model: str) -> dict[str, float | None]:
     return out
 
 
+_LIMITS = {"offset_mg": 1000.0 * _PRIOR_SIGMA * _UNDETERMINED,  # 10 mg
+           "gain_ppm": 1e6 * _PRIOR_SIGMA * _UNDETERMINED,  # 1 %
+           "angle_deg": math.degrees(_PRIOR_SIGMA * _UNDETERMINED)}  # 0.57 degree
+
+
+def _stated(sigma: dict[str, float | None]) -> dict[str, float | None]:
+    """`sigma` with the uncertainties the prior sets, not the periods, as nan."""
+    return {k: math.nan if v is not None and not v <= _LIMITS[k] else v
+            for k, v in sigma.items()}
+
+
 def _round(x: float) -> float:
     return float(f"{x:.3g}")
 
@@ -406,7 +443,7 @@ def _greedy(info: np.ndarray, state: _Session, k: int
 def _needed(info: np.ndarray, state: _Session, target: Target) -> int | None:
     """Poses to add, chosen greedily, before the target is met (None beyond 60)."""
     for n, i in enumerate(_greedy(info, state, _MAX_POSES)[1], start=1):
-        if target.met_by(_sigmas(i, state.model)):
+        if target.met_by(_stated(_sigmas(i, state.model))):
             return n
     return None
 
@@ -443,17 +480,31 @@ def describe_direction(u: Any) -> str:
 
 
 _UNIT = {"offset_mg": "mg", "gain_ppm": "ppm", "angle_deg": "deg"}
+_NAMES = {"offset_mg": "offsets", "gain_ppm": "gains", "angle_deg": "angles"}
+
+
+def sigma_text(sigma: dict[str, Any]) -> str:
+    """1-sigma uncertainties (as `Plan.now` or `Suggestion.expected`) in words: each term
+    of the model with its unit, "undetermined" where the periods do not determine it.
+
+    >>> sigma_text({"offset_mg": 0.123456, "gain_ppm": float("nan"), "angle_deg": None})
+    'offsets 0.123 mg, gains undetermined'
+    """
+    parts = []
+    for key, name in _NAMES.items():
+        v = sigma.get(key)
+        if v is not None:
+            parts.append(f"{name} {v:.3g} {_UNIT[key]}" if math.isfinite(v)
+                         else f"{name} undetermined")
+    return ", ".join(parts)
 
 
 def format_plan(p: Plan) -> str:
     """The plan as lines a person reads at the bench."""
-    def fig(d: dict[str, Any]) -> str:
-        parts = [f"offsets {d['offset_mg']:.3g} mg", f"gains {d['gain_ppm']:.3g} ppm"]
-        if d.get("angle_deg") is not None:
-            parts.append(f"angles {d['angle_deg']:.3g} deg")
-        return ", ".join(parts)
-
-    lines = [f"{p.now['periods']} still periods so far ({p.model} model): 1-sigma {fig(p.now)}"]
+    fig = sigma_text
+    n = p.now["periods"]
+    lines = [f"{n} still period{'' if n == 1 else 's'} so far ({p.model} model): "
+             f"1-sigma {fig(p.now)}"]
     if p.target is not None:
         goal = {k: v for k, v in p.target.to_dict().items() if v is not None}
         lines.append("target " + ", ".join(f"{v:g} {_UNIT[k]}" for k, v in goal.items()) + ": "

@@ -298,13 +298,10 @@ def _status(up: Any) -> str:
     lines = [f"-- {len(up.periods)} still periods"]
     if up.plan is not None:
         lines.append(_sphere(up.plan, up))
+        from ..guide import sigma_text
+
         p = up.plan
-        now = p.now
-        figs = [f"offsets {now['offset_mg']:.3g} mg", f"gains {now['gain_ppm']:.3g} ppm"]
-        if now.get("angle_deg") is not None:
-            figs.append(f"angles {now['angle_deg']:.3g} deg")
-        lines.append("1-sigma: " + ", ".join(figs)
-                     + (" (target met)" if p.met else ""))
+        lines.append(f"1-sigma: {sigma_text(p.now)}" + (" (target met)" if p.met else ""))
         if up.refusal:
             lines.append(f"not yet: {up.refusal.split(';')[0]}")
         if p.next and not p.met:

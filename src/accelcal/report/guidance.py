@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import AccelcalError, AccelcalWarning
-from ..guide import Plan, Target, plan
+from ..guide import Plan, Target, plan, sigma_text
 from ..still import StillPeriods
 
 __all__ = ["POSES", "guidance_html", "next_poses", "sigma_text", "target_text"]
@@ -53,17 +53,6 @@ def target_text(target: Target) -> str:
         v = getattr(target, key)
         if v is not None:
             parts.append(f"{v:g} {unit}")
-    return ", ".join(parts)
-
-
-def sigma_text(sigma: dict[str, Any]) -> str:
-    """1-sigma uncertainties (as `Plan.now` or `Suggestion.expected`) in words."""
-    parts = []
-    for key, name, unit in (("offset_mg", "offsets", "mg"), ("gain_ppm", "gains", "ppm"),
-                            ("angle_deg", "angles", "deg")):
-        v = sigma.get(key)
-        if v is not None:
-            parts.append(f"{name} {v:.3g} {unit}")
     return ", ".join(parts)
 
 
