@@ -81,3 +81,30 @@ def test_still_table_shows_dated_periods_on_their_clock():
     local = format_still(dated, {"time_is_local": True})
     assert local.splitlines()[0].endswith("times on the device's clock, its zone not stated")
     assert "t_start" in format_still(per).splitlines()[1]
+
+
+@pytest.mark.parametrize("units", ["g", "m/s^2", "counts"])
+def test_still_table_writes_each_column_in_one_format(units):
+    """Every mean reads with the same decimals (not 0.951 beside 0.949598), std_max too,
+    and each cell is its value to those decimals."""
+    rec = simulate.lab_session(simulate.random_sensor(units, rng=4), rng=4).recording
+    per = accelcal.find_still(rec)
+    rows = format_still(per).splitlines()[2:]
+    assert len(rows) == len(per)
+    cells = np.array([r.split()[4:8] for r in rows])  # mean_x, mean_y, mean_z, std_max
+    for block, values in ((cells[:, :3], per.mean), (cells[:, 3:], per.std.max(axis=1)[:, None])):
+        decimals = {len(c.partition(".")[2]) for c in block.ravel()}
+        assert len(decimals) == 1 and "e" not in "".join(block.ravel()), block
+        d = decimals.pop()
+        np.testing.assert_allclose(block.astype(float), values, rtol=0, atol=0.51 * 10.0**-d)
+    assert len({len(r.rstrip()) for r in rows}) == 1  # the columns line up
+
+
+def test_column_spec_gives_the_largest_value_its_digits():
+    from accelcal._format import column_spec
+
+    assert column_spec([0.951, -0.949598]) == ".6f"
+    assert column_spec([32292.0, 36350.7]) == ".1f" and column_spec([4e6, 1.0]) == ".0f"
+    assert column_spec([4.1e-3, 3.9e-3], digits=4) == ".6f"
+    assert column_spec([2e-9]) == ".5e" and column_spec([3e12]) == ".5e"
+    assert column_spec([0.0, np.nan]) == ".5f"

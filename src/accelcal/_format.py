@@ -16,7 +16,8 @@ import numpy as np
 from ._units import STANDARD_GRAVITY, convert, to_mg
 from .model import Calibration
 
-__all__ = ["describe", "details", "error_unit", "matrix_lines", "raw_name", "short"]
+__all__ = ["column_spec", "describe", "details", "error_unit", "matrix_lines", "raw_name",
+           "short"]
 
 
 
@@ -63,6 +64,26 @@ def _spec(values: np.ndarray, digits: int = 7) -> str:
         decimals = max(digits - 1 - int(np.floor(np.log10(big))) if big else digits - 1, 1)
         return f".{decimals}f"
     return f".{digits - 1}e"
+
+
+def column_spec(values: Any, digits: int = 6) -> str:
+    """One format for a column of a table: fixed point with the decimals that give its
+    largest value `digits` significant digits (none for large whole numbers), scientific
+    only where fixed point cannot show the magnitude (below 1e-6 or from 1e12).
+
+    >>> [format(v, column_spec([0.951, -0.949598, 0.01])) for v in (0.951, -0.949598)]
+    ['0.951000', '-0.949598']
+    >>> column_spec([32292.0, 36350.7]), column_spec([4.127e-3, 3.97e-3], digits=4)
+    ('.1f', '.6f')
+    """
+    v = np.abs(np.asarray(values, dtype=float))
+    v = v[np.isfinite(v)]
+    big = float(v.max()) if v.size else 0.0
+    if big == 0.0:
+        return f".{digits - 1}f"
+    if not 1e-6 <= big < 1e12:
+        return f".{digits - 1}e"
+    return f".{max(digits - 1 - int(np.floor(np.log10(big))), 0)}f"
 
 
 def matrix_lines(value: np.ndarray, sigma: np.ndarray | None = None,

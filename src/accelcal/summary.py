@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._clock import instant_text
-from ._format import describe, details, raw_name
+from ._format import column_spec, describe, details, raw_name
 from ._units import POSE_NAMES
 from .still import StillPeriods
 
@@ -47,11 +47,13 @@ def format_still(p: StillPeriods, metadata: Mapping[str, Any] | None = None) -> 
         width = len(_clock(p.t_start[0], local, zone, first))
         if local and zone is None:
             head += "; times on the device's clock, its zone not stated"
-        rows = [head, f"   #  {'start':<{width}}  length s      n       mean_x       mean_y"
-                      "       mean_z     std_max  pose"]
+    means, std = _column(p.mean, 6, 12), _column(np.max(p.std, axis=1), 4, 11)
+    wm, ws = (len(c.flat[0]) if c.size else w for c, w in ((means, 12), (std, 11)))
+    names = " ".join(f"mean_{a}".rjust(wm) for a in "xyz") + f" {'std_max':>{ws}}  pose"
+    if dated:
+        rows = [head, f"   #  {'start':<{width}}  length s      n {names}"]
     else:
-        rows = [head, "   #    t_start     t_stop      n       mean_x       mean_y       mean_z"
-                      "     std_max  pose"]
+        rows = [head, f"   #    t_start     t_stop      n {names}"]
     for i in range(len(p)):
         pose = POSE_NAMES[p.pose[i]] if p.pose[i] >= 0 else ""
         if dated:
@@ -59,11 +61,19 @@ def format_still(p: StillPeriods, metadata: Mapping[str, Any] | None = None) -> 
                     f"{p.t_stop[i] - p.t_start[i]:8.2f}")
         else:
             span = f"{p.t_start[i]:10.2f} {p.t_stop[i]:10.2f}"
-        rows.append(
-            f"{i:4d} {' ' if dated else ''}{span} {p.n[i]:6d} "
-            + " ".join(f"{v:12.6g}" for v in p.mean[i])
-            + f" {np.max(p.std[i]):11.4g}  {pose}")
+        rows.append(f"{i:4d} {' ' if dated else ''}{span} {p.n[i]:6d} "
+                    + " ".join(means[i]) + f" {std[i]}  {pose}")
     return "\n".join(rows)
+
+
+def _column(values: np.ndarray, digits: int, width: int) -> np.ndarray:
+    """The cells of a column of numbers (or of a (k, 3) block: one format for its three
+    columns, as they read the same axes), in one format (`column_spec`), right-aligned to
+    one width of at least `width`."""
+    spec = column_spec(values, digits)
+    cells = np.array([format(float(v), spec) for v in np.ravel(values)], dtype=object)
+    w = max([width, *map(len, cells)])
+    return np.array([c.rjust(w) for c in cells], dtype=object).reshape(np.shape(values))
 
 
 def _clock(t: float, local: bool, zone: str | None, first: float | None = None) -> str:
