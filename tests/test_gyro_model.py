@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import math
+import re
 
 import numpy as np
 import pytest
@@ -77,7 +79,8 @@ def test_result_section_round_trips_through_json():
     assert back.diagnostics.dop == pytest.approx(res.diagnostics.dop)
     text = str(res)
     assert res.calibration.raw_units == "unknown"  # no natural zero rate: not called a bias
-    assert "zero-rate offset (deg/s from raw 0): " in text and "bias (deg/s" not in text
+    assert "zero-rate reading (raw units): " in text and "bias (deg/s" not in text
+    assert "from raw 0" not in text  # a rate at raw 0 means nothing without a natural zero
     assert "gains" in text and "misalignment" in text and "+-" in text
     with pytest.raises(accelcal.InputError, match=r"GyroCalibration\.from_dict"):
         GyroResult.from_dict({"matrix": d["matrix"], "offset": d["offset"]})
@@ -90,6 +93,27 @@ def test_the_bias_is_named_a_bias_only_for_physical_raw_units(raw_units):
                          raw_units=raw_units)
     lines = str(res).splitlines()
     physical = raw_units != "counts"
-    assert lines[1].startswith("bias (deg/s):   " if physical
-                               else "zero-rate offset (deg/s from raw 0): ")
+    assert lines[1].startswith("bias (deg/s): " if physical
+                               else f"zero-rate reading ({raw_units}): ")
     assert any(x.startswith("bias (deg/s)") for x in lines) is physical
+    assert not any("from raw 0" in x for x in lines)
+
+
+@pytest.mark.parametrize("raw_units", ["deg/s", "counts"])
+def test_the_zero_rate_reading_is_shown_in_raw_units_to_its_sigmas_digits(raw_units):
+    """Counts read "x 32771.53 +- 0.70" (the reading in counts, 1-sigma through the axis'
+    gain), not a rate from raw 0 with four decimals whatever its precision."""
+    sim = imu_session(rng=4, n_poses=12, raw_units=raw_units)
+    res = calibrate_gyro(sim.recording, sim.gyro, sim.accel.truth.canonical(), units="deg/s",
+                         raw_units=raw_units)
+    cal, unc = res.calibration, res.uncertainty
+    line = next(x for x in str(res).splitlines() if x.startswith("zero-rate reading"))
+    cells = re.findall(r"([xyz]) (-?\d+\.?\d*) \+- (\d+\.?\d*)", line)
+    assert [c[0] for c in cells] == ["x", "y", "z"], line
+    sigma = unc.bias_dps / cal.gains  # deg/s per raw unit: the output units here
+    for (_, value, sd), c, s in zip(cells, cal.bias, sigma, strict=True):
+        decimals = len(value.partition(".")[2])
+        assert decimals == len(sd.partition(".")[2]) == max(1 - math.floor(math.log10(s)), 0)
+        assert float(value) == pytest.approx(c, abs=0.51 * 10.0**-decimals)
+        assert float(sd) == pytest.approx(s, abs=0.51 * 10.0**-decimals)
+        assert 10 <= float(sd) * 10**decimals < 100  # two significant digits

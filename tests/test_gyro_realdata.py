@@ -90,3 +90,21 @@ def test_xsens_g_sensitivity_explains_most_of_the_moves_residual(xsens):
     assert full_g.diagnostics.rms_deg < 0.4 * float(np.sqrt(np.mean(theirs ** 2)))
     k = np.degrees(np.abs(full_g.calibration.g_sensitivity))
     assert 0.05 < k.max() < 0.3  # deg/s per g: a MEMS gyroscope's size
+
+
+def test_xsens_counts_show_the_zero_rate_reading_in_counts_beside_imu_tks(xsens):
+    """Raw counts have no natural zero: the text gives the zero-rate reading in counts to
+    its sigma's digits (imu_tk's 32777.1, 32459.8, 32511.8 beside it), not a rate of
+    +395.2217 deg/s "from raw 0"."""
+    _, _, _, res = xsens
+    lines = str(res).splitlines()
+    assert not any("from raw 0" in x or x.startswith("bias (deg/s)") for x in lines)
+    line = next(x for x in lines if x.startswith("zero-rate reading (counts): "))
+    cells = line.split(": ", 1)[1].split("  ")
+    values = [float(c.split()[1]) for c in cells]
+    sigmas = [float(c.split()[3]) for c in cells]
+    assert [c.split()[0] for c in cells] == ["x", "y", "z"]
+    assert all(0.1 < s < 10 for s in sigmas)  # counts, not deg/s
+    assert all(len(c.split()[1].partition(".")[2]) == 2 for c in cells)  # 0.70: 2 decimals
+    np.testing.assert_allclose(values, res.calibration.bias, rtol=0, atol=0.006)
+    assert np.all(np.abs(np.array(values) - IMU_TK_GYRO[2]) < 10)  # imu_tk's, within counts

@@ -286,6 +286,18 @@ class GyroDiagnostics:
                 "converged": self.converged, "skipped": self.skipped}
 
 
+def _with_sigma(value: float, sigma: float, *, sign: bool = False) -> str:
+    """``value +- sigma`` to the decimals of the sigma's second significant digit.
+
+    >>> _with_sigma(32771.5318, 0.7012), _with_sigma(0.1234, 0.0084, sign=True)
+    ('32771.53 +- 0.70', '+0.1234 +- 0.0084')
+    """
+    if not (math.isfinite(sigma) and sigma > 0):
+        return f"{value:{'+' if sign else ''}.6g}"
+    d = max(1 - math.floor(math.log10(sigma)), 0)
+    return f"{value:{'+' if sign else ''}.{d}f} +- {sigma:.{d}f}"
+
+
 @dataclass(frozen=True, eq=False)
 class GyroResult:
     """A gyroscope calibration with its 1-sigma uncertainty and the fit's diagnostics."""
@@ -340,21 +352,24 @@ class GyroResult:
         return cls(cal, unc, diag, tuple(d.get("warnings", ())))
 
     def __str__(self) -> str:
-        """Bias (deg/s), gains and misalignments with their 1-sigma, and the move residuals."""
+        """Bias (deg/s; for raw units in deg/s or rad/s), the zero-rate reading in raw units,
+        gains and misalignments with their 1-sigma (each value to its sigma's digits), and
+        the move residuals."""
         cal, unc, dg = self.calibration, self.uncertainty, self.diagnostics
         k = to_output("deg/s") / to_output(cal.units)
         bias = cal.matrix @ cal.bias * k  # the rate a still gyroscope reads, deg/s
         gains = cal.gains
         mis = cal.misalignment_deg
         physical = cal.raw_units in _PER_RAD  # counts (or unknown units): no natural zero
+        raw = cal.raw_units if cal.raw_units != "unknown" else "raw units"
+        # the zero-rate reading's 1-sigma in raw units: the rate's, through each axis' gain
+        sigma_raw = unc.bias_dps / (k * gains)
         lines = [
             f"gyroscope ({dg.method}, model {dg.model}): {len(dg.moves)} moves, "
             f"residual RMS {dg.rms_deg:.3f} deg, {dg.n_still} still periods",
-            ("bias (deg/s):   " if physical else "zero-rate offset (deg/s from raw 0): ")
-            + "  ".join(f"{a} {b:+.4f} +- {s:.4f}"
-                        for a, b, s in zip("xyz", bias, unc.bias_dps, strict=True)),
-            f"zero-rate reading ({cal.raw_units if cal.raw_units != 'unknown' else 'raw units'}"
-            "): " + "  ".join(f"{a} {c:.6g}" for a, c in zip("xyz", cal.bias, strict=True)),
+            f"zero-rate reading ({raw}): " + "  ".join(
+                f"{a} {_with_sigma(c, s)}" for a, c, s in zip("xyz", cal.bias, sigma_raw,
+                                                              strict=True)),
             f"gains ({cal.units} per raw unit): " + "  ".join(
                 f"{a} {g:.6g} +- {p:.3f} %" for a, g, p in zip("xyz", gains, unc.gain_pct,
                                                               strict=True)),
@@ -364,6 +379,10 @@ class GyroResult:
             parts = [f"{a}->{'xyz'[i]} {mis[i, j]:+.3f} +- {unc.misalignment_deg[i, j]:.3f}"
                      for i in range(3) if i != j]
             lines.append("   " + "   ".join(parts))
+        if physical:  # a rate of its own: raw 0 is no rate for counts (no natural zero)
+            lines.insert(1, "bias (deg/s): " + "  ".join(
+                f"{a} {_with_sigma(b, s, sign=True)}"
+                for a, b, s in zip("xyz", bias, unc.bias_dps, strict=True)))
         if cal.g_sensitivity is not None and unc.g_sensitivity is not None:
             lines.append("g-sensitivity (deg/s per g; row: gyro axis, column: force axis):")
             for i, a in enumerate("xyz"):
