@@ -476,3 +476,26 @@ def test_noise_through_a_calibration(capsys: pytest.CaptureFixture[str], rest: P
     assert _one_line(err) == (f"{rest}: holds g (from the norms) but {cal} was fitted to "
                               "counts; give the calibration of this sensor, or --raw-units if "
                               "the file's units are wrong")
+
+
+def test_json_cluster_times_are_the_grid_without_float_noise(capsys: pytest.CaptureFixture[str],
+                                                             tmp_path: Path) -> None:
+    """A rate estimated from time stamps (250.00000000003 Hz) makes tau = m / fs read
+    0.0039999999999995595; the JSON holds the grid's 0.004, the fitted readings whole."""
+    from accelcal.noise import characterise
+
+    rec = simulate_rest(0.05, 250.0, rng=3)
+    src = tmp_path / "rest.csv"
+    write_table(src, Recording(acc=rec.acc, fs=250.0, time=np.arange(len(rec)) * 0.004))
+    code, out, err = cli_call(capsys, "noise", src, "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["fs"] != 250.0  # the rate the time stamps give, to the last bit
+    x = d["axes"]["x"]
+    m = np.round(np.array(x["tau"]) * 250.0)
+    assert x["tau"] == [float(f"{k / 250.0:.12g}") for k in m] and x["tau"][0] == 0.004
+    reading = x["readings"]["noise_density"]
+    assert reading["tau_min"] in x["tau"] and reading["tau_max"] in x["tau"]
+    curve = characterise(rec.acc, d["fs"], units="g")
+    np.testing.assert_allclose(x["tau"], curve.curve.tau, rtol=1e-12, atol=0)  # rounding
+    assert x["noise_density"] == curve.axes["x"].noise_density.value  # fitted: kept whole

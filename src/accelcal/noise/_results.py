@@ -120,8 +120,8 @@ class Reading:
             "sigma": self.sigma,
             "low": self.low,
             "high": self.high,
-            "tau_min": self.tau_min,
-            "tau_max": self.tau_max,
+            "tau_min": grid_time(self.tau_min),
+            "tau_max": grid_time(self.tau_max),
             "reason": self.reason,
         }
 
@@ -185,8 +185,8 @@ class NoiseReport:
                 "random_walk": ax.random_walk,
             }
             entry: dict[str, Any] = {key: r.value for key, r in readings.items()}
-            entry["bias_instability_tau"] = ax.bias_instability_tau
-            entry["tau"] = [float(t) for t in self.curve.tau]
+            entry["bias_instability_tau"] = grid_time(ax.bias_instability_tau)
+            entry["tau"] = [grid_time(t) for t in self.curve.tau]
             entry["adev"] = [float(v) for v in adev]
             entry["adev_low"] = [float(v) for v in low]
             entry["adev_high"] = [float(v) for v in high]
@@ -199,6 +199,21 @@ class NoiseReport:
             "n_samples": int(self.curve.n_samples),
             "axes": axes,
         }
+
+
+_GRID_DIGITS = 12  # a cluster time m / fs is exact to ~1e-15; its last digits are noise
+
+
+def grid_time(tau: float | None) -> float | None:
+    """A cluster time of the grid ``m / fs`` as JSON holds it: rounded to 12 significant
+    digits, so that the float noise of the division (and of a rate estimated from time
+    stamps) does not show as 0.0039999999999995595 for 4 ms. Fitted readings are kept
+    whole.
+
+    >>> grid_time(1 / 250.00000000002754), grid_time(65.53599999999278), grid_time(None)
+    (0.004, 65.536, None)
+    """
+    return None if tau is None else float(f"{float(tau):.{_GRID_DIGITS}g}")
 
 
 def _mul(v: float | None, factor: float) -> float | None:
