@@ -40,7 +40,8 @@ PUBLIC = {
         "random_gyro", "sections_from_json"],
     "accelcal.imu": ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section",
                      "join_gyro"],
-    "accelcal.guide": ["Plan", "Suggestion", "Target", "describe_direction", "plan"],
+    "accelcal.guide": ["Plan", "Suggestion", "Target", "describe_direction", "plan",
+                       "sigma_text"],
     "accelcal.live": ["LiveSession", "LiveUpdate"],
     "accelcal.ggir": [
         "COLUMNS", "EXTRA_COLUMNS", "GgirCoefficients", "exact_form", "from_ggir", "parse_csv",

@@ -9,7 +9,7 @@ import numpy as np
 
 from ._clock import instant_text
 from ._explain import model_choice
-from ._format import describe, details, raw_name
+from ._format import column_spec, describe, details, raw_name
 from ._units import POSE_NAMES
 from .still import StillPeriods
 
@@ -17,7 +17,7 @@ if TYPE_CHECKING:
     from .fit import CalibrationResult
     from .simulate import Simulation
 
-__all__ = ["describe", "format_demo", "format_result", "format_still"]
+__all__ = ["demo_parameters", "describe", "format_demo", "format_result", "format_still"]
 
 
 def format_result(res: CalibrationResult) -> str:
@@ -55,11 +55,13 @@ def format_still(p: StillPeriods, metadata: Mapping[str, Any] | None = None) -> 
         width = len(_clock(p.t_start[0], local, zone, first))
         if local and zone is None:
             head += "; times on the device's clock, its zone not stated"
-        rows = [head, f"   #  {'start':<{width}}  length s      n       mean_x       mean_y"
-                      "       mean_z     std_max  pose"]
+    means, std = _column(p.mean, 6, 12), _column(np.max(p.std, axis=1), 4, 11)
+    wm, ws = (len(c.flat[0]) if c.size else w for c, w in ((means, 12), (std, 11)))
+    names = " ".join(f"mean_{a}".rjust(wm) for a in "xyz") + f" {'std_max':>{ws}}  pose"
+    if dated:
+        rows = [head, f"   #  {'start':<{width}}  length s      n {names}"]
     else:
-        rows = [head, "   #    t_start     t_stop      n       mean_x       mean_y       mean_z"
-                      "     std_max  pose"]
+        rows = [head, f"   #    t_start     t_stop      n {names}"]
     for i in range(len(p)):
         pose = POSE_NAMES[p.pose[i]] if p.pose[i] >= 0 else ""
         if dated:
@@ -67,11 +69,19 @@ def format_still(p: StillPeriods, metadata: Mapping[str, Any] | None = None) -> 
                     f"{p.t_stop[i] - p.t_start[i]:8.2f}")
         else:
             span = f"{p.t_start[i]:10.2f} {p.t_stop[i]:10.2f}"
-        rows.append(
-            f"{i:4d} {' ' if dated else ''}{span} {p.n[i]:6d} "
-            + " ".join(f"{v:12.6g}" for v in p.mean[i])
-            + f" {np.max(p.std[i]):11.4g}  {pose}")
+        rows.append(f"{i:4d} {' ' if dated else ''}{span} {p.n[i]:6d} "
+                    + " ".join(means[i]) + f" {std[i]}  {pose}")
     return "\n".join(rows)
+
+
+def _column(values: np.ndarray, digits: int, width: int) -> np.ndarray:
+    """The cells of a column of numbers (or of a (k, 3) block: one format for its three
+    columns, as they read the same axes), in one format (`column_spec`), right-aligned to
+    one width of at least `width`."""
+    spec = column_spec(values, digits)
+    cells = np.array([format(float(v), spec) for v in np.ravel(values)], dtype=object)
+    w = max([width, *map(len, cells)])
+    return np.array([c.rjust(w) for c in cells], dtype=object).reshape(np.shape(values))
 
 
 def _clock(t: float, local: bool, zone: str | None, first: float | None = None) -> str:
@@ -90,7 +100,6 @@ def format_demo(sim: Simulation, res: CalibrationResult) -> str:
     res : CalibrationResult
         The calibration of ``sim.recording`` (`accelcal.calibrate`).
     """
-    est, true = res.calibration.canonical(), sim.truth.canonical()
     r = sim.recording
     out = [
         f"accelcal demo: a simulated hand-placed lab session, {len(sim.still)} poses, "
@@ -101,20 +110,27 @@ def format_demo(sim: Simulation, res: CalibrationResult) -> str:
         "true vs estimated (canonical triangular form, f = R raw + b):",
         "            true            estimated        error / sigma",
     ]
-    su = res.uncertainty
-    names = ["R_xx", "R_xy", "R_xz", "R_yy", "R_yz", "R_zz"]
-    idx = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
-    for nm, (i, j) in zip(names, idx, strict=True):
-        e, t = est.matrix[i, j], true.matrix[i, j]
-        out.append(f"  {nm}  {t: .9g}  {e: .9g}   {_ratio(e - t, su.matrix[i, j])}")
-    for k, ax in enumerate("xyz"):
-        e, t = est.offset[k], true.offset[k]
-        out.append(f"  b_{ax}   {t: .9g}  {e: .9g}   {_ratio(e - t, su.offset[k])}")
+    for nm, t, e, sigma in demo_parameters(sim, res):
+        pad = " " if nm.startswith("b_") else ""
+        out.append(f"  {nm}  {pad}{t: .9g}  {e: .9g}   {_ratio(e - t, sigma)}")
     out += ["", "norms of the first still periods (g): before (raw as read) | after | truth"]
     f = res.calibration.apply(res.still.mean[:6])
     for m, fi in zip(res.still.mean[:6], f, strict=True):
         out.append(f"  {np.linalg.norm(m):12.6g} | {np.linalg.norm(fi):.6f} | 1.000000")
     return "\n".join(out)
+
+
+def demo_parameters(sim: Simulation, res: CalibrationResult
+                    ) -> list[tuple[str, float, float, float]]:
+    """(name, true, estimated, 1-sigma) of each parameter of the canonical triangular form
+    (``R_xx`` ... ``R_zz``, ``b_x`` ... ``b_z``) of a simulated session's calibration."""
+    est, true = res.calibration.canonical(), sim.truth.canonical()
+    su = res.uncertainty
+    idx = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)]
+    rows = [(f"R_{'xyz'[i]}{'xyz'[j]}", float(true.matrix[i, j]), float(est.matrix[i, j]),
+             float(su.matrix[i, j])) for i, j in idx]
+    return rows + [(f"b_{ax}", float(true.offset[k]), float(est.offset[k]),
+                    float(su.offset[k])) for k, ax in enumerate("xyz")]
 
 
 def _ratio(err: float, sigma: float) -> str:

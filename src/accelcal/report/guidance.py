@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import AccelcalError, AccelcalWarning
-from ..guide import Plan, Target, plan
+from ..guide import Plan, Target, plan, sigma_text
 from ..still import StillPeriods
 
 __all__ = ["POSES", "SESSION_HOURS", "guidance_html", "is_session", "next_poses",
@@ -74,17 +74,6 @@ def target_text(target: Target) -> str:
         v = getattr(target, key)
         if v is not None:
             parts.append(f"{v:g} {unit}")
-    return ", ".join(parts)
-
-
-def sigma_text(sigma: dict[str, Any]) -> str:
-    """1-sigma uncertainties (as `Plan.now` or `Suggestion.expected`) in words."""
-    parts = []
-    for key, name, unit in (("offset_mg", "offsets", "mg"), ("gain_ppm", "gains", "ppm"),
-                            ("angle_deg", "angles", "deg")):
-        v = sigma.get(key)
-        if v is not None:
-            parts.append(f"{name} {v:.3g} {unit}")
     return ", ".join(parts)
 
 
