@@ -157,7 +157,7 @@ def to_ggir(cal: Calibration, still_means: np.ndarray | None = None,
     Examples
     --------
     >>> cal = Calibration(matrix=[[1.01, 0, 0], [0, 0.99, 0], [0, 0, 1.0]],
-    ...                   offset=[0.02, 0.0, -0.01], model="gain")
+    ...                   offset=[0.02, 0.0, -0.01], model="gain", units="g", raw_units="g")
     >>> c = to_ggir(cal)
     >>> c.exact, c.scale.tolist(), c.offset.round(6).tolist()
     (True, [1.01, 0.99, 1.0], [0.019802, 0.0, -0.01])
@@ -197,7 +197,12 @@ def exact_form(cal: Calibration) -> GgirCoefficients | None:
     """GGIR's coefficients of `cal` when it is of GGIR's form (diagonal matrix, no gain
     drift, raw data and output in g or m/s^2), else None.
 
-    >>> exact_form(Calibration(matrix=[[1, 0.01, 0], [0, 1, 0], [0, 0, 1]], offset=[0, 0, 0]))
+    >>> exact_form(Calibration(matrix=[[1, 0.01, 0], [0, 1, 0], [0, 0, 1]], offset=[0, 0, 0],
+    ...                        units="g", raw_units="g")) is None
+    True
+    >>> exact_form(Calibration(matrix=[[2, 0, 0], [0, 1, 0], [0, 0, 1]], offset=[1, 0, 0],
+    ...                        units="g", raw_units="g")).offset.tolist()
+    [0.5, 0.0, 0.0]
     """
     to_g_raw, to_g_out = convert(cal.raw_units, "g"), convert(cal.units, "g")
     if to_g_raw is None or to_g_out is None:
