@@ -27,15 +27,20 @@ _CHANNELS = ("time", "temperature", "gyro", "pose")
 def input_kind(path: str | Path) -> str:
     """``"ros bag"``, ``"ulog"``, ``"device"`` or ``"table"``: which reader `path` goes to."""
     from . import DEVICE_SUFFIXES
+    from .files import check_input_file
     from .rosbag import is_rosbag
 
     p = Path(path)
     if p.suffix.lower() == ".ulg":
         return "ulog"
-    if p.is_file():
-        with p.open("rb") as f:
-            if f.read(len(ULOG_MAGIC)) == ULOG_MAGIC:
-                return "ulog"
+    try:
+        if p.is_file():
+            with p.open("rb") as f:
+                if f.read(len(ULOG_MAGIC)) == ULOG_MAGIC:
+                    return "ulog"
+    except (OSError, RuntimeError):  # a name too long, no permission: say which, in one line
+        check_input_file(p)
+        raise
     if is_rosbag(p):
         return "ros bag"
     return "device" if p.suffix.lower() in DEVICE_SUFFIXES else "table"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import glob
 import hashlib
 import os
@@ -30,21 +31,77 @@ __all__ = [
 
 def check_input_file(path: Any) -> Path:
     """Return `path` as a Path after checking that it names a readable file (or a ROS 2
-    bag, a folder with its ``metadata.yaml``)."""
+    bag, a folder with its ``metadata.yaml``).
+
+    Every way an input can fail to open is one `InputError` naming the path: missing, a
+    broken symbolic link or a loop of them, a name too long, a name that is not UTF-8 (the
+    table libraries take UTF-8 names only), a folder, a pipe or device, no permission.
+    """
     p = Path(path)
-    if not p.exists():
-        raise InputError(f"{p}: no such file")
-    if p.is_dir():
+    _check_name(p)
+    mode = _mode(p)
+    if stat.S_ISDIR(mode):
         if (p / "metadata.yaml").is_file() and os.access(p, os.R_OK):
             return p
         raise InputError(f"{p}: is a directory, expected a file")
-    kind = _not_regular(p)
+    kind = _kind_of_mode(mode)
     if kind:
         raise InputError(f"{p}: is {kind}, not a regular file; give a file (reading from "
                          "pipes and devices is not supported)")
     if not os.access(p, os.R_OK):
         raise InputError(f"{p}: permission denied")
+    try:  # os.access answers for the real user; root on a network share can still fail
+        with p.open("rb"):
+            pass
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read: {_reason(exc)}") from None
     return p
+
+
+_NAME_MAX = 255  # bytes in one file name (Linux, macOS and Windows file systems)
+
+
+def _check_name(p: Path) -> None:
+    """Refuse a name that no reader can open: one that is not UTF-8 (bytes of another
+    encoding, such as Latin-1, that Python keeps as surrogates) or longer than a file
+    system allows."""
+    raw = os.fsencode(p)
+    try:
+        raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        shown = raw.decode("utf-8", "backslashreplace")
+        raise InputError(f"{shown}: the file name is not UTF-8 text (byte "
+                         f"0x{raw[exc.start]:02x} at {exc.start}): rename the file with a "
+                         "UTF-8 name (e.g. convmv -f latin1 -t utf8 FILE)") from None
+    longest = max((len(part) for part in raw.split(b"/")), default=0)
+    if longest > _NAME_MAX:
+        raise InputError(f"{str(p)[:60]}...: the file name is {longest} bytes long, more "
+                         f"than a file system allows ({_NAME_MAX}); give the file a shorter "
+                         "name")
+
+
+def _mode(p: Path) -> int:
+    """The file's mode, or a one-line `InputError` saying why it cannot be had."""
+    try:
+        return p.stat().st_mode
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise InputError(f"{p}: is a loop of symbolic links; point the link at the "
+                             "file itself") from None
+        if exc.errno == errno.ENOENT and p.is_symlink():
+            raise InputError(f"{p}: is a symbolic link to {p.readlink()}, which does not "
+                             "exist; give the file itself") from None
+        if exc.errno in (errno.ENOENT, errno.ENOTDIR):
+            raise InputError(f"{p}: no such file") from None
+        raise InputError(f"{p}: cannot read: {_reason(exc)}") from None
+    except RuntimeError:  # a symbolic link loop, as some Python versions report it
+        raise InputError(f"{p}: is a loop of symbolic links; point the link at the file "
+                         "itself") from None
+
+
+def _reason(exc: OSError) -> str:
+    """The system's words for an `OSError` ("Permission denied")."""
+    return os.strerror(exc.errno) if exc.errno else (exc.strerror or str(exc))
 
 
 _SPECIAL = ((stat.S_ISFIFO, "a named pipe (FIFO)"), (stat.S_ISCHR, "a character device"),
@@ -58,6 +115,11 @@ def _not_regular(p: Path) -> str | None:
         mode = p.stat().st_mode
     except OSError as exc:
         raise InputError(f"{p}: cannot read: {exc.strerror}") from None
+    return _kind_of_mode(mode)
+
+
+def _kind_of_mode(mode: int) -> str | None:
+    """What a file of `mode` is when it is not a regular file (None for a regular file)."""
     if stat.S_ISREG(mode):
         return None
     return next((name for test, name in _SPECIAL if test(mode)), "a special file")
@@ -102,7 +164,7 @@ def _same_file(a: Path, b: Path) -> bool:
         if a.resolve() == b.resolve():
             return True
         return a.exists() and b.exists() and a.samefile(b)
-    except OSError:
+    except (OSError, RuntimeError):  # RuntimeError: a symbolic link loop (Python < 3.13)
         return False
 
 
