@@ -29,7 +29,8 @@ import io
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from pathlib import PurePath
+from os import PathLike
+from pathlib import Path, PurePath
 from typing import Any
 
 import numpy as np
@@ -218,12 +219,60 @@ class _Table(dict):  # type: ignore[type-arg]
         return self[key] if key in self or key in self.ambiguous else default
 
 
-def parse_csv(text: str) -> dict[str, dict[str, str]]:
+def parse_csv(source: str | PathLike[str]) -> dict[str, dict[str, str]]:
     """GGIR's coefficient table by file name (the name, its base name and its stem each map
     to the row; looking up a base name or stem two rows share raises InputError).
 
-    Two rows for the same file name are refused.
+    Parameters
+    ----------
+    source : str or path
+        The table's text, or its file: a `Path` (any `os.PathLike`), or a one-line str that
+        names a file (``parse_csv("coef.csv")``).
+
+    Two rows for the same file name are refused; errors about a file name it.
+
+    >>> rows = parse_csv("filename,scale.x,scale.y,scale.z,offset.x,offset.y,offset.z\n"
+    ...                  "a.cwa,1.01,1,0.99,0.02,0,0\n")
+    >>> rows["a"]["scale.x"]
+    '1.01'
     """
+    text, name = _table_text(source)
+    try:
+        return _parse_table(text)
+    except InputError as exc:
+        raise InputError(f"{name}: {exc}" if name else str(exc)) from None
+
+
+def _table_text(source: Any) -> tuple[str, str | None]:
+    """(The table's text, the file it came from or None): `source` is the text itself,
+    or a path (a PathLike, or a one-line str naming a file)."""
+    if isinstance(source, str) and ("\n" in source or "," in source or not source):
+        return source, None
+    if not isinstance(source, (str, PathLike)):
+        raise InputError("`source` must be the table's text or its path, got "
+                         f"{type(source).__name__}")
+    p = Path(source)
+    if not p.exists():
+        raise InputError(f"{p}: no such file (parse_csv takes GGIR's table as text or as "
+                         "the path of its .csv)")
+    if not p.is_file():  # a folder, a pipe (reading one could wait forever)
+        raise InputError(f"{p}: is not a regular file; give GGIR's .csv table")
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    try:
+        return data.decode("utf-8-sig"), str(p)
+    except UnicodeDecodeError:
+        raise InputError(f"{p}: is not a text file, so not a GGIR coefficient table "
+                         "(GGIR's data_quality_report.csv)") from None
+
+
+def _parse_table(text: str) -> dict[str, dict[str, str]]:
+    if text.lstrip().startswith("{"):
+        raise InputError("is JSON (an accelcal calibration?), not a GGIR coefficient table: "
+                         "load it with accelcal.Calibration.load, or write its table with "
+                         "accelcal export --format ggir")
     reader = csv.DictReader(io.StringIO(text))
     names = reader.fieldnames or []
     needed = {"filename", "scale.x", "offset.x"}

@@ -482,12 +482,10 @@ class Calibration:
 
     @classmethod
     def load(cls, path: Any) -> Calibration:
-        """Read a calibration JSON file."""
-        from .io.files import read_text
-
-        text = read_text(path)
+        """Read a calibration JSON file (`calibration_file`, then `from_dict`)."""
+        doc = calibration_file(path)
         try:
-            return cls.from_json(text)
+            return cls.from_dict(doc)
         except InputError as exc:
             raise InputError(f"{path}: {exc}") from None
 
@@ -530,7 +528,80 @@ def calibration_document(text: str) -> dict[str, Any]:
     if not isinstance(d, dict):
         raise InputError("not a calibration file: a JSON object with `matrix` and `offset` "
                          f"is needed, got a {type(d).__name__}")
+    _check_blocks(d)
     return d
+
+
+def calibration_file(path: Any) -> dict[str, Any]:
+    """The JSON object of the calibration file at `path` (`calibration_document` of its
+    text), every error one line naming the file.
+
+    A file that is not a calibration but another input accelcal reads (a recording, GGIR's
+    coefficient table) is named as what it is, with where it belongs.
+    """
+    from .io.files import read_text
+
+    try:
+        text = read_text(path)
+    except InputError as exc:
+        raise misplaced(path) or exc from None
+    try:
+        return calibration_document(text)
+    except InputError as exc:
+        raise misplaced(path) or InputError(f"{path}: {exc}") from None
+
+
+def misplaced(path: Any, expected: str = "calibration") -> InputError | None:
+    """The error for an existing file that is a recording, or a GGIR table where an
+    accelcal calibration is `expected` (None else: the file's own error stands)."""
+    from .io._sniff import sniff
+
+    found = sniff(path)
+    if found.kind == "recording":
+        return InputError(f"{path}: is {found.label}, not a calibration: give the "
+                          "calibration (the JSON file accelcal calibrate -o writes) first, "
+                          "then the recording (accelcal apply CAL INPUT -o OUT)")
+    if found.kind == "ggir" and expected != "ggir":
+        return InputError(f"{path}: is {found.label}, not an accelcal calibration: apply it "
+                          f"with --ggir-coefficients {path} (accelcal.ggir.parse_csv in "
+                          "Python)")
+    return None
+
+
+_BLOCKS = ("uncertainty", "fit", "still", "provenance", "gyroscope")  # objects, or null
+_TEXTS = ("convention",)
+
+
+def _check_blocks(d: dict[str, Any]) -> None:
+    """The optional blocks a calibration file carries beside matrix and offset (what
+    `calibrate` writes: uncertainty, fit, still, provenance; an IMU's gyroscope) are JSON
+    objects, and the provenance's file names are text, so that no reader of a block trips
+    on a list or a number where it expects an object."""
+    for key in _BLOCKS:
+        value = d.get(key)
+        if value is not None and not isinstance(value, dict):
+            raise InputError(f"calibration `{key}` must be a JSON object (or absent), got "
+                             f"a {_json_type(value)}; fix or remove it")
+    for key in _TEXTS:
+        value = d.get(key)
+        if value is not None and not isinstance(value, str):
+            raise InputError(f"calibration `{key}` must be text, got a {_json_type(value)}")
+    prov = d.get("provenance") or {}
+    for key in ("input", "sha256", "gyro_input", "gyro_sha256", "date", "accelcal"):
+        value = prov.get(key)
+        if value is not None and not isinstance(value, str):
+            raise InputError(f"calibration `provenance.{key}` must be text, got a "
+                             f"{_json_type(value)}; fix or remove it")
+
+
+def _json_type(value: Any) -> str:
+    """The JSON name of a parsed value's type ("list", "number", ...)."""
+    if isinstance(value, bool):
+        return "boolean"
+    if isinstance(value, (int, float)):
+        return "number"
+    return {"list": "list", "str": "string", "dict": "object"}.get(type(value).__name__,
+                                                                     type(value).__name__)
 
 
 def _field(d: dict[str, Any], key: str, default: str) -> Any:

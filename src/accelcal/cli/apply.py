@@ -49,6 +49,7 @@ def _cmd_apply(args: argparse.Namespace) -> int:
 
     args.calibration, args.input = _calibration_and_input(args)
     check_input_file(args.input)
+    _refuse_swapped(args.calibration, args.input)
     if args.ggir_coefficients or Path(args.calibration).suffix.lower() == ".csv":
         # GGIR's coefficients, the input's row by file name
         cal, gcal = _ggir_calibration(args.calibration, args.input), None
@@ -106,6 +107,20 @@ def _calibration_and_input(args: argparse.Namespace) -> tuple[str, str]:
         raise InputError("give a calibration file and the input (accelcal apply cal.json "
                          "INPUT -o OUT) or GGIR's coefficients (--ggir-coefficients FILE.csv)")
     return args.calibration, args.input
+
+
+def _refuse_swapped(calibration: str, recording: str) -> None:
+    """A recording given as the calibration and a calibration as the recording: say so,
+    with the order that works (each file is judged by its content, `accelcal.io._sniff`)."""
+    from ..io._sniff import sniff
+    from ..io.files import check_input_file
+
+    check_input_file(calibration)
+    given, other = sniff(calibration), sniff(recording)
+    if given.kind == "recording" and other.kind in ("calibration", "ggir"):
+        raise InputError(f"{calibration} is {given.label} and {recording} {other.label}: "
+                         "give the calibration first, then the recording: accelcal apply "
+                         f"{recording} {calibration} -o OUT")
 
 
 def _time_layout(stream: Any) -> tuple[Any, bool]:
@@ -182,10 +197,13 @@ def _refuse_other_units(args: argparse.Namespace, cal: Any, raw: str, told: bool
         return  # counts have no typical norm: nothing to judge by
     med = float(np.median(np.linalg.norm(acc[:100_000], axis=1)))
     looks = f"look like {raw}" if raw in _KNOWN_UNITS else "are in neither g nor m/s^2"
+    # g and m/s^2 are judged by the norms, which contradict them here: only counts can be
+    # asserted against the norms (--raw-units g on these readings is refused as they are read)
+    hint = (f", or give --raw-units {fitted} if the file holds {fitted}"
+            if fitted == "counts" else "")
     raise InputError(
         f"{args.input}: the readings {looks} (median norm {med:.4g}) but the calibration "
-        f"was fitted to {fitted}; {fix}, or give --raw-units {fitted} if the file holds "
-        f"{fitted}")
+        f"was fitted to {fitted}; {fix}{hint}")
 
 
 def _refuse_implausible(args: argparse.Namespace, cal: Any, chunk: Any) -> None:
@@ -219,11 +237,11 @@ def _calibrated_units(cal: Any, chunk: Any) -> str | None:
 def _gyro_calibration(path: str) -> Any:
     """The file's gyroscope calibration, or None."""
     from ..imu import gyro_section
-    from ..io.files import read_text
-    from ..model import calibration_document
+    from ..model import calibration_file
 
+    doc = calibration_file(path)  # its errors name the file already
     try:
-        return gyro_section(calibration_document(read_text(path)))
+        return gyro_section(doc)
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
 
@@ -261,11 +279,16 @@ def _ggir_calibration(table: str, input_path: str) -> Any:
     data_quality_report.csv or a file written by `accelcal export --format ggir`)."""
     from ..ggir import from_ggir, parse_csv
     from ..io.files import read_text
+    from ..model import misplaced
 
     try:
-        rows = parse_csv(read_text(table))
+        text = read_text(table)  # its errors name the file already
     except InputError as exc:
-        raise InputError(f"{table}: {exc}") from None
+        raise misplaced(table, "ggir") or exc from None
+    try:
+        rows = parse_csv(text)
+    except InputError as exc:
+        raise misplaced(table, "ggir") or InputError(f"{table}: {exc}") from None
     name = Path(input_path)
     row = rows.get(str(input_path)) or rows.get(name.name) or rows.get(name.stem)
     if row is None:

@@ -60,12 +60,10 @@ def _export(args: Any) -> Any:
     """The export the flags ask for, of the accelerometer or the gyroscope."""
     from ..export import GYRO_FORMATS, export, export_gyro, still_means, still_temperatures
     from ..imu import gyro_section
-    from ..io.files import read_text
-    from ..model import Calibration, calibration_document
+    from ..model import Calibration, calibration_file
 
-    text = read_text(args.calibration)  # its errors name the file already
+    doc = calibration_file(args.calibration)  # its errors name the file already
     try:
-        doc = calibration_document(text)
         cal = Calibration.from_dict(doc)
         means = still_means(doc)
         temps = still_temperatures(doc) if means is not None else None

@@ -138,10 +138,9 @@ def _gyro_rates(args: argparse.Namespace, span: Any) -> tuple[np.ndarray, str]:
     told = (span.metadata or {}).get("gyro_units", "unknown")
     if args.calibration:
         from ..imu import gyro_section
-        from ..io.files import read_text
-        from ..model import Calibration, calibration_document
+        from ..model import Calibration, calibration_file
 
-        doc = calibration_document(read_text(args.calibration))
+        doc = calibration_file(args.calibration)
         gcal = gyro_section(doc)
         if gcal is not None:
             force = None
