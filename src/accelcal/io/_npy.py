@@ -48,23 +48,67 @@ def open_npy(p: Path, columns: Any) -> Source:
 
 
 def _load_npy(p: Path) -> np.memmap:
+    """The file mapped read-only, after its header was checked (`_header`): the mapping
+    then cannot fail on a damaged shape or type."""
+    _header(p)
     try:
-        arr = np.load(p, mmap_mode="r", allow_pickle=False)
+        return np.load(p, mmap_mode="r", allow_pickle=False)
     except (ValueError, OSError, EOFError) as exc:
         raise InputError(
             f"{p}: not a readable NPY file ({exc}); re-save it with numpy.save"
         ) from None
-    if arr.dtype.names or not (
-        np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
-    ):
-        raise InputError(f"{p}: NPY dtype {arr.dtype} is not real numbers; save a float array")
-    if arr.ndim != 2 or arr.shape[1] not in (3, 4):
+
+
+_NUMBERS = "iuf"  # dtype kinds of real numbers (timedelta64, bool, complex, ... are not)
+
+
+def _header(p: Path) -> tuple[tuple[int, ...], np.dtype]:
+    """The NPY header's shape and dtype, every way it can be damaged an `InputError`: a
+    header that does not parse, a type that is not real numbers, a shape that is not
+    (n, 3) or (n, 4), or one that the file's size does not hold."""
+    shape, dtype, offset = _parse_header(p)
+    if dtype.names or dtype.kind not in _NUMBERS:
+        raise InputError(f"{p}: NPY dtype {dtype} is not real numbers; save a float array")
+    if any(k < 0 for k in shape):
+        raise InputError(f"{p}: the NPY header's shape {shape} has a negative length: the "
+                         "file is damaged; save it again with numpy.save")
+    if len(shape) != 2 or shape[1] not in (3, 4):
         raise InputError(
-            f"{p}: NPY array has shape {arr.shape}; expected (n, 3) x, y, z or (n, 4) time, x, y, z"
+            f"{p}: NPY array has shape {shape}; expected (n, 3) x, y, z or (n, 4) time, x, y, z"
         )
-    if arr.shape[0] == 0:
+    if shape[0] == 0:
         raise InputError(f"{p}: holds zero samples; give a file with data rows")
-    return arr
+    need = shape[0] * shape[1] * dtype.itemsize  # Python ints: no overflow
+    have = p.stat().st_size - offset
+    if need > have:
+        raise InputError(f"{p}: the NPY header says {shape[0]} rows ({need} bytes), but the "
+                         f"file holds {have} bytes of data: the file is damaged or cut "
+                         "short; save it again with numpy.save")
+    return shape, dtype
+
+
+def _parse_header(p: Path) -> tuple[tuple[int, ...], np.dtype, int]:
+    """(shape, dtype, offset of the data) as numpy's own header reader gives them."""
+    from numpy.lib import format as npf
+
+    try:
+        with p.open("rb") as f:
+            version = npf.read_magic(f)
+            read = npf.read_array_header_1_0 if version == (1, 0) else \
+                npf.read_array_header_2_0
+            shape, _, dtype = read(f)
+            offset = f.tell()
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    except Exception as exc:  # numpy parses the header as Python literals: any error
+        what = " ".join(str(exc).split())[:80] or type(exc).__name__
+        raise InputError(f"{p}: the NPY header does not parse ({type(exc).__name__}: "
+                         f"{what}); the file is damaged: save it again with numpy.save"
+                         ) from None
+    if not (isinstance(shape, tuple) and all(isinstance(k, int) for k in shape)):
+        raise InputError(f"{p}: the NPY header's shape {shape!r:.40} is not whole numbers; "
+                         "the file is damaged: save it again with numpy.save")
+    return shape, dtype, offset
 
 
 def _npy_batches(p: Path, names: list[str], size: int) -> Iterator[pa.Table]:
