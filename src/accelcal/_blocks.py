@@ -23,6 +23,7 @@ import numpy as np
 
 from . import _kernels
 from ._errors import InputError
+from ._units import MAX_RAW
 from .recording import Recording
 
 BLOCKS_PER_WINDOW = 4  # blocks in one still window
@@ -76,6 +77,8 @@ class _Blocks:
     used: int = 0  # blocks kept (rows filled)
     rails: _Rails = field(default_factory=lambda: _Rails())
     first_non_finite: int | None = None  # sample number of the first NaN or inf
+    out_of_range: tuple[int, float] | None = None  # first block beyond `MAX_RAW`: (sample
+    #                                                number of its start, its extreme)
     table: dict[str, np.ndarray] = field(default_factory=dict)
     spare: dict[str, np.ndarray] = field(default_factory=dict)  # per-chunk scratch
 
@@ -110,6 +113,8 @@ class _Blocks:
             r1 = r0 + -(-len(acc) // self.size)
             _block_stats(acc, self.size, *(c[r0:r1] for c in stats))
             r0 = r1
+        if self.out_of_range is None:
+            self._check_range(cols["lo"], cols["hi"], offset - first * self.size)
         # flat, motion and rail tests; the kept blocks' statistics go straight to the table
         self._reserve(nb)
         t, u = self.table, slice(self.used, self.used + nb)
@@ -139,6 +144,17 @@ class _Blocks:
         t["pose"][kept] = self._block_values(parts, "pose", nb, rows)
         self.count += nb
         self.used += k
+
+    def _check_range(self, lo: np.ndarray, hi: np.ndarray, base: int) -> None:
+        """Note the first block whose extremes lie beyond any sensor's range (`MAX_RAW`;
+        NaN blocks are `first_non_finite`'s): from the per-block extremes, no pass over
+        the samples."""
+        if not (np.fmax.reduce(hi, axis=None) > MAX_RAW
+                or np.fmin.reduce(lo, axis=None) < -MAX_RAW):
+            return
+        big = np.flatnonzero(np.any((hi > MAX_RAW) | (lo < -MAX_RAW), axis=1))[0]
+        values = np.concatenate([hi[big][hi[big] > MAX_RAW], lo[big][lo[big] < -MAX_RAW]])
+        self.out_of_range = (base + int(big) * self.size, float(values[0]))
 
     def _scratch(self, nb: int) -> dict[str, np.ndarray]:
         """Per-chunk columns of at least `nb` rows, reused chunk after chunk: no fresh

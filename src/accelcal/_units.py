@@ -17,6 +17,7 @@ import numpy as np
 from ._errors import InputError
 
 __all__ = [
+    "MAX_RAW",
     "POSE_NAMES",
     "POSE_VECTORS",
     "STANDARD_GRAVITY",
@@ -27,6 +28,11 @@ __all__ = [
 ]
 
 STANDARD_GRAVITY = 9.80665  # m/s^2, by definition (CGPM 1901)
+
+MAX_RAW = 2.0**32
+"""The largest magnitude a sensor's raw reading can have, in any units: a 32-bit count,
+signed or not (no accelerometer or gyroscope reads more in g, m/s^2, deg/s or rad/s). A larger value
+is damage or a wrong scale; refused before any sums are formed (its squares overflow)."""
 
 POSE_NAMES: tuple[str, ...] = ("+x", "-x", "+y", "-y", "+z", "-z")
 """Reference orientations by code: the axis pointing up (code -1: unknown)."""

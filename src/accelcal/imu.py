@@ -150,18 +150,20 @@ def _times(rec: Recording) -> np.ndarray:
 
 
 def _rates(rec: Recording, gyro: Recording | None) -> np.ndarray:
-    """The gyroscope's samples at the accelerometer's times."""
+    """The gyroscope's samples at the accelerometer's times, checked before any fit
+    (`accelcal.gyro.fit.gyro_samples`: finite, in range, not a dead gyroscope)."""
     from .gyro import align
+    from .gyro.fit import gyro_samples
 
     if gyro is None:
         if rec.gyro is None:
             raise InputError("the recording has no gyroscope columns (gx, gy, gz, gyro_x, "
                              "...): give the gyroscope's file (gyro=...)")
-        return np.asarray(rec.gyro, dtype=float)
+        return gyro_samples(rec.gyro)
     if rec.gyro is not None:
         raise InputError("the recording has gyroscope columns already; give no second "
                          "gyroscope file")
-    return align(_times(rec), _times(gyro), np.asarray(gyro.acc, dtype=float))
+    return gyro_samples(align(_times(rec), _times(gyro), gyro_samples(gyro.acc)))
 
 
 def gyro_section(doc: Any) -> Any:

@@ -29,7 +29,7 @@ from ._blocks import BLOCKS_PER_WINDOW as _BLOCKS_PER_WINDOW
 from ._blocks import _Blocks, _Rails, _threads, as_samples, in_parts, kept_under
 from ._errors import InputError
 from ._periods import StillPeriods, still_from_points
-from ._units import POSE_NAMES, convert
+from ._units import MAX_RAW, POSE_NAMES, convert
 from .recording import Recording, RecordingStream
 
 __all__ = ["POSE_NAMES", "Detection", "StillPeriods", "detect", "find_still", "still_from_points"]
@@ -372,9 +372,23 @@ def detect(
     _check_settings(window, threshold, 0.0)
     blocks, fs_, units, total, meta, first_time = _collect_blocks(
         chunks, window / _BLOCKS_PER_WINDOW, progress, threshold)
+    _refuse_out_of_range(blocks)
     return Detection(blocks.arrays(), fs_, units, total, meta, blocks.size, blocks.count,
                      blocks.rails, _cap(units, threshold), blocks.first_non_finite,
                      first_time)
+
+
+def _refuse_out_of_range(blocks: _Blocks) -> None:
+    """Readings beyond any sensor's range are damage or a wrong scale: refused before the
+    noise floor and thresholds are formed from sums their squares overflow (NaN and
+    infinite readings are refused with their row by `calibrate`, as `first_non_finite`)."""
+    if blocks.out_of_range is None or blocks.first_non_finite is not None:
+        return
+    start, value = blocks.out_of_range
+    raise InputError(
+        f"`data` reads {value:.3g} in the block from sample {start}: beyond any sensor's "
+        f"range (at most {MAX_RAW:.3g} in any unit, a 32-bit count); the values are damaged "
+        "or scaled wrongly")
 
 
 @dataclass(frozen=True, eq=False)

@@ -40,6 +40,7 @@ from .fit import (
     _rms,
     _samples,
     _time_of,
+    gyro_samples,
     uncertainty_of,
 )
 from .model import GYRO_RAW_UNITS, GyroCalibration, GyroDiagnostics, GyroResult, to_output
@@ -181,7 +182,7 @@ def ferraris(
     if not (math.isfinite(turn_deg) and turn_deg > 0):
         raise InputError(f"`turn_deg` must be a positive angle in degrees, got {turn_deg}")
     a = _samples(acc.acc if isinstance(acc, Recording) else acc, "acc")
-    g = _samples(gyro, "gyro")
+    g = gyro_samples(gyro)
     if len(g) != len(a):
         raise InputError(f"`gyro` has {len(g)} samples and `acc` {len(a)}: put the gyroscope "
                          "on the accelerometer's sample times first (accelcal.gyro.align)")

@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import AccelcalWarning, InputError, InsufficientDataError
+from .._units import MAX_RAW
 from ..model import Calibration
 from ..recording import Recording
 from ..still import StillPeriods
@@ -92,7 +93,35 @@ def _samples(x: Any, name: str) -> np.ndarray:
         bad = int(np.argmax(~np.all(np.isfinite(a), axis=1)))
         raise InputError(f"`{name}` holds NaN or infinite values (first at row {bad}); "
                          "remove or interpolate those samples")
+    big = np.abs(a) > MAX_RAW
+    if big.any():
+        row = int(np.argmax(big.any(axis=1)))
+        raise InputError(f"`{name}` holds {a[row][big[row]][0]:.3g} at row {row}: beyond any "
+                         f"sensor's range (at most {MAX_RAW:.3g}, a 32-bit count); the "
+                         "values are damaged or wrongly scaled")
     return a
+
+
+def gyro_samples(x: Any) -> np.ndarray:
+    """The gyroscope's (n, 3) rates as float64, checked: finite, within a sensor's range,
+    and alive (no axis reads one constant value: a dead or disabled gyroscope gives nothing
+    to fit, and its moves make the solvers fail)."""
+    g = _samples(x, "gyro")
+    if len(g) == 0:
+        return g
+    flat = [i for i in range(3) if np.all(g[:, i] == g[0, i])]
+    if flat:
+        value = ", ".join(f"{g[0, i]:g}" for i in flat)
+        which = ("on every axis" if len(flat) == 3 else
+                 f"on its {' and '.join('xyz'[i] for i in flat)} axis"
+                 f"{'es' if len(flat) > 1 else ''}")
+        same = f"constant {g[0, flat[0]]:g}" if len({g[0, i] for i in flat}) == 1 else \
+            f"constant values ({value})"
+        raise InputError(f"the gyroscope reads {same} {which}: a dead or disabled "
+                         "gyroscope (or the wrong columns); give its rates, or calibrate the "
+                         "accelerometer alone (accelcal calibrate --no-gyro; in Python, "
+                         "accelcal.calibrate)")
+    return g
 
 
 def _time_of(acc: Any, n: int, fs: float | None, time: Any) -> np.ndarray:
@@ -123,7 +152,7 @@ def session_of(acc: Any, gyro: Any, accel: Any, *, fs: float | None = None,
         raise InputError("`accel` must be the accelerometer's Calibration or "
                          f"CalibrationResult, got {type(accel).__name__}")
     a = _samples(acc.acc if isinstance(acc, Recording) else acc, "acc")
-    g = _samples(gyro, "gyro")
+    g = gyro_samples(gyro)
     if len(g) != len(a):
         raise InputError(f"`gyro` has {len(g)} samples and `acc` {len(a)}: put the gyroscope "
                          "on the accelerometer's sample times first (accelcal.gyro.align)")

@@ -14,7 +14,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from .._errors import InputError
-from .._units import POSE_NAMES
+from .._units import MAX_RAW, POSE_NAMES
 from ..recording import Recording
 from ._source import Source, is_number, numpy_of, where
 
@@ -167,6 +167,9 @@ def check_samples(
             f"{src.path}: {int(bad.sum())} rows{scope} hold empty, NaN or infinite values, "
             f"the first at {where(src, start, int(np.argmax(bad)))}; remove or fill them"
         )
+    _check_range(rec.acc, src, start, "acceleration")
+    if rec.gyro is not None:
+        _check_range(rec.gyro, src, start, "gyroscope")
     if rec.time is not None and len(rec):
         t = rec.time
         prev = t[0] if last is None else last
@@ -176,6 +179,22 @@ def check_samples(
                 f"{src.path}: time goes back at {where(src, start, int(np.argmax(back)))}; "
                 "sort the rows by time or remove the repeated block"
             )
+
+
+def _check_range(values: np.ndarray, src: Source, start: int, what: str) -> None:
+    """Refuse readings beyond any sensor's range (`MAX_RAW`), naming the first row: damage
+    or a wrong scale, whose squares would overflow the detector's sums."""
+    if not len(values) or (values.dtype.kind in "iu" and values.dtype.itemsize <= 4):
+        return  # a 32-bit count cannot exceed it
+    if max(float(values.max()), -float(values.min())) <= MAX_RAW:
+        return
+    big = np.abs(values) > MAX_RAW
+    row = int(np.argmax(big.any(axis=1)))
+    value = float(values[row][big[row]][0])
+    raise InputError(
+        f"{src.path}: the {what} reads {value:.3g} at {where(src, start, row)}: beyond any "
+        f"sensor's range (at most {MAX_RAW:.3g} in any unit, a 32-bit count); the values are "
+        "damaged or scaled wrongly: fix the file or its export")
 
 
 def sample_rate(fs: float | None, time: np.ndarray | None, src: Source) -> float:
