@@ -247,6 +247,10 @@ def _walk_actfast(p: Path) -> Iterator[Any]:
             cut = i
         n = (blk.size[:stop] * 8) // 36
         act = np.flatnonzero((blk.type[:stop] == _ACTIVITY) & (n > 0))
+        size = blk.size[:stop]
+        act2 = (blk.type[:stop] == _ACTIVITY2) & blk.ok[:stop] & (size > 0) & (size % 6 == 0)
+        if act2.any():  # int16 x, y, z: the samples of each second as pygt3x reads them
+            yield ("activity2", size[act2] // 6)
         if act.size:
             _check_parameters(p, rates[act], scales[act])
             yield _Act(blk, act, rates[act], scales[act], n[act])

@@ -198,21 +198,36 @@ def read_actigraph(p: Path) -> Recording:
     except ZIP_ERRORS as exc:
         raise zip_damage(p, exc) from None
     if "log.bin" in names:
-        check_log(p)
+        by_actfast, rate = check_log(p)
+        if rate is not None and not by_actfast:  # pygt3x reads at info.txt's rate only
+            return _read_chunked(p)
         res = _actfast_read(p)
         acc_ts = res.get("timeseries", {}).get("acceleration", {})
         acc = np.asarray(acc_ts.get("acceleration", np.empty((0, 3))), dtype=np.float64)
         if acc.ndim == 2 and acc.shape[0] > 0:
-            return _actigraph_from_actfast(p, res, acc, _time_s(acc_ts["datetime"]))
+            return _actigraph_from_actfast(p, res, acc, _time_s(acc_ts["datetime"]), rate)
     return _read_pygt3x(p)
 
 
+def _read_chunked(p: Path) -> Recording:
+    """An ActiGraph log whose info.txt misstates the rate, read whole by
+    `accelcal.io.gt3x.scan_gt3x` (which reads it at its records' rate)."""
+    from ..recording import concat
+    from .gt3x import scan_gt3x
+
+    stream = scan_gt3x(p, chunk_size=1 << 20)
+    rec = concat(stream)  # the stream's metadata: the whole file's (imputed ranges too)
+    return Recording(acc=rec.acc, fs=stream.fs, units="g", time=rec.time,
+                     metadata=dict(stream.metadata))
+
+
 def _actigraph_from_actfast(
-    p: Path, res: Mapping[str, Any], acc: np.ndarray, time: np.ndarray
+    p: Path, res: Mapping[str, Any], acc: np.ndarray, time: np.ndarray, rate: float | None
 ) -> Recording:
+    """`rate`: the log records' rate where info.txt's Sample Rate misstates it."""
     meta_in = res.get("metadata", {})
     info = meta_in.get("info", {})
-    fs = _nominal_fs(info.get("Sample Rate"), time)
+    fs = rate if rate is not None else _nominal_fs(info.get("Sample Rate"), time)
     meta = _actigraph_meta(info, p)
     mark_local(meta, zone_of_text(meta["timezone"]))
     lib_warnings = [str(w) for w in res.get("warnings", [])]

@@ -78,11 +78,11 @@ from ._gt3x_log import (
     zip_damage,
 )
 from ._readers import (
+    MAX_RATE_HZ,
     ScanStart,
     TimeOrder,
     _actfast_version,
     _actigraph_meta,
-    _nominal_fs,
     _Piece,
     _pygt3x_info_meta,
     _rechunk,
@@ -111,6 +111,8 @@ class _Survey:
     repeated: int = 0  # samples dropped because their time repeats (`TimeOrder`)
     order: Any = None  # the `TimeOrder` of the pass, for its warning
     undecodable: bool = False  # the damage is in the zip (deflate), not in the records
+    per_record: dict[int, int] = field(default_factory=dict)  # samples in a record -> records
+    per_record2: dict[int, int] = field(default_factory=dict)  # the same, ACTIVITY2 records
 
 
 
@@ -179,7 +181,7 @@ def _survey_as_read(
 ) -> tuple[_Survey, dict[str, Any], float, int, float]:
     """The survey as actfast reads the file, else (no samples) as pygt3x; with the metadata,
     rate (Hz), the pygt3x sample rate (0 as actfast) and acceleration scale."""
-    survey = _survey(p, "actfast", None)
+    survey = _survey(p, "actfast")
     if survey.n_samples == 0 and survey.damage is not None and survey.undecodable:
         raise InputError(
             f"{p}: the ActiGraph file holds no accelerometer samples before the damage "
@@ -190,11 +192,13 @@ def _survey_as_read(
     if temp_cal:
         raise FallbackNeeded(f"{p}: temperature calibration is read whole")
     info = _pygt3x_info(p, info_text, calibration)
-    survey = _survey(p, "pygt3x", info)
+    stated = actfast_info(p, info_text, strict=False).get("Sample Rate")
+    rate = int(log_rate(p, stated, survey.per_record2))
+    survey = _survey(p, "pygt3x", rate)
     if survey.n_samples == 0:
         damage = "" if survey.damage is None else f" before the damage ({survey.damage[1]})"
         raise InputError(f"{p}: the ActiGraph file holds no accelerometer samples{damage}")
-    return (survey, *_pygt3x_meta(p, info, survey))
+    return (survey, *_pygt3x_meta(p, info, survey, rate))
 
 
 # --------------------------------------------------------------------------------------
@@ -248,10 +252,7 @@ def _actfast_meta(
     p: Path, info_text: bytes, survey: _Survey
 ) -> tuple[dict[str, Any], float, int, float]:
     info = actfast_info(p, info_text)
-    try:
-        fs = _nominal_fs(info.get("Sample Rate"), np.empty(0))
-    except InputError:
-        raise FallbackNeeded(f"{p}: info.txt has no sample rate") from None
+    fs = log_rate(p, info.get("Sample Rate"), survey.per_record)
     meta = _actigraph_meta(info, p)
     mark_local(meta, zone_of_text(meta["timezone"]))
     meta.update(
@@ -289,14 +290,14 @@ def _pygt3x_info(p: Path, info_text: bytes, calibration: Any) -> Any:
         info = Info.read_zip(_Zip())
     except Exception:
         raise FallbackNeeded(f"{p}: info.txt does not parse as pygt3x reads it") from None
-    if int(info.sample_rate) <= 0 or not float(info.acceleration_scale) > 0:
-        raise FallbackNeeded(f"{p}: info.txt has no sample rate or acceleration scale")
+    if not float(info.acceleration_scale) > 0:
+        raise FallbackNeeded(f"{p}: info.txt has no acceleration scale")
     return info
 
 
-def _pygt3x_meta(p: Path, info: Any, survey: _Survey) -> tuple[dict[str, Any], float, int, float]:
-    rate = int(info.sample_rate)
-    fs = _nominal_fs(rate, np.empty(0))
+def _pygt3x_meta(p: Path, info: Any, survey: _Survey, rate: int
+                 ) -> tuple[dict[str, Any], float, int, float]:
+    fs = float(rate)
     meta = _pygt3x_info_meta(info, p)
     mark_local(meta, zone_of_text(meta["timezone"]))
     corrupt = sum(1 for m in survey.messages if "checksum" in m.lower())
@@ -317,12 +318,14 @@ def _pygt3x_meta(p: Path, info: Any, survey: _Survey) -> tuple[dict[str, Any], f
 
 
 
-def _survey(p: Path, mode: str, info: Any) -> _Survey:
-    """The header pass: samples (those `_in_time_order` keeps), imputed ranges, messages."""
-    rate = 0 if info is None else int(info.sample_rate)
+def _survey(p: Path, mode: str, rate: int = 0) -> _Survey:
+    """The header pass: samples (those `_in_time_order` keeps), imputed ranges, messages,
+    and how many samples the activity records hold (each is one second)."""
     out = _Survey(mode)
     order = TimeOrder(p, "log record")
     for op in _walk(p, mode, rate):
+        if isinstance(op, _Act) and mode == "actfast":
+            _count(out.per_record, op.n)
         if isinstance(op, _Act | _Fill):
             n = sum(_kept(order, t) for t in op_times(op, mode, rate, MAX_RUN))
             if isinstance(op, _Fill) and n:
@@ -335,6 +338,8 @@ def _survey(p: Path, mode: str, info: Any) -> _Survey:
             out.messages.append(op[1])
         elif op[0] == "damage":
             out.damage, out.undecodable = (op[1], op[2]), op[3]
+        elif op[0] == "activity2":
+            _count(out.per_record2, op[1])
         else:
             out.sleep_mode = op[1]
     out.repeated = order.dropped
@@ -342,20 +347,88 @@ def _survey(p: Path, mode: str, info: Any) -> _Survey:
     return out
 
 
-def check_log(p: Path) -> None:
+def check_log(p: Path) -> tuple[bool, float | None]:
     """Refuse a log.bin that the whole-file readers must not be given: a zip stream that
     does not decompress or fails its CRC-32 (actfast reads either without a word), a
     PARAMETERS record with a rate of 0 (actfast panics) or out-of-range values, records
-    out of time order. One pass over the record headers, as `scan_gt3x` makes."""
-    survey = _survey(p, "actfast", None)
+    out of time order, a Sample Rate that records of mixed lengths contradict. One pass
+    over the record headers, as `scan_gt3x` makes.
+
+    Returns whether actfast reads samples from the log (else pygt3x does), and the rate
+    the records hold when info.txt's Sample Rate differs from it or is missing (`log_rate`;
+    None when the stated rate is the records' own). For actfast's files the warning of a
+    corrected rate is given here."""
+    survey = _survey(p, "actfast")
     if survey.undecodable and survey.damage is not None:
         raise zip_damage(p, RuntimeError(survey.damage[1]))
-    if survey.n_samples == 0:  # as pygt3x reads it: an idle-sleep fill of damaged length
-        try:
-            info_text, calibration, _, _ = _read_zip_texts(p)
-            _survey(p, "pygt3x", _pygt3x_info(p, info_text, calibration))
-        except FallbackNeeded:
-            pass
+    info_text, calibration, _, _ = _read_zip_texts(p)
+    stated = actfast_info(p, info_text, strict=False).get("Sample Rate")
+    if survey.n_samples:
+        rate = log_rate(p, stated, survey.per_record)
+        return True, None if rate == _stated(stated) else rate
+    try:  # as pygt3x reads it: an idle-sleep fill of damaged length
+        _pygt3x_info(p, info_text, calibration)
+        rate = log_rate(p, stated, survey.per_record2, warn_fix=False)
+        _survey(p, "pygt3x", int(rate))
+    except FallbackNeeded:
+        return False, None
+    return False, None if rate == _stated(stated) else rate
+
+
+def _count(counts: dict[int, int], n: np.ndarray) -> None:
+    """Add the records of `n` (samples of each) to `counts` (samples -> records)."""
+    values, k = np.unique(n, return_counts=True)
+    for v, c in zip(values.tolist(), k.tolist(), strict=True):
+        counts[v] = counts.get(v, 0) + c
+
+
+_CONSISTENT = 0.9  # records holding the usual count: the rate they give is the file's own
+
+
+def _stated(text: Any) -> float | None:
+    """info.txt's Sample Rate as a number (None when absent or not a number)."""
+    try:
+        rate = float(str(text).replace(",", ".").strip())
+    except (TypeError, ValueError):
+        return None
+    return rate if 0 < rate <= MAX_RATE_HZ else None
+
+
+def log_rate(p: Path, stated: Any, per_record: dict[int, int], *,
+             warn_fix: bool = True) -> float:
+    """The sample rate of an ActiGraph log: info.txt's Sample Rate (`stated`) checked
+    against its one-second records (`per_record`: samples in a record -> how many records).
+
+    When at least 90 % of the records hold the same number of samples, that number is the
+    rate: a Sample Rate that differs or is missing is corrected, with a warning naming both
+    (unless not `warn_fix`). Records of mixed lengths that contradict the stated rate are an
+    `InputError`; without records the stated rate stands (`FallbackNeeded` without one).
+    """
+    rate = _stated(stated)
+    total = sum(per_record.values())
+    usual = max(per_record, key=per_record.__getitem__) if total else None
+    if usual is None or rate == usual:
+        if rate is None:
+            raise FallbackNeeded(f"{p}: info.txt has no sample rate")
+        return rate
+    said = "has no Sample Rate" if rate is None else f"says Sample Rate: {shown_rate(stated)}"
+    if per_record[usual] < _CONSISTENT * total:
+        lengths = sorted(per_record)
+        raise InputError(
+            f"{p}: info.txt {said}, and its one-second log records hold from {lengths[0]} "
+            f"to {lengths[-1]} samples: the sample rate cannot be told; re-export the file "
+            "from the device")
+    if warn_fix:
+        warn(f"{p}: info.txt {said} but its log records hold {usual} samples each second: "
+             f"read at {usual} Hz, the records' own rate", "sample-rate",
+             "correct info.txt's Sample Rate, or re-export the file from the device",
+             stacklevel=5)
+    return float(usual)
+
+
+def shown_rate(text: Any) -> str:
+    """info.txt's Sample Rate as given, for a message."""
+    return " ".join(str(text).split())[:20]
 
 
 def _kept(order: Any, time: np.ndarray) -> int:
