@@ -46,7 +46,9 @@ def open_text(p: Path, columns: Any, gz: bool) -> Source:
     """The layout of text file `p` (gzip-compressed when `gz`), checked on its first rows."""
     head = _read_head(p, gz)
     lines, complete = _head_lines(p, head)
-    skip, fs_hint = _preamble(lines)
+    skip, fs_hint = _preamble(lines) if lines else (0, None)
+    if not complete and len(lines) - skip < 2:  # the header or first row is cut off
+        raise _long_line(p, gz, skip)
     if skip >= len(lines):
         raise InputError(f"{p}: holds no data rows; give a file with a header and data rows")
     delim = _sniff_delimiter(p, lines[skip:])
@@ -132,9 +134,44 @@ def _head_lines(p: Path, head: bytes) -> tuple[list[str], bool]:
     except UnicodeDecodeError:
         raise InputError(f"{p}: is not UTF-8 text; save it as UTF-8 CSV") from None
     lines = text.splitlines()
-    if not any(line.strip() for line in lines):
+    if complete and not any(line.strip() for line in lines):
         raise InputError(f"{p}: file is empty; give a file with a header and data rows")
     return lines, complete
+
+
+_LONG_LINE_CAP = 1 << 26  # bytes read to see a header longer than the head (64 MB)
+
+
+def _long_line(p: Path, gz: bool, skip: int) -> InputError:
+    """The error of a table whose header (line `skip`) or first data row is longer than
+    the head that the layout is sniffed from: what the header holds, in one line."""
+    with _open_raw(p, gz) as f:
+        try:
+            data = f.read(_LONG_LINE_CAP)
+        except OSError as exc:
+            return _read_error(p, gz, exc)
+    line = data.split(b"\n", skip + 1)[skip] if data.count(b"\n") > skip else data[skip:]
+    header = line.decode("utf-8", errors="replace").strip()
+    sep = max((",", "\t", ";"), key=header.count)
+    names = [n.strip() for n in (header.split(sep) if sep in header else header.split())]
+    long = f"{len(line):,} bytes{'' if len(line) < _LONG_LINE_CAP else ' or more'}"
+    roles = {_role_of(n) for n in names}
+    if not {"x", "y", "z"} <= roles:
+        shown = ", ".join(repr(n[:20]) for n in names[:3])
+        return InputError(
+            f"{p}: no x, y, z acceleration columns among the {len(names):,} columns of its "
+            f"first line ({shown}, ...; {long}): not a table of accelerometer readings; give "
+            "a table with x, y, z columns (or name them with columns='x,y,z')")
+    return InputError(
+        f"{p}: its header has {len(names):,} columns, a line of {long}: longer than the "
+        f"{_HEAD_BYTES // 1024} kB accelcal reads a header from; keep the columns needed "
+        "(time, x, y, z, ...) and save the table again")
+
+
+def _role_of(name: str) -> str | None:
+    from ._columns import column_role
+
+    return column_role(name)
 
 
 def _preamble(lines: list[str]) -> tuple[int, float | None]:

@@ -238,6 +238,7 @@ def _open(path: str | Path) -> _Bag:
     p = Path(path)
     target = _target(p)
     highlevel = need("rosbags.highlevel", _HINT)
+    _check_metadata(target)
     bag = _Bag(p, target, _format(target), expected=_expected_counts(target))
     if target.is_file() and _bagscan.kind_of(target) == "ros1":
         return _open_ros1(bag)
@@ -275,7 +276,7 @@ def _open_scanned(bag: _Bag, reason: str) -> _Bag:
     if len(files) != 1 or kinds[0] is None:
         hint = (" (a damaged sqlite3 database: `sqlite3 FILE.db3 .recover | sqlite3 "
                 "fixed.db3` may repair it)" if any(f.suffix == ".db3" for f in files) else "")
-        raise InputError(f"{bag.path}: cannot read the bag: {reason}{hint}")
+        raise InputError(f"{bag.path}: cannot read the bag: {' '.join(reason.split())}{hint}")
     bag.sequential, bag.target = True, files[0]
     counts: dict[str, int] = {}
     types: dict[Any, tuple[str, str]] = {}
@@ -306,6 +307,30 @@ def _scan_damage(reason: str, good: int, size: int, index_pos: int) -> str:
         return text + (f" up to byte {good} of {size} (and the whole messages of the record "
                        "cut there): the rest is damaged or cut short")
     return text + " (all of it: only its index is missing)"
+
+
+def _check_metadata(target: Path) -> None:
+    """A ROS 2 bag's metadata.yaml that is not YAML is named as the damage (rosbags would
+    blame the database beside it, in many lines of the YAML parser's)."""
+    meta = target / "metadata.yaml"
+    if not (target.is_dir() and meta.is_file()):
+        return
+    from ruamel.yaml import YAML
+
+    try:
+        YAML(typ="safe").load(meta.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError:
+        where = "is not UTF-8 text"
+    except Exception as exc:  # ruamel's YAMLError and what a parser can raise on junk
+        mark = getattr(exc, "problem_mark", None)
+        problem = " ".join(str(getattr(exc, "problem", None) or exc).split())[:80]
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        where = f"is not valid YAML ({problem}{at})"
+    else:
+        return
+    raise InputError(f"{meta}: {where}; the ROS 2 bag {target} cannot be opened without "
+                     "it: restore it from the bag's original, or rebuild it from the storage "
+                     f"file with `ros2 bag reindex {target}`")
 
 
 def _expected_counts(target: Path) -> dict[str, int]:
