@@ -21,7 +21,7 @@ import pytest
 
 from accelcal import Calibration, Recording
 from accelcal.cli import run
-from accelcal.io import write_table
+from accelcal.io import read, write_table
 from accelcal.io.files import _host, remove_stale_temporaries
 from helpers import cli_call, real, sha256
 
@@ -212,19 +212,31 @@ def test_a_g_calibration_on_counts_is_refused(capsys: pytest.CaptureFixture[str]
                                         axis=1))
         assert msg == (f"{src}: the readings are in neither g nor m/s^2 (median norm "
                        f"{norm:.4g}) but the calibration was fitted to g; calibrate this "
-                       "sensor's raw data instead, or give --raw-units g if the file holds g")
-        code, _, err = cli_call(capsys, "apply", work["cal"], src, "-o", out, "--raw-units", "g")
-        assert code == 0, err  # the user says so: applied
-        out.unlink()
+                       "sensor's raw data instead")
+        # saying g does not make counts g: the norms refute it as the file is read
+        msg = _refusal(capsys, 2, "apply", work["cal"], src, "-o", out, "--raw-units", "g")
+        assert msg == (f"{src}: the readings' norms are about {norm:.3g} (median of the first "
+                       "400 rows): raw counts, not g; drop --raw-units g (the units are then "
+                       "judged from the data) or give --raw-units counts")
     assert not out.exists() and sha256(src) == before
     assert not list(work["dir"].glob(".*.tmp"))
 
 
 def test_raw_units_other_than_the_calibrations(capsys: pytest.CaptureFixture[str],
                                                work: dict[str, Path]) -> None:
+    # readings in g said to be m/s^2: the norms refute it as the file is read
     msg = _refusal(capsys, 2, "apply", work["cal"], work["x"], "-o", work["dir"] / "o.csv",
                    "--raw-units", "m/s^2")
-    assert msg == (f"{work['x']}: --raw-units says m/s^2 but the calibration was fitted to g; "
+    assert msg.startswith(f"{work['x']}: the readings' norms are about 1.0")
+    assert msg.endswith("g, not m/s^2; drop --raw-units m/s^2 (the units are then judged "
+                        "from the data) or give --raw-units g")
+    # readings in m/s^2 said so, for a calibration of g
+    rec = read(work["x"])
+    si = work["dir"] / "si.csv"
+    write_table(si, Recording(acc=rec.acc * 9.80665, fs=rec.fs, time=rec.time))
+    msg = _refusal(capsys, 2, "apply", work["cal"], si, "-o", work["dir"] / "o.csv",
+                   "--raw-units", "m/s^2")
+    assert msg == (f"{si}: --raw-units says m/s^2 but the calibration was fitted to g; "
                    "calibrate this sensor's m/s^2 data instead, or drop --raw-units")
 
 

@@ -56,13 +56,21 @@ def to_stream(data: Any, *, fs: float | None = None, units: str | None = None,
                     timezone=zone)
     size = _MEMORY_CHUNK if chunk_size is None else check_chunk_size(chunk_size)
     rec = data if isinstance(data, Recording) else _frame_or_array(data, fs, units, columns)
+    if units is not None and not _is_frame(data):  # frames are checked as they are read
+        from .io._columns import check_units
+        from .io.tables import check_raw_units
+
+        check_raw_units("`data`", check_units(units) or units, rec.acc)
     return with_zone(RecordingStream(lambda: rec.chunks(size), rec.fs, rec.units,
                                      rec.metadata, len(rec)), zone)
 
 
+def _is_frame(data: Any) -> bool:
+    return type(data).__module__.split(".")[0] in ("pandas", "polars")
+
+
 def _frame_or_array(data: Any, fs: float | None, units: str | None, columns: Any) -> Recording:
-    mod = type(data).__module__.split(".")[0]
-    if mod in ("pandas", "polars"):
+    if _is_frame(data):
         from .io.tables import recording_from_frame
 
         return recording_from_frame(data, columns=columns, fs=fs, units=units)

@@ -41,7 +41,9 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import math
 import re
+import warnings
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import replace
 from functools import partial
@@ -52,8 +54,8 @@ import numpy as np
 import pyarrow as pa
 
 from .._clock import check_zone, mark_local
-from .._errors import InputError
-from .._units import POSE_NAMES
+from .._errors import AccelcalWarning, InputError, Notice
+from .._units import POSE_NAMES, STANDARD_GRAVITY
 from ..recording import Recording, RecordingStream, concat
 from ._columns import check_units, resolve_columns
 from ._columns import resolve_columns as _resolve_columns  # noqa: F401  (accelcal.model)
@@ -65,7 +67,7 @@ from ._source import Source
 from ._text import open_text
 from .files import check_input_file
 
-__all__ = ["POSE_NAMES", "read_table", "recording_from_frame", "scan_table"]
+__all__ = ["POSE_NAMES", "check_raw_units", "read_table", "recording_from_frame", "scan_table"]
 
 _HEAD_ROWS = 10_000
 # a time of day ending in an ISO offset or Z ("21:04:06.5+01:00", "21:04Z"); a date alone
@@ -288,9 +290,111 @@ def _open_source(path: str | Path, columns: Any, units: str | None) -> Source:
     elif p.suffix.lower() in (".npy", ".parquet", ".pq"):
         raise InputError(f"{p}: not a valid {p.suffix} file (bad magic bytes); re-export it")
     else:
+        _refuse_non_recording(p)
         src = open_text(p, columns, magic.startswith(b"\x1f\x8b"))
-    src = replace(src, units=units or src.columns.units)
-    return replace(src, time_divisor=time_divisor(src, _head(src)))
+    header = src.columns.units
+    src = replace(src, units=units or header)
+    head = _head(src)
+    if units is not None:
+        check_raw_units(p, units, head.acc, header, src.columns.roles["x"])
+    return replace(src, time_divisor=time_divisor(src, head))
+
+
+_PLAUSIBLE = (0.5, 2.0)  # median norms, in g, that a recording in g could have
+
+
+def check_raw_units(name: Any, told: str, acc: np.ndarray, header: str = "unknown",
+                    column: str | None = None) -> None:
+    """Refuse raw units `told` for readings `acc` ((n, 3), the first rows of `name`) that
+    contradict them: g or m/s^2 whose median norm is nowhere near gravity (counts, or the
+    other unit), or units other than the `header`'s (from `column`'s name) when the norms
+    agree with the header. Given units that the norms bear out against the header are
+    taken, with a warning (the header is wrong).
+
+    >>> import numpy as np
+    >>> check_raw_units("a.csv", "g", np.full((10, 3), 19000.0))
+    Traceback (most recent call last):
+    ...
+    accelcal._errors.InputError: a.csv: the readings' norms are about 3.29e+04 (median of \
+the first 10 rows): raw counts, not g; drop raw_units='g' (the units are then judged from \
+the data) or give raw_units='counts'
+    """
+    med = _median_norm(acc)
+    if told in ("g", "m/s^2") and not _fits(med, told):
+        raise InputError(
+            f"{name}: the readings' norms are about {med:.3g} (median of the first "
+            f"{min(len(acc), _NORM_ROWS)} rows): {_looks(med)}, not {told}; drop "
+            f"raw_units={told!r} (the units are then judged from the data) or give "
+            f"{_fix(med)}")
+    if header in ("unknown", told):
+        return
+    if header in ("g", "m/s^2") and _fits(med, header):
+        raise InputError(
+            f"{name}: its header gives the acceleration in {header} ({column!r}), and "
+            f"the readings' norms (about {med:.3g}) agree: they are not {told}; drop "
+            f"raw_units={told!r}")
+    warnings.warn(AccelcalWarning(Notice(
+        f"{name}: its header gives the acceleration in {header} ({column!r}), but the "
+        f"readings' norms (about {med:.3g}) fit {told}, as given: read as {told}",
+        kind="units", fix="correct the header's units")), stacklevel=5)
+
+
+_NORM_ROWS = 100_000
+
+
+def _median_norm(acc: np.ndarray) -> float:
+    with np.errstate(over="ignore", invalid="ignore"):
+        norms = np.linalg.norm(np.asarray(acc[:_NORM_ROWS], dtype=float), axis=1)
+    norms = norms[np.isfinite(norms)]
+    return float(np.median(norms)) if len(norms) else math.nan
+
+
+def _fits(med: float, units: str) -> bool:
+    """Whether a median norm `med` could be gravity in `units` (g or m/s^2)."""
+    g = 1.0 if units == "g" else STANDARD_GRAVITY
+    return _PLAUSIBLE[0] * g <= med <= _PLAUSIBLE[1] * g
+
+
+def _looks(med: float) -> str:
+    """What a median norm looks like (`accelcal.still.guess_units`' bands)."""
+    from ..still import guess_units
+
+    guess = guess_units(np.array([[med, 0.0, 0.0]]))
+    if guess != "unknown":
+        return guess
+    if med > 50 * STANDARD_GRAVITY:
+        return "raw counts"
+    return "neither g (about 1) nor m/s^2 (about 9.8)"
+
+
+def _fix(med: float) -> str:
+    looks = _looks(med)
+    if looks in ("g", "m/s^2"):
+        return f"raw_units={looks!r}"
+    if looks == "raw counts":
+        return "raw_units='counts'"
+    return "the right columns (columns=...), or raw_units='counts' for raw readings"
+
+
+_GIVE_AS_CALIBRATION = ("give it as the calibration (accelcal apply CAL INPUT -o OUT; "
+                        "in Python, accelcal.Calibration.load)")
+_NOT_RECORDINGS = {  # what a text file that is not a recording is, and what to do with it
+    "calibration": _GIVE_AS_CALIBRATION,
+    "ggir": "give it as the calibration (accelcal apply TABLE INPUT -o OUT, or "
+            "--ggir-coefficients TABLE; in Python, accelcal.ggir.parse_csv)",
+    "json": "give a recording here (a CSV, Parquet or NPY table, or a device file)",
+}
+
+
+def _refuse_non_recording(p: Path) -> None:
+    """A calibration, a GGIR coefficient table or another JSON file where a recording is
+    expected: say what it is, not what the table parser stumbles on."""
+    from ._sniff import sniff
+
+    found = sniff(p)
+    if found.kind in _NOT_RECORDINGS:
+        raise InputError(f"{p}: is {found.label}, not a recording: "
+                         f"{_NOT_RECORDINGS[found.kind]}")
 
 
 # ---------------------------------------------------------------------------- frames
@@ -331,4 +435,6 @@ def recording_from_frame(
                  metadata={"format": "frame"})
     rec = _whole(src, _READ_CHUNK)
     check_samples(rec, src, 0, None, whole=True)
+    if units is not None:
+        check_raw_units("the data frame", src.units, rec.acc, cols.units, cols.roles["x"])
     return replace(rec, fs=sample_rate(fs, rec.time, src))
