@@ -1,8 +1,8 @@
 """Fuzzing the readers through the command line: damaged files never crash accelcal.
 
 A small corpus (a simulated .cwa written by `accelcal.simulate.write_cwa`, the same samples
-as CSV, TSV and .csv.gz tables, and, when ../shared/realdata is present, its small .cwa,
-GENEActiv .bin and ActiGraph .gt3x files) is mutated at random: bytes flipped or set, a
+as CSV, TSV, .csv.gz, Parquet and NPY tables, and, when ../shared/realdata is present, its
+small .cwa, GENEActiv .bin and ActiGraph .gt3x files) is mutated at random: bytes flipped or set, a
 block duplicated, zeroed or set to 0xFF, the file cut short or followed by a copy of itself
 or of a part (for .gt3x files, also inside log.bin, zipped again). Each mutant goes
 through ``accelcal still`` and ``accelcal calibrate -o``, as a user would run them, and
@@ -34,6 +34,7 @@ from hypothesis import strategies as st
 
 from accelcal import simulate
 from accelcal.cli import run
+from accelcal.io import write_table
 from helpers import REAL
 
 # small real files (tens of kB), when the folder is there: every reader and its variants
@@ -64,6 +65,11 @@ def corpus_bytes() -> dict[str, bytes]:
     out["sim.csv"] = ("time,x,y,z\n" + rows).encode()
     out["sim.tsv"] = out["sim.csv"].replace(b",", b"\t")
     out["sim.csv.gz"] = gzip.compress(out["sim.csv"], mtime=0)
+    with tempfile.TemporaryDirectory() as folder:  # binary tables: Parquet pages, NPY header
+        pq_path, npy_path = Path(folder) / "sim.parquet", Path(folder) / "sim.npy"
+        write_table(pq_path, rec)
+        np.save(npy_path, np.column_stack([np.arange(len(rec)) / rec.fs, rec.acc]))
+        out["sim.parquet"], out["sim.npy"] = pq_path.read_bytes(), npy_path.read_bytes()
     for rel in REAL_FILES:
         if (REAL / rel).is_file():
             out[Path(rel).name] = (REAL / rel).read_bytes()
@@ -151,7 +157,7 @@ def fuzz(examples: int) -> settings:
     )
 
 
-SIMULATED = ["sim.cwa", "sim.csv", "sim.tsv", "sim.csv.gz"]
+SIMULATED = ["sim.cwa", "sim.csv", "sim.tsv", "sim.csv.gz", "sim.parquet", "sim.npy"]
 PRESENT = [Path(rel).name for rel in REAL_FILES if (REAL / rel).is_file()]
 DEVICE_FILES = [n for n in SIMULATED + PRESENT if n.endswith((".cwa", ".bin", ".gt3x"))]
 TABLES = [n for n in SIMULATED if n not in DEVICE_FILES]
@@ -177,7 +183,7 @@ def test_mutated_device_files(tmp_path_factory, capfd, name, ops, inside):
     event(check_file(capfd, tmp_path_factory.mktemp("fuzz"), name, data))
 
 
-@fuzz(40)
+@fuzz(60)
 @given(name=st.sampled_from(TABLES), ops=mutations())
 def test_mutated_tables(tmp_path_factory, capfd, name, ops):
     data = mutate(corpus_bytes()[name], ops)
