@@ -231,8 +231,8 @@ def parse_csv(source: str | PathLike[str]) -> dict[str, dict[str, str]]:
 
     Two rows for the same file name are refused; errors about a file name it.
 
-    >>> rows = parse_csv("filename,scale.x,scale.y,scale.z,offset.x,offset.y,offset.z\n"
-    ...                  "a.cwa,1.01,1,0.99,0.02,0,0\n")
+    >>> rows = parse_csv("filename,scale.x,scale.y,scale.z,offset.x,offset.y,offset.z\\n"
+    ...                  "a.cwa,1.01,1,0.99,0.02,0,0\\n")
     >>> rows["a"]["scale.x"]
     '1.01'
     """

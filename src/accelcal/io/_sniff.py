@@ -51,10 +51,10 @@ def sniff(path: str | Path) -> Sniffed:
 
     Examples
     --------
-    >>> import tempfile, os
+    >>> import tempfile
     >>> with tempfile.TemporaryDirectory() as d:
-    ...     p = os.path.join(d, "cal.csv")
-    ...     _ = open(p, "w").write('{"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}')
+    ...     p = Path(d) / "cal.csv"
+    ...     _ = p.write_text('{"matrix": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}')
     ...     sniff(p).label
     'an accelcal calibration'
     """
