@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gzip
 import hashlib
+import re
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +15,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from accelcal import InputError, Recording
+from accelcal import AccelcalWarning, InputError, Recording
+from accelcal._units import MAX_RAW
 from accelcal.io import TableWriter, read, read_table, scan, scan_table, write_table
 from accelcal.recording import concat
 
@@ -82,7 +84,8 @@ def test_custom_names_round_trip(tmp_path: Path) -> None:
     _same(_rec(), back)
 
 
-finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+# every value a sensor can read (beyond MAX_RAW a reader refuses the file: a test of its own)
+finite = st.floats(-MAX_RAW, MAX_RAW, allow_nan=False, allow_infinity=False, width=64)
 
 
 @settings(max_examples=40, deadline=None)
@@ -186,7 +189,11 @@ def test_column_aliases(tmp_path: Path, names: tuple[str, str, str]) -> None:
 def test_units_from_header(tmp_path: Path, names: tuple[str, ...], units: str) -> None:
     f = _write(tmp_path / "u.csv", f"{','.join(names)}\n1,2,3\n")
     assert read_table(f, fs=1.0).units == units
-    assert read_table(f, fs=1.0, units="counts").units == "counts"
+    if units in ("g", "m/s^2"):  # norms of 3.7 are no gravity in the header's units
+        with pytest.warns(AccelcalWarning, match=re.escape(f"the acceleration in {units} (")):
+            assert read_table(f, fs=1.0, units="counts").units == "counts"
+    else:
+        assert read_table(f, fs=1.0, units="counts").units == "counts"
 
 
 @pytest.mark.parametrize("tname", ["time", "timestamp", "t", "seconds", "time (s)", "Time_s"])
