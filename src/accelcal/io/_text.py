@@ -3,12 +3,13 @@ layout (preamble, delimiter, header, column names and types) from the first 256 
 streaming the rows through pyarrow's CSV reader in blocks of 1 MB.
 
 `open_text` returns the `Source` that `accelcal.io.tables` iterates. Whitespace-separated
-text is seen as comma-separated on the fly (`_Squeezed`), so one parser serves every layout.
+text is seen as comma-separated on the fly (`_SqueezedCsv`), so one parser serves every
+layout. Arrow's threads are never handed a Python object (a file object, the bytes of a
+block): one released there at interpreter exit would abort the process.
 """
 
 from __future__ import annotations
 
-import io
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -30,6 +31,7 @@ _HEAD_BYTES = 1 << 18
 _BLOCK_BYTES = 1 << 20  # pyarrow keeps a few dozen blocks in flight: keep them small
 _ISO_RE = re.compile(r"^\s*\d{4}-\d{2}-\d{2}([T ]\d{1,2}:\d{2}.*)?$")
 _CONV_RE = re.compile(r"In CSV column #(\d+): .*invalid value '(.*)'")
+_BLOCK_ROW_RE = re.compile(r"Row #\d+: ")
 
 
 @dataclass(frozen=True)
@@ -184,39 +186,78 @@ def _squeeze(data: bytes) -> bytes:
     return data.replace(b" ", b",")
 
 
-class _Squeezed(io.RawIOBase):
-    """A read-only byte stream: whitespace-separated text seen as comma-separated."""
+class _SqueezedCsv:
+    """pyarrow's CSV parsing of whitespace-separated text, in blocks of whole lines: each
+    block is read and squeezed to commas here, then parsed from memory Arrow owns.
 
-    def __init__(self, raw: Any) -> None:
+    Not pyarrow's streaming reader over a Python file object: its threads hold the file,
+    and the one that releases it last may do so while the interpreter exits; it then
+    needs the GIL, is stopped by the exiting interpreter, and the process aborts
+    ("terminate called without an active exception"). Nothing here reaches Arrow's
+    threads but Arrow's own buffers.
+    """
+
+    def __init__(self, raw: Any, options: dict[str, Any]) -> None:
         self._raw = raw
+        self._options = options  # the first block's: its preamble and header are skipped
         self._tail = b""
-        self._out = memoryview(b"")
         self._eof = False
+        self._batches: list[pa.RecordBatch] = []
 
-    def readable(self) -> bool:
-        return True
+    def __iter__(self) -> Iterator[pa.RecordBatch]:
+        while True:
+            try:
+                yield self.read_next_batch()
+            except StopIteration:
+                return
 
-    def readinto(self, buffer: Any) -> int:
-        while not len(self._out) and not self._eof:
-            self._fill()
-        n = min(len(buffer), len(self._out))
-        buffer[:n] = self._out[:n]
-        self._out = self._out[n:]
-        return n
+    def read_next_batch(self) -> pa.RecordBatch:
+        """The next batch of rows; StopIteration at the end (as pyarrow's readers)."""
+        while not self._batches:
+            block = self._next_block()
+            if block is None:
+                raise StopIteration
+            try:
+                table = pacsv.read_csv(pa.BufferReader(_arrow_owned(block)), **self._options)
+            except pa.ArrowInvalid as exc:  # its row numbers count from the block's start
+                raise pa.ArrowInvalid(_BLOCK_ROW_RE.sub("", str(exc))) from None
+            self._options = _after_first_block(self._options)
+            self._batches = table.to_batches()
+        return self._batches.pop(0)
 
-    def _fill(self) -> None:
-        block = self._raw.read(1 << 20)
-        if block:
-            data = self._tail + block
-            cut = data.rfind(b"\n") + 1
-            data, self._tail = data[:cut], data[cut:]
-        else:
-            data, self._tail, self._eof = self._tail, b"", True
-        self._out = memoryview(_squeeze(data))
+    def _next_block(self) -> bytes | None:
+        """The next `_BLOCK_BYTES` or so of whole lines, squeezed (None at the end)."""
+        while not self._eof:
+            data = self._raw.read(_BLOCK_BYTES)
+            if data:
+                data = self._tail + data
+                cut = data.rfind(b"\n") + 1
+                data, self._tail = data[:cut], data[cut:]
+            else:
+                data, self._tail, self._eof = self._tail, b"", True
+            if data:
+                return _squeeze(data)
+        return None
 
     def close(self) -> None:
         self._raw.close()
-        super().close()
+
+
+def _arrow_owned(data: bytes) -> pa.Buffer:
+    """`data` copied into a buffer of Arrow's memory pool (no Python object behind it)."""
+    sink = pa.BufferOutputStream()
+    sink.write(data)
+    return sink.getvalue()
+
+
+def _after_first_block(options: dict[str, Any]) -> dict[str, Any]:
+    """The options of the blocks after the first: no rows to skip."""
+    ropts = options["read_options"]
+    if ropts.skip_rows == 0:
+        return options
+    later = pacsv.ReadOptions(column_names=ropts.column_names, skip_rows=0,
+                              block_size=ropts.block_size, use_threads=False)
+    return {**options, "read_options": later}
 
 
 def _csv_options(
@@ -236,14 +277,26 @@ def _csv_options(
 
 def _open_csv(
     layout: _TextLayout, types: dict[str, pa.DataType], include: list[str]
-) -> tuple[Any, pacsv.CSVStreamingReader]:
+) -> tuple[Any, Any]:
+    """(The stream to close, a reader of its batches): pyarrow's streaming reader on the
+    file itself, or `_SqueezedCsv` for whitespace-separated text."""
     raw = _open_raw(layout.path, layout.gz)
-    stream = io.BufferedReader(_Squeezed(raw), 1 << 20) if layout.delimiter == " " else raw
+    options = _csv_options(layout, types, include)
+    if layout.delimiter == " ":
+        squeezed = _SqueezedCsv(raw, {**options, "read_options": _serial(options)})
+        return squeezed, squeezed
     try:
-        return stream, pacsv.open_csv(stream, **_csv_options(layout, types, include))
+        return raw, pacsv.open_csv(raw, **options)
     except (pa.ArrowInvalid, OSError) as exc:
-        stream.close()
+        raw.close()
         raise _csv_error(exc, layout) from None
+
+
+def _serial(options: dict[str, Any]) -> pacsv.ReadOptions:
+    """The read options without threads (a block of 1 MB is parsed at once)."""
+    ropts = options["read_options"]
+    return pacsv.ReadOptions(column_names=ropts.column_names, skip_rows=ropts.skip_rows,
+                             block_size=ropts.block_size, use_threads=False)
 
 
 def _csv_batches(
@@ -314,7 +367,7 @@ def _parse_head(
     types = {n: pa.string() for n in names} if names else None
     try:
         return pacsv.read_csv(
-            pa.BufferReader(data),
+            pa.BufferReader(_arrow_owned(data)),  # no Python object in Arrow's threads
             read_options=ropts,
             parse_options=pacsv.ParseOptions(delimiter=delim),
             convert_options=pacsv.ConvertOptions(column_types=types),
