@@ -59,6 +59,41 @@ def inputs(originals: Path, tmp_path: Path) -> Path:
 
 
 # ---------------------------------------------------------------------------------------
+# live sources
+@pytest.mark.parametrize("source, message", [
+    ("udp://[::1:5005", "not a valid source (Invalid IPv6 URL)"),
+    ("udp://127.0.0.1:99999", "not a valid source (Port out of range"),
+    ("udp://127.0.0.1", "give the port to listen on"),
+    ("serial:///dev/x?baud=abc", "baud must be one positive whole number"),
+    ("serial:///dev/x?baud=-1", "baud must be one positive whole number"),
+    ("serial:///dev/x?baud=0", "baud must be one positive whole number"),
+    ("serial:///dev/x?baud=9600&baud=115200", "baud must be one positive whole number"),
+    ("serial:///dev/x?speed=9600", "a serial source takes only baud=N"),
+    ("serial://dev/ttyUSB0", "three slashes"),
+    ("tcp://127.0.0.1:5005", "not a live source"),
+    ("recording.csv", "not a live source"),
+])
+def test_live_refuses_a_source_that_is_not_one_saying_what_one_looks_like(
+        capsys, source, message):
+    code, _, err = cli_call(capsys, "live", source, "--fs", "100")
+    line = _one_error_line(err)
+    assert code == 2 and message in line, line
+    assert "serial:///dev/ttyUSB0?baud=115200" in line or "udp://" in line, line
+
+
+def test_live_sources_parse_as_they_are_written():
+    from accelcal.cli.live import source_of
+
+    assert source_of("-").kind == "stdin"
+    s = source_of("serial:///dev/ttyACM0?baud=921600")
+    assert (s.kind, s.path, s.baud) == ("serial", "/dev/ttyACM0", 921600)
+    assert source_of("serial:///dev/ttyACM0").baud == 115200
+    u = source_of("udp://[::1]:5005")
+    assert (u.kind, u.host, u.port) == ("udp", "::1", 5005)
+    assert source_of("udp://:5005").host == "0.0.0.0"
+
+
+# ---------------------------------------------------------------------------------------
 # the exit of the process: Arrow's threads never hold a Python object
 def _whitespace_text(path: Path, rows: int) -> Path:
     """imu_tk's layout: ``t x y z`` separated by runs of blanks."""

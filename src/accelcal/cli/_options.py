@@ -19,6 +19,20 @@ from .._units import STANDARD_GRAVITY
 from ._flags import as_flags
 
 
+def output_flag(parser: argparse.ArgumentParser, *names: str, **kw: Any) -> argparse.Action:
+    """Add an option (or positional argument) that names a file or folder the command
+    writes; `output_flags` lists them. Each command refuses, before any work, an output
+    that is one of its inputs (`check_paths`); the tests give every one an input's path."""
+    action = parser.add_argument(*names, **kw)
+    action.writes = True  # type: ignore[attr-defined]
+    return action
+
+
+def output_flags(parser: argparse.ArgumentParser) -> list[argparse.Action]:
+    """The actions of `parser` added with `output_flag`."""
+    return [a for a in parser._actions if getattr(a, "writes", False)]
+
+
 def fit_flags(c: argparse.ArgumentParser) -> None:
     from ..options import FIT_MODELS, LOSSES, SOLVERS
 

@@ -13,15 +13,23 @@ import json
 import re
 import sys
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qs, urlparse
 
 import numpy as np
 
 from .._errors import InputError
-from ._options import check_paths, fit_flags, fit_keywords, still_flags, still_keywords
+from ._options import (
+    check_paths,
+    fit_flags,
+    fit_keywords,
+    output_flag,
+    still_flags,
+    still_keywords,
+)
 
-__all__ = ["lines_of", "register"]
+__all__ = ["lines_of", "register", "source_of"]
 
 _WHITESPACE = re.compile(r"\s+")
 _CHUNK_LINES = 50  # samples parsed together
@@ -41,14 +49,14 @@ def register(sub: Any) -> None:
                     "session for the gyroscope).")
     v.add_argument("source", help="- (stdin), serial:///dev/ttyUSB0?baud=115200, or "
                                   "udp://HOST:PORT")
-    v.add_argument("-o", "--output", help="calibration JSON to write when done")
+    output_flag(v, "-o", "--output", help="calibration JSON to write when done")
     v.add_argument("--fs", type=float, help="sample rate, Hz (required without a time column)")
     v.add_argument("--raw-units", choices=["g", "m/s^2", "counts"], default="unknown",
                    help="units of the samples (default: judged from the norms by the fit)")
     v.add_argument("--columns", help="x,y,z (optionally ,time) column names of the header")
     v.add_argument("--target", default="0.5mg,200ppm,0.02deg",
                    help="1-sigma goals: offsets mg, gains ppm, angles deg")
-    v.add_argument("--report", help="also write the HTML report when done")
+    output_flag(v, "--report", help="also write the HTML report when done")
     v.add_argument("--save-on-interrupt", action="store_true",
                    help="on Ctrl-C, write what has been fitted so far (-o)")
     v.add_argument("--until-end", action="store_true",
@@ -60,31 +68,95 @@ def register(sub: Any) -> None:
 
 
 # ---------------------------------------------------------------------------------------
+_SOURCES = "- (stdin), serial:///dev/ttyUSB0?baud=115200 or udp://HOST:PORT (IPv6: udp://[::1]:5005)"
+_DEFAULT_BAUD = 115200
+
+
+@dataclass(frozen=True)
+class _Source:
+    """A live source as given: ``stdin``, a ``serial`` port (`path`, `baud`) or a ``udp``
+    port (`host`, `port`)."""
+
+    kind: str
+    path: str = ""
+    baud: int = _DEFAULT_BAUD
+    host: str = ""
+    port: int = 0
+
+
+def source_of(text: str) -> _Source:
+    """The live source `text` names, checked before anything is opened.
+
+    >>> source_of("serial:///dev/ttyUSB0?baud=9600")
+    _Source(kind='serial', path='/dev/ttyUSB0', baud=9600, host='', port=0)
+    >>> source_of("udp://[::1]:5005").host
+    '::1'
+    """
+    if text == "-":
+        return _Source("stdin")
+    try:
+        url = urlparse(text)
+        port = url.port if url.scheme == "udp" else None
+    except ValueError as exc:  # an unclosed [ of an IPv6 host, a port out of range
+        raise InputError(f"{text}: not a valid source ({exc}); give {_SOURCES}") from None
+    if url.scheme == "serial":
+        return _Source("serial", path=_serial_path(text, url), baud=_baud(text, url.query))
+    if url.scheme == "udp":
+        if port is None or port == 0:
+            raise InputError(f"{text}: give the port to listen on, e.g. udp://0.0.0.0:5005")
+        return _Source("udp", host=url.hostname or "0.0.0.0", port=port)
+    raise InputError(f"{text}: not a live source; give {_SOURCES}")
+
+
+def _serial_path(text: str, url: Any) -> str:
+    if not url.path or url.netloc:  # serial://dev/x: the first name read as a host
+        raise InputError(f"{text}: give the port's path after serial://, e.g. "
+                         "serial:///dev/ttyUSB0?baud=115200 (three slashes)")
+    return url.path
+
+
+def _baud(text: str, query: str) -> int:
+    """The ``baud=`` of a serial source: a positive whole number (default 115200)."""
+    try:
+        fields = parse_qs(query, keep_blank_values=True, strict_parsing=bool(query))
+    except ValueError:
+        fields = {"": [query]}
+    if set(fields) - {"baud"}:
+        raise InputError(f"{text}: a serial source takes only baud=N after the ?, got "
+                         f"{query!r}; e.g. serial:///dev/ttyUSB0?baud=115200")
+    values = fields.get("baud", [str(_DEFAULT_BAUD)])
+    value = values[-1].strip()
+    if len(values) > 1 or not value.isdigit() or int(value) == 0 or not value.isascii():
+        raise InputError(f"{text}: baud must be one positive whole number of bits per "
+                         f"second, got {','.join(values)!r}; e.g. "
+                         "serial:///dev/ttyUSB0?baud=115200")
+    return int(value)
+
+
 def lines_of(source: str) -> Iterator[str]:
     """The text lines of a live source (see the module docstring)."""
-    if source == "-":
+    return _lines(source_of(source))
+
+
+def _lines(src: _Source) -> Iterator[str]:
+    if src.kind == "stdin":
         yield from sys.stdin
-        return
-    url = urlparse(source)
-    if url.scheme == "serial":
-        yield from _serial_lines(url)
-    elif url.scheme == "udp":
-        yield from _udp_lines(url)
+    elif src.kind == "serial":
+        yield from _serial_lines(src)
     else:
-        raise InputError(f"{source}: not a live source; give - (stdin), "
-                         "serial:///dev/ttyUSB0?baud=115200 or udp://HOST:PORT")
+        yield from _udp_lines(src)
 
 
-def _serial_lines(url: Any) -> Iterator[str]:
+def _serial_lines(src: _Source) -> Iterator[str]:
     try:
         import serial
     except ImportError:
         raise InputError("reading a serial port needs pyserial: pip install pyserial") from None
-    baud = int(parse_qs(url.query).get("baud", ["115200"])[0])
     try:
-        port = serial.Serial(url.path, baudrate=baud, timeout=5)
-    except (serial.SerialException, OSError) as exc:
-        raise InputError(f"{url.path}: cannot open the serial port ({exc})") from None
+        port = serial.Serial(src.path, baudrate=src.baud, timeout=5)
+    except (serial.SerialException, OSError, ValueError) as exc:
+        raise InputError(f"{src.path}: cannot open the serial port at {src.baud} baud "
+                         f"({exc})") from None
     with port:
         while True:
             raw = port.readline()
@@ -93,22 +165,18 @@ def _serial_lines(url: Any) -> Iterator[str]:
             yield raw.decode("ascii", errors="replace")
 
 
-def _udp_lines(url: Any) -> Iterator[str]:
+def _udp_lines(src: _Source) -> Iterator[str]:
     """Lines of the datagrams sent to the port; a port silent for 10 s has ended."""
     import socket
 
-    try:
-        port = url.port
-    except ValueError:
-        port = None
-    if port is None:
-        raise InputError(f"{url.geturl()}: give the port, e.g. udp://0.0.0.0:5005")
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+    where = f"udp://{f'[{src.host}]' if ':' in src.host else src.host}:{src.port}"
+    family = socket.AF_INET6 if ":" in src.host else socket.AF_INET
+    with socket.socket(family, socket.SOCK_DGRAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, _UDP_BUFFER)
         try:
-            s.bind((url.hostname or "0.0.0.0", port))
-        except OSError as exc:
-            raise InputError(f"{url.geturl()}: cannot listen there ({exc})") from None
+            s.bind((src.host, src.port))
+        except OSError as exc:  # gaierror (an unknown host) included
+            raise InputError(f"{where}: cannot listen there ({exc})") from None
         s.settimeout(_UDP_IDLE_SECONDS)
         while True:
             try:
@@ -221,7 +289,9 @@ def _cmd_live(args: argparse.Namespace) -> int:
     from ..options import FitOptions, StillOptions
     from .plan import target_of
 
-    check_paths({}, {"-o": args.output, "--report": args.report})
+    src = source_of(args.source)
+    check_paths({"the serial port": src.path or None, "the standard input": _stdin_file()},
+                {"-o": args.output, "--report": args.report})
     if args.save_on_interrupt and not args.output:
         raise InputError("--save-on-interrupt writes the calibration to -o: give -o FILE")
     target = target_of(args.target)
@@ -230,7 +300,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
     layout = _Layout(args.columns)
     pending: list[tuple[np.ndarray, Any]] = []
     try:
-        for acc, t in _samples(lines_of(args.source), layout):
+        for acc, t in _samples(_lines(src), layout):
             if session is None:
                 pending.append((acc, t))
                 fs = _rate(args.fs, pending)
@@ -249,10 +319,31 @@ def _cmd_live(args: argparse.Namespace) -> int:
         if session is not None and args.save_on_interrupt and args.output:
             _finish(session, args)
         raise
+    if session is None and (args.fs is not None or not pending):
+        idle = f" (a UDP port silent for {_UDP_IDLE_SECONDS:g} s has ended)" \
+            if src.kind == "udp" else ""
+        raise InputError(f"{args.source}: the stream ended before any sample arrived{idle}; "
+                         "send x,y,z or t,x,y,z lines")
     if session is None:
         raise InputError(f"{args.source}: the stream ended before a sample rate was known; "
                          "give --fs or a time column")
     return _finish(session, args)
+
+
+def _stdin_file() -> str | None:
+    """The file standard input reads when it is a regular file (``live - < FILE``), as a
+    path that stands for it (``/dev/fd/0``), else None."""
+    import os
+    import stat
+    from pathlib import Path
+
+    try:
+        fd = sys.stdin.fileno()
+        regular = stat.S_ISREG(os.fstat(fd).st_mode)
+    except (AttributeError, OSError, ValueError):  # replaced or closed: no file
+        return None
+    link = Path(f"/dev/fd/{fd}")
+    return str(link) if regular and link.exists() else None
 
 
 def _rate(fs: float | None, pending: list[tuple[np.ndarray, Any]]) -> float | None:
