@@ -169,6 +169,20 @@ def _facts(r: Mapping[str, Any]) -> dict[str, Any]:
             "device.serial.number": r.get("serial")}
 
 
+def is_ggir_table(path: Path) -> bool:
+    """True when `path` begins with the header of GGIR's coefficient table as `write_ggir`
+    writes it (`accelcal.ggir.COLUMNS`)."""
+    from .ggir import COLUMNS
+
+    try:
+        with path.open("rb") as fh:
+            first = fh.readline(4096)
+    except OSError:
+        return False
+    names = first.decode("utf-8", errors="replace").rstrip("\r\n").split(",")
+    return names[: len(COLUMNS)] == list(COLUMNS)
+
+
 def write_ggir(path: Path, rows: Sequence[Mapping[str, Any]], out: Path) -> None:
     """GGIR's coefficient table of `rows` to `path`, atomically."""
     from .ggir import to_csv

@@ -95,13 +95,27 @@ def _has_outputs(out: Path, name: str) -> bool:
     return any((out / f"{name}{s}").exists() for s in suffixes)
 
 
-def _make_dir(out: Path) -> None:
+def _make_dir(out: Path) -> bool:
+    """Make the output folder (its parent exists); True when this made it."""
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: is a file; give a folder (out_dir=...)")
     try:
-        out.mkdir(parents=True, exist_ok=True)
+        out.mkdir()
+    except FileExistsError:
+        if not out.is_dir():
+            raise InputError(f"{out}: is a file; give a folder (out_dir=...)") from None
+        return False
     except OSError as exc:
         raise InputError(f"{out}: cannot create the output folder: {exc.strerror}") from None
+    return True
+
+
+def _remove_if_unused(out: Path) -> None:
+    """Remove the output folder when it holds nothing but the batch's lock file."""
+    with contextlib.suppress(OSError):
+        if {p.name for p in out.iterdir()} <= {_LOCK_NAME}:
+            (out / _LOCK_NAME).unlink(missing_ok=True)
+            out.rmdir()
 
 
 @contextlib.contextmanager
@@ -112,7 +126,12 @@ def _locked(out: Path) -> Iterator[None]:
     except ImportError:  # Windows
         yield
         return
-    with (out / _LOCK_NAME).open("a") as fh:
+    try:
+        fh = (out / _LOCK_NAME).open("a")
+    except OSError as exc:  # a read-only folder, say
+        raise InputError(f"{out}: cannot write in the output folder ({_LOCK_NAME}: "
+                         f"{exc.strerror}); choose another folder (out_dir=...)") from None
+    with fh:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:

@@ -53,12 +53,13 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from ._batch_cohort import Seen, error_reason, warning_text, write_ggir
+from ._batch_cohort import Seen, error_reason, is_ggir_table, warning_text, write_ggir
 from ._batch_cohort import result_fields as cohort_fields
 from ._batch_folder import (
     _CALIBRATED,
     _CALIBRATED_SUFFIX,
     _JSON_SUFFIX,
+    _LOCK_NAME,
     Verdict,
     _frame,
     _has_outputs,
@@ -68,6 +69,7 @@ from ._batch_folder import (
     _read_records,
     _read_summary,
     _record_failure,
+    _remove_if_unused,
     _remove_stale_tmp,
     _whole_parquet,
     _write_calibration,
@@ -77,6 +79,12 @@ from ._batch_folder import SUMMARY_NAME as SUMMARY_NAME  # the command line name
 from ._blocks import THREADS_ENV, usable_cpus
 from ._errors import AccelcalError, AccelcalWarning, InputError
 from ._provenance import sha256_of
+from ._scheduler import (
+    check_scheduler,
+    check_timeout,
+    interrupts_deferred,
+    quiet_after_interrupt,
+)
 from ._spec import CalibrateSpec
 from ._units import to_mg
 
@@ -87,6 +95,7 @@ _WRITE_EVERY = 1.0  # s between summary rewrites while files finish
 # the scheduler serves HTTP (health, metrics) even without a dashboard, by default on
 # port 8787: a second cluster would warn that it is taken; a free loopback port does not
 _NO_DASHBOARD = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
+_TIMEOUT = 30.0  # s to connect to a scheduler and hear its first answer (Dask's own default)
 _EXIT_ALL_CALIBRATED = 0
 _EXIT_SOME_NOT_CALIBRATED = 4
 
@@ -163,6 +172,7 @@ def batch(
     verify: bool = False,
     progress: Callable[[BatchProgress], None] | None = None,
     ggir_coefficients: str | Path | None = None,
+    timeout: float = _TIMEOUT,
     model: str = "triangular",
     solver: str = "lm",
     units: str = "g",
@@ -185,9 +195,12 @@ def batch(
         Input recordings (any format `accelcal.io.scan` reads). Patterns are expanded
         (``**`` recursively); a pattern that matches nothing or a missing file is an error.
     out_dir : path
-        Folder of the results (created): per input ``<name>.cal.json`` (its stem, unique),
-        ``<name>.calibrated.parquet`` with `apply`, or ``<name>.refused.json`` / ``.failed.json``;
-        ``summary.parquet`` / ``.csv`` (every file processed here, rebuilt from those).
+        Folder of the results (made when missing; its parent folder must exist): per input
+        ``<name>.cal.json`` (its stem, unique), ``<name>.calibrated.parquet`` with `apply`,
+        or ``<name>.refused.json`` / ``.failed.json``; ``summary.parquet`` / ``.csv``
+        (every file processed here, rebuilt from those). These names are the batch's own
+        there: an input of such a name in `out_dir` is left out when a pattern matches it,
+        and refused when named. A refused run leaves no folder it made behind.
     scheduler : str, distributed.Client, or cluster, optional
         A Dask scheduler address (``tcp://host:8786``), a client or a cluster. Default: a
         `distributed.LocalCluster` of `workers` one-thread processes, while there is work.
@@ -210,12 +223,18 @@ def batch(
         Check the SHA-256 of inputs whose size and time match too (reads every file); one
         found unchanged is verified (`BatchProgress.verified`), not computed again.
     progress : callable, optional
-        Called with a `BatchProgress` once after planning and after every finished file.
+        Called with a `BatchProgress` once after planning (when there is work, once the
+        cluster is ready) and after every finished file.
     ggir_coefficients : path, optional
         Also write GGIR's coefficient table (`accelcal.ggir.to_csv`, for GGIR's
         ``backup.cal.coef``) here, atomically, after the summary: one row per calibrated
         file of this run's inputs, named by the input's base name. Refused and failed files
-        (and calibrations of raw counts) get no row: GGIR calibrates those itself.
+        (and calibrations of raw counts) get no row: GGIR calibrates those itself. It is
+        checked before any work: an input that is this path is refused unless it is such a
+        table (of an earlier run, matched again: left out).
+    timeout : float
+        Seconds to wait for a `scheduler` given by address to accept the connection and to
+        answer (default 30); a port that stays silent or speaks another protocol is refused.
     model, solver, units, gravity, loss, temperature, fs, raw_units, columns, timezone, \
 window, threshold, min_duration
         As in `accelcal.calibrate` (`timezone`: the zone of the devices' clocks, over the
@@ -250,40 +269,101 @@ window, threshold, min_duration
     """
     spec = CalibrateSpec.from_arguments(locals())  # the options, validated once
     _check_workers(workers, scheduler)
+    timeout = check_timeout(timeout)
     if skip_refused and not apply:
         raise InputError("skip_refused=True chooses what apply=True writes of a refused file; "
                          "give apply=True too, or leave skip_refused=True out")
-    out = Path(out_dir)
+    out = _out_folder(out_dir)
     ggir_path = _ggir_target(ggir_coefficients, out)
-    files = [f for f in expand_inputs(paths, exclude_dir=out) if f != str(ggir_path)]
+    files = _without_ggir_table(expand_inputs(paths, exclude_dir=out), ggir_path)
     _import_distributed()
-    _make_dir(out)
-    with _locked(out):
-        _remove_stale_tmp(out)
-        jobs, rows = _plan(files, _read_summary(out), _read_records(out), out, spec,
-                           apply=apply, retry_failed=retry_failed, verify=verify,
-                           skip_refused=skip_refused)
-        _run(jobs, rows, out, files, scheduler=scheduler, workers=workers,
-             progress=progress)
-        summary = [rows[f] for f in files]
-        if ggir_path is not None:
-            write_ggir(ggir_path, summary, out)
-        return _frame(summary)
+    made = _make_dir(out)
+    try:
+        with _locked(out):
+            _remove_stale_tmp(out)
+            jobs, rows = _plan(files, _read_summary(out), _read_records(out), out, spec,
+                               apply=apply, retry_failed=retry_failed, verify=verify,
+                               skip_refused=skip_refused)
+            _run(jobs, rows, out, files, scheduler=scheduler, workers=workers,
+                 progress=progress, timeout=timeout)
+            summary = [rows[f] for f in files]
+            if ggir_path is not None:
+                write_ggir(ggir_path, summary, out)
+            return _frame(summary)
+    except BaseException:
+        if made:  # refused or interrupted before any output: no folder left behind
+            _remove_if_unused(out)
+        raise
+
+
+def _out_folder(out_dir: str | Path) -> Path:
+    """`out_dir` as a Path, refused before any work when it cannot be the results' folder:
+    empty, a file, or in a folder that does not exist (one missing level is made)."""
+    if str(out_dir) == "":
+        raise InputError("the name of the results' folder is empty: give one (out_dir=...)")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: is a file; give a folder (out_dir=...)")
+    parent = out.parent
+    if not out.exists() and not parent.is_dir():
+        what = "is a file, not a folder" if parent.exists() else "does not exist"
+        raise InputError(f"{out}: folder {parent} {what}; give a folder in an existing one, "
+                         "or make its parent first (out_dir=...)")
+    return out
 
 
 def _ggir_target(path: str | Path | None, out: Path) -> Path | None:
     """The resolved path of GGIR's table, checked before any work (its folder may be the
-    output folder, which the batch makes)."""
+    output folder, which the batch makes): not a folder, a device or an output of the
+    batch, in a folder that exists and is writable."""
     if path is None:
         return None
+    if str(path) == "":
+        raise InputError("the name of GGIR's coefficient table is empty: give one "
+                         "(ggir_coefficients=...)")
     p = Path(path).resolve()
+    if p == out.resolve():
+        raise InputError(f"{path}: is the results' folder (out_dir=...); give GGIR's "
+                         "coefficients a file name (ggir_coefficients='coefficients.csv')")
     if p.is_dir():
         raise InputError(f"{path}: is a folder; give a file for GGIR's coefficients "
                          "(ggir_coefficients='coefficients.csv')")
-    if not p.parent.is_dir() and p.parent != out.resolve():
+    in_out = p.parent == out.resolve()
+    if in_out and (_is_own_output(p.name) or p.name == _LOCK_NAME):
+        raise InputError(f"{path}: is the name of one of the batch's own outputs in {out}; "
+                         "choose another name (ggir_coefficients=...)")
+    if not p.parent.is_dir() and not in_out:
         raise InputError(f"{path}: its folder does not exist; create it or choose another "
                          "file (ggir_coefficients=...)")
+    if p.parent.is_dir():
+        from .io.files import check_output_path  # io brings pyarrow: only when it runs
+
+        try:
+            check_output_path(p)
+        except InputError as exc:
+            raise InputError(f"{exc} (ggir_coefficients=...)") from None
     return p
+
+
+def _without_ggir_table(files: list[str], ggir_path: Path | None) -> list[str]:
+    """`files` without GGIR's table of an earlier run (a pattern matched it again); an input
+    that is `ggir_path` but not such a table would be overwritten: refused."""
+    if ggir_path is None:
+        return files
+    from .io.files import same_file
+
+    linked = ggir_path.exists() and ggir_path.stat().st_nlink > 1  # else only its own path
+    kept = []
+    for f in files:  # resolved paths: a symbolic link to the table is the table's path
+        if f == str(ggir_path) or (linked and same_file(Path(f), ggir_path)):
+            if not is_ggir_table(ggir_path):
+                raise InputError(f"ggir_coefficients={str(ggir_path)!r} would overwrite the "
+                                 "input; choose another name")
+            continue
+        kept.append(f)
+    if not kept:
+        raise InputError("the inputs match only GGIR's table of this batch; give recordings")
+    return kept
 
 
 def _check_workers(workers: Any, scheduler: Any) -> None:
@@ -319,12 +399,7 @@ def expand_inputs(paths: str | Path | Iterable[str | Path],
             if not matches:
                 raise InputError(f"{text}: no files match this pattern")
         else:
-            p = Path(text)
-            if not p.exists():
-                raise InputError(f"{text}: no such file")
-            if p.is_dir():
-                raise InputError(f"{text}: is a folder; give a pattern such as '{p / '*.csv'}'")
-            matches = [text]
+            matches = [_named_input(text, excluded)]
         for m in matches:
             p = Path(m).resolve()
             if excluded is not None and p.parent == excluded and _is_own_output(p.name):
@@ -333,6 +408,25 @@ def expand_inputs(paths: str | Path | Iterable[str | Path],
     if not out:
         raise InputError("the inputs match only this batch's own outputs")
     return list(out)
+
+
+def _named_input(text: str, out: Path | None) -> str:
+    """`text`, an input named (not a pattern), after checking that it is a readable regular
+    file (a named pipe would block the worker forever) and not an output of the batch."""
+    p = Path(text)
+    if p.is_dir():
+        raise InputError(f"{text}: is a folder; give a pattern such as '{p / '*.csv'}'")
+    if not p.exists():
+        raise InputError(f"{text}: no such file")
+    from .io.files import check_input_file
+
+    check_input_file(p)
+    resolved = p.resolve()
+    if out is not None and resolved.parent == out and _is_own_output(resolved.name):
+        raise InputError(f"{text}: is the name of one of the batch's own outputs in {out}, "
+                         "which it would overwrite; give recordings, or another folder for "
+                         "the results (out_dir=...)")
+    return text
 
 
 # ---------------------------------------------------------------------------------------
@@ -642,17 +736,19 @@ def _now() -> str:
 # the driver: submit, collect as completed, rewrite the summary
 def _run(jobs: list[_Job], rows: dict[str, dict[str, Any]], out: Path, files: Sequence[str],
          *, scheduler: Any, workers: int | None,
-         progress: Callable[[BatchProgress], None] | None) -> None:
+         progress: Callable[[BatchProgress], None] | None, timeout: float = _TIMEOUT) -> None:
     tally = _Tally(total=len(files), skipped=len(files) - len(jobs), remaining=len(jobs))
-    if progress:
-        progress(tally.snapshot())
     if not jobs:
+        if progress:
+            progress(tally.snapshot())
         _write_summary(out, rows)
         return
     from distributed import as_completed
 
     replacing = {j.path for j in jobs if _has_outputs(out, j.name)}
-    with _client(scheduler, workers, len(jobs)) as client:
+    with _client(scheduler, workers, len(jobs), timeout) as client:
+        if progress:  # once the cluster is there: a refused scheduler is all that is said
+            progress(tally.snapshot())
         futures = {client.submit(_run_job, job, key=_key(job), pure=False, retries=0): job
                    for job in jobs}
         tally.start = time.perf_counter()
@@ -740,40 +836,57 @@ class _Tally:
 
 
 @contextlib.contextmanager
-def _client(scheduler: Any, workers: int | None, n_jobs: int) -> Iterator[Any]:
+def _client(scheduler: Any, workers: int | None, n_jobs: int,
+            timeout: float = _TIMEOUT) -> Iterator[Any]:
     """A distributed.Client for `scheduler`; what this opens, it closes."""
     distributed = _import_distributed()
     if isinstance(scheduler, distributed.Client):
         yield scheduler
         return
     if scheduler is None:
-        cpus = usable_cpus()
-        n = min(workers or cpus, n_jobs)
-        # the workers share the CPUs: each one's kernels get its share of them
-        env = {THREADS_ENV: os.environ.get(THREADS_ENV) or str(max(1, cpus // n))}
-        try:
-            cluster = distributed.LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                scheduler_kwargs=_NO_DASHBOARD, env=env)
-        except Exception as exc:
-            raise InputError(
-                f"cannot start a local Dask cluster: {exc}; in a script, call batch() under "
-                "`if __name__ == '__main__':` (workers are new processes that import it)"
-            ) from exc
-        try:
-            with distributed.Client(cluster) as client:
-                yield client
-        finally:
-            cluster.close()
+        with _local_client(distributed, workers, n_jobs) as client:
+            yield client
         return
+    if isinstance(scheduler, str):
+        check_scheduler(scheduler, timeout)
     try:
-        client = distributed.Client(scheduler)  # timeout: distributed.comm.timeouts.connect
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {exc}; start one "
+        client = distributed.Client(scheduler, timeout=timeout)
+    except Exception as exc:  # OSError, TimeoutError, ValueError; MemoryError of bad bytes
+        why = " ".join(str(exc).split()) or type(exc).__name__
+        raise InputError(f"cannot reach the Dask scheduler at {scheduler}: {why}; start one "
                          "with `dask scheduler` and give its address (tcp://host:8786)"
                          ) from None
     with client:
         yield client
+
+
+@contextlib.contextmanager
+def _local_client(distributed: Any, workers: int | None, n_jobs: int) -> Iterator[Any]:
+    """A client of a new `distributed.LocalCluster`, closed at the end. Ctrl-C waits until
+    the cluster has started (a half-started one cannot be closed) and its workers ignore
+    it: this process closes them."""
+    cpus = usable_cpus()
+    n = min(workers or cpus, n_jobs)
+    # the workers share the CPUs: each one's kernels get its share of them
+    env = {THREADS_ENV: os.environ.get(THREADS_ENV) or str(max(1, cpus // n))}
+    with quiet_after_interrupt() as hush, contextlib.ExitStack() as stack:
+        with interrupts_deferred():
+            try:
+                cluster = distributed.LocalCluster(
+                    n_workers=n, threads_per_worker=1, processes=True,
+                    dashboard_address=None, scheduler_kwargs=_NO_DASHBOARD, env=env)
+            except Exception as exc:
+                raise InputError(
+                    f"cannot start a local Dask cluster: {exc}; in a script, call batch() "
+                    "under `if __name__ == '__main__':` (workers are new processes that "
+                    "import it)") from exc
+            stack.callback(cluster.close)
+            client = stack.enter_context(distributed.Client(cluster))
+        try:
+            yield client
+        except BaseException as exc:
+            hush(exc)
+            raise
 
 
 def _import_distributed() -> Any:

@@ -41,6 +41,7 @@ FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=
     "timezone": ("--timezone", ""),  # "timezone=...: why" reads "--timezone: why"
     "skip_refused": ("--skip-refused", ""),
     "apply": ("--apply", ""),
+    "timeout": ("--timeout", "SECONDS"),
 }
 
 _KEYWORD = re.compile(

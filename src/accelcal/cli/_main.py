@@ -23,8 +23,14 @@ __all__ = ["main", "run"]
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    """Console entry point: run and exit with its code."""
-    sys.exit(run(argv))
+    """Console entry point: run and exit with its code (130 for Ctrl-C, also while the
+    commands' modules are still being imported)."""
+    try:
+        code = run(argv)
+    except KeyboardInterrupt:
+        print("accelcal: interrupted", file=sys.stderr)
+        code = 130
+    sys.exit(code)
 
 
 def run(argv: Sequence[str] | None = None) -> int:

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
-from ._options import check_paths, progress, read_flags, read_keywords
+from ._options import check_paths, output_flag, progress, read_flags, read_keywords
 
 __all__ = ["register"]
 
@@ -29,7 +29,7 @@ def register(sub: Any) -> None:
                         "`accelcal export --format ggir` or `batch --ggir-coefficients`): "
                         "apply the input's row, matched by file name, in place of a "
                         "calibration file")
-    a.add_argument("-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
+    output_flag(a, "-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
     a.add_argument("--json", action="store_true", help="print what was written as JSON")
     read_flags(a)
     a.set_defaults(func=_cmd_apply)

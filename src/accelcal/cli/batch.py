@@ -9,10 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import InputError
-from ..batch import _CALIBRATED, SUMMARY_NAME, BatchProgress, Verdict, batch, exit_code
+from ..batch import _CALIBRATED, _TIMEOUT, SUMMARY_NAME, BatchProgress, Verdict, batch, exit_code
 from ._options import (
     fit_flags,
     fit_keywords,
+    output_flag,
     read_flags,
     read_keywords,
     still_flags,
@@ -32,9 +33,13 @@ def register(sub: Any) -> None:
                     "refused or failed (see the summary), 2 for bad usage.")
     b.add_argument("inputs", nargs="+", metavar="INPUT",
                    help="files or glob patterns (quote them to let accelcal expand '**')")
-    b.add_argument("--out", required=True, metavar="DIR", help="folder of the results")
+    output_flag(b, "--out", required=True, metavar="DIR",
+                help="folder of the results (made when missing, in an existing folder)")
     b.add_argument("--scheduler", metavar="ADDRESS",
                    help="Dask scheduler (tcp://host:8786); default: a local cluster")
+    b.add_argument("--timeout", type=float, default=_TIMEOUT, metavar="SECONDS",
+                   help="seconds to wait for the scheduler to accept the connection and "
+                        f"answer (default {_TIMEOUT:g})")
     b.add_argument("--workers", type=int, metavar="N",
                    help="local worker processes (default: one per core)")
     b.add_argument("--apply", action="store_true",
@@ -47,10 +52,10 @@ def register(sub: Any) -> None:
                    help="compute refused and failed files again")
     b.add_argument("--verify", action="store_true",
                    help="check the SHA-256 of every input before skipping it")
-    b.add_argument("--ggir-coefficients", metavar="FILE.csv",
-                   help="also write GGIR's coefficient table (for its backup.cal.coef): one "
-                        "row per calibrated file, by the input's base name; refused and "
-                        "failed files get no row, so GGIR calibrates those itself")
+    output_flag(b, "--ggir-coefficients", metavar="FILE.csv",
+                help="also write GGIR's coefficient table (for its backup.cal.coef): one "
+                     "row per calibrated file, by the input's base name; refused and "
+                     "failed files get no row, so GGIR calibrates those itself")
     fit_flags(b)
     read_flags(b)
     still_flags(b)
@@ -69,6 +74,7 @@ def _cmd_batch(args: Any) -> int:
                    apply=args.apply, skip_refused=args.skip_refused,
                    retry_failed=args.retry_failed, verify=args.verify,
                    ggir_coefficients=args.ggir_coefficients, progress=printer,
+                   timeout=args.timeout,
                    **fit_keywords(args), **still_keywords(args),
                    fs=reading["fs"], columns=reading["columns"], raw_units=args.raw_units,
                    timezone=reading.get("timezone"))

@@ -13,6 +13,7 @@ from ._options import (
     check_paths,
     fit_flags,
     fit_keywords,
+    output_flag,
     plain,
     progress,
     read_flags,
@@ -34,7 +35,7 @@ def register(sub: Any) -> None:
 
     c = sub.add_parser("calibrate", help="fit a calibration to a recording")
     c.add_argument("input", help="CSV/TSV/Parquet/NPY/imu_tk text or device file")
-    c.add_argument("-o", "--output", help="calibration JSON to write")
+    output_flag(c, "-o", "--output", help="calibration JSON to write")
     fit_flags(c)
     read_flags(c)
     still_flags(c)
@@ -43,7 +44,7 @@ def register(sub: Any) -> None:
     c.add_argument("--points", action="store_true",
                    help="every row of the input is one static pose (averaged readings)")
     c.add_argument("--json", action="store_true", help="print the result as JSON")
-    c.add_argument("--report", help="also write an HTML report here")
+    output_flag(c, "--report", help="also write an HTML report here")
     gyro_flags(c)
     c.set_defaults(func=_cmd_calibrate)
 

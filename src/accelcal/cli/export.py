@@ -9,6 +9,7 @@ from typing import Any
 from .._errors import InputError
 from .._format import raw_name
 from ._flags import as_flags
+from ._options import output_flag
 
 __all__ = ["register"]
 
@@ -23,7 +24,7 @@ def register(sub: Any) -> None:
     e.add_argument("--sensor", choices=("acc", "gyro"), default="acc",
                    help="which sensor's calibration to write (gyro: the file's gyroscope "
                         "section, as c, imu_tk, kalibr or json; default acc)")
-    e.add_argument("-o", "--output", help="file to write (default: print)")
+    output_flag(e, "-o", "--output", help="file to write (default: print)")
     e.add_argument("--noise", help="noise JSON from `accelcal noise --json` (for kalibr)")
     e.add_argument("--filename",
                    help="for ggir: the recording's file name GGIR matches the row to "

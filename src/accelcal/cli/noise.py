@@ -15,7 +15,7 @@ import numpy as np
 from .._errors import AccelcalWarning, InputError, InsufficientDataError, Notice
 from .._format import raw_name
 from .._units import STANDARD_GRAVITY, convert
-from ._options import read_flags, read_keywords, still_flags, warnings_seen
+from ._options import output_flag, read_flags, read_keywords, still_flags, warnings_seen
 
 __all__ = ["register"]
 
@@ -51,8 +51,8 @@ def register(sub: Any) -> None:
                                   "default the end of the recording")
     still_flags(n)
     n.add_argument("--json", action="store_true", help="print the readings as JSON")
-    n.add_argument("--plot", help="write the Allan deviation plot (PNG, SVG or PDF)")
-    n.add_argument("--kalibr", help="write kalibr's imu.yaml noise fields (accelerometer, and "
+    output_flag(n, "--plot", help="write the Allan deviation plot (PNG, SVG or PDF)")
+    output_flag(n, "--kalibr", help="write kalibr's imu.yaml noise fields (accelerometer, and "
                                    "gyroscope when the input has one)")
     n.add_argument("--no-gyro", action="store_true",
                    help="analyse the accelerometer only, when the input has a gyroscope too")

@@ -14,6 +14,7 @@ from ._flags import as_flags
 from ._options import (
     fit_flags,
     fit_keywords,
+    output_flag,
     read_flags,
     read_keywords,
     still_flags,
@@ -28,8 +29,8 @@ def register(sub: Any) -> None:
     """Add `report` to the `accelcal` sub-parsers `sub`."""
     r = sub.add_parser("report", help="calibrate a recording and write an HTML report")
     r.add_argument("input")
-    r.add_argument("-o", "--output", required=True, help="report file (.html)")
-    r.add_argument("--calibration-out", help="also write the calibration JSON here")
+    output_flag(r, "-o", "--output", required=True, help="report file (.html)")
+    output_flag(r, "--calibration-out", help="also write the calibration JSON here")
     fit_flags(r)
     read_flags(r)
     still_flags(r)

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
-from ._options import check_paths, plural
+from ._options import check_paths, output_flag, plural
 
 __all__ = ["check_seed", "register"]
 
@@ -22,13 +22,13 @@ def register(sub: Any) -> None:
                    help="lab (poses), tumble (six faces, pose labels), free-living (a day of "
                         "wrist wear), rest (a sensor lying still: known noise, for `noise`), "
                         "imu (poses joined by hand rotations, with a gyroscope: gx, gy, gz)")
-    m.add_argument("-o", "--output", help="recording to write (.csv, .parquet)")
+    output_flag(m, "-o", "--output", help="recording to write (.csv, .parquet)")
     m.add_argument("--stream", action="store_true",
                    help="write the recording to stdout as CSV lines at its real rate (for "
                         "`accelcal live -`), instead of -o")
     m.add_argument("--speed", type=float, default=1.0,
                    help="with --stream: this many times faster than real time (0: at once)")
-    m.add_argument("--truth", help="write the truth here (JSON): the true calibration; for "
+    output_flag(m, "--truth", help="write the truth here (JSON): the true calibration; for "
                                    "rest, the true noise")
     m.add_argument("--units", choices=["g", "m/s^2", "counts"], default="g",
                    help="raw units of the simulated sensor (default g; rest: g or m/s^2)")

@@ -8,6 +8,7 @@ from typing import Any
 
 from ._options import (
     check_paths,
+    output_flag,
     plain,
     progress,
     read_flags,
@@ -23,7 +24,7 @@ def register(sub: Any) -> None:
     """Add `still` to the `accelcal` sub-parsers `sub`."""
     s = sub.add_parser("still", help="list the still periods of a recording")
     s.add_argument("input")
-    s.add_argument("-o", "--output", help="write the periods as a table (.csv, .parquet)")
+    output_flag(s, "-o", "--output", help="write the periods as a table (.csv, .parquet)")
     s.add_argument("--json", action="store_true", help="print the periods as JSON")
     read_flags(s)
     still_flags(s)

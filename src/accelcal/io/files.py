@@ -24,6 +24,7 @@ __all__ = [
     "check_paths",
     "read_text",
     "remove_stale_temporaries",
+    "same_file",
     "write_error",
 ]
 
@@ -95,7 +96,7 @@ def check_output_path(path: Any) -> Path:
     return target
 
 
-def _same_file(a: Path, b: Path) -> bool:
+def same_file(a: Path, b: Path) -> bool:
     """True when `a` and `b` name one file: the same resolved path, or the same inode
     (symbolic and hard links)."""
     try:
@@ -131,10 +132,10 @@ def check_paths(inputs: dict[str, Any], outputs: dict[str, Any]) -> None:
             raise InputError(f"{name} is empty: give a file name")
         path = Path(v)
         for iname, ipath in ins.items():
-            if _same_file(path, ipath):
+            if same_file(path, ipath):
                 raise InputError(f"{path}: {name} would overwrite {iname}; choose another name")
         for oname, opath in outs.items():
-            if _same_file(path, opath):
+            if same_file(path, opath):
                 raise InputError(f"{path}: {name} and {oname} name the same file; give each "
                                  "its own name")
         outs[name] = path
