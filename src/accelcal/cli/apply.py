@@ -15,6 +15,7 @@ from ._options import (
     gyro_file_flag,
     gyro_of,
     json_flag,
+    output_flag,
     print_json,
     progress,
     read_flags,
@@ -37,7 +38,7 @@ def register(sub: Any) -> None:
                         "`accelcal export --format ggir` or `batch --ggir-coefficients`): "
                         "apply the input's row, matched by file name, in place of a "
                         "calibration file")
-    a.add_argument("-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
+    output_flag(a, "-o", "--output", required=True, help="output file (.csv, .parquet, .npy)")
     json_flag(a, "what was written")
     read_flags(a)
     gyro_file_flag(a)

@@ -18,6 +18,7 @@ from ._options import (
     gyro_file_flag,
     json_flag,
     method,
+    output_flag,
     plain,
     print_json,
     print_refusal,
@@ -43,7 +44,7 @@ def register(sub: Any) -> None:
 
     c = sub.add_parser("calibrate", help="fit a calibration to a recording")
     c.add_argument("input", help="CSV/TSV/Parquet/NPY/imu_tk text or device file")
-    c.add_argument("-o", "--output", help="calibration JSON to write")
+    output_flag(c, "-o", "--output", help="calibration JSON to write")
     fit_flags(c)
     read_flags(c)
     still_flags(c)
@@ -51,7 +52,7 @@ def register(sub: Any) -> None:
     c.add_argument("--points", action="store_true",
                    help="every row of the input is one static pose (averaged readings)")
     json_flag(c, "the result")
-    c.add_argument("--report", help="also write an HTML report here")
+    output_flag(c, "--report", help="also write an HTML report here")
     gyro_flags(c)
     c.set_defaults(func=_cmd_calibrate)
 

@@ -9,7 +9,7 @@ from typing import Any
 from .._errors import InputError
 from .._format import raw_name
 from ._flags import as_flags
-from ._options import json_flag, print_json, rostopic_flag
+from ._options import json_flag, output_flag, print_json, rostopic_flag
 
 __all__ = ["register"]
 
@@ -24,7 +24,7 @@ def register(sub: Any) -> None:
     e.add_argument("--sensor", choices=("acc", "gyro"), default="acc",
                    help="which sensor's calibration to write (gyro: the file's gyroscope "
                         "section, as c, imu_tk, kalibr or json; default acc)")
-    e.add_argument("-o", "--output", help="file to write (default: print)")
+    output_flag(e, "-o", "--output", help="file to write (default: print)")
     e.add_argument("--noise", help="noise JSON from `accelcal noise --json` (kalibr needs it)")
     rostopic_flag(e)
     e.add_argument("--filename",

@@ -19,6 +19,7 @@ from ._options import (
     gyro_file_flag,
     gyro_of,
     json_flag,
+    output_flag,
     print_json,
     read_flags,
     read_keywords,
@@ -65,8 +66,8 @@ def register(sub: Any) -> None:
                                   "default the end of the recording")
     still_flags(n)
     json_flag(n, "the readings")
-    n.add_argument("--plot", help="write the Allan deviation plot (PNG, SVG or PDF)")
-    n.add_argument("--kalibr", help="write kalibr's imu.yaml: rostopic, update_rate and both "
+    output_flag(n, "--plot", help="write the Allan deviation plot (PNG, SVG or PDF)")
+    output_flag(n, "--kalibr", help="write kalibr's imu.yaml: rostopic, update_rate and both "
                                    "sensors' noise (the input needs the gyroscope's rates)")
     rostopic_flag(n)
     n.add_argument("--no-gyro", action="store_true",

@@ -19,6 +19,7 @@ from ._options import (
     fit_keywords,
     gyro_file_flag,
     json_flag,
+    output_flag,
     print_json,
     print_refusal,
     read_flags,
@@ -36,8 +37,8 @@ def register(sub: Any) -> None:
     """Add `report` to the `accelcal` sub-parsers `sub`."""
     r = sub.add_parser("report", help="calibrate a recording and write an HTML report")
     r.add_argument("input")
-    r.add_argument("-o", "--output", required=True, help="report file (.html)")
-    r.add_argument("--calibration-out", help="also write the calibration JSON here")
+    output_flag(r, "-o", "--output", required=True, help="report file (.html)")
+    output_flag(r, "--calibration-out", help="also write the calibration JSON here")
     fit_flags(r)
     read_flags(r)
     still_flags(r)
