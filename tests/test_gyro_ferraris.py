@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -74,3 +75,49 @@ def test_missing_sections_are_named(session):
     beyond = dict(sections, z_a=(0, len(sim.gyro) + 5))
     with pytest.raises(accelcal.InputError, match="'z_a'"):
         ferraris(sim.recording, sim.gyro, beyond)
+
+
+IMUCAL = Path(__file__).resolve().parent / "data" / "imucal"
+
+
+def _imucal_session():
+    d = np.genfromtxt(IMUCAL / "example_ferraris_session.csv", delimiter=",", names=True)
+    acc = np.column_stack([d["acc_x"], d["acc_y"], d["acc_z"]])
+    gyr = np.column_stack([d["gyr_x"], d["gyr_y"], d["gyr_z"]])
+    return accelcal.Recording(acc=acc, fs=102.4, units="m/s^2"), gyr
+
+
+def _imucal_calibration():
+    """imucal's calibration of its own session, in accelcal's terms: acc = M raw + B,
+    w = Mg raw + Bg + G f (f in g), from R_a^-1 K_a^-1 (raw - b_a) and
+    R_g^-1 K_g^-1 (raw - K_ga acc - b_g)."""
+    from accelcal.gyro import GyroCalibration
+
+    c = {k: np.array(v) for k, v in json.loads(
+        (IMUCAL / "imucal_ferraris_calibration.json").read_text()).items()
+         if isinstance(v, list)}
+    m = np.linalg.inv(c["R_a"]) @ np.linalg.inv(c["K_a"])
+    acc = accelcal.Calibration(m, -m @ c["b_a"], units="m/s^2", raw_units="m/s^2",
+                               gravity=9.80665, model="full")
+    mg = np.linalg.inv(c["R_g"]) @ np.linalg.inv(c["K_g"])
+    g = -mg @ c["K_ga"] * 9.80665  # deg/s per g of calibrated specific force
+    return acc, GyroCalibration(mg, -mg @ c["b_g"], "deg/s", "deg/s", g)
+
+
+def test_ferraris_carries_gravity_at_least_as_well_as_imucal_on_imucal_s_session():
+    """imucal's example session: each calibration (its own accelerometer and gyroscope,
+    gauge-free) judged by the gravity it carries between the session's still periods."""
+    from accelcal.gyro import move_residuals
+
+    rec, gyr = _imucal_session()
+    sections = (IMUCAL / "example_ferraris_session_list.json").read_text()
+    with pytest.warns(accelcal.AccelcalWarning, match="redundancy"):
+        ours = ferraris(rec, gyr, sections, units="deg/s", raw_units="deg/s",
+                        accel_units="m/s^2")
+    still = accelcal.find_still(rec)
+    rms = (lambda x: float(np.sqrt(np.mean(np.square(x)))))  # noqa: E731
+    theirs = rms(move_residuals(rec, gyr, *_imucal_calibration(), still=still))
+    mine = rms(move_residuals(rec, gyr, ours.accel, ours.gyro.calibration, still=still))
+    assert len(move_residuals(rec, gyr, ours.accel, ours.gyro.calibration, still=still)) >= 10
+    assert mine <= theirs, (mine, theirs)
+    assert theirs < 1.0  # imucal's calibration is a good one: the comparison means something

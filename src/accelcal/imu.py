@@ -113,7 +113,8 @@ def calibrate_imu(recording: Recording, *, gyro: Recording | None = None,
     rates = _rates(recording, gyro)
     if go.method == "ferraris":
         res = gy.ferraris(recording, rates, go.sections, units=go.units,
-                          raw_units=go.raw_units, accel_units=fit.units, gravity=fit.gravity)
+                          raw_units=go.raw_units, accel_units=fit.units, gravity=fit.gravity,
+                          model=go.model)
         return ImuResult(res.accel, res.gyro)
     accel = calibrate(recording, model=fit.model, solver=fit.solver, units=fit.units,
                       gravity=fit.gravity, loss=fit.loss, temperature=fit.temperature,

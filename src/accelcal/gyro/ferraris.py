@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -35,6 +35,7 @@ from ..recording import Recording
 from ..still import StillPeriods
 from .fit import (
     Session,
+    _forces,
     _gravity_directions,
     _in_units,
     _rms,
@@ -43,7 +44,7 @@ from .fit import (
     uncertainty_of,
 )
 from .model import GYRO_RAW_UNITS, GyroCalibration, GyroDiagnostics, GyroResult, to_output
-from .moves import build_moves, still_rates
+from .moves import build_moves, still_rates, still_regression
 
 __all__ = ["FERRARIS_SECTIONS", "FerrarisResult", "ferraris", "sections_from_json"]
 
@@ -146,6 +147,7 @@ def ferraris(
     accel_units: str = "g",
     gravity: float | None = None,
     turn_deg: float = 360.0,
+    model: str = "full",
 ) -> FerrarisResult:
     """Calibrate accelerometer and gyroscope from a Ferraris session.
 
@@ -168,6 +170,10 @@ def ferraris(
         The accelerometer's output units and local gravity (`accelcal.calibrate`).
     turn_deg : float
         The angle of each turn, degrees (720 for two turns on a turntable).
+    model : {"full", "full+g"}
+        "full+g" also fits the bias's g-sensitivity from the six faces (the mean rate of
+        face i is ``c + K f_i``), as imucal does, and removes it from the turns' integrals
+        (each turn's specific force that of its face).
 
     Returns
     -------
@@ -178,6 +184,9 @@ def ferraris(
     if raw_units not in GYRO_RAW_UNITS:
         raise InputError(f"`raw_units` must be one of {', '.join(map(repr, GYRO_RAW_UNITS))}, "
                          f"got {raw_units!r}")
+    if model not in ("full", "full+g"):
+        raise InputError(f"the Ferraris protocol fits the gyroscope's model 'full' or "
+                         f"'full+g', got {model!r}")
     if not (math.isfinite(turn_deg) and turn_deg > 0):
         raise InputError(f"`turn_deg` must be a positive angle in degrees, got {turn_deg}")
     a = _samples(acc.acc if isinstance(acc, Recording) else acc, "acc")
@@ -190,25 +199,41 @@ def ferraris(
     faces = _faces(a, t, sec, acc.units if isinstance(acc, Recording) else "unknown")
     acc_res = calibrate(faces, model="full", units=accel_units, gravity=gravity)
     gyro_res = _gyro(Session(a, g, t, acc_res.calibration, faces), sec,
-                     math.radians(turn_deg), raw_units)
+                     math.radians(turn_deg), raw_units, model)
     return FerrarisResult(acc_res, _in_units(gyro_res, units, to_output(units)))
 
 
-def _turn_sums(s: Session, sec: dict[str, tuple[int, int]], c: np.ndarray):
-    """Per turn: integrated raw rate W_j (columns, raw units x s, `c` removed), the
-    accelerometer's gravity direction u_j (columns) and the variance of its components
-    from the noise of its mean, duration and sum of dt^2."""
+def _turn_sums(s: Session, sec: dict[str, tuple[int, int]], c: np.ndarray,
+               k: np.ndarray | None = None):
+    """Per turn: integrated raw rate W_j (columns, raw units x s, the rate at rest
+    removed), the turn's axis u_j (columns: the label of its face, +x for ``x_rot``) and the
+    variance of its components from the noise of that face's mean, duration and sum of
+    dt^2.
+
+    The accelerometer's frame is the faces' (model ``full`` maps each face onto its label),
+    and the turn is made on the face, about the vertical (Ferraris's protocol, Eq. 15):
+    in that frame its axis is the label itself. Not the direction the accelerometer reads
+    while turning: a sensor off the turn's centre reads the centripetal acceleration too
+    (at a turn in 6 s and 5 cm, 5 mg: a 0.3-degree tilt); nor the face's calibrated
+    direction, which carries the accelerometer fit's residual. On imucal's example session
+    the moves' gravity residual is 0.711 deg with the first, 0.673 with the second and
+    0.638 with the label (imucal's own calibration: 0.671). `s.still` holds the faces in
+    the order of `_FACES`."""
     w, axes, var_u = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
     span, dt2 = np.empty(3), np.empty(3)
+    faces = s.still
     for j, name in enumerate(_TURNS):
         a, b = sec[name]
         rho = 0.5 * (s.gyro[a:b - 1] + s.gyro[a + 1:b])  # interval means
         dt = np.diff(s.time[a:b])
-        w[:, j] = ((rho - c) * dt[:, None]).sum(axis=0)  # Eq. (13)
-        f = s.accel.apply(s.acc[a:b])
-        norm = np.linalg.norm(f.mean(axis=0))
-        axes[:, j] = f.mean(axis=0) / norm
-        var_u[:, j] = f.var(axis=0, ddof=1) / (b - a) / norm ** 2
+        face = 2 * j  # x_p, y_p, z_p: the position the turn is made in
+        f = s.accel.apply(faces.mean[face: face + 1])[0]
+        norm = np.linalg.norm(f)
+        rest = c if k is None else c + k @ (f / norm)  # the rate at rest here
+        w[:, j] = ((rho - rest) * dt[:, None]).sum(axis=0)  # Eq. (13)
+        axes[:, j] = np.eye(3)[j]
+        spread = (faces.std[face] ** 2) @ (s.accel.matrix ** 2).T  # per calibrated axis
+        var_u[:, j] = spread / faces.n[face] / norm ** 2
         span[j], dt2[j] = dt.sum(), float(dt @ dt)
     return w, axes, var_u, span, dt2
 
@@ -219,17 +244,23 @@ def _matrix(w: np.ndarray, axes: np.ndarray, theta: np.ndarray) -> np.ndarray:
 
 
 def _gyro(s: Session, sec: dict[str, tuple[int, int]], angle: float,
-          raw_units: str) -> GyroResult:
+          raw_units: str, model: str = "full") -> GyroResult:
     faces = s.still
     c, sig_c, noise, _ = still_rates(s.gyro, faces.start, faces.stop)
-    w, axes, var_u, span, dt2 = _turn_sums(s, sec, c)
+    k = sig_k = None
+    if model == "full+g":  # the faces' mean rates: c + K f, f in g
+        f = s.accel.apply(faces.mean)
+        c, sig_c, k, sig_k = still_regression(s.gyro, faces.start, faces.stop,
+                                              f / np.linalg.norm(f, axis=1, keepdims=True))
+    w, axes, var_u, span, dt2 = _turn_sums(s, sec, c, k)
     if not abs(np.linalg.det(w)) > 1e-12 * np.prod(np.linalg.norm(w, axis=0)):
         raise InsufficientDataError(
             "the three turns' integrated rates are not independent: turn about x in the x_p "
             "position, about y in y_p and about z in z_p, a full turn each")
     theta = angle * np.sign(np.diag(axes) * np.diag(w))  # gains taken positive
     mg = _matrix(w, axes, theta)
-    cal = GyroCalibration(mg, -mg @ c, "rad/s", raw_units)
+    cal = GyroCalibration(mg, -mg @ c, "rad/s", raw_units,
+                          None if k is None else -mg @ k)
     var_in = np.concatenate([np.outer(noise ** 2, dt2).T.ravel(), sig_c ** 2,
                              np.full(3, math.radians(_TURN_SIGMA_DEG) ** 2), var_u.T.ravel()])
     cov = _covariance(np.concatenate([(w + np.outer(c, span)).T.ravel(), c, theta,
@@ -237,13 +268,17 @@ def _gyro(s: Session, sec: dict[str, tuple[int, int]], angle: float,
     order = np.argsort(faces.start)
     ordered = Session(s.acc, s.gyro, s.time, s.accel, faces.select(order))
     u, var_u = _gravity_directions(ordered)
-    moves = build_moves(s.gyro, s.time, ordered.still.start, ordered.still.stop, u, var_u)
+    rates = s.gyro if k is None else s.gyro - _forces(ordered)[0] @ k.T
+    moves = build_moves(rates, s.time, ordered.still.start, ordered.still.stop, u, var_u)
     resid = np.degrees(moves.angles(mg, c))
+    unc = uncertainty_of(cal, cov)
+    if sig_k is not None:  # G = -Mg K: the gains' own error is far smaller
+        unc = replace(unc, g_sensitivity=np.sqrt((mg ** 2) @ (sig_k ** 2)))
     diag = GyroDiagnostics(
-        method="ferraris", model="full", n_still=len(faces), moves=moves.ranges,
+        method="ferraris", model=model, n_still=len(faces), moves=moves.ranges,
         residual_deg=resid, rms_deg=_rms(resid),
         turned_deg=np.degrees(np.abs(mg @ w).sum(axis=1)), skipped=moves.skipped)
-    return GyroResult(cal, uncertainty_of(cal, cov), diag)
+    return GyroResult(cal, unc, diag)
 
 
 def _covariance(x0: np.ndarray, span: np.ndarray, var_in: np.ndarray) -> np.ndarray:

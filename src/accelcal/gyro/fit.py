@@ -45,7 +45,7 @@ from .model import (
     GyroUncertainty,
     to_output,
 )
-from .moves import Moves, build_moves, still_rates, still_regression
+from .moves import Moves, build_moves, interval_stats, quiet_ranges, still_rates, still_regression
 
 __all__ = ["GYRO_MODELS", "calibrate_gyro", "move_residuals", "uncertainty_of"]
 
@@ -142,6 +142,42 @@ def session_of(acc: Any, gyro: Any, accel: Any, *, fs: float | None = None,
                          "within its samples), as accelcal.find_still gives them")
     order = np.argsort(still.start, kind="stable")
     return Session(a, g, t, cal, still.select(order))
+
+
+def quiet_session(s: Session) -> Session:
+    """The session with its still periods trimmed where the gyroscope already turns
+    (`accelcal.gyro.moves.quiet_ranges`: the slow start and end of a hand's move that the
+    accelerometer's detector took for rest), their accelerometer means and spreads taken
+    over what is left."""
+    from dataclasses import replace
+
+    per = s.still
+    fs = 1.0 / float(np.median(np.diff(s.time))) if len(s.time) > 1 else 1.0
+    c, noise = _robust_rest(s.gyro, per.start, per.stop)
+    start, stop = quiet_ranges(s.gyro, fs, per.start, per.stop, c, noise)
+    if np.array_equal(start, per.start) and np.array_equal(stop, per.stop):
+        return s
+    n, mean, var = interval_stats(s.acc, start, stop)
+    trimmed = replace(per, start=start, stop=stop, t_start=s.time[start],
+                      t_stop=s.time[stop - 1] + (s.time[1] - s.time[0] if len(s.time) > 1
+                                                 else 0.0),
+                      n=n.astype(np.int64), mean=mean, std=np.sqrt(var))
+    return Session(s.acc, s.gyro, s.time, s.accel, trimmed)
+
+
+def _robust_rest(gyro: np.ndarray, start: np.ndarray, stop: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The rate at rest and its noise per sample, robustly: the median of the still
+    periods' samples, and the median absolute difference of consecutive samples (a slow
+    turn the periods took in barely changes those differences, where it would inflate a
+    standard deviation many times)."""
+    idx = np.concatenate([np.arange(a, b) for a, b in zip(start, stop, strict=True)])
+    x = gyro[idx]
+    pairs = np.concatenate([np.arange(a, b - 1) for a, b in zip(start, stop, strict=True)])
+    d = gyro[pairs + 1] - gyro[pairs]
+    mad = 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / np.sqrt(2.0)
+    sd = np.std(d, axis=0) / np.sqrt(2.0)  # where most differences are 0 (a coarse LSB)
+    return np.median(x, axis=0), np.maximum(np.where(mad > 0, mad, sd), 1e-300)
 
 
 def _gravity_directions(s: Session) -> tuple[np.ndarray, np.ndarray]:
@@ -241,6 +277,7 @@ def calibrate_gyro(
     if len(s.still) == 0:
         raise InsufficientDataError("no still period found: the gyroscope's bias needs the "
                                     "sensor at rest; hold it still in several poses")
+    s = quiet_session(s)
     u, var_u = _gravity_directions(s)
     c0, sig_c, noise, _ = still_rates(s.gyro, s.still.start, s.still.stop)
     rates = s.gyro
@@ -382,39 +419,83 @@ def start_of(moves: Moves, c0: np.ndarray, raw_units: str = "unknown"
     return best[1], best[2]
 
 
+class Whitener:
+    r"""Whitening by the residuals' covariance :math:`S` (block tridiagonal: each move's
+    (2, 2) block, and the block it shares with the move before it through the still period
+    between them), plus an extra scatter :math:`\tau^2` on every component: ``white(x)``
+    is :math:`L^{-1} x` with :math:`S + \tau^2 I = L L^\top` (a banded Cholesky factor),
+    so that least squares on the whitened residuals is generalised least squares.
+
+    Parameters
+    ----------
+    diag, lower : (m, 2, 2) arrays
+        `Moves.covariance`.
+    tau2 : float
+        Extra scatter per component, rad^2.
+    """
+
+    def __init__(self, diag: np.ndarray, lower: np.ndarray, tau2: float = 0.0) -> None:
+        from scipy.linalg import cholesky_banded
+
+        m = len(diag)
+        band = np.zeros((4, 2 * m))  # S in banded form: band[k, j] = S[j + k, j]
+        for i in range(m):
+            for r in range(2):
+                for q in range(r + 1):
+                    band[r - q, 2 * i + q] = diag[i, r, q]
+                for q in range(2):
+                    if i:
+                        band[2 + r - q, 2 * (i - 1) + q] = lower[i, r, q]
+        band[0] += tau2
+        self._factor = cholesky_banded(band, lower=True)
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        from scipy.linalg import solve_banded
+
+        return solve_banded((3, 0), self._factor, x)
+
+    def quadratic(self, r: np.ndarray) -> float:
+        """:math:`r^\top (S + \tau^2 I)^{-1} r`."""
+        z = self(r)
+        return float(z @ z)
+
+
 @dataclass(frozen=True, eq=False)
 class _Problem:
     """The weighted least-squares problem in normalised parameters p = (X, d):
-    ``Mg = scale * X``, ``c = c0 + q * d``."""
+    ``Mg = scale * X``, ``c = c0 + q * d``; the moves' residuals whitened by their
+    covariance (`Whitener`), the zero-rate reading's prior by its 1-sigma."""
 
     moves: Moves
     c0: np.ndarray
     sig_c: np.ndarray
     q: np.ndarray
     scale: float
-    sd: np.ndarray  # (2m,) residual standard deviations, rad
+    white: Whitener
 
     def unpack(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.scale * p[:9].reshape(3, 3), self.c0 + self.q * p[9:]
 
     def evaluate(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Weighted residuals (2m + 3,) and their Jacobian (2m + 3, 12)."""
+        """Whitened residuals (2m + 3,) and their Jacobian (2m + 3, 12)."""
         mg, c = self.unpack(p)
         r, j = self.moves.jacobian(mg, c)
         m = len(self.moves)
         j = j.reshape(2 * m, 12)
         j[:, :9] *= self.scale
         j[:, 9:] *= self.q
-        z = np.concatenate([r.ravel() / self.sd, self.q * p[9:] / self.sig_c])
-        jz = np.vstack([j / self.sd[:, None],
+        z = np.concatenate([self.white(r.ravel()), self.q * p[9:] / self.sig_c])
+        jz = np.vstack([self.white(j),
                         np.hstack([np.zeros((3, 9)), np.diag(self.q / self.sig_c)])])
         return z, jz
 
 
-def _noise_sd(moves: Moves, noise: np.ndarray, scale: float, tau2: float) -> np.ndarray:
-    """Per residual component: accelerometer means, gyro noise over the move, extra scatter."""
-    var = moves.var_u + scale * scale * float(np.mean(noise ** 2)) * moves.sum_dt2 + tau2
-    return np.sqrt(np.repeat(np.maximum(var, 1e-16), 2))
+def _whitener(moves: Moves, mg: np.ndarray, c: np.ndarray, noise: np.ndarray,
+              tau2: float) -> Whitener:
+    """The residuals' covariance at (mg, c): the sensors' noise (`Moves.covariance`), and
+    the extra scatter `tau2` (model error) on every component."""
+    diag, lower = moves.covariance(mg, c, noise)
+    return Whitener(diag, lower, tau2)
 
 
 def _solve(prob: _Problem, p0: np.ndarray, loss: str):
@@ -432,16 +513,20 @@ def _solve(prob: _Problem, p0: np.ndarray, loss: str):
     return sol.x, int(sol.nfev), bool(sol.status > 0)
 
 
-def _extra_scatter(r: np.ndarray, sd: np.ndarray, dof: int) -> float:
-    """tau^2 with sum r^2 / (sd^2 + tau^2) = dof, or 0 when the noise explains the residuals."""
+def _extra_scatter(r: np.ndarray, moves: Moves, mg: np.ndarray, c: np.ndarray,
+                   noise: np.ndarray, dof: int) -> float:
+    """tau^2 with r^T (S + tau^2 I)^-1 r = dof, or 0 when the noise explains the residuals
+    (`S` the residuals' covariance from the sensors' noise): when their chi^2 lies within
+    two of its standard deviations, sqrt(2 dof), of its mean (half of all sessions exceed the
+    mean by chance alone)."""
     from scipy.optimize import brentq
 
-    r2, v = r * r, sd * sd
-    if dof <= 0 or np.sum(r2 / v) <= dof:
+    diag, lower = moves.covariance(mg, c, noise)
+    if dof <= 0 or Whitener(diag, lower).quadratic(r) <= dof + 2.0 * math.sqrt(2.0 * dof):
         return 0.0
-    hi = float(np.sum(r2)) / dof + 1e-30
-    return float(brentq(lambda t2: np.sum(r2 / (v + t2)) - dof, 0.0, hi, xtol=1e-30,
-                        rtol=1e-10))
+    hi = float(np.sum(r * r)) / dof + 1e-30
+    return float(brentq(lambda t2: Whitener(diag, lower, t2).quadratic(r) - dof, 0.0, hi,
+                        xtol=1e-30, rtol=1e-6))
 
 
 def dop_of(moves: Moves, mg: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, float]:
@@ -515,18 +600,21 @@ def _fit_full(moves: Moves, c0, sig_c, noise, loss: str, raw_units: str,
     # weights first as wide as the start's residuals (so that the robust loss does not
     # treat every move as an outlier), then the noise plus the scatter the fit leaves
     p = np.concatenate([axes.ravel(), np.zeros(3)])
-    tau2 = float(np.mean(moves.residual(scale * axes, c0) ** 2))
+    mg, c = scale * axes, c0
+    tau2 = float(np.mean(moves.residual(mg, c) ** 2))
     nfev = 0
     for _ in range(4):  # until the scatter the fit leaves is the one it was weighted with
-        prob = _Problem(moves, c0, sig_c, q, scale, _noise_sd(moves, noise, scale, tau2))
+        prob = _Problem(moves, c0, sig_c, q, scale, _whitener(moves, mg, c, noise, tau2))
         p, n_ev, ok = _solve(prob, p, loss)
         nfev += n_ev
         mg, c = prob.unpack(p)
-        new = _extra_scatter(moves.residual(mg, c).ravel(), _noise_sd(moves, noise, scale, 0.0),
+        new = _extra_scatter(moves.residual(mg, c).ravel(), moves, mg, c, noise,
                              2 * len(moves) - 9)
         if abs(math.sqrt(new) - math.sqrt(tau2)) <= 0.1 * math.sqrt(new) + 1e-9:
+            tau2 = new
             break
         tau2 = new
+    prob = _Problem(moves, c0, sig_c, q, scale, _whitener(moves, mg, c, noise, tau2))
     dop, cond = dop_of(moves, mg, c)
     turned = moves.turned(mg, c)
     if not np.all(dop <= DOP_MAX):
@@ -601,9 +689,11 @@ def move_residuals(acc: Recording | np.ndarray, gyro: np.ndarray, accel: Any,
     carries over and the one the calibrated accelerometer sees after the move.
 
     Arguments as in `calibrate_gyro`; `gyro_cal` is the gyroscope calibration to check
-    (any units). Returns an (m,) array, degrees.
+    (any units). The moves are those `calibrate_gyro` fits (the still periods trimmed
+    where the gyroscope turns, `quiet_session`), whatever the calibration. Returns an (m,)
+    array, degrees.
     """
-    s = session_of(acc, gyro, accel, fs=fs, time=time, still=still)
+    s = quiet_session(session_of(acc, gyro, accel, fs=fs, time=time, still=still))
     u, var_u = _gravity_directions(s)
     cal = gyro_cal.to_units("rad/s")
     rates = s.gyro

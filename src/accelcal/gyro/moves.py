@@ -37,9 +37,13 @@ import numpy as np
 
 from . import so3
 
-__all__ = ["Moves", "build_moves", "still_rates"]
+__all__ = ["Moves", "build_moves", "interval_stats", "quiet_ranges", "still_rates"]
 
 _GAP_FACTOR = 3.0  # an interval this many median intervals long is a gap in the time stamps
+_QUIET_SECONDS = 0.1  # the gyroscope's rate is judged over this long
+_QUIET_Z = 4.0  # ... and turns when it stands this many standard deviations from rest
+_QUIET_LEVEL = 2.0  # ... or this many times the period's own median level (a hand's tremor)
+_QUIET_MAX_SHARE = 1.0 / 3.0  # never more of a period is trimmed off
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,6 +69,12 @@ class Moves:
         Sample ranges ``[start, stop)`` of the moves in the recording.
     skipped : int
         Moves left out for a gap in the time stamps.
+    var_end : (m,) array, rad^2
+        The part of `var_u` from the direction after the move (`u1`): the next move starts
+        from the same still period, so its residual shares that error.
+    chained : (m,) bool array
+        Whether the move starts from the still period the previous one ended in (False for
+        the first, and after a move left out).
     """
 
     rho: np.ndarray
@@ -77,6 +87,8 @@ class Moves:
     sum_dt2: np.ndarray
     ranges: np.ndarray
     skipped: int = 0
+    var_end: np.ndarray | None = None
+    chained: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.u0.shape[0])
@@ -87,10 +99,15 @@ class Moves:
         lengths = self.seg[idx + 1] - self.seg[idx]
         k = np.concatenate([np.arange(self.seg[i], self.seg[i + 1]) for i in idx]) \
             if len(idx) else np.zeros(0, np.int64)
+        chained = None
+        if self.chained is not None:  # a move stays chained only beside its predecessor
+            chained = self.chained[idx] & np.concatenate([[False], np.diff(idx) == 1])
         return Moves(rho=self.rho[k], dt=self.dt[k],
                      seg=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
                      u0=self.u0[idx], u1=self.u1[idx], basis=self.basis[idx],
-                     var_u=self.var_u[idx], sum_dt2=self.sum_dt2[idx], ranges=self.ranges[idx])
+                     var_u=self.var_u[idx], sum_dt2=self.sum_dt2[idx], ranges=self.ranges[idx],
+                     var_end=None if self.var_end is None else self.var_end[idx],
+                     chained=chained)
 
     def scaled(self, scales: np.ndarray) -> Moves:
         """All moves once per scale, with their intervals multiplied by the scale (the
@@ -137,9 +154,10 @@ class Moves:
         cross = np.linalg.norm(np.cross(v, self.u1), axis=1)
         return np.arctan2(cross, np.einsum("ma,ma->m", v, self.u1))
 
-    def jacobian(self, mg: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Residuals ((m, 2)) and their derivatives ((m, 2, 12): the 9 entries of `mg` row
-        by row, then the 3 of `c`), analytic (module docstring)."""
+    def _chain(self, mg: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The integration's parts at (mg, c): raw rates less `c`, the moves' rotations,
+        the residuals, each interval's ``G_k J_r(phi_k) dt_k`` and each move's lead factor
+        (module docstring)."""
         rho_c = self.rho - c
         phi = _times(rho_c, mg) * self.dt[:, None]
         g = so3.cumulative_product(so3.exp_so3(phi))
@@ -148,14 +166,61 @@ class Moves:
         v = np.einsum("mba,mb->ma", rot, self.u0)
         res = np.einsum("mka,ma->mk", self.basis, v)
         bk = (g @ so3.right_jacobian(phi)) * self.dt[:, None, None]  # (N, 3, 3)
+        lead = self.basis @ np.swapaxes(rot, 1, 2) @ so3.skew(self.u0) @ np.swapaxes(
+            before, 1, 2)  # (m, 2, 3)
+        return rho_c, rot, res, bk, lead
+
+    def jacobian(self, mg: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals ((m, 2)) and their derivatives ((m, 2, 12): the 9 entries of `mg` row
+        by row, then the 3 of `c`), analytic (module docstring)."""
+        rho_c, _, res, bk, lead = self._chain(mg, c)
         starts = self.seg[:-1]
         t = np.add.reduceat(bk[:, :, :, None] * rho_c[:, None, None, :], starts, axis=0)
         s = np.add.reduceat(bk, starts, axis=0)
-        lead = self.basis @ np.swapaxes(rot, 1, 2) @ so3.skew(self.u0) @ np.swapaxes(
-            before, 1, 2)  # (m, 2, 3)
         j_m = np.einsum("mkp,mpij->mkij", lead, t).reshape(len(self), 2, 9)
         j_c = -(lead @ s @ mg)
         return res, np.concatenate([j_m, j_c], axis=2)
+
+    def covariance(self, mg: np.ndarray, c: np.ndarray, noise: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        r"""The covariance of the residuals from the sensors' white noise, to first order:
+        per move its (2, 2) block, and between each move and the one before it the (2, 2)
+        block they share (zero where a move is not chained to its predecessor).
+
+        The gyroscope's noise `noise` (raw units per sample, per axis) enters a move through
+        every sample it integrates (each interval's rate is the mean of two samples:
+        :math:`\delta r = \sum_j L G_j J_r \Delta t\, M_g (n_j + n_{j+1}) / 2`); the
+        accelerometer's through the directions at its ends (`var_u`), the end's shared with
+        the next move: :math:`\mathrm{cov}(r_i, r_{i+1}) = -\sigma^2_{u,i+1}\,
+        B_i R_{i+1} B_{i+1}^\top` (`B` the tangent bases, `R` the rotation of move i + 1).
+
+        Returns
+        -------
+        diag : (m, 2, 2) array, rad^2
+        lower : (m, 2, 2) array, rad^2
+            ``lower[i]`` is cov(r_i, r_{i-1}) (``lower[0]`` zero).
+        """
+        _, rot, _, bk, lead = self._chain(mg, c)
+        m = len(self)
+        d = np.einsum("nab,bc->nac", bk, mg) * np.asarray(noise, float)[None, None, :]
+        move = np.repeat(np.arange(m), np.diff(self.seg))
+        e = np.einsum("nka,nab->nkb", lead[move], d)  # (N, 2, 3): per interval
+        # per sample: the mean of the two intervals it enters (none past a move's ends)
+        first = np.zeros(len(move), bool)
+        first[self.seg[:-1]] = True
+        prev = np.where(first[:, None, None], 0.0, np.roll(e, 1, axis=0))
+        per_sample = 0.5 * (e + prev)  # sample at each interval's start
+        diag = np.zeros((m, 2, 2))
+        np.add.at(diag, move, np.einsum("nka,nla->nkl", per_sample, per_sample))
+        last = 0.5 * e[self.seg[1:] - 1]  # each move's last sample
+        diag += np.einsum("mka,mla->mkl", last, last)
+        diag += self.var_u[:, None, None] * np.eye(2)
+        lower = np.zeros((m, 2, 2))
+        if m > 1 and self.var_end is not None and self.chained is not None:
+            cross = -self.var_end[:-1, None, None] * (
+                self.basis[:-1] @ rot[1:] @ np.swapaxes(self.basis[1:], 1, 2))  # cov(r_i, r_i+1)
+            lower[1:] = np.where(self.chained[1:, None, None], np.swapaxes(cross, 1, 2), 0.0)
+        return diag, lower
 
     def turned(self, mg: np.ndarray, c: np.ndarray) -> np.ndarray:
         """Angle turned about each calibrated axis over all moves (sum |w| dt), radians."""
@@ -168,7 +233,7 @@ def _times(x: np.ndarray, m: np.ndarray) -> np.ndarray:
     return x[:, :1] * m[:, 0] + x[:, 1:2] * m[:, 1] + x[:, 2:] * m[:, 2]
 
 
-def _interval_stats(x: np.ndarray, start: np.ndarray, stop: np.ndarray):
+def interval_stats(x: np.ndarray, start: np.ndarray, stop: np.ndarray):
     """Per range [start, stop) of the rows of `x`: count, mean and variance (cumulative
     sums about a reference, so large raw offsets cost no digits)."""
     ref = np.median(x[:: max(1, len(x) // 4096)], axis=0)
@@ -198,7 +263,7 @@ def still_rates(gyro: np.ndarray, start: np.ndarray, stop: np.ndarray):
     means : (k, 3) array
         Each period's mean.
     """
-    n, mean, var = _interval_stats(gyro, start, stop)
+    n, mean, var = interval_stats(gyro, start, stop)
     pooled = np.sum(var * (n[:, None] - 1), axis=0) / max(float(np.sum(n - 1)), 1.0)
     floor = np.maximum(pooled, 1e-30) * 1e-6
     w = n[:, None] / np.maximum(var, floor)
@@ -253,7 +318,8 @@ def build_moves(gyro: np.ndarray, time: np.ndarray, start: np.ndarray, stop: np.
     return Moves(rho=rho, dt=dt, seg=seg, u0=u[idx], u1=u[idx + 1],
                  basis=_tangent_basis(u[idx + 1]), var_u=var_u[idx] + var_u[idx + 1],
                  sum_dt2=sum_dt2, ranges=np.column_stack([a[idx], b[idx] + 1]),
-                 skipped=int(len(a) - len(idx)))
+                 skipped=int(len(a) - len(idx)), var_end=var_u[idx + 1],
+                 chained=np.concatenate([[False], np.diff(idx) == 1]))
 
 
 def still_regression(gyro: np.ndarray, start: np.ndarray, stop: np.ndarray,
@@ -270,7 +336,7 @@ def still_regression(gyro: np.ndarray, start: np.ndarray, stop: np.ndarray,
     c, sigma_c : (3,) arrays, raw units
     k, sigma_k : (3, 3) arrays, raw units per g (row: gyro axis, column: force axis)
     """
-    n, mean, var = _interval_stats(gyro, start, stop)
+    n, mean, var = interval_stats(gyro, start, stop)
     pooled = np.sum(var * (n[:, None] - 1), axis=0) / max(float(np.sum(n - 1)), 1.0)
     w = n[:, None] / np.maximum(var, np.maximum(pooled, 1e-30) * 1e-6)
     x = np.column_stack([np.ones(len(n)), force])
@@ -283,3 +349,60 @@ def still_regression(gyro: np.ndarray, start: np.ndarray, stop: np.ndarray,
         cov = np.linalg.inv((x * w[:, a, None]).T @ x) * max(chi2, 1.0)
         coef[:, a], sd[:, a] = sol, np.sqrt(np.diag(cov))
     return coef[0], sd[0], coef[1:].T, sd[1:].T
+
+
+def quiet_ranges(gyro: np.ndarray, fs: float, start: np.ndarray, stop: np.ndarray,
+                 c: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The still periods ``[start, stop)`` without the ends where the gyroscope already
+    turns.
+
+    An accelerometer's still detector cannot see the first and last fraction of a degree
+    of a turn that starts and stops slowly (a hand's motion), and a move integrated from the
+    period's last sample misses that rotation while the period's mean direction leaves it
+    out too: on a 2-s turn whose rate rises as sin^2, a quarter second swallowed is 1 degree
+    unaccounted for. The gyroscope sees such motion at once: over 0.1 s its rate stands far
+    beyond its noise. Each end of a period is trimmed while the rate over the 0.1 s up to
+    it (inside the period: its end looks back, its start ahead) exceeds ``4 sigma /
+    sqrt(w)`` from the zero-rate reading `c` on some axis, and twice the period's own median
+    level (so that a hand's tremor is not taken for the move); at most a third of a period
+    is trimmed.
+
+    Parameters
+    ----------
+    gyro : (n, 3) array, raw units
+    fs : float
+        Sample rate, Hz.
+    start, stop : (k,) int arrays
+        Still periods, in time order.
+    c, noise : (3,) arrays, raw units
+        The zero-rate reading and the noise per sample at rest.
+
+    Returns
+    -------
+    start, stop : (k,) int arrays
+    """
+    new_start, new_stop = start.copy(), stop.copy()
+    for i, (a, b) in enumerate(zip(start, stop, strict=True)):
+        w = min(max(3, round(_QUIET_SECONDS * fs)), max((b - a) // 3, 1))
+        if b - a < 2 * w:
+            continue
+        dev = (np.asarray(gyro[a:b], float) - c) / np.maximum(noise, 1e-300)
+        cs = np.concatenate([np.zeros((1, 3)), np.cumsum(dev, axis=0)])
+        # the mean rate of the w samples ending at each sample (looking back) and starting
+        # at it (looking ahead), in standard deviations of such a mean
+        back = np.max(np.abs(cs[w:] - cs[:-w]), axis=1) / np.sqrt(w)  # ends at w-1 .. n-1
+        thr = max(_QUIET_Z, _QUIET_LEVEL * float(np.median(back)))
+        limit = int((b - a) * _QUIET_MAX_SHARE)
+        tail = _run_length(back[::-1] > thr)  # windows ending at the last samples
+        head = _run_length(back > thr)  # windows starting at the first samples
+        cut_b = min(tail, limit)
+        cut_a = min(head, limit)
+        if cut_a + cut_b < b - a - w:
+            new_start[i], new_stop[i] = a + cut_a, b - cut_b
+    return new_start, new_stop
+
+
+def _run_length(flags: np.ndarray) -> int:
+    """How many of the first `flags` are True in a row."""
+    off = np.flatnonzero(~flags)
+    return int(off[0]) if len(off) else len(flags)

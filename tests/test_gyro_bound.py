@@ -1,0 +1,143 @@
+"""The gyroscope at its Cramer-Rao bound: the residuals' noise model, the bound, the
+trimming of still periods where the gyroscope already turns, and the fit's efficiency on
+sessions shaped as people record them (slow starts of hand-held turns)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import accelcal
+from accelcal._errors import InputError
+from accelcal.bounds import GYRO_GROUPS, gyro_cramer_rao_bound, gyro_errors, gyro_sigmas
+from accelcal.gyro import calibrate_gyro, imu_session, random_gyro
+from accelcal.gyro.fit import Whitener
+from accelcal.gyro.moves import build_moves, quiet_ranges
+
+
+def _session(seed: int, *, n_poses: int = 30, raw_units: str = "deg/s"):
+    """As the README's benchmark: 4-s poses, 2-s sin^2 turns, a 10-cm lever arm."""
+    gen = np.random.default_rng(seed)
+    gyro = random_gyro(raw_units, rng=gen, gain_error=0.01, misalignment_deg=0.35,
+                       bias_dps=0.5)
+    return imu_session(n_poses=n_poses, fs=100.0, pose_seconds=(4.0, 4.0),
+                       move_seconds=(2.0, 2.0), raw_units=raw_units, gyro=gyro,
+                       gyro_noise_dps=0.05, profile="sin2", lever_arm_m=0.1, rng=gen)
+
+
+def _truth(sim):
+    t = sim.gyro_truth
+    c = -np.linalg.solve(t.matrix, t.offset)
+    raw = np.linalg.solve(t.matrix, sim.rates.T).T + c  # noiseless
+    n = sim.still[:, 1] - sim.still[:, 0]
+    acc_noise = sim.accel.noise * float(np.mean(np.diag(sim.accel.truth.matrix)))
+    return t.matrix, c, raw, sim.poses[:, 2, :], acc_noise**2 / n
+
+
+def test_the_residuals_carry_the_noise_their_covariance_states():
+    """Monte Carlo of the moves' residuals under both sensors' white noise against
+    `Moves.covariance`: each move's block and the block consecutive moves share."""
+    sim = _session(3, n_poses=8)
+    mg, c, raw, u, var_u = _truth(sim)
+    noise = np.full(3, sim.gyro_noise)
+    base = build_moves(raw, sim.recording.time, sim.still[:, 0], sim.still[:, 1], u, var_u)
+    diag, lower = base.covariance(mg, c, noise)
+    rng = np.random.default_rng(0)
+    draws = []
+    for _ in range(600):
+        du = rng.normal(size=u.shape)
+        du -= np.sum(du * u, axis=1, keepdims=True) * u  # tangent, var_u per component
+        un = u + du * np.sqrt(var_u)[:, None]
+        un /= np.linalg.norm(un, axis=1, keepdims=True)
+        moves = build_moves(raw + rng.normal(0.0, sim.gyro_noise, raw.shape),
+                            sim.recording.time, sim.still[:, 0], sim.still[:, 1], un, var_u)
+        r = moves.residual(mg, c)
+        # the tangent bases turn with the measured directions: project on the true ones
+        v = np.einsum("mka,mk->ma", moves.basis, r)
+        draws.append(np.einsum("mka,ma->mk", base.basis, v).ravel())
+    emp = np.cov(np.array(draws).T)
+    m = len(base)
+    for i in range(m):
+        blk = emp[2 * i: 2 * i + 2, 2 * i: 2 * i + 2]
+        np.testing.assert_allclose(np.trace(blk), np.trace(diag[i]), rtol=0.15)
+        if i:
+            cross = emp[2 * i: 2 * i + 2, 2 * i - 2: 2 * i]
+            scale = np.sqrt(np.trace(diag[i]) * np.trace(diag[i - 1])) / 2
+            assert np.abs(cross - lower[i]).max() < 0.25 * scale
+            assert np.abs(lower[i]).max() > 0.2 * scale  # the shared direction matters
+
+
+def test_whitening_is_the_covariance_inverse():
+    rng = np.random.default_rng(1)
+    m = 7
+    a = rng.normal(size=(2 * m, 2 * m))
+    full = np.zeros((2 * m, 2 * m))
+    for i in range(m):  # a block-tridiagonal covariance
+        for j in range(max(0, i - 1), min(m, i + 2)):
+            full[2 * i: 2 * i + 2, 2 * j: 2 * j + 2] = (a @ a.T)[2 * i: 2 * i + 2,
+                                                              2 * j: 2 * j + 2]
+    full += 2 * m * np.eye(2 * m)  # diagonally dominant: positive definite
+    diag = np.array([full[2 * i: 2 * i + 2, 2 * i: 2 * i + 2] for i in range(m)])
+    lower = np.array([np.zeros((2, 2))] + [full[2 * i: 2 * i + 2, 2 * i - 2: 2 * i]
+                                           for i in range(1, m)])
+    r = rng.normal(size=2 * m)
+    w = Whitener(diag, lower, tau2=0.3)
+    s = full + 0.3 * np.eye(2 * m)
+    assert w.quadratic(r) == pytest.approx(r @ np.linalg.solve(s, r), rel=1e-10)
+    np.testing.assert_allclose(w(r), np.linalg.solve(np.linalg.cholesky(s), r), atol=1e-12)
+
+
+def test_the_bound_refuses_mismatched_inputs():
+    sim = _session(0, n_poses=6)
+    _, _, raw, u, var_u = _truth(sim)
+    with pytest.raises(InputError, match="`still` must be"):
+        gyro_cramer_rao_bound(sim.gyro_truth, raw, sim.recording.time, sim.still, u[:-1],
+                              var_u, sim.gyro_noise)
+    with pytest.raises(InputError, match="`noise` must be positive"):
+        gyro_cramer_rao_bound(sim.gyro_truth, raw, sim.recording.time, sim.still, u, var_u, 0)
+
+
+def test_still_periods_that_swallow_a_slow_start_are_trimmed_back():
+    """A still detector that ran 0.3 s into every turn (its slow start and end are far
+    below what the accelerometer can see) is trimmed back to where the gyroscope turns, and
+    never trims a true still period's edges."""
+    sim = _session(5, n_poses=10)
+    start, stop = sim.still[:, 0].copy(), sim.still[:, 1].copy()
+    gyro = np.asarray(sim.gyro, float)
+    c = np.median(gyro[np.concatenate([np.arange(a, b) for a, b in sim.still])], axis=0)
+    noise = np.full(3, sim.gyro_noise)
+    a, b = quiet_ranges(gyro, 100.0, start, stop, c, noise)
+    assert np.all(a - start <= 2) and np.all(stop - b <= 2)  # true edges: (almost) kept
+    wide_start, wide_stop = start.copy(), stop.copy()
+    wide_start[1:] -= 30
+    wide_stop[:-1] += 30
+    a, b = quiet_ranges(gyro, 100.0, wide_start, wide_stop, c, noise)
+    assert np.all(a[1:] >= start[1:] - 12) and np.all(b[:-1] <= stop[:-1] + 12)
+    assert np.all(a[1:] > wide_start[1:] + 15) and np.all(b[:-1] < wide_stop[:-1] - 15)
+
+
+@pytest.mark.slow
+def test_the_gyroscope_fit_is_efficient_against_its_bound():
+    """Over 40 sessions shaped as hand-held ones (`_session`), the gyroscope fitted on the
+    true accelerometer calibration: efficiency 1 / mean((error / bound sigma)^2) of the
+    relative gains, the axes and the bias each above 0.85 (the bound:
+    `gyro_cramer_rao_bound`, at the session's truth)."""
+    z = {k: [] for k in GYRO_GROUPS}
+    for seed in range(40):
+        sim = _session(seed)
+        _, _, raw, u, var_u = _truth(sim)
+        bound = gyro_cramer_rao_bound(sim.gyro_truth, raw, sim.recording.time, sim.still, u,
+                                      var_u, sim.gyro_noise)
+        sig = gyro_sigmas(sim.gyro_truth, bound)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", accelcal.AccelcalWarning)
+            still = accelcal.calibrate(sim.recording).still  # the detector's, not the truth
+            res = calibrate_gyro(sim.recording, sim.gyro, sim.accel.truth, still=still,
+                                 raw_units="deg/s")
+        err = gyro_errors(sim.gyro_truth, res.calibration)
+        for k in GYRO_GROUPS:
+            z[k].append(err[k] / sig[k])
+    efficiency = {k: 1.0 / float(np.mean(np.concatenate(v) ** 2)) for k, v in z.items()}
+    assert all(e > 0.85 for e in efficiency.values()), efficiency
