@@ -9,11 +9,13 @@ bias refined jointly and the uncertainty reported:
    it is part of the bias a still period shows.
 2. **Gains and misalignment**: the calibrated rates, integrated over each move by exact
    per-interval rotations, must carry the accelerometer's gravity direction of one still
-   period onto the next one's (`accelcal.gyro.moves`). Least squares over all moves (robust
-   loss), the 9 terms of `Mg` and the 3 of the zero-rate reading together, with the still
-   periods' bias as a prior of its own 1-sigma. Each move's residual is weighted by its
-   expected noise (accelerometer means, gyro noise over the move) plus a common extra
-   scatter fitted to the residuals.
+   period onto the next one's (`accelcal.gyro.moves`), the periods first trimmed where the
+   gyroscope already turns (`quiet_session`). Generalised least squares over all moves
+   (robust loss), the 9 terms of `Mg` and the 3 of the zero-rate reading together, with
+   the still periods' bias as a prior of its own 1-sigma: the residuals are whitened by
+   their covariance from both sensors' noise (`Moves.covariance`, `Whitener`; consecutive
+   moves share a still period's direction), plus an extra scatter where the residuals
+   show one.
 3. **Uncertainty**: the covariance from the Jacobian at the optimum, scaled by the residual
    variance (as the accelerometer's fit does).
 4. **Identifiability**: each matrix term's dilution of precision from the moves alone, in

@@ -22,11 +22,14 @@ moves' steps, :math:`R_i = G_{s-1}^\top G_{e-1}`, and by the chain rule along th
            \big(dM_g (\rho_k - c) - M_g\, dc\big).
 
 The integration runs from the last sample of one still period to the first of the next
-(as imu_tk does). Starting further inside the periods would also take in rotation that
-the detector left in their tails (in simulation that removes a gain bias of ~0.005 %,
-0.3 sigma), but on the real Xsens session it adds the bias's drift over the still time:
-the per-move residual grows from 0.51 to 0.54 deg with 0.25 s inside, 1.2 deg from the
-periods' middles.
+(as imu_tk does), after the periods are trimmed where the gyroscope already turns
+(`quiet_ranges`: the slow start and stop of a hand's turn, which an accelerometer's
+detector takes for rest). The residuals of consecutive moves share the direction of the
+still period between them, and each carries the gyroscope's noise over its move: their
+covariance (`Moves.covariance`) is block tridiagonal, and the fit whitens them with it
+(generalised least squares), which brings it to the Cramér-Rao bound
+(`accelcal.bounds.gyro_cramer_rao_bound`); weighting each move on its own leaves 0.6 of
+the bound's efficiency on the gains when the accelerometer's noise dominates.
 """
 
 from __future__ import annotations
