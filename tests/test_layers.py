@@ -20,5 +20,5 @@ def test_import_contracts_hold():
                           " lint_imports_command()", str(CONFIG), "--no-cache"],
                          cwd=ROOT, capture_output=True, text=True)
     kept = [ln for ln in run.stdout.splitlines() if ln.rstrip().endswith(("KEPT", "BROKEN"))]
-    assert run.returncode == 0 and len(kept) == 3, run.stdout[-3000:] + run.stderr[-2000:]
+    assert run.returncode == 0 and len(kept) == 4, run.stdout[-3000:] + run.stderr[-2000:]
     assert not any(ln.rstrip().endswith("BROKEN") for ln in kept)

@@ -25,6 +25,11 @@ PUBLIC = {
     "accelcal.recording": ["RAW_UNITS", "Recording", "RecordingStream", "concat"],
     "accelcal.still": [
         "Detection", "POSE_NAMES", "StillPeriods", "detect", "find_still", "still_from_points"],
+    "accelcal.estimate": [
+        "BandedNoise", "CHI2_1_MEDIAN", "DOP_GEOMETRY", "DOP_REFUSED", "DOP_WEAK", "DiagonalNoise",
+        "Estimate", "HUBER_SCALE", "Identifiability", "Level", "LsqFit", "Problem", "Settled",
+        "Whitener", "covariance", "dilution", "estimate", "extra_scatter", "identifiability",
+        "least_squares", "propagate", "settle_scatter"],
     "accelcal.fit": [
         "CalibrationResult", "Coverage", "Diagnostics", "FIT_MODELS", "LOSSES", "SOLVERS",
         "Status", "TemperatureChoice", "Uncertainty", "build_problem", "coverage_of",

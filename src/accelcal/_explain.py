@@ -14,11 +14,10 @@ from typing import Any
 import numpy as np
 
 from ._format import describe_sigma
+from .estimate import DOP_GEOMETRY, DOP_REFUSED
 
 __all__ = ["DOP_GEOMETRY", "DOP_REFUSED", "model_choice", "parameter_word"]
 
-DOP_GEOMETRY = 30.0  # up to this dilution the poses alone determine a parameter (the fit's
-DOP_REFUSED = 100.0  # DOP_MAX); beyond this one it is refused whatever the noise (DOP_HARD)
 
 _WHAT = {"sphere": "offsets and one common gain",
          "gain": "offsets and a gain per axis",

@@ -28,8 +28,10 @@ The package: `fit` and `fit_ggir` here, the front doors that validate their opti
 frozen `accelcal.options.FitOptions`) and issue the warnings; behind them `_kernel` (one fit,
 its checks and refusals), `_temperature` (the default choice of temperature terms),
 `_problem` (parameters, derivatives, `build_problem`), `_start` (the closed-form start),
-`_solvers` (Levenberg-Marquardt, Newton, the weights), `_checks` (dilution of precision,
-coverage, refusals, warnings), `_assemble` (the result) and `_results` (its types).
+`_solvers` (the weights and Newton's method), `_checks` (coverage, refusals, warnings),
+`_assemble` (the result) and `_results` (its types). The least-squares driver, the extra
+scatter, the covariance and the dilution of precision are the estimation core's
+(`accelcal.estimate`), shared with the gyroscope.
 """
 
 from __future__ import annotations

@@ -7,6 +7,7 @@ import numpy as np
 
 from .._errors import InputError
 from .._units import convert, to_mg
+from ..estimate import covariance, propagate
 from ..model import Calibration, TemperatureTerms
 from ..options import FitOptions
 from ..still import StillPeriods
@@ -23,7 +24,7 @@ def result_of(per: StillPeriods, start: Start, sol: Solution, at: Geometry, opts
     cal = _calibration(start, sol.theta, opts, raw_units, len(per))
     sw = np.sqrt(sol.w)
     z = at.r * sw
-    unc = _map_uncertainty(_covariance(at.jac * sw[:, None], z, prob.n_params), start)
+    unc = _map_uncertainty(covariance(at.jac * sw[:, None], z, prob.n_params), start)
     diag = _diagnostics(per, start, sol, at, opts, raw_units, z)
     warn = fit_warnings(prob, at, diag.inliers, unit_free_sigma(unc, prob, sol.theta))
     status = Status.POOR if warn else Status.OK
@@ -54,14 +55,6 @@ def _calibration(start: Start, theta: np.ndarray, opts: FitOptions, raw_units: s
             "orientations", "singular", n) from None
 
 
-def _covariance(jw: np.ndarray, z: np.ndarray, n_params: int) -> np.ndarray:
-    """Covariance of theta from the weighted Jacobian `jw` and residuals `z`, scaled by the
-    residual variance (each residual's share capped at 3 sigma)."""
-    dof = max(len(z) - n_params, 1)
-    s2 = float(np.sum(np.minimum(z * z, 9.0)) / dof) if len(z) > n_params else 1.0
-    return np.linalg.pinv(jw.T @ jw) * max(s2, 1e-300)
-
-
 def _diagnostics(per: StillPeriods, start: Start, sol: Solution, at: Geometry,
                  opts: FitOptions, raw_units: str, z: np.ndarray) -> Diagnostics:
     """How the fit went (`z`: the weighted residuals)."""
@@ -85,6 +78,7 @@ def _diagnostics(per: StillPeriods, start: Start, sol: Solution, at: Geometry,
         mean_abs_after_mg=float(np.mean(np.abs(resid_mg))),
         held_out_mg=_held_out(prob, sol.theta, w, opts.solver, opts.loss) * mg,
         hours_still=float(np.sum(per.duration)) / 3600.0,
+        identifiability=at.ident,
     )
 
 
@@ -140,7 +134,7 @@ def _map_uncertainty(cov: np.ndarray, start: Start) -> Uncertainty:
         t[:9, j] = (e @ m0).ravel()
         t[9:, j] = e @ b0
     t[9:, na: na + 3] = np.eye(3)
-    c12 = t @ cov @ t.T
+    c12 = propagate(cov, t)
     sd = np.sqrt(np.maximum(np.diag(c12), 0.0))
     otc = gtc = None
     if prob.dtemp is not None:

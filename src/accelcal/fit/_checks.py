@@ -3,21 +3,22 @@ refusals (with the poses that would help) and the warnings, as `Notice` records.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
 
 from .._errors import InsufficientDataError, Notice
 from .._format import raw_name
+from ..estimate import DOP_GEOMETRY, DOP_REFUSED, DOP_WEAK, Identifiability, identifiability
 from ..still import StillPeriods
 from ._problem import _Problem
 from ._results import Coverage, Uncertainty
 
 __all__ = ["coverage_of"]
 
-DOP_MAX = 30.0  # dilution of precision up to which the geometry alone determines a parameter
-DOP_HARD = 100.0  # beyond it a parameter is unobservable whatever the noise (faces ~1 deg
-#                    off the axes in a six-position test)
+DOP_MAX = DOP_GEOMETRY  # dilution of precision up to which the geometry alone determines
+DOP_HARD = DOP_REFUSED  # a parameter; beyond DOP_HARD it is unobservable whatever the noise
 _MIN_SPREAD = 3.0  # still means closer than this many detector thresholds show one pose
 MIN_TEMP_RANGE = 3.0  # degC
 WEAK_SIGMA = 2e-3  # a parameter known worse than 0.2 % (2 mg, 0.1 degree) deserves a warning
@@ -25,43 +26,41 @@ WEAK_SIGMA = 2e-3  # a parameter known worse than 0.2 % (2 mg, 0.1 degree) deser
 
 class Geometry(NamedTuple):
     """The fit's residuals at some parameters, their Jacobian, the dilution of precision of
-    every parameter, the normal matrix's condition number and the orientation coverage."""
+    every parameter, the normal matrix's condition number and the orientation coverage
+    (`ident` the verdict on them as a record)."""
 
     r: np.ndarray
     jac: np.ndarray
     dop: np.ndarray
     condition: float
     cover: Coverage
+    ident: Identifiability
 
 
 def geometry(prob: _Problem, theta: np.ndarray) -> Geometry:
     """The `Geometry` of `prob` at `theta`."""
     r, jgeom, u = prob.residual(theta)
-    dop, cond = _dop(jgeom, prob, theta)
-    return Geometry(r, jgeom, dop, cond, coverage_of(u))
+    cover = coverage_of(u)
+    ident = identifiability(prob.names, unit_free(jgeom, prob, theta), jgeom.shape[0])
+    if ident.weak:
+        ident = replace(ident, fix=_REFUSAL_FIX[prob.model])
+    return Geometry(r, jgeom, ident.dop, ident.condition, cover, ident)
 
 
-def _dop(jac_geom: np.ndarray, prob: _Problem, theta: np.ndarray) -> tuple[np.ndarray, float]:
-    """Per-parameter geometric dilution of precision and the condition number, free of units.
+def unit_free(jac_geom: np.ndarray, prob: _Problem, theta: np.ndarray) -> np.ndarray:
+    """The Jacobian free of units, for the dilution of precision.
 
-    The Jacobian is taken of the residual in units of g with respect to dimensionless
-    parameters (matrix terms and gain drifts as they are, offsets and offset drifts in units
-    of g; the offset drift at the sensor's zero-g point, `_drift_map`), so the verdict is the
-    same whatever the output units and the raw units.
+    It is taken of the residual in units of g with respect to dimensionless parameters
+    (matrix terms and gain drifts as they are, offsets and offset drifts in units of g; the
+    offset drift at the sensor's zero-g point, `_drift_map`), so the verdict is the same
+    whatever the output units and the raw units.
     """
-    k = jac_geom.shape[0]
     j = jac_geom @ _drift_map(prob, theta)
     scale = np.ones(j.shape[1])
     scale[: prob.n_a] = 1.0 / prob.g  # d(r/g)/dA = (dr/dA) / g
     if prob.dtemp is not None and prob.gain_drift:
         scale[prob.n_a + 6: prob.n_a + 9] = 1.0 / prob.g
-    j = j * scale
-    normal = j.T @ j / k
-    ev = np.linalg.eigvalsh(normal)
-    cond = float(ev[-1] / ev[0]) if ev[0] > 0 else np.inf
-    if not ev[0] > 1e-12 * ev[-1]:
-        return np.full(normal.shape[0], np.inf), cond
-    return np.sqrt(np.diag(np.linalg.inv(normal))), cond
+    return j * scale
 
 
 def _drift_map(prob: _Problem, theta: np.ndarray) -> np.ndarray:
@@ -153,7 +152,9 @@ def refusal(prob: _Problem, at: Geometry, per: StillPeriods) -> InsufficientData
         why = f"the still periods leave {', '.join(bad) or 'some parameters'} undetermined"
     if missing:
         why += f" (no pose has {'/'.join(missing)} up)"
-    return insufficient(f"{why}: {fix}", reason, n)
+    exc = insufficient(f"{why}: {fix}", reason, n)
+    exc.identifiability = replace(at.ident, fix=fix)
+    return exc
 
 
 def labelled(per: StillPeriods) -> bool:
@@ -230,7 +231,7 @@ def fit_warnings(prob: _Problem, at: Geometry, inliers: np.ndarray,
                           fix=f"add still poses with {missing} up (within 45 degrees)"))
     names = prob.names
     weak = [f"{nm} (+-{s:.2g})" for nm, d, s in zip(names, at.dop, sd, strict=True)
-            if d > DOP_MAX / 3 and s > WEAK_SIGMA and not nm.startswith(("Bt", "kt"))]
+            if d > DOP_WEAK and s > WEAK_SIGMA and not nm.startswith(("Bt", "kt"))]
     if weak:
         fix = "add poses between the axes"
         out.append(Notice(f"weakly determined: {', '.join(weak)}: the poses leave these poorly "

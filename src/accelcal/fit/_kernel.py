@@ -134,4 +134,6 @@ def with_alternative(exc: InsufficientDataError, per: StillPeriods, opts: FitOpt
                  else f", or use model='{reduced[0]}' (it fits these periods)")
     out = insufficient(text, getattr(exc, "reason", "undetermined"), len(per))
     out.alternatives = tuple(fits)
+    if hasattr(exc, "identifiability"):
+        out.identifiability = exc.identifiability
     return out

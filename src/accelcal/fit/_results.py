@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from .._format import details, short
+from ..estimate import Identifiability
 from ..model import Calibration
 from ..still import StillPeriods
 
@@ -109,6 +110,9 @@ class Diagnostics:
         periods interleaved in time), mg: what the calibration does on data it has not seen.
     hours_still : float
         Total length of the still periods used, hours.
+    identifiability : Identifiability or None
+        The geometry's verdict on every parameter (`dop` and `condition` as a record, with
+        the poses that would firm up the weak ones).
     """
 
     n_periods: int
@@ -130,6 +134,7 @@ class Diagnostics:
     mean_abs_after_mg: float = float("nan")
     held_out_mg: float = float("nan")
     hours_still: float = float("nan")
+    identifiability: Identifiability | None = None
 
 
 @dataclass(frozen=True)

@@ -9,14 +9,19 @@ n_i / s_i^2 and real data are not dominated by their longest period.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
+from ..estimate import (
+    HUBER_SCALE,
+    DiagonalNoise,
+    LsqFit,
+    extra_scatter,
+    least_squares,
+    settle_scatter,
+)
 from ._problem import _Problem, newton_parts
-
-_CHI2_1_MEDIAN = 0.454936423119572  # median of chi^2 with 1 degree of freedom
-_HUBER_SCALE = 2.0  # robust loss knee, in standard deviations
 
 
 class Solution(NamedTuple):
@@ -31,30 +36,32 @@ class Solution(NamedTuple):
 
 
 def solve(prob: _Problem, theta: np.ndarray, solver: str, loss: str) -> Solution:
-    """Iterate fit and weights: extra scatter tau^2 from the residuals, then refit."""
-    tau2 = 0.0
-    iters = 0
-    converged = True
-    for _ in range(4):
-        r, _, u = prob.residual(theta)
-        var = _radial_var(prob, u, theta)
-        w = 1.0 / np.maximum(var + tau2, 1e-30 * prob.g**2)
+    """Iterate fit and weights: extra scatter tau^2 from the residuals, then refit (at
+    most 4 fits, until tau^2 moves by under 5 % of itself or of the median variance)."""
+    floor = 1e-30 * prob.g**2
+
+    def step(state, tau2):
+        theta, var = state
+        w = DiagonalNoise(var).weights(tau2, floor)
         theta, it, converged = refit(prob, theta, w, solver, loss)
-        iters += it
         r, _, u = prob.residual(theta)
         var = _radial_var(prob, u, theta)
-        tau2_new = _extra_scatter(r, var, prob.n_params)
-        if abs(tau2_new - tau2) <= 0.05 * max(tau2, np.median(var)):
-            tau2 = tau2_new
-            break
-        tau2 = tau2_new
-    w = 1.0 / np.maximum(var + tau2, 1e-30 * prob.g**2)
-    return Solution(theta, iters, converged, tau2, w)
+        return (theta, var), LsqFit(theta, it, converged), extra_scatter(
+            r, DiagonalNoise(var), prob.n_params)
+
+    def settled(tau2, new, state):
+        return abs(new - tau2) <= 0.05 * max(tau2, np.median(state[1]))
+
+    _, _, u = prob.residual(theta)
+    done = settle_scatter(step, (theta, _radial_var(prob, u, theta)), 0.0, settled)
+    theta, var = done.state
+    w = DiagonalNoise(var).weights(done.tau2, floor)
+    return Solution(theta, done.nfev, done.converged, done.tau2, w)
 
 
 def solve_with_knee(prob: _Problem, theta: np.ndarray, knee: float) -> Solution:
     """Every period weighs the same; Huber's loss with its knee at `knee` (output units)."""
-    sw = np.full(prob.y.shape[0], _HUBER_SCALE / knee)  # residual knee / knee = loss's knee
+    sw = np.full(prob.y.shape[0], HUBER_SCALE / knee)  # residual knee / knee = loss's knee
     theta, iters, converged = _solve_lm(prob, theta, sw, "huber")
     return Solution(theta, iters, converged, 0.0, sw**2)
 
@@ -69,26 +76,8 @@ def refit(prob: _Problem, theta: np.ndarray, w: np.ndarray, solver: str,
 
 def _solve_lm(prob: _Problem, theta: np.ndarray, sw: np.ndarray,
               loss: str) -> tuple[np.ndarray, int, bool]:
-    last: dict[str, Any] = {}  # the solver asks for the Jacobian where it just evaluated
-
-    def residual(t):
-        if "t" not in last or not np.array_equal(last["t"], t):
-            last["t"], last["r"] = t.copy(), prob.residual(t)
-        return last["r"]
-
-    def fun(t):
-        return residual(t)[0] * sw
-
-    def jac(t):
-        return residual(t)[1] * sw[:, None]
-
-    from scipy import optimize  # here, not at import: `accelcal --help` stays fast
-
-    res = optimize.least_squares(
-        fun, theta, jac=jac, method="trf", loss=loss, f_scale=_HUBER_SCALE,
-        x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=200,
-    )
-    return res.x, int(res.nfev), bool(res.status > 0)
+    return tuple(least_squares(lambda t: prob.residual(t)[:2], theta, loss=loss, sw=sw,
+                               tol=1e-12))
 
 
 def _solve_newton(prob: _Problem, theta: np.ndarray, w: np.ndarray,
@@ -139,28 +128,6 @@ def _radial_var(prob: _Problem, u: np.ndarray, theta: np.ndarray) -> np.ndarray:
 
 
 def _extra_scatter(r: np.ndarray, var: np.ndarray, n_params: int) -> float:
-    """tau^2 such that the median of r^2 / (var + tau^2) is the chi^2(1) median (robust)."""
-    k = r.shape[0]
-    if k <= n_params:
-        return 0.0
-    # residuals of a fit of p parameters have variance (1 - p/k) of the errors' on average
-    med = _CHI2_1_MEDIAN * (k - n_params) / k
-    r2 = r * r
-    if not np.any(var > 0):  # points without their noise: the scatter is all there is
-        return float(np.median(r2) / med)
-    if _median_ratio(r2, var) <= med:
-        return 0.0
-    hi = float(np.max(r2)) / med + 1e-30  # there every ratio is <= med
-    lo = 0.0 if np.isfinite(_median_ratio(r2, var)) else hi * 1e-15  # most periods noiseless
-    from scipy import optimize
-
-    return float(optimize.brentq(lambda t2: _median_ratio(r2, var + t2) - med, lo, hi,
-                                 xtol=1e-30, rtol=1e-10))
-
-
-def _median_ratio(r2: np.ndarray, d: np.ndarray) -> float:
-    """Median of r2 / d, with 0 / 0 read as 0 (a noiseless period the fit meets exactly)
-    and x / 0 as infinity."""
-    out = np.where(r2 > 0, np.inf, 0.0)
-    np.divide(r2, d, out=out, where=d > 0)
-    return float(np.median(out))
+    """The extra scatter of independent residuals `r` with variances `var`
+    (`accelcal.estimate.extra_scatter`'s median rule)."""
+    return extra_scatter(r, DiagonalNoise(var), n_params)

@@ -17,7 +17,9 @@ bias refined jointly and the uncertainty reported:
    moves share a still period's direction), plus an extra scatter where the residuals
    show one.
 3. **Uncertainty**: the covariance from the Jacobian at the optimum, scaled by the residual
-   variance (as the accelerometer's fit does).
+   variance (as the accelerometer's fit does). The driver, the whitening, the extra
+   scatter, the covariance and the dilution of precision are the estimation core's
+   (`accelcal.estimate`); this module holds the gyroscope's problem.
 4. **Identifiability**: each matrix term's dilution of precision from the moves alone, in
    relative terms (unit-free); a term the moves cannot determine (every move turning about
    one axis, too few moves) is refused with the turns to add, never reported.
@@ -30,14 +32,28 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from .._errors import AccelcalWarning, InputError, InsufficientDataError
 from .._units import MAX_RAW
+from ..estimate import (
+    DOP_GEOMETRY,
+    DOP_WEAK,
+    BandedNoise,
+    Identifiability,
+    Whitener,
+    covariance,
+    extra_scatter,
+    identifiability,
+    least_squares,
+    propagate,
+    settle_scatter,
+)
 from ..model import Calibration
+from ..options import LOSSES
 from ..recording import Recording
 from ..still import StillPeriods
 from .model import (
@@ -50,13 +66,11 @@ from .model import (
 )
 from .moves import Moves, build_moves, interval_stats, quiet_ranges, still_rates, still_regression
 
-__all__ = ["GYRO_MODELS", "calibrate_gyro", "move_residuals", "uncertainty_of"]
+__all__ = ["GYRO_MODELS", "LOSSES", "Whitener", "calibrate_gyro", "move_residuals",
+           "uncertainty_of"]
 
 GYRO_MODELS: tuple[str, ...] = ("full", "full+g", "bias")
-LOSSES: tuple[str, ...] = ("huber", "cauchy", "soft_l1", "linear")
-DOP_MAX = 30.0  # beyond it the moves do not determine a matrix term
-DOP_WEAK = 10.0  # beyond it a warning
-_HUBER_SCALE = 2.0  # robust loss knee, standard deviations
+DOP_MAX = DOP_GEOMETRY  # beyond it the moves do not determine a matrix term
 _MIN_ANGLE = np.deg2rad(10.0)  # moves that turn gravity less than this do not set the scale
 _NOMINAL = {"rad/s": 1.0, "deg/s": math.pi / 180.0}
 MATRIX_NAMES: tuple[str, ...] = tuple(f"M_{a}{b}" for a in "xyz" for b in "xyz")
@@ -180,8 +194,6 @@ def quiet_session(s: Session) -> Session:
     (`accelcal.gyro.moves.quiet_ranges`: the slow start and end of a hand's move that the
     accelerometer's detector took for rest), their accelerometer means and spreads taken
     over what is left."""
-    from dataclasses import replace
-
     per = s.still
     fs = 1.0 / float(np.median(np.diff(s.time))) if len(s.time) > 1 else 1.0
     c, noise = _robust_rest(s.gyro, per.start, per.stop)
@@ -344,8 +356,6 @@ def _in_units(res: GyroResult, units: str, k: float) -> GyroResult:
 def _forces(s: Session) -> tuple[np.ndarray, np.ndarray]:
     """Specific force in g of every sample and of every still period's mean (calibrated
     accelerometer; 1 g is the still periods' median norm)."""
-    from dataclasses import replace
-
     cal = replace(s.accel, temperature=None)  # per-sample temperatures are not at hand
     means = cal.apply(s.still.mean)
     g1 = float(np.median(np.linalg.norm(means, axis=1)))
@@ -368,8 +378,6 @@ def _g_regression(s: Session, force_means: np.ndarray):
 
 def _with_g(res: GyroResult, k_raw: np.ndarray, sig_k: np.ndarray) -> GyroResult:
     """The result with its g-sensitivity terms G = -Mg K (output units per g)."""
-    from dataclasses import replace
-
     mg = res.calibration.matrix
     cal = replace(res.calibration, g_sensitivity=-mg @ k_raw)
     sig_g = np.sqrt((mg ** 2) @ (sig_k ** 2))  # the gains' own error is far smaller
@@ -450,47 +458,6 @@ def start_of(moves: Moves, c0: np.ndarray, raw_units: str = "unknown"
     return best[1], best[2]
 
 
-class Whitener:
-    r"""Whitening by the residuals' covariance :math:`S` (block tridiagonal: each move's
-    (2, 2) block, and the block it shares with the move before it through the still period
-    between them), plus an extra scatter :math:`\tau^2` on every component: ``white(x)``
-    is :math:`L^{-1} x` with :math:`S + \tau^2 I = L L^\top` (a banded Cholesky factor),
-    so that least squares on the whitened residuals is generalised least squares.
-
-    Parameters
-    ----------
-    diag, lower : (m, 2, 2) arrays
-        `Moves.covariance`.
-    tau2 : float
-        Extra scatter per component, rad^2.
-    """
-
-    def __init__(self, diag: np.ndarray, lower: np.ndarray, tau2: float = 0.0) -> None:
-        from scipy.linalg import cholesky_banded
-
-        m = len(diag)
-        band = np.zeros((4, 2 * m))  # S in banded form: band[k, j] = S[j + k, j]
-        for i in range(m):
-            for r in range(2):
-                for q in range(r + 1):
-                    band[r - q, 2 * i + q] = diag[i, r, q]
-                for q in range(2):
-                    if i:
-                        band[2 + r - q, 2 * (i - 1) + q] = lower[i, r, q]
-        band[0] += tau2
-        self._factor = cholesky_banded(band, lower=True)
-
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        from scipy.linalg import solve_banded
-
-        return solve_banded((3, 0), self._factor, x)
-
-    def quadratic(self, r: np.ndarray) -> float:
-        """:math:`r^\top (S + \tau^2 I)^{-1} r`."""
-        z = self(r)
-        return float(z @ z)
-
-
 @dataclass(frozen=True, eq=False)
 class _Problem:
     """The weighted least-squares problem in normalised parameters p = (X, d):
@@ -521,90 +488,57 @@ class _Problem:
         return z, jz
 
 
-def _whitener(moves: Moves, mg: np.ndarray, c: np.ndarray, noise: np.ndarray,
-              tau2: float) -> Whitener:
-    """The residuals' covariance at (mg, c): the sensors' noise (`Moves.covariance`), and
-    the extra scatter `tau2` (model error) on every component."""
-    diag, lower = moves.covariance(mg, c, noise)
-    return Whitener(diag, lower, tau2)
+def _noise(moves: Moves, mg: np.ndarray, c: np.ndarray, noise: np.ndarray) -> BandedNoise:
+    """The moves' residuals' covariance at (mg, c) from the sensors' noise
+    (`Moves.covariance`)."""
+    return BandedNoise(*moves.covariance(mg, c, noise))
 
 
-def _solve(prob: _Problem, p0: np.ndarray, loss: str):
-    from scipy.optimize import least_squares
-
-    cache: dict[str, Any] = {}
-
-    def parts(p):
-        if cache.get("p") is None or not np.array_equal(cache["p"], p):
-            cache["p"], cache["zj"] = p.copy(), prob.evaluate(p)
-        return cache["zj"]
-
-    sol = least_squares(lambda p: parts(p)[0], p0, jac=lambda p: parts(p)[1], method="trf",
-                        loss=loss, f_scale=_HUBER_SCALE, x_scale="jac", max_nfev=200)
-    return sol.x, int(sol.nfev), bool(sol.status > 0)
-
-
-def _extra_scatter(r: np.ndarray, moves: Moves, mg: np.ndarray, c: np.ndarray,
-                   noise: np.ndarray, dof: int) -> float:
-    """tau^2 with r^T (S + tau^2 I)^-1 r = dof, or 0 when the noise explains the residuals
-    (`S` the residuals' covariance from the sensors' noise): when their chi^2 lies within
-    two of its standard deviations, sqrt(2 dof), of its mean (half of all sessions exceed the
-    mean by chance alone)."""
-    from scipy.optimize import brentq
-
-    diag, lower = moves.covariance(mg, c, noise)
-    if dof <= 0 or Whitener(diag, lower).quadratic(r) <= dof + 2.0 * math.sqrt(2.0 * dof):
-        return 0.0
-    hi = float(np.sum(r * r)) / dof + 1e-30
-    return float(brentq(lambda t2: Whitener(diag, lower, t2).quadratic(r) - dof, 0.0, hi,
-                        xtol=1e-30, rtol=1e-6))
-
-
-def dop_of(moves: Moves, mg: np.ndarray, c: np.ndarray) -> tuple[np.ndarray, float]:
-    """Dilution of precision of the 9 matrix terms (relative: ``Mg = scale * X``) from the
-    moves alone, and the condition number of their normal matrix; unit-free."""
+def identifiability_of(moves: Moves, mg: np.ndarray, c: np.ndarray) -> Identifiability:
+    """The verdict on the 9 matrix terms from the moves alone: their dilution of precision
+    (relative: ``Mg = scale * X``; unit-free) and the condition number of their normal
+    matrix."""
     m = len(moves)
     if m == 0:
-        return np.full(9, np.inf), np.inf
+        return Identifiability(MATRIX_NAMES, np.full(9, np.inf), np.inf)
     _, j = moves.jacobian(mg, c)
-    jx = j.reshape(2 * m, 12)[:, :9] * (np.linalg.norm(mg) / math.sqrt(3.0))
-    normal = jx.T @ jx / m
-    ev = np.linalg.eigvalsh(normal)
-    cond = float(ev[-1] / ev[0]) if ev[0] > 0 else np.inf
-    if not ev[0] > 1e-12 * ev[-1]:
-        return np.full(9, np.inf), cond
-    return np.sqrt(np.diag(np.linalg.inv(normal))), cond
+    return identifiability(
+        MATRIX_NAMES, j.reshape(2 * m, 12)[:, :9] * (np.linalg.norm(mg) / math.sqrt(3.0)), m)
 
 
-def _refusal(moves: Moves, dop: np.ndarray, turned: np.ndarray) -> InsufficientDataError:
-    """Why the moves cannot determine the matrix, and the turns that would."""
+def _refusal(moves: Moves, ident: Identifiability, turned: np.ndarray) -> InsufficientDataError:
+    """Why the moves cannot determine the matrix, and the turns that would (the refusal
+    carries the verdict, with those turns, as its `identifiability`)."""
     other = ("or fit the gyroscope's bias alone (its model 'bias', nominal gains from its "
              "raw units deg/s or rad/s)")
     m = len(moves)
     if 2 * m < 9:
+        fix = "hold the sensor still in at least 6 poses, turning it about x, y and z between them"
         return _insufficient(
             "too_few_moves",
             f"{m} move{'s' if m != 1 else ''} between still periods cannot determine the "
-            "gyroscope's 9 gains and misalignments (each move gives 2 constraints): hold the "
-            "sensor still in at least 6 poses, turning it about x, y and z between them, "
-            f"{other}")
-    cols = sorted({k % 3 for k in np.flatnonzero(~(dop <= DOP_MAX))})
+            f"gyroscope's 9 gains and misalignments (each move gives 2 constraints): {fix}, "
+            f"{other}", replace(ident, fix=fix))
+    cols = sorted({k % 3 for k in np.flatnonzero(~(ident.dop <= DOP_MAX))})
     bad = [a for j, a in enumerate("xyz") if j in cols]
     want = [a for j, a in enumerate("xyz") if turned[j] < 0.25 * turned.max()] or bad
     deg = ", ".join(f"{a} {np.degrees(t):.0f}" for a, t in zip("xyz", turned, strict=True))
+    fix = (f"turn about {_and(want)} as well: tip the sensor over between still poses so that "
+           f"it turns about {'/'.join(want)}")
     return _insufficient(
         "undetermined",
         f"the {m} moves do not determine the gains and misalignment of gyro "
         f"{'axes' if len(bad) > 1 else 'axis'} {_and(bad)} (dilution of precision above "
-        f"{DOP_MAX:.0f}; turned about {deg} deg in all): turn about {_and(want)} as well: "
-        f"tip the sensor over between still poses so that it turns about {'/'.join(want)}, "
-        f"{other}")
+        f"{DOP_MAX:.0f}; turned about {deg} deg in all): {fix}, {other}",
+        replace(ident, fix=fix))
 
 
-def _insufficient(reason: str, text: str) -> InsufficientDataError:
-    """The refusal, with a machine-readable `reason` ("too_few_moves", "undetermined")."""
+def _insufficient(reason: str, text: str, ident: Identifiability) -> InsufficientDataError:
+    """The refusal, with a machine-readable `reason` ("too_few_moves", "undetermined") and
+    the verdict it rests on (`identifiability`)."""
     exc = InsufficientDataError(text)
     exc.reason = reason
+    exc.identifiability = ident
     return exc
 
 
@@ -623,9 +557,9 @@ def _weak(names: tuple[str, ...], dop: np.ndarray) -> list[str]:
 def _fit_full(moves: Moves, c0, sig_c, noise, loss: str, raw_units: str,
               n_still: int) -> GyroResult:
     scale, axes = start_of(moves, c0, raw_units) if len(moves) else (1.0, np.eye(3))
-    dop0, _ = dop_of(moves, scale * axes, c0)
-    if 2 * len(moves) < 9 or not np.all(dop0 <= DOP_MAX):
-        raise _refusal(moves, dop0, moves.turned(scale * axes, c0))
+    ident = identifiability_of(moves, scale * axes, c0)
+    if 2 * len(moves) < 9 or not np.all(ident.dop <= DOP_MAX):
+        raise _refusal(moves, ident, moves.turned(scale * axes, c0))
     q = np.where(noise > 0, noise, np.maximum(sig_c, 1e-12))
     sig_c = np.maximum(sig_c, 1e-12 * q)
     # weights first as wide as the start's residuals (so that the robust loss does not
@@ -633,23 +567,27 @@ def _fit_full(moves: Moves, c0, sig_c, noise, loss: str, raw_units: str,
     p = np.concatenate([axes.ravel(), np.zeros(3)])
     mg, c = scale * axes, c0
     tau2 = float(np.mean(moves.residual(mg, c) ** 2))
-    nfev = 0
-    for _ in range(4):  # until the scatter the fit leaves is the one it was weighted with
-        prob = _Problem(moves, c0, sig_c, q, scale, _whitener(moves, mg, c, noise, tau2))
-        p, n_ev, ok = _solve(prob, p, loss)
-        nfev += n_ev
-        mg, c = prob.unpack(p)
-        new = _extra_scatter(moves.residual(mg, c).ravel(), moves, mg, c, noise,
-                             2 * len(moves) - 9)
-        if abs(math.sqrt(new) - math.sqrt(tau2)) <= 0.1 * math.sqrt(new) + 1e-9:
-            tau2 = new
-            break
-        tau2 = new
-    prob = _Problem(moves, c0, sig_c, q, scale, _whitener(moves, mg, c, noise, tau2))
-    dop, cond = dop_of(moves, mg, c)
+
+    def step(state, tau2):  # until the scatter the fit leaves is the one it was weighted with
+        p, mg, c = state
+        prob = _Problem(moves, c0, sig_c, q, scale, _noise(moves, mg, c, noise).whitener(tau2))
+        fit = least_squares(prob.evaluate, p, loss=loss)
+        mg, c = prob.unpack(fit.x)
+        new = extra_scatter(moves.residual(mg, c).ravel(), _noise(moves, mg, c, noise), 9)
+        return (fit.x, mg, c), fit, new
+
+    def settled(tau2, new, _state):
+        return abs(math.sqrt(new) - math.sqrt(tau2)) <= 0.1 * math.sqrt(new) + 1e-9
+
+    (p, mg, c), tau2, nfev, ok = settle_scatter(step, (p, mg, c), tau2, settled)
+    prob = _Problem(moves, c0, sig_c, q, scale, _noise(moves, mg, c, noise).whitener(tau2))
+    ident = identifiability_of(moves, mg, c)
+    dop, cond = ident.dop, ident.condition
     turned = moves.turned(mg, c)
     if not np.all(dop <= DOP_MAX):
-        raise _refusal(moves, dop, turned)
+        raise _refusal(moves, ident, turned)
+    if ident.weak:
+        ident = replace(ident, fix="turn about every axis between still poses")
     cal = GyroCalibration(mg, -mg @ c, "rad/s", raw_units)
     cov = _covariance(prob, p, mg, c)
     resid = np.degrees(moves.angles(mg, c))
@@ -662,7 +600,8 @@ def _fit_full(moves: Moves, c0, sig_c, noise, loss: str, raw_units: str,
         method="moves", model="full", n_still=n_still, moves=moves.ranges, residual_deg=resid,
         rms_deg=_rms(resid), scatter_deg=float(np.degrees(np.sqrt(tau2))),
         turned_deg=np.degrees(turned), dop=dict(zip(MATRIX_NAMES, map(float, dop), strict=True)),
-        condition=cond, iterations=nfev, converged=ok, skipped=moves.skipped)
+        condition=cond, iterations=nfev, converged=ok, skipped=moves.skipped,
+        identifiability=ident)
     return GyroResult(cal, uncertainty_of(cal, cov), diag, tuple(notes))
 
 
@@ -670,15 +609,13 @@ def _covariance(prob: _Problem, p: np.ndarray, mg: np.ndarray, c: np.ndarray) ->
     """Covariance of (Mg row by row, Bg), rad/s: (J^T J)^-1 scaled by the residual variance,
     mapped from the normalised parameters."""
     z, j = prob.evaluate(p)
-    dof = len(z) - 12
-    s2 = float(np.sum(np.minimum(z * z, 9.0)) / dof) if dof > 0 else 1.0
-    cov_p = np.linalg.pinv(j.T @ j) * s2
+    cov_p = covariance(j, z, 12)
     a = np.zeros((12, 12))
     a[:9, :9] = prob.scale * np.eye(9)
     for i in range(3):  # Bg = -Mg c
         a[9 + i, 3 * i: 3 * i + 3] = -prob.scale * c
     a[9:, 9:] = -mg * prob.q[None, :]
-    return a @ cov_p @ a.T
+    return propagate(cov_p, a)
 
 
 def uncertainty_of(cal: GyroCalibration, cov: np.ndarray) -> GyroUncertainty:
@@ -692,21 +629,22 @@ def uncertainty_of(cal: GyroCalibration, cov: np.ndarray) -> GyroUncertainty:
     for j in range(3):
         idx = [3 * i + j for i in range(3)]
         grad = m[:, j] / gains[j]
-        gain_pct[j] = 100.0 * math.sqrt(max(grad @ cov[np.ix_(idx, idx)] @ grad, 0.0)) / gains[j]
+        var = propagate(cov[np.ix_(idx, idx)], grad)
+        gain_pct[j] = 100.0 * math.sqrt(max(var, 0.0)) / gains[j]
         for i in range(3):
             if i == j:
                 continue
             rho2 = m[i, j] ** 2 + m[j, j] ** 2
             g2 = np.array([m[j, j], -m[i, j]]) / rho2
             sub = cov[np.ix_([3 * i + j, 3 * j + j], [3 * i + j, 3 * j + j])]
-            mis[i, j] = math.degrees(math.sqrt(max(g2 @ sub @ g2, 0.0)))
+            mis[i, j] = math.degrees(math.sqrt(max(propagate(sub, g2), 0.0)))
     # the rate a still gyroscope reads after calibration, Mg (c_true - c): dBg + dMg c
     lin = np.zeros((3, 12))
     for i in range(3):
         lin[i, 3 * i: 3 * i + 3] = cal.bias
         lin[i, 9 + i] = 1.0
     k = to_output("deg/s") / to_output(cal.units)
-    bias = np.sqrt(np.maximum(np.diag(lin @ cov @ lin.T), 0.0)) * k
+    bias = np.sqrt(np.maximum(np.diag(propagate(cov, lin)), 0.0)) * k
     return GyroUncertainty(matrix=sd[:9].reshape(3, 3), offset=sd[9:], gain_pct=gain_pct,
                            misalignment_deg=mis, bias_dps=bias, covariance=cov)
 

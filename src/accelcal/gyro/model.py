@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
+from ..estimate import Identifiability
 
 __all__ = [
     "GYRO_RAW_UNITS",
@@ -258,6 +259,9 @@ class GyroDiagnostics:
     converged : bool
     skipped : int
         Moves left out (a gap in the time stamps).
+    identifiability : Identifiability or None
+        The moves' verdict on the matrix terms (`dop` and `condition` as a record, with the
+        turns that would firm up the weak ones).
     """
 
     method: str
@@ -273,6 +277,7 @@ class GyroDiagnostics:
     iterations: int = 0
     converged: bool = True
     skipped: int = 0
+    identifiability: Identifiability | None = None
 
     def to_dict(self) -> dict[str, Any]:
         num = (lambda x: float(x) if np.isfinite(x) else None)  # noqa: E731
