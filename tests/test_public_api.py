@@ -31,8 +31,9 @@ PUBLIC = {
         "Whitener", "covariance", "dilution", "estimate", "extra_scatter", "identifiability",
         "least_squares", "propagate", "settle_scatter"],
     "accelcal.fit": [
-        "CalibrationResult", "Coverage", "Diagnostics", "FIT_MODELS", "LOSSES", "SOLVERS",
-        "Status", "TemperatureChoice", "Uncertainty", "build_problem", "coverage_of",
+        "CalibrationResult", "Coverage", "CrossAxisChoice", "Diagnostics", "FIT_MODELS",
+        "LOSSES", "SOLVERS", "Status", "TemperatureChoice", "Uncertainty", "build_problem",
+        "coverage_of",
         "ellipsoid_start", "fit", "fit_ggir", "newton_parts"],
     "accelcal.noise": [
         "AllanDeviation", "AxisNoise", "BIAS_INSTABILITY_FACTOR", "NoiseReport", "Reading",

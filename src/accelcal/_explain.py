@@ -2,8 +2,8 @@
 periods determine each of its parameters (their dilution of precision), how well the
 cross-axis terms are known, and the temperature decision.
 
-`model_choice` reads it all from a `CalibrationResult` (its diagnostics, uncertainty and
-`temperature_choice`), never from the words of its message; the text summary
+`model_choice` reads it all from a `CalibrationResult` (its diagnostics, uncertainty,
+`temperature_choice` and `cross_axis_choice`), never from the words of its message; the text summary
 (`accelcal.summary.format_result`) and the HTML report render the same rows.
 """
 
@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from ._format import describe_sigma
+from ._format import describe_sigma, error_unit
 from .estimate import DOP_GEOMETRY, DOP_REFUSED
 
 __all__ = ["DOP_GEOMETRY", "DOP_REFUSED", "model_choice", "parameter_word"]
@@ -51,7 +51,8 @@ def model_choice(res: Any) -> list[tuple[str, str]]:
     The rows: ``model`` (what it fits), ``determined`` (whether the still periods determine
     every parameter by their geometry: dilution of precision up to 30, or only through
     their low scatter, up to 100), ``cross-axis terms`` (their largest 1-sigma, in degrees,
-    or that the model does not fit them), ``dilution of precision`` (each parameter's), and
+    with the gain model's held-out error and offsets beside them; or that the model does
+    not fit them, and why), ``dilution of precision`` (each parameter's), and
     ``temperature`` (the decision and its reason).
     """
     cal, d = res.calibration, res.diagnostics
@@ -94,13 +95,29 @@ def _determined(d: Any, n_params: int) -> str:
 
 def _cross_axis(res: Any) -> str:
     cal, d = res.calibration, res.diagnostics
+    choice = getattr(res, "cross_axis_choice", None)
     if cal.model in ("sphere", "gain"):
+        if choice is not None and not choice.fitted:
+            return f"not fitted: {choice.text(cal.units)}; the gain model is fitted"
         return (f"not fitted: the {cal.model} model takes the axes as orthogonal (the "
                 "triangular model fits them)")
     _, sig = describe_sigma(cal, res.uncertainty.matrix, res.uncertainty.offset)
     s = float(np.max(sig["non_orthogonality_deg"]))
-    return (f"determined to {s:.2g} degree (1 sigma, the worst of x-y, x-z and y-z) from "
+    text = (f"determined to {s:.2g} degree (1 sigma, the worst of x-y, x-z and y-z) from "
             f"{d.n_periods} still periods")
+    if choice is None or not np.isfinite(choice.held_out_gain_mg):
+        return text
+    eu, f = error_unit(cal.units)
+    shift = ", ".join(f"{v * f:+.1f}" for v in choice.offset_shift_mg)
+    text += (f"; without them the gain model's held-out error is "
+             f"{choice.held_out_gain_mg * f:.3g} {eu} (against {choice.held_out_mg * f:.3g} "
+             f"{eu}) and its offsets differ by ({shift}) {eu}")
+    if choice.moves_offsets:
+        pred = ", ".join(f"{v * f:+.1f}" for v in choice.predicted_shift_mg)
+        text += (f": the terms correlate with the offsets over these still periods' "
+                 f"directions ({choice.pair[0]} with {choice.pair[1]} "
+                 f"{choice.correlation:+.2f}; the covariance predicts ({pred}) {eu})")
+    return text
 
 
 def _dilutions(dop: dict[str, float]) -> str:

@@ -46,11 +46,13 @@ from .._units import pose_name as pose_name
 from ..options import FIT_MODELS, LOSSES, SOLVERS, FitOptions
 from ..still import StillPeriods
 from ._checks import coverage_of
+from ._crossaxis import choose_cross_axis
 from ._kernel import fit_checked, fit_kernel
 from ._problem import build_problem, newton_parts
 from ._results import (
     CalibrationResult,
     Coverage,
+    CrossAxisChoice,
     Diagnostics,
     Status,
     TemperatureChoice,
@@ -65,6 +67,7 @@ __all__ = [
     "SOLVERS",
     "CalibrationResult",
     "Coverage",
+    "CrossAxisChoice",
     "Diagnostics",
     "Status",
     "TemperatureChoice",
@@ -116,6 +119,12 @@ def fit(
         ``lm``); the result's message says which was chosen and why, whenever the periods
         carry temperatures, and its `temperature_choice` records it.
 
+    With the triangular model the gain model is fitted to the same periods too: where the
+    periods' geometry determines the triangular model only weakly and its cross-axis terms
+    do not cut the held-out error by 15 %, the gain model is the result (the message says
+    so); its `cross_axis_choice` records the choice, both held-out errors and how far the
+    offsets move without the terms (`accelcal.fit._crossaxis`).
+
     Returns
     -------
     CalibrationResult
@@ -141,6 +150,8 @@ def fit(
     else:
         result = replace(fit_checked(periods, opts, raw_units),
                          temperature_choice=TemperatureChoice(opts.temperature, "as asked"))
+    if opts.model == "triangular":
+        result = choose_cross_axis(periods, opts, raw_units, result)
     _warn(result)
     return result
 

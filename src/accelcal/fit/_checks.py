@@ -21,6 +21,7 @@ DOP_MAX = DOP_GEOMETRY  # dilution of precision up to which the geometry alone d
 DOP_HARD = DOP_REFUSED  # a parameter; beyond DOP_HARD it is unobservable whatever the noise
 _MIN_SPREAD = 3.0  # still means closer than this many detector thresholds show one pose
 MIN_TEMP_RANGE = 3.0  # degC
+HELD_OUT_GAIN = 0.85  # more parameters must cut the held-out error by 15 % to be chosen
 WEAK_SIGMA = 2e-3  # a parameter known worse than 0.2 % (2 mg, 0.1 degree) deserves a warning
 
 

@@ -8,13 +8,13 @@ from typing import Any
 
 import numpy as np
 
-from .._format import details, short
+from .._format import details, error_unit, plus_minus, short
 from ..estimate import Identifiability
 from ..model import Calibration
 from ..still import StillPeriods
 
-__all__ = ["CalibrationResult", "Coverage", "Diagnostics", "Status", "TemperatureChoice",
-           "Uncertainty"]
+__all__ = ["CalibrationResult", "Coverage", "CrossAxisChoice", "Diagnostics", "Status",
+           "TemperatureChoice", "Uncertainty"]
 
 
 class Status(enum.Enum):
@@ -157,6 +157,122 @@ class TemperatureChoice:
         return f"{head} ({self.reason})"
 
 
+SHIFT_MG = 10.0  # an offset moved further than this by the model's choice is worth a word
+#                  (10 mg: the error GGIR accepts after calibration)
+
+
+@dataclass(frozen=True, eq=False)
+class CrossAxisChoice:
+    """Whether the cross-axis terms were fitted (the triangular model) or left out (the
+    gain model), why, and what leaving them out does: the rule of `accelcal.fit.fit` with
+    the default model (`accelcal.fit._crossaxis`). Fields, not prose: `text` renders them.
+
+    Attributes
+    ----------
+    fitted : bool
+    basis : {"geometry", "held_out", "weak", "no_gain_fit"}
+        Why: the periods' geometry determines the terms (dilution of precision up to
+        `accelcal.estimate.DOP_GEOMETRY`); it determines them weakly but they cut the
+        held-out error by 15 % or more; weakly, and they do not (the gain model is fitted);
+        the gain model cannot be fitted to the periods.
+    dop : float
+        The largest dilution of precision among the triangular model's 9 parameters.
+    worst : str
+        The parameter it belongs to ("M_yz").
+    held_out_mg : float
+        Held-out error of the triangular model (with the terms), mg.
+    held_out_gain_mg : float
+        Held-out error of the gain model on the same periods (without them), mg; NaN when
+        the gain model cannot be fitted to them.
+    offset_shift_mg : (3,) array
+        The gain model's offsets minus the triangular model's, mg: how far the offsets
+        move when the terms are left out (NaN without a gain fit).
+    predicted_shift_mg : (3,) array
+        The same shift as the triangular fit's covariance predicts it (restricted least
+        squares: the offsets' mean given cross-axis terms of zero), mg; it is large where
+        the terms correlate with the offsets over the periods' directions.
+    correlation : float
+        The largest correlation (signed) of a cross-axis term with an offset, in the
+        triangular fit's covariance.
+    pair : tuple of str
+        The two parameters it is between (("M_xy", "B_y")).
+    largest : tuple of (str, float, float)
+        The largest cross-axis angle: its axes ("x-y"), degrees and 1 sigma, degrees.
+    """
+
+    fitted: bool
+    basis: str
+    dop: float
+    worst: str
+    held_out_mg: float
+    held_out_gain_mg: float
+    offset_shift_mg: np.ndarray
+    predicted_shift_mg: np.ndarray
+    correlation: float
+    pair: tuple[str, str]
+    largest: tuple[str, float, float]
+
+    @property
+    def moves_offsets(self) -> bool:
+        """Whether leaving the terms out moves an offset by more than `SHIFT_MG` (10 mg)."""
+        return bool(np.nanmax(np.abs(self.offset_shift_mg), initial=0.0) > SHIFT_MG)
+
+    @property
+    def reason(self) -> str:
+        """Why, in words, with errors in mg (`text` for other units)."""
+        return self.text("g")
+
+    def text(self, units: str = "g") -> str:
+        """Why, in words, with errors in the natural unit of output `units`."""
+        eu, f = error_unit(units)
+        name, angle, sigma = self.largest
+        biggest = f"{name} {plus_minus(angle, sigma, sep=' +- ')} degree the largest"
+        where = f"{self.worst}, dilution of precision {self.dop:.0f}"
+        head = {
+            "geometry": "the still periods' geometry determines them (dilution of precision "
+                        f"up to {self.dop:.1f}), {biggest}",
+            "held_out": "the still periods' geometry determines the triangular model only "
+                        f"weakly ({where}), and its cross-axis terms cut the held-out error by "
+                        f"{100 * (1 - self.held_out_mg / self.held_out_gain_mg):.0f} %, "
+                        f"{biggest}",
+            "weak": "the still periods' geometry determines the triangular model only weakly "
+                    f"({where}) and " + ("too few still periods for a held-out error"
+                                         if not np.isfinite(self.held_out_mg
+                                                            * self.held_out_gain_mg)
+                                         else "they do not cut the held-out error by 15 %"),
+            "no_gain_fit": "the gain model cannot be fitted to these still periods",
+        }[self.basis]
+        if self.basis == "no_gain_fit":
+            return head
+        mv = ", ".join(f"{v * f:+.1f}" for v in self.offset_shift_mg)
+        text = (f"{head}; held-out error {self.held_out_mg * f:.3g} {eu} with them, "
+                f"{self.held_out_gain_mg * f:.3g} {eu} without (the gain model), whose "
+                f"offsets differ by ({mv}) {eu}")
+        if self.moves_offsets:
+            pred = ", ".join(f"{v * f:+.1f}" for v in self.predicted_shift_mg)
+            text += (f": over these still periods' directions the terms correlate with the "
+                     f"offsets ({self.pair[0]} with {self.pair[1]} {self.correlation:+.2f}), "
+                     f"so a model without them takes them up in its offsets (the triangular "
+                     f"fit's covariance predicts ({pred}) {eu})")
+        return text
+
+    def __str__(self) -> str:
+        head = "cross-axis terms fitted" if self.fitted else "cross-axis terms not fitted"
+        return f"{head} ({self.reason})"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields."""
+        return {"fitted": self.fitted, "basis": self.basis, "reason": self.reason,
+                "dop": _num(self.dop), "worst": self.worst,
+                "held_out_mg": _num(self.held_out_mg),
+                "held_out_gain_mg": _num(self.held_out_gain_mg),
+                "offset_shift_mg": [_num(x) for x in self.offset_shift_mg],
+                "predicted_shift_mg": [_num(x) for x in self.predicted_shift_mg],
+                "correlation": _num(self.correlation), "pair": list(self.pair),
+                "largest": {"axes": self.largest[0], "deg": _num(self.largest[1]),
+                            "sigma_deg": _num(self.largest[2])}}
+
+
 @dataclass(frozen=True, eq=False)
 class CalibrationResult:
     """A calibration with its uncertainty, diagnostics and provenance.
@@ -165,7 +281,9 @@ class CalibrationResult:
     ``str``) with a machine-readable ``kind`` ("coverage", "weak", "redundancy",
     "outliers") and the ``fix`` it suggests. `temperature_choice` records whether
     temperature terms were fitted and why (`accelcal.fit.fit` sets it; None where no choice
-    was recorded, as for GGIR's method).
+    was recorded, as for GGIR's method), `cross_axis_choice` the same of the cross-axis
+    terms (set by `accelcal.fit.fit` for the triangular model; None for a model asked
+    otherwise).
     """
 
     calibration: Calibration
@@ -177,6 +295,7 @@ class CalibrationResult:
     still: StillPeriods
     provenance: dict[str, Any] = field(default_factory=dict)
     temperature_choice: TemperatureChoice | None = None
+    cross_axis_choice: CrossAxisChoice | None = None
 
     def __str__(self) -> str:
         """A short summary: the verdict, the error after, M and B (`details` has the rest)."""
@@ -213,6 +332,8 @@ class CalibrationResult:
             "temperature_choice": None if self.temperature_choice is None else {
                 "fitted": self.temperature_choice.fitted,
                 "reason": self.temperature_choice.reason},
+            "cross_axis_choice": None if self.cross_axis_choice is None
+            else self.cross_axis_choice.to_dict(),
             "hours_still": _num(d.hours_still),
             "iterations": d.iterations,
             "converged": d.converged,

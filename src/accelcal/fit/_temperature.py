@@ -10,11 +10,10 @@ import numpy as np
 from .._errors import ConvergenceError, InsufficientDataError
 from ..options import FitOptions
 from ..still import StillPeriods
-from ._checks import MIN_TEMP_RANGE
+from ._checks import HELD_OUT_GAIN, MIN_TEMP_RANGE
 from ._kernel import fit_checked
 from ._results import CalibrationResult, TemperatureChoice
 
-_AUTO_TEMP_GAIN = 0.85  # temperature terms must cut the held-out error by 15 % to be chosen
 _AUTO_TEMP_SHARE = 0.75  # and the periods with a temperature be this share of all
 
 
@@ -55,7 +54,7 @@ def fit_auto_temperature(periods: StillPeriods, opts: FitOptions,
     if not (np.isfinite(h0) and np.isfinite(h1)):
         return without("too few still periods for a held-out error")
     why = f"held-out error {h1:.3g} mg with temperature terms, {h0:.3g} mg without"
-    if h1 < _AUTO_TEMP_GAIN * h0:
+    if h1 < HELD_OUT_GAIN * h0:
         return replace(warm, message=f"{warm.message}; temperature terms fitted ({why})",
                        temperature_choice=TemperatureChoice(True, why))
     return without(why)
