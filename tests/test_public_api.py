@@ -66,7 +66,8 @@ PUBLIC = {
         "calibrate", "calibrate_spec", "iter_calibrated", "sha256_of", "sha256_soon",
         "to_stream"],
     "accelcal.temperature": ["TemperatureDrift", "temperature_drift"],
-    "accelcal.bounds": ["TRIANGULAR_NAMES", "cramer_rao_bound"],
+    "accelcal.bounds": ["GYRO_GROUPS", "TRIANGULAR_NAMES", "cramer_rao_bound",
+                        "gyro_cramer_rao_bound", "gyro_errors", "gyro_sigmas"],
     "accelcal.gravity": ["normal_gravity"],
     "accelcal.cli": ["main", "run"],
 }
