@@ -1,7 +1,8 @@
 """`Recording`: what the readers produce and the detector consumes.
 
 A recording is a block of samples: acceleration (n, 3) in the sensor's raw units, optional
-time (s), temperature (degC) and angular rate (a gyroscope's (n, 3), in its own raw units),
+time (s), temperature (degC), angular rate (a gyroscope's (n, 3), in its own raw units) and
+magnetic field (a magnetometer's (n, 3), in its own raw units),
 the sample rate and a free metadata mapping (device serial, range, ...). Readers yield
 recordings in chunks; `concat` joins chunks back into one.
 """
@@ -46,6 +47,11 @@ class Recording:
     gyro : (n, 3) array, gyroscope raw units, optional
         The angular rate of the same IMU at the same sample times (device files with a
         gyroscope, tables with gyro columns, robot logs).
+    mag : (n, 3) array, magnetometer raw units, optional
+        The magnetic field of the same IMU at the same sample times (tables with mx, my,
+        mz columns); ``metadata["mag_units"]`` says its units. A file of the magnetometer
+        alone is read with the field in `acc` and ``metadata["sensor"] ==
+        "magnetometer"``.
     """
 
     acc: np.ndarray
@@ -56,6 +62,7 @@ class Recording:
     pose: np.ndarray | None = None
     metadata: Mapping[str, Any] = field(default_factory=dict)
     gyro: np.ndarray | None = None
+    mag: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.acc.shape[0])
@@ -80,6 +87,7 @@ class Recording:
             pose=cut(self.pose),
             metadata=self.metadata,
             gyro=cut(self.gyro),
+            mag=cut(self.mag),
         )
 
     def chunks(self, size: int) -> Iterator[Recording]:
@@ -138,4 +146,5 @@ def concat(chunks: Iterable[Recording]) -> Recording:
         pose=join("pose"),
         metadata=first.metadata,
         gyro=join("gyro"),
+        mag=join("mag"),
     )
