@@ -59,10 +59,12 @@ class GyroOptions:
 
 @dataclass(frozen=True, eq=False)
 class ImuResult:
-    """Both calibrations of an IMU session."""
+    """The calibrations of an IMU session: the accelerometer's, and the gyroscope's and the
+    magnetometer's where the session has them (None otherwise)."""
 
     accelerometer: Any  # CalibrationResult
-    gyroscope: Any  # accelcal.gyro.GyroResult
+    gyroscope: Any  # accelcal.gyro.GyroResult, or None
+    magnetometer: Any = None  # accelcal.mag.MagResult, or None
 
     @property
     def calibration(self) -> Any:
@@ -75,13 +77,18 @@ class ImuResult:
         return self.accelerometer.status
 
     def to_dict(self) -> dict[str, Any]:
-        """The calibration file: the accelerometer's fields and a ``gyroscope`` section."""
+        """The calibration file: the accelerometer's fields, and ``gyroscope`` and
+        ``magnetometer`` sections (which readers of the accelerometer alone ignore)."""
         out = self.accelerometer.to_dict()
-        out["gyroscope"] = self.gyroscope.to_dict()
+        if self.gyroscope is not None:
+            out["gyroscope"] = self.gyroscope.to_dict()
+        if self.magnetometer is not None:
+            out["magnetometer"] = self.magnetometer.to_dict()
         return out
 
     def __str__(self) -> str:
-        return f"{self.accelerometer.details()}\n\n{self.gyroscope}"
+        parts = [self.accelerometer.details(), self.gyroscope, self.magnetometer]
+        return "\n\n".join(str(p) for p in parts if p is not None)
 
 
 def calibrate_imu(recording: Recording, *, gyro: Recording | None = None,

@@ -47,6 +47,10 @@ FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=
     "skip_refused": ("--skip-refused", ""),
     "apply": ("--apply", ""),
     "timeout": ("--timeout", "SECONDS"),
+    "field": ("--field", "48uT"),
+    "frame": ("--mag-frame", "FRAME"),
+    "location": ("--location", "LAT,LON"),
+    "date": ("--date", "YYYY-MM-DD"),
 }
 
 _KEYWORD = re.compile(
@@ -72,7 +76,7 @@ def as_flags(text: str) -> str:
 # reasons, notes, fixes): everything under them is worded
 _TEXT_KEYS = frozenset({"message", "warnings", "reason", "reasons", "why", "notes", "note",
                         "fix", "refusal", "hint"})
-_PARTS = frozenset({"accelerometer", "gyroscope", "result", "plan"})  # results within results
+_PARTS = frozenset({"accelerometer", "gyroscope", "magnetometer", "result", "plan"})  # results within results
 
 
 def worded(obj: Any, text: bool = False) -> Any:

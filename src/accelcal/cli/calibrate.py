@@ -54,6 +54,7 @@ def register(sub: Any) -> None:
     json_flag(c, "the result")
     output_flag(c, "--report", help="also write an HTML report here")
     gyro_flags(c)
+    mag_flags(c)
     c.set_defaults(func=_cmd_calibrate)
 
 
@@ -78,14 +79,157 @@ def gyro_flags(c: argparse.ArgumentParser) -> None:
                         "each {start, end} in samples) for --protocol ferraris")
 
 
+def mag_flags(c: argparse.ArgumentParser) -> None:
+    """The magnetometer's options of `calibrate`."""
+    from ..mag import MAG_RAW_UNITS
+
+    g = c.add_argument_group("magnetometer (fitted whenever the input has mx, my, mz columns "
+                             "or a log its magnetometer)")
+    g.add_argument("--sensor", choices=["accelerometer", "magnetometer"], default=None,
+                   help="magnetometer: the input's x, y, z (a headerless file) or a log's "
+                        "magnetometer are calibrated alone, without an accelerometer")
+    g.add_argument("--field", metavar="48uT",
+                   help="the local field strength with its units (uT, nT, G, mG); default: "
+                        "the raw readings' mean norm")
+    g.add_argument("--location", metavar="LAT,LON[,ALT_M]",
+                   help="field strength and dip from the World Magnetic Model (needs "
+                        "accelcal[mag]); the fitted dip is checked against it")
+    g.add_argument("--date", metavar="YYYY-MM-DD", help="with --location (default today)")
+    g.add_argument("--mag-raw-units", choices=[u for u in MAG_RAW_UNITS if u != "unknown"],
+                   help="what the magnetometer reports, when the file cannot tell")
+    g.add_argument("--mag-frame", choices=["auto", "symmetric", "accelerometer"],
+                   default="auto",
+                   help="accelerometer (the default with one): the magnetometer in the "
+                        "calibrated accelerometer's axes, fixed by the dip over the still "
+                        "periods; symmetric: Magneto's and ArduPilot's symmetric matrix")
+    g.add_argument("--no-mag", action="store_true", help="leave the magnetometer out")
+
+
+_MAG_FLAGS = ("field", "location", "date", "mag_raw_units")
+
+
+def _mag_flags_given(args: argparse.Namespace) -> list[str]:
+    given = [f"--{k.replace('_', '-')}" for k in _MAG_FLAGS if getattr(args, k) is not None]
+    return given + (["--mag-frame"] if args.mag_frame != "auto" else [])
+
+
+def _magnetometer(args: argparse.Namespace) -> Any:
+    """The input's magnetometer as a recording of its own (`accelcal.io.read_mag`), or None
+    when it has none (refusing magnetometer options then) or --no-mag says so."""
+    from ..io import read_mag
+    from ..io.fileinfo import input_kind
+
+    given = _mag_flags_given(args)
+    if args.no_mag:
+        if given or args.sensor == "magnetometer":
+            raise InputError(f"--no-mag leaves the magnetometer out; drop "
+                             f"{', '.join(given) or '--sensor magnetometer'}")
+        return None
+    kind = input_kind(args.input)
+    has = False
+    if kind == "ulog":
+        has = True
+    elif kind == "table" and not args.points:
+        from ..pipeline import to_stream
+
+        has = "mag_units" in to_stream(args.input, **read_keywords(args)).metadata
+    if not has:
+        if given:
+            raise InputError(f"{args.input}: {', '.join(given)} calibrate a magnetometer, and "
+                             "the input has none (mx, my, mz columns; a log's sensor_mag)")
+        return None
+    try:
+        return read_mag(args.input, fs=args.fs, instance=args.instance)
+    except InputError:
+        if given or kind != "ulog":
+            raise
+        return None  # a log without a magnetometer
+
+
+def _mag_only(args: argparse.Namespace) -> Any:
+    """The recording of a magnetometer to calibrate alone (--sensor magnetometer, or a file
+    of its columns only), else None."""
+    from dataclasses import replace
+
+    from ..io import read, read_mag
+    from ..io.fileinfo import input_kind
+
+    if args.sensor == "accelerometer" or args.points:
+        return None
+    kind = input_kind(args.input)
+    if args.sensor != "magnetometer":
+        if kind != "table":
+            return None
+        from ..pipeline import to_stream
+
+        meta = to_stream(args.input, **read_keywords(args)).metadata
+        if meta.get("sensor") != "magnetometer":
+            return None
+    if kind == "ulog":
+        return read_mag(args.input, instance=args.instance)
+    rec = read(args.input, **{k: v for k, v in read_keywords(args).items() if k != "units"})
+    if rec.metadata.get("sensor") == "magnetometer":
+        return rec
+    if rec.mag is not None:
+        return read_mag(args.input, fs=args.fs)
+    return replace(rec, metadata={**dict(rec.metadata), "sensor": "magnetometer",
+                                  "mag_units": "unknown"})
+
+
+def _mag_result(args: argparse.Namespace, mag: Any, accel: Any = None) -> Any:
+    """The magnetometer's calibration from its recording, with `accel` (a CalibrationResult)
+    in the accelerometer's axes."""
+    from ..mag import calibrate_mag
+
+    told = (mag.metadata or {}).get("mag_units", "unknown")
+    location = None
+    if args.location is not None:
+        location = [v.strip() for v in args.location.split(",")]
+    elif args.date is not None:
+        raise InputError("--date is the date of --location's field: add --location")
+    frame = args.mag_frame
+    if accel is None and frame == "accelerometer":
+        raise InputError("--mag-frame accelerometer needs an accelerometer in the input")
+    return calibrate_mag(mag.acc, accel=accel, time=mag.time, field=args.field,
+                         location=location, date=args.date,
+                         raw_units=args.mag_raw_units or told,
+                         frame=frame if accel is not None else "symmetric", loss=args.loss)
+
+
+def _cmd_calibrate_mag(args: argparse.Namespace, mag: Any) -> int:
+    """A magnetometer calibrated alone: its section written to -o, printed or as JSON."""
+    from .._provenance import stamp
+    from ..pipeline import sha256_of
+
+    res = worded(_mag_result(args, mag))
+    doc = {"magnetometer": res.to_dict(),
+           "provenance": stamp(args.input, sha256=sha256_of(Path(args.input)))}
+    if args.output is not None:
+        from ..io.files import atomic_write_text
+
+        atomic_write_text(args.output, json.dumps(doc, indent=2) + "\n")
+    if args.json:
+        print_json(doc)
+    else:
+        print(res)
+    return 0
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from ..pipeline import sha256_soon, to_stream
 
     check_ggir(args)
     check_paths({"the input": args.input, "--gyro": args.gyro, "--sections": args.sections},
                 {"-o": args.output, "--report": args.report})
+    alone = _mag_only(args)
+    if alone is not None:
+        if args.report:
+            raise InputError("--report describes the accelerometer: a magnetometer "
+                             "calibrated alone has no report yet; drop --report")
+        return _cmd_calibrate_mag(args, alone)
+    mag = _magnetometer(args)
     if _wants_gyro(args):
-        return _cmd_calibrate_imu(args)
+        return _cmd_calibrate_imu(args, mag)
     data: Any = args.input
     update, close = None, (lambda: None)
     if not args.points:
@@ -103,6 +247,10 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if not args.points:
         res.provenance["input"] = args.input
         res.provenance["sha256"] = digest.result()
+    if mag is not None:
+        from ..imu import ImuResult
+
+        res = ImuResult(res, None, _mag_result(args, mag, res))
     return _deliver(args, res)
 
 
@@ -190,7 +338,7 @@ def _check_ferraris(args: argparse.Namespace) -> None:
                          f"six labelled faces of --sections; drop {', '.join(clash)}")
 
 
-def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
+def _cmd_calibrate_imu(args: argparse.Namespace, mag: Any = None) -> int:
     """Accelerometer and gyroscope from one session: both written to -o; a refusal still
     leaves its report (--report) and its JSON (--json)."""
     from ..imu import GyroOptions, calibrate_imu
@@ -225,6 +373,10 @@ def _cmd_calibrate_imu(args: argparse.Namespace) -> int:
     prov["input"], prov["sha256"] = args.input, sha256_of(Path(args.input))
     if args.gyro is not None:
         prov["gyro_input"], prov["gyro_sha256"] = args.gyro, sha256_of(Path(args.gyro))
+    if mag is not None:
+        from dataclasses import replace
+
+        result = replace(result, magnetometer=_mag_result(args, mag, result.accelerometer))
     return _deliver(args, result, recording=rec)
 
 

@@ -28,6 +28,7 @@ __all__ = [
     "TableWriter",
     "output_format",
     "read",
+    "read_mag",
     "read_table",
     "scan",
     "scan_table",
@@ -75,6 +76,57 @@ def read(
         return with_zone(rec, zone)
     return with_zone(read_table(path, columns=columns, fs=fs, units=units,
                                 chunk_size=chunk_size), zone)
+
+
+def read_mag(
+    path: str | Path,
+    *,
+    columns: Columns = None,
+    fs: float | None = None,
+    topic: str | None = None,
+    instance: int | None = None,
+) -> Recording:
+    """Read the magnetometer of any supported file as a recording of its own.
+
+    A table's mx, my, mz columns (mag_x, magnetometer_x, ``m_x (uT)``, magnetic_field_x,
+    ...; or a file of the magnetometer alone), a PX4 ULog's magnetometer
+    (`accelcal.io.ulog.read_ulog_mag`: ``sensor_mag``, ``vehicle_magnetometer``). `topic`
+    and `instance` choose in a log; `columns` and `fs` are those of `read`.
+
+    Returns
+    -------
+    Recording
+        ``acc`` (n, 3) the field in the magnetometer's raw units, its ``time`` (s, on the
+        file's clock; None for a table without times: sample `i` is the file's row `i`),
+        ``metadata["sensor"] == "magnetometer"`` and ``metadata["mag_units"]`` ("uT", "G",
+        ... or "unknown").
+
+    Raises
+    ------
+    InputError
+        When the file holds no magnetometer.
+    """
+    from dataclasses import replace
+
+    kind = _kind(path, topic, instance)
+    if kind == "ulog":
+        _log_kwargs(path, columns, fs, None)
+        from .ulog import read_ulog_mag
+
+        return read_ulog_mag(path, topic=topic, instance=instance)
+    if kind in ("ros bag", "device"):
+        raise InputError(f"{path}: accelcal reads a magnetometer from tables (mx, my, mz "
+                         "columns) and PX4 logs; export its samples to a table")
+    rec = read_table(path, columns=columns, fs=fs)
+    meta = dict(rec.metadata or {})
+    if meta.get("sensor") == "magnetometer":
+        return rec
+    if rec.mag is None:
+        raise InputError(f"{path}: no magnetometer columns (mx, my, mz, mag_x, magnetometer_x, "
+                         "m_x (uT), magnetic_field_x, ...)")
+    meta["sensor"] = "magnetometer"
+    return replace(rec, acc=rec.mag, mag=None, gyro=None, temperature=None, pose=None,
+                   units="unknown", metadata=meta)
 
 
 def scan(

@@ -1,5 +1,5 @@
-"""Column roles of a table: which column is x, y, z, time, temperature, pose or a gyroscope
-axis (gx, gy, gz), and what the names say about units.
+"""Column roles of a table: which column is x, y, z, time, temperature, pose, a gyroscope
+axis (gx, gy, gz) or a magnetometer axis (mx, my, mz), and what the names say about units.
 
 Columns are found by name, case-insensitively, with an optional units suffix (``"x (g)"``,
 ``"acc_x_mps2"``, ``"time_ms"``), or given explicitly (``columns='ax,ay,az'`` or a mapping of
@@ -17,10 +17,12 @@ from typing import Any
 from .._errors import InputError
 from ..recording import RAW_UNITS
 
-__all__ = ["GYRO_ROLES", "ROLES", "Columns", "check_units", "column_role", "resolve_columns"]
+__all__ = ["GYRO_ROLES", "MAG_ROLES", "ROLES", "Columns", "check_units", "column_role",
+           "resolve_columns"]
 
-ROLES = ("x", "y", "z", "time", "temperature", "pose", "gx", "gy", "gz")
+ROLES = ("x", "y", "z", "time", "temperature", "pose", "gx", "gy", "gz", "mx", "my", "mz")
 GYRO_ROLES = ("gx", "gy", "gz")
+MAG_ROLES = ("mx", "my", "mz")
 
 _ACC_RE = re.compile(
     r"^(?:(?:a|acc|accel|acceleration|accelerometer|linear_acceleration)_?)?"
@@ -35,6 +37,15 @@ _GYRO_RE = re.compile(
     r"^(?:g|gyr|gyro|gyroscope|w|omega|angular_velocity|angular_rate)_?"
     r"(?:axis_?)?([xyz])(?:_?axis)?$"
 )
+_MAG_RE = re.compile(
+    r"^(?:m|mag|magn|magnetometer|magnetic|magnetic_field|compass|field)_?"
+    r"(?:axis_?)?([xyz])(?:_?axis)?$"
+)
+_MAG_UNITS = {
+    "ut": "uT", "microtesla": "uT", "nt": "nT", "nanotesla": "nT", "g": "G", "gauss": "G",
+    "ga": "G", "mg": "mG", "mgauss": "mG", "milligauss": "mG", "counts": "counts",
+    "count": "counts", "lsb": "counts", "raw": "counts", "adc": "counts",
+}  # fmt: skip
 _GYRO_UNITS = {
     "rad_s": "rad/s", "rads": "rad/s", "rad_s_1": "rad/s", "deg_s": "deg/s", "degs": "deg/s",
     "dps": "deg/s", "deg_s_1": "deg/s", "counts": "counts", "count": "counts",
@@ -58,6 +69,8 @@ class Columns:
     units: str = "unknown"
     time_divisor: float | None = None  # from a header suffix such as "time_ms"
     gyro_units: str = "unknown"  # of gx, gy, gz, from their names' suffixes
+    mag_units: str = "unknown"  # of mx, my, mz, from their names' suffixes
+    sensor: str | None = None  # "magnetometer": x, y, z are a magnetometer's (no accelerometer)
 
 
 def check_units(units: str | None) -> str | None:
@@ -115,6 +128,9 @@ def _role(stem: str, token: str | None) -> str | None:
     m = _GYRO_RE.match(stem)
     if m and (token is None or token in _GYRO_UNITS):
         return "g" + m[1]
+    m = _MAG_RE.match(stem)
+    if m and (token is None or token in _MAG_UNITS):
+        return "m" + m[1]
     return None
 
 
@@ -125,14 +141,26 @@ def resolve_columns(p: Path, names: list[str], columns: Any, headerless: bool) -
         found = _positional(p, names)
     roles = {r: found[r] for r in ROLES if r in found and r not in explicit}
     roles.update({r: n for r, n in explicit.items() if n is not None})
+    sensor = None
+    if not any(r in roles for r in "xyz") and all(r in roles for r in MAG_ROLES):
+        # a file of the magnetometer alone: its axes take the x, y, z roles
+        mag_units = _sensor_units({a: roles[a] for a in MAG_ROLES}, MAG_ROLES, _MAG_UNITS)
+        roles = {("xyz"[MAG_ROLES.index(r)] if r in MAG_ROLES else r): n
+                 for r, n in roles.items()}
+        ordered = {r: roles[r] for r in ROLES if r in roles}
+        return Columns(ordered, "unknown", _time_hint(ordered.get("time")), "unknown",
+                       mag_units, "magnetometer")
     missing = [r for r in "xyz" if r not in roles]
     if missing:
         raise _missing_columns(p, names, missing)
     if not all(r in roles for r in GYRO_ROLES):  # a gyroscope is three axes, or none
         roles = {r: n for r, n in roles.items() if r not in GYRO_ROLES}
+    if not all(r in roles for r in MAG_ROLES):  # and so is a magnetometer
+        roles = {r: n for r, n in roles.items() if r not in MAG_ROLES}
     ordered = {r: roles[r] for r in ROLES if r in roles}
     return Columns(ordered, _guess_units(ordered), _time_hint(ordered.get("time")),
-                   _gyro_units(ordered))
+                   _gyro_units(ordered), _sensor_units(ordered, MAG_ROLES, _MAG_UNITS),
+                   sensor)
 
 
 def _missing_columns(p: Path, names: list[str], missing: list[str]) -> InputError:
@@ -226,6 +254,18 @@ def _gyro_units(roles: Mapping[str, str]) -> str:
     for axis in GYRO_ROLES:
         c = _classify(roles[axis])
         found.add(_GYRO_UNITS.get(c[1] or "", "unknown") if c else "unknown")
+    return found.pop() if len(found) == 1 else "unknown"
+
+
+def _sensor_units(roles: Mapping[str, str], axes: tuple[str, ...],
+                  table: Mapping[str, str]) -> str:
+    """A sensor's units when the names of its three axes all say the same ("uT", ...)."""
+    if axes[0] not in roles:
+        return "unknown"
+    found = set()
+    for axis in axes:
+        c = _classify(roles[axis])
+        found.add(table.get(c[1] or "", "unknown") if c else "unknown")
     return found.pop() if len(found) == 1 else "unknown"
 
 

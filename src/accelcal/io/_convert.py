@@ -38,11 +38,15 @@ def to_recording(tbl: pa.Table, src: Source, start: int, fs: float) -> Recording
     acc = np.empty((tbl.num_rows, 3), dtype=kept or np.float64, order="F")
     for i, axis in enumerate("xyz"):
         acc[:, i] = numpy_of(tbl.column(axis)) if kept else _floats(tbl, axis, src, start)
-    gyro = None
+    gyro, mag = None, None
     if "gx" in names:
         gyro = np.empty((tbl.num_rows, 3), dtype=np.float64, order="F")
         for i, axis in enumerate(("gx", "gy", "gz")):
             gyro[:, i] = _floats(tbl, axis, src, start)
+    if "mx" in names:
+        mag = np.empty((tbl.num_rows, 3), dtype=np.float64, order="F")
+        for i, axis in enumerate(("mx", "my", "mz")):
+            mag[:, i] = _floats(tbl, axis, src, start)
     return Recording(
         acc=acc,
         fs=fs,
@@ -52,6 +56,7 @@ def to_recording(tbl: pa.Table, src: Source, start: int, fs: float) -> Recording
         pose=_pose_codes(tbl, src, start) if "pose" in names else None,
         metadata=src.metadata,
         gyro=gyro,
+        mag=mag,
     )
 
 
@@ -155,12 +160,15 @@ def check_samples(
     with np.errstate(over="ignore", invalid="ignore"):
         finite = np.isfinite(np.sum(rec.acc)) and (
             rec.time is None or np.isfinite(np.sum(rec.time))) and (
-            rec.gyro is None or np.isfinite(np.sum(rec.gyro)))
+            rec.gyro is None or np.isfinite(np.sum(rec.gyro))) and (
+            rec.mag is None or np.isfinite(np.sum(rec.mag)))
     bad = None if finite else ~np.isfinite(rec.acc).all(axis=1)
     if bad is not None and rec.time is not None:
         bad |= ~np.isfinite(rec.time)
     if bad is not None and rec.gyro is not None:
         bad |= ~np.isfinite(rec.gyro).all(axis=1)
+    if bad is not None and rec.mag is not None:
+        bad |= ~np.isfinite(rec.mag).all(axis=1)
     if bad is not None and bad.any():
         scope = "" if whole else f" (in rows {start + 1}..{start + len(rec)})"
         raise InputError(
@@ -170,6 +178,8 @@ def check_samples(
     _check_range(rec.acc, src, start, "acceleration")
     if rec.gyro is not None:
         _check_range(rec.gyro, src, start, "gyroscope")
+    if rec.mag is not None:
+        _check_range(rec.mag, src, start, "magnetometer")
     if rec.time is not None and len(rec):
         t = rec.time
         prev = t[0] if last is None else last

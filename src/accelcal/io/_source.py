@@ -43,6 +43,10 @@ def metadata(path: Path, fmt: str, cols: Columns) -> dict[str, Any]:
     out = {"path": str(path), "format": fmt, "columns": dict(cols.roles)}
     if "gx" in cols.roles:
         out["gyro_units"] = cols.gyro_units
+    if "mx" in cols.roles or cols.sensor == "magnetometer":
+        out["mag_units"] = cols.mag_units
+    if cols.sensor is not None:
+        out["sensor"] = cols.sensor
     return out
 
 

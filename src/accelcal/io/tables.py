@@ -248,7 +248,7 @@ def _filled(chunks: Iterable[Recording], n: int) -> Recording:
     memory of a list of chunks and their concatenation); grown by half when more come."""
     it = iter(chunks)
     first = next(it)
-    names = [k for k in ("acc", "time", "temperature", "pose", "gyro")
+    names = [k for k in ("acc", "time", "temperature", "pose", "gyro", "mag")
              if getattr(first, k) is not None]
     out = {k: np.empty((n, *getattr(first, k).shape[1:]), getattr(first, k).dtype) for k in names}
     pos = 0

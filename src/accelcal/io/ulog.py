@@ -12,8 +12,13 @@ Messages read
     The vehicle's IMU at its full rate (``accelerometer_m_s2[0..2]``, ``gyro_rad[0..2]``),
     **after** PX4's calibration. Reading it for a calibration gives a correction on top of
     PX4's own, so a warning (kind ``"already-calibrated"``) says so.
-``sensor_mag``
-    Listed by `info_ulog` (instances, counts, rates); not read as acceleration.
+``sensor_mag`` / ``vehicle_magnetometer``
+    The magnetometer, read by `read_ulog_mag` as a recording of its own (the field in
+    gauss in ``acc``, ``metadata["sensor"] == "magnetometer"``, its own times):
+    ``sensor_mag`` per instance before PX4's calibration, ``vehicle_magnetometer`` after
+    it (a warning says so), and in older logs ``sensor_combined``'s ``magnetometer_ga``
+    (after PX4's calibration; a held value repeated between magnetometer samples is read
+    once). Listed by `info_ulog`; never read as acceleration.
 
 The default
 -----------
@@ -76,18 +81,23 @@ from .files import check_input_file
 
 __all__ = [
     "IMU_MESSAGES",
+    "MAG_MESSAGES",
     "MIN_RAW_RATE_HZ",
     "MIN_RAW_SAMPLES",
     "SENSOR_MESSAGES",
     "info_ulog",
     "read_ulog",
+    "read_ulog_mag",
     "scan_ulog",
 ]
 
 #: The ULog messages read as acceleration.
 IMU_MESSAGES: tuple[str, ...] = ("sensor_accel", "sensor_combined")
 #: Every sensor message the reader loads (the others of a log are not parsed).
-SENSOR_MESSAGES: tuple[str, ...] = ("sensor_accel", "sensor_gyro", "sensor_combined", "sensor_mag")
+SENSOR_MESSAGES: tuple[str, ...] = ("sensor_accel", "sensor_gyro", "sensor_combined", "sensor_mag",
+                                    "vehicle_magnetometer")
+#: The ULog messages read as the magnetometer, in the order the default prefers them.
+MAG_MESSAGES: tuple[str, ...] = ("sensor_mag", "vehicle_magnetometer", "sensor_combined")
 #: ``sensor_accel`` is the default only when logged at least this fast and this long.
 MIN_RAW_RATE_HZ = 20.0
 MIN_RAW_SAMPLES = 200
@@ -97,6 +107,7 @@ _KIND = {
     "sensor_gyro": ("gyroscope", "rad/s", False),
     "sensor_combined": ("accelerometer+gyroscope", "m/s^2, rad/s", True),
     "sensor_mag": ("magnetometer", "gauss", False),
+    "vehicle_magnetometer": ("magnetometer", "gauss", True),
 }
 _RELATIVE_INVALID = 2**31 - 1  # PX4's RELATIVE_TIMESTAMP_INVALID
 _COMBINED_FIX = (
@@ -239,6 +250,106 @@ def info_ulog(path: str | Path) -> dict[str, Any]:
         "damage": log.damage,
         "default": default,
     }
+
+
+def read_ulog_mag(
+    path: str | Path, *, topic: str | None = None, instance: int | None = None
+) -> Recording:
+    """Read the magnetometer of a PX4 ULog file as a recording of its own.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.ulg`` file.
+    topic : {"sensor_mag", "vehicle_magnetometer", "sensor_combined"}, optional
+        The message; default: ``sensor_mag`` (before PX4's calibration) when it holds at
+        least `MIN_RAW_SAMPLES` samples, else ``vehicle_magnetometer``, else the
+        ``magnetometer_ga`` of ``sensor_combined`` (older logs); the last two are after
+        PX4's calibration, and a warning says so.
+    instance : int, optional
+        The sensor instance (default 0, or the only one).
+
+    Returns
+    -------
+    Recording
+        ``acc`` (n, 3) the field in gauss, ``time`` (n,) s since boot, ``metadata`` with
+        ``sensor`` "magnetometer", ``mag_units`` "G", ``topic``, ``instance`` and
+        ``already_calibrated``.
+
+    Raises
+    ------
+    InputError
+        Not a ULog, or no magnetometer samples in it.
+    """
+    log = _load(path)
+    name, inst = _choose_mag(log, topic, instance)
+    _warn_damage(log)
+    time, field = _mag_arrays(log.data[(name, inst)], name)
+    calibrated = name != "sensor_mag"
+    if calibrated:
+        warnings.warn(Notice(
+            f"{log.path}: reading the magnetometer from {name!r}, which PX4 has already "
+            "calibrated: a calibration fitted on it is a correction on top of PX4's own",
+            kind="already-calibrated",
+            fix="log sensor_mag at full rate (SDLOG_PROFILE's 'sensor comparison' bit)"),
+            AccelcalWarning, stacklevel=2)
+    fs = required_rate(time, f"{log.path}: {name} instance {inst} (magnetometer)")
+    meta = {"path": str(log.path), "format": "PX4 ULog", "reader": library_version("pyulog"),
+            "topic": name, "instance": inst, "sensor": "magnetometer", "mag_units": "G",
+            "already_calibrated": calibrated, "time_reference": "s since boot",
+            "sample_rate": fs, "damage": log.damage}
+    return Recording(acc=field, fs=fs, units="unknown", time=time, metadata=meta)
+
+
+def _has_mag_ga(d: dict[str, np.ndarray]) -> bool:
+    return "magnetometer_ga[0]" in d and bool(np.any(d["magnetometer_ga[0]"] != 0))
+
+
+def _choose_mag(log: _Log, topic: str | None, instance: int | None) -> tuple[str, int]:
+    """The magnetometer message and instance to read, or an `InputError`."""
+    have = {n: sorted(i for m, i in log.data if m == n) for n in MAG_MESSAGES}
+    combined = log.data.get(("sensor_combined", 0))
+    have["sensor_combined"] = [0] if combined is not None and _has_mag_ga(combined) else []
+    if topic is not None and topic not in MAG_MESSAGES:
+        raise InputError(f"{log.path}: the magnetometer is read from "
+                         f"{choices(list(MAG_MESSAGES))}, not {topic!r}")
+    order = [topic] if topic is not None else list(MAG_MESSAGES)
+    for name in order:
+        insts = have[name]
+        if not insts:
+            continue
+        inst = (instance if instance in insts else 0 if 0 in insts else insts[0])
+        n = len(log.data[(name, inst)]["timestamp"])
+        if topic is None and name == "sensor_mag" and n < MIN_RAW_SAMPLES and (
+                have["vehicle_magnetometer"] or have["sensor_combined"]):
+            continue  # logged at a few Hz only: the calibrated message has the samples
+        return name, inst
+    raise InputError(f"{log.path}: no magnetometer samples in the log "
+                     f"({topic!r} is absent)" if topic else
+                     f"{log.path}: no magnetometer samples in the log (none of "
+                     f"{choices(list(MAG_MESSAGES))})")
+
+
+def _mag_arrays(d: dict[str, np.ndarray], name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(time s, field G) of a magnetometer message, in time order, each sample once."""
+    if name == "sensor_combined":
+        stamp = d["timestamp"].astype(np.int64)
+        rel = d.get("magnetometer_timestamp_relative")
+        if rel is not None:
+            rel = rel.astype(np.int64)
+            stamp = np.where(rel != _RELATIVE_INVALID, stamp + rel, stamp)
+        time = stamp / 1e6
+        field = _xyz(d, tuple(f"magnetometer_ga[{i}]" for i in range(3)))
+    else:
+        time = _times(d)
+        cols = ("x", "y", "z") if name == "sensor_mag" else tuple(
+            f"magnetometer_ga[{i}]" for i in range(3))
+        field = _xyz(d, cols)
+    order = np.argsort(time, kind="stable")
+    time, field = time[order], field[order]
+    new = np.concatenate([[True], (np.diff(time) > 0) & np.any(np.diff(field, axis=0) != 0,
+                                                              axis=1)])
+    return time[new], field[new]
 
 
 # --------------------------------------------------------------------------------------

@@ -322,6 +322,12 @@ def _to_table(chunk: Recording, layout: _Layout, fmt: str) -> pa.Table:
         gyro = np.asarray(chunk.gyro, dtype=np.float64)
         for i, name in enumerate(("gx", "gy", "gz")):
             cols[name] = arrow_array(gyro[:, i])
+    if fmt != "npy" and chunk.mag is not None:
+        mag = np.asarray(chunk.mag, dtype=np.float64)
+        told = (chunk.metadata or {}).get("mag_units", "unknown")
+        suffix = f" ({told})" if told not in (None, "unknown") else ""
+        for i, name in enumerate(("mx", "my", "mz")):
+            cols[name + suffix] = arrow_array(mag[:, i])
     if fmt != "npy" and chunk.temperature is not None:
         cols["temperature"] = arrow_array(np.asarray(chunk.temperature, dtype=np.float64))
     if fmt != "npy" and chunk.pose is not None:

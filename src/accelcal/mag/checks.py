@@ -127,17 +127,21 @@ def refusal(cov: MagCoverage, worst: tuple[str, float] | None, dop_max: float,
     lacks = (f"the sensor's {_and(cov.missing)} never pointed along the field (north-ish)"
              + (f"; only {_and(seen)} did" if seen else "")) if cov.missing else (
         "the field was seen along every axis, but too sparsely between them")
+    dop = "unbounded" if worst is not None and not math.isfinite(worst[1]) else (
+        f"{worst[1]:.0f}" if worst is not None else "")
     why = (f"the directions do not determine the hard and soft iron ({worst[0]}'s dilution "
-           f"of precision {worst[1]:.0f}, above {dop_max:.0f})" if worst is not None else
+           f"of precision {dop}, above {dop_max:.0f})" if worst is not None else
            f"the field's direction covers {cov.sections} of {cov.total} equal-area sections "
            f"of the sphere (at least {COVERAGE_MIN * cov.total:.0f} needed)")
+    turned = (f"it turned only {cov.spread_deg:.0f} degrees in the sensor (every direction "
+              f"within {cov.spread_deg:.0f} degrees of one)" if cov.spread_deg < 90 else
+              "its directions lie on part of the sphere only")
     return insufficient(
         "coverage" if worst is None else "conditioning",
-        f"magnetometer: {why}; it turned only {cov.spread_deg:.0f} degrees in the sensor "
-        f"({cov.sections} of {cov.total} sections, {about}): {lacks}. An ellipsoid through "
-        "a cap of the sphere can put the centre anywhere with a small residual: turn the "
-        "sensor through every orientation (each axis up, down and level, pointing north "
-        "and south) and record again")
+        f"magnetometer: {why}; {turned}, {cov.sections} of {cov.total} sections {about}: "
+        f"{lacks}. An ellipsoid through a cap of the sphere can put the centre anywhere with "
+        "a small residual: turn the sensor through every orientation (each axis up, down and "
+        "level, pointing north and south) and record again")
 
 
 def check_plausible(field: float, units: str, raw_units: str, axes: np.ndarray,
@@ -155,7 +159,7 @@ def check_plausible(field: float, units: str, raw_units: str, axes: np.ndarray,
             raise insufficient(
                 "field_implausible",
                 f"magnetometer: a field of {field:.4g} {units} ({f_ut:.3g} uT) is outside the "
-                f"Earth's ({lo:.0f}-{hi:.0f} uT): check --field (or field=...) and the raw "
+                f"Earth's ({lo:.0f}-{hi:.0f} uT): check field=... and the raw "
                 "units, or calibrate away from magnets and steel")
     if max_offset is None:
         max_offset = (OFFSET_MAX_MG * per_ut(raw_units) / per_ut("mG")

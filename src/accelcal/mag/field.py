@@ -91,7 +91,7 @@ def field_at(location: Any, date: Any = None) -> WmmField:
     except ImportError:
         raise InputError("a field from a location needs the World Magnetic Model: pip install "
                          "'accelcal[mag]' (pygeomag), or give the field strength "
-                         "(--field 48uT)") from None
+                         "(field='48uT')") from None
     from pygeomag import GeoMag, decimal_year_from_date
 
     year = decimal_year_from_date(day)
@@ -103,7 +103,7 @@ def field_at(location: Any, date: Any = None) -> WmmField:
         res = geo.calculate(glat=lat, glon=lon, alt=alt / 1000.0, time=year)
     except (ValueError, OSError, FileNotFoundError, pygeomag.BlackoutZoneException) as exc:
         raise InputError(f"the World Magnetic Model has no field for {day} ({exc}); give the "
-                         "field strength (--field 48uT)") from None
+                         "field strength (field='48uT')") from None
     try:
         unc = res.calculate_uncertainty()
         f_sig, i_sig = float(unc.f) / 1000.0, float(unc.i)

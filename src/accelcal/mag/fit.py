@@ -474,10 +474,11 @@ def calibrate_mag(
     wmm = None
     if location is not None:
         if field is not None:
-            raise InputError("give the field strength (field=...) or a location, not both")
+            raise InputError("give the field strength (field=...) or a location (location=...), "
+                             "not both")
         wmm = field_at(location, date)
-        field, units = wmm.field_ut, units or "uT"
-    f_given = None if field is None else parse_field(field, units)
+    f_given = (wmm.field_ut, "uT") if wmm else None if field is None else parse_field(field,
+                                                                                      units)
     out_units = _output_units(f_given, units, raw_units)
     if f_given is not None and out_units != f_given[1]:
         f_given = (f_given[0] * per_ut(out_units) / per_ut(f_given[1]), out_units)
@@ -487,8 +488,8 @@ def calibrate_mag(
     p, sigma, nfev, ok = _fit_norms(x, loss)
     e = norm_residuals(p[:6], p[6:9], x)[0]
     keep = np.abs(e) <= checks.INTERFERENCE_SIGMA * sigma
-    _check_coverage(p, x, keep, sigma)
-    norm_f = _field_value(f_given, x_raw, shift + scale * p[6:9])
+    _check_coverage(p, x, keep, _radius(f_given, raw_units, scale), -shift / scale)
+    norm_f = _field_value(f_given, x_raw, out_units, raw_units)
     _plausible(p, shift, scale, norm_f, out_units, raw_units, max_offset)
     dip = None
     if frame == "accelerometer":
@@ -520,38 +521,71 @@ def _output_units(f_given: tuple[float, str] | None, units: str | None, raw_unit
         if f_given is None and raw_units not in FIELD_UNITS:
             raise InputError("output units need a field strength (field=... or a location) "
                              "when the raw units are not a field's (uT, nT, G, mG)")
-        if f_given is None:
-            return units
         return units
     if f_given is not None:
         return f_given[1]
     return raw_units if raw_units in FIELD_UNITS else "raw"
 
 
-def _field_value(f_given: tuple[float, str] | None, x_raw: np.ndarray,
-                 centre: np.ndarray) -> Any:
+def _radius(f_given: tuple[float, str] | None, raw_units: str, scale: float) -> float | None:
+    """The field's radius in standardised units, when the field and the raw units are
+    known."""
+    if f_given is None or raw_units not in FIELD_UNITS:
+        return None
+    return f_given[0] / per_ut(f_given[1]) * per_ut(raw_units) / scale
+
+
+def _field_value(f_given: tuple[float, str] | None, x_raw: np.ndarray, units: str,
+                 raw_units: str) -> Any:
     """The field strength in output units: the given one, or a function of the centre
-    (the raw readings' mean norm about it)."""
+    (the raw readings' mean norm about it, in the output units)."""
     if f_given is not None:
         return f_given[0]
-    return lambda c: float(np.mean(np.linalg.norm(x_raw - c, axis=1)))
+    k = per_ut(units) / per_ut(raw_units) if units in FIELD_UNITS else 1.0
+    return lambda c: k * float(np.mean(np.linalg.norm(x_raw - c, axis=1)))
 
 
-def _check_coverage(p: np.ndarray, x: np.ndarray, keep: np.ndarray, sigma: float) -> None:
+def _check_coverage(p: np.ndarray, x: np.ndarray, keep: np.ndarray, radius: float | None,
+                    zero: np.ndarray) -> None:
     """Refuse a session whose directions cannot determine the ellipsoid: too few sections
-    of the sphere covered, or a parameter the directions dilute beyond `DOP_MAX`."""
+    of the sphere covered, or a parameter the directions dilute beyond `DOP_MAX`.
+    `radius` is the field's radius in the standardised samples' units when the raw units
+    and the field strength are known (None otherwise), `zero` the raw zero in them."""
     _, j = norm_residuals(p[:6], p[6:9], x[keep])
     dop, _ = dop_of(j, _S_NAMES + _C_NAMES)
     worst = max(dop.items(), key=lambda kv: kv[1])
     determined = worst[1] <= DOP_MAX
     v = (x - p[6:9]) @ sym(p[:6])
     about = "about the fitted centre"
-    if not determined:  # the fitted centre means nothing: directions about the raw zero
-        v, about = x * 1.0, "about the raw zero, the fit cannot place the centre"
+    if not determined:  # the fitted centre means nothing: a sphere of the known radius
+        v, about = _about_sphere(x[keep], radius, x, zero)
     u = v / np.maximum(np.linalg.norm(v, axis=1), 1e-300)[:, None]
     cov = checks.coverage_of(u, keep)
     if not determined or cov.fraction < checks.COVERAGE_MIN:
         raise checks.refusal(cov, None if determined else worst, DOP_MAX, about)
+
+
+def _about_sphere(x: np.ndarray, radius: float | None, every: np.ndarray, zero: np.ndarray
+                  ) -> tuple[np.ndarray, str]:
+    """The samples `every` about the centre of the sphere of `radius` that best fits `x`
+    (a cap of it places it well), or about the raw zero when the radius is unknown."""
+    from scipy.optimize import least_squares
+
+    if radius is None:
+        return every - zero, "about the raw zero: the fit cannot place the centre"
+    mean = x.mean(axis=0)
+    normal = np.linalg.svd(x - mean, full_matrices=False)[2][-1]
+    best = None
+    for sign in (1.0, -1.0):
+        c0 = mean + sign * normal * radius * 0.5
+
+        def res(c: np.ndarray) -> np.ndarray:
+            return np.linalg.norm(x - c, axis=1) - radius
+
+        sol = least_squares(res, c0, method="lm", max_nfev=200)
+        if best is None or sol.cost < best.cost:
+            best = sol
+    return every - best.x, "about the centre of a sphere of the field's radius"
 
 
 def _plausible(p: np.ndarray, shift: np.ndarray, scale: float, norm_f: Any, units: str,
@@ -787,7 +821,7 @@ def _diagnostics(q, x, x_raw, t, sigma, keep, cal, prob, dip, nfev, ok, source):
         notes.append(Notice(
             f"magnetometer: no field strength given: the calibrated field is the raw readings' "
             f"mean norm ({cal.field:.4g} {cal.units})", kind="field-scale",
-            fix="give the local field strength (--field 48uT) or the location (--location)"))
+            fix="give the local field strength (field='48uT') or the location (location=...)"))
     diag = MagDiagnostics(
         n_samples=len(x_raw), noise=float(sigma * cal.field), residual_rms=_rms(resid),
         residual_pct=100.0 * _rms(resid) / cal.field, residual_before_pct=before,
@@ -818,6 +852,6 @@ def _with_dip_check(res: MagResult, wmm: Any) -> MagResult:
         f"magnetometer: the fitted dip {cal.dip_deg:.2f} deg differs from the World Magnetic "
         f"Model's {wmm.dip_deg:.2f} deg at the location given: a wrong location or date, "
         "steel near the still poses, or a rotation the session barely fixes",
-        kind="dip-mismatch", fix="check --location and --date, and calibrate away from steel")
+        kind="dip-mismatch", fix="check location=... and date=..., and calibrate away from steel")
     return replace(res, warnings=(*res.warnings, note))
 
