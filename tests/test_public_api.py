@@ -38,6 +38,12 @@ PUBLIC = {
         "GyroDiagnostics", "GyroResult", "GyroUncertainty", "ImuSimulation", "align",
         "calibrate_gyro", "ferraris", "ferraris_session", "imu_session", "move_residuals",
         "random_gyro", "sections_from_json"],
+    "accelcal.mag": [
+        "COVERAGE_MIN", "DOP_MAX", "FIELD_UNITS", "INTERFERENCE_SIGMA", "MAG_RAW_UNITS",
+        "MagCalibration", "MagCoverage", "MagDiagnostics", "MagResult", "MagSimulation",
+        "MagUncertainty", "WmmField", "calibrate_mag", "coverage_of", "dip_residuals",
+        "field_at", "imu_mag_session", "mag_session", "norm_residuals", "parse_field",
+        "random_mag", "section_of"],
     "accelcal.imu": ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section",
                      "join_gyro"],
     "accelcal.guide": ["Plan", "Suggestion", "Target", "describe_direction", "plan",
@@ -50,8 +56,8 @@ PUBLIC = {
         "FIT_MODELS", "FitOptions", "LOSSES", "RAW_UNITS", "ReadOptions", "SOLVERS",
         "StillOptions"],
     "accelcal.io": [
-        "DEVICE_SUFFIXES", "POSE_NAMES", "TableWriter", "output_format", "read", "read_table",
-        "scan", "scan_table", "write_table"],
+        "DEVICE_SUFFIXES", "POSE_NAMES", "TableWriter", "output_format", "read", "read_mag",
+        "read_table", "scan", "scan_table", "write_table"],
     "accelcal.export": [
         "ExportResult", "FORMATS", "GYRO_FORMATS", "export", "export_gyro", "kalibr_noise",
         "kalibr_noise_yaml", "parse", "parse_gyro", "still_means", "still_temperatures"],

@@ -76,7 +76,8 @@ def as_flags(text: str) -> str:
 # reasons, notes, fixes): everything under them is worded
 _TEXT_KEYS = frozenset({"message", "warnings", "reason", "reasons", "why", "notes", "note",
                         "fix", "refusal", "hint"})
-_PARTS = frozenset({"accelerometer", "gyroscope", "magnetometer", "result", "plan"})  # results within results
+# results within results
+_PARTS = frozenset({"accelerometer", "gyroscope", "magnetometer", "result", "plan"})
 
 
 def worded(obj: Any, text: bool = False) -> Any:

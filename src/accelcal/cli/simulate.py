@@ -21,7 +21,9 @@ def register(sub: Any) -> None:
     m.add_argument("scenario", choices=list(_SIM_OPTIONS),
                    help="lab (poses), tumble (six faces, pose labels), free-living (a day of "
                         "wrist wear), rest (a sensor lying still: known noise, for `noise`), "
-                        "imu (poses joined by hand rotations, with a gyroscope: gx, gy, gz)")
+                        "imu (poses joined by hand rotations, with a gyroscope: gx, gy, gz; "
+                        "--mag adds a magnetometer: mx, my, mz), mag (a magnetometer alone, "
+                        "turned through a spiral of orientations)")
     output_flag(m, "-o", "--output", help="recording to write (.csv, .parquet)")
     m.add_argument("--stream", action="store_true",
                    help="write the recording to stdout as CSV lines at its real rate (for "
@@ -39,6 +41,17 @@ def register(sub: Any) -> None:
     m.add_argument("--noise-mg", type=float,
                    help="white noise per sample, mg (default 4; rest: 100 ug/sqrt(Hz))")
     m.add_argument("--seed", type=int, default=None, help="random seed (default: fresh)")
+    g = m.add_argument_group("magnetometer (mag, and imu with --mag)")
+    g.add_argument("--mag", action="store_true",
+                   help="imu only: add a magnetometer (hard and soft iron, axes turned from "
+                        "the accelerometer's, 48 uT at a dip of 60 degrees)")
+    g.add_argument("--mag-units", choices=["uT", "nT", "G", "mG", "counts"], default="uT",
+                   help="what the magnetometer reports (default uT; counts: 0.15 uT each)")
+    g.add_argument("--cap-deg", type=float,
+                   help="mag only: the field's direction stays within this angle of one "
+                        "direction (default 180: the whole sphere)")
+    g.add_argument("--interference", type=int,
+                   help="samples disturbed by bursts of 30-60 %% of the field (default 0)")
     json_flag(m, "what was written")
     m.set_defaults(func=_cmd_simulate, own_ranges=True)
 
@@ -50,13 +63,16 @@ _SIM_OPTIONS: dict[str, dict[str, float | None]] = {
     "tumble": {"fs": 100.0, "noise_mg": 4.0},
     "free-living": {"fs": 100.0, "hours": 24.0, "noise_mg": 4.0},
     "rest": {"fs": 100.0, "hours": 1.0, "noise_mg": None},  # 100 ug/sqrt(Hz), 50 ug
-    "imu": {"fs": 100.0, "poses": 24},
+    "imu": {"fs": 100.0, "poses": 24, "interference": 0},
+    "mag": {"fs": 50.0, "cap_deg": 180.0, "interference": 0},
 }
 _SIM_RANGES: dict[str, tuple[str, float, float, str]] = {
     "fs": ("--fs", 1.0, 10_000.0, "Hz"),
     "hours": ("--hours", 0.01, 168.0, "hours"),
     "poses": ("--poses", 1, 10_000, "poses"),
     "noise_mg": ("--noise-mg", 0.0, 1000.0, "mg"),
+    "cap_deg": ("--cap-deg", 1.0, 180.0, "degrees"),
+    "interference": ("--interference", 0, 100_000, "samples"),
 }
 _SIM_MAX_SAMPLES = 32_000_000  # about a week at 50 Hz: some 5 GB while simulating
 
@@ -82,6 +98,14 @@ def _simulate_settings(args: argparse.Namespace) -> dict[str, Any]:
     if args.scenario == "imu" and args.units == "m/s^2":
         raise InputError("the imu scenario simulates counts (both sensors) or g with the "
                          "gyroscope in deg/s; give --units counts or g")
+    if args.mag and args.scenario != "imu":
+        raise InputError("--mag adds a magnetometer to the imu scenario; the mag scenario has "
+                         "one already: drop --mag")
+    if args.scenario == "imu" and args.interference is not None and not args.mag:
+        raise InputError("--interference disturbs the magnetometer: add --mag")
+    if args.scenario == "mag" and args.units != "g":
+        raise InputError("the mag scenario's units are --mag-units (uT, nT, G, mG, counts); "
+                         "drop --units")
     check_seed(args.seed)
     _check_sim_size(args.scenario, got)
     return got
@@ -113,6 +137,8 @@ def _simulated(args: argparse.Namespace, got: dict[str, Any]) -> tuple[Any, int,
         return _simulated_rest(args, got, rng)
     if args.scenario == "imu":
         return _simulated_imu(args, got, rng)
+    if args.scenario == "mag":
+        return _simulated_mag(args, got, rng)
     sensor = sim.random_sensor(args.units, rng=rng, noise_mg=got["noise_mg"])
     if args.scenario == "lab":
         s = sim.lab_session(sensor, n_poses=got["poses"], fs=got["fs"], rng=rng)
@@ -149,11 +175,36 @@ def _simulated_imu(args: argparse.Namespace, got: dict[str, Any],
     from ..gyro import imu_session
 
     gyro_units = "counts" if args.units == "counts" else "deg/s"
-    s = imu_session(n_poses=int(got["poses"]), fs=got["fs"], raw_units=gyro_units, rng=rng)
-    rec = replace(s.recording, gyro=s.gyro)
+    if args.mag:
+        from ..mag import imu_mag_session
+
+        m = imu_mag_session(n_poses=int(got["poses"]), fs=got["fs"], raw_units=args.mag_units,
+                            gyro_raw_units=gyro_units, interference=int(got["interference"]),
+                            rng=rng)
+        s = m.imu
+        rec = m.recording
+    else:
+        s = imu_session(n_poses=int(got["poses"]), fs=got["fs"], raw_units=gyro_units, rng=rng)
+        rec = replace(s.recording, gyro=s.gyro)
     truth = {"accelerometer": s.accel.truth.to_dict(), "gyroscope": s.gyro_truth.to_dict(),
              "gyro_raw_units": gyro_units}
+    if args.mag:
+        truth["magnetometer"] = m.truth.to_dict()
     return rec, len(s.still), json.dumps(truth, indent=2) + "\n"
+
+
+def _simulated_mag(args: argparse.Namespace, got: dict[str, Any],
+                   rng: np.random.Generator) -> tuple[Any, int, str]:
+    """A magnetometer alone, its readings in x, y, z (written as mx, my, mz); the truth is
+    its calibration (uT, a symmetric fit finds its symmetric part)."""
+    from ..mag import mag_session
+
+    m = mag_session(fs=got["fs"], raw_units=args.mag_units, cap_deg=got["cap_deg"],
+                    interference=int(got["interference"]), rng=rng)
+    truth = {"magnetometer": m.truth.to_dict(),
+             "symmetric": {"matrix": m.truth.soft_iron.tolist(),
+                           "hard_iron": m.truth.hard_iron.tolist()}}
+    return m.recording, 0, json.dumps(truth, indent=2) + "\n"
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -174,7 +225,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     output_format(args.output)
     rec, still, truth = _simulated(args, _simulate_settings(args))
     # unit-suffixed names ("x (g)") keep the raw units through CSV
-    write_table(args.output, rec, names=tuple(f"{a} ({args.units})" for a in "xyz"))
+    names = tuple(f"{a} ({args.units})" for a in "xyz")
+    if args.scenario == "mag":
+        names = tuple(f"m{a} ({args.mag_units})" for a in "xyz")
+    write_table(args.output, rec, names=names)
     if args.truth is not None:
         atomic_write_text(args.truth, truth)
     if args.json:
