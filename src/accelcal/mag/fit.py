@@ -13,7 +13,8 @@ soft iron.
    :math:`\sigma` estimated from the residuals (their robust standard deviation) and the fit
    repeated until it is the one it was weighted with. Samples beyond
    `INTERFERENCE_SIGMA` are counted as interference (Magneto rejects beyond 2 sigma: that
-   would count 4.6 % of pure noise).
+   would count 4.6 % of pure noise) and left out of a last pass: the robust loss bounds
+   their pull, the last pass removes it.
 3. **Gauge**. Alone, :math:`|Q m| = |m|` for every rotation `Q`: the magnetometer's axes
    cannot be seen, and :math:`M_m` is written symmetric (9 parameters: `S`, `B`;
    Magneto's and ArduPilot's form). With an accelerometer (its calibration and the
@@ -486,8 +487,10 @@ def calibrate_mag(
     scale = float(np.sqrt(np.mean(np.sum((x_raw - shift) ** 2, axis=1))))
     x = (x_raw - shift) / scale
     p, sigma, nfev, ok = _fit_norms(x, loss)
-    e = norm_residuals(p[:6], p[6:9], x)[0]
-    keep = np.abs(e) <= checks.INTERFERENCE_SIGMA * sigma
+    keep = np.abs(norm_residuals(p[:6], p[6:9], x)[0]) <= checks.INTERFERENCE_SIGMA * sigma
+    if not keep.all():  # interference left out, as Magneto does: no pull on the result
+        p, n_ev, ok = _solve(_Problem(x[keep], sigma), p, loss)
+        nfev += n_ev
     _check_coverage(p, x, keep, _radius(f_given, raw_units, scale), -shift / scale)
     norm_f = _field_value(f_given, x_raw, out_units, raw_units)
     _plausible(p, shift, scale, norm_f, out_units, raw_units, max_offset)
