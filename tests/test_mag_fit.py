@@ -264,7 +264,6 @@ def test_mounted_axes_are_found():
 
 
 def test_still_poses_turned_about_one_axis_leave_the_rotation_free():
-    gen = np.random.default_rng(31)
     c0 = exp_so3(np.array([0.3, -0.2, 0.0]))
     yaw = np.array([exp_so3(np.array([0.0, 0.0, a])) @ c0 for a in np.linspace(0, 5.5, 8)])
     raw, _, accel, per = _with_still_poses(31, yaw)
@@ -309,7 +308,7 @@ def test_a_ring_of_directions_is_refused():
     phi = np.linspace(0, 8 * np.pi, 2000)
     u = np.column_stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)])
     raw = truth.invert(48.0 * u) + gen.normal(0, 0.3, u.shape)
-    with pytest.raises(InsufficientDataError, match="the sensor's [+]z and -z never pointed"):
+    with pytest.raises(InsufficientDataError, match=r"the sensor.s [+]z and -z never pointed"):
         calibrate_mag(raw, field="48uT", raw_units="uT")
 
 

@@ -165,9 +165,14 @@ def _mag_only(args: argparse.Namespace) -> Any:
         meta = to_stream(args.input, **read_keywords(args)).metadata
         if meta.get("sensor") != "magnetometer":
             return None
+    if args.no_mag:
+        raise InputError(f"{args.input}: --no-mag leaves the magnetometer out, and the input "
+                         "holds a magnetometer only: drop --no-mag (or --sensor magnetometer)")
     if kind == "ulog":
         return read_mag(args.input, instance=args.instance)
-    rec = read(args.input, **{k: v for k, v in read_keywords(args).items() if k != "units"})
+    keywords = {k: v for k, v in read_keywords(args).items() if k != "units"}
+    keywords["fs"] = args.fs or 1.0  # a magnetometer alone is a set of points: any rate
+    rec = read(args.input, **keywords)
     if rec.metadata.get("sensor") == "magnetometer":
         return rec
     if rec.mag is not None:

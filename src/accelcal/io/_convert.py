@@ -214,6 +214,8 @@ def sample_rate(fs: float | None, time: np.ndarray | None, src: Source) -> float
         return _rate_from_time(time, src)
     if src.fs_hint is not None:
         return src.fs_hint
+    if src.columns.sensor == "magnetometer":  # a set of points: no rate needed
+        return 1.0
     raise InputError(
         f"{src.path}: has no time column, so the sample rate is unknown; give it with "
         "fs=..., or use points=True if every row is one static pose"
