@@ -126,7 +126,7 @@ class MagCalibration:
     ...                      raw_units="counts", field=48.0)
     >>> cal.apply(np.array([[29.0, 0.0, 0.0]]))
     array([[48.,  0.,  0.]])
-    >>> cal.hard_iron
+    >>> cal.hard_iron + 0.0
     array([5., 0., 0.])
     >>> MagCalibration.from_dict(cal.to_dict()).field
     48.0
