@@ -92,7 +92,8 @@ def test_info_lists_messages_and_instances(logs):
     got = {(m["name"], m["instance"]): m["samples"] for m in info["messages"]}
     assert got == {("sensor_accel", 0): 6, ("sensor_accel", 1): 6, ("sensor_accel", 2): 6,
                    ("sensor_combined", 0): 1298, ("sensor_gyro", 0): 6, ("sensor_gyro", 1): 6,
-                   ("sensor_gyro", 2): 6, ("sensor_mag", 0): 6, ("sensor_mag", 1): 6}
+                   ("sensor_gyro", 2): 6, ("sensor_mag", 0): 6, ("sensor_mag", 1): 6,
+                   ("vehicle_magnetometer", 0): 319}  # the magnetometer, read by read_ulog_mag
     mag = next(m for m in info["messages"] if m["name"] == "sensor_mag")
     assert mag["kind"] == "magnetometer" and mag["units"] == "gauss"
     flight = info_ulog(logs / FLIGHT)

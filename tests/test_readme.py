@@ -189,3 +189,22 @@ def test_the_wrist_account_is_the_one_printed(capsys):
     cut = block.index("...")
     assert block[:cut] == out[:cut]  # the verdict and why, line by line
     assert all(ln in out for ln in block[cut + 1:])  # the physical figures
+
+
+def test_the_magnetometer_examples_print_what_the_readme_shows(workdir, capsys):
+    """The magnetometer section: the three sensors' session, a magnetometer alone and the
+    refusal of a cap print what the README shows."""
+    section = README[README.index("## The magnetometer"):README.index("## Robot and drone")]
+    blocks = re.findall(r"^```\n(.*?)^```", section, re.S | re.M)
+    commands, imu_out, alone_commands, alone_out, refusal = blocks[:5]
+    for line in commands.strip().splitlines():
+        assert run(_argv(line)) == 0, line
+    assert capsys.readouterr().out.rstrip().endswith(imu_out.rstrip())
+    for line in alone_commands.strip().splitlines():
+        assert run(_argv(line)) == 0, line
+    assert capsys.readouterr().out.split("\n", 1)[1].rstrip() == alone_out.rstrip()
+    assert run(["simulate", "mag", "-o", "cap.csv", "--seed", "1", "--cap-deg", "60"]) == 0
+    capsys.readouterr()
+    command, expected = refusal.strip().splitlines()
+    assert run(_argv(command.removeprefix("$ "))) == 3
+    assert capsys.readouterr().err.strip() == expected
