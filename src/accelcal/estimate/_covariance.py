@@ -13,11 +13,16 @@ import numpy as np
 __all__ = ["covariance", "propagate"]
 
 
-def covariance(jw: np.ndarray, z: np.ndarray, n_params: int) -> np.ndarray:
+def covariance(jw: np.ndarray, z: np.ndarray, n_params: int, *,
+               cap: float | None = 3.0) -> np.ndarray:
     """Covariance of the parameters from the whitened Jacobian `jw` ((m, p)) and residuals
-    `z` ((m,)), scaled by the residual variance (1 when there are no degrees of freedom)."""
+    `z` ((m,)), scaled by the residual variance (1 when there are no degrees of freedom).
+
+    `cap` (whitened residuals) limits each residual's share of that variance; None for
+    residuals whose outliers were taken out before (the magnetometer's interference)."""
     dof = max(len(z) - n_params, 1)
-    s2 = float(np.sum(np.minimum(z * z, 9.0)) / dof) if len(z) > n_params else 1.0
+    z2 = z * z if cap is None else np.minimum(z * z, cap * cap)
+    s2 = float(np.sum(z2) / dof) if len(z) > n_params else 1.0
     return np.linalg.pinv(jw.T @ jw) * max(s2, 1e-300)
 
 

@@ -56,6 +56,14 @@ import numpy as np
 
 from .._errors import AccelcalWarning, InputError, Notice
 from .._units import MAX_RAW
+from ..estimate import (
+    DOP_GEOMETRY,
+    HUBER_SCALE,
+    covariance,
+    dilution,
+    least_squares,
+    propagate,
+)
 from ..gyro.so3 import exp_so3, right_jacobian, skew
 from . import checks
 from .model import (
@@ -71,8 +79,7 @@ from .model import (
 __all__ = ["DOP_MAX", "HUBER_SCALE", "calibrate_mag", "dip_residuals", "ellipsoid_start",
            "norm_residuals", "parse_field"]
 
-HUBER_SCALE = 2.0  # robust loss knee, noise standard deviations
-DOP_MAX = 30.0  # beyond it a parameter is not determined by the directions
+DOP_MAX = DOP_GEOMETRY  # beyond it a parameter is not determined by the directions
 _FRAMES = ("auto", "symmetric", "accelerometer")
 _S_NAMES = ("S_xx", "S_yy", "S_zz", "S_xy", "S_xz", "S_yz")
 _C_NAMES = ("c_x", "c_y", "c_z")
@@ -230,21 +237,10 @@ class _Problem:
 
 
 def _solve(prob: _Problem, p0: np.ndarray, loss: str = "huber") -> tuple[np.ndarray, int, bool]:
-    """Robust least squares on `prob` from `p0` (the one call to a solver: the estimation
-    core's driver takes this place): returns the parameters, evaluations, convergence."""
-    from scipy.optimize import least_squares
-
-    cache: dict[str, Any] = {}
-
-    def parts(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if cache.get("p") is None or not np.array_equal(cache["p"], p):
-            cache["p"], cache["zj"] = p.copy(), prob.evaluate(p)
-        return cache["zj"]
-
-    sol = least_squares(lambda p: parts(p)[0], p0, jac=lambda p: parts(p)[1], method="trf",
-                        loss=loss, f_scale=HUBER_SCALE, x_scale="jac", max_nfev=200,
-                        tr_solver="lsmr", tr_options={"atol": 1e-12, "btol": 1e-12})
-    return sol.x, int(sol.nfev), bool(sol.status > 0)
+    """Robust least squares on `prob` from `p0` by the estimation core's driver
+    (`accelcal.estimate.least_squares`): the parameters, evaluations, convergence."""
+    sol = least_squares(prob.evaluate, p0, loss=loss)
+    return sol.x, sol.nfev, sol.converged
 
 
 def _robust_sigma(z: np.ndarray) -> float:
@@ -272,14 +268,9 @@ def _fit_norms(x: np.ndarray, loss: str) -> tuple[np.ndarray, float, int, bool]:
 
 
 def dop_of(j: np.ndarray, names: tuple[str, ...]) -> tuple[dict[str, float], float]:
-    """Dilution of precision of each parameter (unit-free: ``sqrt(diag((J^T J / m)^-1))``
-    for a Jacobian per unit of noise) and the condition number of ``J^T J``."""
-    normal = j.T @ j / len(j)
-    ev = np.linalg.eigvalsh(normal)
-    cond = float(ev[-1] / ev[0]) if ev[0] > 0 else math.inf
-    if not ev[0] > 1e-14 * ev[-1]:
-        return {n: math.inf for n in names}, cond
-    d = np.sqrt(np.maximum(np.diag(np.linalg.inv(normal)), 0.0))
+    """Dilution of precision of each parameter (`accelcal.estimate.dilution` of a Jacobian
+    per unit of noise, over its rows) and the condition number of ``J^T J``."""
+    d, cond = dilution(j, len(j))
     return dict(zip(names, map(float, d), strict=True)), cond
 
 
@@ -741,12 +732,10 @@ def _outputs(q: np.ndarray, r0: np.ndarray | None, shift: np.ndarray, scale: flo
 
 
 def _covariance(prob: _Problem, q: np.ndarray) -> np.ndarray:
-    """Covariance of the normalised parameters: (J^T J)^-1 of the whitened residuals
-    (interference left out), scaled by their variance."""
+    """Covariance of the normalised parameters (`accelcal.estimate.covariance` of the
+    whitened residuals; the interference is left out of them, so no residual is capped)."""
     z, j = prob.evaluate(q)
-    dof = len(z) - len(q)
-    s2 = float(np.sum(z * z) / dof) if dof > 0 else 1.0
-    return np.linalg.pinv(j.T @ j) * s2
+    return covariance(j, z, len(q), cap=None)
 
 
 def _propagate(q: np.ndarray, cov: np.ndarray, r0: np.ndarray | None, shift: np.ndarray,
@@ -761,7 +750,7 @@ def _propagate(q: np.ndarray, cov: np.ndarray, r0: np.ndarray | None, shift: np.
         dq[i] = h
         jac[:, i] = (_outputs(q + dq, r0, shift, scale, norm_f)
                      - _outputs(q - dq, r0, shift, scale, norm_f)) / (2 * h)
-    return out0, jac @ cov @ jac.T
+    return out0, propagate(cov, jac)
 
 
 def _result(q, x, x_raw, t, sigma, keep, shift, scale, norm_f, units, raw_units, dip, nfev,
