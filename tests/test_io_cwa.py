@@ -19,9 +19,9 @@ import pytest
 
 from accelcal._errors import AccelcalWarning, InputError
 from accelcal.io.cwa import BLOCK_DTYPE, BLOCK_SIZE, HEADER_SIZE, _epoch_seconds, scan_cwa
+from accelcal.io.cwa_writer import cwa_timestamps as pack_timestamps
 from accelcal.io.devices import read_device, scan_device
 from accelcal.recording import concat
-from accelcal.simulate import _cwa_timestamps as pack_timestamps
 from helpers import needs_real, real, traced_pass
 
 CWA_FILES = [

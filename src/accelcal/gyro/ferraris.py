@@ -31,8 +31,10 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError, InsufficientDataError
+from .._provenance import stamp, stamped
+from ..fit import CalibrationResult, fit
 from ..recording import Recording
-from ..still import StillPeriods
+from ..still import StillPeriods, guess_units
 from .fit import (
     Session,
     _forces,
@@ -180,8 +182,6 @@ def ferraris(
     -------
     FerrarisResult
     """
-    from ..pipeline import calibrate
-
     if raw_units not in GYRO_RAW_UNITS:
         raise InputError(f"`raw_units` must be one of {', '.join(map(repr, GYRO_RAW_UNITS))}, "
                          f"got {raw_units!r}")
@@ -198,10 +198,23 @@ def ferraris(
     t = _time_of(acc, len(a), fs, None)
     sec = _check_sections(sections, len(a))
     faces = _faces(a, t, sec, acc.units if isinstance(acc, Recording) else "unknown")
-    acc_res = calibrate(faces, model="full", units=accel_units, gravity=gravity)
+    acc_res = _fit_faces(faces, accel_units, gravity)
     gyro_res = _gyro(Session(a, g, t, acc_res.calibration, faces), sec,
                      math.radians(turn_deg), raw_units, model)
     return FerrarisResult(acc_res, _in_units(gyro_res, units, to_output(units)))
+
+
+def _fit_faces(faces: StillPeriods, units: str, gravity: float | None) -> CalibrationResult:
+    """The accelerometer's `full` fit of the six faces, stamped with its provenance (raw
+    units guessed from the faces' means when they do not say, as `accelcal.calibrate` does
+    for still periods)."""
+    prov = stamp(faces)
+    raw = faces.units
+    if raw == "unknown":
+        raw = guess_units(faces.mean)
+        if raw != "unknown":
+            prov["raw_units_guessed"] = raw
+    return stamped(fit(faces, model="full", units=units, gravity=gravity, raw_units=raw), prov)
 
 
 def _turn_sums(s: Session, sec: dict[str, tuple[int, int]], c: np.ndarray,
