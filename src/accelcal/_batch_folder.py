@@ -35,7 +35,7 @@ class Verdict(str, enum.Enum):
     FAILED = "failed"      # unreadable, or an error while calibrating or writing
 
 
-_CALIBRATED = (Verdict.OK.value, Verdict.POOR.value)
+CALIBRATED = (Verdict.OK.value, Verdict.POOR.value)
 # the record of a file without a calibration, by verdict
 _RECORD_SUFFIXES = {Verdict.REFUSED.value: ".refused.json", Verdict.FAILED.value: ".failed.json"}
 
@@ -214,7 +214,7 @@ def _record_row(path: Path, suffix: str) -> dict[str, Any] | None:
         return None
     if suffix == _JSON_SUFFIX:
         row = _calibration_record(doc)
-        verdicts: Sequence[str] = _CALIBRATED
+        verdicts: Sequence[str] = CALIBRATED
     else:
         row = doc.get("batch") if doc.get("format") == _RECORD_FORMAT else None
         verdicts = [v for v, s in _RECORD_SUFFIXES.items() if s == suffix]

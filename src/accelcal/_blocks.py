@@ -266,7 +266,7 @@ if hasattr(os, "register_at_fork"):
 THREADS_ENV = "ACCELCAL_THREADS"  # the kernel threads per process, when set
 
 
-def _threads() -> int:
+def threads() -> int:
     """Threads for the kernels: `ACCELCAL_THREADS` when set (a positive integer), else
     the CPUs this process may use, at most 4."""
     text = os.environ.get(THREADS_ENV, "").strip()
@@ -352,13 +352,13 @@ def in_parts(n: int, job, parallel: bool | None = None) -> None:
     global _pool
     if parallel is None:
         parallel = n >= _PARALLEL_PARTS
-    parts = min(_threads(), n) if parallel else 1
+    parts = min(threads(), n) if parallel else 1
     if parts <= 1:
         job(0, n)
         return
     with _pool_lock:
         if _pool is None:
-            _pool = ThreadPoolExecutor(_threads(), thread_name_prefix="accelcal-blocks")
+            _pool = ThreadPoolExecutor(threads(), thread_name_prefix="accelcal-blocks")
     edges = np.linspace(0, n, parts + 1).astype(int).tolist()
     for done in [_pool.submit(job, a, z) for a, z in itertools.pairwise(edges)]:
         done.result()

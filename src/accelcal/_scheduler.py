@@ -26,7 +26,10 @@ from typing import Any
 
 from ._errors import InputError
 
-__all__ = ["check_scheduler", "check_timeout", "interrupts_deferred", "quiet_after_interrupt"]
+__all__ = ["TIMEOUT", "check_scheduler", "check_timeout", "interrupts_deferred",
+           "quiet_after_interrupt"]
+
+TIMEOUT = 30.0  # s to connect to a scheduler and hear its first answer (Dask's own default)
 
 # Dask's TCP messages begin with their length (8 bytes, native order); a scheduler's first
 # message, its handshake, is a few hundred bytes: a length beyond this is not Dask talking

@@ -64,7 +64,6 @@ from ._batch_cohort import (
 )
 from ._batch_cohort import result_fields as cohort_fields
 from ._batch_folder import (
-    _CALIBRATED,
     _CALIBRATED_SUFFIX,
     _JSON_SUFFIX,
     _LOCK_NAME,
@@ -83,10 +82,12 @@ from ._batch_folder import (
     _write_calibration,
     _write_summary,
 )
+from ._batch_folder import CALIBRATED as _CALIBRATED
 from ._batch_folder import SUMMARY_NAME as SUMMARY_NAME  # the command line names it
 from ._blocks import THREADS_ENV, usable_cpus
 from ._errors import AccelcalError, AccelcalWarning, InputError
 from ._provenance import sha256_of
+from ._scheduler import TIMEOUT as _TIMEOUT
 from ._scheduler import (
     check_scheduler,
     check_timeout,
@@ -103,7 +104,6 @@ _WRITE_EVERY = 1.0  # s between summary rewrites while files finish
 # the scheduler serves HTTP (health, metrics) even without a dashboard, by default on
 # port 8787: a second cluster would warn that it is taken; a free loopback port does not
 _NO_DASHBOARD = {"dashboard": False, "dashboard_address": "127.0.0.1:0"}
-_TIMEOUT = 30.0  # s to connect to a scheduler and hear its first answer (Dask's own default)
 _EXIT_ALL_CALIBRATED = 0
 _EXIT_SOME_NOT_CALIBRATED = 4
 

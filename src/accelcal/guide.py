@@ -281,7 +281,7 @@ def _hold(per: StillPeriods, n: np.ndarray, u: np.ndarray, fs: float, notes: lis
           ) -> float:
     """Samples a next pose is held: the median period's, unless the periods show one
     orientation only (a rest recording: its length is no pose's)."""
-    from .fit._checks import coverage_of
+    from .fit import coverage_of
 
     if coverage_of(u).distinct > 1:
         return float(np.median(n))

@@ -30,6 +30,7 @@ import numpy as np
 
 from ._errors import InputError
 from ._units import STANDARD_GRAVITY, gravity_for_units
+from ._values import as_array, as_float
 from .recording import RAW_UNITS  # a calibration's raw units are a recording's units
 
 __all__ = [
@@ -59,60 +60,12 @@ _NEEDS_TEMPERATURE = ("the calibration has temperature terms: the data need a te
 
 
 
-def _is_number(x: Any) -> bool:
-    """A real number that is not a bool (JSON's true/false and numpy's bool_ are refused)."""
-    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
-
-
-def _as_float(value: Any, name: str, rule: str = "a finite number") -> float:
-    """One number: refuses strings, booleans, NaN, infinity and ints too large for a float."""
-    if not _is_number(value):
-        raise InputError(f"`{name}` must be {rule}, got {value!r}")
-    try:
-        x = float(value)
-    except OverflowError:
-        raise InputError(f"`{name}` is too large for a float: must be {rule}") from None
-    if not np.isfinite(x):
-        raise InputError(f"`{name}` must be {rule}, got {x}")
-    return x
-
-
-def _as_array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
-    """A finite float64 array of `shape` (None: any length >= 1) holding numbers only."""
-    what = {(3, 3): "a 3x3 array of numbers (three rows of three)", (3,): "three numbers"}.get(
-        shape, "a (k, 3) array of numbers")
-    try:
-        a = value if isinstance(value, np.ndarray) else np.array(value, dtype=object)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"`{name}` must be {what}: {exc}") from None
-    if a.ndim != len(shape) or 0 in a.shape or any(
-            w not in (None, n) for w, n in zip(shape, a.shape, strict=False)):
-        got = (repr(value)[:40] if not isinstance(value, (list, tuple, np.ndarray))
-               else "arrays nested too deep" if a.ndim > len(shape) + 1
-               else "rows of unequal lengths" if any(isinstance(x, (list, tuple)) for x in a.flat)
-               else f"shape {a.shape}")
-        raise InputError(f"`{name}` must be {what}, got {got}")
-    if a.dtype == object:
-        bad = [x for x in a.flat if not _is_number(x)]
-        if bad:
-            raise InputError(f"`{name}` must hold numbers only, got {bad[0]!r:.40}")
-    elif a.dtype.kind not in "iuf":
-        raise InputError(f"`{name}` must hold numbers only, got an array of {a.dtype}")
-    try:
-        a = a.astype(np.float64)
-    except OverflowError:
-        raise InputError(f"`{name}` holds a number too large for a float") from None
-    if not np.all(np.isfinite(a)):
-        raise InputError(f"`{name}` holds a NaN or infinite value")
-    return a
-
-
 def _as_matrix(value: Any, name: str) -> np.ndarray:
-    return _as_array(value, name, (3, 3))
+    return as_array(value, name, (3, 3))
 
 
 def _as_vector(value: Any, name: str) -> np.ndarray:
-    return _as_array(value, name, (3,))
+    return as_array(value, name, (3,))
 
 
 def _check_invertible(m: np.ndarray) -> None:
@@ -160,7 +113,7 @@ class TemperatureTerms:
     gain_tc: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "t0", _as_float(self.t0, "temperature.t0",
+        object.__setattr__(self, "t0", as_float(self.t0, "temperature.t0",
                                                  "a finite number (degC)"))
         object.__setattr__(self, "offset_tc", _as_vector(self.offset_tc, "temperature.offset_tc"))
         object.__setattr__(self, "gain_tc", _as_vector(self.gain_tc, "temperature.gain_tc"))
@@ -230,7 +183,7 @@ class Calibration:
         _check_name(self.units, "units", UNITS)
         _check_name(self.raw_units, "raw_units", RAW_UNITS)
         if self.gravity is not None:
-            g = _as_float(self.gravity, "gravity", "a positive number (output units)")
+            g = as_float(self.gravity, "gravity", "a positive number (output units)")
             if not g > 0:
                 raise InputError(f"`gravity` must be a positive number (output units), got {g}")
             object.__setattr__(self, "gravity", g)
@@ -554,7 +507,7 @@ def calibration_file(path: Any) -> dict[str, Any]:
 def misplaced(path: Any, expected: str = "calibration") -> InputError | None:
     """The error for an existing file that is a recording, or a GGIR table where an
     accelcal calibration is `expected` (None else: the file's own error stands)."""
-    from .io._sniff import sniff
+    from .io.inputs import sniff
 
     found = sniff(path)
     if found.kind == "recording":
@@ -687,9 +640,9 @@ def _frame_roles(names: list[str], columns: Any, needs_temperature: bool) -> dic
     """Axis columns (and the temperature column if needed) by the readers' naming rules."""
     from pathlib import Path
 
-    from .io.tables import _resolve_columns
+    from .io.inputs import resolve_columns
 
-    roles = _resolve_columns(Path("<data frame>"), names, columns, headerless=False).roles
+    roles = resolve_columns(Path("<data frame>"), names, columns, headerless=False).roles
     if needs_temperature and "temperature" not in roles:
         raise InputError(
             "this calibration has temperature terms, but the data frame has no temperature "

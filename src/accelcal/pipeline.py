@@ -43,7 +43,7 @@ def to_stream(data: Any, *, fs: float | None = None, units: str | None = None,
     by default 2^18 from a file, 2^20 from memory). `topic` and `instance` select a robot
     log's sensor, `timezone` is the zone of its clock (`accelcal.io.scan`)."""
     from ._clock import with_zone, zone_keyword
-    from .io._readers import check_chunk_size
+    from .io.inputs import check_chunk_size
 
     zone = zone_keyword(timezone)
     if isinstance(data, RecordingStream):
@@ -57,7 +57,7 @@ def to_stream(data: Any, *, fs: float | None = None, units: str | None = None,
     size = _MEMORY_CHUNK if chunk_size is None else check_chunk_size(chunk_size)
     rec = data if isinstance(data, Recording) else _frame_or_array(data, fs, units, columns)
     if units is not None and not _is_frame(data):  # frames are checked as they are read
-        from .io._columns import check_units
+        from .io.inputs import check_units
         from .io.tables import check_raw_units
 
         check_raw_units("`data`", check_units(units) or units, rec.acc)

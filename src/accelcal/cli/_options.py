@@ -87,14 +87,14 @@ def read_rates(path: str, fs: float | None) -> Any:
     import dataclasses
 
     from ..io import read
-    from ..io._columns import _gyro_units
     from ..io.files import check_input_file
+    from ..io.inputs import gyro_units
 
     check_input_file(path)
     roles = _gyro_columns(path)  # named gyro columns first: gx, gyro_x, ...
     if roles is not None:
         rec = read(path, fs=fs, columns=roles)
-        told = _gyro_units({f"g{a}": roles[a] for a in "xyz"})
+        told = gyro_units({f"g{a}": roles[a] for a in "xyz"})
         return dataclasses.replace(rec, metadata={**rec.metadata, "gyro_units": told})
     rec = read(path, fs=fs)
     named = [str(n) for r, n in (rec.metadata.get("columns") or {}).items() if r in "xyz"]
@@ -109,7 +109,7 @@ def _gyro_columns(path: str) -> dict[str, str] | None:
     """x, y, z (and time) mapped onto a table's gyro columns, from its header."""
     from pathlib import Path
 
-    from ..io._columns import column_role
+    from ..io.inputs import column_role
 
     p = Path(path)
     if p.suffix.lower() == ".parquet":

@@ -127,8 +127,8 @@ def _calibration_and_input(args: argparse.Namespace) -> tuple[str, str]:
 def _refuse_swapped(calibration: str, recording: str) -> None:
     """A recording given as the calibration and a calibration as the recording: say so,
     with the order that works (each file is judged by its content, `accelcal.io._sniff`)."""
-    from ..io._sniff import sniff
     from ..io.files import check_input_file
+    from ..io.inputs import sniff
 
     check_input_file(calibration)
     given, other = sniff(calibration), sniff(recording)

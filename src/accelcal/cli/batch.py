@@ -8,8 +8,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .._batch_folder import CALIBRATED as _CALIBRATED
 from .._errors import InputError
-from ..batch import _CALIBRATED, _TIMEOUT, SUMMARY_NAME, BatchProgress, Verdict, batch, exit_code
+from .._scheduler import TIMEOUT as _TIMEOUT
+from ..batch import SUMMARY_NAME, BatchProgress, Verdict, batch, exit_code
 from ._flags import as_flags
 from ._options import (
     check_ggir,

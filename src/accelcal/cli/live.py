@@ -200,15 +200,15 @@ class _Layout:
 
     def header(self, fields: list[str]) -> bool:
         """Take a header line (True) or not (False: the line is a sample)."""
-        from ..io._source import is_number  # here: io brings pyarrow, --help stays light
+        from ..io.inputs import is_number  # here: io brings pyarrow, --help stays light
 
         if all(is_number(f) for f in fields):
             return False
         self.index = _roles(fields, self.names)
         if self.index[0] is not None:
-            from ..io._columns import _time_hint
+            from ..io.inputs import time_hint
 
-            self.time_divisor = _time_hint(fields[self.index[0]]) or 1.0
+            self.time_divisor = time_hint(fields[self.index[0]]) or 1.0
         return True
 
     def fields(self, fields: list[str]) -> tuple[int | None, list[int]]:
@@ -230,7 +230,7 @@ def _roles(fields: list[str], names: list[str] | None) -> tuple[int | None, list
                              f"{','.join(fields)}")
         idx = [fields.index(n) for n in names]
         return (idx[3] if len(idx) > 3 else None), idx[:3]
-    from ..io._columns import column_role
+    from ..io.inputs import column_role
 
     roles: dict[str, int] = {}
     for i, name in enumerate(fields):
@@ -279,7 +279,7 @@ def _parse(rows: list[list[str]], layout: _Layout) -> tuple[np.ndarray, Any]:
         t = None if t_col is None else (
             np.array([float(r[t_col]) for r in rows]) / layout.time_divisor)
     except (ValueError, IndexError):
-        from ..io._source import is_number
+        from ..io.inputs import is_number
 
         bad = next(r for r in rows if len(r) <= max(xyz) or not all(map(is_number, r)))
         raise InputError(f"a sample line is not numbers in the layout of the first: "

@@ -129,7 +129,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._errors import InputError, Notice
-from ..model import STANDARD_GRAVITY, Calibration, _as_array, gravity_for_units
+from .._values import as_array as _as_array
+from ..model import STANDARD_GRAVITY, Calibration, gravity_for_units
 from ._common import _SI, _assemble, _Draft, _name, _read_gyro_meta, _read_meta
 from .c_header import _parse_c, _parse_c_gyro, _write_c
 from .firmware import _parse_ardupilot, _parse_px4, _write_ardupilot, _write_px4

@@ -12,7 +12,8 @@ from typing import TYPE_CHECKING, Any
 
 from .._errors import InputError, InsufficientDataError, Notice
 from .._format import raw_name
-from ..model import Calibration, _as_float
+from .._values import as_float as _as_float
+from ..model import Calibration
 from ._common import _SI, _build, _Draft, _gyro_meta_line, _meta_line, _units_text
 
 if TYPE_CHECKING:

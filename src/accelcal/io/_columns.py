@@ -18,7 +18,7 @@ from .._errors import InputError
 from ..recording import RAW_UNITS
 
 __all__ = ["GYRO_ROLES", "MAG_ROLES", "ROLES", "Columns", "check_units", "column_role",
-           "resolve_columns"]
+           "gyro_units", "resolve_columns", "time_hint"]
 
 ROLES = ("x", "y", "z", "time", "temperature", "pose", "gx", "gy", "gz", "mx", "my", "mz")
 GYRO_ROLES = ("gx", "gy", "gz")
@@ -148,7 +148,7 @@ def resolve_columns(p: Path, names: list[str], columns: Any, headerless: bool) -
         roles = {("xyz"[MAG_ROLES.index(r)] if r in MAG_ROLES else r): n
                  for r, n in roles.items()}
         ordered = {r: roles[r] for r in ROLES if r in roles}
-        return Columns(ordered, "unknown", _time_hint(ordered.get("time")), "unknown",
+        return Columns(ordered, "unknown", time_hint(ordered.get("time")), "unknown",
                        mag_units, "magnetometer")
     missing = [r for r in "xyz" if r not in roles]
     if missing:
@@ -158,8 +158,8 @@ def resolve_columns(p: Path, names: list[str], columns: Any, headerless: bool) -
     if not all(r in roles for r in MAG_ROLES):  # and so is a magnetometer
         roles = {r: n for r, n in roles.items() if r not in MAG_ROLES}
     ordered = {r: roles[r] for r in ROLES if r in roles}
-    return Columns(ordered, _guess_units(ordered), _time_hint(ordered.get("time")),
-                   _gyro_units(ordered), _sensor_units(ordered, MAG_ROLES, _MAG_UNITS),
+    return Columns(ordered, _guess_units(ordered), time_hint(ordered.get("time")),
+                   gyro_units(ordered), _sensor_units(ordered, MAG_ROLES, _MAG_UNITS),
                    sensor)
 
 
@@ -246,7 +246,7 @@ def _guess_units(roles: Mapping[str, str]) -> str:
     return found.pop() if len(found) == 1 else "unknown"
 
 
-def _gyro_units(roles: Mapping[str, str]) -> str:
+def gyro_units(roles: Mapping[str, str]) -> str:
     """The gyroscope's units when all three names say the same ("deg/s", "rad/s", ...)."""
     if "gx" not in roles:
         return "unknown"
@@ -269,6 +269,6 @@ def _sensor_units(roles: Mapping[str, str], axes: tuple[str, ...],
     return found.pop() if len(found) == 1 else "unknown"
 
 
-def _time_hint(name: str | None) -> float | None:
+def time_hint(name: str | None) -> float | None:
     c = _classify(name) if name is not None else None
     return _TIME_UNITS.get(c[1] or "") if c else None

@@ -58,7 +58,6 @@ from .._errors import AccelcalWarning, InputError, Notice
 from .._units import POSE_NAMES, STANDARD_GRAVITY
 from ..recording import Recording, RecordingStream, concat
 from ._columns import check_units, resolve_columns
-from ._columns import resolve_columns as _resolve_columns  # noqa: F401  (accelcal.model)
 from ._convert import check_samples, sample_rate, time_divisor, to_recording
 from ._npy import open_npy
 from ._parquet import open_parquet

@@ -17,7 +17,8 @@ from typing import Any, Literal
 import numpy as np
 from scipy import special  # not scipy.stats: its import alone outlasts an hour's analysis
 
-from .._blocks import _threads, in_parts
+from .._blocks import in_parts
+from .._blocks import threads as kernel_threads
 from .._errors import AccelcalWarning, InputError, Notice
 from ._results import AllanDeviation
 from ._validate import _as_confidence, _as_positive, _as_samples
@@ -194,7 +195,7 @@ def _oavar(y: np.ndarray, m: np.ndarray) -> np.ndarray:
     Each sum is one sequential call, so the result does not depend on the thread count.
     """
     n, p = y.shape
-    threads = _threads()
+    threads = kernel_threads()
     sums = np.empty((m.size, p))
     phases = np.empty((min(threads, p), n + 1))
     for a in range(0, p, threads):
