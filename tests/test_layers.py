@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import ast
+import configparser
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -13,6 +15,11 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / ".importlinter"
 
 
+CONTRACTS = ("No import cycles among the modules of the package and of its subpackages",
+             "Layers (DESIGN.md section 12): each imports only those below it",
+             "Sensors and the still detector do no file I/O, reports or plots")
+
+
 def test_import_contracts_hold():
     pytest.importorskip("importlinter")
     if not CONFIG.exists():
@@ -20,9 +27,38 @@ def test_import_contracts_hold():
     run = subprocess.run([sys.executable, "-c", "from importlinter.cli import lint_imports_command;"
                           " lint_imports_command()", str(CONFIG), "--no-cache"],
                          cwd=ROOT, capture_output=True, text=True)
-    kept = [ln for ln in run.stdout.splitlines() if ln.rstrip().endswith(("KEPT", "BROKEN"))]
-    assert run.returncode == 0 and len(kept) == 4, run.stdout[-3000:] + run.stderr[-2000:]
-    assert not any(ln.rstrip().endswith("BROKEN") for ln in kept)
+    kept = [ln for ln in run.stdout.splitlines() if ln.rstrip().endswith(("KEPT", "BROKEN"))
+            or " KEPT (" in ln]
+    assert run.returncode == 0 and len(kept) == len(CONTRACTS), (run.stdout[-3000:]
+                                                                 + run.stderr[-2000:])
+    assert not any(" BROKEN" in ln for ln in kept)
+    assert [next(c for c in CONTRACTS if ln.startswith(c)) for ln in kept] == list(CONTRACTS)
+
+
+def _layers() -> list[list[str]]:
+    """The layers of the `.importlinter` layers contract, top first, each its modules."""
+    parser = configparser.ConfigParser(inline_comment_prefixes=(";",))
+    parser.read(CONFIG)
+    section = parser["importlinter:contract:layers"]
+    assert section["type"] == "layers" and section["containers"].strip() == "accelcal"
+    return [[m.strip() for m in re.split(r"[:|]", line)]
+            for line in section["layers"].strip().splitlines() if line.strip()]
+
+
+def test_every_module_has_one_layer_of_at_least_five():
+    """The layers contract has the stack of DESIGN.md section 12 (at least 5 layers, cli on
+    top, the core at the bottom), and every module and subpackage of `accelcal` is in
+    exactly one layer: a new module has to be given its place."""
+    if not CONFIG.exists() or not SRC.is_dir():
+        pytest.skip("no .importlinter and source beside the tests (an installed copy)")
+    layers = _layers()
+    assert len(layers) >= 5 and layers[0] == ["cli"] and "_errors" in layers[-1]
+    assert "estimate" in layers[-2] and "fit" in layers[3] and "gyro" in layers[3]
+    named = [m for layer in layers for m in layer]
+    assert len(named) == len(set(named))
+    present = {p.stem for p in SRC.glob("*.py") if p.stem != "__init__"}
+    present |= {p.parent.name for p in SRC.glob("*/__init__.py")}
+    assert sorted(present - set(named)) == [] and sorted(set(named) - present) == []
 
 
 SRC = ROOT / "src" / "accelcal"
