@@ -101,6 +101,28 @@ def test_periods_in_one_pose_are_refused_whatever_the_units():
     assert err.value.reason == "one_pose" and err.value.periods == 30
 
 
+def test_a_refusal_is_a_record_of_declared_fields_that_pickles_whole():
+    """The fields of a refusal are set where it is made, read as attributes (no getattr
+    with a default), and survive the trip to and from a batch worker (pickle)."""
+    import pickle
+
+    means, std = _session(12.0, 16, 2e-3, rng=5)  # every pose within 12 degrees of +-z
+    per = still_from_points(means, units="g", n=np.full(16, 500), std=std)
+    with pytest.raises(InsufficientDataError) as err:
+        fit(per)
+    exc = err.value
+    assert exc.reason == "one_axis" and exc.periods == 16 and exc.sensor is None
+    assert exc.alternatives and all(isinstance(m, str) for m in exc.alternatives)
+    assert exc.identifiability is not None and not exc.identifiability.by_geometry
+    back = pickle.loads(pickle.dumps(exc))
+    assert type(back) is InsufficientDataError and str(back) == str(exc)
+    assert {k: v for k, v in back.fields().items() if k != "identifiability"} == {
+        k: v for k, v in exc.fields().items() if k != "identifiability"}
+    plain = InsufficientDataError("no still periods: record longer")
+    assert (plain.reason, plain.periods, plain.still, plain.alternatives) == (None, None,
+                                                                               None, ())
+
+
 @pytest.mark.parametrize("kind", ["cap", "one_axis", "tumble", "tumble_labelled", "few"])
 def test_every_suggested_model_fits(kind):
     """A refusal names only models that fit the very same periods."""

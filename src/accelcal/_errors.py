@@ -7,6 +7,7 @@ message as one line and exits with the code of the class (`exit_code`).
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 __all__ = [
     "AccelcalError",
@@ -31,9 +32,70 @@ class InputError(AccelcalError, ValueError):
 
 
 class InsufficientDataError(AccelcalError):
-    """The data are valid but cannot support the request (too few or badly spread poses)."""
+    """The data are valid but cannot support the request (too few or badly spread poses).
+
+    A refusal is a record: its text and the fields it declares at construction, which a
+    report, a batch row or a program reads instead of the words.
+
+    Parameters
+    ----------
+    text : str
+        What is wrong and how to fix it.
+    reason : str, optional
+        Machine-readable cause ("too_few_periods", "one_axis", "few_directions",
+        "undetermined", "too_few_moves", "moves_do_not_fit" ...); None when not classified.
+    periods : int, optional
+        The still periods the refusal judged.
+    still : StillPeriods, optional
+        Those periods, when the caller has them (a report of the refusal needs no second
+        pass over the recording).
+    alternatives : tuple of str
+        Other models these very periods support (each checked by fitting it), richest first.
+    identifiability : Identifiability, optional
+        The verdict on the parameters the refusal rests on (`accelcal.estimate`).
+    sensor : str, optional
+        The sensor refused, where it is not the accelerometer ("magnetometer").
+
+    Examples
+    --------
+    >>> exc = InsufficientDataError("one pose only: add poses", reason="too_few_periods",
+    ...                             periods=1)
+    >>> str(exc), exc.reason, exc.periods, exc.alternatives
+    ('one pose only: add poses', 'too_few_periods', 1, ())
+    >>> import pickle
+    >>> pickle.loads(pickle.dumps(exc)).reason  # crosses to and from batch workers whole
+    'too_few_periods'
+    """
 
     exit_code = 3
+    reason: str | None
+    periods: int | None
+    still: Any
+    alternatives: tuple[str, ...]
+    identifiability: Any
+    sensor: str | None
+
+    def __init__(self, text: str = "", *, reason: str | None = None, periods: int | None = None,
+                 still: Any = None, alternatives: tuple[str, ...] = (),
+                 identifiability: Any = None, sensor: str | None = None) -> None:
+        super().__init__(text)
+        self.reason, self.periods, self.still = reason, periods, still
+        self.alternatives = tuple(alternatives)
+        self.identifiability, self.sensor = identifiability, sensor
+
+    def fields(self) -> dict[str, Any]:
+        """The declared fields by name (not the text)."""
+        return {"reason": self.reason, "periods": self.periods, "still": self.still,
+                "alternatives": self.alternatives, "identifiability": self.identifiability,
+                "sensor": self.sensor}
+
+    def __reduce__(self) -> tuple[Any, ...]:  # the fields pickle with the text
+        return (_refusal, (type(self), str(self), self.fields()))
+
+
+def _refusal(cls: type[InsufficientDataError], text: str,
+             fields: dict[str, Any]) -> InsufficientDataError:
+    return cls(text, **fields)
 
 
 class ConvergenceError(AccelcalError):

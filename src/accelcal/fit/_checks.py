@@ -153,9 +153,7 @@ def refusal(prob: _Problem, at: Geometry, per: StillPeriods) -> InsufficientData
         why = f"the still periods leave {', '.join(bad) or 'some parameters'} undetermined"
     if missing:
         why += f" (no pose has {'/'.join(missing)} up)"
-    exc = insufficient(f"{why}: {fix}", reason, n)
-    exc.identifiability = replace(at.ident, fix=fix)
-    return exc
+    return insufficient(f"{why}: {fix}", reason, n, identifiability=replace(at.ident, fix=fix))
 
 
 def labelled(per: StillPeriods) -> bool:
@@ -163,12 +161,12 @@ def labelled(per: StillPeriods) -> bool:
     return int(np.sum(per.pose >= 0)) >= 6
 
 
-def insufficient(text: str, reason: str, n: int) -> InsufficientDataError:
-    """An InsufficientDataError with its machine-readable `reason` and the number of still
-    `periods` it judged."""
-    exc = InsufficientDataError(text)
-    exc.reason, exc.periods = reason, n
-    return exc
+def insufficient(text: str, reason: str, n: int, *, alternatives: tuple[str, ...] = (),
+                 identifiability: Identifiability | None = None) -> InsufficientDataError:
+    """An InsufficientDataError with its machine-readable `reason`, the number of still
+    `periods` it judged, the models that fit instead and the verdict it rests on."""
+    return InsufficientDataError(text, reason=reason, periods=n, alternatives=alternatives,
+                                 identifiability=identifiability)
 
 
 def periods_phrase(n: int) -> str:

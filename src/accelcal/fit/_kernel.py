@@ -132,8 +132,5 @@ def with_alternative(exc: InsufficientDataError, per: StillPeriods, opts: FitOpt
     if reduced:
         text += (f" (or model='{reduced[0]}')" if "full" in fits
                  else f", or use model='{reduced[0]}' (it fits these periods)")
-    out = insufficient(text, getattr(exc, "reason", "undetermined"), len(per))
-    out.alternatives = tuple(fits)
-    if hasattr(exc, "identifiability"):
-        out.identifiability = exc.identifiability
-    return out
+    return insufficient(text, exc.reason or "undetermined", len(per), alternatives=tuple(fits),
+                        identifiability=exc.identifiability)

@@ -536,10 +536,7 @@ def _refusal(moves: Moves, ident: Identifiability, turned: np.ndarray) -> Insuff
 def _insufficient(reason: str, text: str, ident: Identifiability) -> InsufficientDataError:
     """The refusal, with a machine-readable `reason` ("too_few_moves", "undetermined") and
     the verdict it rests on (`identifiability`)."""
-    exc = InsufficientDataError(text)
-    exc.reason = reason
-    exc.identifiability = ident
-    return exc
+    return InsufficientDataError(text, reason=reason, identifiability=ident)
 
 
 def _and(items: list[str]) -> str:

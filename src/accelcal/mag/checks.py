@@ -106,10 +106,7 @@ def coverage_of(u: np.ndarray, keep: np.ndarray | None = None) -> MagCoverage:
 
 def insufficient(reason: str, text: str) -> InsufficientDataError:
     """A refusal with a machine-readable `reason` and ``sensor = "magnetometer"``."""
-    exc = InsufficientDataError(text)
-    exc.reason = reason
-    exc.sensor = "magnetometer"
-    return exc
+    return InsufficientDataError(text, reason=reason, sensor="magnetometer")
 
 
 def _and(items: list[str] | tuple[str, ...]) -> str:
