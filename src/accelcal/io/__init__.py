@@ -1,23 +1,22 @@
 """Reading and writing recordings: one front door (`read`, `scan`), then the readers.
 
-`read` and `scan` pick the reader from the file: PX4 ULog logs (``.ulg`` or their magic)
-go to `accelcal.io.ulog`, ROS 1 and ROS 2 bags (``.bag``, a bag folder, ``.db3``, ``.mcap``)
-to `accelcal.io.rosbag`, device files (the suffixes of the format registry
-`accelcal.io.devices.FORMATS`: ``.cwa``, ``.bin``, ``.gt3x``, ``.agdc``) to
+`read` and `scan` pick the reader from the file through the registry of input formats
+(`accelcal.io._formats.INPUT_FORMATS`, one record per format): PX4 ULog logs (``.ulg`` or
+their magic) go to `accelcal.io.ulog`, ROS 1 and ROS 2 bags (``.bag``, a bag folder,
+``.db3``, ``.mcap``) to `accelcal.io.rosbag`, device files (the suffixes of the device format
+registry `accelcal.io.devices.FORMATS`: ``.cwa``, ``.bin``, ``.gt3x``, ``.agdc``) to
 `accelcal.io.devices`; everything else (CSV/TSV/text, Parquet, NPY, imu_tk's ASCII
-``.mat``) to `accelcal.io.tables`, which sniffs the content.
+``.mat``) to `accelcal.io.tables`, which tells them by their content.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 from .._clock import with_zone, zone_keyword
-from .._errors import InputError
 from ..recording import Recording, RecordingStream
-from . import devices
+from ._formats import input_format
 from .devices import DEVICE_SUFFIXES
 from .tables import POSE_NAMES, read_table, scan_table
 from .writers import TableWriter, output_format, write_table
@@ -66,15 +65,12 @@ def read(
         them.
     """
     zone = zone_keyword(timezone)
-    kind = _kind(path, topic, instance)
-    if kind in ("ulog", "ros bag"):
-        reader = _log_reader(path, kind, (columns, fs, units), whole=True)
-        return with_zone(reader(path, **_selection(kind, topic, instance)), zone)
-    if kind == "device":
-        rec = devices.read_device(path, **_device_kwargs(path, columns, fs, units, chunk_size))
-        return with_zone(rec, zone)
-    return with_zone(read_table(path, columns=columns, fs=fs, units=units,
-                                chunk_size=chunk_size), zone)
+    fmt = input_format(path)
+    kw = fmt.keywords(path, {"topic": topic, "instance": instance, "columns": columns,
+                             "fs": fs, "units": units})
+    if "chunk_size" in fmt.takes and chunk_size is not None:
+        kw["chunk_size"] = chunk_size
+    return with_zone(fmt.reader(whole=True)(path, **kw), zone)
 
 
 def scan(
@@ -95,70 +91,10 @@ def scan(
     bags to `accelcal.io.rosbag.scan_rosbag`, ULog logs to `accelcal.io.ulog.scan_ulog`.
     """
     zone = zone_keyword(timezone)
-    kind = _kind(path, topic, instance)
-    if kind in ("ulog", "ros bag"):
-        reader = _log_reader(path, kind, (columns, fs, units), whole=False)
-        stream = reader(path, **_selection(kind, topic, instance), chunk_size=chunk_size)
-    elif kind == "device":
-        stream = devices.scan_device(path, **_device_kwargs(path, columns, fs, units,
-                                                             chunk_size))
-    else:
-        size = 250_000 if chunk_size is None else chunk_size
-        stream = scan_table(path, columns=columns, fs=fs, units=units, chunk_size=size)
-    return with_zone(stream, zone)
-
-
-def _kind(path: str | Path, topic: str | None, instance: int | None) -> str:
-    """Which reader `path` goes to; `topic` and `instance` only where they mean something."""
-    from .fileinfo import input_kind
-
-    kind = input_kind(path)
-    if topic is not None and kind not in ("ulog", "ros bag"):
-        raise InputError(f"{path}: topic=... applies to ROS bags and ULog logs, and this "
-                         "file is neither: leave it out")
-    if instance is not None and kind != "ulog":
-        raise InputError(f"{path}: instance=... applies to ULog logs (one of several "
-                         "sensors), and this file is not one: leave it out")
-    return kind
-
-
-def _selection(kind: str, topic: str | None, instance: int | None) -> dict[str, Any]:
-    """The keywords that pick a log's sensor: a topic, and for ULog an instance."""
-    return {"topic": topic, "instance": instance} if kind == "ulog" else {"topic": topic}
-
-
-def _log_reader(path: str | Path, kind: str, given: tuple[Any, Any, Any], *,
-                whole: bool) -> Any:
-    """The whole-file or chunked reader of a robot log, after refusing table options."""
-    _log_kwargs(path, *given)
-    if kind == "ulog":
-        from . import ulog
-
-        return ulog.read_ulog if whole else ulog.scan_ulog
-    from . import rosbag
-
-    return rosbag.read_rosbag if whole else rosbag.scan_rosbag
-
-
-def _log_kwargs(path: str | Path, columns: Columns, fs: float | None,
-                units: str | None) -> None:
-    """Robot logs carry their own layout, times and units: refuse options that say else."""
-    if columns is not None:
-        raise InputError(f"{path}: columns=... applies to tables; a log names its topics "
-                         "(topic=...)")
-    if fs is not None:
-        raise InputError(f"{path}: the log's timestamps give the sample rate; leave fs=... "
-                         "out")
-    if units not in (None, "m/s^2"):
-        raise InputError(f"{path}: a log's accelerations are in m/s^2 by definition; give "
-                         "no raw units for it")
-
-
-def _device_kwargs(
-    path: str | Path, columns: Columns, fs: float | None, units: str | None, chunk: int | None
-) -> dict[str, Any]:
-    if columns is not None:
-        raise InputError(f"{path}: columns=... applies to tables (CSV, Parquet), not to "
-                         "device files; leave it out")
-    given = {"fs": fs, "units": units, "chunk_size": chunk}
-    return {k: v for k, v in given.items() if v is not None}
+    fmt = input_format(path)
+    kw = fmt.keywords(path, {"topic": topic, "instance": instance, "columns": columns,
+                             "fs": fs, "units": units})
+    size = fmt.chunk if chunk_size is None else chunk_size
+    if size is not None:
+        kw["chunk_size"] = size
+    return with_zone(fmt.reader(whole=False)(path, **kw), zone)

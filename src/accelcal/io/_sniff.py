@@ -14,20 +14,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ._columns import column_role
+from ._formats import INPUT_FORMATS
 from ._source import is_number
 from .devices import FORMATS
-from .fileinfo import ULOG_MAGIC
 
 __all__ = ["Sniffed", "sniff", "sniff_text"]
 
 _HEAD = 1 << 16  # bytes looked at
-_BINARY = (  # magic bytes -> what the file is
-    (b"PAR1", "recording", "a Parquet table"),
-    (b"\x93NUMPY", "recording", "an NPY array"),
-    (ULOG_MAGIC, "recording", "a PX4 ULog log"),
-    (b"#ROSBAG", "recording", "a ROS 1 bag"),
-    (b"\x89MCAP", "recording", "a ROS 2 bag's MCAP file"),
-    (b"SQLite format 3\x00", "recording", "an SQLite database (a ROS 2 bag's .db3?)"),
+_BINARY = (  # magic bytes -> what the file is: the input formats' signatures, and gzip
+    *((s.magic, "recording", s.label) for f in INPUT_FORMATS for s in f.signatures),
     (b"\x1f\x8b", "compressed", "a gzip-compressed file"),
 )
 

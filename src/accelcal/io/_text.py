@@ -2,10 +2,12 @@
 layout (preamble, delimiter, header, column names and types) from the first 256 kB, then
 streaming the rows through pyarrow's CSV reader in blocks of 1 MB.
 
-`open_text` returns the `Source` that `accelcal.io.tables` iterates. Whitespace-separated
-text is seen as comma-separated on the fly (`_SqueezedCsv`), so one parser serves every
-layout. Arrow's threads are never handed a Python object (a file object, the bytes of a
-block): one released there at interpreter exit would abort the process.
+`open_text` returns the `Source` that `accelcal.io.tables` iterates (`open_text_file`, the
+text format's source in `accelcal.io._formats`, refuses first what is no recording).
+Whitespace-separated text is seen as comma-separated on the fly (`_SqueezedCsv`), so one
+parser serves every layout. Arrow's threads are never handed a Python object (a file
+object, the bytes of a block): one released there at interpreter exit would abort the
+process.
 """
 
 from __future__ import annotations
@@ -25,13 +27,44 @@ from .._errors import InputError
 from ._columns import Columns, resolve_columns
 from ._source import Source, is_number, metadata
 
-__all__ = ["open_text"]
+__all__ = ["open_text", "open_text_file"]
 
 _HEAD_BYTES = 1 << 18
 _BLOCK_BYTES = 1 << 20  # pyarrow keeps a few dozen blocks in flight: keep them small
 _ISO_RE = re.compile(r"^\s*\d{4}-\d{2}-\d{2}([T ]\d{1,2}:\d{2}.*)?$")
 _CONV_RE = re.compile(r"In CSV column #(\d+): .*invalid value '(.*)'")
 _BLOCK_ROW_RE = re.compile(r"Row #\d+: ")
+_GZIP_MAGIC = b"\x1f\x8b"
+
+
+def open_text_file(p: Path, columns: Any) -> Source:
+    """`open_text` of `p`, gzip-compressed or not as its first bytes say, after refusing a
+    text file that is not a recording (`_refuse_non_recording`)."""
+    _refuse_non_recording(p)
+    with p.open("rb") as f:
+        gz = f.read(2) == _GZIP_MAGIC
+    return open_text(p, columns, gz)
+
+
+_GIVE_AS_CALIBRATION = ("give it as the calibration (accelcal apply CAL INPUT -o OUT; "
+                        "in Python, accelcal.Calibration.load)")
+_NOT_RECORDINGS = {  # what a text file that is not a recording is, and what to do with it
+    "calibration": _GIVE_AS_CALIBRATION,
+    "ggir": "give it as the calibration (accelcal apply TABLE INPUT -o OUT, or "
+            "--ggir-coefficients TABLE; in Python, accelcal.ggir.parse_csv)",
+    "json": "give a recording here (a CSV, Parquet or NPY table, or a device file)",
+}
+
+
+def _refuse_non_recording(p: Path) -> None:
+    """A calibration, a GGIR coefficient table or another JSON file where a recording is
+    expected: say what it is, not what the table parser stumbles on."""
+    from ._sniff import sniff
+
+    found = sniff(p)
+    if found.kind in _NOT_RECORDINGS:
+        raise InputError(f"{p}: is {found.label}, not a recording: "
+                         f"{_NOT_RECORDINGS[found.kind]}")
 
 
 @dataclass(frozen=True)

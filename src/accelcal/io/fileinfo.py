@@ -1,8 +1,9 @@
 """`file_info`: what an input file holds for accelcal, for every supported input.
 
-ROS bags go to `accelcal.io.rosbag.info_rosbag`, PX4 ULog logs to
-`accelcal.io.ulog.info_ulog`; tables and device files are opened with `accelcal.io.scan` and
-described from its header and their samples.
+A format that describes itself (its `accelcal.io._formats.InputFormat.info`: ROS bags'
+`accelcal.io.rosbag.info_rosbag`, PX4 ULog logs' `accelcal.io.ulog.info_ulog`) is asked;
+tables and device files are opened with `accelcal.io.scan` and described from its header and
+their samples.
 """
 
 from __future__ import annotations
@@ -16,34 +17,18 @@ import numpy as np
 
 from .._clock import instant_text, zone_keyword
 from .._errors import InputError
+from ._formats import ULOG_MAGIC as ULOG_MAGIC
+from ._formats import entry, input_format
 
 __all__ = ["ULOG_MAGIC", "file_info", "input_kind"]
-
-ULOG_MAGIC = b"ULog\x01\x12\x35"
 
 _CHANNELS = ("time", "temperature", "gyro", "pose")
 
 
 def input_kind(path: str | Path) -> str:
-    """``"ros bag"``, ``"ulog"``, ``"device"`` or ``"table"``: which reader `path` goes to."""
-    from . import DEVICE_SUFFIXES
-    from .files import check_input_file
-    from .rosbag import is_rosbag
-
-    p = Path(path)
-    if p.suffix.lower() == ".ulg":
-        return "ulog"
-    try:
-        if p.is_file():
-            with p.open("rb") as f:
-                if f.read(len(ULOG_MAGIC)) == ULOG_MAGIC:
-                    return "ulog"
-    except (OSError, RuntimeError):  # a name too long, no permission: say which, in one line
-        check_input_file(p)
-        raise
-    if is_rosbag(p):
-        return "ros bag"
-    return "device" if p.suffix.lower() in DEVICE_SUFFIXES else "table"
+    """``"ros bag"``, ``"ulog"``, ``"device"`` or ``"table"``: which reader `path` goes to
+    (the `kind` of its `accelcal.io._formats.InputFormat`)."""
+    return input_format(path).kind
 
 
 def file_info(
@@ -80,7 +65,7 @@ def file_info(
         (`accelcal._clock.instant_text`; bags and logs too).
     """
     zone = zone_keyword(timezone)
-    info = _info(path, input_kind(path), columns, fs, units, zone)
+    info = _info(path, columns, fs, units, zone)
     if info.get("start") is not None:
         meta = info.get("metadata") or {}
         local = bool(meta.get("time_is_local"))
@@ -89,23 +74,18 @@ def file_info(
     return info
 
 
-def _info(path: str | Path, kind: str, columns: Any, fs: float | None, units: str | None,
+def _info(path: str | Path, columns: Any, fs: float | None, units: str | None,
           zone: str | None) -> dict[str, Any]:
-    if kind in ("ros bag", "ulog"):
-        given = {k: v for k, v in {"columns": columns, "fs": fs, "units": units}.items()
-                 if v is not None}
-        if given:
-            keys = ", ".join(f"{k}=..." for k in given)
-            raise InputError(f"{path}: {keys} applies to tables and device files; a "
-                             f"{'ROS bag' if kind == 'ros bag' else 'ULog log'} says it itself")
-        if kind == "ros bag":
-            from .rosbag import info_rosbag
-
-            return {"input": kind, **info_rosbag(path)}
-        from .ulog import info_ulog
-
-        return {"input": kind, **info_ulog(path)}
-    return {"input": kind, **_stream_info(path, columns, fs, units, zone)}
+    fmt = input_format(path)
+    if fmt.info is None:
+        return {"input": fmt.kind, **_stream_info(path, columns, fs, units, zone)}
+    given = {k: v for k, v in {"columns": columns, "fs": fs, "units": units}.items()
+             if v is not None}
+    if given:
+        keys = ", ".join(f"{k}=..." for k in given)
+        raise InputError(f"{path}: {keys} applies to tables and device files; a "
+                         f"{fmt.noun} says it itself")
+    return {"input": fmt.kind, **entry(fmt.info)(path)}
 
 
 def _stream_info(path: str | Path, columns: Any, fs: float | None, units: str | None,

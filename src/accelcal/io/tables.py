@@ -60,11 +60,9 @@ from ..recording import Recording, RecordingStream, concat
 from ._columns import check_units, resolve_columns
 from ._columns import resolve_columns as _resolve_columns  # noqa: F401  (accelcal.model)
 from ._convert import check_samples, sample_rate, time_divisor, to_recording
-from ._npy import open_npy
-from ._parquet import open_parquet
+from ._formats import entry, table_format
 from ._readers import check_chunk_size
 from ._source import Source
-from ._text import open_text
 from .files import check_input_file
 
 __all__ = ["POSE_NAMES", "check_raw_units", "read_table", "recording_from_frame", "scan_table"]
@@ -283,15 +281,9 @@ def _open_source(path: str | Path, columns: Any, units: str | None) -> Source:
     units = check_units(units)
     with p.open("rb") as f:
         magic = f.read(8)
-    if magic.startswith(b"\x93NUMPY"):
-        src = open_npy(p, columns)
-    elif magic.startswith(b"PAR1"):
-        src = open_parquet(p, columns)
-    elif p.suffix.lower() in (".npy", ".parquet", ".pq"):
-        raise InputError(f"{p}: not a valid {p.suffix} file (bad magic bytes); re-export it")
-    else:
-        _refuse_non_recording(p)
-        src = open_text(p, columns, magic.startswith(b"\x1f\x8b"))
+    fmt = table_format(p, magic)  # NPY, Parquet or text (accelcal.io._formats)
+    assert fmt.source is not None
+    src = entry(fmt.source)(p, columns)
     header = src.columns.units
     src = replace(src, units=units or header)
     head = _head(src)
@@ -374,27 +366,6 @@ def _fix(med: float) -> str:
     if looks == "raw counts":
         return "raw_units='counts'"
     return "the right columns (columns=...), or raw_units='counts' for raw readings"
-
-
-_GIVE_AS_CALIBRATION = ("give it as the calibration (accelcal apply CAL INPUT -o OUT; "
-                        "in Python, accelcal.Calibration.load)")
-_NOT_RECORDINGS = {  # what a text file that is not a recording is, and what to do with it
-    "calibration": _GIVE_AS_CALIBRATION,
-    "ggir": "give it as the calibration (accelcal apply TABLE INPUT -o OUT, or "
-            "--ggir-coefficients TABLE; in Python, accelcal.ggir.parse_csv)",
-    "json": "give a recording here (a CSV, Parquet or NPY table, or a device file)",
-}
-
-
-def _refuse_non_recording(p: Path) -> None:
-    """A calibration, a GGIR coefficient table or another JSON file where a recording is
-    expected: say what it is, not what the table parser stumbles on."""
-    from ._sniff import sniff
-
-    found = sniff(p)
-    if found.kind in _NOT_RECORDINGS:
-        raise InputError(f"{p}: is {found.label}, not a recording: "
-                         f"{_NOT_RECORDINGS[found.kind]}")
 
 
 # ---------------------------------------------------------------------------- frames
