@@ -24,6 +24,11 @@ format         convention of the target                                    what 
 ``json``       accelcal's own file (`Calibration.to_json`)                  nothing
 =============  ==========================================================  ================
 
+Each row is one record of `accelcal.export._targets.TARGETS`: the target's writer and parser
+(and its gyroscope's), the sensors one file holds, its convention and what it loses;
+`export`, `export_gyro`, `parse` and `parse_gyro` check what they are given and call the
+record's functions, and `FORMATS` and `GYRO_FORMATS` are the records' names.
+
 The gyroscope
 -------------
 A calibration file with a ``gyroscope`` section (`accelcal.gyro.GyroCalibration`,
@@ -120,9 +125,8 @@ model, units, raw units and gravity, which `parse` uses to restore them.
 
 from __future__ import annotations
 
-import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -130,20 +134,9 @@ import numpy as np
 
 from .._errors import InputError, Notice
 from ..model import STANDARD_GRAVITY, Calibration, _as_array, gravity_for_units
-from ._common import _SI, _assemble, _Draft, _name, _read_gyro_meta, _read_meta
-from .c_header import _parse_c, _parse_c_gyro, _write_c
-from .firmware import _parse_ardupilot, _parse_px4, _write_ardupilot, _write_px4
-from .ggir import _parse_ggir, _write_ggir
-from .imu_tk import _parse_imu_tk, _parse_imu_tk_gyro, _write_imu_tk, _write_imu_tk_gyro
-from .kalibr import (
-    _check_noise,
-    _parse_kalibr,
-    _parse_kalibr_gyro,
-    _write_kalibr,
-    _write_kalibr_gyro,
-    kalibr_noise,
-    kalibr_noise_yaml,
-)
+from ._common import _SI, _assemble, _Draft
+from ._targets import TARGETS, ExportTarget, Request, target
+from .kalibr import kalibr_noise, kalibr_noise_yaml
 
 if TYPE_CHECKING:
     from ..gyro.model import GyroCalibration
@@ -151,8 +144,8 @@ if TYPE_CHECKING:
 __all__ = ["FORMATS", "GYRO_FORMATS", "ExportResult", "export", "export_gyro", "kalibr_noise",
            "kalibr_noise_yaml", "parse", "parse_gyro", "still_means", "still_temperatures"]
 
-FORMATS: tuple[str, ...] = ("c", "ardupilot", "px4", "kalibr", "imu_tk", "ggir", "json")
-GYRO_FORMATS: tuple[str, ...] = ("c", "kalibr", "imu_tk", "json")
+FORMATS: tuple[str, ...] = tuple(t.name for t in TARGETS)  # the records of `_targets.TARGETS`
+GYRO_FORMATS: tuple[str, ...] = tuple(t.name for t in TARGETS if t.write_gyro is not None)
 
 _SPHERE_POINTS = 256
 
@@ -269,21 +262,14 @@ def export(
     means = None if still_means is None else _check_means(still_means)
     temps = _check_temperatures(still_temperature, means)
     gyro = _check_gyro(gyro)
-    extra = _ignored(fmt, noise=noise, source=source, gyro=gyro)
+    tgt = target(fmt)
+    extra = _ignored(tgt, {"noise": noise, "source": source, "gyro": gyro})
     say = _wording(wording)
-    if fmt == "json":
-        return ExportResult(_json_text(cal, gyro), fmt, False, None, say(extra))
-    if fmt == "ggir":
-        text, loss_mg, notices = _write_ggir(cal, means, temps, source)
-        return ExportResult(text, fmt, loss_mg is not None, loss_mg, say([*notices, *extra]))
-    if fmt == "kalibr":
-        draft = _write_kalibr(cal, _check_noise(noise, cal.units), gyro)
-    elif fmt == "c":
-        draft = _write_c(cal, gyro)
-    else:
-        draft = _WRITERS[fmt](cal)
-    loss_mg = _cross_term_loss(cal, fmt, draft, means) if draft.dropped_cross_terms else None
-    return _result(fmt, draft, extra, loss_mg, say)
+    draft = tgt.write(Request(cal, gyro, noise, means, temps, source))
+    loss_mg = draft.loss_mg
+    if draft.dropped_cross_terms:
+        loss_mg = _cross_term_loss(cal, tgt, draft, means)
+    return _result(tgt, draft, extra, loss_mg, say)
 
 
 def _wording(wording: Callable[[str], str] | None) -> Callable[[Sequence[Notice]],
@@ -296,30 +282,35 @@ def _wording(wording: Callable[[str], str] | None) -> Callable[[Sequence[Notice]
     return lambda notices: tuple(n.worded(wording) for n in notices)
 
 
-def _result(fmt: str, draft: _Draft, extra: list[Notice], loss_mg: float | None,
+def _result(tgt: ExportTarget, draft: _Draft, extra: list[Notice], loss_mg: float | None,
             say: Callable[[Sequence[Notice]], tuple[Notice, ...]] = tuple) -> ExportResult:
     """The assembled text of `draft` with its warnings (and those of `extra`), worded by
-    `say`, as comments."""
+    `say`, as comments where the target has them."""
     warnings = say([*draft.warnings, *extra])
-    text = _assemble(fmt, [*draft.notes, *(f"WARNING: {w}" for w in warnings)], draft.body)
+    text = _assemble(tgt.comments, [*draft.notes, *(f"WARNING: {w}" for w in warnings)],
+                     draft.body)
     lossy = draft.dropped_cross_terms or draft.dropped_temperature or draft.dropped_other
-    return ExportResult(text, fmt, lossy, loss_mg, warnings)
+    return ExportResult(text, tgt.name, lossy, loss_mg, warnings)
 
 
-def _ignored(fmt: str, *, noise: Any, source: Any, gyro: Any) -> list[Notice]:
-    """A warning for each argument the format does not use."""
+def _ignored(tgt: ExportTarget, given: Mapping[str, Any], *, gyro: bool = False
+             ) -> list[Notice]:
+    """A warning for each argument of `given` (name: value) that the target's writer (its
+    gyroscope writer with `gyro`) does not use, in the order given."""
     out: list[Notice] = []
-    if noise is not None and fmt != "kalibr":
-        out.append(Notice("`noise` is written only by the kalibr format; ignored",
-                          kind="ignored", fix="drop noise=..."))
-    if source is not None and fmt != "ggir":
-        out.append(Notice("`source` is written only by the ggir format; ignored",
-                          kind="ignored", fix="drop source=..."))
-    if gyro is not None and fmt not in _BOTH_SENSORS:
-        out.append(Notice(
-            f"`gyro` ignored: a {_name(fmt)} file holds the accelerometer only; export the "
-            f"gyroscope with export_gyro(gyro, fmt) ({', '.join(GYRO_FORMATS)})",
-            kind="ignored", fix="use export_gyro"))
+    for key, value in given.items():
+        if value is None:
+            continue
+        if key == "gyro":
+            if not tgt.both_sensors:
+                out.append(Notice(
+                    f"`gyro` ignored: a {tgt.title} file holds the accelerometer only; export "
+                    f"the gyroscope with export_gyro(gyro, fmt) ({', '.join(GYRO_FORMATS)})",
+                    kind="ignored", fix="use export_gyro"))
+        elif key not in tgt.uses(gyro=gyro):
+            users = " and ".join(t.name for t in TARGETS if key in t.uses(gyro=gyro))
+            out.append(Notice(f"`{key}` is written only by the {users} format; ignored",
+                              kind="ignored", fix=f"drop {key}=..."))
     return out
 
 
@@ -362,28 +353,18 @@ def export_gyro(
     from ..gyro.model import GyroCalibration
 
     fmt = _check_format(fmt)
-    if fmt not in GYRO_FORMATS:
-        raise InputError(f"the {_name(fmt)} format has no gyroscope form: export the "
+    tgt = target(fmt)
+    if tgt.write_gyro is None:
+        raise InputError(f"the {tgt.title} format has no gyroscope form: export the "
                          f"gyroscope as one of {', '.join(GYRO_FORMATS)}")
     if not isinstance(gyro, GyroCalibration):
         raise InputError(f"`gyro` must be a GyroCalibration, got {type(gyro).__name__}")
     if accel is not None and not isinstance(accel, Calibration):
         raise InputError(f"`accel` must be a Calibration, got {type(accel).__name__}")
-    extra = _ignored(fmt, noise=noise, source=None, gyro=None)
+    extra = _ignored(tgt, {"noise": noise, "accel": accel}, gyro=True)
     say = _wording(wording)
-    if accel is not None and fmt != "c":
-        extra.append(Notice("`accel` is written only by the c format; ignored",
-                            kind="ignored", fix="drop accel=..."))
-    if fmt == "json":
-        return ExportResult(json.dumps(gyro.to_dict(), indent=2, allow_nan=False) + "\n",
-                            fmt, False, None, say(extra))
-    if fmt == "kalibr":
-        draft = _write_kalibr_gyro(gyro, _check_noise(noise, None))
-    elif fmt == "c":
-        draft = _write_c(accel, gyro)
-    else:
-        draft = _write_imu_tk_gyro(gyro)
-    return _result(fmt, draft, extra, None, say)
+    draft = tgt.write_gyro(Request(accel, gyro, noise))
+    return _result(tgt, draft, extra, None, say)
 
 
 def _check_gyro(gyro: Any) -> GyroCalibration | None:
@@ -410,26 +391,18 @@ def _check_temperatures(temps: Any, means: np.ndarray | None) -> np.ndarray | No
     return t
 
 
-def _json_text(cal: Calibration, gyro: GyroCalibration | None) -> str:
-    if gyro is None:
-        return cal.to_json()
-    d = json.loads(cal.to_json())
-    d["gyroscope"] = gyro.to_dict()
-    return json.dumps(d, indent=2, allow_nan=False) + "\n"
-
-
-def _cross_term_loss(cal: Calibration, fmt: str, draft: _Draft, means: np.ndarray | None
-                     ) -> float:
+def _cross_term_loss(cal: Calibration, tgt: ExportTarget, draft: _Draft,
+                     means: np.ndarray | None) -> float:
     """The RMS norm error (mg) of a per-axis draft; its warning goes first in the draft."""
-    approx = parse(_assemble(fmt, draft.notes, draft.body), fmt)
+    approx = tgt.parse(_assemble(tgt.comments, draft.notes, draft.body))
     points, where = _evaluation_points(cal, means)
     loss_mg, worst_mg, angle = _norm_loss(cal, approx, points)
     if not all(map(math.isfinite, (loss_mg, worst_mg, angle))):
         raise InputError(
-            f"the loss of the {_name(fmt)} export cannot be measured: the calibrated still "
+            f"the loss of the {tgt.title} export cannot be measured: the calibrated still "
             "means overflow; `still_means` must be raw readings of the calibrated sensor")
     draft.warnings.insert(0, Notice(
-        f"{_name(fmt)} holds one offset and one scale per axis: the cross-axis terms of "
+        f"{tgt.title} holds one offset and one scale per axis: the cross-axis terms of "
         f"the matrix are dropped; norm error {loss_mg:.3g} mg RMS, {worst_mg:.3g} mg max, "
         f"direction error up to {angle:.3g} deg over {where}", kind="cross_terms_dropped",
         fix="use a format that holds the whole matrix (c, imu_tk, json) if the loss matters"))
@@ -452,11 +425,7 @@ def parse(text: str, fmt: str) -> Calibration:
     fmt = _check_format(fmt)
     if not isinstance(text, str):
         raise InputError(f"`text` must be a str, got {type(text).__name__}")
-    if fmt == "json":
-        return Calibration.from_json(text)
-    if fmt == "ggir":
-        return _parse_ggir(text)
-    return _PARSERS[fmt](text, _read_meta(text))
+    return target(fmt).parse(text)
 
 
 def parse_gyro(text: str, fmt: str) -> GyroCalibration:
@@ -471,23 +440,14 @@ def parse_gyro(text: str, fmt: str) -> GyroCalibration:
     InputError
         When the text holds no gyroscope calibration of that format.
     """
-    from ..gyro.model import GyroCalibration
-
     fmt = _check_format(fmt)
-    if fmt not in GYRO_FORMATS:
-        raise InputError(f"the {_name(fmt)} format has no gyroscope form; one of "
+    tgt = target(fmt)
+    if tgt.parse_gyro is None:
+        raise InputError(f"the {tgt.title} format has no gyroscope form; one of "
                          f"{', '.join(GYRO_FORMATS)} has")
     if not isinstance(text, str):
         raise InputError(f"`text` must be a str, got {type(text).__name__}")
-    if fmt != "json":
-        return _GYRO_PARSERS[fmt](text, _read_gyro_meta(text))
-    from ..model import calibration_document
-
-    d = calibration_document(text) if text.lstrip().startswith("{") else None
-    if d is None or not isinstance(d.get("gyroscope", d), dict):
-        raise InputError("not a gyroscope calibration: a JSON object with `matrix` and "
-                         "`offset` (or a file with a `gyroscope` section) is needed")
-    return GyroCalibration.from_dict(d.get("gyroscope", d))
+    return tgt.parse_gyro(text)
 
 
 def _check_format(fmt: Any) -> str:
@@ -589,20 +549,3 @@ def _norm_loss(
         cos = np.einsum("ij,ij->i", f, fa) / np.maximum(nf * na, np.finfo(float).tiny)
         angle = float(np.degrees(np.max(np.arccos(np.clip(cos, -1.0, 1.0)))))
         return float(np.sqrt(np.mean(d * d))), float(np.max(np.abs(d))), angle
-
-
-_WRITERS = {
-    "c": _write_c,
-    "ardupilot": _write_ardupilot,
-    "px4": _write_px4,
-    "imu_tk": _write_imu_tk,
-}
-_BOTH_SENSORS = ("c", "json", "kalibr")  # formats whose file holds both sensors
-_GYRO_PARSERS = {"c": _parse_c_gyro, "imu_tk": _parse_imu_tk_gyro, "kalibr": _parse_kalibr_gyro}
-_PARSERS = {
-    "c": _parse_c,
-    "ardupilot": _parse_ardupilot,
-    "px4": _parse_px4,
-    "kalibr": _parse_kalibr,
-    "imu_tk": _parse_imu_tk,
-}

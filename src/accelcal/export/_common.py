@@ -1,6 +1,5 @@
 """What every writer and parser of `accelcal.export` shares: the draft a writer returns,
-the ``accelcal-meta`` comment, comment wrapping and assembly, float32 checks, the target
-names."""
+the ``accelcal-meta`` comment, comment wrapping and assembly, float32 checks."""
 
 from __future__ import annotations
 
@@ -34,18 +33,7 @@ class _Draft:
     dropped_cross_terms: bool = False
     dropped_temperature: bool = False
     dropped_other: bool = False  # another term the target cannot hold (g-sensitivity)
-
-
-def _name(fmt: str) -> str:
-    return {
-        "c": "C",
-        "ardupilot": "ArduPilot",
-        "px4": "PX4",
-        "kalibr": "kalibr",
-        "imu_tk": "imu_tk",
-        "ggir": "GGIR",
-        "json": "JSON",
-    }[fmt]
+    loss_mg: float | None = None  # the loss the writer measured itself (GGIR's closest form)
 
 
 def _f32(x: float) -> np.float32:
@@ -122,13 +110,17 @@ def _wrap(notes: list[str]) -> list[str]:
     return out
 
 
-def _assemble(fmt: str, notes: list[str], body: str) -> str:
+def _assemble(comments: str | None, notes: list[str], body: str) -> str:
+    """The file: `body` and the `notes` as comments where the target puts them
+    (`accelcal.export._targets.ExportTarget.comments`; None: the body alone)."""
+    if comments is None:
+        return body
     notes = _wrap(notes)
-    if fmt == "c":
+    if comments == "block":
         lines = "".join(f" * {n.replace('*/', '* /')}".rstrip() + "\n" for n in notes)
         return "/*\n" + lines + " */\n" + body
-    comments = "".join(f"# {n}".rstrip() + "\n" for n in notes)
-    return body + "\n" + comments if fmt == "imu_tk" else comments + body
+    text = "".join(f"# {n}".rstrip() + "\n" for n in notes)
+    return body + "\n" + text if comments == "after" else text + body
 
 
 def _build(

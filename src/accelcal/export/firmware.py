@@ -17,7 +17,6 @@ from ._common import (
     _Draft,
     _f32,
     _meta_line,
-    _name,
     _temperature_dropped,
     _units_text,
 )
@@ -38,6 +37,11 @@ _FIRMWARE = {
 }
 
 
+def _title(fmt: str) -> str:
+    """The firmware's name in texts ("ArduPilot", "PX4")."""
+    return _FIRMWARE[fmt][0]
+
+
 def _param_float(x: float) -> str:
     """Positional float32 digits with a decimal point (mavros reads 'x' without '.' as int)."""
     return np.format_float_positional(_f32(x), unique=True, trim="0")
@@ -55,7 +59,7 @@ def _si_factor(units: str, what: str, fmt: str) -> float:
     else:
         hint = "recalibrate with units='g' or units='m/s^2'"
     raise InputError(
-        f"{_name(fmt)} export needs {what} g or m/s^2 (the firmware corrects readings in "
+        f"{_title(fmt)} export needs {what} g or m/s^2 (the firmware corrects readings in "
         f"m/s^2), got {units!r}: {hint}"
     )
 
@@ -72,7 +76,7 @@ def _per_axis(cal: Calibration, fmt: str) -> tuple[np.ndarray, np.ndarray, bool,
     if angle[worst] > _MAX_AXIS_ANGLE_DEG:
         raise InputError(
             f"the calibration turns raw axis {'xyz'[worst]} by {angle[worst]:.0f} deg (a "
-            f"mounting rotation); {_name(fmt)}'s per-axis scale cannot hold it: export "
+            f"mounting rotation); {_title(fmt)}'s per-axis scale cannot hold it: export "
             "cal.canonical() or refit with model='triangular'"
         )
     scale = np.where(diag < 0, -1.0, 1.0) * column
@@ -101,10 +105,10 @@ def _firmware_notes(cal: Calibration, fmt: str, u: float) -> list[str]:
         else f"accelcal's raw data in g were multiplied by {STANDARD_GRAVITY!r}"
     )
     return [
-        f"accelcal accelerometer calibration for {_name(fmt)}.",
+        f"accelcal accelerometer calibration for {_title(fmt)}.",
         f"convention: corrected = (raw - {offs}) * {scal} per axis (offset BEFORE the "
         f"scale), raw and corrected in m/s^2 ({source}).",
-        f"assumption: raw is the vector {_name(fmt)} corrects (driver output in m/s^2, "
+        f"assumption: raw is the vector {_title(fmt)} corrects (driver output in m/s^2, "
         f"recorded with offsets 0 and scales 1); {raw_note}.",
         f"source calibration: model {cal.model}; " + _units_text(cal),
     ]
@@ -125,7 +129,7 @@ def _firmware_draft(cal: Calibration, fmt: str) -> tuple[_Draft, np.ndarray, np.
     draft = _Draft(notes, "", dropped_cross_terms=dropped)
     if cal.temperature is not None:
         draft.dropped_temperature = True
-        draft.warnings.append(_temperature_dropped(cal, _name(fmt)))
+        draft.warnings.append(_temperature_dropped(cal, _title(fmt)))
     if fmt != "ardupilot":
         return draft, offset, scale
     if np.any(np.abs(offset) > STANDARD_GRAVITY):
@@ -178,7 +182,8 @@ def _read_params(text: str, fmt: str) -> dict[str, float]:
             name, value = fields
         else:
             layout = "5 tab-separated fields" if fmt == "px4" else "NAME,VALUE"
-            raise InputError(f"{_name(fmt)} parameter file line {number} is not {layout}: {line!r}")
+            raise InputError(f"{_title(fmt)} parameter file line {number} is not {layout}: "
+                             f"{line!r}")
         try:
             params[name] = float(value)
         except ValueError:
@@ -191,7 +196,7 @@ def _parse_firmware(text: str, meta: dict[str, Any], fmt: str) -> Calibration:
     _, offs, scal = _FIRMWARE[fmt]
     missing = [n for n in (*offs, *scal) if n not in params]
     if missing:
-        raise InputError(f"{_name(fmt)} parameter file lacks {', '.join(missing)}")
+        raise InputError(f"{_title(fmt)} parameter file lacks {', '.join(missing)}")
     offset = np.array([params[n] for n in offs])
     scale = np.array([params[n] for n in scal])
     units, raw_units = meta.get("units", "m/s^2"), meta.get("raw_units", "m/s^2")
