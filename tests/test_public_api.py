@@ -15,9 +15,10 @@ import pytest
 PUBLIC = {
     "accelcal": [
         "AccelcalError", "AccelcalWarning", "Calibration", "CalibrationResult",
-        "ConvergenceError", "InputError", "InsufficientDataError", "Notice", "Recording",
-        "RecordingStream", "Status", "StillPeriods", "TemperatureTerms", "__version__", "allan",
-        "calibrate", "calibrate_imu", "find_still", "plan", "read", "scan"],
+        "ConvergenceError", "ImuCalibration", "InputError", "InsufficientDataError", "Notice",
+        "Recording", "RecordingStream", "Status", "StillPeriods", "TemperatureTerms",
+        "__version__", "allan", "calibrate", "calibrate_imu", "find_still", "plan", "read",
+        "scan"],
     "accelcal.model": [
         "Calibration", "FORMAT_NAME", "FORMAT_VERSION", "MODELS", "RAW_UNITS",
         "STANDARD_GRAVITY", "TemperatureTerms", "UNITS", "calibration_document",
@@ -38,8 +39,9 @@ PUBLIC = {
         "GyroDiagnostics", "GyroResult", "GyroUncertainty", "ImuSimulation", "align",
         "calibrate_gyro", "ferraris", "ferraris_session", "imu_session", "move_residuals",
         "random_gyro", "sections_from_json"],
-    "accelcal.imu": ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section",
-                     "join_gyro"],
+    "accelcal.imu": ["GYRO_UNITS", "GyroOptions", "ImuCalibration", "ImuResult",
+                     "calibrate_imu", "gyro_section", "join_gyro"],
+    "accelcal.imu_calibration": ["ImuCalibration"],
     "accelcal.guide": ["Plan", "Suggestion", "Target", "describe_direction", "plan",
                        "sigma_text"],
     "accelcal.live": ["LiveSession", "LiveUpdate"],
@@ -61,7 +63,8 @@ PUBLIC = {
     "accelcal.simulate": [
         "Sensor", "Simulation", "free_living", "lab_session", "random_directions",
         "random_sensor", "tumble", "write_cwa"],
-    "accelcal.batch": ["BatchProgress", "Verdict", "batch", "exit_code", "expand_inputs"],
+    "accelcal.batch": ["BatchProgress", "BatchRow", "Verdict", "batch", "exit_code",
+                       "expand_inputs"],
     "accelcal.pipeline": [
         "calibrate", "calibrate_spec", "iter_calibrated", "sha256_of", "sha256_soon",
         "to_stream"],
@@ -96,6 +99,9 @@ def test_the_package_face_is_the_same_objects_as_the_modules():
     assert accelcal.find_still is still.find_still
     assert accelcal.CalibrationResult is fit.CalibrationResult
     assert accelcal.Recording is recording.Recording
+    from accelcal import imu, imu_calibration
+
+    assert accelcal.ImuCalibration is imu.ImuCalibration is imu_calibration.ImuCalibration
 
 
 def test_the_version_is_the_packages_metadata():

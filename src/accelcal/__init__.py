@@ -2,9 +2,10 @@
 
 The front doors: `read` (or `scan`, chunk by chunk) a recording, `find_still` its still
 periods, `calibrate` it (``f = M @ raw + B``), `Calibration.apply` the result, `allan` for
-noise, `calibrate_imu` for the gyroscope on top, `plan` for the next poses of a session.
-Submodules: `model`, `still`, `fit`, `noise`, `gyro`, `imu`, `guide` (plan), `live`, `ggir`,
-`simulate`, `io`, `export`, `report`, `batch`; `options` holds the option specs.
+noise, `calibrate_imu` for the gyroscope on top (`ImuCalibration` holds both sensors), `plan`
+for the next poses of a session. Submodules: `model`, `still`, `fit`, `noise`, `gyro`, `imu`,
+`imu_calibration`, `guide` (plan), `live`, `ggir`, `simulate`, `io`, `export`, `report`,
+`batch`; `options` holds the option specs.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from ._errors import (
 )
 from ._version import __version__
 from .fit import CalibrationResult, Status
+from .imu_calibration import ImuCalibration
 from .model import Calibration, TemperatureTerms
 from .pipeline import calibrate
 from .recording import Recording, RecordingStream
@@ -32,6 +34,7 @@ __all__ = [
     "Calibration",
     "CalibrationResult",
     "ConvergenceError",
+    "ImuCalibration",
     "InputError",
     "InsufficientDataError",
     "Notice",

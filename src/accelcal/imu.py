@@ -4,8 +4,9 @@
 it (the same still periods, the same model), and the gyroscope is fitted in that
 accelerometer's frame from the moves between the still periods (`accelcal.gyro`, imu_tk's
 method) or from a Ferraris session's labelled faces and turns (imucal's section list). The
-calibration file holds both: the accelerometer's ``matrix`` and ``offset`` as before, and a
-``gyroscope`` section that readers of the accelerometer alone ignore.
+calibration file holds both (`accelcal.imu_calibration.ImuCalibration`, its one JSON form):
+the accelerometer's ``matrix`` and ``offset`` as before, and a ``gyroscope`` section that
+readers of the accelerometer alone ignore.
 """
 
 from __future__ import annotations
@@ -16,11 +17,12 @@ from typing import Any
 import numpy as np
 
 from ._errors import InputError, InsufficientDataError
+from .imu_calibration import ImuCalibration, _gyroscope
 from .options import FitOptions, StillOptions
 from .recording import Recording
 
-__all__ = ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section",
-           "join_gyro"]
+__all__ = ["GYRO_UNITS", "GyroOptions", "ImuCalibration", "ImuResult", "calibrate_imu",
+           "gyro_section", "join_gyro"]
 
 GYRO_UNITS: tuple[str, ...] = ("rad/s", "deg/s")
 _GYRO_RAW_UNITS = ("counts", "rad/s", "deg/s", "unknown")
@@ -70,15 +72,19 @@ class ImuResult:
         return self.accelerometer.calibration
 
     @property
+    def imu_calibration(self) -> ImuCalibration:
+        """Both calibrations, without the fits' uncertainty and diagnostics."""
+        return ImuCalibration(self.accelerometer.calibration, self.gyroscope.calibration)
+
+    @property
     def status(self) -> Any:
         """The accelerometer fit's `Status` (the gyroscope's own facts are in its result)."""
         return self.accelerometer.status
 
     def to_dict(self) -> dict[str, Any]:
-        """The calibration file: the accelerometer's fields and a ``gyroscope`` section."""
-        out = self.accelerometer.to_dict()
-        out["gyroscope"] = self.gyroscope.to_dict()
-        return out
+        """The calibration file (`ImuCalibration.document`): the accelerometer's result and
+        the gyroscope's as its ``gyroscope`` section; `ImuCalibration.load` reads it."""
+        return ImuCalibration.document(self.accelerometer.to_dict(), self.gyroscope.to_dict())
 
     def __str__(self) -> str:
         return f"{self.accelerometer.details()}\n\n{self.gyroscope}"
@@ -205,12 +211,6 @@ def join_gyro(recording: Recording, gyro: Recording) -> Recording:
 
 
 def gyro_section(doc: Any) -> Any:
-    """The `GyroCalibration` of a calibration file's ``gyroscope`` section (None without)."""
-    from .gyro import GyroCalibration
-
-    if not isinstance(doc, dict) or doc.get("gyroscope") is None:
-        return None
-    try:
-        return GyroCalibration.from_dict(doc["gyroscope"])
-    except InputError as exc:
-        raise InputError(f"`gyroscope`: {exc}") from None
+    """The `GyroCalibration` of a calibration file's ``gyroscope`` section (None without);
+    `ImuCalibration.from_dict` reads both sensors."""
+    return _gyroscope(doc)

@@ -52,9 +52,9 @@ _KNOWN_UNITS = ("g", "m/s^2", "counts")
 
 
 def _cmd_apply(args: argparse.Namespace) -> int:
+    from ..imu_calibration import ImuCalibration
     from ..io.files import check_input_file
     from ..io.writers import TableWriter, output_format
-    from ..model import Calibration
     from ..pipeline import iter_calibrated
 
     args.calibration, args.input = _calibration_and_input(args)
@@ -62,9 +62,10 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     _refuse_swapped(args.calibration, args.input)
     if args.ggir_coefficients or Path(args.calibration).suffix.lower() == ".csv":
         # GGIR's coefficients, the input's row by file name
-        cal, gcal = _ggir_calibration(args.calibration, args.input), None
+        imu = ImuCalibration(_ggir_calibration(args.calibration, args.input))
     else:
-        cal, gcal = Calibration.load(args.calibration), _gyro_calibration(args.calibration)
+        imu = ImuCalibration.load(args.calibration)  # its errors name the file
+    cal, gcal = imu.accelerometer, imu.gyroscope
     check_paths({"the calibration": args.calibration, "the input": args.input,
                  "--gyro": args.gyro}, {"-o": args.output})
     out = Path(args.output)
@@ -81,7 +82,7 @@ def _cmd_apply(args: argparse.Namespace) -> int:
     try:
         with TableWriter.open(out, clock=clock, imputed=imputed) as writer:
             chunks = _gyro_joined(args, gyro, _units_checked(args, cal, stream, facts))
-            for chunk in _with_gyro(gcal, cal, iter_calibrated(cal, chunks), args.input):
+            for chunk in _with_gyro(imu, iter_calibrated(cal, chunks), args.input):
                 if n == 0:
                     _refuse_implausible(args, cal, chunk)
                     facts["units"] = _calibrated_units(cal, chunk)
@@ -249,18 +250,6 @@ def _calibrated_units(cal: Any, chunk: Any) -> str | None:
     return f"{guess}, judged from the norms" if guess != "unknown" else None
 
 
-def _gyro_calibration(path: str) -> Any:
-    """The file's gyroscope calibration, or None."""
-    from ..imu import gyro_section
-    from ..model import calibration_file
-
-    doc = calibration_file(path)  # its errors name the file already
-    try:
-        return gyro_section(doc)
-    except InputError as exc:
-        raise InputError(f"{path}: {exc}") from None
-
-
 def _gyro_joined(args: argparse.Namespace, gyro: Any, chunks: Iterator[Any]
                  ) -> Iterator[Any]:
     """The chunks with the --gyro file's rates joined onto each (`accelcal.imu.join_gyro`,
@@ -284,16 +273,17 @@ def _gyro_joined(args: argparse.Namespace, gyro: Any, chunks: Iterator[Any]
         yield join_gyro(chunk, gyro)
 
 
-def _with_gyro(gcal: Any, cal: Any, chunks: Any, source: str) -> Iterator[Any]:
-    """Calibrated chunks with their gyroscope calibrated too (rates in the calibration's
-    units, in the accelerometer's frame); without a gyroscope section the raw rates are
-    left out, with a warning (a calibrated file must not carry uncalibrated columns); a
-    gyroscope section with no rates to apply it to is said too."""
+def _with_gyro(imu: Any, chunks: Any, source: str) -> Iterator[Any]:
+    """Calibrated chunks with their gyroscope calibrated too (`ImuCalibration.rates`: in
+    the calibration's units, in the accelerometer's frame); without a gyroscope section the
+    raw rates are left out, with a warning (a calibrated file must not carry uncalibrated
+    columns); a gyroscope section with no rates to apply it to is said too."""
     import warnings
     from dataclasses import replace
 
     from .._errors import AccelcalWarning, Notice
 
+    gcal = imu.gyroscope
     told, rates = False, False
     for chunk in chunks:
         rates = rates or chunk.gyro is not None
@@ -306,11 +296,8 @@ def _with_gyro(gcal: Any, cal: Any, chunks: Any, source: str) -> Iterator[Any]:
                     stacklevel=2)
                 told = True
             chunk = replace(chunk, gyro=None)
-        elif chunk.gyro is not None:
-            force = None
-            if gcal.g_sensitivity is not None:  # full+g: the bias follows the force, in g
-                force = np.asarray(chunk.acc) / (cal.gravity or 1.0)
-            chunk = replace(chunk, gyro=gcal.apply(chunk.gyro, force))
+        elif chunk.gyro is not None:  # full+g: the bias follows the calibrated force
+            chunk = replace(chunk, gyro=imu.rates(chunk.gyro, chunk.acc))
         yield chunk
     if gcal is not None and not rates:
         warnings.warn(AccelcalWarning(Notice(

@@ -60,15 +60,15 @@ def _cmd_export(args: Any) -> int:
 def _export(args: Any) -> Any:
     """The export the flags ask for, of the accelerometer or the gyroscope."""
     from ..export import GYRO_FORMATS, export, export_gyro, still_means, still_temperatures
-    from ..imu import gyro_section
-    from ..model import Calibration, calibration_file
+    from ..imu_calibration import ImuCalibration
+    from ..model import calibration_file
 
     doc = calibration_file(args.calibration)  # its errors name the file already
     try:
-        cal = Calibration.from_dict(doc)
+        imu = ImuCalibration.from_dict(doc)
+        cal, gyro = imu.accelerometer, imu.gyroscope
         means = still_means(doc)
         temps = still_temperatures(doc) if means is not None else None
-        gyro = gyro_section(doc)
     except InputError as exc:
         raise InputError(f"{args.calibration}: {exc}") from None
     if args.rostopic is not None and args.format != "kalibr":

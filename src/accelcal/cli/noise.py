@@ -201,17 +201,16 @@ def _gyro_rates(args: argparse.Namespace, span: Any) -> tuple[np.ndarray, str]:
     """The span's rates and their units: calibrated, as the file tells, or raw."""
     told = (span.metadata or {}).get("gyro_units", "unknown")
     if args.calibration:
-        from ..imu import gyro_section
-        from ..model import Calibration, calibration_file
+        from ..imu_calibration import ImuCalibration
 
-        doc = calibration_file(args.calibration)
-        gcal = gyro_section(doc)
+        imu = ImuCalibration.load(args.calibration)
+        gcal = imu.gyroscope
         if gcal is not None:
             force = None
-            if gcal.g_sensitivity is not None:  # full+g: the bias follows the force, in g
-                cal = Calibration.from_dict(doc)
-                force = cal.apply(span.acc, span.temperature) / cal.gravity
-            return gcal.to_units("rad/s").apply(span.gyro, force), "rad/s"
+            if gcal.g_sensitivity is not None:  # full+g: the bias follows the force
+                force = imu.accelerometer.apply(span.acc, span.temperature)
+            rad = ImuCalibration(imu.accelerometer, gcal.to_units("rad/s"))
+            return rad.rates(span.gyro, force), "rad/s"
     rates = np.asarray(span.gyro, dtype=float)
     if told == "deg/s":
         return rates / _RAD_TO_DEG, "rad/s"

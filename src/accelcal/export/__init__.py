@@ -21,7 +21,7 @@ format         convention of the target                                    what 
 ``ggir``       GGIR's coefficient CSV (``backup.cal.coef``): per axis       cross-axis terms,
                ``(x + offset) * scale + (T - mean.temp) * temperature.``    gain drift
                ``offset`` in g [GGIR g.part1, g.getmeta]                    (closest form)
-``json``       accelcal's own file (`Calibration.to_json`)                  nothing
+``json``       accelcal's own file (`ImuCalibration.to_json`)               nothing
 =============  ==========================================================  ================
 
 Each row is one record of `accelcal.export._targets.TARGETS`: the target's writer and parser

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._errors import InputError
+from ..imu_calibration import ImuCalibration
 from ..model import Calibration
 from ._common import _Draft, _read_gyro_meta, _read_meta
 from .c_header import _parse_c, _parse_c_gyro, _write_c
@@ -116,17 +117,10 @@ def _with_meta(parse: Callable[[str, dict[str, Any]], Any],
     return lambda text: parse(text, meta(text))
 
 
-def _json_text(cal: Calibration, gyro: GyroCalibration | None) -> str:
-    if gyro is None:
-        return cal.to_json()
-    d = json.loads(cal.to_json())
-    d["gyroscope"] = gyro.to_dict()
-    return json.dumps(d, indent=2, allow_nan=False) + "\n"
-
-
 def _write_json(req: Request) -> _Draft:
+    """accelcal's own file: both sensors' calibrations in their one JSON form."""
     assert req.cal is not None
-    return _Draft([], _json_text(req.cal, req.gyro))
+    return _Draft([], ImuCalibration(req.cal, req.gyro).to_json())
 
 
 def _write_json_gyro(req: Request) -> _Draft:
@@ -196,7 +190,7 @@ TARGETS: tuple[ExportTarget, ...] = (
         "(closest form)", _ACCELEROMETER, _write_ggir_row, _parse_ggir, takes=("source",),
         comments=None),
     ExportTarget(
-        "json", "JSON", "accelcal's own file (Calibration.to_json)", "nothing", _BOTH,
+        "json", "JSON", "accelcal's own file (ImuCalibration.to_json)", "nothing", _BOTH,
         _write_json, Calibration.from_json, _write_json_gyro, _parse_json_gyro,
         comments=None),
 )
