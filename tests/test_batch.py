@@ -668,12 +668,12 @@ def test_a_task_whose_worker_died_is_recorded_as_failed(tmp_path):
     spec = CalibrateSpec.from_arguments({"model": "gain"})
     job = _Job(str(tmp_path / "rec.csv"), "rec", str(out), spec, False)
     row, unchanged = _collect(Lost(), job, None)
-    assert not unchanged and row["verdict"] == "failed"
-    assert row["message"].startswith("the worker died while calibrating this file")
+    assert not unchanged and row.verdict == "failed"
+    assert row.message.startswith("the worker died while calibrating this file")
     assert sorted(p.name for p in out.iterdir()) == ["rec.failed.json"]
     doc = json.loads((out / "rec.failed.json").read_text())
     assert doc["format"] == "accelcal-batch-record"
-    assert doc["batch"]["file"] == job.path and doc["batch"]["message"] == row["message"]
+    assert doc["batch"]["file"] == job.path and doc["batch"]["message"] == row.message
 
 
 def _edit_record(key: str, value):

@@ -18,6 +18,8 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from ._batch_row import GGIR_COLUMNS, BatchRow
+
 _CALIBRATION_KEYS = ("model", "matrix", "offset", "units", "raw_units", "temperature")
 
 
@@ -96,14 +98,6 @@ def result_fields(res: Any, finite: Any) -> dict[str, Any]:
         "reason": res.message or None}
 
 
-# GGIR's row of a file (`ggir_fields`): its coefficients, and its errors on GGIR's windows
-GGIR_COLUMNS = (
-    *(f"ggir.{k}_{a}" for k in ("scale", "offset", "temperature_offset") for a in "xyz"),
-    "ggir.mean_temp", "ggir.error_start_mg", "ggir.error_end_mg", "ggir.windows",
-    "ggir.hours", "ggir.full_error_mg", "ggir.loss_mg", "ggir.message")
-GGIR_MARK = "ggir.windows"  # present (maybe null) in a row whose GGIR pass ran
-
-
 def ggir_fields(res: Any, windows: Any, finite: Any) -> dict[str, Any]:
     """GGIR's row of a file: the calibration `res` where it is of GGIR's form, else GGIR's
     own fit `windows` (`calibrate(..., method="ggir")` of the same file); with the errors
@@ -178,36 +172,36 @@ def warning_text(texts: Sequence[str]) -> str | None:
     return " | ".join(t for t in seen if t) or None
 
 
-def ggir_rows(rows: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+def ggir_rows(rows: Sequence[BatchRow]) -> list[dict[str, Any]]:
     """GGIR's coefficient rows of `rows` (those whose GGIR pass fitted coefficients: a file
     in raw counts, or one GGIR's method refuses, has none and GGIR calibrates it itself)."""
+    import numpy as np
+
     from .ggir import GgirCoefficients
 
     table = []
     for r in rows:
-        if r.get("ggir.scale_x") is None:
+        if r.ggir_scale_x is None:
             continue
 
-        def vec(name: str, r: Mapping[str, Any] = r) -> Any:
-            import numpy as np
+        def vec(name: str, r: BatchRow = r) -> Any:
+            return np.array([getattr(r, f"ggir_{name}_{a}") for a in "xyz"], float)
 
-            return np.array([r[f"ggir.{name}_{a}"] for a in "xyz"], float)
-
-        mean_temp = r.get("ggir.mean_temp")
+        mean_temp = math.nan if r.ggir_mean_temp is None else r.ggir_mean_temp
         coef = GgirCoefficients(vec("scale"), vec("offset"), vec("temperature_offset"),
-                                math.nan if mean_temp is None else mean_temp, 0.0, True)
-        table.append(coef.row(Path(r["file"]).name, _facts(r)))
+                                mean_temp, 0.0, True)
+        table.append(coef.row(Path(str(r.file)).name, _facts(r)))
     return table
 
 
-def _facts(r: Mapping[str, Any]) -> dict[str, Any]:
-    def g(key: str) -> float | None:
-        v = r.get(key)
-        return None if v is None else v / 1000.0
+def _facts(r: BatchRow) -> dict[str, Any]:
+    def g(value: float | None) -> float | None:
+        return None if value is None else value / 1000.0
 
-    return {"cal.error.start": g("ggir.error_start_mg"), "cal.error.end": g("ggir.error_end_mg"),
-            "n.10sec.windows": r.get("ggir.windows"), "n.hours.considered": r.get("ggir.hours"),
-            "QCmessage": r.get("ggir.message"), "device.serial.number": r.get("serial")}
+    return {"cal.error.start": g(r.ggir_error_start_mg),
+            "cal.error.end": g(r.ggir_error_end_mg), "n.10sec.windows": r.ggir_windows,
+            "n.hours.considered": r.ggir_hours, "QCmessage": r.ggir_message,
+            "device.serial.number": r.serial}
 
 
 def is_ggir_table(path: Path) -> bool:
@@ -224,7 +218,7 @@ def is_ggir_table(path: Path) -> bool:
     return names[: len(COLUMNS)] == list(COLUMNS)
 
 
-def write_ggir(path: Path, rows: Sequence[Mapping[str, Any]]) -> None:
+def write_ggir(path: Path, rows: Sequence[BatchRow]) -> None:
     """GGIR's coefficient table of `rows` to `path`, atomically."""
     from .ggir import to_csv
     from .io.files import atomic_write_text

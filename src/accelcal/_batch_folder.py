@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from ._batch_cohort import GGIR_COLUMNS, GGIR_MARK
+from ._batch_row import BatchRow, frame
 from ._errors import AccelcalError, InputError
 
 SUMMARY_NAME = "summary"
@@ -58,37 +58,33 @@ def _whole_parquet(path: Path, rows: int | None, columns: Sequence[str] = ()) ->
         return False
 
 
-def _write_calibration(path: Path, res: Any, row: dict[str, Any]) -> None:
+def _write_calibration(path: Path, res: Any, row: BatchRow) -> None:
     """The calibration JSON, its summary row in ``provenance.batch``: the file's record."""
     from .io.files import atomic_write_text
 
     for suffix in _RECORD_SUFFIXES.values():  # stale: an earlier refusal or failure
-        (path.parent / f"{row['name']}{suffix}").unlink(missing_ok=True)
+        (path.parent / f"{row.name}{suffix}").unlink(missing_ok=True)
     doc = res.to_dict()
-    doc["provenance"]["batch"] = _jsonable_row(row)
+    doc["provenance"]["batch"] = row.to_record()
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
 
 
-def _record_failure(out: Path, row: dict[str, Any]) -> None:
+def _record_failure(out: Path, row: BatchRow) -> None:
     """Remove the file's stale outputs, then write its refused or failed record."""
     from .io.files import atomic_write_text
 
-    name = row["name"]
+    name, verdict = row.name, str(row.verdict)
     stale = [f"{name}{_JSON_SUFFIX}",
-             *(f"{name}{s}" for v, s in _RECORD_SUFFIXES.items() if v != row["verdict"])]
-    if row.get("calibrated") != f"{name}{_CALIBRATED_SUFFIX}":  # not its uncalibrated copy
+             *(f"{name}{s}" for v, s in _RECORD_SUFFIXES.items() if v != verdict)]
+    if row.calibrated != f"{name}{_CALIBRATED_SUFFIX}":  # not its uncalibrated copy
         stale.append(f"{name}{_CALIBRATED_SUFFIX}")
     # a folder we cannot write: the row carries the message, the summary the row
     with contextlib.suppress(OSError, AccelcalError):
         for file in stale:
             (out / file).unlink(missing_ok=True)
-        doc = {"format": _RECORD_FORMAT, "version": 1, "batch": _jsonable_row(row)}
-        atomic_write_text(out / f"{name}{_RECORD_SUFFIXES[row['verdict']]}",
+        doc = {"format": _RECORD_FORMAT, "version": 1, "batch": row.to_record()}
+        atomic_write_text(out / f"{name}{_RECORD_SUFFIXES[verdict]}",
                           json.dumps(doc, indent=2) + "\n")
-
-
-def _jsonable_row(row: dict[str, Any]) -> dict[str, Any]:
-    return {k: row.get(k) for k in _schema()}
 
 
 def _has_outputs(out: Path, name: str) -> bool:
@@ -152,30 +148,9 @@ def _remove_stale_tmp(out: Path) -> None:
     remove_stale_temporaries_in(out)
 
 
-def _schema() -> dict[str, Any]:
-    import polars as pl
-
-    s, i, f = pl.String, pl.Int64, pl.Float64
-    return {"file": s, "device": s, "serial": s, "start": s, "end": s, "timezone": s,
-            "fs": f, "samples": i, "hours": f, "still_periods": i,
-            "error_before_mg": f, "error_after_mg": f, "mean_abs_before_mg": f,
-            "mean_abs_after_mg": f, "held_out_mg": f,
-            "coefficients": s, "uncertainty_mg": f,
-            "verdict": s, "message": s, "reason": s, "warnings": s, "size": i,
-            "mtime_ns": i, "sha256": s, "name": s, "calibration": s, "calibrated": s,
-            "options": s, "seconds": f, "finished": s,
-            **{k: i if k == GGIR_MARK else s if k == "ggir.message" else f
-               for k in GGIR_COLUMNS}}
-
-
-def _frame(rows: Sequence[dict[str, Any]]) -> Any:
-    import polars as pl
-
-    schema = _schema()
-    return pl.DataFrame([{k: r.get(k) for k in schema} for r in rows], schema=schema)
-
-
-def _read_summary(out: Path) -> dict[str, dict[str, Any]]:
+def _read_summary(out: Path) -> dict[str, BatchRow]:
+    """The rows of the folder's summary by file (its columns of `BatchRow`); none when it
+    is missing or damaged."""
     path = out / f"{SUMMARY_NAME}.parquet"
     if not path.exists():
         return {}
@@ -188,23 +163,23 @@ def _read_summary(out: Path) -> dict[str, dict[str, Any]]:
     if "file" not in df.columns:
         raise InputError(f"{path}: not an accelcal batch summary; choose another folder "
                          "(out_dir=...)")
-    return {r["file"]: r for r in df.to_dicts()}
+    return {r["file"]: BatchRow.from_summary(r) for r in df.to_dicts()}
 
 
-def _read_records(out: Path) -> dict[str, dict[str, Any]]:
+def _read_records(out: Path) -> dict[str, BatchRow]:
     """The rows recorded by the outputs in `out`, by output name; a calibration JSON wins
     over a refused or failed record of the same name. Unreadable records are left out."""
-    found: dict[str, dict[str, Any]] = {}
+    found: dict[str, BatchRow] = {}
     suffixes = [*_RECORD_SUFFIXES.values(), _JSON_SUFFIX]  # the calibration last: it wins
     for suffix in suffixes:
         for path in sorted(out.glob(f"*{suffix}")):
             row = _record_row(path, suffix)
             if row is not None:
-                found[row["name"]] = row
+                found[str(row.name)] = row
     return found
 
 
-def _record_row(path: Path, suffix: str) -> dict[str, Any] | None:
+def _record_row(path: Path, suffix: str) -> BatchRow | None:
     """The summary row recorded by output `path`, or None unless it is whole and ours."""
     try:
         doc = json.loads(path.read_bytes())
@@ -219,9 +194,10 @@ def _record_row(path: Path, suffix: str) -> dict[str, Any] | None:
         row = doc.get("batch") if doc.get("format") == _RECORD_FORMAT else None
         verdicts = [v for v, s in _RECORD_SUFFIXES.items() if s == suffix]
     name = path.name.removesuffix(suffix)
-    if not (_is_row(row) and row["name"] == name and row["verdict"] in verdicts):
+    found = BatchRow.from_record(row)
+    if found is None or found.name != name or found.verdict not in verdicts:
         return None
-    return _jsonable_row(row)
+    return found
 
 
 def _calibration_record(doc: dict[str, Any]) -> Any:
@@ -241,33 +217,11 @@ def _calibration_record(doc: dict[str, Any]) -> Any:
     return row
 
 
-_REQUIRED = ("file", "name", "options", "verdict")
-
-
-def _is_row(row: Any) -> bool:
-    """True when every summary column of `row` has a value of its type (or None)."""
-    import polars as pl
-
-    if not isinstance(row, dict) or any(row.get(k) is None for k in _REQUIRED):
-        return False
-    types = {pl.String: (str,), pl.Int64: (int,), pl.Float64: (int, float)}
-    for k, t in _schema().items():
-        v = row.get(k)
-        if v is None:
-            continue
-        if isinstance(v, bool) or not isinstance(v, types[t]):
-            return False
-        if t == pl.Int64 and not -(2**63) <= v < 2**63:
-            return False
-    return True
-
-
-def _write_summary(out: Path, rows: dict[str, dict[str, Any]],
-                   worded: Callable[[list[dict[str, Any]]], list[dict[str, Any]]] = list
-                   ) -> None:
+def _write_summary(out: Path, rows: dict[str, BatchRow],
+                   worded: Callable[[list[BatchRow]], list[BatchRow]] = list) -> None:
     """The summary files of `rows`, their texts `worded` for the summary's readers."""
     from .io.files import atomic_write
 
-    df = _frame(worded([rows[f] for f in sorted(rows)]))
+    df = frame(worded([rows[f] for f in sorted(rows)]))
     atomic_write(out / f"{SUMMARY_NAME}.parquet", lambda p: df.write_parquet(p))
     atomic_write(out / f"{SUMMARY_NAME}.csv", lambda p: df.write_csv(p))

@@ -54,7 +54,6 @@ from pathlib import Path
 from typing import Any
 
 from ._batch_cohort import (
-    GGIR_MARK,
     Seen,
     error_reason,
     ggir_fields,
@@ -69,7 +68,6 @@ from ._batch_folder import (
     _JSON_SUFFIX,
     _LOCK_NAME,
     Verdict,
-    _frame,
     _has_outputs,
     _is_own_output,
     _locked,
@@ -84,6 +82,7 @@ from ._batch_folder import (
     _write_summary,
 )
 from ._batch_folder import SUMMARY_NAME as SUMMARY_NAME  # the command line names it
+from ._batch_row import BatchRow, frame
 from ._blocks import THREADS_ENV, usable_cpus
 from ._errors import AccelcalError, AccelcalWarning, InputError
 from ._provenance import sha256_of
@@ -96,7 +95,7 @@ from ._scheduler import (
 from ._spec import CalibrateSpec
 from ._units import to_mg
 
-__all__ = ["BatchProgress", "Verdict", "batch", "exit_code", "expand_inputs"]
+__all__ = ["BatchProgress", "BatchRow", "Verdict", "batch", "exit_code", "expand_inputs"]
 
 _GLOB_CHARS = re.compile(r"[*?\[]")
 _WRITE_EVERY = 1.0  # s between summary rewrites while files finish
@@ -268,25 +267,14 @@ window, threshold, min_duration
     Returns
     -------
     polars.DataFrame
-        The summary rows of this run's inputs, in input order: ``file``, ``device``,
-        ``serial``, ``start`` and ``end`` (the first and last time, ISO 8601 with the
-        clock's offset: a device's clock reading in its zone, epoch seconds in `timezone`
-        or UTC; no offset for a device clock of unknown zone, null for times that are not
-        dates), ``timezone`` (the zone given, else the file's), ``fs``
-        (Hz), ``samples``, ``hours``, ``still_periods``, ``error_before_mg`` and
-        ``error_after_mg`` (RMS of |f| - g), ``mean_abs_before_mg`` and
-        ``mean_abs_after_mg`` (GGIR's mean | |f| - g |), ``held_out_mg``, GGIR's row
-        with `ggir_coefficients` (null otherwise, and where GGIR's method refuses the
-        file): ``ggir.scale_x`` ... ``ggir.temperature_offset_z`` (offsets in g),
-        ``ggir.mean_temp``, ``ggir.error_start_mg`` and ``ggir.error_end_mg`` (on GGIR's
-        windows), ``ggir.windows``, ``ggir.hours``, ``ggir.full_error_mg`` (this
-        calibration's error on those windows), ``ggir.loss_mg`` (how much more GGIR's row
-        leaves) and ``ggir.message``, ``coefficients`` (the calibration's matrix, offset and
-        temperature terms, JSON text), ``uncertainty_mg``, ``verdict`` (`Verdict`),
-        ``message``, ``reason`` (the fit's message, or the refusal's reason and text),
-        ``warnings`` (their texts joined by " | "), ``size``, ``mtime_ns``, ``sha256``,
-        ``name``, ``calibration``, ``calibrated``, ``options``, ``seconds``, ``finished``.
-        A refused or failed file's row keeps what was read of it (device, serial, times,
+        The summary rows of this run's inputs, in input order: one column per field of
+        `BatchRow`, whose fields declare each column's name, type and meaning (``file``,
+        ``device``, ``serial``, ``start`` and ``end`` as ISO 8601 with the clock's offset,
+        the fit's errors in mg, ``coefficients``, ``verdict``, ``message``, ``reason``,
+        ``warnings``, the input's ``size``, ``mtime_ns`` and ``sha256``, the outputs'
+        names, ...), then GGIR's row (``ggir.scale_x`` ... ``ggir.message``) with
+        `ggir_coefficients` (null otherwise, and where GGIR's method refuses the file). A
+        refused or failed file's row keeps what was read of it (device, serial, times,
         samples, hours).
 
     Raises
@@ -321,7 +309,7 @@ window, threshold, min_duration
             summary = say.rows(rows[f] for f in files)
             if ggir_path is not None:
                 write_ggir(ggir_path, summary)
-            return _frame(summary)
+            return frame(summary)
     except BaseException:
         if made:  # refused or interrupted before any output: no folder left behind
             _remove_if_unused(out)
@@ -382,16 +370,16 @@ class _Wording:
     """The summary's texts (`batch`'s `wording`) as its readers read them."""
 
     wording: Callable[[str], str] | None = None
-    columns: tuple[str, ...] = ("message", "reason", "warnings", "ggir.message")
+    fields: tuple[str, ...] = ("message", "reason", "warnings", "ggir_message")
 
     def text(self, text: str | None) -> str | None:
         return text if self.wording is None or text is None else self.wording(text)
 
-    def rows(self, rows: Iterable[dict[str, Any]]) -> list[dict[str, Any]]:
-        """The rows, the texts of their `columns` worded."""
+    def rows(self, rows: Iterable[BatchRow]) -> list[BatchRow]:
+        """The rows, the texts of their `fields` worded."""
         if self.wording is None:
             return list(rows)
-        return [{**r, **{k: self.text(r.get(k)) for k in self.columns if k in r}}
+        return [dataclasses.replace(r, **{k: self.text(getattr(r, k)) for k in self.fields})
                 for r in rows]
 
 
@@ -481,20 +469,20 @@ def _named_input(text: str, out: Path | None) -> str:
 
 # ---------------------------------------------------------------------------------------
 # planning: which files to compute, under which names
-def _plan(files: Sequence[str], summary: dict[str, dict[str, Any]],
-          records: Mapping[str, dict[str, Any]], out: Path, options: CalibrateSpec, *,
+def _plan(files: Sequence[str], summary: dict[str, BatchRow],
+          records: Mapping[str, BatchRow], out: Path, options: CalibrateSpec, *,
           apply: bool, retry_failed: bool, verify: bool, skip_refused: bool = False,
-          ggir: bool = False) -> tuple[list[_Job], dict[str, dict[str, Any]]]:
+          ggir: bool = False) -> tuple[list[_Job], dict[str, BatchRow]]:
     """(The jobs of the files that are not up to date, the summary rows by file).
 
     The rows are the earlier `summary`'s, overridden by the `records` on disk (by output
     name); a file of this run keeps a row only when its outputs are valid for its input
     (its record's, newly stamped) or may be (a worker checks the hash).
     """
-    owner = {name.lower(): r["file"] for name, r in records.items()}  # names on disk
+    owner = {name.lower(): r.file for name, r in records.items()}  # names on disk
     rows = {f: r for f, r in summary.items()  # a row whose name's outputs are another's
-            if owner.get(str(r.get("name")).lower(), f) == f}  # is out of date
-    rows.update({r["file"]: r for r in records.values()})
+            if owner.get(str(r.name).lower(), f) == f}  # is out of date
+    rows.update({str(r.file): r for r in records.values()})
     names = _assign_names(files, rows)
     opts_json = _options_json(options)
     jobs = []
@@ -512,13 +500,13 @@ def _plan(files: Sequence[str], summary: dict[str, dict[str, Any]],
         if state == "same" and not verify:
             continue
         # a worker hashes the input and computes only if it changed
-        jobs.append(dataclasses.replace(job, expect_sha256=row["sha256"]))
+        jobs.append(dataclasses.replace(job, expect_sha256=row.sha256))
     return jobs, rows
 
 
-def _resumable(row: dict[str, Any] | None, f: str, out: Path, opts_json: str, *,
+def _resumable(row: BatchRow | None, f: str, out: Path, opts_json: str, *,
                apply: bool, retry_failed: bool, skip_refused: bool = False,
-               ggir: bool = False) -> dict[str, Any] | None:
+               ggir: bool = False) -> BatchRow | None:
     """`row` when its outputs stand for input `f` under these options, else None.
 
     With `ggir` (GGIR's table is asked for) a row without GGIR's pass is computed again.
@@ -528,55 +516,54 @@ def _resumable(row: dict[str, Any] | None, f: str, out: Path, opts_json: str, *,
     an earlier run stays (as calibrated files' do). A calibrated Parquet without the
     ``uncalibrated`` column (of an older batch) is not whole.
     """
-    if row is None or row["file"] != f or row["options"] != opts_json:
+    if row is None or row.file != f or row.options != opts_json:
         return None
-    if ggir and GGIR_MARK not in row and row["verdict"] != Verdict.FAILED.value:
+    if ggir and not row.ggir_ran and row.verdict != Verdict.FAILED.value:
         return None
-    if row["verdict"] == Verdict.REFUSED.value and not retry_failed:
-        copy = row.get("calibrated")
-        whole = copy is not None and _whole_parquet(out / copy, row["samples"], _FLAGGED)
+    if row.verdict == Verdict.REFUSED.value and not retry_failed:
+        copy = row.calibrated
+        whole = copy is not None and _whole_parquet(out / copy, row.samples, _FLAGGED)
         if apply and not skip_refused and not whole:
             return None  # computed again: its uncalibrated copy is written
         if apply and skip_refused and copy is not None:
             return None  # computed again: its copy is removed
-        return row if whole or copy is None else {**row, "calibrated": None}
-    if row["verdict"] not in _CALIBRATED:
+        return row if whole or copy is None else dataclasses.replace(row, calibrated=None)
+    if row.verdict not in _CALIBRATED:
         return None if retry_failed else row
-    calibrated = f"{row['name']}{_CALIBRATED_SUFFIX}"
-    if row["calibrated"] != calibrated or not _whole_parquet(out / calibrated,
-                                                            row["samples"], _FLAGGED):
-        row = {**row, "calibrated": None}
-    return None if apply and row["calibrated"] is None else row
+    calibrated = f"{row.name}{_CALIBRATED_SUFFIX}"
+    if row.calibrated != calibrated or not _whole_parquet(out / calibrated, row.samples,
+                                                          _FLAGGED):
+        row = dataclasses.replace(row, calibrated=None)
+    return None if apply and row.calibrated is None else row
 
 
-def _input_state(f: str, row: dict[str, Any] | None,
-                 cached: dict[str, Any] | None) -> tuple[str, dict[str, Any] | None]:
+def _input_state(f: str, row: BatchRow | None,
+                 cached: BatchRow | None) -> tuple[str, BatchRow | None]:
     """("same" | "unknown" | "changed", the row stamped with the input's size and time).
 
     The input is the same when its size and time are those of the record, or of the
     summary's row (`cached`: a worker confirmed its hash at that time) of the same hash.
     """
-    if row is None or row["sha256"] is None or row["size"] is None:
+    if row is None or row.sha256 is None or row.size is None:
         return "changed", row
     try:
         st = Path(f).stat()
     except OSError:
         return "changed", row
-    if st.st_size != row["size"]:
+    if st.st_size != row.size:
         return "changed", row
-    stamps = {row["mtime_ns"]}
-    if cached is not None and cached.get("sha256") == row["sha256"] \
-            and cached.get("size") == row["size"]:
-        stamps.add(cached.get("mtime_ns"))
+    stamps = {row.mtime_ns}
+    if cached is not None and cached.sha256 == row.sha256 and cached.size == row.size:
+        stamps.add(cached.mtime_ns)
     if st.st_mtime_ns in stamps:
-        return "same", {**row, "mtime_ns": st.st_mtime_ns}
+        return "same", dataclasses.replace(row, mtime_ns=st.st_mtime_ns)
     return "unknown", row
 
 
-def _assign_names(files: Sequence[str], rows: dict[str, dict[str, Any]]) -> dict[str, str]:
+def _assign_names(files: Sequence[str], rows: dict[str, BatchRow]) -> dict[str, str]:
     """Output names: kept from `rows` (records, summary), else the stem, made unique with a
     path hash."""
-    names = {f: r["name"] for f, r in rows.items() if r.get("name")}
+    names = {f: r.name for f, r in rows.items() if r.name}
     taken = {n.lower() for n in names.values()}
     for f in sorted(files):
         if f in names:
@@ -607,45 +594,46 @@ def _options_json(options: CalibrateSpec) -> str:
 
 # ---------------------------------------------------------------------------------------
 # the worker side: one file, never raising
-def _run_job(job: _Job) -> dict[str, Any]:
+def _run_job(job: _Job) -> BatchRow:
     """Calibrate one file; return its summary row (errors become the row's message)."""
     t0 = time.perf_counter()
     out = Path(job.out_dir)
     json_path = out / f"{job.name}{_JSON_SUFFIX}"
     cal_path = out / f"{job.name}{_CALIBRATED_SUFFIX}"
-    row: dict[str, Any] = {"file": job.path, "name": job.name,
-                           "options": _options_json(job.options)}
+    row = BatchRow(file=job.path, name=job.name, options=_options_json(job.options))
     seen, noticed = Seen(), []
     try:
         st = Path(job.path).stat()
-        row.update(size=st.st_size, mtime_ns=st.st_mtime_ns)
-        row["sha256"] = sha256_of(Path(job.path))
-        if job.expect_sha256 is not None and row["sha256"] == job.expect_sha256:
-            row["verdict"] = _UNCHANGED
+        row.size, row.mtime_ns = st.st_size, st.st_mtime_ns
+        row.sha256 = sha256_of(Path(job.path))
+        if job.expect_sha256 is not None and row.sha256 == job.expect_sha256:
+            row.verdict = _UNCHANGED
             return row
-        res = _calibrate_file(job, row["sha256"], seen, noticed)
-        row.update(seen.fields(), **_result_fields(res))
+        res = _calibrate_file(job, row.sha256, seen, noticed)
+        row.update(seen.fields())
+        row.update(_result_fields(res))
         if job.ggir:
             row.update(_ggir_pass(job, res))
-        row["warnings"] = warning_text([*res.warnings, *noticed])
+        row.warnings = warning_text([*res.warnings, *noticed])
         if job.apply:
             with _warnings_into([]):  # the reader's warnings, said while calibrating
                 _write_calibrated(job, res, cal_path)
-            row["calibrated"] = cal_path.name
+            row.calibrated = cal_path.name
         else:
             cal_path.unlink(missing_ok=True)  # stale: from an earlier calibration
-        row.update(calibration=json_path.name, seconds=time.perf_counter() - t0,
-                   finished=_now())
+        row.calibration, row.seconds = json_path.name, time.perf_counter() - t0
+        row.finished = _now()
         _write_calibration(json_path, res, row)
     except Exception as exc:  # one bad file must not stop the batch
-        row.update(seen.fields(), **_error_fields(exc), warnings=warning_text(noticed),
-                   calibration=None, calibrated=None)
-        if job.ggir and row["verdict"] == Verdict.REFUSED.value:
+        row.update(seen.fields())
+        row.update(_error_fields(exc))
+        row.warnings, row.calibration, row.calibrated = warning_text(noticed), None, None
+        if job.ggir and row.verdict == Verdict.REFUSED.value:
             with contextlib.suppress(Exception):  # the refusal stands as it is
                 row.update(_ggir_pass(job, None))
-        if job.apply and not job.skip_refused and row["verdict"] == Verdict.REFUSED.value:
+        if job.apply and not job.skip_refused and row.verdict == Verdict.REFUSED.value:
             _write_uncalibrated(job, row, cal_path, noticed)
-        row.update(seconds=time.perf_counter() - t0, finished=_now())
+        row.seconds, row.finished = time.perf_counter() - t0, _now()
         _record_failure(out, row)
     return row
 
@@ -714,7 +702,7 @@ def _write_calibrated(job: _Job, res: Any, path: Path) -> None:
     _write_chunks(path, stream, iter_calibrated(res.calibration, stream), uncalibrated=False)
 
 
-def _write_uncalibrated(job: _Job, row: dict[str, Any], path: Path,
+def _write_uncalibrated(job: _Job, row: BatchRow, path: Path,
                         noticed: list[str]) -> None:
     """A refused file's samples as read, in the output units where the raw units are g or
     m/s^2 (else as they are, said in the row's warnings), flagged ``uncalibrated``. When it
@@ -748,10 +736,10 @@ def _write_uncalibrated(job: _Job, row: dict[str, Any], path: Path,
             _write_chunks(path, stream, chunks(stream), uncalibrated=True)
     except Exception as exc:  # still refused; a rerun tries the copy again
         why = _error_fields(exc)["message"]
-        row["message"] = f"{row['message']}; its uncalibrated recording was not written: {why}"
+        row.message = f"{row.message}; its uncalibrated recording was not written: {why}"
         return
-    row["calibrated"] = path.name
-    row["warnings"] = warning_text(noticed)
+    row.calibrated = path.name
+    row.warnings = warning_text(noticed)
 
 
 def _write_chunks(path: Path, stream: Any, chunks: Iterable[Any], *,
@@ -814,7 +802,7 @@ def _now() -> str:
 
 # ---------------------------------------------------------------------------------------
 # the driver: submit, collect as completed, rewrite the summary
-def _run(jobs: list[_Job], rows: dict[str, dict[str, Any]], out: Path, files: Sequence[str],
+def _run(jobs: list[_Job], rows: dict[str, BatchRow], out: Path, files: Sequence[str],
          *, scheduler: Any, workers: int | None,
          progress: Callable[[BatchProgress], None] | None, say: _Wording = _Wording(),
          timeout: float = _TIMEOUT) -> None:
@@ -854,8 +842,7 @@ def _run(jobs: list[_Job], rows: dict[str, dict[str, Any]], out: Path, files: Se
             _write_summary(out, rows, say.rows)
 
 
-def _collect(fut: Any, job: _Job,
-             old: dict[str, Any] | None) -> tuple[dict[str, Any], bool]:
+def _collect(fut: Any, job: _Job, old: BatchRow | None) -> tuple[BatchRow, bool]:
     """(The row of a finished future, True when its worker found the input unchanged).
 
     A task that died (worker lost) becomes a failed row, recorded here.
@@ -863,15 +850,16 @@ def _collect(fut: Any, job: _Job,
     try:
         row = fut.result()
     except Exception as exc:
-        row = {"file": job.path, "name": job.name, "options": _options_json(job.options),
-               **_error_fields(exc), "finished": _now()}
+        row = BatchRow(file=job.path, name=job.name, options=_options_json(job.options))
+        row.update(_error_fields(exc))
+        row.finished = _now()
         if type(exc).__name__ == "KilledWorker":
-            row["message"] = ("the worker died while calibrating this file (out of memory?); "
-                              f"a rerun computes it again: {row['message']}")
+            row.message = ("the worker died while calibrating this file (out of memory?); "
+                           f"a rerun computes it again: {row.message}")
         _record_failure(Path(job.out_dir), row)
         return row, False
-    if row.get("verdict") == _UNCHANGED and old is not None:
-        return {**old, "size": row["size"], "mtime_ns": row["mtime_ns"]}, True
+    if row.verdict == _UNCHANGED and old is not None:
+        return dataclasses.replace(old, size=row.size, mtime_ns=row.mtime_ns), True
     return row, False
 
 
@@ -891,13 +879,13 @@ class _Tally:
     rewritten: int = 0
     start: float = dataclasses.field(default_factory=time.perf_counter)
 
-    def count(self, row: dict[str, Any], *, unchanged: bool, replaced: bool) -> None:
+    def count(self, row: BatchRow, *, unchanged: bool, replaced: bool) -> None:
         self.remaining -= 1
         if unchanged:
             self.verified += 1
             return
         self.rewritten += replaced
-        verdict = row.get("verdict")
+        verdict = row.verdict
         if verdict in _CALIBRATED:
             self.calibrated += 1
         elif verdict == Verdict.REFUSED.value:
@@ -905,15 +893,14 @@ class _Tally:
         else:
             self.failed += 1
 
-    def snapshot(self, row: dict[str, Any] | None = None) -> BatchProgress:
+    def snapshot(self, row: BatchRow | None = None) -> BatchProgress:
         elapsed = time.perf_counter() - self.start
         finished = self.calibrated + self.refused + self.failed + self.verified
         eta = elapsed / finished * self.remaining if finished else None
-        row = row or {}
+        row = row or BatchRow()
         return BatchProgress(self.total, self.skipped, self.calibrated, self.refused,
-                             self.failed, self.remaining, elapsed, eta, row.get("file"),
-                             row.get("verdict"), row.get("message"), self.verified,
-                             self.rewritten)
+                             self.failed, self.remaining, elapsed, eta, row.file,
+                             row.verdict, row.message, self.verified, self.rewritten)
 
 
 @contextlib.contextmanager
