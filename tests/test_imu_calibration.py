@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from accelcal import Calibration, ImuCalibration, InputError, TemperatureTerms
 from accelcal.gyro import GyroCalibration, GyroResult
+from accelcal.mag import MagCalibration
 from accelcal.model import MODELS, RAW_UNITS, UNITS
 
 # written by `accelcal calibrate session.csv -o imu_calibration_v1.json --gyro-raw-units
@@ -55,10 +56,32 @@ def gyroscopes(draw: st.DrawFn) -> GyroCalibration | None:
                            draw(st.sampled_from(["counts", "rad/s", "deg/s", "unknown"])), g)
 
 
+@st.composite
+def magnetometers(draw: st.DrawFn) -> MagCalibration | None:
+    if not draw(st.booleans()):
+        return None
+    t = np.eye(3)
+    t[~np.eye(3, dtype=bool)] = draw(st.tuples(*[_small] * 6))
+    m = t @ np.diag(draw(st.tuples(_gain, _gain, _gain)))
+    frame = draw(st.sampled_from(["symmetric", "accelerometer"]))
+    dip = draw(st.one_of(st.none(), st.floats(-89, 89)))
+    return MagCalibration(m, np.array(draw(st.tuples(_offset, _offset, _offset))),
+                          draw(st.sampled_from(["uT", "nT", "G", "mG", "raw"])),
+                          draw(st.sampled_from(["uT", "G", "counts", "unknown"])),
+                          draw(st.floats(0.1, 1e5)), dip, None if dip is None else 0.1, frame)
+
+
+def _same_mag(a: MagCalibration, b: MagCalibration) -> None:
+    np.testing.assert_array_equal(a.matrix, b.matrix)
+    np.testing.assert_array_equal(a.offset, b.offset)
+    assert (a.units, a.raw_units, a.field, a.dip_deg, a.dip_sigma_deg, a.frame) == \
+        (b.units, b.raw_units, b.field, b.dip_deg, b.dip_sigma_deg, b.frame)
+
+
 @settings(max_examples=60, deadline=None)
-@given(acc=accelerometers(), gyro=gyroscopes())
-def test_the_json_form_round_trips_and_is_stable(acc, gyro):
-    imu = ImuCalibration(acc, gyro)
+@given(acc=accelerometers(), gyro=gyroscopes(), mag=magnetometers())
+def test_the_json_form_round_trips_and_is_stable(acc, gyro, mag):
+    imu = ImuCalibration(acc, gyro, mag)
     text = imu.to_json()
     json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in the file"))
     back = ImuCalibration.from_json(text)
@@ -74,19 +97,41 @@ def test_the_json_form_round_trips_and_is_stable(acc, gyro):
             assert g.g_sensitivity is None
         else:
             np.testing.assert_array_equal(g.g_sensitivity, gyro.g_sensitivity)
+    if mag is None:
+        assert back.magnetometer is None and "magnetometer" not in json.loads(text)
+    else:
+        _same_mag(back.magnetometer, mag)
     assert ImuCalibration.from_json(back.to_json()).to_json() == back.to_json()
 
 
 @settings(max_examples=30, deadline=None)
-@given(acc=accelerometers(), gyro=gyroscopes())
-def test_the_file_is_an_accelerometer_calibration_with_a_gyroscope_section(acc, gyro):
+@given(mag=magnetometers().filter(lambda m: m is not None))
+def test_a_magnetometer_alone_is_a_file_of_its_section(mag):
+    imu = ImuCalibration(None, magnetometer=mag)
+    doc = imu.to_dict()
+    assert list(doc) == ["magnetometer"] and doc["magnetometer"] == mag.to_dict()
+    back = ImuCalibration.from_json(imu.to_json())
+    assert back.accelerometer is None and back.gyroscope is None and back.allclose(imu)
+    _same_mag(back.magnetometer, mag)
+    raw = np.array([[10.0, -20.0, 30.0], [0.5, 0.25, -1.0]])
+    np.testing.assert_array_equal(back.field(raw), raw @ mag.matrix.T + mag.offset)
+    with pytest.raises(InputError, match="a magnetometer's alone: apply it with `field`"):
+        back.apply(raw)
+
+
+@settings(max_examples=30, deadline=None)
+@given(acc=accelerometers(), gyro=gyroscopes(), mag=magnetometers())
+def test_the_file_is_an_accelerometer_calibration_with_sensor_sections(acc, gyro, mag):
     """Every reader of the accelerometer alone reads an IMU's file: its keys are those of
-    `Calibration.to_dict` (and only the gyroscope's section besides)."""
-    doc = ImuCalibration(acc, gyro).to_dict()
-    assert list(doc) == [*acc.to_dict(), *(["gyroscope"] if gyro is not None else [])]
+    `Calibration.to_dict` (and only the other sensors' sections besides)."""
+    doc = ImuCalibration(acc, gyro, mag).to_dict()
+    assert list(doc) == [*acc.to_dict(), *(["gyroscope"] if gyro is not None else []),
+                         *(["magnetometer"] if mag is not None else [])]
     assert Calibration.from_dict(doc).allclose(acc, rtol=0, atol=0)
     if gyro is not None:
         assert doc["gyroscope"] == gyro.to_dict()
+    if mag is not None:
+        assert doc["magnetometer"] == mag.to_dict()
 
 
 def test_a_file_of_the_earlier_form_loads_both_sensors(tmp_path):
@@ -137,7 +182,8 @@ def test_g_sensitivity_takes_the_calibrated_force_in_units_of_gravity():
 
 def test_bad_parts_and_a_bad_section_are_refused_naming_them(tmp_path):
     cal = Calibration(np.eye(3), np.zeros(3))
-    with pytest.raises(InputError, match="`accelerometer` must be a Calibration, got dict"):
+    with pytest.raises(InputError, match="`accelerometer` must be a Calibration or None, "
+                                         "got dict"):
         ImuCalibration({"matrix": 1})  # type: ignore[arg-type]
     with pytest.raises(InputError, match="`gyroscope` must be a GyroCalibration or None"):
         ImuCalibration(cal, cal)  # type: ignore[arg-type]
@@ -147,3 +193,34 @@ def test_bad_parts_and_a_bad_section_are_refused_naming_them(tmp_path):
                                          r"must be an object with `matrix`"):
         ImuCalibration.load(path)
     assert Calibration.load(path).allclose(cal)  # the accelerometer's readers are not affected
+    path.write_text(json.dumps({**cal.to_dict(), "magnetometer": {"matrix": 1}}))
+    with pytest.raises(InputError, match=r"bad\.json: `magnetometer`: a `magnetometer` "
+                                         r"section must be an object"):
+        ImuCalibration.load(path)
+    with pytest.raises(InputError, match="needs its accelerometer's"):
+        ImuCalibration(None, GyroCalibration(np.eye(3), np.zeros(3)))
+    with pytest.raises(InputError, match="needs its accelerometer's"):
+        ImuCalibration(None)
+
+
+def test_a_calibrate_result_of_the_three_sensors_loads_as_one(tmp_path, monkeypatch):
+    """`accelcal calibrate` of an accelerometer + gyroscope + magnetometer session: the file
+    loads as the three calibrations, each what its section says; written again, its sections
+    keep their calibrations' keys and values."""
+    from accelcal.cli import run
+
+    monkeypatch.chdir(tmp_path)
+    assert run(["simulate", "imu", "--mag", "-o", "s.csv", "--seed", "3", "--poses", "16"]) == 0
+    assert run(["calibrate", "s.csv", "--field", "48uT", "-o", "imu.json"]) == 0
+    doc = json.loads((tmp_path / "imu.json").read_text())
+    imu = ImuCalibration.load(tmp_path / "imu.json")
+    assert imu.accelerometer.allclose(Calibration.from_dict(doc), rtol=0, atol=0)
+    m = imu.magnetometer
+    np.testing.assert_array_equal(m.matrix, doc["magnetometer"]["matrix"])
+    np.testing.assert_array_equal(m.offset, doc["magnetometer"]["offset"])
+    assert (m.units, m.field, m.frame) == ("uT", 48.0, "accelerometer")
+    np.testing.assert_array_equal(imu.gyroscope.matrix, doc["gyroscope"]["matrix"])
+    again = imu.to_dict()
+    for section in ("gyroscope", "magnetometer"):
+        for key, value in again[section].items():
+            assert doc[section][key] == value, (section, key)

@@ -1,12 +1,13 @@
-"""The whole IMU: the accelerometer's calibration, then the gyroscope's on top of it.
+"""The whole IMU: the accelerometer's calibration, then the gyroscope's (and the
+magnetometer's) on top of it.
 
 `calibrate_imu` is the front door: the accelerometer is fitted exactly as `calibrate` fits
 it (the same still periods, the same model), and the gyroscope is fitted in that
 accelerometer's frame from the moves between the still periods (`accelcal.gyro`, imu_tk's
 method) or from a Ferraris session's labelled faces and turns (imucal's section list). The
-calibration file holds both (`accelcal.imu_calibration.ImuCalibration`, its one JSON form):
-the accelerometer's ``matrix`` and ``offset`` as before, and a ``gyroscope`` section that
-readers of the accelerometer alone ignore.
+calibration file holds them all (`accelcal.imu_calibration.ImuCalibration`, its one JSON
+form): the accelerometer's ``matrix`` and ``offset`` as before, and ``gyroscope`` and
+``magnetometer`` sections that readers of the accelerometer alone ignore.
 """
 
 from __future__ import annotations
@@ -61,10 +62,12 @@ class GyroOptions:
 
 @dataclass(frozen=True, eq=False)
 class ImuResult:
-    """Both calibrations of an IMU session."""
+    """The calibrations of an IMU session: the accelerometer's, and the gyroscope's and the
+    magnetometer's where the session has them (None otherwise)."""
 
     accelerometer: Any  # CalibrationResult
-    gyroscope: Any  # accelcal.gyro.GyroResult
+    gyroscope: Any  # accelcal.gyro.GyroResult, or None
+    magnetometer: Any = None  # accelcal.mag.MagResult, or None
 
     @property
     def calibration(self) -> Any:
@@ -73,8 +76,11 @@ class ImuResult:
 
     @property
     def imu_calibration(self) -> ImuCalibration:
-        """Both calibrations, without the fits' uncertainty and diagnostics."""
-        return ImuCalibration(self.accelerometer.calibration, self.gyroscope.calibration)
+        """The sensors' calibrations, without the fits' uncertainty and diagnostics."""
+        return ImuCalibration(
+            self.accelerometer.calibration,
+            None if self.gyroscope is None else self.gyroscope.calibration,
+            None if self.magnetometer is None else self.magnetometer.calibration)
 
     @property
     def status(self) -> Any:
@@ -82,12 +88,18 @@ class ImuResult:
         return self.accelerometer.status
 
     def to_dict(self) -> dict[str, Any]:
-        """The calibration file (`ImuCalibration.document`): the accelerometer's result and
-        the gyroscope's as its ``gyroscope`` section; `ImuCalibration.load` reads it."""
-        return ImuCalibration.document(self.accelerometer.to_dict(), self.gyroscope.to_dict())
+        """The calibration file (`ImuCalibration.document`): the accelerometer's result, the
+        gyroscope's and the magnetometer's as its ``gyroscope`` and ``magnetometer``
+        sections (which readers of the accelerometer alone ignore); `ImuCalibration.load`
+        reads it."""
+        return ImuCalibration.document(
+            self.accelerometer.to_dict(),
+            None if self.gyroscope is None else self.gyroscope.to_dict(),
+            None if self.magnetometer is None else self.magnetometer.to_dict())
 
     def __str__(self) -> str:
-        return f"{self.accelerometer.details()}\n\n{self.gyroscope}"
+        parts = [self.accelerometer.details(), self.gyroscope, self.magnetometer]
+        return "\n\n".join(str(p) for p in parts if p is not None)
 
 
 def calibrate_imu(recording: Recording, *, gyro: Recording | None = None,

@@ -1,23 +1,28 @@
-r"""The IMU's calibration: the accelerometer's and the gyroscope's, one value, one JSON form.
+r"""The IMU's calibration: the accelerometer's, the gyroscope's and the magnetometer's, one
+value, one JSON form.
 
 .. math::
 
-    f = M r + B, \qquad \omega = M_g r_g + B_g \;[+ G f]
+    f = M r + B, \qquad \omega = M_g r_g + B_g \;[+ G f], \qquad m = M_m r_m + B_m
 
 `f` the calibrated specific force (`accelcal.model.Calibration`), :math:`\omega` the rates
-in the calibrated accelerometer's axes (`accelcal.gyro.GyroCalibration`): the IMU has one
-frame. The magnetometer, when accelcal fits one, joins as a third section.
+in the calibrated accelerometer's axes (`accelcal.gyro.GyroCalibration`), `m` the field
+(`accelcal.mag.MagCalibration`), in the accelerometer's axes too when its frame is
+"accelerometer" (else symmetric, Magneto's and ArduPilot's form): the IMU has one frame.
+A magnetometer calibrated alone is an IMU of that one sensor.
 
 The file
 --------
 One JSON object: the accelerometer's fields at the top level, as `Calibration.to_dict`
 writes them, so that every reader of an accelerometer calibration (`Calibration.load`,
 older accelcal versions, the firmware exports) reads the file as it is; the gyroscope's
-under ``gyroscope`` (`GyroCalibration.to_dict`), which those readers ignore. A fit's result
-adds its blocks beside them (``uncertainty``, ``fit``, ``still``, ``provenance``; the
-gyroscope's ``uncertainty`` and ``diagnostics`` in its section): `ImuCalibration.document`
-lays out both, so that a calibration and a result are one form. Files of every earlier accelcal
-load: an accelerometer calibration alone (no gyroscope), or with its gyroscope section.
+under ``gyroscope`` (`GyroCalibration.to_dict`) and the magnetometer's under
+``magnetometer`` (`MagCalibration.to_dict`), which those readers ignore; a magnetometer
+calibrated alone is a file of its section only. A fit's result adds its blocks beside them
+(``uncertainty``, ``fit``, ``still``, ``provenance``; each sensor's ``uncertainty`` and
+diagnostics in its section): `ImuCalibration.document` lays out the sections, so that a
+calibration and a result are one form. Files of every earlier accelcal load: an
+accelerometer calibration alone, or with its gyroscope section.
 """
 
 from __future__ import annotations
@@ -33,20 +38,25 @@ from .model import Calibration, calibration_document, calibration_file
 
 if TYPE_CHECKING:
     from .gyro.model import GyroCalibration
+    from .mag.model import MagCalibration
 
 __all__ = ["ImuCalibration"]
 
 
 @dataclass(frozen=True, eq=False)
 class ImuCalibration:
-    """An IMU's calibration: the accelerometer's and, when fitted, the gyroscope's.
+    """An IMU's calibration: the accelerometer's and, when fitted, the gyroscope's and the
+    magnetometer's.
 
     Parameters
     ----------
-    accelerometer : Calibration
-        ``f = M raw + B``, the frame of the IMU.
+    accelerometer : Calibration, optional
+        ``f = M raw + B``, the frame of the IMU; None for a magnetometer calibrated alone.
     gyroscope : GyroCalibration, optional
         ``w = Mg raw_g + Bg [+ G f]``, in the accelerometer's calibrated axes.
+    magnetometer : MagCalibration, optional
+        ``m = Mm raw_m + Bm``, in the accelerometer's axes (frame "accelerometer") or
+        symmetric.
 
     Examples
     --------
@@ -62,24 +72,30 @@ class ImuCalibration:
     ([-0.1, 0.0, 0.0], [2.0, 0.0, 0.0])
     """
 
-    accelerometer: Calibration
+    accelerometer: Calibration | None
     gyroscope: GyroCalibration | None = None
+    magnetometer: MagCalibration | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.accelerometer, Calibration):
-            raise InputError("`accelerometer` must be a Calibration, got "
-                             f"{type(self.accelerometer).__name__}")
-        if self.gyroscope is not None:
-            from .gyro.model import GyroCalibration
+        from .gyro.model import GyroCalibration
+        from .mag.model import MagCalibration
 
-            if not isinstance(self.gyroscope, GyroCalibration):
-                raise InputError("`gyroscope` must be a GyroCalibration or None, got "
-                                 f"{type(self.gyroscope).__name__}")
+        for name, kind in (("accelerometer", Calibration), ("gyroscope", GyroCalibration),
+                           ("magnetometer", MagCalibration)):
+            value = getattr(self, name)
+            if value is not None and not isinstance(value, kind):
+                raise InputError(f"`{name}` must be a {kind.__name__} or None, got "
+                                 f"{type(value).__name__}")
+        if self.accelerometer is None and (self.gyroscope is not None
+                                           or self.magnetometer is None):
+            raise InputError("an IMU calibration needs its accelerometer's (the gyroscope's "
+                             "frame), or a magnetometer's alone")
 
     # -- applying -------------------------------------------------------------------------
     def apply(self, acc: Any, gyro: Any = None, temperature: Any = None
               ) -> tuple[np.ndarray, np.ndarray | None]:
-        """Calibrated specific force and rates of raw samples.
+        """Calibrated specific force and rates of raw samples (`field` gives the
+        magnetometer's).
 
         Parameters
         ----------
@@ -94,8 +110,19 @@ class ImuCalibration:
         w : (n, 3) array, the gyroscope's output units, or None
             None without `gyro`; refused without a gyroscope calibration.
         """
+        if self.accelerometer is None:
+            raise InputError("this calibration is a magnetometer's alone: apply it with "
+                             "`field` (accelcal calibrate the accelerometer too for `apply`)")
         f = self.accelerometer.apply(acc, temperature)
         return f, None if gyro is None else self.rates(gyro, f)
+
+    def field(self, mag: Any) -> np.ndarray:
+        """Calibrated field ((n, 3), the magnetometer's output units) of raw magnetometer
+        samples `mag` (n, 3)."""
+        if self.magnetometer is None:
+            raise InputError("this calibration has no magnetometer section: calibrate the "
+                             "magnetometer too (accelcal calibrate with its mx, my, mz)")
+        return self.magnetometer.apply(mag)
 
     def rates(self, gyro: Any, specific_force: Any = None) -> np.ndarray:
         """Calibrated rates ((n, 3), output units) of raw gyroscope samples `gyro` (n, 3).
@@ -113,36 +140,47 @@ class ImuCalibration:
             if specific_force is None:
                 raise InputError("the gyroscope calibration has g-sensitivity terms: pass "
                                  "the calibrated specific force of every sample")
+            assert self.accelerometer is not None  # a gyroscope has one
             force = np.asarray(specific_force) / (self.accelerometer.gravity or 1.0)
         return g.apply(gyro, force)
 
     # -- serialisation --------------------------------------------------------------------
     @staticmethod
-    def document(accelerometer: dict[str, Any], gyroscope: dict[str, Any] | None = None
-                 ) -> dict[str, Any]:
+    def document(accelerometer: dict[str, Any] | None,
+                 gyroscope: dict[str, Any] | None = None,
+                 magnetometer: dict[str, Any] | None = None) -> dict[str, Any]:
         """The JSON object of an IMU's file from its sections: the accelerometer's fields
-        (a `Calibration`'s or a fit result's ``to_dict``) with the gyroscope's (None: none)
-        under ``gyroscope``; the one layout of calibrations and results alike.
+        (a `Calibration`'s or a fit result's ``to_dict``; None: a magnetometer alone) with
+        the gyroscope's and the magnetometer's (None: none) under ``gyroscope`` and
+        ``magnetometer``; the one layout of calibrations and results alike.
 
         >>> list(ImuCalibration.document({"matrix": [], "offset": []}, {"matrix": []}))
         ['matrix', 'offset', 'gyroscope']
+        >>> list(ImuCalibration.document(None, None, {"matrix": []}))
+        ['magnetometer']
         """
-        out = dict(accelerometer)
-        if gyroscope is not None:
-            out["gyroscope"] = gyroscope
+        out = dict(accelerometer or {})
+        for name, section in (("gyroscope", gyroscope), ("magnetometer", magnetometer)):
+            if section is not None:
+                out[name] = section
         return out
 
     def to_dict(self) -> dict[str, Any]:
         """The calibration file as a JSON-ready dictionary (see the module docstring)."""
-        g = None if self.gyroscope is None else self.gyroscope.to_dict()
-        return self.document(self.accelerometer.to_dict(), g)
+        a, g, m = self.accelerometer, self.gyroscope, self.magnetometer
+        return self.document(None if a is None else a.to_dict(),
+                             None if g is None else g.to_dict(),
+                             None if m is None else m.to_dict())
 
     @classmethod
     def from_dict(cls, d: Any) -> ImuCalibration:
         """Build from a calibration file's JSON object: the accelerometer from its fields
-        (`Calibration.from_dict`), the gyroscope from its ``gyroscope`` section when there
-        is one (its other keys, such as a fit's ``uncertainty``, ignored)."""
-        return cls(Calibration.from_dict(d), _gyroscope(d))
+        (`Calibration.from_dict`; a file of a ``magnetometer`` section and no ``matrix`` is
+        a magnetometer's alone), the gyroscope and the magnetometer from their sections when
+        there are (their other keys, such as a fit's ``uncertainty``, ignored)."""
+        mag = _magnetometer(d)
+        alone = mag is not None and isinstance(d, dict) and "matrix" not in d
+        return cls(None if alone else Calibration.from_dict(d), _gyroscope(d), mag)
 
     def to_json(self) -> str:
         """The calibration file's text (never NaN or infinity)."""
@@ -171,15 +209,21 @@ class ImuCalibration:
 
     def allclose(self, other: ImuCalibration, *, rtol: float = 1e-9, atol: float = 1e-12
                  ) -> bool:
-        """True when both sensors' matrices and offsets agree (and both have a gyroscope
-        or neither has)."""
-        a, b = self.gyroscope, other.gyroscope
-        if not self.accelerometer.allclose(other.accelerometer, rtol=rtol, atol=atol):
+        """True when every sensor's matrix and offset agree (and both calibrations have
+        the same sensors)."""
+        a, b = self.accelerometer, other.accelerometer
+        if (a is None) != (b is None) or (a is not None and not a.allclose(
+                b, rtol=rtol, atol=atol)):
             return False
-        if a is None or b is None:
-            return a is b
-        return bool(np.allclose(a.matrix, b.matrix, rtol=rtol, atol=atol)
-                    and np.allclose(a.offset, b.offset, rtol=rtol, atol=atol))
+        for x, y in ((self.gyroscope, other.gyroscope),
+                     (self.magnetometer, other.magnetometer)):
+            if x is None or y is None:
+                if x is not y:
+                    return False
+            elif not (np.allclose(x.matrix, y.matrix, rtol=rtol, atol=atol)
+                      and np.allclose(x.offset, y.offset, rtol=rtol, atol=atol)):
+                return False
+        return True
 
 
 def _gyroscope(doc: Any) -> GyroCalibration | None:
@@ -192,3 +236,15 @@ def _gyroscope(doc: Any) -> GyroCalibration | None:
         return GyroCalibration.from_dict(doc["gyroscope"])
     except InputError as exc:
         raise InputError(f"`gyroscope`: {exc}") from None
+
+
+def _magnetometer(doc: Any) -> MagCalibration | None:
+    """The `MagCalibration` of a file's ``magnetometer`` section (None without one)."""
+    from .mag.model import MagCalibration
+
+    if not isinstance(doc, dict) or doc.get("magnetometer") is None:
+        return None
+    try:
+        return MagCalibration.from_dict(doc["magnetometer"])
+    except InputError as exc:
+        raise InputError(f"`magnetometer`: {exc}") from None

@@ -15,8 +15,9 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from .._clock import with_zone, zone_keyword
+from .._errors import InputError
 from ..recording import Recording, RecordingStream
-from ._formats import input_format
+from ._formats import entry, input_format
 from .devices import DEVICE_SUFFIXES
 from .tables import POSE_NAMES, read_table, scan_table
 from .writers import TableWriter, output_format, write_table
@@ -27,6 +28,7 @@ __all__ = [
     "TableWriter",
     "output_format",
     "read",
+    "read_mag",
     "read_table",
     "scan",
     "scan_table",
@@ -71,6 +73,61 @@ def read(
     if "chunk_size" in fmt.takes and chunk_size is not None:
         kw["chunk_size"] = chunk_size
     return with_zone(fmt.reader(whole=True)(path, **kw), zone)
+
+
+def read_mag(
+    path: str | Path,
+    *,
+    columns: Columns = None,
+    fs: float | None = None,
+    topic: str | None = None,
+    instance: int | None = None,
+) -> Recording:
+    """Read the magnetometer of any supported file as a recording of its own.
+
+    A table's mx, my, mz columns (mag_x, magnetometer_x, ``m_x (uT)``, magnetic_field_x,
+    ...; or a file of the magnetometer alone), a PX4 ULog's magnetometer
+    (`accelcal.io.ulog.read_ulog_mag`: ``sensor_mag``, ``vehicle_magnetometer``). `topic`
+    and `instance` choose in a log; `columns` and `fs` are those of `read`.
+
+    Returns
+    -------
+    Recording
+        ``acc`` (n, 3) the field in the magnetometer's raw units, its ``time`` (s, on the
+        file's clock; None for a table without times: sample `i` is the file's row `i`),
+        ``metadata["sensor"] == "magnetometer"`` and ``metadata["mag_units"]`` ("uT", "G",
+        ... or "unknown").
+
+    Raises
+    ------
+    InputError
+        When the file holds no magnetometer.
+    """
+    fmt = input_format(path)
+    if fmt.mag is None:
+        raise InputError(f"{path}: accelcal reads a magnetometer from tables (mx, my, mz "
+                         "columns) and PX4 logs; export its samples to a table")
+    kw = fmt.keywords(path, {"topic": topic, "instance": instance, "columns": columns,
+                             "fs": fs})
+    return entry(fmt.mag)(path, **kw)  # type: ignore[no-any-return]
+
+
+def _read_table_mag(path: str | Path, *, columns: Columns = None,
+                   fs: float | None = None) -> Recording:
+    """The magnetometer of a table (`read_mag`'s reader of tables): its mx, my, mz columns,
+    or the whole table when it holds the magnetometer alone."""
+    from dataclasses import replace
+
+    rec = read_table(path, columns=columns, fs=fs)
+    meta = dict(rec.metadata or {})
+    if meta.get("sensor") == "magnetometer":
+        return rec
+    if rec.mag is None:
+        raise InputError(f"{path}: no magnetometer columns (mx, my, mz, mag_x, magnetometer_x, "
+                         "m_x (uT), magnetic_field_x, ...)")
+    meta["sensor"] = "magnetometer"
+    return replace(rec, acc=rec.mag, mag=None, gyro=None, temperature=None, pose=None,
+                   units="unknown", metadata=meta)
 
 
 def scan(

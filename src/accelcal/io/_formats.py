@@ -78,6 +78,9 @@ class InputFormat:
         (bags, logs); None: `file_info` describes the file from `scan`.
     source : str, optional
         For tables: entry point of ``source(path, columns) -> Source``, the table's layout.
+    mag : str, optional
+        Entry point of the magnetometer's reader, ``mag(path, **keywords) -> Recording``
+        (`accelcal.io.read_mag`); None: the format's files are refused as magnetometers.
     takes : tuple of str
         The keywords of `KEYWORDS` the readers take (and ``chunk_size`` when `read` takes
         it; `scan` always does).
@@ -103,6 +106,7 @@ class InputFormat:
     claims: Callable[[Path], bool] | None = None
     info: str | None = None
     source: str | None = None
+    mag: str | None = None
     takes: tuple[str, ...] = ()
     allows: Mapping[str, tuple[Any, ...]] = field(default_factory=dict)
     refusals: Mapping[str, str] = field(default_factory=dict)
@@ -163,12 +167,14 @@ _LOG_REFUSALS = {
     "units": "a log's accelerations are in m/s^2 by definition; give no raw units for it",
 }
 _TABLE = ("columns", "fs", "units", "chunk_size")
+_TABLE_MAG = "accelcal.io:_read_table_mag"
 
 INPUT_FORMATS: tuple[InputFormat, ...] = (
     InputFormat(
         "ulog", "ulog", "ULog log", "accelcal.io.ulog:read_ulog", "accelcal.io.ulog:scan_ulog",
         suffixes=(".ulg",), signatures=(Signature(ULOG_MAGIC, "a PX4 ULog log"),),
-        by_name=True, info="accelcal.io.ulog:info_ulog", takes=("topic", "instance"),
+        by_name=True, info="accelcal.io.ulog:info_ulog", mag="accelcal.io.ulog:read_ulog_mag",
+        takes=("topic", "instance"),
         allows={"units": ("m/s^2",)}, refusals=_LOG_REFUSALS, extra="robotics"),
     InputFormat(
         "ros bag", "ros bag", "ROS bag", "accelcal.io.rosbag:read_rosbag",
@@ -190,16 +196,18 @@ INPUT_FORMATS: tuple[InputFormat, ...] = (
         "npy", "table", "NPY array", "accelcal.io.tables:read_table",
         "accelcal.io.tables:scan_table", suffixes=(".npy",),
         signatures=(Signature(b"\x93NUMPY", "an NPY array"),),
-        source="accelcal.io._npy:open_npy", takes=_TABLE, chunk=250_000),
+        source="accelcal.io._npy:open_npy", mag=_TABLE_MAG, takes=_TABLE, chunk=250_000),
     InputFormat(
         "parquet", "table", "Parquet table", "accelcal.io.tables:read_table",
         "accelcal.io.tables:scan_table", suffixes=(".parquet", ".pq"),
         signatures=(Signature(b"PAR1", "a Parquet table"),),
-        source="accelcal.io._parquet:open_parquet", takes=_TABLE, chunk=250_000),
+        source="accelcal.io._parquet:open_parquet", mag=_TABLE_MAG, takes=_TABLE,
+        chunk=250_000),
     InputFormat(  # the last: whatever no other format recognises is read as text
         "text", "table", "text table", "accelcal.io.tables:read_table",
         "accelcal.io.tables:scan_table", claims=lambda p: True,
-        source="accelcal.io._text:open_text_file", takes=_TABLE, chunk=250_000),
+        source="accelcal.io._text:open_text_file", mag=_TABLE_MAG, takes=_TABLE,
+        chunk=250_000),
 )
 TEXT = INPUT_FORMATS[-1]
 _TABLES = tuple(f for f in INPUT_FORMATS if f.kind == "table")
