@@ -29,15 +29,22 @@ def _given(tgt) -> dict:
     return {k: values[k] for k in tgt.takes}
 
 
+ACCELEROMETER_TARGETS = [t for t in TARGETS if "accelerometer" in t.holds]
+
+
 def test_the_format_lists_are_the_records_names_in_order():
-    assert FORMATS == tuple(t.name for t in TARGETS) == (
+    assert FORMATS == tuple(t.name for t in ACCELEROMETER_TARGETS) == (
         "c", "ardupilot", "px4", "kalibr", "imu_tk", "ggir", "json")
+    assert tuple(t.name for t in TARGETS) == (*FORMATS, "magneto")
+    assert ex.IMU_FORMATS == tuple(t.name for t in TARGETS if t.write_imu is not None) == (
+        "c", "ardupilot", "px4", "json", "magneto")
+    assert all((t.write_imu is None) == (t.parse_imu is None) for t in TARGETS)
     assert GYRO_FORMATS == ("c", "kalibr", "imu_tk", "json")
     assert all((t.write_gyro is None) == (t.parse_gyro is None) for t in TARGETS)
     assert all(target(t.name) is t for t in TARGETS)
 
 
-@pytest.mark.parametrize("tgt", TARGETS, ids=lambda t: t.name)
+@pytest.mark.parametrize("tgt", ACCELEROMETER_TARGETS, ids=lambda t: t.name)
 def test_every_target_reads_back_what_it_writes(tgt):
     res = export(CAL, tgt.name, **_given(tgt))
     assert res.format == tgt.name and not res.lossy and res.loss_mg is None
@@ -56,7 +63,7 @@ def test_every_gyroscope_target_reads_back_what_it_writes(tgt):
     assert np.allclose(back.offset, GYRO.offset, rtol=1e-6, atol=1e-9)
 
 
-@pytest.mark.parametrize("tgt", TARGETS, ids=lambda t: t.name)
+@pytest.mark.parametrize("tgt", ACCELEROMETER_TARGETS, ids=lambda t: t.name)
 def test_what_a_target_does_not_write_is_ignored_with_a_warning_that_names_who_does(tgt):
     given = {"noise": kalibr_noise_arg(), "source": "/data/rec.cwa", "gyro": GYRO}
     kw = {**given, **({} if "noise" in tgt.takes else {"noise": {"any": 1}})}
@@ -93,8 +100,9 @@ def test_the_firmware_titles_are_the_records():
 def test_the_module_table_documents_every_target_and_what_it_holds():
     table = ex.__doc__.split("The gyroscope\n")[0]
     rows = re.findall(r"^``(\w+)``\s", table, re.M)
-    assert rows == list(FORMATS)
+    assert rows == [t.name for t in TARGETS]
     for tgt in TARGETS:
-        assert tgt.convention and tgt.lost and set(tgt.holds) <= {"accelerometer", "gyroscope"}
+        assert tgt.convention and tgt.lost and set(tgt.holds) <= {"accelerometer", "gyroscope",
+                                                                  "magnetometer"}
         assert tgt.both_sensors == (tgt.name in ("c", "json", "kalibr"))
         assert (tgt.comments is None) == (tgt.name in ("ggir", "json"))

@@ -61,8 +61,9 @@ PUBLIC = {
         "DEVICE_SUFFIXES", "POSE_NAMES", "TableWriter", "output_format", "read", "read_mag",
         "read_table", "scan", "scan_table", "write_table"],
     "accelcal.export": [
-        "ExportResult", "FORMATS", "GYRO_FORMATS", "export", "export_gyro", "kalibr_noise",
-        "kalibr_noise_yaml", "parse", "parse_gyro", "still_means", "still_temperatures"],
+        "ExportResult", "FORMATS", "GYRO_FORMATS", "IMU_FORMATS", "export", "export_gyro",
+        "export_imu", "kalibr_noise", "kalibr_noise_yaml", "parse", "parse_gyro", "parse_imu",
+        "still_means", "still_temperatures"],
     "accelcal.report": [
         "render_refusal", "render_report", "write_allan_plot", "write_refusal_report",
         "write_report"],

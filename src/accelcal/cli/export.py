@@ -18,12 +18,19 @@ def register(sub: Any) -> None:
     """Add `export` to the `accelcal` sub-parsers `sub`."""
     e = sub.add_parser("export", help="write a calibration in another tool's format")
     e.add_argument("calibration", help="calibration JSON")
-    from ..export import FORMATS
+    from ..export import FORMATS, IMU_FORMATS
 
-    e.add_argument("--format", required=True, choices=FORMATS)
-    e.add_argument("--sensor", choices=("acc", "gyro"), default="acc",
+    e.add_argument("--format", required=True,
+                   choices=(*FORMATS, *(f for f in IMU_FORMATS if f not in FORMATS)))
+    e.add_argument("--sensor", choices=("acc", "gyro", "mag", "imu"), default="acc",
                    help="which sensor's calibration to write (gyro: the file's gyroscope "
-                        "section, as c, imu_tk, kalibr or json; default acc)")
+                        "section, as c, imu_tk, kalibr or json; mag: its magnetometer, as "
+                        "ardupilot, px4, c, magneto or json; imu: every sensor the file "
+                        "holds, in one file; default acc)")
+    e.add_argument("--instance", type=int, default=None,
+                   help="with --sensor mag or imu, for ardupilot and px4: the sensors' "
+                        "instance, 0 the first (ArduPilot's COMPASS_OFS2_X, INS_ACC2OFFS_X "
+                        "for 1; PX4's CAL_MAG1_*)")
     output_flag(e, "-o", "--output", help="file to write (default: print)")
     e.add_argument("--noise", help="noise JSON from `accelcal noise --json` (kalibr needs it)")
     rostopic_flag(e)
@@ -78,6 +85,14 @@ def _export(args: Any) -> Any:
     if args.filename is not None and args.format != "ggir":
         raise InputError("--filename names the recording of a GGIR row: use it with "
                          "--format ggir")
+    if args.instance is not None and args.sensor not in ("mag", "imu"):
+        raise InputError("--instance numbers the sensors of a firmware's whole-IMU file: use "
+                         "it with --sensor imu (or mag)")
+    if args.sensor in ("mag", "imu"):
+        return _export_imu(args, imu, means, noise)
+    if cal is None:
+        raise InputError(f"{args.calibration} holds a magnetometer's calibration alone: export "
+                         "it with --sensor mag")
     if args.sensor == "gyro":
         if gyro is None:
             raise InputError(f"{args.calibration} has no gyroscope section: calibrate the "
@@ -93,6 +108,27 @@ def _export(args: Any) -> Any:
     return export(cal, args.format, noise=noise, still_means=means,
                   still_temperature=temps, source=source or None,
                   gyro=gyro if both else None, wording=as_flags)
+
+
+def _export_imu(args: Any, imu: Any, means: Any, noise: Any) -> Any:
+    """The magnetometer alone (--sensor mag) or every sensor of the file (--sensor imu)."""
+    from ..export import IMU_FORMATS, export_imu
+    from ..imu_calibration import ImuCalibration
+
+    if args.sensor == "mag":
+        if imu.magnetometer is None:
+            raise InputError(f"{args.calibration} has no magnetometer section: calibrate a "
+                             "recording with mx, my, mz columns, or export --sensor acc")
+        if args.format == "kalibr":
+            raise InputError("kalibr has no magnetometer (its imu.yaml describes the "
+                             "accelerometer and the gyroscope): export the magnetometer with "
+                             f"--format {', '.join(IMU_FORMATS)}")
+        imu, means = ImuCalibration(None, None, imu.magnetometer), None
+    if args.instance is not None and args.format not in ("ardupilot", "px4"):
+        raise InputError(f"--instance numbers a firmware's sensors (ardupilot, px4); the "
+                         f"{args.format} format has none: drop --instance")
+    return export_imu(imu, args.format, instance=args.instance or 0, still_means=means,
+                      noise=noise, wording=as_flags)
 
 
 def _noise_arg(path: str, rostopic: str | None) -> dict[str, Any]:

@@ -22,12 +22,27 @@ format         convention of the target                                    what 
                ``(x + offset) * scale + (T - mean.temp) * temperature.``    gain drift
                ``offset`` in g [GGIR g.part1, g.getmeta]                    (closest form)
 ``json``       accelcal's own file (`ImuCalibration.to_json`)               nothing
+``magneto``    the magnetometer alone: ``corrected = A^-1 (raw - b)``,       nothing
+               Magneto's combined bias `b` (raw units) and `A^-1`
 =============  ==========================================================  ================
 
 Each row is one record of `accelcal.export._targets.TARGETS`: the target's writer and parser
 (and its gyroscope's), the sensors one file holds, its convention and what it loses;
 `export`, `export_gyro`, `parse` and `parse_gyro` check what they are given and call the
 record's functions, and `FORMATS` and `GYRO_FORMATS` are the records' names.
+
+The whole IMU
+-------------
+`export_imu` writes every sensor of an `accelcal.imu_calibration.ImuCalibration` (the
+magnetometer too) in the formats of `IMU_FORMATS`, read back by `parse_imu`: ArduPilot's and
+PX4's parameter files of the accelerometer's offsets and scales, the gyroscope's offsets and
+the compass's hard and soft iron, for a sensor `instance` (`accelcal.export.imu_params`
+gives both firmwares' conventions and what each loses: the gyroscope's scale and
+misalignment, the compass's rotation into the accelerometer's axes, written as its closest
+symmetric form, the loss stated); the C header with ``accelcal_apply_mag``; JSON; Magneto's
+b and A^-1. kalibr, imu_tk and GGIR have no magnetometer: their files hold the other
+sensors, and a warning says the magnetometer is not written (refused when it is the only
+sensor).
 
 The gyroscope
 -------------
@@ -140,12 +155,17 @@ from .kalibr import kalibr_noise, kalibr_noise_yaml
 
 if TYPE_CHECKING:
     from ..gyro.model import GyroCalibration
+    from ..imu_calibration import ImuCalibration
 
-__all__ = ["FORMATS", "GYRO_FORMATS", "ExportResult", "export", "export_gyro", "kalibr_noise",
-           "kalibr_noise_yaml", "parse", "parse_gyro", "still_means", "still_temperatures"]
+__all__ = ["FORMATS", "GYRO_FORMATS", "IMU_FORMATS", "ExportResult", "export", "export_gyro",
+           "export_imu", "kalibr_noise", "kalibr_noise_yaml", "parse", "parse_gyro",
+           "parse_imu", "still_means", "still_temperatures"]
 
-FORMATS: tuple[str, ...] = tuple(t.name for t in TARGETS)  # the records of `_targets.TARGETS`
+# the records of `_targets.TARGETS`: those of an accelerometer, a gyroscope, the whole IMU
+FORMATS: tuple[str, ...] = tuple(t.name for t in TARGETS if "accelerometer" in t.holds)
 GYRO_FORMATS: tuple[str, ...] = tuple(t.name for t in TARGETS if t.write_gyro is not None)
+IMU_FORMATS: tuple[str, ...] = tuple(t.name for t in TARGETS if t.write_imu is not None)
+_ALL_FORMATS: tuple[str, ...] = tuple(t.name for t in TARGETS)
 
 _SPHERE_POINTS = 256
 
@@ -367,6 +387,129 @@ def export_gyro(
     return _result(tgt, draft, extra, None, say)
 
 
+def export_imu(
+    imu: ImuCalibration,
+    fmt: str,
+    *,
+    instance: int = 0,
+    still_means: np.ndarray | None = None,
+    noise: dict[str, Any] | None = None,
+    wording: Callable[[str], str] | None = None,
+) -> ExportResult:
+    """Write every sensor of `imu` in the format `fmt`: the whole IMU (text only).
+
+    Parameters
+    ----------
+    imu : ImuCalibration
+    fmt : str
+        ``ardupilot`` and ``px4``: one parameter file of the accelerometer's offsets and
+        scales, the gyroscope's offsets and the compass's hard and soft iron
+        (`accelcal.export.imu_params`: ArduPilot ``COMPASS_OFS/DIA/ODI``, mG; PX4
+        ``CAL_MAG0_xOFF/xSCALE/xODIAG``, G); ``c``: ``accelcal_apply``,
+        ``accelcal_apply_gyro`` and ``accelcal_apply_mag`` in one header; ``json``:
+        accelcal's own file; ``magneto``: the magnetometer's b and A^-1. Formats without a
+        magnetometer (kalibr, imu_tk, ggir) write their sensors, with a warning that the
+        magnetometer is not written.
+    instance : int
+        The sensors' instance, 0 the first (ArduPilot's ``COMPASS_OFS2_X``,
+        ``INS_ACC2OFFS_X``, ``INS_GYR2OFFS_X`` for 1; PX4's ``CAL_MAG1_*``); the firmwares
+        only.
+    still_means, noise, wording
+        As for `export` (the accelerometer's part).
+
+    Returns
+    -------
+    ExportResult
+        `loss_mg` the accelerometer's (as `export`); the gyroscope's dropped scale and the
+        compass's dropped rotation are stated in `warnings` (`lossy` then).
+
+    Examples
+    --------
+    >>> from accelcal.imu_calibration import ImuCalibration
+    >>> from accelcal.mag import MagCalibration
+    >>> mag = MagCalibration(np.diag([1.1, 0.9, 1.0]), np.array([-11.0, 4.5, 0.0]),
+    ...                      units="uT", raw_units="uT", field=48.0)
+    >>> res = export_imu(ImuCalibration(None, magnetometer=mag), "ardupilot", instance=1)
+    >>> [ln for ln in res.text.splitlines() if ln.startswith("COMPASS_")][:4]
+    ['COMPASS_OFS2_X,-100.0', 'COMPASS_OFS2_Y,50.0', 'COMPASS_OFS2_Z,0.0', 'COMPASS_DIA2_X,1.1']
+    >>> back = parse_imu(res.text, "ardupilot", instance=1).magnetometer
+    >>> np.allclose(back.apply([[10.0, 5.0, 2.0]]), mag.apply([[10.0, 5.0, 2.0]]))
+    True
+    """
+    from ..imu_calibration import ImuCalibration
+    from .imu_params import check_instance
+
+    fmt = _check_format(fmt)
+    if not isinstance(imu, ImuCalibration):
+        raise InputError(f"`imu` must be an ImuCalibration, got {type(imu).__name__}")
+    tgt = target(fmt)
+    if fmt in ("ardupilot", "px4"):
+        instance = check_instance(instance, fmt)
+    elif instance != 0:
+        raise InputError(f"`instance` names a firmware's sensor (ardupilot, px4); the "
+                         f"{tgt.title} format has none: leave it out")
+    cal, gyro, mag = imu.accelerometer, imu.gyroscope, imu.magnetometer
+    if tgt.write_imu is None:
+        return _without_mag(imu, tgt, still_means, noise, wording)
+    say = _wording(wording)
+    means = None if still_means is None else _check_means(still_means)
+    extra = _ignored(tgt, {"noise": noise})
+    accel, loss_mg = None, None
+    if fmt in ("ardupilot", "px4") and cal is not None:
+        accel = tgt.write(Request(cal, means=means))
+        if accel.dropped_cross_terms:
+            loss_mg = _cross_term_loss(cal, tgt, accel, means)
+    draft = tgt.write_imu(Request(cal, gyro, noise, means, mag=mag, instance=instance,
+                                  accel_draft=accel))
+    return _result(tgt, draft, extra, loss_mg if loss_mg is not None else draft.loss_mg, say)
+
+
+def _without_mag(imu: ImuCalibration, tgt: ExportTarget, still_means: Any, noise: Any,
+                 wording: Any) -> ExportResult:
+    """The sensors a target without a magnetometer holds, the magnetometer said to be left
+    out (refused when it is all there is)."""
+    forms = ", ".join(IMU_FORMATS)
+    why = f"{tgt.title} has no magnetometer" + (
+        " (its imu.yaml describes the accelerometer and the gyroscope)"
+        if tgt.name == "kalibr" else "")
+    if imu.accelerometer is None:
+        raise InputError(f"{why}: export the magnetometer as one of {forms}")
+    res = export(imu.accelerometer, tgt.name, noise=noise, still_means=still_means,
+                 gyro=imu.gyroscope if tgt.both_sensors else None, wording=wording)
+    if imu.magnetometer is None:
+        return res
+    note = Notice(f"{why}: the magnetometer's calibration is not written; export it as one "
+                  f"of {forms}", kind="ignored", fix="export the magnetometer elsewhere")
+    text = res.text
+    if tgt.comments in ("before", "after"):
+        text = _assemble(tgt.comments, [f"WARNING: {note}"], "") + text \
+            if tgt.comments == "before" else text + _assemble("after", [f"WARNING: {note}"], "")
+    return ExportResult(text, res.format, res.lossy, res.loss_mg, (*res.warnings, note))
+
+
+def parse_imu(text: str, fmt: str, *, instance: int = 0) -> ImuCalibration:
+    """Read a whole-IMU export (`export_imu`, one of `IMU_FORMATS`) back: the sensors the
+    file holds (a firmware's gyroscope as its offsets alone, its compass symmetric).
+
+    Raises
+    ------
+    InputError
+        When the text holds no calibration of that format and instance.
+    """
+    fmt = _check_format(fmt)
+    tgt = target(fmt)
+    if tgt.parse_imu is None:
+        raise InputError(f"the {tgt.title} format holds no whole IMU; one of "
+                         f"{', '.join(IMU_FORMATS)} does")
+    if not isinstance(text, str):
+        raise InputError(f"`text` must be a str, got {type(text).__name__}")
+    if fmt in ("ardupilot", "px4"):
+        from .imu_params import check_instance
+
+        instance = check_instance(instance, fmt)
+    return tgt.parse_imu(text, instance)
+
+
 def _check_gyro(gyro: Any) -> GyroCalibration | None:
     if gyro is None:
         return None
@@ -451,8 +594,9 @@ def parse_gyro(text: str, fmt: str) -> GyroCalibration:
 
 
 def _check_format(fmt: Any) -> str:
-    if not isinstance(fmt, str) or fmt.lower() not in FORMATS:
-        raise InputError(f"`fmt` must be one of {', '.join(FORMATS)}; got {fmt!r}")
+    """`fmt` in lower case, one of the targets' names (each refuses what it cannot hold)."""
+    if not isinstance(fmt, str) or fmt.lower() not in _ALL_FORMATS:
+        raise InputError(f"`fmt` must be one of {', '.join(_ALL_FORMATS)}; got {fmt!r}")
     return fmt.lower()
 
 

@@ -20,7 +20,7 @@ _NEGLIGIBLE = 1e-9  # relative size of a matrix term that counts as zero
 _SI = {"g": STANDARD_GRAVITY, "m/s^2": 1.0}  # m/s^2 per unit
 _KEEP_LINE = re.compile(
     r"\s*(matrix|offset|temperature|g_sensitivity|gyro_(matrix|offset|g_sensitivity)"
-    r"|accelcal-(gyro-)?meta|[MB]g? \(double\)|Gg \(double\)):")
+    r"|accelcal-(gyro-|mag-)?meta|[MB][gm]? \(double\)|Gg \(double\)):")
 
 
 @dataclass

@@ -8,6 +8,7 @@ and parser and one record to `TARGETS`.
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -18,9 +19,11 @@ from .._errors import InputError
 from ..imu_calibration import ImuCalibration
 from ..model import Calibration
 from ._common import _Draft, _read_gyro_meta, _read_meta
-from .c_header import _parse_c, _parse_c_gyro, _write_c
+from .c_header import _parse_c, _parse_c_gyro, _parse_c_mag, _write_c
 from .firmware import _parse_ardupilot, _parse_px4, _write_ardupilot, _write_px4
 from .ggir import _parse_ggir, _write_ggir
+from .imu_params import parse_imu as _parse_firmware_imu
+from .imu_params import write_imu as _write_firmware_imu
 from .imu_tk import _parse_imu_tk, _parse_imu_tk_gyro, _write_imu_tk, _write_imu_tk_gyro
 from .kalibr import (
     _check_noise,
@@ -29,9 +32,11 @@ from .kalibr import (
     _write_kalibr,
     _write_kalibr_gyro,
 )
+from .magneto import _parse_magneto, _write_magneto
 
 if TYPE_CHECKING:
     from ..gyro.model import GyroCalibration
+    from ..mag.model import MagCalibration
 
 _BOTH = ("accelerometer", "gyroscope")
 _ACCELEROMETER = ("accelerometer",)
@@ -44,7 +49,8 @@ class Request:
     `cal` is the accelerometer's calibration (None for a gyroscope export without one),
     `gyro` the gyroscope's; `noise` the kalibr noise as given (its writer checks it),
     `means` (k, 3) and `temperatures` (k,) the still periods', `source` the recording's
-    path.
+    path; `mag` the magnetometer's (`export_imu`), `instance` the sensors' instance (0 the
+    first) and `accel_draft` the accelerometer's part already written (with its loss).
     """
 
     cal: Calibration | None
@@ -53,6 +59,14 @@ class Request:
     means: np.ndarray | None = None
     temperatures: np.ndarray | None = None
     source: str | None = None
+    mag: MagCalibration | None = None
+    instance: int = 0
+    accel_draft: _Draft | None = None
+
+    @property
+    def imu(self) -> ImuCalibration:
+        """The request's sensors as one `ImuCalibration`."""
+        return ImuCalibration(self.cal, self.gyro, self.mag)
 
 
 @dataclass(frozen=True)
@@ -82,6 +96,10 @@ class ExportTarget:
         The request's other parts that `write` (of ``noise``, ``source``) and `write_gyro`
         (of ``noise``, ``accel``: the accelerometer's calibration beside the gyroscope's)
         write; given to a target that takes none, they are ignored with a warning.
+    write_imu, parse_imu : callable, optional
+        The whole IMU's file (`accelcal.export.export_imu`: every sensor the request holds,
+        for its `instance`) and ``parse_imu(text, instance) -> ImuCalibration``; None: the
+        target holds no magnetometer (``export_imu`` writes its `holds` with a warning).
     comments : {"before", "after", "block"} or None
         Where the comment lines go: ``#`` lines before the data, ``#`` lines after them
         (imu_tk's reader stops at its 21 numbers), one C block comment before; None: the
@@ -100,6 +118,8 @@ class ExportTarget:
     takes: tuple[str, ...] = ()
     gyro_takes: tuple[str, ...] = ()
     comments: str | None = "before"
+    write_imu: Callable[[Request], _Draft] | None = None
+    parse_imu: Callable[[str, int], ImuCalibration] | None = None
 
     def uses(self, *, gyro: bool = False) -> tuple[str, ...]:
         """What of the request the writer (the gyroscope's with `gyro`) writes."""
@@ -140,6 +160,48 @@ def _parse_json_gyro(text: str) -> GyroCalibration:
     return GyroCalibration.from_dict(d.get("gyroscope", d))
 
 
+def _write_json_imu(req: Request) -> _Draft:
+    """accelcal's own file of every sensor the request holds."""
+    return _Draft([], req.imu.to_json())
+
+
+def _parse_c_imu(text: str, instance: int) -> ImuCalibration:
+    """The sensors of an accelcal C header: those whose arrays it holds."""
+    code = re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+    accel = _with_meta(_parse_c)(text) if re.search(r"\bACCELCAL_MATRIX\b", code) else None
+    gyro = (_with_meta(_parse_c_gyro, _read_gyro_meta)(text)
+            if accel is not None and re.search(r"\bACCELCAL_GYRO_MATRIX\b", code) else None)
+    mag = _parse_c_mag(text) if re.search(r"\bACCELCAL_MAG_MATRIX\b", code) else None
+    if accel is None and mag is None:
+        raise InputError("the C header holds no ACCELCAL_MATRIX or ACCELCAL_MAG_MATRIX: is it "
+                         "an accelcal export?")
+    return ImuCalibration(accel, gyro, mag)
+
+
+def _firmware_imu(fmt: str) -> Callable[[Request], _Draft]:
+    return lambda r: _write_firmware_imu(r.imu, fmt, r.instance, r.accel_draft)
+
+
+def _firmware_parse(fmt: str, parse: Callable[[str], Calibration]
+                    ) -> Callable[[str, int], ImuCalibration]:
+    return lambda text, instance: _parse_firmware_imu(text, fmt, instance, parse)
+
+
+def _mag_only(req: Request) -> _Draft:
+    raise InputError("Magneto's form holds a magnetometer only: export the magnetometer "
+                     "(export_imu, accelcal export --sensor mag)")
+
+
+def _write_magneto_imu(req: Request) -> _Draft:
+    if req.mag is None:
+        raise InputError("Magneto's form holds a magnetometer: this calibration has none")
+    return _write_magneto(req.mag)
+
+
+def _parse_magneto_accel(text: str) -> Calibration:
+    raise InputError("Magneto's form holds a magnetometer only: read it with parse_imu")
+
+
 def _write_ggir_row(req: Request) -> _Draft:
     assert req.cal is not None
     text, loss_mg, notices = _write_ggir(req.cal, req.means, req.temperatures, req.source)
@@ -161,15 +223,22 @@ TARGETS: tuple[ExportTarget, ...] = (
         "c", "C", "out = M raw + B (float32), C header with an inline accelcal_apply",
         "nothing (float32)", _BOTH, lambda r: _write_c(r.cal, r.gyro), _with_meta(_parse_c),
         lambda r: _write_c(r.cal, r.gyro), _with_meta(_parse_c_gyro, _read_gyro_meta),
-        gyro_takes=("accel",), comments="block"),
+        gyro_takes=("accel",), comments="block",
+        write_imu=lambda r: _write_c(r.cal, r.gyro, r.mag), parse_imu=_parse_c_imu),
     ExportTarget(
         "ardupilot", "ArduPilot", "corrected = (raw - INS_ACCOFFS) * INS_ACCSCAL per axis, "
-        "m/s^2", "cross-axis terms, temperature", _ACCELEROMETER,
-        lambda r: _write_ardupilot(_cal(r)), _with_meta(_parse_ardupilot)),
+        "m/s^2; compass corrected = [DIA/ODI] @ (raw + COMPASS_OFS), mG; rates raw - "
+        "INS_GYROFFS", "cross-axis terms, temperature; the gyroscope's scale; the compass's "
+        "rotation", _ACCELEROMETER, lambda r: _write_ardupilot(_cal(r)),
+        _with_meta(_parse_ardupilot), write_imu=_firmware_imu("ardupilot"),
+        parse_imu=_firmware_parse("ardupilot", _with_meta(_parse_ardupilot))),
     ExportTarget(
-        "px4", "PX4", "corrected = (raw - CAL_ACC0_xOFF) * CAL_ACC0_xSCALE per axis, m/s^2",
-        "cross-axis terms, temperature", _ACCELEROMETER, lambda r: _write_px4(_cal(r)),
-        _with_meta(_parse_px4)),
+        "px4", "PX4", "corrected = (raw - CAL_ACC0_xOFF) * CAL_ACC0_xSCALE per axis, m/s^2; "
+        "compass corrected = [SCALE/ODIAG] @ (raw - CAL_MAG0_xOFF), G; rates raw - "
+        "CAL_GYRO0_xOFF", "cross-axis terms, temperature; the gyroscope's scale; the "
+        "compass's rotation", _ACCELEROMETER, lambda r: _write_px4(_cal(r)),
+        _with_meta(_parse_px4), write_imu=_firmware_imu("px4"),
+        parse_imu=_firmware_parse("px4", _with_meta(_parse_px4))),
     ExportTarget(
         "kalibr", "kalibr", "imu.yaml: topic, rate, both sensors' noise; the calibration as "
         "comments", "nothing (kalibr applies none)", _BOTH,
@@ -192,7 +261,13 @@ TARGETS: tuple[ExportTarget, ...] = (
     ExportTarget(
         "json", "JSON", "accelcal's own file (ImuCalibration.to_json)", "nothing", _BOTH,
         _write_json, Calibration.from_json, _write_json_gyro, _parse_json_gyro,
-        comments=None),
+        comments=None, write_imu=_write_json_imu,
+        parse_imu=lambda text, instance: ImuCalibration.from_json(text)),
+    ExportTarget(
+        "magneto", "Magneto", "corrected = A^-1 @ (raw - b), the magnetometer's combined bias "
+        "b (raw units) and correction matrix A^-1", "nothing", ("magnetometer",), _mag_only,
+        _parse_magneto_accel, write_imu=_write_magneto_imu,
+        parse_imu=lambda text, instance: ImuCalibration(None, None, _parse_magneto(text))),
 )
 _BY_NAME = {t.name: t for t in TARGETS}
 
