@@ -208,3 +208,23 @@ def test_the_magnetometer_examples_print_what_the_readme_shows(workdir, capsys):
     command, expected = refusal.strip().splitlines()
     assert run(_argv(command.removeprefix("$ "))) == 3
     assert capsys.readouterr().err.strip() == expected
+
+
+def test_the_whole_imu_exports_are_the_files_the_readme_shows(workdir, capsys):
+    """'The whole IMU to ArduPilot and PX4': its commands write the parameter files shown
+    (their parameter lines) and print the warnings shown."""
+    section = README[README.index("### The whole IMU to ArduPilot"):
+                     README.index("## Robot and drone")]
+    commands, ardupilot, px4, warnings = re.findall(r"^```\n(.*?)^```", section, re.S | re.M)
+    lines = commands.strip().splitlines()
+    for line in lines[:2]:
+        assert run(_argv(line)) == 0, line
+    capsys.readouterr()
+    assert run(_argv(lines[2])) == 0
+    printed = [ln for ln in capsys.readouterr().err.splitlines() if "warning" in ln]
+    assert printed == warnings.strip().splitlines()
+    assert run(_argv(lines[3])) == 0
+    for name, shown in (("imu.param", ardupilot), ("imu.params", px4)):
+        text = (workdir / name).read_text()
+        values = [ln for ln in text.splitlines() if ln and not ln.startswith("#")]
+        assert values == shown.strip().splitlines(), name
