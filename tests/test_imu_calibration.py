@@ -119,6 +119,24 @@ def test_a_magnetometer_alone_is_a_file_of_its_section(mag):
         back.apply(raw)
 
 
+def test_a_magnetometers_file_is_refused_where_the_accelerometer_is_needed(tmp_path, capsys):
+    from accelcal.cli import run
+
+    path = tmp_path / "mag.json"
+    mag = MagCalibration(np.eye(3), np.zeros(3), units="uT", raw_units="uT", field=48.0)
+    ImuCalibration(None, magnetometer=mag).save(path)
+    assert ImuCalibration.load(path).magnetometer is not None
+    with pytest.raises(InputError, match=r"mag\.json: holds a magnetometer's calibration "
+                                         "alone, and this needs the accelerometer's"):
+        ImuCalibration.load(path, accelerometer=True)
+    rec = tmp_path / "rec.csv"
+    rec.write_text("x,y,z\n" + "0,0,1\n" * 50)
+    assert run(["apply", str(path), str(rec), "-o", str(tmp_path / "out.csv")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("accelcal: error: ") and "holds a magnetometer's calibration" in err
+    assert "\n" not in err and not (tmp_path / "out.csv").exists()
+
+
 @settings(max_examples=30, deadline=None)
 @given(acc=accelerometers(), gyro=gyroscopes(), mag=magnetometers())
 def test_the_file_is_an_accelerometer_calibration_with_sensor_sections(acc, gyro, mag):

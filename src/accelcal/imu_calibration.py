@@ -198,14 +198,20 @@ class ImuCalibration:
         atomic_write_text(path, self.to_json())
 
     @classmethod
-    def load(cls, path: Any) -> ImuCalibration:
+    def load(cls, path: Any, *, accelerometer: bool = False) -> ImuCalibration:
         """Read a calibration JSON file, every error one line naming the file
-        (`accelcal.model.calibration_file`)."""
+        (`accelcal.model.calibration_file`); with `accelerometer`, a file of a magnetometer
+        alone is refused (the caller applies the accelerometer's calibration)."""
         doc = calibration_file(path)
         try:
-            return cls.from_dict(doc)
+            imu = cls.from_dict(doc)
         except InputError as exc:
             raise InputError(f"{path}: {exc}") from None
+        if accelerometer and imu.accelerometer is None:
+            raise InputError(f"{path}: holds a magnetometer's calibration alone, and this needs "
+                             "the accelerometer's: give the calibration of accelcal calibrate "
+                             "on a recording of the accelerometer (x, y, z)")
+        return imu
 
     def allclose(self, other: ImuCalibration, *, rtol: float = 1e-9, atol: float = 1e-12
                  ) -> bool:

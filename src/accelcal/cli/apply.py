@@ -64,7 +64,7 @@ def _cmd_apply(args: argparse.Namespace) -> int:
         # GGIR's coefficients, the input's row by file name
         imu = ImuCalibration(_ggir_calibration(args.calibration, args.input))
     else:
-        imu = ImuCalibration.load(args.calibration)  # its errors name the file
+        imu = ImuCalibration.load(args.calibration, accelerometer=True)  # errors name it
     cal, gcal = imu.accelerometer, imu.gyroscope
     check_paths({"the calibration": args.calibration, "the input": args.input,
                  "--gyro": args.gyro}, {"-o": args.output})

@@ -203,7 +203,7 @@ def _gyro_rates(args: argparse.Namespace, span: Any) -> tuple[np.ndarray, str]:
     if args.calibration:
         from ..imu_calibration import ImuCalibration
 
-        imu = ImuCalibration.load(args.calibration)
+        imu = ImuCalibration.load(args.calibration, accelerometer=True)
         gcal = imu.gyroscope
         if gcal is not None:
             force = None
