@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 
 import numpy as np
 import pytest
@@ -94,10 +95,13 @@ def test_ulog(realdata, capsys):
         pytest.skip("../shared/realdata/pyulog is absent")
     out = info_cli([str(path)], capsys)
     assert aligned(out)
-    assert "messages  sensor_accel     instance 0  6 samples" in out
+    assert re.search(r"messages  sensor_accel +instance 0  6 samples", out)
+    # the magnetometer calibrate reads when sensor_mag is too sparse
+    assert re.search(r"vehicle_magnetometer +instance 0  319 samples +50 Hz +gauss +calibrated",
+                     out)
     assert "reads     sensor_combined instance 0 (sensor_accel is logged at 1 Hz" in out
     d = json.loads(info_cli([str(path), "--json"], capsys))
-    assert d["input"] == "ulog" and len(d["messages"]) == 9
+    assert d["input"] == "ulog" and len(d["messages"]) == 10
     assert input_kind(path) == "ulog"
 
 

@@ -99,7 +99,8 @@ def test_the_doors_take_the_spec_options_and_nothing_else():
             default = CalibrateSpec().keywords()[name]
             assert p.default == default, name
     batch_only = {"paths", "out_dir", "scheduler", "workers", "apply", "retry_failed",
-                  "verify", "progress", "ggir_coefficients", "skip_refused", "wording"}
+                  "verify", "progress", "ggir_coefficients", "skip_refused", "wording",
+                  "timeout"}
     assert set(inspect.signature(batch).parameters) - batch_only <= names
 
 
