@@ -75,6 +75,7 @@ PUBLIC = {
     "accelcal.bounds": ["GYRO_GROUPS", "TRIANGULAR_NAMES", "cramer_rao_bound",
                         "gyro_cramer_rao_bound", "gyro_errors", "gyro_sigmas"],
     "accelcal.gravity": ["normal_gravity"],
+    "accelcal.datasets": ["EXAMPLES", "SEED_ROWS", "write_examples"],
     "accelcal.cli": ["main", "run"],
 }
 

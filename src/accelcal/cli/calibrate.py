@@ -39,6 +39,9 @@ def register(sub: Any) -> None:
     d.add_argument("--units", choices=["g", "m/s^2", "counts"], default="g",
                    help="raw units of the simulated sensor (default: g)")
     d.add_argument("--seed", type=int, default=2020, help="random seed")
+    output_flag(d, "--files", metavar="DIR",
+                help="write the documentation's example files into DIR instead (seed_rows.csv, "
+                     "session.csv with truth.json, imu.csv, wrist.cwa)")
     json_flag(d, "the session, its truth and the calibration")
     d.set_defaults(func=_cmd_demo)
 
@@ -454,6 +457,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from ..summary import demo_parameters, format_demo
     from .simulate import check_seed
 
+    if args.files is not None:
+        from ..datasets import write_examples
+
+        written = write_examples(args.files)
+        if args.json:
+            print_json({"files": [str(p) for p in written]})
+        else:
+            print(f"wrote {len(written)} example files to {args.files}: "
+                  + ", ".join(p.name for p in written))
+        return 0
     check_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     sim = lab_session(random_sensor(args.units, rng=rng), n_poses=24, rng=rng)
