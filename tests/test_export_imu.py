@@ -187,6 +187,13 @@ def test_kalibr_has_no_magnetometer_and_says_so_in_one_line():
         export_imu(ImuCalibration(None, magnetometer=imu.magnetometer), "kalibr")
 
 
+def test_a_target_of_the_accelerometer_alone_says_what_it_leaves_out():
+    res = export_imu(_imu(), "imu_tk")
+    kinds = [w.split(":")[0] for w in res.warnings]
+    assert kinds == ["`gyro` ignored", "imu_tk has no magnetometer"]
+    assert export_imu(_imu(), "imu_tk").text.count("# WARNING:") == 2
+
+
 def test_bad_instances_and_units_are_refused_with_the_reason():
     imu = _imu()
     with pytest.raises(InputError, match=r"`instance` must be a whole number 0\.\.2 for "

@@ -475,7 +475,7 @@ def _without_mag(imu: ImuCalibration, tgt: ExportTarget, still_means: Any, noise
     if imu.accelerometer is None:
         raise InputError(f"{why}: export the magnetometer as one of {forms}")
     res = export(imu.accelerometer, tgt.name, noise=noise, still_means=still_means,
-                 gyro=imu.gyroscope if tgt.both_sensors else None, wording=wording)
+                 gyro=imu.gyroscope, wording=wording)  # a gyroscope it cannot hold: said
     if imu.magnetometer is None:
         return res
     note = Notice(f"{why}: the magnetometer's calibration is not written; export it as one "
