@@ -102,7 +102,7 @@ class RecordingStream:
 
     Parameters
     ----------
-    chunks : callable returning an iterator of Recording
+    open_chunks : callable returning an iterator of Recording
         Called once per pass; each call starts at the beginning of the data.
     fs, units, metadata
         As in `Recording`.
