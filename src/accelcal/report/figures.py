@@ -52,6 +52,19 @@ def require_matplotlib() -> type[Figure]:
     return Figure
 
 
+def _figure(figure_cls: type[Figure], height: float, *, left: float = 0.85,
+            right: float = 0.25, bottom: float = 0.6, top: float = 0.4, wspace: float = 0.25,
+            hspace: float = 0.3) -> Figure:
+    """A figure `_WIDTH` by `height` inches with fixed margins, in inches (labels need the
+    same room whatever the figure's size). Fixed margins instead of a layout engine: the
+    constrained layout measures every label twice per figure, about half of the report's
+    drawing time."""
+    fig = figure_cls(figsize=(_WIDTH, height))
+    fig.subplots_adjust(left=left / _WIDTH, right=1.0 - right / _WIDTH, bottom=bottom / height,
+                        top=1.0 - top / height, wspace=wspace, hspace=hspace)
+    return fig
+
+
 # ---------------------------------------------------------------------------------------
 # Data preparation (numpy only)
 # ---------------------------------------------------------------------------------------
@@ -249,7 +262,7 @@ def signal_figure(
     span_s = float(env.time[-1]) if env is not None and len(env.time) else 0.0
     span_s = max(span_s, float(spans[:, 1].max()) if len(spans) else 0.0, 1e-9)
     div, unit = time_scale(span_s)
-    fig = figure_cls(figsize=(_WIDTH, 5.6), layout="constrained")
+    fig = _figure(figure_cls, 5.6, hspace=0.08)
     if env is None:
         ax = fig.add_subplot(1, 1, 1)
         _shade(ax, spans / div, flagged)
@@ -325,7 +338,7 @@ def coverage_figure(
     u = d / np.where(n > 0, n, 1.0)[:, None]
     px, py, upper = equal_area(u)
     flag = np.zeros(len(u), bool) if flagged is None else np.asarray(flagged, bool)
-    fig = figure_cls(figsize=(_WIDTH, 5.4), layout="constrained")
+    fig = _figure(figure_cls, 5.4, left=0.3, right=0.3, bottom=0.2, wspace=0.08)
     axes = fig.subplots(1, 2)
     norm = None
     if values is not None and len(u):
@@ -427,7 +440,7 @@ def norm_error_figure(
     t = np.asarray(t_mid, dtype=float)
     div, unit = time_scale(float(t.max()) if len(t) else 1.0)
     flag = np.zeros(len(t), bool) if flagged is None else np.asarray(flagged, bool)
-    fig = figure_cls(figsize=(_WIDTH, 2.9 * len(rows) + 0.4), layout="constrained")
+    fig = _figure(figure_cls, 2.9 * len(rows) + 0.4, wspace=0.22, hspace=0.55)
     grid = fig.subplots(len(rows), 2, squeeze=False, width_ratios=(1, 2))
     given = list(rms_mg)[-len(rows):] if rms_mg is not None else [None] * len(rows)
     for (name, err, colour), (hist_ax, time_ax), rms in zip(rows, grid, given, strict=True):
@@ -468,7 +481,7 @@ def allan_figure(noise: Mapping[str, Any]) -> Figure:
     """
     figure_cls = require_matplotlib()
     units = str(noise.get("units", ""))
-    fig = figure_cls(figsize=(_WIDTH, 4.8), layout="constrained")
+    fig = _figure(figure_cls, 4.8)
     ax = fig.add_subplot(1, 1, 1)
     colours = dict(zip("xyz", _AXIS_COLOURS, strict=True))
     for k, (name, entry) in enumerate(dict(noise.get("axes", {})).items()):
@@ -526,7 +539,7 @@ def temperature_figure(
     temp = np.asarray(temperature, dtype=float)
     rows = [("before calibration", before_mg, "#7f7f7f")] if before_mg is not None else []
     rows.append(("after calibration (with temperature terms)", after_mg, "#1f77b4"))
-    fig = figure_cls(figsize=(_WIDTH, 3.6), layout="constrained")
+    fig = _figure(figure_cls, 3.6, wspace=0.22)
     axes = fig.subplots(1, len(rows), squeeze=False)[0]
     for ax, (name, err, colour) in zip(axes, rows, strict=True):
         e = np.asarray(err, dtype=float)
@@ -572,7 +585,7 @@ def gyro_moves_figure(
     ok = np.isfinite(res)
     if rms_deg is None or not np.isfinite(rms_deg):
         rms_deg = float(np.sqrt(np.mean(res[ok] ** 2))) if np.any(ok) else float("nan")
-    fig = figure_cls(figsize=(_WIDTH, 3.8), layout="constrained")
+    fig = _figure(figure_cls, 3.8, wspace=0.22)
     left, right = fig.subplots(1, 2, width_ratios=(3, 1))
     idx = np.arange(1, len(res) + 1)
     left.vlines(idx, 0, res, color="#1f77b4", lw=1.5, zorder=2)
