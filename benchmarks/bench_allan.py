@@ -24,7 +24,7 @@ from collections.abc import Callable
 import allantools
 import numpy as np
 
-from accelcal._blocks import _threads
+from accelcal._blocks import threads
 from accelcal.noise import allan, characterise, simulate_noise
 
 FS = 100.0
@@ -70,7 +70,7 @@ def main() -> None:
     args = ap.parse_args()
     sizes = [int(float(s)) for s in args.sizes.split(",")]
     axes = [int(a) for a in args.axes.split(",")]
-    print(f"accelcal {_threads()} kernel threads, {os.cpu_count()} CPUs, numpy "
+    print(f"accelcal {threads()} kernel threads, {os.cpu_count()} CPUs, numpy "
           f"{np.__version__}, allantools {allantools.__version__}, {platform.python_version()}; "
           f"load average {os.getloadavg()[0]:.2f}")
     print(f"{'samples':>10} {'axes':>4} {'taus':>4} {'max rel':>8} {'allan s':>8} "

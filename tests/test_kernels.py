@@ -132,7 +132,7 @@ def test_threaded_blocks_equal_one_thread(monkeypatch):
     sim = simulate.free_living(hours=1.0, rng=4)
     one = find_still(sim.recording)
     monkeypatch.setattr(_blocks, "_PARALLEL_ROWS", 1000)
-    monkeypatch.setattr(_blocks, "_threads", lambda: 3)
+    monkeypatch.setattr(_blocks, "threads", lambda: 3)
     many = find_still(sim.recording)
     assert len(one) > 3
     for name in ("start", "stop", "n", "mean", "std", "t_start", "t_stop"):
@@ -290,11 +290,11 @@ def test_run_sums_are_numpys_cumulative_sums(nb, k, seed, temp):
 
 def test_kernel_threads_follow_the_setting_and_the_cgroup_quota(monkeypatch, tmp_path):
     monkeypatch.setenv("ACCELCAL_THREADS", "3")
-    assert _blocks._threads() == 3
+    assert _blocks.threads() == 3
     for bad in ("0", "two", "-1", "\u00b2", "1000"):
         monkeypatch.setenv("ACCELCAL_THREADS", bad)
         with pytest.raises(InputError, match=r"ACCELCAL_THREADS=.*whole number of threads"):
-            _blocks._threads()
+            _blocks.threads()
     with pytest.raises(InputError, match="ACCELCAL_THREADS"):  # also for short input
         find_still(np.zeros((1000, 3)), fs=100.0)
     monkeypatch.delenv("ACCELCAL_THREADS")
@@ -316,10 +316,10 @@ def test_kernel_threads_follow_the_setting_and_the_cgroup_quota(monkeypatch, tmp
     monkeypatch.setattr(_blocks, "_cpu_quota", lambda: 1.5)
     _blocks.usable_cpus.cache_clear()
     try:
-        assert _blocks.usable_cpus() == 1 and _blocks._threads() == 1
+        assert _blocks.usable_cpus() == 1 and _blocks.threads() == 1
         monkeypatch.setattr(_blocks, "_cpu_quota", lambda: None)
         _blocks.usable_cpus.cache_clear()
-        assert _blocks.usable_cpus() == 8 and _blocks._threads() == 4  # at most 4
+        assert _blocks.usable_cpus() == 8 and _blocks.threads() == 4  # at most 4
     finally:
         monkeypatch.undo()
         _blocks.usable_cpus.cache_clear()

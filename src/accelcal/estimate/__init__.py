@@ -20,8 +20,9 @@ covariance from the Gauss-Newton information (`covariance`) and its propagation 
 quantities (`propagate`), and each parameter's dilution of precision with the
 identifiability verdict (`identifiability`, an `Identifiability` record with the limits
 `DOP_WEAK`, `DOP_GEOMETRY`, `DOP_REFUSED`). `estimate` puts them together for a sensor that
-needs nothing else; the accelerometer (`accelcal.fit`) and the gyroscope
-(`accelcal.gyro.fit`) call the same pieces with their own starting scatter and tolerance.
+needs nothing else; the accelerometer (`accelcal.fit`), the gyroscope (`accelcal.gyro.fit`)
+and the magnetometer (`accelcal.mag.fit`) call the same pieces with their own starting
+scatter and tolerance.
 
 Examples
 --------

@@ -34,7 +34,7 @@ class LsqFit(NamedTuple):
 
 def least_squares(evaluate: Evaluate, x0: np.ndarray, *, loss: str = "huber",
                   sw: np.ndarray | None = None, tol: float | None = None,
-                  max_nfev: int = 200) -> LsqFit:
+                  max_nfev: int = 200, iterative: bool = False) -> LsqFit:
     r"""Minimise :math:`\sum_i \rho\big((s_i r_i(x))^2\big)` from `x0`.
 
     Parameters
@@ -51,6 +51,9 @@ def least_squares(evaluate: Evaluate, x0: np.ndarray, *, loss: str = "huber",
     tol : float, optional
         xtol, ftol and gtol of the solver (default scipy's, 1e-8).
     max_nfev : int
+    iterative : bool
+        Solve each trust-region step by LSMR (to 1e-12) instead of a factorisation: for
+        many residuals (the magnetometer's one per sample).
 
     Returns
     -------
@@ -79,6 +82,8 @@ def least_squares(evaluate: Evaluate, x0: np.ndarray, *, loss: str = "huber",
     from scipy import optimize  # here, not at import: `accelcal --help` stays fast
 
     tols = {} if tol is None else {"xtol": tol, "ftol": tol, "gtol": tol}
+    if iterative:
+        tols.update(tr_solver="lsmr", tr_options={"atol": 1e-12, "btol": 1e-12})
     res = optimize.least_squares(fun, x0, jac=jac, method="trf", loss=loss,
                                  f_scale=HUBER_SCALE, x_scale="jac", max_nfev=max_nfev, **tols)
     return LsqFit(res.x, int(res.nfev), bool(res.status > 0))

@@ -239,7 +239,7 @@ class _Problem:
 def _solve(prob: _Problem, p0: np.ndarray, loss: str = "huber") -> tuple[np.ndarray, int, bool]:
     """Robust least squares on `prob` from `p0` by the estimation core's driver
     (`accelcal.estimate.least_squares`): the parameters, evaluations, convergence."""
-    sol = least_squares(prob.evaluate, p0, loss=loss)
+    sol = least_squares(prob.evaluate, p0, loss=loss, iterative=True)
     return sol.x, sol.nfev, sol.converged
 
 
