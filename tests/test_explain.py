@@ -144,6 +144,21 @@ def test_the_temperature_decision_is_a_record():
     assert "offset drift x " in _row(text, "dilution of precision")
 
 
+def test_the_temperature_decision_speaks_the_output_units():
+    """The decision keeps its held-out errors as numbers (mg) and renders them in the
+    output units: in m/s^2 the message and the account say mm/s^2, never mg."""
+    sensor = simulate.random_sensor("g", rng=4, temperature=True)
+    warm = simulate.lab_session(sensor, n_poses=40, temperature=(5.0, 45.0), rng=4).recording
+    g, si = _quiet(warm), _quiet(warm, units="m/s^2")
+    cg, cs = g.temperature_choice, si.temperature_choice
+    assert cg.fitted and cs.fitted and cg.held_out_with_mg < 0.85 * cg.held_out_without_mg
+    assert cs.held_out_with_mg == pytest.approx(cg.held_out_with_mg, rel=1e-6)
+    assert cg.text("g") == cg.reason and " mg " in cg.reason
+    assert f"temperature terms fitted ({cs.text('m/s^2')})" in si.message
+    assert " mg" not in si.message and "mm/s^2 with temperature terms" in si.message
+    assert " mg" not in dict(model_choice(si))["temperature"]
+
+
 def test_calibrate_prints_the_summary(wrist, capsys):
     from accelcal.cli import run
 

@@ -139,4 +139,4 @@ def _temperature(res: Any) -> str:
     choice = getattr(res, "temperature_choice", None)
     fitted = res.calibration.temperature is not None
     head = "temperature terms fitted" if fitted else "no temperature terms"
-    return head if choice is None else f"{head}: {choice.reason}"
+    return head if choice is None else f"{head}: {choice.text(res.calibration.units)}"

@@ -146,11 +146,30 @@ class TemperatureChoice:
     fitted : bool
     reason : str
         Why, in words: "as asked", what the still periods lack ("the still periods have
-        no temperature reading"), or the held-out errors with and without the terms.
+        no temperature reading"), or the held-out errors with and without the terms (in
+        mg; `text` renders them in the output units).
+    held_out_with_mg, held_out_without_mg : float
+        The held-out errors of the fits with and without the terms, mg, where the choice
+        compared them (NaN otherwise).
     """
 
     fitted: bool
     reason: str
+    held_out_with_mg: float = float("nan")
+    held_out_without_mg: float = float("nan")
+
+    @classmethod
+    def by_held_out(cls, fitted: bool, with_mg: float, without_mg: float) -> TemperatureChoice:
+        """The choice made on the two held-out errors (mg)."""
+        return cls(fitted, cls(fitted, "", with_mg, without_mg).text("g"), with_mg, without_mg)
+
+    def text(self, units: str = "g") -> str:
+        """Why, with errors in the natural unit of output `units`."""
+        if not (np.isfinite(self.held_out_with_mg) and np.isfinite(self.held_out_without_mg)):
+            return self.reason
+        eu, f = error_unit(units)
+        return (f"held-out error {self.held_out_with_mg * f:.3g} {eu} with temperature terms, "
+                f"{self.held_out_without_mg * f:.3g} {eu} without")
 
     def __str__(self) -> str:
         head = "temperature terms fitted" if self.fitted else "no temperature terms"

@@ -32,9 +32,10 @@ def fit_auto_temperature(periods: StillPeriods, opts: FitOptions,
         return replace(plain, temperature_choice=TemperatureChoice(
             False, "the still periods have no temperature reading"))
 
-    def without(why: str) -> CalibrationResult:
+    def without(why: str, choice: TemperatureChoice | None = None) -> CalibrationResult:
+        choice = choice or TemperatureChoice(False, why)
         return replace(plain, message=f"{plain.message}; no temperature terms ({why})",
-                       temperature_choice=TemperatureChoice(False, why))
+                       temperature_choice=choice)
 
     span = float(np.ptp(temp[known]))
     if opts.solver != "lm":
@@ -53,8 +54,9 @@ def fit_auto_temperature(periods: StillPeriods, opts: FitOptions,
     h0, h1 = same.diagnostics.held_out_mg, warm.diagnostics.held_out_mg
     if not (np.isfinite(h0) and np.isfinite(h1)):
         return without("too few still periods for a held-out error")
-    why = f"held-out error {h1:.3g} mg with temperature terms, {h0:.3g} mg without"
-    if h1 < HELD_OUT_GAIN * h0:
+    choice = TemperatureChoice.by_held_out(h1 < HELD_OUT_GAIN * h0, h1, h0)
+    why = choice.text(opts.units)
+    if choice.fitted:
         return replace(warm, message=f"{warm.message}; temperature terms fitted ({why})",
-                       temperature_choice=TemperatureChoice(True, why))
-    return without(why)
+                       temperature_choice=choice)
+    return without(why, choice)
