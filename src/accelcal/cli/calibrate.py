@@ -132,7 +132,7 @@ def _magnetometer(args: argparse.Namespace) -> Any:
     has = False
     if kind == "ulog":
         has = True
-    elif kind == "table" and not args.points:
+    elif kind == "table" and not getattr(args, "points", False):
         from ..pipeline import to_stream
 
         has = "mag_units" in to_stream(args.input, **read_keywords(args)).metadata
@@ -258,11 +258,28 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if mag is not None:
         from ..imu import ImuResult
 
-        res = ImuResult(res, None, _mag_result(args, mag, res))
-    return _deliver(args, res)
+        res = _with_mag(args, ImuResult(res, None), mag)
+    return _deliver(args, res, mag=mag)
 
 
-def _deliver(args: argparse.Namespace, res: Any, recording: Any = None) -> int:
+def _with_mag(args: argparse.Namespace, res: Any, mag: Any, recording: Any = None) -> Any:
+    """`res` (an ImuResult) with the magnetometer fitted on top; a refused magnetometer
+    still leaves the report (--report) of the other sensors with its reason."""
+    from dataclasses import replace
+
+    try:
+        return replace(res, magnetometer=_mag_result(args, mag, res.accelerometer))
+    except InsufficientDataError as exc:
+        if args.report:
+            from ..report import write_report
+
+            write_report(args.report, worded(res), recording=recording, mag=exc,
+                         mag_recording=mag)
+        raise
+
+
+def _deliver(args: argparse.Namespace, res: Any, recording: Any = None,
+             mag: Any = None) -> int:
     """The result as a command-line user gets it, its texts in flags: the calibration file
     (-o), the report (--report), the JSON (--json) or the text on stdout."""
     res = worded(res)
@@ -273,7 +290,7 @@ def _deliver(args: argparse.Namespace, res: Any, recording: Any = None) -> int:
     if args.report:
         from ..report import write_report
 
-        write_report(args.report, res, recording=recording)
+        write_report(args.report, res, recording=recording, mag_recording=mag)
     if args.json:
         print_json(res.to_dict())
     else:
@@ -382,10 +399,8 @@ def _cmd_calibrate_imu(args: argparse.Namespace, mag: Any = None) -> int:
     if args.gyro is not None:
         prov["gyro_input"], prov["gyro_sha256"] = args.gyro, sha256_of(Path(args.gyro))
     if mag is not None:
-        from dataclasses import replace
-
-        result = replace(result, magnetometer=_mag_result(args, mag, result.accelerometer))
-    return _deliver(args, result, recording=rec)
+        result = _with_mag(args, result, mag, rec)
+    return _deliver(args, result, recording=rec, mag=mag)
 
 
 def _report_refusal(args: argparse.Namespace, exc: Exception, data: Any) -> None:

@@ -43,6 +43,9 @@ def register(sub: Any) -> None:
     read_flags(r)
     still_flags(r)
     gyro_file_flag(r)
+    from .calibrate import mag_flags
+
+    mag_flags(r)
     r.add_argument("--noise", action="store_true",
                    help="also analyse noise on the longest still period")
     json_flag(r, "what was written (output, format, status, warnings)")
@@ -73,8 +76,13 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     with a progress bar on a terminal: reading, still periods, figures."""
     from ..pipeline import sha256_of
     from ..report import write_refusal_report, write_report
-    from .calibrate import refusal_periods
+    from .calibrate import _magnetometer, refusal_periods
 
+    if args.sensor == "magnetometer":
+        raise InputError("accelcal report describes an accelerometer session (and its "
+                         "gyroscope and magnetometer): a magnetometer alone is calibrated by "
+                         "accelcal calibrate; drop --sensor magnetometer")
+    mag = _magnetometer(args)
     bar = _Stages()
     try:
         rec = with_gyro_file(args, _read(args, bar))
@@ -94,8 +102,10 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
             acc.provenance["gyro_input"] = args.gyro
             acc.provenance["gyro_sha256"] = sha256_of(Path(args.gyro))
         noise = _longest_still_noise(rec, acc) if args.noise else None
+        if mag is not None:
+            res = _with_mag(args, res, mag, rec, bar)
         bar.stage("drawing the figures")
-        write_report(args.output, res, recording=rec, noise=noise)
+        write_report(args.output, res, recording=rec, noise=noise, mag_recording=mag)
     finally:
         bar.close()
     if args.calibration_out:
@@ -103,6 +113,23 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
 
         atomic_write_text(args.calibration_out, json.dumps(res.to_dict(), indent=2) + "\n")
     return res, rec
+
+
+def _with_mag(args: argparse.Namespace, res: Any, mag: Any, rec: Any, bar: Any) -> Any:
+    """`res` with the magnetometer fitted on top (an ImuResult); a refused magnetometer
+    leaves the report of the other sensors with its reason, then the refusal goes on."""
+    from ..imu import ImuResult
+    from ..report import write_report
+    from .calibrate import _mag_result
+
+    imu = res if isinstance(res, ImuResult) else ImuResult(res, None)
+    try:
+        return dataclasses.replace(imu, magnetometer=worded(
+            _mag_result(args, mag, imu.accelerometer)))
+    except InsufficientDataError as exc:
+        bar.stage("drawing the figures")
+        write_report(args.output, imu, recording=rec, mag=exc, mag_recording=mag)
+        raise
 
 
 class _Stages:

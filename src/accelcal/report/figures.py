@@ -9,7 +9,7 @@ The data preparation (`envelope`, `equal_area`, `time_scale`) needs numpy only.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -29,6 +29,9 @@ __all__ = [
     "envelope",
     "equal_area",
     "gyro_moves_figure",
+    "mag_dip_figure",
+    "mag_residual_figure",
+    "mag_sphere_figure",
     "norm_error_figure",
     "require_matplotlib",
     "signal_figure",
@@ -606,4 +609,176 @@ def gyro_moves_figure(
     right.set_ylabel("turned (°)")
     right.set_title("turned about each axis", loc="left", fontsize=10)
     right.grid(alpha=0.3, axis="y")
+    return fig
+
+
+# ---------------------------------------------------------------------------------------
+# The magnetometer
+# ---------------------------------------------------------------------------------------
+_COVERED_COLOUR = "#a5d6a7"
+_MAX_DOTS = 3000  # samples drawn on the sphere (evenly thinned)
+
+
+def _thin(n: int, most: int) -> np.ndarray:
+    """Indices of at most `most` of `n` samples, evenly spaced."""
+    return np.arange(n) if n <= most else np.linspace(0, n - 1, most).astype(np.int64)
+
+
+def _sections_drawn(ax: Any, covered: np.ndarray, lower: bool) -> None:
+    """The 50 equal-area sections of one hemisphere (`accelcal.mag.section_of`'s cap, ring
+    of 15 and ring of 34) in its equal-area disc, the covered ones filled."""
+    from matplotlib.patches import Circle, Wedge
+
+    # the rings' edges in the disc: sin(latitude) 1 - 2/100 and 1 - 32/100 (equal areas)
+    r_cap, r_mid = float(np.sqrt(2.0 / 100.0)), float(np.sqrt(32.0 / 100.0))
+    edge = {"edgecolor": "0.6", "lw": 0.7, "zorder": 1}
+    cap, ring15, ring34 = (99, 84, 50) if lower else (0, 1, 16)
+    ax.add_patch(Circle((0, 0), r_cap, facecolor=_COVERED_COLOUR if covered[cap] else "white",
+                        **edge))
+    for first, n, outer, inner in ((ring15, 15, r_mid, r_cap), (ring34, 34, 1.0, r_mid)):
+        step = 360.0 / n
+        for k in range(n):  # longitude from -x (180 degrees) round through -y
+            a = 180.0 + k * step
+            ax.add_patch(Wedge((0, 0), outer, a, a + step, width=outer - inner,
+                               facecolor=_COVERED_COLOUR if covered[first + k] else "white",
+                               **edge))
+
+
+def mag_sphere_figure(
+    rows: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    *,
+    min_per_section: int = 3,
+) -> Figure:
+    """The magnetometer's samples on the sphere, one row of two equal-area hemispheres per
+    state (before and after calibration), over the 100 equal-area sections of
+    `accelcal.mag.coverage_of`, those covered filled.
+
+    Parameters
+    ----------
+    rows : sequence of (title, directions, counts)
+        Per row: its title, the samples' directions ((n, 3), any length; at most
+        3000 are drawn) and the samples per section ((100,) int).
+    min_per_section : int
+        Samples that make a section covered.
+    """
+    figure_cls = require_matplotlib()
+    fig = _figure(figure_cls, 5.1 * len(rows), left=0.3, right=0.3, bottom=0.2, top=0.7,
+                  wspace=0.08, hspace=0.3)
+    grid = fig.subplots(len(rows), 2, squeeze=False)
+    for (title, directions, counts), axes in zip(rows, grid, strict=True):
+        d = np.asarray(directions, dtype=float).reshape(-1, 3)
+        d = d[_thin(len(d), _MAX_DOTS)]
+        n = np.linalg.norm(d, axis=1)
+        u = d / np.where(n > 0, n, 1.0)[:, None]
+        px, py, upper = equal_area(u)
+        covered = np.asarray(counts) >= min_per_section
+        for ax, hemi, lower in ((axes[0], upper, False), (axes[1], ~upper, True)):
+            _sections_drawn(ax, covered, lower)
+            _hemisphere_grid(ax, "-z" if lower else "+z")
+            ax.scatter(px[hemi], py[hemi], s=3, color="#1f4e9c", alpha=0.5, lw=0,
+                       zorder=3)
+            half = covered[50:] if lower else covered[:50]
+            ax.set_title(f"{'-z' if lower else '+z'} hemisphere (seen from above): "
+                         f"{int(half.sum())} of 50 sections", fontsize=10)
+        axes[0].text(0.0, 1.13, f"{title}: {int(covered.sum())} of {len(covered)} "
+                                  "sections covered (filled)", fontsize=11, ha="left",
+                     va="bottom", transform=axes[0].transAxes)
+    return fig
+
+
+def mag_residual_figure(
+    t: np.ndarray | None,
+    after_pct: np.ndarray,
+    before_pct: np.ndarray | None = None,
+    *,
+    flagged: np.ndarray | None = None,
+    rms_pct: tuple[float, float] | None = None,
+) -> Figure:
+    """The magnetometer's |m| residual against time, in percent of the field: before
+    calibration (the raw norm about its mean) and after (|m| about the field).
+
+    Parameters
+    ----------
+    t : (n,) array, s, or None
+        Each sample's time since the first (None: the samples are numbered).
+    after_pct, before_pct : (n,) arrays, %
+    flagged : (n,) bool array, optional
+        Interference (samples far off the field), drawn in red.
+    rms_pct : (before, after), optional
+        The RMS values for the titles (default: the RMS of the data shown).
+    """
+    figure_cls = require_matplotlib()
+    rows = ([("before calibration: |raw| about its mean", np.asarray(before_pct, float),
+              "#7f7f7f")] if before_pct is not None else [])
+    rows.append(("after calibration: |m| about the field", np.asarray(after_pct, float),
+                 "#1f77b4"))
+    n = len(rows[-1][1])
+    if t is None:
+        x, label = np.arange(n, dtype=float), "sample"
+    else:
+        tt = np.asarray(t, dtype=float)
+        div, unit = time_scale(float(tt.max()) if n else 1.0)
+        x, label = tt / div, f"time since the first sample ({unit})"
+    flag = np.zeros(n, bool) if flagged is None else np.asarray(flagged, bool)
+    pick = _thin(n, MAX_POINTS)
+    fig = _figure(figure_cls, 2.5 * len(rows) + 0.5, hspace=0.45)
+    axes = fig.subplots(len(rows), 1, squeeze=False, sharex=True)[:, 0]
+    given = list(rms_pct)[-len(rows):] if rms_pct is not None else [None] * len(rows)
+    for (name, err, colour), ax, rms in zip(rows, axes, given, strict=True):
+        ok = np.isfinite(err) & ~flag
+        if rms is None or not np.isfinite(rms):
+            rms = float(np.sqrt(np.mean(err[ok] ** 2))) if np.any(ok) else float("nan")
+        keep = pick[~flag[pick]]
+        ax.axhline(0, color="k", lw=0.8)
+        ax.scatter(x[keep], err[keep], s=3, color=colour, lw=0, zorder=3)
+        bad = np.flatnonzero(flag)
+        if len(bad) and colour != "#7f7f7f":
+            ax.scatter(x[bad], err[bad], s=14, marker="x", color=_FLAG_COLOUR, zorder=4,
+                       label=f"interference ({len(bad)} samples)")
+            ax.legend(loc="lower right", fontsize=9)
+        ax.set_ylabel("% of the field")
+        ax.set_title(f"{name}: RMS {rms:.3g} %", loc="left", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.margins(x=0.005)
+    axes[-1].set_xlabel(label)
+    return fig
+
+
+def mag_dip_figure(
+    t_mid: np.ndarray,
+    dip_deg: np.ndarray,
+    fitted_deg: float,
+    sigma_deg: float,
+) -> Figure:
+    """The dip (the angle of the field below the horizontal) in every still period, and
+    the fitted one with its 1-sigma band.
+
+    Parameters
+    ----------
+    t_mid : (k,) array, s
+        Middle of each still period, since the first sample.
+    dip_deg : (k,) array, degrees
+    fitted_deg, sigma_deg : float
+        The fitted dip and its 1-sigma, degrees.
+    """
+    figure_cls = require_matplotlib()
+    t = np.asarray(t_mid, dtype=float)
+    d = np.asarray(dip_deg, dtype=float)
+    div, unit = time_scale(float(t.max()) if len(t) else 1.0)
+    fig = _figure(figure_cls, 3.4)
+    ax = fig.add_subplot(1, 1, 1)
+    lo, hi = (float(t.min()) / div, float(t.max()) / div) if len(t) else (0.0, 1.0)
+    ax.axhspan(fitted_deg - sigma_deg, fitted_deg + sigma_deg, color="#1f77b4", alpha=0.2,
+               lw=0)
+    ax.axhline(fitted_deg, color="#1f77b4", lw=1.2,
+               label=f"fitted {fitted_deg:.2f}° ± {sigma_deg:.2g}° (1 σ)")
+    ax.scatter(t / div, d, s=24, color="#1f77b4", edgecolors="k", linewidths=0.5, zorder=3)
+    ax.set_xlim(lo - 0.02 * (hi - lo + 1e-9), hi + 0.02 * (hi - lo + 1e-9))
+    ax.set_xlabel(f"time since the first sample ({unit})")
+    ax.set_ylabel("dip (°)")
+    rms = float(np.sqrt(np.mean((d - fitted_deg) ** 2))) if len(d) else float("nan")
+    ax.set_title(f"Dip of the field in each of the {len(d)} still periods "
+                 f"(RMS about the fit {rms:.2g}°)", loc="left", fontsize=10)
+    ax.legend(loc="upper right", fontsize=9)
+    ax.grid(alpha=0.3)
     return fig

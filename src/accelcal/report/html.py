@@ -58,6 +58,8 @@ def write_report(
     recording: Recording | RecordingStream | None = None,
     noise: Any = None,
     gyro: Any = None,
+    mag: Any = None,
+    mag_recording: Recording | None = None,
 ) -> None:
     """Write the HTML report of a calibration to `path` (atomically).
 
@@ -77,6 +79,15 @@ def write_report(
         The gyroscope calibrated on top of `result` (`accelcal.gyro.calibrate_gyro`):
         adds its section (bias, gains, misalignment, the residual of every move, what the
         moves covered, its warnings).
+    mag : MagResult or Exception, optional
+        The magnetometer calibrated on top of `result` (`accelcal.mag.calibrate_mag`; an
+        ImuResult's own ``magnetometer`` otherwise), or its refusal: adds its section (field,
+        dip, hard and soft iron, the samples on the sphere before and after, the |m|
+        residual over time, the dip over the still periods; a refusal's reason).
+    mag_recording : Recording, optional
+        The magnetometer's samples, when `recording` does not hold them as ``mag``
+        (`accelcal.io.read_mag`'s recording: ``acc`` the field, ``time`` on the
+        accelerometer's clock).
 
     Raises
     ------
@@ -93,7 +104,8 @@ def write_report(
     """
     from ..io.files import atomic_write_text
 
-    page = render_report(result, recording=recording, noise=noise, gyro=gyro)
+    page = render_report(result, recording=recording, noise=noise, gyro=gyro, mag=mag,
+                         mag_recording=mag_recording)
     atomic_write_text(path, page)
 
 
@@ -142,9 +154,13 @@ def render_report(
     recording: Recording | RecordingStream | None = None,
     noise: Any = None,
     gyro: Any = None,
+    mag: Any = None,
+    mag_recording: Recording | None = None,
 ) -> str:
     """The HTML page of `write_report`, as a string (no file is touched)."""
     figures.require_matplotlib()
+    if mag is None:
+        mag = getattr(result, "magnetometer", None)
     result, gyro = _unpack_imu(result, gyro)
     noise_dict = _noise_dict(noise)
     cal, d, per = result.calibration, result.diagnostics, result.still
@@ -171,6 +187,11 @@ def render_report(
         from .gyro import gyro_html
 
         sections.append(gyro_html(gyro))
+    if mag is not None:
+        from .mag import MagSamples, mag_html
+
+        samples = MagSamples.of(mag_recording) or MagSamples.of(recording)
+        sections.append(mag_html(mag, samples, result))
     if noise_dict is not None:
         sections.append(noise_html(noise_dict))
     sections.append(details_html(result))
