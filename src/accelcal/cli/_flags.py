@@ -39,6 +39,7 @@ FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=
     "ggir": ("--ggir", ""),
     "topic": ("--topic", "NAME"),
     "rostopic": ("--rostopic", "TOPIC"),
+    "mag_topic": ("--mag-topic", "TOPIC"),
     "gyro": ("--gyro", "FILE"),
     "sections": ("--sections", "FILE.json"),
     "ggir_coefficients": ("--ggir-coefficients", "FILE.csv"),

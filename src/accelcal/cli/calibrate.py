@@ -105,10 +105,14 @@ def mag_flags(c: argparse.ArgumentParser) -> None:
                    help="accelerometer (the default with one): the magnetometer in the "
                         "calibrated accelerometer's axes, fixed by the dip over the still "
                         "periods; symmetric: Magneto's and ArduPilot's symmetric matrix")
+    g.add_argument("--mag-topic", metavar="TOPIC",
+                   help="ROS bag: the sensor_msgs/MagneticField topic (needed when it has "
+                        "several); PX4 ULog: sensor_mag or vehicle_magnetometer")
     g.add_argument("--no-mag", action="store_true", help="leave the magnetometer out")
 
 
-_MAG_FLAGS = ("field", "location", "date", "mag_raw_units")
+_MAG_FLAGS = ("field", "location", "date", "mag_raw_units", "mag_topic")
+_LOGS = ("ulog", "ros bag")  # logs that may hold a magnetometer: looked for in every one
 
 
 def _mag_flags_given(args: argparse.Namespace) -> list[str]:
@@ -119,7 +123,6 @@ def _mag_flags_given(args: argparse.Namespace) -> list[str]:
 def _magnetometer(args: argparse.Namespace) -> Any:
     """The input's magnetometer as a recording of its own (`accelcal.io.read_mag`), or None
     when it has none (refusing magnetometer options then) or --no-mag says so."""
-    from ..io import read_mag
     from ..io.fileinfo import input_kind
 
     given = _mag_flags_given(args)
@@ -130,7 +133,7 @@ def _magnetometer(args: argparse.Namespace) -> Any:
         return None
     kind = input_kind(args.input)
     has = False
-    if kind == "ulog":
+    if kind in _LOGS:
         has = True
     elif kind == "table" and not getattr(args, "points", False):
         from ..pipeline import to_stream
@@ -142,11 +145,24 @@ def _magnetometer(args: argparse.Namespace) -> Any:
                              "the input has none (mx, my, mz columns; a log's sensor_mag)")
         return None
     try:
-        return read_mag(args.input, fs=args.fs, instance=args.instance)
+        return _read_mag(args, fs=args.fs, instance=args.instance)
     except InputError:
-        if given or kind != "ulog":
+        if given or kind not in _LOGS:
             raise
         return None  # a log without a magnetometer
+
+
+def _read_mag(args: argparse.Namespace, **keywords: Any) -> Any:
+    """`accelcal.io.read_mag` of the input, its `topic` from --mag-topic (the errors say
+    so: --topic chooses the accelerometer's)."""
+    import re
+
+    from ..io import read_mag
+
+    try:
+        return read_mag(args.input, topic=args.mag_topic, **keywords)
+    except InputError as exc:
+        raise InputError(re.sub(r"(?<![\w.-])topic=", "mag_topic=", str(exc))) from None
 
 
 def _mag_only(args: argparse.Namespace) -> Any:
@@ -172,7 +188,7 @@ def _mag_only(args: argparse.Namespace) -> Any:
         raise InputError(f"{args.input}: --no-mag leaves the magnetometer out, and the input "
                          "holds a magnetometer only: drop --no-mag (or --sensor magnetometer)")
     if kind == "ulog":
-        return read_mag(args.input, instance=args.instance)
+        return _read_mag(args, instance=args.instance)
     keywords = {k: v for k, v in read_keywords(args).items() if k != "units"}
     keywords["fs"] = args.fs or 1.0  # a magnetometer alone is a set of points: any rate
     rec = read(args.input, **keywords)

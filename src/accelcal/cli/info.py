@@ -108,6 +108,12 @@ def _bag(info: dict[str, Any]) -> list[tuple[str, str]]:
     why = as_flags(str(d["why"]))
     rows.append(("reads", f"{d['topic']} ({why})" if d["topic"] else
                  f"nothing by default: {why}"))
+    m = info.get("magnetometer")
+    if m is not None:
+        rows.append(("", f"{m['topic']} as the magnetometer ({m['why']}; tesla read as uT)"
+                     if m["topic"] else "no magnetometer by default: "
+                                        + as_flags(str(m["why"])).replace("--topic",
+                                                                          "--mag-topic")))
     return rows
 
 

@@ -87,7 +87,9 @@ def read_mag(
 
     A table's mx, my, mz columns (mag_x, magnetometer_x, ``m_x (uT)``, magnetic_field_x,
     ...; or a file of the magnetometer alone), a PX4 ULog's magnetometer
-    (`accelcal.io.ulog.read_ulog_mag`: ``sensor_mag``, ``vehicle_magnetometer``). `topic`
+    (`accelcal.io.ulog.read_ulog_mag`: ``sensor_mag``, ``vehicle_magnetometer``), a ROS
+    bag's ``sensor_msgs/msg/MagneticField`` topic (`accelcal.io.rosbag.read_rosbag_mag`,
+    tesla read as uT). `topic`
     and `instance` choose in a log; `columns` and `fs` are those of `read`.
 
     Returns
@@ -106,7 +108,7 @@ def read_mag(
     fmt = input_format(path)
     if fmt.mag is None:
         raise InputError(f"{path}: accelcal reads a magnetometer from tables (mx, my, mz "
-                         "columns) and PX4 logs; export its samples to a table")
+                         "columns), PX4 logs and ROS bags; export its samples to a table")
     kw = fmt.keywords(path, {"topic": topic, "instance": instance, "columns": columns,
                              "fs": fs})
     return entry(fmt.mag)(path, **kw)  # type: ignore[no-any-return]

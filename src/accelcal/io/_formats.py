@@ -183,7 +183,8 @@ INPUT_FORMATS: tuple[InputFormat, ...] = (
                     Signature(b"\x89MCAP", "a ROS 2 bag's MCAP file"),
                     Signature(b"SQLite format 3\x00",
                               "an SQLite database (a ROS 2 bag's .db3?)")),
-        claims=_is_rosbag, info="accelcal.io.rosbag:info_rosbag", takes=("topic",),
+        claims=_is_rosbag, info="accelcal.io.rosbag:info_rosbag",
+        mag="accelcal.io.rosbag:read_rosbag_mag", takes=("topic",),
         allows={"units": ("m/s^2",)}, refusals=_LOG_REFUSALS, extra="robotics"),
     InputFormat(  # the suffixes of `accelcal.io.devices.FORMATS`, each told by its content
         "device", "device", "device file", "accelcal.io.devices:read_device",

@@ -9,7 +9,9 @@ What is read
     angular rate (``angular_velocity_covariance[0] == -1``, the ROS convention) is read
     without ``gyro``. Orientation and the covariances are not kept.
 ``sensor_msgs/msg/MagneticField``
-    Listed by `info_rosbag` and in ``metadata["magnetometer_topics"]``; not read.
+    Listed by `info_rosbag` and in ``metadata["magnetometer_topics"]``; read by
+    `read_rosbag_mag` (``accelcal.io.read_mag``): ``magnetic_field`` (tesla, as the message
+    definition fixes it) -> ``acc`` in uT, with the same times as an Imu topic's.
 
 Time: ``header.stamp`` of each message where it is set (nonzero), else the time the message
 was logged; seconds since 1970 (ROS time). ``metadata["time_source"]`` says which:
@@ -62,6 +64,7 @@ __all__ = [
     "info_rosbag",
     "is_rosbag",
     "read_rosbag",
+    "read_rosbag_mag",
     "scan_rosbag",
 ]
 
@@ -172,6 +175,55 @@ def scan_rosbag(
                            n_samples=bag.topics[name].count)
 
 
+_UT_PER_TESLA = 1e6
+
+
+def read_rosbag_mag(path: str | Path, *, topic: str | None = None) -> Recording:
+    """Read one ``sensor_msgs/msg/MagneticField`` topic of a ROS bag as a recording of
+    the magnetometer alone.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ROS 1 ``.bag`` file or a ROS 2 bag (its folder, ``metadata.yaml`` or storage file).
+    topic : str, optional
+        The MagneticField topic; needed only when the bag has more than one.
+
+    Returns
+    -------
+    Recording
+        ``acc`` (n, 3) float64 the field in uT (the messages' tesla times 10^6), ``time``
+        (n,) s since 1970 (on the Imu topics' clock), ``metadata`` with ``sensor``
+        "magnetometer", ``mag_units`` "uT", ``topic`` and ``time_source``.
+
+    Raises
+    ------
+    InputError
+        Not a bag, no MagneticField topic (or several and no `topic`), a topic of another
+        type, or fewer than two messages with distinct times.
+    """
+    bag = _open(path)
+    name = _choose(bag, topic, MAG_TYPE)
+    _warn_scanned(bag, name)
+    cut: list[str] = []
+    rows = [(f[0] or log_ns, f[0] == 0, f[1], f[2], f[3])
+            for log_ns, f in _fields(bag, name, cut, _MAG)]
+    _warn_short(bag, name, len(rows), cut)
+    data = np.array(rows, dtype=np.float64).reshape(-1, 5)
+    time = np.array([r[0] for r in rows], dtype=np.int64) / 1e9
+    fs = rate_of(time[:RATE_MESSAGES])
+    if fs is None:
+        raise InputError(f"{bag.path}: topic={name!r}: cannot tell the sample rate: fewer "
+                         f"than two messages with distinct times ({len(rows)} read)")
+    logged = data[:RATE_MESSAGES, 1].astype(bool)
+    source = "log time" if logged.all() else "header.stamp" if not logged.any() else "mixed"
+    meta = {**_metadata(bag, name, fs, source), "msgtype": MAG_TYPE, "sensor": "magnetometer",
+            "mag_units": "uT"}
+    meta.pop("gyro_units")
+    return Recording(acc=data[:, 2:] * _UT_PER_TESLA, fs=fs, units="unknown", time=time,
+                     metadata=meta)
+
+
 def info_rosbag(path: str | Path) -> dict[str, Any]:
     """What a ROS bag holds for accelcal, as a JSON-ready dict.
 
@@ -179,7 +231,8 @@ def info_rosbag(path: str | Path) -> dict[str, Any]:
     bag, ``topics`` (one entry per topic: ``name``, ``type``, ``kind`` ("imu",
     "magnetometer" or "other"), ``messages``, and for Imu and magnetometer topics
     ``rate_hz`` (from the first messages' log times) and ``units``), ``damage`` (text or
-    None) and ``default`` (the topic `read_rosbag` reads when given none, or None and why).
+    None), ``default`` (the topic `read_rosbag` reads when given none, or None and why) and
+    ``magnetometer`` (the same for `read_rosbag_mag`; None without a MagneticField topic).
     """
     bag = _open(path)
     rows = [_info_row(bag, t) for t in sorted(bag.topics.values(), key=lambda t: t.name)]
@@ -187,6 +240,13 @@ def info_rosbag(path: str | Path) -> dict[str, Any]:
         default: dict[str, Any] = {"topic": _choose(bag, None), "why": "the only Imu topic"}
     except InputError as exc:
         default = {"topic": None, "why": str(exc)}
+    mag: dict[str, Any] | None = None
+    if any(t.msgtype == MAG_TYPE for t in bag.topics.values()):
+        try:
+            mag = {"topic": _choose(bag, None, MAG_TYPE), "why": "the only MagneticField "
+                                                                 "topic"}
+        except InputError as exc:
+            mag = {"topic": None, "why": str(exc)}
     start, end = _span(bag)
     return {
         "path": str(bag.path),
@@ -197,6 +257,7 @@ def info_rosbag(path: str | Path) -> dict[str, Any]:
         "topics": rows,
         "damage": bag.damage,
         "default": default,
+        "magnetometer": mag,
     }
 
 
@@ -359,16 +420,17 @@ def _listing(bag: _Bag) -> str:
                                                                    key=lambda t: t.name))
 
 
-def _choose(bag: _Bag, topic: str | None) -> str:
-    """The Imu topic to read, or an `InputError` naming what the bag holds."""
-    imu = sorted(t.name for t in bag.topics.values() if t.msgtype == IMU_TYPE)
+def _choose(bag: _Bag, topic: str | None, want: str = IMU_TYPE) -> str:
+    """The topic of type `want` (Imu, or MagneticField) to read, or an `InputError` naming
+    what the bag holds."""
+    imu = sorted(t.name for t in bag.topics.values() if t.msgtype == want)
     if topic is None:
         if len(imu) == 1:
             return imu[0]
         if not imu:
-            raise InputError(f"{bag.path}: no {IMU_TYPE} topic in the bag; it holds "
-                             f"{_listing(bag)}; accelcal reads {IMU_TYPE} topics")
-        raise InputError(f"{bag.path}: {len(imu)} {IMU_TYPE} topics: {choices(imu)}; choose "
+            raise InputError(f"{bag.path}: no {want} topic in the bag; it holds "
+                             f"{_listing(bag)}; accelcal reads {want} topics")
+        raise InputError(f"{bag.path}: {len(imu)} {want} topics: {choices(imu)}; choose "
                          f"one with topic={imu[0]!r}")
     if topic not in bag.topics and "/" + topic.lstrip("/") in bag.topics:
         topic = "/" + topic.lstrip("/")
@@ -376,10 +438,10 @@ def _choose(bag: _Bag, topic: str | None) -> str:
         raise InputError(f"{bag.path}: no topic topic={topic!r} in the bag; it holds "
                          f"{_listing(bag)}")
     msgtype = bag.topics[topic].msgtype
-    if msgtype != IMU_TYPE:
+    if msgtype != want:
         there = f"this bag's: {choices(imu)}" if imu else "this bag has none"
         raise InputError(f"{bag.path}: topic={topic!r} holds {msgtype}; accelcal reads "
-                         f"{IMU_TYPE} topics ({there})")
+                         f"{want} topics ({there})")
     if bag.topics[topic].count == 0:
         raise InputError(f"{bag.path}: topic={topic!r} has no messages")
     return topic
@@ -421,11 +483,50 @@ def _fields_of(msg: Any) -> Fields:
             float(a.z), float(msg.linear_acceleration_covariance[0]))
 
 
-def _decoded(messages: Iterator[tuple[int, bytes, Any]], ros1: bool
-             ) -> Iterator[tuple[int, Fields]]:
-    """(log time, fields) of raw Imu messages: read straight from the bytes (fast) once the
+@dataclass(frozen=True)
+class _Codec:
+    """How the fields accelcal keeps of one message type are read: straight from a ROS 1
+    message's bytes, from a CDR message's, and from rosbags' decoded message."""
+
+    msgtype: str
+    ros1: Any
+    cdr: Any
+    decoded: Any
+
+
+_IMU = _Codec(IMU_TYPE, _fast_ros1, _fast_cdr, _fields_of)
+
+#: The fields of one MagneticField message accelcal keeps: header stamp (ns, 0 when unset),
+#: magnetic_field x, y, z (tesla). After the header: magnetic_field (3 doubles), then its
+#: covariance (9).
+MagFields = tuple[int, float, float, float]
+_FIELD = struct.Struct("<3d")
+
+
+def _mag_ros1(raw: bytes) -> MagFields:
+    _, sec, nsec, n = _ROS1_HEAD.unpack_from(raw, 0)
+    return (sec * 1_000_000_000 + nsec, *_FIELD.unpack_from(raw, 16 + n))
+
+
+def _mag_cdr(raw: bytes) -> MagFields:
+    sec, nsec, n = _CDR_HEAD.unpack_from(raw, 4)
+    return (sec * 1_000_000_000 + nsec, *_FIELD.unpack_from(raw, 4 + ((12 + n + 7) & ~7)))
+
+
+def _mag_fields_of(msg: Any) -> MagFields:
+    stamp, b = msg.header.stamp, msg.magnetic_field
+    return (int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), float(b.x), float(b.y),
+            float(b.z))
+
+
+_MAG = _Codec(MAG_TYPE, _mag_ros1, _mag_cdr, _mag_fields_of)
+
+
+def _decoded(messages: Iterator[tuple[int, bytes, Any]], ros1: bool, codec: _Codec = _IMU
+             ) -> Iterator[tuple[int, Any]]:
+    """(log time, fields) of raw messages: read straight from the bytes (fast) once the
     first message's bytes give what rosbags decodes from them, else by rosbags."""
-    fast = _fast_ros1 if ros1 else _fast_cdr
+    fast = codec.ros1 if ros1 else codec.cdr
     use_fast = False
     for i, (log_ns, raw, decode) in enumerate(messages):
         if use_fast:
@@ -434,7 +535,7 @@ def _decoded(messages: Iterator[tuple[int, bytes, Any]], ros1: bool
                 continue
             except struct.error:  # a message of another layout: rosbags decodes it
                 pass
-        fields = _fields_of(decode(raw, IMU_TYPE))
+        fields = codec.decoded(decode(raw, codec.msgtype))
         if i == 0 and (ros1 or raw[:2] == b"\x00\x01"):  # ROS 1, or little-endian CDR
             with contextlib.suppress(struct.error):
                 use_fast = fast(raw) == fields
@@ -462,12 +563,12 @@ def _scanned_messages(bag: _Bag, topic: str, cut: list[str]
     for event in _bagscan.scan(bag.target):
         if event[0] == "topic" and event[2] == topic:
             keys.add(event[1])
-            decode = decode or _decoder(bag.target, event[4])
+            decode = decode or _decoder(bag.target, event[4], bag.topics[topic].msgtype)
         elif event[0] == "message" and event[1] in keys:
             yield event[2], event[3], decode
 
 
-def _decoder(target: Path, definition: str) -> Any:
+def _decoder(target: Path, definition: str, msgtype: str = IMU_TYPE) -> Any:
     """The deserializer of a bag read front to back: a ROS 1 bag's own message definition
     (as rosbags' AnyReader uses it), the standard ROS 2 types for MCAP."""
     typesys = need("rosbags.typesys", _HINT)
@@ -475,26 +576,28 @@ def _decoder(target: Path, definition: str) -> Any:
         return typesys.get_typestore(typesys.Stores.LATEST).deserialize_cdr
     store = typesys.get_typestore(typesys.Stores.EMPTY)
     try:
-        store.register(typesys.get_types_from_msg(definition, IMU_TYPE))
+        store.register(typesys.get_types_from_msg(definition, msgtype))
     except Exception:  # no usable definition in the bag: ROS 1's standard one
         store = typesys.get_typestore(typesys.Stores.ROS1_NOETIC)
     return store.deserialize_ros1
 
 
-def _fields(bag: _Bag, topic: str, cut: list[str]) -> Iterator[tuple[int, Fields]]:
-    """(log time ns, `Fields`) of each message of `topic`; messages that do not decode are
-    skipped and counted in `cut`."""
+def _fields(bag: _Bag, topic: str, cut: list[str], codec: _Codec = _IMU
+            ) -> Iterator[tuple[int, Any]]:
+    """(log time ns, `Fields`, or `MagFields` with `_MAG`) of each message of `topic`;
+    messages that do not decode are skipped and counted in `cut`."""
     ros1 = bag.format == "ROS 1 bag"
     bad = 0
     messages = bag.messages(topic, cut)
     while True:
         try:
-            yield from _decoded(messages, ros1)
+            yield from _decoded(messages, ros1, codec)
             break
         except Exception:  # one message that does not decode: skipped, the rest read on
             bad += 1
     if bad:
-        cut.append(f"{bad} messages on {topic!r} did not decode as {IMU_TYPE} and were skipped")
+        cut.append(f"{bad} messages on {topic!r} did not decode as {codec.msgtype} and were "
+                   "skipped")
 
 
 def _first_messages(bag: _Bag, topic: str) -> tuple[float, str, bool]:
