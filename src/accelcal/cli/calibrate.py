@@ -173,7 +173,7 @@ def _mag_only(args: argparse.Namespace) -> Any:
     from ..io import read, read_mag
     from ..io.fileinfo import input_kind
 
-    if args.sensor == "accelerometer" or args.points:
+    if args.sensor == "accelerometer" or getattr(args, "points", False):
         return None
     kind = input_kind(args.input)
     if args.sensor != "magnetometer":
@@ -187,7 +187,7 @@ def _mag_only(args: argparse.Namespace) -> Any:
     if args.no_mag:
         raise InputError(f"{args.input}: --no-mag leaves the magnetometer out, and the input "
                          "holds a magnetometer only: drop --no-mag (or --sensor magnetometer)")
-    if kind == "ulog":
+    if kind in _LOGS:
         return _read_mag(args, instance=args.instance)
     keywords = {k: v for k, v in read_keywords(args).items() if k != "units"}
     keywords["fs"] = args.fs or 1.0  # a magnetometer alone is a set of points: any rate

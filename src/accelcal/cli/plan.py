@@ -44,7 +44,31 @@ def register(sub: Any) -> None:
     json_flag(p, "the plan")
     read_flags(p)
     still_flags(p)
+    _mag_flags(p)
     p.set_defaults(func=_cmd_plan)
+
+
+def _mag_flags(p: argparse.ArgumentParser) -> None:
+    """The magnetometer's options of `plan` (planned whenever the input has one)."""
+    from ..mag import MAG_RAW_UNITS, MAG_TARGET_SECTIONS
+
+    g = p.add_argument_group("magnetometer (planned whenever the input has mx, my, mz "
+                             "columns, or a log its magnetometer)")
+    g.add_argument("--mag-target", type=int, default=MAG_TARGET_SECTIONS, metavar="N",
+                   help="equal-area sections of the sphere (of 100) the field should be seen "
+                        f"in, every axis direction among them (default {MAG_TARGET_SECTIONS})")
+    g.add_argument("--field", help="the local field strength with its units (48uT): places "
+                                   "the centre of a partial session's sphere better")
+    g.add_argument("--mag-raw-units", choices=[u for u in MAG_RAW_UNITS if u != "unknown"],
+                   help="what the magnetometer reports, when the file cannot tell")
+    g.add_argument("--mag-topic", metavar="TOPIC",
+                   help="ROS bag: the sensor_msgs/MagneticField topic; PX4 ULog: sensor_mag "
+                        "or vehicle_magnetometer")
+    g.add_argument("--sensor", choices=["accelerometer", "magnetometer"], default=None,
+                   help="magnetometer: the input's x, y, z are a magnetometer's (plan it "
+                        "alone); accelerometer: plan the accelerometer only")
+    g.add_argument("--no-mag", action="store_true", help="leave the magnetometer out")
+    p.set_defaults(location=None, date=None, mag_frame="auto")
 
 
 def target_of(text: str) -> Any:
@@ -62,13 +86,47 @@ def target_of(text: str) -> Any:
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
-    from ..guide import plan
-    from ..pipeline import to_stream
-    from ..still import find_still, still_from_points
+    from .calibrate import _mag_only, _magnetometer
 
     target = target_of(args.target)
     if not 1 <= args.poses <= 100:
         raise InputError(f"--poses must be from 1 to 100, got {args.poses}")
+    if not 1 <= args.mag_target <= 100:
+        raise InputError(f"--mag-target must be from 1 to 100 sections, got {args.mag_target}")
+    alone = _mag_only(args)
+    if alone is not None:
+        doc, text = {}, []
+    else:
+        mag = None if args.sensor == "accelerometer" else _magnetometer(args)
+        result = _accelerometer_plan(args, target)
+        doc, text = result.to_dict(), [str(worded(result))]
+    found = alone if alone is not None else mag
+    if found is not None:
+        mp = _mag_plan(args, found)
+        doc["magnetometer"] = mp.to_dict()
+        text.append(str(mp))
+    if args.json:
+        print_json(doc)
+    else:
+        print("\n".join(text))
+    return 0
+
+
+def _mag_plan(args: argparse.Namespace, mag: Any) -> Any:
+    """The magnetometer's plan from its recording (fitted alone, in its own axes)."""
+    from ..mag import plan_mag
+
+    told = (mag.metadata or {}).get("mag_units", "unknown")
+    return plan_mag(mag.acc, field=args.field, raw_units=args.mag_raw_units or told,
+                    poses=args.poses, target_sections=args.mag_target)
+
+
+def _accelerometer_plan(args: argparse.Namespace, target: Any) -> Any:
+    """The accelerometer's plan from the still periods so far."""
+    from ..guide import plan
+    from ..pipeline import to_stream
+    from ..still import find_still, still_from_points
+
     stream = to_stream(args.input, **read_keywords(args))
     update, close = progress(stream.n_samples or stream.n_estimate, "still periods")
     try:
@@ -77,9 +135,4 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         periods = still_from_points(np.zeros((0, 3)), units=stream.units)
     finally:
         close()
-    result = plan(periods, poses=args.poses, model=args.model, target=target)
-    if args.json:
-        print_json(result.to_dict())
-    else:
-        print(worded(result))
-    return 0
+    return plan(periods, poses=args.poses, model=args.model, target=target)

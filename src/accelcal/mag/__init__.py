@@ -4,7 +4,8 @@
 `calibrate_mag` fits it from every sample (Magneto's and ArduPilot's symmetric form alone;
 with an accelerometer's calibration and still periods, in the calibrated accelerometer's
 axes, the rotation fixed by the dip); `accelcal.mag.checks` holds the coverage and
-plausibility rules; `mag_session` and `imu_mag_session` simulate sessions with known truth.
+plausibility rules; `plan_mag` names the orientations a session still needs;
+`mag_session` and `imu_mag_session` simulate sessions with known truth.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from .model import (
     MagResult,
     MagUncertainty,
 )
+from .plan import MAG_TARGET_SECTIONS, MagPlan, MagSuggestion, plan_mag
 from .simulate import MagSimulation, imu_mag_session, mag_session, random_mag
 
 __all__ = [
@@ -29,11 +31,14 @@ __all__ = [
     "FIELD_UNITS",
     "INTERFERENCE_SIGMA",
     "MAG_RAW_UNITS",
+    "MAG_TARGET_SECTIONS",
     "MagCalibration",
     "MagCoverage",
     "MagDiagnostics",
+    "MagPlan",
     "MagResult",
     "MagSimulation",
+    "MagSuggestion",
     "MagUncertainty",
     "WmmField",
     "calibrate_mag",
@@ -44,6 +49,7 @@ __all__ = [
     "mag_session",
     "norm_residuals",
     "parse_field",
+    "plan_mag",
     "random_mag",
     "section_of",
 ]

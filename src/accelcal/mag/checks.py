@@ -136,12 +136,14 @@ def refusal(cov: MagCoverage, worst: tuple[str, float] | None, dop_max: float,
     turned = (f"it turned only {cov.spread_deg:.0f} degrees in the sensor (every direction "
               f"within {cov.spread_deg:.0f} degrees of one)" if cov.spread_deg < 90 else
               "its directions lie on part of the sphere only")
-    return insufficient(
+    exc = insufficient(
         "coverage" if worst is None else "conditioning",
         f"magnetometer: {why}; {turned}, {cov.sections} of {cov.total} sections {about}: "
         f"{lacks}. An ellipsoid through a cap of the sphere can put the centre anywhere with "
         "a small residual: turn the sensor through every orientation (each axis up, down and "
         "level, pointing north and south) and record again")
+    exc.coverage = cov  # the sections seen: `accelcal.mag.plan_mag` names those to add
+    return exc
 
 
 def check_plausible(field: float, units: str, raw_units: str, axes: np.ndarray,
