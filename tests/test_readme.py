@@ -210,6 +210,23 @@ def test_the_magnetometer_examples_print_what_the_readme_shows(workdir, capsys):
     assert capsys.readouterr().err.strip() == expected
 
 
+def test_the_magnetometer_plan_and_report_run_as_the_readme_shows(workdir, capsys):
+    """The magnetometer section: `plan` on the cap prints what the README shows, and the
+    report commands write reports with the magnetometer's section."""
+    section = README[README.index("## The magnetometer"):README.index("### The whole IMU")]
+    blocks = re.findall(r"^```\n(.*?)^```", section, re.S | re.M)
+    plan_command, plan_out, report_commands = blocks[5:8]
+    assert run(["simulate", "mag", "-o", "cap.csv", "--seed", "1", "--cap-deg", "60"]) == 0
+    capsys.readouterr()
+    assert run(_argv(plan_command.strip())) == 0
+    assert capsys.readouterr().out.rstrip() == plan_out.rstrip()
+    assert run(["simulate", "imu", "--mag", "-o", "session.csv", "--seed", "3"]) == 0
+    for line in report_commands.strip().splitlines():
+        (workdir / "report.html").unlink(missing_ok=True)
+        assert run(_argv(line)) == 0, line
+        assert '<section id="magnetometer">' in (workdir / "report.html").read_text()
+
+
 def test_the_whole_imu_exports_are_the_files_the_readme_shows(workdir, capsys):
     """'The whole IMU to ArduPilot and PX4': its commands write the parameter files shown
     (their parameter lines) and print the warnings shown."""
