@@ -139,3 +139,62 @@ def test_cli_live_reads_udp_datagrams(tmp_path, capsys):
             time.sleep(0.002)
     t.join(timeout=60)
     assert codes == [0] and json.loads(out.read_text())["fit"]["n_periods"] >= 9
+
+
+# ---------------------------------------------------------------------------------------
+# the magnetometer's coverage, live
+# ---------------------------------------------------------------------------------------
+_EASY = Target(offset_mg=5.0, gain_ppm=5000.0, angle_deg=0.5)
+
+
+def _mag_run(mag_target):
+    from accelcal.mag import imu_mag_session
+
+    rec = imu_mag_session(n_poses=12, rng=4).recording
+    live = LiveSession(rec.fs, rec.units, target=_EASY, mag_target=mag_target,
+                       mag_field="48uT", mag_units="uT")
+    ups = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for chunk in rec.chunks(200):
+            up = live.add(chunk)
+            if up is not None and up.new_periods:
+                ups.append(up)
+                if up.done:
+                    break
+    return rec, live, ups
+
+
+def test_the_magnetometers_coverage_grows_and_is_part_of_the_target():
+    rec, live, ups = _mag_run(100)  # a target this session cannot reach
+    sections = [u.mag_plan.coverage.sections for u in ups]
+    assert sections[-1] >= sections[0] + 30, sections
+    assert any(u.plan.met for u in ups)  # the accelerometer's target alone is met ...
+    assert not any(u.done for u in ups)  # ... but not the magnetometer's
+    assert all(u.mag_plan.next for u in ups)  # and it says which orientation to add
+    rec, live, ups = _mag_run(40)
+    assert ups[-1].done and ups[-1].mag_plan.met and ups[-1].plan.met
+    assert len(live) < len(rec)  # stopped before the stream's end
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # few still periods so far: the fit says so
+        final = live.finish()
+    assert final.magnetometer.calibration.frame == "accelerometer"
+    assert final.magnetometer.calibration.field == 48.0
+
+
+def test_cli_live_shows_the_magnetometers_coverage(tmp_path, monkeypatch, capsys):
+    session = tmp_path / "s.csv"
+    assert run(["simulate", "imu", "--mag", "-o", str(session), "--seed", "3"]) == 0
+    capsys.readouterr()
+    monkeypatch.setattr(sys, "stdin", io.StringIO(session.read_text()))
+    out = tmp_path / "cal.json"
+    assert run(["live", "-", "-o", str(out), "--field", "48uT", "--target",
+                "5mg,5000ppm,0.5deg", "--mag-target", "60"]) == 0
+    captured = capsys.readouterr()
+    assert "of 100 sections of the sphere (target 60)" in captured.err
+    assert "next orientation:" in captured.err and "(target met)" in captured.err
+    assert "magnetometer (in the accelerometer's axes)" in captured.out
+    doc = json.loads(out.read_text())
+    assert doc["magnetometer"]["field"] == 48.0
+    assert doc["magnetometer"]["coverage"]["sections"] >= 60
+    assert run(["live", "-", "--mag-target", "0"]) == 2

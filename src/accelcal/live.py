@@ -3,7 +3,9 @@
 A session keeps the samples so far (a calibration session is minutes long: a few MB), finds
 the still periods again as time passes (the same detector as `find_still`, so a period is
 seen as it ends), refits with the same `fit` as `calibrate` whenever a period is added, and
-plans the next pose (`accelcal.guide`). On a finished stream its result equals `calibrate` on
+plans the next pose (`accelcal.guide`). Samples with a magnetometer (`Recording.mag`) also
+get its coverage planned then (`accelcal.mag.plan_mag`), and the session is done when both
+targets are met. On a finished stream its result equals `calibrate` on
 the same samples, because it is `calibrate` on them.
 """
 
@@ -36,6 +38,7 @@ class LiveUpdate:
     refusal: str | None
     plan: Plan | None
     done: bool
+    mag_plan: Any = None  # accelcal.mag.MagPlan, when the samples carry a magnetometer
 
 
 class LiveSession:
@@ -53,12 +56,19 @@ class LiveSession:
         The session is `done` when the fit's 1-sigma uncertainties meet it.
     poses : int
         Poses the plan suggests after each update.
+    mag_target : int
+        Equal-area sections (of 100) the magnetometer's field must be seen in, when the
+        samples carry one (`accelcal.mag.plan_mag`).
+    mag_field, mag_units : optional
+        The field strength (``"48uT"``) and the magnetometer's raw units, as for
+        `accelcal.mag.calibrate_mag`.
     """
 
     def __init__(self, fs: float, units: str = "unknown", *,
                  fit_options: FitOptions | None = None,
                  still_options: StillOptions | None = None,
-                 target: Target | None = None, poses: int = 1) -> None:
+                 target: Target | None = None, poses: int = 1, mag_target: int = 70,
+                 mag_field: Any = None, mag_units: str = "unknown") -> None:
         if not (isinstance(fs, (int, float)) and fs > 0):
             raise InputError(f"`fs` must be a positive number, got {fs!r}")
         self.fs = float(fs)
@@ -76,6 +86,8 @@ class LiveSession:
         self._refusal: str | None = None
         self._plan: Plan | None = None
         self._done = False
+        self.mag_target, self.mag_field, self.mag_units = mag_target, mag_field, mag_units
+        self._mag_plan: Any = None
 
     def __len__(self) -> int:
         return self._n
@@ -106,15 +118,34 @@ class LiveSession:
         complete = len(per) if final else int(np.sum(per.stop < self._n - self._tail()))
         new = complete - self._complete
         if new <= 0 and not final:
-            return LiveUpdate(per, 0, self.result, self._refusal, self._plan, self._done)
+            return LiveUpdate(per, 0, self.result, self._refusal, self._plan, self._done,
+                              self._mag_plan)
         self._complete = complete
         first = self._first(per, complete)
         self._refusal = self._refit(first)
         self._plan = plan(first, poses=self.poses, model=self.fit_options.model,
                           target=self.target, fitted=self.result)
-        self._done = self.result is not None and bool(self._plan.met)
+        self._mag_plan = self._plan_mag()
+        self._done = (self.result is not None and bool(self._plan.met)
+                      and (self._mag_plan is None or self._mag_plan.met))
         p, done, refusal = self._plan, self._done, self._refusal
-        return LiveUpdate(per, max(new, 0), self.result, refusal, p, done)
+        return LiveUpdate(per, max(new, 0), self.result, refusal, p, done, self._mag_plan)
+
+    _MAG_POINTS = 4000  # magnetometer samples the live coverage is fitted on (evenly)
+
+    def _plan_mag(self) -> Any:
+        """The magnetometer's coverage and orientations to add (None without one)."""
+        mag = self.recording().mag
+        if mag is None or len(mag) < 10:
+            return None
+        from .mag import plan_mag
+
+        pick = np.linspace(0, len(mag) - 1, min(len(mag), self._MAG_POINTS)).astype(np.int64)
+        try:
+            return plan_mag(mag[pick], field=self.mag_field, raw_units=self.mag_units,
+                            poses=self.poses, target_sections=self.mag_target)
+        except InsufficientDataError:  # refused for its values: no coverage to show yet
+            return None
 
     def _tail(self) -> int:
         """Samples at the end within which a period may still grow."""
@@ -157,11 +188,21 @@ class LiveSession:
         return None
 
     def finish(self) -> Any:
-        """`calibrate` on every sample: the result `accelcal calibrate` gives the same file."""
+        """`calibrate` on every sample: the result `accelcal calibrate` gives the same file
+        (with a magnetometer, an `accelcal.imu.ImuResult` with it fitted on top)."""
         from .pipeline import calibrate
 
         o, s = self.fit_options, self.still_options
-        return calibrate(self.recording(), model=o.model, solver=o.solver, units=o.units,
-                         gravity=o.gravity, loss=o.loss, temperature=o.temperature,
-                         raw_units=o.raw_units, window=s.window, threshold=s.threshold,
-                         min_duration=s.min_duration)
+        rec = self.recording()
+        res = calibrate(rec, model=o.model, solver=o.solver, units=o.units,
+                        gravity=o.gravity, loss=o.loss, temperature=o.temperature,
+                        raw_units=o.raw_units, window=s.window, threshold=s.threshold,
+                        min_duration=s.min_duration)
+        if rec.mag is None:
+            return res
+        from .imu import ImuResult
+        from .mag import calibrate_mag
+
+        return ImuResult(res, None, calibrate_mag(rec.mag, accel=res, time=rec.time,
+                                                  field=self.mag_field,
+                                                  raw_units=self.mag_units, loss=o.loss))

@@ -48,8 +48,9 @@ def register(sub: Any) -> None:
         description="Read samples as they arrive, find still periods as they end, refit, "
                     "and show the uncertainties against the target and the next pose. When "
                     "the target is met, write the calibration (-o) and stop. It calibrates "
-                    "the accelerometer (gyro columns are read past; calibrate the recorded "
-                    "session for the gyroscope).")
+                    "the accelerometer, and the magnetometer when the header names mx, my, "
+                    "mz columns (gyro columns are read past; calibrate the recorded session "
+                    "for the gyroscope).")
     v.add_argument("source", help="- (stdin), serial:///dev/ttyUSB0?baud=115200, or "
                                   "udp://HOST:PORT")
     output_flag(v, "-o", "--output", help="calibration JSON to write when done")
@@ -65,6 +66,16 @@ def register(sub: Any) -> None:
     v.add_argument("--until-end", action="store_true",
                    help="read the whole stream even after the target is met")
     v.add_argument("--quiet", action="store_true", help="print only the final result")
+    from ..mag import MAG_RAW_UNITS, MAG_TARGET_SECTIONS
+
+    g = v.add_argument_group("magnetometer (when the header names mx, my, mz columns: its "
+                             "coverage is shown as it grows, and is part of the target)")
+    g.add_argument("--mag-target", type=int, default=MAG_TARGET_SECTIONS, metavar="N",
+                   help="equal-area sections of the sphere (of 100) the field should be seen "
+                        f"in, every axis direction among them (default {MAG_TARGET_SECTIONS})")
+    g.add_argument("--field", help="the local field strength with its units (48uT)")
+    g.add_argument("--mag-raw-units", choices=[u for u in MAG_RAW_UNITS if u != "unknown"],
+                   default="unknown", help="what the magnetometer reports")
     json_flag(v, "the final result")
     fit_flags(v)
     still_flags(v)
@@ -196,6 +207,7 @@ class _Layout:
     def __init__(self, columns: str | None) -> None:
         self.names = None if columns is None else [c.strip() for c in columns.split(",")]
         self.index: tuple[int | None, list[int]] | None = None
+        self.mag: list[int] | None = None  # the magnetometer's columns, from the header
         self.time_divisor = 1.0  # "time_ms" -> 1000: seconds are what the session takes
 
     def header(self, fields: list[str]) -> bool:
@@ -205,6 +217,7 @@ class _Layout:
         if all(is_number(f) for f in fields):
             return False
         self.index = _roles(fields, self.names)
+        self.mag = _mag_roles(fields)
         if self.index[0] is not None:
             from ..io._columns import _time_hint
 
@@ -243,6 +256,18 @@ def _roles(fields: list[str], names: list[str] | None) -> tuple[int | None, list
     return roles.get("time"), [roles[a] for a in "xyz"]
 
 
+def _mag_roles(fields: list[str]) -> list[int] | None:
+    """Indices of a header's magnetometer columns (mx, my, mz, found by name), or None."""
+    from ..io._columns import column_role
+
+    roles: dict[str, int] = {}
+    for i, name in enumerate(fields):
+        role = column_role(name)
+        if role in ("mx", "my", "mz"):
+            roles.setdefault(role, i)
+    return [roles[a] for a in ("mx", "my", "mz")] if len(roles) == 3 else None
+
+
 def _fields(text: str) -> list[str]:
     """The fields of a line: split at commas, else tabs, else semicolons, else spaces."""
     for sep in (",", "\t", ";"):
@@ -251,8 +276,10 @@ def _fields(text: str) -> list[str]:
     return _WHITESPACE.split(text)
 
 
-def _samples(lines: Iterator[str], layout: _Layout) -> Iterator[tuple[np.ndarray, Any]]:
-    """Blocks of (n, 3) samples and their times (or None) parsed from the lines."""
+def _samples(lines: Iterator[str], layout: _Layout
+             ) -> Iterator[tuple[np.ndarray, Any, np.ndarray | None]]:
+    """Blocks of (n, 3) samples, their times (or None) and the magnetometer's (n, 3)
+    samples (or None) parsed from the lines."""
     rows: list[list[str]] = []
     first = True
     for line in lines:
@@ -272,19 +299,22 @@ def _samples(lines: Iterator[str], layout: _Layout) -> Iterator[tuple[np.ndarray
         yield _parse(rows, layout)
 
 
-def _parse(rows: list[list[str]], layout: _Layout) -> tuple[np.ndarray, Any]:
+def _parse(rows: list[list[str]], layout: _Layout) -> tuple[np.ndarray, Any, Any]:
     t_col, xyz = layout.fields(rows[0])
+    used = xyz + (layout.mag or [])
     try:
         acc = np.array([[float(r[i]) for i in xyz] for r in rows])
         t = None if t_col is None else (
             np.array([float(r[t_col]) for r in rows]) / layout.time_divisor)
+        mag = None if layout.mag is None else np.array([[float(r[i]) for i in layout.mag]
+                                                        for r in rows])
     except (ValueError, IndexError):
         from ..io._source import is_number
 
-        bad = next(r for r in rows if len(r) <= max(xyz) or not all(map(is_number, r)))
+        bad = next(r for r in rows if len(r) <= max(used) or not all(map(is_number, r)))
         raise InputError(f"a sample line is not numbers in the layout of the first: "
                          f"{','.join(bad)!r}") from None
-    return acc, t
+    return acc, t, mag
 
 
 # ---------------------------------------------------------------------------------------
@@ -302,22 +332,30 @@ def _cmd_live(args: argparse.Namespace) -> int:
     fit_kw = fit_keywords(args)
     session = None
     layout = _Layout(args.columns)
-    pending: list[tuple[np.ndarray, Any]] = []
+    pending: list[tuple[np.ndarray, Any, Any]] = []
+    if not 1 <= args.mag_target <= 100:
+        raise InputError(f"--mag-target must be from 1 to 100 sections, got {args.mag_target}")
+    if args.field is not None:
+        from ..mag import parse_field
+
+        parse_field(args.field)  # a bad field strength is refused before any sample
     try:
-        for acc, t in _samples(_lines(src), layout):
+        for acc, t, mag in _samples(_lines(src), layout):
             if session is None:
-                pending.append((acc, t))
-                fs = _rate(args.fs, pending)
+                pending.append((acc, t, mag))
+                fs = _rate(args.fs, [(a, tt) for a, tt, _ in pending])
                 if fs is None:
                     continue
                 session = LiveSession(fs, args.raw_units, target=target,
                                       fit_options=FitOptions(**fit_kw),
-                                      still_options=StillOptions(**still_keywords(args)))
+                                      still_options=StillOptions(**still_keywords(args)),
+                                      mag_target=args.mag_target, mag_field=args.field,
+                                      mag_units=args.mag_raw_units)
                 chunks, pending = pending, []
             else:
-                chunks = [(acc, t)]
-            for a, tt in chunks:
-                if _feed(session, a, tt, args) and not args.until_end:
+                chunks = [(acc, t, mag)]
+            for a, tt, m in chunks:
+                if _feed(session, a, tt, m, args) and not args.until_end:
                     return _finish(session, args)
     except KeyboardInterrupt:
         if session is not None and args.save_on_interrupt and args.output:
@@ -366,11 +404,12 @@ def _rate(fs: float | None, pending: list[tuple[np.ndarray, Any]]) -> float | No
     return float(1.0 / dt)
 
 
-def _feed(session: Any, acc: np.ndarray, t: Any, args: argparse.Namespace) -> bool:
+def _feed(session: Any, acc: np.ndarray, t: Any, mag: Any, args: argparse.Namespace) -> bool:
     """Add samples; print what changed; True once the target is met."""
     from ..recording import Recording
 
-    up = session.add(Recording(acc=acc, fs=session.fs, units=args.raw_units, time=t))
+    up = session.add(Recording(acc=acc, fs=session.fs, units=args.raw_units, time=t,
+                               mag=mag))
     if up is None or not up.new_periods:
         return False
     if not args.quiet:
@@ -391,6 +430,13 @@ def _status(up: Any) -> str:
             lines.append(f"not yet: {up.refusal.split(';')[0]}")
         if p.next and not p.met:
             lines.append(f"next pose: {p.next[0].description}")
+    m = getattr(up, "mag_plan", None)
+    if m is not None:
+        cov = m.coverage
+        lines.append(f"magnetometer: {cov.sections} of {cov.total} sections of the sphere "
+                     f"(target {m.target_sections})" + (" (target met)" if m.met else ""))
+        if m.next and not m.met:
+            lines.append(f"next orientation: {m.next[0].description}")
     return "\n".join(lines)
 
 
@@ -429,11 +475,13 @@ def _finish(session: Any, args: argparse.Namespace) -> int:
     if args.report:
         from ..report import write_report
 
-        write_report(args.report, res)
+        rec = session.recording()
+        write_report(args.report, res, mag_recording=rec if rec.mag is not None else None)
     if args.json:
         print_json(res.to_dict())
         return 0
+    from ..imu import ImuResult
     from ..summary import format_result
 
-    print(format_result(res))
+    print(str(res) if isinstance(res, ImuResult) else format_result(res))
     return 0
