@@ -680,9 +680,10 @@ def mag_sphere_figure(
             half = covered[50:] if lower else covered[:50]
             ax.set_title(f"{'-z' if lower else '+z'} hemisphere (seen from above): "
                          f"{int(half.sum())} of 50 sections", fontsize=10)
-        axes[0].text(0.0, 1.13, f"{title}: {int(covered.sum())} of {len(covered)} "
-                                  "sections covered (filled)", fontsize=11, ha="left",
-                     va="bottom", transform=axes[0].transAxes)
+        top = axes[0].get_position().y1 + 0.36 / fig.get_figheight()  # above the titles
+        fig.text(0.3 / _WIDTH, top, f"{title}: {int(covered.sum())} of {len(covered)} "
+                                    "sections covered (filled)", fontsize=11, ha="left",
+                 va="bottom")
     return fig
 
 
