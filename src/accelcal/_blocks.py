@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from . import _kernels
 from ._errors import InputError
+from ._kernel_path import kernels as _kernels
 from ._units import MAX_RAW
 from .recording import Recording
 

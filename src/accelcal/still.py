@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from . import _kernels
 from ._blocks import _PARALLEL_PARTS as _PARALLEL_BLOCKS
 from ._blocks import BLOCKS_PER_WINDOW as _BLOCKS_PER_WINDOW
 from ._blocks import _Blocks, _Rails, _threads, as_samples, in_parts, kept_under
 from ._errors import InputError
+from ._kernel_path import kernels as _kernels
 from ._periods import StillPeriods, still_from_points
 from ._units import MAX_RAW, POSE_NAMES, convert
 from .recording import Recording, RecordingStream
