@@ -1,4 +1,5 @@
-"""The compiled per-block reductions against plain numpy."""
+"""The per-block reductions in use (compiled, or numpy: `ACCELCAL_KERNELS`) against plain
+numpy."""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import accelcal
-from accelcal import InputError, Recording, RecordingStream, _blocks, _kernels, simulate
+from accelcal import InputError, Recording, RecordingStream, _blocks, simulate
+from accelcal._kernel_path import kernels as _kernels
 from accelcal.io import read
 from accelcal.pipeline import to_stream
 from accelcal.still import find_still

@@ -16,6 +16,7 @@ own ask ``hasattr(kernels, name)`` first.
 from __future__ import annotations
 
 import functools
+import importlib
 import os
 from types import ModuleType
 
@@ -35,14 +36,14 @@ def _pick(setting: str) -> tuple[ModuleType, str]:
                          "compiled (the C extension) or auto, or leave it unset")
     if setting != "numpy":
         try:
-            from . import _kernels
+            compiled = importlib.import_module(f"{__package__}._kernels")
         except ImportError as exc:
             if setting == "compiled":
                 raise InputError(f"{KERNELS_ENV}=compiled, but accelcal's compiled extension "
                                  f"is not built ({exc}): reinstall accelcal where a C "
                                  f"compiler is found, or unset {KERNELS_ENV}") from exc
         else:
-            return _kernels, "compiled C"
+            return compiled, "compiled C"
     from . import _kernels_py
 
     why = f"{KERNELS_ENV}=numpy" if setting == "numpy" else "no compiled extension"

@@ -181,14 +181,16 @@ def run_sums(n: Any, mean: Any, m2: Any, temp: Any, lo: Any, hi: Any, k: int, cn
               for b, name in ((c1, "c1"), (c2, "c2")))
     sel = np.repeat(lo - (np.cumsum(lens) - lens), lens) + np.arange(rows)
     w = n[sel].astype(np.float64)
-    c = mean[sel] - mean[np.repeat(lo, lens)]
+    with np.errstate(over="ignore", invalid="ignore"):
+        c = mean[sel] - mean[np.repeat(lo, lens)]
     t = temp[sel].astype(np.float64)
     ok = np.isfinite(t)
-    _cumsum(w, cn)
-    _cumsum(c * w[:, None], c1)
-    _cumsum(m2[sel].astype(np.float64) + c * c * w[:, None], c2)
-    _cumsum(np.where(ok, t, 0.0) * w, ct)
-    _cumsum(np.where(ok, w, 0.0), ctn)
+    with np.errstate(over="ignore", invalid="ignore"):
+        _cumsum(w, cn)
+        _cumsum(c * w[:, None], c1)
+        _cumsum(m2[sel].astype(np.float64) + c * c * w[:, None], c2)
+        _cumsum(np.where(ok, t, 0.0) * w, ct)
+        _cumsum(np.where(ok, w, 0.0), ctn)
     return bool(ok.any())
 
 
@@ -222,7 +224,8 @@ def range_median(m2: Any, n: Any, lo: Any, hi: Any, k: int, out: Any) -> None:
         x = m2[sel, j].astype(np.float64) / dof
         s = x[np.lexsort((x, seg))]  # sorted within each range, NaN last
         med = s[mid]
-        med[even] = (s[mid[even] - 1] + med[even]) / 2.0
+        with np.errstate(invalid="ignore"):  # inf - inf
+            med[even] = (s[mid[even] - 1] + med[even]) / 2.0
         res[:, j] = np.where(np.logical_or.reduceat(np.isnan(x), starts), np.nan, med)
 
 
@@ -237,12 +240,12 @@ def block_mean(x: Any, m: int, size: int, out: Any) -> None:
     ok = np.isfinite(x)
     v = np.where(ok, x, 0.0)  # + 0.0 leaves a sum as it is (it starts at +0.0)
     total, count = np.zeros(nb), np.zeros(nb, dtype=np.int64)
-    for i in range(min(size, m)):
-        part = slice(i, m, size)
-        b = (m - i + size - 1) // size  # the blocks holding a sample i
-        total[:b] += v[part]
-        count[:b] += ok[part]
-    with np.errstate(invalid="ignore"):
+    with np.errstate(over="ignore", invalid="ignore"):
+        for i in range(min(size, m)):
+            part = slice(i, m, size)
+            b = (m - i + size - 1) // size  # the blocks holding a sample i
+            total[:b] += v[part]
+            count[:b] += ok[part]
         res[:] = np.where(count > 0, total / count, np.nan)
 
 
