@@ -634,6 +634,7 @@ def test_console_script(lab: dict[str, Path]) -> None:
     version = subprocess.run([exe, "--version"], capture_output=True, text=True, timeout=60)
     assert version.returncode == 0
     assert accelcal.__version__ in version.stdout
+    assert re.fullmatch(r"accelcal \S+ \(kernels: (compiled C|numpy; .+)\)\n", version.stdout)
     done = subprocess.run([exe, "still", str(lab["x"]), "--json"], capture_output=True,
                           text=True, timeout=60)
     assert done.returncode == 0, done.stderr

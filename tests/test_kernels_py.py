@@ -433,3 +433,28 @@ def test_real_files_give_the_same_periods_on_the_numpy_path(rel, monkeypatch):
     want = find_still(list(rec.chunks(4099)))
     monkeypatch.setenv(KERNELS_ENV, "numpy")
     _same_periods(find_still(list(rec.chunks(4099))), want)
+
+
+def test_version_says_which_kernels_run(monkeypatch, capsys):
+    from accelcal.cli import run
+
+    monkeypatch.setenv(KERNELS_ENV, "numpy")
+    assert run(["--version"]) == 0
+    assert capsys.readouterr().out == \
+        f"accelcal {accelcal.__version__} (kernels: numpy; ACCELCAL_KERNELS=numpy)\n"
+    monkeypatch.setitem(__import__("sys").modules, "accelcal._kernels", None)
+    monkeypatch.delenv(KERNELS_ENV)
+    _kernel_path._pick.cache_clear()
+    assert run(["--version"]) == 0
+    assert capsys.readouterr().out.endswith("(kernels: numpy; no compiled extension)\n")
+    monkeypatch.setenv(KERNELS_ENV, "fast")
+    assert run(["--version"]) == 2
+    out = capsys.readouterr()
+    assert out.out == "" and out.err == ("accelcal: error: ACCELCAL_KERNELS='fast': give numpy "
+                                         "(the pure-numpy kernels), compiled (the C extension) "
+                                         "or auto, or leave it unset\n")
+    monkeypatch.undo()
+    _kernel_path._pick.cache_clear()
+    if _kernel_path.active()[0] is not _kernels_py:
+        assert run(["--version"]) == 0
+        assert capsys.readouterr().out.endswith(" (kernels: compiled C)\n")

@@ -162,6 +162,28 @@ class _CommandParser(argparse.ArgumentParser):
             self._intermixing = False
 
 
+class _Version(argparse.Action):
+    """``--version``: the version and which kernels the still detector runs (compiled C or
+    numpy), found only when asked."""
+
+    def __init__(self, option_strings: Sequence[str], version: str, dest: str = argparse.SUPPRESS,
+                 default: Any = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=default,
+                         help=help or "show the version and the kernels in use, then exit")
+        self.version = version
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: Any, values: Any,
+                 option_string: str | None = None) -> None:
+        from .._kernel_path import describe
+
+        try:
+            kernels = describe()
+        except InputError as exc:
+            parser.exit(2, f"accelcal: error: {exc}\n")
+        print(f"{self.version} (kernels: {kernels})")
+        parser.exit()
+
+
 def _parser() -> argparse.ArgumentParser:
     import importlib
 
@@ -172,7 +194,7 @@ def _parser() -> argparse.ArgumentParser:
         description="Calibrate MEMS accelerometers from still periods.",
         allow_abbrev=False,
     )
-    p.add_argument("--version", action="version", version=f"accelcal {__version__}")
+    p.add_argument("--version", action=_Version, version=f"accelcal {__version__}")
     sub = p.add_subparsers(title="commands", metavar="COMMAND", dest="command",
                            parser_class=_CommandParser)
     for name in _COMMANDS:  # in the order `accelcal --help` lists them
