@@ -15,9 +15,10 @@ import pytest
 PUBLIC = {
     "accelcal": [
         "AccelcalError", "AccelcalWarning", "Calibration", "CalibrationResult",
-        "ConvergenceError", "InputError", "InsufficientDataError", "Notice", "Recording",
-        "RecordingStream", "Status", "StillPeriods", "TemperatureTerms", "__version__", "allan",
-        "calibrate", "calibrate_imu", "find_still", "plan", "read", "scan"],
+        "ConvergenceError", "ImuCalibration", "InputError", "InsufficientDataError", "Notice",
+        "Recording", "RecordingStream", "Status", "StillPeriods", "TemperatureTerms",
+        "__version__", "allan", "calibrate", "calibrate_imu", "find_still", "plan", "read",
+        "scan"],
     "accelcal.model": [
         "Calibration", "FORMAT_NAME", "FORMAT_VERSION", "MODELS", "RAW_UNITS",
         "STANDARD_GRAVITY", "TemperatureTerms", "UNITS", "calibration_document",
@@ -44,8 +45,9 @@ PUBLIC = {
         "MagUncertainty", "WmmField", "calibrate_mag", "coverage_of", "dip_residuals",
         "field_at", "imu_mag_session", "mag_session", "norm_residuals", "parse_field",
         "random_mag", "section_of"],
-    "accelcal.imu": ["GYRO_UNITS", "GyroOptions", "ImuResult", "calibrate_imu", "gyro_section",
-                     "join_gyro"],
+    "accelcal.imu": ["GYRO_UNITS", "GyroOptions", "ImuCalibration", "ImuResult",
+                     "calibrate_imu", "gyro_section", "join_gyro"],
+    "accelcal.imu_calibration": ["ImuCalibration"],
     "accelcal.guide": ["Plan", "Suggestion", "Target", "describe_direction", "plan",
                        "sigma_text"],
     "accelcal.live": ["LiveSession", "LiveUpdate"],
@@ -59,15 +61,17 @@ PUBLIC = {
         "DEVICE_SUFFIXES", "POSE_NAMES", "TableWriter", "output_format", "read", "read_mag",
         "read_table", "scan", "scan_table", "write_table"],
     "accelcal.export": [
-        "ExportResult", "FORMATS", "GYRO_FORMATS", "export", "export_gyro", "kalibr_noise",
-        "kalibr_noise_yaml", "parse", "parse_gyro", "still_means", "still_temperatures"],
+        "ExportResult", "FORMATS", "GYRO_FORMATS", "IMU_FORMATS", "export", "export_gyro",
+        "export_imu", "kalibr_noise", "kalibr_noise_yaml", "parse", "parse_gyro", "parse_imu",
+        "still_means", "still_temperatures"],
     "accelcal.report": [
         "render_refusal", "render_report", "write_allan_plot", "write_refusal_report",
         "write_report"],
     "accelcal.simulate": [
         "Sensor", "Simulation", "free_living", "lab_session", "random_directions",
         "random_sensor", "tumble", "write_cwa"],
-    "accelcal.batch": ["BatchProgress", "Verdict", "batch", "exit_code", "expand_inputs"],
+    "accelcal.batch": ["BatchProgress", "BatchRow", "Verdict", "batch", "exit_code",
+                       "expand_inputs"],
     "accelcal.pipeline": [
         "calibrate", "calibrate_spec", "iter_calibrated", "sha256_of", "sha256_soon",
         "to_stream"],
@@ -75,6 +79,7 @@ PUBLIC = {
     "accelcal.bounds": ["GYRO_GROUPS", "TRIANGULAR_NAMES", "cramer_rao_bound",
                         "gyro_cramer_rao_bound", "gyro_errors", "gyro_sigmas"],
     "accelcal.gravity": ["normal_gravity"],
+    "accelcal.datasets": ["EXAMPLES", "SEED_ROWS", "write_examples"],
     "accelcal.cli": ["main", "run"],
 }
 
@@ -103,6 +108,9 @@ def test_the_package_face_is_the_same_objects_as_the_modules():
     assert accelcal.find_still is still.find_still
     assert accelcal.CalibrationResult is fit.CalibrationResult
     assert accelcal.Recording is recording.Recording
+    from accelcal import imu, imu_calibration
+
+    assert accelcal.ImuCalibration is imu.ImuCalibration is imu_calibration.ImuCalibration
 
 
 def test_the_version_is_the_packages_metadata():
