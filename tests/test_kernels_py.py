@@ -318,17 +318,16 @@ def test_the_setting_picks_the_kernels(monkeypatch):
     assert _kernel_path.describe() == "numpy; ACCELCAL_KERNELS=numpy"
     monkeypatch.setenv(KERNELS_ENV, " NumPy ")
     assert _kernel_path.describe() == "numpy; ACCELCAL_KERNELS=numpy"
-    for setting in ("", "auto", "compiled"):
-        monkeypatch.setenv(KERNELS_ENV, setting)
-        if setting == "compiled" or _kernel_path.active()[0] is not _kernels_py:
-            c = _compiled()
-            assert kernels.block_stats is c.block_stats
-            assert _kernel_path.describe() == "compiled C"
     monkeypatch.setenv(KERNELS_ENV, "fortran")
     with pytest.raises(InputError, match=r"ACCELCAL_KERNELS='fortran': give numpy"):
         kernels.block_stats  # noqa: B018
     with pytest.raises(InputError, match="ACCELCAL_KERNELS='fortran'"):
         find_still(np.zeros((1000, 3)), fs=100.0)
+    c = _compiled()  # where the extension is built, it runs unless numpy is asked for
+    for setting in ("", "auto", "compiled"):
+        monkeypatch.setenv(KERNELS_ENV, setting)
+        assert kernels.block_stats is c.block_stats
+        assert _kernel_path.describe() == "compiled C"
 
 
 def test_without_the_extension_numpy_runs_and_says_so(monkeypatch):
