@@ -46,15 +46,15 @@ jobs:
         with:
           python-version: "3.12"
       - run: pipx run build --sdist
-      - name: install the sdist with the compiler hidden; the numpy kernels run
+      - name: install the sdist with the compiler hidden; the test suite on the numpy kernels
         run: |
           python -m venv /tmp/nocc
-          CC=false /tmp/nocc/bin/pip install dist/*.tar.gz pytest hypothesis
+          CC=false /tmp/nocc/bin/pip install "$(echo dist/*.tar.gz)[test]"
           /tmp/nocc/bin/accelcal --version | tee version.txt
           grep -q "kernels: numpy; no compiled extension" version.txt
-          cd /tmp && /tmp/nocc/bin/accelcal demo > /dev/null
-          /tmp/nocc/bin/python -m pytest -q -p no:cacheprovider \
-            "$GITHUB_WORKSPACE/tests/test_kernels.py" "$GITHUB_WORKSPACE/tests/test_still.py"
+          (cd /tmp && /tmp/nocc/bin/accelcal demo > /dev/null)
+          PATH="/tmp/nocc/bin:$PATH" /tmp/nocc/bin/python -m pytest -q -p no:cacheprovider \
+            "$GITHUB_WORKSPACE/tests"
       - uses: actions/upload-artifact@v4
         with:
           name: sdist
