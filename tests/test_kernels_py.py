@@ -11,7 +11,9 @@ chunks, real files) must be the same on either path.
 from __future__ import annotations
 
 import itertools
+import re
 from dataclasses import fields, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -310,6 +312,18 @@ def test_the_numpy_kernels_are_the_compiled_ones_by_name():
                          "accelcal._kernels_py: add one (the same results to the bit), or "
                          "list them in COMPILED_ONLY when their callers fall back to numpy "
                          "code of their own")
+
+
+def test_every_module_takes_the_kernels_from_the_one_place():
+    """A module that imported `accelcal._kernels` itself would fail to import where the
+    extension is not built: all take `kernels` from `accelcal._kernel_path`."""
+    direct = re.compile(r"^\s*(from\s+\.+\s+import\s+([\w\s,()]*\b)?_kernels\b(?!_)|"
+                        r"(from|import)\s+accelcal\._kernels\b(?!_))", re.M)
+    root = Path(accelcal.__file__).parent
+    found = [str(p.relative_to(root)) for p in sorted(root.rglob("*.py"))
+             if p.name != "_kernel_path.py" and direct.search(p.read_text(encoding="utf-8"))]
+    assert not found, (f"{found} import accelcal._kernels directly: write `from "
+                       "._kernel_path import kernels as _kernels` (with `..` in a subpackage)")
 
 
 def test_the_setting_picks_the_kernels(monkeypatch):
