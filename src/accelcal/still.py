@@ -7,7 +7,12 @@ After the pass (which needs memory proportional to the number of blocks, not sam
 1. a window (``window`` seconds, sliding by one block) is still when the standard deviation
    of every axis is below the threshold; a block is still when a still window covers it;
 2. runs of still blocks become periods, split wherever the merged standard deviation of the
-   run would exceed the threshold (a slow rotation is not a pose);
+   run would exceed the threshold (a slow rotation is not a pose), unless the run's level
+   wanders (`accelcal._wander.wandering`: a minute or more whose block means move slowly
+   and alike along gravity and across it, as a bias's random walk moves them over hours;
+   a turn moves them across gravity only); the edge blocks of a period that depart from
+   the rest (motion onset) are trimmed, in a wandering run against the next 8 windows only,
+   so that a 3-h rest stays one period however far its level wanders;
 3. blocks that are flat on all three axes (imputed or idle-sleep data) or that touch the
    sensor's range (saturation) are never still; periods shorter than ``min_duration`` go.
 
@@ -30,6 +35,7 @@ from ._blocks import _Blocks, _Rails, _threads, as_samples, in_parts, kept_under
 from ._errors import InputError
 from ._periods import StillPeriods, still_from_points
 from ._units import MAX_RAW, POSE_NAMES, convert
+from ._wander import centre_of, wandering
 from .recording import Recording, RecordingStream
 
 __all__ = ["POSE_NAMES", "Detection", "StillPeriods", "detect", "find_still", "still_from_points"]
@@ -39,6 +45,7 @@ _THRESHOLD_FACTOR = 4.0
 _MIN_THRESHOLD_G = 0.005
 _MAX_THRESHOLD_G = 0.040
 _TEMP_STEP = 1.0  # degC: the widest temperature span of one period
+_TRIM_REACH = 8 * _BLOCKS_PER_WINDOW  # blocks an edge block is compared with (8 windows)
 # the block table's columns the compiled kernels read, as they read them
 _SUM_COLUMNS = (("n", np.int32), ("mean", np.float64), ("m2", np.float32), ("temp", np.float32))
 
@@ -258,16 +265,19 @@ def _batches(ranges: np.ndarray, rows: int = 1 << 17) -> Iterable[np.ndarray]:
 
 
 def _periods_of(b, ranges: np.ndarray, thr: float, bsize: int, total: int,
-                split: bool = True) -> dict[str, np.ndarray]:
+                split: bool = True, centre: np.ndarray | None = None
+                ) -> dict[str, np.ndarray]:
     """The periods of still ranges, batch by batch: split, trimmed and cut at temperature
-    steps (with `split`; GGIR's windows are taken as they are)."""
+    steps (with `split`; GGIR's windows are taken as they are). `centre` is the sensor's
+    centre in raw units (`accelcal._wander.centre_of`; default zero)."""
+    centre = np.zeros(3) if centre is None else centre
     out = []
     for part in _batches(ranges):
         rs = _RunStats(b, *part.T)
         pieces = part
         if split:
             pieces = _split_temperature_all(b["temp"], _trim_all(rs, b, _split_all(
-                rs, part, thr, b["pose"])))
+                rs, b, part, thr, centre), centre=centre))
         out.append(_rows(rs, b, pieces, bsize, total))
     if not out:
         return _rows(None, b, ranges, bsize, total)
@@ -555,7 +565,8 @@ def _detect(found: Detection, b, window, threshold, min_duration, range_limit, m
     for k in range(w):  # a block is still when any still window covers it
         still[k: k + len(wstill)] |= wstill
     still &= ~bad
-    rows = _periods_of(b, _ranges(still, idx), thr, bsize, total)
+    centre = centre_of(b["mean"], still, units)
+    rows = _periods_of(b, _ranges(still, idx), thr, bsize, total, centre=centre)
     long = rows["t_stop"] - rows["t_start"] >= min_duration - 0.5 / fs
     return _table({k: v[long] for k, v in rows.items()}, units, thr, info)
 
@@ -570,17 +581,27 @@ def _ranges(still: np.ndarray, idx: np.ndarray) -> np.ndarray:
     return np.column_stack([starts, ends]).astype(np.int64)
 
 
-def _split_all(rs: _RunStats, ranges: np.ndarray, thr: float, pose: np.ndarray) -> np.ndarray:
+def _split_all(rs: _RunStats, b, ranges: np.ndarray, thr: float, centre: np.ndarray
+               ) -> np.ndarray:
     """`_split_run` of every range: those within the threshold with one pose label stay
-    whole (decided at once); the others are split one by one."""
+    whole (decided at once), and so do those of one label whose level wanders beyond the
+    threshold without turning (`accelcal._wander.wandering`: a bias's random walk over
+    hours); the others are split one by one."""
     if not len(ranges):
         return ranges
+    pose = b["pose"]
     i, j = ranges.T
     _, _, sd, _ = rs.stats_many(i, j)
     a = int(i[0])  # label changes over the blocks of these ranges only
     p = pose[a:int(j[-1])]
     changes = np.concatenate([[0], np.cumsum(p[1:] != p[:-1])])
-    whole = np.all(sd <= thr, axis=1) & (changes[j - 1 - a] == changes[i - a])
+    one_pose = changes[j - 1 - a] == changes[i - a]
+    whole = np.all(sd <= thr, axis=1) & one_pose
+    if whole.all():
+        return ranges
+    wide = np.flatnonzero(~whole & one_pose)
+    if len(wide):
+        whole[wide] = wandering(b, ranges[wide], centre)
     if whole.all():
         return ranges
     out: list[tuple[int, int]] = []
@@ -590,19 +611,30 @@ def _split_all(rs: _RunStats, ranges: np.ndarray, thr: float, pose: np.ndarray) 
     return np.array(out, dtype=np.int64).reshape(-1, 2)
 
 
-def _trim_all(rs: _RunStats, b, pieces: np.ndarray, z_max: float = 3.0) -> np.ndarray:
+def _trim_all(rs: _RunStats, b, pieces: np.ndarray, z_max: float = 3.0, *,
+              centre: np.ndarray | None = None, reach: int = _TRIM_REACH) -> np.ndarray:
     """Drop edge blocks whose mean departs from the rest of their piece (motion onset).
 
     The test uses the within-block variance (the median over the piece's blocks, immune to
     between-block shifts): an edge block goes when its mean differs from the mean of the
-    remaining blocks by more than `z_max` standard errors on any axis. Each step tests the
-    first block, and the last only when the first stays; pieces of more than two blocks
-    step together until none changes.
+    remaining blocks by more than `z_max` standard errors on any axis. In a piece whose
+    level wanders (`accelcal._wander.wandering`, with the sensor's `centre`, raw units;
+    zero by default) the remaining blocks are the next `reach` only: a move's onset departs
+    from the blocks beside it, while a level that wanders (a random walk of the bias over
+    hours) departs from blocks far away, so that against the whole of a long piece every
+    edge would depart, block after block. Each step tests the first block, and the last
+    only when the first stays; pieces of more than two blocks step together until none
+    changes.
     """
     out = pieces.copy()
     live = np.flatnonzero(pieces[:, 1] - pieces[:, 0] > 2)
     if not len(live):
         return out
+    span = np.full(len(pieces), np.iinfo(np.int64).max // 4)  # the whole piece
+    long = np.flatnonzero(pieces[:, 1] - pieces[:, 0] > reach + 1)  # others: the same
+    if len(long):
+        centre = np.zeros(3) if centre is None else centre
+        span[long[wandering(b, pieces[long], centre)]] = reach
     wvar = np.empty((len(live), 3))
     lo, hi = np.ascontiguousarray(pieces[live, 0]), np.ascontiguousarray(pieces[live, 1])
 
@@ -621,12 +653,13 @@ def _trim_all(rs: _RunStats, b, pieces: np.ndarray, z_max: float = 3.0) -> np.nd
         return np.any(z > z_max, axis=1)
 
     while len(live):
-        i, j = out[live, 0], out[live, 1]
-        first = departs(i, i + 1, j, wvar)
+        i, j, far = out[live, 0], out[live, 1], span[live]
+        first = departs(i, i + 1, np.minimum(j, i + 1 + far), wvar)
         last = np.zeros_like(first)
         rest = ~first
         if rest.any():
-            last[rest] = departs(j[rest] - 1, i[rest], j[rest] - 1, wvar[rest])
+            i, j, far = i[rest], j[rest], far[rest]
+            last[rest] = departs(j - 1, np.maximum(i, j - 1 - far), j - 1, wvar[rest])
         out[live[first], 0] += 1
         out[live[last], 1] -= 1
         keep = (first | last) & (out[live, 1] - out[live, 0] > 2)
