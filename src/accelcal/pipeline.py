@@ -134,7 +134,12 @@ def calibrate(
         ``"+01:00"``), over the zone the file states: the provenance's metadata and the
         report show times in it (`accelcal.io.read`).
     window, threshold, min_duration
-        Still detector settings (`accelcal.find_still`).
+        Still detector settings (`accelcal.find_still`). At the defaults (1-s windows,
+        periods of 2 s or more), when the periods found cannot support the model and hold
+        under a quarter of the recording (a sensor turned by hand with short pauses), they
+        are found again in 0.25-s windows of 0.5 s or more, and a fit of those is kept
+        when it is clean, with a warning of kind ``"windows_shortened"`` that says so (and
+        ``provenance["windows_shortened"]``).
     method : {"accelcal", "ggir"}
         "ggir" reproduces GGIR's auto-calibration (van Hees et al. 2014): non-overlapping
         10-s windows with every axis' standard deviation below 13 mg, the sphere criterion
@@ -221,6 +226,79 @@ def _still_periods(data: Any, spec: CalibrateSpec, prov: dict[str, Any], progres
 def _fit_or_retry(periods: StillPeriods, found: Detection | None,
                   stream: RecordingStream | None, spec: CalibrateSpec,
                   prov: dict[str, Any]) -> CalibrationResult:
+    """The fit of the periods found; a refusal at the automatic threshold is retried at
+    higher ones (`_retry_higher_threshold`), and then one at the default windows with
+    shorter windows (`_retry_shorter_windows`)."""
+    try:
+        return _fit_or_raise_threshold(periods, found, stream, spec, prov)
+    except InsufficientDataError as first:
+        if stream is None or not _too_little(periods, spec.still):
+            raise
+        return _retry_shorter_windows(stream, periods, spec, prov, first)
+
+
+_DEFAULT_STILL = StillOptions()
+_TOO_LITTLE = 0.25  # the default windows found too little: still periods hold less of it
+_SHORT_WINDOW = 0.25  # s: the windows looked at when the default ones find too little
+_SHORT_MIN_DURATION = 0.5  # s: the shortest period then kept
+
+
+def _too_little(periods: StillPeriods, still: StillOptions) -> bool:
+    """Whether the default windows (1 s, periods of 2 s or more) found too little: still
+    periods that hold under a quarter of the samples. A session of poses held for seconds
+    is mostly still (a refusal there is about its poses, not its windows); one turned by
+    hand with short pauses has no period at all."""
+    if still.window != _DEFAULT_STILL.window or still.min_duration != _DEFAULT_STILL.min_duration:
+        return False
+    samples = periods.info.get("samples", 0)
+    return samples > 0 and int(periods.n.sum()) < _TOO_LITTLE * samples
+
+
+def _retry_shorter_windows(stream: RecordingStream, periods: StillPeriods,
+                           spec: CalibrateSpec, prov: dict[str, Any], first: Exception
+                           ) -> CalibrationResult:
+    """A sensor turned by hand with short pauses between turns (half a second to a second,
+    as Magneto's and MotionCal's users record) has no 2-s still periods in 1-s windows: when
+    the periods of the default windows (1 s, periods of 2 s or more) cannot support the
+    model and hold under a quarter of the recording (`_too_little`), find them again in
+    0.25-s windows of 0.5 s or more (a second pass over the recording; the threshold retried
+    as at the default windows), and keep that fit when it rests on more periods and is clean
+    (status ok, 90 % of the periods within 3 sigma), saying so: an `AccelcalWarning` with a
+    `Notice` of kind ``"windows_shortened"``, the result's message and
+    ``provenance["windows_shortened"]`` (the window and minimum used). Otherwise the first
+    refusal stands. A recording whose default periods calibrate never gets here: its periods
+    and its fit are those of the default windows."""
+    still = replace(spec.still, window=_SHORT_WINDOW, min_duration=_SHORT_MIN_DURATION)
+    short = replace(spec, still=still)
+    found = detect(stream, window=still.window, threshold=still.threshold)
+    again = found.periods(window=still.window, threshold=still.threshold,
+                          min_duration=still.min_duration)
+    if len(again) <= len(periods):
+        raise first
+    _refuse_non_finite(again)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", AccelcalWarning)
+            res = _fit_or_raise_threshold(again, found, stream, short, prov)
+    except InsufficientDataError:
+        raise first from None
+    if res.status is not Status.OK or np.mean(res.diagnostics.inliers) < 0.9:
+        raise first
+    note = Notice(
+        f"the still periods in {spec.still.window:g}-s windows ({spec.still.min_duration:g} s "
+        f"or more) could not determine the model ({len(periods)} found); found "
+        f"{len(again)} in {still.window:g}-s windows ({still.min_duration:g} s or more: short "
+        "pauses between turns?)", kind="windows_shortened",
+        fix="hold each pose for 2 s or more, or give window=0.25 min_duration=0.5 to "
+            "choose these windows yourself")
+    warnings.warn(note, AccelcalWarning, stacklevel=5)
+    prov["windows_shortened"] = {"window": still.window, "min_duration": still.min_duration}
+    return replace(res, message=f"{res.message}; {note}")
+
+
+def _fit_or_raise_threshold(periods: StillPeriods, found: Detection | None,
+                            stream: RecordingStream | None, spec: CalibrateSpec,
+                            prov: dict[str, Any]) -> CalibrationResult:
     """The fit of the periods found; a refusal at the automatic threshold is retried at
     higher ones (`_retry_higher_threshold`)."""
     try:
