@@ -134,3 +134,22 @@ def test_windows_the_user_chose_are_kept():
     with pytest.raises(InsufficientDataError, match=r"no 0\.6-s window"):
         accelcal.calibrate(rec, window=0.6, min_duration=2.0)
 
+
+
+def test_at_a_low_rate_the_shorter_windows_hold_eight_samples():
+    """At 25 Hz a 0.25-s window holds 6 samples, too few: 0.32-s windows are taken."""
+    sim = simulate.lab_session(simulate.random_sensor("g", rng=5), n_poses=110, fs=25.0,
+                               pose_seconds=(0.5, 1.0), move_seconds=(1.0, 2.0),
+                               tremor_mg=2.0, rng=5)
+    with pytest.warns(accelcal.AccelcalWarning, match=r"0\.32-s windows") as seen:
+        res = accelcal.calibrate(sim.recording)
+    assert res.provenance["windows_shortened"] == {"window": 0.32, "min_duration": 0.5}
+    assert any("window=0.32 min_duration=0.5" in getattr(w.message, "fix", "") for w in seen)
+    _same_periods(res.still, find_still(sim.recording, window=0.32, min_duration=0.5))
+    assert res.status.value == "ok" and res.diagnostics.held_out_mg < 1.5
+
+
+def test_a_flat_recording_is_refused_as_before():
+    flat = np.tile([0.0, 0.0, 1.0], (9000, 1))
+    with pytest.raises(InsufficientDataError, match=r"^no still periods found"):
+        accelcal.calibrate(flat, fs=25.0, raw_units="g")

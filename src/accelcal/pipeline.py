@@ -8,6 +8,7 @@ the kernels in `still` and `fit` take clean arrays.
 
 from __future__ import annotations
 
+import math
 import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import replace
@@ -16,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ._blocks import as_samples
+from ._blocks import BLOCKS_PER_WINDOW, as_samples
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError, Notice
 from ._provenance import _Digest, jsonable, sha256_of, sha256_soon, stamp, stamped, version
 from ._spec import CalibrateSpec
@@ -261,14 +262,18 @@ def _retry_shorter_windows(stream: RecordingStream, periods: StillPeriods,
     as Magneto's and MotionCal's users record) has no 2-s still periods in 1-s windows: when
     the periods of the default windows (1 s, periods of 2 s or more) cannot support the
     model and hold under a quarter of the recording (`_too_little`), find them again in
-    0.25-s windows of 0.5 s or more (a second pass over the recording; the threshold retried
-    as at the default windows), and keep that fit when it rests on more periods and is clean
-    (status ok, 90 % of the periods within 3 sigma), saying so: an `AccelcalWarning` with a
-    `Notice` of kind ``"windows_shortened"``, the result's message and
-    ``provenance["windows_shortened"]`` (the window and minimum used). Otherwise the first
-    refusal stands. A recording whose default periods calibrate never gets here: its periods
-    and its fit are those of the default windows."""
-    still = replace(spec.still, window=_SHORT_WINDOW, min_duration=_SHORT_MIN_DURATION)
+    0.25-s windows (at least 8 samples) of 0.5 s or more (a second pass over the recording;
+    the threshold retried as at the default windows), and keep that fit when it rests on
+    more periods and is clean (status ok, 90 % of the periods within 3 sigma), saying so: an
+    `AccelcalWarning` with a `Notice` of kind ``"windows_shortened"``, the result's message
+    and ``provenance["windows_shortened"]`` (the window and minimum used). Otherwise the
+    first refusal stands. A recording whose default periods calibrate never gets here: its
+    periods and its fit are those of the default windows."""
+    # 8 samples at least (2 a block), in whole hundredths of a second
+    window = max(_SHORT_WINDOW, math.ceil(2 * BLOCKS_PER_WINDOW / stream.fs * 100) / 100)
+    if window >= spec.still.window:
+        raise first
+    still = replace(spec.still, window=window, min_duration=max(_SHORT_MIN_DURATION, window))
     short = replace(spec, still=still)
     found = detect(stream, window=still.window, threshold=still.threshold)
     again = found.periods(window=still.window, threshold=still.threshold,
@@ -289,8 +294,8 @@ def _retry_shorter_windows(stream: RecordingStream, periods: StillPeriods,
         f"or more) could not determine the model ({len(periods)} found); found "
         f"{len(again)} in {still.window:g}-s windows ({still.min_duration:g} s or more: short "
         "pauses between turns?)", kind="windows_shortened",
-        fix="hold each pose for 2 s or more, or give window=0.25 min_duration=0.5 to "
-            "choose these windows yourself")
+        fix=f"hold each pose for 2 s or more, or give window={still.window:g} "
+            f"min_duration={still.min_duration:g} to choose these windows yourself")
     warnings.warn(note, AccelcalWarning, stacklevel=5)
     prov["windows_shortened"] = {"window": still.window, "min_duration": still.min_duration}
     return replace(res, message=f"{res.message}; {note}")
