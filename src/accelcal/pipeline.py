@@ -285,7 +285,7 @@ def _retry_shorter_windows(stream: RecordingStream, periods: StillPeriods,
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", AccelcalWarning)
             res = _fit_or_raise_threshold(again, found, stream, short, prov)
-    except InsufficientDataError:
+    except (InsufficientDataError, ConvergenceError):
         raise first from None
     if res.status is not Status.OK or np.mean(res.diagnostics.inliers) < 0.9:
         raise first
