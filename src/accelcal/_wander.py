@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _kernels
+from ._kernel_path import kernels as _kernels
 from ._units import convert
 
 __all__ = ["ISOTROPY", "MAX_WALK", "MIN_SECONDS", "MOVE_Z", "centre_of", "wandering"]
