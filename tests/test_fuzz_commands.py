@@ -71,6 +71,7 @@ def _base(d: Path) -> dict[str, tuple[list[str], list[Path]]]:
         "still": (["still", rec], [rec]),
         "live": (["live", f"serial://{rec}"], [rec]),
         "simulate": (["simulate", "lab"], []),
+        "demo": (["demo"], []),
         "noise": (["noise", rec, "--calibration", cal], [rec, cal]),
         "export": (["export", cal, "--format", "json", "--noise", noise], [cal, noise]),
         "report": (["report", rec], [rec]),
@@ -100,7 +101,7 @@ def _cases() -> list[tuple[str, str, int]]:
 
 def test_the_parsers_declare_every_output_flag():
     flags = _output_flags()
-    expected = {"calibrate": {"-o", "--report"}, "apply": {"-o"}, "still": {"-o"},
+    expected = {"demo": {"--files"}, "calibrate": {"-o", "--report"}, "apply": {"-o"}, "still": {"-o"},
                 "live": {"-o", "--report"}, "simulate": {"-o", "--truth"},
                 "noise": {"--plot", "--kalibr"}, "export": {"-o"},
                 "report": {"-o", "--calibration-out"}, "batch": {"--out", "--ggir-coefficients"}}
