@@ -105,10 +105,14 @@ def mag_flags(c: argparse.ArgumentParser) -> None:
                    help="accelerometer (the default with one): the magnetometer in the "
                         "calibrated accelerometer's axes, fixed by the dip over the still "
                         "periods; symmetric: Magneto's and ArduPilot's symmetric matrix")
+    g.add_argument("--mag-topic", metavar="TOPIC",
+                   help="ROS bag: the sensor_msgs/MagneticField topic (needed when it has "
+                        "several); PX4 ULog: sensor_mag or vehicle_magnetometer")
     g.add_argument("--no-mag", action="store_true", help="leave the magnetometer out")
 
 
-_MAG_FLAGS = ("field", "location", "date", "mag_raw_units")
+_MAG_FLAGS = ("field", "location", "date", "mag_raw_units", "mag_topic")
+_LOGS = ("ulog", "ros bag")  # logs that may hold a magnetometer: looked for in every one
 
 
 def _mag_flags_given(args: argparse.Namespace) -> list[str]:
@@ -119,7 +123,6 @@ def _mag_flags_given(args: argparse.Namespace) -> list[str]:
 def _magnetometer(args: argparse.Namespace) -> Any:
     """The input's magnetometer as a recording of its own (`accelcal.io.read_mag`), or None
     when it has none (refusing magnetometer options then) or --no-mag says so."""
-    from ..io import read_mag
     from ..io.fileinfo import input_kind
 
     given = _mag_flags_given(args)
@@ -130,9 +133,9 @@ def _magnetometer(args: argparse.Namespace) -> Any:
         return None
     kind = input_kind(args.input)
     has = False
-    if kind == "ulog":
+    if kind in _LOGS:
         has = True
-    elif kind == "table" and not args.points:
+    elif kind == "table" and not getattr(args, "points", False):
         from ..pipeline import to_stream
 
         has = "mag_units" in to_stream(args.input, **read_keywords(args)).metadata
@@ -142,11 +145,24 @@ def _magnetometer(args: argparse.Namespace) -> Any:
                              "the input has none (mx, my, mz columns; a log's sensor_mag)")
         return None
     try:
-        return read_mag(args.input, fs=args.fs, instance=args.instance)
+        return _read_mag(args, fs=args.fs, instance=args.instance)
     except InputError:
-        if given or kind != "ulog":
+        if given or kind not in _LOGS:
             raise
         return None  # a log without a magnetometer
+
+
+def _read_mag(args: argparse.Namespace, **keywords: Any) -> Any:
+    """`accelcal.io.read_mag` of the input, its `topic` from --mag-topic (the errors say
+    so: --topic chooses the accelerometer's)."""
+    import re
+
+    from ..io import read_mag
+
+    try:
+        return read_mag(args.input, topic=args.mag_topic, **keywords)
+    except InputError as exc:
+        raise InputError(re.sub(r"(?<![\w.-])topic=", "mag_topic=", str(exc))) from None
 
 
 def _mag_only(args: argparse.Namespace) -> Any:
@@ -157,7 +173,7 @@ def _mag_only(args: argparse.Namespace) -> Any:
     from ..io import read, read_mag
     from ..io.fileinfo import input_kind
 
-    if args.sensor == "accelerometer" or args.points:
+    if args.sensor == "accelerometer" or getattr(args, "points", False):
         return None
     kind = input_kind(args.input)
     if args.sensor != "magnetometer":
@@ -171,8 +187,8 @@ def _mag_only(args: argparse.Namespace) -> Any:
     if args.no_mag:
         raise InputError(f"{args.input}: --no-mag leaves the magnetometer out, and the input "
                          "holds a magnetometer only: drop --no-mag (or --sensor magnetometer)")
-    if kind == "ulog":
-        return read_mag(args.input, instance=args.instance)
+    if kind in _LOGS:
+        return _read_mag(args, instance=args.instance)
     keywords = {k: v for k, v in read_keywords(args).items() if k != "units"}
     keywords["fs"] = args.fs or 1.0  # a magnetometer alone is a set of points: any rate
     rec = read(args.input, **keywords)
@@ -258,11 +274,28 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if mag is not None:
         from ..imu import ImuResult
 
-        res = ImuResult(res, None, _mag_result(args, mag, res))
-    return _deliver(args, res)
+        res = _with_mag(args, ImuResult(res, None), mag)
+    return _deliver(args, res, mag=mag)
 
 
-def _deliver(args: argparse.Namespace, res: Any, recording: Any = None) -> int:
+def _with_mag(args: argparse.Namespace, res: Any, mag: Any, recording: Any = None) -> Any:
+    """`res` (an ImuResult) with the magnetometer fitted on top; a refused magnetometer
+    still leaves the report (--report) of the other sensors with its reason."""
+    from dataclasses import replace
+
+    try:
+        return replace(res, magnetometer=_mag_result(args, mag, res.accelerometer))
+    except InsufficientDataError as exc:
+        if args.report:
+            from ..report import write_report
+
+            write_report(args.report, worded(res), recording=recording, mag=exc,
+                         mag_recording=mag)
+        raise
+
+
+def _deliver(args: argparse.Namespace, res: Any, recording: Any = None,
+             mag: Any = None) -> int:
     """The result as a command-line user gets it, its texts in flags: the calibration file
     (-o), the report (--report), the JSON (--json) or the text on stdout."""
     res = worded(res)
@@ -273,7 +306,7 @@ def _deliver(args: argparse.Namespace, res: Any, recording: Any = None) -> int:
     if args.report:
         from ..report import write_report
 
-        write_report(args.report, res, recording=recording)
+        write_report(args.report, res, recording=recording, mag_recording=mag)
     if args.json:
         print_json(res.to_dict())
     else:
@@ -382,10 +415,8 @@ def _cmd_calibrate_imu(args: argparse.Namespace, mag: Any = None) -> int:
     if args.gyro is not None:
         prov["gyro_input"], prov["gyro_sha256"] = args.gyro, sha256_of(Path(args.gyro))
     if mag is not None:
-        from dataclasses import replace
-
-        result = replace(result, magnetometer=_mag_result(args, mag, result.accelerometer))
-    return _deliver(args, result, recording=rec)
+        result = _with_mag(args, result, mag, rec)
+    return _deliver(args, result, recording=rec, mag=mag)
 
 
 def _report_refusal(args: argparse.Namespace, exc: Exception, data: Any) -> None:

@@ -29,7 +29,7 @@ __all__ = [
 ]
 
 SECTIONS = 100
-MIN_PER_SECTION = 3  # samples that make a section covered
+MIN_PER_SECTION = 1  # samples that make a section covered (as ArduPilot's mask and MotionCal mark one)
 COVERAGE_MIN = 0.5  # sections covered, below it the fit is refused
 INTERFERENCE_SIGMA = 5.0  # |m| residuals beyond this many noise sigma are interference
 FIELD_RANGE_UT = (15.0, 80.0)  # the Earth's field strength anywhere, with margin
@@ -133,12 +133,14 @@ def refusal(cov: MagCoverage, worst: tuple[str, float] | None, dop_max: float,
     turned = (f"it turned only {cov.spread_deg:.0f} degrees in the sensor (every direction "
               f"within {cov.spread_deg:.0f} degrees of one)" if cov.spread_deg < 90 else
               "its directions lie on part of the sphere only")
-    return insufficient(
+    exc = insufficient(
         "coverage" if worst is None else "conditioning",
         f"magnetometer: {why}; {turned}, {cov.sections} of {cov.total} sections {about}: "
         f"{lacks}. An ellipsoid through a cap of the sphere can put the centre anywhere with "
         "a small residual: turn the sensor through every orientation (each axis up, down and "
         "level, pointing north and south) and record again")
+    exc.coverage = cov  # the sections seen: `accelcal.mag.plan_mag` names those to add
+    return exc
 
 
 def check_plausible(field: float, units: str, raw_units: str, axes: np.ndarray,
