@@ -29,7 +29,7 @@ __all__ = [
 ]
 
 SECTIONS = 100
-MIN_PER_SECTION = 1  # samples that make a section covered (as ArduPilot's mask and MotionCal mark one)
+MIN_PER_SECTION = 1  # samples that cover a section (as ArduPilot's mask and MotionCal count)
 COVERAGE_MIN = 0.5  # sections covered, below it the fit is refused
 INTERFERENCE_SIGMA = 5.0  # |m| residuals beyond this many noise sigma are interference
 FIELD_RANGE_UT = (15.0, 80.0)  # the Earth's field strength anywhere, with margin
