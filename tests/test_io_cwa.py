@@ -106,7 +106,8 @@ def test_matches_actfast_and_whole_file_reader(rel):
     p = real(rel)
     rec, stream = whole(p)
     assert stream.n_samples == len(rec)
-    assert rec.units == "g" and rec.acc.dtype == np.float64 and rec.acc.shape[1] == 3
+    # float32 in g: the counts times a power of two, exact (float64 for m/s^2)
+    assert rec.units == "g" and rec.acc.dtype == np.float32 and rec.acc.shape[1] == 3
     assert_same_as_reference(rec, p)
     ref, _ = reference(p)
     assert stream.fs == ref.fs
@@ -154,7 +155,8 @@ def test_matches_scikit_digital_health_reference(stem):
     if stem == "ax3":
         np.testing.assert_allclose(rec.acc, truth["accel"], rtol=0, atol=1e-9)
     else:  # skdh's AX6 truth is rounded to 6 decimals
-        np.testing.assert_allclose(np.round(rec.acc, 6), truth["accel"], rtol=0, atol=1e-9)
+        acc = rec.acc.astype(np.float64)  # rounded in float64, as skdh rounded
+        np.testing.assert_allclose(np.round(acc, 6), truth["accel"], rtol=0, atol=1e-9)
     np.testing.assert_allclose(rec.time, truth["time"], rtol=0, atol=0.02)
     # skdh: (raw - 171) / 3.142 held per block; ours: OM formula, interpolated
     raw_ours = (rec.temperature + 50) * 256 / 75

@@ -596,6 +596,385 @@ done:
     return result;
 }
 
+/* ---------------------------------------------------------------------------------------
+ * Axivity .cwa data blocks (Open Movement cwa.h, OM_READER_DATA_PACKET): 512 bytes each,
+ * little-endian, "AX" at 0, the RTC timestamp at 14, lightScale at 18, temperature at 20,
+ * the rate code at 24, numAxesBPS at 25, the samples from 30, a checksum word at 510.
+ * cwa_check finds the valid blocks, cwa_decode turns the samples of valid blocks into the
+ * arrays `accelcal.io.cwa` yields, with the same operations in the same order as its numpy
+ * decoder (the reference), so that every value is that decoder's to the bit.
+ */
+#define CWA_BLOCK 512
+
+static inline unsigned
+le16(const unsigned char *b)
+{
+    return (unsigned)b[0] | ((unsigned)b[1] << 8);
+}
+
+static inline uint32_t
+le32(const unsigned char *b)
+{
+    return (uint32_t)b[0] | ((uint32_t)b[1] << 8) | ((uint32_t)b[2] << 16) |
+           ((uint32_t)b[3] << 24);
+}
+
+/* The packed RTC time YYYYYYMM MMDDDDDh hhhhmmmm mmssssss (year from 2000) as seconds since
+ * 1970 (days from civil, H. Hinnant); 0 when it is not a date. */
+static int
+cwa_epoch(uint32_t v, int64_t *sec)
+{
+    static const int dim[13] = {31, 31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31};
+    int64_t year = ((v >> 26) & 0x3F) + 2000, month = (v >> 22) & 0x0F, day = (v >> 17) & 0x1F;
+    int64_t hour = (v >> 12) & 0x1F, minute = (v >> 6) & 0x3F, second = v & 0x3F;
+    int leap = year % 4 == 0 && (year % 100 != 0 || year % 400 == 0);
+    if (month < 1 || month > 12 || day < 1 || day > dim[month] + (month == 2 && leap) ||
+        hour >= 24 || minute >= 60 || second >= 60)
+        return 0;
+    int64_t y = year - (month <= 2), era = y / 400, yoe = y - era * 400;
+    int64_t mp = month > 2 ? month - 3 : month + 9;
+    int64_t doe = yoe * 365 + yoe / 4 - yoe / 100 + (153 * mp + 2) / 5 + day - 1;
+    *sec = (era * 146097 + doe - 719468) * 86400 + hour * 3600 + minute * 60 + second;
+    return 1;
+}
+
+/* cwa_check(raw, k, ok, sec) -> valid
+ *
+ * For each of the k 512-byte blocks of raw: ok (uint8) 1 when it has the "AX" magic, a
+ * 16-bit word sum of 0 (or rate code 0: very old files) and a timestamp that is a date,
+ * and sec (int64) its timestamp in seconds since 1970 (0 where not a date). Returns the
+ * number of valid blocks.
+ */
+static PyObject *
+cwa_check(PyObject *self, PyObject *args)
+{
+    Py_buffer raw_v, ok_v, sec_v;
+    Py_ssize_t k;
+    if (!PyArg_ParseTuple(args, "y*nw*w*", &raw_v, &k, &ok_v, &sec_v))
+        return NULL;
+    PyObject *result = NULL;
+    if (k < 0 || !holds_items(&raw_v, k, CWA_BLOCK, "raw") || !holds_items(&ok_v, k, 1, "ok") ||
+        !holds_items(&sec_v, k, (Py_ssize_t)sizeof(int64_t), "sec")) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "need k >= 0");
+        goto done;
+    }
+    const unsigned char *raw = (const unsigned char *)raw_v.buf;
+    unsigned char *ok = (unsigned char *)ok_v.buf;
+    int64_t *sec = (int64_t *)sec_v.buf;
+    Py_ssize_t valid = 0;
+
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t b = 0; b < k; b++) {
+        const unsigned char *blk = raw + (size_t)b * CWA_BLOCK;
+        unsigned sum = 0;
+        for (int i = 0; i < CWA_BLOCK; i += 2)
+            sum += le16(blk + i);
+        sec[b] = 0;
+        int date = cwa_epoch(le32(blk + 14), &sec[b]);
+        ok[b] = (unsigned char)(le16(blk) == 0x5841 && ((sum & 0xFFFF) == 0 || blk[24] == 0) &&
+                                date);
+        valid += ok[b];
+    }
+    Py_END_ALLOW_THREADS
+
+    result = PyLong_FromSsize_t(valid);
+done:
+    PyBuffer_Release(&raw_v);
+    PyBuffer_Release(&ok_v);
+    PyBuffer_Release(&sec_v);
+    return result;
+}
+
+/* cwa_times(raw, idx, sec, nps, fractional, max_samples, last, first_ns, count, anchor,
+ *           temp) -> (forward, last)
+ *
+ * For the k valid blocks raw[idx[b]] (idx int64; sec: the RTC seconds of every block of
+ * raw, from cwa_check): first_ns (int64) the time of sample 0, from the RTC seconds, the
+ * 15-bit fraction of a second when `fractional` (the file's format) and timestampOffset,
+ * as `accelcal.io.cwa._first_ns_of` computes it; count (int64) the samples it holds (at
+ * most max_samples); anchor (float64) first_ns in seconds; temp (float64) the temperature
+ * in degC, (raw & 0x3FF) * 75 / 256 - 50. Returns whether every block holds samples and
+ * starts after the last sample before it (`last` s, before the first), and the time of
+ * the last sample (float64 s, as `accelcal.io._readers._seconds` gives it).
+ */
+static PyObject *
+cwa_times(PyObject *self, PyObject *args)
+{
+    Py_buffer v[7];
+    long long nps, max_samples;
+    int fractional;
+    double last;
+    if (!PyArg_ParseTuple(args, "y*y*y*LiLdw*w*w*w*", &v[0], &v[1], &v[2], &nps, &fractional,
+                          &max_samples, &last, &v[3], &v[4], &v[5], &v[6]))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t k = v[1].len / (Py_ssize_t)sizeof(int64_t);
+    Py_ssize_t blocks = v[0].len / CWA_BLOCK;
+    if (!holds_items(&v[2], blocks, (Py_ssize_t)sizeof(int64_t), "sec") ||
+        !holds_items(&v[3], k, (Py_ssize_t)sizeof(int64_t), "first_ns") ||
+        !holds_items(&v[4], k, (Py_ssize_t)sizeof(int64_t), "count") ||
+        !holds(&v[5], k, "anchor") || !holds(&v[6], k, "temp"))
+        goto done;
+    if (nps < 1 || max_samples < 0) {
+        PyErr_SetString(PyExc_ValueError, "need nps >= 1 and max_samples >= 0");
+        goto done;
+    }
+    const unsigned char *raw = (const unsigned char *)v[0].buf;
+    const int64_t *idx = (const int64_t *)v[1].buf, *sec = (const int64_t *)v[2].buf;
+    for (Py_ssize_t b = 0; b < k; b++) {
+        if (idx[b] < 0 || idx[b] >= blocks) {
+            PyErr_Format(PyExc_ValueError, "block %zd: index %lld of %zd", b,
+                         (long long)idx[b], blocks);
+            goto done;
+        }
+    }
+    int64_t *first = (int64_t *)v[3].buf, *count = (int64_t *)v[4].buf;
+    double *anchor = (double *)v[5].buf, *temp = (double *)v[6].buf;
+    const int64_t freq = 1000000000 / nps;
+    int forward = 1;
+
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t b = 0; b < k; b++) {
+        const unsigned char *blk = raw + (size_t)idx[b] * CWA_BLOCK;
+        int64_t shift = (int16_t)le16(blk + 26), origin = sec[idx[b]] * 1000000000;
+        if (fractional) {
+            int64_t frac = (int64_t)(le16(blk + 4) & 0x7FFF) << 1;
+            shift += (frac * freq) >> 16;
+            origin += (frac * 1000000000) >> 16;
+        }
+        first[b] = origin - shift * nps;
+        int64_t n = le16(blk + 28);
+        count[b] = n < max_samples ? n : max_samples;
+        anchor[b] = (double)first[b] / 1e9;
+        temp[b] = (double)(le16(blk + 20) & 0x3FF) * 75.0 / 256.0 - 50.0;
+        forward &= count[b] > 0 && anchor[b] > last;
+        last = (double)(first[b] + (count[b] - 1) * nps) / 1e9;
+    }
+    Py_END_ALLOW_THREADS
+
+    result = Py_BuildValue("Nd", PyBool_FromLong(forward), last);
+done:
+    for (int i = 0; i < 7; i++)
+        PyBuffer_Release(&v[i]);
+    return result;
+}
+
+/* The item size of a writable float buffer: 4 ('f') or 8 ('d'), 0 for anything else. */
+static Py_ssize_t
+float_size(const Py_buffer *view)
+{
+    const char *f = view->format;
+    if (f == NULL)
+        return 0;
+    if (f[0] == '@' || f[0] == '=')
+        f++;
+    if (f[0] == 'f' && f[1] == '\0' && view->itemsize == 4)
+        return 4;
+    if (f[0] == 'd' && f[1] == '\0' && view->itemsize == 8)
+        return 8;
+    return 0;
+}
+
+/* The layout of one decode: format parameters and the output arrays. */
+typedef struct {
+    int packed, axes;          /* packed 10-bit triplets, or 16-bit samples of `axes` axes */
+    int64_t nps;               /* nanoseconds per sample */
+    double scale, unit, gyro;  /* g per count, output units per g, gyroscope per count */
+    Py_ssize_t n_out;          /* samples the outputs hold */
+    float *acc32;              /* (n_out, 3), or NULL: then acc64 */
+    double *acc64, *time, *temp, *gyro_out;  /* gyro_out may be NULL */
+} cwa_out;
+
+static inline double
+sext10(uint32_t v)
+{
+    int32_t x = (int32_t)(v & 0x3FF);
+    return (double)(x >= 0x200 ? x - 0x400 : x);
+}
+
+/* Little-endian int16 at b, as the platform reads it where it is little-endian. */
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+static inline int16_t
+i16le(const unsigned char *b)
+{
+    int16_t v;
+    memcpy(&v, b, sizeof v);
+    return v;
+}
+#else
+static inline int16_t
+i16le(const unsigned char *b)
+{
+    return (int16_t)le16(b);
+}
+#endif
+
+/* The samples [j0, j1) of one block, written from output row o0: times and temperatures,
+ * then the samples, in loops specialised by layout. In float32 the products are those of
+ * the float64 decoder: small integers times a power of two, exact in either type. */
+static void
+cwa_block(const cwa_out *L, const unsigned char *blk, int64_t first_ns, Py_ssize_t j0,
+          Py_ssize_t j1, Py_ssize_t o0, double a0, double a1, double t0, double t1)
+{
+    /* np.interp between this block's (time, temperature) anchor and the next one's; the
+     * last block holds its own value (a1 NaN: slope 0). At the anchor itself (j = 0) both
+     * give t0; the other samples lie strictly between the two anchors. */
+    const double slope = isnan(a1) ? 0.0 : (t1 - t0) / (a1 - a0);
+    const int64_t nps = L->nps, ns0 = first_ns + (int64_t)j0 * nps;
+    const Py_ssize_t m = j1 - j0;
+    double *restrict time = L->time + o0, *restrict temp = L->temp + o0;
+    for (Py_ssize_t i = 0; i < m; i++) {
+        double t = (double)(ns0 + (int64_t)i * nps) / 1e9;
+        time[i] = t;
+        temp[i] = slope * (t - a0) + t0;
+    }
+    const int axes = L->axes, first_axis = axes >= 6 ? 3 : 0;  /* AX6: the gyroscope first */
+    const size_t step = L->packed ? 4 : 2 * (size_t)axes;       /* bytes per sample */
+    const unsigned char *s = blk + 30 + (size_t)j0 * step;
+    if (L->acc32 != NULL) {
+        const float scale = (float)L->scale;
+        float *restrict out = L->acc32 + 3 * o0;
+        if (L->packed) {
+            for (Py_ssize_t i = 0; i < m; i++) {
+                uint32_t w = le32(s + 4 * i), e = w >> 30;
+                for (int a = 0; a < 3; a++) {
+                    int32_t v = (int32_t)((w >> (10 * a)) & 0x3FF);
+                    out[3 * i + a] = (float)((v >= 0x200 ? v - 0x400 : v) * (1 << e)) * scale;
+                }
+            }
+        } else if (axes == 3) {  /* x, y, z, x, y, z, ...: one run of 3 m values */
+            for (Py_ssize_t i = 0; i < 3 * m; i++)
+                out[i] = (float)i16le(s + 2 * i) * scale;
+        } else {
+            for (Py_ssize_t i = 0; i < m; i++)
+                for (int a = 0; a < 3; a++)
+                    out[3 * i + a] = (float)i16le(s + step * i + 2 * (first_axis + a)) * scale;
+        }
+    } else {
+        const double scale = L->scale, unit = L->unit;
+        double *restrict out = L->acc64 + 3 * o0;
+        for (Py_ssize_t i = 0; i < m; i++)
+            for (int a = 0; a < 3; a++) {
+                double g;
+                if (L->packed) {
+                    uint32_t w = le32(s + 4 * i);
+                    g = sext10(w >> (10 * a)) * ((double)(1 << (w >> 30)) * scale);
+                } else {
+                    g = (double)i16le(s + step * i + 2 * (first_axis + a)) * scale;
+                }
+                out[3 * i + a] = unit == 1.0 ? g : g * unit;
+            }
+    }
+    if (L->gyro_out != NULL) {
+        const double gs = L->gyro;
+        double *restrict out = L->gyro_out + 3 * o0;
+        for (Py_ssize_t i = 0; i < m; i++)
+            for (int a = 0; a < 3; a++)
+                out[3 * i + a] = (double)i16le(s + step * i + 2 * a) * gs;
+    }
+}
+
+/* cwa_decode(raw, idx, first_ns, count, pos, anchor, temp, packed, axes, nps, scale, unit,
+ *            gyro_scale, acc, time, temperature, gyro)
+ *
+ * The samples of the k blocks raw[idx[b]] (idx, first_ns, count, pos: k int64 each; anchor,
+ * temp: k + 1 float64, the last the next block's or NaN) into the outputs of n samples
+ * (time, temperature: n float64; acc: (n, 3) float32 or float64; gyro: (n, 3) float64 or
+ * None): sample j of block b goes to row pos[b] + j when that row lies in [0, n), so that a
+ * block cut by the end of one chunk continues in the next. Sample j of a block is at
+ * first_ns + j * nps ns, written as float64 seconds; its temperature is interpolated
+ * between the block's anchor (time, degC) and the next one's as np.interp does. A packed
+ * sample is three 10-bit fields times 2^e * scale g; a 16-bit one, of `axes` axes (the
+ * accelerometer in 3..5 of 6 or 9, after the gyroscope), its counts times scale. acc is in
+ * g times `unit` (float32 only when unit is 1: exact, the counts are small integers times a
+ * power of two).
+ */
+static PyObject *
+cwa_decode(PyObject *self, PyObject *args)
+{
+    Py_buffer v[7], acc_v = {0}, time_v, temp_v, gyro_v = {0};
+    int packed, axes, have_acc = 0, have_gyro = 0;
+    long long nps;
+    double scale, unit, gyro_scale;
+    PyObject *acc_o, *gyro_o;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*iiLdddOw*w*O", &v[0], &v[1], &v[2], &v[3],
+                          &v[4], &v[5], &v[6], &packed, &axes, &nps, &scale, &unit,
+                          &gyro_scale, &acc_o, &time_v, &temp_v, &gyro_o))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t k = v[1].len / (Py_ssize_t)sizeof(int64_t);
+    Py_ssize_t n = time_v.len / (Py_ssize_t)sizeof(double);
+    Py_ssize_t blocks = v[0].len / CWA_BLOCK;
+    if (PyObject_GetBuffer(acc_o, &acc_v, PyBUF_WRITABLE | PyBUF_FORMAT | PyBUF_C_CONTIGUOUS) < 0)
+        goto done;
+    have_acc = 1;
+    Py_ssize_t item = float_size(&acc_v);
+    if (!holds_items(&v[2], k, (Py_ssize_t)sizeof(int64_t), "first_ns") ||
+        !holds_items(&v[3], k, (Py_ssize_t)sizeof(int64_t), "count") ||
+        !holds_items(&v[4], k, (Py_ssize_t)sizeof(int64_t), "pos") ||
+        !holds(&v[5], k + 1, "anchor") || !holds(&v[6], k + 1, "temp") ||
+        !holds(&temp_v, n, "temperature"))
+        goto done;
+    if (item == 0 || acc_v.len / item < 3 * n || (item == 4 && unit != 1.0)) {
+        PyErr_SetString(PyExc_ValueError, "acc must be (n, 3) float64, or float32 in g");
+        goto done;
+    }
+    if (!(packed || axes >= 3) || axes > 15 || nps < 1) {
+        PyErr_SetString(PyExc_ValueError, "need packed samples or 3 to 15 axes, and nps >= 1");
+        goto done;
+    }
+    if (gyro_o != Py_None) {
+        if (PyObject_GetBuffer(gyro_o, &gyro_v, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+            goto done;
+        have_gyro = 1;
+        if (!holds(&gyro_v, 3 * n, "gyro") || packed || axes < 6) {
+            if (!PyErr_Occurred())
+                PyErr_SetString(PyExc_ValueError, "gyro needs 16-bit samples of 6 or 9 axes");
+            goto done;
+        }
+    }
+    const int64_t *idx = (const int64_t *)v[1].buf, *first = (const int64_t *)v[2].buf;
+    const int64_t *count = (const int64_t *)v[3].buf, *pos = (const int64_t *)v[4].buf;
+    const double *anchor = (const double *)v[5].buf, *temp = (const double *)v[6].buf;
+    Py_ssize_t per_block = packed ? 120 : 240 / axes;
+    for (Py_ssize_t b = 0; b < k; b++) {
+        if (idx[b] < 0 || idx[b] >= blocks || count[b] < 0 || count[b] > per_block) {
+            PyErr_Format(PyExc_ValueError, "block %zd: index %lld of %zd or count %lld of %zd",
+                         b, (long long)idx[b], blocks, (long long)count[b], per_block);
+            goto done;
+        }
+    }
+    cwa_out L = {packed, axes, (int64_t)nps, scale, unit, gyro_scale, n,
+                 item == 4 ? (float *)acc_v.buf : NULL, item == 8 ? (double *)acc_v.buf : NULL,
+                 (double *)time_v.buf, (double *)temp_v.buf,
+                 have_gyro ? (double *)gyro_v.buf : NULL};
+    const unsigned char *raw = (const unsigned char *)v[0].buf;
+
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t b = 0; b < k; b++) {
+        int64_t p = pos[b];
+        int64_t j0 = p < 0 ? -p : 0, j1 = count[b] < n - p ? count[b] : n - p;
+        if (j0 < j1)
+            cwa_block(&L, raw + (size_t)idx[b] * CWA_BLOCK, first[b], (Py_ssize_t)j0,
+                      (Py_ssize_t)j1, (Py_ssize_t)(p + j0), anchor[b], anchor[b + 1], temp[b],
+                      temp[b + 1]);
+    }
+    Py_END_ALLOW_THREADS
+
+    result = Py_NewRef(Py_None);
+done:
+    for (int i = 0; i < 7; i++)
+        PyBuffer_Release(&v[i]);
+    PyBuffer_Release(&time_v);
+    PyBuffer_Release(&temp_v);
+    if (have_acc)
+        PyBuffer_Release(&acc_v);
+    if (have_gyro)
+        PyBuffer_Release(&gyro_v);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"window_std", window_std, METH_VARARGS,
      "window_std(n, mean, m2, nb, w, out): per-axis std of every w consecutive blocks."},
@@ -613,6 +992,14 @@ static PyMethodDef methods[] = {
     {"range_median", range_median, METH_VARARGS,
      "range_median(m2, n, lo, hi, k, out): per-axis median of m2 / max(n - 1, 1) over each "
      "of k block ranges [lo, hi)."},
+    {"cwa_check", cwa_check, METH_VARARGS,
+     "cwa_check(raw, k, ok, sec) -> valid: the valid .cwa blocks of raw and their times."},
+    {"cwa_times", cwa_times, METH_VARARGS,
+     "cwa_times(raw, idx, sec, nps, fractional, max_samples, last, first_ns, count, anchor, "
+     "temp) -> (forward, last): the times, counts and temperatures of valid .cwa blocks."},
+    {"cwa_decode", cwa_decode, METH_VARARGS,
+     "cwa_decode(raw, idx, first_ns, count, pos, anchor, temp, packed, axes, nps, scale, "
+     "unit, gyro_scale, acc, time, temperature, gyro): the samples of .cwa blocks."},
     {"block_mean", block_mean, METH_VARARGS,
      "block_mean(x, m, size, out): per-block mean of the finite values of x."},
     {NULL, NULL, 0, NULL},

@@ -51,6 +51,8 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
+from .. import _kernels
+from .._blocks import in_parts
 from .._clock import mark_local, zone_of_minutes
 from .._errors import InputError
 from ..recording import Recording, RecordingStream
@@ -156,23 +158,37 @@ def scan_cwa(
     InputError
         The file is missing, is not a .cwa file, or holds no valid data block.
     """
-    start = ScanStart.of(path, chunk_size, units)
+    return _scan(ScanStart.of(path, chunk_size, units), native=True)
+
+
+def _scan(start: ScanStart, *, native: bool) -> RecordingStream:
+    """`scan_cwa` with the compiled decoder (`native`) or the numpy one, its reference.
+
+    The compiled decoder reads files whose valid blocks run forward in time (every file a
+    device writes, with or without corrupt blocks); the others (blocks written twice, out
+    of order, of a layout it does not decode) go to the numpy decoder.
+    """
     p = start.path
     header = _read_header(p)
-    params, n_samples, corrupt, order = _survey(p)
+    survey = _survey_native(p) if native else _survey(p)
+    params, n_samples, corrupt, order = survey[:4]
     if params is None or n_samples == 0:
         raise InputError(f"{p}: the Axivity file holds no accelerometer samples")
-    meta = _metadata(p, header, params, corrupt)
+    native = native and survey[4] and (params.packed or params.num_axes >= 3)
+    meta = _metadata(p, header, params, corrupt, native)
     fs = meta["sample_rate"]
     if corrupt:
         warn(f"{p}: {corrupt} corrupt blocks skipped (bad checksum or header); their samples "
              "are missing", "corrupt-data", "copy the file again from the device")
     note_repeats(order, fs, meta)
-    batch = start.batch(params.max_samples, _MIN_BATCH_BLOCKS, _MAX_BATCH_BLOCKS)
+    rng = header["gyro_range_dps"]
+    gyro_scale = 1.0 if rng is None else rng / 32768.0
 
     def open_chunks() -> Iterator[Recording]:
-        rng = header["gyro_range_dps"]
-        decoded = _decode(p, params, batch, gyro_scale=1.0 if rng is None else rng / 32768.0)
+        if native:
+            return _native_chunks(p, params, start, meta, n_samples, gyro_scale)
+        batch = start.batch(params.max_samples, _MIN_BATCH_BLOCKS, _MAX_BATCH_BLOCKS)
+        decoded = _decode(p, params, batch, gyro_scale=gyro_scale)
         pieces = _with_temperature(in_time_order(p, "data block", decoded))
         return _rechunk(pieces, start.size, fs, start.units, start.scale, meta, n_samples)
 
@@ -190,14 +206,15 @@ def _gyro_meta(header: dict[str, Any], params: _Params) -> dict[str, Any]:
                                                         "gyro_range_dps": rng}
 
 
-def _metadata(p: Path, header: dict[str, Any], params: _Params, corrupt: int) -> dict[str, Any]:
+def _metadata(p: Path, header: dict[str, Any], params: _Params, corrupt: int,
+              native: bool = False) -> dict[str, Any]:
     """The metadata keys and values of `accelcal.io.devices`'s actfast .cwa path."""
     fs = _rate_hz(header["rate_code"])
     if not (math.isfinite(fs) and fs > 0) or header["rate_code"] & 0x0F == 0:
         fs = 1e9 / params.nanos_per_sample
     meta: dict[str, Any] = {
         "path": str(p),
-        "reader": "accelcal.io.cwa (numpy)",
+        "reader": f"accelcal.io.cwa ({'compiled' if native else 'numpy'})",
         "corrupt_blocks": corrupt,
         "imputed_ranges": [],
         "format": "Axivity CWA",
@@ -387,12 +404,19 @@ def _kept(order: Any, blocks: np.ndarray, params: _Params) -> int:
 
 def _first_ns(blocks: np.ndarray, params: _Params) -> np.ndarray:
     """(k,) int64 ns of each block's sample 0."""
-    nps = params.nanos_per_sample
     sec, _ = _epoch_seconds(blocks["timestamp"])
-    shift = blocks["timestamp_offset"].astype(np.int64)
+    return _first_ns_of(sec, blocks["timestamp_offset"], blocks["fractional"], params)
+
+
+def _first_ns_of(sec: np.ndarray, offset: np.ndarray, fractional: np.ndarray,
+                 params: _Params) -> np.ndarray:
+    """(k,) int64 ns of sample 0 of blocks with RTC seconds `sec`, `timestampOffset` and
+    `deviceFractional` fields."""
+    nps = params.nanos_per_sample
+    shift = offset.astype(np.int64)
     origin = sec * 1_000_000_000
     if params.fractional_format:
-        frac = (blocks["fractional"].astype(np.int64) & 0x7FFF) << 1
+        frac = (fractional.astype(np.int64) & 0x7FFF) << 1
         shift = shift + ((frac * params.freq) >> 16)
         origin = origin + ((frac * 1_000_000_000) >> 16)
     return origin - shift * nps
@@ -462,3 +486,214 @@ def _decode(p: Path, params: _Params, batch_blocks: int, *,
             time=time, acc=acc, anchor_time=first.astype(np.float64) / 1e9, anchor_temp=temp,
             gyro=gyro,
         )
+
+
+# --------------------------------------------------------------------------------------
+# the compiled decoder: files whose valid blocks run forward in time
+
+_NATIVE_BATCH_BLOCKS = 8192  # blocks read and checked together (4 MB)
+_NATIVE_MIN_BLOCKS = 64
+_PARALLEL_BLOCKS = 1024  # batches at least this long are checked and decoded on threads
+
+
+@dataclass
+class _Kept:
+    """The valid blocks of one batch: their rows in the batch and what decoding needs."""
+
+    idx: np.ndarray  # (k,) int64, rows of the batch
+    first_ns: np.ndarray  # (k,) int64, time of sample 0
+    count: np.ndarray  # (k,) int64, samples held
+    anchor: np.ndarray  # (k,) float64 s, the temperature's time (sample 0)
+    temp: np.ndarray  # (k,) float64 degC
+
+
+
+def _check(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(k,) bool valid and (k,) int64 RTC seconds of the (k, 512) blocks `raw`, compiled:
+    the test of `_valid`, on the kernel threads for long batches."""
+    k = raw.shape[0]
+    ok, sec = np.empty(k, dtype=np.uint8), np.empty(k, dtype=np.int64)
+
+    def part(a: int, z: int) -> None:
+        _kernels.cwa_check(raw[a:z], z - a, ok[a:z], sec[a:z])
+
+    in_parts(k, part, k >= _PARALLEL_BLOCKS)
+    return ok.view(bool), sec
+
+
+def _kept_blocks(raw: np.ndarray, ok: np.ndarray, sec: np.ndarray, params: _Params,
+                 last: float) -> tuple[_Kept, bool, float]:
+    """The valid blocks' times, counts and temperatures (compiled: the fields of
+    `_first_ns` and `_decode`, the samples untouched), whether they run forward in time
+    after `last` (see `_survey_native`), and the time of their last sample."""
+    idx = np.flatnonzero(ok)
+    k = idx.size
+    kept = _Kept(idx, np.empty(k, dtype=np.int64), np.empty(k, dtype=np.int64), np.empty(k),
+                 np.empty(k))
+    forward, last = _kernels.cwa_times(raw, idx, sec, params.nanos_per_sample,
+                                       int(params.fractional_format), params.max_samples,
+                                       last, kept.first_ns, kept.count, kept.anchor, kept.temp)
+    return kept, forward, last
+
+
+def _survey_native(p: Path) -> tuple[_Params | None, int, int, Any, bool]:
+    """`_survey` with the compiled block checks, and whether the file's valid blocks run
+    forward in time (each holds samples and starts after the last sample before it), so
+    that the compiled decoder reads it: then `in_time_order` would keep every sample and
+    every temperature anchor, and each block's samples lie between its own anchor and the
+    next block's. After a block that does not, the batches are counted as `_survey` does."""
+    params: _Params | None = None
+    n_samples = corrupt = 0
+    order = TimeOrder(p, "data block")
+    forward, last = True, -math.inf
+    for raw, blocks in _batches(p, _NATIVE_BATCH_BLOCKS):
+        ok, sec = _check(raw)
+        corrupt += int(np.count_nonzero(~ok))
+        if not ok.any():
+            continue
+        if params is None:
+            try:
+                params = _params_of(blocks[int(np.argmax(ok))])
+            except InputError as exc:
+                raise InputError(f"{p}: {exc}") from None
+        if forward:
+            kept, forward, end = _kept_blocks(raw, ok, sec, params, last)
+        if forward:  # as `_kept`, known to keep every sample (the batch's span suffices)
+            order.advance(kept.anchor[:1], np.array([end]), int(kept.count.sum()))
+            n_samples += int(kept.count.sum())
+            last = end
+        else:
+            n_samples += _kept(order, blocks[ok], params)
+    return params, n_samples, corrupt, order, forward
+
+
+@dataclass
+class _Chunk:
+    """The arrays of one chunk being filled: `filled` rows of `room`."""
+
+    start: int  # sample number of row 0 in the recording
+    arrays: dict[str, np.ndarray]
+    filled: int = 0
+
+    @property
+    def room(self) -> int:
+        return len(self.arrays["time"])
+
+    def grow(self, n: int) -> None:
+        self.arrays = {k: np.concatenate([a, np.empty((n - self.room, *a.shape[1:]), a.dtype)])
+                       for k, a in self.arrays.items()}
+
+
+class _Filler:
+    """Chunks of `size` samples filled by the compiled decoder, batch after batch of blocks.
+
+    Each chunk's arrays are allocated once, sized by the samples still `expected` (so a
+    short file does not allocate a whole chunk), and grown (doubled, up to the chunk size)
+    only when more samples come than the survey counted (a file still being written). A
+    block cut by the end of a chunk is decoded into both.
+    """
+
+    def __init__(self, params: _Params, start: ScanStart, meta: dict[str, Any],
+                 expected: int, gyro_scale: float) -> None:
+        self.params, self.start, self.meta = params, start, meta
+        self.expected, self.gyro_scale = expected, gyro_scale
+        self.gyro = (not params.packed) and params.num_axes >= 6
+        self.done = 0  # samples decoded so far
+        self.chunk = self._new(0)
+
+    def _new(self, first: int) -> _Chunk:
+        n = min(self.start.size, max(self.expected - first, 1))
+        acc_type = np.float32 if self.start.scale == 1.0 else np.float64
+        arrays = {"acc": np.empty((n, 3), dtype=acc_type), "time": np.empty(n),
+                  "temperature": np.empty(n)}
+        if self.gyro:
+            arrays["gyro"] = np.empty((n, 3))
+        return _Chunk(first, arrays)
+
+    def add(self, raw: np.ndarray, kept: _Kept, nxt: tuple[float, float]) -> Iterator[Recording]:
+        """Decode the blocks `kept` of the batch `raw`, yielding each chunk that fills;
+        `nxt` is the next valid block's (anchor, temperature), NaN after the last."""
+        anchor, temp = np.append(kept.anchor, nxt[0]), np.append(kept.temp, nxt[1])
+        begin = self.done + np.cumsum(kept.count) - kept.count  # each block's first sample
+        end = begin + kept.count
+        total, size = int(end[-1]), self.start.size
+        while self.done < total:
+            c = self.chunk
+            if c.filled == c.room:
+                c.grow(min(size, 2 * c.room))
+            stop = min(c.start + c.room, total)
+            b0 = int(np.searchsorted(end, self.done, side="right"))
+            b1 = int(np.searchsorted(begin, stop, side="left"))
+            self._decode(raw, kept, b0, b1, begin[b0:b1] - c.start, anchor, temp, c.arrays)
+            c.filled, self.done = stop - c.start, stop
+            if c.filled == size:
+                yield self._emit(size)
+                self.chunk = self._new(c.start + size)
+
+    def finish(self) -> Iterator[Recording]:
+        """The last chunk, when it holds samples."""
+        if self.chunk.filled:
+            yield self._emit(self.chunk.filled)
+
+    def _decode(self, raw: np.ndarray, kept: _Kept, b0: int, b1: int, pos: np.ndarray,
+                anchor: np.ndarray, temp: np.ndarray, out: dict[str, np.ndarray]) -> None:
+        """`_kernels.cwa_decode` of blocks [b0, b1) of `kept`, on the kernel threads when
+        they are many (each thread its own blocks, rows apart)."""
+        pr = self.params
+        fixed = (int(pr.packed), pr.num_axes, pr.nanos_per_sample, pr.accel_scale,
+                 self.start.scale, self.gyro_scale, out["acc"], out["time"],
+                 out["temperature"], out.get("gyro"))
+
+        def part(a: int, z: int) -> None:
+            u = slice(b0 + a, b0 + z)
+            _kernels.cwa_decode(raw, kept.idx[u], kept.first_ns[u], kept.count[u], pos[a:z],
+                                anchor[b0 + a:b0 + z + 1], temp[b0 + a:b0 + z + 1], *fixed)
+
+        in_parts(b1 - b0, part, b1 - b0 >= _PARALLEL_BLOCKS)
+
+    def _emit(self, n: int) -> Recording:
+        c = self.chunk
+        cols = {k: a[:n] for k, a in c.arrays.items()}
+        return Recording(acc=cols["acc"], fs=self.meta["sample_rate"], units=self.start.units,
+                         time=cols["time"], temperature=cols["temperature"],
+                         metadata={**self.meta, "chunk_start": c.start}, gyro=cols.get("gyro"))
+
+
+def _native_chunks(p: Path, params: _Params, start: ScanStart, meta: dict[str, Any],
+                   expected: int, gyro_scale: float) -> Iterator[Recording]:
+    """One pass of the compiled decoder: chunks of `start.size` samples (the last: fewer).
+
+    Batches of blocks are read into two buffers in turn: a batch is decoded once the next
+    valid block is known (its anchor bounds the temperature of the batch's last block), so
+    its buffer stays whole while the next batch is read into the other.
+    """
+    batch = int(min(_NATIVE_BATCH_BLOCKS,
+                    max(_NATIVE_MIN_BLOCKS, -(-start.size // params.max_samples))))
+    buffers = [np.empty(batch * BLOCK_SIZE, dtype=np.uint8) for _ in range(2)]
+    filler = _Filler(params, start, meta, expected, gyro_scale)
+    pending: tuple[int, np.ndarray, _Kept] | None = None  # (buffer, its blocks, valid ones)
+    last = -math.inf  # the time of the last sample
+    with p.open("rb") as f:
+        f.seek(HEADER_SIZE)
+        end = False
+        while not end:
+            which = 1 - pending[0] if pending is not None else 0
+            got = _readinto(f, buffers[which]) // BLOCK_SIZE * BLOCK_SIZE
+            end = got < buffers[which].size
+            raw = buffers[which][:got].reshape(-1, BLOCK_SIZE)
+            kept = None
+            ok, sec = _check(raw)
+            if ok.any():
+                kept, forward, last = _kept_blocks(raw, ok, sec, params, last)
+                if not forward:
+                    raise InputError(f"{p}: the file changed while it was read (its blocks "
+                                     "no longer run forward in time); read it again when the "
+                                     "device has finished writing")
+            if pending is not None and kept is not None:
+                yield from filler.add(*pending[1:], (kept.anchor[0], kept.temp[0]))
+                pending = None
+            if kept is not None:
+                pending = (which, raw, kept)
+    if pending is not None:
+        yield from filler.add(*pending[1:], (np.nan, np.nan))
+    yield from filler.finish()

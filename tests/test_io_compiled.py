@@ -1,0 +1,295 @@
+"""The compiled device decoders against their numpy references, sample for sample.
+
+Each chunked device reader has two decoders: the compiled one (`accelcal._kernels`, what
+`scan_device` uses) and the numpy one it replaced, kept as the reference. On every real
+file of ../shared/realdata, on simulated files and on damaged copies (bytes flipped or set,
+blocks zeroed, duplicated or cut, the damage of tests/test_fuzz_readers.py and damage aimed
+at the format's fields), both must give the same outcome: the same refusal (the same
+message), or the same warnings, the same metadata, the same number of samples and the same
+samples, times, temperatures and gyroscope readings to the bit, in chunks of any size.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from accelcal import _kernels, simulate
+from accelcal._errors import AccelcalWarning, InputError
+from accelcal.io import cwa
+from accelcal.io._readers import ScanStart
+from accelcal.recording import Recording, concat
+from helpers import REAL, needs_real, real
+from test_fuzz_readers import mutate, mutations
+
+CWA_FILES = sorted(str(p.relative_to(REAL)) for p in REAL.glob("*/*.cwa")) if REAL.is_dir() \
+    else []
+SIZES = (7, 1000, 10**6)
+
+
+def outcome(scan, path: Path, size: int, units: str | None) -> tuple[Any, ...]:
+    """What a reader gives for `path`: ("refused", message), or ("read", warnings, metadata
+    without the reader's name, n_samples, chunk lengths, the arrays joined)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", AccelcalWarning)
+        try:
+            stream = scan(ScanStart.of(path, size, units))
+            chunks = list(stream)
+        except InputError as exc:
+            return ("refused", str(exc))
+    said = [str(w.message) for w in caught]
+    meta = {k: v for k, v in stream.metadata.items() if k != "reader"}
+    joined = concat(chunks)
+    arrays = {k: getattr(joined, k) for k in ("acc", "time", "temperature", "gyro")}
+    return ("read", said, meta, stream.n_samples, [len(c) for c in chunks], joined.units,
+            arrays, [c.metadata["chunk_start"] for c in chunks])
+
+
+def assert_same(scans: tuple[Any, Any], path: Path, sizes=SIZES, units=None) -> str:
+    """The compiled (`scans[0]`) and the reference reader agree on `path`; returns which
+    outcome it was."""
+    for size in sizes:
+        got, want = (outcome(scan, path, size, units) for scan in scans)
+        assert got[:2] == want[:2]
+        if got[0] == "refused":
+            return "refused"
+        assert got[2:6] == want[2:6] and got[7] == want[7]
+        for name, a in got[6].items():
+            b = want[6][name]
+            assert (a is None) == (b is None), name
+            if a is not None:
+                assert a.shape == b.shape and np.array_equal(a, b), name
+    return "read"
+
+
+CWA = (lambda start: cwa._scan(start, native=True), lambda start: cwa._scan(start, native=False))
+
+
+def compiled_cwa(path: Path) -> bool:
+    """Whether the compiled decoder reads `path` (files whose blocks run forward)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        return cwa._scan(ScanStart.of(path, 1000, None), native=True).metadata["reader"] \
+            .endswith("(compiled)")
+
+
+# --------------------------------------------------------------------------------------
+# Axivity .cwa
+
+
+@needs_real
+@pytest.mark.parametrize("rel", CWA_FILES)
+@pytest.mark.parametrize("units", [None, "m/s^2"])
+def test_cwa_real_files(rel, units):
+    p = real(rel)
+    assert compiled_cwa(p)
+    assert assert_same(CWA, p, units=units) == "read"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        rec = concat(cwa.scan_cwa(p, units=units))
+    assert rec.acc.dtype == (np.float32 if units is None else np.float64)  # float32: exact
+
+
+def sim_cwa(path: Path, fs: float = 50.0, hours: float = 0.2, rng: int = 4) -> Path:
+    sim = simulate.free_living(hours=hours, fs=fs, rng=rng)
+    return simulate.write_cwa(path, sim.recording, t0=1_650_000_000)
+
+
+@pytest.mark.parametrize("fs", [12.5, 100.0, 400.0])
+def test_cwa_simulated_files_at_any_rate(tmp_path, fs):
+    p = sim_cwa(tmp_path / "sim.cwa", fs=fs, hours=0.05)
+    assert compiled_cwa(p)
+    assert assert_same(CWA, p, sizes=(1, 4321, 10**6)) == "read"
+
+
+def blocks_of(data: bytes) -> np.ndarray:
+    body = np.frombuffer(data, np.uint8, offset=cwa.HEADER_SIZE)
+    return body[: body.size // cwa.BLOCK_SIZE * cwa.BLOCK_SIZE].reshape(-1, cwa.BLOCK_SIZE).copy()
+
+
+def with_blocks(data: bytes, blocks: np.ndarray, tail: bytes = b"") -> bytes:
+    return data[: cwa.HEADER_SIZE] + blocks.tobytes() + tail
+
+
+def fix_sums(blocks: np.ndarray) -> None:
+    words = blocks.view("<u2")
+    words[:, -1] = 0
+    words[:, -1] = (-words.sum(axis=1, dtype=np.uint32)) & 0xFFFF
+
+
+def damage_field(data: bytes, how: str, rng: np.random.Generator) -> bytes:
+    """`data` (a .cwa file) with one kind of damage aimed at the blocks' fields."""
+    blocks = blocks_of(data)
+    view = blocks.view(cwa.BLOCK_DTYPE)[:, 0]
+    i = int(rng.integers(1, len(blocks) - 1))
+    if how == "checksum":
+        blocks[i, int(rng.integers(30, 500))] ^= 0x10
+    elif how == "magic":
+        blocks[i, 0] = 0
+        fix_sums(blocks[i : i + 1])
+    elif how == "date":
+        view["timestamp"][i] = 0x0FFFFFFF  # month 3, day 31 ... hour 31: not a time
+        fix_sums(blocks[i : i + 1])
+    elif how == "short block":
+        view["sample_count"][i] = int(rng.integers(0, 40))
+        fix_sums(blocks[i : i + 1])
+    elif how == "count beyond the block":
+        view["sample_count"][i] = 500
+        fix_sums(blocks[i : i + 1])
+    elif how == "layout":
+        view["axes_bps"][i] = 0x30  # a packed block in a 16-bit file: read as the first
+        fix_sums(blocks[i : i + 1])
+    elif how == "rate":
+        view["rate"][i] ^= 0x01
+        fix_sums(blocks[i : i + 1])
+    elif how == "offset":
+        view["timestamp_offset"][i] += int(rng.integers(-300, 300))
+        fix_sums(blocks[i : i + 1])
+    elif how == "fraction":
+        view["fractional"][i] ^= 0x7FFF
+        fix_sums(blocks[i : i + 1])
+    elif how == "temperature":
+        view["temperature"][i] = int(rng.integers(0, 0xFFFF))
+        fix_sums(blocks[i : i + 1])
+    elif how == "block twice":
+        blocks = np.concatenate([blocks[: i + 1], blocks[i : i + 1], blocks[i + 1 :]])
+    elif how == "swapped":
+        blocks[[i, i + 1]] = blocks[[i + 1, i]]
+    elif how == "partial block":
+        return with_blocks(data, blocks, blocks[i, :200].tobytes())
+    else:  # a run of blocks written as zeros
+        blocks[i : i + int(rng.integers(1, 30))] = 0
+    return with_blocks(data, blocks)
+
+
+FIELD_DAMAGE = ["checksum", "magic", "date", "short block", "count beyond the block",
+                "layout", "rate", "offset", "fraction", "temperature", "block twice",
+                "swapped", "partial block", "zeros"]
+
+
+@pytest.mark.parametrize("how", FIELD_DAMAGE)
+def test_cwa_damaged_fields(tmp_path, how):
+    # the simulated file (16-bit) and, when present, a packed and a 6-axis real file
+    sources = [sim_cwa(tmp_path / "sim.cwa")]
+    for rel in ("GGIRread/ax3_testfile.cwa", "scikit-digital-health/ax6_sample.cwa"):
+        if (REAL / rel).is_file():
+            sources.append(REAL / rel)
+    rng = np.random.default_rng(len(how))
+    for src in sources:
+        p = tmp_path / f"damaged_{src.name}"
+        p.write_bytes(damage_field(src.read_bytes(), how, rng))
+        assert_same(CWA, p, sizes=(7, 1000, 10**6))
+
+
+@pytest.mark.parametrize("how", ["checksum", "magic", "date", "zeros", "partial block"])
+def test_cwa_corrupt_blocks_stay_on_the_compiled_decoder(tmp_path, how):
+    # damage that only costs blocks: the compiled decoder reads on, warning as the numpy one
+    p = tmp_path / "damaged.cwa"
+    p.write_bytes(damage_field(sim_cwa(tmp_path / "sim.cwa").read_bytes(), how,
+                               np.random.default_rng(1)))
+    assert compiled_cwa(p)
+    assert assert_same(CWA, p, sizes=(1000,)) == "read"
+
+
+def test_cwa_blocks_written_twice_go_to_the_numpy_decoder(tmp_path):
+    data = sim_cwa(tmp_path / "sim.cwa").read_bytes()
+    p = tmp_path / "twice.cwa"
+    p.write_bytes(data + data[cwa.HEADER_SIZE :])
+    assert not compiled_cwa(p)
+    with pytest.warns(AccelcalWarning, match="repeat times already read"):
+        meta = cwa.scan_cwa(p).metadata
+    assert meta["reader"] == "accelcal.io.cwa (numpy)" and meta["repeated_samples_dropped"] > 0
+
+
+@settings(max_examples=60, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(ops=mutations(), real_file=st.booleans())
+def test_cwa_mutated_files(tmp_path_factory, ops, real_file):
+    folder = tmp_path_factory.mktemp("cwa")
+    src = REAL / "GGIRread/ax3_testfile.cwa"
+    data = src.read_bytes() if real_file and src.is_file() else \
+        sim_cwa(folder / "sim.cwa", hours=0.05).read_bytes()
+    p = folder / "mutant.cwa"
+    p.write_bytes(mutate(data, ops))
+    assert_same(CWA, p, sizes=(333, 10**6))
+
+
+def test_cwa_file_growing_between_passes(tmp_path):
+    src = sim_cwa(tmp_path / "sim.cwa", hours=0.1)
+    data = src.read_bytes()
+    blocks = blocks_of(data)
+    p = tmp_path / "grow.cwa"
+    p.write_bytes(with_blocks(data, blocks[:100]))
+    stream = cwa.scan_cwa(p, chunk_size=3000)
+    assert stream.n_samples == 8000
+    p.write_bytes(with_blocks(data, blocks))  # a logger still writing
+    grown = concat(list(stream))
+    assert len(grown) == len(blocks) * 80
+    ref = concat(list(cwa._scan(ScanStart.of(p, 3000, None), native=False)))
+    for name in ("acc", "time", "temperature"):
+        np.testing.assert_array_equal(getattr(grown, name), getattr(ref, name))
+
+
+def test_cwa_file_changing_order_between_passes(tmp_path):
+    data = sim_cwa(tmp_path / "sim.cwa", hours=0.05).read_bytes()
+    p = tmp_path / "change.cwa"
+    p.write_bytes(data)
+    stream = cwa.scan_cwa(p, chunk_size=3000)
+    blocks = blocks_of(data)
+    p.write_bytes(with_blocks(data, blocks[::-1]))
+    with pytest.raises(InputError, match="changed while it was read"):
+        list(stream)
+
+
+# --------------------------------------------------------------------------------------
+# the kernels' own checks of their arguments
+
+
+def test_cwa_kernels_refuse_buffers_too_small():
+    raw = np.zeros((4, cwa.BLOCK_SIZE), np.uint8)
+    ok, sec = np.empty(4, np.uint8), np.empty(4, np.int64)
+    assert _kernels.cwa_check(raw, 4, ok, sec) == 0 and not ok.any()
+    with pytest.raises(ValueError, match="raw holds"):
+        _kernels.cwa_check(raw, 5, np.empty(5, np.uint8), np.empty(5, np.int64))
+    one = np.zeros(1, np.int64)
+    acc, t = np.empty((10, 3), np.float32), np.empty(10)
+    args = [raw, one, one, one, one, np.zeros(2), np.zeros(2), 0, 3, 10_000_000, 1 / 256,
+            1.0, 1.0, acc, t, t.copy(), None]
+    _kernels.cwa_decode(*args)  # a block of 0 samples: nothing written
+    bad = list(args)
+    bad[1] = np.array([4])  # block 4 of 4
+    with pytest.raises(ValueError, match="index 4 of 4"):
+        _kernels.cwa_decode(*bad)
+    bad = list(args)
+    bad[3] = np.array([81])  # more than a 16-bit block of 3 axes holds
+    with pytest.raises(ValueError, match="count 81 of 80"):
+        _kernels.cwa_decode(*bad)
+    bad = list(args)
+    bad[11] = 9.80665  # float32 only in g
+    with pytest.raises(ValueError, match="float32 in g"):
+        _kernels.cwa_decode(*bad)
+    bad = list(args)
+    bad[5] = np.zeros(1)  # the next block's anchor is missing
+    with pytest.raises(ValueError, match="anchor"):
+        _kernels.cwa_decode(*bad)
+
+
+def test_cwa_decode_writes_only_the_rows_asked():
+    # a block cut by the chunk's end: its samples go to two chunks, nothing outside them
+    sim = simulate.free_living(hours=0.01, fs=100.0, rng=2)
+    rec = Recording(sim.recording.acc[:800], 100.0, "g")
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as folder:
+        p = simulate.write_cwa(Path(folder) / "r.cwa", rec, t0=1_600_000_000)
+        whole = concat(list(cwa.scan_cwa(p, chunk_size=10**6)))
+        parts = list(cwa.scan_cwa(p, chunk_size=130))
+    assert [len(c) for c in parts] == [130] * 6 + [20]
+    np.testing.assert_array_equal(concat(parts).acc, whole.acc)
+    np.testing.assert_array_equal(whole.acc, np.round(rec.acc * 256) / 256)
