@@ -1,4 +1,4 @@
-"""Chunked reader for Axivity .cwa files (AX3/AX6) in numpy, with memory bounded by the chunk.
+"""Chunked reader for Axivity .cwa files (AX3/AX6), with memory bounded by the chunk.
 
 `scan_cwa` returns a `RecordingStream`: every pass (each call of ``open_chunks``) reads the
 file again from the first data block, a batch of 512-byte blocks at a time, and yields
@@ -39,6 +39,14 @@ sample, so that `accelcal.io.devices.scan_device` (this reader) and
 Opening the stream makes one quick pass over the file (block headers and checksums only,
 in batches) to count the samples exactly (`RecordingStream.n_samples`) and the corrupt
 blocks; the samples are decoded on iteration.
+
+Two decoders do this. The compiled one (`accelcal._kernels`: ``cwa_check``, ``cwa_times``,
+``cwa_decode``) reads every file whose valid blocks run forward in time, which is every
+file a device writes, corrupt blocks or not: it checks and decodes batches of 8192 blocks on
+the kernel threads straight into each chunk's arrays (acceleration in float32 when in g:
+the counts times a power of two, exact), with no Python per block. The numpy decoder, the
+reference it is tested against sample for sample (``tests/test_io_compiled.py``), reads
+the others (blocks written twice, out of order, or without samples).
 """
 
 from __future__ import annotations
@@ -505,7 +513,6 @@ class _Kept:
     count: np.ndarray  # (k,) int64, samples held
     anchor: np.ndarray  # (k,) float64 s, the temperature's time (sample 0)
     temp: np.ndarray  # (k,) float64 degC
-
 
 
 def _check(raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
