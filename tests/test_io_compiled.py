@@ -11,6 +11,7 @@ samples, times, temperatures and gyroscope readings to the bit, in chunks of any
 
 from __future__ import annotations
 
+import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -22,7 +23,8 @@ from hypothesis import strategies as st
 
 from accelcal import _kernels, simulate
 from accelcal._errors import AccelcalWarning, InputError
-from accelcal.io import cwa
+from accelcal.io import cwa, geneactiv
+from accelcal.io._geneactiv_pages import _parse_compiled, _texts
 from accelcal.io._readers import ScanStart
 from accelcal.recording import Recording, concat
 from helpers import REAL, needs_real, real
@@ -64,7 +66,7 @@ def assert_same(scans: tuple[Any, Any], path: Path, sizes=SIZES, units=None) -> 
             b = want[6][name]
             assert (a is None) == (b is None), name
             if a is not None:
-                assert a.shape == b.shape and np.array_equal(a, b), name
+                assert a.shape == b.shape and np.array_equal(a, b, equal_nan=True), name
     return "read"
 
 
@@ -293,3 +295,168 @@ def test_cwa_decode_writes_only_the_rows_asked():
     assert [len(c) for c in parts] == [130] * 6 + [20]
     np.testing.assert_array_equal(concat(parts).acc, whole.acc)
     np.testing.assert_array_equal(whole.acc, np.round(rec.acc * 256) / 256)
+
+
+# --------------------------------------------------------------------------------------
+# GENEActiv .bin
+
+BIN_FILES = sorted(str(p.relative_to(REAL)) for p in REAL.glob("*/*.bin")
+                   if p.read_bytes()[:15] == b"Device Identity") if REAL.is_dir() else []
+BIN = (lambda start: geneactiv._scan(start, compiled=True),
+       lambda start: geneactiv._scan(start, compiled=False))
+BIN_SOURCE = "wristpy/example_geneactiv.bin"
+
+
+def compiled_pages(path: Path) -> tuple[int, int]:
+    """How many of `path`'s batches of pages the compiled parser takes, of how many."""
+    header = geneactiv._read_header(path)
+    texts = [text for text, _ in _texts(path, header.data_offset, 64 * geneactiv._PAGE_BYTES)]
+    return sum(_parse_compiled(text, True) is not None for text in texts), len(texts)
+
+
+@needs_real
+@pytest.mark.parametrize("rel", BIN_FILES)
+@pytest.mark.parametrize("units", [None, "m/s^2"])
+def test_bin_real_files(rel, units):
+    p = real(rel)
+    assert compiled_pages(p)[0] > 0
+    assert assert_same(BIN, p, units=units) == "read"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        rec = concat(geneactiv.scan_geneactiv(p, units=units))
+    assert rec.acc.dtype == (np.float32 if units is None else np.float64)  # actfast's float32
+
+
+def long_bin(path: Path, pages: int, crlf: bool = False) -> Path:
+    """A .bin of `pages` pages: a real file's header and pages in turn, each page's time
+    and sequence number advanced (CRLF line ends when `crlf`)."""
+    data = (REAL / BIN_SOURCE).read_bytes()
+    i = data.index(b"Recorded Data")
+    head, parts = data[:i], data[i:].split(b"Recorded Data")[1:-1]  # the last may be cut
+    t0 = 1_700_000_000
+    out = [head.replace(b"\r\n", b"\n")]
+    for k in range(pages):
+        lines = parts[k % len(parts)].replace(b"\r\n", b"\n").split(b"\n")
+        stamp = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(t0 + 5 * k))
+        lines[2] = b"Sequence Number:%d" % k
+        lines[3] = b"Page Time:" + stamp.encode() + b":%03d" % (k % 1000)
+        out.append(b"Recorded Data" + b"\n".join(lines))
+    text = b"".join(out)
+    path.write_bytes(text.replace(b"\n", b"\r\n") if crlf else text)
+    return path
+
+
+@needs_real
+@pytest.mark.parametrize("crlf", [False, True])
+def test_bin_long_files(tmp_path, crlf):
+    p = long_bin(tmp_path / "long.bin", 700, crlf)
+    taken, batches = compiled_pages(p)
+    assert taken == batches > 10
+    assert assert_same(BIN, p, sizes=(1, 4321, 10**6)) == "read"
+
+
+def damage_page(data: bytes, how: str, rng: np.random.Generator) -> bytes:
+    """`data` (a .bin file of LF lines) with one page's field damaged in one way."""
+    i = data.index(b"Recorded Data")
+    head, pages = data[:i], data[i:].split(b"Recorded Data")[1:]
+    k = int(rng.integers(1, len(pages) - 1))
+    lines = pages[k].split(b"\n")
+    field = {"time": 3, "temperature": 5, "frequency": 8, "data": 9, "serial": 1}
+    if how in DAMAGED_VALUES:
+        line, value = DAMAGED_VALUES[how]
+        lines[field[line]] = lines[field[line]].split(b":", 1)[0] + b":" + value
+    elif how == "data: not hex":
+        row = bytearray(lines[9])
+        row[int(rng.integers(0, len(row)))] = ord("g")
+        lines[9] = bytes(row)
+    elif how == "data: lower case":
+        lines[9] = lines[9].lower()
+    elif how == "data: short":
+        lines[9] = lines[9][: int(rng.integers(1, 3599))]
+    elif how == "data: long":
+        lines[9] = lines[9] + lines[9][:12]
+    elif how == "line missing":
+        del lines[int(rng.integers(1, 9))]
+    elif how == "line added":
+        lines.insert(int(rng.integers(1, 10)), b"Extra:1")
+    elif how == "cr in one page":
+        lines = [x + b"\r" for x in lines[:-1]] + lines[-1:]
+    elif how == "blank lines":
+        lines[-1:] = [b"", b"", b""]
+    elif how == "marker damaged":
+        return head + b"Recorded Data".join(pages[:k]) + b"Recorded Dat" + \
+            b"Recorded Data".join([b"\n".join(lines), *pages[k + 1 :]])
+    pages[k] = b"\n".join(lines)
+    return head + b"".join(b"Recorded Data" + x for x in pages)
+
+
+DAMAGED_VALUES = {  # (line, value): numbers float() reads and the kernel leaves to it
+    "temperature: exponent": ("temperature", b"3.72e1"),
+    "temperature: plus": ("temperature", b"+37.2"),
+    "temperature: spaces": ("temperature", b" 37.2 "),
+    "temperature: underscore": ("temperature", b"3_7.2"),
+    "temperature: nan": ("temperature", b"nan"),
+    "temperature: inf": ("temperature", b"-inf"),
+    "temperature: huge": ("temperature", b"9" * 30),  # (beyond float32: numpy warns)
+    "temperature: empty": ("temperature", b""),
+    "temperature: dot": ("temperature", b"37."),
+    "frequency: zero": ("frequency", b"0"),
+    "frequency: too high": ("frequency", b"1e9"),
+    "frequency: negative": ("frequency", b"-60.0"),
+    "frequency: text": ("frequency", b"sixty"),
+    "frequency: other rate": ("frequency", b"30.0"),
+    "time: month 13": ("time", b"2023-13-01 00:00:00:000"),
+    "time: 30 February": ("time", b"2024-02-30 00:00:00:000"),
+    "time: 29 February": ("time", b"2024-02-29 23:59:59:999"),
+    "time: year 0": ("time", b"0000-01-01 00:00:00:000"),
+    "time: short": ("time", b"2024-1-1 0:0:0:000"),
+    "time: before": ("time", b"2001-01-01 00:00:00:000"),
+    "serial: empty": ("serial", b""),
+}
+PAGE_DAMAGE = [*DAMAGED_VALUES, "data: not hex", "data: lower case", "data: short",
+               "data: long", "line missing", "line added", "cr in one page", "blank lines",
+               "marker damaged"]
+
+
+@needs_real
+@pytest.mark.parametrize("how", PAGE_DAMAGE)
+def test_bin_damaged_pages(tmp_path, how):
+    data = long_bin(tmp_path / "long.bin", 150).read_bytes()
+    p = tmp_path / "damaged.bin"
+    p.write_bytes(damage_page(data, how, np.random.default_rng(len(how))))
+    assert_same(BIN, p, sizes=(7, 1000, 10**6))
+
+
+@needs_real
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(ops=mutations(), rel=st.sampled_from(BIN_FILES or [BIN_SOURCE]))
+def test_bin_mutated_files(tmp_path_factory, ops, rel):
+    folder = tmp_path_factory.mktemp("bin")
+    p = folder / "mutant.bin"
+    p.write_bytes(mutate(real(rel).read_bytes(), ops))
+    assert_same(BIN, p, sizes=(333, 10**6))
+
+
+def test_bin_kernels_check_their_buffers():
+    page = b"Recorded Data\n" + b"".join(
+        x + b"\n" for x in (b"Device Unique Serial Code:1", b"Sequence Number:0",
+                            b"Page Time:2024-02-29 23:59:59:999", b"Unassigned:",
+                            b"Temperature:-1.5", b"Battery voltage:4.1",
+                            b"Device Status:Recording", b"Measurement Frequency:100.0",
+                            b"0FF800123456" * 300))
+    ns, temp, freq = np.empty(2, np.int64), np.empty(2), np.empty(2)
+    data = np.empty(3600, np.uint8)
+    assert _kernels.bin_pages(page * 2, ns, temp, freq, data) == 2
+    assert ns[0] == 1709251199999000000 and temp[0] == -1.5 and freq[0] == 100.0
+    assert bytes(data[:6]) == bytes.fromhex("0FF800123456")
+    assert _kernels.bin_pages(page * 3, ns, temp, freq, None) == -1  # room for 2 pages
+    with pytest.raises(ValueError, match="data holds"):
+        _kernels.bin_pages(page * 2, ns, temp, freq, data[:3599])
+    out = np.empty((1, 3), np.float32)
+    _kernels.bin_samples(data, 1, np.array([2.0, 4.0, 8.0]), np.array([0.0, 100.0, 0.0]),
+                         out)
+    # x = 0x0FF = 255, y = 0x800 = -2048, z = 0x123 = 291: (raw * 100 - offset) / gain
+    np.testing.assert_array_equal(out[0], np.float32([12750.0, -51225.0, 3637.5]))
+    with pytest.raises(ValueError, match="out holds"):
+        _kernels.bin_samples(data, 2, np.ones(3), np.zeros(3), np.empty((1, 3), np.float32))

@@ -336,7 +336,8 @@ def test_matches_actfast_sample_by_sample(rel, size):
         assert all(k == size for k in lengths[:-1]) and 0 < lengths[-1] <= size
         assert [c.metadata["chunk_start"] for c in parts] == list(np.cumsum([0, *lengths[:-1]]))
         rec = concat(parts)
-        assert len(rec) == n and rec.units == "g" and rec.acc.dtype == np.float64
+        # float32: the values actfast computes in float32, kept (float64 in m/s^2)
+        assert len(rec) == n and rec.units == "g" and rec.acc.dtype == np.float32
         assert_same_as_actfast(rec, p)
     assert np.all(np.diff(rec.time) > 0)
 
@@ -459,7 +460,7 @@ def test_scan_device_uses_the_chunked_reader_and_units():
     ms2 = concat(scan_device(p, units="m/s^2"))
     assert ms2.units == "m/s^2"
     np.testing.assert_array_equal(ms2.acc, read_device(p, units="m/s^2").acc)
-    np.testing.assert_allclose(ms2.acc, g.acc * 9.80665, rtol=1e-15)
+    np.testing.assert_allclose(ms2.acc, g.acc.astype(np.float64) * 9.80665, rtol=1e-15)
     with pytest.raises(InputError, match="units"):
         scan_device(p, units="counts")
     with pytest.raises(InputError, match="chunk_size"):

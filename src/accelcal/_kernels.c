@@ -975,6 +975,254 @@ done:
     return result;
 }
 
+/* ---------------------------------------------------------------------------------------
+ * GENEActiv .bin pages: text, 10 lines a page ("Recorded Data", "Device Unique Serial
+ * Code:", "Sequence Number:", "Page Time:YYYY-MM-DD HH:MM:SS:mmm", "Unassigned:",
+ * "Temperature:", "Battery voltage:", "Device Status:", "Measurement Frequency:" and 300
+ * samples of 12 hex digits). bin_pages parses a batch of pages in the usual layout as
+ * `accelcal.io._geneactiv_pages._parse_regular` does (the reference), or says it cannot;
+ * bin_samples turns the hex-decoded samples into g as `accelcal.io.geneactiv` does.
+ */
+#define BIN_HEX 3600 /* hex digits of a page's data line */
+#define BIN_LINES 10
+
+/* ASCII byte -> hex digit value, 0x80 for a byte that is not one (filled on import). */
+static unsigned char hex_table[256];
+
+static void
+fill_hex_table(void)
+{
+    memset(hex_table, 0x80, sizeof hex_table);
+    for (int i = 0; i < 10; i++)
+        hex_table['0' + i] = (unsigned char)i;
+    for (int i = 0; i < 6; i++)
+        hex_table['a' + i] = hex_table['A' + i] = (unsigned char)(10 + i);
+}
+
+static inline int
+starts(const unsigned char *s, Py_ssize_t n, const char *prefix)
+{
+    size_t m = strlen(prefix);
+    return (size_t)n >= m && memcmp(s, prefix, m) == 0;
+}
+
+/* A number of the strict form -?[0-9]+(.[0-9]*)? then at most one '\r', as float() reads
+ * it (both round correctly); 0 for anything else (float() may still read it: the caller
+ * then asks the reference) and for a value that is not finite. */
+static int
+strict_number(const unsigned char *s, Py_ssize_t n, double *out)
+{
+    char buf[64];
+    if (n > 0 && s[n - 1] == '\r')
+        n--;
+    if (n <= 0 || n >= (Py_ssize_t)sizeof buf)
+        return 0;
+    Py_ssize_t i = s[0] == '-', digits = 0;
+    for (; i < n && s[i] >= '0' && s[i] <= '9'; i++)
+        digits++;
+    if (digits == 0)
+        return 0;
+    if (i < n && s[i] == '.')
+        for (i++; i < n && s[i] >= '0' && s[i] <= '9'; i++)
+            ;
+    if (i != n)
+        return 0;
+    memcpy(buf, s, (size_t)n);
+    buf[n] = '\0';
+    *out = strtod(buf, NULL);
+    return isfinite(*out);
+}
+
+/* "Page Time:" + the 23 characters of YYYY-MM-DD HH:MM:SS:mmm (+ '\r' when cr) as ns
+ * since 1970; 0 when it is not a date in that layout. */
+static int
+page_time(const unsigned char *s, Py_ssize_t n, int cr, int64_t *ns)
+{
+    static const char layout[] = "0000-00-00 00:00:00:000";
+    static const int dim[13] = {31, 31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31};
+    if (n != 10 + 23 + cr || !starts(s, n, "Page Time:") || (cr && s[n - 1] != '\r'))
+        return 0;
+    const unsigned char *d = s + 10;
+    for (int i = 0; i < 23; i++) {
+        if (layout[i] == '0' ? !(d[i] >= '0' && d[i] <= '9') : d[i] != layout[i])
+            return 0;
+    }
+#define NUM2(i) ((int64_t)(d[i] - '0') * 10 + (d[(i) + 1] - '0'))
+    int64_t year = NUM2(0) * 100 + NUM2(2), month = NUM2(5), day = NUM2(8);
+    int64_t hour = NUM2(11), minute = NUM2(14), second = NUM2(17);
+    int64_t milli = (int64_t)(d[20] - '0') * 100 + NUM2(21);
+#undef NUM2
+    int leap = year % 4 == 0 && (year % 100 != 0 || year % 400 == 0);
+    if (year < 1 || month < 1 || month > 12 || day < 1 ||
+        day > dim[month] + (month == 2 && leap) || hour >= 24 || minute >= 60 || second >= 60)
+        return 0;
+    int64_t y = year - (month <= 2), era = y / 400, yoe = y - era * 400;
+    int64_t mp = month > 2 ? month - 3 : month + 9;
+    int64_t doe = yoe * 365 + yoe / 4 - yoe / 100 + (153 * mp + 2) / 5 + day - 1;
+    int64_t sec = (era * 146097 + doe - 719468) * 86400 + hour * 3600 + minute * 60 + second;
+    *ns = sec * 1000000000 + milli * 1000000;
+    return 1;
+}
+
+/* The pages of text[0:len] in the usual layout: -1 when anything departs from it. */
+static Py_ssize_t
+bin_parse(const unsigned char *text, Py_ssize_t len, Py_ssize_t cap, int64_t *page_ns,
+          double *temp, double *freq, unsigned char *data)
+{
+    static const char *const fixed[BIN_LINES] = {
+        NULL, "Device Unique Serial Code:", "Sequence Number:", NULL, "Unassigned:", NULL,
+        "Battery voltage:", "Device Status:", NULL, NULL};
+    if (len > 0 && text[len - 1] == '\n')
+        len--; /* split(b"\n") then the empty last line dropped */
+    Py_ssize_t pos = 0, line = 0, k = 0;
+    int cr = -1;
+    while (1) {
+        const unsigned char *s = text + pos;
+        const unsigned char *nl = memchr(s, '\n', (size_t)(len - pos));
+        Py_ssize_t n = nl ? nl - s : len - pos;
+        int i = (int)(line % BIN_LINES);
+        if (i == 0) {
+            if (cr < 0) {
+                cr = (int)(n - 13);
+                if (cr != 0 && cr != 1)
+                    return -1;
+            }
+            if (n != 13 + cr || memcmp(s, "Recorded Data", 13) != 0 || (cr && s[13] != '\r'))
+                return -1;
+            if (k >= cap)
+                return -1;
+        } else if (fixed[i] != NULL) {
+            if (!starts(s, n, fixed[i]))
+                return -1;
+        } else if (i == 3) {
+            if (!page_time(s, n, cr, &page_ns[k]))
+                return -1;
+        } else if (i == 5) {
+            if (!starts(s, n, "Temperature:") || !strict_number(s + 12, n - 12, &temp[k]))
+                return -1;
+        } else if (i == 8) {
+            if (!starts(s, n, "Measurement Frequency:") ||
+                !strict_number(s + 22, n - 22, &freq[k]))
+                return -1;
+        } else { /* i == 9: the data line */
+            if (n != BIN_HEX + cr || (cr && s[BIN_HEX] != '\r'))
+                return -1;
+            unsigned bad = 0;
+            if (data != NULL) {
+                unsigned char *out = data + (size_t)k * (BIN_HEX / 2);
+                for (Py_ssize_t j = 0; j < BIN_HEX; j += 2) {
+                    unsigned hi = hex_table[s[j]], lo = hex_table[s[j + 1]];
+                    bad |= hi | lo;
+                    out[j / 2] = (unsigned char)(hi << 4 | lo);
+                }
+            } else {
+                for (Py_ssize_t j = 0; j < BIN_HEX; j++)
+                    bad |= hex_table[s[j]];
+            }
+            if (bad & 0x80)
+                return -1;
+            k++;
+        }
+        line++;
+        if (nl == NULL)
+            break;
+        pos += n + 1;
+    }
+    return line % BIN_LINES == 0 ? k : -1;
+}
+
+/* bin_pages(text, page_ns, temp, freq, data) -> k
+ *
+ * The k pages of `text` (bytes starting at a "Recorded Data" line) when every one has the
+ * 10 lines of the usual layout, with the same line ends throughout, a page time that is a
+ * date, a temperature and a frequency that are finite numbers of the form -?d+(.d*)? and
+ * 3600 hex digits of data: their page times (int64 ns since 1970), temperatures and
+ * frequencies (float64, as float() reads them), and, when `data` is not None, their
+ * samples hex-decoded (1800 bytes a page). Returns -1 when anything departs from that
+ * layout (then the reference parser decides) and when the outputs hold fewer pages.
+ */
+static PyObject *
+bin_pages(PyObject *self, PyObject *args)
+{
+    Py_buffer text_v, ns_v, temp_v, freq_v, data_v = {0};
+    PyObject *data_o;
+    if (!PyArg_ParseTuple(args, "y*w*w*w*O", &text_v, &ns_v, &temp_v, &freq_v, &data_o))
+        return NULL;
+    PyObject *result = NULL;
+    int have_data = 0;
+    Py_ssize_t cap = ns_v.len / (Py_ssize_t)sizeof(int64_t);
+    if (!holds(&temp_v, cap, "temp") || !holds(&freq_v, cap, "freq"))
+        goto done;
+    if (data_o != Py_None) {
+        if (PyObject_GetBuffer(data_o, &data_v, PyBUF_WRITABLE | PyBUF_C_CONTIGUOUS) < 0)
+            goto done;
+        have_data = 1;
+        if (!holds_items(&data_v, cap, BIN_HEX / 2, "data"))
+            goto done;
+    }
+    Py_ssize_t k;
+    Py_BEGIN_ALLOW_THREADS
+    k = bin_parse((const unsigned char *)text_v.buf, text_v.len, cap, (int64_t *)ns_v.buf,
+                  (double *)temp_v.buf, (double *)freq_v.buf,
+                  have_data ? (unsigned char *)data_v.buf : NULL);
+    Py_END_ALLOW_THREADS
+    result = PyLong_FromSsize_t(k);
+done:
+    PyBuffer_Release(&text_v);
+    PyBuffer_Release(&ns_v);
+    PyBuffer_Release(&temp_v);
+    PyBuffer_Release(&freq_v);
+    if (have_data)
+        PyBuffer_Release(&data_v);
+    return result;
+}
+
+/* bin_samples(data, n, gain, offset, out)
+ *
+ * n samples of 6 bytes (x, y, z as 12-bit two's complement, most significant first, then
+ * light and button) into out ((n, 3) float32): (raw * 100 - offset) / gain per axis, each
+ * step in float32 as numpy does it (gain, offset: 3 float64 holding float32 values).
+ */
+static PyObject *
+bin_samples(PyObject *self, PyObject *args)
+{
+    Py_buffer data_v, gain_v, off_v, out_v;
+    Py_ssize_t n;
+    if (!PyArg_ParseTuple(args, "y*ny*y*w*", &data_v, &n, &gain_v, &off_v, &out_v))
+        return NULL;
+    PyObject *result = NULL;
+    if (!holds_items(&data_v, n, 6, "data") || !holds(&gain_v, 3, "gain") ||
+        !holds(&off_v, 3, "offset") || !holds_items(&out_v, 3 * n, (Py_ssize_t)sizeof(float),
+                                                     "out"))
+        goto done;
+    const unsigned char *b = (const unsigned char *)data_v.buf;
+    const double *g = (const double *)gain_v.buf, *o = (const double *)off_v.buf;
+    const float gain[3] = {(float)g[0], (float)g[1], (float)g[2]};
+    const float off[3] = {(float)o[0], (float)o[1], (float)o[2]};
+    float *out = (float *)out_v.buf;
+
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < n; i++, b += 6) {
+        int v[3] = {(b[0] << 4) | (b[1] >> 4), ((b[1] & 0x0F) << 8) | b[2],
+                    (b[3] << 4) | (b[4] >> 4)};
+        for (int a = 0; a < 3; a++) {
+            int x = v[a] - ((v[a] & 0x800) << 1);
+            float f = (float)x * 100.0f;
+            f = f - off[a];
+            out[3 * i + a] = f / gain[a];
+        }
+    }
+    Py_END_ALLOW_THREADS
+
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&data_v);
+    PyBuffer_Release(&gain_v);
+    PyBuffer_Release(&off_v);
+    PyBuffer_Release(&out_v);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"window_std", window_std, METH_VARARGS,
      "window_std(n, mean, m2, nb, w, out): per-axis std of every w consecutive blocks."},
@@ -1000,6 +1248,11 @@ static PyMethodDef methods[] = {
     {"cwa_decode", cwa_decode, METH_VARARGS,
      "cwa_decode(raw, idx, first_ns, count, pos, anchor, temp, packed, axes, nps, scale, "
      "unit, gyro_scale, acc, time, temperature, gyro): the samples of .cwa blocks."},
+    {"bin_pages", bin_pages, METH_VARARGS,
+     "bin_pages(text, page_ns, temp, freq, data) -> k: the GENEActiv pages of text in the "
+     "usual layout (-1: not that layout)."},
+    {"bin_samples", bin_samples, METH_VARARGS,
+     "bin_samples(data, n, gain, offset, out): GENEActiv samples in g, float32."},
     {"block_mean", block_mean, METH_VARARGS,
      "block_mean(x, m, size, out): per-block mean of the finite values of x."},
     {NULL, NULL, 0, NULL},
@@ -1013,5 +1266,6 @@ static struct PyModuleDef module = {
 PyMODINIT_FUNC
 PyInit__kernels(void)
 {
+    fill_hex_table();
     return PyModule_Create(&module);
 }

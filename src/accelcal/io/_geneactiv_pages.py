@@ -2,8 +2,9 @@
 arrays (`_Batch`), for `accelcal.io.geneactiv`.
 
 `_parse` takes the whole-batch path (`_parse_regular`: every page of the 10 usual lines, at
-numpy speed) and falls back to the page-by-page path (`_parse_pages`), which finds damaged
-pages and counts them one by one; both give the same batch for intact pages.
+numpy speed; compiled, `_parse_compiled`, when asked) and falls back to the page-by-page
+path (`_parse_pages`), which finds damaged pages and counts them one by one; all give the
+same batch for intact pages.
 """
 
 from __future__ import annotations
@@ -15,9 +16,11 @@ from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from itertools import repeat
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from .. import _kernels
 from ._readers import MAX_RATE_HZ
 
 __all__ = ["PAGE_LINES", "SAMPLES_PER_PAGE"]
@@ -44,7 +47,7 @@ class _Batch:
     page_ns: np.ndarray  # (k,) int64, time of each page's first sample
     period_ns: np.ndarray  # (k,) int64, sample spacing of each page
     counts: np.ndarray  # (k,) int64, samples per page (300, fewer when truncated)
-    data: bytes  # k * 1800: 6 bytes per sample (hex decoded), short pages padded with 0
+    data: Any  # k * 1800 bytes: 6 per sample (hex decoded), short pages padded with 0
     anchor_ns: np.ndarray  # (j,) int64, page times of the temperature values
     anchor_temp: np.ndarray  # (j,) float64, degC (float32 values, as actfast parses them)
     pages: int = 0  # pages seen: Recorded Data lines and runs of stray lines
@@ -127,13 +130,45 @@ def _periods_ns(freq: np.ndarray) -> np.ndarray:
     return np.where(ok, period, 0).astype(np.int64)
 
 
-def _parse(text: bytes, first_page: int, junk_open: bool) -> _Batch:
-    """Split `text` into pages; check each page's lines and the hex digits of its data."""
+def _parse(text: bytes, first_page: int, junk_open: bool, *, compiled: bool = False,
+           decode: bool = True) -> _Batch:
+    """Split `text` into pages; check each page's lines and the hex digits of its data.
+
+    `compiled`: try `_parse_compiled` first (its samples hex-decoded only when `decode`;
+    else its ``data`` is empty, for a pass that only counts).
+    """
     if text.startswith(_MARKER):
-        batch = _parse_regular(text)
+        batch = _parse_compiled(text, decode) if compiled else None
+        if batch is None:
+            batch = _parse_regular(text)
         if batch is not None:
             return batch
     return _parse_pages(text, first_page, junk_open)
+
+
+def _parse_compiled(text: bytes, decode: bool) -> _Batch | None:
+    """`_parse_regular` in `accelcal._kernels.bin_pages`: the same batch, or None when the
+    kernel does not take the text (any departure from the usual layout, or numbers that
+    are not plain decimals: then `_parse_regular` decides)."""
+    cap = len(text) // HEX_PER_PAGE + 1  # a page holds at least its data line
+    page_ns, temp, freq = np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(cap)
+    data = np.empty(cap * HEX_PER_PAGE // 2, dtype=np.uint8) if decode else None
+    k = _kernels.bin_pages(text, page_ns, temp, freq, data)
+    if k < 0:
+        return None
+    period = _periods_ns(freq[:k])
+    if not np.all(period > 0):
+        return None
+    return _Batch(
+        page_ns=page_ns[:k],
+        period_ns=period,
+        counts=np.full(k, SAMPLES_PER_PAGE, dtype=np.int64),
+        data=b"" if data is None else data[: k * HEX_PER_PAGE // 2],
+        anchor_ns=page_ns[:k],
+        anchor_temp=temp[:k].astype(np.float32).astype(np.float64),
+        pages=k,
+        first_rate=float(freq[0]),
+    )
 
 
 def _parse_pages(text: bytes, first_page: int, junk_open: bool) -> _Batch:

@@ -1,4 +1,4 @@
-"""Chunked reader for GENEActiv .bin files in numpy, with memory bounded by the chunk.
+"""Chunked reader for GENEActiv .bin files, with memory bounded by the chunk.
 
 `scan_geneactiv` returns a `RecordingStream`: every pass (each call of ``open_chunks``) reads
 the file again from the first page, a batch of pages at a time (buffered reads of a few
@@ -17,7 +17,7 @@ button). The decoding reproduces actfast's whole-file reader sample by sample, s
 (actfast) agree:
 
 - acceleration: ``(raw * 100 - offset) / gain`` g with the header's ``Calibration Data``,
-  computed in float32 as actfast does, then returned as float64;
+  computed in float32 as actfast does, and returned in float32 (float64 in m/s^2);
 - time: the page's ``Page Time`` (``YYYY-MM-DD HH:MM:SS:mmm``) is the time of its first
   sample; sample ``i`` is ``i * trunc(1e9 / f)`` ns later, with ``f`` the page's
   ``Measurement Frequency`` and the division in float32 (actfast's integer-nanosecond
@@ -53,6 +53,12 @@ becomes 1 Hz or 0 degC (here: the page is skipped).
 Opening the stream makes one quick pass over the file (page headers and hex validity only,
 in batches) to count the samples exactly (`RecordingStream.n_samples`) and the corrupt
 pages; the samples are decoded on iteration.
+
+Batches of pages in the usual layout (every page a device writes) are parsed, checked and
+hex-decoded by `accelcal._kernels.bin_pages` and their samples converted by
+``bin_samples``, with no Python per page; any other batch, and any number the kernel does
+not read as a plain decimal, goes to the numpy parser (`_geneactiv_pages`), the reference
+both are tested against sample for sample (``tests/test_io_compiled.py``).
 """
 
 from __future__ import annotations
@@ -65,6 +71,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _kernels
 from .._clock import mark_local, zone_of_text
 from .._errors import InputError
 from ..recording import RecordingStream
@@ -144,14 +151,21 @@ def scan_geneactiv(
         The file is missing, is not a GENEActiv .bin file, its calibration is unreadable, or
         it holds no readable sample.
     """
-    start = ScanStart.of(path, chunk_size, units)
+    return _scan(ScanStart.of(path, chunk_size, units), compiled=True)
+
+
+def _scan(start: ScanStart, *, compiled: bool) -> RecordingStream:
+    """`scan_geneactiv` with the compiled page parser and sample decoder (`compiled`) or
+    the numpy ones, their reference. The compiled parser takes the batches of pages in the
+    usual layout (every page of a device's file); the others go to the numpy parser."""
     p = start.path
     header = _read_header(p)
-    n_samples, pages, corrupt, truncated, first_rate, order = _survey(p, header)
+    n_samples, pages, corrupt, truncated, first_rate, order = _survey(p, header, compiled)
     if n_samples == 0:
         what = f"{_plural(pages, 'page')}, none readable" if pages else "no data pages"
         raise InputError(f"{p}: the GENEActiv file holds no accelerometer samples ({what})")
     meta = _metadata(p, header, first_rate)
+    meta["reader"] = f"accelcal.io.geneactiv ({'compiled' if compiled else 'numpy'})"
     meta["corrupt_blocks"] = corrupt
     _note_damage(p, meta, pages, truncated)
     fs = meta["sample_rate"]
@@ -159,7 +173,8 @@ def scan_geneactiv(
     batch = start.batch(SAMPLES_PER_PAGE, _MIN_BATCH_PAGES, _MAX_BATCH_PAGES)
 
     def open_chunks() -> Iterator[Any]:
-        pieces = _with_temperature(in_time_order(p, "page", _decode(p, header, batch)))
+        decoded = _decode(p, header, batch, compiled=compiled, float32=start.scale == 1.0)
+        pieces = _with_temperature(in_time_order(p, "page", decoded))
         return _rechunk(pieces, start.size, fs, start.units, start.scale, meta, n_samples)
 
     return RecordingStream(
@@ -301,18 +316,19 @@ def _metadata(p: Path, header: _Header, first_rate: float | None) -> dict[str, A
 # pages
 
 
-def _batches(p: Path, header: _Header, batch_pages: int) -> Iterator[_Batch]:
+def _batches(p: Path, header: _Header, batch_pages: int, *, compiled: bool = False,
+             decode: bool = True) -> Iterator[_Batch]:
     pages = 0
     junk_open = False
     for text, continues in _texts(p, header.data_offset, batch_pages * _PAGE_BYTES):
-        batch = _parse(text, pages, junk_open)
+        batch = _parse(text, pages, junk_open, compiled=compiled, decode=decode)
         pages += batch.pages
         junk_open = continues
         yield batch
 
 
 def _survey(
-    p: Path, header: _Header
+    p: Path, header: _Header, compiled: bool = False
 ) -> tuple[int, int, int, list[tuple[int, int]], float | None, Any]:
     """One pass over the pages: the samples `in_time_order` keeps, pages, corrupt pages,
     truncated pages, first rate, and the `TimeOrder` of the pass (for its warning)."""
@@ -321,7 +337,7 @@ def _survey(
     first_rate = None
     order = TimeOrder(p, "page")
     try:
-        for batch in _batches(p, header, _SURVEY_BATCH_PAGES):
+        for batch in _batches(p, header, _SURVEY_BATCH_PAGES, compiled=compiled, decode=False):
             n_samples += _kept(order, batch)
             pages += batch.pages
             corrupt += batch.corrupt
@@ -358,13 +374,29 @@ def _times_ns(batch: _Batch) -> np.ndarray:
 # decoding
 
 
-def _decode(p: Path, header: _Header, batch_pages: int) -> Iterator[_Piece]:
-    """Decoded samples per batch of pages, with the batch's temperature anchors."""
+def _decode(p: Path, header: _Header, batch_pages: int, *, compiled: bool = False,
+            float32: bool = False) -> Iterator[_Piece]:
+    """Decoded samples per batch of pages, with the batch's temperature anchors; compiled
+    (`accelcal._kernels.bin_samples`, the same float32 operations) when asked, and then in
+    float32 when `float32` (the values actfast computes; else float64, as the reference)."""
     steps = np.arange(SAMPLES_PER_PAGE, dtype=np.int64)
-    for batch in _batches(p, header, batch_pages):
+    gain, offset = header.gain.astype(np.float64), header.offset.astype(np.float64)
+    for batch in _batches(p, header, batch_pages, compiled=compiled):
         if batch.anchor_ns.size == 0:  # nothing readable: no samples either
             continue
         k = batch.counts.size
+        if compiled:
+            acc32 = np.empty((k, SAMPLES_PER_PAGE, 3), dtype=np.float32)
+            _kernels.bin_samples(batch.data, k * SAMPLES_PER_PAGE, gain, offset, acc32)
+            if not np.all(batch.counts == SAMPLES_PER_PAGE):
+                acc32 = acc32[steps[None, :] < batch.counts[:, None]]
+            yield _Piece(
+                time=_seconds(_times_ns(batch)),
+                acc=acc32.reshape(-1, 3) if float32 else acc32.reshape(-1, 3).astype(np.float64),
+                anchor_time=batch.anchor_ns.astype(np.float64) / 1e9,
+                anchor_temp=batch.anchor_temp,
+            )
+            continue
         b = np.frombuffer(batch.data, np.uint8).reshape(k, SAMPLES_PER_PAGE, 6)
         # 6 bytes per sample, 12 bits per axis, most significant first: x = b0 and the
         # high half of b1, y = its low half and b2, z = b3 and the high half of b4; light
