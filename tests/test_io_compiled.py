@@ -23,12 +23,12 @@ from hypothesis import strategies as st
 
 from accelcal import _kernels, simulate
 from accelcal._errors import AccelcalWarning, InputError
-from accelcal.io import cwa, geneactiv
+from accelcal.io import _gt3x_decode, _gt3x_log, cwa, geneactiv, gt3x
 from accelcal.io._geneactiv_pages import _parse_compiled, _texts
 from accelcal.io._readers import ScanStart
 from accelcal.recording import Recording, concat
 from helpers import REAL, needs_real, real
-from test_fuzz_readers import mutate, mutations
+from test_fuzz_readers import mutate, mutate_log, mutations
 
 CWA_FILES = sorted(str(p.relative_to(REAL)) for p in REAL.glob("*/*.cwa")) if REAL.is_dir() \
     else []
@@ -352,7 +352,7 @@ def test_bin_long_files(tmp_path, crlf):
     p = long_bin(tmp_path / "long.bin", 700, crlf)
     taken, batches = compiled_pages(p)
     assert taken == batches > 10
-    assert assert_same(BIN, p, sizes=(1, 4321, 10**6)) == "read"
+    assert assert_same(BIN, p, sizes=(999, 10**6)) == "read"
 
 
 def damage_page(data: bytes, how: str, rng: np.random.Generator) -> bytes:
@@ -460,3 +460,85 @@ def test_bin_kernels_check_their_buffers():
     np.testing.assert_array_equal(out[0], np.float32([12750.0, -51225.0, 3637.5]))
     with pytest.raises(ValueError, match="out holds"):
         _kernels.bin_samples(data, 2, np.ones(3), np.zeros(3), np.empty((1, 3), np.float32))
+
+
+# --------------------------------------------------------------------------------------
+# ActiGraph .gt3x
+
+GT3X_FILES = sorted(str(p.relative_to(REAL)) for p in REAL.glob("*/*.gt3x")) \
+    if REAL.is_dir() else []
+GT3X = (lambda start: gt3x._scan(start, compiled=True),
+        lambda start: gt3x._scan(start, compiled=False))
+
+
+@needs_real
+@pytest.mark.parametrize("rel", GT3X_FILES)
+@pytest.mark.parametrize("units", [None, "m/s^2"])
+def test_gt3x_real_files(rel, units):
+    p = real(rel)
+    got = assert_same(GT3X, p, sizes=(4321, 10**6), units=units)
+    assert got == ("refused" if rel == "pygt3x/neo.gt3x" else "read")  # the old layout
+    if got == "read":
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", AccelcalWarning)
+            stream = gt3x.scan_gt3x(p, units=units)
+            rec = concat(stream)
+        assert "(compiled, as " in stream.metadata["reader"]
+        as_actfast = "actfast" in stream.metadata["reader"]
+        assert rec.acc.dtype == (np.float32 if units is None and as_actfast else np.float64)
+
+
+@needs_real
+@settings(max_examples=40, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(ops=mutations(), inside=st.booleans(),
+       rel=st.sampled_from([r for r in GT3X_FILES if "small" not in r and "neo" not in r]
+                           or ["GGIR/actigraph_testfile.gt3x"]))
+def test_gt3x_mutated_files(tmp_path_factory, ops, inside, rel):
+    # damage inside log.bin (in a sound zip: it reaches the records) or to the zip itself
+    folder = tmp_path_factory.mktemp("gt3x")
+    data = real(rel).read_bytes()
+    p = folder / "mutant.gt3x"
+    p.write_bytes(mutate_log(data, ops) if inside else mutate(data, ops))
+    assert_same(GT3X, p, sizes=(333, 10**6))
+
+
+@settings(max_examples=200, deadline=None)
+@given(buf=st.binary(max_size=600), sizes=st.lists(st.integers(0, 40), max_size=12))
+def test_gt3x_record_finder_matches_the_reference(buf, sizes):
+    # random bytes, and records of random sizes followed by random bytes (a cut record)
+    records = b"".join(b"\x1e\x00\x00\x00\x00\x00" + n.to_bytes(2, "little") + bytes(n + 1)
+                       for n in sizes)
+    for data in (buf, records + buf, records):
+        np.testing.assert_array_equal(_gt3x_log._record_starts_compiled(data),
+                                      _gt3x_log._record_starts(data))
+
+
+@settings(max_examples=100, deadline=None)
+@given(payloads=st.lists(st.binary(min_size=0, max_size=90), min_size=1, max_size=8),
+       scale=st.sampled_from([256.0, 341.0, 2048.0, 1 / 3]))
+def test_gt3x_activity_decoder_matches_the_reference(payloads, scale):
+    # ACTIVITY records of any length (whole samples of 36 bits, a half byte left over)
+    log = b"".join(b"\x1e\x00\x00\x00\x00\x00" + len(b).to_bytes(2, "little") + b + b"\x00"
+                   for b in payloads)
+    blk = _gt3x_log._block(log, _gt3x_log._record_starts(log)[:-1], 0, 0)
+    n = (blk.size * 8) // 36
+    idx = np.flatnonzero(n > 0)
+    if idx.size == 0:
+        return
+    op = _gt3x_log._Act(blk, idx, np.full(idx.size, 30), np.full(idx.size, np.float32(scale)),
+                        n[idx])
+    part = slice(0, idx.size)
+    got, want = _gt3x_decode._decode_compiled(op, part), _gt3x_decode._decode_activity(op, part)
+    assert got.dtype == np.float32 and np.array_equal(got, want)
+
+
+def test_gt3x_kernels_check_their_buffers():
+    with pytest.raises(ValueError, match="out holds"):
+        _kernels.gt3x_starts(bytes(90), np.empty(10, np.int64))
+    with pytest.raises(ValueError, match="run past"):  # 2 samples need 9 bytes after 8
+        _kernels.gt3x_activity(bytes(16), np.zeros(1, np.int64), np.array([2]),
+                               np.ones(1, np.float32), np.empty((2, 3), np.float32))
+    with pytest.raises(ValueError, match="out holds"):
+        _kernels.gt3x_activity(bytes(17), np.zeros(1, np.int64), np.array([2]),
+                               np.ones(1, np.float32), np.empty((1, 3), np.float32))

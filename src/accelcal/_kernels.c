@@ -1223,6 +1223,117 @@ done:
     return result;
 }
 
+/* ---------------------------------------------------------------------------------------
+ * ActiGraph log.bin records: 0x1E, type, u32 LE Unix seconds, u16 LE payload size, the
+ * payload, a checksum byte. gt3x_starts finds the records of a buffer as
+ * `accelcal.io._gt3x_log._record_starts` does (the reference); gt3x_activity decodes the
+ * 12-bit samples of ACTIVITY records as `accelcal.io._gt3x_decode._decode_activity`.
+ */
+
+/* gt3x_starts(buf, out) -> m
+ *
+ * The offsets (int64) of the whole records of buf, one after the other from offset 0,
+ * then the offset of the first record that is not whole (its header or its payload runs
+ * past the end): m values in out, which must hold len(buf) // 9 + 1.
+ */
+static PyObject *
+gt3x_starts(PyObject *self, PyObject *args)
+{
+    Py_buffer buf_v, out_v;
+    if (!PyArg_ParseTuple(args, "y*w*", &buf_v, &out_v))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t n = buf_v.len;
+    if (!holds_items(&out_v, n / 9 + 1, (Py_ssize_t)sizeof(int64_t), "out"))
+        goto done;
+    const unsigned char *b = (const unsigned char *)buf_v.buf;
+    int64_t *out = (int64_t *)out_v.buf;
+    Py_ssize_t m = 0, pos = 0;
+
+    Py_BEGIN_ALLOW_THREADS
+    while (pos + 8 <= n) {
+        Py_ssize_t stop = pos + 9 + (b[pos + 6] | (b[pos + 7] << 8));
+        if (stop > n)
+            break;
+        out[m++] = pos;
+        pos = stop;
+    }
+    out[m++] = pos;
+    Py_END_ALLOW_THREADS
+
+    result = PyLong_FromSsize_t(m);
+done:
+    PyBuffer_Release(&buf_v);
+    PyBuffer_Release(&out_v);
+    return result;
+}
+
+/* gt3x_activity(data, pos, n, scale, out)
+ *
+ * The samples of k ACTIVITY records: record r's payload starts at data[pos[r] + 8] and
+ * holds n[r] samples of 36 bits (12-bit two's complement Y, X, Z, most significant bit
+ * first), written in turn to out ((sum n, 3) float32) as X, Y, Z in g: float32(v) /
+ * scale[r] (float32), as numpy divides them.
+ */
+static PyObject *
+gt3x_activity(PyObject *self, PyObject *args)
+{
+    Py_buffer data_v, pos_v, n_v, scale_v, out_v;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*w*", &data_v, &pos_v, &n_v, &scale_v, &out_v))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t k = pos_v.len / (Py_ssize_t)sizeof(int64_t);
+    if (!holds_items(&n_v, k, (Py_ssize_t)sizeof(int64_t), "n") ||
+        !holds_items(&scale_v, k, (Py_ssize_t)sizeof(float), "scale"))
+        goto done;
+    const unsigned char *data = (const unsigned char *)data_v.buf;
+    const int64_t *pos = (const int64_t *)pos_v.buf, *n = (const int64_t *)n_v.buf;
+    const float *scale = (const float *)scale_v.buf;
+    Py_ssize_t total = 0;
+    for (Py_ssize_t r = 0; r < k; r++) {
+        /* the bytes of n samples, ceil(4.5 n), must lie in data */
+        if (n[r] < 0 || pos[r] < 0 || n[r] > data_v.len ||
+            pos[r] + 8 + (9 * n[r] + 1) / 2 > data_v.len) {
+            PyErr_Format(PyExc_ValueError, "record %zd: %lld samples at %lld run past the "
+                         "%zd bytes of data", r, (long long)n[r], (long long)pos[r],
+                         data_v.len);
+            goto done;
+        }
+        total += (Py_ssize_t)n[r];
+    }
+    if (!holds_items(&out_v, 3 * total, (Py_ssize_t)sizeof(float), "out"))
+        goto done;
+    float *out = (float *)out_v.buf;
+
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t r = 0; r < k; r++) {
+        const unsigned char *p = data + pos[r] + 8;
+        const float s = scale[r];
+        for (int64_t j = 0; j < n[r]; j++, out += 3) {
+            int v[3];
+            for (int a = 0; a < 3; a++) {
+                int64_t q = 3 * j + a; /* the q-th 12-bit value: bits 12q .. 12q + 11 */
+                const unsigned char *t = p + 3 * (q >> 1);
+                int x = q & 1 ? ((t[1] & 0x0F) << 8) | t[2] : (t[0] << 4) | (t[1] >> 4);
+                v[a] = x > 2047 ? x - 4096 : x;
+            }
+            out[0] = (float)v[1] / s;
+            out[1] = (float)v[0] / s;
+            out[2] = (float)v[2] / s;
+        }
+    }
+    Py_END_ALLOW_THREADS
+
+    result = Py_NewRef(Py_None);
+done:
+    PyBuffer_Release(&data_v);
+    PyBuffer_Release(&pos_v);
+    PyBuffer_Release(&n_v);
+    PyBuffer_Release(&scale_v);
+    PyBuffer_Release(&out_v);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"window_std", window_std, METH_VARARGS,
      "window_std(n, mean, m2, nb, w, out): per-axis std of every w consecutive blocks."},
@@ -1253,6 +1364,12 @@ static PyMethodDef methods[] = {
      "usual layout (-1: not that layout)."},
     {"bin_samples", bin_samples, METH_VARARGS,
      "bin_samples(data, n, gain, offset, out): GENEActiv samples in g, float32."},
+    {"gt3x_starts", gt3x_starts, METH_VARARGS,
+     "gt3x_starts(buf, out) -> m: the offsets of the whole log.bin records of buf, then of "
+     "the first one cut."},
+    {"gt3x_activity", gt3x_activity, METH_VARARGS,
+     "gt3x_activity(data, pos, n, scale, out): the 12-bit samples of ACTIVITY records in g, "
+     "float32."},
     {"block_mean", block_mean, METH_VARARGS,
      "block_mean(x, m, size, out): per-block mean of the finite values of x."},
     {NULL, NULL, 0, NULL},

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _kernels
 from ._gt3x_log import _Act, _Block, _Fill
 
 __all__ = ["FILL_SECONDS", "MAX_RUN", "MIN_RUN", "op_times", "pieces"]
@@ -43,14 +44,20 @@ def op_times(op: _Act | _Fill, mode: str, rate: int, run: int) -> Iterator[np.nd
 
 
 def pieces(
-    ops: Iterator[Any], mode: str, rate: int, acc_scale: float, run: int
+    ops: Iterator[Any], mode: str, rate: int, acc_scale: float, run: int, *,
+    compiled: bool = False, float32: bool = False,
 ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(time (m,) s, acc (m, 3) g, imputed (m,) bool) per run of records or fill."""
+    """(time (m,) s, acc (m, 3) g, imputed (m,) bool) per run of records or fill; ACTIVITY
+    samples decoded by `accelcal._kernels.gt3x_activity` when `compiled`, and then kept in
+    float32 when `float32` (the values actfast computes; else float64, as the reference)."""
     for op in ops:
         if isinstance(op, _Act):
             for part in _parts(op, rate, run):
                 if mode == "actfast":
-                    yield _activity_time(op, part), _decode_activity(op, part), _none(op, part)
+                    acc = _decode_compiled(op, part) if compiled else _decode_activity(op, part)
+                    if compiled and not float32:
+                        acc = acc.astype(np.float64)
+                    yield _activity_time(op, part), acc, _none(op, part)
                 else:
                     time = _activity2_time(op, part, rate)
                     yield time, _decode_activity2(op, part, rate, acc_scale), _none(op, part)
@@ -128,6 +135,16 @@ def _decode_activity(op: _Act, part: slice) -> np.ndarray:
             dest = (starts[rows][:, None] + np.arange(a.shape[1])[None, :]).reshape(-1)
             acc[dest] = a.reshape(-1, 3)
     return acc.astype(np.float64)
+
+
+def _decode_compiled(op: _Act, part: slice) -> np.ndarray:
+    """`_decode_activity` in `accelcal._kernels.gt3x_activity`: the same samples, in
+    float32 (m, 3)."""
+    idx, n = op.idx[part], op.n[part].astype(np.int64)
+    acc = np.empty((int(n.sum()), 3), dtype=np.float32)
+    _kernels.gt3x_activity(op.block.data, op.block.pos[idx].astype(np.int64), n,
+                           op.scale[part].astype(np.float32), acc)
+    return acc
 
 
 def _decode_activity2(op: _Act, part: slice, rate: int, acc_scale: float) -> np.ndarray:

@@ -22,6 +22,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from .. import _kernels
 from .._errors import InputError
 from ._readers import MAX_RATE_HZ, _when
 
@@ -123,7 +124,7 @@ def _read_log(p: Path, f: IO[bytes], offset: int) -> tuple[bytes, str | None]:
     return b"".join(parts), None
 
 
-def _blocks(p: Path) -> Iterator[_Block | tuple[Any, ...]]:
+def _blocks(p: Path, compiled: bool = False) -> Iterator[_Block | tuple[Any, ...]]:
     """The records of log.bin in blocks; last, ``("short", record, offset, separator)``.
 
     ``offset`` is that of the cut record (its header); a file that ends inside a header
@@ -139,7 +140,7 @@ def _blocks(p: Path) -> Iterator[_Block | tuple[Any, ...]]:
         while True:
             chunk, damaged = _read_log(p, f, offset + len(tail))
             buf = tail + chunk if tail else chunk
-            pos = _record_starts(buf)
+            pos = _record_starts_compiled(buf) if compiled else _record_starts(buf)
             end = int(pos[-1]) if pos.size else 0  # start of the first incomplete record
             if pos.size > 1:
                 yield _block(buf, pos[:-1], offset, first)
@@ -169,6 +170,12 @@ def _record_starts(buf: bytes) -> np.ndarray:
         pos = stop
     append(pos)
     return np.asarray(out, dtype=np.int64)
+
+
+def _record_starts_compiled(buf: bytes) -> np.ndarray:
+    """`_record_starts` in `accelcal._kernels.gt3x_starts`, the same offsets."""
+    out = np.empty(len(buf) // 9 + 1, dtype=np.int64)
+    return out[: _kernels.gt3x_starts(buf, out)]
 
 
 def _block(buf: bytes, pos: np.ndarray, offset: int, first: int) -> _Block:
@@ -212,16 +219,18 @@ class _Fill:
     values: np.ndarray  # (3,) raw int values of the last sample
 
 
-def _walk(p: Path, mode: str, rate: int) -> Iterator[Any]:
+def _walk(p: Path, mode: str, rate: int, compiled: bool = False) -> Iterator[Any]:
+    """The operations of log.bin as `mode` reads it; the records found by the compiled
+    `_record_starts_compiled` when `compiled`."""
     if mode == "actfast":
-        return _walk_actfast(p)
-    return _walk_pygt3x(p, rate)
+        return _walk_actfast(p, compiled)
+    return _walk_pygt3x(p, rate, compiled)
 
 
-def _walk_actfast(p: Path) -> Iterator[Any]:
+def _walk_actfast(p: Path, compiled: bool = False) -> Iterator[Any]:
     rate, scale = 30, np.float32(1.0 / 256.0)
     sleep = False
-    for blk in _blocks(p):
+    for blk in _blocks(p, compiled):
         if isinstance(blk, tuple):
             kind, rec, off, sep = blk
             if kind == "damaged":
@@ -428,10 +437,10 @@ def _pygt3x_interesting(blk: _Block) -> np.ndarray:
     return interesting
 
 
-def _walk_pygt3x(p: Path, rate: int) -> Iterator[Any]:
+def _walk_pygt3x(p: Path, rate: int, compiled: bool = False) -> Iterator[Any]:
     """The operations of log.bin as pygt3x reads it."""
     walk = _Pygt3xWalk(p, rate)
-    for blk in _blocks(p):
+    for blk in _blocks(p, compiled):
         if isinstance(blk, tuple):
             yield _damage_op(blk)
             break

@@ -1,4 +1,4 @@
-"""Chunked reader for ActiGraph .gt3x files (log.bin layout) in numpy, memory bounded by the chunk.
+"""Chunked reader for ActiGraph .gt3x files (log.bin layout), memory bounded by the chunk.
 
 `scan_gt3x` returns a `RecordingStream`: every pass (each call of ``open_chunks``) opens the
 zip again, streams ``log.bin`` through `zipfile`'s decompressing reader a block of a few
@@ -52,6 +52,13 @@ events).
 Opening the stream makes one quick pass over the record headers (no sample decoding) to
 choose the mode, count the samples exactly (`RecordingStream.n_samples`), find the imputed
 ranges and the corrupt records; the samples are decoded on iteration.
+
+The records of each block of log.bin are found by `accelcal._kernels.gt3x_starts` and the
+12-bit ACTIVITY samples decoded by ``gt3x_activity`` (in float32 in g: the values actfast
+computes), with no Python per record; the numpy versions (`_gt3x_log._record_starts`,
+`_gt3x_decode._decode_activity`) stay as the reference both are tested against sample for
+sample (``tests/test_io_compiled.py``). The rest (the zip's decompression, the walk over
+the records' types, ACTIVITY2 and idle-sleep fills) is shared.
 """
 
 from __future__ import annotations
@@ -156,17 +163,26 @@ def scan_gt3x(
         The file is a variant this reader does not reproduce exactly (see the module
         docstring); `accelcal.io.devices.read_device` reads it.
     """
-    start = ScanStart.of(path, chunk_size, units)
+    return _scan(ScanStart.of(path, chunk_size, units), compiled=True)
+
+
+def _scan(start: ScanStart, *, compiled: bool) -> RecordingStream:
+    """`scan_gt3x` with the compiled record finder and ACTIVITY decoder (`compiled`) or
+    the numpy ones, their reference."""
     p = start.path
     info_text, calibration, temp_cal, log_size = _read_zip_texts(p)
-    survey, meta, fs, rate, acc_scale = _survey_as_read(p, info_text, calibration, temp_cal)
+    survey, meta, fs, rate, acc_scale = _survey_as_read(p, info_text, calibration, temp_cal,
+                                                        compiled)
+    if compiled:
+        meta["reader"] = meta["reader"].replace("(numpy,", "(compiled,")
     note_repeats(survey.order, fs, meta)
     _warn_damage(p, survey, log_size)
     run = start.batch(max(int(rate or fs), 1), MIN_RUN, MAX_RUN)
 
     def open_chunks() -> Iterator[Recording]:
-        ops = _walk(p, survey.mode, rate)
-        decoded = _in_time_order(p, pieces(ops, survey.mode, rate, acc_scale, run))
+        ops = _walk(p, survey.mode, rate, compiled)
+        decoded = _in_time_order(p, pieces(ops, survey.mode, rate, acc_scale, run,
+                                           compiled=compiled, float32=start.scale == 1.0))
         return _rechunk(decoded, start.size, fs, start.units, start.scale, meta,
                         survey.n_samples)
 
@@ -177,11 +193,11 @@ def scan_gt3x(
 
 
 def _survey_as_read(
-    p: Path, info_text: bytes, calibration: Any, temp_cal: bool
+    p: Path, info_text: bytes, calibration: Any, temp_cal: bool, compiled: bool = False
 ) -> tuple[_Survey, dict[str, Any], float, int, float]:
     """The survey as actfast reads the file, else (no samples) as pygt3x; with the metadata,
     rate (Hz), the pygt3x sample rate (0 as actfast) and acceleration scale."""
-    survey = _survey(p, "actfast")
+    survey = _survey(p, "actfast", compiled=compiled)
     if survey.n_samples == 0 and survey.damage is not None and survey.undecodable:
         raise InputError(
             f"{p}: the ActiGraph file holds no accelerometer samples before the damage "
@@ -194,7 +210,7 @@ def _survey_as_read(
     info = _pygt3x_info(p, info_text, calibration)
     stated = actfast_info(p, info_text, strict=False).get("Sample Rate")
     rate = int(log_rate(p, stated, survey.per_record2))
-    survey = _survey(p, "pygt3x", rate)
+    survey = _survey(p, "pygt3x", rate, compiled)
     if survey.n_samples == 0:
         damage = "" if survey.damage is None else f" before the damage ({survey.damage[1]})"
         raise InputError(f"{p}: the ActiGraph file holds no accelerometer samples{damage}")
@@ -318,12 +334,12 @@ def _pygt3x_meta(p: Path, info: Any, survey: _Survey, rate: int
 
 
 
-def _survey(p: Path, mode: str, rate: int = 0) -> _Survey:
+def _survey(p: Path, mode: str, rate: int = 0, compiled: bool = False) -> _Survey:
     """The header pass: samples (those `_in_time_order` keeps), imputed ranges, messages,
     and how many samples the activity records hold (each is one second)."""
     out = _Survey(mode)
     order = TimeOrder(p, "log record")
-    for op in _walk(p, mode, rate):
+    for op in _walk(p, mode, rate, compiled):
         if isinstance(op, _Act) and mode == "actfast":
             _count(out.per_record, op.n)
         if isinstance(op, _Act | _Fill):
