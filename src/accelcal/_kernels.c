@@ -8,6 +8,10 @@
  * The buffers are C-contiguous (the samples of block_stats may have any strides and one of
  * four types); the GIL is released while the loops run, so threads (Dask workers)
  * calibrate files side by side.
+ *
+ * The device files' decoders follow (Axivity .cwa blocks, GENEActiv .bin pages, ActiGraph
+ * log.bin records): each does what a numpy reader of accelcal.io does, to the bit, and is
+ * tested against it (tests/test_io_compiled.py).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
