@@ -542,3 +542,30 @@ def test_gt3x_kernels_check_their_buffers():
     with pytest.raises(ValueError, match="out holds"):
         _kernels.gt3x_activity(bytes(17), np.zeros(1, np.int64), np.array([2]),
                                np.ones(1, np.float32), np.empty((1, 3), np.float32))
+
+
+HEX = "0123456789abcdefABCDEF"
+HEXISH = HEX + "/:@G`gxz \r\x7f\x80\xff"
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), others=st.sampled_from([0, 1, 2, 50, 3600]))
+def test_bin_data_lines_decode_as_fromhex(seed, others):
+    # hex digits with `others` characters of any kind the kernel may meet, anywhere: a page
+    # is taken exactly when its line is 3600 hex digits, then decoded as bytes.fromhex
+    rng = np.random.default_rng(seed)
+    chars = rng.choice(list(HEX), 3600)
+    chars[rng.integers(0, 3600, others)] = rng.choice(list(HEXISH), others)
+    data = "".join(chars).encode("latin-1")
+    page = (b"Recorded Data\nDevice Unique Serial Code:1\nSequence Number:0\n"
+            b"Page Time:2024-01-01 00:00:00:000\nUnassigned:\nTemperature:20.0\n"
+            b"Battery voltage:4.1\nDevice Status:Recording\nMeasurement Frequency:50\n"
+            + data + b"\n")
+    out = np.empty(1800, np.uint8)
+    k = _kernels.bin_pages(page, np.empty(1, np.int64), np.empty(1), np.empty(1), out)
+    ok = all(x in HEX for x in chars)
+    assert k == (1 if ok else -1)
+    assert _kernels.bin_pages(page, np.empty(1, np.int64), np.empty(1), np.empty(1),
+                              None) == k
+    if ok:
+        assert out.tobytes() == bytes.fromhex(data.decode())

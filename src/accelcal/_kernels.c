@@ -1010,6 +1010,55 @@ starts(const unsigned char *s, Py_ssize_t n, const char *prefix)
     return (size_t)n >= m && memcmp(s, prefix, m) == 0;
 }
 
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+/* Eight ASCII characters at a time (a little-endian word: s[0] in the low byte). In each
+ * byte, 0x80 where lo <= c <= hi, for bytes below 0x80 (no carry crosses a byte). */
+#define ONES 0x0101010101010101ULL
+#define HIGH 0x8080808080808080ULL
+
+static inline uint64_t
+in_range(uint64_t x, unsigned lo, unsigned hi)
+{
+    return (x + ONES * (0x80 - lo)) & ~(x + ONES * (0x7F - hi)) & HIGH;
+}
+
+/* Whether the BIN_HEX characters at s are all hex digits; when out is not NULL, their
+ * values two digits a byte (the first digit in the high half), as bytes.fromhex. */
+static int
+hex_line(const unsigned char *s, unsigned char *out)
+{
+    uint64_t bad = 0;
+    for (int j = 0; j < BIN_HEX; j += 8) {
+        uint64_t x;
+        memcpy(&x, s + j, 8);
+        uint64_t digit = in_range(x, '0', '9'), letter = in_range(x | ONES * 0x20, 'a', 'f');
+        bad |= (x & HIGH) | ((digit | letter) ^ HIGH);
+        if (out != NULL) {
+            /* a digit's value is its low half; a letter's, its low half + 9 */
+            uint64_t v = (x & ONES * 0x0F) + (letter >> 7) * 9;
+            uint64_t w = (v & 0x00FF00FF00FF00FFULL) << 4 | (v >> 8 & 0x00FF00FF00FF00FFULL);
+            w = (w | w >> 8) & 0x0000FFFF0000FFFFULL;
+            uint32_t four = (uint32_t)(w | w >> 16);
+            memcpy(out + j / 2, &four, 4);
+        }
+    }
+    return bad == 0;
+}
+#else
+static int
+hex_line(const unsigned char *s, unsigned char *out)
+{
+    unsigned bad = 0;
+    for (int j = 0; j < BIN_HEX; j += 2) {
+        unsigned hi = hex_table[s[j]], lo = hex_table[s[j + 1]];
+        bad |= hi | lo;
+        if (out != NULL)
+            out[j / 2] = (unsigned char)(hi << 4 | lo);
+    }
+    return !(bad & 0x80);
+}
+#endif
+
 /* A number of the strict form -?[0-9]+(.[0-9]*)? then at most one '\r', as float() reads
  * it (both round correctly); 0 for anything else (float() may still read it: the caller
  * then asks the reference) and for a value that is not finite. */
@@ -1111,19 +1160,7 @@ bin_parse(const unsigned char *text, Py_ssize_t len, Py_ssize_t cap, int64_t *pa
         } else { /* i == 9: the data line */
             if (n != BIN_HEX + cr || (cr && s[BIN_HEX] != '\r'))
                 return -1;
-            unsigned bad = 0;
-            if (data != NULL) {
-                unsigned char *out = data + (size_t)k * (BIN_HEX / 2);
-                for (Py_ssize_t j = 0; j < BIN_HEX; j += 2) {
-                    unsigned hi = hex_table[s[j]], lo = hex_table[s[j + 1]];
-                    bad |= hi | lo;
-                    out[j / 2] = (unsigned char)(hi << 4 | lo);
-                }
-            } else {
-                for (Py_ssize_t j = 0; j < BIN_HEX; j++)
-                    bad |= hex_table[s[j]];
-            }
-            if (bad & 0x80)
+            if (!hex_line(s, data != NULL ? data + (size_t)k * (BIN_HEX / 2) : NULL))
                 return -1;
             k++;
         }
