@@ -21,14 +21,20 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from accelcal import _kernels, simulate
+from accelcal import simulate
 from accelcal._errors import AccelcalWarning, InputError
+from accelcal._kernel_path import kernels
 from accelcal.io import _gt3x_decode, _gt3x_log, cwa, geneactiv, gt3x
 from accelcal.io._geneactiv_pages import _parse_compiled, _texts
 from accelcal.io._readers import ScanStart
 from accelcal.recording import Recording, concat
 from helpers import REAL, needs_real, real
 from test_fuzz_readers import mutate, mutate_log, mutations
+
+if not hasattr(kernels, "cwa_decode"):  # the numpy kernels: no compiled decoder to compare
+    pytest.skip("the compiled extension is not built (or ACCELCAL_KERNELS=numpy)",
+                allow_module_level=True)
+_kernels = kernels
 
 CWA_FILES = sorted(str(p.relative_to(REAL)) for p in REAL.glob("*/*.cwa")) if REAL.is_dir() \
     else []

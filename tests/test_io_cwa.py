@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from accelcal._errors import AccelcalWarning, InputError
+from accelcal._kernel_path import kernels
 from accelcal.io.cwa import BLOCK_DTYPE, BLOCK_SIZE, HEADER_SIZE, _epoch_seconds, scan_cwa
 from accelcal.io.devices import read_device, scan_device
 from accelcal.recording import concat
@@ -106,8 +107,10 @@ def test_matches_actfast_and_whole_file_reader(rel):
     p = real(rel)
     rec, stream = whole(p)
     assert stream.n_samples == len(rec)
-    # float32 in g: the counts times a power of two, exact (float64 for m/s^2)
-    assert rec.units == "g" and rec.acc.dtype == np.float32 and rec.acc.shape[1] == 3
+    # the compiled decoder: float32 in g, the counts times a power of two, exact; the
+    # numpy one (no extension): float64
+    acc_type = np.float32 if hasattr(kernels, "cwa_decode") else np.float64
+    assert rec.units == "g" and rec.acc.dtype == acc_type and rec.acc.shape[1] == 3
     assert_same_as_reference(rec, p)
     ref, _ = reference(p)
     assert stream.fs == ref.fs

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 from accelcal._errors import AccelcalWarning, InputError
+from accelcal._kernel_path import kernels
 from accelcal.io import _geneactiv_pages, geneactiv
 from accelcal.io.devices import read_device, scan_device
 from accelcal.io.geneactiv import scan_geneactiv
@@ -336,8 +337,10 @@ def test_matches_actfast_sample_by_sample(rel, size):
         assert all(k == size for k in lengths[:-1]) and 0 < lengths[-1] <= size
         assert [c.metadata["chunk_start"] for c in parts] == list(np.cumsum([0, *lengths[:-1]]))
         rec = concat(parts)
-        # float32: the values actfast computes in float32, kept (float64 in m/s^2)
-        assert len(rec) == n and rec.units == "g" and rec.acc.dtype == np.float32
+        # the compiled decoder: float32, the values actfast computes in float32, kept; the
+        # numpy one (no extension): float64
+        acc_type = np.float32 if hasattr(kernels, "bin_samples") else np.float64
+        assert len(rec) == n and rec.units == "g" and rec.acc.dtype == acc_type
         assert_same_as_actfast(rec, p)
     assert np.all(np.diff(rec.time) > 0)
 

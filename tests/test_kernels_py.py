@@ -34,7 +34,11 @@ KERNELS = ("block_keep", "block_mean", "block_stats", "range_median", "run_sums"
            "window_std")
 # kernels that only the extension has, on purpose: their callers fall back to numpy code
 # of their own when `hasattr(kernels, name)` is false
-COMPILED_ONLY: frozenset[str] = frozenset()
+COMPILED_ONLY: frozenset[str] = frozenset({  # the device decoders (accelcal.io): their
+    "cwa_check", "cwa_times", "cwa_decode",  # numpy readers are the references they
+    "bin_pages", "bin_samples",  # are tested against (tests/test_io_compiled.py)
+    "gt3x_starts", "gt3x_activity",
+})
 
 
 def _compiled():

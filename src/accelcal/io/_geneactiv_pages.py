@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import _kernels
+from .._kernel_path import kernels as _kernels
 from ._readers import MAX_RATE_HZ
 
 __all__ = ["PAGE_LINES", "SAMPLES_PER_PAGE"]

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import _kernels
+from .._kernel_path import kernels as _kernels
 from ._gt3x_log import _Act, _Block, _Fill
 
 __all__ = ["FILL_SECONDS", "MAX_RUN", "MIN_RUN", "op_times", "pieces"]

@@ -22,8 +22,8 @@ from typing import IO, Any
 
 import numpy as np
 
-from .. import _kernels
 from .._errors import InputError
+from .._kernel_path import kernels as _kernels
 from ._readers import MAX_RATE_HZ, _when
 
 __all__ = ["ZIP_ERRORS", "FallbackNeeded", "zip_damage"]

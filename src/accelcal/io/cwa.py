@@ -59,10 +59,10 @@ from typing import Any, BinaryIO
 
 import numpy as np
 
-from .. import _kernels
 from .._blocks import in_parts
 from .._clock import mark_local, zone_of_minutes
 from .._errors import InputError
+from .._kernel_path import kernels as _kernels
 from ..recording import Recording, RecordingStream
 from ._readers import (
     ScanStart,
@@ -166,7 +166,8 @@ def scan_cwa(
     InputError
         The file is missing, is not a .cwa file, or holds no valid data block.
     """
-    return _scan(ScanStart.of(path, chunk_size, units), native=True)
+    # the compiled decoder where the extension is built (and ACCELCAL_KERNELS allows it)
+    return _scan(ScanStart.of(path, chunk_size, units), native=hasattr(_kernels, "cwa_decode"))
 
 
 def _scan(start: ScanStart, *, native: bool) -> RecordingStream:

@@ -71,9 +71,9 @@ from typing import Any
 
 import numpy as np
 
-from .. import _kernels
 from .._clock import mark_local, zone_of_text
 from .._errors import InputError
+from .._kernel_path import kernels as _kernels
 from ..recording import RecordingStream
 from ._geneactiv_pages import _MARKER, SAMPLES_PER_PAGE, _Batch, _parse, _texts
 from ._readers import (
@@ -151,7 +151,8 @@ def scan_geneactiv(
         The file is missing, is not a GENEActiv .bin file, its calibration is unreadable, or
         it holds no readable sample.
     """
-    return _scan(ScanStart.of(path, chunk_size, units), compiled=True)
+    # the compiled parser where the extension is built (and ACCELCAL_KERNELS allows it)
+    return _scan(ScanStart.of(path, chunk_size, units), compiled=hasattr(_kernels, "bin_pages"))
 
 
 def _scan(start: ScanStart, *, compiled: bool) -> RecordingStream:

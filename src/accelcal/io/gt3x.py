@@ -74,6 +74,7 @@ import numpy as np
 
 from .._clock import mark_local, zone_of_text
 from .._errors import InputError
+from .._kernel_path import kernels as _kernels
 from ..recording import Recording, RecordingStream
 from ._gt3x_decode import MAX_RUN, MIN_RUN, op_times, pieces
 from ._gt3x_log import (
@@ -163,7 +164,9 @@ def scan_gt3x(
         The file is a variant this reader does not reproduce exactly (see the module
         docstring); `accelcal.io.devices.read_device` reads it.
     """
-    return _scan(ScanStart.of(path, chunk_size, units), compiled=True)
+    # the compiled decoders where the extension is built (and ACCELCAL_KERNELS allows it)
+    compiled = hasattr(_kernels, "gt3x_activity")
+    return _scan(ScanStart.of(path, chunk_size, units), compiled=compiled)
 
 
 def _scan(start: ScanStart, *, compiled: bool) -> RecordingStream:
