@@ -575,3 +575,16 @@ def test_bin_data_lines_decode_as_fromhex(seed, others):
                               None) == k
     if ok:
         assert out.tobytes() == bytes.fromhex(data.decode())
+
+
+@needs_real
+@pytest.mark.parametrize("junk", [b"", b"junk line\n" * 500_000, b"x" * 5_000_000])
+def test_bin_text_cut_into_batches_as_the_reference(tmp_path, junk):
+    # runs of text without pages, longer than four reads (cut, counted as one corrupt
+    # page each), and files whose text ends without a line end: the compiled reads cut
+    # and carry the text as the reference's do
+    data = long_bin(tmp_path / "long.bin", 120).read_bytes()
+    i = data.index(b"Recorded Data", len(data) // 2)
+    p = tmp_path / "junk.bin"
+    p.write_bytes(data[:i] + junk + data[i:].rstrip(b"\n"))
+    assert assert_same(BIN, p, sizes=(10, 10**6)) == "read"

@@ -85,6 +85,41 @@ def _texts(p: Path, offset: int, block: int) -> Iterator[tuple[bytes, bool]]:
                 carry = buf
 
 
+def _text_views(p: Path, offset: int, block: int) -> Iterator[tuple[memoryview, bool]]:
+    """`_texts` without copying the text: each one a view of a single buffer, valid until
+    the next one is asked for (the compiled parser reads it in place)."""
+    keep = len(_SPLIT)
+    buf = bytearray(5 * block + keep)  # room for the longest carry (4 * block + keep) and a read
+    view = memoryview(buf)
+    have = 0  # bytes carried over at the front of buf
+    with p.open("rb") as f:
+        f.seek(offset)
+        while True:
+            got = 0
+            while got < block:
+                n = f.readinto(view[have + got : have + block])
+                if not n:
+                    break
+                got += n
+            if not got:
+                if have:
+                    yield view[:have], False
+                return
+            end = have + got
+            cut = buf.rfind(_SPLIT, 0, end)
+            if cut >= 0:
+                yield view[: cut + 1], False
+                rest = end - cut - 1
+                buf[:rest] = bytes(view[cut + 1 : end])  # (a copy: the two may overlap)
+            elif end > 4 * block + keep:  # no page for this long: junk
+                yield view[: end - keep], True
+                rest = keep
+                buf[:rest] = bytes(view[end - keep : end])
+            else:
+                rest = end
+            have = rest
+
+
 def _page_time_ns(value: bytes) -> int | None:
     m = _TIME.fullmatch(value)
     if m is None:
@@ -130,23 +165,24 @@ def _periods_ns(freq: np.ndarray) -> np.ndarray:
     return np.where(ok, period, 0).astype(np.int64)
 
 
-def _parse(text: bytes, first_page: int, junk_open: bool, *, compiled: bool = False,
-           decode: bool = True) -> _Batch:
+def _parse(text: bytes | memoryview, first_page: int, junk_open: bool, *,
+           compiled: bool = False, decode: bool = True) -> _Batch:
     """Split `text` into pages; check each page's lines and the hex digits of its data.
 
     `compiled`: try `_parse_compiled` first (its samples hex-decoded only when `decode`;
     else its ``data`` is empty, for a pass that only counts).
     """
-    if text.startswith(_MARKER):
+    if text[: len(_MARKER)] == _MARKER:
         batch = _parse_compiled(text, decode) if compiled else None
         if batch is None:
+            text = bytes(text)  # a view of `_text_views`: the numpy parsers take bytes
             batch = _parse_regular(text)
         if batch is not None:
             return batch
-    return _parse_pages(text, first_page, junk_open)
+    return _parse_pages(bytes(text), first_page, junk_open)
 
 
-def _parse_compiled(text: bytes, decode: bool) -> _Batch | None:
+def _parse_compiled(text: bytes | memoryview, decode: bool) -> _Batch | None:
     """`_parse_regular` in `accelcal._kernels.bin_pages`: the same batch, or None when the
     kernel does not take the text (any departure from the usual layout, or numbers that
     are not plain decimals: then `_parse_regular` decides)."""

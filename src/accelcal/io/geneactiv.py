@@ -75,7 +75,7 @@ from .._clock import mark_local, zone_of_text
 from .._errors import InputError
 from .._kernel_path import kernels as _kernels
 from ..recording import RecordingStream
-from ._geneactiv_pages import _MARKER, SAMPLES_PER_PAGE, _Batch, _parse, _texts
+from ._geneactiv_pages import _MARKER, SAMPLES_PER_PAGE, _Batch, _parse, _text_views, _texts
 from ._readers import (
     MAX_RATE_HZ,
     ScanStart,
@@ -321,7 +321,8 @@ def _batches(p: Path, header: _Header, batch_pages: int, *, compiled: bool = Fal
              decode: bool = True) -> Iterator[_Batch]:
     pages = 0
     junk_open = False
-    for text, continues in _texts(p, header.data_offset, batch_pages * _PAGE_BYTES):
+    texts = _text_views if compiled else _texts
+    for text, continues in texts(p, header.data_offset, batch_pages * _PAGE_BYTES):
         batch = _parse(text, pages, junk_open, compiled=compiled, decode=decode)
         pages += batch.pages
         junk_open = continues
