@@ -89,12 +89,16 @@ def _text_views(p: Path, offset: int, block: int) -> Iterator[tuple[memoryview, 
     """`_texts` without copying the text: each one a view of a single buffer, valid until
     the next one is asked for (the compiled parser reads it in place)."""
     keep = len(_SPLIT)
-    buf = bytearray(5 * block + keep)  # room for the longest carry (4 * block + keep) and a read
+    buf = bytearray(block + block // 4 + keep)  # a read and the usual carry (part of a page)
     view = memoryview(buf)
     have = 0  # bytes carried over at the front of buf
     with p.open("rb") as f:
         f.seek(offset)
         while True:
+            if have + block > len(buf):  # a long carry (text without pages): a new buffer,
+                grown = bytearray(have + block)  # the last view may still be in use
+                grown[:have] = view[:have]
+                buf, view = grown, memoryview(grown)
             got = 0
             while got < block:
                 n = f.readinto(view[have + got : have + block])
