@@ -101,7 +101,8 @@ def _cases() -> list[tuple[str, str, int]]:
 
 def test_the_parsers_declare_every_output_flag():
     flags = _output_flags()
-    expected = {"demo": {"--files"}, "calibrate": {"-o", "--report"}, "apply": {"-o"}, "still": {"-o"},
+    expected = {"demo": {"--files"}, "calibrate": {"-o", "--report"}, "apply": {"-o"},
+                "still": {"-o"},
                 "live": {"-o", "--report"}, "simulate": {"-o", "--truth"},
                 "noise": {"--plot", "--kalibr"}, "export": {"-o"},
                 "report": {"-o", "--calibration-out"}, "batch": {"--out", "--ggir-coefficients"}}
