@@ -2,8 +2,9 @@
 arrays (`_Batch`), for `accelcal.io.geneactiv`.
 
 `_parse` takes the whole-batch path (`_parse_regular`: every page of the 10 usual lines, at
-numpy speed) and falls back to the page-by-page path (`_parse_pages`), which finds damaged
-pages and counts them one by one; both give the same batch for intact pages.
+numpy speed; compiled, `_parse_compiled`, when asked) and falls back to the page-by-page
+path (`_parse_pages`), which finds damaged pages and counts them one by one; all give the
+same batch for intact pages.
 """
 
 from __future__ import annotations
@@ -15,9 +16,11 @@ from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from itertools import repeat
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from .._kernel_path import kernels as _kernels
 from ._readers import MAX_RATE_HZ
 
 __all__ = ["PAGE_LINES", "SAMPLES_PER_PAGE"]
@@ -44,7 +47,7 @@ class _Batch:
     page_ns: np.ndarray  # (k,) int64, time of each page's first sample
     period_ns: np.ndarray  # (k,) int64, sample spacing of each page
     counts: np.ndarray  # (k,) int64, samples per page (300, fewer when truncated)
-    data: bytes  # k * 1800: 6 bytes per sample (hex decoded), short pages padded with 0
+    data: Any  # k * 1800 bytes: 6 per sample (hex decoded), short pages padded with 0
     anchor_ns: np.ndarray  # (j,) int64, page times of the temperature values
     anchor_temp: np.ndarray  # (j,) float64, degC (float32 values, as actfast parses them)
     pages: int = 0  # pages seen: Recorded Data lines and runs of stray lines
@@ -80,6 +83,45 @@ def _texts(p: Path, offset: int, block: int) -> Iterator[tuple[bytes, bool]]:
                 carry = buf[-keep:]
             else:
                 carry = buf
+
+
+def _text_views(p: Path, offset: int, block: int) -> Iterator[tuple[memoryview, bool]]:
+    """`_texts` without copying the text: each one a view of a single buffer, valid until
+    the next one is asked for (the compiled parser reads it in place)."""
+    keep = len(_SPLIT)
+    buf = bytearray(block + block // 4 + keep)  # a read and the usual carry (part of a page)
+    view = memoryview(buf)
+    have = 0  # bytes carried over at the front of buf
+    with p.open("rb") as f:
+        f.seek(offset)
+        while True:
+            if have + block > len(buf):  # a long carry (text without pages): a new buffer,
+                grown = bytearray(have + block)  # the last view may still be in use
+                grown[:have] = view[:have]
+                buf, view = grown, memoryview(grown)
+            got = 0
+            while got < block:
+                n = f.readinto(view[have + got : have + block])
+                if not n:
+                    break
+                got += n
+            if not got:
+                if have:
+                    yield view[:have], False
+                return
+            end = have + got
+            cut = buf.rfind(_SPLIT, 0, end)
+            if cut >= 0:
+                yield view[: cut + 1], False
+                rest = end - cut - 1
+                buf[:rest] = bytes(view[cut + 1 : end])  # (a copy: the two may overlap)
+            elif end > 4 * block + keep:  # no page for this long: junk
+                yield view[: end - keep], True
+                rest = keep
+                buf[:rest] = bytes(view[end - keep : end])
+            else:
+                rest = end
+            have = rest
 
 
 def _page_time_ns(value: bytes) -> int | None:
@@ -127,13 +169,46 @@ def _periods_ns(freq: np.ndarray) -> np.ndarray:
     return np.where(ok, period, 0).astype(np.int64)
 
 
-def _parse(text: bytes, first_page: int, junk_open: bool) -> _Batch:
-    """Split `text` into pages; check each page's lines and the hex digits of its data."""
-    if text.startswith(_MARKER):
-        batch = _parse_regular(text)
+def _parse(text: bytes | memoryview, first_page: int, junk_open: bool, *,
+           compiled: bool = False, decode: bool = True) -> _Batch:
+    """Split `text` into pages; check each page's lines and the hex digits of its data.
+
+    `compiled`: try `_parse_compiled` first (its samples hex-decoded only when `decode`;
+    else its ``data`` is empty, for a pass that only counts).
+    """
+    if text[: len(_MARKER)] == _MARKER:
+        batch = _parse_compiled(text, decode) if compiled else None
+        if batch is None:
+            text = bytes(text)  # a view of `_text_views`: the numpy parsers take bytes
+            batch = _parse_regular(text)
         if batch is not None:
             return batch
-    return _parse_pages(text, first_page, junk_open)
+    return _parse_pages(bytes(text), first_page, junk_open)
+
+
+def _parse_compiled(text: bytes | memoryview, decode: bool) -> _Batch | None:
+    """`_parse_regular` in `accelcal._kernels.bin_pages`: the same batch, or None when the
+    kernel does not take the text (any departure from the usual layout, or numbers that
+    are not plain decimals: then `_parse_regular` decides)."""
+    cap = len(text) // HEX_PER_PAGE + 1  # a page holds at least its data line
+    page_ns, temp, freq = np.empty(cap, dtype=np.int64), np.empty(cap), np.empty(cap)
+    data = np.empty(cap * HEX_PER_PAGE // 2, dtype=np.uint8) if decode else None
+    k = _kernels.bin_pages(text, page_ns, temp, freq, data)
+    if k < 0:
+        return None
+    period = _periods_ns(freq[:k])
+    if not np.all(period > 0):
+        return None
+    return _Batch(
+        page_ns=page_ns[:k],
+        period_ns=period,
+        counts=np.full(k, SAMPLES_PER_PAGE, dtype=np.int64),
+        data=b"" if data is None else data[: k * HEX_PER_PAGE // 2],
+        anchor_ns=page_ns[:k],
+        anchor_temp=temp[:k].astype(np.float32).astype(np.float64),
+        pages=k,
+        first_rate=float(freq[0]),
+    )
 
 
 def _parse_pages(text: bytes, first_page: int, junk_open: bool) -> _Batch:
