@@ -488,8 +488,10 @@ def test_whitespace_text_reaches_arrow_as_arrows_own_buffers(tmp_path, monkeypat
 
 @pytest.mark.slow
 def test_info_exits_cleanly_every_time(tmp_path):
-    """40 processes of `accelcal info` on a whitespace-separated file (imu_tk's Xsens
-    recording when present): every one exits 0 (benchmarks/bench_exit.py runs 300)."""
+    """16 processes of `accelcal info` on a whitespace-separated file (imu_tk's Xsens
+    recording when present): every one exits 0. The abort this guards against came about
+    once in 300 runs; `test_whitespace_text_reaches_arrow_as_arrows_own_buffers` checks its
+    cause on every run, and benchmarks/bench_exit.py runs 300 processes."""
     exe = shutil.which("accelcal")
     if exe is None:
         pytest.skip("the accelcal command is not installed")
@@ -503,6 +505,6 @@ def test_info_exits_cleanly_every_time(tmp_path):
     from concurrent.futures import ThreadPoolExecutor
 
     with ThreadPoolExecutor(2) as pool:
-        results = list(pool.map(once, range(40)))
+        results = list(pool.map(once, range(16)))
     failed = [(code, err) for code, err in results if code]
     assert not failed, failed[0]
