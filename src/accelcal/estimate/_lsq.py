@@ -15,6 +15,8 @@ from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
+from .._blas import one_thread
+
 __all__ = ["HUBER_SCALE", "LsqFit", "Settled", "least_squares", "settle_scatter"]
 
 HUBER_SCALE = 2.0  # robust loss knee, in standard deviations of the whitened residuals
@@ -84,8 +86,10 @@ def least_squares(evaluate: Evaluate, x0: np.ndarray, *, loss: str = "huber",
     tols = {} if tol is None else {"xtol": tol, "ftol": tol, "gtol": tol}
     if iterative:
         tols.update(tr_solver="lsmr", tr_options={"atol": 1e-12, "btol": 1e-12})
-    res = optimize.least_squares(fun, x0, jac=jac, method="trf", loss=loss,
-                                 f_scale=HUBER_SCALE, x_scale="jac", max_nfev=max_nfev, **tols)
+    with one_thread():  # tall, narrow factorisations: threads cost more than they bring
+        res = optimize.least_squares(fun, x0, jac=jac, method="trf", loss=loss,
+                                     f_scale=HUBER_SCALE, x_scale="jac", max_nfev=max_nfev,
+                                     **tols)
     return LsqFit(res.x, int(res.nfev), bool(res.status > 0))
 
 

@@ -41,6 +41,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from .._blas import single_threaded
 from .._errors import AccelcalWarning, InsufficientDataError
 from .._units import pose_name as pose_name
 from ..options import FIT_MODELS, LOSSES, SOLVERS, FitOptions
@@ -83,6 +84,7 @@ __all__ = [
 _GGIR_KNEE_G = 0.01  # GGIR weighs a window 1 / (its distance to the sphere), at most 100/g
 
 
+@single_threaded
 def fit(
     periods: StillPeriods,
     *,
@@ -156,6 +158,7 @@ def fit(
     return result
 
 
+@single_threaded
 def fit_ggir(periods: StillPeriods, *, units: str = "g", gravity: float | None = None,
              temperature: bool = False, raw_units: str | None = None) -> CalibrationResult:
     """GGIR's fit (van Hees et al. 2014, as in GGIR's g.calibrate) of still windows.

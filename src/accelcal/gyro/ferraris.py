@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from .._blas import single_threaded
 from .._errors import InputError, InsufficientDataError
 from .._provenance import stamp, stamped
 from ..fit import CalibrationResult, fit
@@ -139,6 +140,7 @@ def _faces(acc: np.ndarray, time: np.ndarray, sec: dict[str, tuple[int, int]],
                         pose=np.arange(6, dtype=np.int8), units=units, info={"source": "ferraris"})
 
 
+@single_threaded
 def ferraris(
     acc: Recording | np.ndarray,
     gyro: np.ndarray,

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from .._blas import single_threaded
 from .._errors import AccelcalWarning, InputError, InsufficientDataError
 from .._units import MAX_RAW
 from ..estimate import (
@@ -239,6 +240,7 @@ def _gravity_directions(s: Session) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------------------
 # Front door
 # ---------------------------------------------------------------------------------------
+@single_threaded
 def calibrate_gyro(
     acc: Recording | np.ndarray,
     gyro: np.ndarray,

@@ -54,6 +54,7 @@ from typing import Any
 
 import numpy as np
 
+from .._blas import single_threaded
 from .._errors import AccelcalWarning, InputError, Notice
 from .._units import MAX_RAW
 from ..estimate import (
@@ -382,6 +383,7 @@ def _times(time: Any, n: int) -> np.ndarray | None:
 # ---------------------------------------------------------------------------------------
 # Front door
 # ---------------------------------------------------------------------------------------
+@single_threaded
 def calibrate_mag(
     raw: Any,
     *,
