@@ -109,3 +109,21 @@ def test_the_spec_round_trips_through_its_keywords():
                                          "columns": ("a", "b", "c"), "method": "ggir"})
     assert CalibrateSpec.from_arguments(spec.keywords()) == spec
     assert spec.keywords()["fs"] == 50.0 and spec.keywords()["columns"] == ["a", "b", "c"]
+
+
+def test_a_long_recording_loads_the_solver_beside_the_detector(monkeypatch):
+    """From `_SOLVER_SOON` samples on, the fit's imports start before the detector reads
+    (a short recording does not start them), and the calibration is the same."""
+    from accelcal import pipeline
+
+    calls = []
+    monkeypatch.setattr(pipeline, "solver_soon", lambda: calls.append(1))
+    rec = simulate.lab_session(simulate.random_sensor("g", rng=2), rng=2).recording
+    assert len(rec) < pipeline._SOLVER_SOON
+    short = accelcal.calibrate(rec)
+    assert calls == []
+    monkeypatch.setattr(pipeline, "_SOLVER_SOON", len(rec))
+    long = accelcal.calibrate(rec)
+    assert calls == [1]
+    assert np.array_equal(short.calibration.matrix, long.calibration.matrix)
+    assert np.array_equal(short.calibration.offset, long.calibration.offset)

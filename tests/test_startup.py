@@ -29,3 +29,23 @@ def test_nothing_heavy_is_imported_until_used(code):
     out = subprocess.run([sys.executable, "-c", _PROBE.format(code=code, heavy=HEAVY)],
                          check=True, capture_output=True, text=True).stdout.strip()
     assert out == "", f"{code!r} imported {out}"
+
+
+_SOON = """
+import sys, threading
+from accelcal._preload import solver_soon
+assert "scipy.optimize" not in sys.modules
+solver_soon()
+for t in threading.enumerate():
+    if t.name == "accelcal-solver-import":
+        t.join()
+solver_soon()  # loaded: no second thread
+print("scipy.optimize" in sys.modules,
+      any(t.name == "accelcal-solver-import" for t in threading.enumerate()))
+"""
+
+
+def test_the_solver_is_loaded_soon_on_a_thread_of_its_own():
+    out = subprocess.run([sys.executable, "-c", _SOON], check=True, capture_output=True,
+                         text=True).stdout.split()
+    assert out == ["True", "False"]

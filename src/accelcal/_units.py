@@ -1,4 +1,5 @@
-"""Units and named constants shared by every layer: gravity, milli-g, pose names.
+"""Units and named constants shared by every layer: gravity, milli-g, pose names, the
+magnetometer's units.
 
 The bottom of the package: imports nothing from accelcal but the error classes.
 
@@ -17,6 +18,9 @@ import numpy as np
 from ._errors import InputError
 
 __all__ = [
+    "FIELD_UNITS",
+    "MAG_RAW_UNITS",
+    "MAG_TARGET_SECTIONS",
     "MAX_RAW",
     "POSE_NAMES",
     "POSE_VECTORS",
@@ -42,6 +46,17 @@ POSE_VECTORS = np.array(
 )
 """(6, 3) array: the unit vector an ideal sensor reads at rest in each pose of `POSE_NAMES`."""
 POSE_VECTORS.setflags(write=False)
+
+FIELD_UNITS: tuple[str, ...] = ("uT", "nT", "G", "mG")
+"""Units of a magnetic field strength (`accelcal.mag`)."""
+
+MAG_RAW_UNITS: tuple[str, ...] = (*FIELD_UNITS, "counts", "unknown")
+"""What a magnetometer may report."""
+
+MAG_TARGET_SECTIONS = 70
+"""Equal-area sections of the sphere (of 100) a magnetometer session should cover: a margin
+above the refusal's 50 (`accelcal.mag.plan_mag`). This and the units are here, not in
+`accelcal.mag`, so that the command line's choices and defaults need not load it."""
 
 _SI = {"g": STANDARD_GRAVITY, "m/s^2": 1.0}  # m/s^2 per unit
 

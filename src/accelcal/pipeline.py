@@ -19,6 +19,7 @@ import numpy as np
 
 from ._blocks import BLOCKS_PER_WINDOW, as_samples
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError, Notice
+from ._preload import solver_soon
 from ._provenance import _Digest, jsonable, sha256_of, sha256_soon, stamp, stamped, version
 from ._spec import CalibrateSpec
 from ._units import convert
@@ -191,6 +192,9 @@ def calibrate_spec(data: Any, spec: CalibrateSpec, *,
         raise
 
 
+_SOLVER_SOON = 1_000_000  # samples: from about 3 h at 100 Hz the detection outlasts the import
+
+
 def _still_periods(data: Any, spec: CalibrateSpec, prov: dict[str, Any], progress: Any
                    ) -> tuple[StillPeriods, Detection | None, RecordingStream | None]:
     """The still periods of `data`, the detector's table and the stream it read (None for
@@ -207,6 +211,8 @@ def _still_periods(data: Any, spec: CalibrateSpec, prov: dict[str, Any], progres
         to_stream(data, fs=read.fs, units=raw_units, columns=read.columns,
                   timezone=read.timezone), raw_units)
     digest = _Digest(Path(data)) if isinstance(data, (str, Path)) else None
+    if (stream.n_samples or stream.n_estimate or 0) >= _SOLVER_SOON:
+        solver_soon()  # the fit's imports, loaded while the detector reads
     try:
         found = detect(stream, window=still.window, threshold=still.threshold,
                        progress=progress)

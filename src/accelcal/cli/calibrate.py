@@ -84,7 +84,7 @@ def gyro_flags(c: argparse.ArgumentParser) -> None:
 
 def mag_flags(c: argparse.ArgumentParser) -> None:
     """The magnetometer's options of `calibrate`."""
-    from ..mag import MAG_RAW_UNITS
+    from .._units import MAG_RAW_UNITS  # not accelcal.mag: `--help` stays light
 
     g = c.add_argument_group("magnetometer (fitted whenever the input has mx, my, mz columns "
                              "or a log its magnetometer)")

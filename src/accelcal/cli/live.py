@@ -66,7 +66,7 @@ def register(sub: Any) -> None:
     v.add_argument("--until-end", action="store_true",
                    help="read the whole stream even after the target is met")
     v.add_argument("--quiet", action="store_true", help="print only the final result")
-    from ..mag import MAG_RAW_UNITS, MAG_TARGET_SECTIONS
+    from .._units import MAG_RAW_UNITS, MAG_TARGET_SECTIONS  # not accelcal.mag: light
 
     g = v.add_argument_group("magnetometer (when the header names mx, my, mz columns: its "
                              "coverage is shown as it grows, and is part of the target)")

@@ -50,7 +50,7 @@ def register(sub: Any) -> None:
 
 def _mag_flags(p: argparse.ArgumentParser) -> None:
     """The magnetometer's options of `plan` (planned whenever the input has one)."""
-    from ..mag import MAG_RAW_UNITS, MAG_TARGET_SECTIONS
+    from .._units import MAG_RAW_UNITS, MAG_TARGET_SECTIONS  # not accelcal.mag: light
 
     g = p.add_argument_group("magnetometer (planned whenever the input has mx, my, mz "
                              "columns, or a log its magnetometer)")

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
+from .._units import FIELD_UNITS, MAG_RAW_UNITS
 
 __all__ = [
     "FIELD_UNITS",
@@ -40,9 +41,7 @@ __all__ = [
     "per_ut",
 ]
 
-FIELD_UNITS: tuple[str, ...] = ("uT", "nT", "G", "mG")
 MAG_UNITS: tuple[str, ...] = (*FIELD_UNITS, "raw")  # output units of a calibration
-MAG_RAW_UNITS: tuple[str, ...] = (*FIELD_UNITS, "counts", "unknown")
 FRAMES: tuple[str, ...] = ("symmetric", "accelerometer")
 _UT = {"uT": 1.0, "nT": 1e-3, "G": 100.0, "mG": 0.1}  # microtesla per unit
 

@@ -22,13 +22,13 @@ from typing import Any
 import numpy as np
 
 from .._errors import AccelcalWarning, InputError, InsufficientDataError
+from .._units import MAG_TARGET_SECTIONS
 from . import checks
 from .model import MagCoverage, MagResult
 
 __all__ = ["MAG_TARGET_SECTIONS", "REACH_DEG", "MagPlan", "MagSuggestion", "describe_field",
            "plan_mag"]
 
-MAG_TARGET_SECTIONS = 70  # sections to cover: a margin above the refusal's 50
 REACH_DEG = 45.0  # the neighbourhood an orientation to add stands for
 _AXES = "xyz"
 
