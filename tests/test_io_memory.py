@@ -80,6 +80,30 @@ def test_fortran_order_npy_streams_as_it_reads(tmp_path: Path) -> None:
     np.testing.assert_array_equal(concat(list(scan(p, chunk_size=999))).acc, arr[:, 1:])
 
 
+@pytest.mark.parametrize("dtype", ["float32", ">f4", "int16"])
+@pytest.mark.parametrize("time", [False, True])
+def test_npy_chunks_are_one_copy_of_the_rows(tmp_path: Path, dtype: str, time: bool) -> None:
+    """Each chunk's samples are the one column-major copy the NPY reader made of its rows
+    (a view, not copied again on the way to the detector), with the file's values."""
+    from accelcal.io._source import axes_of, columns_of
+
+    acc = (_session() * 1000).round() if np.dtype(dtype).kind == "i" else _session()
+    arr = np.column_stack([np.arange(len(acc)) / 100.0, acc]) if time else acc
+    p = tmp_path / "s.npy"
+    np.save(p, arr.astype(dtype))
+    chunks = list(scan(p, fs=100.0, chunk_size=1000))
+    assert all(not c.acc.flags.owndata and c.acc.flags.f_contiguous for c in chunks)
+    np.testing.assert_array_equal(concat(chunks).acc, acc.astype(dtype))
+    # columns not one after another in one buffer are copied as before
+    block = np.asfortranarray(acc[:10])
+    cols = [pa.chunked_array([c]) for c in columns_of(block)]
+    np.testing.assert_array_equal(axes_of(cols, block.dtype), block)
+    assert axes_of(cols[::-1], block.dtype) is None
+    assert axes_of([c.slice(2) for c in cols], block.dtype) is None
+    assert axes_of([pa.chunked_array([pa.array(acc[:10, j])]) for j in range(3)],
+                   block.dtype) is None
+
+
 def test_parquet_keeps_float32_and_reads_row_groups_in_order(tmp_path: Path) -> None:
     acc = _session().astype(np.float32)
     n = len(acc)

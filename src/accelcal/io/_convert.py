@@ -16,7 +16,7 @@ import pyarrow.compute as pc
 from .._errors import InputError
 from .._units import MAX_RAW, POSE_NAMES
 from ..recording import Recording
-from ._source import Source, is_number, numpy_of, where
+from ._source import Source, axes_of, is_number, numpy_of, where
 
 __all__ = ["check_fs", "check_samples", "sample_rate", "time_divisor", "to_recording"]
 
@@ -35,9 +35,11 @@ def to_recording(tbl: pa.Table, src: Source, start: int, fs: float) -> Recording
     kept = _sample_type(tbl)
     # column by column (Fortran order): each axis is one contiguous copy of its column,
     # and the still detector's kernel reads either layout in place
-    acc = np.empty((tbl.num_rows, 3), dtype=kept or np.float64, order="F")
-    for i, axis in enumerate("xyz"):
-        acc[:, i] = numpy_of(tbl.column(axis)) if kept else _floats(tbl, axis, src, start)
+    acc = None if kept is None else axes_of([tbl.column(a) for a in "xyz"], kept)
+    if acc is None:  # not one buffer (`columns_of`): a copy
+        acc = np.empty((tbl.num_rows, 3), dtype=kept or np.float64, order="F")
+        for i, axis in enumerate("xyz"):
+            acc[:, i] = numpy_of(tbl.column(axis)) if kept else _floats(tbl, axis, src, start)
     gyro, mag = None, None
     if "gx" in names:
         gyro = np.empty((tbl.num_rows, 3), dtype=np.float64, order="F")

@@ -20,7 +20,7 @@ import pyarrow as pa
 
 from .._errors import InputError
 from ._columns import Columns
-from ._source import Source, arrow_array, metadata
+from ._source import Source, columns_of, metadata
 
 __all__ = ["open_npy"]
 
@@ -112,13 +112,15 @@ def _parse_header(p: Path) -> tuple[tuple[int, ...], np.dtype, int]:
 
 
 def _npy_batches(p: Path, names: list[str], size: int) -> Iterator[pa.Table]:
-    """Role-named tables of `size` rows, each column a copy in the file's type."""
+    """Role-named tables of `size` rows in the file's type: one column-major copy of the
+    rows, its columns one after another in one buffer (which `to_recording` then takes as
+    the samples without copying them again)."""
     arr = _load_npy(p)
     n = arr.shape[0]
     for start in range(0, n, size):
-        block = arr[start : start + size]
-        table = pa.Table.from_arrays([arrow_array(block[:, i]) for i in range(len(names))],
-                                     names=names)
+        block = np.asfortranarray(arr[start : start + size],
+                                  dtype=arr.dtype.newbyteorder("="))  # native order
+        table = pa.Table.from_arrays(columns_of(block), names=names)
         _release(arr, start, min(start + size, n))
         yield table
     _release(arr, 0, n)

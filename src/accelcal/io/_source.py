@@ -85,6 +85,36 @@ def numpy_of(col: pa.ChunkedArray | pa.Array) -> np.ndarray:
     return np.concatenate(parts) if parts else np.empty(0, dtype)
 
 
+def columns_of(block: np.ndarray) -> list[pa.Array]:
+    """The columns of a column-major (n, k) array in native byte order as pyarrow arrays,
+    all views of one buffer holding `block`, at offsets 0, n, 2n, ... (`axes_of` finds
+    them so)."""
+    n = block.shape[0]
+    buffer = pa.py_buffer(block.ravel(order="F"))  # a view: `block` is column-major
+    kind = pa.from_numpy_dtype(block.dtype)
+    return [pa.Array.from_buffers(kind, n, [None, buffer], offset=j * n)
+            for j in range(block.shape[1])]
+
+
+def axes_of(columns: list[pa.ChunkedArray], dtype: np.dtype) -> np.ndarray | None:
+    """Columns that lie one after another in one buffer (`columns_of`) as one (n, k)
+    column-major numpy view of it, without copying; None when they do not."""
+    parts = []
+    for col in columns:
+        chunks = [c for c in col.chunks if len(c)]
+        if len(chunks) != 1 or chunks[0].null_count:
+            return None
+        parts.append(chunks[0])
+    if not parts:
+        return None
+    n, first, at = len(parts[0]), parts[0].buffers()[1], parts[0].offset
+    if any(len(c) != n or c.buffers()[1].address != first.address or c.offset != at + j * n
+           for j, c in enumerate(parts)):
+        return None
+    flat = np.frombuffer(first, dtype=dtype, count=n * len(parts), offset=at * dtype.itemsize)
+    return flat.reshape(len(parts), n).T
+
+
 def arrow_array(values: np.ndarray) -> pa.Array:
     """A 1-d numeric numpy array as a pyarrow array sharing its memory (a copy when it is
     not contiguous or not in the machine's byte order)."""
