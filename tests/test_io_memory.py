@@ -261,3 +261,17 @@ def test_text_read_whole_whatever_its_rows_estimate(tmp_path: Path, short_first:
     np.testing.assert_array_equal(rec.acc, ref.acc)
     np.testing.assert_array_equal(rec.time, ref.time)
     assert rec.acc.flags.c_contiguous
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf, 1e30])
+def test_a_chunk_s_extremes_find_non_finite_and_huge_samples(tmp_path: Path, bad) -> None:
+    """The reader's checks from each chunk's extremes: a NaN or an infinity is refused as
+    such, a huge finite value as beyond any sensor's range, each at its row."""
+    acc = _session().astype(np.float32)
+    acc[4321, 1] = bad
+    p = tmp_path / "s.npy"
+    np.save(p, acc)
+    what = "beyond any sensor's range" if np.isfinite(bad) else "NaN or infinite"
+    with pytest.raises(InputError, match=what) as err:
+        list(scan(p, fs=100.0, chunk_size=1000))
+    assert "4322" in str(err.value)

@@ -157,10 +157,13 @@ def check_samples(
     rec: Recording, src: Source, start: int, last: float | None, *, whole: bool
 ) -> None:
     """Refuse rows with NaN/inf/empty cells and times that go back."""
-    # a finite sum means finite values (one pass, no temporary); otherwise (a non-finite
-    # value, or huge ones whose sum overflows) look row by row
+    # finite extremes mean finite samples (NaN propagates through max and min), and the
+    # range check below reuses them: two passes, no temporary; a finite sum says it for
+    # the other columns (one pass); otherwise (a non-finite value, or huge ones whose sum
+    # overflows) look row by row
+    extremes = _extremes(rec.acc)
     with np.errstate(over="ignore", invalid="ignore"):
-        finite = np.isfinite(np.sum(rec.acc)) and (
+        finite = bool(np.isfinite(extremes).all()) and (
             rec.time is None or np.isfinite(np.sum(rec.time))) and (
             rec.gyro is None or np.isfinite(np.sum(rec.gyro))) and (
             rec.mag is None or np.isfinite(np.sum(rec.mag)))
@@ -177,7 +180,7 @@ def check_samples(
             f"{src.path}: {int(bad.sum())} rows{scope} hold empty, NaN or infinite values, "
             f"the first at {where(src, start, int(np.argmax(bad)))}; remove or fill them"
         )
-    _check_range(rec.acc, src, start, "acceleration")
+    _check_range(rec.acc, src, start, "acceleration", extremes)
     if rec.gyro is not None:
         _check_range(rec.gyro, src, start, "gyroscope")
     if rec.mag is not None:
@@ -193,12 +196,21 @@ def check_samples(
             )
 
 
-def _check_range(values: np.ndarray, src: Source, start: int, what: str) -> None:
-    """Refuse readings beyond any sensor's range (`MAX_RAW`), naming the first row: damage
-    or a wrong scale, whose squares would overflow the detector's sums."""
+def _extremes(values: np.ndarray) -> tuple[float, float]:
+    """(min, max) of the samples, NaN when one is NaN; (0, 0) for none and for 32-bit
+    counts, which are finite and within `MAX_RAW` whatever they hold."""
     if not len(values) or (values.dtype.kind in "iu" and values.dtype.itemsize <= 4):
-        return  # a 32-bit count cannot exceed it
-    if max(float(values.max()), -float(values.min())) <= MAX_RAW:
+        return 0.0, 0.0
+    return float(values.min()), float(values.max())
+
+
+def _check_range(values: np.ndarray, src: Source, start: int, what: str,
+                 extremes: tuple[float, float] | None = None) -> None:
+    """Refuse readings beyond any sensor's range (`MAX_RAW`), naming the first row: damage
+    or a wrong scale, whose squares would overflow the detector's sums. `extremes`: the
+    values' `_extremes`, when known."""
+    lo, hi = _extremes(values) if extremes is None else extremes
+    if max(hi, -lo) <= MAX_RAW:
         return
     big = np.abs(values) > MAX_RAW
     row = int(np.argmax(big.any(axis=1)))
