@@ -1,9 +1,12 @@
-"""The magnetometer fit on data accelcal did not make: ellipsoid_fit_python's hand-turned
-magnetometer (tests/data/mag/ellipsoid_fit_python, MIT), against a direct algebraic
-ellipsoid fit written out here (the method that project and Magneto's first step use)."""
+"""The magnetometer fit on data accelcal did not make (tests/data/mag, each set with its
+licence and a README citing its origin), against a direct algebraic ellipsoid fit and a
+plain geometric fit written out here: ellipsoid_fit_python's hand-turned magnetometer (MIT),
+a QMC5883L turned by hand with its authors' own calibration (MagnetometerCalibration, MIT),
+and VQF's IMU recording (MIT), which covers too little of the sphere to be calibrated."""
 
 from __future__ import annotations
 
+import json
 import warnings
 from pathlib import Path
 
@@ -14,7 +17,10 @@ from accelcal import AccelcalWarning
 from accelcal.cli import run
 from accelcal.mag import calibrate_mag
 
-DATA = Path(__file__).parent / "data" / "mag" / "ellipsoid_fit_python" / "mag_out.txt"
+MAG = Path(__file__).parent / "data" / "mag"
+DATA = MAG / "ellipsoid_fit_python" / "mag_out.txt"
+QMC = MAG / "qmc5883l_dorveaux"
+VQF = MAG / "vqf" / "imu_data.npz"
 
 
 def _algebraic_ellipsoid(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -99,3 +105,96 @@ def test_a_cap_of_the_same_sensor_is_refused(keep):
         warnings.simplefilter("ignore", AccelcalWarning)
         with pytest.raises(InsufficientDataError, match="sections"):
             calibrate_mag(cap, raw_units="counts")
+
+
+# ---------------------------------------------------------------------------------------
+# A QMC5883L with its authors' calibration (tests/data/mag/qmc5883l_dorveaux)
+# ---------------------------------------------------------------------------------------
+def _spread_pct(m: np.ndarray) -> float:
+    """RMS of the norms about their mean, percent of the mean."""
+    n = np.linalg.norm(m, axis=1)
+    return float(100 * np.sqrt(np.mean((n / np.mean(n) - 1) ** 2)))
+
+
+def _qmc_samples() -> np.ndarray:
+    """The readings the authors calibrated from: those after the initialisation time the
+    file's second row gives (its first gives the rate), as their test script does."""
+    with (QMC / "noisy_raw_data.csv").open() as f:
+        fs = float(f.readline().split(",")[1])
+        t_init = float(f.readline().split(",")[1])
+    x = np.loadtxt(QMC / "noisy_raw_data.csv", delimiter=",", skiprows=3)
+    return x[int(t_init * fs):]
+
+
+@pytest.fixture(scope="module")
+def qmc():
+    x = _qmc_samples()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        return x, calibrate_mag(x, raw_units="counts")
+
+
+def test_qmc5883l_fits_no_worse_than_a_direct_ellipsoid_fit(qmc):
+    x, res = qmc
+    centre, lmap = _algebraic_ellipsoid(x)
+    ours = _spread_pct(res.apply(x))
+    assert ours <= _spread_pct((x - centre) @ lmap.T) * 1.001
+    assert res.diagnostics.coverage.sections == res.diagnostics.coverage.total
+    # the geometric fit's hard iron within the stated 1-sigma (the algebraic one is 20 off)
+    centre, _ = _geometric_ellipsoid(x)
+    hard, sigma = res.calibration.hard_iron, res.uncertainty.hard_iron
+    assert np.all(np.abs(hard - centre) < sigma), (hard, centre, sigma)
+
+
+def test_qmc5883l_agrees_with_its_authors_calibration(qmc):
+    """The authors' m = A raw + B (fitted to the unit sphere, A not symmetric): its zero,
+    -A^-1 B, within 2 sigma of accelcal's hard iron, the symmetric factor of A (A without
+    its rotation) within 2 sigma of accelcal's matrix once both give a mean |m| of 1, and a
+    residual of |m| no smaller than accelcal's."""
+    from scipy.linalg import polar
+
+    x, res = qmc
+    theta = np.loadtxt(QMC / "paramters_mag.csv")
+    a, b = theta[:9].reshape(3, 3), theta[9:]
+    cal, unc = res.calibration, res.uncertainty
+    assert np.all(np.abs(cal.hard_iron + np.linalg.solve(a, b)) < 2 * unc.hard_iron)
+    theirs = x @ a.T + b
+    assert _spread_pct(res.apply(x)) <= _spread_pct(theirs) * 1.001
+    _, p = polar(a)
+    p /= np.mean(np.linalg.norm(theirs, axis=1))
+    f = np.mean(np.linalg.norm(res.apply(x), axis=1))
+    assert np.all(np.abs(cal.matrix / f - p) < 2 * unc.matrix / f), (cal.matrix / f, p)
+
+
+def test_the_command_line_reads_the_qmc5883l_columns(qmc, tmp_path):
+    """The same readings as a table of mx, my, mz alone (no time, no accelerometer): the
+    command line finds the magnetometer by the names and writes the API's calibration."""
+    x, res = qmc
+    src, out = tmp_path / "qmc.csv", tmp_path / "qmc.json"
+    np.savetxt(src, x, fmt="%d", delimiter=",", header="mx,my,mz", comments="")
+    assert run(["calibrate", str(src), "--mag-raw-units", "counts", "-o", str(out)]) == 0
+    got = json.loads(out.read_text())["magnetometer"]
+    np.testing.assert_allclose(got["hard_iron"], res.calibration.hard_iron, rtol=1e-9)
+    np.testing.assert_allclose(got["matrix"], res.calibration.matrix, rtol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------
+# VQF's IMU recording (tests/data/mag/vqf): a real cap, refused
+# ---------------------------------------------------------------------------------------
+def test_the_vqf_recording_is_refused_for_its_missing_plus_x():
+    """Turned by hand but never with +x towards the field: the plain geometric fit puts
+    every direction at least 60 degrees from +x (and within 25 degrees of the other five
+    axis directions), and accelcal refuses, naming +x."""
+    from accelcal import InsufficientDataError
+
+    mag = np.load(VQF)["mag"].astype(float)
+    centre, lmap = _geometric_ellipsoid(mag)
+    u = (mag - centre) @ lmap.T
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    assert u[:, 0].max() < np.cos(np.radians(60))
+    assert np.all(np.concatenate([-u.min(axis=0), u.max(axis=0)[1:]]) > np.cos(np.radians(25)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        with pytest.raises(InsufficientDataError, match=r"sensor's \+x never pointed") as exc:
+            calibrate_mag(mag, raw_units="uT")
+    assert exc.value.reason == "coverage"
