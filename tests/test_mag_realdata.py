@@ -2,7 +2,8 @@
 licence and a README citing its origin), against a direct algebraic ellipsoid fit and a
 plain geometric fit written out here: ellipsoid_fit_python's hand-turned magnetometer (MIT),
 a QMC5883L turned by hand with its authors' own calibration (MagnetometerCalibration, MIT),
-and VQF's IMU recording (MIT), which covers too little of the sphere to be calibrated."""
+an accelerometer and magnetometer turned by hand (Magnetometer-and-Accelerometer-Calibration,
+Apache-2.0), and VQF's IMU recording (MIT), which covers too little of the sphere."""
 
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ MAG = Path(__file__).parent / "data" / "mag"
 DATA = MAG / "ellipsoid_fit_python" / "mag_out.txt"
 QMC = MAG / "qmc5883l_dorveaux"
 VQF = MAG / "vqf" / "imu_data.npz"
+ACC_MAG = MAG / "ck_explorer_acc_mag" / "acc_mag_log.csv.gz"
 
 
 def _algebraic_ellipsoid(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -198,3 +200,67 @@ def test_the_vqf_recording_is_refused_for_its_missing_plus_x():
         with pytest.raises(InsufficientDataError, match=r"sensor's \+x never pointed") as exc:
             calibrate_mag(mag, raw_units="uT")
     assert exc.value.reason == "coverage"
+
+
+# ---------------------------------------------------------------------------------------
+# An accelerometer and a magnetometer together (tests/data/mag/ck_explorer_acc_mag)
+# ---------------------------------------------------------------------------------------
+ACC_MAG_FS = 10.0  # the file has no time: an assumed rate, which only sets the still windows
+
+
+@pytest.fixture(scope="module")
+def acc_mag():
+    from accelcal import calibrate
+
+    d = np.loadtxt(ACC_MAG, delimiter=",", skiprows=1)
+    acc, mag = d[:, :3], d[:, 3:]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        accel = calibrate(acc, fs=ACC_MAG_FS, raw_units="g")
+        return (acc, mag, accel, calibrate_mag(mag, raw_units="G"),
+                calibrate_mag(mag, accel=accel, raw_units="G"))
+
+
+def test_acc_mag_fits_no_worse_than_a_direct_ellipsoid_fit(acc_mag):
+    """The magnetometer alone: |m| no worse than the algebraic fit's; the hard iron the plain
+    geometric fit's to 1 % of its sigma with the same (linear) loss, and within 2 sigma with
+    the default Huber loss, which down-weights the largest |m| residuals the plain fit
+    weighs in full (0.8, 1.4 and 1.2 sigma apart here)."""
+    _, mag, _, alone, _ = acc_mag
+    centre, lmap = _algebraic_ellipsoid(mag)
+    assert _spread_pct(alone.apply(mag)) <= _spread_pct((mag - centre) @ lmap.T) * 1.001
+    centre, _ = _geometric_ellipsoid(mag)
+    sigma = alone.uncertainty.hard_iron
+    assert np.all(np.abs(alone.calibration.hard_iron - centre) < 2 * sigma)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        plain = calibrate_mag(mag, raw_units="G", loss="linear")
+    assert np.all(np.abs(plain.calibration.hard_iron - centre) < 0.01 * sigma)
+
+
+def _dips(accel, acc: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """The elevation of the mean field above the plane normal to the mean calibrated
+    acceleration, over every still period, degrees."""
+    f, st = accel.calibration.apply(acc), accel.still
+    g = np.array([f[a:b].mean(axis=0) for a, b in zip(st.start, st.stop, strict=True)])
+    h = np.array([m[a:b].mean(axis=0) for a, b in zip(st.start, st.stop, strict=True)])
+    cos = np.sum(g * h, axis=1) / np.linalg.norm(g, axis=1) / np.linalg.norm(h, axis=1)
+    return np.degrees(np.arcsin(cos))
+
+
+def test_acc_mag_dip_stays_constant_in_the_accelerometers_axes(acc_mag):
+    """In the accelerometer's axes the dip of every still period, computed here from the
+    calibrated readings, scatters less than with the symmetric form (whose axes are turned
+    from the accelerometer's), and their mean is accelcal's dip within its 1-sigma (with the
+    sign turned: a still accelerometer reads up, and the dip is positive downward)."""
+    acc, mag, accel, alone, res = acc_mag
+    cal = res.calibration
+    assert cal.frame == "accelerometer" and res.diagnostics.n_still == len(accel.still.start)
+    ours, sym = _dips(accel, acc, cal.apply(mag)), _dips(accel, acc, alone.apply(mag))
+    assert ours.std() < 0.95 * sym.std(), (ours.std(), sym.std())
+    assert ours.std() < 2.0 and res.diagnostics.dip_rms_deg < 2.0
+    assert abs(cal.dip_deg + ours.mean()) < cal.dip_sigma_deg, (cal.dip_deg, ours.mean())
+    # the same magnetometer: its field as flat, hard iron the same within 1-sigma
+    assert _spread_pct(cal.apply(mag)) <= _spread_pct(alone.apply(mag)) * 1.001
+    assert np.all(np.abs(cal.hard_iron - alone.calibration.hard_iron)
+                  < res.uncertainty.hard_iron)
