@@ -39,7 +39,9 @@ the same periods:
 Whichever is fitted, the result's `cross_axis_choice` records the figures (both held-out
 errors, and how far the offsets move without the terms); the message says the choice when
 it moves an offset by more than `SHIFT_MG` (10 mg, the error GGIR accepts after
-calibration) or when the gain model is fitted.
+calibration) and the terms' correlation with the offsets explains the move (a gain model
+that merely misfits a lab session's poses moves its offsets too, and says nothing about
+them), or when the gain model is fitted.
 """
 
 from __future__ import annotations
@@ -93,7 +95,7 @@ def choose_cross_axis(periods: StillPeriods, opts: FitOptions, raw_units: str,
         return replace(gain, message=f"{gain.message}; {_said(choice, units)}; the gain model "
                                      "is fitted",
                        temperature_choice=tri.temperature_choice, cross_axis_choice=choice)
-    if choice.moves_offsets:
+    if choice.moves_offsets and choice.explained:
         return replace(tri, message=f"{tri.message}; {_said(choice, units)}",
                        cross_axis_choice=choice)
     return replace(tri, cross_axis_choice=choice)

@@ -237,6 +237,17 @@ class CrossAxisChoice:
         return bool(np.nanmax(np.abs(self.offset_shift_mg), initial=0.0) > SHIFT_MG)
 
     @property
+    def explained(self) -> bool:
+        """Whether the terms' correlation with the offsets explains how far the offsets
+        move: the shift the triangular fit's covariance predicts for a model without them
+        is within half the observed shift of it. Otherwise the gain model simply does not
+        fit these periods (its offsets take up its misfit), which says nothing about the
+        offsets fitted."""
+        obs, pred = np.asarray(self.offset_shift_mg), np.asarray(self.predicted_shift_mg)
+        ok = np.isfinite(obs) & np.isfinite(pred)
+        return bool(ok.all() and np.linalg.norm(pred - obs) <= 0.5 * np.linalg.norm(obs))
+
+    @property
     def reason(self) -> str:
         """Why, in words, with errors in mg (`text` for other units)."""
         return self.text("g")
@@ -267,7 +278,7 @@ class CrossAxisChoice:
         text = (f"{head}; held-out error {self.held_out_mg * f:.3g} {eu} with them, "
                 f"{self.held_out_gain_mg * f:.3g} {eu} without (the gain model), whose "
                 f"offsets differ by ({mv}) {eu}")
-        if self.moves_offsets:
+        if self.moves_offsets and self.explained:
             pred = ", ".join(f"{v * f:+.1f}" for v in self.predicted_shift_mg)
             text += (f": over these still periods' directions the terms correlate with the "
                      f"offsets ({self.pair[0]} with {self.pair[1]} {self.correlation:+.2f}), "
