@@ -1,6 +1,6 @@
-"""The documentation site's examples, run as they are written.
+"""The documentation site's examples, and the README's, run as they are written.
 
-Every ``console`` block of every page under docs/ runs line by line in one folder per page
+Every ``console`` block of the README and of every page under docs/ runs line by line in one folder per page
 (holding the example files `accelcal demo --files` writes): each ``$ accelcal ...`` command
 exits 0, or non-zero when the block shows it failing (``accelcal: error: ...``), and every
 line the block shows under a command is a line that command prints (``...`` stands for
@@ -25,8 +25,9 @@ import accelcal
 from accelcal.cli import run
 from accelcal.datasets import write_examples
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
-PAGES = sorted(p for p in DOCS.rglob("*.md")) if DOCS.is_dir() else []
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+PAGES = [ROOT / "README.md", *sorted(DOCS.rglob("*.md"))] if DOCS.is_dir() else []
 _BLOCK = re.compile(r"^```(\w*)\n(.*?)^```", re.S | re.M)
 
 
@@ -59,7 +60,7 @@ def _page_folder(examples: Path, tmp_path: Path) -> Path:
     return tmp_path
 
 
-@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(DOCS)))
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_every_documented_command_runs_as_shown(page, examples, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(_page_folder(examples, tmp_path))
     for block in _blocks(page, "console"):

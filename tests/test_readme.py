@@ -1,5 +1,6 @@
-"""The README's examples, run as they are written: its commands succeed, its printed output
-is what accelcal prints, its Python runs."""
+"""The README's and the documentation's examples, run as they are written: their commands
+succeed, their printed output is what accelcal prints, their Python runs. (The README is
+the front page; the long sections it had live in docs/, read here in the order below.)"""
 
 from __future__ import annotations
 
@@ -16,7 +17,20 @@ from accelcal import simulate
 from accelcal.cli import run
 from helpers import real
 
-README = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+ROOT = Path(__file__).resolve().parents[1]
+_PAGES = ("README.md", "docs/getting-started.md", "docs/guides/wearables.md",
+          "docs/guides/robotics.md", "docs/guides/magnetometer.md", "docs/guides/lab.md",
+          "docs/concepts/model.md", "docs/concepts/still.md", "docs/concepts/uncertainty.md",
+          "docs/concepts/conventions.md", "docs/benchmarks.md", "docs/development.md")
+
+
+def _text(name: str) -> str:
+    return (ROOT / name).read_text(encoding="utf-8") if (ROOT / name).exists() else ""
+
+
+# each page ends with a heading, so that a section read up to the next heading stops there
+README = "".join(_text(name) + "\n## (end of page)\n" for name in _PAGES)
+MAGNETOMETER = _text("docs/guides/magnetometer.md")
 
 
 def _block_after(marker: str, lang: str = "") -> str:
@@ -84,7 +98,6 @@ def test_noise_example_prints_the_readme_table(workdir, capsys):
     block = [ln for ln in _block_after("## Noise and temperature").splitlines() if ln.strip()]
     commands = [ln for ln in block if ln.startswith("accelcal ")]
     table = [ln for ln in block if not ln.startswith("accelcal ")]
-    (workdir / "docs").mkdir()
     for line in commands:
         code = run(_argv(line))
         out = capsys.readouterr().out
@@ -100,7 +113,7 @@ def test_noise_example_prints_the_readme_table(workdir, capsys):
                 assert g == "-", (axis, got[axis])
             else:
                 assert float(g) == pytest.approx(float(w), rel=1e-3), (axis, got[axis])
-    assert (workdir / "docs" / "allan.png").stat().st_size > 0
+    assert (workdir / "allan.png").stat().st_size > 0
 
 
 def test_xsens_figures_are_the_ones_printed(capsys):
@@ -194,7 +207,7 @@ def test_the_wrist_account_is_the_one_printed(capsys):
 def test_the_magnetometer_examples_print_what_the_readme_shows(workdir, capsys):
     """The magnetometer section: the three sensors' session, a magnetometer alone and the
     refusal of a cap print what the README shows."""
-    section = README[README.index("## The magnetometer"):README.index("## Robot and drone")]
+    section = MAGNETOMETER
     blocks = re.findall(r"^```\n(.*?)^```", section, re.S | re.M)
     commands, imu_out, alone_commands, alone_out, refusal = blocks[:5]
     for line in commands.strip().splitlines():
@@ -213,7 +226,7 @@ def test_the_magnetometer_examples_print_what_the_readme_shows(workdir, capsys):
 def test_the_magnetometer_plan_and_report_run_as_the_readme_shows(workdir, capsys):
     """The magnetometer section: `plan` on the cap prints what the README shows, and the
     report commands write reports with the magnetometer's section."""
-    section = README[README.index("## The magnetometer"):README.index("### The whole IMU")]
+    section = MAGNETOMETER[:MAGNETOMETER.index("### The whole IMU")]
     blocks = re.findall(r"^```\n(.*?)^```", section, re.S | re.M)
     plan_command, plan_out, report_commands = blocks[5:8]
     assert run(["simulate", "mag", "-o", "cap.csv", "--seed", "1", "--cap-deg", "60"]) == 0
@@ -230,8 +243,7 @@ def test_the_magnetometer_plan_and_report_run_as_the_readme_shows(workdir, capsy
 def test_the_whole_imu_exports_are_the_files_the_readme_shows(workdir, capsys):
     """'The whole IMU to ArduPilot and PX4': its commands write the parameter files shown
     (their parameter lines) and print the warnings shown."""
-    section = README[README.index("### The whole IMU to ArduPilot"):
-                     README.index("## Robot and drone")]
+    section = MAGNETOMETER[MAGNETOMETER.index("### The whole IMU to ArduPilot"):]
     commands, ardupilot, px4, warnings = re.findall(r"^```\n(.*?)^```", section, re.S | re.M)
     lines = commands.strip().splitlines()
     for line in lines[:2]:

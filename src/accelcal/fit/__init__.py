@@ -121,12 +121,6 @@ def fit(
         ``lm``); the result's message says which was chosen and why, whenever the periods
         carry temperatures, and its `temperature_choice` records it.
 
-    With the triangular model the gain model is fitted to the same periods too: where the
-    periods' geometry determines the triangular model only weakly and its cross-axis terms
-    do not cut the held-out error by 15 %, the gain model is the result (the message says
-    so); its `cross_axis_choice` records the choice, both held-out errors and how far the
-    offsets move without the terms (`accelcal.fit._crossaxis`).
-
     Returns
     -------
     CalibrationResult
@@ -143,6 +137,14 @@ def fit(
     AccelcalWarning
         One per entry of the result's `warnings`, each carrying its `Notice` (``.kind``,
         ``.fix``).
+
+    Notes
+    -----
+    With the triangular model the gain model is fitted to the same periods too: where the
+    periods' geometry determines the triangular model only weakly and its cross-axis terms
+    do not cut the held-out error by 15 %, the gain model is the result (the message says
+    so); its `cross_axis_choice` records the choice, both held-out errors and how far the
+    offsets move without the terms (`accelcal.fit._crossaxis`).
     """
     opts = _options(model=model, solver=solver, units=units, gravity=gravity, loss=loss,
                     temperature=temperature)
