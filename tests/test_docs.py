@@ -1,11 +1,12 @@
 """The documentation site's examples, and the README's, run as they are written.
 
 Every ``console`` block of the README and of every page under docs/ runs line by line in
-one folder per page (holding the example files `accelcal demo --files` writes): each ``$ accelcal ...`` command
-exits 0, or non-zero when the block shows it failing (``accelcal: error: ...``), and every
-line the block shows under a command is a line that command prints (``...`` stands for
-lines left out). Every ``python`` block runs after the page's commands, in the same folder,
-and prints what its ``# comments`` say. The command reference is the parsers' own.
+one folder per page (holding the example files `accelcal demo --files` writes): each
+``$ accelcal ...`` command exits 0, or non-zero when the block shows it failing
+(``accelcal: error: ...``), and every line the block shows under a command is a line that
+command prints (``...`` stands for lines left out). Every ``python`` block runs after the
+page's commands, in the same folder, and prints what its ``# comments`` say. The command
+reference is the parsers' own.
 """
 
 from __future__ import annotations
