@@ -379,3 +379,15 @@ def test_bad_options_name_the_argument():
         calibrate_mag(raw, frame="accelerometer")
     with pytest.raises(InputError, match="not both"):
         calibrate_mag(raw, field="48uT", location=(52.0, 0.0))
+
+
+def test_the_correlation_ratio_sees_samples_that_repeat():
+    """Independent samples give 1; the same samples each repeated ten times in a row (ten
+    times fewer independent ones, as a fast-sampled slow motion gives) give about 10."""
+    from accelcal.mag.fit import correlation_ratio
+
+    gen = np.random.default_rng(5)
+    z, j = gen.normal(size=3200), gen.normal(size=(3200, 9))
+    assert correlation_ratio(z, j) == 1.0
+    k2 = correlation_ratio(np.repeat(z[:320], 10), np.repeat(j[:320], 10, axis=0))
+    assert 7.0 < k2 < 13.0, k2

@@ -150,8 +150,8 @@ def test_qmc5883l_fits_no_worse_than_a_direct_ellipsoid_fit(qmc):
 
 def test_qmc5883l_agrees_with_its_authors_calibration(qmc):
     """The authors' m = A raw + B (fitted to the unit sphere, A not symmetric): its zero,
-    -A^-1 B, within 2 sigma of accelcal's hard iron, the symmetric factor of A (A without
-    its rotation) within 2 sigma of accelcal's matrix once both give a mean |m| of 1, and a
+    -A^-1 B, within 1 sigma of accelcal's hard iron, the symmetric factor of A (A without
+    its rotation) within 1 sigma of accelcal's matrix once both give a mean |m| of 1, and a
     residual of |m| no smaller than accelcal's."""
     from scipy.linalg import polar
 
@@ -159,13 +159,13 @@ def test_qmc5883l_agrees_with_its_authors_calibration(qmc):
     theta = np.loadtxt(QMC / "paramters_mag.csv")
     a, b = theta[:9].reshape(3, 3), theta[9:]
     cal, unc = res.calibration, res.uncertainty
-    assert np.all(np.abs(cal.hard_iron + np.linalg.solve(a, b)) < 2 * unc.hard_iron)
+    assert np.all(np.abs(cal.hard_iron + np.linalg.solve(a, b)) < unc.hard_iron)
     theirs = x @ a.T + b
     assert _spread_pct(res.apply(x)) <= _spread_pct(theirs) * 1.001
     _, p = polar(a)
     p /= np.mean(np.linalg.norm(theirs, axis=1))
     f = np.mean(np.linalg.norm(res.apply(x), axis=1))
-    assert np.all(np.abs(cal.matrix / f - p) < 2 * unc.matrix / f), (cal.matrix / f, p)
+    assert np.all(np.abs(cal.matrix / f - p) < unc.matrix / f), (cal.matrix / f, p)
 
 
 def test_the_command_line_reads_the_qmc5883l_columns(qmc, tmp_path):
@@ -178,6 +178,23 @@ def test_the_command_line_reads_the_qmc5883l_columns(qmc, tmp_path):
     got = json.loads(out.read_text())["magnetometer"]
     np.testing.assert_allclose(got["hard_iron"], res.calibration.hard_iron, rtol=1e-9)
     np.testing.assert_allclose(got["matrix"], res.calibration.matrix, rtol=1e-9)
+
+
+@pytest.mark.parametrize("which", ["qmc5883l", "acc_mag"])
+def test_the_halves_of_a_session_agree_within_a_few_stated_sigmas(which):
+    """Residuals correlated over seconds (a sensor turned by hand, sampled fast) widen the
+    stated sigma: the two halves of each session, each covering the sphere, put the hard
+    iron within 4 of their combined sigmas (7 and 21 of them with independent samples)."""
+    x = _qmc_samples() if which == "qmc5883l" else np.loadtxt(
+        ACC_MAG, delimiter=",", skiprows=1)[:, 3:]
+    half = len(x) // 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        a, b = (calibrate_mag(x[s], raw_units="counts" if which == "qmc5883l" else "G")
+                for s in (slice(0, half), slice(half, None)))
+    sd = np.hypot(a.uncertainty.hard_iron, b.uncertainty.hard_iron)
+    z = (a.calibration.hard_iron - b.calibration.hard_iron) / sd
+    assert np.all(np.abs(z) < 4.0), z
 
 
 # ---------------------------------------------------------------------------------------
@@ -223,15 +240,14 @@ def acc_mag():
 
 def test_acc_mag_fits_no_worse_than_a_direct_ellipsoid_fit(acc_mag):
     """The magnetometer alone: |m| no worse than the algebraic fit's; the hard iron the plain
-    geometric fit's to 1 % of its sigma with the same (linear) loss, and within 2 sigma with
-    the default Huber loss, which down-weights the largest |m| residuals the plain fit
-    weighs in full (0.8, 1.4 and 1.2 sigma apart here)."""
+    geometric fit's within the stated 1-sigma with the default Huber loss, and to 1 % of it
+    with the same (linear) loss."""
     _, mag, _, alone, _ = acc_mag
     centre, lmap = _algebraic_ellipsoid(mag)
     assert _spread_pct(alone.apply(mag)) <= _spread_pct((mag - centre) @ lmap.T) * 1.001
     centre, _ = _geometric_ellipsoid(mag)
     sigma = alone.uncertainty.hard_iron
-    assert np.all(np.abs(alone.calibration.hard_iron - centre) < 2 * sigma)
+    assert np.all(np.abs(alone.calibration.hard_iron - centre) < sigma)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AccelcalWarning)
         plain = calibrate_mag(mag, raw_units="G", loss="linear")

@@ -35,7 +35,14 @@ soft iron.
    sphere (every axis up and down at different headings) all three angles are determined.
 4. **Uncertainty**: the covariance of the parameters from the Jacobian at the optimum
    (interference left out), scaled by the residual variance; propagated to the matrix,
-   offset, hard iron, scale factors, field and dip.
+   offset, hard iron, scale factors, field and dip. That covariance holds for independent
+   samples; a sensor turned by hand and sampled fast gives residuals correlated over
+   seconds (a drifting field, model error along the path). The samples' scores
+   :math:`J_i^\top z_i`, summed over `BATCHES` consecutive batches, measure it: the
+   batch-means ratio :math:`k^2 = \mathrm{tr}(H^{-1} \sum_b G_b G_b^\top) / (p s^2)`
+   (:math:`H = J^\top J`, :math:`s^2` the residual variance) is 1 for independent
+   samples, and the ellipsoid's variances are multiplied by it when it exceeds 1 by more
+   than twice its spread, as the estimation core adds a scatter only beyond chance.
 5. **Identifiability**: coverage of the sphere on equal-area sections and the dilution of
    precision of each parameter (`accelcal.mag.checks`); a cap of the sphere is refused
    with the directions missing, never fitted.
@@ -81,6 +88,8 @@ __all__ = ["DOP_MAX", "HUBER_SCALE", "calibrate_mag", "dip_residuals", "ellipsoi
            "norm_residuals", "parse_field"]
 
 DOP_MAX = DOP_GEOMETRY  # beyond it a parameter is not determined by the directions
+BATCHES = 32  # consecutive batches of samples whose scores measure their correlation
+MIN_PER_BATCH = 10  # samples a batch holds at the least (fewer batches below 320)
 _FRAMES = ("auto", "symmetric", "accelerometer")
 _S_NAMES = ("S_xx", "S_yy", "S_zz", "S_xy", "S_xz", "S_yz")
 _C_NAMES = ("c_x", "c_y", "c_z")
@@ -735,9 +744,36 @@ def _outputs(q: np.ndarray, r0: np.ndarray | None, shift: np.ndarray, scale: flo
 
 def _covariance(prob: _Problem, q: np.ndarray) -> np.ndarray:
     """Covariance of the normalised parameters (`accelcal.estimate.covariance` of the
-    whitened residuals; the interference is left out of them, so no residual is capped)."""
+    whitened residuals; the interference is left out of them, so no residual is capped),
+    the ellipsoid's part scaled by the samples' correlation (`correlation_ratio`)."""
     z, j = prob.evaluate(q)
-    return covariance(j, z, len(q), cap=None)
+    cov = covariance(j, z, len(q), cap=None)
+    n = len(prob.x)
+    k = math.sqrt(correlation_ratio(z[:n], j[:n, :9]))
+    cov[:9, :] *= k
+    cov[:, :9] *= k
+    return cov
+
+
+def correlation_ratio(z: np.ndarray, j: np.ndarray) -> float:
+    """The batch-means ratio k^2 of the samples' whitened residuals `z` ((n,), in time
+    order) and Jacobian `j` ((n, p)): the variance their scores show over `BATCHES`
+    consecutive batches over the one independent samples would give; 1 while it lies
+    within twice its spread of 1 (or too few samples to tell)."""
+    n, p = j.shape
+    b = min(BATCHES, n // MIN_PER_BATCH)
+    if b < 8:
+        return 1.0
+    s2 = float(z @ z) / max(n - p, 1)
+    edges = np.linspace(0, n, b, endpoint=False).astype(int)
+    g = np.add.reduceat(j * z[:, None], edges)
+    h_inv = np.linalg.pinv(j.T @ j)
+    k2 = float(np.trace(h_inv @ (g.T @ g))) * b / (b - 1) / (p * max(s2, 1e-300))
+    # its spread for independent samples: batch b's term is a quadratic form in a normal
+    # vector of covariance H_b, of variance 2 tr((H^-1 H_b)^2)
+    a = np.array([h_inv @ (jb.T @ jb) for jb in np.split(j, edges[1:])])
+    spread = math.sqrt(2.0 * float(np.einsum("bij,bji->", a, a))) / p
+    return k2 if k2 > 1.0 + 2.0 * spread else 1.0
 
 
 def _propagate(q: np.ndarray, cov: np.ndarray, r0: np.ndarray | None, shift: np.ndarray,
