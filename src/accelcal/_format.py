@@ -17,8 +17,10 @@ import numpy as np
 from ._units import STANDARD_GRAVITY, convert, to_mg
 from .model import Calibration
 
-__all__ = ["column_spec", "describe", "describe_sigma", "details", "error_unit",
-           "matrix_lines", "plus_minus", "raw_name", "short"]
+__all__ = [
+    "column_spec", "describe", "describe_sigma", "details", "error_unit", "matrix_lines",
+    "plus_minus", "raw_name", "short", "with_sigma"
+]
 
 
 
@@ -244,3 +246,18 @@ def _physical(cal: Calibration, u: Any) -> list[str]:
             f"{_vector(sig['centre_raw'], '.2f')} {raw}; sensitivity {_vector(sens, '.2f')} "
             f"+- {_vector(sig['sensitivity'] * sens**2, '.2f')} {raw} per {cal.units}",
             angles]
+
+
+def with_sigma(value: float, sigma: float, *, sign: bool = False) -> str:
+    """``value +- sigma`` to the decimals of the sigma's second significant digit (the value
+    alone, to 6 significant digits, when the sigma is not a positive number).
+
+    >>> with_sigma(32771.5318, 0.7012), with_sigma(0.1234, 0.0084, sign=True)
+    ('32771.53 +- 0.70', '+0.1234 +- 0.0084')
+    >>> with_sigma(48.0123, 0.0213), with_sigma(3.0, 0.0)
+    ('48.012 +- 0.021', '3')
+    """
+    if not (math.isfinite(sigma) and sigma > 0):
+        return f"{value:{'+' if sign else ''}.6g}"
+    d = max(1 - math.floor(math.log10(sigma)), 0)
+    return f"{value:{'+' if sign else ''}.{d}f} +- {sigma:.{d}f}"

@@ -19,7 +19,7 @@ import numpy as np
 
 from ._errors import InputError
 
-__all__ = ["as_array", "as_float", "is_number"]
+__all__ = ["as_array", "as_float", "is_number", "numbers", "one_of"]
 
 
 def is_number(x: Any) -> bool:
@@ -68,3 +68,30 @@ def as_array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarray
     if not np.all(np.isfinite(a)):
         raise InputError(f"`{name}` holds a NaN or infinite value")
     return a
+
+
+def numbers(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A finite float64 array of exactly `shape` from numbers or nested lists of them
+    (booleans, text and ragged rows refused), for the sensors' calibration files."""
+    wrong = InputError(f"`{name}` must be {' x '.join(map(str, shape))} numbers, "
+                       f"got {str(value)[:60]}")
+    try:  # ragged lists (rows of different lengths) have no shape
+        arr = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)
+    except ValueError:
+        raise wrong from None
+    if arr.shape != shape or any(
+            isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.number))
+            for x in arr.ravel()):
+        raise wrong
+    out = np.asarray(value, dtype=np.float64)
+    if not np.all(np.isfinite(out)):
+        raise InputError(f"`{name}` holds a NaN or infinite value")
+    return out
+
+
+def one_of(value: Any, name: str, allowed: tuple[str, ...]) -> str:
+    """`value` when it is one of the strings `allowed`, else a one-line refusal naming them."""
+    if not isinstance(value, str) or value not in allowed:
+        raise InputError(f"`{name}` must be one of {', '.join(map(repr, allowed))}, "
+                         f"got {value!r}")
+    return value

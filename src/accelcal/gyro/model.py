@@ -23,6 +23,8 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
+from .._format import with_sigma
+from .._values import numbers, one_of
 from ..estimate import Identifiability
 
 __all__ = [
@@ -39,34 +41,9 @@ GYRO_RAW_UNITS: tuple[str, ...] = ("counts", "rad/s", "deg/s", "unknown")
 _PER_RAD = {"rad/s": 1.0, "deg/s": 180.0 / math.pi}
 
 
-def _numbers(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
-    """A finite float array of `shape` from nested lists of numbers (bools refused)."""
-    wrong = InputError(f"`{name}` must be {' x '.join(map(str, shape))} numbers, "
-                       f"got {str(value)[:60]}")
-    try:  # ragged lists (rows of different lengths) have no shape
-        arr = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)
-    except ValueError:
-        raise wrong from None
-    if arr.shape != shape or any(
-            isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.number))
-            for x in arr.ravel()):
-        raise wrong
-    out = np.asarray(value, dtype=np.float64)
-    if not np.all(np.isfinite(out)):
-        raise InputError(f"`{name}` holds a NaN or infinite value")
-    return out
-
-
-def _unit_name(value: Any, name: str, allowed: tuple[str, ...]) -> str:
-    if not isinstance(value, str) or value not in allowed:
-        raise InputError(f"`{name}` must be one of {', '.join(map(repr, allowed))}, "
-                         f"got {value!r}")
-    return value
-
-
 def to_output(units: str) -> float:
     """Output units per rad/s (1 for rad/s, 57.29... for deg/s)."""
-    return _PER_RAD[_unit_name(units, "units", GYRO_UNITS)]
+    return _PER_RAD[one_of(units, "units", GYRO_UNITS)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -102,18 +79,18 @@ class GyroCalibration:
     g_sensitivity: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        m = _numbers(self.matrix, "matrix", (3, 3))
+        m = numbers(self.matrix, "matrix", (3, 3))
         s = np.linalg.svd(m, compute_uv=False)
         if not s[-1] > s[0] * 1e-12:
             raise InputError("`matrix` of the gyroscope is singular: a calibration must be "
                              "invertible")
         object.__setattr__(self, "matrix", m)
-        object.__setattr__(self, "offset", _numbers(self.offset, "offset", (3,)))
-        _unit_name(self.units, "units", GYRO_UNITS)
-        _unit_name(self.raw_units, "raw_units", GYRO_RAW_UNITS)
+        object.__setattr__(self, "offset", numbers(self.offset, "offset", (3,)))
+        one_of(self.units, "units", GYRO_UNITS)
+        one_of(self.raw_units, "raw_units", GYRO_RAW_UNITS)
         if self.g_sensitivity is not None:
             object.__setattr__(self, "g_sensitivity",
-                               _numbers(self.g_sensitivity, "g_sensitivity", (3, 3)))
+                               numbers(self.g_sensitivity, "g_sensitivity", (3, 3)))
 
     def _g_term(self, accel: Any, n: int) -> np.ndarray | float:
         """G f for the samples, or 0 without g-sensitivity terms."""
@@ -291,18 +268,6 @@ class GyroDiagnostics:
                 "converged": self.converged, "skipped": self.skipped}
 
 
-def _with_sigma(value: float, sigma: float, *, sign: bool = False) -> str:
-    """``value +- sigma`` to the decimals of the sigma's second significant digit.
-
-    >>> _with_sigma(32771.5318, 0.7012), _with_sigma(0.1234, 0.0084, sign=True)
-    ('32771.53 +- 0.70', '+0.1234 +- 0.0084')
-    """
-    if not (math.isfinite(sigma) and sigma > 0):
-        return f"{value:{'+' if sign else ''}.6g}"
-    d = max(1 - math.floor(math.log10(sigma)), 0)
-    return f"{value:{'+' if sign else ''}.{d}f} +- {sigma:.{d}f}"
-
-
 @dataclass(frozen=True, eq=False)
 class GyroResult:
     """A gyroscope calibration with its 1-sigma uncertainty and the fit's diagnostics."""
@@ -335,14 +300,14 @@ class GyroResult:
                              "objects to be read as a fit's result; use "
                              "GyroCalibration.from_dict for the calibration alone")
         unc = GyroUncertainty(
-            matrix=_numbers(u["matrix"], "uncertainty.matrix", (3, 3)),
-            offset=_numbers(u["offset"], "uncertainty.offset", (3,)),
-            gain_pct=_numbers(u["gain_pct"], "uncertainty.gain_pct", (3,)),
-            misalignment_deg=_numbers(u["misalignment_deg"], "uncertainty.misalignment_deg",
+            matrix=numbers(u["matrix"], "uncertainty.matrix", (3, 3)),
+            offset=numbers(u["offset"], "uncertainty.offset", (3,)),
+            gain_pct=numbers(u["gain_pct"], "uncertainty.gain_pct", (3,)),
+            misalignment_deg=numbers(u["misalignment_deg"], "uncertainty.misalignment_deg",
                                       (3, 3)),
-            bias_dps=_numbers(u["bias_dps"], "uncertainty.bias_dps", (3,)),
+            bias_dps=numbers(u["bias_dps"], "uncertainty.bias_dps", (3,)),
             covariance=np.full((12, 12), np.nan),
-            g_sensitivity=None if u.get("g_sensitivity") is None else _numbers(
+            g_sensitivity=None if u.get("g_sensitivity") is None else numbers(
                 u["g_sensitivity"], "uncertainty.g_sensitivity", (3, 3)))
         nan = (lambda x: float("nan") if x is None else float(x))  # noqa: E731
         diag = GyroDiagnostics(
@@ -373,7 +338,7 @@ class GyroResult:
             f"gyroscope ({dg.method}, model {dg.model}): {len(dg.moves)} moves, "
             f"residual RMS {dg.rms_deg:.3f} deg, {dg.n_still} still periods",
             f"zero-rate reading ({raw}): " + "  ".join(
-                f"{a} {_with_sigma(c, s)}" for a, c, s in zip("xyz", cal.bias, sigma_raw,
+                f"{a} {with_sigma(c, s)}" for a, c, s in zip("xyz", cal.bias, sigma_raw,
                                                               strict=True)),
             f"gains ({cal.units} per raw unit): " + "  ".join(
                 f"{a} {g:.6g} +- {p:.3f} %" for a, g, p in zip("xyz", gains, unc.gain_pct,
@@ -386,7 +351,7 @@ class GyroResult:
             lines.append("   " + "   ".join(parts))
         if physical:  # a rate of its own: raw 0 is no rate for counts (no natural zero)
             lines.insert(1, "bias (deg/s): " + "  ".join(
-                f"{a} {_with_sigma(b, s, sign=True)}"
+                f"{a} {with_sigma(b, s, sign=True)}"
                 for a, b, s in zip("xyz", bias, unc.bias_dps, strict=True)))
         if cal.g_sensitivity is not None and unc.g_sensitivity is not None:
             lines.append("g-sensitivity (deg/s per g; row: gyro axis, column: force axis):")

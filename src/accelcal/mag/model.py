@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
+from .._format import with_sigma
+from .._values import numbers, one_of
 
 __all__ = [
     "FIELD_UNITS",
@@ -56,31 +58,6 @@ def per_ut(units: str) -> float:
     if units not in _UT:
         raise InputError(f"field units must be one of {', '.join(FIELD_UNITS)}, got {units!r}")
     return 1.0 / _UT[units]
-
-
-def _numbers(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
-    """A finite float array of `shape` (bools and text refused)."""
-    wrong = InputError(f"`{name}` must be {' x '.join(map(str, shape))} numbers, "
-                       f"got {str(value)[:60]}")
-    try:
-        arr = value if isinstance(value, np.ndarray) else np.asarray(value, dtype=object)
-    except ValueError:
-        raise wrong from None
-    if arr.shape != shape or any(
-            isinstance(x, (bool, np.bool_)) or not isinstance(x, (int, float, np.number))
-            for x in arr.ravel()):
-        raise wrong
-    out = np.asarray(value, dtype=np.float64)
-    if not np.all(np.isfinite(out)):
-        raise InputError(f"`{name}` holds a NaN or infinite value")
-    return out
-
-
-def _choice(value: Any, name: str, allowed: tuple[str, ...]) -> str:
-    if not isinstance(value, str) or value not in allowed:
-        raise InputError(f"`{name}` must be one of {', '.join(map(repr, allowed))}, "
-                         f"got {value!r}")
-    return value
 
 
 def _optional_float(value: Any, name: str) -> float | None:
@@ -144,16 +121,16 @@ class MagCalibration:
     frame: str = "symmetric"
 
     def __post_init__(self) -> None:
-        m = _numbers(self.matrix, "matrix", (3, 3))
+        m = numbers(self.matrix, "matrix", (3, 3))
         s = np.linalg.svd(m, compute_uv=False)
         if not s[-1] > s[0] * 1e-12:
             raise InputError("`matrix` of the magnetometer is singular: a calibration must be "
                              "invertible")
         object.__setattr__(self, "matrix", m)
-        object.__setattr__(self, "offset", _numbers(self.offset, "offset", (3,)))
-        _choice(self.units, "units", MAG_UNITS)
-        _choice(self.raw_units, "raw_units", MAG_RAW_UNITS)
-        _choice(self.frame, "frame", FRAMES)
+        object.__setattr__(self, "offset", numbers(self.offset, "offset", (3,)))
+        one_of(self.units, "units", MAG_UNITS)
+        one_of(self.raw_units, "raw_units", MAG_RAW_UNITS)
+        one_of(self.frame, "frame", FRAMES)
         f = _optional_float(self.field, "field")
         if f is None or not f > 0:
             raise InputError(f"`field` must be a positive field strength, got {self.field!r}")
@@ -377,18 +354,6 @@ class MagDiagnostics:
                 "iterations": self.iterations, "converged": self.converged}
 
 
-def _with_sigma(value: float, sigma: float) -> str:
-    """``value +- sigma`` to the decimals of the sigma's second significant digit.
-
-    >>> _with_sigma(48.0123, 0.0213), _with_sigma(3.0, 0.0)
-    ('48.012 +- 0.021', '3')
-    """
-    if not (math.isfinite(sigma) and sigma > 0):
-        return f"{value:.6g}"
-    d = max(1 - math.floor(math.log10(sigma)), 0)
-    return f"{value:.{d}f} +- {sigma:.{d}f}"
-
-
 @dataclass(frozen=True, eq=False)
 class MagResult:
     """A magnetometer calibration with its 1-sigma uncertainty and the fit's diagnostics."""
@@ -423,13 +388,13 @@ class MagResult:
                              "MagCalibration.from_dict for the calibration alone")
         nan = (lambda x: float("nan") if x is None else float(x))  # noqa: E731
         unc = MagUncertainty(
-            matrix=_numbers(u["matrix"], "uncertainty.matrix", (3, 3)),
-            offset=_numbers(u["offset"], "uncertainty.offset", (3,)),
-            hard_iron=_numbers(u["hard_iron"], "uncertainty.hard_iron", (3,)),
-            axes_pct=_numbers(u["axes_pct"], "uncertainty.axes_pct", (3,)),
+            matrix=numbers(u["matrix"], "uncertainty.matrix", (3, 3)),
+            offset=numbers(u["offset"], "uncertainty.offset", (3,)),
+            hard_iron=numbers(u["hard_iron"], "uncertainty.hard_iron", (3,)),
+            axes_pct=numbers(u["axes_pct"], "uncertainty.axes_pct", (3,)),
             field=nan(u["field"]), covariance=np.full((12, 12), np.nan),
             dip_deg=_optional_float(u.get("dip_deg"), "uncertainty.dip_deg"),
-            rotation_deg=None if u.get("rotation_deg") is None else _numbers(
+            rotation_deg=None if u.get("rotation_deg") is None else numbers(
                 u["rotation_deg"], "uncertainty.rotation_deg", (3,)))
         cov = MagCoverage(int(c["sections"]), int(c["total"]),
                           np.asarray(c["counts"], dtype=np.int64),
@@ -461,13 +426,13 @@ class MagResult:
             f"magnetometer ({frame}): {dg.n_samples} samples, residual |m| RMS "
             f"{dg.residual_rms:.3g} {units} ({dg.residual_pct:.2f} %; "
             f"{dg.residual_before_pct:.1f} % before)",
-            f"field: {_with_sigma(cal.field, unc.field)} {units} ({source})",
+            f"field: {with_sigma(cal.field, unc.field)} {units} ({source})",
         ]
         if cal.dip_deg is not None:
-            lines.append(f"dip: {_with_sigma(cal.dip_deg, unc.dip_deg or 0.0)} deg over "
+            lines.append(f"dip: {with_sigma(cal.dip_deg, unc.dip_deg or 0.0)} deg over "
                          f"{dg.n_still} still periods (scatter {dg.dip_scatter_deg:.2f} deg)")
         lines.append(f"hard iron ({raw}): " + "  ".join(
-            f"{a} {_with_sigma(c, s)}" for a, c, s in zip("xyz", cal.hard_iron, unc.hard_iron,
+            f"{a} {with_sigma(c, s)}" for a, c, s in zip("xyz", cal.hard_iron, unc.hard_iron,
                                                           strict=True)))
         lines.append(f"soft-iron axes ({units} per {raw}): " + "  ".join(
             f"{g:.5g} +- {p:.2f} %" for g, p in zip(cal.axes, unc.axes_pct, strict=True)))
