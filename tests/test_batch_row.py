@@ -61,11 +61,19 @@ def test_the_summary_csv_is_the_earlier_one(rerun):
     assert _csv_rows(new) == _csv_rows(old)
 
 
+# fields added to the records since batch_v1 was written, on purpose: the fit's choice of
+# the cross-axis terms (accelcal.fit.CrossAxisChoice). Everything else is as it was.
+ADDED = {"lab.cal.json": {"fit": {"cross_axis_choice"}}}
+
+
 @pytest.mark.parametrize("name", ["lab.cal.json", "few.refused.json", "empty.failed.json"])
 def test_each_record_is_the_earlier_one(rerun, name):
     out, root = rerun
     old = json.loads((V1 / "out" / name).read_text().replace(V1_ROOT, root))
     new = json.loads((out / name).read_text())
+    for section, keys in ADDED.get(name, {}).items():
+        assert keys <= set(new[section]), (section, keys)  # the additions are there
+        new[section] = {k: v for k, v in new[section].items() if k not in keys}
     assert _masked(new) == _masked(old)
     batch_of = (lambda d: d["provenance"]["batch"]) if name.endswith(".cal.json") \
         else (lambda d: d["batch"])

@@ -433,7 +433,7 @@ def test_threaded_numpy_kernels_and_a_calibration_are_the_compiled_ones(monkeypa
     monkeypatch.setenv(KERNELS_ENV, "compiled")
     want, cal = find_still(rec), accelcal.calibrate(lab).calibration
     monkeypatch.setattr(_blocks, "_PARALLEL_ROWS", 1000)
-    monkeypatch.setattr(_blocks, "_threads", lambda: 3)
+    monkeypatch.setattr(_blocks, "threads", lambda: 3)
     monkeypatch.setenv(KERNELS_ENV, "numpy")
     _same_periods(find_still(rec), want)
     got = accelcal.calibrate(lab).calibration

@@ -16,14 +16,17 @@ the truth, so tests can check what a fit recovers against what was put in. `writ
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ._errors import InputError
 from ._units import STANDARD_GRAVITY, gravity_for_units
-from .io.cwa_writer import write_cwa
 from .model import Calibration, TemperatureTerms
 from .recording import Recording
+
+if TYPE_CHECKING:  # at run time `write_cwa` comes through __getattr__ (below), when used
+    from .io.cwa_writer import write_cwa
 
 __all__ = [
     "Sensor",
@@ -35,6 +38,19 @@ __all__ = [
     "tumble",
     "write_cwa",
 ]
+
+
+
+def __getattr__(name: str) -> Any:
+    """`write_cwa`, from `accelcal.io.cwa_writer` when first asked for: importing the io
+    package loads pyarrow, which `import accelcal.simulate` (and `accelcal --help`) should
+    not."""
+    if name == "write_cwa":
+        from .io.cwa_writer import write_cwa
+
+        return write_cwa
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 _RAW_SCALE = {"g": 1.0, "m/s^2": STANDARD_GRAVITY, "counts": 4096.0}  # raw units per g
 _COUNTS_CENTRE = 32768.0
