@@ -4,13 +4,19 @@ The fits factor tall, narrow matrices (thousands of rows, 4 to 20 columns): Open
 MKL split such a factorisation over every core, and the threads' start-up and hand-offs
 then cost far more than the arithmetic (a 1545 x 9 SVD takes 0.3 ms on one thread and
 50-100 ms on two busy cores; a fit of small.gt3x runs 30 of them). `one_thread` limits the
-BLAS libraries numpy and scipy loaded to one thread for the duration (threadpoolctl, as
-scikit-learn does); nested uses cost nothing, and results are bit-identical (the same
-kernels run, on one thread).
+BLAS libraries numpy and scipy loaded to one thread for the duration of a fit in the main
+thread (threadpoolctl, as scikit-learn does); nested uses cost nothing, fits in other
+threads leave the process's setting alone, and results are bit-identical (the same kernels
+run, on one thread).
 
+>>> from threadpoolctl import threadpool_info
+>>> before = [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
 >>> with one_thread():
 ...     with one_thread():
-...         pass
+...         inside = [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+>>> set(inside) <= {1}, [p["num_threads"] for p in threadpool_info()
+...                      if p["user_api"] == "blas"] == before
+(True, True)
 """
 
 from __future__ import annotations
@@ -23,7 +29,8 @@ from typing import Any, TypeVar
 
 __all__ = ["one_thread", "single_threaded"]
 
-_local = threading.local()
+_depth = 0  # fits running in the main thread, nested
+_limit: Any = None  # the outermost one's threadpoolctl limit, undone when it ends
 _controller: Any = None
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -39,22 +46,25 @@ def _get_controller() -> Any:
 
 @contextmanager
 def one_thread() -> Iterator[None]:
-    """BLAS limited to one thread inside the block (re-entrant; the outermost block
-    restores the previous limits)."""
-    depth = getattr(_local, "depth", 0)
-    if depth:
-        _local.depth = depth + 1
-        try:
-            yield
-        finally:
-            _local.depth -= 1
+    """BLAS limited to one thread inside the block, when it runs in the main thread
+    (re-entrant: the outermost block restores what was there before). Elsewhere it does
+    nothing: BLAS's thread count is shared by the whole process (and, in recent OpenBLAS,
+    partly per thread), so a fit in one of several threads must not change it under the
+    others."""
+    global _depth, _limit
+    if threading.current_thread() is not threading.main_thread():
+        yield
         return
-    _local.depth = 1
+    if _depth == 0:
+        _limit = _get_controller().limit(limits=1, user_api="blas")
+    _depth += 1
     try:
-        with _get_controller().limit(limits=1, user_api="blas"):
-            yield
+        yield
     finally:
-        _local.depth = 0
+        _depth -= 1
+        if _depth == 0:
+            _limit.restore_original_limits()
+            _limit = None
 
 
 def single_threaded(func: F) -> F:
