@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import base64
 import io
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from html import escape
 from typing import Any
 
@@ -48,3 +48,24 @@ def figure_to_data_uri(fig: Any) -> str:
 def fmt(x: float | None) -> str:
     """Three significant digits, or "n/a" for a missing or non-finite value."""
     return "n/a" if x is None or not np.isfinite(x) else f"{x:.3g}"
+
+
+def params_table(rows: Sequence[tuple[str, Sequence[str], str]],
+                 columns: Sequence[str] = ("x", "y", "z"),
+                 subheads: Mapping[str, Sequence[str]] | None = None) -> str:
+    """The parameters with their 1-sigma: one row per (name, cells, meaning), under the
+    `columns`; a row whose name starts with a key of `subheads` gets those column names in
+    a row of its own above it (the axis pairs of the misalignment)."""
+    head = "".join(f"<th>{escape(c)}</th>" for c in columns)
+    body = [f'<table class="params"><thead><tr><th>quantity (± 1 σ)</th>{head}'
+            "<th>meaning</th></tr></thead><tbody>"]
+    for name, cells, meaning in rows:
+        for prefix, sub in (subheads or {}).items():
+            if name.startswith(prefix):
+                body.append('<tr class="sub"><th></th>'
+                            + "".join(f"<th>{escape(c)}</th>" for c in sub) + "<th></th></tr>")
+        body.append(f"<tr><th>{escape(name)}</th>"
+                    + "".join(f'<td class="num">{escape(c)}</td>' for c in cells)
+                    + f'<td class="muted">{escape(meaning)}</td></tr>')
+    body.append("</tbody></table>")
+    return "".join(body)

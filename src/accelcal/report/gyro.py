@@ -15,7 +15,7 @@ import numpy as np
 
 from .._errors import InputError
 from . import figures
-from ._markup import figure_to_data_uri, fmt, img, section, table
+from ._markup import figure_to_data_uri, fmt, img, params_table, section, table
 from .tables import _cells, _pm
 
 __all__ = ["BARELY_TURNED_DEG", "barely_turned", "g_sensitivity_rows", "gyro_html",
@@ -100,7 +100,7 @@ def gyro_html(gyro: Any) -> str:
     the g-sensitivity (model ``full+g``) and the fit's warnings."""
     _check(gyro)
     cal, d = gyro.calibration, gyro.diagnostics
-    body = [_params_table(gyro_rows(gyro))]
+    body = [params_table(gyro_rows(gyro), ("gyro x", "gyro y", "gyro z"))]
     g_rows = g_sensitivity_rows(gyro)
     if g_rows is not None:
         body.append("<h3>g-sensitivity (°/s per g, ± 1 σ)</h3>"
@@ -122,17 +122,6 @@ def gyro_html(gyro: Any) -> str:
                 f"{escape(cal.units)}) in the axes of the calibrated accelerometer; "
                 "uncertainties are 1 σ, from the fit's covariance.</p>")
     return section("gyroscope", "Gyroscope calibration", "".join(body))
-
-
-def _params_table(rows: list[tuple[str, list[str], str]]) -> str:
-    body = ['<table class="params"><thead><tr><th>quantity (± 1 σ)</th><th>gyro x</th>'
-            "<th>gyro y</th><th>gyro z</th><th>meaning</th></tr></thead><tbody>"]
-    for name, cells, meaning in rows:
-        body.append(f"<tr><th>{escape(name)}</th>"
-                    + "".join(f'<td class="num">{escape(c)}</td>' for c in cells)
-                    + f'<td class="muted">{escape(meaning)}</td></tr>')
-    body.append("</tbody></table>")
-    return "".join(body)
 
 
 def _coverage_text(turned_deg: np.ndarray) -> str:

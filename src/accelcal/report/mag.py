@@ -17,7 +17,7 @@ import numpy as np
 
 from .._errors import InputError
 from . import figures
-from ._markup import figure_to_data_uri, fmt, img, section, table
+from ._markup import figure_to_data_uri, fmt, img, params_table, section, table
 from .tables import _cells, _pm
 
 __all__ = ["MagSamples", "mag_html", "mag_rows", "still_dips"]
@@ -104,17 +104,6 @@ def mag_rows(mag: Any) -> list[tuple[str, list[str], str]]:
         rows.append((f"Mm row {ax}", _cells(cal.matrix[i], unc.matrix[i]),
                      f"the calibrated field's {ax} from the raw x, y, z"))
     return rows
-
-
-def _params_table(rows: list[tuple[str, list[str], str]]) -> str:
-    body = ['<table class="params"><thead><tr><th>quantity (± 1 σ)</th><th>x</th>'
-            "<th>y</th><th>z</th><th>meaning</th></tr></thead><tbody>"]
-    for name, cells, meaning in rows:
-        body.append(f"<tr><th>{escape(name)}</th>"
-                    + "".join(f'<td class="num">{escape(c)}</td>' for c in cells)
-                    + f'<td class="muted">{escape(meaning)}</td></tr>')
-    body.append("</tbody></table>")
-    return "".join(body)
 
 
 _SOURCES = {"given": "given", "wmm": "the World Magnetic Model",
@@ -226,7 +215,7 @@ def mag_html(mag: Any, samples: MagSamples | None = None, accel: Any = None) -> 
     if isinstance(mag, BaseException):
         return _refused_html(mag, samples)
     cal = mag.calibration
-    body = [table(_facts(mag), cls="kv"), _params_table(mag_rows(mag))]
+    body = [table(_facts(mag), cls="kv"), params_table(mag_rows(mag))]
     if samples is not None:
         fig = figures.mag_sphere_figure(_sphere_rows(mag, samples))
         body.append(img(figure_to_data_uri(fig), "the magnetometer's samples on the sphere "

@@ -16,7 +16,7 @@ from .._units import STANDARD_GRAVITY, convert, to_mg
 from ..fit import CalibrationResult
 from ..model import Calibration
 from . import figures
-from ._markup import figure_to_data_uri, fmt, img, section, table
+from ._markup import figure_to_data_uri, fmt, img, params_table, section, table
 
 __all__ = ["details_html", "noise_html", "parameter_rows", "parameters_html"]
 
@@ -88,17 +88,8 @@ def parameters_html(result: CalibrationResult) -> str:
     cal, d = result.calibration, result.diagnostics
     eu, f = error_unit(cal.units)
     rows = parameter_rows(result)
-    body = ['<table class="params"><thead><tr><th>quantity (± 1 σ)</th><th>x</th><th>y</th>'
-            '<th>z</th><th>meaning</th></tr></thead><tbody>']
-    for name, cells, meaning in rows:
-        head = ("<th></th><th>x–y</th><th>x–z</th><th>y–z</th><th></th>"
-                if name.startswith("Axis misalignment") else "")
-        if head:
-            body.append(f'<tr class="sub">{head}</tr>')
-        body.append(f"<tr><th>{escape(name.split(':')[0])}</th>"
-                    + "".join(f'<td class="num">{escape(c)}</td>' for c in cells)
-                    + f'<td class="muted">{escape(meaning)}</td></tr>')
-    body.append("</tbody></table>")
+    body = [params_table([(name.split(":")[0], cells, meaning) for name, cells, meaning in rows],
+                         subheads={"Axis misalignment": ("x–y", "x–z", "y–z")})]
     why = {label: text for label, text in model_choice(result)}
     facts = [
         ("Model", why["model"]),
