@@ -32,12 +32,12 @@ import importlib.util
 import json
 import os
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from bench_week import measure, waited
 
 FS = 100.0
 T0 = 1_700_000_000
@@ -174,24 +174,6 @@ def write_bin(path: Path, recordings, *, days: int, t0: int = T0) -> Path:
                 page += 1
     tmp.replace(path)
     return path
-
-
-def waited(cmd: list[str]) -> list[str]:
-    """`cmd` run by a small waiter that prints the child's peak RSS (KB) last."""
-    code = ("import resource, subprocess, sys; r = subprocess.run(sys.argv[1:]); "
-            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss); "
-            "sys.exit(r.returncode)")
-    return [sys.executable, "-c", code, *cmd]
-
-
-def measure(argv: list[str]) -> tuple[float, float]:
-    """Wall seconds and peak resident MB of one child process."""
-    t = time.perf_counter()
-    res = subprocess.run(argv, capture_output=True, text=True)
-    wall = time.perf_counter() - t
-    if res.returncode != 0:
-        raise SystemExit(f"{argv[3:6]} failed: {res.stderr.strip()[-400:]}")
-    return wall, float(res.stdout.strip().splitlines()[-1]) / 1024.0
 
 
 def main() -> None:

@@ -15,23 +15,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
-import time
 from pathlib import Path
 
-from bench_week import FS, make_week, waited
+from bench_week import FS, make_week, measure, waited
 
 
 def run(argv: list[str], kernels: str) -> tuple[float, float]:
     """Wall seconds and peak resident MB of one `accelcal calibrate` on `kernels`."""
-    env = {**os.environ, "ACCELCAL_KERNELS": kernels}
-    t = time.perf_counter()
-    res = subprocess.run(waited(argv), capture_output=True, text=True, env=env)
-    wall = time.perf_counter() - t
-    if res.returncode != 0:
-        raise SystemExit(f"{kernels}: {res.stderr.strip()[-400:]}")
-    return wall, float(res.stdout.strip().splitlines()[-1]) / 1024.0
+    return measure(waited(argv), {**os.environ, "ACCELCAL_KERNELS": kernels})
 
 
 def main() -> None:

@@ -72,13 +72,13 @@ def make_week(folder: Path, days: int) -> Path:
     return path
 
 
-def measure(argv: list[str]) -> tuple[float, float]:
-    """Wall seconds and peak resident MB of one child process."""
+def measure(argv: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
+    """Wall seconds and peak resident MB of one child process run by `waited`."""
     t = time.perf_counter()
-    res = subprocess.run(argv, capture_output=True, text=True)
+    res = subprocess.run(argv, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t
     if res.returncode != 0:
-        raise SystemExit(f"{argv[:3]} failed: {res.stderr.strip()[-400:]}")
+        raise SystemExit(f"{argv[3:6]} failed: {res.stderr.strip()[-400:]}")
     # ru_maxrss of RUSAGE_CHILDREN is the largest child so far: run each in its own waiter
     return wall, float(res.stdout.strip().splitlines()[-1]) / 1024.0
 
