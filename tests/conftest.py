@@ -5,6 +5,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+# A message that names a parameter keeps it as a hint (accelcal._hints): with this set, one
+# put into an f-string (which would drop its hints) raises, in every test and subprocess.
+os.environ.setdefault("ACCELCAL_STRICT_HINTS", "1")
+
 import pytest
 from hypothesis import settings
 

@@ -18,6 +18,7 @@ import pytest
 
 import accelcal
 from accelcal._errors import AccelcalWarning, InsufficientDataError, Notice
+from accelcal._hints import Hint, hinted
 from accelcal.cli import _main, run
 from accelcal.cli._flags import FLAGS
 from accelcal.io import read
@@ -204,17 +205,19 @@ def test_worded_keeps_a_notice_and_words_a_result() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AccelcalWarning)
         res = accelcal.calibrate(lab_session(n_poses=12, rng=3).recording)
-    hint = Notice("coverage is thin: or use model='gain'", kind="coverage",
-                  fix="use model='gain'")
-    res = dataclasses.replace(res, message="fitted; give threshold=... next time",
-                              warnings=(hint,))
+    hint = Notice(hinted("coverage is thin: or use ", Hint("model", "gain")), kind="coverage",
+                  fix=hinted("use ", Hint("model", "gain")))
+    res = dataclasses.replace(res, verdict=hinted("fitted; give ", Hint("threshold"),
+                                                  " next time"), warnings=(hint,))
+    assert res.message.startswith("fitted; give threshold=... next time")
     got = worded(res)
-    assert got.message == "fitted; give --threshold RAW next time"
+    assert got.message.startswith("fitted; give --threshold RAW next time")
     assert got.warnings == ("coverage is thin: or use --model gain",)
     assert got.warnings[0].kind == "coverage" and got.warnings[0].fix == "use --model gain"
     assert res.warnings == (hint,) and got.calibration is res.calibration  # a copy
-    assert worded({"input": "fs=1.csv", "notes": ["fs=..."]}) == {"input": "fs=1.csv",
-                                                                  "notes": ["--fs HZ"]}
+    # words are never rewritten: only hints become flags
+    assert worded({"input": "fs=1.csv", "notes": ["fs=...", hinted(Hint("fs"))]}) == {
+        "input": "fs=1.csv", "notes": ["fs=...", "--fs HZ"]}
 
 
 # ---------------------------------------------------------------------------- 3. --json

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 import accelcal
-from accelcal.cli._flags import as_flags
+from accelcal._hints import message_of
+from accelcal.cli._flags import flagged
 from accelcal.gyro import (
     GyroCalibration,
     calibrate_gyro,
@@ -118,7 +119,7 @@ def test_too_few_moves_are_refused():
         calibrate_gyro(sim.recording, sim.gyro, acc, fs=100.0)
     assert str(e.value).endswith("or fit the gyroscope's bias alone (its model 'bias', "
                                  "nominal gains from its raw units deg/s or rad/s)")
-    assert as_flags(str(e.value)) == str(e.value)  # names no accelerometer flag
+    assert flagged(message_of(e.value)) == str(e.value)  # names no accelerometer flag
 
 
 def test_bias_alone_when_asked_with_nominal_gains():
@@ -128,7 +129,7 @@ def test_bias_alone_when_asked_with_nominal_gains():
         calibrate_gyro(sim.recording, sim.gyro, acc, model="bias")
     assert str(e.value) == ("the gyroscope's bias-only model keeps nominal gains: it needs "
                             "the gyroscope's raw units (deg/s or rad/s)")
-    assert as_flags(str(e.value)) == str(e.value)  # names no accelerometer flag
+    assert flagged(message_of(e.value)) == str(e.value)  # names no accelerometer flag
     res = calibrate_gyro(sim.recording, sim.gyro, acc, model="bias", raw_units="deg/s",
                          units="deg/s")
     assert np.allclose(res.calibration.matrix, np.eye(3))
@@ -195,7 +196,7 @@ def test_g_sensitivity_needs_poses_all_round():
                        match="the gyroscope's model 'full\\+g' needs still") as e:
         calibrate_gyro(sim.recording, sim.gyro, sim.accel.truth.canonical(), model="full+g")
     assert str(e.value).endswith("or use the gyroscope's model 'full'")
-    assert as_flags(str(e.value)) == str(e.value)  # names no accelerometer flag
+    assert flagged(message_of(e.value)) == str(e.value)  # names no accelerometer flag
 
 
 def test_a_g_sensitive_calibration_needs_the_specific_force():

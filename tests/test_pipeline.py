@@ -11,8 +11,9 @@ import pytest
 
 import accelcal
 from accelcal import InputError, InsufficientDataError, simulate
+from accelcal._hints import message_of
 from accelcal._spec import CalibrateSpec
-from accelcal.cli._flags import as_flags
+from accelcal.cli._flags import flagged
 from accelcal.recording import RecordingStream
 from accelcal.still import StillPeriods, find_still
 from sessions import hand_held
@@ -68,7 +69,7 @@ def test_a_refusal_with_nothing_still_names_the_keywords():
         accelcal.calibrate(moving, fs=100.0, raw_units="g")
     text = str(err.value)
     assert text.endswith("give threshold=... (raw units) or a shorter min_duration=...")
-    assert as_flags(text).endswith("give --threshold RAW (raw units) or a shorter "
+    assert flagged(message_of(err.value)).endswith("give --threshold RAW (raw units) or a shorter "
                                    "--min-duration SECONDS")
     assert len(err.value.still) == 0
     with pytest.raises(InsufficientDataError, match=r"use points=True$"):

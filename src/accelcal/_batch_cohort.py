@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ._batch_row import GGIR_COLUMNS, BatchRow
+from ._hints import joined, squeezed
 
 _CALIBRATION_KEYS = ("model", "matrix", "offset", "units", "raw_units", "temperature")
 
@@ -159,7 +160,7 @@ def error_reason(exc: BaseException, text: str) -> dict[str, Any]:
     """The reason column of a refusal or failure (its machine-readable reason first) and the
     still periods it judged."""
     reason = getattr(exc, "reason", None)
-    out: dict[str, Any] = {"reason": f"{reason}: {text}" if reason else text}
+    out: dict[str, Any] = {"reason": f"{reason}: " + text if reason else text}
     periods = getattr(exc, "periods", None)
     if isinstance(periods, int) and not isinstance(periods, bool):
         out["still_periods"] = periods
@@ -168,8 +169,8 @@ def error_reason(exc: BaseException, text: str) -> dict[str, Any]:
 
 def warning_text(texts: Sequence[str]) -> str | None:
     """The warnings' texts, each once, in order, joined by " | "."""
-    seen = dict.fromkeys(" ".join(str(t).split()) for t in texts)
-    return " | ".join(t for t in seen if t) or None
+    seen = dict.fromkeys(squeezed(t) for t in texts)
+    return joined(" | ", [t for t in seen if t]) or None
 
 
 def ggir_rows(rows: Sequence[BatchRow]) -> list[dict[str, Any]]:

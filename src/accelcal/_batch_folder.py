@@ -17,6 +17,7 @@ from typing import Any
 
 from ._batch_row import BatchRow, frame
 from ._errors import AccelcalError, InputError
+from ._hints import Hint, hinted
 
 SUMMARY_NAME = "summary"
 _LOCK_NAME = ".accelcal-batch.lock"
@@ -95,12 +96,13 @@ def _has_outputs(out: Path, name: str) -> bool:
 def _make_dir(out: Path) -> bool:
     """Make the output folder (its parent exists); True when this made it."""
     if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: is a file; give a folder (out_dir=...)")
+        raise InputError(hinted(f"{out}: is a file; give a folder (", Hint("out_dir"), ")"))
     try:
         out.mkdir()
     except FileExistsError:
         if not out.is_dir():
-            raise InputError(f"{out}: is a file; give a folder (out_dir=...)") from None
+            raise InputError(hinted(f"{out}: is a file; give a folder (", Hint("out_dir"),
+                                    ")")) from None
         return False
     except OSError as exc:
         raise InputError(f"{out}: cannot create the output folder: {exc.strerror}") from None
@@ -126,14 +128,16 @@ def _locked(out: Path) -> Iterator[None]:
     try:
         fh = (out / _LOCK_NAME).open("a")
     except OSError as exc:  # a read-only folder, say
-        raise InputError(f"{out}: cannot write in the output folder ({_LOCK_NAME}: "
-                         f"{exc.strerror}); choose another folder (out_dir=...)") from None
+        raise InputError(hinted(f"{out}: cannot write in the output folder ({_LOCK_NAME}: "
+                                f"{exc.strerror}); choose another folder (", Hint("out_dir"),
+                                ")")) from None
     with fh:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            raise InputError(f"{out}: another accelcal batch is writing here; wait for it "
-                             "or choose another folder (out_dir=...)") from None
+            raise InputError(hinted(f"{out}: another accelcal batch is writing here; wait "
+                                    "for it or choose another folder (", Hint("out_dir"),
+                                    ")")) from None
         try:
             yield
         finally:
@@ -161,8 +165,8 @@ def _read_summary(out: Path) -> dict[str, BatchRow]:
     except Exception:  # truncated or corrupt: rebuilt from the records
         return {}
     if "file" not in df.columns:
-        raise InputError(f"{path}: not an accelcal batch summary; choose another folder "
-                         "(out_dir=...)")
+        raise InputError(hinted(f"{path}: not an accelcal batch summary; choose another "
+                                "folder (", Hint("out_dir"), ")"))
     return {r["file"]: BatchRow.from_summary(r) for r in df.to_dicts()}
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ._errors import InputError
+from ._hints import Hint, hinted, message_of
 
 __all__ = ["Clock", "check_zone", "clock_of", "clock_text", "instant_text", "local_offset",
            "mark_local", "reading_of", "with_zone", "zone_keyword", "zone_of_minutes",
@@ -139,7 +140,7 @@ def zone_keyword(timezone: str | None) -> str | None:
     try:
         return check_zone(timezone)
     except InputError as exc:
-        raise InputError(f"timezone=...: {exc}") from None
+        raise InputError(hinted(Hint("timezone"), ": ", message_of(exc))) from None
 
 
 def with_zone(data: Any, zone: str | None) -> Any:
@@ -289,6 +290,6 @@ def reading_of(text: str, *, local: bool = False, zone: str | None = None,
         return instant
     if zone is None:
         raise InputError(f"{s} is an instant, but the device's clock has no stated zone: "
-                         "give the date-time as the clock shows it (without an offset), or "
-                         "timezone=...")
+                         + hinted("give the date-time as the clock shows it (without an "
+                                  "offset), or ", Hint("timezone")))
     return instant + local_offset(zone, instant if first is None else first)

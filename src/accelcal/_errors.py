@@ -9,6 +9,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from ._hints import Hinted, message_of, parts_of
+
 __all__ = [
     "AccelcalError",
     "AccelcalWarning",
@@ -23,6 +25,10 @@ class AccelcalError(Exception):
     """Base class of every error accelcal raises on purpose."""
 
     exit_code: int = 2
+
+    def __format__(self, spec: str) -> str:  # an f-string would drop the text's hints
+        text = message_of(self)
+        return format(text, spec) if isinstance(text, Hinted) else super().__format__(spec)
 
 
 class InputError(AccelcalError, ValueError):
@@ -90,7 +96,7 @@ class InsufficientDataError(AccelcalError):
                 "sensor": self.sensor}
 
     def __reduce__(self) -> tuple[Any, ...]:  # the fields pickle with the text
-        return (_refusal, (type(self), str(self), self.fields()))
+        return (_refusal, (type(self), message_of(self), self.fields()))
 
 
 def _refusal(cls: type[InsufficientDataError], text: str,
@@ -104,11 +110,13 @@ class ConvergenceError(AccelcalError):
     exit_code = 3
 
 
-class Notice(str):
+class Notice(Hinted):
     """A warning as a record: its text, a machine-readable `kind` and the `fix` (or "").
 
     A `str` (so a result's warnings print and serialise as text), whose attributes let a
-    report or a program act on the warning without reading its words.
+    report or a program act on the warning without reading its words; its text and its fix
+    keep the parameters they name (`accelcal._hints.Hinted`), for the command line to write
+    as flags.
 
     >>> n = Notice("one pose only; add poses", kind="coverage", fix="add poses")
     >>> n, n.kind, n.fix
@@ -119,17 +127,17 @@ class Notice(str):
     fix: str
 
     def __new__(cls, text: str, kind: str = "other", fix: str = "") -> Notice:
-        obj = super().__new__(cls, text)
+        obj = super().__new__(cls, parts_of(text))
         obj.kind = kind
         obj.fix = fix
         return obj
 
-    def __reduce__(self) -> tuple[type, tuple[str, str, str]]:  # pickles across processes
-        return (Notice, (str(self), self.kind, self.fix))
+    def __reduce__(self) -> tuple[Any, ...]:  # pickles across processes, hints and all
+        return (Notice, (Hinted(self.parts), self.kind, self.fix))
 
     def to_dict(self) -> dict[str, str]:
-        """``{"text", "kind", "fix"}``, for JSON."""
-        return {"text": str(self), "kind": self.kind, "fix": self.fix}
+        """``{"text", "kind", "fix"}``, for JSON (the texts keep their hints)."""
+        return {"text": Hinted(self.parts), "kind": self.kind, "fix": self.fix}
 
     def worded(self, wording: Callable[[str], str]) -> Notice:
         """The same notice, its text and fix as `wording` words them (its kind kept).
@@ -137,7 +145,7 @@ class Notice(str):
         >>> Notice("or use x=1", kind="k", fix="use x=1").worded(str.upper).fix
         'USE X=1'
         """
-        return Notice(wording(str(self)), self.kind, wording(self.fix))
+        return Notice(wording(Hinted(self.parts)), self.kind, wording(self.fix))
 
 
 class AccelcalWarning(UserWarning):

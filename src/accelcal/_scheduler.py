@@ -25,6 +25,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 from ._errors import InputError
+from ._hints import Hint, hinted
 
 __all__ = ["TIMEOUT", "check_scheduler", "check_timeout", "interrupts_deferred",
            "quiet_after_interrupt"]
@@ -42,7 +43,8 @@ def check_timeout(timeout: Any) -> float:
     """`timeout` as float seconds: a positive finite number."""
     if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) \
             or not math.isfinite(timeout) or timeout <= 0:
-        raise InputError(f"timeout=... must be a positive number of seconds, got {timeout!r}")
+        raise InputError(hinted(Hint("timeout"), " must be a positive number of seconds, got "
+                                f"{timeout!r}"))
     return float(timeout)
 
 
@@ -69,8 +71,9 @@ def check_scheduler(address: str, timeout: float) -> None:
 
 
 def _unreachable(address: str, why: str) -> InputError:
-    return InputError(f"cannot reach the Dask scheduler at {address}: {why}; start one with "
-                      "`dask scheduler` and give its address (tcp://host:8786)")
+    return InputError(f"cannot reach the Dask scheduler at {address}: " + why
+                      + "; start one with `dask scheduler` and give its address "
+                      "(tcp://host:8786)")
 
 
 def _first_answer(host: str, port: int, timeout: float) -> str | None:
@@ -79,8 +82,8 @@ def _first_answer(host: str, port: int, timeout: float) -> str | None:
     try:
         sock = socket.create_connection((host, port), timeout=timeout)
     except TimeoutError:
-        return (f"no connection within {timeout:g} s (the host is down, or a firewall drops "
-                "the packets; to wait longer, give timeout=...)")
+        return hinted(f"no connection within {timeout:g} s (the host is down, or a firewall "
+                      "drops the packets; to wait longer, give ", Hint("timeout"), ")")
     except ConnectionRefusedError:
         return f"nothing listens at {host}:{port} (connection refused)"
     except socket.gaierror as exc:
@@ -91,9 +94,9 @@ def _first_answer(host: str, port: int, timeout: float) -> str | None:
         try:
             head = _receive(sock, _LENGTH.size, deadline)
         except TimeoutError:
-            return (f"{host}:{port} accepted the connection but sent nothing within "
-                    f"{timeout:g} s (not a Dask scheduler, or a stuck one; to wait longer, "
-                    "give timeout=...)")
+            return hinted(f"{host}:{port} accepted the connection but sent nothing within "
+                          f"{timeout:g} s (not a Dask scheduler, or a stuck one; to wait "
+                          "longer, give ", Hint("timeout"), ")")
         except OSError as exc:
             return f"the connection to {host}:{port} failed ({exc.strerror or exc})"
         if len(head) < _LENGTH.size:

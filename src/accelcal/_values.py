@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import InputError
+from ._hints import message_of
 
 __all__ = ["as_array", "as_float", "is_number", "numbers", "one_of"]
 
@@ -47,7 +48,7 @@ def as_array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarray
     try:
         a = value if isinstance(value, np.ndarray) else np.array(value, dtype=object)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"`{name}` must be {what}: {exc}") from None
+        raise InputError(f"`{name}` must be {what}: " + message_of(exc)) from None
     if a.ndim != len(shape) or 0 in a.shape or any(
             w not in (None, n) for w, n in zip(shape, a.shape, strict=False)):
         got = (repr(value)[:40] if not isinstance(value, (list, tuple, np.ndarray))

@@ -85,6 +85,7 @@ from ._batch_folder import SUMMARY_NAME as SUMMARY_NAME  # the command line name
 from ._batch_row import BatchRow, frame
 from ._blocks import THREADS_ENV, usable_cpus
 from ._errors import AccelcalError, AccelcalWarning, InputError
+from ._hints import Hint, hinted, joined, message_of, squeezed
 from ._provenance import sha256_of
 from ._scheduler import TIMEOUT as _TIMEOUT
 from ._scheduler import (
@@ -290,8 +291,10 @@ window, threshold, min_duration
     say = _Wording(wording)
     timeout = check_timeout(timeout)
     if skip_refused and not apply:
-        raise InputError("skip_refused=True chooses what apply=True writes of a refused file; "
-                         "give apply=True too, or leave skip_refused=True out")
+        raise InputError(hinted(Hint("skip_refused", True), " chooses what ",
+                                Hint("apply", True), " writes of a refused file; give ",
+                                Hint("apply", True), " too, or leave ",
+                                Hint("skip_refused", True), " out"))
     out = _out_folder(out_dir)
     ggir_path = _ggir_target(ggir_coefficients, out)
     files = _without_ggir_table(expand_inputs(paths, exclude_dir=out), ggir_path)
@@ -320,15 +323,17 @@ def _out_folder(out_dir: str | Path) -> Path:
     """`out_dir` as a Path, refused before any work when it cannot be the results' folder:
     empty, a file, or in a folder that does not exist (one missing level is made)."""
     if str(out_dir) == "":
-        raise InputError("the name of the results' folder is empty: give one (out_dir=...)")
+        raise InputError(hinted("the name of the results' folder is empty: give one (",
+                                Hint("out_dir"), ")"))
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: is a file; give a folder (out_dir=...)")
+        raise InputError(hinted(f"{out}: is a file; give a folder (", Hint("out_dir"), ")"))
     parent = out.parent
     if not out.exists() and not parent.is_dir():
         what = "is a file, not a folder" if parent.exists() else "does not exist"
-        raise InputError(f"{out}: folder {parent} {what}; give a folder in an existing one, "
-                         "or make its parent first (out_dir=...)")
+        raise InputError(hinted(f"{out}: folder {parent} {what}; give a folder in an "
+                                "existing one, or make its parent first (", Hint("out_dir"),
+                                ")"))
     return out
 
 
@@ -339,29 +344,32 @@ def _ggir_target(path: str | Path | None, out: Path) -> Path | None:
     if path is None:
         return None
     if str(path) == "":
-        raise InputError("the name of GGIR's coefficient table is empty: give one "
-                         "(ggir_coefficients=...)")
+        raise InputError(hinted("the name of GGIR's coefficient table is empty: give one (",
+                                Hint("ggir_coefficients"), ")"))
     p = Path(path).resolve()
     if p == out.resolve():
-        raise InputError(f"{path}: is the results' folder (out_dir=...); give GGIR's "
-                         "coefficients a file name (ggir_coefficients='coefficients.csv')")
+        raise InputError(hinted(f"{path}: is the results' folder (", Hint("out_dir"),
+                                "); give GGIR's coefficients a file name (",
+                                Hint("ggir_coefficients", "coefficients.csv"), ")"))
     if p.is_dir():
-        raise InputError(f"{path}: is a folder; give a file for GGIR's coefficients "
-                         "(ggir_coefficients='coefficients.csv')")
+        raise InputError(hinted(f"{path}: is a folder; give a file for GGIR's coefficients (",
+                                Hint("ggir_coefficients", "coefficients.csv"), ")"))
     in_out = p.parent == out.resolve()
     if in_out and (_is_own_output(p.name) or p.name == _LOCK_NAME):
-        raise InputError(f"{path}: is the name of one of the batch's own outputs in {out}; "
-                         "choose another name (ggir_coefficients=...)")
+        raise InputError(hinted(f"{path}: is the name of one of the batch's own outputs in "
+                                f"{out}; choose another name (", Hint("ggir_coefficients"),
+                                ")"))
     if not p.parent.is_dir() and not in_out:
-        raise InputError(f"{path}: its folder does not exist; create it or choose another "
-                         "file (ggir_coefficients=...)")
+        raise InputError(hinted(f"{path}: its folder does not exist; create it or choose "
+                                "another file (", Hint("ggir_coefficients"), ")"))
     if p.parent.is_dir():
         from .io.files import check_output_path  # io brings pyarrow: only when it runs
 
         try:
             check_output_path(p)
         except InputError as exc:
-            raise InputError(f"{exc} (ggir_coefficients=...)") from None
+            raise InputError(hinted(message_of(exc), " (", Hint("ggir_coefficients"),
+                                    ")")) from None
     return p
 
 
@@ -395,8 +403,8 @@ def _without_ggir_table(files: list[str], ggir_path: Path | None) -> list[str]:
     for f in files:  # resolved paths: a symbolic link to the table is the table's path
         if f == str(ggir_path) or (linked and same_file(Path(f), ggir_path)):
             if not is_ggir_table(ggir_path):
-                raise InputError(f"ggir_coefficients={str(ggir_path)!r} would overwrite the "
-                                 "input; choose another name")
+                raise InputError(hinted(Hint("ggir_coefficients", str(ggir_path)),
+                                        " would overwrite the input; choose another name"))
             continue
         kept.append(f)
     if not kept:
@@ -461,9 +469,9 @@ def _named_input(text: str, out: Path | None) -> str:
     check_input_file(p)
     resolved = p.resolve()
     if out is not None and resolved.parent == out and _is_own_output(resolved.name):
-        raise InputError(f"{text}: is the name of one of the batch's own outputs in {out}, "
-                         "which it would overwrite; give recordings, or another folder for "
-                         "the results (out_dir=...)")
+        raise InputError(hinted(f"{text}: is the name of one of the batch's own outputs in "
+                                f"{out}, which it would overwrite; give recordings, or another "
+                                "folder for the results (", Hint("out_dir"), ")"))
     return text
 
 
@@ -679,7 +687,7 @@ def _warnings_into(noticed: list[str]) -> Iterator[None]:
         try:
             yield
         finally:
-            noticed.extend(str(w.message) for w in caught
+            noticed.extend(message_of(w.message) for w in caught
                            if issubclass(w.category, AccelcalWarning))
             others = [w for w in caught if not issubclass(w.category, AccelcalWarning)]
     for w in others:  # not ours: to the worker's log as before
@@ -767,7 +775,7 @@ def _result_fields(res: Any) -> dict[str, Any]:
     serial = (prov.get("metadata") or {}).get("serial")
     return {
         "verdict": res.status.value,
-        "message": "; ".join(res.warnings) or None,
+        "message": joined("; ", res.warnings) or None,
         "serial": None if serial is None else str(serial),
         "fs": _finite(fs),
         "samples": samples,
@@ -782,8 +790,8 @@ def _result_fields(res: Any) -> dict[str, Any]:
 
 def _error_fields(exc: BaseException) -> dict[str, Any]:
     refused = isinstance(exc, AccelcalError) and exc.exit_code == 3
-    text = str(exc) if isinstance(exc, AccelcalError) else f"{type(exc).__name__}: {exc}"
-    message = " ".join(text.split()) or type(exc).__name__
+    text = message_of(exc) if isinstance(exc, AccelcalError) else f"{type(exc).__name__}: {exc}"
+    message = squeezed(text) or type(exc).__name__
     return {"verdict": (Verdict.REFUSED if refused else Verdict.FAILED).value,
             "message": message, **error_reason(exc, message)}
 

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import InputError, InsufficientDataError
+from ._hints import Hint, hinted, message_of
 from ._units import convert
 from .model import Calibration
 
@@ -167,8 +168,9 @@ def to_ggir(cal: Calibration, still_means: np.ndarray | None = None,
     to_g_out = convert(cal.units, "g")
     if to_g_raw is None or to_g_out is None:
         raise InputError(
-            f"GGIR's coefficients apply to data in g; this calibration maps "
-            f"{cal.raw_units} to {cal.units}: fit the device's data in g (raw_units='g')")
+            "GGIR's coefficients apply to data in g; this calibration maps "
+            + hinted(f"{cal.raw_units} to {cal.units}: fit the device's data in g (",
+                     Hint("raw_units", "g"), ")"))
     raw, temps = _still_in_g(still_means, still_temperature, to_g_raw)
     exact = _exact_form(cal, to_g_raw, to_g_out)
     if exact is None:
@@ -177,8 +179,9 @@ def to_ggir(cal: Calibration, still_means: np.ndarray | None = None,
                 "GGIR holds one offset, one scale and one temperature offset per axis: this "
                 f"calibration ({cal.model}) has terms GGIR cannot hold, and "
                 f"{'no' if raw is None else len(raw)} still periods are given to fit GGIR's "
-                "form on: calibrate the recording with ggir=True (GGIR's method) or "
-                "model='gain', or give the still periods it was fitted on")
+                + hinted("form on: calibrate the recording with ", Hint("ggir", True),
+                         " (GGIR's method) or ", Hint("model", "gain"),
+                         ", or give the still periods it was fitted on"))
         exact = _refit(raw, temps, with_temperature=cal.temperature is not None)
         refitted = True
     else:
@@ -336,7 +339,7 @@ def parse_csv(source: str | PathLike[str]) -> dict[str, dict[str, str]]:
     try:
         return _parse_table(text)
     except InputError as exc:
-        raise InputError(f"{name}: {exc}" if name else str(exc)) from None
+        raise InputError(f"{name}: " + message_of(exc) if name else message_of(exc)) from None
 
 
 def _table_text(source: Any) -> tuple[str, str | None]:

@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import AccelcalWarning, InputError, InsufficientDataError
+from ._hints import Hint, hinted
 from ._units import gravity_for_units
 from .still import StillPeriods
 
@@ -221,7 +222,8 @@ def _why_not(state: _Session) -> str:
     if state.tau**2 > state.hold_var / 2:
         return (f"the scatter between poses ({1000 * state.tau:.2g} mg: placement, labels or "
                 "model error) limits it, not their length: more poses help slowly; hold "
-                "them more carefully" + (", or fit without labels (model='triangular')"
+                "them more carefully" + (hinted(", or fit without labels (",
+                                                Hint("model", "triangular"), ")")
                                          if state.model == "full" else ""))
     return "the sample noise limits it: hold the poses longer or the sensor quieter"
 

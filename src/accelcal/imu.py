@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import InputError, InsufficientDataError
+from ._hints import Hint, hinted
 from .imu_calibration import ImuCalibration, _gyroscope
 from .options import FitOptions, StillOptions
 from .recording import Recording
@@ -56,8 +57,8 @@ class GyroOptions:
                 raise InputError(f"`{name}` must be one of {', '.join(allowed)}, "
                                  f"got {value!r}")
         if (self.method == "ferraris") != (self.sections is not None):
-            raise InputError("the Ferraris method needs its section list (sections=...), "
-                             "and only it takes one")
+            raise InputError(hinted("the Ferraris method needs its section list (",
+                                    Hint("sections"), "), and only it takes one"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,8 +156,8 @@ def _check_moves(g: Any, still: Any) -> None:
         exc = InsufficientDataError(
             f"the gyroscope's rates do not turn gravity from one still period to the next: "
             f"per-move residual {rms:.3g} degrees RMS (a calibrated gyroscope stays within "
-            f"about a degree); check that gyro=... is this session's gyroscope, on the "
-            "accelerometer's clock, and in its own columns")
+            + hinted("about a degree); check that ", Hint("gyro"), " is this session's "
+                     "gyroscope, on the accelerometer's clock, and in its own columns"))
         exc.reason, exc.periods = "moves_do_not_fit", g.diagnostics.n_still
         exc.still = still  # the accelerometer's periods: a refusal report needs no re-read
         raise exc
@@ -179,8 +180,9 @@ def _rates(rec: Recording, gyro: Recording | None) -> np.ndarray:
 
     if gyro is None:
         if rec.gyro is None:
-            raise InputError("the recording has no gyroscope columns (gx, gy, gz, gyro_x, "
-                             "...): give the gyroscope's file (gyro=...)")
+            raise InputError(hinted("the recording has no gyroscope columns (gx, gy, gz, "
+                                    "gyro_x, ...): give the gyroscope's file (", Hint("gyro"),
+                                    ")"))
         return gyro_samples(rec.gyro)
     if rec.gyro is not None:
         raise InputError("the recording has gyroscope columns already; give no second "

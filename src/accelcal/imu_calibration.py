@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ._errors import InputError
+from ._hints import message_of
 from .model import Calibration, calibration_document, calibration_file
 
 if TYPE_CHECKING:
@@ -206,7 +207,7 @@ class ImuCalibration:
         try:
             imu = cls.from_dict(doc)
         except InputError as exc:
-            raise InputError(f"{path}: {exc}") from None
+            raise InputError(f"{path}: " + message_of(exc)) from None
         if accelerometer and imu.accelerometer is None:
             raise InputError(f"{path}: holds a magnetometer's calibration alone, and this needs "
                              "the accelerometer's: give the calibration of accelcal calibrate "
@@ -241,7 +242,7 @@ def _gyroscope(doc: Any) -> GyroCalibration | None:
     try:
         return GyroCalibration.from_dict(doc["gyroscope"])
     except InputError as exc:
-        raise InputError(f"`gyroscope`: {exc}") from None
+        raise InputError("`gyroscope`: " + message_of(exc)) from None
 
 
 def _magnetometer(doc: Any) -> MagCalibration | None:
@@ -253,4 +254,4 @@ def _magnetometer(doc: Any) -> MagCalibration | None:
     try:
         return MagCalibration.from_dict(doc["magnetometer"])
     except InputError as exc:
-        raise InputError(f"`magnetometer`: {exc}") from None
+        raise InputError("`magnetometer`: " + message_of(exc)) from None

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
+from ._hints import message_of
 from .guide import Plan, Target, plan
 from .options import FitOptions, StillOptions
 from .recording import Recording, concat
@@ -184,7 +185,7 @@ class LiveSession:
                     raw_units=o.raw_units)
         except (InsufficientDataError, ConvergenceError) as exc:
             self.result = None
-            return str(exc)
+            return message_of(exc)
         return None
 
     def finish(self) -> Any:

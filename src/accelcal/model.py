@@ -29,6 +29,7 @@ from typing import Any, overload
 import numpy as np
 
 from ._errors import InputError
+from ._hints import message_of
 from ._units import STANDARD_GRAVITY, gravity_for_units
 from ._values import as_array, as_float
 from .recording import RAW_UNITS  # a calibration's raw units are a recording's units
@@ -440,7 +441,7 @@ class Calibration:
         try:
             return cls.from_dict(doc)
         except InputError as exc:
-            raise InputError(f"{path}: {exc}") from None
+            raise InputError(f"{path}: " + message_of(exc)) from None
 
     def allclose(self, other: Calibration, *, rtol: float = 1e-9, atol: float = 1e-12) -> bool:
         """True when matrix and offset agree (no gauge removal)."""
@@ -472,7 +473,7 @@ def calibration_document(text: str) -> dict[str, Any]:
     try:
         d = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"not a calibration file: not valid JSON: {exc}") from None
+        raise InputError("not a calibration file: not valid JSON: " + message_of(exc)) from None
     except RecursionError:
         raise InputError("not a calibration file: its JSON is nested too deeply") from None
     except ValueError as exc:  # an integer beyond Python's digit limit
@@ -501,7 +502,7 @@ def calibration_file(path: Any) -> dict[str, Any]:
     try:
         return calibration_document(text)
     except InputError as exc:
-        raise misplaced(path) or InputError(f"{path}: {exc}") from None
+        raise misplaced(path) or InputError(f"{path}: " + message_of(exc)) from None
 
 
 def misplaced(path: Any, expected: str = "calibration") -> InputError | None:

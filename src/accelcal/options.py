@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ._errors import InputError
+from ._hints import Hint, hinted
 from ._units import gravity_for_units
 
 __all__ = [
@@ -86,11 +87,13 @@ class FitOptions:
             if not 0.95 < g / standard < 1.05:  # Earth's gravity varies by 0.5 %
                 raise InputError(
                     f"`gravity` {g:g} is not a local gravity in {self.units} (standard: "
-                    f"{standard:g}); give it in the output units (units=...)")
+                    + hinted(f"{standard:g}); give it in the output units (", Hint("units"),
+                             ")"))
             object.__setattr__(self, "gravity", g)
         if self.solver == "newton" and (self.model == "full" or self.temperature):
-            raise InputError("solver 'newton' fits the sphere, gain and triangular models "
-                             "without temperature terms; use solver='lm'")
+            raise InputError(hinted("solver 'newton' fits the sphere, gain and triangular "
+                                    "models without temperature terms; use ",
+                                    Hint("solver", "lm")))
         if self.raw_units is not None:
             _one_of("raw_units", self.raw_units, RAW_UNITS)
         if self.temperature is not None:

@@ -33,6 +33,7 @@ from ._blocks import BLOCKS_PER_WINDOW as _BLOCKS_PER_WINDOW
 from ._blocks import _Blocks, _Rails, as_samples, in_parts, kept_under
 from ._blocks import threads as _threads
 from ._errors import InputError
+from ._hints import Hint, hinted
 from ._kernel_path import kernels as _kernels
 from ._periods import StillPeriods, still_from_points
 from ._units import MAX_RAW, POSE_NAMES, convert
@@ -89,7 +90,7 @@ def _block_size(window: float, fs: float, per_window: int = _BLOCKS_PER_WINDOW) 
         need = 2 * _BLOCKS_PER_WINDOW / fs
         raise InputError(
             f"a window of {window:g} s holds {samples:.1f} samples at {fs:g} Hz; give a "
-            f"window of at least {need:g} s (window=...)")
+            + hinted(f"window of at least {need:g} s (", Hint("window"), ")"))
     return int(np.floor(window / per_window * fs + 0.5))  # nearest, halves up (not to even)
 
 
@@ -487,7 +488,7 @@ class Detection:
         _check_settings(window, threshold, min_duration)
         if not self.covers(window=window, threshold=threshold):
             raise InputError(
-                f"window={window:g}, threshold={threshold!r} need a new pass over the "
+                f"window {window:g} s, threshold {threshold!r} need a new pass over the "
                 f"recording (this table holds blocks of {self.block_size} samples, kept up to "
                 f"a spread of {self.cap!r}): call find_still on the recording")
         table = self.blocks

@@ -1,22 +1,27 @@
-"""Python keywords in library messages, shown to command-line users as flags.
+"""The library's hints, shown to command-line users as flags.
 
-The library's hints name its own parameters (``model='triangular'``, ``fs=...``); a person
-at the command line gives flags instead. `as_flags` rewrites exactly the keyword notation
-the library writes, for the parameters that have a flag, and leaves every other word alone.
+The library's messages name its own parameters as `accelcal._hints.Hint` records
+(``model='triangular'``, ``fs=...`` when read as words); a person at the command line gives
+flags instead. `flagged` writes each hint of a text as its flag (`flag`, from `FLAGS`) and
+leaves every word alone: nothing is parsed out of prose.
 
->>> as_flags("or use model='sphere'; give fs=... or drop temperature=True")
+>>> from accelcal._hints import hinted
+>>> flagged(hinted("or use ", Hint("model", "sphere"), "; give ", Hint("fs"), " or drop ",
+...                 Hint("temperature", True)))
 'or use --model sphere; give --fs HZ or drop --temperature'
+>>> flagged("a plain model='sphere' stays as written")
+"a plain model='sphere' stays as written"
 """
 
 from __future__ import annotations
 
 import dataclasses
-import re
 from typing import Any
 
 from .._errors import Notice
+from .._hints import Hint, Hinted, renamed
 
-__all__ = ["FLAGS", "as_flags", "worded"]
+__all__ = ["FLAGS", "flag", "flagged", "worded"]
 
 FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=...`)
     "model": ("--model", "MODEL"),
@@ -54,54 +59,59 @@ FLAGS: dict[str, tuple[str, str]] = {  # keyword -> (flag, metavar for `keyword=
     "date": ("--date", "YYYY-MM-DD"),
 }
 
-_KEYWORD = re.compile(
-    r"(?<![\w.-])(" + "|".join(FLAGS) + r")=('[^']*'|[-+]?[0-9][0-9.eE+-]*|True|\.\.\.)")
+def flag(hint: Hint) -> str:
+    """A hint as the command line's flag (its keyword where the parameter has no flag).
+
+    >>> [flag(Hint(*a)) for a in (("fs",), ("model", "gain"), ("temperature", True),
+    ...                           ("window", 0.25), ("accel",))]
+    ['--fs HZ', '--model gain', '--temperature', '--window 0.25', 'accel=...']
+    """
+    if hint.name not in FLAGS:
+        return hint.keyword()
+    name, metavar = FLAGS[hint.name]
+    if hint.text is not None:
+        return f"{name} {hint.text}"
+    return f"{name} {metavar}" if hint.value is ... and metavar else name
 
 
-def _flag(m: re.Match[str]) -> str:
-    flag, metavar = FLAGS[m.group(1)]
-    value = m.group(2)
-    if value == "True":
-        return flag
-    if value == "...":
-        return f"{flag} {metavar}" if metavar else flag
-    return f"{flag} {value.strip(chr(39))}"
+def flagged(text: str, rename: dict[str, str] | None = None) -> str:
+    """`text` with the parameters it names (its `Hint` parts) written as flags; a plain
+    text is returned as it is (no words are rewritten). `rename` maps a hint's parameter
+    to the one the command line gives instead (the magnetometer's ``topic`` is
+    ``--mag-topic``)."""
+    if not isinstance(text, Hinted):
+        return text
+    return (renamed(text, rename) if rename else text).render(flag)
 
 
-def as_flags(text: str) -> str:
-    """`text` with each ``keyword=value`` of a flagged parameter written as its flag."""
-    return _KEYWORD.sub(_flag, text)
+# the fields of a result that hold the library's words, or results within it
+_FIELDS = frozenset({"message", "verdict", "warnings", "reason", "reasons", "why", "notes", "note",
+                     "fix", "refusal", "hint", "accelerometer", "gyroscope", "magnetometer",
+                     "result", "plan"})
 
 
-# the fields and keys whose text is the library's words for a person (messages, warnings,
-# reasons, notes, fixes): everything under them is worded
-_TEXT_KEYS = frozenset({"message", "warnings", "reason", "reasons", "why", "notes", "note",
-                        "fix", "refusal", "hint"})
-# results within results
-_PARTS = frozenset({"accelerometer", "gyroscope", "magnetometer", "result", "plan"})
+def worded(obj: Any) -> Any:
+    """`obj` with every hint in its texts written as a flag (`flagged`), all else as it is.
 
+    `obj` is a text (a `Notice` keeps its kind; its fix is worded too), a JSON document
+    (its values, at any depth) or a result (a frozen dataclass: the fields that hold texts,
+    and the results it holds, such as an IMU's two sensors).
 
-def worded(obj: Any, text: bool = False) -> Any:
-    """`obj` with the library's text in it written in flags (`as_flags`), all else as it is.
-
-    `obj` is a text (worded when `text`; a `Notice` keeps its kind, its fix is worded too),
-    a JSON document (the texts under its keys ``message``, ``warnings``, ``reason``,
-    ``why``, ``notes``, ... are worded) or a result (a frozen dataclass: the fields of those
-    names, and those of the results it holds, such as an IMU's two sensors).
-
-    >>> worded({"input": "a model=1.csv", "fit": {"warnings": ["or use model='gain'"]}})
+    >>> from accelcal._hints import hinted
+    >>> worded({"input": "a model=1.csv", "fit": {"warnings": [
+    ...     hinted("or use ", Hint("model", "gain"))]}})
     {'input': 'a model=1.csv', 'fit': {'warnings': ['or use --model gain']}}
     """
     if isinstance(obj, Notice):
-        return Notice(as_flags(obj), obj.kind, as_flags(obj.fix)) if text else obj
+        return Notice(flagged(obj), obj.kind, flagged(obj.fix))
     if isinstance(obj, str):
-        return as_flags(obj) if text else obj
+        return flagged(obj)
     if isinstance(obj, dict):
-        return {k: worded(v, text or k in _TEXT_KEYS) for k, v in obj.items()}
+        return {k: worded(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return type(obj)(worded(v, text) for v in obj)
+        return type(obj)(worded(v) for v in obj)
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        changes = {f.name: worded(getattr(obj, f.name), f.name in _TEXT_KEYS)
-                   for f in dataclasses.fields(obj) if f.name in _TEXT_KEYS | _PARTS}
+        changes = {f.name: worded(getattr(obj, f.name))
+                   for f in dataclasses.fields(obj) if f.name in _FIELDS}
         return dataclasses.replace(obj, **changes) if changes else obj
     return obj

@@ -17,7 +17,8 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 from .._errors import AccelcalError, AccelcalWarning, InputError
-from ._flags import as_flags
+from .._hints import message_of
+from ._flags import flagged
 from ._options import print_refusal
 
 __all__ = ["main", "run"]
@@ -55,7 +56,7 @@ def run(argv: Sequence[str] | None = None) -> int:
             if exc.exit_code == _REFUSED:  # under --json the refusal is a JSON object too
                 print_refusal(args, exc)
             _say_warnings(caught)
-            print(f"accelcal: error: {as_flags(str(exc))}", file=sys.stderr)
+            print(f"accelcal: error: {flagged(message_of(exc))}", file=sys.stderr)
             return exc.exit_code
         except KeyboardInterrupt:
             print("accelcal: interrupted", file=sys.stderr)
@@ -128,10 +129,10 @@ def _silence_stdout() -> None:
 def _say_warnings(caught: list[warnings.WarningMessage]) -> None:
     seen = set()
     for w in caught:
-        text = str(w.message)
+        text = message_of(w.message) if isinstance(w.message, Warning) else str(w.message)
         if issubclass(w.category, AccelcalWarning) and text not in seen:
             seen.add(text)
-            print(f"accelcal: warning: {as_flags(text)}", file=sys.stderr)
+            print(f"accelcal: warning: {flagged(text)}", file=sys.stderr)
 
 
 # ---------------------------------------------------------------------------------------

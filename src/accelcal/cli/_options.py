@@ -16,8 +16,9 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 from .._errors import AccelcalError, AccelcalWarning, InputError, InsufficientDataError
+from .._hints import message_of
 from .._units import STANDARD_GRAVITY
-from ._flags import as_flags, worded
+from ._flags import flagged, worded
 
 
 def output_flag(parser: argparse.ArgumentParser, *names: str, **kw: Any) -> argparse.Action:
@@ -282,7 +283,7 @@ def refusal_doc(args: argparse.Namespace, exc: AccelcalError, **facts: Any) -> d
     reason and exit code, the command and its input, what the refusal counted, and `facts`."""
     doc: dict[str, Any] = {
         "status": "refused" if isinstance(exc, InsufficientDataError) else "not converged",
-        "reason": str(exc), "exit_code": exc.exit_code,
+        "reason": message_of(exc), "exit_code": exc.exit_code,
         "command": getattr(args, "command", None),
         "input": next((getattr(args, k) for k in ("input", "source", "calibration")
                        if getattr(args, k, None) is not None), None)}
@@ -313,7 +314,7 @@ def warnings_seen() -> Iterator[Callable[[], list[str]]]:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", AccelcalWarning)
             yield lambda: list(dict.fromkeys(  # as the command line says them (flags)
-                as_flags(str(w.message)) for w in caught
+                flagged(message_of(w.message)) for w in caught
                 if issubclass(w.category, AccelcalWarning)))
     finally:
         for w in caught:

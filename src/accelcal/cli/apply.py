@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
+from .._hints import message_of
 from ._options import (
     check_paths,
     gyro_file_flag,
@@ -321,7 +322,7 @@ def _ggir_calibration(table: str, input_path: str) -> Any:
     try:
         rows = parse_csv(text)
     except InputError as exc:
-        raise misplaced(table, "ggir") or InputError(f"{table}: {exc}") from None
+        raise misplaced(table, "ggir") or InputError(f"{table}: " + message_of(exc)) from None
     name = Path(input_path)
     row = rows.get(str(input_path)) or rows.get(name.name) or rows.get(name.stem)
     if row is None:
@@ -332,4 +333,4 @@ def _ggir_calibration(table: str, input_path: str) -> Any:
     try:
         return from_ggir(row)
     except InputError as exc:
-        raise InputError(f"{table}, row {name.name}: {exc}") from None
+        raise InputError(f"{table}, row {name.name}: " + message_of(exc)) from None

@@ -12,7 +12,7 @@ from .._batch_folder import CALIBRATED as _CALIBRATED
 from .._errors import InputError
 from .._scheduler import TIMEOUT as _TIMEOUT
 from ..batch import SUMMARY_NAME, BatchProgress, Verdict, batch, exit_code
-from ._flags import as_flags
+from ._flags import flagged
 from ._options import (
     check_ggir,
     fit_flags,
@@ -88,7 +88,7 @@ def _cmd_batch(args: Any) -> int:
                    apply=args.apply, skip_refused=args.skip_refused,
                    retry_failed=args.retry_failed, verify=args.verify,
                    ggir_coefficients=args.ggir_coefficients, progress=printer,
-                   wording=as_flags,
+                   wording=flagged,
                    timeout=args.timeout,
                    **fit_keywords(args), **still_keywords(args),
                    fs=reading["fs"], columns=reading["columns"], raw_units=args.raw_units,

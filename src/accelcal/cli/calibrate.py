@@ -8,7 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import ConvergenceError, InputError, InsufficientDataError
-from ._flags import as_flags, worded
+from .._hints import message_of, renamed
+from ._flags import flagged, worded
 from ._options import (
     check_ggir,
     check_paths,
@@ -155,14 +156,12 @@ def _magnetometer(args: argparse.Namespace) -> Any:
 def _read_mag(args: argparse.Namespace, **keywords: Any) -> Any:
     """`accelcal.io.read_mag` of the input, its `topic` from --mag-topic (the errors say
     so: --topic chooses the accelerometer's)."""
-    import re
-
     from ..io import read_mag
 
     try:
         return read_mag(args.input, topic=args.mag_topic, **keywords)
-    except InputError as exc:
-        raise InputError(re.sub(r"(?<![\w.-])topic=", "mag_topic=", str(exc))) from None
+    except InputError as exc:  # the magnetometer's topic is --mag-topic here
+        raise InputError(renamed(message_of(exc), {"topic": "mag_topic"})) from None
 
 
 def _mag_only(args: argparse.Namespace) -> Any:
@@ -397,7 +396,7 @@ def _cmd_calibrate_imu(args: argparse.Namespace, mag: Any = None) -> int:
         try:
             sections = sections_from_json(read_text(args.sections))
         except InputError as exc:
-            raise InputError(f"{args.sections}: {exc}") from None
+            raise InputError(f"{args.sections}: " + message_of(exc)) from None
     rec = with_gyro_file(args, read(args.input, **read_keywords(args)))
     told = rec.metadata.get("gyro_units", "unknown")
     options = GyroOptions(method=args.protocol, model=args.gyro_model or "full",
@@ -426,7 +425,7 @@ def _report_refusal(args: argparse.Namespace, exc: Exception, data: Any) -> None
         from ..report import write_refusal_report
 
         write_refusal_report(args.report, exc, still, recording=data, model=args.model,
-                             wording=as_flags)
+                             wording=flagged)
     print_refusal(args, exc, **_refusal_facts(args, exc, still))
 
 

@@ -8,7 +8,8 @@ from typing import Any
 
 from .._errors import InputError
 from .._format import raw_name
-from ._flags import as_flags
+from .._hints import message_of
+from ._flags import flagged
 from ._options import json_flag, output_flag, print_json, rostopic_flag
 
 __all__ = ["register"]
@@ -48,7 +49,7 @@ def _cmd_export(args: Any) -> int:
                 {"-o": args.output})
     res = _export(args)
     for w in res.warnings:
-        print(f"accelcal: warning: {as_flags(w)}", file=sys.stderr)
+        print(f"accelcal: warning: {flagged(w)}", file=sys.stderr)
     if args.output:
         atomic_write_text(args.output, res.text)
         if not args.json:
@@ -77,7 +78,7 @@ def _export(args: Any) -> Any:
         means = still_means(doc)
         temps = still_temperatures(doc) if means is not None else None
     except InputError as exc:
-        raise InputError(f"{args.calibration}: {exc}") from None
+        raise InputError(f"{args.calibration}: " + message_of(exc)) from None
     if args.rostopic is not None and args.format != "kalibr":
         raise InputError("--rostopic names the topic in kalibr's imu.yaml: use it with "
                          "--format kalibr")
@@ -101,13 +102,13 @@ def _export(args: Any) -> Any:
             raise InputError(f"--format {args.format} has no gyroscope form: use one of "
                              f"{', '.join(GYRO_FORMATS)} with --sensor gyro")
         return export_gyro(gyro, args.format, accel=cal if args.format == "c" else None,
-                           noise=noise, wording=as_flags)
+                           noise=noise, wording=flagged)
     source = args.filename or ((doc.get("provenance") or {}).get("input")
                                if args.format == "ggir" else None)
     both = args.format in ("c", "json", "kalibr")
     return export(cal, args.format, noise=noise, still_means=means,
                   still_temperature=temps, source=source or None,
-                  gyro=gyro if both else None, wording=as_flags)
+                  gyro=gyro if both else None, wording=flagged)
 
 
 def _export_imu(args: Any, imu: Any, means: Any, noise: Any) -> Any:
@@ -128,7 +129,7 @@ def _export_imu(args: Any, imu: Any, means: Any, noise: Any) -> Any:
         raise InputError(f"--instance numbers a firmware's sensors (ardupilot, px4); the "
                          f"{args.format} format has none: drop --instance")
     return export_imu(imu, args.format, instance=args.instance or 0, still_means=means,
-                      noise=noise, wording=as_flags)
+                      noise=noise, wording=flagged)
 
 
 def _noise_arg(path: str, rostopic: str | None) -> dict[str, Any]:
@@ -141,7 +142,7 @@ def _noise_arg(path: str, rostopic: str | None) -> dict[str, Any]:
     try:
         d = json.loads(read_text(path))
     except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON: {exc}") from None
+        raise InputError(f"{path}: not valid JSON: " + message_of(exc)) from None
     if not isinstance(d, dict) or not isinstance(d.get("axes"), dict) or not d["axes"]:
         raise InputError(f"{path}: not a noise file; make one with `accelcal noise --json`")
     units = d.get("units")
@@ -152,4 +153,4 @@ def _noise_arg(path: str, rostopic: str | None) -> dict[str, Any]:
     try:
         return kalibr_noise(d, rostopic=rostopic)
     except InputError as exc:
-        raise InputError(f"{path}: {exc}") from None
+        raise InputError(f"{path}: " + message_of(exc)) from None

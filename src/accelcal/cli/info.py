@@ -8,7 +8,7 @@ from collections.abc import Callable
 from typing import Any
 
 from .._clock import clock_text
-from ._flags import as_flags
+from ._flags import flagged
 from ._options import json_flag, print_json, read_flags, read_keywords
 
 __all__ = ["format_info", "register"]
@@ -105,15 +105,14 @@ def _bag(info: dict[str, Any]) -> list[tuple[str, str]]:
     lines = _table(topics) if topics else ["none"]
     rows += [("topics" if i == 0 else "", line) for i, line in enumerate(lines)]
     d = info["default"]
-    why = as_flags(str(d["why"]))
+    why = flagged(d["why"])
     rows.append(("reads", f"{d['topic']} ({why})" if d["topic"] else
                  f"nothing by default: {why}"))
     m = info.get("magnetometer")
     if m is not None:
         rows.append(("", f"{m['topic']} as the magnetometer ({m['why']}; tesla read as uT)"
                      if m["topic"] else "no magnetometer by default: "
-                                        + as_flags(str(m["why"])).replace("--topic",
-                                                                          "--mag-topic")))
+                                        + flagged(m["why"], rename={"topic": "mag_topic"})))
     return rows
 
 
@@ -135,7 +134,7 @@ def _ulog(info: dict[str, Any]) -> list[tuple[str, str]]:
     drop = info.get("dropouts") or {}
     if drop.get("count"):
         rows.append(("dropouts", f"{drop['count']} ({drop['total_ms']} ms lost by the logger)"))
-    why = as_flags(str(d["why"]))
+    why = flagged(d["why"])
     rows.append(("reads", f"{d['topic']} instance {d['instance']} ({why})" if d["topic"]
                  else f"nothing by default: {why}"))
     return rows

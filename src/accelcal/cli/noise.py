@@ -13,6 +13,7 @@ import numpy as np
 
 from .._errors import AccelcalWarning, InputError, InsufficientDataError, Notice
 from .._format import raw_name
+from .._hints import message_of
 from .._units import STANDARD_GRAVITY, convert
 from ._flags import worded
 from ._options import (
@@ -104,7 +105,7 @@ def _cmd_noise(args: argparse.Namespace) -> int:
             check_still(span, window=args.window, threshold=args.threshold,
                         min_duration=args.min_duration, times=times)
         except InsufficientDataError as exc:
-            raise InsufficientDataError(f"{args.input}: {exc}") from None
+            raise InsufficientDataError(f"{args.input}: " + message_of(exc)) from None
         acc, units, guessed = _noise_samples(args, span)
         factor, units = _noise_units(args, units)
         d = characterise(acc * factor, rec.fs, units=raw_name(units)).to_dict()
@@ -400,8 +401,8 @@ def _kalibr_text(d: dict[str, Any], rostopic: str | None) -> str:
     try:
         res = kalibr_noise_yaml(d, rostopic=rostopic)
     except InsufficientDataError as exc:
-        raise InsufficientDataError(f"--kalibr: {exc}") from None
+        raise InsufficientDataError("--kalibr: " + message_of(exc)) from None
     for w in res.warnings:
-        warnings.warn(AccelcalWarning(Notice(f"--kalibr: {w}", kind=w.kind, fix=w.fix)),
+        warnings.warn(AccelcalWarning(Notice("--kalibr: " + w, kind=w.kind, fix=w.fix)),
                       stacklevel=2)
     return res.text

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import ConvergenceError, InputError, InsufficientDataError
-from ._flags import as_flags, worded
+from ._flags import flagged, worded
 from ._options import (
     fit_flags,
     fit_keywords,
@@ -93,7 +93,7 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
             bar.stage("drawing the figures")
             still = refusal_periods(exc, rec, args)
             write_refusal_report(args.output, exc, still, recording=rec, model=args.model,
-                                 wording=as_flags)
+                                 wording=flagged)
             raise
         acc = getattr(res, "accelerometer", res)  # an ImuResult holds both sensors
         acc.provenance["input"] = args.input

@@ -308,7 +308,7 @@ def _result(tgt: ExportTarget, draft: _Draft, extra: list[Notice], loss_mg: floa
     """The assembled text of `draft` with its warnings (and those of `extra`), worded by
     `say`, as comments where the target has them."""
     warnings = say([*draft.warnings, *extra])
-    text = _assemble(tgt.comments, [*draft.notes, *(f"WARNING: {w}" for w in warnings)],
+    text = _assemble(tgt.comments, [*draft.notes, *("WARNING: " + str(w) for w in warnings)],
                      draft.body)
     lossy = draft.dropped_cross_terms or draft.dropped_temperature or draft.dropped_other
     return ExportResult(text, tgt.name, lossy, loss_mg, warnings)

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError, Notice
+from .._hints import Hint, hinted
 from ..model import STANDARD_GRAVITY, Calibration
 from ._common import (
     _NEGLIGIBLE,
@@ -57,10 +58,11 @@ def _si_factor(units: str, what: str, fmt: str) -> float:
             "recalibrate, or export the C header instead"
         )
     else:
-        hint = "recalibrate with units='g' or units='m/s^2'"
+        hint = hinted("recalibrate with ", Hint("units", "g"), " or ",
+                      Hint("units", "m/s^2"))
     raise InputError(
         f"{_title(fmt)} export needs {what} g or m/s^2 (the firmware corrects readings in "
-        f"m/s^2), got {units!r}: {hint}"
+        f"m/s^2), got {units!r}: " + hint
     )
 
 
@@ -77,7 +79,7 @@ def _per_axis(cal: Calibration, fmt: str) -> tuple[np.ndarray, np.ndarray, bool,
         raise InputError(
             f"the calibration turns raw axis {'xyz'[worst]} by {angle[worst]:.0f} deg (a "
             f"mounting rotation); {_title(fmt)}'s per-axis scale cannot hold it: export "
-            "cal.canonical() or refit with model='triangular'"
+            + hinted("cal.canonical() or refit with ", Hint("model", "triangular"))
         )
     scale = np.where(diag < 0, -1.0, 1.0) * column
     offset = cal.centre * u

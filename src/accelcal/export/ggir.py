@@ -9,6 +9,7 @@ from pathlib import PurePath
 import numpy as np
 
 from .._errors import InputError, Notice
+from .._hints import Hint, hinted
 from ..ggir import from_ggir, parse_csv, to_csv, to_ggir
 from ..model import Calibration
 
@@ -51,7 +52,8 @@ def _write_ggir(cal: Calibration, means: np.ndarray | None, temps: np.ndarray | 
             f"{coef.error_end_mg:.3g} mg mean | |f| - g | there, {coef.loss_mg:+.3g} mg against "
             f"the calibration's {coef.reference_mg:.3g} mg",
             kind="cross_terms_dropped",
-            fix="fit with ggir=True or model='gain' for an exact GGIR file"))
+            fix=hinted("fit with ", Hint("ggir", True), " or ", Hint("model", "gain"),
+                       " for an exact GGIR file")))
     text = to_csv([coef.row(name, {**facts, "QCmessage": message})])
     return text, None if coef.exact else coef.loss_mg, warnings
 

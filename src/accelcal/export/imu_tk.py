@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._errors import InputError, Notice
+from .._hints import message_of
 from ..model import Calibration
 from ._common import (
     _NEGLIGIBLE,
@@ -114,7 +115,7 @@ def _read_triad(text: str) -> tuple[np.ndarray, np.ndarray]:
     try:
         numbers = [float(t) for t in tokens]
     except ValueError as exc:
-        raise InputError(f"imu_tk calibration file holds a non-number: {exc}") from None
+        raise InputError("imu_tk calibration file holds a non-number: " + message_of(exc)) from None
     if len(numbers) != 21:
         raise InputError(
             f"imu_tk calibration file must hold 21 numbers (T 3x3, K 3x3, b 3x1), "

@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 from .._errors import InputError, InsufficientDataError, Notice
 from .._format import raw_name
+from .._hints import Hint, hinted
 from .._values import as_float as _as_float
 from ..model import Calibration
 from ._common import _SI, _build, _Draft, _gyro_meta_line, _meta_line, _units_text
@@ -58,9 +59,10 @@ def _check_noise(noise: dict[str, Any] | None, cal_units: str | None) -> _Noise:
     """The `noise` argument of a kalibr export, checked (see `export`)."""
     if noise is None:
         raise InsufficientDataError(
-            f"kalibr's imu.yaml needs the IMU's noise ({', '.join(_ALL_FIELDS)}) and none was "
-            "given: run `accelcal noise --json` on a still recording of the IMU and give it "
-            "(noise=...); kalibr cannot load the file without them")
+            hinted(f"kalibr's imu.yaml needs the IMU's noise ({', '.join(_ALL_FIELDS)}) and "
+                   "none was given: run `accelcal noise --json` on a still recording of the "
+                   "IMU and give it (", Hint("noise"), "); kalibr cannot load the file "
+                   "without them"))
     if not isinstance(noise, dict):
         raise InputError("`noise` must be a dict with `noise_density`, `random_walk`, "
                          "`update_rate` and a `gyroscope` part (kalibr_noise of a noise report)")
@@ -162,16 +164,17 @@ def _kalibr_body(k: _Noise, note: str = "") -> tuple[str, list[Notice]]:
         raise InsufficientDataError(
             "kalibr's imu.yaml needs the gyroscope's noise too (gyroscope_noise_density, "
             "gyroscope_random_walk) and the noise given has none (an accelerometer-only "
-            "analysis): analyse the IMU's rates over the same still span (a recording with "
-            "gyro columns, or gyro=...); kalibr cannot load the file without them, and "
-            "accelcal does not invent them")
+            + hinted("analysis): analyse the IMU's rates over the same still span (a "
+                     "recording with gyro columns, or ", Hint("gyro"), "); kalibr cannot load "
+                     "the file without them, and accelcal does not invent them"))
     warnings: list[Notice] = []
     topic = k.rostopic
     if topic is None:
         topic = DEFAULT_ROSTOPIC
         warnings.append(Notice(
-            f"rostopic is {DEFAULT_ROSTOPIC}: the noise names no ROS topic (its recording is "
-            "not a ROS bag); give rostopic=... the Imu topic kalibr reads",
+            hinted(f"rostopic is {DEFAULT_ROSTOPIC}: the noise names no ROS topic (its "
+                   "recording is not a ROS bag); give ", Hint("rostopic"),
+                   " the Imu topic kalibr reads"),
             kind="rostopic_default",
             fix="give the topic of the IMU in the bag kalibr reads"))
     body = (f"rostopic: {json.dumps(topic)}  # the Imu topic kalibr reads\n"

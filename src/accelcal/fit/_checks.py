@@ -10,6 +10,7 @@ import numpy as np
 
 from .._errors import InsufficientDataError, Notice
 from .._format import raw_name
+from .._hints import Hint, hinted
 from ..estimate import DOP_GEOMETRY, DOP_REFUSED, DOP_WEAK, Identifiability, identifiability
 from ..still import StillPeriods
 from ._problem import _Problem
@@ -146,14 +147,14 @@ def refusal(prob: _Problem, at: Geometry, per: StillPeriods) -> InsufficientData
                f"direction{'s' if cov.distinct != 1 else ''} (as in a six-position test): the "
                "cross-axis terms are not observable")
         if model == "triangular" and not missing and not labelled(per):  # faces, as labels need
-            fix += ", or label each pose (a pose column) for model='full'"
+            fix += hinted(", or label each pose (a pose column) for ", Hint("model", "full"))
     else:
         reason = "undetermined"
         bad = [nm for nm, d in zip(prob.names, at.dop, strict=True) if not d <= DOP_MAX]
         why = f"the still periods leave {', '.join(bad) or 'some parameters'} undetermined"
     if missing:
         why += f" (no pose has {'/'.join(missing)} up)"
-    return insufficient(f"{why}: {fix}", reason, n, identifiability=replace(at.ident, fix=fix))
+    return insufficient(why + ": " + fix, reason, n, identifiability=replace(at.ident, fix=fix))
 
 
 def labelled(per: StillPeriods) -> bool:
@@ -204,7 +205,7 @@ def check_temperature(temp: np.ndarray) -> None:
         raise InsufficientDataError(
             f"the still periods span {span:.1f} degC of temperature: too narrow to determine "
             f"temperature terms (need {MIN_TEMP_RANGE:.0f} degC or more); record still poses "
-            "over a wider temperature range, or drop temperature=True")
+            + hinted("over a wider temperature range, or drop ", Hint("temperature", True)))
 
 
 def unit_free_sigma(unc: Uncertainty, prob: _Problem, theta: np.ndarray) -> np.ndarray:

@@ -32,6 +32,7 @@ import numpy as np
 
 from .._blas import single_threaded
 from .._errors import InputError, InsufficientDataError
+from .._hints import message_of
 from .._provenance import stamp, stamped
 from ..fit import CalibrationResult, fit
 from ..recording import Recording
@@ -90,7 +91,7 @@ def sections_from_json(text: str) -> dict[str, tuple[int, int]]:
     try:
         d = json.loads(text)
     except (json.JSONDecodeError, TypeError) as exc:
-        raise InputError(f"not a section list: not valid JSON: {exc}") from None
+        raise InputError("not a section list: not valid JSON: " + message_of(exc)) from None
     if isinstance(d, dict) and set(d) == {"start", "end"} and isinstance(d["start"], dict):
         d = {k: {"start": v, "end": d["end"].get(k)} for k, v in d["start"].items()}
     if not isinstance(d, dict):

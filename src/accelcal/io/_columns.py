@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import InputError
+from .._hints import Hint, hinted
 from ..recording import RAW_UNITS
 
 __all__ = ["GYRO_ROLES", "MAG_ROLES", "ROLES", "Columns", "check_units", "column_role",
@@ -172,7 +173,8 @@ def _missing_columns(p: Path, names: list[str], missing: list[str]) -> InputErro
         )
     return InputError(
         f"{p}: cannot find acceleration column(s) {', '.join(missing)} among {shown}; "
-        "name them with columns='x,y,z' (e.g. columns='ax,ay,az')"
+        + hinted("name them with ", Hint("columns", "x,y,z"), " (e.g. ",
+                 Hint("columns", "ax,ay,az"), ")")
     )
 
 
@@ -206,7 +208,8 @@ def _explicit_columns(p: Path, names: list[str], columns: Any) -> dict[str, str 
         if str(want).strip().lower() not in lookup:
             shown = ", ".join(repr(n) for n in names[:20])
             raise InputError(
-                f"{p}: no column {want!r} for {role}; the file has {shown}; fix columns=..."
+                hinted(f"{p}: no column {want!r} for {role}; the file has {shown}; fix ",
+                       Hint("columns"))
             )
         out[role] = lookup[str(want).strip().lower()]
     chosen = [n for n in out.values() if n is not None]
@@ -224,8 +227,8 @@ def _find_by_name(p: Path, names: list[str]) -> dict[str, str]:
     for axis in "xyz":
         if len(hits.get(axis, [])) > 1:
             raise InputError(
-                f"{p}: several columns could be {axis}: {', '.join(hits[axis])}; choose "
-                "with columns='x,y,z'"
+                hinted(f"{p}: several columns could be {axis}: {', '.join(hits[axis])}; "
+                       "choose with ", Hint("columns", "x,y,z"))
             )
     return {role: found[0] for role, found in hits.items()}
 

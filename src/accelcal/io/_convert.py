@@ -14,6 +14,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from .._errors import InputError
+from .._hints import Hint, hinted
 from .._units import MAX_RAW, POSE_NAMES
 from ..recording import Recording
 from ._source import Source, axes_of, is_number, numpy_of, where
@@ -231,8 +232,9 @@ def sample_rate(fs: float | None, time: np.ndarray | None, src: Source) -> float
     if src.columns.sensor == "magnetometer":  # a set of points: no rate needed
         return 1.0
     raise InputError(
-        f"{src.path}: has no time column, so the sample rate is unknown; give it with "
-        "fs=..., or use points=True if every row is one static pose"
+        hinted(f"{src.path}: has no time column, so the sample rate is unknown; give it "
+               "with ", Hint("fs"), ", or use ", Hint("points", True),
+               " if every row is one static pose")
     )
 
 
@@ -248,11 +250,12 @@ def check_fs(fs: Any) -> float:
 
 def _rate_from_time(time: np.ndarray, src: Source) -> float:
     if time.size < 2:
-        raise InputError(f"{src.path}: a single sample gives no sample rate; give it with fs=...")
+        raise InputError(hinted(f"{src.path}: a single sample gives no sample rate; give it "
+                                "with ", Hint("fs")))
     step = float(np.median(np.diff(time)))
     if not step > 0:
         raise InputError(
-            f"{src.path}: the median time step is zero (repeated time stamps); give the "
-            "sample rate with fs=..."
+            hinted(f"{src.path}: the median time step is zero (repeated time stamps); give "
+                   "the sample rate with ", Hint("fs"))
         )
     return 1.0 / step

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from .._errors import InputError
+from .._hints import Hint, hinted
 from .devices import DEVICE_SUFFIXES
 
 ULOG_MAGIC = b"ULog\x01\x12\x35"
@@ -28,10 +29,10 @@ ULOG_MAGIC = b"ULog\x01\x12\x35"
 # the front door's keywords that pick or describe the samples, in the order they are checked
 KEYWORDS: tuple[str, ...] = ("topic", "instance", "columns", "fs", "units")
 _NOT_TAKEN = {  # why a keyword is refused by a format that takes none of it
-    "topic": "topic=... applies to ROS bags and ULog logs, and this file is neither: leave "
-             "it out",
-    "instance": "instance=... applies to ULog logs (one of several sensors), and this file "
-                "is not one: leave it out",
+    "topic": hinted(Hint("topic"), " applies to ROS bags and ULog logs, and this file is "
+                    "neither: leave it out"),
+    "instance": hinted(Hint("instance"), " applies to ULog logs (one of several sensors), "
+                       "and this file is not one: leave it out"),
 }
 
 
@@ -135,9 +136,9 @@ class InputFormat:
             if key in self.takes:
                 out[key] = value
             elif value not in self.allows.get(key, ()):
-                why = self.refusals.get(key) or _NOT_TAKEN.get(key) or (
-                    f"{key}=... does not apply to a {self.noun}: leave it out")
-                raise InputError(f"{path}: {why}")
+                why = self.refusals.get(key) or _NOT_TAKEN.get(key) or hinted(
+                    Hint(key), f" does not apply to a {self.noun}: leave it out")
+                raise InputError(f"{path}: " + why)
         return out
 
     def reader(self, *, whole: bool) -> Callable[..., Any]:
@@ -162,8 +163,9 @@ def _is_rosbag(path: Path) -> bool:
 
 
 _LOG_REFUSALS = {
-    "columns": "columns=... applies to tables; a log names its topics (topic=...)",
-    "fs": "the log's timestamps give the sample rate; leave fs=... out",
+    "columns": hinted(Hint("columns"), " applies to tables; a log names its topics (",
+                      Hint("topic"), ")"),
+    "fs": hinted("the log's timestamps give the sample rate; leave ", Hint("fs"), " out"),
     "units": "a log's accelerations are in m/s^2 by definition; give no raw units for it",
 }
 _TABLE = ("columns", "fs", "units", "chunk_size")
@@ -190,8 +192,8 @@ INPUT_FORMATS: tuple[InputFormat, ...] = (
         "device", "device", "device file", "accelcal.io.devices:read_device",
         "accelcal.io.devices:scan_device", claims=lambda p: p.suffix.lower() in
         DEVICE_SUFFIXES, takes=("fs", "units", "chunk_size"),
-        refusals={"columns": "columns=... applies to tables (CSV, Parquet), not to device "
-                             "files; leave it out"},
+        refusals={"columns": hinted(Hint("columns"), " applies to tables (CSV, Parquet), "
+                                    "not to device files; leave it out")},
         extra="devices"),
     InputFormat(
         "npy", "table", "NPY array", "accelcal.io.tables:read_table",

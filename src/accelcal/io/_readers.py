@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import AccelcalWarning, InputError, Notice
+from .._hints import Hint, hinted
 from .._units import STANDARD_GRAVITY as STANDARD_GRAVITY
 from ..recording import Recording
 from .files import check_input_file
@@ -91,8 +92,8 @@ def _unit_scale(units: str | None) -> float:
     if units == "m/s^2":
         return STANDARD_GRAVITY
     raise InputError(
-        f"units={units!r} is not available for device files; they are read in 'g' "
-        "(or converted to 'm/s^2')"
+        hinted(Hint("units", units), " is not available for device files; they are read in "
+               "'g' (or converted to 'm/s^2')")
     )
 
 

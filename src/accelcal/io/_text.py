@@ -24,6 +24,7 @@ import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 
 from .._errors import InputError
+from .._hints import Hint, hinted, message_of
 from ._columns import Columns, resolve_columns
 from ._source import Source, is_number, metadata
 
@@ -157,7 +158,7 @@ def _open_raw(p: Path, gz: bool) -> pa.NativeFile:
     try:
         return pa.input_stream(str(p), compression="gzip" if gz else None)
     except OSError as exc:
-        raise InputError(f"{p}: cannot read: {exc}") from None
+        raise InputError(f"{p}: cannot read: " + message_of(exc)) from None
 
 
 def _head_lines(p: Path, head: bytes) -> tuple[list[str], bool]:
@@ -196,7 +197,8 @@ def _long_line(p: Path, gz: bool, skip: int) -> InputError:
         return InputError(
             f"{p}: no x, y, z acceleration columns among the {len(names):,} columns of its "
             f"first line ({shown}, ...; {long}): not a table of accelerometer readings; give "
-            "a table with x, y, z columns (or name them with columns='x,y,z')")
+            + hinted("a table with x, y, z columns (or name them with ",
+                     Hint("columns", "x,y,z"), ")"))
     return InputError(
         f"{p}: its header has {len(names):,} columns, a line of {long}: longer than the "
         f"{_HEAD_BYTES // 1024} kB accelcal reads a header from; keep the columns needed "
@@ -397,7 +399,8 @@ def _csv_error(exc: Exception, layout: _TextLayout) -> InputError:
         row = _find_text_row(layout, name, value)
         return InputError(
             f"{layout.path}: column {name!r} holds text {value!r}{row}, expected a number; "
-            "fix or delete that row, or pick other columns with columns='x,y,z'"
+            + hinted("fix or delete that row, or pick other columns with ",
+                     Hint("columns", "x,y,z"))
         )
     return InputError(
         f"{layout.path}: cannot parse the table: {msg}; check that every row has "
@@ -482,5 +485,6 @@ def _time_type(p: Path, name: str, values: list[str | None]) -> pa.DataType:
         return pa.string()
     raise InputError(
         f"{p}: time column {name!r} holds {first!r}, neither seconds nor an ISO date-time "
-        "such as 2024-01-31T12:00:00.000; fix it or name the columns with columns=..."
+        + hinted("such as 2024-01-31T12:00:00.000; fix it or name the columns with ",
+                 Hint("columns"))
     )

@@ -18,6 +18,7 @@ import numpy as np
 
 from .._clock import mark_local, zone_of_minutes, zone_of_text
 from .._errors import InputError
+from .._hints import message_of
 from ..recording import Recording
 from ._readers import (
     _actfast_version,
@@ -308,7 +309,8 @@ def _pygt3x_data(p: Path) -> _Pygt3xData:
         except InputError:
             raise
         except NotImplementedError as exc:
-            raise InputError(f"{p}: cannot calibrate this ActiGraph file: {exc}") from None
+            raise InputError(f"{p}: cannot calibrate this ActiGraph file: "
+                             + message_of(exc)) from None
         except Exception as exc:
             msg = " ".join(str(exc).split()) or type(exc).__name__
             raise InputError(f"{p}: cannot read the ActiGraph file: {msg}") from None

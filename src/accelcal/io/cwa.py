@@ -62,6 +62,7 @@ import numpy as np
 from .._blocks import in_parts
 from .._clock import mark_local, zone_of_minutes
 from .._errors import InputError
+from .._hints import message_of
 from .._kernel_path import kernels as _kernels
 from ..recording import Recording, RecordingStream
 from ._readers import (
@@ -388,7 +389,7 @@ def _survey(p: Path) -> tuple[_Params | None, int, int, Any]:
             try:
                 params = _params_of(blocks[int(np.argmax(ok))])
             except InputError as exc:
-                raise InputError(f"{p}: {exc}") from None
+                raise InputError(f"{p}: " + message_of(exc)) from None
         if params is not None and ok.any():
             n_samples += _kept(order, blocks[ok], params)
     return params, n_samples, corrupt, order
@@ -563,7 +564,7 @@ def _survey_native(p: Path) -> tuple[_Params | None, int, int, Any, bool]:
             try:
                 params = _params_of(blocks[int(np.argmax(ok))])
             except InputError as exc:
-                raise InputError(f"{p}: {exc}") from None
+                raise InputError(f"{p}: " + message_of(exc)) from None
         if forward:
             kept, forward, end = _kept_blocks(raw, ok, sec, params, last)
         if forward:  # as `_kept`, known to keep every sample (the batch's span suffices)

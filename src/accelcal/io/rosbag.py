@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import AccelcalWarning, InputError, Notice
+from .._hints import Hint, hinted, message_of
 from ..recording import Recording, RecordingStream, concat
 from . import _bagscan
 from ._robotics import check_chunk_size, choices, library_version, need, rate_of
@@ -213,8 +214,9 @@ def read_rosbag_mag(path: str | Path, *, topic: str | None = None) -> Recording:
     time = np.array([r[0] for r in rows], dtype=np.int64) / 1e9
     fs = rate_of(time[:RATE_MESSAGES])
     if fs is None:
-        raise InputError(f"{bag.path}: topic={name!r}: cannot tell the sample rate: fewer "
-                         f"than two messages with distinct times ({len(rows)} read)")
+        raise InputError(hinted(f"{bag.path}: ", Hint("topic", name), ": cannot tell the "
+                                "sample rate: fewer than two messages with distinct times "
+                                f"({len(rows)} read)"))
     logged = data[:RATE_MESSAGES, 1].astype(bool)
     source = "log time" if logged.all() else "header.stamp" if not logged.any() else "mixed"
     meta = {**_metadata(bag, name, fs, source), "msgtype": MAG_TYPE, "sensor": "magnetometer",
@@ -239,14 +241,14 @@ def info_rosbag(path: str | Path) -> dict[str, Any]:
     try:
         default: dict[str, Any] = {"topic": _choose(bag, None), "why": "the only Imu topic"}
     except InputError as exc:
-        default = {"topic": None, "why": str(exc)}
+        default = {"topic": None, "why": message_of(exc)}
     mag: dict[str, Any] | None = None
     if any(t.msgtype == MAG_TYPE for t in bag.topics.values()):
         try:
             mag = {"topic": _choose(bag, None, MAG_TYPE), "why": "the only MagneticField "
                                                                  "topic"}
         except InputError as exc:
-            mag = {"topic": None, "why": str(exc)}
+            mag = {"topic": None, "why": message_of(exc)}
     start, end = _span(bag)
     return {
         "path": str(bag.path),
@@ -430,20 +432,20 @@ def _choose(bag: _Bag, topic: str | None, want: str = IMU_TYPE) -> str:
         if not imu:
             raise InputError(f"{bag.path}: no {want} topic in the bag; it holds "
                              f"{_listing(bag)}; accelcal reads {want} topics")
-        raise InputError(f"{bag.path}: {len(imu)} {want} topics: {choices(imu)}; choose "
-                         f"one with topic={imu[0]!r}")
+        raise InputError(hinted(f"{bag.path}: {len(imu)} {want} topics: {choices(imu)}; "
+                                "choose one with ", Hint("topic", imu[0])))
     if topic not in bag.topics and "/" + topic.lstrip("/") in bag.topics:
         topic = "/" + topic.lstrip("/")
     if topic not in bag.topics:
-        raise InputError(f"{bag.path}: no topic topic={topic!r} in the bag; it holds "
-                         f"{_listing(bag)}")
+        raise InputError(hinted(f"{bag.path}: no topic ", Hint("topic", topic),
+                                f" in the bag; it holds {_listing(bag)}"))
     msgtype = bag.topics[topic].msgtype
     if msgtype != want:
         there = f"this bag's: {choices(imu)}" if imu else "this bag has none"
-        raise InputError(f"{bag.path}: topic={topic!r} holds {msgtype}; accelcal reads "
-                         f"{want} topics ({there})")
+        raise InputError(hinted(f"{bag.path}: ", Hint("topic", topic), f" holds {msgtype}; "
+                                f"accelcal reads {want} topics ({there})"))
     if bag.topics[topic].count == 0:
-        raise InputError(f"{bag.path}: topic={topic!r} has no messages")
+        raise InputError(hinted(f"{bag.path}: ", Hint("topic", topic), " has no messages"))
     return topic
 
 
@@ -614,17 +616,19 @@ def _first_messages(bag: _Bag, topic: str) -> tuple[float, str, bool]:
             logged.append(f[0] == 0)
     fs = rate_of(np.asarray(stamps, dtype=np.int64) / 1e9)
     if fs is None:
-        raise InputError(f"{bag.path}: topic={topic!r}: cannot tell the sample rate: fewer "
-                         f"than two messages with distinct times ({len(stamps)} read)")
+        raise InputError(hinted(f"{bag.path}: ", Hint("topic", topic), ": cannot tell the "
+                                "sample rate: fewer than two messages with distinct times "
+                                f"({len(stamps)} read)"))
     source = "log time" if all(logged) else "header.stamp" if not any(logged) else "mixed"
     return fs, source, has_gyro
 
 
 def _check_first(bag: _Bag, topic: str, f: Fields) -> None:
     if f[8] == -1.0:
-        raise InputError(f"{bag.path}: topic={topic!r} says its messages carry no linear "
-                         "acceleration (linear_acceleration_covariance[0] is -1); choose the "
-                         "accelerometer's topic")
+        raise InputError(hinted(f"{bag.path}: ", Hint("topic", topic), " says its messages "
+                                "carry no linear acceleration "
+                                "(linear_acceleration_covariance[0] is -1); choose the "
+                                "accelerometer's topic"))
 
 
 def _chunks(

@@ -55,6 +55,7 @@ import pyarrow as pa
 
 from .._clock import check_zone, mark_local
 from .._errors import AccelcalWarning, InputError, Notice
+from .._hints import Hint, hinted, message_of
 from .._units import POSE_NAMES, STANDARD_GRAVITY
 from ..recording import Recording, RecordingStream, concat
 from ._columns import check_units, resolve_columns
@@ -315,15 +316,15 @@ the data) or give raw_units='counts'
         raise InputError(
             f"{name}: the readings' norms are about {med:.3g} (median of the first "
             f"{min(len(acc), _NORM_ROWS)} rows): {_looks(med)}, not {told}; drop "
-            f"raw_units={told!r} (the units are then judged from the data) or give "
-            f"{_fix(med)}")
+            + hinted(Hint("raw_units", told), " (the units are then judged from the data) "
+                     "or give ", _fix(med)))
     if header in ("unknown", told):
         return
     if header in ("g", "m/s^2") and _fits(med, header):
         raise InputError(
             f"{name}: its header gives the acceleration in {header} ({column!r}), and "
             f"the readings' norms (about {med:.3g}) agree: they are not {told}; drop "
-            f"raw_units={told!r}")
+            + hinted(Hint("raw_units", told)))
     warnings.warn(AccelcalWarning(Notice(
         f"{name}: its header gives the acceleration in {header} ({column!r}), but the "
         f"readings' norms (about {med:.3g}) fit {told}, as given: read as {told}",
@@ -361,10 +362,11 @@ def _looks(med: float) -> str:
 def _fix(med: float) -> str:
     looks = _looks(med)
     if looks in ("g", "m/s^2"):
-        return f"raw_units={looks!r}"
+        return hinted(Hint("raw_units", looks))
     if looks == "raw counts":
-        return "raw_units='counts'"
-    return "the right columns (columns=...), or raw_units='counts' for raw readings"
+        return hinted(Hint("raw_units", "counts"))
+    return hinted("the right columns (", Hint("columns"), "), or ", Hint("raw_units", "counts"),
+                  " for raw readings")
 
 
 # ---------------------------------------------------------------------------- frames
@@ -390,7 +392,7 @@ def recording_from_frame(
     try:
         tbl = pa.table(frame) if type(frame).__module__.startswith("pandas") else frame.to_arrow()
     except Exception as exc:
-        raise InputError(f"cannot read the data frame: {exc}") from None
+        raise InputError("cannot read the data frame: " + message_of(exc)) from None
     p = Path("<data frame>")
     cols = resolve_columns(p, [str(n) for n in tbl.column_names], columns, headerless=False)
     if tbl.num_rows == 0:

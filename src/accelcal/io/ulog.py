@@ -66,6 +66,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import AccelcalWarning, InputError, Notice
+from .._hints import Hint, hinted, message_of
 from ..recording import Recording, RecordingStream
 from ._robotics import (
     align,
@@ -110,10 +111,9 @@ _KIND = {
     "vehicle_magnetometer": ("magnetometer", "gauss", True),
 }
 _RELATIVE_INVALID = 2**31 - 1  # PX4's RELATIVE_TIMESTAMP_INVALID
-_COMBINED_FIX = (
+_COMBINED_FIX = hinted(
     "log the raw sensors at full rate (SDLOG_PROFILE's 'thermal calibration' or 'sensor "
-    "comparison' bit) and read topic='sensor_accel'"
-)
+    "comparison' bit) and read ", Hint("topic", "sensor_accel"))
 
 
 @dataclass
@@ -180,7 +180,7 @@ def scan_ulog(
     except InputError as exc:
         if log.damage is None:
             raise
-        raise InputError(f"{exc}; {log.damage}") from None
+        raise InputError(message_of(exc) + f"; {log.damage}") from None
     _warn_damage(log)
     if name == "sensor_combined":
         warnings.warn(
@@ -229,7 +229,7 @@ def info_ulog(path: str | Path) -> dict[str, Any]:
         name, inst, why = _choose(log, None, None)
         default: dict[str, Any] | None = {"topic": name, "instance": inst, "why": why}
     except InputError as exc:
-        default = {"topic": None, "instance": None, "why": str(exc)}
+        default = {"topic": None, "instance": None, "why": message_of(exc)}
     system = {k: u.msg_info_dict[k] for k in ("sys_name", "ver_hw", "ver_sw") if
               k in u.msg_info_dict}
     start, span = None, None
@@ -443,8 +443,9 @@ def _choose(log: _Log, topic: str | None, instance: int | None) -> tuple[str, in
         inst = int(instance)
     else:
         raise InputError(
-            f"{log.path}: {name} has no instance={instance!r}; the log holds instance "
-            f"{', '.join(map(str, instances))}: give one of them as instance=..."
+            hinted(f"{log.path}: {name} has no ", Hint("instance", instance), "; the log "
+                   f"holds instance {', '.join(map(str, instances))}: give one of them as ",
+                   Hint("instance"))
         )
     return name, inst, why
 
@@ -480,13 +481,14 @@ def _given_message(log: _Log, topic: str, present: list[str]) -> str:
     if topic not in IMU_MESSAGES:
         what = f"holds {_KIND[topic][0]} data" if topic in _KIND else "is not an IMU message"
         raise InputError(
-            f"{log.path}: topic={topic!r} {what}; accelcal reads acceleration from "
-            f"{choices(list(IMU_MESSAGES))} (the gyroscope comes with it)"
+            hinted(f"{log.path}: ", Hint("topic", topic), f" {what}; accelcal reads "
+                   f"acceleration from {choices(list(IMU_MESSAGES))} (the gyroscope comes "
+                   "with it)")
         )
     if topic not in present:
         raise InputError(
-            f"{log.path}: no message topic={topic!r} in the log; it holds "
-            f"{choices(present) if present else 'no sensor messages'}"
+            hinted(f"{log.path}: no message ", Hint("topic", topic), " in the log; it holds "
+                   f"{choices(present) if present else 'no sensor messages'}")
         )
     return topic
 

@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from .._errors import InsufficientDataError
+from .._hints import Hint, hinted
 from .model import MagCoverage, per_ut
 
 __all__ = [
@@ -158,8 +159,8 @@ def check_plausible(field: float, units: str, raw_units: str, axes: np.ndarray,
             raise insufficient(
                 "field_implausible",
                 f"magnetometer: a field of {field:.4g} {units} ({f_ut:.3g} uT) is outside the "
-                f"Earth's ({lo:.0f}-{hi:.0f} uT): check field=... and the raw "
-                "units, or calibrate away from magnets and steel")
+                + hinted(f"Earth's ({lo:.0f}-{hi:.0f} uT): check ", Hint("field"), " and "
+                         "the raw units, or calibrate away from magnets and steel"))
     if max_offset is None:
         max_offset = (OFFSET_MAX_MG * per_ut(raw_units) / per_ut("mG")
                       if raw_units in ("uT", "nT", "G", "mG") else

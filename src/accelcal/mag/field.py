@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from .._errors import InputError
+from .._hints import Hint, hinted
 
 __all__ = ["WmmField", "field_at"]
 
@@ -89,9 +90,9 @@ def field_at(location: Any, date: Any = None) -> WmmField:
     try:
         import pygeomag
     except ImportError:
-        raise InputError("a field from a location needs the World Magnetic Model: pip install "
-                         "'accelcal[mag]' (pygeomag), or give the field strength "
-                         "(field='48uT')") from None
+        raise InputError(hinted("a field from a location needs the World Magnetic Model: pip "
+                                "install 'accelcal[mag]' (pygeomag), or give the field "
+                                "strength (", Hint("field", "48uT"), ")")) from None
     from pygeomag import GeoMag, decimal_year_from_date
 
     year = decimal_year_from_date(day)
@@ -102,8 +103,9 @@ def field_at(location: Any, date: Any = None) -> WmmField:
             raise ValueError(f"{day} is outside the model's span {lo:g}-{hi:g}")
         res = geo.calculate(glat=lat, glon=lon, alt=alt / 1000.0, time=year)
     except (ValueError, OSError, FileNotFoundError, pygeomag.BlackoutZoneException) as exc:
-        raise InputError(f"the World Magnetic Model has no field for {day} ({exc}); give the "
-                         "field strength (field='48uT')") from None
+        raise InputError(hinted(f"the World Magnetic Model has no field for {day} ({exc}); "
+                                "give the field strength (", Hint("field", "48uT"),
+                                ")")) from None
     try:
         unc = res.calculate_uncertainty()
         f_sig, i_sig = float(unc.f) / 1000.0, float(unc.i)

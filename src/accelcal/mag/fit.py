@@ -63,6 +63,7 @@ import numpy as np
 
 from .._blas import single_threaded
 from .._errors import AccelcalWarning, InputError, Notice
+from .._hints import Hint, hinted
 from .._units import MAX_RAW
 from ..estimate import (
     DOP_GEOMETRY,
@@ -472,13 +473,14 @@ def calibrate_mag(
     if frame == "auto":
         frame = "symmetric" if accel is None else "accelerometer"
     if frame == "accelerometer" and accel is None:
-        raise InputError("frame='accelerometer' needs the accelerometer's calibration "
-                         "(accel=...) and the session's still periods")
+        raise InputError(hinted(Hint("frame", "accelerometer"), " needs the accelerometer's "
+                                "calibration (", Hint("accel"), ") and the session's still "
+                                "periods"))
     wmm = None
     if location is not None:
         if field is not None:
-            raise InputError("give the field strength (field=...) or a location (location=...), "
-                             "not both")
+            raise InputError(hinted("give the field strength (", Hint("field"),
+                                    ") or a location (", Hint("location"), "), not both"))
         wmm = field_at(location, date)
     f_given = (wmm.field_ut, "uT") if wmm else None if field is None else parse_field(field,
                                                                                       units)
@@ -524,8 +526,9 @@ def _output_units(f_given: tuple[float, str] | None, units: str | None, raw_unit
         if units not in FIELD_UNITS:
             raise InputError(f"`units` must be one of {', '.join(FIELD_UNITS)}, got {units!r}")
         if f_given is None and raw_units not in FIELD_UNITS:
-            raise InputError("output units need a field strength (field=... or a location) "
-                             "when the raw units are not a field's (uT, nT, G, mG)")
+            raise InputError(hinted("output units need a field strength (", Hint("field"),
+                                    " or a location) when the raw units are not a field's "
+                                    "(uT, nT, G, mG)"))
         return units
     if f_given is not None:
         return f_given[1]
@@ -677,7 +680,8 @@ def _fit_frame(p: np.ndarray, x: np.ndarray, sigma: float, keep: np.ndarray, acc
             f"magnetometer: {k} still period{'s' if k != 1 else ''} with magnetometer samples "
             f"cannot fix its rotation to the accelerometer (the dip and three angles need at "
             f"least {MIN_STILL}, turned about different axes): hold the sensor still in more "
-            "poses, or calibrate the magnetometer alone (frame='symmetric')")
+            + hinted("poses, or calibrate the magnetometer alone (",
+                     Hint("frame", "symmetric"), ")"))
     xbar = (means - shift) / scale
     r0, i0 = _rotation_start(p, xbar, f)
     var = var_u + sigma ** 2 / n_mag
@@ -723,8 +727,8 @@ def _check_rotation(prob: _Problem, q: np.ndarray, r0: np.ndarray) -> None:
         f"only (near the accelerometer's {name} axis: {axis[0]:+.2f}, {axis[1]:+.2f}, "
         f"{axis[2]:+.2f}), so the magnetometer's rotation about it is free (dilution of "
         f"precision {1.0 / math.sqrt(max(ev[0], 1e-300)):.0f}): add still poses turned about "
-        "another axis (tip the sensor onto another face), or calibrate the magnetometer alone "
-        "(frame='symmetric')")
+        + hinted("another axis (tip the sensor onto another face), or calibrate the "
+                 "magnetometer alone (", Hint("frame", "symmetric"), ")"))
 
 
 # ---------------------------------------------------------------------------------------
@@ -851,7 +855,8 @@ def _diagnostics(q, x, x_raw, t, sigma, keep, cal, prob, dip, nfev, ok, source):
         notes.append(Notice(
             f"magnetometer: no field strength given: the calibrated field is the raw readings' "
             f"mean norm ({cal.field:.4g} {cal.units})", kind="field-scale",
-            fix="give the local field strength (field='48uT') or the location (location=...)"))
+            fix=hinted("give the local field strength (", Hint("field", "48uT"),
+                       ") or the location (", Hint("location"), ")")))
     diag = MagDiagnostics(
         n_samples=len(x_raw), noise=float(sigma * cal.field), residual_rms=_rms(resid),
         residual_pct=100.0 * _rms(resid) / cal.field, residual_before_pct=before,
@@ -882,6 +887,7 @@ def _with_dip_check(res: MagResult, wmm: Any) -> MagResult:
         f"magnetometer: the fitted dip {cal.dip_deg:.2f} deg differs from the World Magnetic "
         f"Model's {wmm.dip_deg:.2f} deg at the location given: a wrong location or date, "
         "steel near the still poses, or a rotation the session barely fixes",
-        kind="dip-mismatch", fix="check location=... and date=..., and calibrate away from steel")
+        kind="dip-mismatch", fix=hinted("check ", Hint("location"), " and ", Hint("date"),
+                                        ", and calibrate away from steel"))
     return replace(res, warnings=(*res.warnings, note))
 

@@ -13,6 +13,7 @@ import numpy as np
 
 from .._errors import AccelcalWarning, InsufficientDataError, Notice
 from .._format import raw_name
+from .._hints import Hint, hinted
 from ..recording import Recording
 from ..still import StillPeriods, find_still
 
@@ -115,10 +116,11 @@ class _Span:
                 f"{min_duration:g} s or more); give a longer span")
 
     def none_still(self, p: StillPeriods) -> str:
-        return (f"the span {self.text(0, len(self.t))} holds no still period (threshold "
-                f"{p.threshold:.3g} {raw_name(p.units)}): the sensor moves throughout, and the "
-                "Allan deviation needs it at rest; record it lying still, or give threshold=... "
-                "(raw units) if it is this noisy at rest")
+        return hinted(f"the span {self.text(0, len(self.t))} holds no still period "
+                      f"(threshold {p.threshold:.3g} {raw_name(p.units)}): the sensor moves "
+                      "throughout, and the Allan deviation needs it at rest; record it lying "
+                      "still, or give ", Hint("threshold"), " (raw units) if it is this noisy "
+                      "at rest")
 
     def refusal(self, p: StillPeriods, moving: float, turned: np.ndarray) -> str:
         """Why the span is not one still stretch (`moving`: the fraction not still;
@@ -131,16 +133,16 @@ class _Span:
                        f"{self.at(p.start[turned[0] + 1]):.2f} s")
         return (f"the span {self.text(0, len(self.t))} is not one still stretch: "
                 f"{' and '.join(why)}; the Allan deviation needs the sensor at rest throughout: "
-                f"analyse one still stretch, {self.hint(p)}")
+                "analyse one still stretch, " + self.hint(p))
 
     def motion(self, p: StillPeriods, moving: int) -> Notice:
         """The warning that `moving` samples of a span otherwise still are not still."""
         n = len(self.t)
         text = (f"{moving / self.fs:.3g} s of the span {self.text(0, n)} "
                 f"({100 * moving / n:.2g} %) is not still ({self.gaps(p)}): the readings "
-                f"include that motion; to leave it out analyse one still stretch, "
-                f"{self.hint(p)}")
-        return Notice(text, kind="motion", fix=f"analyse one still stretch, {self.hint(p)}")
+                "include that motion; to leave it out analyse one still stretch, "
+                + self.hint(p))
+        return Notice(text, kind="motion", fix="analyse one still stretch, " + self.hint(p))
 
     def hint(self, p: StillPeriods) -> str:
         """``start=``/``stop=`` around the longest still period, and the next longest two."""
@@ -148,7 +150,8 @@ class _Span:
         k = int(order[0])
         a = math.floor(self.at(p.start[k]) * 100) / 100
         b = math.ceil(self.at(p.stop[k]) * 100) / 100
-        text = f"e.g. start={a:.2f} stop={b:.2f}"
+        text = hinted("e.g. ", Hint("start", a, f"{a:.2f}"), " ",
+                      Hint("stop", b, f"{b:.2f}"))
         if len(p) == 1:
             return text + " (the still period found)"
         others = ", ".join(self.text(p.start[o], p.stop[o]) for o in order[1:3])

@@ -25,6 +25,7 @@ import numpy as np
 from .._clock import clock_text, instant_text
 from .._errors import InputError
 from .._format import error_unit, raw_name
+from .._hints import Hint, hinted, joined, message_of
 from .._units import POSE_NAMES, STANDARD_GRAVITY
 from ..fit import CalibrationResult, Status
 from ..model import Calibration
@@ -316,13 +317,14 @@ def refused_verdict(exc: BaseException, wording: Callable[[str], str] | None = N
     of the next poses exists, to take them; else none (the message says it all).
     """
     say = wording or (lambda text: text)
-    message = say(str(exc)).strip()
+    message = say(message_of(exc)).strip()
     fix = getattr(exc, "fix", None)
     if isinstance(fix, str) and fix.strip():
-        fix = say(fix.strip())
+        fix = say(fix).strip()
     elif getattr(exc, "alternatives", None):
-        names = " or ".join(f"model='{m}'" for m in exc.alternatives)  # type: ignore[attr-defined]
-        fix = say(f"calibrate again with {names}, which these still periods support")
+        names = [Hint("model", m) for m in exc.alternatives]  # type: ignore[attr-defined]
+        fix = say(hinted("calibrate again with ", joined(" or ", names),
+                         ", which these still periods support"))
     elif guide is not None and guide.next and not guide.met:
         fix = "take the next poses listed under Orientation coverage, then calibrate again"
     else:
@@ -346,8 +348,8 @@ def _unpack_imu(result: Any, gyro: Any) -> tuple[CalibrationResult, Any]:
 
     if isinstance(result, ImuResult):
         if gyro is not None and gyro is not result.gyroscope:
-            raise InputError("`result` is an ImuResult with its own gyroscope: give no "
-                             "second one (gyro=...)")
+            raise InputError(hinted("`result` is an ImuResult with its own gyroscope: give no "
+                                    "second one (", Hint("gyro"), ")"))
         result, gyro = result.accelerometer, result.gyroscope
     if not isinstance(result, CalibrationResult):
         raise InputError(f"`result` must be a CalibrationResult or an ImuResult, got "
