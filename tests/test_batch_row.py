@@ -62,8 +62,9 @@ def test_the_summary_csv_is_the_earlier_one(rerun):
 
 
 # fields added to the records since batch_v1 was written, on purpose: the fit's choice of
-# the cross-axis terms (accelcal.fit.CrossAxisChoice). Everything else is as it was.
-ADDED = {"lab.cal.json": {"fit": {"cross_axis_choice"}}}
+# the cross-axis terms (accelcal.fit.CrossAxisChoice) and the still detector's choices
+# (accelcal.fit.ThresholdRaised, WindowsShortened). Everything else is as it was.
+ADDED = {"lab.cal.json": {"fit": {"cross_axis_choice", "still_choices"}}}
 
 
 @pytest.mark.parametrize("name", ["lab.cal.json", "few.refused.json", "empty.failed.json"])

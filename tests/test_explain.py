@@ -121,12 +121,12 @@ def test_the_temperature_decision_is_a_record():
     lab = simulate.lab_session(rng=3).recording  # no temperature column
     res = _quiet(lab)
     assert res.temperature_choice == TemperatureChoice(
-        False, "the still periods have no temperature reading")
+        False, "the still periods have no temperature reading", stated=False)
     assert dict(model_choice(res))["temperature"] == (
         "no temperature terms: the still periods have no temperature reading")
     assert res.message == "calibration fitted"  # the message says nothing where nothing was
     asked = _quiet(lab, temperature=False)
-    assert asked.temperature_choice == TemperatureChoice(False, "as asked")
+    assert asked.temperature_choice == TemperatureChoice(False, "as asked", stated=False)
     sensor = simulate.random_sensor("g", rng=4, temperature=True)
     warm = simulate.lab_session(sensor, n_poses=40, temperature=(5.0, 45.0), rng=4).recording
     auto = _quiet(warm)

@@ -33,9 +33,10 @@ PUBLIC = {
         "least_squares", "propagate", "settle_scatter"],
     "accelcal.fit": [
         "CalibrationResult", "Coverage", "CrossAxisChoice", "Diagnostics", "FIT_MODELS",
-        "LOSSES", "SOLVERS", "Status", "TemperatureChoice", "Uncertainty", "build_problem",
+        "LOSSES", "SOLVERS", "Status", "StillChoice", "TemperatureChoice", "ThresholdRaised",
+        "Uncertainty", "WindowsShortened", "build_problem",
         "coverage_of",
-        "ellipsoid_start", "fit", "fit_ggir", "newton_parts"],
+        "ellipsoid_start", "fit", "fit_ggir", "newton_parts", "stated"],
     "accelcal.noise": [
         "AllanDeviation", "AxisNoise", "BIAS_INSTABILITY_FACTOR", "NoiseReport", "Reading",
         "TauSpec", "allan", "characterise", "check_still", "noise_readings", "simulate_noise",

@@ -18,12 +18,21 @@ from typing import Any
 import numpy as np
 
 from ._blocks import BLOCKS_PER_WINDOW, as_samples
-from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError, Notice
+from ._errors import AccelcalWarning, ConvergenceError, InputError, InsufficientDataError
+from ._hints import Hint, hinted
 from ._preload import solver_soon
 from ._provenance import _Digest, jsonable, sha256_of, sha256_soon, stamp, stamped, version
 from ._spec import CalibrateSpec
 from ._units import convert
-from .fit import CalibrationResult, Status, fit, fit_ggir
+from .fit import (
+    CalibrationResult,
+    Status,
+    TemperatureChoice,
+    ThresholdRaised,
+    WindowsShortened,
+    fit,
+    fit_ggir,
+)
 from .model import Calibration
 from .options import StillOptions
 from .recording import Recording, RecordingStream
@@ -295,16 +304,11 @@ def _retry_shorter_windows(stream: RecordingStream, periods: StillPeriods,
         raise first from None
     if res.status is not Status.OK or np.mean(res.diagnostics.inliers) < 0.9:
         raise first
-    note = Notice(
-        f"the still periods in {spec.still.window:g}-s windows ({spec.still.min_duration:g} s "
-        f"or more) could not determine the model ({len(periods)} found); found "
-        f"{len(again)} in {still.window:g}-s windows ({still.min_duration:g} s or more: short "
-        "pauses between turns?)", kind="windows_shortened",
-        fix=f"hold each pose for 2 s or more, or give window={still.window:g} "
-            f"min_duration={still.min_duration:g} to choose these windows yourself")
-    warnings.warn(note, AccelcalWarning, stacklevel=5)
+    choice = WindowsShortened(spec.still.window, spec.still.min_duration, len(periods),
+                              still.window, still.min_duration, len(again))
+    warnings.warn(choice.notice(), AccelcalWarning, stacklevel=5)
     prov["windows_shortened"] = {"window": still.window, "min_duration": still.min_duration}
-    return replace(res, message=f"{res.message}; {note}")
+    return replace(res, still_choices=(*res.still_choices, choice))
 
 
 def _fit_or_raise_threshold(periods: StillPeriods, found: Detection | None,
@@ -352,14 +356,10 @@ def _retry_higher_threshold(found: Detection, stream: RecordingStream,
         except InsufficientDataError:
             continue
         if res.status is Status.OK and np.mean(res.diagnostics.inliers) >= 0.9:
-            note = Notice(
-                f"the still periods at the noise floor's threshold ({thr0:.3g} "
-                f"{periods.units}) could not determine the model; found them at {thr:.3g} "
-                "(poses held by hand?)", kind="threshold_raised",
-                fix="hold the sensor steadier, or rest it on something for each pose")
-            warnings.warn(note, AccelcalWarning, stacklevel=5)
+            choice = ThresholdRaised(thr0, thr, periods.units)
+            warnings.warn(choice.notice(), AccelcalWarning, stacklevel=5)
             prov["threshold_raised"] = thr
-            return replace(res, message=f"{res.message}; {note}")
+            return replace(res, still_choices=(*res.still_choices, choice))
     raise first
 
 
@@ -395,14 +395,15 @@ def _none_found(periods: StillPeriods, min_duration: float = 2.0, hint: bool = T
     n = info.get("samples", 0)
     fs = info.get("fs") or 1.0
     if n / fs < 10.0:
-        return (f"the input holds {n} samples ({n / fs:.1f} s): too short to hold still "
-                "windows; if each row is one static pose, use points=True")
+        return hinted(f"the input holds {n} samples ({n / fs:.1f} s): too short to hold "
+                      "still windows; if each row is one static pose, use ",
+                      Hint("points", True))
     window = info.get("window", 1.0)
     text = (f"no still periods found: no {window:g}-s window below the threshold "
             f"({periods.threshold:.3g} {periods.units}) lasted {max(min_duration, window):g} s")
     if hint:
-        text += ("; check the recording, or give threshold=... (raw units) or a shorter "
-                 "min_duration=...")
+        text += hinted("; check the recording, or give ", Hint("threshold"),
+                       " (raw units) or a shorter ", Hint("min_duration"))
     return text
 
 
@@ -443,8 +444,9 @@ def _calibrate_ggir(data: Any, spec: CalibrateSpec, progress: Any) -> Calibratio
         first = "unknown" if head is None else guess_units(head.acc)
     scale = convert("g", first)
     if scale is None:
-        raise InputError("method 'ggir' needs raw data in g or m/s^2 (GGIR's 13 mg threshold "
-                         "is in g): give raw_units=..., or use the default method")
+        raise InputError(hinted("method 'ggir' needs raw data in g or m/s^2 (GGIR's 13 mg "
+                                "threshold is in g): give ", Hint("raw_units"),
+                                ", or use the default method"))
     periods = find_still(_units_override(stream, raw_units), window=_GGIR_WINDOW,
                          threshold=_GGIR_SD * scale, min_duration=0.0, merge=False,
                          progress=progress)
@@ -483,8 +485,9 @@ def _fit_ggir_windows(periods: StillPeriods, spec: CalibrateSpec, first: str, sc
         try:
             res = fit_ggir(periods, units=units, gravity=gravity, temperature=True,
                            raw_units=first)
-            return replace(res, message=f"{res.message}; temperature offsets fitted, as "
-                                        "GGIR does for recordings with a temperature")
+            return replace(res, temperature_choice=TemperatureChoice(
+                True, "as GGIR does for recordings with a temperature",
+                terms="temperature offsets"))
         except InsufficientDataError:  # the windows cannot separate drift from offsets
             pass
     return fit_ggir(periods, units=units, gravity=gravity, raw_units=first)

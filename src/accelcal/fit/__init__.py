@@ -56,8 +56,12 @@ from ._results import (
     CrossAxisChoice,
     Diagnostics,
     Status,
+    StillChoice,
     TemperatureChoice,
+    ThresholdRaised,
     Uncertainty,
+    WindowsShortened,
+    stated,
 )
 from ._start import ellipsoid_start
 from ._temperature import fit_auto_temperature
@@ -71,14 +75,18 @@ __all__ = [
     "CrossAxisChoice",
     "Diagnostics",
     "Status",
+    "StillChoice",
     "TemperatureChoice",
+    "ThresholdRaised",
     "Uncertainty",
+    "WindowsShortened",
     "build_problem",
     "coverage_of",
     "ellipsoid_start",
     "fit",
     "fit_ggir",
     "newton_parts",
+    "stated",
 ]
 
 _GGIR_KNEE_G = 0.01  # GGIR weighs a window 1 / (its distance to the sphere), at most 100/g
@@ -153,7 +161,8 @@ def fit(
         result = fit_auto_temperature(periods, opts, raw_units)
     else:
         result = replace(fit_checked(periods, opts, raw_units),
-                         temperature_choice=TemperatureChoice(opts.temperature, "as asked"))
+                         temperature_choice=TemperatureChoice(opts.temperature, "as asked",
+                                                              stated=False))
     if opts.model == "triangular":
         result = choose_cross_axis(periods, opts, raw_units, result)
     _warn(result)

@@ -90,20 +90,9 @@ def choose_cross_axis(periods: StillPeriods, opts: FitOptions, raw_units: str,
     choice = CrossAxisChoice(basis != "weak", basis, held_out_gain_mg=h0,
                              offset_shift_mg=(gain.calibration.offset
                                               - tri.calibration.offset) * mg, **facts)
-    units = opts.units
     if not choice.fitted:
-        return replace(gain, message=f"{gain.message}; {_said(choice, units)}; the gain model "
-                                     "is fitted",
-                       temperature_choice=tri.temperature_choice, cross_axis_choice=choice)
-    if choice.moves_offsets and choice.explained:
-        return replace(tri, message=f"{tri.message}; {_said(choice, units)}",
-                       cross_axis_choice=choice)
+        return replace(gain, temperature_choice=tri.temperature_choice, cross_axis_choice=choice)
     return replace(tri, cross_axis_choice=choice)
-
-
-def _said(choice: CrossAxisChoice, units: str) -> str:
-    head = "cross-axis terms fitted" if choice.fitted else "cross-axis terms not fitted"
-    return f"{head} ({choice.text(units)})"
 
 
 def _base_dop(res: CalibrationResult) -> dict[str, float]:

@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 
 from .._errors import ConvergenceError, InsufficientDataError
+from .._hints import Hint, hinted, message_of
 from ..options import FitOptions
 from ..still import StillPeriods
 from ._assemble import result_of
@@ -51,8 +52,9 @@ def fit_checked(periods: StillPeriods, opts: FitOptions, raw_units: str) -> Cali
     if temperature:
         if not np.any(np.isfinite(periods.temperature)):
             raise insufficient(
-                "no still period has a temperature (the input has no temperature column, or "
-                "it is empty): drop temperature=True, or give a recording with temperatures",
+                hinted("no still period has a temperature (the input has no temperature "
+                       "column, or it is empty): drop ", Hint("temperature", True),
+                       ", or give a recording with temperatures"),
                 "no_temperature", len(periods))
         keep &= np.isfinite(periods.temperature)
     per = periods.select(keep)
@@ -89,8 +91,9 @@ def fit_kernel(per: StillPeriods, opts: FitOptions, raw_units: str, *,
         raise refusal(prob, at, per)
     if not sol.converged:
         raise ConvergenceError(
-            f"the {opts.solver} solver did not converge in {sol.iterations} iterations; try "
-            "solver='lm' or check the still periods (`accelcal still`)")
+            hinted(f"the {opts.solver} solver did not converge in {sol.iterations} "
+                   "iterations; try ", Hint("solver", "lm"),
+                   " or check the still periods (`accelcal still`)"))
     res = result_of(per, start, sol, at, opts, raw_units)
     weak = at.dop > DOP_MAX
     if not weak.any():
@@ -100,7 +103,7 @@ def fit_kernel(per: StillPeriods, opts: FitOptions, raw_units: str, *,
         raise refusal(prob, at, per)
     note = ", ".join(f"{nm} (dilution of precision {d:.0f}, 1 sigma {s:.2g})"
                      for nm, d, s, w_ in zip(prob.names, at.dop, sd, weak, strict=True) if w_)
-    return replace(res, message=f"{res.message}; the poses leave {note} weakly constrained, "
+    return replace(res, verdict=f"{res.verdict}; the poses leave {note} weakly constrained, "
                                 "and the periods' low scatter determines them all the same")
 
 
@@ -125,12 +128,13 @@ def with_alternative(exc: InsufficientDataError, per: StillPeriods, opts: FitOpt
         fits.append(alt)
     if not fits:
         return exc
-    text = str(exc)
+    text = message_of(exc)
     if "full" in fits:
-        text += "; these periods carry pose labels, so model='full' applies"
+        text += hinted("; these periods carry pose labels, so ", Hint("model", "full"),
+                       " applies")
     reduced = [m for m in fits if m != "full"]
     if reduced:
-        text += (f" (or model='{reduced[0]}')" if "full" in fits
-                 else f", or use model='{reduced[0]}' (it fits these periods)")
+        text += (hinted(" (or ", Hint("model", reduced[0]), ")") if "full" in fits
+                 else hinted(", or use ", Hint("model", reduced[0]), " (it fits these periods)"))
     return insufficient(text, exc.reason or "undetermined", len(per), alternatives=tuple(fits),
                         identifiability=exc.identifiability)

@@ -8,13 +8,16 @@ from typing import Any
 
 import numpy as np
 
+from .._errors import Notice
 from .._format import details, error_unit, plus_minus, short
+from .._hints import Hint, Hinted, hinted
 from ..estimate import Identifiability
 from ..model import Calibration
 from ..still import StillPeriods
 
 __all__ = ["CalibrationResult", "Coverage", "CrossAxisChoice", "Diagnostics", "Status",
-           "TemperatureChoice", "Uncertainty"]
+           "StillChoice", "TemperatureChoice", "ThresholdRaised", "Uncertainty",
+           "WindowsShortened", "stated"]
 
 
 class Status(enum.Enum):
@@ -151,12 +154,21 @@ class TemperatureChoice:
     held_out_with_mg, held_out_without_mg : float
         The held-out errors of the fits with and without the terms, mg, where the choice
         compared them (NaN otherwise).
+    stated : bool
+        Whether the result's message states the choice (not where the terms were fitted
+        or left out as asked, or there was nothing to decide).
+    terms : str
+        What the terms are ("temperature terms"; GGIR's method fits "temperature offsets").
     """
 
     fitted: bool
     reason: str
     held_out_with_mg: float = float("nan")
     held_out_without_mg: float = float("nan")
+    stated: bool = True
+    terms: str = "temperature terms"
+
+    kind = "temperature"
 
     @classmethod
     def by_held_out(cls, fitted: bool, with_mg: float, without_mg: float) -> TemperatureChoice:
@@ -171,8 +183,15 @@ class TemperatureChoice:
         return (f"held-out error {self.held_out_with_mg * f:.3g} {eu} with temperature terms, "
                 f"{self.held_out_without_mg * f:.3g} {eu} without")
 
+    def sentence(self, units: str = "g") -> str | None:
+        """The choice as the result's message states it (None: not stated)."""
+        if not self.stated:
+            return None
+        head = f"{self.terms} fitted" if self.fitted else f"no {self.terms}"
+        return f"{head} ({self.text(units)})"
+
     def __str__(self) -> str:
-        head = "temperature terms fitted" if self.fitted else "no temperature terms"
+        head = f"{self.terms} fitted" if self.fitted else f"no {self.terms}"
         return f"{head} ({self.reason})"
 
 
@@ -286,6 +305,20 @@ class CrossAxisChoice:
                      f"fit's covariance predicts ({pred}) {eu})")
         return text
 
+    kind = "cross_axis"
+
+    def sentence(self, units: str = "g") -> str | None:
+        """The choice as the result's message states it: always when the gain model is
+        fitted instead; when the terms are fitted, only where leaving them out would move
+        the offsets by more than `SHIFT_MG` for a reason the covariance explains (None
+        otherwise)."""
+        head = "cross-axis terms fitted" if self.fitted else "cross-axis terms not fitted"
+        if not self.fitted:
+            return f"{head} ({self.text(units)}); the gain model is fitted"
+        if self.moves_offsets and self.explained:
+            return f"{head} ({self.text(units)})"
+        return None
+
     def __str__(self) -> str:
         head = "cross-axis terms fitted" if self.fitted else "cross-axis terms not fitted"
         return f"{head} ({self.reason})"
@@ -303,6 +336,110 @@ class CrossAxisChoice:
                             "sigma_deg": _num(self.largest[2])}}
 
 
+@dataclass(frozen=True)
+class ThresholdRaised:
+    """The still detector's threshold raised above the noise floor's: the periods at the
+    floor's threshold could not determine the model, and those at `threshold` fit cleanly
+    (poses held by hand shake more than a sensor at rest).
+
+    Attributes
+    ----------
+    floor, threshold : float
+        The noise floor's threshold and the one used, raw units.
+    units : str
+        Those raw units.
+    """
+
+    floor: float
+    threshold: float
+    units: str
+
+    kind = "threshold_raised"
+
+    def sentence(self, units: str = "g") -> str:
+        """What was decided, in words."""
+        return (f"the still periods at the noise floor's threshold ({self.floor:.3g} "
+                f"{self.units}) could not determine the model; found them at "
+                f"{self.threshold:.3g} (poses held by hand?)")
+
+    @property
+    def fix(self) -> str:
+        return "hold the sensor steadier, or rest it on something for each pose"
+
+    def notice(self) -> Notice:
+        """The decision as the warning it raises."""
+        return Notice(self.sentence(), kind=self.kind, fix=self.fix)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "floor": _num(self.floor),
+                "threshold": _num(self.threshold), "units": self.units}
+
+
+@dataclass(frozen=True)
+class WindowsShortened:
+    """The still detector's windows shortened: the periods in the default windows could
+    not determine the model and held too little of the recording, and those in shorter
+    windows fit cleanly (a sensor turned by hand with short pauses).
+
+    Attributes
+    ----------
+    default_window, default_min_duration : float
+        The default window and shortest period, s.
+    default_periods : int
+        The periods found with them.
+    window, min_duration : float
+        The window and shortest period used, s.
+    periods : int
+        The periods found with those.
+    """
+
+    default_window: float
+    default_min_duration: float
+    default_periods: int
+    window: float
+    min_duration: float
+    periods: int
+
+    kind = "windows_shortened"
+
+    def sentence(self, units: str = "g") -> str:
+        """What was decided, in words."""
+        return (f"the still periods in {self.default_window:g}-s windows "
+                f"({self.default_min_duration:g} s or more) could not determine the model "
+                f"({self.default_periods} found); found {self.periods} in {self.window:g}-s "
+                f"windows ({self.min_duration:g} s or more: short pauses between turns?)")
+
+    @property
+    def fix(self) -> Hinted:
+        return hinted("hold each pose for 2 s or more, or give ", Hint("window", self.window),
+                      " ", Hint("min_duration", self.min_duration),
+                      " to choose these windows yourself")
+
+    def notice(self) -> Notice:
+        """The decision as the warning it raises."""
+        return Notice(self.sentence(), kind=self.kind, fix=self.fix)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"kind": self.kind, "default_window": self.default_window,
+                "default_min_duration": self.default_min_duration,
+                "default_periods": self.default_periods, "window": self.window,
+                "min_duration": self.min_duration, "periods": self.periods}
+
+
+StillChoice = ThresholdRaised | WindowsShortened
+
+
+def stated(verdict: str, decisions: tuple[Any, ...], units: str) -> str:
+    """The one formatter of a result's decisions: the fit's `verdict`, then each decision's
+    sentence that is stated (in the order they were made), joined by "; ".
+
+    >>> stated("calibration fitted", (ThresholdRaised(0.01, 0.04, "g"),), "g")[:60]
+    "calibration fitted; the still periods at the noise floor's t"
+    """
+    said = [s for d in decisions if (s := d.sentence(units))]
+    return "; ".join([verdict, *said]) if said else verdict
+
+
 @dataclass(frozen=True, eq=False)
 class CalibrationResult:
     """A calibration with its uncertainty, diagnostics and provenance.
@@ -313,19 +450,35 @@ class CalibrationResult:
     temperature terms were fitted and why (`accelcal.fit.fit` sets it; None where no choice
     was recorded, as for GGIR's method), `cross_axis_choice` the same of the cross-axis
     terms (set by `accelcal.fit.fit` for the triangular model; None for a model asked
-    otherwise).
+    otherwise), `still_choices` the still detector's own (a threshold raised, windows
+    shortened: `ThresholdRaised`, `WindowsShortened`). Decisions are fields, not prose:
+    `verdict` is the fit's own sentence, and `message` is it with each decision's sentence
+    that is stated, rendered by one formatter (`stated`).
     """
 
     calibration: Calibration
     uncertainty: Uncertainty
     diagnostics: Diagnostics
     status: Status
-    message: str
+    verdict: str
     warnings: tuple[str, ...]
     still: StillPeriods
     provenance: dict[str, Any] = field(default_factory=dict)
     temperature_choice: TemperatureChoice | None = None
     cross_axis_choice: CrossAxisChoice | None = None
+    still_choices: tuple[StillChoice, ...] = ()
+
+    @property
+    def decisions(self) -> tuple[Any, ...]:
+        """The choices made on the way to this result, in the order they were made: the
+        temperature terms, the cross-axis terms, then the still detector's own."""
+        return tuple(d for d in (self.temperature_choice, self.cross_axis_choice,
+                                 *self.still_choices) if d is not None)
+
+    @property
+    def message(self) -> str:
+        """The fit's `verdict` and the decisions it states (`stated`, the one formatter)."""
+        return stated(self.verdict, self.decisions, self.calibration.units)
 
     def __str__(self) -> str:
         """A short summary: the verdict, the error after, M and B (`details` has the rest)."""
@@ -364,6 +517,7 @@ class CalibrationResult:
                 "reason": self.temperature_choice.reason},
             "cross_axis_choice": None if self.cross_axis_choice is None
             else self.cross_axis_choice.to_dict(),
+            "still_choices": [c.to_dict() for c in self.still_choices],
             "hours_still": _num(d.hours_still),
             "iterations": d.iterations,
             "converged": d.converged,

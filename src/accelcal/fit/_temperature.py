@@ -22,20 +22,18 @@ def fit_auto_temperature(periods: StillPeriods, opts: FitOptions,
     """The fit without temperature terms, or with them where the periods can tell (most of
     them with a temperature, over 3 degC or more) and the terms predict left-out periods
     clearly better (cross-validated, so extra parameters alone do not win). Both fits are
-    compared on the periods with a temperature; the message says what was decided, and the
-    result's `temperature_choice` records it."""
+    compared on the periods with a temperature; the result's `temperature_choice` records
+    what was decided and why (its message states it)."""
     cold = replace(opts, temperature=False)
     plain = fit_checked(periods, cold, raw_units)
     temp = plain.still.temperature
     known = np.isfinite(temp)
     if not known.any():  # no temperature at all: nothing to decide, the message says nothing
         return replace(plain, temperature_choice=TemperatureChoice(
-            False, "the still periods have no temperature reading"))
+            False, "the still periods have no temperature reading", stated=False))
 
     def without(why: str, choice: TemperatureChoice | None = None) -> CalibrationResult:
-        choice = choice or TemperatureChoice(False, why)
-        return replace(plain, message=f"{plain.message}; no temperature terms ({why})",
-                       temperature_choice=choice)
+        return replace(plain, temperature_choice=choice or TemperatureChoice(False, why))
 
     span = float(np.ptp(temp[known]))
     if opts.solver != "lm":
@@ -55,8 +53,6 @@ def fit_auto_temperature(periods: StillPeriods, opts: FitOptions,
     if not (np.isfinite(h0) and np.isfinite(h1)):
         return without("too few still periods for a held-out error")
     choice = TemperatureChoice.by_held_out(h1 < HELD_OUT_GAIN * h0, h1, h0)
-    why = choice.text(opts.units)
     if choice.fitted:
-        return replace(warm, message=f"{warm.message}; temperature terms fitted ({why})",
-                       temperature_choice=choice)
-    return without(why, choice)
+        return replace(warm, temperature_choice=choice)
+    return without(choice.reason, choice)
