@@ -141,3 +141,146 @@ def test_the_gyroscope_fit_is_efficient_against_its_bound():
             z[k].append(err[k] / sig[k])
     efficiency = {k: 1.0 / float(np.mean(np.concatenate(v) ** 2)) for k, v in z.items()}
     assert all(e > 0.85 for e in efficiency.values()), efficiency
+
+
+# -- the gyroscope on top of an accelerometer fitted from the same session -----------------
+def _plain_imu_bound(sim, raw, step=1e-6):
+    """`imu_cramer_rao_bound` written plainly on the linear-Gaussian model it states: every
+    Jacobian by central differences (rotations by scipy), the moves' noise by differences
+    over every raw gyroscope sample, the sequential estimate as the two weighted
+    least-squares steps themselves (not the formula), and the frame by
+    `Calibration.rotation_to`."""
+    from scipy.spatial.transform import Rotation
+
+    from accelcal.bounds import _IDX
+    from accelcal.model import Calibration
+
+    acc = sim.accel.truth
+    can = acc.canonical()
+    q0 = acc.matrix @ np.linalg.inv(can.matrix)
+    u = sim.poses[:, 2, :] @ q0  # the true directions in the triangular frame
+    mg = q0.T @ sim.gyro_truth.matrix
+    c = -np.linalg.solve(sim.gyro_truth.matrix, sim.gyro_truth.offset)
+    time, rng = sim.recording.time, sim.still
+    k, s2, sg2 = len(u), sim.accel.noise ** 2, sim.gyro_noise ** 2
+    n = (rng[:, 1] - rng[:, 0]).astype(float)
+    tan = [np.linalg.svd(d[None, :])[2][1:] for d in u]  # (2, 3) rows normal to d
+    na, ng, p = 9, 12, 21 + 2 * k
+
+    def acc_of(x):
+        m = can.matrix.copy()
+        for col, (i, j) in enumerate(_IDX):
+            m[i, j] += x[col]
+        return m, can.offset + x[6:9]
+
+    def direction(x, i):
+        d = u[i] + tan[i].T @ x[21 + 2 * i: 23 + 2 * i]
+        return d / np.linalg.norm(d)
+
+    def still_mean(x, i):
+        m, b = acc_of(x)
+        return np.linalg.solve(m, direction(x, i) - b)
+
+    def move(x, i, samples):
+        g = mg + x[9:18].reshape(3, 3)
+        cc = c + x[18:21]
+        a, b = rng[i, 1] - 1, rng[i + 1, 0]
+        rho = 0.5 * (samples[a:b] + samples[a + 1: b + 1]) - cc
+        rot = np.eye(3)
+        for r in Rotation.from_rotvec((rho @ g.T) * np.diff(time[a: b + 1])[:, None]):
+            rot = rot @ r.as_matrix()
+        return tan[i + 1] @ (rot.T @ direction(x, i) - direction(x, i + 1))
+
+    def jac(f, size):
+        cols = []
+        for q in range(size):
+            e = np.zeros(size)
+            e[q] = step
+            cols.append((f(e) - f(-e)) / (2 * step))
+        return np.array(cols).T
+
+    zero = np.zeros(p)
+    still_rows = [jac(lambda e, i=i: still_mean(zero + e, i), p) for i in range(k)]
+    move_rows, move_cov = [], []
+    for i in range(k - 1):
+        move_rows.append(jac(lambda e, i=i: move(zero + e, i, raw), p))
+        a, b = rng[i, 1] - 1, rng[i + 1, 0]
+        d_raw = jac(lambda e, i=i, a=a, b=b: move(zero, i, raw + np.pad(
+            e.reshape(-1, 3), ((a, len(raw) - b - 1), (0, 0)))), 3 * (b - a + 1))
+        move_cov.append(sg2 * d_raw @ d_raw.T)
+    rest_c = np.zeros((3, p))
+    rest_c[:, 18:21] = np.eye(3)  # the still samples' mean measures c
+    # the whole model, linear: y = X dx + noise, noise covariance V (block diagonal)
+    x_all = np.vstack(still_rows + move_rows + [rest_c])
+    v = np.zeros((len(x_all),) * 2)
+    for i in range(k):
+        v[3 * i: 3 * i + 3, 3 * i: 3 * i + 3] = s2 / n[i] * np.eye(3)
+    for i, cv in enumerate(move_cov):
+        v[3 * k + 2 * i: 3 * k + 2 * i + 2, 3 * k + 2 * i: 3 * k + 2 * i + 2] = cv
+    v[-3:, -3:] = sg2 / np.sum(n) * np.eye(3)
+    vinv = np.linalg.inv(v)
+    info = x_all.T @ vinv @ x_all
+    aa, gg, ph = np.r_[:na], np.r_[na:na + ng], np.r_[na + ng:p]
+    # the frame: the truth turns with the least-squares rotation to the fitted accelerometer
+    d = jac(lambda e: (can.rotation_to(Calibration(*acc_of(np.pad(e, (0, p - 9)))))
+                       @ mg).ravel(), 9)
+    d = np.vstack([d, np.zeros((3, 9))])
+    joint = np.linalg.inv(info)[:na + ng, :na + ng]
+    lin = np.hstack([-d, np.eye(ng)])
+    # the sequential estimate: (a, phi) from the still means, then (g, phi) holding a
+    ys = np.r_[:3 * k]
+    xs = x_all[ys][:, np.r_[aa, ph]]
+    step1 = np.linalg.solve(xs.T @ vinv[np.ix_(ys, ys)] @ xs, xs.T @ vinv[np.ix_(ys, ys)])
+    a_of_y = np.zeros((na, len(x_all)))
+    a_of_y[:, ys] = step1[:na]
+    rest = np.r_[gg, ph]
+    xr = x_all[:, rest]
+    h = np.linalg.solve(xr.T @ vinv @ xr, xr.T @ vinv)
+    g_of_y = (h @ (np.eye(len(x_all)) - x_all[:, aa] @ a_of_y))[:ng]
+    err = g_of_y - d @ a_of_y  # against the truth in the fitted accelerometer's frame
+    return {"joint": lin @ joint @ lin.T, "joint_accel": joint[:na, :na],
+            "gyro_given_accel": np.linalg.inv(info[np.ix_(rest, rest)])[:ng, :ng],
+            "sequential": err @ v @ err.T, "accel": (a_of_y @ v @ a_of_y.T)}
+
+
+def test_the_imu_bound_is_the_plain_models_fisher_information():
+    """On a small session (12 poses, 25 Hz) every bound of `imu_cramer_rao_bound` agrees
+    with the plainly written model (`_plain_imu_bound`), and they order as they must:
+    gyroscope given the accelerometer <= joint <= sequential."""
+    from accelcal.bounds import imu_cramer_rao_bound
+
+    gen = np.random.default_rng(11)
+    gyro = random_gyro("deg/s", rng=gen, gain_error=0.01, misalignment_deg=0.35, bias_dps=0.5)
+    sim = imu_session(n_poses=12, fs=25.0, pose_seconds=(1.0, 1.0), move_seconds=(1.0, 1.0),
+                      raw_units="deg/s", gyro=gyro, gyro_noise_dps=0.05, profile="sin2",
+                      rng=gen)
+    _, _, raw, u, _ = _truth(sim)
+    got = imu_cramer_rao_bound(sim.accel.truth, sim.gyro_truth, raw, sim.recording.time,
+                               sim.still, u, sim.accel.noise, sim.gyro_noise)
+    ref = _plain_imu_bound(sim, raw)
+    for name, want in ref.items():
+        have = getattr(got, name)
+        sd = np.sqrt(np.diag(want))
+        np.testing.assert_allclose(np.sqrt(np.diag(have)), sd, rtol=1e-3, err_msg=name)
+        np.testing.assert_allclose(have / np.outer(sd, sd), want / np.outer(sd, sd),
+                                   atol=1e-3, err_msg=name)
+    given, joint, seq = got.gyro_given_accel, got.joint, got.sequential
+    assert np.linalg.eigvalsh(joint - given).min() > -1e-9 * np.abs(given).max()
+    assert np.linalg.eigvalsh(seq - joint).min() > -1e-9 * np.abs(given).max()
+
+
+def test_the_imu_bound_with_the_accelerometer_known_is_the_gyroscopes():
+    """With the accelerometer known the bound is `gyro_cramer_rao_bound`'s (that one
+    takes the direction noise as isotropic, an accelerometer gain of a few percent from
+    exact)."""
+    from accelcal.bounds import imu_cramer_rao_bound
+
+    sim = _session(2)
+    _, _, raw, u, var_u = _truth(sim)
+    got = imu_cramer_rao_bound(sim.accel.truth, sim.gyro_truth, raw, sim.recording.time,
+                               sim.still, u, sim.accel.noise, sim.gyro_noise)
+    old = gyro_cramer_rao_bound(sim.gyro_truth, raw, sim.recording.time, sim.still, u, var_u,
+                                sim.gyro_noise)
+    new, ref = gyro_sigmas(got.gyro, got.gyro_given_accel), gyro_sigmas(sim.gyro_truth, old)
+    for k in GYRO_GROUPS:
+        np.testing.assert_allclose(new[k], ref[k], rtol=0.02, err_msg=k)
