@@ -284,3 +284,40 @@ def test_the_imu_bound_with_the_accelerometer_known_is_the_gyroscopes():
     new, ref = gyro_sigmas(got.gyro, got.gyro_given_accel), gyro_sigmas(sim.gyro_truth, old)
     for k in GYRO_GROUPS:
         np.testing.assert_allclose(new[k], ref[k], rtol=0.02, err_msg=k)
+
+
+def test_the_stated_uncertainty_carries_the_accelerometers():
+    """Fitted on a CalibrationResult, the gyroscope's stated covariance adds the
+    accelerometer's: how the fit moves when the accelerometer moves (less the turn of the
+    frame it is expressed in), checked here by refitting on the accelerometer moved by one
+    covariance direction each way; on a bare Calibration nothing is added."""
+    from dataclasses import replace
+
+    from accelcal.model import Calibration
+
+    sim = _session(4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", accelcal.AccelcalWarning)
+        acc = accelcal.calibrate(sim.recording)
+        cov_a = acc.uncertainty.calibration_covariance
+        delta = cov_a[:, 0] / np.sqrt(cov_a[0, 0])  # M_xx by 1 sigma, the rest with it
+        one = replace(acc, uncertainty=replace(acc.uncertainty,
+                                               calibration_covariance=np.outer(delta, delta)))
+        kw = {"still": acc.still, "raw_units": "deg/s", "loss": "linear"}
+        with_acc = calibrate_gyro(sim.recording, sim.gyro, one, **kw)
+        bare = calibrate_gyro(sim.recording, sim.gyro, acc.calibration, **kw)
+        fits = {}
+        for sign in (1.0, -1.0):
+            moved = Calibration(acc.calibration.matrix + sign * delta[:9].reshape(3, 3),
+                                acc.calibration.offset + sign * delta[9:])
+            fits[sign] = (calibrate_gyro(sim.recording, sim.gyro, moved, **kw).calibration,
+                          acc.calibration.rotation_to(moved))
+    share = with_acc.uncertainty.covariance - bare.uncertainty.covariance
+    (cp, qp), (cm, qm) = fits[1.0], fits[-1.0]
+    mg, bg = bare.calibration.matrix, bare.calibration.offset
+    change = 0.5 * np.concatenate([(cp.matrix - cm.matrix).ravel(), cp.offset - cm.offset])
+    turn = 0.5 * np.concatenate([((qp - qm) @ mg).ravel(), (qp - qm) @ bg])
+    err = change - turn  # the error's change against the truth in the moved frame
+    np.testing.assert_allclose(share, np.outer(err, err), atol=0.05 * float(err @ err))
+    gain = np.array([0, 4, 8])  # a move of the gyroscope's gains of some size
+    assert np.max(np.abs(err[gain]) / np.sqrt(np.diag(bare.uncertainty.covariance))[gain]) > 0.1

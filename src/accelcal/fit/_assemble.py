@@ -142,4 +142,4 @@ def _map_uncertainty(cov: np.ndarray, start: Start) -> Uncertainty:
         otc, gtc = sdt[:3], (sdt[3:] if prob.gain_drift else None)
     return Uncertainty(matrix=sd[:9].reshape(3, 3), offset=sd[9:], covariance=cov,
                        names=prob.names,
-                       offset_tc=otc, gain_tc=gtc)
+                       offset_tc=otc, gain_tc=gtc, calibration_covariance=c12)

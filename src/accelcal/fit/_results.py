@@ -38,6 +38,9 @@ class Uncertainty:
     covariance : (p, p) array
         Of the model parameters `names`, in the fit's normalised coordinates.
     names : tuple of str
+    calibration_covariance : (12, 12) array, optional
+        Of the matrix (row by row) and the offset, output units (what a gyroscope fitted
+        on this calibration propagates into its own uncertainty).
     """
 
     matrix: np.ndarray
@@ -46,6 +49,7 @@ class Uncertainty:
     names: tuple[str, ...]
     offset_tc: np.ndarray | None = None
     gain_tc: np.ndarray | None = None
+    calibration_covariance: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

@@ -17,9 +17,12 @@ bias refined jointly and the uncertainty reported:
    moves share a still period's direction), plus an extra scatter where the residuals
    show one.
 3. **Uncertainty**: the covariance from the Jacobian at the optimum, scaled by the residual
-   variance (as the accelerometer's fit does). The driver, the whitening, the extra
-   scatter, the covariance and the dilution of precision are the estimation core's
-   (`accelcal.estimate`); this module holds the gyroscope's problem.
+   variance (as the accelerometer's fit does), plus what the accelerometer's own
+   uncertainty carries into the gyroscope when a CalibrationResult brings it (the
+   directions move with the accelerometer, and the fit with them: `_accel_share`). The
+   driver, the whitening, the extra scatter, the covariance and the dilution of precision
+   are the estimation core's (`accelcal.estimate`); this module holds the gyroscope's
+   problem.
 4. **Identifiability**: each matrix term's dilution of precision from the moves alone, in
    relative terms (unit-free); a term the moves cannot determine (every move turning about
    one axis, too few moves) is refused with the turns to add, never reported.
@@ -88,6 +91,9 @@ class Session:
     accel : Calibration
     still : StillPeriods
         In time order, with sample indices into `acc`.
+    accel_cov : (12, 12) array or None
+        The accelerometer's covariance of (matrix row by row, offset), when its
+        CalibrationResult brings one (`Uncertainty.calibration_covariance`).
     """
 
     acc: np.ndarray
@@ -95,6 +101,7 @@ class Session:
     time: np.ndarray
     accel: Calibration
     still: StillPeriods
+    accel_cov: np.ndarray | None = None
 
 
 # ---------------------------------------------------------------------------------------
@@ -187,7 +194,8 @@ def session_of(acc: Any, gyro: Any, accel: Any, *, fs: float | None = None,
         raise InputError("`still` must hold still periods of this recording (sample ranges "
                          "within its samples), as accelcal.find_still gives them")
     order = np.argsort(still.start, kind="stable")
-    return Session(a, g, t, cal, still.select(order))
+    acc_cov = getattr(getattr(accel, "uncertainty", None), "calibration_covariance", None)
+    return Session(a, g, t, cal, still.select(order), acc_cov)
 
 
 def quiet_session(s: Session) -> Session:
@@ -206,7 +214,7 @@ def quiet_session(s: Session) -> Session:
                       t_stop=s.time[stop - 1] + (s.time[1] - s.time[0] if len(s.time) > 1
                                                  else 0.0),
                       n=n.astype(np.int64), mean=mean, std=np.sqrt(var))
-    return Session(s.acc, s.gyro, s.time, s.accel, trimmed)
+    return Session(s.acc, s.gyro, s.time, s.accel, trimmed, s.accel_cov)
 
 
 def _robust_rest(gyro: np.ndarray, start: np.ndarray, stop: np.ndarray
@@ -265,7 +273,8 @@ def calibrate_gyro(
         sampled gyroscope there).
     accel : Calibration or CalibrationResult
         The accelerometer's calibration, used as it is; a CalibrationResult also brings
-        its still periods.
+        its still periods and its uncertainty, which the gyroscope's stated uncertainty
+        then carries (a bare Calibration is taken as exact).
     fs : float, optional
         Sample rate in Hz, when neither `time` nor the Recording gives the times.
     time : (n,) array, s, optional
@@ -334,7 +343,10 @@ def calibrate_gyro(
     if model == "bias":
         result = _bias_only(moves, c0, sig_c, raw_units, len(s.still))
     else:
-        result = _fit_full(moves, c0, sig_c, noise, loss, raw_units, len(s.still))
+        accel = None
+        if s.accel_cov is not None and len(moves):
+            accel = (_accel_jacobian(s, moves, u), s.accel_cov, s.accel.matrix)
+        result = _fit_full(moves, c0, sig_c, noise, loss, raw_units, len(s.still), accel)
     if model == "full+g":
         result = _with_g(result, k_raw, sig_k)
     result = _in_units(result, units, k_out)
@@ -554,7 +566,7 @@ def _weak(names: tuple[str, ...], dop: np.ndarray) -> list[str]:
 
 
 def _fit_full(moves: Moves, c0, sig_c, noise, loss: str, raw_units: str,
-              n_still: int) -> GyroResult:
+              n_still: int, accel: tuple | None = None) -> GyroResult:
     scale, axes = start_of(moves, c0, raw_units) if len(moves) else (1.0, np.eye(3))
     ident = identifiability_of(moves, scale * axes, c0)
     if 2 * len(moves) < 9 or not np.all(ident.dop <= DOP_MAX):
@@ -589,6 +601,8 @@ def _fit_full(moves: Moves, c0, sig_c, noise, loss: str, raw_units: str,
         ident = replace(ident, fix="turn about every axis between still poses")
     cal = GyroCalibration(mg, -mg @ c, "rad/s", raw_units)
     cov = _covariance(prob, p, mg, c)
+    if accel is not None:
+        cov = cov + _accel_share(prob, p, mg, c, *accel)
     resid = np.degrees(moves.angles(mg, c))
     notes = _weak(MATRIX_NAMES, dop)
     if not ok:
@@ -608,13 +622,68 @@ def _covariance(prob: _Problem, p: np.ndarray, mg: np.ndarray, c: np.ndarray) ->
     """Covariance of (Mg row by row, Bg), rad/s: (J^T J)^-1 scaled by the residual variance,
     mapped from the normalised parameters."""
     z, j = prob.evaluate(p)
-    cov_p = covariance(j, z, 12)
+    return propagate(covariance(j, z, 12), _to_calibration(prob, mg, c))
+
+
+def _to_calibration(prob: _Problem, mg: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """(12, 12): the change of (Mg row by row, Bg) per change of the normalised
+    parameters."""
     a = np.zeros((12, 12))
     a[:9, :9] = prob.scale * np.eye(9)
     for i in range(3):  # Bg = -Mg c
         a[9 + i, 3 * i: 3 * i + 3] = -prob.scale * c
     a[9:, 9:] = -mg * prob.q[None, :]
-    return propagate(cov_p, a)
+    return a
+
+
+def _accel_jacobian(s: Session, moves: Moves, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r"""(m, 3, 12) twice: the gravity direction before and after each move by the
+    accelerometer's matrix (row by row) and offset, to first order (without its
+    temperature terms).
+
+    Still period k's direction is :math:`u_k = f_k / |f_k|`, :math:`f_k = M m_k + B`, so
+    :math:`du_k = (I - u_k u_k^\top)(dM\, m_k + dB) / |f_k|`; move i from period k to
+    k + 1 (`accelcal.gyro.moves`) changes by :math:`B_i (R_i^\top du_k - du_{k+1})`."""
+    per = s.still
+    temp = per.temperature if s.accel.temperature is not None else None
+    norm = np.linalg.norm(s.accel.apply(per.mean, temp), axis=1)
+    proj = np.eye(3)[None] - u[:, :, None] * u[:, None, :]
+    du = np.concatenate([np.einsum("kar,ks->kars", proj, per.mean).reshape(len(u), 3, 9),
+                         proj], axis=2) / norm[:, None, None]
+    idx = np.searchsorted(per.stop[:-1] - 1, moves.ranges[:, 0])
+    return du[idx], du[idx + 1]
+
+
+def _accel_share(prob: _Problem, p: np.ndarray, mg: np.ndarray, c: np.ndarray,
+                 ends: tuple[np.ndarray, np.ndarray], acc_cov: np.ndarray,
+                 acc_matrix: np.ndarray) -> np.ndarray:
+    r"""The covariance of (Mg, Bg) that the accelerometer's own uncertainty adds.
+
+    The gyroscope is fitted holding the accelerometer fixed, so an error :math:`da` of
+    the accelerometer (matrix and offset) moves the fit by :math:`-(J^\top J)^{-1} J^\top
+    J_a\, da` (whitened Jacobians by the gyroscope's and the accelerometer's parameters,
+    `_accel_jacobian` at the fit's rotations), while the truth the fit should find, the
+    gyroscope in the fitted accelerometer's frame, turns with the least-squares rotation
+    from the true accelerometer to the fitted one (`Calibration.rotation_to`), to first
+    order :math:`I + \mathrm{skew}(dM\, M^{-1})`. With :math:`S` the difference of the two,
+    the share is :math:`S \Sigma_a S^\top`: the sequential estimate's covariance
+    (`accelcal.bounds.imu_cramer_rao_bound`)."""
+    _, jz = prob.evaluate(p)
+    m = len(prob.moves)
+    rot, _ = prob.moves.rotations(mg, c)
+    jac = prob.moves.basis @ (np.swapaxes(rot, 1, 2) @ ends[0] - ends[1])
+    jaw = np.vstack([prob.white(jac.reshape(2 * m, 12)), np.zeros((3, 12))])
+    moved = -_to_calibration(prob, mg, c) @ np.linalg.lstsq(jz, jaw, rcond=None)[0]
+    turned = np.zeros((12, 12))
+    minv = np.linalg.inv(acc_matrix)
+    for r in range(3):
+        for col in range(3):
+            e = np.outer(np.eye(3)[r], minv[col])  # e_rc M^-1
+            k = 0.5 * (e - e.T)
+            turned[:9, 3 * r + col] = (k @ mg).ravel()
+            turned[9:, 3 * r + col] = -k @ mg @ c
+    sens = moved - turned
+    return propagate(acc_cov, sens)
 
 
 def uncertainty_of(cal: GyroCalibration, cov: np.ndarray) -> GyroUncertainty:
