@@ -4,6 +4,7 @@ sessions shaped as people record them (slow starts of hand-held turns)."""
 
 from __future__ import annotations
 
+import functools
 import warnings
 
 import numpy as np
@@ -11,7 +12,13 @@ import pytest
 
 import accelcal
 from accelcal._errors import InputError
-from accelcal.bounds import GYRO_GROUPS, gyro_cramer_rao_bound, gyro_errors, gyro_sigmas
+from accelcal.bounds import (
+    GYRO_GROUPS,
+    gyro_cramer_rao_bound,
+    gyro_errors,
+    gyro_sigmas,
+    imu_cramer_rao_bound,
+)
 from accelcal.gyro import calibrate_gyro, imu_session, random_gyro
 from accelcal.gyro.fit import Whitener
 from accelcal.gyro.moves import build_moves, quiet_ranges
@@ -118,6 +125,26 @@ def test_still_periods_that_swallow_a_slow_start_are_trimmed_back():
     assert np.all(a[1:] > wide_start[1:] + 15) and np.all(b[:-1] < wide_stop[:-1] - 15)
 
 
+@functools.cache
+def _fitted(seed: int):
+    """A `_session` fitted as users do (`accelcal.calibrate`, then `calibrate_gyro` on its
+    result), and its gyroscope fitted on the true accelerometer over the same still
+    periods, with the bounds at the session's truth."""
+    sim = _session(seed)
+    _, _, raw, u, var_u = _truth(sim)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", accelcal.AccelcalWarning)
+        acc = accelcal.calibrate(sim.recording)
+        known = calibrate_gyro(sim.recording, sim.gyro, sim.accel.truth, still=acc.still,
+                               raw_units="deg/s")
+        end = calibrate_gyro(sim.recording, sim.gyro, acc, raw_units="deg/s")
+    gyro_only = gyro_cramer_rao_bound(sim.gyro_truth, raw, sim.recording.time, sim.still, u,
+                                      var_u, sim.gyro_noise)
+    imu = imu_cramer_rao_bound(sim.accel.truth, sim.gyro_truth, raw, sim.recording.time,
+                               sim.still, u, sim.accel.noise, sim.gyro_noise)
+    return sim, acc, known, end, gyro_only, imu
+
+
 @pytest.mark.slow
 def test_the_gyroscope_fit_is_efficient_against_its_bound():
     """Over 40 sessions shaped as hand-held ones (`_session`), the gyroscope fitted on the
@@ -126,21 +153,39 @@ def test_the_gyroscope_fit_is_efficient_against_its_bound():
     `gyro_cramer_rao_bound`, at the session's truth)."""
     z = {k: [] for k in GYRO_GROUPS}
     for seed in range(40):
-        sim = _session(seed)
-        _, _, raw, u, var_u = _truth(sim)
-        bound = gyro_cramer_rao_bound(sim.gyro_truth, raw, sim.recording.time, sim.still, u,
-                                      var_u, sim.gyro_noise)
+        sim, _, res, _, bound, _ = _fitted(seed)  # the detector's still periods, not the truth
         sig = gyro_sigmas(sim.gyro_truth, bound)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", accelcal.AccelcalWarning)
-            still = accelcal.calibrate(sim.recording).still  # the detector's, not the truth
-            res = calibrate_gyro(sim.recording, sim.gyro, sim.accel.truth, still=still,
-                                 raw_units="deg/s")
         err = gyro_errors(sim.gyro_truth, res.calibration)
         for k in GYRO_GROUPS:
             z[k].append(err[k] / sig[k])
     efficiency = {k: 1.0 / float(np.mean(np.concatenate(v) ** 2)) for k, v in z.items()}
     assert all(e > 0.85 for e in efficiency.values()), efficiency
+
+
+@pytest.mark.slow
+def test_end_to_end_the_gyroscope_is_efficient_and_states_its_error():
+    """The same 40 sessions end to end, the gyroscope on accelcal's own accelerometer
+    calibration and judged against the truth in that calibration's frame: efficiency above
+    0.85 for the gains, the axes and the bias against the bound of that sequential
+    estimate (`imu_cramer_rao_bound`: the accelerometer's own error carried in), and the
+    stated 1-sigma honest: the mean squared error over it within 2/3 and 3/2 per group."""
+    z = {k: [] for k in GYRO_GROUPS}
+    stated = {k: [] for k in GYRO_GROUPS}
+    for seed in range(40):
+        sim, acc, _, res, _, imu = _fitted(seed)
+        err = gyro_errors(sim.gyro_truth_in(acc), res.calibration)
+        sig = gyro_sigmas(imu.gyro, imu.sequential)
+        unc = res.uncertainty
+        said = {"gain": unc.gain_pct / 100.0, "axis": np.radians(unc.misalignment_deg.ravel()
+                                                                 [[1, 2, 3, 5, 6, 7]]),
+                "bias": np.radians(unc.bias_dps)}
+        for k in GYRO_GROUPS:
+            z[k].append(err[k] / sig[k])
+            stated[k].append(err[k] / said[k])
+    efficiency = {k: 1.0 / float(np.mean(np.concatenate(v) ** 2)) for k, v in z.items()}
+    spread = {k: float(np.mean(np.concatenate(v) ** 2)) for k, v in stated.items()}
+    assert all(e > 0.85 for e in efficiency.values()), efficiency
+    assert all(2 / 3 < s < 3 / 2 for s in spread.values()), spread
 
 
 # -- the gyroscope on top of an accelerometer fitted from the same session -----------------
@@ -247,8 +292,6 @@ def test_the_imu_bound_is_the_plain_models_fisher_information():
     """On a small session (12 poses, 25 Hz) every bound of `imu_cramer_rao_bound` agrees
     with the plainly written model (`_plain_imu_bound`), and they order as they must:
     gyroscope given the accelerometer <= joint <= sequential."""
-    from accelcal.bounds import imu_cramer_rao_bound
-
     gen = np.random.default_rng(11)
     gyro = random_gyro("deg/s", rng=gen, gain_error=0.01, misalignment_deg=0.35, bias_dps=0.5)
     sim = imu_session(n_poses=12, fs=25.0, pose_seconds=(1.0, 1.0), move_seconds=(1.0, 1.0),
@@ -273,8 +316,6 @@ def test_the_imu_bound_with_the_accelerometer_known_is_the_gyroscopes():
     """With the accelerometer known the bound is `gyro_cramer_rao_bound`'s (that one
     takes the direction noise as isotropic, an accelerometer gain of a few percent from
     exact)."""
-    from accelcal.bounds import imu_cramer_rao_bound
-
     sim = _session(2)
     _, _, raw, u, var_u = _truth(sim)
     got = imu_cramer_rao_bound(sim.accel.truth, sim.gyro_truth, raw, sim.recording.time,
