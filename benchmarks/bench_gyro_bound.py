@@ -22,6 +22,11 @@ Per session:
 2. **End to end**: the same with accelcal's own accelerometer calibration (the truth taken
    in its frame), as a user runs it: the accelerometer's own (bound-level) error is carried
    into the gyroscope's frame, so efficiency against the gyroscope-only bound is lower.
+   Against the bound of that sequential estimate (`accelcal.bounds.imu_cramer_rao_bound`:
+   the accelerometer at its bound from the still periods, then the gyroscope holding it)
+   it is the fit's own; against the joint bound (both sensors from all the data at once)
+   it says what a joint fit could still gain. "stated" is mean((error / stated sigma)^2):
+   1 when the gyroscope's stated 1-sigma (which carries the accelerometer's) is honest.
 3. **Beside a plain method**: imu_tk's method written plainly (bias: the mean rate of the
    still periods; then least squares of the gravity direction carried from the last
    sample of one still period to the first of the next, exact rotations sample by sample),
@@ -39,7 +44,13 @@ import warnings
 import numpy as np
 
 import accelcal
-from accelcal.bounds import GYRO_GROUPS, gyro_cramer_rao_bound, gyro_errors, gyro_sigmas
+from accelcal.bounds import (
+    GYRO_GROUPS,
+    gyro_cramer_rao_bound,
+    gyro_errors,
+    gyro_sigmas,
+    imu_cramer_rao_bound,
+)
 from accelcal.gyro import GyroCalibration, calibrate_gyro, imu_session, random_gyro, so3
 
 
@@ -52,15 +63,27 @@ def session(seed: int, raw_units: str):
                        lever_arm_m=0.1, rng=gen)
 
 
-def bound_of(sim) -> np.ndarray:
-    """The bound at the session's truth (true still ranges and directions)."""
+def bound_of(sim):
+    """The bounds at the session's truth (true still ranges and directions): the
+    gyroscope's with the accelerometer known, and those of `imu_cramer_rao_bound`."""
     t = sim.gyro_truth
     c = -np.linalg.solve(t.matrix, t.offset)
     raw = np.linalg.solve(t.matrix, sim.rates.T).T + c  # noiseless raw rates
     n = sim.still[:, 1] - sim.still[:, 0]
     acc_noise = sim.accel.noise * float(np.mean(np.diag(sim.accel.truth.matrix)))
-    return gyro_cramer_rao_bound(t, raw, sim.recording.time, sim.still, sim.poses[:, 2, :],
-                                 acc_noise**2 / n, sim.gyro_noise)
+    gyro_only = gyro_cramer_rao_bound(t, raw, sim.recording.time, sim.still,
+                                      sim.poses[:, 2, :], acc_noise**2 / n, sim.gyro_noise)
+    imu = imu_cramer_rao_bound(sim.accel.truth, t, raw, sim.recording.time, sim.still,
+                               sim.poses[:, 2, :], sim.accel.noise, sim.gyro_noise)
+    return gyro_only, imu
+
+
+def stated_sigmas(res) -> dict[str, np.ndarray]:
+    """The fit's own 1-sigma of the errors `gyro_errors` gives (first order)."""
+    u = res.uncertainty
+    return {"gain": u.gain_pct / 100.0,
+            "axis": np.radians(u.misalignment_deg.ravel()[[1, 2, 3, 5, 6, 7]]),
+            "bias": np.radians(u.bias_dps)}
 
 
 def plain(sim, acc_cal, still: np.ndarray, scale: float) -> GyroCalibration:
@@ -110,13 +133,19 @@ def main() -> None:
                     help="sessions also fitted by the plain method (slow: a Python loop)")
     args = ap.parse_args()
     scale = {"deg/s": math.pi / 180.0, "counts": 1.0 / 4778.0}[args.raw_units]
-    zs = {"true": {k: [] for k in GYRO_GROUPS}, "end": {k: [] for k in GYRO_GROUPS}}
+    rows = ("true", "end", "end_seq", "end_joint", "stated")
+    zs = {r: {k: [] for k in GYRO_GROUPS} for r in rows}
+    gain_ratio, acc_ratio = [], []
     gain = {"accelcal": [], "plain, accelcal's periods": [], "plain, true still ranges": []}
     axis = {k: [] for k in gain}
     secs = []
     for seed in range(args.sessions):
         sim = session(seed, args.raw_units)
-        sig = gyro_sigmas(sim.gyro_truth, bound_of(sim))
+        gyro_only, imu = bound_of(sim)
+        sig = gyro_sigmas(sim.gyro_truth, gyro_only)
+        seq, joint = gyro_sigmas(imu.gyro, imu.sequential), gyro_sigmas(imu.gyro, imu.joint)
+        gain_ratio.append(seq["gain"] ** 2 / joint["gain"] ** 2)
+        acc_ratio.append(np.diag(imu.accel) / np.diag(imu.joint_accel))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", accelcal.AccelcalWarning)
             acc = accelcal.calibrate(sim.recording)
@@ -128,8 +157,10 @@ def main() -> None:
         for k, v in _z(sim.gyro_truth, known.calibration, sig).items():
             zs["true"][k].append(v)
         truth = _in_frame(sim, acc)
-        for k, v in _z(truth, res.calibration, sig).items():
-            zs["end"][k].append(v)
+        for key, s_ in (("end", sig), ("end_seq", seq), ("end_joint", joint),
+                        ("stated", stated_sigmas(res))):
+            for k, v in _z(truth, res.calibration, s_).items():
+                zs[key][k].append(v)
         fits = {"accelcal": res.calibration}
         if seed < args.plain:
             order = np.argsort(acc.still.start)
@@ -144,9 +175,16 @@ def main() -> None:
           "z = error / Cramer-Rao sigma")
     print(f"{'':38s}" + "".join(f"{k:>10s}" for k in GYRO_GROUPS))
     for label, key in (("given the true accelerometer", "true"),
-                       ("end to end (accelcal's accelerometer)", "end")):
+                       ("end to end, gyroscope-only bound", "end"),
+                       ("end to end, sequential bound", "end_seq"),
+                       ("end to end, joint bound", "end_joint")):
         eff = [1.0 / np.mean(np.concatenate(zs[key][k]) ** 2) for k in GYRO_GROUPS]
         print(f"{label:38s}" + "".join(f"{e:10.3f}" for e in eff))
+    spread = [np.mean(np.concatenate(zs["stated"][k]) ** 2) for k in GYRO_GROUPS]
+    print(f"{'end to end, mean (error/stated)^2':38s}" + "".join(f"{e:10.3f}" for e in spread))
+    print(f"\na joint fit's bound against the sequential one: gain variance / "
+          f"{np.mean(gain_ratio):.2f}; the accelerometer's variance / "
+          f"{np.mean(acc_ratio):.2f} (mean over its 9 terms)")
     print(f"\nmean |error| (end to end; the plain method on the first {args.plain} sessions)")
     print(f"{'':30s}{'gain (%)':>12s}{'axis (deg)':>12s}")
     for name in gain:
