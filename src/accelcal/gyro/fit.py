@@ -584,7 +584,7 @@ def _fit_full(moves: Moves, c0, sig_c, noise, loss: str, raw_units: str,
         prob = _Problem(moves, c0, sig_c, q, scale, _noise(moves, mg, c, noise).whitener(tau2))
         fit = least_squares(prob.evaluate, p, loss=loss)
         mg, c = prob.unpack(fit.x)
-        new = extra_scatter(moves.residual(mg, c).ravel(), _noise(moves, mg, c, noise), 9)
+        new = _scatter(moves, mg, c, noise, accel)
         return (fit.x, mg, c), fit, new
 
     def settled(tau2, new, _state):
@@ -634,6 +634,45 @@ def _to_calibration(prob: _Problem, mg: np.ndarray, c: np.ndarray) -> np.ndarray
         a[9 + i, 3 * i: 3 * i + 3] = -prob.scale * c
     a[9:, 9:] = -mg * prob.q[None, :]
     return a
+
+
+def _scatter(moves: Moves, mg: np.ndarray, c: np.ndarray, noise: np.ndarray,
+             accel: tuple | None) -> float:
+    r"""The extra scatter the moves' residuals at (mg, c) show beyond the sensors' noise
+    (`accelcal.estimate.extra_scatter`) and, when it is known (`accel`), beyond what the
+    accelerometer's own uncertainty explains.
+
+    The accelerometer's error :math:`da` moves every direction, so the residuals carry
+    :math:`J_a\, da` beside the noise: their covariance is :math:`S + 	au^2 I + J_a
+    \Sigma_a J_a^	op`, and :math:`	au^2` is found as the estimation core's rule does
+    (:math:`r^	op (\ldots)^{-1} r` = the degrees of freedom, 0 while the chi^2 lies within
+    two of its standard deviations), the low-rank term by Woodbury's identity. Left out,
+    the part of the accelerometer's error the gyroscope cannot absorb is taken for scatter
+    and flattens the weights."""
+    r = moves.residual(mg, c).ravel()
+    band = _noise(moves, mg, c, noise)
+    if accel is None:
+        return extra_scatter(r, band, 9)
+    from scipy.optimize import brentq
+
+    ends, acc_cov, _ = accel
+    rot, _ = moves.rotations(mg, c)
+    ja = (moves.basis @ (np.swapaxes(rot, 1, 2) @ ends[0] - ends[1])).reshape(len(r), 12)
+    w, v = np.linalg.eigh(0.5 * (acc_cov + acc_cov.T))
+    keep = w > max(float(w.max()), 0.0) * 1e-12
+    low = ja @ (v[:, keep] * np.sqrt(w[keep]))
+
+    def quadratic(tau2: float) -> float:
+        white = band.whitener(tau2)
+        zr, zl = white(r), white(low)
+        y = zl.T @ zr
+        return float(zr @ zr - y @ np.linalg.solve(np.eye(low.shape[1]) + zl.T @ zl, y))
+
+    dof = len(r) - 9
+    if dof <= 0 or quadratic(0.0) <= dof + 2.0 * math.sqrt(2.0 * dof):
+        return 0.0
+    hi = float(np.sum(r * r)) / dof + 1e-30
+    return float(brentq(lambda t2: quadratic(t2) - dof, 0.0, hi, xtol=1e-30, rtol=1e-6))
 
 
 def _accel_jacobian(s: Session, moves: Moves, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
