@@ -76,7 +76,7 @@ PUBLIC = {
         "write_report"],
     "accelcal.simulate": [
         "Sensor", "Simulation", "free_living", "lab_session", "random_directions",
-        "random_sensor", "tumble", "write_cwa"],
+        "random_sensor", "tumble", "write_cwa", "write_gt3x"],
     "accelcal.batch": ["BatchProgress", "BatchRow", "Verdict", "batch", "exit_code",
                        "expand_inputs"],
     "accelcal.pipeline": [

@@ -10,7 +10,8 @@ the sensor reports
 (raw units), then quantised and clipped at its range. `f` is gravity rotated into the
 sensor frame plus the linear acceleration of motion. Every scenario returns the recording and
 the truth, so tests can check what a fit recovers against what was put in. `write_cwa` (from
-`accelcal.io.cwa_writer`) writes one as an Axivity .cwa file.
+`accelcal.io.cwa_writer`) writes one as an Axivity .cwa file, `write_gt3x` (from
+`accelcal.io.gt3x_writer`) as an ActiGraph .gt3x file.
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ from ._units import STANDARD_GRAVITY, gravity_for_units
 from .model import Calibration, TemperatureTerms
 from .recording import Recording
 
-if TYPE_CHECKING:  # at run time `write_cwa` comes through __getattr__ (below), when used
+if TYPE_CHECKING:  # at run time the writers come through __getattr__ (below), when used
     from .io.cwa_writer import write_cwa
+    from .io.gt3x_writer import write_gt3x
 
 __all__ = [
     "Sensor",
@@ -37,18 +39,23 @@ __all__ = [
     "random_sensor",
     "tumble",
     "write_cwa",
+    "write_gt3x",
 ]
 
 
 
 def __getattr__(name: str) -> Any:
-    """`write_cwa`, from `accelcal.io.cwa_writer` when first asked for: importing the io
-    package loads pyarrow, which `import accelcal.simulate` (and `accelcal --help`) should
-    not."""
+    """`write_cwa` and `write_gt3x`, from `accelcal.io.cwa_writer` and `gt3x_writer` when
+    first asked for: importing the io package loads pyarrow, which `import accelcal.simulate`
+    (and `accelcal --help`) should not."""
     if name == "write_cwa":
         from .io.cwa_writer import write_cwa
 
         return write_cwa
+    if name == "write_gt3x":
+        from .io.gt3x_writer import write_gt3x
+
+        return write_gt3x
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
