@@ -3,19 +3,23 @@
     pip install -e '.[bench]'      # actfast; actipy (it needs Java) for its row
     python benchmarks/bench_devices.py --dir /tmp/devices            # a week at 100 Hz
     python benchmarks/bench_devices.py --dir /tmp/devices --days 1 --repeats 1 --formats bin
+    python benchmarks/bench_devices.py --dir /tmp/devices --formats gt3x
 
 The files: one simulated week of wrist wear at 100 Hz (`accelcal.simulate.free_living`, one
 sensor, a fresh random stream per day), written day by day as an Axivity `.cwa` by
 `accelcal.simulate.write_cwa` (16-bit samples, 1/256 g, 80 per 512-byte block; 6.05e7
 samples, 387 MB) and as a GENEActiv `.bin` by `write_bin` below (12-bit counts of about
-1/250 g through a calibration of the header, 300 samples per page of hex text; 760 MB),
-made once in `--dir`. Whole processes, run in turn (alternating), `--repeats` rounds, the
+1/250 g through a calibration of the header, 300 samples per page of hex text; 760 MB)
+and as an ActiGraph wGT3X-BT `.gt3x` by `accelcal.simulate.write_gt3x` (a zip of log.bin,
+one ACTIVITY record a second of 12-bit samples at 1/256 g, stored; 278 MB), made once in
+`--dir`. Whole processes, run in turn (alternating), `--repeats` rounds, the
 best wall time and the least peak resident memory (the child's ``ru_maxrss``) of each kept:
 
 - baseline: an interpreter with numpy, scipy's optimizer and accelcal's command line
   loaded, doing nothing (what the memory figures are measured above);
 - floor: a process that reads the file with actfast's reader (the Rust one a user could
-  call) and makes one numpy pass over the samples (their sum);
+  call; it reads the .gt3x's ACTIVITY records too) and makes one numpy pass over the samples
+  (their sum);
 - accelcal: ``accelcal calibrate week.cwa -o cal.json``, as a user runs it;
 - actipy: ``actipy.read_device(week.cwa, calibrate_gravity=True)`` with its other steps
   (low-pass filter, non-wear detection, resampling) turned off, so that it reads and
@@ -45,8 +49,9 @@ T0 = 1_700_000_000
 BASELINE = "import numpy, scipy.optimize, accelcal.cli"
 FLOOR = """
 import sys, numpy as np, actfast
-d = actfast.read(sys.argv[1])
-print(float(np.asarray(d["timeseries"]["high_frequency"]["acceleration"]).sum(dtype=np.float64)))
+d = actfast.read(sys.argv[1])  # .cwa/.bin: "high_frequency"; .gt3x: "acceleration"
+acc = next(s["acceleration"] for s in d["timeseries"].values() if "acceleration" in s)
+print(float(np.asarray(acc).sum(dtype=np.float64)))
 """
 ACTIPY = """
 import sys, actipy
@@ -75,6 +80,8 @@ def make_week(folder: Path, days: int, fmt: str = "cwa") -> Path:
 
     if fmt == "bin":
         return write_bin(path, days_of(), days=days)
+    if fmt == "gt3x":  # a wGT3X-BT's ACTIVITY records: what actfast (the floor) reads
+        return simulate.write_gt3x(path, days_of(), t0=T0, record="activity")
     return simulate.write_cwa(path, days_of(), t0=T0)
 
 
@@ -181,7 +188,7 @@ def main() -> None:
     ap.add_argument("--dir", type=Path, required=True)
     ap.add_argument("--days", type=int, default=7)
     ap.add_argument("--repeats", type=int, default=2)
-    ap.add_argument("--formats", default="cwa,bin", help="comma-separated: cwa, bin")
+    ap.add_argument("--formats", default="cwa,bin", help="comma-separated: cwa, bin, gt3x")
     args = ap.parse_args()
     formats = [f.strip() for f in args.formats.split(",") if f.strip()]
     py = sys.executable
