@@ -1,12 +1,15 @@
 """Batch throughput: files per second through `accelcal.batch` with 1 and 2 local workers.
 
 Run on demand (not in CI):  python benchmarks/bench_batch.py [--files 8] [--hours 2]
+                                                       [--format {cwa,gt3x,parquet}]
 
-Writes `--files` simulated free-living recordings (Parquet, 50 Hz, `--hours` long) into a
-temporary folder and calibrates them with `batch(..., workers=n)` on a fresh local cluster
-of n single-threaded worker processes. Reported per n: the wall time of the whole call
-(cluster start-up included), the time from submitting the tasks to the last result, and the
-throughput over the latter; then a rerun of the same folder, which skips every file.
+Writes `--files` simulated free-living recordings (50 Hz, `--hours` long) into a temporary
+folder, as device files (default: Axivity `.cwa` by `accelcal.simulate.write_cwa`; `gt3x`:
+ActiGraph `.gt3x` by `accelcal.simulate.write_gt3x`) or as Parquet tables, and calibrates
+them with `batch(..., workers=n)` on a fresh local cluster of n single-threaded worker
+processes. Reported per n: the wall time of the whole call (cluster start-up included), the
+time from submitting the tasks to the last result, and the throughput over the latter; then
+a rerun of the same folder, which skips every file.
 """
 
 from __future__ import annotations
@@ -21,12 +24,19 @@ from accelcal import simulate
 from accelcal.batch import BatchProgress, batch
 from accelcal.io import write_table
 
+FS = 50.0
+WRITERS = {
+    "cwa": lambda p, rec: simulate.write_cwa(p, rec),
+    "gt3x": lambda p, rec: simulate.write_gt3x(p, rec),
+    "parquet": write_table,
+}
 
-def make_files(folder: Path, n: int, hours: float) -> list[Path]:
+
+def make_files(folder: Path, n: int, hours: float, fmt: str = "cwa") -> list[Path]:
     paths = []
     for i in range(n):
-        p = folder / f"rec{i:02d}.parquet"
-        write_table(p, simulate.free_living(hours=hours, rng=i).recording)
+        p = folder / f"rec{i:02d}.{fmt}"
+        WRITERS[fmt](p, simulate.free_living(hours=hours, fs=FS, rng=i).recording)
         paths.append(p)
     return paths
 
@@ -50,14 +60,15 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--files", type=int, default=8)
     ap.add_argument("--hours", type=float, default=2.0)
+    ap.add_argument("--format", choices=sorted(WRITERS), default="cwa")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        paths = make_files(folder, args.files, args.hours)
-        samples = int(args.hours * 3600 * 50)
-        print(f"{args.files} files x {samples:,} samples ({args.hours:g} h at 50 Hz, "
-              f"Parquet), {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} "
-              "before the run\n")
+        paths = make_files(folder, args.files, args.hours, args.format)
+        samples = int(args.hours * 3600 * FS)
+        print(f"{args.files} files x {samples:,} samples ({args.hours:g} h at {FS:g} Hz, "
+              f".{args.format}), {os.cpu_count()} cores, load average "
+              f"{os.getloadavg()[0]:.1f} before the run\n")
         print("| workers | wall (s, incl. start-up) | tasks (s) | files/s "
               "| rerun, all skipped (s) |")
         print("|---:|---:|---:|---:|---:|")
