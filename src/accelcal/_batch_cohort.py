@@ -37,6 +37,11 @@ class Seen:
         self.fs: float | None = None
         self.metadata: Mapping[str, Any] = {}
 
+    def forget(self) -> None:
+        """As new: nothing read (a file whose calibration must not count)."""
+        self.samples, self.first, self.last, self.fs = 0, None, None, None
+        self.metadata = {}
+
     def watch(self, stream: Any) -> Any:
         """`stream`, its passes observed."""
         self.fs = stream.fs

@@ -85,7 +85,7 @@ from ._batch_folder import SUMMARY_NAME as SUMMARY_NAME  # the command line name
 from ._batch_row import BatchRow, frame
 from ._blocks import THREADS_ENV, usable_cpus
 from ._errors import AccelcalError, AccelcalWarning, InputError
-from ._provenance import sha256_of
+from ._provenance import sha256_of, sha256_soon
 from ._scheduler import TIMEOUT as _TIMEOUT
 from ._scheduler import (
     check_scheduler,
@@ -605,11 +605,14 @@ def _run_job(job: _Job) -> BatchRow:
     try:
         st = Path(job.path).stat()
         row.size, row.mtime_ns = st.st_size, st.st_mtime_ns
-        row.sha256 = sha256_of(Path(job.path))
-        if job.expect_sha256 is not None and row.sha256 == job.expect_sha256:
-            row.verdict = _UNCHANGED
-            return row
-        res = _calibrate_file(job, row.sha256, seen, noticed)
+        if job.expect_sha256 is not None:  # the hash decides whether there is work
+            row.sha256 = sha256_of(Path(job.path))
+            if row.sha256 == job.expect_sha256:
+                row.verdict = _UNCHANGED
+                return row
+            res = _calibrate_file(job, row.sha256, seen, noticed)
+        else:
+            res = _calibrate_hashing(job, row, seen, noticed)
         row.update(seen.fields())
         row.update(_result_fields(res))
         if job.ggir:
@@ -656,7 +659,36 @@ def _ggir_pass(job: _Job, res: Any) -> dict[str, Any]:
     return ggir_fields(res, windows, _finite)
 
 
-def _calibrate_file(job: _Job, sha256: str, seen: Seen, noticed: list[str]) -> Any:
+def _calibrate_hashing(job: _Job, row: BatchRow, seen: Seen, noticed: list[str]) -> Any:
+    """`_calibrate_file` with the input's SHA-256 (into `row`) read beside the calibration's
+    pass, as `accelcal calibrate` reads it (`sha256_soon`), not in a pass of its own before.
+
+    What the worker records is what hashing first gave: the calibration's error when the
+    file hashes, else the hash's error, with nothing read (`seen` and `noticed` as a
+    calibration that never started leaves them)."""
+    digest = sha256_soon(job.path)
+    try:
+        res = _calibrate_file(job, None, seen, noticed)
+    except BaseException as exc:
+        failure: BaseException | None = exc
+        if not isinstance(exc, Exception):  # interrupted: the hash is not waited for
+            digest.cancel()
+            raise
+    else:
+        failure = None
+    try:
+        row.sha256 = digest.result()
+    except Exception:
+        seen.forget()
+        noticed.clear()
+        raise
+    if failure is not None:
+        raise failure
+    res.provenance["sha256"] = row.sha256
+    return res
+
+
+def _calibrate_file(job: _Job, sha256: str | None, seen: Seen, noticed: list[str]) -> Any:
     """`accelcal.calibrate` of the file, exactly as `accelcal calibrate` does it; `seen`
     watches what it reads, `noticed` receives the texts of the warnings it raised."""
     from .pipeline import calibrate_spec
