@@ -854,16 +854,18 @@ def _run(jobs: list[_Job], rows: dict[str, BatchRow], out: Path, files: Sequence
                    for job in jobs}
         tally.start = time.perf_counter()
         last_write = tally.start
+        unwritten = True  # rows the summary files do not hold yet
         try:
             for fut in as_completed(futures):
                 job = futures[fut]
                 row, unchanged = _collect(fut, job, rows.get(job.path))
                 fut.release()
                 rows[job.path] = row
+                unwritten = True
                 tally.count(row, unchanged=unchanged, replaced=job.path in replacing)
                 if time.perf_counter() - last_write >= _WRITE_EVERY or not tally.remaining:
                     _write_summary(out, rows, say.rows)
-                    last_write = time.perf_counter()
+                    last_write, unwritten = time.perf_counter(), False
                 if progress:
                     progress(tally.snapshot(say.rows([row])[0]))
         finally:  # Ctrl-C included: keep every finished row, drop the queued tasks
@@ -871,7 +873,8 @@ def _run(jobs: list[_Job], rows: dict[str, BatchRow], out: Path, files: Sequence
             if pending:
                 with contextlib.suppress(Exception):
                     client.cancel(pending)
-            _write_summary(out, rows, say.rows)
+            if unwritten:  # the last file's rewrite above holds every row
+                _write_summary(out, rows, say.rows)
 
 
 def _collect(fut: Any, job: _Job, old: BatchRow | None) -> tuple[BatchRow, bool]:
