@@ -140,6 +140,8 @@ def test_bad_arguments(tmp_path):
     with pytest.raises(InputError, match="one rate"):
         simulate.write_gt3x(tmp_path / "e.gt3x", [Recording(acc, 30.0, "g"),
                                                   Recording(acc, 40.0, "g")])
+    with pytest.raises(InputError, match="one second"):
+        simulate.write_gt3x(tmp_path / "g.gt3x", Recording(acc[:29], 30.0, "g"))
     acc[3, 0] = np.nan
     with pytest.raises(InputError, match="finite"):
         simulate.write_gt3x(tmp_path / "f.gt3x", Recording(acc, 30.0, "g"))

@@ -107,6 +107,9 @@ def write_gt3x(path: Any, recordings: Recording | Iterable[Recording], *,
                 carry = carry[whole:]
             if rate is None:
                 raise InputError("write_gt3x needs at least one chunk of samples")
+            if seconds == 0:  # a device file without samples is an error, not a file
+                raise InputError(f"write_gt3x needs at least one second of samples ({rate} "
+                                 f"at {rate} Hz), got {len(carry)}")
         z.writestr("info.txt", _info(serial or default_serial, device, firmware, rate,
                                      start, start + seconds, subject))
     return Path(path)
