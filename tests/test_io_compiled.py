@@ -588,3 +588,92 @@ def test_bin_text_cut_into_batches_as_the_reference(tmp_path, junk):
     p = tmp_path / "junk.bin"
     p.write_bytes(data[:i] + junk + data[i:].rstrip(b"\n"))
     assert assert_same(BIN, p, sizes=(10, 10**6)) == "read"
+
+
+# --------------------------------------------------------------------------------------
+# .cwa straight into the detector's block sums (`_kernels.cwa_stats`)
+
+
+def detection_fields(found) -> tuple[Any, ...]:
+    """Everything a `Detection` holds, for comparing two."""
+    return (found.fs, found.units, found.samples, found.n_blocks, found.cap,
+            found.first_non_finite, found.first_time, found.block_size, found.metadata,
+            found.rails.level.tolist(), found.rails.count.tolist(), found.rails.m2.tolist())
+
+
+def assert_sums_as_chunks(p: Path, windows=(0.25, 1.0, 10.0)) -> int:
+    """The detector's table of `p` from the block sums equals the one from the compiled
+    decoder's chunks (and from the numpy decoder's), to the bit; returns the blocks."""
+    from dataclasses import replace
+
+    from accelcal import still
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        stream = cwa.scan_cwa(p, chunk_size=4321)
+        assert hasattr(stream.open_chunks, "blocks")
+        chunked = replace(stream, open_chunks=lambda: stream.open_chunks())  # no .blocks
+        reference = cwa._scan(ScanStart.of(p, 10**6, None), native=False)
+        for window in windows:
+            got, want = still.detect(stream, window=window), still.detect(chunked, window=window)
+            ref = still.detect(reference, window=window)
+            assert detection_fields(got)[:8] == detection_fields(want)[:8]
+            assert detection_fields(got)[9:] == detection_fields(want)[9:]
+            assert got.metadata == {**want.metadata, "reader": got.metadata["reader"]}
+            for other in (want, ref):
+                assert got.blocks.keys() == other.blocks.keys()
+                for name, a in got.blocks.items():
+                    b = other.blocks[name]
+                    assert a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True), name
+    return got.n_blocks
+
+
+@pytest.fixture(params=["one thread", "small batches on threads"])
+def sums_setting(request, monkeypatch):
+    if request.param != "one thread":  # batches shorter than a block, cut anywhere
+        monkeypatch.setattr(cwa, "_NATIVE_BATCH_BLOCKS", 3)
+        monkeypatch.setattr(cwa, "_PARALLEL_SAMPLES", 1)
+        monkeypatch.setenv("ACCELCAL_THREADS", "3")
+    else:
+        monkeypatch.setenv("ACCELCAL_THREADS", "1")
+    return request.param
+
+
+@needs_real
+@pytest.mark.parametrize("rel", CWA_FILES)
+def test_cwa_block_sums_real_files(rel, sums_setting):
+    assert assert_sums_as_chunks(real(rel)) > 0
+
+
+@pytest.mark.parametrize("fs", [12.5, 100.0])
+def test_cwa_block_sums_simulated(tmp_path, fs, sums_setting):
+    windows = (1.0, 10.0) if fs < 32 else (0.25, 1.0, 10.0)
+    assert assert_sums_as_chunks(sim_cwa(tmp_path / "sim.cwa", fs=fs, hours=0.05),
+                                 windows) > 0
+
+
+@pytest.mark.parametrize("how", ["checksum", "magic", "date", "zeros", "partial block",
+                                 "temperature", "fraction", "short block"])
+def test_cwa_block_sums_damaged(tmp_path, how):
+    p = tmp_path / "damaged.cwa"
+    p.write_bytes(damage_field(sim_cwa(tmp_path / "sim.cwa").read_bytes(), how,
+                               np.random.default_rng(2)))
+    if compiled_cwa(p):
+        assert assert_sums_as_chunks(p, windows=(1.0,)) > 0
+
+
+def test_cwa_block_sums_refuse_bad_arguments():
+    raw = np.zeros((1, cwa.BLOCK_SIZE), np.uint8)
+    one = np.zeros(1, np.int64)
+    cols = [np.empty((4, 3)) for _ in range(4)] + [np.empty(4) for _ in range(3)]
+    args = (raw, one, one, np.array([81]), one, np.zeros(2), np.zeros(2), 0, 3, 10_000_000,
+            1 / 256)
+    with pytest.raises(ValueError, match="count"):  # 81 samples: more than a block holds
+        _kernels.cwa_stats(*args, 25, 0, 3, True, True, np.zeros(20), np.zeros(20), *cols)
+    args = (*args[:3], np.array([40]), *args[4:])
+    with pytest.raises(ValueError, match="end within"):  # blocks beyond the samples
+        _kernels.cwa_stats(*args, 25, 0, 3, True, True, np.zeros(20), np.zeros(20), *cols)
+    with pytest.raises(ValueError, match="carry_in"):  # no partial sums for a cut block
+        _kernels.cwa_stats(raw, one, one, np.array([40]), np.array([10]), np.zeros(2),
+                           np.zeros(2), 0, 3, 10_000_000, 1 / 256, 25, 0, 1, True, False,
+                           np.zeros(20), np.zeros(20), *cols)

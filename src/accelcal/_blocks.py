@@ -113,37 +113,68 @@ class _Blocks:
             r1 = r0 + -(-len(acc) // self.size)
             _block_stats(acc, self.size, *(c[r0:r1] for c in stats))
             r0 = r1
-        if self.out_of_range is None:
-            self._check_range(cols["lo"], cols["hi"], offset - first * self.size)
-        # flat, motion and rail tests; the kept blocks' statistics go straight to the table
-        self._reserve(nb)
-        t, u = self.table, slice(self.used, self.used + nb)
-        k, bad = _kernels.block_keep(*stats, nb, motion_bound(self.cap, self.size),
-                                     self.rails.level, self.rails.count, self.rails.m2,
-                                     t["mean"][u], t["m2"][u], t["lo"][u], t["hi"][u],
-                                     t["flat"][u], cols["rows"])
-        rows = cols["rows"][:k]
-        spread, m2 = t["spread"][self.used:self.used + k], cols["m2"]  # one column at a time:
-        np.fmax(m2[rows, 0], m2[rows, 1], out=spread)  # a tenth of a row-wise reduce's time
-        np.fmax(spread, m2[rows, 2], out=spread)
         base = offset - first * self.size  # sample number of block 0
         m = first * self.size + len(rec)  # samples in the blocks
+        k, bad, rows, n, kept = self._keep(stats, cols["rows"], nb, base, m)
         if bad >= 0 and self.first_non_finite is None:
             acc = parts[0].acc if bad < first else rec.acc
             b0 = bad * self.size if bad < first else (bad - first) * self.size
             ok = np.isfinite(acc[b0:b0 + self.size]).all(axis=1)
             self.first_non_finite = base + bad * self.size + int(np.argmin(ok))
+        t = self.table
+        self._times(parts, first, rows, n, base, rec.fs, t["t0"][kept], t["t1"][kept])
+        t["temp"][kept] = self._block_values(parts, "temperature", nb, rows)
+        t["pose"][kept] = self._block_values(parts, "pose", nb, rows)
+        self.count += nb
+        self.used += k
+
+    def add_sums(self, sums: Any) -> None:
+        """Add blocks whose sums a compiled decoder made from a device file's own bytes
+        (`accelcal.io.cwa.BlockSums`: statistics, times and temperatures per block, the
+        first being block ``sums.first`` of the recording): the table, rails and checks
+        `add` would make of the same samples, to the bit. Their samples are finite."""
+        nb, base = sums.nb, sums.first * self.size
+        if nb == 0:
+            return
+        stats = (sums.mean, sums.m2, sums.lo, sums.hi)
+        rows_out = self._scratch(nb)["rows"]
+        k, bad, rows, n, kept = self._keep(stats, rows_out, nb, base, sums.m)
+        if bad >= 0:  # a decoder's samples are finite: a damaged decoder, not a recording
+            raise RuntimeError(f"non-finite block sums from the decoder at block {bad}")
+        t = self.table
+        t0 = sums.t0[rows]
+        t["t0"][kept] = t0
+        t["t1"][kept] = sums.tl[rows] - t0
+        t["temp"][kept] = sums.temp[rows]
+        t["pose"][kept] = -1
+        self.count += nb
+        self.used += k
+
+    def _keep(self, stats: tuple[np.ndarray, ...], rows_out: np.ndarray, nb: int, base: int,
+              m: int) -> tuple[int, int, np.ndarray, np.ndarray, slice]:
+        """The range check, the flat, motion and rail tests of `nb` blocks' statistics
+        (block 0 starting at sample `base`, `m` samples in all); the kept blocks' statistics
+        go straight to the table, with their spread, count and place. Returns how many were
+        kept, the first non-finite block (-1: none), their rows, counts and table rows."""
+        if self.out_of_range is None:
+            self._check_range(stats[2], stats[3], base)
+        self._reserve(nb)
+        t, u = self.table, slice(self.used, self.used + nb)
+        k, bad = _kernels.block_keep(*stats, nb, motion_bound(self.cap, self.size),
+                                     self.rails.level, self.rails.count, self.rails.m2,
+                                     t["mean"][u], t["m2"][u], t["lo"][u], t["hi"][u],
+                                     t["flat"][u], rows_out)
+        rows = rows_out[:k]
+        spread, m2 = t["spread"][self.used:self.used + k], stats[1]  # one column at a time:
+        np.fmax(m2[rows, 0], m2[rows, 1], out=spread)  # a tenth of a row-wise reduce's time
+        np.fmax(spread, m2[rows, 2], out=spread)
         kept = slice(self.used, self.used + k)
         n = t["n"][kept]
         n[:] = self.size
         if k and rows[-1] == nb - 1:
             n[-1] = m - (nb - 1) * self.size
         np.add(rows, self.count, out=t["idx"][kept])
-        self._times(parts, first, rows, n, base, rec.fs, t["t0"][kept], t["t1"][kept])
-        t["temp"][kept] = self._block_values(parts, "temperature", nb, rows)
-        t["pose"][kept] = self._block_values(parts, "pose", nb, rows)
-        self.count += nb
-        self.used += k
+        return k, bad, rows, n, kept
 
     def _check_range(self, lo: np.ndarray, hi: np.ndarray, base: int) -> None:
         """Note the first block whose extremes lie beyond any sensor's range (`MAX_RAW`;

@@ -979,6 +979,236 @@ done:
     return result;
 }
 
+/* cwa_stats(raw, idx, first_ns, count, begin, anchor, temp, packed, axes, nps, scale, size,
+ *           g_a, g_z, tail, flush, carry_in, carry_out, mean, m2, lo, hi, t0, tl, tmean)
+ *     -> rows
+ *
+ * The detector's block sums straight from .cwa blocks, with no array of samples: what
+ * cwa_decode (acc in float32 g, time, temperature) followed by block_stats and block_mean
+ * give, to the bit (the same operations in the same order on each sample's values).
+ * The k valid blocks raw[idx[b]] (idx, first_ns, count, begin: k int64, begin the sample
+ * number of each block's first sample in the recording, consecutive; anchor, temp: k + 1
+ * float64, as cwa_decode's) hold the samples [B0, B1) = [begin[0], begin[k-1] + count[k-1]).
+ * Detector block g holds the samples [g * size, (g + 1) * size). For every g in [g_a, g_z)
+ * (which must end in [B0, B1]) the block's mean, m2, lo, hi (3 float64 each, as
+ * block_stats), the time of its first and last sample (t0, tl) and the mean of its finite
+ * temperatures (tmean) go to row g - g_a of the outputs. A block begun before B0 continues
+ * the partial sums `carry_in` (CWA_CARRY float64, from the call that read the samples
+ * before); with `tail`, the samples from max(g_z * size, B0) to B1 are summed into
+ * `carry_out`, and with `flush` those partial sums (when they hold samples) are a row of
+ * their own (g - g_a = g_z - g_a: the recording's last, short block). Returns the rows
+ * written.
+ */
+#define CWA_CARRY 20  /* n, t0, tl, temperature sum and count, then ref, s1, s2, mn, mx x 3 */
+
+static inline void
+carry_put(double *const out[4], const double *S, Py_ssize_t r, double *t0, double *tl,
+          double *tmean)
+{
+    for (int j = 0; j < 3; j++) {
+        const double *a = S + 5 + 5 * j;
+        put_stats(out, 3 * r + j, S[0], a[0], a[1], a[2], a[3], a[4]);
+    }
+    t0[r] = S[1];
+    tl[r] = S[2];
+    tmean[r] = S[4] ? S[3] / S[4] : NAN;
+}
+
+static PyObject *
+cwa_stats(PyObject *self, PyObject *args)
+{
+    Py_buffer v[7], cin_v, cout_v, o[7];
+    int packed, axes, tail, flush;
+    long long nps;
+    double scale;
+    Py_ssize_t size, g_a, g_z;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*iiLdnnnppy*w*w*w*w*w*w*w*w*", &v[0], &v[1],
+                          &v[2], &v[3], &v[4], &v[5], &v[6], &packed, &axes, &nps, &scale,
+                          &size, &g_a, &g_z, &tail, &flush, &cin_v, &cout_v, &o[0], &o[1],
+                          &o[2], &o[3], &o[4], &o[5], &o[6]))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t k = v[1].len / (Py_ssize_t)sizeof(int64_t);
+    Py_ssize_t blocks = v[0].len / CWA_BLOCK;
+    if (!holds_items(&v[2], k, (Py_ssize_t)sizeof(int64_t), "first_ns") ||
+        !holds_items(&v[3], k, (Py_ssize_t)sizeof(int64_t), "count") ||
+        !holds_items(&v[4], k, (Py_ssize_t)sizeof(int64_t), "begin") ||
+        !holds(&v[5], k + 1, "anchor") || !holds(&v[6], k + 1, "temp") ||
+        !holds(&cin_v, CWA_CARRY, "carry_in") || !holds(&cout_v, CWA_CARRY, "carry_out"))
+        goto done;
+    if (k < 1 || size < 1 || g_a < 0 || g_z < g_a || !(packed || axes >= 3) || axes > 15 ||
+        nps < 1) {
+        PyErr_SetString(PyExc_ValueError, "need k >= 1 blocks, size >= 1, 0 <= g_a <= g_z, "
+                        "packed samples or 3 to 15 axes, and nps >= 1");
+        goto done;
+    }
+    const int64_t *idx = (const int64_t *)v[1].buf, *first = (const int64_t *)v[2].buf;
+    const int64_t *count = (const int64_t *)v[3].buf, *begin = (const int64_t *)v[4].buf;
+    const double *anchor = (const double *)v[5].buf, *temp = (const double *)v[6].buf;
+    Py_ssize_t per_block = packed ? 120 : 240 / axes;
+    for (Py_ssize_t b = 0; b < k; b++) {
+        if (idx[b] < 0 || idx[b] >= blocks || count[b] < 0 || count[b] > per_block ||
+            begin[b] < 0 || (b && begin[b] != begin[b - 1] + count[b - 1])) {
+            PyErr_Format(PyExc_ValueError, "block %zd: index %lld of %zd, count %lld of %zd "
+                         "or first sample %lld out of place", b, (long long)idx[b], blocks,
+                         (long long)count[b], per_block, (long long)begin[b]);
+            goto done;
+        }
+    }
+    const int64_t B0 = begin[0], B1 = begin[k - 1] + count[k - 1];
+    if (g_z > (PY_SSIZE_T_MAX - 1) / size || (int64_t)g_z * size > B1 ||
+        (g_z > g_a && (int64_t)(g_a + 1) * size <= B0) || (!tail && flush)) {
+        PyErr_SetString(PyExc_ValueError, "blocks [g_a, g_z) must end within the samples; "
+                        "flush needs tail");
+        goto done;
+    }
+    Py_ssize_t rows = g_z - g_a + (flush ? 1 : 0);
+    for (int i = 0; i < 4; i++)
+        if (!holds(&o[i], 3 * rows, "mean, m2, lo and hi"))
+            goto done;
+    for (int i = 4; i < 7; i++)
+        if (!holds(&o[i], rows, "t0, tl and tmean"))
+            goto done;
+    const double *cin = (const double *)cin_v.buf;
+    double *cout = (double *)cout_v.buf;
+    double *const out[4] = {(double *)o[0].buf, (double *)o[1].buf, (double *)o[2].buf,
+                            (double *)o[3].buf};
+    double *t0o = (double *)o[4].buf, *tlo = (double *)o[5].buf, *tmo = (double *)o[6].buf;
+    const int64_t s_lo = g_z > g_a ? ((int64_t)g_a * size > B0 ? (int64_t)g_a * size : B0)
+                                   : ((int64_t)g_z * size > B0 ? (int64_t)g_z * size : B0);
+    const int64_t s_hi = tail ? B1 : (int64_t)g_z * size;
+    double S[CWA_CARRY];
+    if (s_lo % size != 0) {  /* a block begun before: its partial sums */
+        if (cin[0] != (double)(s_lo % size)) {
+            PyErr_Format(PyExc_ValueError, "carry_in holds %g samples, the block before "
+                         "sample %lld has %lld", cin[0], (long long)s_lo,
+                         (long long)(s_lo % size));
+            goto done;
+        }
+        memcpy(S, cin, sizeof S);
+    } else {
+        S[0] = 0.0;
+    }
+    Py_ssize_t emitted = 0;
+
+    Py_BEGIN_ALLOW_THREADS
+    /* the first block holding sample s_lo */
+    Py_ssize_t lo_b = 0, hi_b = k - 1;
+    while (lo_b < hi_b) {
+        Py_ssize_t mid = lo_b + (hi_b - lo_b) / 2;
+        if (begin[mid] + count[mid] <= s_lo)
+            lo_b = mid + 1;
+        else
+            hi_b = mid;
+    }
+    const int first_axis = axes >= 6 ? 3 : 0;
+    const size_t step = packed ? 4 : 2 * (size_t)axes;
+    const float fscale = (float)scale;
+    int64_t s = s_lo;
+    /* samples left in the block being summed; its row */
+    int64_t left = size - s_lo % size;
+    Py_ssize_t row = (Py_ssize_t)(s_lo / size - g_a);
+    double n = S[0], ts = S[3], tc = S[4];
+    double ref[3], s1[3], s2[3], mn[3], mx[3];
+    for (int a = 0; a < 3; a++) {
+        const double *A = S + 5 + 5 * a;
+        ref[a] = A[0], s1[a] = A[1], s2[a] = A[2], mn[a] = A[3], mx[a] = A[4];
+    }
+    for (Py_ssize_t c = lo_b; c < k && s < s_hi; c++) {
+        const int64_t j0 = s - begin[c];
+        const int64_t j1 = s_hi - begin[c] < count[c] ? s_hi - begin[c] : count[c];
+        if (j0 >= j1)
+            continue;
+        const unsigned char *smp = (const unsigned char *)v[0].buf + (size_t)idx[c] * CWA_BLOCK
+                                   + 30;
+        const double a0 = anchor[c], a1 = anchor[c + 1], tt0 = temp[c], tt1 = temp[c + 1];
+        const double slope = isnan(a1) ? 0.0 : (tt1 - tt0) / (a1 - a0);
+        /* slope * (t - a0) + tt0 is tt0 itself where the slope is 0 and t finite (the
+         * product is a zero, tt0 + a zero is tt0 unless tt0 is -0.0) */
+        const int flat = slope == 0.0 && tt0 != 0.0;
+        const int good = isfinite(tt0);
+        const int64_t f0 = first[c];
+        for (int64_t j = j0; j < j1; j++, s++) {
+            float x[3];
+            if (packed) {
+                uint32_t w = le32(smp + 4 * j), e = w >> 30;
+                for (int a = 0; a < 3; a++) {
+                    int32_t q = (int32_t)((w >> (10 * a)) & 0x3FF);
+                    x[a] = (float)((q >= 0x200 ? q - 0x400 : q) * (1 << e)) * fscale;
+                }
+            } else {
+                for (int a = 0; a < 3; a++)
+                    x[a] = (float)i16le(smp + step * j + 2 * (first_axis + a)) * fscale;
+            }
+            if (n == 0.0) {
+                S[1] = (double)(f0 + j * nps) / 1e9;
+                ts = tc = 0.0;
+                for (int a = 0; a < 3; a++) {
+                    ref[a] = mn[a] = mx[a] = (double)x[a];
+                    s1[a] = s2[a] = 0.0;
+                }
+            }
+            for (int a = 0; a < 3; a++) {
+                double xv = (double)x[a], d = xv - ref[a];
+                s1[a] += d;
+                s2[a] += d * d;
+                mn[a] = xv < mn[a] ? xv : mn[a];
+                mx[a] = xv > mx[a] ? xv : mx[a];
+            }
+            if (flat) {
+                if (good) {
+                    ts += tt0;
+                    tc += 1.0;
+                }
+            } else {
+                double t = (double)(f0 + j * nps) / 1e9, tv = slope * (t - a0) + tt0;
+                if (isfinite(tv)) {
+                    ts += tv;
+                    tc += 1.0;
+                }
+            }
+            n += 1.0;
+            if (--left == 0) {
+                S[0] = n, S[2] = (double)(f0 + j * nps) / 1e9, S[3] = ts, S[4] = tc;
+                for (int a = 0; a < 3; a++) {
+                    double *A = S + 5 + 5 * a;
+                    A[0] = ref[a], A[1] = s1[a], A[2] = s2[a], A[3] = mn[a], A[4] = mx[a];
+                }
+                carry_put(out, S, row++, t0o, tlo, tmo);
+                emitted++;
+                n = 0.0;
+                left = size;
+            }
+        }
+        if (n > 0.0 && s == s_hi)  /* the last sample summed: the partial block's end */
+            S[2] = (double)(f0 + (j1 - 1) * nps) / 1e9;
+    }
+    S[0] = n, S[3] = ts, S[4] = tc;
+    for (int a = 0; a < 3; a++) {
+        double *A = S + 5 + 5 * a;
+        A[0] = ref[a], A[1] = s1[a], A[2] = s2[a], A[3] = mn[a], A[4] = mx[a];
+    }
+    if (tail) {
+        if (flush && S[0] > 0.0) {
+            carry_put(out, S, g_z - g_a, t0o, tlo, tmo);
+            emitted++;
+            S[0] = 0.0;
+        }
+        memcpy(cout, S, sizeof S);
+    }
+    Py_END_ALLOW_THREADS
+
+    result = PyLong_FromSsize_t(emitted);
+done:
+    for (int i = 0; i < 7; i++) {
+        PyBuffer_Release(&v[i]);
+        PyBuffer_Release(&o[i]);
+    }
+    PyBuffer_Release(&cin_v);
+    PyBuffer_Release(&cout_v);
+    return result;
+}
+
 /* ---------------------------------------------------------------------------------------
  * GENEActiv .bin pages: text, 10 lines a page ("Recorded Data", "Device Unique Serial
  * Code:", "Sequence Number:", "Page Time:YYYY-MM-DD HH:MM:SS:mmm", "Unassigned:",
@@ -1400,6 +1630,10 @@ static PyMethodDef methods[] = {
     {"cwa_decode", cwa_decode, METH_VARARGS,
      "cwa_decode(raw, idx, first_ns, count, pos, anchor, temp, packed, axes, nps, scale, "
      "unit, gyro_scale, acc, time, temperature, gyro): the samples of .cwa blocks."},
+    {"cwa_stats", cwa_stats, METH_VARARGS,
+     "cwa_stats(raw, idx, first_ns, count, begin, anchor, temp, packed, axes, nps, scale, "
+     "size, g_a, g_z, tail, flush, carry_in, carry_out, mean, m2, lo, hi, t0, tl, tmean) "
+     "-> rows: the detector's block sums of .cwa blocks, with no array of samples."},
     {"bin_pages", bin_pages, METH_VARARGS,
      "bin_pages(text, page_ns, temp, freq, data) -> k: the GENEActiv pages of text in the "
      "usual layout (-1: not that layout)."},

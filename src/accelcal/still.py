@@ -96,6 +96,9 @@ def _block_size(window: float, fs: float, per_window: int = _BLOCKS_PER_WINDOW) 
 def _collect_blocks(chunks: Iterable[Recording], window: float, per_window: int, progress,
                     threshold: float | None = None) -> tuple:
     _threads()  # a bad ACCELCAL_THREADS is refused whatever the recording's length
+    sums_of = getattr(getattr(chunks, "open_chunks", None), "blocks", None)
+    if sums_of is not None and chunks.units != "unknown" and chunks.n_samples:
+        return _collect_sums(chunks, sums_of, window, per_window, progress, threshold)
     blocks: _Blocks | None = None
     carry: Recording | None = None  # samples short of a whole block, from the last chunk
     fs = units = None
@@ -138,6 +141,33 @@ def _collect_blocks(chunks: Iterable[Recording], window: float, per_window: int,
     if carry is not None:
         blocks.add(carry, total)
         total += len(carry)
+    return blocks, fs, units, total, metadata, first_time
+
+
+def _collect_sums(stream: RecordingStream, sums_of, window: float, per_window: int,
+                  progress, threshold: float | None) -> tuple:
+    """`_collect_blocks` of a reader that sums the blocks itself (a compiled device
+    decoder: ``stream.open_chunks.blocks(size)`` yields `accelcal.io.cwa.BlockSums`): the
+    same table, to the bit, with no samples in memory."""
+    fs, units = stream.fs, stream.units
+    size = _block_size(window, fs, per_window)
+    n_samples = int(stream.n_samples)
+    blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=-(-n_samples // size))
+    total = 0
+    first_time: float | None = None
+    metadata: dict[str, Any] = {}
+    for sums in sums_of(size):
+        if not metadata:
+            metadata = dict(sums.metadata)  # as the first chunk's
+        if first_time is None and sums.nb:
+            first_time = float(sums.t0[0]) if np.isfinite(sums.t0[0]) else None
+        blocks.add_sums(sums)
+        end = sums.first * size + sums.m
+        if progress is not None and end > total:
+            progress(end - total)
+        total = max(total, end)
+    if blocks.count == 0:
+        raise InputError("the recording holds no samples")
     return blocks, fs, units, total, metadata, first_time
 
 

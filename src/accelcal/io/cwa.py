@@ -47,6 +47,13 @@ the kernel threads straight into each chunk's arrays (acceleration in float32 wh
 the counts times a power of two, exact), with no Python per block. The numpy decoder, the
 reference it is tested against sample for sample (``tests/test_io_compiled.py``), reads
 the others (blocks written twice, out of order, or without samples).
+
+For the still detector the compiled decoder goes one step further (``cwa_stats``,
+`_native_blocks`): it sums each detector block straight from the file's bytes (mean,
+squared deviations, extremes, first and last time, mean temperature), with no float32
+copy of the samples and no per-sample time or temperature in memory, on the kernel threads;
+``RecordingStream.open_chunks.blocks(size)`` offers it, and the detector's table is the
+one the chunks would give, to the bit (``tests/test_io_compiled.py``).
 """
 
 from __future__ import annotations
@@ -201,6 +208,9 @@ def _scan(start: ScanStart, *, native: bool) -> RecordingStream:
         pieces = _with_temperature(in_time_order(p, "data block", decoded))
         return _rechunk(pieces, start.size, fs, start.units, start.scale, meta, n_samples)
 
+    if native and start.scale == 1.0 and hasattr(_kernels, "cwa_stats"):
+        # the still detector's pass: block sums straight from the blocks (`_native_blocks`)
+        open_chunks.blocks = lambda size: _native_blocks(p, params, meta, n_samples, size)
     return RecordingStream(
         open_chunks=open_chunks, fs=fs, units=start.units, metadata=meta, n_samples=n_samples
     )
@@ -705,3 +715,111 @@ def _native_chunks(p: Path, params: _Params, start: ScanStart, meta: dict[str, A
     if pending is not None:
         yield from filler.add(*pending[1:], (np.nan, np.nan))
     yield from filler.finish()
+
+
+# --------------------------------------------------------------------------------------
+# the compiled decoder feeding the still detector: block sums, no array of samples
+
+
+@dataclass
+class BlockSums:
+    """The detector's sums of `nb` consecutive blocks of `size` samples (the last of a
+    recording may be shorter), the first being block `first` of the recording: per block
+    the mean, squared deviations, minimum and maximum per axis ((nb, 3) float64, as
+    `accelcal._kernels.block_stats` gives them), the times of its first and last sample
+    and its mean temperature ((nb,) float64), `m` the samples they hold, and the metadata a
+    chunk starting there would have. The arrays are reused for the next batch."""
+
+    metadata: dict[str, Any]
+    first: int
+    nb: int
+    m: int
+    mean: np.ndarray
+    m2: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    t0: np.ndarray
+    tl: np.ndarray
+    temp: np.ndarray
+
+
+def _native_blocks(p: Path, params: _Params, meta: dict[str, Any], expected: int,
+                   size: int) -> Iterator[BlockSums]:
+    """One pass of the compiled decoder straight into the still detector's block sums
+    (`_kernels.cwa_stats`): what `_native_chunks` (in g) followed by the detector's block
+    kernels give, to the bit, with no samples, times or temperatures written to memory.
+    Batches of blocks are read into two buffers in turn, each summed once the next valid
+    block is known (its anchor bounds the temperature of the batch's last block), on the
+    kernel threads, each thread its own blocks; a block cut by the end of a batch is
+    carried to the next as partial sums."""
+    batch = _NATIVE_BATCH_BLOCKS
+    buffers = [np.empty(batch * BLOCK_SIZE, dtype=np.uint8) for _ in range(2)]
+    rows = batch * params.max_samples // size + 2
+    cols = [np.empty((rows, 3)) for _ in range(4)] + [np.empty(rows) for _ in range(3)]
+    carries = [np.zeros(_CARRY) for _ in range(2)]  # in, out: swapped batch after batch
+    fixed = (int(params.packed), params.num_axes, params.nanos_per_sample,
+             params.accel_scale, size)
+    done = 0  # samples summed so far
+    pending: tuple[int, np.ndarray, _Kept] | None = None
+    last = -math.inf
+
+    def sums(raw: np.ndarray, kept: _Kept, nxt: tuple[float, float], final: bool
+             ) -> BlockSums | None:
+        nonlocal done, carries
+        anchor, temp = np.append(kept.anchor, nxt[0]), np.append(kept.temp, nxt[1])
+        begin = done + np.cumsum(kept.count) - kept.count
+        end = done + int(kept.count.sum())
+        g_a, g_z = done // size, end // size  # blocks [g_a, g_z) end in this batch
+        n = g_z - g_a
+        cin, cout = carries
+
+        def part(a: int, z: int) -> None:
+            # the blocks [g_a + a, g_a + z): the cwa blocks that hold their samples
+            lo = int(np.searchsorted(begin + kept.count, max((g_a + a) * size, done),
+                                     side="right"))
+            hi = int(np.searchsorted(begin, (g_a + z) * size if z < n else end, side="left"))
+            hi = max(hi, lo + 1)
+            u = slice(lo, hi)
+            _kernels.cwa_stats(raw, kept.idx[u], kept.first_ns[u], kept.count[u], begin[u],
+                               anchor[lo:hi + 1], temp[lo:hi + 1], *fixed, g_a + a, g_a + z,
+                               z == n, final and z == n, cin, cout,
+                               *(c[a:] for c in cols))
+
+        if n:
+            in_parts(n, part, n * size >= _PARALLEL_SAMPLES)
+        else:  # the whole batch within one block
+            part(0, 0)
+        carries = [cout, cin]
+        rows_out = n + (1 if final and end > g_z * size else 0)
+        m = min(end, (g_a + rows_out) * size) - g_a * size
+        done = end
+        return BlockSums({**meta, "chunk_start": g_a * size}, g_a, rows_out, m,
+                         *(c[:rows_out] for c in cols))
+
+    with p.open("rb") as f:
+        f.seek(HEADER_SIZE)
+        end_of_file = False
+        while not end_of_file:
+            which = 1 - pending[0] if pending is not None else 0
+            got = _readinto(f, buffers[which]) // BLOCK_SIZE * BLOCK_SIZE
+            end_of_file = got < buffers[which].size
+            raw = buffers[which][:got].reshape(-1, BLOCK_SIZE)
+            kept = None
+            ok, sec = _check(raw)
+            if ok.any():
+                kept, forward, last = _kept_blocks(raw, ok, sec, params, last)
+                if not forward:
+                    raise InputError(f"{p}: the file changed while it was read (its blocks "
+                                     "no longer run forward in time); read it again when the "
+                                     "device has finished writing")
+            if pending is not None and kept is not None:
+                yield sums(*pending[1:], (kept.anchor[0], kept.temp[0]), False)
+                pending = None
+            if kept is not None:
+                pending = (which, raw, kept)
+    if pending is not None:
+        yield sums(*pending[1:], (np.nan, np.nan), True)
+
+
+_CARRY = 20  # the partial sums of a block cut by the end of a batch (`cwa_stats`)
+_PARALLEL_SAMPLES = 1 << 16  # batches of at least this many samples are summed on threads
