@@ -257,7 +257,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     data: Any = args.input
     update, close = None, (lambda: None)
     if not args.points:
-        data = to_stream(args.input, **read_keywords(args))
+        data = getattr(args, "opened_stream", None)  # `_wants_gyro` opened it
+        if data is None:
+            data = to_stream(args.input, **read_keywords(args))
         digest = sha256_soon(args.input)
         update, close = progress(data.n_samples or data.n_estimate, "still periods")
     try:
@@ -343,6 +345,7 @@ def _wants_gyro(args: argparse.Namespace) -> bool:
     from ..pipeline import to_stream
 
     stream = to_stream(args.input, **read_keywords(args))
+    args.opened_stream = stream  # calibrate reads it (each pass starts afresh): one survey
     if "gyro_units" not in stream.metadata:  # the readers say so from the header: no read
         return False
     first = next(iter(stream), None)  # a topic may mark its rates absent: look
