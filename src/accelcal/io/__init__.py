@@ -19,8 +19,26 @@ from .._errors import InputError
 from ..recording import Recording, RecordingStream
 from ._formats import entry, input_format
 from .devices import DEVICE_SUFFIXES
-from .tables import POSE_NAMES, read_table, scan_table
-from .writers import TableWriter, output_format, write_table
+from .._units import POSE_NAMES
+
+# the tables' reader and the writers load pyarrow (a tenth of a second): on first use
+_LAZY = {"read_table": "tables", "scan_table": "tables", "TableWriter": "writers",
+         "output_format": "writers", "write_table": "writers"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
+
 
 __all__ = [
     "DEVICE_SUFFIXES",
@@ -119,6 +137,8 @@ def _read_table_mag(path: str | Path, *, columns: Columns = None,
     """The magnetometer of a table (`read_mag`'s reader of tables): its mx, my, mz columns,
     or the whole table when it holds the magnetometer alone."""
     from dataclasses import replace
+
+    from .tables import read_table
 
     rec = read_table(path, columns=columns, fs=fs)
     meta = dict(rec.metadata or {})

@@ -22,8 +22,24 @@ from ._columns import (
     time_hint,
 )
 from ._readers import check_chunk_size
-from ._sniff import Sniffed, sniff
-from ._source import is_number
+
+# `sniff` and `is_number` load the formats' table and pyarrow: on first use, not for a
+# chunk size's check
+_LAZY = {"Sniffed": "_sniff", "sniff": "_sniff", "is_number": "_source"}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __package__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
 
 __all__ = ["Columns", "Sniffed", "check_chunk_size", "check_units", "column_role",
            "gyro_units", "is_number", "resolve_columns", "sniff", "time_hint"]
