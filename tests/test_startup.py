@@ -36,16 +36,18 @@ import sys, threading
 from accelcal._preload import solver_soon
 assert "scipy.optimize" not in sys.modules
 solver_soon()
+short = sys.getswitchinterval()  # while the import runs (the GIL changes hands sooner)
 for t in threading.enumerate():
     if t.name == "accelcal-solver-import":
         t.join()
 solver_soon()  # loaded: no second thread
 print("scipy.optimize" in sys.modules,
-      any(t.name == "accelcal-solver-import" for t in threading.enumerate()))
+      any(t.name == "accelcal-solver-import" for t in threading.enumerate()),
+      short < 0.001, sys.getswitchinterval() == 0.005)
 """
 
 
 def test_the_solver_is_loaded_soon_on_a_thread_of_its_own():
     out = subprocess.run([sys.executable, "-c", _SOON], check=True, capture_output=True,
                          text=True).stdout.split()
-    assert out == ["True", "False"]
+    assert out == ["True", "False", "True", "True"]  # the switch interval restored

@@ -17,14 +17,28 @@ import threading
 __all__ = ["solver_soon"]
 
 
+# An import holds the GIL nearly throughout, and a thread that wants it back waits the
+# switch interval (5 ms by default) each time: the detector's pass wants it every few
+# milliseconds (its numpy calls and kernels release it), and beside the import ran several
+# times slower (0.6 s alone, 3.9 s beside a thread that holds the GIL, 0.9 s at 0.2 ms).
+_SWITCH_INTERVAL = 0.0002  # s, while the import runs
+
+
 def solver_soon() -> None:
-    """Start importing scipy.optimize on a daemon thread (nothing when it is loaded). A
+    """Start importing scipy.optimize on a daemon thread (nothing when it is loaded), with
+    a short switch interval until it is done (restored then, unless changed meanwhile). A
     failed import is left to the fit's own to report; a failed run does not wait for it."""
     if "scipy.optimize" not in sys.modules:
-        threading.Thread(target=_import_solver, daemon=True,
-                         name="accelcal-solver-import").start()
+        before = sys.getswitchinterval()
+        sys.setswitchinterval(min(before, _SWITCH_INTERVAL))
+        threading.Thread(target=_import_solver, args=(before, sys.getswitchinterval()),
+                         daemon=True, name="accelcal-solver-import").start()
 
 
-def _import_solver() -> None:
-    with contextlib.suppress(Exception):  # the fit imports it again and says why
-        import scipy.optimize  # noqa: F401
+def _import_solver(before: float, ours: float) -> None:
+    try:
+        with contextlib.suppress(Exception):  # the fit imports it again and says why
+            import scipy.optimize  # noqa: F401
+    finally:
+        if sys.getswitchinterval() == ours:
+            sys.setswitchinterval(before)

@@ -777,13 +777,17 @@ def _saturated(b, range_limit, rails: _Rails) -> np.ndarray:
     finite = np.all(np.isfinite(b["m2"]), axis=1)
     if not several.any() or not finite.any():
         return np.zeros(len(b["hi"]), dtype=bool)
-    quiet = np.tile(np.median(b["m2"][finite], axis=0), 2)  # per axis, of the kept blocks
+    m2 = b["m2"] if finite.all() else b["m2"][finite]  # (no copy when all are finite)
+    quiet = np.tile(np.median(m2, axis=0), 2)  # per axis, of the kept blocks
     rail = several & (rails.m2 > _RAIL_MOTION * quiet)
     if not rail.any():  # no rail (the usual case): nothing to compare
         return np.zeros(len(b["hi"]), dtype=bool)
-    on_hi = (b["hi"] >= rails.hi.astype(np.float32)) & rail[:3]
-    on_lo = (b["lo"] <= rails.lo.astype(np.float32)) & rail[3:]
-    return np.any(on_hi | on_lo, axis=1)
+    out = np.zeros(len(b["hi"]), dtype=bool)
+    level = rails.level.astype(np.float32)
+    for r in np.flatnonzero(rail):  # the axes with a rail only (one or two, of six)
+        col = b["hi"][:, r] if r < 3 else b["lo"][:, r - 3]
+        out |= col >= level[r] if r < 3 else col <= level[r]
+    return out
 
 
 def _empty(units, thr, info) -> StillPeriods:
