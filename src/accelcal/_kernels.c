@@ -1087,7 +1087,7 @@ cwa_stats(PyObject *self, PyObject *args)
         }
         memcpy(S, cin, sizeof S);
     } else {
-        S[0] = 0.0;
+        memset(S, 0, sizeof S);
     }
     Py_ssize_t emitted = 0;
 
@@ -1108,7 +1108,8 @@ cwa_stats(PyObject *self, PyObject *args)
     /* samples left in the block being summed; its row */
     int64_t left = size - s_lo % size;
     Py_ssize_t row = (Py_ssize_t)(s_lo / size - g_a);
-    double n = S[0], ts = S[3], tc = S[4];
+    int64_t n = (int64_t)S[0], tc = (int64_t)S[4];  /* counts: integers (exact in the carry) */
+    double ts = S[3];
     double ref[3], s1[3], s2[3], mn[3], mx[3];
     for (int a = 0; a < 3; a++) {
         const double *A = S + 5 + 5 * a;
@@ -1140,9 +1141,9 @@ cwa_stats(PyObject *self, PyObject *args)
                 for (int a = 0; a < 3; a++)
                     x[a] = (float)i16le(smp + step * j + 2 * (first_axis + a)) * fscale;
             }
-            if (n == 0.0) {
+            if (n == 0) {
                 S[1] = (double)(f0 + j * nps) / 1e9;
-                ts = tc = 0.0;
+                ts = 0.0, tc = 0;
                 for (int a = 0; a < 3; a++) {
                     ref[a] = mn[a] = mx[a] = (double)x[a];
                     s1[a] = s2[a] = 0.0;
@@ -1158,32 +1159,33 @@ cwa_stats(PyObject *self, PyObject *args)
             if (flat) {
                 if (good) {
                     ts += tt0;
-                    tc += 1.0;
+                    tc++;
                 }
             } else {
                 double t = (double)(f0 + j * nps) / 1e9, tv = slope * (t - a0) + tt0;
                 if (isfinite(tv)) {
                     ts += tv;
-                    tc += 1.0;
+                    tc++;
                 }
             }
-            n += 1.0;
+            n++;
             if (--left == 0) {
-                S[0] = n, S[2] = (double)(f0 + j * nps) / 1e9, S[3] = ts, S[4] = tc;
+                S[0] = (double)n, S[2] = (double)(f0 + j * nps) / 1e9;
+                S[3] = ts, S[4] = (double)tc;
                 for (int a = 0; a < 3; a++) {
                     double *A = S + 5 + 5 * a;
                     A[0] = ref[a], A[1] = s1[a], A[2] = s2[a], A[3] = mn[a], A[4] = mx[a];
                 }
                 carry_put(out, S, row++, t0o, tlo, tmo);
                 emitted++;
-                n = 0.0;
+                n = 0;
                 left = size;
             }
         }
-        if (n > 0.0 && s == s_hi)  /* the last sample summed: the partial block's end */
+        if (n > 0 && s == s_hi)  /* the last sample summed: the partial block's end */
             S[2] = (double)(f0 + (j1 - 1) * nps) / 1e9;
     }
-    S[0] = n, S[3] = ts, S[4] = tc;
+    S[0] = (double)n, S[3] = ts, S[4] = (double)tc;
     for (int a = 0; a < 3; a++) {
         double *A = S + 5 + 5 * a;
         A[0] = ref[a], A[1] = s1[a], A[2] = s2[a], A[3] = mn[a], A[4] = mx[a];
