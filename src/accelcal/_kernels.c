@@ -18,6 +18,9 @@
 #include <math.h>
 #include <stdint.h>
 #include <string.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 /* Check that a buffer holds at least `count` items of `itemsize` bytes (by division, so
  * that no product can overflow). */
@@ -1129,6 +1132,71 @@ cwa_stats(PyObject *self, PyObject *args)
         const int flat = slope == 0.0 && tt0 != 0.0;
         const int good = isfinite(tt0);
         const int64_t f0 = first[c];
+#if defined(__SSE2__)
+        if (!packed) {  /* x and y in one vector, z beside: the same operations, lane by lane */
+            const __m128 fs4 = _mm_set1_ps(fscale);
+            __m128d rxy = _mm_loadu_pd(ref), s1xy = _mm_loadu_pd(s1), s2xy = _mm_loadu_pd(s2);
+            __m128d mnxy = _mm_loadu_pd(mn), mxxy = _mm_loadu_pd(mx);
+            double rz = ref[2], s1z = s1[2], s2z = s2[2], mnz = mn[2], mxz = mx[2];
+            for (int64_t j = j0; j < j1; j++, s++) {
+                /* 4 int16 from the sample's x (the 4th lies in the block: never used) */
+                __m128i w = _mm_loadl_epi64((const __m128i *)(smp + step * j + 2 * first_axis));
+                __m128 f = _mm_mul_ps(_mm_cvtepi32_ps(_mm_srai_epi32(_mm_unpacklo_epi16(w, w),
+                                                                     16)), fs4);
+                __m128d xy = _mm_cvtps_pd(f);
+                double z = (double)_mm_cvtss_f32(_mm_movehl_ps(f, f));
+                if (n == 0) {
+                    S[1] = (double)(f0 + j * nps) / 1e9;
+                    ts = 0.0, tc = 0;
+                    rxy = mnxy = mxxy = xy;
+                    s1xy = s2xy = _mm_setzero_pd();
+                    rz = mnz = mxz = z;
+                    s1z = s2z = 0.0;
+                }
+                __m128d d = _mm_sub_pd(xy, rxy);
+                s1xy = _mm_add_pd(s1xy, d);
+                s2xy = _mm_add_pd(s2xy, _mm_mul_pd(d, d));
+                mnxy = _mm_min_pd(xy, mnxy);  /* xy < mn ? xy : mn, per lane */
+                mxxy = _mm_max_pd(xy, mxxy);
+                double dz = z - rz;
+                s1z += dz;
+                s2z += dz * dz;
+                mnz = z < mnz ? z : mnz;
+                mxz = z > mxz ? z : mxz;
+                if (flat) {
+                    if (good) {
+                        ts += tt0;
+                        tc++;
+                    }
+                } else {
+                    double t = (double)(f0 + j * nps) / 1e9, tv = slope * (t - a0) + tt0;
+                    if (isfinite(tv)) {
+                        ts += tv;
+                        tc++;
+                    }
+                }
+                n++;
+                if (--left == 0) {
+                    _mm_storeu_pd(ref, rxy), _mm_storeu_pd(s1, s1xy), _mm_storeu_pd(s2, s2xy);
+                    _mm_storeu_pd(mn, mnxy), _mm_storeu_pd(mx, mxxy);
+                    ref[2] = rz, s1[2] = s1z, s2[2] = s2z, mn[2] = mnz, mx[2] = mxz;
+                    S[0] = (double)n, S[2] = (double)(f0 + j * nps) / 1e9;
+                    S[3] = ts, S[4] = (double)tc;
+                    for (int a = 0; a < 3; a++) {
+                        double *A = S + 5 + 5 * a;
+                        A[0] = ref[a], A[1] = s1[a], A[2] = s2[a], A[3] = mn[a], A[4] = mx[a];
+                    }
+                    carry_put(out, S, row++, t0o, tlo, tmo);
+                    emitted++;
+                    n = 0;
+                    left = size;
+                }
+            }
+            _mm_storeu_pd(ref, rxy), _mm_storeu_pd(s1, s1xy), _mm_storeu_pd(s2, s2xy);
+            _mm_storeu_pd(mn, mnxy), _mm_storeu_pd(mx, mxxy);
+            ref[2] = rz, s1[2] = s1z, s2[2] = s2z, mn[2] = mnz, mx[2] = mxz;
+        } else
+#endif
         for (int64_t j = j0; j < j1; j++, s++) {
             float x[3];
             if (packed) {
