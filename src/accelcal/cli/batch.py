@@ -6,12 +6,13 @@ from __future__ import annotations
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from .._batch_folder import CALIBRATED as _CALIBRATED
 from .._errors import InputError
 from .._scheduler import TIMEOUT as _TIMEOUT
-from ..batch import SUMMARY_NAME, BatchProgress, Verdict, batch, exit_code
+
+if TYPE_CHECKING:  # accelcal.batch (and its folder's rules) load when `batch` runs
+    from ..batch import BatchProgress
 from ._flags import as_flags
 from ._options import (
     check_ggir,
@@ -76,6 +77,8 @@ def register(sub: Any) -> None:
 
 
 def _cmd_batch(args: Any) -> int:
+    from ..batch import SUMMARY_NAME, Verdict, batch, exit_code
+
     check_ggir(args)
     reading = read_keywords(args)
     picked = [f"--{k}" for k in ("topic", "instance") if k in reading]
@@ -159,6 +162,8 @@ class _ProgressPrinter:
         self.last: BatchProgress | None = None  # the latest state
 
     def __call__(self, p: BatchProgress) -> None:
+        from .._batch_folder import CALIBRATED as _CALIBRATED
+
         # a file found unchanged keeps its earlier verdict: nothing new to announce
         verified = self.last is not None and p.verified > self.last.verified
         self.last = p

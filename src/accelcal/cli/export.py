@@ -14,14 +14,31 @@ from ._options import json_flag, output_flag, print_json, rostopic_flag
 __all__ = ["register"]
 
 
+class _Formats:
+    """The `--format` choices, from `accelcal.export` when argparse first asks (a check or
+    the help): building every command's parser does not load the exporters."""
+
+    def _names(self) -> tuple[str, ...]:
+        from ..export import FORMATS, IMU_FORMATS
+
+        return (*FORMATS, *(f for f in IMU_FORMATS if f not in FORMATS))
+
+    def __iter__(self):
+        return iter(self._names())
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._names()
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+
 def register(sub: Any) -> None:
     """Add `export` to the `accelcal` sub-parsers `sub`."""
     e = sub.add_parser("export", help="write a calibration in another tool's format")
     e.add_argument("calibration", help="calibration JSON")
-    from ..export import FORMATS, IMU_FORMATS
-
-    e.add_argument("--format", required=True,
-                   choices=(*FORMATS, *(f for f in IMU_FORMATS if f not in FORMATS)))
+    # choices set after add_argument, whose check of the usage text would list them now
+    e.add_argument("--format", required=True).choices = _Formats()
     e.add_argument("--sensor", choices=("acc", "gyro", "mag", "imu"), default="acc",
                    help="which sensor's calibration to write (gyro: the file's gyroscope "
                         "section, as c, imu_tk, kalibr or json; mag: its magnetometer, as "
