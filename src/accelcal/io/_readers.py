@@ -295,6 +295,9 @@ class _Piece:
     temperature: np.ndarray | None = None  # (m,) degC, from the anchors
     imputed: np.ndarray | None = None  # (m,) bool, samples filled in (ActiGraph idle sleep)
     gyro: np.ndarray | None = None  # (m, 3) gyroscope, raw counts (Axivity AX6)
+    # (first, last) s of each block's samples when each block's times strictly increase:
+    # `in_time_order` then tests the blocks (`TimeOrder.advance`), not every sample
+    span: tuple[np.ndarray, np.ndarray] | None = None
 
     def columns(self) -> dict[str, np.ndarray]:
         """The per-sample arrays: time, acc and, when present, temperature, imputed and
@@ -320,7 +323,11 @@ def in_time_order(p: Path, unit: str, pieces: Iterator[_Piece]) -> Iterator[_Pie
     order = TimeOrder(p, unit)
     last_anchor = -math.inf
     for piece in pieces:
-        keep = order.keep(piece.time)
+        span = piece.span
+        if span is not None and order.advance(*span, int(piece.time.size)):
+            keep = None  # every block after all before it: `keep` would keep every sample
+        else:
+            keep = order.keep(piece.time)
         if keep is not None:
             piece.time, piece.acc = piece.time[keep], piece.acc[keep]
             if piece.gyro is not None:

@@ -363,6 +363,21 @@ def _kept(order: Any, batch: _Batch) -> int:
     return time.size if keep is None else int(np.count_nonzero(keep))
 
 
+def _span(batch: _Batch) -> tuple[np.ndarray, np.ndarray] | None:
+    """The times (s) of the first and last sample of each page that holds samples, when
+    the samples of every such page are apart in float seconds (a usable rate, `_periods_ns`,
+    over four float steps at these times: then they strictly increase); else None."""
+    has = batch.counts > 0
+    if not has.any():
+        return None
+    first, period = batch.page_ns[has], batch.period_ns[has]
+    last = first + (batch.counts[has] - 1) * period
+    big = float(max(np.abs(first).max(), np.abs(last).max()))
+    if not period.min() > 4.0 * (np.spacing(big) + 1e9 * np.spacing(big / 1e9)):
+        return None
+    return _seconds(first), _seconds(last)
+
+
 def _times_ns(batch: _Batch) -> np.ndarray:
     """(m,) int64 ns of the samples of `batch`, page by page."""
     steps = np.arange(SAMPLES_PER_PAGE, dtype=np.int64)
@@ -397,6 +412,7 @@ def _decode(p: Path, header: _Header, batch_pages: int, *, compiled: bool = Fals
                 acc=acc32.reshape(-1, 3) if float32 else acc32.reshape(-1, 3).astype(np.float64),
                 anchor_time=batch.anchor_ns.astype(np.float64) / 1e9,
                 anchor_temp=batch.anchor_temp,
+                span=_span(batch),
             )
             continue
         b = np.frombuffer(batch.data, np.uint8).reshape(k, SAMPLES_PER_PAGE, 6)
