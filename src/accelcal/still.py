@@ -97,6 +97,9 @@ def _block_size(window: float, fs: float, per_window: int = _BLOCKS_PER_WINDOW) 
 def _collect_blocks(chunks: Iterable[Recording], window: float, per_window: int, progress,
                     threshold: float | None = None) -> tuple:
     _threads()  # a bad ACCELCAL_THREADS is refused whatever the recording's length
+    sums_of = getattr(getattr(chunks, "open_chunks", None), "blocks", None)
+    if sums_of is not None and chunks.units != "unknown" and chunks.n_samples:
+        return _collect_sums(chunks, sums_of, window, per_window, progress, threshold)
     blocks: _Blocks | None = None
     carry: Recording | None = None  # samples short of a whole block, from the last chunk
     fs = units = None
@@ -139,6 +142,33 @@ def _collect_blocks(chunks: Iterable[Recording], window: float, per_window: int,
     if carry is not None:
         blocks.add(carry, total)
         total += len(carry)
+    return blocks, fs, units, total, metadata, first_time
+
+
+def _collect_sums(stream: RecordingStream, sums_of, window: float, per_window: int,
+                  progress, threshold: float | None) -> tuple:
+    """`_collect_blocks` of a reader that sums the blocks itself (a compiled device
+    decoder: ``stream.open_chunks.blocks(size)`` yields `accelcal.io.cwa.BlockSums`): the
+    same table, to the bit, with no samples in memory."""
+    fs, units = stream.fs, stream.units
+    size = _block_size(window, fs, per_window)
+    n_samples = int(stream.n_samples)
+    blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=-(-n_samples // size))
+    total = 0
+    first_time: float | None = None
+    metadata: dict[str, Any] = {}
+    for sums in sums_of(size):
+        if not metadata:
+            metadata = dict(sums.metadata)  # as the first chunk's
+        if first_time is None and sums.nb:
+            first_time = float(sums.t0[0]) if np.isfinite(sums.t0[0]) else None
+        blocks.add_sums(sums)
+        end = sums.first * size + sums.m
+        if progress is not None and end > total:
+            progress(end - total)
+        total = max(total, end)
+    if blocks.count == 0:
+        raise InputError("the recording holds no samples")
     return blocks, fs, units, total, metadata, first_time
 
 
@@ -748,13 +778,17 @@ def _saturated(b, range_limit, rails: _Rails) -> np.ndarray:
     finite = np.all(np.isfinite(b["m2"]), axis=1)
     if not several.any() or not finite.any():
         return np.zeros(len(b["hi"]), dtype=bool)
-    quiet = np.tile(np.median(b["m2"][finite], axis=0), 2)  # per axis, of the kept blocks
+    m2 = b["m2"] if finite.all() else b["m2"][finite]  # (no copy when all are finite)
+    quiet = np.tile(np.median(m2, axis=0), 2)  # per axis, of the kept blocks
     rail = several & (rails.m2 > _RAIL_MOTION * quiet)
     if not rail.any():  # no rail (the usual case): nothing to compare
         return np.zeros(len(b["hi"]), dtype=bool)
-    on_hi = (b["hi"] >= rails.hi.astype(np.float32)) & rail[:3]
-    on_lo = (b["lo"] <= rails.lo.astype(np.float32)) & rail[3:]
-    return np.any(on_hi | on_lo, axis=1)
+    out = np.zeros(len(b["hi"]), dtype=bool)
+    level = rails.level.astype(np.float32)
+    for r in np.flatnonzero(rail):  # the axes with a rail only (one or two, of six)
+        col = b["hi"][:, r] if r < 3 else b["lo"][:, r - 3]
+        out |= col >= level[r] if r < 3 else col <= level[r]
+    return out
 
 
 def _empty(units, thr, info) -> StillPeriods:
