@@ -138,7 +138,7 @@ class _Blocks:
             return
         stats = (sums.mean, sums.m2, sums.lo, sums.hi)
         rows_out = self._scratch(nb)["rows"]
-        k, bad, rows, n, kept = self._keep(stats, rows_out, nb, base, sums.m)
+        k, bad, rows, _n, kept = self._keep(stats, rows_out, nb, base, sums.m)
         if bad >= 0:  # a decoder's samples are finite: a damaged decoder, not a recording
             raise RuntimeError(f"non-finite block sums from the decoder at block {bad}")
         t = self.table
