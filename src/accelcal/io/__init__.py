@@ -16,10 +16,10 @@ from pathlib import Path
 
 from .._clock import with_zone, zone_keyword
 from .._errors import InputError
+from .._units import POSE_NAMES
 from ..recording import Recording, RecordingStream
 from ._formats import entry, input_format
 from .devices import DEVICE_SUFFIXES
-from .._units import POSE_NAMES
 
 # the tables' reader and the writers load pyarrow (a tenth of a second): on first use
 _LAZY = {"read_table": "tables", "scan_table": "tables", "TableWriter": "writers",
