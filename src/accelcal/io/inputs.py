@@ -13,6 +13,8 @@ everywhere.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from ._columns import (
     Columns,
     check_units,
@@ -22,6 +24,10 @@ from ._columns import (
     time_hint,
 )
 from ._readers import check_chunk_size
+
+if TYPE_CHECKING:
+    from ._sniff import Sniffed, sniff
+    from ._source import is_number
 
 # `sniff` and `is_number` load the formats' table and pyarrow: on first use, not for a
 # chunk size's check
@@ -40,6 +46,7 @@ def __getattr__(name: str):
 
 def __dir__() -> list[str]:
     return sorted({*globals(), *_LAZY})
+
 
 __all__ = ["Columns", "Sniffed", "check_chunk_size", "check_units", "column_role",
            "gyro_units", "is_number", "resolve_columns", "sniff", "time_hint"]
