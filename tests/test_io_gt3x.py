@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from accelcal._errors import AccelcalWarning, InputError
 from accelcal.io.devices import read_device, scan_device
@@ -533,3 +535,54 @@ def test_idle_sleep_to_a_damaged_time_is_refused(tmp_path):
             warnings.simplefilter("ignore", AccelcalWarning)  # the record's checksum
             with pytest.raises(InputError, match=msg):
                 reader(p)
+
+
+# --------------------------------------------------------------------------------------
+# the records' spans: the time order tested record by record (`_activity_span`)
+
+
+@given(st.lists(st.tuples(st.integers(0, 3), st.integers(0, 400), st.sampled_from(
+    [1, 30, 100, 256, 1000, 5000, 10**9, 2 * 10**9])), min_size=1, max_size=12),
+    st.integers(0, 2**33))
+def test_record_spans_are_the_first_and_last_sample_times(recs, t0):
+    """Where `_activity_span` gives the records' first and last times they are those of
+    `_activity_time`, and within each record the times strictly increase (so the order of
+    the records decides `TimeOrder`); where they would not, it gives None."""
+    from accelcal.io._gt3x_decode import _activity_span, _activity_time
+    from accelcal.io._gt3x_log import _Act, _Block
+
+    k = len(recs)
+    ts = t0 + np.cumsum([r[0] for r in recs]).astype(np.int64)
+    n = np.array([r[1] for r in recs], dtype=np.int64)
+    rate = np.array([r[2] for r in recs], dtype=np.int64)
+    blk = _Block(data=np.zeros(1, np.uint8), pos=np.zeros(k, np.int64), offset=0, first=0,
+                 sep=np.zeros(k, np.uint8), type=np.zeros(k, np.uint8), ts=ts,
+                 size=np.zeros(k, np.int64), ok=np.ones(k, bool))
+    op = _Act(blk, np.arange(k), rate, np.ones(k, np.float32), n)
+    part = slice(0, k)
+    time = _activity_time(op, part)
+    span = _activity_span(op, part)
+    starts = np.cumsum(n) - n
+    has = n > 0
+    if span is None:
+        return
+    first, last = span
+    np.testing.assert_array_equal(first, time[starts[has]])
+    np.testing.assert_array_equal(last, time[starts[has] + n[has] - 1])
+    for a, m in zip(starts[has], n[has], strict=True):
+        assert np.all(np.diff(time[a:a + m]) > 0)
+
+
+def test_record_spans_refuse_wrapping_steps():
+    """A record of more samples than its u32 offsets hold (they wrap back in time) has no
+    span: its samples are put in order one by one."""
+    from accelcal.io._gt3x_decode import _activity_span
+    from accelcal.io._gt3x_log import _Act, _Block
+
+    blk = _Block(data=np.zeros(1, np.uint8), pos=np.zeros(1, np.int64), offset=0, first=0,
+                 sep=np.zeros(1, np.uint8), type=np.zeros(1, np.uint8),
+                 ts=np.array([1_600_000_000]), size=np.zeros(1, np.int64), ok=np.ones(1, bool))
+    wraps = _Act(blk, np.arange(1), np.array([1]), np.ones(1, np.float32), np.array([6]))
+    assert _activity_span(wraps, slice(0, 1)) is None
+    fits = _Act(blk, np.arange(1), np.array([1]), np.ones(1, np.float32), np.array([4]))
+    assert _activity_span(fits, slice(0, 1)) is not None

@@ -340,8 +340,25 @@ class CrossAxisChoice:
                             "sigma_deg": _num(self.largest[2])}}
 
 
+class _StillDecision:
+    """What the still detector's decisions share: the warning each raises."""
+
+    kind: str
+
+    def sentence(self, units: str = "g") -> str:
+        raise NotImplementedError
+
+    @property
+    def fix(self) -> str | Hinted:
+        raise NotImplementedError
+
+    def notice(self) -> Notice:
+        """The decision as the warning it raises."""
+        return Notice(self.sentence(), kind=self.kind, fix=self.fix)
+
+
 @dataclass(frozen=True)
-class ThresholdRaised:
+class ThresholdRaised(_StillDecision):
     """The still detector's threshold raised above the noise floor's: the periods at the
     floor's threshold could not determine the model, and those at `threshold` fit cleanly
     (poses held by hand shake more than a sensor at rest).
@@ -370,17 +387,13 @@ class ThresholdRaised:
     def fix(self) -> str:
         return "hold the sensor steadier, or rest it on something for each pose"
 
-    def notice(self) -> Notice:
-        """The decision as the warning it raises."""
-        return Notice(self.sentence(), kind=self.kind, fix=self.fix)
-
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "floor": _num(self.floor),
                 "threshold": _num(self.threshold), "units": self.units}
 
 
 @dataclass(frozen=True)
-class WindowsShortened:
+class WindowsShortened(_StillDecision):
     """The still detector's windows shortened: the periods in the default windows could
     not determine the model and held too little of the recording, and those in shorter
     windows fit cleanly (a sensor turned by hand with short pauses).
@@ -418,10 +431,6 @@ class WindowsShortened:
         return hinted("hold each pose for 2 s or more, or give ", Hint("window", self.window),
                       " ", Hint("min_duration", self.min_duration),
                       " to choose these windows yourself")
-
-    def notice(self) -> Notice:
-        """The decision as the warning it raises."""
-        return Notice(self.sentence(), kind=self.kind, fix=self.fix)
 
     def to_dict(self) -> dict[str, Any]:
         return {"kind": self.kind, "default_window": self.default_window,

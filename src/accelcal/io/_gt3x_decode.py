@@ -15,8 +15,9 @@ import numpy as np
 
 from .._kernel_path import kernels as _kernels
 from ._gt3x_log import _Act, _Block, _Fill
+from ._readers import _seconds
 
-__all__ = ["FILL_SECONDS", "MAX_RUN", "MIN_RUN", "op_times", "pieces"]
+__all__ = ["FILL_SECONDS", "MAX_RUN", "MIN_RUN", "op_spans", "op_times", "pieces"]
 
 FILL_SECONDS = 4096  # idle-sleep seconds per decoded piece
 MIN_RUN, MAX_RUN = 8, 4096  # activity records per decoded piece
@@ -32,9 +33,11 @@ def _parts(op: _Act | _Fill, rate: int, run: int) -> Iterator[slice]:
         yield slice(a, min(a + step, total))
 
 
-def op_times(op: _Act | _Fill, mode: str, rate: int, run: int) -> Iterator[np.ndarray]:
-    """The sample times (s) of each part of `op`, as `_pieces` gives them."""
-    for part in _parts(op, rate, run):
+def op_times(op: _Act | _Fill, mode: str, rate: int, run: int, only: slice | None = None
+             ) -> Iterator[np.ndarray]:
+    """The sample times (s) of each part of `op`, as `_pieces` gives them (of the part
+    `only`, when given)."""
+    for part in _parts(op, rate, run) if only is None else (only,):
         if isinstance(op, _Fill):
             yield _fill_time(op, part, rate)
         elif mode == "actfast":
@@ -43,13 +46,26 @@ def op_times(op: _Act | _Fill, mode: str, rate: int, run: int) -> Iterator[np.nd
             yield _activity2_time(op, part, rate)
 
 
+def op_spans(op: _Act | _Fill, mode: str, rate: int, run: int
+             ) -> Iterator[tuple[slice, tuple[np.ndarray, np.ndarray] | None, int]]:
+    """Each part of `op`, as `_pieces` gives them, with the times (s) of the first and
+    last sample of each of its records and its samples (`_activity_span`), or (None, 0)
+    where its samples' own times (`op_times` of the part) are needed to put them in
+    order."""
+    for part in _parts(op, rate, run):
+        span = (_activity_span(op, part) if isinstance(op, _Act) and mode == "actfast"
+                else None)
+        yield part, span, (0 if span is None else int(op.n[part].sum()))
+
+
 def pieces(
     ops: Iterator[Any], mode: str, rate: int, acc_scale: float, run: int, *,
     compiled: bool = False, float32: bool = False,
-) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(time (m,) s, acc (m, 3) g, imputed (m,) bool) per run of records or fill; ACTIVITY
-    samples decoded by `accelcal._kernels.gt3x_activity` when `compiled`, and then kept in
-    float32 when `float32` (the values actfast computes; else float64, as the reference)."""
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, tuple | None]]:
+    """(time (m,) s, acc (m, 3) g, imputed (m,) bool, span) per run of records or fill;
+    ACTIVITY samples decoded by `accelcal._kernels.gt3x_activity` when `compiled`, and then
+    kept in float32 when `float32` (the values actfast computes; else float64, as the
+    reference); `span` as `op_spans` gives it."""
     for op in ops:
         if isinstance(op, _Act):
             for part in _parts(op, rate, run):
@@ -57,15 +73,17 @@ def pieces(
                     acc = _decode_compiled(op, part) if compiled else _decode_activity(op, part)
                     if compiled and not float32:
                         acc = acc.astype(np.float64)
-                    yield _activity_time(op, part), acc, _none(op, part)
+                    yield (_activity_time(op, part), acc, _none(op, part),
+                           _activity_span(op, part))
                 else:
                     time = _activity2_time(op, part, rate)
-                    yield time, _decode_activity2(op, part, rate, acc_scale), _none(op, part)
+                    yield (time, _decode_activity2(op, part, rate, acc_scale), _none(op, part),
+                           None)
         elif isinstance(op, _Fill):
             for part in _parts(op, rate, run):
                 time = _fill_time(op, part, rate)
                 acc = np.broadcast_to(op.values / acc_scale, (time.size, 3))
-                yield time, acc, np.ones(time.size, dtype=bool)
+                yield time, acc, np.ones(time.size, dtype=bool), None
 
 
 def _none(op: _Act, part: slice) -> np.ndarray:
@@ -92,6 +110,27 @@ def _activity_time(op: _Act, part: slice) -> np.ndarray:
     time = t_ns.astype(np.float64)
     time /= 1e9
     return time
+
+
+def _activity_span(op: _Act, part: slice) -> tuple[np.ndarray, np.ndarray] | None:
+    """The times (s) of the first and last sample of each record of `part` that holds
+    samples, as `_activity_time` gives them, when within every such record they strictly
+    increase: the steps (``(1e9 // rate) * i`` ns, u32) do not wrap and stay apart in float
+    seconds at these times (four float steps); else None."""
+    n = op.n[part]
+    has = n > 0
+    if not has.any():
+        return None
+    idx, n, rate = op.idx[part][has], n[has].astype(np.int64), op.rate[part][has]
+    step = (1_000_000_000 // rate).astype(np.int64)
+    if not np.all(step * (n - 1) < 2**32):  # the u32 offsets would wrap
+        return None
+    first = op.block.ts[idx] * 1_000_000_000
+    last = first + step * (n - 1)
+    big = float(max(np.abs(first).max(), np.abs(last).max()))
+    if not step[n > 1].min(initial=2**62) > 4.0 * (np.spacing(big) + 1e9 * np.spacing(big / 1e9)):
+        return None
+    return _seconds(first), _seconds(last)
 
 
 def _activity2_time(op: _Act, part: slice, rate: int) -> np.ndarray:

@@ -678,18 +678,15 @@ class _Filler:
                          metadata={**self.meta, "chunk_start": c.start}, gyro=cols.get("gyro"))
 
 
-def _native_chunks(p: Path, params: _Params, start: ScanStart, meta: dict[str, Any],
-                   expected: int, gyro_scale: float) -> Iterator[Recording]:
-    """One pass of the compiled decoder: chunks of `start.size` samples (the last: fewer).
-
-    Batches of blocks are read into two buffers in turn: a batch is decoded once the next
-    valid block is known (its anchor bounds the temperature of the batch's last block), so
-    its buffer stays whole while the next batch is read into the other.
-    """
-    batch = int(min(_NATIVE_BATCH_BLOCKS,
-                    max(_NATIVE_MIN_BLOCKS, -(-start.size // params.max_samples))))
+def _valid_batches(p: Path, params: _Params, batch: int
+                   ) -> Iterator[tuple[np.ndarray, _Kept, tuple[float, float], bool]]:
+    """The file's blocks in batches of `batch`, read into two buffers in turn: each batch
+    with valid blocks (its blocks, the valid ones) is given once the next valid block is
+    known, with that block's anchor and temperature (NaN after the last batch), which bound
+    the temperature of the batch's last block, and whether it is the last; its buffer
+    stays whole while the next batch is read into the other, and is reused once the next
+    is given."""
     buffers = [np.empty(batch * BLOCK_SIZE, dtype=np.uint8) for _ in range(2)]
-    filler = _Filler(params, start, meta, expected, gyro_scale)
     pending: tuple[int, np.ndarray, _Kept] | None = None  # (buffer, its blocks, valid ones)
     last = -math.inf  # the time of the last sample
     with p.open("rb") as f:
@@ -709,12 +706,27 @@ def _native_chunks(p: Path, params: _Params, start: ScanStart, meta: dict[str, A
                                      "no longer run forward in time); read it again when the "
                                      "device has finished writing")
             if pending is not None and kept is not None:
-                yield from filler.add(*pending[1:], (kept.anchor[0], kept.temp[0]))
+                yield pending[1], pending[2], (kept.anchor[0], kept.temp[0]), False
                 pending = None
             if kept is not None:
                 pending = (which, raw, kept)
     if pending is not None:
-        yield from filler.add(*pending[1:], (np.nan, np.nan))
+        yield pending[1], pending[2], (np.nan, np.nan), True
+
+
+def _native_chunks(p: Path, params: _Params, start: ScanStart, meta: dict[str, Any],
+                   expected: int, gyro_scale: float) -> Iterator[Recording]:
+    """One pass of the compiled decoder: chunks of `start.size` samples (the last: fewer).
+
+    Batches of blocks are read into two buffers in turn: a batch is decoded once the next
+    valid block is known (its anchor bounds the temperature of the batch's last block), so
+    its buffer stays whole while the next batch is read into the other.
+    """
+    batch = int(min(_NATIVE_BATCH_BLOCKS,
+                    max(_NATIVE_MIN_BLOCKS, -(-start.size // params.max_samples))))
+    filler = _Filler(params, start, meta, expected, gyro_scale)
+    for raw, kept, nxt, _final in _valid_batches(p, params, batch):
+        yield from filler.add(raw, kept, nxt)
     yield from filler.finish()
 
 
@@ -754,15 +766,12 @@ def _native_blocks(p: Path, params: _Params, meta: dict[str, Any], expected: int
     kernel threads, each thread its own blocks; a block cut by the end of a batch is
     carried to the next as partial sums."""
     batch = _NATIVE_BATCH_BLOCKS
-    buffers = [np.empty(batch * BLOCK_SIZE, dtype=np.uint8) for _ in range(2)]
     rows = batch * params.max_samples // size + 2
     cols = [np.empty((rows, 3)) for _ in range(4)] + [np.empty(rows) for _ in range(3)]
     carries = [np.zeros(_CARRY) for _ in range(2)]  # in, out: swapped batch after batch
     fixed = (int(params.packed), params.num_axes, params.nanos_per_sample,
              params.accel_scale, size)
     done = 0  # samples summed so far
-    pending: tuple[int, np.ndarray, _Kept] | None = None
-    last = -math.inf
 
     def sums(raw: np.ndarray, kept: _Kept, nxt: tuple[float, float], final: bool
              ) -> BlockSums | None:
@@ -797,29 +806,8 @@ def _native_blocks(p: Path, params: _Params, meta: dict[str, Any], expected: int
         return BlockSums({**meta, "chunk_start": g_a * size}, g_a, rows_out, m,
                          *(c[:rows_out] for c in cols))
 
-    with p.open("rb") as f:
-        f.seek(HEADER_SIZE)
-        end_of_file = False
-        while not end_of_file:
-            which = 1 - pending[0] if pending is not None else 0
-            got = _readinto(f, buffers[which]) // BLOCK_SIZE * BLOCK_SIZE
-            end_of_file = got < buffers[which].size
-            raw = buffers[which][:got].reshape(-1, BLOCK_SIZE)
-            kept = None
-            ok, sec = _check(raw)
-            if ok.any():
-                kept, forward, last = _kept_blocks(raw, ok, sec, params, last)
-                if not forward:
-                    raise InputError(f"{p}: the file changed while it was read (its blocks "
-                                     "no longer run forward in time); read it again when the "
-                                     "device has finished writing")
-            if pending is not None and kept is not None:
-                yield sums(*pending[1:], (kept.anchor[0], kept.temp[0]), False)
-                pending = None
-            if kept is not None:
-                pending = (which, raw, kept)
-    if pending is not None:
-        yield sums(*pending[1:], (np.nan, np.nan), True)
+    for raw, kept, nxt, final in _valid_batches(p, params, batch):
+        yield sums(raw, kept, nxt, final)
 
 
 _CARRY = 20  # the partial sums of a block cut by the end of a batch (`cwa_stats`)

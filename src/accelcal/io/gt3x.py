@@ -76,7 +76,7 @@ from .._clock import mark_local, zone_of_text
 from .._errors import InputError
 from .._kernel_path import kernels as _kernels
 from ..recording import Recording, RecordingStream
-from ._gt3x_decode import MAX_RUN, MIN_RUN, op_times, pieces
+from ._gt3x_decode import MAX_RUN, MIN_RUN, op_spans, op_times, pieces
 from ._gt3x_log import (
     ZIP_ERRORS,
     FallbackNeeded,
@@ -346,7 +346,12 @@ def _survey(p: Path, mode: str, rate: int = 0, compiled: bool = False) -> _Surve
         if isinstance(op, _Act) and mode == "actfast":
             _count(out.per_record, op.n)
         if isinstance(op, _Act | _Fill):
-            n = sum(_kept(order, t) for t in op_times(op, mode, rate, MAX_RUN))
+            n = 0
+            for part, span, count in op_spans(op, mode, rate, MAX_RUN):
+                if span is not None and order.advance(*span, count):
+                    n += count  # every record after all before it: `keep` keeps them all
+                else:
+                    n += _kept(order, next(op_times(op, mode, rate, MAX_RUN, part)))
             if isinstance(op, _Fill) and n:
                 if out.imputed and out.imputed[-1][1] == out.n_samples:  # merge, as pygt3x
                     out.imputed[-1] = (out.imputed[-1][0], out.n_samples + n)
@@ -468,12 +473,15 @@ def _warn_damage(p: Path, survey: _Survey, log_size: int) -> None:
 
 
 def _in_time_order(
-    p: Path, decoded: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]
+    p: Path, decoded: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, Any]]
 ) -> Iterator[_Piece]:
     """The pieces without the samples whose time repeats (as `_survey` counted them)."""
     order = TimeOrder(p, "log record")
-    for time, acc, imputed in decoded:
-        keep = order.keep(time)
+    for time, acc, imputed, span in decoded:
+        if span is not None and order.advance(*span, int(time.size)):
+            keep = None  # every record after all before it: `keep` would keep them all
+        else:
+            keep = order.keep(time)
         if keep is not None:
             time, acc, imputed = time[keep], acc[keep], imputed[keep]
         yield _Piece(time, acc, _NO_ANCHORS, _NO_ANCHORS, imputed=imputed)
