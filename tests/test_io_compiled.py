@@ -601,19 +601,23 @@ def detection_fields(found) -> tuple[Any, ...]:
             found.rails.level.tolist(), found.rails.count.tolist(), found.rails.m2.tolist())
 
 
-def assert_sums_as_chunks(p: Path, windows=(0.25, 1.0, 10.0)) -> int:
+def assert_sums_as_chunks(p: Path, windows=(0.25, 1.0, 10.0), scan=None,
+                          reference=None) -> int:
     """The detector's table of `p` from the block sums equals the one from the compiled
-    decoder's chunks (and from the numpy decoder's), to the bit; returns the blocks."""
+    decoder's chunks (and from the numpy decoder's), to the bit; returns the blocks. The
+    .cwa readers unless `scan` and `reference` (of a ScanStart) are given."""
     from dataclasses import replace
 
     from accelcal import still
 
+    scan = scan or (lambda start: cwa._scan(start, native=True))
+    reference = reference or (lambda start: cwa._scan(start, native=False))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AccelcalWarning)
-        stream = cwa.scan_cwa(p, chunk_size=4321)
+        stream = scan(ScanStart.of(p, 4321, None))
         assert hasattr(stream.open_chunks, "blocks")
         chunked = replace(stream, open_chunks=lambda: stream.open_chunks())  # no .blocks
-        reference = cwa._scan(ScanStart.of(p, 10**6, None), native=False)
+        reference = reference(ScanStart.of(p, 10**6, None))
         for window in windows:
             got, want = still.detect(stream, window=window), still.detect(chunked, window=window)
             ref = still.detect(reference, window=window)
@@ -677,3 +681,94 @@ def test_cwa_block_sums_refuse_bad_arguments():
         _kernels.cwa_stats(raw, one, one, np.array([40]), np.array([10]), np.zeros(2),
                            np.zeros(2), 0, 3, 10_000_000, 1 / 256, 25, 0, 1, True, False,
                            np.zeros(20), np.zeros(20), *cols)
+
+
+# --------------------------------------------------------------------------------------
+# .gt3x straight into the detector's block sums (`_kernels.gt3x_stats`)
+
+
+def gt3x_sums(p: Path) -> bool:
+    """Whether the block sums read `p` (actfast's records, nothing imputed or repeated)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        try:
+            stream = GT3X[0](ScanStart.of(p, 4321, None))
+        except InputError:
+            return False
+    return hasattr(stream.open_chunks, "blocks")
+
+
+@pytest.fixture(params=["runs of records", "runs of three records"])
+def gt3x_runs(request, monkeypatch):
+    if request.param != "runs of records":  # runs shorter than a block, cut anywhere
+        monkeypatch.setattr(_gt3x_decode, "MAX_RUN", 3)
+    return request.param
+
+
+@needs_real
+@pytest.mark.parametrize("rel", GT3X_FILES)
+def test_gt3x_block_sums_real_files(rel, gt3x_runs):
+    p = real(rel)
+    if not gt3x_sums(p):  # the old layout, idle sleep filled in: the chunks serve
+        pytest.skip(f"{rel}: read in chunks")
+    assert assert_sums_as_chunks(p, (1.0, 10.0), scan=GT3X[0], reference=GT3X[1]) > 0
+
+
+@pytest.mark.parametrize("fs", [30.0, 100.0])
+def test_gt3x_block_sums_simulated(tmp_path, fs, gt3x_runs):
+    from accelcal.io.gt3x_writer import write_gt3x
+
+    rec = simulate.free_living(hours=0.05, fs=fs, rng=3).recording
+    p = write_gt3x(tmp_path / "sim.gt3x", rec)
+    assert gt3x_sums(p)
+    windows = (1.0, 10.0) if fs < 32 else (0.25, 1.0, 10.0)
+    assert assert_sums_as_chunks(p, windows, scan=GT3X[0], reference=GT3X[1]) > 0
+
+
+def test_gt3x_block_sums_carry_a_cut_block():
+    """A block cut by the end of a run is finished by the next call (from its carry), and
+    a flush makes the short last block a row; a carry that is not one is refused."""
+    rng = np.random.default_rng(5)
+    n = np.array([7, 0, 5, 9])
+    log = b"".join(b"\x1e\x00\x00\x00\x00\x00" + ((9 * m + 1) // 2).to_bytes(2, "little")
+                   + rng.integers(0, 256, (9 * m + 1) // 2, dtype=np.uint8).tobytes()
+                   + b"\x00" for m in n.tolist())
+    blk = _gt3x_log._block(log, _gt3x_log._record_starts(log)[:-1], 0, 0)
+    pos, scale = blk.pos.astype(np.int64), np.full(4, 256.0, np.float32)
+    start = (1_600_000_000 + np.arange(4)) * 1_000_000_000
+    step = np.full(4, 10_000_000)
+    acc = np.empty((n.sum(), 3), np.float32)
+    _kernels.gt3x_activity(blk.data, pos, n, scale, acc)
+    times = np.concatenate([(s + st * np.arange(m)) / 1e9
+                            for s, st, m in zip(start, step, n, strict=True)])
+    size = 4
+    want = np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 3))
+    _kernels.block_stats(acc, len(acc), size, *want)
+    carry = np.zeros(18)
+    rows = []
+    for r in range(4):  # one record a call
+        cols = [np.empty((6, 3)) for _ in range(4)] + [np.empty(6) for _ in range(2)]
+        got = _kernels.gt3x_stats(blk.data, pos[r:r + 1], n[r:r + 1], scale[r:r + 1],
+                                  start[r:r + 1], step[r:r + 1], size, r == 3, carry, *cols)
+        rows += [[c[i] for c in cols] for i in range(got)]
+    assert len(rows) == 6 and carry[0] == 0
+    for i, row in enumerate(rows):
+        for j in range(4):
+            np.testing.assert_array_equal(row[j], want[j][i])
+        assert row[4] == times[size * i] and row[5] == times[min(size * i + size, 21) - 1]
+    with pytest.raises(ValueError, match="carry holds"):
+        _kernels.gt3x_stats(blk.data, pos, n, scale, start, step, size, True,
+                            np.full(18, 4.0), *cols)
+
+
+@needs_real
+@settings(max_examples=15, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(ops=mutations())
+def test_gt3x_block_sums_damaged_log(tmp_path_factory, ops):
+    # damage inside log.bin that leaves a recording the block sums read (records cut,
+    # checksums failed, data ended early): the same table as the chunks'
+    p = tmp_path_factory.mktemp("gt3x") / "mutant.gt3x"
+    p.write_bytes(mutate_log(real("GGIR/actigraph_testfile.gt3x").read_bytes(), ops))
+    if gt3x_sums(p):
+        assert_sums_as_chunks(p, (10.0,), scan=GT3X[0], reference=GT3X[1])

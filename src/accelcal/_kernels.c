@@ -1675,6 +1675,151 @@ done:
     return result;
 }
 
+/* gt3x_stats(data, pos, n, scale, start_ns, step, size, flush, carry, mean, m2, lo, hi, t0,
+ *            tl) -> rows
+ *
+ * The detector's block sums straight from k ACTIVITY records, with no array of samples:
+ * what gt3x_activity (float32 g) with the times of accelcal.io._gt3x_decode._activity_time
+ * followed by block_stats give, to the bit (the same operations in the same order on each
+ * sample's values). Record r's n[r] samples (payload at data[pos[r] + 8], as
+ * gt3x_activity) run on from those summed before: detector blocks of `size` samples, each
+ * begun in `carry` (GT3X_CARRY float64: the samples in the block, the times of its first
+ * and last sample, then ref, s1, s2, mn, mx of x, y and z; zeroed for a new pass) and
+ * written, once whole, to the next row of mean, m2, lo, hi (3 float64 each, as
+ * block_stats) and t0, tl. Sample j of record r is at float64(start_ns[r] + u32(step[r] *
+ * j)) / 1e9 s. With `flush`, a block begun is a (short) row of its own and the carry is
+ * emptied. Returns the rows written.
+ */
+#define GT3X_CARRY 18
+
+static PyObject *
+gt3x_stats(PyObject *self, PyObject *args)
+{
+    Py_buffer data_v, pos_v, n_v, scale_v, start_v, step_v, carry_v, o[6];
+    Py_ssize_t size;
+    int flush;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*npw*w*w*w*w*w*w*", &data_v, &pos_v, &n_v,
+                          &scale_v, &start_v, &step_v, &size, &flush, &carry_v, &o[0], &o[1],
+                          &o[2], &o[3], &o[4], &o[5]))
+        return NULL;
+    PyObject *result = NULL;
+    Py_ssize_t k = pos_v.len / (Py_ssize_t)sizeof(int64_t);
+    if (!holds_items(&n_v, k, (Py_ssize_t)sizeof(int64_t), "n") ||
+        !holds_items(&scale_v, k, (Py_ssize_t)sizeof(float), "scale") ||
+        !holds_items(&start_v, k, (Py_ssize_t)sizeof(int64_t), "start_ns") ||
+        !holds_items(&step_v, k, (Py_ssize_t)sizeof(int64_t), "step") ||
+        !holds(&carry_v, GT3X_CARRY, "carry"))
+        goto done;
+    if (size < 1) {
+        PyErr_SetString(PyExc_ValueError, "need size >= 1");
+        goto done;
+    }
+    const unsigned char *data = (const unsigned char *)data_v.buf;
+    const int64_t *pos = (const int64_t *)pos_v.buf, *n = (const int64_t *)n_v.buf;
+    const int64_t *start = (const int64_t *)start_v.buf, *step = (const int64_t *)step_v.buf;
+    const float *scale = (const float *)scale_v.buf;
+    double *S = (double *)carry_v.buf;
+    if (!(S[0] >= 0.0 && S[0] < (double)size && S[0] == floor(S[0]))) {
+        PyErr_Format(PyExc_ValueError, "carry holds %g samples of a block of %zd", S[0], size);
+        goto done;
+    }
+    int64_t total = (int64_t)S[0];
+    for (Py_ssize_t r = 0; r < k; r++) {
+        if (n[r] < 0 || pos[r] < 0 || n[r] > data_v.len ||
+            pos[r] + 8 + (9 * n[r] + 1) / 2 > data_v.len) {
+            PyErr_Format(PyExc_ValueError, "record %zd: %lld samples at %lld run past the "
+                         "%zd bytes of data", r, (long long)n[r], (long long)pos[r],
+                         data_v.len);
+            goto done;
+        }
+        total += n[r];
+    }
+    Py_ssize_t rows = (Py_ssize_t)(total / size) + (flush && total % size ? 1 : 0);
+    for (int i = 0; i < 4; i++)
+        if (!holds(&o[i], 3 * rows, "mean, m2, lo and hi"))
+            goto done;
+    for (int i = 4; i < 6; i++)
+        if (!holds(&o[i], rows, "t0 and tl"))
+            goto done;
+    double *const out[4] = {(double *)o[0].buf, (double *)o[1].buf, (double *)o[2].buf,
+                            (double *)o[3].buf};
+    double *t0o = (double *)o[4].buf, *tlo = (double *)o[5].buf;
+    Py_ssize_t row = 0;
+
+    Py_BEGIN_ALLOW_THREADS
+    int64_t c = (int64_t)S[0];
+    double t_first = S[1], ref[3], s1[3], s2[3], mn[3], mx[3];
+    for (int a = 0; a < 3; a++) {
+        const double *A = S + 3 + 5 * a;
+        ref[a] = A[0], s1[a] = A[1], s2[a] = A[2], mn[a] = A[3], mx[a] = A[4];
+    }
+    for (Py_ssize_t r = 0; r < k; r++) {
+        const unsigned char *p = data + pos[r] + 8;
+        const float sc = scale[r];
+        const uint32_t st = (uint32_t)step[r];
+        for (int64_t j = 0; j < n[r]; j++) {
+            int v[3];
+            for (int a = 0; a < 3; a++) {
+                int64_t q = 3 * j + a; /* the q-th 12-bit value: bits 12q .. 12q + 11 */
+                const unsigned char *t = p + 3 * (q >> 1);
+                int x = q & 1 ? ((t[1] & 0x0F) << 8) | t[2] : (t[0] << 4) | (t[1] >> 4);
+                v[a] = x > 2047 ? x - 4096 : x;
+            }
+            const double x[3] = {(double)((float)v[1] / sc), (double)((float)v[0] / sc),
+                                 (double)((float)v[2] / sc)};
+            if (c == 0) {
+                t_first = (double)(start[r] + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9;
+                for (int a = 0; a < 3; a++)
+                    ref[a] = mn[a] = mx[a] = x[a], s1[a] = s2[a] = 0.0;
+            }
+            for (int a = 0; a < 3; a++) {
+                double d = x[a] - ref[a];
+                s1[a] += d;
+                s2[a] += d * d;
+                mn[a] = x[a] < mn[a] ? x[a] : mn[a];
+                mx[a] = x[a] > mx[a] ? x[a] : mx[a];
+            }
+            if (++c == size) {
+                for (int a = 0; a < 3; a++)
+                    put_stats(out, 3 * row + a, (double)c, ref[a], s1[a], s2[a], mn[a], mx[a]);
+                t0o[row] = t_first;
+                tlo[row] = (double)(start[r] + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9;
+                row++;
+                c = 0;
+            }
+            else if (j == n[r] - 1)  /* the last sample so far of a block begun */
+                S[2] = (double)(start[r] + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9;
+        }
+    }
+    if (flush && c) {
+        for (int a = 0; a < 3; a++)
+            put_stats(out, 3 * row + a, (double)c, ref[a], s1[a], s2[a], mn[a], mx[a]);
+        t0o[row] = t_first;
+        tlo[row] = S[2];
+        row++;
+        c = 0;
+    }
+    S[0] = (double)c, S[1] = t_first;
+    for (int a = 0; a < 3; a++) {
+        double *A = S + 3 + 5 * a;
+        A[0] = ref[a], A[1] = s1[a], A[2] = s2[a], A[3] = mn[a], A[4] = mx[a];
+    }
+    Py_END_ALLOW_THREADS
+
+    result = PyLong_FromSsize_t(row);
+done:
+    PyBuffer_Release(&data_v);
+    PyBuffer_Release(&pos_v);
+    PyBuffer_Release(&n_v);
+    PyBuffer_Release(&scale_v);
+    PyBuffer_Release(&start_v);
+    PyBuffer_Release(&step_v);
+    PyBuffer_Release(&carry_v);
+    for (int i = 0; i < 6; i++)
+        PyBuffer_Release(&o[i]);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"window_std", window_std, METH_VARARGS,
      "window_std(n, mean, m2, nb, w, out): per-axis std of every w consecutive blocks."},
@@ -1715,6 +1860,9 @@ static PyMethodDef methods[] = {
     {"gt3x_activity", gt3x_activity, METH_VARARGS,
      "gt3x_activity(data, pos, n, scale, out): the 12-bit samples of ACTIVITY records in g, "
      "float32."},
+    {"gt3x_stats", gt3x_stats, METH_VARARGS,
+     "gt3x_stats(data, pos, n, scale, start_ns, step, size, flush, carry, mean, m2, lo, hi, "
+     "t0, tl): the detector's block sums of ACTIVITY records, carried from call to call."},
     {"block_mean", block_mean, METH_VARARGS,
      "block_mean(x, m, size, out): per-block mean of the finite values of x."},
     {NULL, NULL, 0, NULL},

@@ -17,7 +17,8 @@ from .._kernel_path import kernels as _kernels
 from ._gt3x_log import _Act, _Block, _Fill
 from ._readers import _seconds
 
-__all__ = ["FILL_SECONDS", "MAX_RUN", "MIN_RUN", "op_spans", "op_times", "pieces"]
+__all__ = ["FILL_SECONDS", "MAX_RUN", "MIN_RUN", "block_sums", "op_spans", "op_times",
+           "pieces"]
 
 FILL_SECONDS = 4096  # idle-sleep seconds per decoded piece
 MIN_RUN, MAX_RUN = 8, 4096  # activity records per decoded piece
@@ -190,3 +191,49 @@ def _decode_activity2(op: _Act, part: slice, rate: int, acc_scale: float) -> np.
     """(m, 3) g of the ACTIVITY2 records `part` of `op`."""
     raw = _gather(op.block, op.idx[part], 6 * rate)
     return raw.view("<i2").reshape(-1, 3).astype(np.float64) / acc_scale
+
+
+def block_sums(ops: Iterator[Any], size: int, meta: dict[str, Any]) -> Iterator[Any]:
+    """The still detector's block sums of actfast's ACTIVITY records straight from the
+    log's bytes (`accelcal._kernels.gt3x_stats`): what `pieces` (compiled, float32) cut in
+    blocks of `size` samples and summed by the detector's kernels gives, to the bit, with
+    no samples or times in memory; `accelcal.io.cwa.BlockSums` per run of records. Only
+    for a recording whose survey kept every sample and imputed none (no idle-sleep fill
+    holds samples: one that does is an error here)."""
+    from .cwa import BlockSums
+
+    carry = np.zeros(_GT3X_CARRY)
+    cols: list[np.ndarray] = []
+    done = emitted = 0  # samples summed, rows given
+
+    def run(data, pos, n, scale, start_ns, step, flush: bool) -> BlockSums:
+        nonlocal cols, done, emitted
+        rows = (int(carry[0]) + int(n.sum())) // size + 1
+        if not cols or len(cols[4]) < rows:
+            cols = [np.empty((rows, 3)) for _ in range(4)] + [np.empty(rows) for _ in range(2)]
+        got = _kernels.gt3x_stats(data, pos, n, scale, start_ns, step, size, flush, carry,
+                                  *cols)
+        first, done = emitted, done + int(n.sum())
+        emitted += got
+        m = min(done, emitted * size) - first * size
+        return BlockSums({**meta, "chunk_start": first * size, "imputed_ranges": []}, first,
+                         got, m, *(c[:got] for c in cols[:4]), cols[4][:got],
+                         cols[5][:got], np.full(got, np.nan))
+
+    for op in ops:
+        if isinstance(op, _Fill):
+            if _fill_time(op, slice(0, op.seconds), 1).size:
+                raise RuntimeError("block_sums: an idle-sleep fill holds samples")
+            continue
+        if not isinstance(op, _Act):
+            continue
+        for part in _parts(op, 1, MAX_RUN):
+            idx, n = op.idx[part], op.n[part].astype(np.int64)
+            yield run(op.block.data, op.block.pos[idx].astype(np.int64), n,
+                      op.scale[part].astype(np.float32), op.block.ts[idx] * 1_000_000_000,
+                      (1_000_000_000 // op.rate[part]).astype(np.int64), False)
+    none = np.empty(0, np.int64)
+    yield run(np.empty(0, np.uint8), none, none, np.empty(0, np.float32), none, none, True)
+
+
+_GT3X_CARRY = 18  # the partial sums of a block cut by the end of a run (`gt3x_stats`)

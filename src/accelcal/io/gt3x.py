@@ -76,7 +76,7 @@ from .._clock import mark_local, zone_of_text
 from .._errors import InputError
 from .._kernel_path import kernels as _kernels
 from ..recording import Recording, RecordingStream
-from ._gt3x_decode import MAX_RUN, MIN_RUN, op_spans, op_times, pieces
+from ._gt3x_decode import MAX_RUN, MIN_RUN, block_sums, op_spans, op_times, pieces
 from ._gt3x_log import (
     ZIP_ERRORS,
     FallbackNeeded,
@@ -189,6 +189,11 @@ def _scan(start: ScanStart, *, compiled: bool) -> RecordingStream:
         return _rechunk(decoded, start.size, fs, start.units, start.scale, meta,
                         survey.n_samples)
 
+    if (compiled and start.scale == 1.0 and hasattr(_kernels, "gt3x_stats")
+            and survey.mode == "actfast" and not survey.imputed and not survey.repeated):
+        # the still detector's pass: block sums straight from the records (`block_sums`)
+        open_chunks.blocks = lambda size: block_sums(_walk(p, "actfast", rate, True), size,
+                                                     meta)
     return RecordingStream(
         open_chunks=open_chunks, fs=fs, units=start.units, metadata=meta,
         n_samples=survey.n_samples,
