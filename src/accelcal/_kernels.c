@@ -1746,66 +1746,84 @@ gt3x_stats(PyObject *self, PyObject *args)
     double *t0o = (double *)o[4].buf, *tlo = (double *)o[5].buf;
     Py_ssize_t row = 0;
 
+    /* every 12-bit value's float32(v) / scale, as double: computed once per scale (the
+     * same division as gt3x_activity's), looked up per sample */
+    double *table = PyMem_RawMalloc(4096 * sizeof(double));
+    if (!table) {
+        PyErr_NoMemory();
+        goto done;
+    }
+
     Py_BEGIN_ALLOW_THREADS
     int64_t c = (int64_t)S[0];
-    double t_first = S[1], ref[3], s1[3], s2[3], mn[3], mx[3];
-    for (int a = 0; a < 3; a++) {
-        const double *A = S + 3 + 5 * a;
-        ref[a] = A[0], s1[a] = A[1], s2[a] = A[2], mn[a] = A[3], mx[a] = A[4];
-    }
+    double t_first = S[1];
+    double rx = S[3], s1x = S[4], s2x = S[5], mnx = S[6], mxx = S[7];
+    double ry = S[8], s1y = S[9], s2y = S[10], mny = S[11], mxy = S[12];
+    double rz = S[13], s1z = S[14], s2z = S[15], mnz = S[16], mxz = S[17];
+    float table_scale = NAN;
     for (Py_ssize_t r = 0; r < k; r++) {
         const unsigned char *p = data + pos[r] + 8;
         const float sc = scale[r];
         const uint32_t st = (uint32_t)step[r];
-        for (int64_t j = 0; j < n[r]; j++) {
-            int v[3];
-            for (int a = 0; a < 3; a++) {
-                int64_t q = 3 * j + a; /* the q-th 12-bit value: bits 12q .. 12q + 11 */
-                const unsigned char *t = p + 3 * (q >> 1);
-                int x = q & 1 ? ((t[1] & 0x0F) << 8) | t[2] : (t[0] << 4) | (t[1] >> 4);
-                v[a] = x > 2047 ? x - 4096 : x;
+        const int64_t t_ns = start[r], m = n[r];
+        if (!(sc == table_scale) || signbit(sc) != signbit(table_scale)) {
+            for (int u = 0; u < 4096; u++)
+                table[u] = (double)((float)(u > 2047 ? u - 4096 : u) / sc);
+            table_scale = sc;
+        }
+        for (int64_t j = 0; j < m; j++) {
+            /* sample j: 36 bits from bit 36 j, the 12-bit values Y, X, Z */
+            const unsigned char *t = p + (9 * j >> 1);
+            int uy, ux, uz;
+            if (j & 1) {  /* starts at a half byte */
+                uy = ((t[0] & 0x0F) << 8) | t[1];
+                ux = (t[2] << 4) | (t[3] >> 4);
+                uz = ((t[3] & 0x0F) << 8) | t[4];
+            } else {
+                uy = (t[0] << 4) | (t[1] >> 4);
+                ux = ((t[1] & 0x0F) << 8) | t[2];
+                uz = (t[3] << 4) | (t[4] >> 4);
             }
-            const double x[3] = {(double)((float)v[1] / sc), (double)((float)v[0] / sc),
-                                 (double)((float)v[2] / sc)};
+            const double x = table[ux], y = table[uy], z = table[uz];
             if (c == 0) {
-                t_first = (double)(start[r] + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9;
-                for (int a = 0; a < 3; a++)
-                    ref[a] = mn[a] = mx[a] = x[a], s1[a] = s2[a] = 0.0;
+                t_first = (double)(t_ns + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9;
+                rx = mnx = mxx = x, s1x = s2x = 0.0;
+                ry = mny = mxy = y, s1y = s2y = 0.0;
+                rz = mnz = mxz = z, s1z = s2z = 0.0;
             }
-            for (int a = 0; a < 3; a++) {
-                double d = x[a] - ref[a];
-                s1[a] += d;
-                s2[a] += d * d;
-                mn[a] = x[a] < mn[a] ? x[a] : mn[a];
-                mx[a] = x[a] > mx[a] ? x[a] : mx[a];
-            }
+            const double dx = x - rx, dy = y - ry, dz = z - rz;
+            s1x += dx, s2x += dx * dx, mnx = x < mnx ? x : mnx, mxx = x > mxx ? x : mxx;
+            s1y += dy, s2y += dy * dy, mny = y < mny ? y : mny, mxy = y > mxy ? y : mxy;
+            s1z += dz, s2z += dz * dz, mnz = z < mnz ? z : mnz, mxz = z > mxz ? z : mxz;
             if (++c == size) {
-                for (int a = 0; a < 3; a++)
-                    put_stats(out, 3 * row + a, (double)c, ref[a], s1[a], s2[a], mn[a], mx[a]);
+                put_stats(out, 3 * row, (double)c, rx, s1x, s2x, mnx, mxx);
+                put_stats(out, 3 * row + 1, (double)c, ry, s1y, s2y, mny, mxy);
+                put_stats(out, 3 * row + 2, (double)c, rz, s1z, s2z, mnz, mxz);
                 t0o[row] = t_first;
-                tlo[row] = (double)(start[r] + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9;
+                tlo[row] = (double)(t_ns + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9;
                 row++;
                 c = 0;
             }
-            else if (j == n[r] - 1)  /* the last sample so far of a block begun */
-                S[2] = (double)(start[r] + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9;
         }
+        if (c && m)  /* the last sample so far of a block begun */
+            S[2] = (double)(t_ns + (int64_t)(uint32_t)(st * (uint32_t)(m - 1))) / 1e9;
     }
     if (flush && c) {
-        for (int a = 0; a < 3; a++)
-            put_stats(out, 3 * row + a, (double)c, ref[a], s1[a], s2[a], mn[a], mx[a]);
+        put_stats(out, 3 * row, (double)c, rx, s1x, s2x, mnx, mxx);
+        put_stats(out, 3 * row + 1, (double)c, ry, s1y, s2y, mny, mxy);
+        put_stats(out, 3 * row + 2, (double)c, rz, s1z, s2z, mnz, mxz);
         t0o[row] = t_first;
         tlo[row] = S[2];
         row++;
         c = 0;
     }
     S[0] = (double)c, S[1] = t_first;
-    for (int a = 0; a < 3; a++) {
-        double *A = S + 3 + 5 * a;
-        A[0] = ref[a], A[1] = s1[a], A[2] = s2[a], A[3] = mn[a], A[4] = mx[a];
-    }
+    S[3] = rx, S[4] = s1x, S[5] = s2x, S[6] = mnx, S[7] = mxx;
+    S[8] = ry, S[9] = s1y, S[10] = s2y, S[11] = mny, S[12] = mxy;
+    S[13] = rz, S[14] = s1z, S[15] = s2z, S[16] = mnz, S[17] = mxz;
     Py_END_ALLOW_THREADS
 
+    PyMem_RawFree(table);
     result = PyLong_FromSsize_t(row);
 done:
     PyBuffer_Release(&data_v);
