@@ -362,3 +362,37 @@ def test_quantised_noise_at_rest_is_not_a_rail(lsb):
     p = find_still(rec)
     assert p.info["saturated_blocks"] == 0
     assert len(p) == 1 and p.n.sum() == len(rec)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), thr=st.sampled_from([1e-3, 3e-3, 1e-2]),
+       poses=st.booleans())
+def test_runs_split_as_the_greedy_rule_one_block_at_a_time(seed, thr, poses):
+    """A run is cut where the plain greedy rule, one block at a time, cuts it: a period
+    grows while its spread stays within the threshold and its pose stays one."""
+    from accelcal import still
+
+    rng = np.random.default_rng(seed)
+    nb = int(rng.integers(2, 400))
+    mean = np.cumsum(rng.normal(0.0, thr / 3, (nb, 3)), axis=0)
+    mean[rng.random(nb) < 0.02] += 5 * thr  # a jolt now and then
+    b = {"n": np.full(nb, 25, np.int32), "mean": mean,
+         "m2": rng.gamma(4.0, 24 * (thr / 4) ** 2 / 4, (nb, 3)).astype(np.float32),
+         "temp": np.full(nb, np.nan, np.float32)}
+    pose = (np.cumsum(rng.random(nb) < 0.03) if poses else np.zeros(nb)).astype(np.int8)
+    rs = still._RunStats(b, np.array([0]), np.array([nb]))
+
+    def plain(i, j):
+        if np.all(rs.stats(i, j)[2] <= thr) and np.all(pose[i:j] == pose[i]):
+            return [(i, j)]
+        out, a = [], i
+        for k in range(i + 1, j + 1):
+            if k == j:
+                out.append((a, k))
+                break
+            if np.any(rs.stats(a, k + 1)[2] > thr) or pose[k] != pose[a]:
+                out.append((a, k))
+                a = k
+        return out
+
+    assert still._split_run(rs, 0, nb, thr, pose) == plain(0, nb)

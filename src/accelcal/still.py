@@ -323,14 +323,19 @@ def _split_run(rs: _RunStats, i: int, j: int, thr: float, pose: np.ndarray) -> l
         return [(i, j)]
     out = []
     a = i
-    for k in range(i + 1, j + 1):
-        if k == j:
-            out.append((a, k))
-            break
-        _, _, sd, _ = rs.stats(a, k + 1)
-        if np.any(sd > thr) or pose[k] != pose[a]:
-            out.append((a, k))
-            a = k
+    while a < j:
+        # the first block k > a that [a, k + 1) cannot take (too much spread, another
+        # pose), tested many at a time: looking ahead 32 blocks, then twice as far
+        cut, lo, ahead = None, a + 1, 32
+        while cut is None and lo < j:
+            ks = np.arange(lo, min(j, lo + ahead))
+            _, _, sd, _ = rs.stats_many(np.full(len(ks), a), ks + 1)
+            bad = np.any(sd > thr, axis=1) | (pose[ks] != pose[a])
+            if bad.any():
+                cut = int(ks[np.argmax(bad)])
+            lo, ahead = lo + len(ks), 2 * ahead
+        out.append((a, j if cut is None else cut))
+        a = j if cut is None else cut
     return out
 
 
