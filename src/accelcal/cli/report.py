@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import ConvergenceError, InputError, InsufficientDataError
+from .._preload import figures_soon
 from ._flags import flagged, worded
 from ._options import (
     fit_flags,
@@ -82,6 +83,7 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
         raise InputError("accelcal report describes an accelerometer session (and its "
                          "gyroscope and magnetometer): a magnetometer alone is calibrated by "
                          "accelcal calibrate; drop --sensor magnetometer")
+    figures_soon()  # the figures' libraries, loaded while the recording is calibrated
     mag = _magnetometer(args)
     bar = _Stages()
     try:
