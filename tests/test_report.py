@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import accelcal
 from accelcal.recording import Recording, RecordingStream
@@ -254,6 +256,29 @@ def test_envelope_is_bounded_and_keeps_extremes():
     env2 = figures.envelope(stream)  # unknown length: counted first, then read in chunks
     np.testing.assert_array_equal(env2.lo, env.lo)
     np.testing.assert_array_equal(env2.hi, env.hi)
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(1, 5000), chunk=st.integers(1, 3000), points=st.integers(2, 400),
+       dtype=st.sampled_from([np.float32, np.float64]), bad=st.booleans())
+def test_envelope_is_the_extremes_of_its_blocks(n, chunk, points, dtype, bad):
+    """Whatever the chunks and the sample type, each point is the minimum and maximum of
+    its block of samples, as numpy finds them (a NaN or an infinity kept)."""
+    rng = np.random.default_rng(n)
+    acc = rng.normal(0.0, 1.0, (n, 3)).astype(dtype)
+    if bad:
+        acc[rng.integers(0, n, 3), rng.integers(0, 3, 3)] = [np.nan, np.inf, -np.inf]
+    rec = Recording(acc, fs=50.0, units="g")
+    stream = RecordingStream(lambda: rec.chunks(chunk), rec.fs, rec.units, n_samples=n)
+    env = figures.envelope(stream, max_points=points)
+    block = env.block
+    v = np.column_stack([acc.astype(float), np.linalg.norm(acc.astype(float), axis=1)])
+    starts = np.arange(0, n, block)
+    want_lo = np.array([v[a:a + block].min(axis=0) for a in starts])
+    want_hi = np.array([v[a:a + block].max(axis=0) for a in starts])
+    np.testing.assert_array_equal(env.lo, want_lo)
+    np.testing.assert_array_equal(env.hi, want_hi)
+    np.testing.assert_array_equal(env.time, starts / 50.0)
 
 
 def _chromium_run(args: list[str], tmp: Path) -> subprocess.CompletedProcess:

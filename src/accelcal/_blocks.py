@@ -376,6 +376,24 @@ def _block_stats(acc: np.ndarray, size: int, *out: np.ndarray) -> None:
     in_parts(out[0].shape[0], part, m >= _PARALLEL_ROWS)
 
 
+def block_extremes(acc: Any, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The minimum and maximum per axis of each block of `size` rows of `acc` ((m, 3); the
+    last block may be shorter), (nb, 3) float64 each, as numpy's ``min`` and ``max`` of the
+    samples give them: by the compiled block kernel, on the kernel threads for long arrays,
+    and by numpy for a block that holds a value that is not finite (the kernel marks the
+    whole block; numpy's NaN and infinities are kept)."""
+    acc = _samples(np.asarray(acc))
+    nb = -(-acc.shape[0] // size)
+    out = [np.empty((nb, 3)) for _ in range(4)]
+    if nb:
+        _block_stats(acc, size, *out)
+    lo, hi = out[2], out[3]
+    for b in np.flatnonzero(~(np.isfinite(lo).all(axis=1) & np.isfinite(hi).all(axis=1))):
+        rows = np.asarray(acc[b * size:(b + 1) * size], dtype=np.float64)
+        lo[b], hi[b] = rows.min(axis=0), rows.max(axis=0)
+    return lo, hi
+
+
 def in_parts(n: int, job, parallel: bool | None = None) -> None:
     """Run `job(a, z)` over [0, n) in one slice per kernel thread or in one piece: in
     slices when `parallel`, by default when n is at least `_PARALLEL_PARTS`. The jobs call

@@ -14,6 +14,7 @@ import numpy as np
 
 from .._errors import ConvergenceError, InputError, InsufficientDataError
 from .._preload import figures_soon
+from ..recording import Recording
 from ._flags import flagged, worded
 from ._options import (
     fit_flags,
@@ -88,7 +89,7 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     bar = _Stages()
     try:
         rec = with_gyro_file(args, _read(args, bar))
-        bar.stage("still periods", len(rec))
+        bar.stage("still periods", _samples(rec))
         try:
             res = worded(_calibrated(args, rec, bar.update))
         except (InsufficientDataError, ConvergenceError) as exc:
@@ -172,11 +173,17 @@ class _Stages:
 
 def _read(args: argparse.Namespace, bar: _Stages) -> Any:
     """The recording, read chunk by chunk as `calibrate` reads it (the same reader), counted
-    on the progress bar."""
+    on the progress bar; a long recording without a gyroscope (free-living data) stays a
+    stream: the calibration and the figures each read it chunk by chunk, in bounded
+    memory, as `calibrate` does."""
     from ..pipeline import to_stream
     from ..recording import concat
 
     stream = to_stream(args.input, **read_keywords(args))
+    n = stream.n_samples or stream.n_estimate or 0
+    if (args.gyro is None and "gyro_units" not in stream.metadata
+            and n / stream.fs > _STREAM_HOURS * 3600.0):
+        return stream
     bar.stage("reading", stream.n_samples or stream.n_estimate)
     parts = []
     for chunk in stream:
@@ -189,6 +196,12 @@ def _read(args: argparse.Namespace, bar: _Stages) -> Any:
 
 
 _GYRO_SESSION_HOURS = 2.0  # as `calibrate`: longer recordings are free-living
+_STREAM_HOURS = 2.0  # longer recordings without a gyroscope are reported from a stream
+
+
+def _samples(rec: Any) -> int | None:
+    """The samples of a Recording or a RecordingStream (None where a stream cannot tell)."""
+    return len(rec) if isinstance(rec, Recording) else (rec.n_samples or rec.n_estimate)
 
 
 def _calibrated(args: argparse.Namespace, rec: Any, update: Any = None) -> Any:
@@ -197,7 +210,8 @@ def _calibrated(args: argparse.Namespace, rec: Any, update: Any = None) -> Any:
     for still periods."""
     from ..pipeline import calibrate
 
-    if rec.gyro is None or len(rec) / rec.fs > _GYRO_SESSION_HOURS * 3600.0:
+    if (not isinstance(rec, Recording) or rec.gyro is None
+            or len(rec) / rec.fs > _GYRO_SESSION_HOURS * 3600.0):
         return calibrate(rec, **fit_keywords(args), **still_keywords(args),
                          raw_units=args.raw_units, progress=update)
     from ..imu import GyroOptions, calibrate_imu
@@ -214,7 +228,25 @@ def _longest_still_noise(rec: Any, res: Any) -> Any:
 
     p = res.still
     k = int(np.argmax(p.n))
-    acc = res.calibration.apply(rec.acc[p.start[k]: p.stop[k]],
-                                None if rec.temperature is None else
-                                rec.temperature[p.start[k]: p.stop[k]])
+    period = _between(rec, int(p.start[k]), int(p.stop[k]))
+    acc = res.calibration.apply(period.acc, period.temperature)
     return characterise(acc, rec.fs, units=res.calibration.units)
+
+
+def _between(rec: Any, start: int, stop: int) -> Recording:
+    """Samples [start, stop) of a Recording, or of a stream read up to them."""
+    if isinstance(rec, Recording):
+        return rec.slice(start, stop)
+    from ..recording import concat
+
+    parts, at = [], 0
+    for chunk in rec:
+        a, b = max(start - at, 0), min(stop - at, len(chunk))
+        if a < b:
+            parts.append(chunk.slice(a, b))
+        at += len(chunk)
+        if at >= stop:
+            break
+    if not parts:
+        raise InputError(f"the recording holds no samples {start} to {stop}")
+    return concat(parts)

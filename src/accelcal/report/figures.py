@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._blocks import block_extremes
 from .._errors import InputError
 from .._preload import figures_ready
 from ..recording import Recording, RecordingStream
@@ -144,26 +145,33 @@ def envelope(
         raise InputError("the recording holds no samples: nothing to plot")
     block = max(1, -(-n_total // max(1, max_points // 2)))
     parts_t, parts_lo, parts_hi = [], [], []
-    carry_v: np.ndarray | None = None
-    carry_t: np.ndarray | None = None
+    carry: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # acc, norm, time
     offset = 0
     fs = recording.fs
     for chunk in chunks():
-        acc = np.asarray(chunk.acc, dtype=float)
+        acc = np.asarray(chunk.acc)
         if acc.shape[0] == 0:
             continue
         t = (np.asarray(chunk.time, dtype=float) if chunk.time is not None
              else (offset + np.arange(len(acc))) / fs)
         offset += len(acc)
-        v = np.column_stack([acc, norm(chunk)])
-        if carry_v is not None:
-            v, t = np.concatenate([carry_v, v]), np.concatenate([carry_t, t])
-        whole = (len(v) // block) * block
-        carry_v, carry_t = v[whole:], t[whole:]
+        v = np.asarray(norm(chunk), dtype=float)
+        if carry is not None:  # complete the block begun in the chunk before
+            fill = min(block - len(carry[0]), len(acc))
+            carry = (np.concatenate([np.asarray(carry[0], float), acc[:fill]]),
+                     np.concatenate([carry[1], v[:fill]]), np.concatenate([carry[2], t[:fill]]))
+            acc, v, t = acc[fill:], v[fill:], t[fill:]
+            if len(carry[0]) < block:
+                continue
+            _reduce(*carry, block, parts_t, parts_lo, parts_hi)
+            carry = None
+        whole = (len(acc) // block) * block
         if whole:
-            _reduce(v[:whole], t[:whole], block, parts_t, parts_lo, parts_hi)
-    if carry_v is not None and len(carry_v):
-        _reduce(carry_v, carry_t, len(carry_v), parts_t, parts_lo, parts_hi)
+            _reduce(acc[:whole], v[:whole], t[:whole], block, parts_t, parts_lo, parts_hi)
+        if whole < len(acc):
+            carry = (acc[whole:], v[whole:], t[whole:])
+    if carry is not None:
+        _reduce(*carry, len(carry[0]), parts_t, parts_lo, parts_hi)
     time = np.concatenate(parts_t)
     t0 = float(time[0])
     return SignalEnvelope(time - t0, np.concatenate(parts_lo), np.concatenate(parts_hi),
@@ -180,11 +188,14 @@ def _chunks_of(rec: Recording | RecordingStream) -> tuple[Callable[[], Iterable[
                      f"{type(rec).__name__}")
 
 
-def _reduce(v, t, block, out_t, out_lo, out_hi) -> None:
-    b = v.reshape(-1, block, v.shape[1])
+def _reduce(acc, norm, t, block, out_t, out_lo, out_hi) -> None:
+    """The extremes of whole blocks of `block` samples: the axes' by the block kernel
+    (`accelcal._blocks.block_extremes`), the norm's by numpy."""
+    lo, hi = block_extremes(acc, block)
+    v = norm.reshape(-1, block)
     out_t.append(t[::block])
-    out_lo.append(b.min(axis=1))
-    out_hi.append(b.max(axis=1))
+    out_lo.append(np.column_stack([lo, v.min(axis=1)]))
+    out_hi.append(np.column_stack([hi, v.max(axis=1)]))
 
 
 def time_scale(span_s: float) -> tuple[float, str]:

@@ -422,7 +422,11 @@ def _calibrated_norm(cal: Calibration):
             temp = np.asarray(temp, dtype=float)
             if cal.temperature is not None:
                 temp = np.where(np.isfinite(temp), temp, cal.temperature.t0)
-        return np.linalg.norm(cal.apply(np.asarray(chunk.acc, float), temp), axis=1)
+        f = cal.apply(np.asarray(chunk.acc, float), temp)
+        out = f[:, 0] * f[:, 0]  # |f| as np.linalg.norm sums it, with no (n, 3) temporary
+        out += f[:, 1] * f[:, 1]
+        out += f[:, 2] * f[:, 2]
+        return np.sqrt(out, out=out)
 
     return norm
 
