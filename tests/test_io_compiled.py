@@ -709,8 +709,16 @@ def gt3x_runs(request, monkeypatch):
 @pytest.mark.parametrize("rel", GT3X_FILES)
 def test_gt3x_block_sums_real_files(rel, gt3x_runs):
     p = real(rel)
-    if not gt3x_sums(p):  # the old layout, idle sleep filled in: the chunks serve
-        pytest.skip(f"{rel}: read in chunks")
+    if not gt3x_sums(p):  # the chunks serve the old layout, pygt3x's records, idle sleep
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", AccelcalWarning)
+            try:
+                meta = GT3X[0](ScanStart.of(p, 4321, None)).metadata
+            except gt3x.FallbackNeeded:
+                return  # read whole
+        assert ("as pygt3x" in meta["reader"] or meta.get("imputed_ranges")
+                or meta.get("repeated_samples_dropped")), meta["reader"]
+        return
     assert assert_sums_as_chunks(p, (1.0, 10.0), scan=GT3X[0], reference=GT3X[1]) > 0
 
 

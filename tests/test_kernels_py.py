@@ -39,6 +39,7 @@ COMPILED_ONLY: frozenset[str] = frozenset({  # the device decoders (accelcal.io)
     "cwa_stats",  # (cwa_stats: the chunked decoder and the detector's block kernels)
     "bin_pages", "bin_samples",  # are tested against (tests/test_io_compiled.py)
     "gt3x_starts", "gt3x_activity",
+    "gt3x_stats",  # (as cwa_stats: the chunks and the detector's block kernels)
 })
 
 
