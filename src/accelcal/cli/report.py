@@ -76,7 +76,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     """Calibrate and write the report (a refusal report when the data cannot support a fit),
     with a progress bar on a terminal: reading, still periods, figures."""
-    from ..pipeline import sha256_of
+    from ..pipeline import sha256_of, sha256_soon
     from ..report import write_refusal_report, write_report
     from .calibrate import _magnetometer, refusal_periods
 
@@ -87,6 +87,7 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     figures_soon()  # the figures' libraries, loaded while the recording is calibrated
     mag = _magnetometer(args)
     bar = _Stages()
+    digest = sha256_soon(args.input)  # hashed beside the calibration's pass
     try:
         rec = with_gyro_file(args, _read(args, bar))
         bar.stage("still periods", _samples(rec))
@@ -100,7 +101,7 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
             raise
         acc = getattr(res, "accelerometer", res)  # an ImuResult holds both sensors
         acc.provenance["input"] = args.input
-        acc.provenance["sha256"] = sha256_of(Path(args.input))
+        acc.provenance["sha256"] = digest.result()
         if args.gyro is not None:
             acc.provenance["gyro_input"] = args.gyro
             acc.provenance["gyro_sha256"] = sha256_of(Path(args.gyro))
@@ -110,6 +111,7 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
         bar.stage("drawing the figures")
         write_report(args.output, res, recording=rec, noise=noise, mag_recording=mag)
     finally:
+        digest.cancel()  # (nothing once it is done)
         bar.close()
     if args.calibration_out:
         from ..io.files import atomic_write_text
