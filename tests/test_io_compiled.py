@@ -780,3 +780,63 @@ def test_gt3x_block_sums_damaged_log(tmp_path_factory, ops):
     p.write_bytes(mutate_log(real("GGIR/actigraph_testfile.gt3x").read_bytes(), ops))
     if gt3x_sums(p):
         assert_sums_as_chunks(p, (10.0,), scan=GT3X[0], reference=GT3X[1])
+
+
+# --------------------------------------------------------------------------------------
+# GENEActiv .bin straight into the detector's block sums (`_kernels.bin_stats`)
+
+
+def bin_sums(p: Path) -> bool:
+    """Whether the block sums read `p` (every sample kept by the survey)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        try:
+            stream = BIN[0](ScanStart.of(p, 4321, None))
+        except InputError:
+            return False
+    return hasattr(stream.open_chunks, "blocks")
+
+
+def bin_windows(p: Path) -> tuple[float, ...]:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", AccelcalWarning)
+        fs = BIN[0](ScanStart.of(p, 4321, None)).fs
+    return (1.0, 10.0) if fs < 32 else (0.25, 1.0, 10.0)
+
+
+@needs_real
+@pytest.mark.parametrize("rel", BIN_FILES)
+def test_bin_block_sums_real_files(rel):
+    p = real(rel)
+    assert bin_sums(p)
+    assert assert_sums_as_chunks(p, bin_windows(p), scan=BIN[0], reference=BIN[1]) > 0
+
+
+@needs_real
+@pytest.mark.parametrize("crlf", [False, True])
+def test_bin_block_sums_long_files(tmp_path, crlf):
+    # batches of about 15 pages (the chunk size 4321): blocks cut anywhere between them
+    p = long_bin(tmp_path / "long.bin", 400, crlf)
+    assert bin_sums(p)
+    assert assert_sums_as_chunks(p, bin_windows(p), scan=BIN[0], reference=BIN[1]) > 0
+
+
+@needs_real
+@pytest.mark.parametrize("how", PAGE_DAMAGE)
+def test_bin_block_sums_damaged_pages(tmp_path, how):
+    data = long_bin(tmp_path / "long.bin", 150).read_bytes()
+    p = tmp_path / "damaged.bin"
+    p.write_bytes(damage_page(data, how, np.random.default_rng(len(how))))
+    if bin_sums(p):
+        assert_sums_as_chunks(p, (10.0,), scan=BIN[0], reference=BIN[1])
+
+
+@needs_real
+@settings(max_examples=15, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(ops=mutations())
+def test_bin_block_sums_mutated_files(tmp_path_factory, ops):
+    p = tmp_path_factory.mktemp("bin") / "mutant.bin"
+    p.write_bytes(mutate(long_bin(p.with_name("long.bin"), 60).read_bytes(), ops))
+    if bin_sums(p):
+        assert_sums_as_chunks(p, (10.0,), scan=BIN[0], reference=BIN[1])

@@ -1838,6 +1838,193 @@ done:
     return result;
 }
 
+/* bin_stats(data, counts, page_ns, period_ns, gain, offset, xp, fp, size, flush, carry,
+ *           mean, m2, lo, hi, t0, tl, tmean) -> rows
+ *
+ * The detector's block sums straight from k GENEActiv pages, with no array of samples:
+ * what bin_samples (float32 g), the pages' sample times and np.interp of the temperature
+ * anchors (xp, fp: sorted, float64) onto them, followed by block_stats and block_mean,
+ * give, to the bit. Page r holds counts[r] samples (6 bytes each, from data[1800 r]),
+ * sample i at float64(page_ns[r] + period_ns[r] i) / 1e9 s. The samples run on from those
+ * summed before: detector blocks of `size` samples, each begun in `carry` (BIN_CARRY
+ * float64: the samples in the block, the times of its first and last sample, the sum and
+ * count of its finite temperatures, then ref, s1, s2, mn, mx of x, y and z; zeroed for a
+ * new pass) and written, once whole, to the next row of mean, m2, lo, hi (3 float64 each,
+ * as block_stats), t0, tl and tmean. With `flush`, a block begun is a (short) row of its
+ * own and the carry is emptied. Returns the rows written.
+ */
+#define BIN_CARRY 20
+
+/* np.interp(x, xp, fp) for x at or after xp[*j] (j moves forward; -1: before xp[0]) */
+static inline double
+interp_forward(double x, const double *xp, const double *fp, Py_ssize_t len, Py_ssize_t *j)
+{
+    if (len == 0)
+        return NAN;
+    if (len == 1)
+        return fp[0];
+    while (*j + 1 < len && xp[*j + 1] <= x)
+        (*j)++;
+    Py_ssize_t i = *j;
+    if (i < 0)
+        return fp[0];
+    if (i == len - 1 || xp[i] == x)
+        return fp[i];
+    double slope = (fp[i + 1] - fp[i]) / (xp[i + 1] - xp[i]);
+    double r = slope * (x - xp[i]) + fp[i];
+    if (isnan(r)) {  /* as numpy: try the other end, then a flat stretch */
+        r = slope * (x - xp[i + 1]) + fp[i + 1];
+        if (isnan(r) && fp[i] == fp[i + 1])
+            r = fp[i];
+    }
+    return r;
+}
+
+static PyObject *
+bin_stats(PyObject *self, PyObject *args)
+{
+    Py_buffer data_v, counts_v, page_v, period_v, gain_v, off_v, xp_v, fp_v, carry_v, o[7];
+    Py_ssize_t size;
+    int flush;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*y*y*npw*w*w*w*w*w*w*w*", &data_v, &counts_v,
+                          &page_v, &period_v, &gain_v, &off_v, &xp_v, &fp_v, &size, &flush,
+                          &carry_v, &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6]))
+        return NULL;
+    PyObject *result = NULL;
+    double *table = NULL;
+    Py_ssize_t k = counts_v.len / (Py_ssize_t)sizeof(int64_t);
+    Py_ssize_t lenxp = xp_v.len / (Py_ssize_t)sizeof(double);
+    if (!holds_items(&data_v, 1800 * k, 1, "data") ||
+        !holds_items(&page_v, k, (Py_ssize_t)sizeof(int64_t), "page_ns") ||
+        !holds_items(&period_v, k, (Py_ssize_t)sizeof(int64_t), "period_ns") ||
+        !holds(&gain_v, 3, "gain") || !holds(&off_v, 3, "offset") ||
+        !holds(&fp_v, lenxp, "fp") || !holds(&carry_v, BIN_CARRY, "carry"))
+        goto done;
+    if (size < 1) {
+        PyErr_SetString(PyExc_ValueError, "need size >= 1");
+        goto done;
+    }
+    const unsigned char *data = (const unsigned char *)data_v.buf;
+    const int64_t *counts = (const int64_t *)counts_v.buf;
+    const int64_t *page = (const int64_t *)page_v.buf, *period = (const int64_t *)period_v.buf;
+    const double *xp = (const double *)xp_v.buf, *fp = (const double *)fp_v.buf;
+    double *S = (double *)carry_v.buf;
+    if (!(S[0] >= 0.0 && S[0] < (double)size && S[0] == floor(S[0]))) {
+        PyErr_Format(PyExc_ValueError, "carry holds %g samples of a block of %zd", S[0], size);
+        goto done;
+    }
+    int64_t total = (int64_t)S[0];
+    for (Py_ssize_t r = 0; r < k; r++) {
+        if (counts[r] < 0 || counts[r] > 300) {
+            PyErr_Format(PyExc_ValueError, "page %zd: %lld samples of 300", r,
+                         (long long)counts[r]);
+            goto done;
+        }
+        total += counts[r];
+    }
+    Py_ssize_t rows = (Py_ssize_t)(total / size) + (flush && total % size ? 1 : 0);
+    for (int i = 0; i < 4; i++)
+        if (!holds(&o[i], 3 * rows, "mean, m2, lo and hi"))
+            goto done;
+    for (int i = 4; i < 7; i++)
+        if (!holds(&o[i], rows, "t0, tl and tmean"))
+            goto done;
+    double *const out[4] = {(double *)o[0].buf, (double *)o[1].buf, (double *)o[2].buf,
+                            (double *)o[3].buf};
+    double *t0o = (double *)o[4].buf, *tlo = (double *)o[5].buf, *tmo = (double *)o[6].buf;
+    /* every 12-bit value's (float32(v) * 100 - offset) / gain per axis, as bin_samples
+     * computes it, as double: looked up per sample */
+    table = PyMem_RawMalloc(3 * 4096 * sizeof(double));
+    if (!table) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    const double *g = (const double *)gain_v.buf, *of = (const double *)off_v.buf;
+    for (int a = 0; a < 3; a++) {
+        const float gain = (float)g[a], off = (float)of[a];
+        for (int u = 0; u < 4096; u++) {
+            int x = u - ((u & 0x800) << 1);
+            float f = (float)x * 100.0f;
+            f = f - off;
+            table[4096 * a + u] = (double)(f / gain);
+        }
+    }
+    Py_ssize_t row = 0;
+
+    Py_BEGIN_ALLOW_THREADS
+    int64_t c = (int64_t)S[0], tc = (int64_t)S[4];
+    double t_first = S[1], t_last = S[2], ts = S[3];
+    double rx = S[5], s1x = S[6], s2x = S[7], mnx = S[8], mxx = S[9];
+    double ry = S[10], s1y = S[11], s2y = S[12], mny = S[13], mxy = S[14];
+    double rz = S[15], s1z = S[16], s2z = S[17], mnz = S[18], mxz = S[19];
+    Py_ssize_t j = -1;  /* the anchor at or before the sample */
+    for (Py_ssize_t r = 0; r < k; r++) {
+        const unsigned char *b = data + 1800 * r;
+        for (int64_t i = 0; i < counts[r]; i++, b += 6) {
+            const double x = table[(b[0] << 4) | (b[1] >> 4)];
+            const double y = table[4096 + (((b[1] & 0x0F) << 8) | b[2])];
+            const double z = table[8192 + ((b[3] << 4) | (b[4] >> 4))];
+            const double t = (double)(page[r] + period[r] * i) / 1e9;
+            const double tv = interp_forward(t, xp, fp, lenxp, &j);
+            if (c == 0) {
+                t_first = t;
+                ts = 0.0, tc = 0;
+                rx = mnx = mxx = x, s1x = s2x = 0.0;
+                ry = mny = mxy = y, s1y = s2y = 0.0;
+                rz = mnz = mxz = z, s1z = s2z = 0.0;
+            }
+            const double dx = x - rx, dy = y - ry, dz = z - rz;
+            s1x += dx, s2x += dx * dx, mnx = x < mnx ? x : mnx, mxx = x > mxx ? x : mxx;
+            s1y += dy, s2y += dy * dy, mny = y < mny ? y : mny, mxy = y > mxy ? y : mxy;
+            s1z += dz, s2z += dz * dz, mnz = z < mnz ? z : mnz, mxz = z > mxz ? z : mxz;
+            if (isfinite(tv)) {
+                ts += tv;
+                tc++;
+            }
+            t_last = t;
+            if (++c == size) {
+                put_stats(out, 3 * row, (double)c, rx, s1x, s2x, mnx, mxx);
+                put_stats(out, 3 * row + 1, (double)c, ry, s1y, s2y, mny, mxy);
+                put_stats(out, 3 * row + 2, (double)c, rz, s1z, s2z, mnz, mxz);
+                t0o[row] = t_first, tlo[row] = t_last;
+                tmo[row] = tc ? ts / (double)tc : NAN;
+                row++;
+                c = 0;
+            }
+        }
+    }
+    if (flush && c) {
+        put_stats(out, 3 * row, (double)c, rx, s1x, s2x, mnx, mxx);
+        put_stats(out, 3 * row + 1, (double)c, ry, s1y, s2y, mny, mxy);
+        put_stats(out, 3 * row + 2, (double)c, rz, s1z, s2z, mnz, mxz);
+        t0o[row] = t_first, tlo[row] = t_last;
+        tmo[row] = tc ? ts / (double)tc : NAN;
+        row++;
+        c = 0;
+    }
+    S[0] = (double)c, S[1] = t_first, S[2] = t_last, S[3] = ts, S[4] = (double)tc;
+    S[5] = rx, S[6] = s1x, S[7] = s2x, S[8] = mnx, S[9] = mxx;
+    S[10] = ry, S[11] = s1y, S[12] = s2y, S[13] = mny, S[14] = mxy;
+    S[15] = rz, S[16] = s1z, S[17] = s2z, S[18] = mnz, S[19] = mxz;
+    Py_END_ALLOW_THREADS
+
+    result = PyLong_FromSsize_t(row);
+done:
+    PyMem_RawFree(table);
+    PyBuffer_Release(&data_v);
+    PyBuffer_Release(&counts_v);
+    PyBuffer_Release(&page_v);
+    PyBuffer_Release(&period_v);
+    PyBuffer_Release(&gain_v);
+    PyBuffer_Release(&off_v);
+    PyBuffer_Release(&xp_v);
+    PyBuffer_Release(&fp_v);
+    PyBuffer_Release(&carry_v);
+    for (int i = 0; i < 7; i++)
+        PyBuffer_Release(&o[i]);
+    return result;
+}
+
 static PyMethodDef methods[] = {
     {"window_std", window_std, METH_VARARGS,
      "window_std(n, mean, m2, nb, w, out): per-axis std of every w consecutive blocks."},
@@ -1881,6 +2068,10 @@ static PyMethodDef methods[] = {
     {"gt3x_stats", gt3x_stats, METH_VARARGS,
      "gt3x_stats(data, pos, n, scale, start_ns, step, size, flush, carry, mean, m2, lo, hi, "
      "t0, tl): the detector's block sums of ACTIVITY records, carried from call to call."},
+    {"bin_stats", bin_stats, METH_VARARGS,
+     "bin_stats(data, counts, page_ns, period_ns, gain, offset, xp, fp, size, flush, carry, "
+     "mean, m2, lo, hi, t0, tl, tmean): the detector's block sums of GENEActiv pages, "
+     "carried from call to call."},
     {"block_mean", block_mean, METH_VARARGS,
      "block_mean(x, m, size, out): per-block mean of the finite values of x."},
     {NULL, NULL, 0, NULL},

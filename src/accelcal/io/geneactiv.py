@@ -89,6 +89,7 @@ from ._readers import (
     _with_temperature,
     header_number,
     in_time_order,
+    later_than_before,
     note_repeats,
     shown,
     warn,
@@ -177,6 +178,11 @@ def _scan(start: ScanStart, *, compiled: bool) -> RecordingStream:
         decoded = _decode(p, header, batch, compiled=compiled, float32=start.scale == 1.0)
         pieces = _with_temperature(in_time_order(p, "page", decoded))
         return _rechunk(pieces, start.size, fs, start.units, start.scale, meta, n_samples)
+
+    if (compiled and start.scale == 1.0 and hasattr(_kernels, "bin_stats")
+            and not order.dropped):
+        # the still detector's pass: block sums straight from the pages (`_native_blocks`)
+        open_chunks.blocks = lambda size: _native_blocks(p, header, batch, size, meta)
 
     return RecordingStream(
         open_chunks=open_chunks, fs=fs, units=start.units, metadata=meta, n_samples=n_samples
@@ -443,3 +449,80 @@ def _decode(p: Path, header: _Header, batch_pages: int, *, compiled: bool = Fals
             anchor_time=batch.anchor_ns.astype(np.float64) / 1e9,
             anchor_temp=batch.anchor_temp,
         )
+
+
+# --------------------------------------------------------------------------------------
+# the compiled decoder feeding the still detector: block sums, no array of samples
+
+
+def _native_blocks(p: Path, header: _Header, batch_pages: int, size: int,
+                   meta: dict[str, Any]) -> Iterator[Any]:
+    """The still detector's block sums straight from the pages (`_kernels.bin_stats`):
+    what `_decode` (compiled, float32), `in_time_order`, `_with_temperature` and the
+    detector's block kernels give, to the bit, with no samples, times or temperatures in
+    memory; `accelcal.io.cwa.BlockSums` per batch of pages. Only for a recording whose
+    survey kept every sample (a page that repeats a time is an error here). A batch is
+    summed once the next one's first temperature anchor is known, as `_with_temperature`
+    interpolates it."""
+    from .cwa import BlockSums
+
+    order = TimeOrder(p, "page")
+    gain, offset = header.gain.astype(np.float64), header.offset.astype(np.float64)
+    carry = np.zeros(_BIN_CARRY)
+    cols: list[np.ndarray] = []
+    done = emitted = 0  # samples summed, rows given
+    last_anchor = -math.inf
+
+    def run(batch: _Batch, at: np.ndarray, av: np.ndarray, before, after,
+            flush: bool) -> BlockSums:
+        nonlocal cols, done, emitted
+        t, v = [at], [av]
+        for side in (before, after):
+            if side is not None:
+                t.append(side[0])
+                v.append(side[1])
+        xp, fp = np.concatenate(t), np.concatenate(v)
+        rank = np.argsort(xp, kind="stable")
+        n = int(batch.counts.sum())
+        rows = (int(carry[0]) + n) // size + 1
+        if not cols or len(cols[4]) < rows:
+            cols = [np.empty((rows, 3)) for _ in range(4)] + [np.empty(rows) for _ in range(3)]
+        got = _kernels.bin_stats(batch.data, batch.counts.astype(np.int64),
+                                 batch.page_ns.astype(np.int64),
+                                 batch.period_ns.astype(np.int64), gain, offset,
+                                 np.ascontiguousarray(xp[rank], dtype=np.float64),
+                                 np.ascontiguousarray(fp[rank], dtype=np.float64), size,
+                                 flush, carry, *cols)
+        first, done = emitted, done + n
+        emitted += got
+        m = min(done, emitted * size) - first * size
+        return BlockSums({**meta, "chunk_start": first * size}, first, got, m,
+                         *(c[:got] for c in cols))
+
+    pending: tuple[_Batch, np.ndarray, np.ndarray] | None = None
+    prev: tuple[np.ndarray, np.ndarray] | None = None  # the last anchor before `pending`
+    for batch in _batches(p, header, batch_pages, compiled=True):
+        if batch.anchor_ns.size == 0:  # nothing readable: no samples either
+            continue
+        n = int(batch.counts.sum())
+        span = _span(batch)
+        if (not (span is not None and order.advance(*span, n))
+                and order.keep(_seconds(_times_ns(batch))) is not None):
+            raise RuntimeError(f"{p}: a page repeats a time the survey did not find")
+        at = batch.anchor_ns.astype(np.float64) / 1e9
+        av = batch.anchor_temp
+        later = later_than_before(at, last_anchor)  # as `in_time_order`
+        last_anchor = max(last_anchor, float(at.max()))
+        if not later.all():
+            at, av = at[later], av[later]
+        if n == 0:  # no samples: not a piece (`in_time_order`), its anchors serve none
+            continue
+        if pending is not None:
+            yield run(*pending, prev, (at[:1], av[:1]), False)
+            prev = (pending[1][-1:], pending[2][-1:])
+        pending = (batch, at, av)
+    if pending is not None:
+        yield run(*pending, prev, None, True)
+
+
+_BIN_CARRY = 20  # the partial sums of a block cut by the end of a batch (`bin_stats`)
