@@ -1855,25 +1855,31 @@ done:
  */
 #define BIN_CARRY 20
 
-/* np.interp(x, xp, fp) for x at or after xp[*j] (j moves forward; -1: before xp[0]) */
+/* np.interp(x, xp, fp) for x at or after xp[*j] (j moves forward; -1: before xp[0]);
+ * *slope is that of the stretch from xp[*j] (computed as numpy does, when j moves) */
 static inline double
-interp_forward(double x, const double *xp, const double *fp, Py_ssize_t len, Py_ssize_t *j)
+interp_forward(double x, const double *xp, const double *fp, Py_ssize_t len, Py_ssize_t *j,
+               double *slope)
 {
     if (len == 0)
         return NAN;
     if (len == 1)
         return fp[0];
-    while (*j + 1 < len && xp[*j + 1] <= x)
-        (*j)++;
+    if (*j + 1 < len && xp[*j + 1] <= x) {
+        do
+            (*j)++;
+        while (*j + 1 < len && xp[*j + 1] <= x);
+        if (*j + 1 < len)
+            *slope = (fp[*j + 1] - fp[*j]) / (xp[*j + 1] - xp[*j]);
+    }
     Py_ssize_t i = *j;
     if (i < 0)
         return fp[0];
     if (i == len - 1 || xp[i] == x)
         return fp[i];
-    double slope = (fp[i + 1] - fp[i]) / (xp[i + 1] - xp[i]);
-    double r = slope * (x - xp[i]) + fp[i];
+    double r = *slope * (x - xp[i]) + fp[i];
     if (isnan(r)) {  /* as numpy: try the other end, then a flat stretch */
-        r = slope * (x - xp[i + 1]) + fp[i + 1];
+        r = *slope * (x - xp[i + 1]) + fp[i + 1];
         if (isnan(r) && fp[i] == fp[i + 1])
             r = fp[i];
     }
@@ -1957,7 +1963,8 @@ bin_stats(PyObject *self, PyObject *args)
     double rx = S[5], s1x = S[6], s2x = S[7], mnx = S[8], mxx = S[9];
     double ry = S[10], s1y = S[11], s2y = S[12], mny = S[13], mxy = S[14];
     double rz = S[15], s1z = S[16], s2z = S[17], mnz = S[18], mxz = S[19];
-    Py_ssize_t j = -1;  /* the anchor at or before the sample */
+    Py_ssize_t j = -1;  /* the anchor at or before the sample, and the slope after it */
+    double slope = NAN;
     for (Py_ssize_t r = 0; r < k; r++) {
         const unsigned char *b = data + 1800 * r;
         for (int64_t i = 0; i < counts[r]; i++, b += 6) {
@@ -1965,7 +1972,7 @@ bin_stats(PyObject *self, PyObject *args)
             const double y = table[4096 + (((b[1] & 0x0F) << 8) | b[2])];
             const double z = table[8192 + ((b[3] << 4) | (b[4] >> 4))];
             const double t = (double)(page[r] + period[r] * i) / 1e9;
-            const double tv = interp_forward(t, xp, fp, lenxp, &j);
+            const double tv = interp_forward(t, xp, fp, lenxp, &j, &slope);
             if (c == 0) {
                 t_first = t;
                 ts = 0.0, tc = 0;
