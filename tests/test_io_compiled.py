@@ -752,7 +752,7 @@ def test_gt3x_block_sums_carry_a_cut_block():
     size = 4
     want = np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 3)), np.empty((6, 3))
     _kernels.block_stats(acc, len(acc), size, *want)
-    carry = np.zeros(18)
+    carry = np.zeros(20)
     rows = []
     for r in range(4):  # one record a call
         cols = [np.empty((6, 3)) for _ in range(4)] + [np.empty(6) for _ in range(2)]
@@ -766,7 +766,7 @@ def test_gt3x_block_sums_carry_a_cut_block():
         assert row[4] == times[size * i] and row[5] == times[min(size * i + size, 21) - 1]
     with pytest.raises(ValueError, match="carry holds"):
         _kernels.gt3x_stats(blk.data, pos, n, scale, start, step, size, True,
-                            np.full(18, 4.0), *cols)
+                            np.full(20, 4.0), *cols)
 
 
 @needs_real

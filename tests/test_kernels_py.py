@@ -37,7 +37,7 @@ KERNELS = ("block_keep", "block_mean", "block_stats", "range_median", "run_sums"
 COMPILED_ONLY: frozenset[str] = frozenset({  # the device decoders (accelcal.io): their
     "cwa_check", "cwa_times", "cwa_decode",  # numpy readers are the references they
     "cwa_stats",  # (cwa_stats: the chunked decoder and the detector's block kernels)
-    "bin_pages", "bin_samples",  # are tested against (tests/test_io_compiled.py)
+    "bin_pages", "bin_samples", "bin_stats",  # are tested against (test_io_compiled.py)
     "gt3x_starts", "gt3x_activity",
     "gt3x_stats",  # (as cwa_stats: the chunks and the detector's block kernels)
 })

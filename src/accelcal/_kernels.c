@@ -1675,6 +1675,70 @@ done:
     return result;
 }
 
+/* A detector block summed sample by sample (gt3x_stats, bin_stats): what block_stats and
+ * block_mean give of its samples, by the same operations in the same order. Its carry
+ * (BLOCK_CARRY float64, as cwa_stats'): the samples, the times of the first and the last,
+ * the sum and count of the finite temperatures, then ref, s1, s2, mn, mx of x, y and z. */
+#define BLOCK_CARRY 20
+
+typedef struct {
+    int64_t n, tc;
+    double t0, tl, ts, ref[3], s1[3], s2[3], mn[3], mx[3];
+} block_acc;
+
+static inline void
+acc_load(block_acc *b, const double *S)
+{
+    b->n = (int64_t)S[0], b->t0 = S[1], b->tl = S[2], b->ts = S[3], b->tc = (int64_t)S[4];
+    for (int a = 0; a < 3; a++) {
+        const double *A = S + 5 + 5 * a;
+        b->ref[a] = A[0], b->s1[a] = A[1], b->s2[a] = A[2], b->mn[a] = A[3], b->mx[a] = A[4];
+    }
+}
+
+static inline void
+acc_store(const block_acc *b, double *S)
+{
+    S[0] = (double)b->n, S[1] = b->t0, S[2] = b->tl, S[3] = b->ts, S[4] = (double)b->tc;
+    for (int a = 0; a < 3; a++) {
+        double *A = S + 5 + 5 * a;
+        A[0] = b->ref[a], A[1] = b->s1[a], A[2] = b->s2[a], A[3] = b->mn[a], A[4] = b->mx[a];
+    }
+}
+
+/* the sample (x, y, z) into the block (begun at time t0 when it is empty) */
+static inline void
+acc_add(block_acc *b, const double v[3], double t0)
+{
+    if (b->n == 0) {
+        b->t0 = t0, b->ts = 0.0, b->tc = 0;
+        for (int a = 0; a < 3; a++)
+            b->ref[a] = b->mn[a] = b->mx[a] = v[a], b->s1[a] = b->s2[a] = 0.0;
+    }
+    for (int a = 0; a < 3; a++) {
+        const double d = v[a] - b->ref[a];
+        b->s1[a] += d;
+        b->s2[a] += d * d;
+        b->mn[a] = v[a] < b->mn[a] ? v[a] : b->mn[a];
+        b->mx[a] = v[a] > b->mx[a] ? v[a] : b->mx[a];
+    }
+    b->n++;
+}
+
+/* the block as row `row` of the outputs (tmean: NULL for none), then empty */
+static inline void
+acc_emit(block_acc *b, double *const out[4], Py_ssize_t row, double *t0o, double *tlo,
+         double *tmo)
+{
+    for (int a = 0; a < 3; a++)
+        put_stats(out, 3 * row + a, (double)b->n, b->ref[a], b->s1[a], b->s2[a], b->mn[a],
+                  b->mx[a]);
+    t0o[row] = b->t0, tlo[row] = b->tl;
+    if (tmo)
+        tmo[row] = b->tc ? b->ts / (double)b->tc : NAN;
+    b->n = 0;
+}
+
 /* gt3x_stats(data, pos, n, scale, start_ns, step, size, flush, carry, mean, m2, lo, hi, t0,
  *            tl) -> rows
  *
@@ -1683,14 +1747,12 @@ done:
  * followed by block_stats give, to the bit (the same operations in the same order on each
  * sample's values). Record r's n[r] samples (payload at data[pos[r] + 8], as
  * gt3x_activity) run on from those summed before: detector blocks of `size` samples, each
- * begun in `carry` (GT3X_CARRY float64: the samples in the block, the times of its first
- * and last sample, then ref, s1, s2, mn, mx of x, y and z; zeroed for a new pass) and
+ * begun in `carry` (BLOCK_CARRY float64, `block_acc`'s; zeroed for a new pass) and
  * written, once whole, to the next row of mean, m2, lo, hi (3 float64 each, as
  * block_stats) and t0, tl. Sample j of record r is at float64(start_ns[r] + u32(step[r] *
  * j)) / 1e9 s. With `flush`, a block begun is a (short) row of its own and the carry is
  * emptied. Returns the rows written.
  */
-#define GT3X_CARRY 18
 
 static PyObject *
 gt3x_stats(PyObject *self, PyObject *args)
@@ -1708,7 +1770,7 @@ gt3x_stats(PyObject *self, PyObject *args)
         !holds_items(&scale_v, k, (Py_ssize_t)sizeof(float), "scale") ||
         !holds_items(&start_v, k, (Py_ssize_t)sizeof(int64_t), "start_ns") ||
         !holds_items(&step_v, k, (Py_ssize_t)sizeof(int64_t), "step") ||
-        !holds(&carry_v, GT3X_CARRY, "carry"))
+        !holds(&carry_v, BLOCK_CARRY, "carry"))
         goto done;
     if (size < 1) {
         PyErr_SetString(PyExc_ValueError, "need size >= 1");
@@ -1755,11 +1817,8 @@ gt3x_stats(PyObject *self, PyObject *args)
     }
 
     Py_BEGIN_ALLOW_THREADS
-    int64_t c = (int64_t)S[0];
-    double t_first = S[1];
-    double rx = S[3], s1x = S[4], s2x = S[5], mnx = S[6], mxx = S[7];
-    double ry = S[8], s1y = S[9], s2y = S[10], mny = S[11], mxy = S[12];
-    double rz = S[13], s1z = S[14], s2z = S[15], mnz = S[16], mxz = S[17];
+    block_acc blk;
+    acc_load(&blk, S);
     float table_scale = NAN;
     for (Py_ssize_t r = 0; r < k; r++) {
         const unsigned char *p = data + pos[r] + 8;
@@ -1784,43 +1843,20 @@ gt3x_stats(PyObject *self, PyObject *args)
                 ux = ((t[1] & 0x0F) << 8) | t[2];
                 uz = (t[3] << 4) | (t[4] >> 4);
             }
-            const double x = table[ux], y = table[uy], z = table[uz];
-            if (c == 0) {
-                t_first = (double)(t_ns + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9;
-                rx = mnx = mxx = x, s1x = s2x = 0.0;
-                ry = mny = mxy = y, s1y = s2y = 0.0;
-                rz = mnz = mxz = z, s1z = s2z = 0.0;
-            }
-            const double dx = x - rx, dy = y - ry, dz = z - rz;
-            s1x += dx, s2x += dx * dx, mnx = x < mnx ? x : mnx, mxx = x > mxx ? x : mxx;
-            s1y += dy, s2y += dy * dy, mny = y < mny ? y : mny, mxy = y > mxy ? y : mxy;
-            s1z += dz, s2z += dz * dz, mnz = z < mnz ? z : mnz, mxz = z > mxz ? z : mxz;
-            if (++c == size) {
-                put_stats(out, 3 * row, (double)c, rx, s1x, s2x, mnx, mxx);
-                put_stats(out, 3 * row + 1, (double)c, ry, s1y, s2y, mny, mxy);
-                put_stats(out, 3 * row + 2, (double)c, rz, s1z, s2z, mnz, mxz);
-                t0o[row] = t_first;
-                tlo[row] = (double)(t_ns + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9;
-                row++;
-                c = 0;
+            const double v[3] = {table[ux], table[uy], table[uz]};
+            acc_add(&blk, v, blk.n ? 0.0
+                    : (double)(t_ns + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9);
+            if (blk.n == size) {
+                blk.tl = (double)(t_ns + (int64_t)(uint32_t)(st * (uint32_t)j)) / 1e9;
+                acc_emit(&blk, out, row++, t0o, tlo, NULL);
             }
         }
-        if (c && m)  /* the last sample so far of a block begun */
-            S[2] = (double)(t_ns + (int64_t)(uint32_t)(st * (uint32_t)(m - 1))) / 1e9;
+        if (blk.n && m)  /* the last sample so far of a block begun */
+            blk.tl = (double)(t_ns + (int64_t)(uint32_t)(st * (uint32_t)(m - 1))) / 1e9;
     }
-    if (flush && c) {
-        put_stats(out, 3 * row, (double)c, rx, s1x, s2x, mnx, mxx);
-        put_stats(out, 3 * row + 1, (double)c, ry, s1y, s2y, mny, mxy);
-        put_stats(out, 3 * row + 2, (double)c, rz, s1z, s2z, mnz, mxz);
-        t0o[row] = t_first;
-        tlo[row] = S[2];
-        row++;
-        c = 0;
-    }
-    S[0] = (double)c, S[1] = t_first;
-    S[3] = rx, S[4] = s1x, S[5] = s2x, S[6] = mnx, S[7] = mxx;
-    S[8] = ry, S[9] = s1y, S[10] = s2y, S[11] = mny, S[12] = mxy;
-    S[13] = rz, S[14] = s1z, S[15] = s2z, S[16] = mnz, S[17] = mxz;
+    if (flush && blk.n)
+        acc_emit(&blk, out, row++, t0o, tlo, NULL);
+    acc_store(&blk, S);
     Py_END_ALLOW_THREADS
 
     PyMem_RawFree(table);
@@ -1846,14 +1882,11 @@ done:
  * anchors (xp, fp: sorted, float64) onto them, followed by block_stats and block_mean,
  * give, to the bit. Page r holds counts[r] samples (6 bytes each, from data[1800 r]),
  * sample i at float64(page_ns[r] + period_ns[r] i) / 1e9 s. The samples run on from those
- * summed before: detector blocks of `size` samples, each begun in `carry` (BIN_CARRY
- * float64: the samples in the block, the times of its first and last sample, the sum and
- * count of its finite temperatures, then ref, s1, s2, mn, mx of x, y and z; zeroed for a
- * new pass) and written, once whole, to the next row of mean, m2, lo, hi (3 float64 each,
+ * summed before: detector blocks of `size` samples, each begun in `carry` (BLOCK_CARRY
+ * float64, `block_acc`'s; zeroed for a new pass) and written, once whole, to the next row of mean, m2, lo, hi (3 float64 each,
  * as block_stats), t0, tl and tmean. With `flush`, a block begun is a (short) row of its
  * own and the carry is emptied. Returns the rows written.
  */
-#define BIN_CARRY 20
 
 /* np.interp(x, xp, fp) for x at or after xp[*j] (j moves forward; -1: before xp[0]);
  * *slope is that of the stretch from xp[*j] (computed as numpy does, when j moves) */
@@ -1904,7 +1937,7 @@ bin_stats(PyObject *self, PyObject *args)
         !holds_items(&page_v, k, (Py_ssize_t)sizeof(int64_t), "page_ns") ||
         !holds_items(&period_v, k, (Py_ssize_t)sizeof(int64_t), "period_ns") ||
         !holds(&gain_v, 3, "gain") || !holds(&off_v, 3, "offset") ||
-        !holds(&fp_v, lenxp, "fp") || !holds(&carry_v, BIN_CARRY, "carry"))
+        !holds(&fp_v, lenxp, "fp") || !holds(&carry_v, BLOCK_CARRY, "carry"))
         goto done;
     if (size < 1) {
         PyErr_SetString(PyExc_ValueError, "need size >= 1");
@@ -1958,61 +1991,31 @@ bin_stats(PyObject *self, PyObject *args)
     Py_ssize_t row = 0;
 
     Py_BEGIN_ALLOW_THREADS
-    int64_t c = (int64_t)S[0], tc = (int64_t)S[4];
-    double t_first = S[1], t_last = S[2], ts = S[3];
-    double rx = S[5], s1x = S[6], s2x = S[7], mnx = S[8], mxx = S[9];
-    double ry = S[10], s1y = S[11], s2y = S[12], mny = S[13], mxy = S[14];
-    double rz = S[15], s1z = S[16], s2z = S[17], mnz = S[18], mxz = S[19];
+    block_acc blk;
+    acc_load(&blk, S);
     Py_ssize_t j = -1;  /* the anchor at or before the sample, and the slope after it */
     double slope = NAN;
     for (Py_ssize_t r = 0; r < k; r++) {
         const unsigned char *b = data + 1800 * r;
         for (int64_t i = 0; i < counts[r]; i++, b += 6) {
-            const double x = table[(b[0] << 4) | (b[1] >> 4)];
-            const double y = table[4096 + (((b[1] & 0x0F) << 8) | b[2])];
-            const double z = table[8192 + ((b[3] << 4) | (b[4] >> 4))];
+            const double v[3] = {table[(b[0] << 4) | (b[1] >> 4)],
+                                 table[4096 + (((b[1] & 0x0F) << 8) | b[2])],
+                                 table[8192 + ((b[3] << 4) | (b[4] >> 4))]};
             const double t = (double)(page[r] + period[r] * i) / 1e9;
             const double tv = interp_forward(t, xp, fp, lenxp, &j, &slope);
-            if (c == 0) {
-                t_first = t;
-                ts = 0.0, tc = 0;
-                rx = mnx = mxx = x, s1x = s2x = 0.0;
-                ry = mny = mxy = y, s1y = s2y = 0.0;
-                rz = mnz = mxz = z, s1z = s2z = 0.0;
-            }
-            const double dx = x - rx, dy = y - ry, dz = z - rz;
-            s1x += dx, s2x += dx * dx, mnx = x < mnx ? x : mnx, mxx = x > mxx ? x : mxx;
-            s1y += dy, s2y += dy * dy, mny = y < mny ? y : mny, mxy = y > mxy ? y : mxy;
-            s1z += dz, s2z += dz * dz, mnz = z < mnz ? z : mnz, mxz = z > mxz ? z : mxz;
+            acc_add(&blk, v, t);
             if (isfinite(tv)) {
-                ts += tv;
-                tc++;
+                blk.ts += tv;
+                blk.tc++;
             }
-            t_last = t;
-            if (++c == size) {
-                put_stats(out, 3 * row, (double)c, rx, s1x, s2x, mnx, mxx);
-                put_stats(out, 3 * row + 1, (double)c, ry, s1y, s2y, mny, mxy);
-                put_stats(out, 3 * row + 2, (double)c, rz, s1z, s2z, mnz, mxz);
-                t0o[row] = t_first, tlo[row] = t_last;
-                tmo[row] = tc ? ts / (double)tc : NAN;
-                row++;
-                c = 0;
-            }
+            blk.tl = t;
+            if (blk.n == size)
+                acc_emit(&blk, out, row++, t0o, tlo, tmo);
         }
     }
-    if (flush && c) {
-        put_stats(out, 3 * row, (double)c, rx, s1x, s2x, mnx, mxx);
-        put_stats(out, 3 * row + 1, (double)c, ry, s1y, s2y, mny, mxy);
-        put_stats(out, 3 * row + 2, (double)c, rz, s1z, s2z, mnz, mxz);
-        t0o[row] = t_first, tlo[row] = t_last;
-        tmo[row] = tc ? ts / (double)tc : NAN;
-        row++;
-        c = 0;
-    }
-    S[0] = (double)c, S[1] = t_first, S[2] = t_last, S[3] = ts, S[4] = (double)tc;
-    S[5] = rx, S[6] = s1x, S[7] = s2x, S[8] = mnx, S[9] = mxx;
-    S[10] = ry, S[11] = s1y, S[12] = s2y, S[13] = mny, S[14] = mxy;
-    S[15] = rz, S[16] = s1z, S[17] = s2z, S[18] = mnz, S[19] = mxz;
+    if (flush && blk.n)
+        acc_emit(&blk, out, row++, t0o, tlo, tmo);
+    acc_store(&blk, S);
     Py_END_ALLOW_THREADS
 
     result = PyLong_FromSsize_t(row);

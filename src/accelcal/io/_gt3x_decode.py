@@ -198,8 +198,7 @@ def block_sums(ops: Iterator[Any], size: int, meta: dict[str, Any]) -> Iterator[
     log's bytes (`accelcal._kernels.gt3x_stats`): what `pieces` (compiled, float32) cut in
     blocks of `size` samples and summed by the detector's kernels gives, to the bit, with
     no samples or times in memory; `accelcal.io.cwa.BlockSums` per run of records. Only
-    for a recording whose survey kept every sample and imputed none (no idle-sleep fill
-    holds samples: one that does is an error here)."""
+    for a recording whose survey kept every sample (`ops` as actfast walks the records)."""
     from .cwa import BlockSums
 
     carry = np.zeros(_GT3X_CARRY)
@@ -221,11 +220,7 @@ def block_sums(ops: Iterator[Any], size: int, meta: dict[str, Any]) -> Iterator[
                          cols[5][:got], np.full(got, np.nan))
 
     for op in ops:
-        if isinstance(op, _Fill):
-            if _fill_time(op, slice(0, op.seconds), 1).size:
-                raise RuntimeError("block_sums: an idle-sleep fill holds samples")
-            continue
-        if not isinstance(op, _Act):
+        if not isinstance(op, _Act):  # (actfast's walk fills no idle sleep: no `_Fill`)
             continue
         for part in _parts(op, 1, MAX_RUN):
             idx, n = op.idx[part], op.n[part].astype(np.int64)
@@ -236,4 +231,4 @@ def block_sums(ops: Iterator[Any], size: int, meta: dict[str, Any]) -> Iterator[
     yield run(np.empty(0, np.uint8), none, none, np.empty(0, np.float32), none, none, True)
 
 
-_GT3X_CARRY = 18  # the partial sums of a block cut by the end of a run (`gt3x_stats`)
+_GT3X_CARRY = 20  # the partial sums of a block cut by the end of a run (`gt3x_stats`)
