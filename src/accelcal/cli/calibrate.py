@@ -239,11 +239,13 @@ def _cmd_calibrate_mag(args: argparse.Namespace, mag: Any) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from .._preload import solver_soon
     from ..pipeline import sha256_soon, to_stream
 
     check_ggir(args)
     check_paths({"the input": args.input, "--gyro": args.gyro, "--sections": args.sections},
                 {"-o": args.output, "--report": args.report})
+    solver_soon()  # every calibration fits: its imports beside the reader's survey too
     alone = _mag_only(args)
     if alone is not None:
         if args.report:

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import ConvergenceError, InputError, InsufficientDataError
-from .._preload import figures_soon
+from .._preload import figures_soon, solver_soon
 from ..recording import Recording
 from ._flags import flagged, worded
 from ._options import (
@@ -84,6 +84,7 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
         raise InputError("accelcal report describes an accelerometer session (and its "
                          "gyroscope and magnetometer): a magnetometer alone is calibrated by "
                          "accelcal calibrate; drop --sensor magnetometer")
+    solver_soon()  # the fit's libraries beside the reader's survey and the detector's pass
     figures_soon()  # the figures' libraries, loaded while the recording is calibrated
     mag = _magnetometer(args)
     bar = _Stages()
