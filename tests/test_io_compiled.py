@@ -840,3 +840,26 @@ def test_bin_block_sums_mutated_files(tmp_path_factory, ops):
     p.write_bytes(mutate(long_bin(p.with_name("long.bin"), 60).read_bytes(), ops))
     if bin_sums(p):
         assert_sums_as_chunks(p, (10.0,), scan=BIN[0], reference=BIN[1])
+
+
+@settings(max_examples=200, deadline=None)
+@given(times=st.lists(st.integers(-5, 40), min_size=1, max_size=30),
+       xp=st.lists(st.integers(0, 35), min_size=0, max_size=6, unique=True),
+       fp=st.lists(st.sampled_from([0.0, -0.0, 1.5, -2.0, 30.0, np.inf, -np.inf, np.nan]),
+                   min_size=6, max_size=6))
+def test_bin_stats_interpolates_as_numpy(times, xp, fp):
+    """The temperature of each sample (blocks of one) is np.interp's, whatever the order of
+    the times (back in time too), anchors on the samples' times, before and after them,
+    infinities and NaN."""
+    xp = np.sort(np.array(xp, float))
+    fp = np.array(fp[:len(xp)])
+    n = len(times)
+    page = np.array(times, np.int64) * 1_000_000_000  # a page of one sample each
+    cols = [np.empty((n, 3)) for _ in range(4)] + [np.empty(n) for _ in range(3)]
+    got = _kernels.bin_stats(np.zeros(1800 * n, np.uint8), np.ones(n, np.int64), page,
+                             np.ones(n, np.int64), np.ones(3), np.zeros(3), xp, fp, 1, True,
+                             np.zeros(20), *cols)
+    want = np.interp(page / 1e9, xp, fp) if len(xp) else np.full(n, np.nan)
+    want = np.where(np.isfinite(want), want, np.nan)  # block_mean: finite values only
+    assert got == n
+    np.testing.assert_array_equal(cols[6], want)

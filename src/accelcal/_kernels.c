@@ -1634,7 +1634,7 @@ gt3x_activity(PyObject *self, PyObject *args)
     for (Py_ssize_t r = 0; r < k; r++) {
         /* the bytes of n samples, ceil(4.5 n), must lie in data */
         if (n[r] < 0 || pos[r] < 0 || n[r] > data_v.len ||
-            pos[r] + 8 + (9 * n[r] + 1) / 2 > data_v.len) {
+            pos[r] > data_v.len - 8 - (9 * n[r] + 1) / 2) {
             PyErr_Format(PyExc_ValueError, "record %zd: %lld samples at %lld run past the "
                          "%zd bytes of data", r, (long long)n[r], (long long)pos[r],
                          data_v.len);
@@ -1788,7 +1788,7 @@ gt3x_stats(PyObject *self, PyObject *args)
     int64_t total = (int64_t)S[0];
     for (Py_ssize_t r = 0; r < k; r++) {
         if (n[r] < 0 || pos[r] < 0 || n[r] > data_v.len ||
-            pos[r] + 8 + (9 * n[r] + 1) / 2 > data_v.len) {
+            pos[r] > data_v.len - 8 - (9 * n[r] + 1) / 2) {
             PyErr_Format(PyExc_ValueError, "record %zd: %lld samples at %lld run past the "
                          "%zd bytes of data", r, (long long)n[r], (long long)pos[r],
                          data_v.len);
@@ -1896,8 +1896,12 @@ interp_forward(double x, const double *xp, const double *fp, Py_ssize_t len, Py_
 {
     if (len == 0)
         return NAN;
-    if (len == 1)
+    if (len == 1)  /* numpy's answer for one anchor, whatever x */
         return fp[0];
+    if (isnan(x))
+        return x;
+    if (*j >= 0 && x < xp[*j])  /* back in time (not from the callers): search afresh */
+        *j = -1;
     if (*j + 1 < len && xp[*j + 1] <= x) {
         do
             (*j)++;
