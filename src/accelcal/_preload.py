@@ -17,7 +17,7 @@ import contextlib
 import sys
 import threading
 
-__all__ = ["figures_ready", "figures_soon", "solver_soon"]
+__all__ = ["figures_ready", "figures_soon", "settle", "solver_soon"]
 
 
 # An import holds the GIL nearly throughout, and a thread that wants it back waits the
@@ -34,11 +34,27 @@ def solver_soon() -> None:
     if "scipy.optimize" not in sys.modules:
         before = sys.getswitchinterval()
         sys.setswitchinterval(min(before, _SWITCH_INTERVAL))
-        threading.Thread(target=_import_solver, args=(before, sys.getswitchinterval()),
-                         daemon=True, name="accelcal-solver-import").start()
+        thread = threading.Thread(target=_import_solver,
+                                  args=(before, sys.getswitchinterval()), daemon=True,
+                                  name="accelcal-solver-import")
+        _started.append(thread)
+        thread.start()
 
 
 _figures: list[threading.Thread] = []  # the thread of `figures_soon`, once started
+_started: list[threading.Thread] = []  # every loading thread, for `settle`
+
+
+def settle(timeout: float = 10.0) -> None:
+    """Wait (up to `timeout` s in all) for the loading threads to finish: called before
+    the process exits, so that the interpreter never finalizes while one of them is
+    inside an import or matplotlib's compiled code (an early error or Ctrl-C would then
+    abort the process instead of exiting with its code)."""
+    import time
+
+    end = time.monotonic() + timeout
+    for thread in _started:
+        thread.join(max(0.0, end - time.monotonic()))
 
 
 def figures_soon() -> None:
@@ -51,6 +67,7 @@ def figures_soon() -> None:
         thread = threading.Thread(target=_warm_figures, args=(before, sys.getswitchinterval()),
                                   daemon=True, name="accelcal-figures-import")
         _figures.append(thread)
+        _started.append(thread)
         thread.start()
 
 

@@ -34,7 +34,18 @@ def main(argv: Sequence[str] | None = None) -> None:
     except KeyboardInterrupt:
         print("accelcal: interrupted", file=sys.stderr)
         code = 130
+    finally:
+        _settle()
     sys.exit(code)
+
+
+def _settle() -> None:
+    """The loading threads finished before the interpreter finalizes (`_preload.settle`);
+    a second Ctrl-C while waiting exits at once."""
+    from .._preload import settle
+
+    with contextlib.suppress(KeyboardInterrupt):
+        settle()
 
 
 def run(argv: Sequence[str] | None = None) -> int:
