@@ -687,15 +687,21 @@ def test_cwa_block_sums_refuse_bad_arguments():
 # .gt3x straight into the detector's block sums (`_kernels.gt3x_stats`)
 
 
-def gt3x_sums(p: Path) -> bool:
-    """Whether the block sums read `p` (actfast's records, nothing imputed or repeated)."""
+def sums_read(scan, p: Path) -> bool:
+    """Whether the block sums read `p` with the compiled `scan` (a file the reader cannot
+    read at all: no)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", AccelcalWarning)
         try:
-            stream = GT3X[0](ScanStart.of(p, 4321, None))
+            stream = scan(ScanStart.of(p, 4321, None))
         except InputError:
             return False
     return hasattr(stream.open_chunks, "blocks")
+
+
+def gt3x_sums(p: Path) -> bool:
+    """Whether the block sums read `p` (actfast's records, nothing imputed or repeated)."""
+    return sums_read(GT3X[0], p)
 
 
 @pytest.fixture(params=["runs of records", "runs of three records"])
@@ -788,13 +794,7 @@ def test_gt3x_block_sums_damaged_log(tmp_path_factory, ops):
 
 def bin_sums(p: Path) -> bool:
     """Whether the block sums read `p` (every sample kept by the survey)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", AccelcalWarning)
-        try:
-            stream = BIN[0](ScanStart.of(p, 4321, None))
-        except InputError:
-            return False
-    return hasattr(stream.open_chunks, "blocks")
+    return sums_read(BIN[0], p)
 
 
 def bin_windows(p: Path) -> tuple[float, ...]:
