@@ -523,6 +523,27 @@ def test_outcome_records_follow_the_verdict(data, tmp_path, client):
     assert doc["file"] == str(rec.resolve()) and "binary" in doc["message"]
 
 
+def test_a_rerun_words_the_read_back_rows_as_the_first_run_did(data, tmp_path, client,
+                                                               capsys):
+    """The rows of files up to date come from their records: their texts keep their hints,
+    so the command line still writes them as flags, not as the library's keywords."""
+    out = tmp_path / "out"
+    argv = ["batch", str(data / "lab1.csv"), str(data / "lab2.parquet"), "--out", str(out),
+            "--scheduler", client.scheduler.address, "--threshold", "0.00001"]
+    args = _cli(argv)
+    assert args.func(args) == 4
+    assert "2 computed, 0 up to date" in capsys.readouterr().out
+    first = pl.read_csv(out / "summary.csv")
+    assert first["verdict"].to_list() == ["refused", "refused"]
+    assert all("--threshold RAW" in m and "threshold=" not in m for m in first["message"])
+    args = _cli(argv)
+    assert args.func(args) == 4
+    assert "0 computed, 2 up to date" in capsys.readouterr().out
+    again = pl.read_csv(out / "summary.csv")
+    for column in ("message", "reason", "warnings"):
+        assert again[column].to_list() == first[column].to_list()
+
+
 def _same_size_new_bytes(path: Path) -> None:
     """Change one digit of a CSV, keeping its size and modification time."""
     st = path.stat()

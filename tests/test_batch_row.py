@@ -12,11 +12,14 @@ import shutil
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 pytest.importorskip("distributed")
 pl = pytest.importorskip("polars")
 
 from accelcal._batch_row import GGIR_COLUMNS, BatchRow, columns, frame, schema  # noqa: E402
+from accelcal._hints import Hint, Hinted, hinted, parts_of  # noqa: E402
 from accelcal.batch import batch  # noqa: E402
 from helpers import local_client  # noqa: E402
 
@@ -119,6 +122,51 @@ def test_a_record_of_wrong_types_or_missing_keys_is_no_row():
     assert BatchRow.from_record({**good, "name": None}) is None
     assert BatchRow.from_record([good]) is None
     assert BatchRow.from_record({**good, "extra": 1}) == BatchRow.from_summary(good)
+
+
+_WORDS = st.text(alphabet="abc =.()-", max_size=6)
+_HINTS = st.builds(Hint, st.sampled_from(["fs", "model", "min_duration"]),
+                   st.one_of(st.just(...), st.just(True), st.sampled_from(["gain", "x,y"]),
+                             st.floats(-1e6, 1e6), st.integers(-5, 5)),
+                   st.one_of(st.none(), st.just("48.00")))
+
+
+@given(st.lists(st.one_of(_WORDS, _HINTS), max_size=6), st.lists(_WORDS, max_size=2))
+def test_a_records_texts_keep_their_hints_through_json(parts, plain):
+    """What a record holds of a hinted text reads back as the same words and hints (JSON
+    between), and renders as the first run's flags; a plain text stays plain."""
+    text = Hinted(parts)
+    row = BatchRow(file="a.csv", name="a", options="{}", verdict="refused", message=text,
+                   reason="".join(plain))
+    back = BatchRow.from_record(json.loads(json.dumps(row.to_record(hints=True))))
+    assert back == row
+    assert isinstance(back.message, Hinted) == bool(text.hints)
+    assert parts_of(back.message) == parts_of(text) or not text.hints
+    flag = lambda h: f"--{h.name}"  # noqa: E731
+    assert (back.message.render(flag) if text.hints else back.message) == (
+        text.render(flag) if text.hints else str(text))
+    assert not isinstance(back.reason, Hinted)
+
+
+def test_a_records_hints_that_disagree_with_its_text_are_left_out():
+    text = hinted("give ", Hint("fs"), " now")
+    record = json.loads(json.dumps(BatchRow(file="a.csv", name="a", options="{}",
+                                            verdict="refused", message=text)
+                                   .to_record(hints=True)))
+    assert record["hints"]["message"] == ["give ", {"hint": "fs"}, " now"]
+    assert BatchRow.from_record(record).message.hints == (Hint("fs"),)
+    for bad in ({"message": ["give ", {"hint": "rate"}, " now"]},  # other words
+                {"message": ["give ", {"hint": "fs", "value": [1]}, " now"]},
+                {"message": "give fs=... now"}, [1]):
+        back = BatchRow.from_record({**record, "hints": bad})
+        assert back.message == str(text) and not isinstance(back.message, Hinted)
+    assert "hints" not in BatchRow(file="a.csv", message="plain").to_record(hints=True)
+    assert "hints" not in row_record(text)
+
+
+def row_record(text):
+    return BatchRow(file="a.csv", name="a", options="{}", verdict="refused",
+                    message=text).to_record()
 
 
 def test_update_takes_summary_columns_and_refuses_others():

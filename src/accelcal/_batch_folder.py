@@ -66,7 +66,7 @@ def _write_calibration(path: Path, res: Any, row: BatchRow) -> None:
     for suffix in _RECORD_SUFFIXES.values():  # stale: an earlier refusal or failure
         (path.parent / f"{row.name}{suffix}").unlink(missing_ok=True)
     doc = res.to_dict()
-    doc["provenance"]["batch"] = row.to_record()
+    doc["provenance"]["batch"] = row.to_record(hints=True)
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
 
 
@@ -83,7 +83,7 @@ def _record_failure(out: Path, row: BatchRow) -> None:
     with contextlib.suppress(OSError, AccelcalError):
         for file in stale:
             (out / file).unlink(missing_ok=True)
-        doc = {"format": _RECORD_FORMAT, "version": 1, "batch": row.to_record()}
+        doc = {"format": _RECORD_FORMAT, "version": 1, "batch": row.to_record(hints=True)}
         atomic_write_text(out / f"{name}{_RECORD_SUFFIXES[verdict]}",
                           json.dumps(doc, indent=2) + "\n")
 

@@ -7,7 +7,9 @@ name, or a dotted name for GGIR's: ``ggir.scale_x``). The polars schema of the s
 (`schema`), the summary frame (`frame`) and the record a file's outputs keep on disk
 (`BatchRow.to_record`, read back by `BatchRow.from_record`) all follow from the fields, in
 their order; the record is the row's columns and values as JSON, as every accelcal batch
-has written it.
+has written it, and under ``"hints"`` the parts of each text that names a parameter (a
+`Hinted`: words and hints), so that a row read back renders its hints as the first run did
+(as flags at the command line).
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import functools
 import typing
 from collections.abc import Mapping, Sequence
 from typing import Any
+
+from ._hints import Hint, Hinted
 
 __all__ = ["GGIR_COLUMNS", "BatchRow", "Column", "columns", "frame", "schema"]
 
@@ -115,9 +119,18 @@ class BatchRow:
         for column, value in fields.items():
             setattr(self, by_column[column].field, value)
 
-    def to_record(self) -> dict[str, Any]:
-        """The row as its record holds it: ``{column: value}`` for every column, in order."""
-        return {c.name: getattr(self, c.field) for c in columns()}
+    def to_record(self, *, hints: bool = False) -> dict[str, Any]:
+        """The row as its record holds it: ``{column: value}`` for every column, in order;
+        with `hints`, also ``"hints": {column: parts}`` for each text that names a
+        parameter (read back by `from_record`)."""
+        out = {c.name: getattr(self, c.field) for c in columns()}
+        if hints:
+            kept = {c.name: _parts_json(v) for c in columns()
+                    if isinstance(v := getattr(self, c.field), Hinted) and v.hints}
+            kept = {k: v for k, v in kept.items() if v is not None}
+            if kept:
+                out["hints"] = kept
+        return out
 
     @classmethod
     def from_record(cls, record: Any) -> BatchRow | None:
@@ -128,7 +141,13 @@ class BatchRow:
             return None
         if not all(_is_of(record.get(c.name), c.type) for c in columns()):
             return None
-        return cls.from_summary(record)
+        row = cls.from_summary(record)
+        hints = record.get("hints")
+        for c in columns() if isinstance(hints, dict) else ():
+            text = _hinted_json(hints.get(c.name))
+            if text is not None and text == getattr(row, c.field):  # the words agree
+                setattr(row, c.field, text)
+        return row
 
     @classmethod
     def from_summary(cls, values: Mapping[str, Any]) -> BatchRow:
@@ -182,6 +201,47 @@ def _is_of(value: Any, kind: type) -> bool:
     if kind is float:
         return isinstance(value, (int, float))
     return isinstance(value, kind)
+
+
+_JSON_VALUES = (str, int, float, bool)
+
+
+def _parts_json(text: Hinted) -> list[Any] | None:
+    """A hinted text's parts as JSON: words as strings, each hint as ``{"hint": name}``
+    with its ``"value"`` (none for ``...``) and ``"shown"``; None when a value is not a
+    JSON scalar."""
+    out: list[Any] = []
+    for p in text.parts:
+        if isinstance(p, str):
+            out.append(p)
+            continue
+        if p.value is not ... and not isinstance(p.value, _JSON_VALUES):
+            return None
+        item: dict[str, Any] = {"hint": p.name}
+        if p.value is not ...:
+            item["value"] = p.value
+        if p.shown is not None:
+            item["shown"] = p.shown
+        out.append(item)
+    return out
+
+
+def _hinted_json(parts: Any) -> Hinted | None:
+    """The `Hinted` of `_parts_json`'s list, or None unless it is one."""
+    if not isinstance(parts, list):
+        return None
+    out: list[str | Hint] = []
+    for p in parts:
+        if isinstance(p, str):
+            out.append(p)
+        elif (isinstance(p, dict) and isinstance(p.get("hint"), str)
+              and set(p) <= {"hint", "value", "shown"}
+              and isinstance(p.get("value", ""), _JSON_VALUES)
+              and isinstance(p.get("shown", ""), str)):
+            out.append(Hint(p["hint"], p.get("value", ...), p.get("shown")))
+        else:
+            return None
+    return Hinted(out)
 
 
 def schema() -> dict[str, Any]:
