@@ -12,8 +12,10 @@ samples, 387 MB) and as a GENEActiv `.bin` by `write_bin` below (12-bit counts o
 1/250 g through a calibration of the header, 300 samples per page of hex text; 760 MB)
 and as an ActiGraph wGT3X-BT `.gt3x` by `accelcal.simulate.write_gt3x` (a zip of log.bin,
 one ACTIVITY record a second of 12-bit samples at 1/256 g, stored; 278 MB), made once in
-`--dir`. Whole processes, run in turn (alternating), `--repeats` rounds, the
-best wall time and the least peak resident memory (the child's ``ru_maxrss``) of each kept:
+`--dir`. Whole processes, run in turn (alternating), `--repeats` rounds after one that
+writes the bytecode caches (the children run as an installed package does, with its
+modules' bytecode cached: `bench_week.user_env`), the best wall time and the least peak
+resident memory (the child's ``ru_maxrss``) of each kept:
 
 - baseline: an interpreter with numpy, scipy's optimizer and accelcal's command line
   loaded, doing nothing (what the memory figures are measured above);
@@ -209,6 +211,7 @@ def main() -> None:
             runs[fmt, "actipy read_device, calibrate_gravity"] = waited(
                 [py, "-c", ACTIPY, str(path)])
     best: dict[tuple[str, str], tuple[float, float]] = {}
+    measure(runs[formats[0], "accelcal calibrate"])  # writes the bytecode caches: not counted
     for _ in range(args.repeats):
         for key, argv in runs.items():
             wall, peak = measure(argv)

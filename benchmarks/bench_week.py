@@ -14,7 +14,9 @@ wall time and the peak resident memory (the child's ``ru_maxrss``) of each kept:
 - actipy: a process that loads the file, builds actipy's input (a DataFrame with a
   DatetimeIndex) and runs ``actipy.processing.calibrate_gravity`` with its defaults.
 
-The ratios are actipy's time over accelcal's, and accelcal's peak over the floor's.
+The ratios are actipy's time over accelcal's, and accelcal's peak over the floor's. The
+children run with their modules' bytecode cached (`user_env`), as an installed package
+runs; a first round that writes the caches is not counted (`--repeats` rounds follow it).
 """
 
 from __future__ import annotations
@@ -72,10 +74,19 @@ def make_week(folder: Path, days: int) -> Path:
     return path
 
 
+def user_env() -> dict[str, str]:
+    """The environment a user's process has: this one, with the modules' bytecode cached
+    (PYTHONDONTWRITEBYTECODE unset), as an installed package has it; an editable install
+    would otherwise compile accelcal's modules afresh in every process."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def measure(argv: list[str], env: dict[str, str] | None = None) -> tuple[float, float]:
-    """Wall seconds and peak resident MB of one child process run by `waited`."""
+    """Wall seconds and peak resident MB of one child process run by `waited` (in
+    `user_env` unless `env` is given)."""
     t = time.perf_counter()
-    res = subprocess.run(argv, capture_output=True, text=True, env=env)
+    res = subprocess.run(argv, capture_output=True, text=True,
+                         env=user_env() if env is None else env)
     wall = time.perf_counter() - t
     if res.returncode != 0:
         raise SystemExit(f"{argv[3:6]} failed: {res.stderr.strip()[-400:]}")
@@ -105,6 +116,7 @@ def main() -> None:
             "accelcal calibrate": waited(accelcal),
             "actipy calibrate_gravity": waited([sys.executable, "-c", ACTIPY, str(path)])}
     best: dict[str, tuple[float, float]] = {}
+    measure(runs["accelcal calibrate"])  # writes the bytecode caches: not counted
     for _ in range(args.repeats):
         for name, argv in runs.items():
             wall, peak = measure(argv)

@@ -111,7 +111,7 @@ class _Blocks:
         for part in parts:
             acc = _samples(part.acc)
             r1 = r0 + -(-len(acc) // self.size)
-            _block_stats(acc, self.size, *(c[r0:r1] for c in stats))
+            block_stats(acc, self.size, *(c[r0:r1] for c in stats))
             r0 = r1
         base = offset - first * self.size  # sample number of block 0
         m = first * self.size + len(rec)  # samples in the blocks
@@ -142,10 +142,14 @@ class _Blocks:
         if bad >= 0:  # a decoder's samples are finite: a damaged decoder, not a recording
             raise RuntimeError(f"non-finite block sums from the decoder at block {bad}")
         t = self.table
-        t0 = sums.t0[rows]
-        t["t0"][kept] = t0
-        t["t1"][kept] = sums.tl[rows] - t0
-        t["temp"][kept] = sums.temp[rows]
+        if sums.t0 is None:  # no times: sample numbers over the rate, as `_times` has them
+            np.divide(rows * self.size + base, sums.fs, out=t["t0"][kept])
+            np.divide(_n - 1, sums.fs, out=t["t1"][kept])
+        else:
+            t0 = sums.t0[rows]
+            t["t0"][kept] = t0
+            t["t1"][kept] = sums.tl[rows] - t0
+        t["temp"][kept] = np.nan if sums.temp is None else sums.temp[rows]
         t["pose"][kept] = -1
         self.count += nb
         self.used += k
@@ -363,7 +367,7 @@ def as_samples(data: Any) -> np.ndarray:
     return acc if acc.dtype in SAMPLE_TYPES else np.asarray(acc, dtype=np.float64)
 
 
-def _block_stats(acc: np.ndarray, size: int, *out: np.ndarray) -> None:
+def block_stats(acc: np.ndarray, size: int, *out: np.ndarray) -> None:
     """The compiled per-block statistics of `acc` ((m, 3), see `_samples`) into `out`
     (mean, m2, lo, hi; (nb, 3) each), in block-aligned slices on several threads for long
     chunks (the kernel releases the GIL)."""
@@ -386,7 +390,7 @@ def block_extremes(acc: Any, size: int) -> tuple[np.ndarray, np.ndarray]:
     nb = -(-acc.shape[0] // size)
     out = [np.empty((nb, 3)) for _ in range(4)]
     if nb:
-        _block_stats(acc, size, *out)
+        block_stats(acc, size, *out)
     lo, hi = out[2], out[3]
     for b in np.flatnonzero(~(np.isfinite(lo).all(axis=1) & np.isfinite(hi).all(axis=1))):
         rows = np.asarray(acc[b * size:(b + 1) * size], dtype=np.float64)

@@ -61,7 +61,10 @@ put_stats(double *const out[4], Py_ssize_t o, double k, double ref, double s1, d
 
 /* The block loop for samples of C type T, rs and cs bytes apart (rows, columns). Each sample
  * is converted to double as it is read, then the same operations follow in the same order
- * for every T: the statistics are those of the samples' float64 copy, to the bit. */
+ * for every T: the statistics are those of the samples' float64 copy, to the bit. The three
+ * axes of a row are read together (one row's bytes at a time in C order), each axis its own
+ * sums: three independent chains of additions, where one axis after another would wait on
+ * one chain (each axis's operations, and so its results, are those of one axis at a time). */
 #define DEFINE_BLOCK_LOOP(NAME, T)                                                          \
     static void NAME(const char *acc, Py_ssize_t rs, Py_ssize_t cs, Py_ssize_t m,          \
                      Py_ssize_t size, double *const out[4])                                \
@@ -69,19 +72,31 @@ put_stats(double *const out[4], Py_ssize_t o, double k, double ref, double s1, d
         for (Py_ssize_t start = 0, b = 0; start < m; start += size, b++) {                \
             Py_ssize_t len = size < m - start ? size : m - start;                          \
             double k = (double)len;                                                        \
-            for (int j = 0; j < 3; j++) { /* one axis at a time: the block is in L1 */    \
-                const char *v = acc + rs * start + cs * j;                                 \
-                double ref = (double)*(const T *)v, s1 = 0.0, s2 = 0.0;                    \
-                double mn = ref, mx = ref;                                                 \
-                for (Py_ssize_t i = 0; i < len; i++) {                                     \
-                    double x = (double)*(const T *)(v + rs * i), d = x - ref;              \
-                    s1 += d;                                                               \
-                    s2 += d * d;                                                           \
-                    mn = x < mn ? x : mn;                                                  \
-                    mx = x > mx ? x : mx;                                                  \
-                }                                                                          \
-                put_stats(out, 3 * b + j, k, ref, s1, s2, mn, mx);                         \
+            const char *v = acc + rs * start;                                              \
+            double r0 = (double)*(const T *)v, r1 = (double)*(const T *)(v + cs);          \
+            double r2 = (double)*(const T *)(v + 2 * cs);                                  \
+            double a0 = 0.0, a1 = 0.0, a2 = 0.0, q0 = 0.0, q1 = 0.0, q2 = 0.0;             \
+            double n0 = r0, n1 = r1, n2 = r2, x0 = r0, x1 = r1, x2 = r2;                   \
+            for (Py_ssize_t i = 0; i < len; i++, v += rs) {                                \
+                double y0 = (double)*(const T *)v, d0 = y0 - r0;                           \
+                double y1 = (double)*(const T *)(v + cs), d1 = y1 - r1;                    \
+                double y2 = (double)*(const T *)(v + 2 * cs), d2 = y2 - r2;                \
+                a0 += d0;                                                                  \
+                a1 += d1;                                                                  \
+                a2 += d2;                                                                  \
+                q0 += d0 * d0;                                                             \
+                q1 += d1 * d1;                                                             \
+                q2 += d2 * d2;                                                             \
+                n0 = y0 < n0 ? y0 : n0;                                                    \
+                n1 = y1 < n1 ? y1 : n1;                                                    \
+                n2 = y2 < n2 ? y2 : n2;                                                    \
+                x0 = y0 > x0 ? y0 : x0;                                                    \
+                x1 = y1 > x1 ? y1 : x1;                                                    \
+                x2 = y2 > x2 ? y2 : x2;                                                    \
             }                                                                              \
+            put_stats(out, 3 * b, k, r0, a0, q0, n0, x0);                                  \
+            put_stats(out, 3 * b + 1, k, r1, a1, q1, n1, x1);                              \
+            put_stats(out, 3 * b + 2, k, r2, a2, q2, n2, x2);                              \
         }                                                                                  \
     }
 

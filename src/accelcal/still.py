@@ -98,7 +98,7 @@ def _collect_blocks(chunks: Iterable[Recording], window: float, per_window: int,
                     threshold: float | None = None) -> tuple:
     _threads()  # a bad ACCELCAL_THREADS is refused whatever the recording's length
     sums_of = getattr(getattr(chunks, "open_chunks", None), "blocks", None)
-    if sums_of is not None and chunks.units != "unknown" and chunks.n_samples:
+    if sums_of is not None and chunks.n_samples:
         return _collect_sums(chunks, sums_of, window, per_window, progress, threshold)
     blocks: _Blocks | None = None
     carry: Recording | None = None  # samples short of a whole block, from the last chunk
@@ -151,6 +151,8 @@ def _collect_sums(stream: RecordingStream, sums_of, window: float, per_window: i
     decoder: ``stream.open_chunks.blocks(size)`` yields `accelcal.io.cwa.BlockSums`): the
     same table, to the bit, with no samples in memory."""
     fs, units = stream.fs, stream.units
+    if units == "unknown":  # guessed from the first chunk, as the chunks' pass guesses them
+        units = guess_units(next(iter(stream)).acc)
     size = _block_size(window, fs, per_window)
     n_samples = int(stream.n_samples)
     blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=-(-n_samples // size))
@@ -160,7 +162,7 @@ def _collect_sums(stream: RecordingStream, sums_of, window: float, per_window: i
     for sums in sums_of(size):
         if not metadata:
             metadata = dict(sums.metadata)  # as the first chunk's
-        if first_time is None and sums.nb:
+        if first_time is None and sums.nb and sums.t0 is not None:
             first_time = float(sums.t0[0]) if np.isfinite(sums.t0[0]) else None
         blocks.add_sums(sums)
         end = sums.first * size + sums.m

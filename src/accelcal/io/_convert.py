@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from .._errors import InputError
 from .._hints import Hint, hinted
@@ -75,6 +74,8 @@ def _sample_type(tbl: pa.Table) -> np.dtype | None:
 
 
 def _floats(tbl: pa.Table, role: str, src: Source, start: int) -> np.ndarray:
+    import pyarrow.compute as pc  # here: a float NPY or Parquet never needs it
+
     col = tbl.column(role)
     try:
         col = pc.cast(col, pa.float64())
@@ -89,6 +90,8 @@ def _floats(tbl: pa.Table, role: str, src: Source, start: int) -> np.ndarray:
 
 
 def _seconds(tbl: pa.Table, src: Source, start: int) -> np.ndarray:
+    import pyarrow.compute as pc  # here: a float NPY or Parquet never needs it
+
     col = tbl.column("time")
     if pa.types.is_timestamp(col.type):
         ns = numpy_of(pc.cast(pc.cast(col, pa.timestamp("ns")), pa.int64()))
@@ -100,6 +103,7 @@ def _seconds(tbl: pa.Table, src: Source, start: int) -> np.ndarray:
 
 def _iso_seconds(col: pa.ChunkedArray, src: Source, start: int) -> np.ndarray:
     import polars as pl
+    import pyarrow.compute as pc  # here: a float NPY or Parquet never needs it
 
     text = pl.Series(pc.utf8_trim_whitespace(col).combine_chunks())
     parsed = text.str.to_datetime(time_unit="ns", time_zone="UTC", strict=False)
@@ -115,6 +119,8 @@ def _iso_seconds(col: pa.ChunkedArray, src: Source, start: int) -> np.ndarray:
 
 
 def _pose_codes(tbl: pa.Table, src: Source, start: int) -> np.ndarray:
+    import pyarrow.compute as pc  # here: a float NPY or Parquet never needs it
+
     text = pc.utf8_lower(pc.utf8_trim_whitespace(pc.cast(tbl.column("pose"), pa.string())))
     codes = pc.index_in(text, value_set=pa.array(POSE_NAMES))
     unknown = pc.or_kleene(pc.is_null(text), pc.is_in(text, value_set=pa.array(_UNKNOWN_POSE)))

@@ -5,6 +5,9 @@ An (n, 3) array is x, y, z; an (n, 4) array time, x, y, z. The file is mapped re
 the pages of the rows already copied are then given back (``madvise(MADV_DONTNEED)``: they
 stay in the page cache, not in this process), so that reading a week's file leaves the
 process's resident memory bounded by a chunk, not grown by the whole mapping.
+
+An (n, 3) array of a type the block kernel reads in place also gives the still detector
+its block sums straight from the mapping (`npy_sums`): no copy of the samples, no table.
 """
 
 from __future__ import annotations
@@ -18,11 +21,12 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
+from .._blocks import SAMPLE_TYPES, block_stats
 from .._errors import InputError
 from ._columns import Columns
 from ._source import Source, columns_of, metadata
 
-__all__ = ["open_npy"]
+__all__ = ["npy_rows", "npy_sums", "open_npy"]
 
 _PAGE = mmap.PAGESIZE
 
@@ -37,6 +41,7 @@ def open_npy(p: Path, columns: Any) -> Source:
     arr = _load_npy(p)
     names = ["time", "x", "y", "z"] if arr.shape[1] == 4 else ["x", "y", "z"]
     cols = Columns(roles={n: n for n in ("x", "y", "z", "time") if n in names})
+    summed = arr.shape[1] == 3 and arr.dtype.isnative and arr.dtype in SAMPLE_TYPES
     return Source(
         path=p,
         format="npy",
@@ -44,6 +49,7 @@ def open_npy(p: Path, columns: Any) -> Source:
         batches=partial(_npy_batches, p, names),
         n_rows=int(arr.shape[0]),
         metadata=metadata(p, "npy", cols),
+        sums=partial(npy_sums, p) if summed else None,
     )
 
 
@@ -124,6 +130,41 @@ def _npy_batches(p: Path, names: list[str], size: int) -> Iterator[pa.Table]:
         _release(arr, start, min(start + size, n))
         yield table
     _release(arr, 0, n)
+
+
+_SUM_ROWS = 1 << 20  # rows summed per batch (whole blocks), 12 MB of float32 samples
+
+
+def npy_sums(p: Path, size: int, fs: float, meta: Any) -> Iterator[Any]:
+    """The still detector's block sums of the file's x, y, z (an (n, 3) array of a type in
+    `SAMPLE_TYPES`), batch after batch of whole blocks, as `accelcal.io.cwa.BlockSums`
+    without times or temperature: the block kernel reads the mapping in place, the rows in
+    the file's order and type (native), as the chunks of `_npy_batches` give it them (to the
+    bit),
+    and each batch's pages are given back once summed. The sums of a block holding a
+    non-finite sample are NaN: the caller checks them (`accelcal.io.tables`)."""
+    from .cwa import BlockSums
+
+    arr = _load_npy(p)
+    n = arr.shape[0]
+    batch = max(1, _SUM_ROWS // size) * size
+    rows = -(-min(batch, n) // size)
+    cols = [np.empty((rows, 3)) for _ in range(4)]
+    for start in range(0, n, batch):
+        stop = min(start + batch, n)
+        nb = -(-(stop - start) // size)
+        out = [c[:nb] for c in cols]
+        block_stats(arr[start:stop], size, *out)
+        _release(arr, start, stop)
+        yield BlockSums(meta, start // size, nb, stop - start, *out, None, None, None, fs)
+    _release(arr, 0, n)
+
+
+def npy_rows(p: Path, names: list[str], start: int, stop: int) -> pa.Table:
+    """Rows ``start:stop`` as the table `_npy_batches` makes of them (for a message)."""
+    arr = _load_npy(p)
+    block = np.asfortranarray(arr[start:stop], dtype=arr.dtype.newbyteorder("="))
+    return pa.Table.from_arrays(columns_of(block), names=names)
 
 
 def _release(arr: np.memmap, start: int, stop: int) -> None:

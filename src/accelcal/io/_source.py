@@ -35,6 +35,9 @@ class Source:
     fs_hint: float | None = None
     time_divisor: float = 1.0
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    # ``sums(size, fs, metadata)``: the still detector's block sums of x, y, z straight from
+    # the file (`accelcal.io.cwa.BlockSums`, no times or temperature), where it has them
+    sums: Callable[[int, float, Any], Iterator[Any]] | None = None
 
 
 def metadata(path: Path, fmt: str, cols: Columns) -> dict[str, Any]:

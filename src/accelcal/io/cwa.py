@@ -751,9 +751,10 @@ class BlockSums:
     m2: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
-    t0: np.ndarray
-    tl: np.ndarray
-    temp: np.ndarray
+    t0: np.ndarray | None  # None (and tl None): no times, sample numbers over `fs`
+    tl: np.ndarray | None
+    temp: np.ndarray | None  # None: no temperature
+    fs: float = math.nan  # the sample rate, for sums without times
 
 
 def _native_blocks(p: Path, params: _Params, meta: dict[str, Any], expected: int,

@@ -56,11 +56,12 @@ import pyarrow as pa
 from .._clock import check_zone, mark_local
 from .._errors import AccelcalWarning, InputError, Notice
 from .._hints import Hint, hinted, message_of
-from .._units import POSE_NAMES, STANDARD_GRAVITY
+from .._units import MAX_RAW, POSE_NAMES, STANDARD_GRAVITY
 from ..recording import Recording, RecordingStream, concat
 from ._columns import check_units, resolve_columns
 from ._convert import check_samples, sample_rate, time_divisor, to_recording
 from ._formats import entry, table_format
+from ._npy import npy_rows
 from ._readers import check_chunk_size
 from ._source import Source
 from .files import check_input_file
@@ -154,8 +155,11 @@ def scan_table(
     head = _head(src)
     check_samples(head, src, 0, None, whole=False)
     rate = sample_rate(fs, head.time, src)
+    open_chunks = partial(_stream, src, size, rate)
+    if src.sums is not None:  # the still detector's pass: block sums from the file itself
+        open_chunks.blocks = partial(_checked_sums, src, size, rate)
     return RecordingStream(
-        open_chunks=partial(_stream, src, size, rate),
+        open_chunks=open_chunks,
         fs=rate,
         units=src.units,
         metadata=src.metadata,
@@ -197,6 +201,26 @@ def _stream(src: Source, size: int, fs: float) -> Iterator[Recording]:
         if rec.time is not None and len(rec):
             last = float(rec.time[-1])
         yield rec
+
+
+def _checked_sums(src: Source, size: int, fs: float, block: int) -> Iterator[Any]:
+    """`src.sums` of blocks of `block` samples, checked as `_stream` checks its chunks: a
+    block holding a NaN, an infinite value or one beyond any sensor's range (its sums say
+    so) is refused with the error of `_stream`'s chunk that holds it, word for word."""
+    for sums in src.sums(block, fs, src.metadata):
+        lo, hi = sums.lo[:sums.nb], sums.hi[:sums.nb]
+        if not (np.isfinite(sums.mean[:sums.nb]).all() and lo.min() >= -MAX_RAW
+                and hi.max() <= MAX_RAW):
+            bad = ~np.isfinite(sums.mean[:sums.nb]).all(axis=1) | (lo < -MAX_RAW).any(axis=1) \
+                | (hi > MAX_RAW).any(axis=1)
+            row = (sums.first + int(np.argmax(bad))) * block
+            start = row // size * size
+            stop = min(start + size, int(src.n_rows))
+            rec = to_recording(npy_rows(src.path, ["x", "y", "z"], start, stop), src, start, fs)
+            check_samples(rec, src, start, None, whole=False)
+            raise RuntimeError(f"{src.path}: block sums not finite near row {row + 1}, "
+                               "but its rows pass the checks")  # not reached
+        yield sums
 
 
 def _head(src: Source) -> Recording:
