@@ -73,8 +73,8 @@ PUBLIC = {
         "export_imu", "kalibr_noise", "kalibr_noise_yaml", "parse", "parse_gyro", "parse_imu",
         "still_means", "still_temperatures"],
     "accelcal.report": [
-        "render_refusal", "render_report", "write_allan_plot", "write_refusal_report",
-        "write_report"],
+        "figure_workers", "render_refusal", "render_report", "write_allan_plot",
+        "write_refusal_report", "write_report"],
     "accelcal.simulate": [
         "Sensor", "Simulation", "free_living", "lab_session", "random_directions",
         "random_sensor", "tumble", "write_cwa", "write_gt3x"],

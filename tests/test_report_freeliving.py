@@ -152,7 +152,7 @@ def test_report_shows_a_progress_bar_on_a_terminal_and_is_quiet_in_pipes(
     assert code == 0 and out.startswith("report -> ")
     bar = tty.getvalue()
     # 3 h of free-living data: read chunk by chunk while the still periods are found (not
-    # read whole first), then again for the figures
+    # read whole first), and drawn from that pass (not read again)
     stages = [bar.index(s) for s in ("still periods:", "drawing the figures")]
     assert stages == sorted(stages) and "reading:" not in bar  # the stages in order
     assert "sample" in bar and "\r" in bar

@@ -81,6 +81,7 @@ class _Blocks:
     #                                                number of its start, its extreme)
     table: dict[str, np.ndarray] = field(default_factory=dict)
     spare: dict[str, np.ndarray] = field(default_factory=dict)  # per-chunk scratch
+    overview: Any = None  # an `accelcal._overview.Overview` of every block, when kept
 
     def _reserve(self, k: int) -> None:
         capacity = len(self.table["n"]) if self.table else 0
@@ -123,8 +124,16 @@ class _Blocks:
             self.first_non_finite = base + bad * self.size + int(np.argmin(ok))
         t = self.table
         self._times(parts, first, rows, n, base, rec.fs, t["t0"][kept], t["t1"][kept])
-        t["temp"][kept] = self._block_values(parts, "temperature", nb, rows)
-        t["pose"][kept] = self._block_values(parts, "pose", nb, rows)
+        temp = self._block_values(parts, "temperature", nb)
+        t["temp"][kept] = temp if np.isscalar(temp) else temp[rows]
+        pose = self._block_values(parts, "pose", nb)
+        t["pose"][kept] = pose if np.isscalar(pose) else pose[rows]
+        if self.overview is not None:
+            starts = (np.concatenate([np.asarray(q.time[::self.size], dtype=np.float64)
+                                      for q in parts]) if parts[-1].time is not None
+                      else (base + np.arange(nb) * self.size) / rec.fs)
+            self.overview.add(stats[0], stats[2], stats[3], starts,
+                              None if np.isscalar(temp) else temp, m)
         self.count += nb
         self.used += k
 
@@ -151,6 +160,11 @@ class _Blocks:
             t["t1"][kept] = sums.tl[rows] - t0
         t["temp"][kept] = np.nan if sums.temp is None else sums.temp[rows]
         t["pose"][kept] = -1
+        if self.overview is not None:
+            starts = ((base + np.arange(nb) * self.size) / sums.fs if sums.t0 is None
+                      else sums.t0[:nb])
+            self.overview.add(sums.mean[:nb], sums.lo[:nb], sums.hi[:nb], starts,
+                              None if sums.temp is None else sums.temp[:nb], sums.m)
         self.count += nb
         self.used += k
 
@@ -216,9 +230,10 @@ class _Blocks:
         t0[:] = time[starts]
         t1[:] = time[starts + n - 1] - t0
 
-    def _block_values(self, parts, name, nb, rows) -> np.ndarray:
+    def _block_values(self, parts, name, nb) -> Any:
         """Per-block temperature (mean of the finite values, NaN for none) or pose label
-        (-1 where the block holds several) of the kept blocks."""
+        (-1 where the block holds several) of all `nb` blocks (a scalar when there is
+        none)."""
         if getattr(parts[-1], name) is None:
             return np.nan if name == "temperature" else -1
         out = np.empty(nb) if name == "temperature" else np.empty(nb, dtype=np.int8)
@@ -234,7 +249,7 @@ class _Blocks:
                 lo, hi = np.minimum.reduceat(x, idx), np.maximum.reduceat(x, idx)
                 out[r:r + k] = np.where(lo == hi, lo, -1)
             r += k
-        return out[rows]
+        return out
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The block table (views of the filled rows)."""

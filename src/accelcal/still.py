@@ -35,6 +35,7 @@ from ._blocks import threads as _threads
 from ._errors import InputError
 from ._hints import Hint, hinted
 from ._kernel_path import kernels as _kernels
+from ._overview import started as overview_started
 from ._periods import StillPeriods, still_from_points
 from ._units import MAX_RAW, POSE_NAMES, convert
 from ._wander import centre_of, wandering
@@ -117,7 +118,8 @@ def _collect_blocks(chunks: Iterable[Recording], window: float, per_window: int,
                 units = guess_units(chunk.acc)
             size = _block_size(window, fs, per_window)
             expect = None if n_samples is None else -(-int(n_samples) // size)
-            blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=expect)
+            blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=expect,
+                             overview=overview_started(expect, size, fs))
         m = len(chunk)
         head = None
         if carry is not None:  # complete the carried block (a copy of one block)
@@ -142,6 +144,8 @@ def _collect_blocks(chunks: Iterable[Recording], window: float, per_window: int,
     if carry is not None:
         blocks.add(carry, total)
         total += len(carry)
+    if blocks.overview is not None:
+        blocks.overview.finish()
     return blocks, fs, units, total, metadata, first_time
 
 
@@ -155,7 +159,9 @@ def _collect_sums(stream: RecordingStream, sums_of, window: float, per_window: i
         units = guess_units(next(iter(stream)).acc)
     size = _block_size(window, fs, per_window)
     n_samples = int(stream.n_samples)
-    blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=-(-n_samples // size))
+    expect = -(-n_samples // size)
+    blocks = _Blocks(size=size, cap=_cap(units, threshold), expect=expect,
+                     overview=overview_started(expect, size, fs))
     total = 0
     first_time: float | None = None
     metadata: dict[str, Any] = {}
@@ -171,6 +177,8 @@ def _collect_sums(stream: RecordingStream, sums_of, window: float, per_window: i
         total = max(total, end)
     if blocks.count == 0:
         raise InputError("the recording holds no samples")
+    if blocks.overview is not None:
+        blocks.overview.finish()
     return blocks, fs, units, total, metadata, first_time
 
 

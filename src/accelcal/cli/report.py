@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from .._errors import ConvergenceError, InputError, InsufficientDataError
-from .._preload import figures_soon, solver_soon
+from .._overview import collecting
+from .._preload import solver_soon
 from ..recording import Recording
 from ._flags import flagged, worded
 from ._options import (
@@ -76,16 +77,22 @@ def _cmd_report(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     """Calibrate and write the report (a refusal report when the data cannot support a fit),
     with a progress bar on a terminal: reading, still periods, figures."""
-    from ..pipeline import sha256_of, sha256_soon
-    from ..report import write_refusal_report, write_report
-    from .calibrate import _magnetometer, refusal_periods
-
     if args.sensor == "magnetometer":
         raise InputError("accelcal report describes an accelerometer session (and its "
                          "gyroscope and magnetometer): a magnetometer alone is calibrated by "
                          "accelcal calibrate; drop --sensor magnetometer")
+    from ..report import figure_workers
+
+    with figure_workers():  # the figures' processes, started before any thread: they load
+        return _report_drawn(args)  # matplotlib while the recording is calibrated
+
+
+def _report_drawn(args: argparse.Namespace) -> tuple[Any, Any]:
+    from ..pipeline import sha256_of, sha256_soon
+    from ..report import write_refusal_report, write_report
+    from .calibrate import _magnetometer, refusal_periods
+
     solver_soon()  # the fit's libraries beside the reader's survey and the detector's pass
-    figures_soon()  # the figures' libraries, loaded while the recording is calibrated
     mag = _magnetometer(args)
     bar = _Stages()
     digest = sha256_soon(args.input)  # hashed beside the calibration's pass
@@ -93,7 +100,8 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
         rec = with_gyro_file(args, _read(args, bar))
         bar.stage("still periods", _samples(rec))
         try:
-            res = worded(_calibrated(args, rec, bar.update))
+            with collecting() as passes:  # a stream's signal, drawn from the detector's pass
+                res = worded(_calibrated(args, rec, bar.update))
         except (InsufficientDataError, ConvergenceError) as exc:
             bar.stage("drawing the figures")
             still = refusal_periods(exc, rec, args)
@@ -107,10 +115,16 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
             acc.provenance["gyro_input"] = args.gyro
             acc.provenance["gyro_sha256"] = sha256_of(Path(args.gyro))
         noise = _longest_still_noise(rec, acc) if args.noise else None
+        env = None
+        if not isinstance(rec, Recording) and passes:  # no second pass over the stream
+            from ..report.figures import overview_envelope
+
+            env = overview_envelope(passes[-1], acc.calibration)
         if mag is not None:
-            res = _with_mag(args, res, mag, rec, bar)
+            res = _with_mag(args, res, mag, rec, bar, env)
         bar.stage("drawing the figures")
-        write_report(args.output, res, recording=rec, noise=noise, mag_recording=mag)
+        write_report(args.output, res, recording=rec, noise=noise, mag_recording=mag,
+                     envelope=env)
     finally:
         digest.cancel()  # (nothing once it is done)
         bar.close()
@@ -121,7 +135,8 @@ def _report(args: argparse.Namespace) -> tuple[Any, Any]:
     return res, rec
 
 
-def _with_mag(args: argparse.Namespace, res: Any, mag: Any, rec: Any, bar: Any) -> Any:
+def _with_mag(args: argparse.Namespace, res: Any, mag: Any, rec: Any, bar: Any,
+              env: Any = None) -> Any:
     """`res` with the magnetometer fitted on top (an ImuResult); a refused magnetometer
     leaves the report of the other sensors with its reason, then the refusal goes on."""
     from ..imu import ImuResult
@@ -134,7 +149,8 @@ def _with_mag(args: argparse.Namespace, res: Any, mag: Any, rec: Any, bar: Any) 
             _mag_result(args, mag, imu.accelerometer)))
     except InsufficientDataError as exc:
         bar.stage("drawing the figures")
-        write_report(args.output, imu, recording=rec, mag=exc, mag_recording=mag)
+        write_report(args.output, imu, recording=rec, mag=exc, mag_recording=mag,
+                     envelope=env)
         raise
 
 

@@ -35,13 +35,18 @@ __all__ = [
     "mag_residual_figure",
     "mag_sphere_figure",
     "norm_error_figure",
+    "overview_envelope",
     "require_matplotlib",
     "signal_figure",
     "temperature_figure",
     "time_scale",
 ]
 
-MAX_POINTS = 20_000  # points per plotted line of the signal (min/max envelope)
+# points per plotted line of the signal (min/max envelope): the axes are about 1 000
+# pixels wide, so that each column of pixels draws the extremes of two or more bins,
+# as the whole signal would draw it (more points only slow the drawing)
+MAX_POINTS = 5_000
+_SCATTER_POINTS = 20_000  # points of a scatter of samples (a thinned selection)
 _AXIS_COLOURS = ("#d62728", "#2ca02c", "#1f77b4")  # x red, y green, z blue
 _STILL_COLOUR = "#f2c14e"
 _FLAG_COLOUR = "#d62728"
@@ -91,6 +96,9 @@ class SignalEnvelope:
         device files).
     block : int
         Samples per block.
+    norm_of : int
+        Samples per value of the norm channel: 1 when it is the norm of every sample, more
+        when it is the norm of each detector block's mean (`overview_envelope`).
     """
 
     time: np.ndarray
@@ -99,6 +107,7 @@ class SignalEnvelope:
     channels: tuple[str, ...]
     t0: float
     block: int
+    norm_of: int = 1
 
     def line(self, c: int) -> tuple[np.ndarray, np.ndarray]:
         """Channel `c` as one zig-zag line through every block's minimum and maximum
@@ -176,6 +185,39 @@ def envelope(
     t0 = float(time[0])
     return SignalEnvelope(time - t0, np.concatenate(parts_lo), np.concatenate(parts_hi),
                           ("x", "y", "z", "norm"), t0, block)
+
+
+def overview_envelope(overview: Any, calibration: Any) -> SignalEnvelope:
+    """The envelope of a recording from the detector's pass (`accelcal._overview`), with
+    no sample read again: the raw axes' minimum and maximum per bin of whole detector
+    blocks (exactly those of the samples, as `envelope` gives them for bins of that
+    size), and the calibrated norm of each block's mean, its minimum and maximum per bin
+    (a block's mean smooths the moves within it: ``norm_of`` says over how many samples).
+
+    Parameters
+    ----------
+    overview : accelcal._overview.Overview
+        Of the pass that found the still periods (finished).
+    calibration : Calibration
+        Applied to the block means (at their mean temperatures; the calibration's own
+        reference temperature where a block has none).
+    """
+    lo, hi, t = overview.bins()
+    if not len(t):
+        raise InputError("the recording holds no samples: nothing to plot")
+    means = np.asarray(overview.means(), dtype=np.float64)
+    temp = None
+    if calibration.temperature is not None:
+        temp = np.asarray(overview.temperatures(), dtype=np.float64)
+        temp = np.where(np.isfinite(temp), temp, calibration.temperature.t0)
+    f = calibration.apply(means, temp)
+    norm = np.sqrt(np.einsum("ij,ij->i", f, f))
+    at = np.arange(0, len(norm), overview.per_bin)[:len(t)]
+    lo4 = np.column_stack([lo, np.fmin.reduceat(norm, at)])
+    hi4 = np.column_stack([hi, np.fmax.reduceat(norm, at)])
+    t0 = float(t[0])
+    return SignalEnvelope(t - t0, lo4, hi4, ("x", "y", "z", "norm"), t0,
+                          overview.per_bin * overview.size, norm_of=overview.size)
 
 
 def _chunks_of(rec: Recording | RecordingStream) -> tuple[Callable[[], Iterable[Recording]],
@@ -303,6 +345,8 @@ def signal_figure(
     top.set_ylabel(f"raw ({raw_units})")
     top.legend(loc="upper right", ncol=3, fontsize=9, framealpha=0.9)
     thin = f"; min/max per {env.block} samples" if env.block > 1 else ""
+    if env.norm_of > 1:
+        thin += f"; the norm of each mean of {env.norm_of} samples"
     top.set_title(f"Signal and the {len(spans)} still periods (shaded{thin})",
                   loc="left", fontsize=11)
     bottom.set_ylabel(norm_label)
@@ -734,7 +778,7 @@ def mag_residual_figure(
         div, unit = time_scale(float(tt.max()) if n else 1.0)
         x, label = tt / div, f"time since the first sample ({unit})"
     flag = np.zeros(n, bool) if flagged is None else np.asarray(flagged, bool)
-    pick = _thin(n, MAX_POINTS)
+    pick = _thin(n, _SCATTER_POINTS)
     fig = _figure(figure_cls, 2.5 * len(rows) + 0.5, hspace=0.45)
     axes = fig.subplots(len(rows), 1, squeeze=False, sharex=True)[:, 0]
     given = list(rms_pct)[-len(rows):] if rms_pct is not None else [None] * len(rows)

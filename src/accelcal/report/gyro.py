@@ -15,7 +15,8 @@ import numpy as np
 
 from .._errors import InputError
 from . import figures
-from ._markup import figure_to_data_uri, fmt, img, params_table, section, table
+from ._draw import drawn
+from ._markup import fmt, img, params_table, section, table
 from .tables import _cells, _pm
 
 __all__ = ["BARELY_TURNED_DEG", "barely_turned", "g_sensitivity_rows", "gyro_html",
@@ -108,9 +109,9 @@ def gyro_html(gyro: Any) -> str:
                     + '<p class="muted">The rate error of each gyro axis per g of specific '
                     "force along the calibrated accelerometer axes.</p>")
     kind = "turn" if d.method == "ferraris" else "move"
-    fig = figures.gyro_moves_figure(d.residual_deg, d.turned_deg, rms_deg=d.rms_deg, kind=kind)
-    body.append(img(figure_to_data_uri(fig), f"residual angle of every {kind} of the "
-                                             "gyroscope fit"))
+    fig = drawn(figures.gyro_moves_figure, d.residual_deg, d.turned_deg, rms_deg=d.rms_deg,
+                kind=kind)
+    body.append(img(fig, f"residual angle of every {kind} of the gyroscope fit"))
     body.append(_coverage_text(d.turned_deg))
     body.append(table(_facts(gyro, kind), cls="kv"))
     if gyro.warnings:

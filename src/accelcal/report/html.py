@@ -32,6 +32,7 @@ from ..model import Calibration
 from ..recording import Recording, RecordingStream
 from ..still import StillPeriods
 from . import figures
+from ._draw import drawn, require_matplotlib, resolved
 from ._markup import figure_to_data_uri, fmt, img, section, table
 from .guidance import guidance_html, is_session, next_poses, no_guidance_html
 from .tables import details_html, noise_html, parameter_rows, parameters_html
@@ -61,6 +62,7 @@ def write_report(
     gyro: Any = None,
     mag: Any = None,
     mag_recording: Recording | None = None,
+    envelope: figures.SignalEnvelope | None = None,
 ) -> None:
     """Write the HTML report of a calibration to `path` (atomically).
 
@@ -73,7 +75,8 @@ def write_report(
         then reported as if given as `gyro`).
     recording : Recording or RecordingStream, optional
         The recording the result came from; with it the report plots the signal under
-        the still periods (decimated to at most ~20 000 points per line).
+        the still periods (decimated to at most ~5 000 points per line: the extremes of
+        about two bins per column of pixels).
     noise : object with ``to_dict()`` (or a mapping), optional
         An `accelcal.noise` report: adds the Allan deviation plot and its readings.
     gyro : GyroResult, optional
@@ -89,6 +92,10 @@ def write_report(
         The magnetometer's samples, when `recording` does not hold them as ``mag``
         (`accelcal.io.read_mag`'s recording: ``acc`` the field, ``time`` on the
         accelerometer's clock).
+    envelope : SignalEnvelope, optional
+        The signal to plot, when made already (`accelcal.report.figures.envelope`, or
+        `overview_envelope` of the detector's pass, which reads no sample again); default:
+        made from `recording`.
 
     Raises
     ------
@@ -106,7 +113,7 @@ def write_report(
     from ..io.files import atomic_write_text
 
     page = render_report(result, recording=recording, noise=noise, gyro=gyro, mag=mag,
-                         mag_recording=mag_recording)
+                         mag_recording=mag_recording, envelope=envelope)
     atomic_write_text(path, page)
 
 
@@ -157,9 +164,10 @@ def render_report(
     gyro: Any = None,
     mag: Any = None,
     mag_recording: Recording | None = None,
+    envelope: figures.SignalEnvelope | None = None,
 ) -> str:
     """The HTML page of `write_report`, as a string (no file is touched)."""
-    figures.require_matplotlib()
+    require_matplotlib()
     if mag is None:
         mag = getattr(result, "magnetometer", None)
     result, gyro = _unpack_imu(result, gyro)
@@ -169,17 +177,28 @@ def render_report(
     up = _directions(cal, per)
     hours = _hours(result.provenance, recording, per)
     guide = next_poses(per, cal.model, fitted=result) if is_session(hours) else None
+    def still() -> str:
+        return _still_html(per, recording, _calibrated_norm(cal),
+                           f"|f| calibrated ({cal.units})",
+                           period_norm=np.linalg.norm(up, axis=1), flagged=~d.inliers,
+                           after=d.residuals_mg, before=d.residuals_before_mg, env=envelope)
+
+    # the signal's figure (the longest to draw) goes to the workers (`drawn`) first, unless
+    # its envelope is still to be read here: then the others go first, drawn meanwhile
+    signal = still() if envelope is not None or recording is None else None
+    coverage = _coverage_html(up, d.residuals_mg, ~d.inliers,
+                              "norm error after calibration (mg)", d.coverage.reach,
+                              d.coverage.distinct, guide=guide, hours=hours)
+    norm_error = _norm_error_html(per, recording, d.residuals_mg, d.residuals_before_mg,
+                                  ~d.inliers, (d.rms_before_mg, d.rms_after_mg),
+                                  None if envelope is None else envelope.t0)
     sections = [
         _verdict_html(verdict, result.warnings),
         _input_html(_input_rows(result.provenance, recording, per, cal)),
         parameters_html(result),
-        _still_html(per, recording, _calibrated_norm(cal), f"|f| calibrated ({cal.units})",
-                    period_norm=np.linalg.norm(up, axis=1), flagged=~d.inliers,
-                    after=d.residuals_mg, before=d.residuals_before_mg),
-        _coverage_html(up, d.residuals_mg, ~d.inliers, "norm error after calibration (mg)",
-                       d.coverage.reach, d.coverage.distinct, guide=guide, hours=hours),
-        _norm_error_html(per, recording, d.residuals_mg, d.residuals_before_mg, ~d.inliers,
-                         (d.rms_before_mg, d.rms_after_mg)),
+        still() if signal is None else signal,
+        coverage,
+        norm_error,
     ]
     if cal.temperature is not None:
         sections.append(_temperature_html(per.temperature, d.residuals_mg,
@@ -196,8 +215,9 @@ def render_report(
     if noise_dict is not None:
         sections.append(noise_html(noise_dict))
     sections.append(details_html(result))
-    return _page("accelcal calibration report", _source_name(result.provenance, recording),
-                 verdict, sections, result.provenance)
+    return resolved(_page("accelcal calibration report",
+                          _source_name(result.provenance, recording), verdict, sections,
+                          result.provenance))
 
 
 def render_refusal(
@@ -209,7 +229,7 @@ def render_refusal(
     wording: Callable[[str], str] | None = None,
 ) -> str:
     """The HTML page of `write_refusal_report`, as a string (no file is touched)."""
-    figures.require_matplotlib()
+    require_matplotlib()
     if still is None and isinstance(refusal, BaseException):
         still = getattr(refusal, "still", None)
     if not isinstance(still, StillPeriods):
@@ -243,8 +263,8 @@ def render_refusal(
                                        guide=guide, hours=hours))
     elif guide is not None:
         sections.append(section("coverage", "Orientation coverage", guidance_html(guide)))
-    return _page("accelcal calibration report: fit refused", _source_name(prov, recording),
-                 verdict, sections, prov)
+    return resolved(_page("accelcal calibration report: fit refused",
+                          _source_name(prov, recording), verdict, sections, prov))
 
 
 # ---------------------------------------------------------------------------------------
@@ -585,13 +605,14 @@ def _input_html(rows: list[tuple[str, str]]) -> str:
 
 
 def _still_html(per: StillPeriods, rec: Recording | RecordingStream | None, norm, norm_label,
-                *, period_norm, flagged, after, before) -> str:
-    env = figures.envelope(rec, norm=norm) if rec is not None else None
+                *, period_norm, flagged, after, before, env=None) -> str:
+    if env is None and rec is not None:
+        env = figures.envelope(rec, norm=norm)
     t0 = _time_zero(per, env)
     spans = np.column_stack([per.t_start - t0, per.t_stop - t0]) if len(per) else np.zeros((0, 2))
-    fig = figures.signal_figure(env, spans, raw_units=per.units, norm_label=norm_label,
-                                flagged=flagged, period_norm=period_norm)
-    body = [img(figure_to_data_uri(fig), "signal over time with the still periods shaded")]
+    fig = drawn(figures.signal_figure, env, spans, raw_units=per.units, norm_label=norm_label,
+                flagged=flagged, period_norm=period_norm)
+    body = [img(fig, "signal over time with the still periods shaded")]
     red = flagged is not None and np.any(flagged)
     body.append('<p class="muted">Yellow: still periods'
                 + ("; red: periods more than 3 σ off the fit" if red else "") + ".</p>")
@@ -636,8 +657,9 @@ def _coverage_html(up, values, flagged, label, reach, distinct, approximate=Fals
                    guide=None, hours=None) -> str:
     nxt = (np.array([s.direction for s in guide.next])
            if guide is not None and guide.next and guide.met is False else None)
-    fig = figures.coverage_figure(up, values, label=label, flagged=flagged, suggested=nxt)
-    body = [img(figure_to_data_uri(fig), "directions of the still periods on the sphere")]
+    fig = drawn(figures.coverage_figure, up, values, label=label, flagged=flagged,
+                suggested=nxt)
+    body = [img(fig, "directions of the still periods on the sphere")]
     note = ("Each point is the direction of 'up' (gravity's reaction) in the sensor frame "
             "during one still period, in an equal-area projection: equal areas of the "
             "sphere have equal areas here, so gaps are real gaps.")
@@ -659,14 +681,15 @@ def _coverage_html(up, values, flagged, label, reach, distinct, approximate=Fals
     return section("coverage", "Orientation coverage", "".join(body))
 
 
-def _norm_error_html(per, rec, after, before, flagged, rms) -> str:
-    t0 = per.t_start.min() if rec is None and len(per) and per.t_start.min() > 1e8 else None
-    if rec is not None:
+def _norm_error_html(per, rec, after, before, flagged, rms, t0=None) -> str:
+    if t0 is None and rec is None and len(per) and per.t_start.min() > 1e8:
+        t0 = per.t_start.min()
+    elif t0 is None and rec is not None:
         t0 = float(rec.time[0]) if isinstance(rec, Recording) and rec.time is not None \
             else _first_time(rec)
     mid = 0.5 * (per.t_start + per.t_stop) - (t0 or 0.0)
-    fig = figures.norm_error_figure(mid, after, before, flagged=flagged, rms_mg=rms)
-    body = [img(figure_to_data_uri(fig), "norm error of every still period before and after")]
+    fig = drawn(figures.norm_error_figure, mid, after, before, flagged=flagged, rms_mg=rms)
+    body = [img(fig, "norm error of every still period before and after")]
     if before is None:
         body.append('<p class="muted">The raw units are not g or m/s², so the norm error '
                     "before calibration is not defined.</p>")
@@ -682,8 +705,8 @@ def _first_time(rec: Recording | RecordingStream) -> float:
 
 
 def _temperature_html(temp, after, before) -> str:
-    fig = figures.temperature_figure(temp, after, before)
-    body = [img(figure_to_data_uri(fig), "norm error against the temperature of each period"),
+    fig = drawn(figures.temperature_figure, temp, after, before)
+    body = [img(fig, "norm error against the temperature of each period"),
             '<p class="muted">With the temperature terms applied, the norm error should '
             "show no trend with temperature.</p>"]
     return section("temperature", "Temperature", "".join(body))

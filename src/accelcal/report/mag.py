@@ -17,7 +17,8 @@ import numpy as np
 
 from .._errors import InputError
 from . import figures
-from ._markup import figure_to_data_uri, fmt, img, params_table, section, table
+from ._draw import drawn
+from ._markup import fmt, img, params_table, section, table
 from .tables import _cells, _pm
 
 __all__ = ["MagSamples", "mag_html", "mag_rows", "still_dips"]
@@ -169,10 +170,9 @@ def _residual_figure(mag: Any, samples: MagSamples) -> str:
     resid = np.linalg.norm(cal.apply(samples.raw), axis=1) - cal.field
     flagged = np.abs(resid) > INTERFERENCE_SIGMA * d.noise
     t = None if samples.time is None else samples.time - samples.time[0]
-    fig = figures.mag_residual_figure(t, resid / cal.field * 100.0, before, flagged=flagged,
-                                      rms_pct=(d.residual_before_pct, d.residual_pct))
-    return img(figure_to_data_uri(fig), "the magnetometer's |m| residual over time, before "
-                                        "and after calibration")
+    fig = drawn(figures.mag_residual_figure, t, resid / cal.field * 100.0, before,
+                flagged=flagged, rms_pct=(d.residual_before_pct, d.residual_pct))
+    return img(fig, "the magnetometer's |m| residual over time, before and after calibration")
 
 
 def _dip_figure(mag: Any, samples: MagSamples, accel: Any) -> str:
@@ -181,9 +181,9 @@ def _dip_figure(mag: Any, samples: MagSamples, accel: Any) -> str:
     if not len(dip):
         return '<p class="muted">No still period holds magnetometer samples: no dip plot.</p>'
     t0 = float(samples.time[0]) if samples.time is not None else 0.0
-    fig = figures.mag_dip_figure(t_mid - t0, dip, float(cal.dip_deg),
-                                 float(unc.dip_deg or 0.0))
-    return img(figure_to_data_uri(fig), "the dip of the field in every still period")
+    fig = drawn(figures.mag_dip_figure, t_mid - t0, dip, float(cal.dip_deg),
+                float(unc.dip_deg or 0.0))
+    return img(fig, "the dip of the field in every still period")
 
 
 def _refused_html(exc: BaseException, samples: MagSamples | None) -> str:
@@ -192,9 +192,8 @@ def _refused_html(exc: BaseException, samples: MagSamples | None) -> str:
             "magnetometer is not written. The plan (<code>accelcal plan</code>) names the "
             "orientations to add.</p>"]
     if samples is not None:
-        fig = figures.mag_sphere_figure(_sphere_rows(exc, samples))
-        body.append(img(figure_to_data_uri(fig), "the magnetometer's raw readings on the "
-                                                 "sphere"))
+        fig = drawn(figures.mag_sphere_figure, _sphere_rows(exc, samples))
+        body.append(img(fig, "the magnetometer's raw readings on the sphere"))
     return section("magnetometer", "Magnetometer: refused", "".join(body))
 
 
@@ -217,9 +216,9 @@ def mag_html(mag: Any, samples: MagSamples | None = None, accel: Any = None) -> 
     cal = mag.calibration
     body = [table(_facts(mag), cls="kv"), params_table(mag_rows(mag))]
     if samples is not None:
-        fig = figures.mag_sphere_figure(_sphere_rows(mag, samples))
-        body.append(img(figure_to_data_uri(fig), "the magnetometer's samples on the sphere "
-                                                 "before and after calibration"))
+        fig = drawn(figures.mag_sphere_figure, _sphere_rows(mag, samples))
+        body.append(img(fig, "the magnetometer's samples on the sphere before and after "
+                             "calibration"))
         body.append(_residual_figure(mag, samples))
         if accel is not None and cal.frame == "accelerometer" and cal.dip_deg is not None:
             body.append(_dip_figure(mag, samples, accel))

@@ -16,7 +16,8 @@ from .._units import STANDARD_GRAVITY, convert, to_mg
 from ..fit import CalibrationResult
 from ..model import Calibration
 from . import figures
-from ._markup import figure_to_data_uri, fmt, img, params_table, section, table
+from ._draw import drawn
+from ._markup import fmt, img, params_table, section, table
 
 __all__ = ["details_html", "noise_html", "parameter_rows", "parameters_html"]
 
@@ -154,7 +155,7 @@ _READINGS = (("noise_density", "Noise density N", "/√Hz"),
 
 def noise_html(nd: Mapping[str, Any]) -> str:
     """The noise section: the Allan deviation figure and the IEEE-952 readings per axis."""
-    fig = figures.allan_figure(nd)
+    fig = drawn(figures.allan_figure, dict(nd))
     units = str(nd.get("units", ""))
     scale, shown = _noise_units(units)
     axes = dict(nd["axes"])
@@ -166,7 +167,7 @@ def noise_html(nd: Mapping[str, Any]) -> str:
             cells.append(f"{v * scale:.4g}" if isinstance(v, (int, float)) and np.isfinite(v)
                          else "not determined")
         rows.append(cells)
-    body = [img(figure_to_data_uri(fig), "Allan deviation per axis"),
+    body = [img(fig, "Allan deviation per axis"),
             table(rows, ["reading (IEEE Std 952)", *axes.keys()], cls="small")]
     fs = nd.get("fs")
     ns = nd.get("n_samples")
