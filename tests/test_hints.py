@@ -61,6 +61,10 @@ def test_flags_of_hints() -> None:
     assert flagged("a file named model='sphere'.csv") == "a file named model='sphere'.csv"
     assert flagged(renamed(hinted("choose ", Hint("topic", "/m")), {"topic": "mag_topic"})) \
         == "choose --mag-topic /m"
+    # a renamed hint keeps how its value is shown
+    assert renamed(hinted(Hint("start", 40.5, "40.50")), {"start": "stop"}).hints == (
+        Hint("stop", 40.5, "40.50"),)
+    assert renamed(hinted(Hint("start", 40.5, "40.50")), {"start": "stop"}) == "stop=40.50"
 
 
 def test_joined_and_squeezed_keep_hints() -> None:

@@ -109,6 +109,25 @@ def test_a_refused_magnetometer_gets_its_reason(session, capped):
     assert _section(page, "gyroscope")  # the other sensors stay reported
 
 
+def test_a_refusals_hints_are_shown_in_the_readers_words(session, capped):
+    """The page of the command line shows a refusal's hints as its flags (`wording`), the
+    library's page as its keywords."""
+    from accelcal._hints import Hint, hinted
+    from accelcal.cli._flags import flagged
+
+    _sim, _rec, res = session
+    rec, accel = capped
+    exc = InsufficientDataError(hinted("magnetometer: turned about one axis only; "
+                                       "calibrate the magnetometer alone (",
+                                       Hint("frame", "symmetric"), ")"))
+    pages = {w: unescape(_section(render_report(ImuResult(accel, res.gyroscope),
+                                                recording=rec, mag=exc, wording=w),
+                                  "magnetometer")) for w in (None, flagged)}
+    assert "alone (frame='symmetric')" in pages[None]
+    assert "alone (--mag-frame symmetric)" in pages[flagged]
+    assert "frame='symmetric'" not in pages[flagged]
+
+
 def test_calibrate_report_with_a_refused_magnetometer(tmp_path, capsys, capped):
     rec, _accel = capped
     p = tmp_path / "cap.csv"

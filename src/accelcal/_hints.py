@@ -166,8 +166,8 @@ def renamed(text: str, names: dict[str, str]) -> str:
     """
     if not isinstance(text, Hinted):
         return text
-    return Hinted([Hint(names.get(p.name, p.name), p.value) if isinstance(p, Hint) else p
-                   for p in text.parts])
+    return Hinted([Hint(names.get(p.name, p.name), p.value, p.shown) if isinstance(p, Hint)
+                   else p for p in text.parts])
 
 
 def squeezed(text: str) -> str:

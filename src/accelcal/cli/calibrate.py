@@ -293,7 +293,7 @@ def _with_mag(args: argparse.Namespace, res: Any, mag: Any, recording: Any = Non
             from ..report import write_report
 
             write_report(args.report, worded(res), recording=recording, mag=exc,
-                         mag_recording=mag)
+                         mag_recording=mag, wording=flagged)
         raise
 
 

@@ -150,7 +150,7 @@ def _with_mag(args: argparse.Namespace, res: Any, mag: Any, rec: Any, bar: Any,
     except InsufficientDataError as exc:
         bar.stage("drawing the figures")
         write_report(args.output, imu, recording=rec, mag=exc, mag_recording=mag,
-                     envelope=env)
+                     envelope=env, wording=flagged)
         raise
 
 

@@ -63,6 +63,7 @@ def write_report(
     mag: Any = None,
     mag_recording: Recording | None = None,
     envelope: figures.SignalEnvelope | None = None,
+    wording: Callable[[str], str] | None = None,
 ) -> None:
     """Write the HTML report of a calibration to `path` (atomically).
 
@@ -96,6 +97,10 @@ def write_report(
         The signal to plot, when made already (`accelcal.report.figures.envelope`, or
         `overview_envelope` of the detector's pass, which reads no sample again); default:
         made from `recording`.
+    wording : callable, optional
+        Maps the library's text of a refusal shown in the page (the magnetometer's: its
+        keywords, such as ``frame='symmetric'``) to the reader's (the command line passes
+        its keyword-to-flag translation).
 
     Raises
     ------
@@ -113,7 +118,7 @@ def write_report(
     from ..io.files import atomic_write_text
 
     page = render_report(result, recording=recording, noise=noise, gyro=gyro, mag=mag,
-                         mag_recording=mag_recording, envelope=envelope)
+                         mag_recording=mag_recording, envelope=envelope, wording=wording)
     atomic_write_text(path, page)
 
 
@@ -165,6 +170,7 @@ def render_report(
     mag: Any = None,
     mag_recording: Recording | None = None,
     envelope: figures.SignalEnvelope | None = None,
+    wording: Callable[[str], str] | None = None,
 ) -> str:
     """The HTML page of `write_report`, as a string (no file is touched)."""
     require_matplotlib()
@@ -211,7 +217,7 @@ def render_report(
         from .mag import MagSamples, mag_html
 
         samples = MagSamples.of(mag_recording) or MagSamples.of(recording)
-        sections.append(mag_html(mag, samples, result))
+        sections.append(mag_html(mag, samples, result, wording))
     if noise_dict is not None:
         sections.append(noise_html(noise_dict))
     sections.append(details_html(result))

@@ -10,12 +10,14 @@ in the calibrated accelerometer's axes when the session has one, else symmetric.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from html import escape
 from typing import Any
 
 import numpy as np
 
 from .._errors import InputError
+from .._hints import message_of
 from . import figures
 from ._draw import drawn
 from ._markup import fmt, img, params_table, section, table
@@ -186,8 +188,10 @@ def _dip_figure(mag: Any, samples: MagSamples, accel: Any) -> str:
     return img(fig, "the dip of the field in every still period")
 
 
-def _refused_html(exc: BaseException, samples: MagSamples | None) -> str:
-    body = [f'<p class="warn"><strong>Magnetometer refused:</strong> {escape(str(exc))}</p>',
+def _refused_html(exc: BaseException, samples: MagSamples | None,
+                  wording: Callable[[str], str] | None = None) -> str:
+    text = str(exc) if wording is None else wording(message_of(exc))
+    body = [f'<p class="warn"><strong>Magnetometer refused:</strong> {escape(text)}</p>',
             '<p class="muted">The accelerometer (and gyroscope) above are calibrated; the '
             "magnetometer is not written. The plan (<code>accelcal plan</code>) names the "
             "orientations to add.</p>"]
@@ -197,7 +201,8 @@ def _refused_html(exc: BaseException, samples: MagSamples | None) -> str:
     return section("magnetometer", "Magnetometer: refused", "".join(body))
 
 
-def mag_html(mag: Any, samples: MagSamples | None = None, accel: Any = None) -> str:
+def mag_html(mag: Any, samples: MagSamples | None = None, accel: Any = None,
+             wording: Callable[[str], str] | None = None) -> str:
     """The magnetometer section of a fit (a MagResult) or of its refusal (the exception).
 
     Parameters
@@ -209,10 +214,13 @@ def mag_html(mag: Any, samples: MagSamples | None = None, accel: Any = None) -> 
     accel : CalibrationResult, optional
         The accelerometer's fit (its still periods): with it, and a magnetometer in its
         axes, the dip of every still period is drawn.
+    wording : callable, optional
+        Maps a refusal's text (the library's keywords, ``frame='symmetric'``) to the
+        reader's (the command line's flags).
     """
     _check(mag)
     if isinstance(mag, BaseException):
-        return _refused_html(mag, samples)
+        return _refused_html(mag, samples, wording)
     cal = mag.calibration
     body = [table(_facts(mag), cls="kv"), params_table(mag_rows(mag))]
     if samples is not None:
