@@ -239,12 +239,21 @@ def _cmd_calibrate_mag(args: argparse.Namespace, mag: Any) -> int:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
-    from .._preload import solver_soon
-    from ..pipeline import sha256_soon, to_stream
-
     check_ggir(args)
     check_paths({"the input": args.input, "--gyro": args.gyro, "--sections": args.sections},
                 {"-o": args.output, "--report": args.report})
+    if not args.report:
+        return _calibrate_command(args)
+    from ..report import figure_workers
+
+    with figure_workers():  # the report's figures: processes started before any thread,
+        return _calibrate_command(args)  # loading matplotlib while the recording is read
+
+
+def _calibrate_command(args: argparse.Namespace) -> int:
+    from .._preload import solver_soon
+    from ..pipeline import sha256_soon, to_stream
+
     solver_soon()  # every calibration fits: its imports beside the reader's survey too
     alone = _mag_only(args)
     if alone is not None:

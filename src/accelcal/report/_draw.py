@@ -18,6 +18,7 @@ import importlib.util
 import itertools
 import multiprocessing
 import os
+import signal
 import sys
 import threading
 import uuid
@@ -136,7 +137,10 @@ def _draw(fn: Callable[..., Any], args: tuple, kwargs: dict) -> str:
 def _warm() -> None:
     """A worker's start: matplotlib's figure, canvas and text machinery loaded (and the
     fonts found) by drawing one small figure, at a lower priority than the calibration it
-    runs beside (its figures are wanted once the calibration is done)."""
+    runs beside (its figures are wanted once the calibration is done). Ctrl-C is the
+    parent's to answer (it stops the workers): a worker ignores it, and prints nothing."""
+    with contextlib.suppress(Exception):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     with contextlib.suppress(Exception):
         os.nice(_NICE)
     with contextlib.suppress(Exception):  # the figures import it again and say why
