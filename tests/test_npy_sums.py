@@ -127,6 +127,21 @@ def test_a_bad_value_is_refused_as_the_chunks_refuse_it(tmp_path, value, where, 
     assert f"the first at row {named + 1};" in got or f"at row {named + 1}:" in got
 
 
+@pytest.mark.parametrize("offset", range(-3, 4))
+def test_a_bad_value_in_a_block_that_straddles_two_chunks(tmp_path, offset):
+    """The first bad block begins in one chunk and the bad sample lies in the next: the
+    error is the next chunk's, as the chunks give it."""
+    acc = np.tile(lab(7), (7, 1))
+    chunk = 1000  # the detector's blocks (13 samples at 50 Hz, window 1 s) straddle it
+    bad = 15 * chunk + offset
+    acc[bad, 0] = np.nan
+    p = save(tmp_path / "straddle.npy", acc, "float64")
+    stream = scan(p, fs=FS, chunk_size=chunk)
+    got = refusal(stream)
+    assert got == refusal(chunks_only(stream))
+    assert f"the first at row {bad + 1};" in got
+
+
 @pytest.mark.parametrize("dtype", [">f4", "float16", "uint8"])
 def test_types_the_kernel_does_not_read_keep_the_chunks(tmp_path, dtype):
     acc = lab(2)

@@ -174,15 +174,53 @@ def session():
         return sim.recording, accelcal.calibrate(sim.recording)
 
 
+def workers(n: int):
+    """Figure workers in the test process (which runs threads: forked from the server)."""
+    return _draw.workers(n, method="forkserver")
+
+
 def test_workers_draw_the_same_page_byte_for_byte(session):
     rec, res = session
     here = render_report(res, recording=rec)
-    with _draw.workers(2):
+    with workers(2):
+        assert _draw._pool is not None
         there = render_report(res, recording=rec)
         assert _draw._pending == {}  # every figure put in its place
     assert _masked(there) == _masked(here)
     assert here.count("data:image/png;base64,") >= 3
     assert _draw._prefix not in there
+
+
+def test_many_figures_each_in_its_place(session):
+    _rec, res = session
+    d = res.diagnostics
+    want = [_draw.drawn(figures.temperature_figure, np.arange(3.0) + k, d.residuals_mg[:3],
+                        None) for k in range(12)]
+    assert len(set(want)) == 12
+    with workers(2):
+        tokens = [_draw.drawn(figures.temperature_figure, np.arange(3.0) + k,
+                              d.residuals_mg[:3], None) for k in range(12)]
+        page = _draw.resolved("|".join(tokens))
+    assert page.split("|") == want  # no token is the start of another
+
+
+def test_the_platforms_without_fork_or_a_threaded_process_draw_here(monkeypatch):
+    monkeypatch.setattr(_draw.threading, "active_count", lambda: 2)
+    with _draw.workers(2):
+        assert _draw._pool is None
+    monkeypatch.setattr(_draw.threading, "active_count", lambda: 1)
+    monkeypatch.setattr(_draw.sys, "platform", "darwin")
+    with _draw.workers(2):
+        assert _draw._pool is None
+
+
+def test_an_error_inside_stops_the_workers_at_once():
+    with pytest.raises(KeyboardInterrupt), workers(2):
+        procs = list(_draw._pool._processes.values())
+        assert procs
+        raise KeyboardInterrupt
+    assert _draw._pool is None
+    assert not any(proc.is_alive() for proc in procs)
 
 
 def test_a_figure_a_worker_cannot_draw_is_drawn_here(session):
@@ -197,7 +235,7 @@ def test_a_figure_a_worker_cannot_draw_is_drawn_here(session):
     d = res.diagnostics
     want = _draw.drawn(figures.norm_error_figure, np.asarray(mid), d.residuals_mg,
                        d.residuals_before_mg)
-    with _draw.workers(1):
+    with workers(1):
         token = _draw.drawn(figures.norm_error_figure, mid, d.residuals_mg,
                             d.residuals_before_mg)
         assert token.startswith(_draw._prefix)
@@ -205,7 +243,7 @@ def test_a_figure_a_worker_cannot_draw_is_drawn_here(session):
 
 
 def test_a_figures_error_is_raised_as_if_drawn_here(session):
-    with _draw.workers(1), pytest.raises(ValueError):  # x and y of different lengths
+    with workers(1), pytest.raises(ValueError):  # x and y of different lengths
         token = _draw.drawn(figures.temperature_figure, np.zeros(3), np.zeros(4), None)
         _draw.resolved(token)
     assert _draw._pending == {}

@@ -214,12 +214,14 @@ def _checked_sums(src: Source, size: int, fs: float, block: int) -> Iterator[Any
             bad = ~np.isfinite(sums.mean[:sums.nb]).all(axis=1) | (lo < -MAX_RAW).any(axis=1) \
                 | (hi > MAX_RAW).any(axis=1)
             row = (sums.first + int(np.argmax(bad))) * block
-            start = row // size * size
-            stop = min(start + size, int(src.n_rows))
-            rec = to_recording(npy_rows(src.path, ["x", "y", "z"], start, stop), src, start, fs)
-            check_samples(rec, src, start, None, whole=False)
-            raise RuntimeError(f"{src.path}: block sums not finite near row {row + 1}, "
-                               "but its rows pass the checks")  # not reached
+            end = min(row + block, int(src.n_rows))  # the block's rows: one chunk or two
+            for start in range(row // size * size, end, size):
+                stop = min(start + size, int(src.n_rows))
+                rec = to_recording(npy_rows(src.path, ["x", "y", "z"], start, stop), src,
+                                   start, fs)
+                check_samples(rec, src, start, None, whole=False)
+            raise RuntimeError(f"{src.path}: block sums not finite in rows {row + 1} to "
+                               f"{end}, but those rows pass the checks")  # not reached
         yield sums
 
 

@@ -45,16 +45,28 @@ _PRELOAD = ["accelcal.report._draw", "accelcal.report.figures", "matplotlib.figu
 
 
 @contextlib.contextmanager
-def workers(n: int = 2) -> Iterator[None]:
+def workers(n: int = 2, method: str | None = None) -> Iterator[None]:
     """Draw the figures of the reports rendered inside on `n` worker processes, started
-    now (they load matplotlib while the caller goes on: `_context`); they stop at the end.
-    With no matplotlib, no workers (the report then says what to install)."""
+    now (they load matplotlib while the caller goes on); they stop at the end, at once
+    when it ends in an error (a Ctrl-C: they are stopped, not waited for).
+
+    The workers are forked from this process, on Linux, while it runs no other thread (a
+    fork copies what is loaded already, and no lock another thread could hold); else (or
+    with no matplotlib) there are none and each figure is drawn here. `method`
+    ``"forkserver"`` forks them from multiprocessing's fork server instead, which loads
+    matplotlib once for all the workers of the process: for a caller whose main module
+    may be imported again (the server's children import it, as spawn's do: a script's
+    code must be under ``if __name__ == "__main__"``).
+    """
     global _pool
-    if _pool is not None or n < 1 or importlib.util.find_spec("matplotlib") is None:
+    if method is None and sys.platform == "linux" and threading.active_count() == 1:
+        method = "fork"
+    if (_pool is not None or n < 1 or method is None
+            or importlib.util.find_spec("matplotlib") is None):
         yield
         return
     try:
-        pool = ProcessPoolExecutor(n, mp_context=_context(), initializer=_warm)
+        pool = ProcessPoolExecutor(n, mp_context=_context(method), initializer=_warm)
         for _ in range(n):  # start the workers now
             pool.submit(os.getpid)
     except (OSError, RuntimeError, ValueError):  # no processes here: draw in this one
@@ -63,24 +75,35 @@ def workers(n: int = 2) -> Iterator[None]:
     _pool = pool
     try:
         yield
-    finally:
+    except BaseException:
         _pool = None
-        with _lock:
-            _pending.clear()
+        _stop(pool)
+        raise
+    _pool = None
+    try:
         pool.shutdown(wait=True, cancel_futures=True)
+    except BaseException:  # a Ctrl-C while they finish: stop them
+        _stop(pool)
+        raise
 
 
-def _context() -> Any:
-    """Fork this process while it runs no other thread (Linux; a fork copies what is
-    loaded already, and no lock another thread could hold); else fork from
-    multiprocessing's fork server, which loads matplotlib once for all the workers of this
-    process; spawn where there is none."""
-    if sys.platform != "linux":
-        return multiprocessing.get_context("spawn")
-    if threading.active_count() == 1:
-        return multiprocessing.get_context("fork")
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(_PRELOAD)  # (once the server runs, it keeps its own)
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Stop the workers now: no figure is waited for (a second Ctrl-C cannot leave the
+    process waiting on them at exit)."""
+    processes = list(getattr(pool, "_processes", {}).values())  # (the pool's own table)
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        with contextlib.suppress(Exception):
+            proc.terminate()
+    for proc in processes:
+        with contextlib.suppress(Exception):
+            proc.join(1.0)
+
+
+def _context(method: str) -> Any:
+    ctx = multiprocessing.get_context(method)
+    if method == "forkserver":
+        ctx.set_forkserver_preload(_PRELOAD)  # (once the server runs, it keeps its own)
     return ctx
 
 
@@ -103,7 +126,7 @@ def drawn(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> str:
     if pool is not None:
         with contextlib.suppress(Exception):  # a broken pool, data that do not pickle
             future = pool.submit(_draw, fn, args, kwargs)
-            token = f"{_prefix}{next(_count)}"
+            token = f"{_prefix}{next(_count)}."  # ended: no token begins another
             with _lock:
                 _pending[token] = (future, fn, args, kwargs)
             return token
@@ -138,9 +161,11 @@ def _warm() -> None:
     """A worker's start: matplotlib's figure, canvas and text machinery loaded (and the
     fonts found) by drawing one small figure, at a lower priority than the calibration it
     runs beside (its figures are wanted once the calibration is done). Ctrl-C is the
-    parent's to answer (it stops the workers): a worker ignores it, and prints nothing."""
+    parent's to answer (it stops the workers): a worker ignores it, and ends at a SIGTERM
+    without a word (not by the handler of the command line it was forked from)."""
     with contextlib.suppress(Exception):
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
     with contextlib.suppress(Exception):
         os.nice(_NICE)
     with contextlib.suppress(Exception):  # the figures import it again and say why
