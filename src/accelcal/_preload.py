@@ -1,14 +1,12 @@
-"""The fit's and the report's libraries, loaded while the still detector reads a recording.
+"""The fit's libraries, loaded while the still detector reads a recording.
 
 `accelcal.estimate.least_squares` imports scipy.optimize when a fit first runs (not at
 import: `accelcal --help` stays fast), and that costs half a second or more of imports
 (scipy.linalg, sparse, special, fft). `solver_soon` starts that import on a daemon thread
 beside the detector's pass, whose kernels release the GIL: the fit's own import then finds
 the module loaded, or waits for the thread to finish it (Python's import lock). Nothing the
-fit computes changes. `figures_soon` does the same for the report's figures (matplotlib's
-figure and Agg canvas, and the fonts and text machinery a first drawing loads);
-`figures_ready` waits for it before the report draws (matplotlib is not drawn from two
-threads at once).
+fit computes changes. (The report's figures load matplotlib in worker processes of their
+own: `accelcal.report.figure_workers`.)
 """
 
 from __future__ import annotations
@@ -17,7 +15,7 @@ import contextlib
 import sys
 import threading
 
-__all__ = ["figures_ready", "figures_soon", "settle", "solver_soon"]
+__all__ = ["settle", "solver_soon"]
 
 
 # An import holds the GIL nearly throughout, and a thread that wants it back waits the
@@ -41,62 +39,19 @@ def solver_soon() -> None:
         thread.start()
 
 
-_figures: list[threading.Thread] = []  # the thread of `figures_soon`, once started
 _started: list[threading.Thread] = []  # every loading thread, for `settle`
 
 
 def settle(timeout: float = 10.0) -> None:
     """Wait (up to `timeout` s in all) for the loading threads to finish: called before
     the process exits, so that the interpreter never finalizes while one of them is
-    inside an import or matplotlib's compiled code (an early error or Ctrl-C would then
-    abort the process instead of exiting with its code)."""
+    inside an import (an early error or Ctrl-C would then abort the process instead of
+    exiting with its code)."""
     import time
 
     end = time.monotonic() + timeout
     for thread in _started:
         thread.join(max(0.0, end - time.monotonic()))
-
-
-def figures_soon() -> None:
-    """Start loading matplotlib's figure machinery on a daemon thread (once; nothing when
-    it is loaded): import the Figure and the Agg canvas and draw one small figure with
-    text, as `solver_soon` imports the solver. Nothing drawn later changes."""
-    if not _figures and "matplotlib.backends.backend_agg" not in sys.modules:
-        before = sys.getswitchinterval()
-        sys.setswitchinterval(min(before, _SWITCH_INTERVAL))
-        thread = threading.Thread(target=_warm_figures, args=(before, sys.getswitchinterval()),
-                                  daemon=True, name="accelcal-figures-import")
-        _figures.append(thread)
-        _started.append(thread)
-        thread.start()
-
-
-def figures_ready() -> None:
-    """Wait until `figures_soon`'s thread (if any) has finished."""
-    for thread in _figures:
-        thread.join()
-
-
-def _warm_figures(before: float, ours: float) -> None:
-    try:
-        with contextlib.suppress(Exception):  # the report imports it again and says why
-            import io
-
-            from matplotlib.backends.backend_agg import FigureCanvasAgg
-            from matplotlib.figure import Figure
-
-            fig = Figure(figsize=(1.0, 1.0))
-            FigureCanvasAgg(fig)
-            ax = fig.add_subplot()
-            ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
-            ax.fill_between([0.0, 1.0], [0.0, 0.5], [0.5, 1.0])
-            ax.set_xlabel("time (s)")
-            ax.set_title("warm-up")
-            ax.legend()
-            fig.savefig(io.BytesIO(), format="png", dpi=20)
-    finally:
-        if sys.getswitchinterval() == ours:
-            sys.setswitchinterval(before)
 
 
 def _import_solver(before: float, ours: float) -> None:

@@ -17,7 +17,6 @@ import numpy as np
 
 from .._blocks import block_extremes
 from .._errors import InputError
-from .._preload import figures_ready
 from ..recording import Recording, RecordingStream
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -55,7 +54,6 @@ _WIDTH = 11.0  # inches; rendered at 100 dpi -> 1100 px
 
 def require_matplotlib() -> type[Figure]:
     """The `Figure` class; `InputError` with the install hint when matplotlib is missing."""
-    figures_ready()  # matplotlib loaded beside the calibration (`accelcal._preload`)
     try:
         from matplotlib.figure import Figure
     except ImportError:
