@@ -156,7 +156,9 @@ def _collect_sums(stream: RecordingStream, sums_of, window: float, per_window: i
     same table, to the bit, with no samples in memory."""
     fs, units = stream.fs, stream.units
     if units == "unknown":  # guessed from the first chunk, as the chunks' pass guesses them
-        units = guess_units(next(iter(stream)).acc)
+        chunks = iter(stream)
+        units = guess_units(next(chunks).acc)
+        getattr(chunks, "close", lambda: None)()  # (its file closed now, not when collected)
     size = _block_size(window, fs, per_window)
     n_samples = int(stream.n_samples)
     expect = -(-n_samples // size)

@@ -140,8 +140,7 @@ def npy_sums(p: Path, size: int, fs: float, meta: Any) -> Iterator[Any]:
     `SAMPLE_TYPES`), batch after batch of whole blocks, as `accelcal.io.cwa.BlockSums`
     without times or temperature: the block kernel reads the mapping in place, the rows in
     the file's order and type (native), as the chunks of `_npy_batches` give it them (to the
-    bit),
-    and each batch's pages are given back once summed. The sums of a block holding a
+    bit), and each batch's pages are given back once summed. The sums of a block holding a
     non-finite sample are NaN: the caller checks them (`accelcal.io.tables`)."""
     from .cwa import BlockSums
 
