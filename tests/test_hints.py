@@ -14,9 +14,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from accelcal import InputError, InsufficientDataError, Notice
+from accelcal import InputError, InsufficientDataError, Notice, simulate
 from accelcal._hints import Hint, Hinted, hinted, joined, message_of, renamed, squeezed
 from accelcal.cli._flags import FLAGS, flag, flagged, worded
+from accelcal.io import write_table
+from helpers import cli_call
 
 SRC = Path(__file__).resolve().parents[1] / "src" / "accelcal"
 
@@ -147,3 +149,24 @@ def test_every_hint_the_library_gives_is_a_flag_or_a_keyword_of_the_library_only
     assert sorted(named - set(FLAGS) - library_only) == []
     assert "as_flags" not in (SRC / "cli" / "_flags.py").read_text()
     assert "import re" not in (SRC / "cli" / "_flags.py").read_text()  # no prose parsed
+
+
+@pytest.mark.parametrize("command", ["calibrate", "report", "still"])
+def test_a_readers_units_are_the_command_lines_raw_units(tmp_path, capsys, command) -> None:
+    """The reader's `units` is `--raw-units` at the command line (its `--units` are the
+    output's): a device file given raw units it cannot have says so in those words."""
+    sim = simulate.free_living(simulate.random_sensor("g", rng=1), hours=0.1, fs=25.0, rng=1)
+    path = simulate.write_cwa(tmp_path / "wrist.cwa", sim.recording)
+    out = tmp_path / ("out.html" if command == "report" else "out.json")
+    argv = [command, path, "--raw-units", "counts"] + ([] if command == "still" else ["-o", out])
+    code, _out, err = cli_call(capsys, *argv)
+    assert code == 2 and "--raw-units counts is not available for device files" in err
+    assert "--units" not in err.replace("--raw-units", "") and not out.exists()
+
+
+def test_the_outputs_units_keep_their_flag(tmp_path, capsys) -> None:
+    lab = tmp_path / "lab.csv"
+    write_table(lab, simulate.lab_session(n_poses=8, rng=2).recording)
+    code, _out, err = cli_call(capsys, "calibrate", lab, "--units", "m/s^2", "--gravity",
+                               "1.0", "-o", tmp_path / "c.json")
+    assert code == 2 and "(--units UNITS)" in err and "--raw-units" not in err

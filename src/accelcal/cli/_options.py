@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 from .._errors import AccelcalError, AccelcalWarning, InputError, InsufficientDataError
-from .._hints import message_of
+from .._hints import message_of, renamed
 from .._units import STANDARD_GRAVITY
 from ._flags import flagged, worded
 
@@ -249,6 +249,19 @@ def read_keywords(args: argparse.Namespace) -> dict[str, Any]:
         if getattr(args, key, None) is not None:
             out[key] = getattr(args, key)
     return out
+
+
+def opened(reader: Callable[..., Any], path: Any, **keywords: Any) -> Any:
+    """``reader(path, **keywords)`` (`to_stream`, `read`) with `read_keywords`: a refusal
+    names the reader's ``units`` as this command line gives it, ``--raw-units`` (the
+    command's ``--units`` are the output's)."""
+    try:
+        return reader(path, **keywords)
+    except InputError as exc:
+        text = message_of(exc)
+        if not any(getattr(h, "name", None) == "units" for h in getattr(text, "hints", ())):
+            raise
+        raise InputError(renamed(text, {"units": "raw_units"})) from None
 
 
 def still_keywords(args: argparse.Namespace) -> dict[str, Any]:

@@ -16,6 +16,7 @@ from ._options import (
     gyro_file_flag,
     gyro_of,
     json_flag,
+    opened,
     output_flag,
     print_json,
     progress,
@@ -170,13 +171,13 @@ def _apply_stream(args: argparse.Namespace) -> Any:
 
     reading = read_keywords(args)
     try:
-        return to_stream(args.input, **reading)
+        return opened(to_stream, args.input, **reading)
     except InputError as exc:
         if args.fs is not None:
             raise
         first = exc
     try:  # only a rate could fail that a given rate fixes
-        return to_stream(args.input, **{**reading, "fs": _RATE_UNUSED})
+        return opened(to_stream, args.input, **{**reading, "fs": _RATE_UNUSED})
     except InputError:
         raise first from None
 

@@ -19,6 +19,7 @@ from ._options import (
     gyro_file_flag,
     json_flag,
     method,
+    opened,
     output_flag,
     plain,
     print_json,
@@ -139,7 +140,7 @@ def _magnetometer(args: argparse.Namespace) -> Any:
     elif kind == "table" and not getattr(args, "points", False):
         from ..pipeline import to_stream
 
-        has = "mag_units" in to_stream(args.input, **read_keywords(args)).metadata
+        has = "mag_units" in opened(to_stream, args.input, **read_keywords(args)).metadata
     if not has:
         if given:
             raise InputError(f"{args.input}: {', '.join(given)} calibrate a magnetometer, and "
@@ -180,7 +181,7 @@ def _mag_only(args: argparse.Namespace) -> Any:
             return None
         from ..pipeline import to_stream
 
-        meta = to_stream(args.input, **read_keywords(args)).metadata
+        meta = opened(to_stream, args.input, **read_keywords(args)).metadata
         if meta.get("sensor") != "magnetometer":
             return None
     if args.no_mag:
@@ -269,7 +270,7 @@ def _calibrate_command(args: argparse.Namespace) -> int:
     if not args.points:
         data = getattr(args, "opened_stream", None)  # `_wants_gyro` opened it
         if data is None:
-            data = to_stream(args.input, **read_keywords(args))
+            data = opened(to_stream, args.input, **read_keywords(args))
         digest = sha256_soon(args.input)
         update, close = progress(data.n_samples or data.n_estimate, "still periods")
     try:
@@ -354,7 +355,7 @@ def _wants_gyro(args: argparse.Namespace) -> bool:
         return False
     from ..pipeline import to_stream
 
-    stream = to_stream(args.input, **read_keywords(args))
+    stream = opened(to_stream, args.input, **read_keywords(args))
     args.opened_stream = stream  # calibrate reads it (each pass starts afresh): one survey
     if "gyro_units" not in stream.metadata:  # the readers say so from the header: no read
         return False
@@ -411,7 +412,7 @@ def _cmd_calibrate_imu(args: argparse.Namespace, mag: Any = None) -> int:
             sections = sections_from_json(read_text(args.sections))
         except InputError as exc:
             raise InputError(f"{args.sections}: " + message_of(exc)) from None
-    rec = with_gyro_file(args, read(args.input, **read_keywords(args)))
+    rec = with_gyro_file(args, opened(read, args.input, **read_keywords(args)))
     told = rec.metadata.get("gyro_units", "unknown")
     options = GyroOptions(method=args.protocol, model=args.gyro_model or "full",
                           units=args.gyro_units, sections=sections,

@@ -20,6 +20,7 @@ from ._options import (
     gyro_file_flag,
     gyro_of,
     json_flag,
+    opened,
     output_flag,
     print_json,
     read_flags,
@@ -99,7 +100,7 @@ def _cmd_noise(args: argparse.Namespace) -> int:
     if args.gyro is not None and args.no_gyro:
         raise InputError("--no-gyro analyses the accelerometer only; drop --gyro or --no-gyro")
     with warnings_seen() as seen:
-        rec = read(args.input, **read_keywords(args))
+        rec = opened(read, args.input, **read_keywords(args))
         span, times, (i, j) = _span(rec, args.start, args.stop)
         try:
             check_still(span, window=args.window, threshold=args.threshold,

@@ -12,6 +12,7 @@ from .._errors import InputError, InsufficientDataError
 from ._flags import worded
 from ._options import (
     json_flag,
+    opened,
     print_json,
     progress,
     read_flags,
@@ -127,7 +128,7 @@ def _accelerometer_plan(args: argparse.Namespace, target: Any) -> Any:
     from ..pipeline import to_stream
     from ..still import find_still, still_from_points
 
-    stream = to_stream(args.input, **read_keywords(args))
+    stream = opened(to_stream, args.input, **read_keywords(args))
     update, close = progress(stream.n_samples or stream.n_estimate, "still periods")
     try:
         periods = find_still(stream, **still_keywords(args), progress=update)

@@ -22,6 +22,7 @@ from ._options import (
     fit_keywords,
     gyro_file_flag,
     json_flag,
+    opened,
     output_flag,
     print_json,
     print_refusal,
@@ -198,7 +199,7 @@ def _read(args: argparse.Namespace, bar: _Stages) -> Any:
     from ..pipeline import to_stream
     from ..recording import concat
 
-    stream = to_stream(args.input, **read_keywords(args))
+    stream = opened(to_stream, args.input, **read_keywords(args))
     n = stream.n_samples or stream.n_estimate or 0
     if (args.gyro is None and "gyro_units" not in stream.metadata
             and n / stream.fs > _STREAM_HOURS * 3600.0):

@@ -8,6 +8,7 @@ from typing import Any
 from ._options import (
     check_paths,
     json_flag,
+    opened,
     output_flag,
     plain,
     print_json,
@@ -41,7 +42,7 @@ def _cmd_still(args: argparse.Namespace) -> int:
         from ..io.writers import output_format
 
         output_format(args.output)
-    stream = to_stream(args.input, **read_keywords(args))
+    stream = opened(to_stream, args.input, **read_keywords(args))
     update, close = progress(stream.n_samples or stream.n_estimate, "still periods")
     try:
         periods = find_still(stream, **still_keywords(args), progress=update)
