@@ -12,6 +12,7 @@ same pages drawn here, byte for byte.
 from __future__ import annotations
 
 import re
+import time
 import warnings
 from pathlib import Path
 
@@ -240,6 +241,18 @@ def test_a_figure_a_worker_cannot_draw_is_drawn_here(session):
                             d.residuals_before_mg)
         assert token.startswith(_draw._prefix)
         assert _draw.resolved(f"<img src='{token}'>") == f"<img src='{want}'>"
+
+
+def test_a_worker_that_never_answers_is_not_waited_for(session, monkeypatch):
+    _rec, res = session
+    d = res.diagnostics
+    want = _draw.drawn(figures.temperature_figure, np.arange(3.0), d.residuals_mg[:3], None)
+    monkeypatch.setattr(_draw, "_WAIT", 0.0)
+    with workers(1):
+        _draw._pool.submit(time.sleep, 2.0)  # the one worker busy: the figure waits behind
+        token = _draw.drawn(figures.temperature_figure, np.arange(3.0), d.residuals_mg[:3],
+                            None)
+        assert _draw.resolved(token) == want
 
 
 def test_a_figures_error_is_raised_as_if_drawn_here(session):

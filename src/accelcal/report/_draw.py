@@ -33,6 +33,7 @@ __all__ = ["drawn", "require_matplotlib", "resolved", "workers"]
 
 _INSTALL = "the report needs matplotlib: pip install 'accelcal[plot]'"
 _NICE = 10  # the workers' priority below this process's
+_WAIT = 300.0  # s a figure is waited for before it is drawn here instead
 _pool: ProcessPoolExecutor | None = None
 _pending: dict[str, tuple[Future, Callable[..., Any], tuple, dict]] = {}
 _lock = threading.Lock()
@@ -141,9 +142,9 @@ def resolved(page: str) -> str:
         jobs = {t: _pending.pop(t) for t in mine}
     for token, (future, fn, args, kwargs) in jobs.items():
         try:
-            uri = future.result()
-        except Exception:  # the worker's failure (or the figure's error): as if drawn here
-            uri = _here(fn, args, kwargs)
+            uri = future.result(timeout=_WAIT)
+        except Exception:  # the worker's failure (or the figure's error, or a worker that
+            uri = _here(fn, args, kwargs)  # never answers): as if drawn here
         page = page.replace(token, uri)
     return page
 
