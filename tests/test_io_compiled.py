@@ -427,10 +427,15 @@ PAGE_DAMAGE = [*DAMAGED_VALUES, "data: not hex", "data: lower case", "data: shor
 @needs_real
 @pytest.mark.parametrize("how", PAGE_DAMAGE)
 def test_bin_damaged_pages(tmp_path, how):
+    assert_same(BIN, damaged_bin(tmp_path, how), sizes=(7, 1000, 10**6))
+
+
+def damaged_bin(tmp_path: Path, how: str) -> Path:
+    """A 150-page .bin with one page damaged `how` (`damage_page`)."""
     data = long_bin(tmp_path / "long.bin", 150).read_bytes()
     p = tmp_path / "damaged.bin"
     p.write_bytes(damage_page(data, how, np.random.default_rng(len(how))))
-    assert_same(BIN, p, sizes=(7, 1000, 10**6))
+    return p
 
 
 @needs_real
@@ -824,9 +829,7 @@ def test_bin_block_sums_long_files(tmp_path, crlf):
 @needs_real
 @pytest.mark.parametrize("how", PAGE_DAMAGE)
 def test_bin_block_sums_damaged_pages(tmp_path, how):
-    data = long_bin(tmp_path / "long.bin", 150).read_bytes()
-    p = tmp_path / "damaged.bin"
-    p.write_bytes(damage_page(data, how, np.random.default_rng(len(how))))
+    p = damaged_bin(tmp_path, how)
     if bin_sums(p):
         assert_sums_as_chunks(p, (10.0,), scan=BIN[0], reference=BIN[1])
 

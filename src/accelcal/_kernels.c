@@ -41,6 +41,21 @@ holds(Py_buffer *view, Py_ssize_t count, const char *name)
     return holds_items(view, count, (Py_ssize_t)sizeof(double), name);
 }
 
+/* Whether the outputs of a batch of `rows` detector blocks hold them: o[0..3] the mean, m2,
+ * lo and hi ((rows, 3) each), then `n_times` columns of one value a row, named `times` in
+ * the error (cwa_stats, gt3x_stats, bin_stats). */
+static int
+holds_block_rows(Py_buffer *o, int n_times, Py_ssize_t rows, const char *times)
+{
+    for (int i = 0; i < 4; i++)
+        if (!holds(&o[i], 3 * rows, "mean, m2, lo and hi"))
+            return 0;
+    for (int i = 4; i < 4 + n_times; i++)
+        if (!holds(&o[i], rows, times))
+            return 0;
+    return 1;
+}
+
 /* The four statistics of one axis of one block from its sums (see block_stats). */
 static inline void
 put_stats(double *const out[4], Py_ssize_t o, double k, double ref, double s1, double s2,
@@ -1081,12 +1096,8 @@ cwa_stats(PyObject *self, PyObject *args)
         goto done;
     }
     Py_ssize_t rows = g_z - g_a + (flush ? 1 : 0);
-    for (int i = 0; i < 4; i++)
-        if (!holds(&o[i], 3 * rows, "mean, m2, lo and hi"))
-            goto done;
-    for (int i = 4; i < 7; i++)
-        if (!holds(&o[i], rows, "t0, tl and tmean"))
-            goto done;
+    if (!holds_block_rows(o, 3, rows, "t0, tl and tmean"))
+        goto done;
     const double *cin = (const double *)cin_v.buf;
     double *cout = (double *)cout_v.buf;
     double *const out[4] = {(double *)o[0].buf, (double *)o[1].buf, (double *)o[2].buf,
@@ -1690,6 +1701,26 @@ done:
     return result;
 }
 
+/* The samples of the block carried in (carry[0]): -1, with the error set, unless a whole
+ * number below the block's `size` (gt3x_stats, bin_stats). */
+static int64_t
+carried_samples(const double *S, Py_ssize_t size)
+{
+    if (!(S[0] >= 0.0 && S[0] < (double)size && S[0] == floor(S[0]))) {
+        PyErr_Format(PyExc_ValueError, "carry holds %g samples of a block of %zd", S[0], size);
+        return -1;
+    }
+    return (int64_t)S[0];
+}
+
+/* The rows a batch of `total` samples (the carried ones included) fills: its whole blocks,
+ * and its last part block when `flush`. */
+static Py_ssize_t
+batch_rows(int64_t total, Py_ssize_t size, int flush)
+{
+    return (Py_ssize_t)(total / size) + (flush && total % size ? 1 : 0);
+}
+
 /* A detector block summed sample by sample (gt3x_stats, bin_stats): what block_stats and
  * block_mean give of its samples, by the same operations in the same order. Its carry
  * (BLOCK_CARRY float64, as cwa_stats'): the samples, the times of the first and the last,
@@ -1796,11 +1827,9 @@ gt3x_stats(PyObject *self, PyObject *args)
     const int64_t *start = (const int64_t *)start_v.buf, *step = (const int64_t *)step_v.buf;
     const float *scale = (const float *)scale_v.buf;
     double *S = (double *)carry_v.buf;
-    if (!(S[0] >= 0.0 && S[0] < (double)size && S[0] == floor(S[0]))) {
-        PyErr_Format(PyExc_ValueError, "carry holds %g samples of a block of %zd", S[0], size);
+    int64_t total = carried_samples(S, size);
+    if (total < 0)
         goto done;
-    }
-    int64_t total = (int64_t)S[0];
     for (Py_ssize_t r = 0; r < k; r++) {
         if (n[r] < 0 || pos[r] < 0 || n[r] > data_v.len ||
             pos[r] > data_v.len - 8 - (9 * n[r] + 1) / 2) {
@@ -1811,13 +1840,9 @@ gt3x_stats(PyObject *self, PyObject *args)
         }
         total += n[r];
     }
-    Py_ssize_t rows = (Py_ssize_t)(total / size) + (flush && total % size ? 1 : 0);
-    for (int i = 0; i < 4; i++)
-        if (!holds(&o[i], 3 * rows, "mean, m2, lo and hi"))
-            goto done;
-    for (int i = 4; i < 6; i++)
-        if (!holds(&o[i], rows, "t0 and tl"))
-            goto done;
+    Py_ssize_t rows = batch_rows(total, size, flush);
+    if (!holds_block_rows(o, 2, rows, "t0 and tl"))
+        goto done;
     double *const out[4] = {(double *)o[0].buf, (double *)o[1].buf, (double *)o[2].buf,
                             (double *)o[3].buf};
     double *t0o = (double *)o[4].buf, *tlo = (double *)o[5].buf;
@@ -1967,11 +1992,9 @@ bin_stats(PyObject *self, PyObject *args)
     const int64_t *page = (const int64_t *)page_v.buf, *period = (const int64_t *)period_v.buf;
     const double *xp = (const double *)xp_v.buf, *fp = (const double *)fp_v.buf;
     double *S = (double *)carry_v.buf;
-    if (!(S[0] >= 0.0 && S[0] < (double)size && S[0] == floor(S[0]))) {
-        PyErr_Format(PyExc_ValueError, "carry holds %g samples of a block of %zd", S[0], size);
+    int64_t total = carried_samples(S, size);
+    if (total < 0)
         goto done;
-    }
-    int64_t total = (int64_t)S[0];
     for (Py_ssize_t r = 0; r < k; r++) {
         if (counts[r] < 0 || counts[r] > 300) {
             PyErr_Format(PyExc_ValueError, "page %zd: %lld samples of 300", r,
@@ -1980,13 +2003,9 @@ bin_stats(PyObject *self, PyObject *args)
         }
         total += counts[r];
     }
-    Py_ssize_t rows = (Py_ssize_t)(total / size) + (flush && total % size ? 1 : 0);
-    for (int i = 0; i < 4; i++)
-        if (!holds(&o[i], 3 * rows, "mean, m2, lo and hi"))
-            goto done;
-    for (int i = 4; i < 7; i++)
-        if (!holds(&o[i], rows, "t0, tl and tmean"))
-            goto done;
+    Py_ssize_t rows = batch_rows(total, size, flush);
+    if (!holds_block_rows(o, 3, rows, "t0, tl and tmean"))
+        goto done;
     double *const out[4] = {(double *)o[0].buf, (double *)o[1].buf, (double *)o[2].buf,
                             (double *)o[3].buf};
     double *t0o = (double *)o[4].buf, *tlo = (double *)o[5].buf, *tmo = (double *)o[6].buf;
